@@ -1,0 +1,408 @@
+"""Mission files: YAML into frozen, validated, typed objects.
+
+Every wrong, missing or out-of-range field raises :class:`MissionError` whose
+message names the field by its path (``groups[0].vehicles[2].position_m``).
+Unknown keys are errors too, so a typo never falls back to a default silently.
+The mission frame is east-north-up metres about ``origin``; heights are above
+the origin's altitude.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from formation.vehicle_model import VehicleLimits
+
+
+class MissionError(ValueError):
+    """A mission file is malformed; the message names the offending field."""
+
+
+@dataclass(frozen=True)
+class Origin:
+    """Geodetic origin of the mission frame (WGS-84 degrees, metres AMSL)."""
+
+    lat_deg: float = 47.397742
+    lon_deg: float = 8.545594
+    alt_m: float = 488.0
+
+
+@dataclass(frozen=True)
+class ConsensusGains:
+    """Second-order consensus gains of eq 5: omega on positions, phi on velocities."""
+
+    omega: float = 0.08
+    phi: float = 0.6
+
+
+@dataclass(frozen=True)
+class LeaderParams:
+    """Goal seeking of a companion-steered leader.
+
+    cruise_speed_m_s: speed far from the goal; gain_1_s: proportional gain near it
+    (speed = gain * distance); goal_tolerance_m: distance at which it counts as arrived.
+    """
+
+    cruise_speed_m_s: float = 3.0
+    gain_1_s: float = 0.4
+    goal_tolerance_m: float = 0.5
+
+
+@dataclass(frozen=True)
+class ApfParams:
+    """Potential field parameters (eqs 7, 8, 17, 18).
+
+    method: "improved" (Gaussian repulsion, sampled headings, smoothing) or "classic"
+    (eq 8 repulsion, gradient direction).
+    headings: n, the number of sampled directions of eq 17; step_m: l, the sampling step.
+    smoothing: b of U_s = b U + (1 - b) U_s(previous step); 1 disables smoothing.
+    attraction_gain: zeta_a of eq 7; lookahead_m: distance of the attraction point
+    ahead of the UAV along its nominal velocity (see docs/method.md).
+    repulsion_gain: zeta_rep of eq 18; sigma_obstacle_m / sigma_uav_m: sigma of eq 18
+    for static obstacles and for other UAVs; cutoff_sigmas: terms beyond this many
+    sigmas of clearance are dropped.
+    classic_gain: psi of eq 8; influence_m: lambda_0 of eq 8 (clearance).
+    blend_start_m / blend_full_m: clearance at which the APF starts to take over from
+    the nominal law and at which it has taken over completely.
+    """
+
+    method: str = "improved"
+    headings: int = 72
+    step_m: float = 1.0
+    smoothing: float = 0.3
+    attraction_gain: float = 1.0
+    lookahead_m: float = 10.0
+    repulsion_gain: float = 400.0
+    sigma_obstacle_m: float = 6.0
+    sigma_uav_m: float = 4.0
+    cutoff_sigmas: float = 3.0
+    classic_gain: float = 4000.0
+    influence_m: float = 15.0
+    blend_start_m: float = 15.0
+    blend_full_m: float = 8.0
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A vertical cylinder: centre (east, north) and radius, metres."""
+
+    center_m: tuple[float, float]
+    radius_m: float
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """One UAV of a group.
+
+    connection: pymavlink connection string (None: the bundled simulator's endpoint).
+    sysid: the MAVLink system id it is expected to report.
+    offset_m: formation offset F_i from the leader (east, north); (0, 0) for the leader.
+    """
+
+    name: str
+    role: str
+    position_m: tuple[float, float]
+    velocity_m_s: tuple[float, float] = (0.0, 0.0)
+    offset_m: tuple[float, float] = (0.0, 0.0)
+    connection: str | None = None
+    sysid: int | None = None
+
+
+@dataclass(frozen=True)
+class Group:
+    """A formation: one leader, its followers, the graph and the goal.
+
+    topology: "complete", "ring", "chain", "star" (around the leader) or "edges"
+    with ``edges`` a list of vehicle-name pairs. leader: "companion" (steered to
+    goal_m) or "autopilot" (flies its own mission; only read).
+    """
+
+    name: str
+    goal_m: tuple[float, float]
+    altitude_m: float
+    vehicles: tuple[Vehicle, ...]
+    topology: str = "complete"
+    edges: tuple[tuple[str, str], ...] = ()
+    leader: str = "companion"
+
+    @property
+    def leader_vehicle(self) -> Vehicle:
+        return next(v for v in self.vehicles if v.role == "leader")
+
+
+@dataclass(frozen=True)
+class Mission:
+    """A whole mission; see missions/*.yaml for a commented example of every field."""
+
+    scene: str
+    groups: tuple[Group, ...]
+    obstacles: tuple[Obstacle, ...] = ()
+    origin: Origin = field(default_factory=Origin)
+    time_step_s: float = 0.05
+    duration_s: float = 300.0
+    hold_s: float = 10.0
+    uav_radius_m: float = 0.5
+    safety_distance_m: float = 5.0
+    start: str = "ground"
+    end: str = "land"
+    abort: str = "brake"
+    limits: VehicleLimits = field(default_factory=VehicleLimits)
+    consensus: ConsensusGains = field(default_factory=ConsensusGains)
+    leader: LeaderParams = field(default_factory=LeaderParams)
+    apf: ApfParams = field(default_factory=ApfParams)
+
+    @property
+    def vehicles(self) -> tuple[Vehicle, ...]:
+        """All vehicles, group after group, in file order (the core's index order)."""
+        return tuple(v for g in self.groups for v in g.vehicles)
+
+
+# ---------------------------------------------------------------- parsing helpers
+
+
+def _number(value: Any, path: str, *, minimum: float | None = None, maximum: float | None = None,
+            strict_min: bool = False, integer: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise MissionError(f"{path}: expected a number, got {value!r}")
+    if integer and (not float(value).is_integer()):
+        raise MissionError(f"{path}: expected an integer, got {value!r}")
+    if not math.isfinite(value):
+        raise MissionError(f"{path}: must be finite, got {value!r}")
+    if minimum is not None and (value <= minimum if strict_min else value < minimum):
+        raise MissionError(f"{path}: must be {'>' if strict_min else '>='} {minimum}, got {value!r}")
+    if maximum is not None and value > maximum:
+        raise MissionError(f"{path}: must be <= {maximum}, got {value!r}")
+    return int(value) if integer else float(value)
+
+
+def _vec2(value: Any, path: str) -> tuple[float, float]:
+    if not isinstance(value, (list, tuple)) or len(value) != 2:
+        raise MissionError(f"{path}: expected [east, north], got {value!r}")
+    return (_number(value[0], f"{path}[0]"), _number(value[1], f"{path}[1]"))
+
+
+def _choice(value: Any, path: str, options: tuple[str, ...]) -> str:
+    if value not in options:
+        raise MissionError(f"{path}: expected one of {', '.join(options)}, got {value!r}")
+    return value
+
+
+def _mapping(value: Any, path: str) -> dict:
+    if not isinstance(value, dict):
+        raise MissionError(f"{path}: expected a mapping, got {type(value).__name__}")
+    return value
+
+
+def _check_keys(data: dict, path: str, allowed: set[str], required: set[str] = frozenset()) -> None:
+    for key in data:
+        if key not in allowed:
+            raise MissionError(f"{path}.{key}: unknown field (allowed: {', '.join(sorted(allowed))})")
+    for key in sorted(required):
+        if key not in data:
+            raise MissionError(f"{path}.{key}: missing")
+
+
+# Range rules of the numeric fields of the simple sections: (min, strict, max, integer).
+_RULES: dict[str, tuple[float | None, bool, float | None, bool]] = {
+    "lat_deg": (-90, False, 90, False), "lon_deg": (-180, False, 180, False), "alt_m": (None, False, None, False),
+    "omega": (0, True, None, False), "phi": (0, True, None, False),
+    "cruise_speed_m_s": (0, True, None, False), "gain_1_s": (0, True, None, False),
+    "goal_tolerance_m": (0, True, None, False),
+    "headings": (4, False, 3600, True), "step_m": (0, True, None, False), "smoothing": (0, True, 1, False),
+    "attraction_gain": (0, True, None, False), "lookahead_m": (0, True, None, False),
+    "repulsion_gain": (0, False, None, False), "sigma_obstacle_m": (0, True, None, False),
+    "sigma_uav_m": (0, True, None, False), "cutoff_sigmas": (0.5, False, None, False),
+    "classic_gain": (0, False, None, False), "influence_m": (0, True, None, False),
+    "blend_start_m": (0, True, None, False), "blend_full_m": (0, False, None, False),
+    "max_speed_m_s": (0, True, None, False), "max_accel_m_s2": (0, True, None, False),
+    "max_climb_m_s": (0, True, None, False), "max_descent_m_s": (0, True, None, False),
+    "vel_time_constant_s": (0, True, None, False),
+}
+
+
+def _section(cls: type, data: Any, path: str, choices: dict[str, tuple[str, ...]] | None = None):
+    """Parse a flat section of numbers (and string choices) into dataclass ``cls``."""
+    data = _mapping(data, path)
+    names = {f.name for f in fields(cls)}
+    _check_keys(data, path, names)
+    kwargs = {}
+    for key, value in data.items():
+        if choices and key in choices:
+            kwargs[key] = _choice(value, f"{path}.{key}", choices[key])
+            continue
+        lo, strict, hi, integer = _RULES[key]
+        kwargs[key] = _number(value, f"{path}.{key}", minimum=lo, maximum=hi, strict_min=strict, integer=integer)
+    return cls(**kwargs)
+
+
+_VEHICLE_KEYS = {"name", "role", "position_m", "velocity_m_s", "offset_m", "connection", "sysid"}
+_GROUP_KEYS = {"name", "goal_m", "altitude_m", "vehicles", "topology", "edges", "leader"}
+_TOP_KEYS = {"scene", "groups", "obstacles", "origin", "time_step_s", "duration_s", "hold_s",
+             "uav_radius_m", "safety_distance_m", "start", "end", "abort", "limits", "consensus",
+             "leader", "apf"}
+
+
+def _vehicle(data: Any, path: str) -> Vehicle:
+    data = _mapping(data, path)
+    _check_keys(data, path, _VEHICLE_KEYS, {"name", "role", "position_m"})
+    name = data["name"]
+    if not isinstance(name, str) or not name:
+        raise MissionError(f"{path}.name: expected a non-empty string, got {name!r}")
+    role = _choice(data["role"], f"{path}.role", ("leader", "follower"))
+    connection = data.get("connection")
+    if connection is not None and (not isinstance(connection, str) or not connection):
+        raise MissionError(f"{path}.connection: expected a connection string, got {connection!r}")
+    sysid = data.get("sysid")
+    if sysid is not None:
+        sysid = _number(sysid, f"{path}.sysid", minimum=1, maximum=254, integer=True)
+    offset = _vec2(data.get("offset_m", [0, 0]), f"{path}.offset_m")
+    if role == "leader" and offset != (0.0, 0.0):
+        raise MissionError(f"{path}.offset_m: the leader's offset must be [0, 0], got {list(offset)}")
+    return Vehicle(
+        name=name,
+        role=role,
+        position_m=_vec2(data["position_m"], f"{path}.position_m"),
+        velocity_m_s=_vec2(data.get("velocity_m_s", [0, 0]), f"{path}.velocity_m_s"),
+        offset_m=offset,
+        connection=connection,
+        sysid=sysid,
+    )
+
+
+def _group(data: Any, path: str) -> Group:
+    data = _mapping(data, path)
+    _check_keys(data, path, _GROUP_KEYS, {"name", "goal_m", "altitude_m", "vehicles"})
+    name = data["name"]
+    if not isinstance(name, str) or not name:
+        raise MissionError(f"{path}.name: expected a non-empty string, got {name!r}")
+    raw = data["vehicles"]
+    if not isinstance(raw, list) or len(raw) < 1:
+        raise MissionError(f"{path}.vehicles: expected a non-empty list")
+    vehicles = tuple(_vehicle(v, f"{path}.vehicles[{i}]") for i, v in enumerate(raw))
+    leaders = [v for v in vehicles if v.role == "leader"]
+    if len(leaders) != 1:
+        raise MissionError(f"{path}.vehicles: a group needs exactly one leader, found {len(leaders)}")
+    topology = _choice(data.get("topology", "complete"), f"{path}.topology",
+                       ("complete", "ring", "chain", "star", "edges"))
+    names = [v.name for v in vehicles]
+    edges: tuple[tuple[str, str], ...] = ()
+    if topology == "edges":
+        raw_edges = data.get("edges")
+        if not isinstance(raw_edges, list) or not raw_edges:
+            raise MissionError(f"{path}.edges: topology 'edges' needs a non-empty list of [name, name] pairs")
+        parsed = []
+        for k, edge in enumerate(raw_edges):
+            if not isinstance(edge, (list, tuple)) or len(edge) != 2:
+                raise MissionError(f"{path}.edges[{k}]: expected [name, name], got {edge!r}")
+            for end in edge:
+                if end not in names:
+                    raise MissionError(f"{path}.edges[{k}]: unknown vehicle {end!r}")
+            if edge[0] == edge[1]:
+                raise MissionError(f"{path}.edges[{k}]: an edge needs two different vehicles")
+            parsed.append((edge[0], edge[1]))
+        edges = tuple(parsed)
+    elif "edges" in data:
+        raise MissionError(f"{path}.edges: only allowed with topology 'edges'")
+    return Group(
+        name=name,
+        goal_m=_vec2(data["goal_m"], f"{path}.goal_m"),
+        altitude_m=_number(data["altitude_m"], f"{path}.altitude_m", minimum=0, strict_min=True),
+        vehicles=vehicles,
+        topology=topology,
+        edges=edges,
+        leader=_choice(data.get("leader", "companion"), f"{path}.leader", ("companion", "autopilot")),
+    )
+
+
+def parse_mission(data: Any) -> Mission:
+    """Validate a mission given as the mapping read from YAML."""
+    data = _mapping(data, "mission")
+    _check_keys(data, "mission", _TOP_KEYS, {"scene", "groups"})
+    scene = data["scene"]
+    if not isinstance(scene, str) or not scene:
+        raise MissionError(f"scene: expected a non-empty string, got {scene!r}")
+    raw_groups = data["groups"]
+    if not isinstance(raw_groups, list) or not raw_groups:
+        raise MissionError("groups: expected a non-empty list")
+    groups = tuple(_group(g, f"groups[{i}]") for i, g in enumerate(raw_groups))
+    raw_obstacles = data.get("obstacles", []) or []
+    if not isinstance(raw_obstacles, list):
+        raise MissionError("obstacles: expected a list")
+    obstacles = []
+    for i, ob in enumerate(raw_obstacles):
+        ob = _mapping(ob, f"obstacles[{i}]")
+        _check_keys(ob, f"obstacles[{i}]", {"center_m", "radius_m"}, {"center_m", "radius_m"})
+        obstacles.append(Obstacle(_vec2(ob["center_m"], f"obstacles[{i}].center_m"),
+                                  _number(ob["radius_m"], f"obstacles[{i}].radius_m", minimum=0, strict_min=True)))
+    kwargs: dict[str, Any] = {}
+    for key, lo, strict in (("time_step_s", 0, True), ("duration_s", 0, True), ("hold_s", 0, False),
+                            ("uav_radius_m", 0, True), ("safety_distance_m", 0, True)):
+        if key in data:
+            kwargs[key] = _number(data[key], key, minimum=lo, strict_min=strict)
+    for key, options in (("start", ("ground", "airborne")), ("end", ("land", "hold")),
+                         ("abort", ("brake", "land"))):
+        if key in data:
+            kwargs[key] = _choice(data[key], key, options)
+    sections = (("origin", Origin, None), ("limits", VehicleLimits, None), ("consensus", ConsensusGains, None),
+                ("leader", LeaderParams, None), ("apf", ApfParams, {"method": ("improved", "classic")}))
+    for key, cls, choices in sections:
+        if key in data:
+            kwargs[key] = _section(cls, data[key], key, choices)
+    mission = Mission(scene=scene, groups=groups, obstacles=tuple(obstacles), **kwargs)
+    _check_cross_fields(mission)
+    return mission
+
+
+def _check_cross_fields(mission: Mission) -> None:
+    seen_names: dict[str, str] = {}
+    seen_sysids: dict[int, str] = {}
+    for gi, group in enumerate(mission.groups):
+        for vi, vehicle in enumerate(group.vehicles):
+            path = f"groups[{gi}].vehicles[{vi}]"
+            if vehicle.name in seen_names:
+                raise MissionError(f"{path}.name: {vehicle.name!r} already used at {seen_names[vehicle.name]}")
+            seen_names[vehicle.name] = path
+            if vehicle.sysid is not None:
+                if vehicle.sysid in seen_sysids:
+                    raise MissionError(f"{path}.sysid: {vehicle.sysid} already used by {seen_sysids[vehicle.sysid]}")
+                seen_sysids[vehicle.sysid] = vehicle.name
+    if len({g.name for g in mission.groups}) != len(mission.groups):
+        raise MissionError("groups: group names must be unique")
+    apf = mission.apf
+    if apf.blend_full_m >= apf.blend_start_m:
+        raise MissionError(f"apf.blend_full_m: must be < apf.blend_start_m ({apf.blend_start_m}), got {apf.blend_full_m}")
+    if mission.safety_distance_m <= 2 * mission.uav_radius_m:
+        raise MissionError("safety_distance_m: must exceed twice uav_radius_m")
+    # imported here: the graph module is the authority on reachability
+    from formation.graph import GraphError, group_laplacian
+
+    for gi, group in enumerate(mission.groups):
+        try:
+            group_laplacian(group)
+        except GraphError as exc:
+            raise MissionError(f"groups[{gi}].{'edges' if group.topology == 'edges' else 'topology'}: {exc}") from None
+
+
+def load_mission(path: str | Path) -> Mission:
+    """Read and validate a mission file; errors name the file and the field."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise MissionError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise MissionError(f"{path}:{where}: invalid YAML: {problem}") from None
+    try:
+        return parse_mission(data)
+    except MissionError as exc:
+        raise MissionError(f"{path}: {exc}") from None
