@@ -1,0 +1,293 @@
+"""Summary metrics and per-time series of a flown (or simulated) trajectory.
+
+Pure numpy functions of the sampled run: times ``t_s`` (T,), positions ``pos_m``,
+velocities ``vel_m_s`` and commanded velocities ``cmd_vel_m_s``, each (T, N, 3) ENU
+(z up). Definitions (docs/method.md repeats them):
+
+- UAV-UAV distance: 3-D distance between centres. A collision is the pair closer
+  than twice the UAV radius; obstacles are vertical cylinders, and the clearance of a
+  UAV is its horizontal centre distance to the axis minus the obstacle radius; a
+  collision is a clearance below the UAV radius.
+- Collisions are counted as *events*: a pair (UAV-UAV or UAV-obstacle) entering the
+  collision condition counts once, until it leaves it. A run that starts in collision
+  counts that as one event at the first sample.
+- Formation error of follower i: horizontal |x_i - (x_L + F_i)|, with x_L its group
+  leader's position and F_i its offset. ``formation_error_final_rms_m`` is the RMS
+  over all followers at the last sample.
+- ``time_to_formation_s``: time from the first sample after which the formation RMS
+  error stays below ``formation_threshold_m`` (default 1 m) for the rest of the run;
+  None if it is not below at the end (or there are no followers).
+- ``heading_jitter_rad_s``: commanded horizontal heading atan2(v_n, v_e); the mean
+  over vehicles and samples of |wrapped heading change| / sample interval, counted
+  only between samples whose commanded horizontal speed both exceed
+  ``jitter_min_speed_m_s`` (default 0.5 m/s).
+- ``leader_goal_error_m``: final horizontal distance of each companion-steered leader
+  to its group's goal, worst group (None without a steered leader).
+- ``final_speed_max_mps``: largest 3-D speed of any vehicle at the last sample.
+
+Pairwise work is chunked over time so that N ~ 200 vehicles and T ~ 10^4 samples
+stay within a few tens of megabytes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+
+from formation.plan import FormationPlan
+
+FORMATION_THRESHOLD_M = 1.0
+JITTER_MIN_SPEED_M_S = 0.5
+_CHUNK_ELEMENTS = 2_000_000  # pair-distance elements per time chunk
+
+
+# ---------------------------------------------------------------- input checks
+
+
+def _check_series(t_s: np.ndarray, *arrays: np.ndarray) -> tuple[np.ndarray, ...]:
+    t_s = np.asarray(t_s, dtype=float)
+    if t_s.ndim != 1 or t_s.size == 0:
+        raise ValueError(f"t_s: expected a non-empty (T,) array, got shape {t_s.shape}")
+    out = [t_s]
+    for a in arrays:
+        a = np.asarray(a, dtype=float)
+        if a.ndim != 3 or a.shape[0] != t_s.size or a.shape[2] != 3:
+            raise ValueError(f"expected a (T, N, 3) array with T = {t_s.size}, got shape {a.shape}")
+        out.append(a)
+    return tuple(out)
+
+
+def _time_chunks(n_t: int, per_sample: int) -> Iterator[slice]:
+    step = max(1, _CHUNK_ELEMENTS // max(per_sample, 1))
+    for start in range(0, n_t, step):
+        yield slice(start, min(start + step, n_t))
+
+
+def _nanmin(values: np.ndarray) -> float | None:
+    finite = values[np.isfinite(values)]
+    return float(finite.min()) if finite.size else None
+
+
+# ---------------------------------------------------------------- pairs and distances
+
+
+def pair_indices(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Unordered pairs (i < j) of n vehicles, in row-major order: both (P,)."""
+    i, j = np.triu_indices(n, 1)
+    return i.astype(int), j.astype(int)
+
+
+def pair_distance_series(pos_m: np.ndarray, pair_i: np.ndarray | None = None,
+                         pair_j: np.ndarray | None = None) -> np.ndarray:
+    """3-D distances (T, P) of the given pairs (default: all pairs i < j) over time.
+
+    Meant for figures with a modest number of pairs; the summary uses the chunked
+    reductions below, which never hold all pairs at all times."""
+    pos_m = np.asarray(pos_m, dtype=float)
+    if pair_i is None or pair_j is None:
+        pair_i, pair_j = pair_indices(pos_m.shape[1])
+    out = np.empty((pos_m.shape[0], len(pair_i)))
+    for sl in _time_chunks(pos_m.shape[0], 3 * len(pair_i)):
+        out[sl] = np.linalg.norm(pos_m[sl][:, pair_i] - pos_m[sl][:, pair_j], axis=-1)
+    return out
+
+
+def min_separation_series(pos_m: np.ndarray, group_index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Smallest distance at each sample between UAVs of the same group and of different
+    groups: two (T,) arrays, NaN where no such pair exists."""
+    pos_m = np.asarray(pos_m, dtype=float)
+    group_index = np.asarray(group_index)
+    pi, pj = pair_indices(pos_m.shape[1])
+    same = group_index[pi] == group_index[pj]
+    n_t = pos_m.shape[0]
+    out_same, out_other = np.full(n_t, np.nan), np.full(n_t, np.nan)
+    for sl in _time_chunks(n_t, 3 * len(pi)):
+        d = np.linalg.norm(pos_m[sl][:, pi] - pos_m[sl][:, pj], axis=-1)
+        if same.any():
+            out_same[sl] = d[:, same].min(axis=1)
+        if (~same).any():
+            out_other[sl] = d[:, ~same].min(axis=1)
+    return out_same, out_other
+
+
+def obstacle_clearance_series(pos_m: np.ndarray, center_m: np.ndarray, radius_m: np.ndarray) -> np.ndarray:
+    """Clearance (T, N, M) of each UAV centre to each cylinder surface (horizontal, metres;
+    negative inside)."""
+    pos_m = np.asarray(pos_m, dtype=float)
+    center_m = np.asarray(center_m, dtype=float).reshape(-1, 2)
+    radius_m = np.asarray(radius_m, dtype=float)
+    rel = pos_m[:, :, None, :2] - center_m[None, None]
+    return np.linalg.norm(rel, axis=-1) - radius_m
+
+
+def count_events(condition: np.ndarray, previous: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Entries into a boolean condition over time.
+
+    condition (T, P): True while pair p is in the condition; previous (P,): the
+    condition just before the first row (default all False). Returns the (T, P)
+    boolean array of entries (False -> True transitions) and the last row, to chain chunks."""
+    condition = np.asarray(condition, dtype=bool)
+    if previous is None:
+        previous = np.zeros(condition.shape[1], dtype=bool)
+    before = np.vstack([previous[None], condition[:-1]])
+    return condition & ~before, condition[-1].copy()
+
+
+# ---------------------------------------------------------------- separation and collisions
+
+
+def _separation_summary(t_s, pos_m, names, group_index, collide_m) -> dict[str, Any]:
+    n_t, n = pos_m.shape[:2]
+    pi, pj = pair_indices(n)
+    same = group_index[pi] == group_index[pj]
+    min_pair = np.full(len(pi), np.inf)
+    prev = np.zeros(len(pi), dtype=bool)
+    events: list[dict[str, Any]] = []
+    for sl in _time_chunks(n_t, 3 * len(pi)):
+        d = np.linalg.norm(pos_m[sl][:, pi] - pos_m[sl][:, pj], axis=-1)
+        min_pair = np.fmin(min_pair, np.where(np.isfinite(d), d, np.inf).min(axis=0))
+        entered, prev = count_events(d < collide_m, prev)
+        for k, p in zip(*np.nonzero(entered)):
+            events.append({"time_s": float(t_s[sl][k]), "kind": "uav", "vehicle": names[pi[p]],
+                           "other": names[pj[p]]})
+    min_pair = np.where(np.isfinite(min_pair), min_pair, np.nan)
+    return {
+        "all": _nanmin(min_pair),
+        "same": _nanmin(min_pair[same]),
+        "other": _nanmin(min_pair[~same]) if (~same).any() else None,
+        "events": events,
+    }
+
+
+def _obstacle_summary(t_s, pos_m, names, center_m, radius_m, uav_radius_m) -> dict[str, Any]:
+    n_t, n = pos_m.shape[:2]
+    m = len(radius_m)
+    if m == 0:
+        return {"min": None, "events": []}
+    lowest = np.inf
+    prev = np.zeros(n * m, dtype=bool)
+    events: list[dict[str, Any]] = []
+    for sl in _time_chunks(n_t, 3 * n * m):
+        c = obstacle_clearance_series(pos_m[sl], center_m, radius_m).reshape(-1, n * m)
+        finite = c[np.isfinite(c)]
+        if finite.size:
+            lowest = min(lowest, float(finite.min()))
+        entered, prev = count_events(c < uav_radius_m, prev)
+        for k, p in zip(*np.nonzero(entered)):
+            events.append({"time_s": float(t_s[sl][k]), "kind": "obstacle", "vehicle": names[p // m],
+                           "other": f"obstacle[{p % m}]"})
+    return {"min": lowest if np.isfinite(lowest) else None, "events": events}
+
+
+# ---------------------------------------------------------------- formation and heading
+
+
+def formation_error_series(pos_m: np.ndarray, leader_index: np.ndarray, offsets_m: np.ndarray) -> np.ndarray:
+    """Horizontal formation error (T, N): |x_i - (x_L(i) + F_i)|; zero for leaders."""
+    pos_m = np.asarray(pos_m, dtype=float)
+    slot = pos_m[:, leader_index, :2] + np.asarray(offsets_m, dtype=float)[None]
+    return np.linalg.norm(pos_m[:, :, :2] - slot, axis=-1)
+
+
+def formation_rms_series(pos_m: np.ndarray, leader_index: np.ndarray, offsets_m: np.ndarray,
+                         is_follower: np.ndarray) -> np.ndarray:
+    """RMS formation error (T,) over the followers ``is_follower`` (N,) bool; NaN without followers."""
+    is_follower = np.asarray(is_follower, dtype=bool)
+    if not is_follower.any():
+        return np.full(np.asarray(pos_m).shape[0], np.nan)
+    err = formation_error_series(pos_m, leader_index, offsets_m)[:, is_follower]
+    return np.sqrt(np.mean(err**2, axis=1))
+
+
+def time_to_formation(t_s: np.ndarray, rms_m: np.ndarray, threshold_m: float = FORMATION_THRESHOLD_M) -> float | None:
+    """Time from t_s[0] after which ``rms_m`` stays below ``threshold_m`` to the end; None if
+    it is not below at the last sample."""
+    t_s = np.asarray(t_s, dtype=float)
+    below = np.asarray(rms_m, dtype=float) < threshold_m  # NaN counts as not below
+    if below.size == 0 or not below[-1]:
+        return None
+    above = np.nonzero(~below)[0]
+    first = 0 if above.size == 0 else above[-1] + 1
+    return float(t_s[first] - t_s[0])
+
+
+def heading_rate_series(t_s: np.ndarray, cmd_vel_m_s: np.ndarray,
+                        min_speed_m_s: float = JITTER_MIN_SPEED_M_S) -> np.ndarray:
+    """|rate of change| (T-1, N) of the commanded horizontal heading, rad/s; NaN between
+    samples where either commanded horizontal speed is at most ``min_speed_m_s`` or the
+    time does not advance."""
+    t_s = np.asarray(t_s, dtype=float)
+    cmd = np.asarray(cmd_vel_m_s, dtype=float)
+    heading = np.arctan2(cmd[:, :, 1], cmd[:, :, 0])
+    speed = np.linalg.norm(cmd[:, :, :2], axis=-1)
+    dt = np.diff(t_s)[:, None]
+    change = np.abs(np.angle(np.exp(1j * np.diff(heading, axis=0))))
+    ok = (speed[1:] > min_speed_m_s) & (speed[:-1] > min_speed_m_s) & (dt > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(ok, change / np.where(dt > 0, dt, 1.0), np.nan)
+
+
+def heading_jitter(t_s: np.ndarray, cmd_vel_m_s: np.ndarray, min_speed_m_s: float = JITTER_MIN_SPEED_M_S) -> float | None:
+    """Mean absolute rate of change of the commanded heading (rad/s), see module docs."""
+    rate = heading_rate_series(t_s, cmd_vel_m_s, min_speed_m_s)
+    rate = rate[np.isfinite(rate)]
+    return float(rate.mean()) if rate.size else None
+
+
+# ---------------------------------------------------------------- the summary
+
+
+def summarise(
+    plan: FormationPlan,
+    t_s: np.ndarray,
+    pos_m: np.ndarray,
+    vel_m_s: np.ndarray,
+    cmd_vel_m_s: np.ndarray,
+    *,
+    scene: str,
+    wall_s: float | None = None,
+    formation_threshold_m: float = FORMATION_THRESHOLD_M,
+    jitter_min_speed_m_s: float = JITTER_MIN_SPEED_M_S,
+) -> dict[str, Any]:
+    """Every summary key of a run (issue 2), JSON-ready (floats, ints, None, lists).
+
+    The plan supplies names, groups, leaders, offsets, goals, obstacles and the UAV
+    radius; wall_s is the wall-clock time of the run, passed through."""
+    t_s, pos_m, vel_m_s, cmd_vel_m_s = _check_series(t_s, pos_m, vel_m_s, cmd_vel_m_s)
+    if pos_m.shape[1] != plan.n:
+        raise ValueError(f"expected {plan.n} vehicles, got {pos_m.shape[1]}")
+    names = list(plan.names)
+    sep = _separation_summary(t_s, pos_m, names, plan.group_index, 2.0 * plan.uav_radius_m)
+    obs = _obstacle_summary(t_s, pos_m, names, plan.obstacle_center_m, plan.obstacle_radius_m, plan.uav_radius_m)
+    events = sorted(sep["events"] + obs["events"], key=lambda e: e["time_s"])
+
+    steered = plan.is_leader & plan.steer_leader
+    goal_err = np.linalg.norm(pos_m[-1, steered, :2] - plan.goals_m[steered], axis=1)
+    followers = ~plan.is_leader
+    rms = formation_rms_series(pos_m, plan.leader_index, plan.offsets_m, followers)
+    final_rms = float(rms[-1]) if np.isfinite(rms[-1]) else None
+    return {
+        "scene": scene,
+        "uavs": int(plan.n),
+        "collisions": len(events),
+        "min_separation_m": sep["all"],
+        "min_separation_same_group_m": sep["same"],
+        "min_separation_other_group_m": sep["other"],
+        "min_obstacle_clearance_m": obs["min"],
+        "leader_goal_error_m": _max_or_none(goal_err),
+        "final_speed_max_mps": _max_or_none(np.linalg.norm(vel_m_s[-1], axis=1)),
+        "formation_error_final_rms_m": final_rms,
+        "time_to_formation_s": time_to_formation(t_s, rms, formation_threshold_m),
+        "formation_threshold_m": float(formation_threshold_m),
+        "heading_jitter_rad_s": heading_jitter(t_s, cmd_vel_m_s, jitter_min_speed_m_s),
+        "sim_duration_s": float(t_s[-1] - t_s[0]),
+        "wall_s": None if wall_s is None else float(wall_s),
+        "collision_events": events,
+    }
+
+
+def _max_or_none(values: np.ndarray) -> float | None:
+    finite = values[np.isfinite(values)]
+    return float(finite.max()) if finite.size else None
