@@ -70,7 +70,7 @@ def run_offline(mission: Mission, apf_method: str | None = None, physics_dt_s: f
     end_reason = "duration"
     start = time.perf_counter()
     for k in range(n_ticks + 1):
-        t = k * dt
+        t = round(k * dt, 9)
         command, state = control_step(plan, pos, vel, state, dt)
         recorder.add(t, pos, vel, command.vel_m_s)
         if settled(plan, pos, vel):

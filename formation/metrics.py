@@ -210,7 +210,7 @@ def time_to_formation(t_s: np.ndarray, rms_m: np.ndarray, threshold_m: float = F
         return None
     above = np.nonzero(~below)[0]
     first = 0 if above.size == 0 else above[-1] + 1
-    return float(t_s[first] - t_s[0])
+    return round(float(t_s[first] - t_s[0]), 6)
 
 
 def heading_rate_series(t_s: np.ndarray, cmd_vel_m_s: np.ndarray,
@@ -282,7 +282,7 @@ def summarise(
         "time_to_formation_s": time_to_formation(t_s, rms, formation_threshold_m),
         "formation_threshold_m": float(formation_threshold_m),
         "heading_jitter_rad_s": heading_jitter(t_s, cmd_vel_m_s, jitter_min_speed_m_s),
-        "sim_duration_s": float(t_s[-1] - t_s[0]),
+        "sim_duration_s": round(float(t_s[-1] - t_s[0]), 6),
         "wall_s": None if wall_s is None else float(wall_s),
         "collision_events": events,
     }

@@ -1,0 +1,173 @@
+"""Command line of the companion.
+
+    companion --mission PATH --offline [--apf improved|classic] [--out DIR]
+    companion --mission PATH [live options] [--apf ...] [--out DIR]     # live MAVLink run
+    companion report DIR
+
+Every run writes a run directory (default ``runs/<scene>-<UTC timestamp>``) and prints
+its summary as JSON on stdout; progress and the directory go to stderr. User errors
+(a bad mission, a bad path) are one line on stderr and exit code 2.
+
+Live-mode hook: the live MAVLink run lives in the package ``companion.live``, which
+provides
+
+    add_arguments(parser: argparse.ArgumentParser) -> None
+        adds its options (--connect, ...) to the run parser;
+    run_live(mission: Mission, mission_path: Path, args: argparse.Namespace, out_dir: Path) -> int
+        flies the mission, writes the run directory with companion.rundir.save_run
+        (and its own telemetry.tlog, events.log), prints the summary with
+        companion.cli.print_summary, and returns the exit code.
+
+Its errors that derive from :class:`CompanionError` (or MissionError / RunDirError)
+become one-line messages with exit code 2 here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from formation.mission import Mission, MissionError, load_mission
+from companion.rundir import MISSION_COPY, SUMMARY_JSON, TRAJECTORY_CSV, RunDirError
+
+EXIT_OK = 0
+EXIT_USAGE = 2
+
+
+class CompanionError(Exception):
+    """Base of the companion's user-facing errors: the message is shown as one line."""
+
+
+def _live_module():
+    """The live MAVLink package, or None while it is not installed in this tree."""
+    try:
+        import companion.live as live
+    except ModuleNotFoundError as exc:
+        if exc.name in ("companion.live",):
+            return None
+        raise
+    return live
+
+
+def run_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="companion",
+        description="Fly UAV groups in formation (second-order consensus + improved APF). "
+                    "'companion report DIR' re-draws the figures of a run directory.",
+    )
+    parser.add_argument("--mission", required=True, metavar="PATH", help="mission YAML file")
+    parser.add_argument("--offline", action="store_true",
+                        help="simulate with the core and the vehicle model only (no MAVLink)")
+    parser.add_argument("--apf", choices=("improved", "classic"), default=None,
+                        help="override the mission's potential-field method")
+    parser.add_argument("--out", metavar="DIR", type=Path, default=None,
+                        help="run directory (default: runs/<scene>-<UTC timestamp>)")
+    parser.add_argument("--no-figures", action="store_true", help="skip drawing the PNG figures")
+    live = _live_module()
+    if live is not None and hasattr(live, "add_arguments"):
+        live.add_arguments(parser)
+    return parser
+
+
+def report_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="companion report",
+                                     description="re-draw the figures of a run directory and print its summary")
+    parser.add_argument("run_dir", metavar="DIR", type=Path, help="a run directory written by companion")
+    return parser
+
+
+def default_out_dir(scene: str, now: _dt.datetime | None = None, base: Path = Path("runs")) -> Path:
+    """runs/<scene>-<UTC timestamp>, with -2, -3 ... appended if that directory exists."""
+    now = now or _dt.datetime.now(_dt.timezone.utc)
+    stem = f"{scene}-{now.strftime('%Y%m%dT%H%M%SZ')}"
+    path, k = base / stem, 2
+    while path.exists():
+        path, k = base / f"{stem}-{k}", k + 1
+    return path
+
+
+def print_summary(summary: dict[str, Any], run_dir: Path | None = None) -> None:
+    """The summary as JSON on stdout (collision event list shortened), the directory on stderr."""
+    shown = dict(summary)
+    events = shown.get("collision_events")
+    if isinstance(events, list) and len(events) > 10:
+        shown["collision_events"] = events[:10] + [f"... {len(events) - 10} more in {SUMMARY_JSON}"]
+    print(json.dumps(shown, indent=2), flush=True)
+    if run_dir is not None:
+        print(f"run directory: {run_dir}", file=sys.stderr, flush=True)
+
+
+def _run_offline(mission: Mission, mission_path: Path, args: argparse.Namespace, out_dir: Path) -> int:
+    from companion.offline import run_offline
+    from companion.rundir import save_run
+
+    result = run_offline(mission, args.apf)
+    extra = {"mode": "offline", "apf_method": result.plan.apf.method, "end_reason": result.end_reason,
+             "mission_file": str(mission_path)}
+    summary = save_run(out_dir, plan=result.plan, trajectory=result.trajectory, scene=mission.scene,
+                       mission_path=mission_path, wall_s=result.wall_s, extra=extra, figures=not args.no_figures)
+    print_summary(summary, out_dir)
+    return EXIT_OK
+
+
+def _run(argv: list[str]) -> int:
+    args = run_parser().parse_args(argv)
+    mission_path = Path(args.mission)
+    mission = load_mission(mission_path)
+    out_dir = args.out if args.out is not None else default_out_dir(mission.scene)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise CompanionError(f"--out {out_dir}: exists and is not a directory")
+    if args.offline:
+        return _run_offline(mission, mission_path, args, out_dir)
+    live = _live_module()
+    if live is None or not hasattr(live, "run_live"):
+        raise CompanionError("the live MAVLink mode is not available in this build; use --offline")
+    return live.run_live(mission, mission_path, args, out_dir)
+
+
+def report(run_dir: Path) -> int:
+    """Re-draw the figures of ``run_dir`` from trajectory.csv and its mission copy; print the summary."""
+    from companion.figures import draw_figures
+    from companion.rundir import read_summary, read_trajectory
+    from formation.plan import plan_from_mission
+
+    if not run_dir.is_dir():
+        raise CompanionError(f"{run_dir}: not a run directory")
+    summary = read_summary(run_dir / SUMMARY_JSON)
+    traj = read_trajectory(run_dir / TRAJECTORY_CSV)
+    mission = load_mission(run_dir / MISSION_COPY)
+    method = summary.get("apf_method")
+    plan = plan_from_mission(mission, method if method in ("improved", "classic") else None)
+    if tuple(plan.names) != traj.names:
+        raise CompanionError(f"{run_dir / TRAJECTORY_CSV}: vehicles {', '.join(traj.names)} do not match "
+                             f"the mission's {', '.join(plan.names)}")
+    draw_figures(run_dir, traj, plan, title=f"{mission.scene}, {method} APF" if method else mission.scene)
+    print_summary(summary, run_dir)
+    return EXIT_OK
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point; returns (and, as a script, exits with) the exit code."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        if argv[:1] == ["report"]:
+            return report(report_parser().parse_args(argv[1:]).run_dir)
+        return _run(argv)
+    except (MissionError, RunDirError, CompanionError) as exc:
+        print(f"companion: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as exc:
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        print(f"companion: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("companion: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
