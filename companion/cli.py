@@ -8,8 +8,8 @@ Every run writes a run directory (default ``runs/<scene>-<UTC timestamp>``) and 
 its summary as JSON on stdout; progress and the directory go to stderr. User errors
 (a bad mission, a bad path) are one line on stderr and exit code 2.
 
-Live-mode hook: the live MAVLink run lives in the package ``companion.live``, which
-provides
+Live-mode hook: the live MAVLink run's CLI glue is the module ``companion.live.entry``
+(LIVE_ENTRY_MODULE), which provides
 
     add_arguments(parser: argparse.ArgumentParser) -> None
         adds its options (--connect, ...) to the run parser;
@@ -18,14 +18,16 @@ provides
         (and its own telemetry.tlog, events.log), prints the summary with
         companion.cli.print_summary, and returns the exit code.
 
-Its errors that derive from :class:`CompanionError` (or MissionError / RunDirError)
-become one-line messages with exit code 2 here.
+MissionError, RunDirError, CompanionError and OSError become one-line messages with exit
+code 2; any other exception with an integer ``exit_code`` attribute (the live mode's
+LiveError) becomes a one-line message with that exit code.
 """
 
 from __future__ import annotations
 
 import argparse
 import datetime as _dt
+import importlib
 import json
 import sys
 from pathlib import Path
@@ -41,16 +43,20 @@ EXIT_USAGE = 2
 class CompanionError(Exception):
     """Base of the companion's user-facing errors: the message is shown as one line."""
 
+    exit_code = EXIT_USAGE
+
+
+LIVE_ENTRY_MODULE = "companion.live.entry"
+
 
 def _live_module():
-    """The live MAVLink package, or None while it is not installed in this tree."""
+    """The live mode's CLI glue (:data:`LIVE_ENTRY_MODULE`), or None while it does not exist."""
     try:
-        import companion.live as live
+        return importlib.import_module(LIVE_ENTRY_MODULE)
     except ModuleNotFoundError as exc:
-        if exc.name in ("companion.live",):
+        if exc.name in (LIVE_ENTRY_MODULE, "companion.live"):
             return None
         raise
-    return live
 
 
 def run_parser() -> argparse.ArgumentParser:
@@ -167,6 +173,12 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("companion: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # errors of the live mode that carry their own exit code
+        code = getattr(exc, "exit_code", None)
+        if isinstance(code, int) and not isinstance(code, bool):
+            print(f"companion: error: {exc}", file=sys.stderr)
+            return code
+        raise
 
 
 if __name__ == "__main__":
