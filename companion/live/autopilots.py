@@ -1,0 +1,101 @@
+"""Autopilot strategies: how ArduPilot and PX4 name modes, take off and hold.
+
+Each strategy maps the companion's abstract modes (:class:`Mode`) to custom modes,
+builds the DO_SET_MODE message for them and reads the mode back from a heartbeat.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+
+from companion.live import messages
+from companion.live.enums import MavAutopilot
+from companion.live.messages import Outgoing
+
+
+class Mode(Enum):
+    """What the companion asks of a vehicle: its velocity-setpoint mode, hold, brake, land."""
+
+    OFFBOARD = "offboard"  # ArduPilot GUIDED, PX4 OFFBOARD
+    HOLD = "hold"          # ArduPilot LOITER, PX4 AUTO.LOITER
+    BRAKE = "brake"        # ArduPilot BRAKE, PX4 AUTO.LOITER (it brakes to a hold)
+    LAND = "land"          # ArduPilot LAND, PX4 AUTO.LAND
+
+
+@dataclass(frozen=True)
+class Autopilot:
+    """One autopilot family.
+
+    modes: Mode -> (main custom mode, sub mode); mode_names: (main, sub) -> name for logs;
+    takeoff_by_command: True when NAV_TAKEOFF is the way up (ArduPilot GUIDED);
+    False when velocity setpoints climb from the ground (PX4 OFFBOARD);
+    setpoints_before_offboard_s: how long setpoints must stream before OFFBOARD is accepted;
+    takeoff_alt_amsl: NAV_TAKEOFF param7 is AMSL (PX4) rather than above home (ArduPilot)."""
+
+    name: str
+    modes: dict[Mode, tuple[int, int]]
+    mode_names: dict[tuple[int, int], str]
+    takeoff_by_command: bool
+    setpoints_before_offboard_s: float
+    takeoff_alt_amsl: bool
+
+    def mode_of(self, custom_mode: int) -> tuple[int, int]:
+        return (custom_mode, 0)
+
+    def mode_name(self, custom_mode: int) -> str:
+        key = self.mode_of(custom_mode)
+        return self.mode_names.get(key, f"mode {key[0]}" + (f".{key[1]}" if key[1] else ""))
+
+    def is_mode(self, custom_mode: int, mode: Mode) -> bool:
+        return self.mode_of(custom_mode) == self.modes[mode]
+
+    def set_mode(self, target_system: int, mode: Mode, target_component: int = 1) -> Outgoing:
+        main, sub = self.modes[mode]
+        return messages.set_mode(target_system, target_component, main, sub)
+
+    def wanted_name(self, mode: Mode) -> str:
+        return self.mode_names[self.modes[mode]]
+
+
+ARDUPILOT = Autopilot(
+    name="ArduPilot",
+    modes={Mode.OFFBOARD: (4, 0), Mode.HOLD: (5, 0), Mode.BRAKE: (17, 0), Mode.LAND: (9, 0)},
+    mode_names={(0, 0): "STABILIZE", (4, 0): "GUIDED", (5, 0): "LOITER", (6, 0): "RTL", (9, 0): "LAND",
+                (17, 0): "BRAKE", (3, 0): "AUTO", (2, 0): "ALT_HOLD", (16, 0): "POSHOLD"},
+    takeoff_by_command=True,
+    setpoints_before_offboard_s=0.0,
+    takeoff_alt_amsl=False,
+)
+
+
+class _Px4(Autopilot):
+    def mode_of(self, custom_mode: int) -> tuple[int, int]:
+        """PX4 custom_mode = main << 16 | sub << 24."""
+        return ((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
+
+
+PX4 = _Px4(
+    name="PX4",
+    modes={Mode.OFFBOARD: (6, 0), Mode.HOLD: (4, 3), Mode.BRAKE: (4, 3), Mode.LAND: (4, 6)},
+    mode_names={(1, 0): "MANUAL", (2, 0): "ALTCTL", (3, 0): "POSCTL", (5, 0): "ACRO", (6, 0): "OFFBOARD",
+                (7, 0): "STABILIZED", (4, 2): "AUTO.TAKEOFF", (4, 3): "AUTO.LOITER", (4, 4): "AUTO.MISSION",
+                (4, 5): "AUTO.RTL", (4, 6): "AUTO.LAND"},
+    takeoff_by_command=False,
+    setpoints_before_offboard_s=1.0,
+    takeoff_alt_amsl=True,
+)
+
+
+def px4_custom_mode(main: int, sub: int = 0) -> int:
+    """The heartbeat custom_mode of a PX4 (main, sub) mode."""
+    return (main << 16) | (sub << 24)
+
+
+def for_heartbeat(autopilot: int) -> Autopilot | None:
+    """The strategy for a HEARTBEAT autopilot field, None if unsupported."""
+    if autopilot == MavAutopilot.ARDUPILOTMEGA:
+        return ARDUPILOT
+    if autopilot == MavAutopilot.PX4:
+        return PX4
+    return None

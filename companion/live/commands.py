@@ -1,0 +1,139 @@
+"""Commands with COMMAND_ACK, a time-out and bounded retries.
+
+A :class:`CommandTracker` keeps every command in flight; ``poll()`` (called by the
+runtime loop) resends a command whose ack is overdue (confirmation + 1), up to
+``retries`` times, and resolves it on its ack. Commands of the same id to the same
+vehicle go one at a time, because COMMAND_ACK does not say which one it answers.
+Time-outs are in wall seconds (an ack is a network round trip, whatever the
+simulator's speed-up); the clock is injectable.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, replace
+from typing import Callable
+
+from companion.live.enums import MavCmd, MavResult
+from companion.live.errors import CommandError
+from companion.live.messages import Outgoing
+from companion.live.vehicle_state import VehicleState
+
+DEFAULT_TIMEOUT_S = 1.0
+DEFAULT_RETRIES = 3
+IN_PROGRESS_EXTRA_S = 10.0
+
+
+def command_name(command: int) -> str:
+    try:
+        return "MAV_CMD_" + MavCmd(command).name
+    except ValueError:
+        return f"MAV_CMD {command}"
+
+
+def result_name(result: int) -> str:
+    try:
+        return MavResult(result).name
+    except ValueError:
+        return f"result {result}"
+
+
+@dataclass
+class PendingCommand:
+    """A command in flight; ``done`` once acked or out of retries; ``error`` on failure.
+
+    what: a short description for messages ("arm", "mode GUIDED")."""
+
+    vehicle: VehicleState
+    message: Outgoing
+    what: str
+    timeout_s: float
+    retries: int
+    attempts: int = 0
+    deadline: float = 0.0
+    texts_at_start: int = 0
+    done: bool = False
+    result: int | None = None
+    error: CommandError | None = None
+
+    @property
+    def command(self) -> int:
+        return int(self.message.fields["command"])
+
+    @property
+    def ok(self) -> bool:
+        return self.done and self.error is None
+
+
+class CommandTracker:
+    """Commands in flight. ``send(vehicle, message)`` transmits; ``now()`` is wall seconds."""
+
+    def __init__(self, send: Callable[[VehicleState, Outgoing], None], now: Callable[[], float],
+                 log: Callable[[str], None] = lambda s: None) -> None:
+        self._send, self._now, self._log = send, now, log
+        self._active: dict[tuple[int, int], PendingCommand] = {}
+        self._queued: deque[PendingCommand] = deque()
+
+    def submit(self, vehicle: VehicleState, message: Outgoing, what: str | None = None,
+               timeout_s: float = DEFAULT_TIMEOUT_S, retries: int = DEFAULT_RETRIES) -> PendingCommand:
+        """Queue a COMMAND_LONG; it is sent now unless one with the same id is in flight."""
+        if message.type != "COMMAND_LONG":
+            raise ValueError(f"only COMMAND_LONG is tracked, got {message.type}")
+        pending = PendingCommand(vehicle, message, what or command_name(message.fields["command"]),
+                                 timeout_s, retries)
+        self._queued.append(pending)
+        self._start_queued()
+        return pending
+
+    def _start_queued(self) -> None:
+        waiting: deque[PendingCommand] = deque()
+        while self._queued:
+            p = self._queued.popleft()
+            key = (p.vehicle.sysid, p.command)
+            if key in self._active:
+                waiting.append(p)
+                continue
+            self._active[key] = p
+            p.vehicle.acks.pop(p.command, None)
+            p.texts_at_start = p.vehicle.texts_seen
+            self._transmit(p)
+        self._queued = waiting
+
+    def _transmit(self, p: PendingCommand) -> None:
+        fields = dict(p.message.fields, confirmation=p.attempts & 0xFF)
+        p.attempts += 1
+        p.deadline = self._now() + p.timeout_s
+        self._send(p.vehicle, replace(p.message, fields=fields))
+
+    def _finish(self, p: PendingCommand, result: int | None, error: CommandError | None) -> None:
+        p.done, p.result, p.error = True, result, error
+        self._active.pop((p.vehicle.sysid, p.command), None)
+
+    def poll(self) -> None:
+        """Resolve acked commands, resend overdue ones, fail those out of retries."""
+        now = self._now()
+        for p in list(self._active.values()):
+            ack = p.vehicle.acks.get(p.command)
+            if ack is not None:
+                if ack.result == MavResult.IN_PROGRESS:
+                    p.vehicle.acks.pop(p.command, None)
+                    p.deadline = now + IN_PROGRESS_EXTRA_S
+                    continue
+                if ack.result == MavResult.ACCEPTED:
+                    self._finish(p, ack.result, None)
+                else:
+                    reason = "; ".join(p.vehicle.texts_since(p.texts_at_start)[-2:])
+                    self._finish(p, ack.result, CommandError(p.vehicle.name, p.what, result_name(ack.result), reason))
+                continue
+            if now >= p.deadline:
+                if p.attempts <= p.retries:
+                    self._transmit(p)
+                else:
+                    reason = "; ".join(p.vehicle.texts_since(p.texts_at_start)[-2:])
+                    self._finish(p, None, CommandError(p.vehicle.name, p.what, "TIMEOUT",
+                                                       reason or f"no COMMAND_ACK after {p.attempts} tries"))
+        self._start_queued()
+
+    @property
+    def busy(self) -> bool:
+        return bool(self._active or self._queued)

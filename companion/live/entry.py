@@ -1,0 +1,93 @@
+"""CLI glue of the live mode (the hook companion.cli looks for).
+
+    companion --mission PATH [--connect NAME=URL ...] [--out DIR] [--sim-speedup K]
+              [--sim-personality ardupilot|px4] [--sim-arg ARG ...] [--connect-timeout S]
+              [--ready-timeout S] [--no-status] [--no-accel-ff]
+
+Without any connection (none in the mission, no --connect) the bundled simulator is
+started as a child process; see bundled.py. Exit codes: runner.py.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+from pathlib import Path
+
+from formation.mission import Mission
+from companion.live.codec import parse_connection
+from companion.live.errors import ConnectionStringError
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    g = parser.add_argument_group("live MAVLink run (without --offline)")
+    g.add_argument("--connect", action="append", default=[], metavar="NAME=URL",
+                   help="connection of a mission vehicle (overrides the mission's), e.g. "
+                        "leader=tcp:127.0.0.1:5760; several vehicles may share one URL")
+    g.add_argument("--sim-speedup", type=float, default=1.0, metavar="K",
+                   help="bundled simulator only: run it K times faster than real time (default 1)")
+    g.add_argument("--sim-personality", choices=("ardupilot", "px4"), default="ardupilot",
+                   help="bundled simulator only: autopilot it imitates (default ardupilot)")
+    g.add_argument("--sim-arg", action="append", default=[], metavar="ARG",
+                   help="bundled simulator only: extra sim-bridge arguments, e.g. --sim-arg='--home-spread-m 200'")
+    g.add_argument("--connect-timeout", type=float, default=15.0, metavar="S",
+                   help="wall seconds to wait for every vehicle's heartbeat (default 15)")
+    g.add_argument("--ready-timeout", type=float, default=120.0, metavar="S",
+                   help="seconds (vehicle time) to wait for pre-arm readiness and arming (default 120)")
+    g.add_argument("--no-status", action="store_true", help="no live status display (events still logged)")
+    g.add_argument("--no-accel-ff", action="store_true", help="send velocity setpoints without acceleration")
+
+
+def connections(mission: Mission, overrides: list[str]) -> dict[str, str | None]:
+    """Vehicle name -> connection string (mission's, overridden by --connect)."""
+    urls: dict[str, str | None] = {v.name: v.connection for v in mission.vehicles}
+    for item in overrides:
+        name, sep, url = item.partition("=")
+        if not sep or not name or not url:
+            raise ConnectionStringError(f"--connect {item!r}: expected NAME=URL")
+        if name not in urls:
+            raise ConnectionStringError(f"--connect {item!r}: no vehicle named {name!r} "
+                                        f"(vehicles: {', '.join(urls)})")
+        urls[name] = url
+    for name, url in urls.items():
+        if url is not None:
+            try:
+                parse_connection(url)
+            except ConnectionStringError as exc:
+                raise ConnectionStringError(f"vehicle {name}: {exc}") from None
+    return urls
+
+
+def run_live(mission: Mission, mission_path: Path, args: argparse.Namespace, out_dir: Path) -> int:
+    from companion.cli import print_summary
+    from companion.live.bundled import BundledSim, fold_report
+    from companion.live.runner import LiveOptions, LiveRun
+
+    urls = connections(mission, args.connect)
+    missing = [n for n, u in urls.items() if u is None]
+    sim = None
+    if missing and len(missing) < len(urls):
+        raise ConnectionStringError(f"vehicle {missing[0]} has no connection: give it one in the mission or with "
+                                    f"--connect {missing[0]}=URL (or give none to fly the bundled simulator)")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if missing:
+        extra = [a for item in args.sim_arg for a in shlex.split(item)]
+        sim = BundledSim(mission_path, out_dir / "sim_report.json", speedup=args.sim_speedup,
+                         personality=args.sim_personality, extra_args=extra, log_path=out_dir / "sim.log")
+        for name in urls:
+            if name not in sim.urls:
+                sim.stop()
+                raise ConnectionStringError(f"the bundled simulator did not report vehicle {name}")
+        urls = dict(sim.urls)
+    options = LiveOptions(apf_method=args.apf, connect_timeout_s=args.connect_timeout,
+                          ready_timeout_s=args.ready_timeout, status=not args.no_status,
+                          accel_ff=not args.no_accel_ff, figures=not args.no_figures)
+    finalize = (lambda: fold_report(sim.stop())) if sim is not None else None
+    try:
+        code, summary = LiveRun(mission, mission_path, urls, out_dir, options, finalize).run()
+    finally:
+        if sim is not None and sim.proc.poll() is None:
+            sim.stop()
+    print_summary(summary, out_dir)
+    return code

@@ -1,0 +1,93 @@
+"""IntEnum copies of the MAVLink constants the live mode uses (common.xml values)."""
+
+from __future__ import annotations
+
+from enum import IntEnum
+
+
+class MavCmd(IntEnum):
+    NAV_LAND = 21
+    NAV_TAKEOFF = 22
+    DO_SET_MODE = 176
+    COMPONENT_ARM_DISARM = 400
+    SET_MESSAGE_INTERVAL = 511
+    REQUEST_MESSAGE = 512
+
+
+class MavResult(IntEnum):
+    ACCEPTED = 0
+    TEMPORARILY_REJECTED = 1
+    DENIED = 2
+    UNSUPPORTED = 3
+    FAILED = 4
+    IN_PROGRESS = 5
+    CANCELLED = 6
+
+
+class MavAutopilot(IntEnum):
+    GENERIC = 0
+    ARDUPILOTMEGA = 3
+    INVALID = 8
+    PX4 = 12
+
+
+class MavType(IntEnum):
+    GENERIC = 0
+    QUADROTOR = 2
+    GCS = 6
+    ONBOARD_CONTROLLER = 18
+
+
+class MavState(IntEnum):
+    UNINIT = 0
+    BOOT = 1
+    CALIBRATING = 2
+    STANDBY = 3
+    ACTIVE = 4
+
+
+class MavModeFlag(IntEnum):
+    CUSTOM_MODE_ENABLED = 1
+    SAFETY_ARMED = 128
+
+
+class MavFrame(IntEnum):
+    LOCAL_NED = 1
+
+
+class LandedState(IntEnum):
+    UNDEFINED = 0
+    ON_GROUND = 1
+    IN_AIR = 2
+    TAKEOFF = 3
+    LANDING = 4
+
+
+class MsgId(IntEnum):
+    HEARTBEAT = 0
+    SYS_STATUS = 1
+    SYSTEM_TIME = 2
+    GPS_RAW_INT = 24
+    ATTITUDE = 30
+    LOCAL_POSITION_NED = 32
+    GLOBAL_POSITION_INT = 33
+    EKF_STATUS_REPORT = 193
+    HOME_POSITION = 242
+    EXTENDED_SYS_STATE = 245
+
+
+class DataStream(IntEnum):
+    """MAV_DATA_STREAM ids of the deprecated REQUEST_DATA_STREAM (old ArduPilot)."""
+
+    ALL = 0
+    EXTENDED_STATUS = 2
+    POSITION = 6
+    EXTRA1 = 10
+    EXTRA3 = 12
+
+
+# SYS_STATUS onboard_control_sensors_* bit of "pre-arm checks passed" (MAV_SYS_STATUS_PREARM_CHECK)
+SENSOR_PREARM_CHECK = 0x10000000
+# EKF_STATUS_REPORT flags: absolute horizontal position good, constant position mode
+EKF_POS_HORIZ_ABS = 0x10
+EKF_CONST_POS_MODE = 0x80

@@ -1,0 +1,194 @@
+"""The control tick: fresh setpoints for every commanded vehicle, once per control period.
+
+Pacing is in mission time (the vehicles' own clocks): tick k at t0 + k dt fires once
+every vehicle with fresh telemetry has reported a sample at or after that time, or the
+mission clock is half a period past it (late or lost telemetry never stops the loop).
+A tick that fell more than a period behind is skipped, not run twice. Nothing is
+resent between ticks: if the companion stalls, the autopilot's own setpoint
+time-out acts (ArduPilot GUID_TIMEOUT, PX4 COM_OF_LOSS_T).
+
+Telemetry-loss policy: a vehicle whose last position sample is older than
+``stale_s`` is inactive in control_step (commanded zero velocity, avoided by the
+others at its last known position); after ``release_s`` of staleness it is sent
+BRAKE/HOLD once and released: it gets no more setpoints, even if it comes back.
+A vehicle that leaves GUIDED/OFFBOARD by itself (pilot, failsafe) is released too.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from formation.control import ALTITUDE_GAIN_1_S, ControlState, control_step, initial_state
+from formation.frames import enu_to_ned
+from formation.plan import FormationPlan
+from companion.live import messages
+from companion.live.autopilots import Mode
+from companion.live.phases import Crew
+from companion.live.runtime import Runtime
+from companion.live.vehicle_state import VehicleState
+
+HOVER, CLIMB, FORMATION = "hover", "climb", "formation"
+
+
+class TickPacer:
+    """Tick times t0 + k dt on the mission clock; see the module docstring."""
+
+    def __init__(self, dt_s: float) -> None:
+        self.dt_s = dt_s
+        self.next_t: float | None = None
+        self.skipped = 0
+
+    def due(self, now_s: float, sample_times_s: list[float]) -> float | None:
+        """The tick time if a tick is due now, else None."""
+        if self.next_t is None:
+            self.next_t = now_s
+        t = self.next_t
+        fresh = all(s >= t - 1e-6 for s in sample_times_s)
+        if not (fresh or now_s >= t + 0.5 * self.dt_s):
+            return None
+        self.next_t = t + self.dt_s
+        behind = now_s - self.next_t
+        if behind > self.dt_s:
+            skip = math.floor(behind / self.dt_s)
+            self.skipped += skip
+            self.next_t += skip * self.dt_s
+        return t
+
+
+@dataclass
+class FlightStats:
+    ticks: int = 0
+    released: list[str] = field(default_factory=list)
+    stale_events: int = 0
+
+
+class ControlLoop:
+    """The control job registered with the runtime during flight phases.
+
+    mode: HOVER (zero velocity: the stream PX4 needs before OFFBOARD), CLIMB (vertical
+    only, to the group altitude: PX4 take-off) or FORMATION (control_step)."""
+
+    def __init__(self, rt: Runtime, crew: Crew, plan: FormationPlan, dt_s: float, *, stale_s: float = 1.0,
+                 release_s: float = 3.0, accel_ff: bool = True,
+                 on_tick: Callable[[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
+                 log: Callable[[str], None] = lambda s: None) -> None:
+        self.rt, self.crew, self.plan, self.dt_s = rt, crew, plan, dt_s
+        self.stale_s, self.release_s, self.accel_ff = stale_s, release_s, accel_ff
+        self.on_tick, self.log = on_tick, log
+        self.pacer = TickPacer(dt_s)
+        self.mode = HOVER
+        self.state: ControlState | None = None
+        self.commanded = {v.name for v in crew.commanded}
+        self.released: set[str] = set()
+        self.excluded: set[str] = set()  # get no setpoints for now (ArduPilot during NAV_TAKEOFF)
+        self.guard_modes = False  # release vehicles that leave the offboard mode (set once it is confirmed)
+        self._stale_since: dict[str, float] = {}
+        self._left_mode_since: dict[str, float] = {}
+        self.stats = FlightStats()
+        self.t_start: float | None = None
+
+    def set_mode(self, mode: str) -> None:
+        self.mode = mode
+        if mode == FORMATION:
+            self.state = None
+            self.t_start = None
+
+    # ------------------------------------------------------------ state gathering
+
+    def _arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        now = self.rt.clock.now()
+        vs = self.crew.vehicles
+        pos = np.array([v.pos_enu_m if v.pos_enu_m is not None else (np.nan,) * 3 for v in vs], dtype=float)
+        vel = np.array([v.vel_enu_m_s if v.vel_enu_m_s is not None else (0.0,) * 3 for v in vs], dtype=float)
+        fresh = np.array([v.sample_age_s(now) <= self.stale_s for v in vs])
+        return pos, vel, fresh
+
+    def _update_liveness(self, fresh: np.ndarray, now: float) -> None:
+        for v, ok in zip(self.crew.vehicles, fresh):
+            if v.name not in self.commanded or v.name in self.released:
+                continue
+            if ok:
+                if v.name in self._stale_since:
+                    self.log(f"{v.name}: telemetry back after {now - self._stale_since.pop(v.name):.1f} s")
+                continue
+            since = self._stale_since.setdefault(v.name, now)
+            if since == now:
+                self.stats.stale_events += 1
+                self.log(f"{v.name}: telemetry stale ({v.sample_age_s(now):.1f} s): excluded, commanded to stop")
+            if now - since >= self.release_s:
+                self.release(v, f"no telemetry for {now - since:.1f} s")
+        if not self.guard_modes:
+            return
+        for v in self.crew.commanded:
+            if v.name in self.released or v.name in self._stale_since:
+                continue
+            if self.crew.ap(v).is_mode(v.custom_mode, Mode.OFFBOARD) and v.armed:
+                self._left_mode_since.pop(v.name, None)
+                continue
+            since = self._left_mode_since.setdefault(v.name, now)
+            if now - since >= 1.0:
+                what = self.crew.ap(v).mode_name(v.custom_mode) + ("" if v.armed else ", disarmed")
+                self.release(v, f"left {self.crew.ap(v).wanted_name(Mode.OFFBOARD)} by itself (now {what})",
+                             command=False)
+
+    def release(self, v: VehicleState, why: str, command: bool = True) -> None:
+        """Take a vehicle out of the formation (it stays an obstacle for the others)."""
+        self.released.add(v.name)
+        self.stats.released.append(v.name)
+        self.log(f"{v.name}: released from the formation: {why}")
+        if command:
+            ap = self.crew.ap(v)
+            self.rt.commands.submit(v, ap.set_mode(v.sysid, Mode.BRAKE), f"mode {ap.wanted_name(Mode.BRAKE)}",
+                                    0.5, 3)
+
+    # ------------------------------------------------------------ the tick
+
+    def __call__(self) -> None:
+        now = self.rt.clock.now()
+        pos, vel, fresh = self._arrays()
+        samples = [v.t_sample_s for v, ok in zip(self.crew.vehicles, fresh) if ok and v.t_sample_s is not None]
+        t = self.pacer.due(now, samples)
+        if t is None:
+            return
+        self._update_liveness(fresh, now)
+        if self.mode == FORMATION:
+            vel_cmd, acc_cmd = self._formation(t, pos, vel, fresh)
+        else:
+            vel_cmd, acc_cmd = self._simple(pos, fresh)
+        self._send(vel_cmd, acc_cmd, t)
+        self.stats.ticks += 1
+
+    def _simple(self, pos: np.ndarray, fresh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        vel_cmd = np.zeros((self.plan.n, 3))
+        if self.mode == CLIMB:
+            lim = self.plan.limits
+            z = np.nan_to_num(pos[:, 2], nan=self.plan.altitude_m.mean())
+            vel_cmd[:, 2] = np.clip(ALTITUDE_GAIN_1_S * (self.plan.altitude_m - z), -lim.max_descent_m_s,
+                                    lim.max_climb_m_s)
+            vel_cmd[~fresh] = 0.0
+        return vel_cmd, np.zeros_like(vel_cmd)
+
+    def _formation(self, t: float, pos: np.ndarray, vel: np.ndarray, fresh: np.ndarray):
+        if self.state is None:
+            self.state = initial_state(vel)
+            self.t_start = t
+        active = fresh & np.array([v.name not in self.released for v in self.crew.vehicles])
+        if not np.all(np.isfinite(pos)):
+            pos = np.where(np.isfinite(pos), pos, 0.0)  # never-heard vehicles are inactive
+        command, self.state = control_step(self.plan, pos, vel, self.state, self.dt_s, active)
+        if self.on_tick is not None:
+            self.on_tick(t - self.t_start, pos, vel, command.vel_m_s, active)
+        return command.vel_m_s, command.acc_m_s2
+
+    def _send(self, vel_cmd: np.ndarray, acc_cmd: np.ndarray, t: float) -> None:
+        vel_ned, acc_ned = enu_to_ned(vel_cmd), enu_to_ned(acc_cmd)
+        boot_ms = int(max(t, 0.0) * 1000)
+        for i, v in enumerate(self.crew.vehicles):
+            if v.name not in self.commanded or v.name in self.released or v.name in self.excluded:
+                continue
+            acc = acc_ned[i] if (self.accel_ff and self.mode == FORMATION) else None
+            self.rt.send_to(v, messages.velocity_setpoint(v.sysid, 1, boot_ms, vel_ned[i], acc))

@@ -1,0 +1,110 @@
+"""Outgoing MAVLink messages as plain data, built by pure functions.
+
+An :class:`Outgoing` is a message type name and its fields in wire units; the codec
+encodes it. Nothing here touches a socket, so tests compare the fields exactly.
+Frames: velocities and accelerations are NED (north, east, down) in m/s and m/s^2.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+from companion.live.enums import DataStream, MavAutopilot, MavCmd, MavFrame, MavState, MavType
+
+# type_mask bits of SET_POSITION_TARGET_LOCAL_NED (POSITION_TARGET_TYPEMASK)
+IGNORE_POSITION = 0x0007
+IGNORE_VELOCITY = 0x0038
+IGNORE_ACCEL = 0x01C0
+IGNORE_YAW = 0x0400
+IGNORE_YAW_RATE = 0x0800
+TYPE_MASK_VELOCITY = IGNORE_POSITION | IGNORE_ACCEL | IGNORE_YAW | IGNORE_YAW_RATE  # 0x0DC7
+TYPE_MASK_VELOCITY_ACCEL = IGNORE_POSITION | IGNORE_YAW | IGNORE_YAW_RATE  # 0x0C07
+
+
+@dataclass(frozen=True)
+class Outgoing:
+    """One message to send: ``type`` as in pymavlink ("COMMAND_LONG"), ``fields`` by wire name."""
+
+    type: str
+    fields: dict[str, Any] = field(default_factory=dict)
+
+
+def heartbeat_gcs() -> Outgoing:
+    """The companion's 1 Hz heartbeat as a ground station (what ArduPilot's GCS failsafe counts)."""
+    return Outgoing("HEARTBEAT", {"type": int(MavType.GCS), "autopilot": int(MavAutopilot.INVALID),
+                                  "base_mode": 0, "custom_mode": 0, "system_status": int(MavState.ACTIVE),
+                                  "mavlink_version": 3})
+
+
+def velocity_setpoint(target_system: int, target_component: int, time_boot_ms: int,
+                      vel_ned_m_s: Sequence[float], acc_ned_m_s2: Sequence[float] | None = None) -> Outgoing:
+    """SET_POSITION_TARGET_LOCAL_NED in LOCAL_NED: velocity, plus the acceleration
+    feed-forward when given; position and yaw ignored (the autopilot keeps its yaw policy)."""
+    acc = (0.0, 0.0, 0.0) if acc_ned_m_s2 is None else acc_ned_m_s2
+    vel = [float(v) for v in vel_ned_m_s]
+    acc = [float(a) for a in acc]
+    if not all(math.isfinite(x) for x in vel + acc):
+        raise ValueError(f"non-finite setpoint {vel} {acc}")
+    mask = TYPE_MASK_VELOCITY if acc_ned_m_s2 is None else TYPE_MASK_VELOCITY_ACCEL
+    return Outgoing("SET_POSITION_TARGET_LOCAL_NED", {
+        "time_boot_ms": int(time_boot_ms) & 0xFFFFFFFF, "target_system": target_system,
+        "target_component": target_component, "coordinate_frame": int(MavFrame.LOCAL_NED), "type_mask": mask,
+        "x": 0.0, "y": 0.0, "z": 0.0, "vx": vel[0], "vy": vel[1], "vz": vel[2],
+        "afx": acc[0], "afy": acc[1], "afz": acc[2], "yaw": 0.0, "yaw_rate": 0.0})
+
+
+def command_long(target_system: int, target_component: int, command: int,
+                 params: Sequence[float] = (), confirmation: int = 0) -> Outgoing:
+    """COMMAND_LONG with up to seven params (the rest 0); ``confirmation`` counts resends."""
+    p = [float(x) for x in params] + [0.0] * (7 - len(params))
+    if len(p) != 7:
+        raise ValueError(f"COMMAND_LONG takes at most 7 params, got {len(params)}")
+    fields = {"target_system": target_system, "target_component": target_component, "command": int(command),
+              "confirmation": int(confirmation) & 0xFF}
+    fields.update({f"param{i + 1}": p[i] for i in range(7)})
+    return Outgoing("COMMAND_LONG", fields)
+
+
+def arm(target_system: int, target_component: int = 1, armed: bool = True) -> Outgoing:
+    """MAV_CMD_COMPONENT_ARM_DISARM, param1 1 to arm, 0 to disarm."""
+    return command_long(target_system, target_component, MavCmd.COMPONENT_ARM_DISARM, [1.0 if armed else 0.0])
+
+
+def takeoff(target_system: int, target_component: int, altitude_m: float) -> Outgoing:
+    """MAV_CMD_NAV_TAKEOFF, param7 = altitude (ArduPilot: metres above home)."""
+    return command_long(target_system, target_component, MavCmd.NAV_TAKEOFF, [0, 0, 0, math.nan, math.nan,
+                                                                                math.nan, altitude_m])
+
+
+def land(target_system: int, target_component: int = 1) -> Outgoing:
+    """MAV_CMD_NAV_LAND at the current position (lat/lon NaN: here)."""
+    return command_long(target_system, target_component, MavCmd.NAV_LAND, [0, 0, 0, math.nan, math.nan,
+                                                                             math.nan, 0])
+
+
+def set_mode(target_system: int, target_component: int, main_mode: int, sub_mode: int = 0) -> Outgoing:
+    """MAV_CMD_DO_SET_MODE with custom mode enabled: param2 the (main) custom mode,
+    param3 the PX4 sub mode (0 for ArduPilot)."""
+    return command_long(target_system, target_component, MavCmd.DO_SET_MODE, [1, main_mode, sub_mode])
+
+
+def set_message_interval(target_system: int, target_component: int, message_id: int,
+                         interval_s: float | None) -> Outgoing:
+    """MAV_CMD_SET_MESSAGE_INTERVAL: param1 message id, param2 interval in us (-1: disable)."""
+    interval_us = -1.0 if interval_s is None else float(round(interval_s * 1e6))
+    return command_long(target_system, target_component, MavCmd.SET_MESSAGE_INTERVAL, [message_id, interval_us])
+
+
+def request_message(target_system: int, target_component: int, message_id: int) -> Outgoing:
+    """MAV_CMD_REQUEST_MESSAGE: param1 message id (sent once)."""
+    return command_long(target_system, target_component, MavCmd.REQUEST_MESSAGE, [message_id])
+
+
+def request_data_stream(target_system: int, target_component: int, stream: DataStream, rate_hz: int,
+                        start: bool = True) -> Outgoing:
+    """REQUEST_DATA_STREAM (deprecated; the fallback for old ArduPilot firmware)."""
+    return Outgoing("REQUEST_DATA_STREAM", {"target_system": target_system, "target_component": target_component,
+                                            "req_stream_id": int(stream), "req_message_rate": int(rate_hz),
+                                            "start_stop": 1 if start else 0})

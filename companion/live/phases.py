@@ -1,0 +1,222 @@
+"""The phases of a live run before and after formation flight, on a :class:`Runtime`.
+
+connect -> request_streams -> wait_positions -> (ground start) wait_ready, arm and
+take off | (airborne start) check_airborne -> [formation flight: flight.py] -> finish
+(hold or land, disarm). ``safe_stop`` brings every vehicle heard to a safe state
+(brake/hold or land in the air, disarm on the ground) and never raises.
+Mission-time time-outs follow the vehicles' clocks (a sped-up simulator is waited
+for in its own time); ack and heartbeat time-outs are wall seconds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+from companion.live import messages
+from companion.live.autopilots import Autopilot, Mode, for_heartbeat
+from companion.live.enums import MavAutopilot, MavResult, MsgId, DataStream
+from companion.live.errors import CommandError, HeartbeatTimeout, NotReadyError
+from companion.live.runtime import Runtime, check_unexpected
+from companion.live.vehicle_state import VehicleState
+
+STREAMS_S = {  # message -> interval (s); GLOBAL_POSITION_INT's comes from the control period
+    MsgId.SYS_STATUS: 0.5, MsgId.GPS_RAW_INT: 0.5, MsgId.EXTENDED_SYS_STATE: 0.5, MsgId.HOME_POSITION: 2.0,
+}
+ARDUPILOT_ONLY_STREAMS_S = {MsgId.EKF_STATUS_REPORT: 0.5}
+
+
+@dataclass
+class Crew:
+    """The vehicles of a run and what the companion may do with each.
+
+    commanded: vehicles the companion commands (all but ``leader: autopilot`` leaders);
+    autopilot_of: strategy per vehicle name (learned from its heartbeat)."""
+
+    vehicles: list[VehicleState]
+    commanded: list[VehicleState]
+    autopilot_of: dict[str, Autopilot]
+
+    def ap(self, v: VehicleState) -> Autopilot:
+        return self.autopilot_of[v.name]
+
+
+def connect(rt: Runtime, vehicles: list[VehicleState], timeout_s: float) -> dict[str, Autopilot]:
+    """Wait (wall seconds) for every vehicle's heartbeat and learn its autopilot."""
+    ok = rt.wait_until(lambda: all(v.heartbeats > 0 for v in vehicles), timeout_s, wall=True)
+    if not ok:
+        missing = [v for v in vehicles if v.heartbeats == 0]
+        names = ", ".join(f"{v.name} (sysid {v.sysid}) on {rt.urls[v.name]}" for v in missing)
+        raise HeartbeatTimeout(f"no heartbeat from {names} within {timeout_s:g} s{check_unexpected(rt)}")
+    out = {}
+    for v in vehicles:
+        ap = for_heartbeat(v.autopilot)
+        if ap is None:
+            raise HeartbeatTimeout(f"vehicle {v.name} (sysid {v.sysid}) reports autopilot {v.autopilot}: "
+                                   f"only ArduPilot ({int(MavAutopilot.ARDUPILOTMEGA)}) and PX4 "
+                                   f"({int(MavAutopilot.PX4)}) are supported")
+        out[v.name] = ap
+        rt.events.log(f"{v.name}: sysid {v.sysid}, {ap.name}, mode {ap.mode_name(v.custom_mode)}, "
+                      f"{'armed' if v.armed else 'disarmed'}, on {rt.link_of(v).url}")
+    return out
+
+
+def request_streams(rt: Runtime, crew: Crew, position_interval_s: float) -> None:
+    """SET_MESSAGE_INTERVAL for what the companion reads; REQUEST_DATA_STREAM as the
+    fallback when an ArduPilot refuses or ignores the position interval."""
+    items = []
+    for v in crew.vehicles:
+        streams = {MsgId.GLOBAL_POSITION_INT: position_interval_s, **STREAMS_S}
+        if crew.ap(v).name == "ArduPilot":
+            streams.update(ARDUPILOT_ONLY_STREAMS_S)
+        for msg_id, interval in streams.items():
+            items.append((v, messages.set_message_interval(v.sysid, 1, int(msg_id), interval),
+                          f"SET_MESSAGE_INTERVAL {msg_id.name}"))
+    results = rt.run_commands(items, raise_errors=False)
+    for p in results:
+        if p.error is None:
+            continue
+        position = p.message.fields["param1"] == MsgId.GLOBAL_POSITION_INT
+        if position and crew.ap(p.vehicle).name == "ArduPilot":
+            rt.events.log(f"{p.error}; falling back to REQUEST_DATA_STREAM")
+            rate = max(1, round(1.0 / position_interval_s))
+            for stream, hz in ((DataStream.POSITION, rate), (DataStream.EXTENDED_STATUS, 2), (DataStream.EXTRA3, 2)):
+                rt.send_to(p.vehicle, messages.request_data_stream(p.vehicle.sysid, 1, stream, hz))
+        elif position:
+            raise p.error
+        else:
+            rt.events.log(f"{p.error} (ignored)")
+
+
+def wait_positions(rt: Runtime, vehicles: list[VehicleState], timeout_s: float) -> None:
+    """Wait (wall seconds) until every vehicle has sent a position."""
+    if not rt.wait_until(lambda: all(v.positions > 0 for v in vehicles), timeout_s, wall=True):
+        missing = ", ".join(v.name for v in vehicles if v.positions == 0)
+        raise NotReadyError(f"no position (GLOBAL_POSITION_INT) from {missing} within {timeout_s:g} s")
+
+
+def wait_ready(rt: Runtime, crew: Crew, timeout_s: float, report: Callable[[str], None]) -> bool:
+    """Wait (mission seconds) until every commanded vehicle reports ready to arm; False
+    on time-out (arming is still tried: some autopilots do not report readiness)."""
+    last_report = [-1e9]
+
+    def ready() -> bool:
+        waiting = [v for v in crew.commanded if not v.ready_to_arm()]
+        now = rt.clock.now()
+        if waiting and now - last_report[0] >= 5.0:
+            last_report[0] = now
+            report("waiting for " + "; ".join(f"{v.name}: {v.not_ready_reason()}" for v in waiting))
+        return not waiting
+
+    return rt.wait_until(ready, timeout_s)
+
+
+def set_modes(rt: Runtime, vehicles: list[VehicleState], crew: Crew, mode: Mode, *, raise_errors: bool = True):
+    items = [(v, crew.ap(v).set_mode(v.sysid, mode), f"mode {crew.ap(v).wanted_name(mode)}") for v in vehicles]
+    pending = rt.run_commands(items, raise_errors=raise_errors)
+    if raise_errors:  # the heartbeat must show it too
+        ok = rt.wait_until(lambda: all(crew.ap(v).is_mode(v.custom_mode, mode) for v in vehicles), 3.0, wall=True)
+        if not ok:
+            bad = [v for v in vehicles if not crew.ap(v).is_mode(v.custom_mode, mode)]
+            v = bad[0]
+            raise CommandError(v.name, f"mode {crew.ap(v).wanted_name(mode)}", "NOT APPLIED",
+                               f"heartbeat still shows {crew.ap(v).mode_name(v.custom_mode)}")
+    return pending
+
+
+def arm_all(rt: Runtime, vehicles: list[VehicleState], timeout_s: float, retry_s: float,
+            on_armed: Callable[[VehicleState], None]) -> None:
+    """Arm every vehicle, retrying refusals every ``retry_s`` mission seconds until
+    ``timeout_s``; ``on_armed(v)`` runs as soon as each one is armed (take off promptly)."""
+    deadline = rt.clock.now() + timeout_s
+    todo = list(vehicles)
+    while todo:
+        pending = {v.name: rt.commands.submit(v, messages.arm(v.sysid), "arm") for v in todo}
+        rt.wait_until(lambda: all(p.done for p in pending.values()), 30.0, wall=True)
+        failed = []
+        for v in todo:
+            p = pending[v.name]
+            if p.ok:
+                on_armed(v)
+            else:
+                failed.append((v, p.error))
+        todo = [v for v, _ in failed]
+        if not todo:
+            return
+        retryable = all(e is not None and e.result in ("TEMPORARILY_REJECTED", "FAILED", "DENIED", "TIMEOUT")
+                        for _, e in failed)
+        if rt.clock.now() + retry_s > deadline or not retryable:
+            raise failed[0][1]
+        rt.events.log("arming refused, retrying: " + "; ".join(str(e) for _, e in failed))
+        rt.wait_until(lambda: False, retry_s)
+
+
+def takeoff_altitude_m(v: VehicleState, ap: Autopilot, altitude_m: float, origin_alt_m: float) -> float:
+    """NAV_TAKEOFF param7 for a group altitude (metres above the mission origin)."""
+    target_amsl = origin_alt_m + altitude_m
+    if ap.takeoff_alt_amsl:
+        return target_amsl
+    home = v.home_alt_amsl_m if v.home_alt_amsl_m is not None else origin_alt_m
+    return max(1.0, target_amsl - home)
+
+
+def check_airborne(crew: Crew) -> None:
+    bad = [v for v in crew.commanded if not (v.armed and v.in_air)]
+    if bad:
+        names = ", ".join(f"{v.name} ({'armed' if v.armed else 'disarmed'}, "
+                          f"{v.relative_alt_m:.1f} m above home)" for v in bad)
+        raise NotReadyError(f"mission start is 'airborne' but {names} not flying; use start: ground")
+
+
+def finish(rt: Runtime, crew: Crew, end: str, land_timeout_s: float) -> None:
+    """End of the mission: hold where they are, or land and disarm."""
+    if end == "hold":
+        set_modes(rt, crew.commanded, crew, Mode.HOLD)
+        return
+    land(rt, crew, crew.commanded, land_timeout_s)
+
+
+def land(rt: Runtime, crew: Crew, vehicles: list[VehicleState], timeout_s: float) -> None:
+    airborne = [v for v in vehicles if v.armed]
+    rt.run_commands([(v, messages.land(v.sysid), "land") for v in airborne])
+    if not rt.wait_until(lambda: all(not v.armed or v.landed_state == 1 for v in airborne), timeout_s):
+        names = ", ".join(v.name for v in airborne if v.armed)
+        raise NotReadyError(f"{names} still airborne {timeout_s:g} s after the land command")
+    still = [v for v in airborne if v.armed]
+    if still:
+        rt.run_commands([(v, messages.arm(v.sysid, armed=False), "disarm") for v in still])
+
+
+def safe_stop(rt: Runtime, crew: Crew | None, vehicles: list[VehicleState], policy: str,
+              log: Callable[[str], None], timeout_s: float = 4.0) -> None:
+    """Brake-and-hold (or land, ``policy`` "land") every airborne vehicle heard, disarm
+    armed ones on the ground. Best effort, bounded, never raises."""
+    rt.jobs.clear()
+    rt.abort_armed = False
+    items = []
+    for v in vehicles:
+        ap = for_heartbeat(v.autopilot) if v.heartbeats else None
+        if ap is None or (crew is not None and v not in crew.commanded):
+            continue
+        if v.armed and (v.in_air or v.landed_state != 1):
+            if policy == "land":
+                items.append((v, messages.land(v.sysid), "land"))
+            else:
+                items.append((v, ap.set_mode(v.sysid, Mode.BRAKE), f"mode {ap.wanted_name(Mode.BRAKE)}"))
+        elif v.armed:
+            items.append((v, messages.arm(v.sysid, armed=False), "disarm"))
+    if not items:
+        return
+    log("safe stop: " + ", ".join(f"{v.name} {what}" for v, _, what in items))
+    try:
+        pending = [rt.commands.submit(v, msg, what, 0.5, 3) for v, msg, what in items]
+        rt.wait_until(lambda: all(p.done for p in pending), timeout_s, wall=True)
+        for p in pending:
+            if not p.ok:
+                log(f"safe stop: {p.error or f'{p.vehicle.name}: no answer to {p.what}'}")
+    except Exception as exc:  # the stop must never raise over the original error
+        log(f"safe stop interrupted: {type(exc).__name__}: {exc}")
+
+
+__all__ = ["Crew", "connect", "request_streams", "wait_positions", "wait_ready", "set_modes", "arm_all",
+           "takeoff_altitude_m", "check_airborne", "finish", "land", "safe_stop", "MavResult"]

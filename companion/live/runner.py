@@ -1,0 +1,331 @@
+"""One live run, start to finish: links, phases, formation flight, outputs.
+
+Exit codes: 0 mission flown (held at the goal, then landed or holding); 1 the goal
+was not held within ``duration_s`` (vehicles stopped per ``mission.abort``); 2 bad
+input (connection string, options); 3 a vehicle failed or refused (no heartbeat,
+arming or a mode refused, not ready, duplicate system id); 128 + signal number when
+interrupted (130 Ctrl-C, 143 SIGTERM). Whatever happens, the vehicles heard are
+brought to a safe state (``mission.abort``: brake-and-hold or land) and
+telemetry.tlog, events.log, trajectory.csv and summary.json are closed and written.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from formation.mission import Mission
+from formation.plan import FormationPlan, plan_from_mission
+from companion.offline import settled
+from companion.rundir import recorder_for, save_run, write_summary, SUMMARY_JSON
+from companion.live import phases
+from companion.live.autopilots import Mode
+from companion.live.clock import MissionClock
+from companion.live.codec import Tlog, open_links
+from companion.live.errors import AbortRequested, LiveError
+from companion.live.events import EventLog
+from companion.live.flight import CLIMB, FORMATION, HOVER, ControlLoop
+from companion.live.phases import Crew
+from companion.live.runtime import Runtime
+from companion.live.status import StatusDisplay, progress_of
+from companion.live.vehicle_state import VehicleState
+
+EXIT_OK, EXIT_DURATION = 0, 1
+TLOG, EVENTS = "telemetry.tlog", "events.log"
+
+
+@dataclass(frozen=True)
+class LiveOptions:
+    """Knobs of a live run (times: wall seconds for links, mission seconds otherwise).
+
+    connect_timeout_s: heartbeat wait (wall); position_timeout_s: first position (wall);
+    ready_timeout_s: pre-arm readiness and arming retries (mission); arm_retry_s: between
+    arming attempts; stale_s / release_s: telemetry-loss policy (flight.py);
+    altitude_tolerance_m: take-off done within this of the group altitude;
+    accel_ff: send the acceleration feed-forward; status: live status display."""
+
+    apf_method: str | None = None
+    connect_timeout_s: float = 15.0
+    position_timeout_s: float = 10.0
+    ready_timeout_s: float = 120.0
+    arm_retry_s: float = 2.0
+    stale_s: float = 1.0
+    release_s: float = 3.0
+    altitude_tolerance_m: float = 1.0
+    accel_ff: bool = True
+    status: bool = True
+    figures: bool = True
+
+
+@dataclass
+class FlightRecord:
+    """What the formation phase produced: end reason, hold bookkeeping, samples."""
+
+    end_reason: str | None = None
+    hold_since: float | None = None
+    last_t: float = 0.0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def vehicle_sysids(mission: Mission) -> list[int]:
+    """Expected system id of each vehicle: its sysid, or its index + 1."""
+    return [v.sysid if v.sysid is not None else i + 1 for i, v in enumerate(mission.vehicles)]
+
+
+class LiveRun:
+    """A live run; ``run()`` returns (exit code, summary)."""
+
+    def __init__(self, mission: Mission, mission_path: Path | None, urls: dict[str, str], out_dir: Path,
+                 options: LiveOptions = LiveOptions(),
+                 finalize: Callable[[], dict[str, Any]] | None = None) -> None:
+        self.mission, self.mission_path, self.urls, self.out_dir = mission, mission_path, urls, Path(out_dir)
+        self.opt, self._finalize = options, finalize
+        self.plan: FormationPlan = plan_from_mission(mission, options.apf_method)
+        self.recorder = recorder_for(self.plan, tuple(g.name for g in mission.groups))
+        self.record = FlightRecord()
+        self.status = StatusDisplay(enabled=options.status)
+        self.clock = MissionClock()
+
+    # ------------------------------------------------------------ set-up
+
+    def _vehicles(self, events: EventLog) -> list[VehicleState]:
+        return [VehicleState(v.name, sysid, i, self.mission.origin, self.clock.now, self.clock.observe, events.log)
+                for i, (v, sysid) in enumerate(zip(self.mission.vehicles, vehicle_sysids(self.mission)))]
+
+    def _crew(self, vehicles, aps) -> Crew:
+        autopilot_leaders = {g.leader_vehicle.name for g in self.mission.groups if g.leader == "autopilot"}
+        return Crew(vehicles, [v for v in vehicles if v.name not in autopilot_leaders], aps)
+
+    # ------------------------------------------------------------ the run
+
+    def run(self) -> tuple[int, dict[str, Any]]:
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        wall0 = time.monotonic()
+        events = EventLog(self.out_dir / EVENTS, self.clock.now, echo=self.status.event)
+        tlog = Tlog(self.out_dir / TLOG)
+        vehicles = self._vehicles(events)
+        self.crew: Crew | None = None
+        rt: Runtime | None = None
+        code, error = EXIT_OK, None
+        previous = {}
+        try:
+            links = open_links(list(dict.fromkeys(self.urls[v.name] for v in vehicles)), tlog)
+            rt = Runtime(links, vehicles, self.urls, self.clock, events)
+            previous = _install_signals(rt)
+            rt.jobs.append(lambda: self._show(rt))
+            self._fly(rt, vehicles, events)
+            if self.record.end_reason == "duration":
+                code = EXIT_DURATION
+                error = f"the goal was not held within duration_s = {self.mission.duration_s:g} s"
+                events.log(error)
+                phases.safe_stop(rt, self.crew, vehicles, self.mission.abort, events.log)
+        except AbortRequested as exc:
+            code, error = exc.exit_code, f"interrupted by signal {exc.signum}"
+            events.phase = "abort"
+            events.log(f"{error}: {self.mission.abort} for every vehicle")
+            if rt is not None:
+                phases.safe_stop(rt, self.crew, vehicles, self.mission.abort, events.log)
+        except LiveError as exc:
+            code, error = exc.exit_code, str(exc)
+            events.phase = "failed"
+            events.log(f"error: {exc}")
+            if rt is not None:
+                phases.safe_stop(rt, self.crew, vehicles, self.mission.abort, events.log)
+        finally:
+            _restore_signals(previous)
+            if rt is not None:
+                rt.close()
+            tlog.close()
+            events.log(f"telemetry.tlog: {tlog.count} messages")
+            try:
+                extra = self._finalize() if self._finalize is not None else {}
+            except Exception as exc:  # the outputs must still be written
+                extra = {"finalize_error": f"{type(exc).__name__}: {exc}"}
+                events.log(extra["finalize_error"])
+            summary = self._save(code, error, time.monotonic() - wall0, extra, vehicles)
+            events.close()
+            self.status.close()
+        return code, summary
+
+    def _show(self, rt: Runtime) -> None:
+        if self.crew is None:
+            modes = {}
+        else:
+            modes = {v.name: self.crew.ap(v).mode_name(v.custom_mode) for v in self.crew.vehicles}
+        self.status.phase = rt.events.phase
+        self.status.update(rt.vehicles, self.clock.now(), getattr(self, "_progress", None), modes)
+
+    def _fly(self, rt: Runtime, vehicles: list[VehicleState], events: EventLog) -> None:
+        m, opt = self.mission, self.opt
+        events.phase = "connect"
+        events.log("waiting for heartbeats: " + ", ".join(f"{v.name} (sysid {v.sysid}) on {self.urls[v.name]}"
+                                                            for v in vehicles))
+        self.crew = crew = self._crew(vehicles, phases.connect(rt, vehicles, opt.connect_timeout_s))
+        events.phase = "streams"
+        phases.request_streams(rt, crew, min(0.1, m.time_step_s))
+        phases.wait_positions(rt, vehicles, opt.position_timeout_s)
+        loop = ControlLoop(rt, crew, self.plan, m.time_step_s, stale_s=opt.stale_s, release_s=opt.release_s,
+                           accel_ff=opt.accel_ff, on_tick=self._on_tick, log=events.log)
+        self.loop = loop
+        if m.start == "ground":
+            self._take_off(rt, crew, loop, events)
+        else:
+            self._join_airborne(rt, crew, loop, events)
+        events.phase = "formation"
+        events.log(f"formation flight: {len(crew.commanded)} commanded vehicle(s) at "
+                   f"{1.0 / m.time_step_s:g} Hz")
+        loop.set_mode(FORMATION)
+        loop.guard_modes = True
+        if loop not in rt.jobs:
+            rt.jobs.append(loop)
+        rt.wait_until(lambda: self.record.end_reason is not None, math.inf)
+        rt.jobs.remove(loop)
+        events.log(f"formation phase over ({self.record.end_reason}) after {self.record.last_t:.1f} s; "
+                   f"{loop.stats.ticks} ticks, {loop.pacer.skipped} skipped")
+        if self.record.end_reason == "hold":
+            events.phase = "end"
+            live = [v for v in crew.commanded if v.name not in loop.released]
+            sub = Crew(crew.vehicles, live, crew.autopilot_of)
+            events.log(f"mission end: {m.end}")
+            phases.finish(rt, sub, m.end, self._land_timeout_s())
+
+    def _land_timeout_s(self) -> float:
+        return float(self.plan.altitude_m.max()) / self.mission.limits.max_descent_m_s * 2.0 + 30.0
+
+    def _offboard_prestream(self, rt: Runtime, crew: Crew, loop: ControlLoop, vehicles: list[VehicleState]) -> None:
+        """PX4 takes OFFBOARD only once setpoints stream: stream zero velocity first."""
+        wait_s = max((crew.ap(v).setpoints_before_offboard_s for v in vehicles), default=0.0)
+        if wait_s > 0:
+            loop.set_mode(HOVER)
+            if loop not in rt.jobs:
+                rt.jobs.append(loop)
+            rt.wait_until(lambda: False, wait_s)
+        phases.set_modes(rt, vehicles, crew, Mode.OFFBOARD)
+
+    def _join_airborne(self, rt: Runtime, crew: Crew, loop: ControlLoop, events: EventLog) -> None:
+        events.phase = "mode"
+        phases.check_airborne(crew)
+        todo = [v for v in crew.commanded if not crew.ap(v).is_mode(v.custom_mode, Mode.OFFBOARD)]
+        if todo:
+            events.log("switching to " + ", ".join(f"{v.name} {crew.ap(v).wanted_name(Mode.OFFBOARD)}" for v in todo))
+            self._offboard_prestream(rt, crew, loop, todo)
+
+    def _take_off(self, rt: Runtime, crew: Crew, loop: ControlLoop, events: EventLog) -> None:
+        m, opt = self.mission, self.opt
+        events.phase = "preflight"
+        if not phases.wait_ready(rt, crew, opt.ready_timeout_s, events.log):
+            events.log("readiness not reported in time; trying to arm anyway")
+        events.phase = "mode"
+        by_command = [v for v in crew.commanded if crew.ap(v).takeoff_by_command]
+        by_setpoint = [v for v in crew.commanded if not crew.ap(v).takeoff_by_command]
+        loop.excluded = {v.name for v in by_command}  # a velocity setpoint would cancel NAV_TAKEOFF
+        if by_setpoint:
+            self._offboard_prestream(rt, crew, loop, by_setpoint)
+        if by_command:
+            phases.set_modes(rt, by_command, crew, Mode.OFFBOARD)
+        events.phase = "arm"
+        takeoffs = []
+
+        def armed(v: VehicleState) -> None:  # take off at once: ArduPilot disarms after 10 s idle
+            ap = crew.ap(v)
+            if ap.takeoff_by_command:
+                alt = phases.takeoff_altitude_m(v, ap, self.plan.altitude_m[v.index], m.origin.alt_m)
+                events.log(f"{v.name}: armed, take-off to {alt:.1f} m")
+                takeoffs.append(rt.commands.submit(v, _takeoff(v, alt), "take-off"))
+            else:
+                events.log(f"{v.name}: armed, climbing")
+                loop.set_mode(CLIMB)
+
+        phases.arm_all(rt, crew.commanded, opt.ready_timeout_s, opt.arm_retry_s, armed)
+        rt.wait_until(lambda: all(p.done for p in takeoffs), 30.0, wall=True)
+        for p in takeoffs:
+            if p.error is not None:
+                raise p.error
+        events.phase = "takeoff"
+        if by_setpoint and loop.mode != CLIMB:
+            loop.set_mode(CLIMB)
+        tol = opt.altitude_tolerance_m
+        timeout = float(self.plan.altitude_m.max()) / m.limits.max_climb_m_s * 3.0 + 30.0
+
+        def up() -> bool:
+            for v in crew.commanded:
+                if v.heartbeats and not v.armed:
+                    raise phases.NotReadyError(f"vehicle {v.name} disarmed during take-off"
+                                               + (f": {v.last_text()}" if v.statustext else ""))
+            return all(abs(v.pos_enu_m[2] - self.plan.altitude_m[v.index]) <= tol for v in crew.commanded)
+
+        if not rt.wait_until(up, timeout):
+            low = ", ".join(f"{v.name} at {v.pos_enu_m[2]:.1f} m" for v in crew.commanded)
+            raise phases.NotReadyError(f"take-off not done within {timeout:.0f} s: {low}")
+        loop.excluded = set()
+
+    # ------------------------------------------------------------ per tick
+
+    def _on_tick(self, t_s: float, pos: np.ndarray, vel: np.ndarray, cmd: np.ndarray, active: np.ndarray) -> None:
+        rec = self.record
+        self.recorder.add(t_s, pos, vel, cmd)
+        rec.last_t = t_s
+        if settled(self.plan, pos, vel):
+            rec.hold_since = t_s if rec.hold_since is None else rec.hold_since
+            if t_s - rec.hold_since >= self.mission.hold_s - 1e-9:
+                rec.end_reason = "hold"
+        else:
+            rec.hold_since = None
+        if rec.end_reason is None and t_s >= self.mission.duration_s:
+            rec.end_reason = "duration"
+        held = t_s - rec.hold_since if rec.hold_since is not None else 0.0
+        self._progress = progress_of(self.plan, t_s, pos, held)
+
+    # ------------------------------------------------------------ outputs
+
+    def _save(self, code: int, error: str | None, wall_s: float, extra: dict[str, Any],
+              vehicles: list[VehicleState]) -> dict[str, Any]:
+        facts = {"mode": "live", "apf_method": self.plan.apf.method,
+                 "end_reason": self.record.end_reason if code in (EXIT_OK, EXIT_DURATION) else
+                 ("aborted" if code >= 128 else "error"),
+                 "exit_code": code, "error": error,
+                 "mission_file": str(self.mission_path) if self.mission_path else None,
+                 "connections": dict(self.urls),
+                 "autopilots": {v: ap.name for v, ap in (self.crew.autopilot_of.items() if self.crew else [])},
+                 "released": list(getattr(self, "loop", None).released) if getattr(self, "loop", None) else [],
+                 "skipped_ticks": self.loop.pacer.skipped if getattr(self, "loop", None) else 0,
+                 "clock_rate": round(self.clock.rate, 3)}
+        facts.update(extra)
+        if len(self.recorder):
+            return save_run(self.out_dir, plan=self.plan, trajectory=self.recorder.trajectory(),
+                            scene=self.mission.scene, mission_path=self.mission_path, wall_s=wall_s,
+                            extra=facts, figures=self.opt.figures)
+        summary = {"scene": self.mission.scene, "uavs": self.plan.n, "wall_s": wall_s, **facts}
+        write_summary(self.out_dir / SUMMARY_JSON, summary)
+        return summary
+
+
+def _takeoff(v: VehicleState, alt_m: float):
+    from companion.live import messages
+
+    return messages.takeoff(v.sysid, 1, alt_m)
+
+
+def _install_signals(rt: Runtime) -> dict:
+    def handler(signum, frame):  # noqa: ARG001
+        if rt.abort_signal is None:
+            rt.abort_signal = signum
+
+    previous = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            previous[sig] = signal.signal(sig, handler)
+        except ValueError:  # not the main thread (tests)
+            pass
+    return previous
+
+
+def _restore_signals(previous: dict) -> None:
+    for sig, old in previous.items():
+        signal.signal(sig, old)

@@ -1,0 +1,146 @@
+"""The receive / heartbeat / command loop every phase runs on.
+
+``poll(timeout_s)`` waits for data on any link (or the time-out), decodes and routes
+everything that arrived, sends the GCS heartbeat when due, advances the command
+tracker, runs the registered jobs (the control tick) and raises
+:class:`AbortRequested` once a signal was caught. Phases are plain sequential code
+built on ``wait_until`` and ``run_commands``. The wall clock and the wait are
+injectable, so tests drive the loop on fake links and a fake clock.
+"""
+
+from __future__ import annotations
+
+import select
+import time
+from typing import Callable, Iterable, Protocol
+
+from companion.live import messages
+from companion.live.clock import MissionClock
+from companion.live.commands import CommandTracker, PendingCommand
+from companion.live.errors import AbortRequested, LiveError
+from companion.live.events import EventLog
+from companion.live.messages import Outgoing
+from companion.live.router import Router
+from companion.live.vehicle_state import VehicleState
+
+HEARTBEAT_PERIOD_S = 1.0
+
+
+class LinkLike(Protocol):
+    url: str
+
+    def fileno(self) -> int | None: ...
+
+    def receive(self) -> list: ...
+
+    def send(self, out: Outgoing) -> None: ...
+
+    def close(self) -> None: ...
+
+
+def select_wait(links: Iterable[LinkLike], timeout_s: float) -> None:
+    """Block until a link has data or ``timeout_s`` passed."""
+    fds = [fd for fd in (link.fileno() for link in links) if fd is not None]
+    if not fds:
+        time.sleep(max(0.0, min(timeout_s, 0.01)))
+        return
+    try:
+        select.select(fds, [], [], max(0.0, timeout_s))
+    except (OSError, ValueError, InterruptedError):
+        pass
+
+
+class Runtime:
+    """Links, vehicles (by sysid), the mission clock, the command tracker, the jobs."""
+
+    def __init__(self, links: dict[str, LinkLike], vehicles: list[VehicleState], urls: dict[str, str],
+                 clock: MissionClock, events: EventLog,
+                 wait: Callable[[Iterable[LinkLike], float], None] = select_wait) -> None:
+        self.links, self.vehicles, self.urls = links, vehicles, urls
+        self.clock, self.events, self._wait = clock, events, wait
+        self.router = Router({v.sysid: v for v in vehicles}, log=events.log)
+        self.commands = CommandTracker(self.send_to, clock.wall, events.log)
+        self.jobs: list[Callable[[], None]] = []
+        self.abort_signal: int | None = None
+        self.abort_armed = True
+        self._hb_mission = -1e9
+        self._hb_wall = -1e9
+
+    # ------------------------------------------------------------ sending
+
+    def link_of(self, vehicle: VehicleState) -> LinkLike:
+        """The link a vehicle was heard on, else the one configured for it."""
+        if vehicle.link is not None and vehicle.link in self.links:
+            return self.links[vehicle.link]
+        return self.links[self.urls[vehicle.name]]
+
+    def send_to(self, vehicle: VehicleState, out: Outgoing) -> None:
+        self.link_of(vehicle).send(out)
+
+    def broadcast(self, out: Outgoing) -> None:
+        for link in self.links.values():
+            link.send(out)
+
+    def _heartbeat(self) -> None:
+        """1 Hz in mission time and at least 1 Hz of wall time (a sped-up simulator
+        counts its GCS failsafe in its own time, a real vehicle in ours)."""
+        t, w = self.clock.now(), self.clock.wall()
+        if t - self._hb_mission >= HEARTBEAT_PERIOD_S or w - self._hb_wall >= HEARTBEAT_PERIOD_S:
+            self._hb_mission, self._hb_wall = t, w
+            self.broadcast(messages.heartbeat_gcs())
+
+    # ------------------------------------------------------------ the loop
+
+    def poll(self, timeout_s: float = 0.005) -> None:
+        self._heartbeat()
+        self._wait(self.links.values(), timeout_s)
+        for link in self.links.values():
+            self.router.dispatch_all(link.receive())
+        if self.router.duplicate is not None:
+            raise self.router.duplicate
+        self._heartbeat()
+        self.commands.poll()
+        for job in list(self.jobs):
+            job()
+        if self.abort_signal is not None and self.abort_armed:
+            raise AbortRequested(self.abort_signal)
+
+    def wait_until(self, predicate: Callable[[], bool], timeout_s: float, *, wall: bool = False,
+                   poll_s: float = 0.005) -> bool:
+        """Poll until ``predicate()`` holds (True) or ``timeout_s`` passed (False); the
+        time-out counts mission seconds, or wall seconds with ``wall=True``."""
+        now = self.clock.wall if wall else self.clock.now
+        deadline = now() + timeout_s
+        while not predicate():
+            if now() >= deadline:
+                return False
+            self.poll(poll_s)
+        return True
+
+    def run_commands(self, items: list[tuple[VehicleState, Outgoing, str]], *, raise_errors: bool = True,
+                     timeout_s: float = 1.0, retries: int = 3) -> list[PendingCommand]:
+        """Send commands to several vehicles at once and wait for all their acks.
+        Raises the first failure (CommandError) unless ``raise_errors`` is False."""
+        pending = [self.commands.submit(v, msg, what, timeout_s, retries) for v, msg, what in items]
+        while not all(p.done for p in pending):
+            self.poll()
+        if raise_errors:
+            for p in pending:
+                if p.error is not None:
+                    raise p.error
+        return pending
+
+    def close(self) -> None:
+        for link in self.links.values():
+            link.close()
+
+
+def check_unexpected(rt: Runtime) -> str:
+    """Hint naming system ids heard that no vehicle expects (a sysid mismatch)."""
+    if not rt.router.unknown:
+        return ""
+    ids = ", ".join(str(s) for s in sorted(rt.router.unknown))
+    return f" (heard system id {ids} instead: check the mission's sysid fields)"
+
+
+__all__ = ["Runtime", "select_wait", "check_unexpected", "LiveError"]

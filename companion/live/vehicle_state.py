@@ -1,0 +1,184 @@
+"""Per-vehicle telemetry, updated by ``handle_message_<type>`` methods.
+
+Wire units are converted here and only here: GLOBAL_POSITION_INT (degE7, mm, cm/s NED)
+becomes ``pos_enu_m`` / ``vel_enu_m_s`` in the mission frame (formation.frames, pymap3d),
+so vehicles whose EKF origins differ share one frame. Times: ``t_rx_s`` are the
+mission-clock times of reception, ``boot_s`` the vehicle's own time_boot_ms / 1000.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from formation.frames import geodetic_to_enu
+from formation.mission import Origin
+from companion.live.enums import (EKF_CONST_POS_MODE, EKF_POS_HORIZ_ABS, SENSOR_PREARM_CHECK, LandedState,
+                                  MavModeFlag, MavResult)
+
+
+@dataclass(frozen=True)
+class Ack:
+    """A COMMAND_ACK: result (MAV_RESULT), when (mission time) and its progress field."""
+
+    result: int
+    t_s: float
+    progress: int = 0
+
+
+class VehicleState:
+    """What the companion knows about one vehicle.
+
+    index: position in the mission's vehicle order; sysid: expected system id;
+    on_position(sysid, boot_s) -> mission time is called on every position sample (the
+mission clock's observe)."""
+
+    def __init__(self, name: str, sysid: int, index: int, origin: Origin, now: Callable[[], float],
+                 on_position: Callable[[int, float], None] | None = None,
+                 log: Callable[[str], None] = lambda s: None) -> None:
+        self.name, self.sysid, self.index, self.origin = name, sysid, index, origin
+        self._now, self._on_position, self._log = now, on_position, log
+        self.link: str | None = None
+        # heartbeat
+        self.autopilot: int | None = None
+        self.mav_type: int | None = None
+        self.base_mode = 0
+        self.custom_mode = 0
+        self.system_status = 0
+        self.heartbeats = 0
+        self.t_heartbeat_s: float | None = None
+        # position
+        self.pos_enu_m: np.ndarray | None = None
+        self.vel_enu_m_s: np.ndarray | None = None
+        self.boot_s: float | None = None
+        self.home_alt_amsl_m: float | None = None
+        self.t_position_s: float | None = None
+        self.t_sample_s: float | None = None  # mission time of the position sample (its own stamp)
+        self._relative_alt_m = 0.0
+        self.positions = 0
+        # health
+        self.gps_fix = 0
+        self.prearm_ok: bool | None = None
+        self.ekf_ok: bool | None = None
+        self.landed_state = int(LandedState.UNDEFINED)
+        self.t_any_s: float | None = None
+        self.statustext: deque[str] = deque(maxlen=20)
+        self.texts_seen = 0
+        self.acks: dict[int, Ack] = {}
+
+    # ------------------------------------------------------------ derived state
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.base_mode & MavModeFlag.SAFETY_ARMED)
+
+    @property
+    def in_air(self) -> bool:
+        if self.landed_state in (LandedState.IN_AIR, LandedState.TAKEOFF, LandedState.LANDING):
+            return True
+        if self.landed_state == LandedState.ON_GROUND:
+            return False
+        return self.armed and self.pos_enu_m is not None and self.relative_alt_m > 0.5
+
+    @property
+    def relative_alt_m(self) -> float:
+        """Height above home (from GLOBAL_POSITION_INT relative_alt); 0 before any sample."""
+        return self._relative_alt_m
+
+    def link_age_s(self, now_s: float | None = None) -> float:
+        """Mission-clock seconds since the last message of any kind (inf before the first)."""
+        if self.t_any_s is None:
+            return float("inf")
+        return (self._now() if now_s is None else now_s) - self.t_any_s
+
+    def sample_age_s(self, now_s: float | None = None) -> float:
+        """Mission seconds since the latest position sample was taken (by its stamp)."""
+        if self.t_sample_s is None:
+            return float("inf")
+        return (self._now() if now_s is None else now_s) - self.t_sample_s
+
+    def ready_to_arm(self) -> bool:
+        """GPS 3-D fix, a position, and (where reported) pre-arm checks and EKF good."""
+        return (self.gps_fix >= 3 and self.pos_enu_m is not None and self.prearm_ok is not False
+                and self.ekf_ok is not False)
+
+    def not_ready_reason(self) -> str:
+        if self.pos_enu_m is None:
+            return "no position yet"
+        if self.gps_fix < 3:
+            return f"GPS fix type {self.gps_fix} (need 3-D)"
+        reason = "pre-arm checks failing" if self.prearm_ok is False else "EKF not ready"
+        return f"{reason}: {self.last_text()}" if self.statustext else reason
+
+    def last_text(self) -> str:
+        return self.statustext[-1] if self.statustext else ""
+
+    def texts_since(self, count: int) -> list[str]:
+        """STATUSTEXTs received after ``texts_seen`` was ``count``."""
+        new = min(self.texts_seen - count, len(self.statustext))
+        return list(self.statustext)[-new:] if new > 0 else []
+
+    # ------------------------------------------------------------ dispatch
+
+    def handle(self, msg) -> None:
+        self.t_any_s = self._now()
+        if self.link is None:
+            self.link = msg.link
+        method = getattr(self, f"handle_message_{msg.type.lower()}", None)
+        if method is not None:
+            method(msg)
+
+    def handle_message_heartbeat(self, msg) -> None:
+        if msg.compid != 1:
+            return
+        self.autopilot, self.mav_type = msg.autopilot, msg.type
+        self.base_mode, self.custom_mode, self.system_status = msg.base_mode, msg.custom_mode, msg.system_status
+        self.heartbeats += 1
+        self.t_heartbeat_s = self.t_any_s
+
+    def handle_message_global_position_int(self, msg) -> None:
+        lla = np.array([[msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3]])
+        self.pos_enu_m = geodetic_to_enu(lla, self.origin)[0]
+        self.vel_enu_m_s = np.array([msg.vy * 0.01, msg.vx * 0.01, -msg.vz * 0.01])
+        self._relative_alt_m = msg.relative_alt * 1e-3
+        if self.home_alt_amsl_m is None:
+            self.home_alt_amsl_m = (msg.alt - msg.relative_alt) * 1e-3
+        boot_s = msg.time_boot_ms * 1e-3
+        self.boot_s = boot_s
+        self.t_position_s = self.t_any_s
+        self.positions += 1
+        self.t_sample_s = self._on_position(self.sysid, boot_s) if self._on_position else self.t_any_s
+
+    def handle_message_home_position(self, msg) -> None:
+        self.home_alt_amsl_m = msg.altitude * 1e-3
+
+    def handle_message_gps_raw_int(self, msg) -> None:
+        self.gps_fix = msg.fix_type
+
+    def handle_message_sys_status(self, msg) -> None:
+        if msg.onboard_control_sensors_present & SENSOR_PREARM_CHECK:
+            self.prearm_ok = bool(msg.onboard_control_sensors_health & SENSOR_PREARM_CHECK)
+
+    def handle_message_ekf_status_report(self, msg) -> None:
+        self.ekf_ok = bool(msg.flags & EKF_POS_HORIZ_ABS) and not msg.flags & EKF_CONST_POS_MODE
+
+    def handle_message_extended_sys_state(self, msg) -> None:
+        self.landed_state = msg.landed_state
+
+    def handle_message_statustext(self, msg) -> None:
+        text = msg.text
+        if isinstance(text, (bytes, bytearray)):
+            text = text.decode("utf-8", "replace")
+        text = str(text).rstrip("\x00").strip()
+        if text:
+            self.statustext.append(text)
+            self.texts_seen += 1
+            self._log(f"{self.name}: {text}")
+
+    def handle_message_command_ack(self, msg) -> None:
+        self.acks[msg.command] = Ack(msg.result, self.t_any_s, getattr(msg, "progress", 0) or 0)
+        if msg.result not in (MavResult.ACCEPTED, MavResult.IN_PROGRESS):
+            self._log(f"{self.name}: command {msg.command} result {MavResult(msg.result).name if msg.result in MavResult._value2member_map_ else msg.result}")
