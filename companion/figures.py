@@ -70,23 +70,26 @@ def trajectories(traj: Trajectory, plan: FormationPlan, title: str, path: Path) 
     for c, r in zip(plan.obstacle_center_m, plan.obstacle_radius_m):
         ax.add_patch(Circle(c, r, facecolor="0.6", edgecolor="0.3", zorder=1))
         ax.add_patch(Circle(c, r + plan.safety_distance_m, fill=False, edgecolor="0.5", linestyle=":", zorder=1))
-    colours = _colours(traj.n)
+    many = traj.n > MAX_LEGEND_VEHICLES  # then: colour by group, no snapshots
+    n_groups = int(plan.group_index.max()) + 1
+    colours = [_colours(n_groups)[g] for g in plan.group_index] if many else _colours(traj.n)
     stride = _stride(len(traj.t_s))
     for i in range(traj.n):
         xy = traj.pos_m[::stride, i, :2]
         lead = plan.is_leader[i]
         style = _GROUP_STYLES[plan.group_index[i] % len(_GROUP_STYLES)]
         label = traj.names[i] if (not lead or "leader" in traj.names[i]) else f"{traj.names[i]} (leader)"
-        ax.plot(xy[:, 0], xy[:, 1], style, color=colours[i], lw=2.2 if lead else 1.3, label=label, zorder=3)
-        ax.plot(*traj.pos_m[0, i, :2], "o", color=colours[i], ms=5, zorder=4)
-        ax.plot(*traj.pos_m[-1, i, :2], "s", color=colours[i], ms=5, mec="k", zorder=4)
-    followers = np.nonzero(~plan.is_leader)[0]
+        ax.plot(xy[:, 0], xy[:, 1], style, color=colours[i], lw=(2.2 if lead else 1.3) / (2 if many else 1),
+                label=label, zorder=3)
+        ax.plot(*traj.pos_m[0, i, :2], "o", color=colours[i], ms=3 if many else 5, zorder=4)
+        ax.plot(*traj.pos_m[-1, i, :2], "s", color=colours[i], ms=3 if many else 5, mec="k", zorder=4)
+    followers = np.nonzero(~plan.is_leader)[0] if not many else np.zeros(0, dtype=int)
     for k in np.linspace(0, len(traj.t_s) - 1, 5).astype(int)[1:-1]:  # leader-follower links
         for i in followers:
             xy = traj.pos_m[k, [plan.leader_index[i], i], :2]
             ax.plot(xy[:, 0], xy[:, 1], "-", color="0.45", lw=0.7, alpha=0.8, zorder=2)
             ax.plot(*xy[1], ".", color=colours[i], ms=6, zorder=4)
-        for lead in np.nonzero(plan.is_leader)[0]:
+        for lead in np.nonzero(plan.is_leader)[0] if not many else ():
             ax.annotate(f"t={traj.t_s[k]:.0f} s", traj.pos_m[k, lead, :2], xytext=(6, -10),
                         textcoords="offset points", fontsize=7, color="0.25", zorder=5)
     goals = np.unique(plan.goals_m[plan.is_leader], axis=0)
@@ -114,7 +117,7 @@ def _distance_axes(axes, safety_m: float, collide_m: float, zoom_m: float) -> No
         ax.set_ylabel("distance (m)")
         ax.grid(alpha=0.3)
         ax.set_ylim(bottom=0)
-    axes[1].set_ylim(0, zoom_m)
+    axes[1].set_ylim(0, min(zoom_m, axes[0].get_ylim()[1]))
     axes[1].set_title("close-up", fontsize=9)
 
 

@@ -16,7 +16,6 @@ The live run records its samples with :class:`TrajectoryRecorder` and finishes w
 
 from __future__ import annotations
 
-import csv
 import json
 import shutil
 from dataclasses import dataclass
@@ -105,43 +104,36 @@ def write_trajectory(path: str | Path, traj: Trajectory) -> None:
 
 
 def read_trajectory(path: str | Path) -> Trajectory:
-    """Load trajectory.csv back; every sample time must list every vehicle once."""
+    """Load trajectory.csv back; every sample time must list every vehicle once, in the same order."""
     path = Path(path)
     try:
-        with open(path, encoding="utf-8", newline="") as fh:
-            reader = csv.reader(fh)
-            header = next(reader, None)
-            rows = list(reader)
+        with open(path, encoding="utf-8") as fh:
+            header = fh.readline().strip()
+        if tuple(header.split(",")) != CSV_COLUMNS:
+            raise RunDirError(f"{path}: expected the columns {', '.join(CSV_COLUMNS)}")
+        kwargs = dict(delimiter=",", skiprows=1, ndmin=2, encoding="utf-8")
+        num = np.loadtxt(path, usecols=(0, *range(4, len(CSV_COLUMNS))), dtype=float, **kwargs)
+        labels = np.loadtxt(path, usecols=(1, 2, 3), dtype=str, **kwargs)
     except OSError as exc:
         raise RunDirError(f"{path}: cannot read ({exc.strerror or exc})") from None
-    if header is None or tuple(header) != CSV_COLUMNS:
-        raise RunDirError(f"{path}: expected the columns {', '.join(CSV_COLUMNS)}")
-    if not rows:
-        raise RunDirError(f"{path}: no samples")
-    names: list[str] = []
-    info: dict[str, tuple[str, str]] = {}
-    for row in rows:  # the vehicles of the first sample, up to the first repeat
-        if len(row) != len(CSV_COLUMNS):
-            raise RunDirError(f"{path}: a row has {len(row)} fields, expected {len(CSV_COLUMNS)}")
-        if row[1] in info:
-            break
-        info[row[1]] = (row[2], row[3])
-        names.append(row[1])
-    n = len(names)
-    if any(len(row) != len(CSV_COLUMNS) for row in rows):
-        raise RunDirError(f"{path}: every row needs {len(CSV_COLUMNS)} fields")
-    if len(rows) % n:
-        raise RunDirError(f"{path}: {len(rows)} rows is not a whole number of samples of {n} vehicles")
-    order = np.array([r[1] for r in rows], dtype=object).reshape(-1, n)
-    if not (order == np.array(names, dtype=object)[None]).all():
-        raise RunDirError(f"{path}: every sample must list the vehicles {', '.join(names)} in the same order")
-    try:
-        values = np.array([[float(v) for v in (r[0], *r[4:])] for r in rows]).reshape(-1, n, 10)
     except ValueError as exc:
-        raise RunDirError(f"{path}: bad number ({exc})") from None
-    return Trajectory(t_s=values[:, 0, 0], pos_m=values[:, :, 1:4], vel_m_s=values[:, :, 4:7],
-                      cmd_vel_m_s=values[:, :, 7:10], names=tuple(names),
-                      groups=tuple(info[v][0] for v in names), roles=tuple(info[v][1] for v in names))
+        raise RunDirError(f"{path}: bad number or row ({str(exc).splitlines()[0]})") from None
+    if len(num) == 0:
+        raise RunDirError(f"{path}: no samples")
+    vehicle = labels[:, 0]
+    repeats = np.nonzero(vehicle[1:] == vehicle[0])[0]
+    n = int(repeats[0]) + 1 if repeats.size else len(vehicle)
+    if len(vehicle) % n:
+        raise RunDirError(f"{path}: {len(vehicle)} rows is not a whole number of samples of {n} vehicles")
+    names = tuple(str(v) for v in vehicle[:n])
+    if len(set(names)) != n or not (vehicle.reshape(-1, n) == vehicle[:n][None]).all():
+        raise RunDirError(f"{path}: every sample must list the vehicles {', '.join(names)} once, in the same order")
+    values = num.reshape(-1, n, 10)
+    if not (values[:, :, 0] == values[:, :1, 0]).all():
+        raise RunDirError(f"{path}: the rows of one sample must share one time_s")
+    return Trajectory(t_s=values[:, 0, 0].copy(), pos_m=values[:, :, 1:4], vel_m_s=values[:, :, 4:7],
+                      cmd_vel_m_s=values[:, :, 7:10], names=names, groups=tuple(str(g) for g in labels[:n, 1]),
+                      roles=tuple(str(r) for r in labels[:n, 2]))
 
 
 # ---------------------------------------------------------------- summary.json and the whole directory

@@ -40,7 +40,7 @@ from formation.plan import FormationPlan
 
 FORMATION_THRESHOLD_M = 1.0
 JITTER_MIN_SPEED_M_S = 0.5
-_CHUNK_ELEMENTS = 2_000_000  # pair-distance elements per time chunk
+_CHUNK_ELEMENTS = 1_000_000  # pair-distance elements per time chunk (8 MB of float64)
 
 
 # ---------------------------------------------------------------- input checks
@@ -79,6 +79,20 @@ def pair_indices(n: int) -> tuple[np.ndarray, np.ndarray]:
     return i.astype(int), j.astype(int)
 
 
+def _pair_sq_distances(pos_m: np.ndarray, pair_i: np.ndarray, pair_j: np.ndarray) -> np.ndarray:
+    """Squared 3-D distances (T, P) of pairs (a transposed view of a (P, T) array).
+
+    One coordinate at a time, gathering whole rows of a vehicle-major (N, T) copy:
+    several times faster than fancy indexing along the vehicle axis of (T, N, 3)."""
+    coords = np.ascontiguousarray(np.moveaxis(pos_m, 0, -1))  # (N, 3, T)
+    d2 = np.zeros((len(pair_i), pos_m.shape[0]))
+    for c in range(coords.shape[1]):
+        rows = coords[:, c]
+        diff = rows[pair_i] - rows[pair_j]
+        d2 += diff * diff
+    return d2.T
+
+
 def pair_distance_series(pos_m: np.ndarray, pair_i: np.ndarray | None = None,
                          pair_j: np.ndarray | None = None) -> np.ndarray:
     """3-D distances (T, P) of the given pairs (default: all pairs i < j) over time.
@@ -89,8 +103,8 @@ def pair_distance_series(pos_m: np.ndarray, pair_i: np.ndarray | None = None,
     if pair_i is None or pair_j is None:
         pair_i, pair_j = pair_indices(pos_m.shape[1])
     out = np.empty((pos_m.shape[0], len(pair_i)))
-    for sl in _time_chunks(pos_m.shape[0], 3 * len(pair_i)):
-        out[sl] = np.linalg.norm(pos_m[sl][:, pair_i] - pos_m[sl][:, pair_j], axis=-1)
+    for sl in _time_chunks(pos_m.shape[0], len(pair_i)):
+        out[sl] = np.sqrt(_pair_sq_distances(pos_m[sl], pair_i, pair_j))
     return out
 
 
@@ -103,8 +117,8 @@ def min_separation_series(pos_m: np.ndarray, group_index: np.ndarray) -> tuple[n
     same = group_index[pi] == group_index[pj]
     n_t = pos_m.shape[0]
     out_same, out_other = np.full(n_t, np.nan), np.full(n_t, np.nan)
-    for sl in _time_chunks(n_t, 3 * len(pi)):
-        d = np.linalg.norm(pos_m[sl][:, pi] - pos_m[sl][:, pj], axis=-1)
+    for sl in _time_chunks(n_t, len(pi)):
+        d = np.sqrt(_pair_sq_distances(pos_m[sl], pi, pj))
         if same.any():
             out_same[sl] = d[:, same].min(axis=1)
         if (~same).any():
@@ -142,17 +156,17 @@ def _separation_summary(t_s, pos_m, names, group_index, collide_m) -> dict[str, 
     n_t, n = pos_m.shape[:2]
     pi, pj = pair_indices(n)
     same = group_index[pi] == group_index[pj]
-    min_pair = np.full(len(pi), np.inf)
+    min_sq = np.full(len(pi), np.inf)
     prev = np.zeros(len(pi), dtype=bool)
     events: list[dict[str, Any]] = []
-    for sl in _time_chunks(n_t, 3 * len(pi)):
-        d = np.linalg.norm(pos_m[sl][:, pi] - pos_m[sl][:, pj], axis=-1)
-        min_pair = np.fmin(min_pair, np.where(np.isfinite(d), d, np.inf).min(axis=0))
-        entered, prev = count_events(d < collide_m, prev)
+    for sl in _time_chunks(n_t, len(pi)):
+        d2 = _pair_sq_distances(pos_m[sl], pi, pj)
+        min_sq = np.fmin(min_sq, np.fmin.reduce(d2, axis=0))  # fmin skips NaN samples
+        entered, prev = count_events(d2 < collide_m * collide_m, prev)
         for k, p in zip(*np.nonzero(entered)):
             events.append({"time_s": float(t_s[sl][k]), "kind": "uav", "vehicle": names[pi[p]],
                            "other": names[pj[p]]})
-    min_pair = np.where(np.isfinite(min_pair), min_pair, np.nan)
+    min_pair = np.where(np.isfinite(min_sq), np.sqrt(min_sq), np.nan)
     return {
         "all": _nanmin(min_pair),
         "same": _nanmin(min_pair[same]),
