@@ -198,7 +198,7 @@ class Link:
         for data, peer in chunks:
             parsed = self.conn.mav.parse_buffer(data) or []
             for m in parsed:
-                if m.get_type() == "BAD_DATA":
+                if m.get_type() == "BAD_DATA" or m.get_type().startswith("UNKNOWN_"):
                     self.counters.bad += 1
                     continue
                 self.counters.received += 1

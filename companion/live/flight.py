@@ -53,7 +53,7 @@ class TickPacer:
         self.next_t = t + self.dt_s
         behind = now_s - self.next_t
         if behind > self.dt_s:
-            skip = math.floor(behind / self.dt_s)
+            skip = math.floor(behind / self.dt_s + 1e-9)
             self.skipped += skip
             self.next_t += skip * self.dt_s
         return t

@@ -1,0 +1,89 @@
+"""Connection strings, links on 127.0.0.1 and the tlog."""
+
+import socket
+
+import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from companion.live import messages
+from companion.live.codec import Link, Tlog, parse_connection
+from companion.live.errors import ConnectionStringError, LinkError
+
+
+@pytest.mark.parametrize("text,kind,device,baud", [
+    ("udpin:0.0.0.0:14540", "udpin", "udpin:0.0.0.0:14540", 115200),
+    ("udpout:127.0.0.1:14560", "udpout", "udpout:127.0.0.1:14560", 115200),
+    ("udp:127.0.0.1:14550", "udpin", "udpin:127.0.0.1:14550", 115200),
+    ("tcp:127.0.0.1:5760", "tcp", "tcp:127.0.0.1:5760", 115200),
+    ("tcpin:0.0.0.0:5760", "tcpin", "tcpin:0.0.0.0:5760", 115200),
+    ("serial:/dev/ttyUSB0:57600", "serial", "/dev/ttyUSB0", 57600),
+    ("serial:/dev/ttyACM0", "serial", "/dev/ttyACM0", 57600),
+    ("/dev/ttyAMA0,921600", "serial", "/dev/ttyAMA0", 921600),
+])
+def test_good_connection_strings(text, kind, device, baud):
+    spec = parse_connection(text)
+    assert (spec.kind, spec.device, spec.baud) == (kind, device, baud)
+
+
+@pytest.mark.parametrize("text,match", [
+    ("", "expected udpin"),
+    ("14550", "expected udpin"),
+    ("http://x:1", "expected udpin"),
+    ("udpout:127.0.0.1", "udpout needs HOST:PORT"),
+    ("tcp:127.0.0.1:0", "port 1-65535"),
+    ("tcp:127.0.0.1:70000", "port 1-65535"),
+    ("udpin::14550", "udpin needs HOST:PORT"),
+    ("serial:", "serial needs a device"),
+])
+def test_bad_connection_strings_are_one_line_errors(text, match):
+    with pytest.raises(ConnectionStringError, match=match) as info:
+        parse_connection(text)
+    assert "\n" not in str(info.value) and repr(text) in str(info.value)
+
+
+def test_tcp_to_closed_port_is_a_link_error():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    with pytest.raises(LinkError, match=f"cannot open tcp:127.0.0.1:{port}"):
+        Link(f"tcp:127.0.0.1:{port}")
+
+
+def test_udp_link_roundtrip_and_tlog_readable_by_mavutil(tmp_path):
+    path = tmp_path / "t.tlog"
+    tlog = Tlog(path)
+    peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    peer.bind(("127.0.0.1", 0))
+    peer.settimeout(2.0)
+    link = Link(f"udpout:127.0.0.1:{peer.getsockname()[1]}", tlog)
+    try:
+        link.send(messages.heartbeat_gcs())
+        data, addr = peer.recvfrom(1024)
+        (hb,) = mavlink.MAVLink(None).parse_buffer(data)
+        assert hb.get_type() == "HEARTBEAT" and hb.get_srcSystem() == 255 and hb.type == 6
+        vehicle = mavlink.MAVLink(None, srcSystem=7, srcComponent=1)
+        two = (mavlink.MAVLink_heartbeat_message(2, 3, 129, 4, 4, 3).pack(vehicle)
+               + mavlink.MAVLink_global_position_int_message(1500, 473977420, 85455940, 498000, 10000,
+                                                             100, -200, 0, 0).pack(vehicle)
+               + b"\xfe\x00garbage")
+        peer.sendto(two, addr)
+        got = []
+        for _ in range(200):
+            got += link.receive()
+            if len(got) >= 2:
+                break
+            import time
+            time.sleep(0.005)
+        assert [m.type for m in got] == ["HEARTBEAT", "GLOBAL_POSITION_INT"]
+        assert got[0].sysid == 7 and got[0].custom_mode == 4 and got[1].lat == 473977420
+        assert got[1].link == link.url and got[1].peer == peer.getsockname()
+    finally:
+        link.close()
+        tlog.close()
+        peer.close()
+    log = mavutil.mavlink_connection(str(path))
+    types = []
+    while (m := log.recv_match()) is not None:
+        types.append(m.get_type())
+    assert types == ["HEARTBEAT", "HEARTBEAT", "GLOBAL_POSITION_INT"]

@@ -1,0 +1,142 @@
+"""COMMAND_LONG with ack, time-out and bounded retries, on a fake link and a fake clock."""
+
+import pytest
+
+from companion.live import messages, phases
+from companion.live.autopilots import ARDUPILOT, PX4, Mode, px4_custom_mode
+from companion.live.errors import CommandError, HeartbeatTimeout
+from companion.live.phases import Crew
+from live_fakes import ack, heartbeat, make_runtime, msg
+
+
+def _commands(link, command=None):
+    return [m for m in link.sent if m.type == "COMMAND_LONG" and (command is None or m.fields["command"] == command)]
+
+
+def test_ack_accepted_resolves_without_resend():
+    rt, link, wall, hooks = make_runtime(1)
+    v = rt.vehicles[0]
+    hooks.append(lambda: link.inbox.append(ack(1, 400)) if _commands(link, 400) and not link.inbox else None)
+    (p,) = rt.run_commands([(v, messages.arm(1), "arm")])
+    assert p.ok and len(_commands(link, 400)) == 1
+
+
+def test_no_ack_retries_then_times_out_with_vehicle_name():
+    rt, link, wall, _ = make_runtime(1)
+    v = rt.vehicles[0]
+    t0 = wall.t
+    with pytest.raises(CommandError, match=r"vehicle v1 did not acknowledge arm: no COMMAND_ACK after 4 tries"):
+        rt.run_commands([(v, messages.arm(1), "arm")], timeout_s=0.5, retries=3)
+    sent = _commands(link, 400)
+    assert [m.fields["confirmation"] for m in sent] == [0, 1, 2, 3]
+    assert wall.t - t0 == pytest.approx(2.0, abs=0.05)
+
+
+def test_ack_after_two_resends_succeeds():
+    rt, link, wall, hooks = make_runtime(1)
+    v = rt.vehicles[0]
+    hooks.append(lambda: link.inbox.append(ack(1, 176)) if len(_commands(link, 176)) == 3 and not link.inbox
+                 else None)
+    (p,) = rt.run_commands([(v, ARDUPILOT.set_mode(1, Mode.OFFBOARD), "mode GUIDED")], timeout_s=0.2, retries=3)
+    assert p.ok and p.attempts == 3
+
+
+def test_refusal_names_vehicle_result_and_statustext_reason():
+    rt, link, wall, hooks = make_runtime(2)
+
+    def answer():
+        if _commands(link, 400) and not link.inbox and not rt.vehicles[1].acks:
+            link.inbox += [ack(1, 400), msg("STATUSTEXT", 2, severity=2, text="PreArm: GPS not healthy"),
+                           ack(2, 400, result=1)]
+    hooks.append(answer)
+    with pytest.raises(CommandError) as info:
+        rt.run_commands([(v, messages.arm(v.sysid), "arm") for v in rt.vehicles])
+    assert str(info.value) == "vehicle v2 refused (TEMPORARILY_REJECTED) arm: PreArm: GPS not healthy"
+    assert info.value.vehicle == "v2" and info.value.result == "TEMPORARILY_REJECTED"
+
+
+def test_in_progress_extends_the_deadline():
+    rt, link, wall, hooks = make_runtime(1)
+    v = rt.vehicles[0]
+    state = {"n": 0}
+
+    def answer():
+        state["n"] += 1
+        if state["n"] == 2:
+            link.inbox.append(ack(1, 22, result=5))
+        if state["n"] == 600:  # 3 s later: far past the 0.5 s time-out
+            link.inbox.append(ack(1, 22, result=0))
+    hooks.append(answer)
+    (p,) = rt.run_commands([(v, messages.takeoff(1, 1, 10), "take-off")], timeout_s=0.5, retries=0)
+    assert p.ok and len(_commands(link, 22)) == 1
+
+
+def test_same_command_to_same_vehicle_goes_one_at_a_time():
+    rt, link, wall, hooks = make_runtime(1)
+    v = rt.vehicles[0]
+
+    def answer():
+        if len(_commands(link, 511)) > len([m for m in link.inbox]) + answer.acked:
+            answer.acked += 1
+            link.inbox.append(ack(1, 511))
+    answer.acked = 0
+    hooks.append(answer)
+    items = [(v, messages.set_message_interval(1, 1, mid, 0.5), f"interval {mid}") for mid in (33, 1, 24)]
+    pending = rt.commands
+    first = pending.submit(*items[0])
+    pending.submit(*items[1])
+    assert len(_commands(link, 511)) == 1  # the second waits for the first ack
+    res = rt.run_commands(items[2:])
+    assert first.ok and res[0].ok and [m.fields["param1"] for m in _commands(link, 511)] == [33.0, 1.0, 24.0]
+
+
+def test_connect_times_out_naming_the_silent_vehicle_and_hints_at_sysid():
+    rt, link, wall, hooks = make_runtime(2)
+    hooks.append(lambda: link.inbox.extend([heartbeat(1), heartbeat(7)]))
+    with pytest.raises(HeartbeatTimeout) as info:
+        phases.connect(rt, rt.vehicles, 2.0)
+    text = str(info.value)
+    assert "no heartbeat from v2 (sysid 2) on udpout:127.0.0.1:1 within 2 s" in text
+    assert "heard system id 7" in text and "v1" not in text.split("within")[0]
+    assert any(m.type == "HEARTBEAT" and m.fields["type"] == 6 for m in link.sent)  # we spoke first
+
+
+def test_connect_learns_autopilots():
+    rt, link, wall, hooks = make_runtime(2)
+    link.inbox = [heartbeat(1, autopilot=3, custom_mode=4), heartbeat(2, autopilot=12,
+                                                                       custom_mode=px4_custom_mode(4, 3))]
+    aps = phases.connect(rt, rt.vehicles, 1.0)
+    assert aps == {"v1": ARDUPILOT, "v2": PX4}
+
+
+def test_unsupported_autopilot_is_refused():
+    rt, link, wall, hooks = make_runtime(1)
+    link.inbox = [heartbeat(1, autopilot=0)]
+    with pytest.raises(HeartbeatTimeout, match="only ArduPilot .* and PX4 .* are supported"):
+        phases.connect(rt, rt.vehicles, 1.0)
+
+
+def test_gcs_heartbeat_is_one_hertz_of_wall_time():
+    rt, link, wall, hooks = make_runtime(1)
+    t0 = wall.t
+    while wall.t - t0 < 5.0:
+        rt.poll(0.01)
+    hbs = [m for m in link.sent if m.type == "HEARTBEAT"]
+    assert 5 <= len(hbs) <= 6
+
+
+def test_arm_retries_refusals_then_reports_the_reason():
+    rt, link, wall, hooks = make_runtime(1)
+    v = rt.vehicles[0]
+    crew = Crew(rt.vehicles, rt.vehicles, {"v1": ARDUPILOT})
+
+    def answer():
+        if len(_commands(link, 400)) > answer.n:
+            answer.n += 1
+            link.inbox += [msg("STATUSTEXT", 1, severity=2, text="PreArm: EKF not started"), ack(1, 400, result=4)]
+    answer.n = 0
+    hooks.append(answer)
+    armed = []
+    with pytest.raises(CommandError, match="vehicle v1 refused .FAILED. arm: PreArm: EKF not started"):
+        phases.arm_all(rt, crew.commanded, timeout_s=5.0, retry_s=1.0, on_armed=armed.append)
+    assert armed == [] and 4 <= len(_commands(link, 400)) <= 6
