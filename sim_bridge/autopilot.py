@@ -1,0 +1,349 @@
+"""Per-vehicle autopilot logic: arming, modes, takeoff/land/RTL, failsafes, parameters.
+
+One :class:`Vehicle` per simulated autopilot holds the discrete state and acts on
+the shared :class:`~sim_bridge.world.World` arrays through its index. Rules and
+parameter names follow the personality (ArduCopter or PX4). Messages it wants to
+say (STATUSTEXT) go to ``outbox``; the server sends them. All times are sim seconds.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sim_bridge import messages as m
+from sim_bridge.personality import (MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED,
+                                    MAV_RESULT_FAILED, Personality)
+from sim_bridge.world import LAND, World
+
+SEV_CRITICAL, SEV_WARNING, SEV_INFO = 2, 4, 6
+FORCE_MAGIC = 21196
+MAV_TYPE_GCS = 6
+
+
+class Vehicle:
+    """One simulated autopilot (system id ``sysid``, component 1) driving world row ``idx``."""
+
+    def __init__(self, idx: int, sysid: int, name: str, p: Personality, world: World,
+                 home_enu_m: np.ndarray, ready_at_s: float) -> None:
+        self.idx, self.sysid, self.name, self.p, self.world = idx, sysid, name, p, world
+        self.params = {k: float(v.default) for k, v in p.params.items()}
+        self.params[p.sysid_param] = float(sysid)
+        self.mode = p.boot_mode
+        self.armed = False
+        self.ready_at_s = ready_at_s
+        self.origin_enu_m = np.array(home_enu_m, dtype=float)
+        self.home_enu_m = self.origin_enu_m.copy()
+        self.home_version = 0
+        self.outbox: list[m.Msg] = []
+        self.failed = False
+        self.last_vel_sp_s: float | None = None
+        self.last_sp_s: float | None = None
+        self.last_sp = None
+        self.last_gcs_hb_s: float | None = None
+        self.gcs_failsafe = False
+        self.ground_since_s: float | None = None
+        self.landed_at_s: float | None = None
+        self.rtl_phase: str | None = None
+        self.takeoff_alt_m: float | None = None
+        self.apply_params()
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def ardupilot(self) -> bool:
+        return self.p.autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA
+
+    @property
+    def behaviour(self) -> str:
+        return self.p.behaviour.get(self.mode, "hold")
+
+    @property
+    def flying(self) -> bool:
+        return bool(self.world.flying[self.idx])
+
+    def ready(self, t_s: float) -> bool:
+        """GPS fix, position estimate and EKF origin all present."""
+        return t_s >= self.ready_at_s
+
+    def say(self, severity: int, text: str) -> None:
+        self.outbox.append(m.statustext(severity, text))
+
+    def apply_params(self) -> None:
+        """Push the parameters that shape the physics into the world."""
+        i, w = self.idx, self.world
+        if self.ardupilot:
+            w.land_speed_m_s[i] = max(self.params["LAND_SPEED"], 30.0) / 100.0
+            w.land_alt_low_m[i] = self.params["LAND_ALT_LOW"] / 100.0
+        else:
+            w.land_speed_m_s[i] = max(self.params["MPC_LAND_SPEED"], 0.1)
+
+    def landed_state(self) -> int:
+        if not self.flying:
+            return m.MAV_LANDED_STATE_ON_GROUND
+        if self.world.guide[self.idx] == LAND:
+            return m.MAV_LANDED_STATE_LANDING
+        if self.takeoff_alt_m is not None:
+            return m.MAV_LANDED_STATE_TAKEOFF
+        return m.MAV_LANDED_STATE_IN_AIR
+
+    # ------------------------------------------------------------------ modes
+    def set_mode(self, mode: str | None, t_s: float) -> int:
+        """Switch to ``mode`` if the rules allow; returns a MAV_RESULT."""
+        p = self.p
+        if mode is None or mode not in p.modes:
+            return MAV_RESULT_FAILED if self.ardupilot else MAV_RESULT_DENIED
+        if mode == self.mode:
+            return MAV_RESULT_ACCEPTED
+        behaviour = p.behaviour.get(mode)
+        if behaviour is None:
+            self.say(SEV_WARNING, "Flight mode change failed" if self.ardupilot
+                     else f"Switching to {mode} is currently not available")
+            return p.refused_result
+        if not self.ready(t_s) and behaviour in ("guided", "rtl", "brake", "hold") and mode != p.boot_mode:
+            self.say(SEV_WARNING, "Flight mode change failed: requires position" if self.ardupilot
+                     else "Switching to mode denied: no valid position estimate")
+            return p.refused_result
+        if mode == "OFFBOARD" and not self.offboard_stream_ok(t_s):
+            self.say(SEV_CRITICAL, "Switching to Offboard is currently not available")
+            return p.refused_result
+        if behaviour == "takeoff" and not (self.armed and not self.flying):
+            return p.refused_result
+        self.enter(mode, t_s)
+        return MAV_RESULT_ACCEPTED
+
+    def enter(self, mode: str, t_s: float) -> None:
+        """Enter ``mode`` unconditionally and set up its guidance."""
+        self.mode = mode
+        self.rtl_phase = None
+        i, w = self.idx, self.world
+        behaviour = self.behaviour
+        if behaviour != "takeoff":
+            self.takeoff_alt_m = None
+        if behaviour == "brake":
+            w.brake(i)
+        elif behaviour == "guided":
+            w.hold_here(i)
+            if mode == "OFFBOARD" and self.last_sp is not None:
+                self.apply_target(self.last_sp)
+        elif behaviour == "land":
+            if self.flying:
+                w.land(i)
+            else:
+                w.hold_here(i)
+                if self.armed and self.ardupilot:
+                    self.disarm(t_s, force=True)
+        elif behaviour == "rtl":
+            if self.flying:
+                self.rtl_phase = "climb"
+                self.rtl_alt_m = max(float(w.pos[i, 2]), self.rtl_altitude_m())
+                w.go_to(i, (w.pos[i, 0], w.pos[i, 1], self.rtl_alt_m))
+            else:
+                w.hold_here(i)
+        elif behaviour == "takeoff":
+            self.start_takeoff(self.param_takeoff_alt_m())
+        else:
+            w.brake(i) if self.flying else w.hold_here(i)
+
+    def rtl_altitude_m(self) -> float:
+        return self.params["RTL_ALT"] / 100.0 if self.ardupilot else self.params["RTL_RETURN_ALT"]
+
+    def param_takeoff_alt_m(self) -> float:
+        return 2.5 if self.ardupilot else self.params["MIS_TAKEOFF_ALT"]
+
+    def offboard_stream_ok(self, t_s: float) -> bool:
+        """PX4 enters OFFBOARD only while setpoints arrive (the last within COM_OF_LOSS_T)."""
+        return self.last_sp_s is not None and t_s - self.last_sp_s <= self.params["COM_OF_LOSS_T"]
+
+    # ------------------------------------------------------------------ arming
+    def arm(self, t_s: float, force: bool = False) -> int:
+        if self.armed:
+            return MAV_RESULT_ACCEPTED
+        if not force and not self.ready(t_s):
+            self.say(SEV_CRITICAL, "PreArm: Need Position Estimate" if self.ardupilot
+                     else "Preflight Fail: No valid global position")
+            return self.p.refused_result
+        if not force and self.mode not in self.p.armable_modes:
+            self.say(SEV_CRITICAL, "Arm: Mode not armable" if self.ardupilot else "Arming denied: mode not armable")
+            return self.p.refused_result
+        if self.mode == "OFFBOARD" and not self.offboard_stream_ok(t_s):
+            self.say(SEV_CRITICAL, "Arming denied: offboard signal lost")
+            return self.p.refused_result
+        self.armed = True
+        self.ground_since_s = t_s
+        self.landed_at_s = None
+        self.home_enu_m = self.world.pos[self.idx].copy()
+        self.home_enu_m[2] = 0.0
+        self.home_version += 1
+        self.say(SEV_INFO, "Arming motors" if self.ardupilot else "Armed by external command")
+        return MAV_RESULT_ACCEPTED
+
+    def disarm(self, t_s: float, force: bool = False) -> int:
+        if not self.armed:
+            return MAV_RESULT_ACCEPTED
+        if self.flying and not force:
+            self.say(SEV_CRITICAL, "Disarm: vehicle is flying" if self.ardupilot else "Disarming denied: not landed")
+            return self.p.refused_result
+        self.armed = False
+        self.ground_since_s = None
+        self.takeoff_alt_m = None
+        if self.flying:
+            self.world.fall(self.idx)
+        self.say(SEV_INFO, "Disarming motors" if self.ardupilot else "Disarmed by external command")
+        return MAV_RESULT_ACCEPTED
+
+    # ------------------------------------------------------------------ takeoff / setpoints
+    def takeoff(self, alt_param_m: float, t_s: float) -> int:
+        """NAV_TAKEOFF: ArduPilot param7 is the height above home, PX4 param7 is AMSL (NaN = default)."""
+        if not self.armed or self.flying:
+            return self.p.refused_result
+        if self.ardupilot:
+            if self.mode != "GUIDED" or not math.isfinite(alt_param_m):
+                return MAV_RESULT_FAILED
+            self.start_takeoff(max(alt_param_m, 0.5))
+            return MAV_RESULT_ACCEPTED
+        alt = self.param_takeoff_alt_m()
+        if math.isfinite(alt_param_m) and alt_param_m - self.home_alt_amsl_m > 0.5:
+            alt = alt_param_m - self.home_alt_amsl_m
+        self.mode = "AUTO.TAKEOFF"
+        self.start_takeoff(alt)
+        return MAV_RESULT_ACCEPTED
+
+    home_alt_amsl_m = 0.0  # set by the server from the geodetic home
+
+    def start_takeoff(self, alt_m: float) -> None:
+        i, w = self.idx, self.world
+        self.takeoff_alt_m = alt_m
+        w.flying[i] = True
+        w.go_to(i, (w.pos[i, 0], w.pos[i, 1], alt_m))
+
+    def setpoint(self, target, t_s: float) -> bool:
+        """A SET_POSITION_TARGET_* already converted to world ENU; True if it was applied."""
+        if self.ardupilot:
+            if self.mode != "GUIDED" or not self.armed or not self.flying:
+                return False
+            self.apply_target(target)
+            self.takeoff_alt_m = None
+            self.last_vel_sp_s = t_s if target.timed_out_by_guid_timeout else None
+            return True
+        self.last_sp_s = t_s
+        self.last_sp = target
+        if self.mode != "OFFBOARD" or not self.armed:
+            return False
+        if not self.flying and target.climbs(self.world.pos[self.idx]):
+            self.world.flying[self.idx] = True
+        self.apply_target(target)
+        return True
+
+    def apply_target(self, target) -> None:
+        i, w = self.idx, self.world
+        w.clear_targets(i)
+        w.tgt_pos[i], w.tgt_vel[i], w.tgt_acc[i] = target.pos_enu_m, target.vel_enu_m_s, target.acc_enu_m_s2
+        w.tgt_yaw[i], w.tgt_yaw_rate[i] = target.yaw_rad, target.yaw_rate_rad_s
+
+    # ------------------------------------------------------------------ failsafes and timers
+    def gcs_heartbeat(self, src_sysid: int, mav_type: int, t_s: float) -> None:
+        """Heartbeats from the GCS: ArduPilot counts SYSID_MYGCS only, PX4 any GCS-type sender."""
+        if self.ardupilot and src_sysid != int(self.params["SYSID_MYGCS"]):
+            return
+        if not self.ardupilot and mav_type != MAV_TYPE_GCS:
+            return
+        self.last_gcs_hb_s = t_s
+        if self.gcs_failsafe:
+            self.gcs_failsafe = False
+            self.say(SEV_CRITICAL, "GCS Failsafe Cleared" if self.ardupilot else "Data link regained")
+
+    def fail(self) -> None:
+        """Stop responding and descend (a vehicle failure)."""
+        self.failed = True
+        if self.flying:
+            self.world.fall(self.idx)
+
+    def tick(self, t_s: float, touchdown: bool) -> None:
+        """Timers and failsafes; call at the physics rate with this vehicle's touchdown event."""
+        if touchdown:
+            self.on_touchdown(t_s)
+        if self.failed:
+            return
+        prm = self.params
+        if self.takeoff_alt_m is not None and abs(self.world.pos[self.idx, 2] - self.takeoff_alt_m) < 0.15:
+            self.takeoff_alt_m = None
+            if not self.ardupilot:
+                self.enter("AUTO.LOITER", t_s)
+        if self.rtl_phase:
+            self.rtl_step()
+        if self.ardupilot and self.mode == "GUIDED" and self.last_vel_sp_s is not None \
+                and t_s - self.last_vel_sp_s > prm["GUID_TIMEOUT"]:
+            self.guided_timeout()
+        if not self.ardupilot and self.mode == "OFFBOARD" and not self.offboard_stream_ok(t_s):
+            self.say(SEV_CRITICAL, "Failsafe: offboard control lost")
+            action = int(prm["COM_OBL_RC_ACT"])
+            self.enter({3: "AUTO.RTL", 4: "AUTO.LAND"}.get(action, "AUTO.LOITER"), t_s)
+        self.check_gcs_failsafe(t_s)
+        self.check_auto_disarm(t_s)
+
+    def guided_timeout(self) -> None:
+        """GUID_TIMEOUT: velocity and acceleration targets are zeroed; position targets hold."""
+        i, w = self.idx, self.world
+        self.last_vel_sp_s = None
+        if np.isfinite(w.tgt_pos[i]).any():
+            w.tgt_vel[i] = np.where(np.isfinite(w.tgt_vel[i]), 0.0, np.nan)
+            w.tgt_acc[i] = np.nan
+        else:
+            w.brake(i)
+
+    def rtl_step(self) -> None:
+        i, w = self.idx, self.world
+        if self.rtl_phase == "climb" and w.pos[i, 2] >= self.rtl_alt_m - 0.3:
+            self.rtl_phase = "return"
+            w.go_to(i, (self.home_enu_m[0], self.home_enu_m[1], self.rtl_alt_m))
+        elif self.rtl_phase == "return" and np.hypot(*(w.pos[i, :2] - self.home_enu_m[:2])) < 0.5 \
+                and np.linalg.norm(w.vel[i]) < 0.5:
+            self.rtl_phase = "land"
+            w.land(i)
+
+    def check_gcs_failsafe(self, t_s: float) -> None:
+        prm = self.params
+        if self.ardupilot:
+            action, timeout = int(prm["FS_GCS_ENABLE"]), prm["FS_GCS_TIMEOUT"]
+        else:
+            action, timeout = int(prm["NAV_DLL_ACT"]), prm["COM_DL_LOSS_T"]
+        if action == 0 or not self.armed or self.gcs_failsafe or self.last_gcs_hb_s is None:
+            return
+        if t_s - self.last_gcs_hb_s <= timeout:
+            return
+        self.gcs_failsafe = True
+        self.say(SEV_CRITICAL, "GCS Failsafe" if self.ardupilot else "Failsafe: no datalink")
+        if not self.flying:
+            self.disarm(t_s, force=True)
+        elif self.ardupilot:
+            self.enter("LAND" if action == 5 else "RTL", t_s)
+        else:
+            self.enter({1: "AUTO.LOITER", 3: "AUTO.LAND"}.get(action, "AUTO.RTL"), t_s)
+
+    def check_auto_disarm(self, t_s: float) -> None:
+        """ArduPilot DISARM_DELAY / PX4 COM_DISARM_PRFLT on the ground after arming, COM_DISARM_LAND after landing."""
+        if not self.armed or self.flying:
+            self.ground_since_s = None if self.flying else self.ground_since_s
+            return
+        if self.landed_at_s is not None and not self.ardupilot:
+            if t_s - self.landed_at_s >= self.params["COM_DISARM_LAND"]:
+                self.disarm(t_s)
+            return
+        if self.ground_since_s is None:
+            self.ground_since_s = t_s
+        delay = self.params["DISARM_DELAY"] if self.ardupilot else self.params["COM_DISARM_PRFLT"]
+        if delay > 0 and t_s - self.ground_since_s >= delay:
+            self.disarm(t_s)
+
+    def on_touchdown(self, t_s: float) -> None:
+        self.rtl_phase = None
+        self.world.hold_here(self.idx)
+        if self.failed or not self.armed:
+            self.armed = False
+            return
+        if self.ardupilot:
+            self.disarm(t_s)
+        else:
+            self.landed_at_s = t_s
+

@@ -1,0 +1,108 @@
+"""``sim-bridge``: the MAVLink point-mass simulator of many vehicles (see docs/team-brief.md for the contract)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+from pathlib import Path
+
+from formation.mission import MissionError, load_mission
+from sim_bridge.faults import FaultSpecError, link_faults, parse_failure, parse_outage
+from sim_bridge.server import SimConfig, Simulator
+from sim_bridge.spawn import grid_spawn, mission_spawn, spread_homes
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="sim-bridge", description="MAVLink point-mass simulator of many vehicles "
+                                 "(ArduCopter or PX4 personality) on UDP 127.0.0.1.")
+    src = ap.add_mutually_exclusive_group(required=True)
+    src.add_argument("--vehicles", type=int, metavar="N", help="N vehicles on a 10 m grid, sysid k+1")
+    src.add_argument("--mission", metavar="PATH", help="one vehicle per mission vehicle, at its start state")
+    ap.add_argument("--base-port", type=int, default=14560, metavar="P",
+                    help="vehicle k listens on 127.0.0.1:P+k (0: ports chosen by the OS; default 14560)")
+    ap.add_argument("--shared-port", type=int, metavar="P", help="all vehicles behind one UDP port (0: OS chooses)")
+    ap.add_argument("--out-base", type=int, metavar="Q", help="vehicle k also sends to 127.0.0.1:Q+k")
+    ap.add_argument("--personality", choices=("ardupilot", "px4"), default="ardupilot")
+    ap.add_argument("--speedup", type=float, default=1.0, metavar="K", help="sim time runs K times wall time")
+    ap.add_argument("--rate-hz", type=float, default=50.0, help="physics rate in sim Hz (default 50)")
+    ap.add_argument("--report", metavar="PATH", help="write the JSON report here at exit")
+    ap.add_argument("--ready-after-s", type=float, default=3.0, metavar="S",
+                    help="not ready to arm (no GPS fix, no EKF origin) for S sim seconds (default 3)")
+    ap.add_argument("--home-spread-m", type=float, default=0.0, metavar="D",
+                    help="home/EKF origin at a seeded random point D/2..D from the spawn point")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--loss", metavar="P|up=P,down=P", help="datagram loss probability per direction")
+    ap.add_argument("--latency-ms", metavar="MS|up=MS,down=MS", help="one-way latency per direction (wall ms)")
+    ap.add_argument("--jitter-ms", metavar="MS|up=MS,down=MS", help="uniform +-jitter per direction (wall ms)")
+    ap.add_argument("--outage", action="append", default=[], metavar="SYSID:T0:T1",
+                    help="cut the link of SYSID from sim time T0 to T1 (repeatable)")
+    ap.add_argument("--fail", action="append", default=[], metavar="SYSID:T",
+                    help="SYSID stops responding and descends at sim time T (repeatable)")
+    ap.add_argument("--gps-noise-m", type=float, default=0.0, help="std dev of reported position noise, m")
+    ap.add_argument("--wind-m-s", metavar="E,N", help="constant wind, m/s east and north")
+    return ap
+
+
+def config_from_args(args: argparse.Namespace) -> SimConfig:
+    """Validate the options into a SimConfig; raises ValueError with a one-line message."""
+    if args.speedup <= 0:
+        raise ValueError(f"--speedup: must be > 0, got {args.speedup}")
+    if args.rate_hz <= 0:
+        raise ValueError(f"--rate-hz: must be > 0, got {args.rate_hz}")
+    if args.vehicles is not None and not 1 <= args.vehicles <= 254:
+        raise ValueError(f"--vehicles: must be 1..254, got {args.vehicles}")
+    for name in ("base_port", "shared_port", "out_base"):
+        port = getattr(args, name)
+        if port is not None and not 0 <= port <= 65535:
+            raise ValueError(f"--{name.replace('_', '-')}: not a port number: {port}")
+    up, down = link_faults(args.loss, args.latency_ms, args.jitter_ms)
+    wind = None
+    if args.wind_m_s:
+        try:
+            e, n = (float(x) for x in args.wind_m_s.split(","))
+        except ValueError:
+            raise ValueError(f"--wind-m-s: expected E,N, got {args.wind_m_s!r}") from None
+        wind = (e, n)
+    return SimConfig(personality=args.personality, base_port=args.base_port, shared_port=args.shared_port,
+                     out_base=args.out_base, speedup=args.speedup, rate_hz=args.rate_hz,
+                     ready_after_s=args.ready_after_s, seed=args.seed, up=up, down=down,
+                     outages=[parse_outage(o) for o in args.outage], failures=[parse_failure(f) for f in args.fail],
+                     gps_noise_m=args.gps_noise_m, wind_m_s=wind)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        cfg = config_from_args(args)
+        spawn = mission_spawn(load_mission(args.mission)) if args.mission else grid_spawn(args.vehicles)
+        spread_homes(spawn, args.home_spread_m, args.seed)
+        sim = Simulator(spawn, cfg)
+    except (ValueError, MissionError, FaultSpecError) as exc:
+        print(f"sim-bridge: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"sim-bridge: cannot open UDP port: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    stop = {"now": False}
+
+    def on_signal(signum, frame):  # noqa: ARG001
+        stop["now"] = True
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    for line in sim.endpoint_lines():
+        print(line)
+    print("ready", flush=True)
+    try:
+        sim.run(lambda: stop["now"])
+    finally:
+        if args.report:
+            Path(args.report).write_text(json.dumps(sim.report(), indent=2) + "\n", encoding="utf-8")
+        sim.link.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,129 @@
+"""COMMAND_LONG / COMMAND_INT, SET_MODE and the parameter protocol, answered as the autopilots do.
+
+Each handler returns a MAV_RESULT for the COMMAND_ACK; replies that are messages
+(AUTOPILOT_VERSION, HOME_POSITION, MESSAGE_INTERVAL, PARAM_VALUE) go through
+``reply``. Unknown commands are MAV_RESULT_UNSUPPORTED.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+from sim_bridge import messages as m
+from sim_bridge import streams as s
+from sim_bridge.autopilot import FORCE_MAGIC, Vehicle
+from sim_bridge.personality import (MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_FAILED,
+                                    MAV_RESULT_UNSUPPORTED)
+
+NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF = 20, 21, 22
+DO_SET_MODE, DO_SET_HOME = 176, 179
+GET_HOME_POSITION, COMPONENT_ARM_DISARM = 410, 400
+GET_MESSAGE_INTERVAL, SET_MESSAGE_INTERVAL, REQUEST_MESSAGE = 510, 511, 512
+REQUEST_AUTOPILOT_CAPABILITIES = 520
+
+Reply = Callable[[m.Msg], None]
+
+
+class CommandContext:
+    """What command handlers need from the simulator: time, streams, message builders, geodesy."""
+
+    def __init__(self, streams: s.StreamTable, build_one: Callable[[Vehicle, int, float], m.Msg | None],
+                 enu_from_geodetic: Callable[[float, float, float], object]) -> None:
+        self.streams = streams
+        self.build_one = build_one
+        self.enu_from_geodetic = enu_from_geodetic
+
+
+def handle_command(ctx: CommandContext, v: Vehicle, command: int, p: list[float], t_s: float, reply: Reply) -> int:
+    """Execute one command (params p[0..6] = param1..param7) and return its MAV_RESULT."""
+    if command == COMPONENT_ARM_DISARM:
+        force = abs(p[1] - FORCE_MAGIC) < 0.5
+        return v.arm(t_s, force) if p[0] > 0.5 else v.disarm(t_s, force)
+    if command == DO_SET_MODE:
+        if v.ardupilot:
+            return v.set_mode(v.p.decode_mode(int(p[1])) if int(p[0]) & 1 else None, t_s)
+        return v.set_mode(v.p.decode_mode(int(p[1]), int(p[2])), t_s)
+    if command == NAV_TAKEOFF:
+        return v.takeoff(p[6], t_s)
+    if command == NAV_LAND:
+        return v.set_mode(v.p.land_mode, t_s)
+    if command == NAV_RETURN_TO_LAUNCH:
+        return v.set_mode(v.p.rtl_mode, t_s)
+    if command == SET_MESSAGE_INTERVAL:
+        return _set_interval(ctx, v, int(p[0]), p[1], t_s)
+    if command == GET_MESSAGE_INTERVAL:
+        reply(m.message_interval(int(p[0]), ctx.streams.interval_us(v.idx, int(p[0]))))
+        return MAV_RESULT_ACCEPTED
+    if command in (REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION):
+        msg_id = {REQUEST_AUTOPILOT_CAPABILITIES: s.AUTOPILOT_VERSION, GET_HOME_POSITION: s.HOME_POSITION}.get(
+            command, int(p[0]))
+        return _request(ctx, v, msg_id, t_s, reply)
+    if command == DO_SET_HOME:
+        return _set_home(ctx, v, p, t_s)
+    return MAV_RESULT_UNSUPPORTED
+
+
+def _set_interval(ctx: CommandContext, v: Vehicle, msg_id: int, interval_us: float, t_s: float) -> int:
+    if interval_us < -0.5:
+        interval = math.inf
+    elif interval_us < 0.5:
+        interval = None  # the default rate
+    else:
+        interval = interval_us * 1e-6
+    if not ctx.streams.set_interval(v.idx, msg_id, interval, t_s):
+        return MAV_RESULT_DENIED
+    return MAV_RESULT_ACCEPTED
+
+
+def _request(ctx: CommandContext, v: Vehicle, msg_id: int, t_s: float, reply: Reply) -> int:
+    msg = ctx.build_one(v, msg_id, t_s)
+    if msg is None:
+        return MAV_RESULT_FAILED if msg_id == s.HOME_POSITION else MAV_RESULT_DENIED
+    reply(msg)
+    return MAV_RESULT_ACCEPTED
+
+
+def _set_home(ctx: CommandContext, v: Vehicle, p: list[float], t_s: float) -> int:
+    if not v.ready(t_s):
+        return MAV_RESULT_FAILED
+    if p[0] > 0.5:
+        home = v.world.pos[v.idx].copy()
+        home[2] = 0.0
+    else:
+        if not (math.isfinite(p[4]) and math.isfinite(p[5]) and math.isfinite(p[6])):
+            return MAV_RESULT_FAILED
+        home = ctx.enu_from_geodetic(p[4], p[5], p[6])
+    v.home_enu_m = home
+    v.home_version += 1
+    return MAV_RESULT_ACCEPTED
+
+
+# ---------------------------------------------------------------- parameters
+
+
+def param_names(v: Vehicle) -> list[str]:
+    return list(v.params)
+
+
+def param_msg(v: Vehicle, name: str) -> m.Msg:
+    names = param_names(v)
+    ptype = v.p.params[name].type
+    return m.param_value(name, v.p.param_to_wire(v.params[name], ptype), ptype, len(names), names.index(name))
+
+
+def param_read(v: Vehicle, name: str, index: int) -> m.Msg | None:
+    """PARAM_REQUEST_READ: by index if >= 0, else by name; None for an unknown parameter."""
+    names = param_names(v)
+    if index >= 0:
+        return param_msg(v, names[index]) if index < len(names) else None
+    return param_msg(v, name) if name in v.params else None
+
+
+def param_set(v: Vehicle, name: str, wire_value: float) -> m.Msg | None:
+    """PARAM_SET: store and echo the new value; None (no answer, as the autopilots do) if unknown."""
+    if name not in v.params or not math.isfinite(wire_value):
+        return None
+    v.params[name] = v.p.param_from_wire(wire_value, v.p.params[name].type)
+    v.apply_params()
+    return param_msg(v, name)

@@ -1,0 +1,47 @@
+"""Each vehicle's own geodetic origin and local frame, via formation.frames (pymap3d).
+
+An ENU frame is a rigid transform of ECEF, so the vehicle's local ENU frame (about
+its own EKF origin) is an exact rotation and shift of the mission's ENU frame:
+``local = R (p - o)``. R and o are found once per origin by pymap3d; the per-message
+work is then a matrix product.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from formation.frames import enu_to_geodetic, geodetic_to_enu
+from formation.mission import Origin
+
+
+class LocalFrame:
+    """The local ENU frame about one vehicle's origin, given in mission-ENU metres."""
+
+    def __init__(self, origin_enu_m: np.ndarray, mission_origin: Origin) -> None:
+        self.offset_m = np.asarray(origin_enu_m, dtype=float).copy()
+        lla = enu_to_geodetic(self.offset_m[None], mission_origin)[0]
+        self.origin = Origin(float(lla[0]), float(lla[1]), float(lla[2]))
+        probe = self.offset_m + np.vstack([np.zeros(3), 100.0 * np.eye(3)])
+        local = geodetic_to_enu(enu_to_geodetic(probe, mission_origin), self.origin)
+        self.rot = ((local[1:] - local[0]) / 100.0).T  # columns: images of the mission axes
+
+    def to_local_enu(self, pos_enu_m: np.ndarray) -> np.ndarray:
+        """(N, 3) mission-ENU positions to this frame's ENU metres."""
+        return (np.asarray(pos_enu_m) - self.offset_m) @ self.rot.T
+
+    def vec_to_local(self, vec_enu: np.ndarray) -> np.ndarray:
+        return np.asarray(vec_enu) @ self.rot.T
+
+    def to_mission_enu(self, local_enu_m: np.ndarray) -> np.ndarray:
+        return np.asarray(local_enu_m) @ self.rot + self.offset_m
+
+    def vec_to_mission(self, vec_local: np.ndarray) -> np.ndarray:
+        return np.asarray(vec_local) @ self.rot
+
+
+def ned(vec_enu) -> np.ndarray:
+    v = np.asarray(vec_enu, dtype=float)
+    return np.stack([v[..., 1], v[..., 0], -v[..., 2]], axis=-1)
+
+
+enu = ned  # the swap is its own inverse

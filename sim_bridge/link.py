@@ -1,0 +1,215 @@
+"""UDP endpoints on 127.0.0.1 and the MAVLink codec: the only module that imports pymavlink.
+
+An :class:`Endpoint` is one bound UDP socket serving one vehicle (or, with
+``--shared-port``, all of them). Every peer that sent to it within PEER_TIMEOUT_S
+(wall) receives its vehicles' messages; each (peer, sysid) pair has its own encoder
+and sequence numbers, each peer its own parser. Datagrams are parsed whole; garbage,
+corrupt, truncated and unknown packets are counted and dropped. Faults (loss,
+latency, jitter per direction) are applied per datagram from seeded channels.
+"""
+
+from __future__ import annotations
+
+import heapq
+import selectors
+import socket
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from sim_bridge.faults import FaultChannel, LinkFaults, channel_seed
+from sim_bridge.messages import Msg
+
+PEER_TIMEOUT_S = 10.0
+MAX_DATAGRAMS_PER_WAKE = 256
+_CLASSES = {cls.msgname: cls for cls in mavlink.mavlink_map.values()}
+
+
+def encoder(sysid: int, compid: int = 1):
+    """A pymavlink codec object that only encodes (its seq is the (peer, sysid) sequence)."""
+    return mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+
+
+def encode(codec, msg: Msg) -> bytes:
+    """Pack one Msg as a MAVLink 2 frame with the codec's ids and sequence number."""
+    data = _CLASSES[msg.name](**msg.fields).pack(codec)
+    codec.seq = (codec.seq + 1) & 0xFF
+    return data
+
+
+def new_parser():
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    return parser
+
+
+def parse_datagram(parser, data: bytes, counters: Counter) -> list:
+    """Decode every message of one datagram; anything bad is counted, and a partial frame is discarded."""
+    try:
+        msgs = parser.parse_buffer(data) or []
+    except Exception:  # noqa: BLE001 - a malformed datagram costs itself, never the loop
+        msgs = []
+        counters["bad_data"] += 1
+    if parser.buf_len() > 0:
+        counters["truncated"] += 1
+    parser.buf = bytearray()
+    parser.buf_index = 0
+    parser.expected_length = mavlink.HEADER_LEN_V1 + 2
+    good = []
+    for msg in msgs:
+        name = msg.get_type()
+        if name == "BAD_DATA":
+            counters["bad_data"] += 1
+        elif name.startswith("UNKNOWN"):
+            counters["unknown_messages"] += 1
+        else:
+            good.append(msg)
+    return good
+
+
+@dataclass
+class Peer:
+    addr: tuple[str, int]
+    last_heard_s: float
+    parser: object = field(default_factory=new_parser)
+    codecs: dict = field(default_factory=dict)
+    permanent: bool = False
+
+    def codec(self, sysid: int):
+        c = self.codecs.get(sysid)
+        if c is None:
+            c = self.codecs[sysid] = encoder(sysid)
+        return c
+
+
+class Endpoint:
+    """One UDP socket on 127.0.0.1 and the vehicles (world indices) behind it."""
+
+    def __init__(self, port: int, indices: list[int], out_addr: tuple[str, int] | None = None) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self.sock.bind(("127.0.0.1", port))
+        self.sock.setblocking(False)
+        self.port = self.sock.getsockname()[1]
+        self.indices = indices
+        self.peers: dict[tuple[str, int], Peer] = {}
+        if out_addr is not None:
+            self.peers[out_addr] = Peer(out_addr, 0.0, permanent=True)
+
+    def live_peers(self, now_s: float) -> list[Peer]:
+        dead = [a for a, p in self.peers.items() if not p.permanent and now_s - p.last_heard_s > PEER_TIMEOUT_S]
+        for a in dead:
+            del self.peers[a]
+        return list(self.peers.values())
+
+
+class Link:
+    """All endpoints, the selector and the delayed-datagram queue (wall-clock times)."""
+
+    def __init__(self, up: LinkFaults, down: LinkFaults, seed: int, wall_s=time.monotonic) -> None:
+        self.up, self.down, self.seed, self.wall_s = up, down, seed, wall_s
+        self.selector = selectors.DefaultSelector()
+        self.endpoints: list[Endpoint] = []
+        self.counters: Counter = Counter()
+        self.up_channels: dict[int, FaultChannel] = {}
+        self.down_channels: dict[int, FaultChannel] = {}
+        self._queue: list = []
+        self._seq = 0
+
+    def open(self, port: int, indices: list[int], sysid: int, out_addr=None) -> Endpoint:
+        ep = Endpoint(port, indices, out_addr)
+        self.endpoints.append(ep)
+        self.selector.register(ep.sock, selectors.EVENT_READ, ep)
+        self.down_channels[id(ep)] = FaultChannel(self.down, channel_seed(self.seed, sysid, "down"))
+        return ep
+
+    def up_channel(self, sysid: int) -> FaultChannel:
+        ch = self.up_channels.get(sysid)
+        if ch is None:
+            ch = self.up_channels[sysid] = FaultChannel(self.up, channel_seed(self.seed, sysid, "up"))
+        return ch
+
+    def send(self, ep: Endpoint, sysid: int, msg: Msg, peer: Peer | None = None) -> None:
+        """Send ``msg`` from vehicle ``sysid`` to one peer or to all live peers of ``ep``."""
+        now = self.wall_s()
+        peers = [peer] if peer is not None else ep.live_peers(now)
+        if not peers:
+            return
+        channel = self.up_channel(sysid) if self.up.active else None
+        for p in peers:
+            data = encode(p.codec(sysid), msg)
+            if channel is not None:
+                delay = channel.delay_s()
+                if delay is None:
+                    self.counters["dropped_up"] += 1
+                    continue
+                if delay > 0:
+                    self._push(now + delay, ("out", ep, p.addr, data))
+                    continue
+            self._sendto(ep, data, p.addr)
+
+    def _sendto(self, ep: Endpoint, data: bytes, addr) -> None:
+        try:
+            ep.sock.sendto(data, addr)
+            self.counters["datagrams_out"] += 1
+        except OSError:
+            self.counters["send_errors"] += 1
+
+    def _push(self, due_s: float, item) -> None:
+        self._seq += 1
+        heapq.heappush(self._queue, (due_s, self._seq, item))
+
+    def next_due_s(self) -> float | None:
+        return self._queue[0][0] if self._queue else None
+
+    def poll(self, timeout_s: float) -> list:
+        """Wait up to ``timeout_s`` and return [(endpoint, peer, message)] received or released from delay."""
+        out: list = []
+        for key, _ in self.selector.select(max(0.0, timeout_s)):
+            ep: Endpoint = key.data
+            for _ in range(MAX_DATAGRAMS_PER_WAKE):
+                try:
+                    data, addr = ep.sock.recvfrom(65536)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:  # e.g. ICMP port unreachable reported on a UDP socket
+                    self.counters["recv_errors"] += 1
+                    continue
+                self._incoming(ep, addr, data, out)
+        now = self.wall_s()
+        while self._queue and self._queue[0][0] <= now:
+            _, _, (kind, ep, addr, data) = heapq.heappop(self._queue)
+            if kind == "out":
+                self._sendto(ep, data, addr)
+            else:
+                self._deliver(ep, addr, data, out)
+        return out
+
+    def _incoming(self, ep: Endpoint, addr, data: bytes, out: list) -> None:
+        self.counters["datagrams_in"] += 1
+        if self.down.active:
+            delay = self.down_channels[id(ep)].delay_s()
+            if delay is None:
+                self.counters["dropped_down"] += 1
+                return
+            if delay > 0:
+                self._push(self.wall_s() + delay, ("in", ep, addr, data))
+                return
+        self._deliver(ep, addr, data, out)
+
+    def _deliver(self, ep: Endpoint, addr, data: bytes, out: list) -> None:
+        peer = ep.peers.get(addr)
+        if peer is None:
+            peer = ep.peers[addr] = Peer(addr, self.wall_s())
+        peer.last_heard_s = self.wall_s()
+        for msg in parse_datagram(peer.parser, data, self.counters):
+            self.counters["messages_in"] += 1
+            out.append((ep, peer, msg))
+
+    def close(self) -> None:
+        for ep in self.endpoints:
+            self.selector.unregister(ep.sock)
+            ep.sock.close()
+        self.selector.close()

@@ -1,0 +1,156 @@
+"""Outgoing MAVLink messages as data: pure functions returning ``Msg(name, fields)``.
+
+Wire units are produced here and only here: degE7, millimetres, cm/s, centidegrees,
+milliseconds. Inputs carry their units in their names. The link encodes a Msg with
+the per-peer codec; tests check the fields without a socket.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from sim_bridge.personality import MAV_TYPE_QUADROTOR, Personality
+
+# SYS_STATUS sensor bits
+SENSOR_GYRO = 0x1
+SENSOR_ACCEL = 0x2
+SENSOR_MAG = 0x4
+SENSOR_BARO = 0x8
+SENSOR_GPS = 0x20
+SENSOR_AHRS = 0x200000
+SENSOR_PREARM = 0x10000000
+SENSORS_BASE = SENSOR_GYRO | SENSOR_ACCEL | SENSOR_MAG | SENSOR_BARO | SENSOR_AHRS
+
+MAV_STATE_STANDBY = 3
+MAV_STATE_ACTIVE = 4
+MAV_STATE_CRITICAL = 5
+MAV_LANDED_STATE_ON_GROUND = 1
+MAV_LANDED_STATE_IN_AIR = 2
+MAV_LANDED_STATE_TAKEOFF = 3
+MAV_LANDED_STATE_LANDING = 4
+
+# MAV_PROTOCOL_CAPABILITY: PARAM_FLOAT, MISSION_INT, COMMAND_INT, SET_POSITION_TARGET_LOCAL_NED,
+# SET_POSITION_TARGET_GLOBAL_INT, MAVLINK2
+CAPABILITIES = 0x2 | 0x4 | 0x8 | 0x80 | 0x100 | 0x2000
+
+
+class Msg(NamedTuple):
+    """One outgoing message: its MAVLink name and its wire fields."""
+
+    name: str
+    fields: dict
+
+
+def heartbeat(p: Personality, mode: str, armed: bool, critical: bool = False) -> Msg:
+    status = MAV_STATE_CRITICAL if critical else (MAV_STATE_ACTIVE if armed else MAV_STATE_STANDBY)
+    return Msg("HEARTBEAT", {"type": MAV_TYPE_QUADROTOR, "autopilot": p.autopilot,
+                             "base_mode": p.base_mode(mode, armed), "custom_mode": p.encode_mode(mode),
+                             "system_status": status, "mavlink_version": 3})
+
+
+def sys_status(ready: bool, battery_remaining_pct: int = 100, drop_rate_pct: float = 0.0) -> Msg:
+    present = SENSORS_BASE | SENSOR_GPS | SENSOR_PREARM
+    health = SENSORS_BASE | ((SENSOR_GPS | SENSOR_PREARM) if ready else 0)
+    return Msg("SYS_STATUS", {
+        "onboard_control_sensors_present": present, "onboard_control_sensors_enabled": present,
+        "onboard_control_sensors_health": health, "load": 200, "voltage_battery": 12600,
+        "current_battery": 1000, "battery_remaining": battery_remaining_pct,
+        "drop_rate_comm": int(drop_rate_pct * 100), "errors_comm": 0, "errors_count1": 0,
+        "errors_count2": 0, "errors_count3": 0, "errors_count4": 0})
+
+
+def gps_raw_int(time_usec: int, ready: bool, lat_deg: float, lon_deg: float, alt_amsl_m: float,
+                ground_speed_m_s: float, course_deg: float) -> Msg:
+    return Msg("GPS_RAW_INT", {
+        "time_usec": time_usec, "fix_type": 3 if ready else 1, "lat": round(lat_deg * 1e7) if ready else 0,
+        "lon": round(lon_deg * 1e7) if ready else 0, "alt": round(alt_amsl_m * 1000) if ready else 0,
+        "eph": 70 if ready else 9999, "epv": 120 if ready else 9999, "vel": round(ground_speed_m_s * 100),
+        "cog": round((course_deg % 360.0) * 100), "satellites_visible": 14 if ready else 3})
+
+
+def global_position_int(time_boot_ms: int, lat_deg: float, lon_deg: float, alt_amsl_m: float,
+                        relative_alt_m: float, vel_ned_m_s: tuple[float, float, float], yaw_rad: float) -> Msg:
+    return Msg("GLOBAL_POSITION_INT", {
+        "time_boot_ms": time_boot_ms, "lat": round(lat_deg * 1e7), "lon": round(lon_deg * 1e7),
+        "alt": round(alt_amsl_m * 1000), "relative_alt": round(relative_alt_m * 1000),
+        "vx": round(vel_ned_m_s[0] * 100), "vy": round(vel_ned_m_s[1] * 100), "vz": round(vel_ned_m_s[2] * 100),
+        "hdg": round(math.degrees(yaw_rad) % 360.0 * 100) % 36000})
+
+
+def local_position_ned(time_boot_ms: int, pos_ned_m: tuple[float, float, float],
+                       vel_ned_m_s: tuple[float, float, float]) -> Msg:
+    return Msg("LOCAL_POSITION_NED", {
+        "time_boot_ms": time_boot_ms, "x": pos_ned_m[0], "y": pos_ned_m[1], "z": pos_ned_m[2],
+        "vx": vel_ned_m_s[0], "vy": vel_ned_m_s[1], "vz": vel_ned_m_s[2]})
+
+
+def attitude(time_boot_ms: int, roll_rad: float, pitch_rad: float, yaw_rad: float, yaw_rate_rad_s: float) -> Msg:
+    yaw = math.atan2(math.sin(yaw_rad), math.cos(yaw_rad))
+    return Msg("ATTITUDE", {"time_boot_ms": time_boot_ms, "roll": roll_rad, "pitch": pitch_rad, "yaw": yaw,
+                            "rollspeed": 0.0, "pitchspeed": 0.0, "yawspeed": yaw_rate_rad_s})
+
+
+def vfr_hud(ground_speed_m_s: float, yaw_rad: float, alt_amsl_m: float, climb_m_s: float, armed: bool) -> Msg:
+    return Msg("VFR_HUD", {"airspeed": ground_speed_m_s, "groundspeed": ground_speed_m_s,
+                           "heading": round(math.degrees(yaw_rad)) % 360, "throttle": 50 if armed else 0,
+                           "alt": alt_amsl_m, "climb": climb_m_s})
+
+
+def home_position(time_usec: int, lat_deg: float, lon_deg: float, alt_amsl_m: float,
+                  home_ned_m: tuple[float, float, float]) -> Msg:
+    return Msg("HOME_POSITION", {
+        "latitude": round(lat_deg * 1e7), "longitude": round(lon_deg * 1e7), "altitude": round(alt_amsl_m * 1000),
+        "x": home_ned_m[0], "y": home_ned_m[1], "z": home_ned_m[2], "q": [1.0, 0.0, 0.0, 0.0],
+        "approach_x": 0.0, "approach_y": 0.0, "approach_z": 0.0, "time_usec": time_usec})
+
+
+def extended_sys_state(landed_state: int) -> Msg:
+    return Msg("EXTENDED_SYS_STATE", {"vtol_state": 0, "landed_state": landed_state})
+
+
+def ekf_status_report(ready: bool) -> Msg:
+    """ArduPilot's EKF_STATUS_REPORT: 0x10 absolute horizontal position once ready, 0x80 constant position before."""
+    flags = (0x1 | 0x2 | 0x4 | 0x8 | 0x10 | 0x20 | 0x100 | 0x200) if ready else (0x1 | 0x2 | 0x4 | 0x80)
+    return Msg("EKF_STATUS_REPORT", {"flags": flags, "velocity_variance": 0.05, "pos_horiz_variance": 0.03,
+                                     "pos_vert_variance": 0.02, "compass_variance": 0.02,
+                                     "terrain_alt_variance": 0.0, "airspeed_variance": 0.0})
+
+
+def command_ack(command: int, result: int, target_system: int = 0, target_component: int = 0) -> Msg:
+    return Msg("COMMAND_ACK", {"command": command, "result": result, "progress": 0, "result_param2": 0,
+                               "target_system": target_system, "target_component": target_component})
+
+
+def statustext(severity: int, text: str) -> Msg:
+    """STATUSTEXT (severity 0 emergency .. 7 debug); text cut to the 50 characters the field holds."""
+    return Msg("STATUSTEXT", {"severity": severity, "text": text[:50].encode("ascii", "replace"),
+                              "id": 0, "chunk_seq": 0})
+
+
+def autopilot_version(p: Personality, sysid: int) -> Msg:
+    major, minor, patch = p.version
+    sw = (major << 24) | (minor << 16) | (patch << 8) | 0xFF  # FIRMWARE_VERSION_TYPE_OFFICIAL
+    return Msg("AUTOPILOT_VERSION", {
+        "capabilities": CAPABILITIES, "flight_sw_version": sw, "middleware_sw_version": 0, "os_sw_version": 0,
+        "board_version": 0, "flight_custom_version": [0] * 8, "middleware_custom_version": [0] * 8,
+        "os_custom_version": [0] * 8, "vendor_id": 0x1209, "product_id": 0x5740, "uid": 0x51B0000 + sysid,
+        "uid2": [0] * 18})
+
+
+def param_value(name: str, wire_value: float, ptype: int, count: int, index: int) -> Msg:
+    return Msg("PARAM_VALUE", {"param_id": name.encode("ascii"), "param_value": wire_value, "param_type": ptype,
+                               "param_count": count, "param_index": index})
+
+
+def timesync_reply(now_ns: int, ts1: int, target_system: int = 0, target_component: int = 0) -> Msg:
+    return Msg("TIMESYNC", {"tc1": now_ns, "ts1": ts1, "target_system": target_system,
+                            "target_component": target_component})
+
+
+def system_time(time_unix_usec: int, time_boot_ms: int) -> Msg:
+    return Msg("SYSTEM_TIME", {"time_unix_usec": time_unix_usec, "time_boot_ms": time_boot_ms})
+
+
+def message_interval(message_id: int, interval_us: int) -> Msg:
+    return Msg("MESSAGE_INTERVAL", {"message_id": message_id, "interval_us": interval_us})

@@ -1,0 +1,160 @@
+"""What differs between the ArduCopter and PX4 personalities: ids, mode encodings, results, parameters.
+
+Modes are strings inside the simulator ("GUIDED", "AUTO.LOITER"); each maps to a
+behaviour the vehicle logic understands: hold, guided (external setpoints),
+takeoff, land, rtl, brake.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass, field
+
+# MAVLink enum values used here (copies, so this module stays free of pymavlink)
+MAV_TYPE_QUADROTOR = 2
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+MAV_AUTOPILOT_PX4 = 12
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+MAV_MODE_FLAG_AUTO_ENABLED = 4
+MAV_MODE_FLAG_GUIDED_ENABLED = 8
+MAV_MODE_FLAG_STABILIZE_ENABLED = 16
+MAV_MODE_FLAG_MANUAL_INPUT_ENABLED = 64
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_TEMPORARILY_REJECTED = 1
+MAV_RESULT_DENIED = 2
+MAV_RESULT_UNSUPPORTED = 3
+MAV_RESULT_FAILED = 4
+MAV_PARAM_TYPE_INT32 = 6
+MAV_PARAM_TYPE_REAL32 = 9
+
+ARDUCOPTER_MODES: dict[str, int] = {
+    "STABILIZE": 0, "ACRO": 1, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6,
+    "CIRCLE": 7, "LAND": 9, "POSHOLD": 16, "BRAKE": 17, "SMART_RTL": 21,
+}
+ARDUCOPTER_BEHAVIOUR = {
+    "STABILIZE": "hold", "ALT_HOLD": "hold", "LOITER": "hold", "POSHOLD": "hold", "GUIDED": "guided",
+    "RTL": "rtl", "SMART_RTL": "rtl", "LAND": "land", "BRAKE": "brake",
+}
+
+PX4_MAIN = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6, "STABILIZED": 7}
+PX4_AUTO_SUB = {"READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6, "PRECLAND": 9}
+PX4_BEHAVIOUR = {
+    "AUTO.LOITER": "hold", "OFFBOARD": "guided", "AUTO.TAKEOFF": "takeoff", "AUTO.LAND": "land",
+    "AUTO.RTL": "rtl",
+}
+
+
+@dataclass(frozen=True)
+class Param:
+    """A parameter's default value and MAVLink type (MAV_PARAM_TYPE_INT32 or _REAL32)."""
+
+    default: float
+    type: int = MAV_PARAM_TYPE_REAL32
+
+
+@dataclass(frozen=True)
+class Personality:
+    """One autopilot's identity and rules."""
+
+    name: str
+    autopilot: int
+    modes: tuple[str, ...]
+    behaviour: dict[str, str]
+    boot_mode: str
+    hold_mode: str
+    guided_mode: str
+    land_mode: str
+    rtl_mode: str
+    airborne_mode: str
+    armable_modes: frozenset[str]
+    refused_result: int  # result of a command that is understood but not allowed now
+    params: dict[str, Param] = field(default_factory=dict)
+    sysid_param: str = "SYSID_THISMAV"
+    bytewise_params: bool = False
+    version: tuple[int, int, int] = (4, 6, 0)
+
+    def encode_mode(self, mode: str) -> int:
+        """The HEARTBEAT custom_mode of ``mode``."""
+        if self.autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:
+            return ARDUCOPTER_MODES[mode]
+        main, _, sub = mode.partition(".")
+        return (PX4_MAIN[main] << 16) | ((PX4_AUTO_SUB[sub] << 24) if sub else 0)
+
+    def decode_mode(self, custom_mode: int, custom_sub: int | None = None) -> str | None:
+        """Mode name of a custom mode (ArduPilot number; PX4 main in param2, sub in param3 or packed)."""
+        if self.autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:
+            return next((n for n, v in ARDUCOPTER_MODES.items() if v == custom_mode), None)
+        if custom_sub is None:  # packed, as in HEARTBEAT and SET_MODE
+            main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+        else:
+            main, sub = custom_mode, custom_sub
+        main_name = next((n for n, v in PX4_MAIN.items() if v == main), None)
+        if main_name is None:
+            return None
+        if main_name != "AUTO":
+            return main_name
+        sub_name = next((n for n, v in PX4_AUTO_SUB.items() if v == sub), None)
+        return f"AUTO.{sub_name}" if sub_name else None
+
+    def base_mode(self, mode: str, armed: bool) -> int:
+        """HEARTBEAT base_mode flags."""
+        flags = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MAV_MODE_FLAG_STABILIZE_ENABLED
+        behaviour = self.behaviour.get(mode, "hold")
+        if behaviour in ("guided", "takeoff", "land", "rtl") or mode.startswith("AUTO"):
+            flags |= MAV_MODE_FLAG_GUIDED_ENABLED
+        if mode.startswith("AUTO"):
+            flags |= MAV_MODE_FLAG_AUTO_ENABLED
+        if self.autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:
+            flags |= MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        if armed:
+            flags |= MAV_MODE_FLAG_SAFETY_ARMED
+        return flags
+
+    def param_to_wire(self, value: float, ptype: int) -> float:
+        """Value field of PARAM_VALUE: PX4 sends int32 bytewise inside the float."""
+        if self.bytewise_params and ptype == MAV_PARAM_TYPE_INT32:
+            return struct.unpack("<f", struct.pack("<i", int(value)))[0]
+        return float(value)
+
+    def param_from_wire(self, value: float, ptype: int) -> float:
+        """Inverse of :meth:`param_to_wire` for PARAM_SET."""
+        if self.bytewise_params and ptype == MAV_PARAM_TYPE_INT32:
+            return float(struct.unpack("<i", struct.pack("<f", value))[0])
+        return float(int(round(value))) if ptype == MAV_PARAM_TYPE_INT32 else float(value)
+
+
+_I = MAV_PARAM_TYPE_INT32
+
+ARDUPILOT = Personality(
+    name="ardupilot", autopilot=MAV_AUTOPILOT_ARDUPILOTMEGA, modes=tuple(ARDUCOPTER_MODES),
+    behaviour=ARDUCOPTER_BEHAVIOUR, boot_mode="STABILIZE", hold_mode="LOITER", guided_mode="GUIDED",
+    land_mode="LAND", rtl_mode="RTL", airborne_mode="GUIDED",
+    armable_modes=frozenset({"STABILIZE", "ALT_HOLD", "LOITER", "POSHOLD", "GUIDED"}),
+    refused_result=MAV_RESULT_FAILED,
+    params={
+        "SYSID_THISMAV": Param(1, _I), "SYSID_MYGCS": Param(255, _I), "GUID_TIMEOUT": Param(3.0),
+        "FS_GCS_ENABLE": Param(0, _I), "FS_GCS_TIMEOUT": Param(5.0), "DISARM_DELAY": Param(10, _I),
+        "RTL_ALT": Param(1500, _I), "LAND_SPEED": Param(50, _I), "LAND_ALT_LOW": Param(1000, _I),
+    },
+)
+
+PX4 = Personality(
+    name="px4", autopilot=MAV_AUTOPILOT_PX4,
+    modes=("MANUAL", "ALTCTL", "POSCTL", "ACRO", "STABILIZED", "OFFBOARD", "AUTO.TAKEOFF", "AUTO.LOITER",
+           "AUTO.MISSION", "AUTO.RTL", "AUTO.LAND"),
+    behaviour=PX4_BEHAVIOUR, boot_mode="AUTO.LOITER", hold_mode="AUTO.LOITER", guided_mode="OFFBOARD",
+    land_mode="AUTO.LAND", rtl_mode="AUTO.RTL", airborne_mode="AUTO.LOITER",
+    armable_modes=frozenset({"AUTO.LOITER", "AUTO.TAKEOFF", "OFFBOARD", "POSCTL", "ALTCTL", "MANUAL",
+                             "STABILIZED", "ACRO"}),
+    refused_result=MAV_RESULT_TEMPORARILY_REJECTED,
+    params={
+        "MAV_SYS_ID": Param(1, _I), "COM_OF_LOSS_T": Param(1.0), "COM_OBL_RC_ACT": Param(0, _I),
+        "COM_DISARM_PRFLT": Param(10.0), "COM_DISARM_LAND": Param(2.0), "MIS_TAKEOFF_ALT": Param(2.5),
+        "RTL_RETURN_ALT": Param(60.0), "MPC_LAND_SPEED": Param(0.7), "NAV_DLL_ACT": Param(0, _I),
+        "COM_DL_LOSS_T": Param(10, _I),
+    },
+    sysid_param="MAV_SYS_ID", bytewise_params=True, version=(1, 15, 0),
+)
+
+PERSONALITIES = {"ardupilot": ARDUPILOT, "px4": PX4}

@@ -1,0 +1,321 @@
+"""The simulator process: one selector loop serving every vehicle.
+
+Each loop turn waits for datagrams until the next physics tick (or delayed datagram)
+is due, dispatches what arrived by message type to the vehicles it targets, then
+runs the physics ticks that wall time asks for (sim time = wall time x speedup) and
+sends the telemetry that became due. A failing handler costs one message only.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from formation.frames import geodetic_to_enu
+from sim_bridge import commands as c
+from sim_bridge import messages as m
+from sim_bridge import streams as s
+from sim_bridge.autopilot import Vehicle
+from sim_bridge.clock import SimClock
+from sim_bridge.faults import LinkFaults, Outage, in_outage
+from sim_bridge.geo import LocalFrame
+from sim_bridge.link import Endpoint, Link, Peer
+from sim_bridge.personality import PERSONALITIES
+from sim_bridge.setpoints import Refused, global_int_target, local_ned_target
+from sim_bridge.spawn import Spawn
+from sim_bridge.telemetry import Telemetry
+from sim_bridge.world import World
+
+log = logging.getLogger("sim_bridge")
+MAX_CATCHUP_TICKS = 25
+SET_MODE_MSG_ID = 11
+
+
+@dataclass
+class SimConfig:
+    """Options of one simulator run (see the CLI for their meaning and units)."""
+
+    personality: str = "ardupilot"
+    base_port: int = 14560
+    shared_port: int | None = None
+    out_base: int | None = None
+    speedup: float = 1.0
+    rate_hz: float = 50.0
+    ready_after_s: float = 3.0
+    seed: int = 0
+    up: LinkFaults = field(default_factory=LinkFaults)
+    down: LinkFaults = field(default_factory=LinkFaults)
+    outages: list[Outage] = field(default_factory=list)
+    failures: list[tuple[int, float]] = field(default_factory=list)
+    gps_noise_m: float = 0.0
+    wind_m_s: tuple[float, float] | None = None
+
+
+class Simulator:
+    """All vehicles, their world, their links and the loop that runs them."""
+
+    def __init__(self, spawn: Spawn, cfg: SimConfig, wall_s=time.monotonic) -> None:
+        self.cfg, self.wall_s = cfg, wall_s
+        p = PERSONALITIES[cfg.personality]
+        self.p = p
+        n = len(spawn.names)
+        wind = None if cfg.wind_m_s is None else np.array([cfg.wind_m_s[0], cfg.wind_m_s[1], 0.0])
+        self.origin = spawn.origin
+        self.world = World(spawn.pos_enu_m, spawn.vel_enu_m_s, spawn.limits, spawn.names, spawn.obstacles,
+                           spawn.uav_radius_m, wind)
+        self.frames = [LocalFrame(spawn.home_enu_m[i], spawn.origin) for i in range(n)]
+        ready_at = 0.0 if spawn.airborne else cfg.ready_after_s
+        self.vehicles = [Vehicle(i, spawn.sysids[i], spawn.names[i], p, self.world, spawn.home_enu_m[i], ready_at)
+                         for i in range(n)]
+        self.by_sysid = {v.sysid: v for v in self.vehicles}
+        if spawn.airborne:
+            for v in self.vehicles:
+                self._spawn_airborne(v)
+        self.streams = s.StreamTable(n, p.name)
+        self.clock = SimClock(cfg.speedup, wall_s)
+        self.telemetry = Telemetry(self.world, self.vehicles, self.frames, spawn.origin, self.clock,
+                                   cfg.gps_noise_m, cfg.seed)
+        for v in self.vehicles:
+            self.telemetry.home_lla(v)
+        self.ctx = c.CommandContext(self.streams, self.build_one, self.enu_from_geodetic)
+        self.link = Link(cfg.up, cfg.down, cfg.seed, wall_s)
+        self.counters = self.link.counters
+        self.endpoint_of: list[Endpoint] = []
+        self._open_endpoints()
+        self.dt_s = 1.0 / cfg.rate_hz
+        self.pending_failures = sorted(cfg.failures, key=lambda f: f[1])
+        self.outage_sysids = {o.sysid for o in cfg.outages}
+        self.max_lag_s = 0.0
+        self._refusal_said_s: dict[int, float] = {}
+        self.handlers = {
+            "HEARTBEAT": self.on_heartbeat, "COMMAND_LONG": self.on_command, "COMMAND_INT": self.on_command,
+            "SET_MODE": self.on_set_mode, "SET_POSITION_TARGET_LOCAL_NED": self.on_local_target,
+            "SET_POSITION_TARGET_GLOBAL_INT": self.on_global_target, "PARAM_REQUEST_LIST": self.on_param_list,
+            "PARAM_REQUEST_READ": self.on_param_read, "PARAM_SET": self.on_param_set, "TIMESYNC": self.on_timesync,
+            "REQUEST_DATA_STREAM": self.on_request_data_stream,
+        }
+
+    def _spawn_airborne(self, v: Vehicle) -> None:
+        v.armed = True
+        v.mode = self.p.airborne_mode
+        i = v.idx
+        if v.ardupilot:  # GUIDED flying its initial velocity until GUID_TIMEOUT
+            self.world.clear_targets(i)
+            self.world.tgt_vel[i] = self.world.vel[i]
+            v.last_vel_sp_s = 0.0
+        else:
+            self.world.brake(i)
+
+    def _open_endpoints(self) -> None:
+        cfg = self.cfg
+        if cfg.shared_port is not None:
+            out = ("127.0.0.1", cfg.out_base) if cfg.out_base else None
+            ep = self.link.open(cfg.shared_port, list(range(len(self.vehicles))), self.vehicles[0].sysid, out)
+            self.endpoint_of = [ep] * len(self.vehicles)
+            return
+        for k, v in enumerate(self.vehicles):
+            port = cfg.base_port + k if cfg.base_port else 0
+            out = ("127.0.0.1", cfg.out_base + k) if cfg.out_base else None
+            self.endpoint_of.append(self.link.open(port, [k], v.sysid, out))
+
+    def endpoint_lines(self) -> list[str]:
+        return [f"vehicle sysid={v.sysid} name={v.name} port={self.endpoint_of[v.idx].port}" for v in self.vehicles]
+
+    # ------------------------------------------------------------------ loop
+    def run(self, should_stop) -> None:
+        dt = self.dt_s
+        self.clock.wall_start_s = self.wall_s() - self.world.time_s / self.clock.speedup
+        while not should_stop():
+            wake = self.clock.wall_at(self.world.time_s + dt)
+            due = self.link.next_due_s()
+            if due is not None:
+                wake = min(wake, due)
+            for ep, peer, msg in self.link.poll(wake - self.wall_s()):
+                self.dispatch(ep, peer, msg)
+            self.flush_outboxes()
+            ticks = 0
+            while ticks < MAX_CATCHUP_TICKS and self.wall_s() >= self.clock.wall_at(self.world.time_s + dt):
+                self.tick()
+                ticks += 1
+            if ticks:
+                self.max_lag_s = max(self.max_lag_s, self.clock.now_s() - self.world.time_s)
+
+    def tick(self) -> None:
+        """One physics step, the vehicles' timers, failures and due telemetry."""
+        events = self.world.step(self.dt_s)
+        t = self.world.time_s
+        self.counters["ticks"] += 1
+        while self.pending_failures and self.pending_failures[0][1] <= t:
+            sysid, _ = self.pending_failures.pop(0)
+            if sysid in self.by_sysid:
+                self.by_sysid[sysid].fail()
+        touchdown = events["touchdown"].tolist()
+        for v in self.vehicles:
+            v.tick(t, touchdown[v.idx])
+        for msg_id, idx in self.streams.due(t).items():
+            for i, msg in self.telemetry.build(msg_id, idx, t):
+                self.send(self.vehicles[i], msg)
+        self.flush_outboxes()
+
+    def flush_outboxes(self) -> None:
+        for v in self.vehicles:
+            if v.outbox:
+                for msg in v.outbox:
+                    self.send(v, msg)
+                v.outbox.clear()
+
+    def send(self, v: Vehicle, msg: m.Msg, peer: Peer | None = None) -> None:
+        if v.failed:
+            return
+        if v.sysid in self.outage_sysids and in_outage(self.cfg.outages, v.sysid, self.world.time_s):
+            self.counters["outage_dropped_up"] += 1
+            return
+        self.link.send(self.endpoint_of[v.idx], v.sysid, msg, peer)
+
+    # ------------------------------------------------------------------ dispatch
+    def dispatch(self, ep: Endpoint, peer: Peer, msg) -> None:
+        """Route one message to the vehicles of ``ep`` it targets and run its handler for each."""
+        name = msg.get_type()
+        handler = self.handlers.get(name)
+        if handler is None:
+            self.counters["ignored_messages"] += 1
+            return
+        target = getattr(msg, "target_system", None)
+        comp = getattr(msg, "target_component", 0)
+        if target:
+            v = self.by_sysid.get(target)
+            if v is None or v.idx not in ep.indices or comp not in (0, 1):
+                self.counters["foreign_target"] += 1
+                return
+            targets = [v]
+        else:
+            targets = [self.vehicles[i] for i in ep.indices]
+        t = self.world.time_s
+        for v in targets:
+            if v.failed:
+                continue
+            if v.sysid in self.outage_sysids and in_outage(self.cfg.outages, v.sysid, t):
+                self.counters["outage_dropped_down"] += 1
+                continue
+            try:
+                handler(v, msg, peer, t)
+            except Exception:  # noqa: BLE001 - one bad message must not stop the simulator
+                self.counters["handler_errors"] += 1
+                log.exception("handler for %s failed", name)
+
+    def on_heartbeat(self, v: Vehicle, msg, peer: Peer, t: float) -> None:
+        v.gcs_heartbeat(msg.get_srcSystem(), msg.type, t)
+
+    def on_command(self, v: Vehicle, msg, peer: Peer, t: float) -> None:
+        if msg.get_type() == "COMMAND_INT":
+            scale = 1e-7 if msg.frame in (0, 3, 5, 6, 10, 11) else 1.0
+            p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.x * scale, msg.y * scale, msg.z]
+        else:
+            p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
+        reply = lambda out: self.send(v, out, peer)  # noqa: E731
+        result = c.handle_command(self.ctx, v, msg.command, p, t, reply)
+        if result == c.MAV_RESULT_UNSUPPORTED:
+            self.counters["unsupported_commands"] += 1
+        self.send(v, m.command_ack(msg.command, result, msg.get_srcSystem(), msg.get_srcComponent()), peer)
+
+    def on_set_mode(self, v: Vehicle, msg, peer: Peer, t: float) -> None:
+        mode = v.p.decode_mode(msg.custom_mode) if msg.base_mode & 1 else None
+        result = v.set_mode(mode, t)
+        self.send(v, m.command_ack(SET_MODE_MSG_ID, result, msg.get_srcSystem(), msg.get_srcComponent()), peer)
+
+    def on_local_target(self, v: Vehicle, msg, peer: Peer, t: float) -> None:
+        w = self.world
+        target = local_ned_target(v.ardupilot, msg.coordinate_frame, msg.type_mask, (msg.x, msg.y, msg.z),
+                                  (msg.vx, msg.vy, msg.vz), (msg.afx, msg.afy, msg.afz), msg.yaw, msg.yaw_rate,
+                                  self.frames[v.idx], w.pos[v.idx], float(w.yaw_rad[v.idx]))
+        self._apply_target(v, target, t)
+
+    def on_global_target(self, v: Vehicle, msg, peer: Peer, t: float) -> None:
+        self.telemetry.home_lla(v)
+        target = global_int_target(v.ardupilot, msg.coordinate_frame, msg.type_mask, msg.lat_int * 1e-7,
+                                   msg.lon_int * 1e-7, msg.alt, (msg.vx, msg.vy, msg.vz), (msg.afx, msg.afy, msg.afz),
+                                   msg.yaw, msg.yaw_rate, self.enu_from_geodetic, v.home_alt_amsl_m,
+                                   self.frames[v.idx])
+        self._apply_target(v, target, t)
+
+    def _apply_target(self, v: Vehicle, target, t: float) -> None:
+        if isinstance(target, Refused):
+            self.counters["setpoints_refused"] += 1
+            if target.stop and v.mode == "GUIDED" and v.flying:
+                self.world.brake(v.idx)
+                v.last_vel_sp_s = None
+            if target.text and t - self._refusal_said_s.get(v.idx, -math.inf) >= 1.0:
+                self._refusal_said_s[v.idx] = t
+                v.say(2, target.text)
+            return
+        if not v.setpoint(target, t):
+            self.counters["setpoints_ignored"] += 1
+
+    def on_param_list(self, v: Vehicle, msg, peer: Peer, t: float) -> None:
+        for name in c.param_names(v):
+            self.send(v, c.param_msg(v, name), peer)
+
+    def on_param_read(self, v: Vehicle, msg, peer: Peer, t: float) -> None:
+        out = c.param_read(v, _text(msg.param_id), msg.param_index)
+        if out is not None:
+            self.send(v, out, peer)
+
+    def on_param_set(self, v: Vehicle, msg, peer: Peer, t: float) -> None:
+        out = c.param_set(v, _text(msg.param_id), msg.param_value)
+        if out is None:
+            self.counters["unknown_params"] += 1
+        else:
+            self.send(v, out)
+
+    def on_timesync(self, v: Vehicle, msg, peer: Peer, t: float) -> None:
+        if msg.tc1 == 0:
+            self.send(v, m.timesync_reply(int(t * 1e9), msg.ts1, msg.get_srcSystem(), msg.get_srcComponent()), peer)
+
+    def on_request_data_stream(self, v: Vehicle, msg, peer: Peer, t: float) -> None:
+        if not v.ardupilot:
+            return  # PX4 does not implement REQUEST_DATA_STREAM
+        hz = float(msg.req_message_rate) if msg.start_stop else 0.0
+        for msg_id in s.DATA_STREAMS.get(msg.req_stream_id, ()):
+            self.streams.set_rate_hz(v.idx, msg_id, hz, t)
+
+    # ------------------------------------------------------------------ helpers
+    def build_one(self, v: Vehicle, msg_id: int, t: float) -> m.Msg | None:
+        """One message on request (REQUEST_MESSAGE); None if this vehicle cannot send it now."""
+        if msg_id == s.HOME_POSITION:
+            return self.telemetry.home_position(v, t)
+        if msg_id == s.AUTOPILOT_VERSION:
+            return m.autopilot_version(v.p, v.sysid)
+        if msg_id not in s.STREAMABLE:
+            return None
+        built = self.telemetry.build(msg_id, np.array([v.idx]), t)
+        return built[0][1] if built else None
+
+    def enu_from_geodetic(self, lat_deg: float, lon_deg: float, alt_m: float) -> np.ndarray:
+        return geodetic_to_enu(np.array([[lat_deg, lon_deg, alt_m]]), self.origin)[0]
+
+    def report(self) -> dict:
+        """The ground truth at exit (keys fixed by the team brief)."""
+        w, logc = self.world, self.world.log
+        per_vehicle = {}
+        for v in self.vehicles:
+            per_vehicle[v.name] = {
+                "sysid": v.sysid, "mode": v.mode, "armed": v.armed, "failed": v.failed, "flying": v.flying,
+                "position_enu_m": [round(x, 3) for x in w.pos[v.idx].tolist()],
+                "velocity_enu_m_s": [round(x, 3) for x in w.vel[v.idx].tolist()],
+            }
+        return {
+            "collisions": len(logc.events), "collision_events": logc.events,
+            "min_separation_m": None if math.isinf(logc.min_separation_m) else round(logc.min_separation_m, 3),
+            "min_obstacle_clearance_m": None if logc.min_obstacle_clearance_m is None
+            else round(logc.min_obstacle_clearance_m, 3),
+            "per_vehicle": per_vehicle, "counters": dict(self.counters), "sim_time_s": round(w.time_s, 3),
+            "personality": self.p.name, "max_lag_s": round(self.max_lag_s, 4),
+        }
+
+
+def _text(value) -> str:
+    return value.decode("ascii", "replace").rstrip("\x00") if isinstance(value, (bytes, bytearray)) else str(value)

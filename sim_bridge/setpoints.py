@@ -1,0 +1,166 @@
+"""SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT into world-ENU targets, with each autopilot's rules.
+
+ArduCopter (GUIDED): frames LOCAL_NED, LOCAL_OFFSET_NED, BODY_NED, BODY_OFFSET_NED;
+a field group (position, velocity, acceleration) is ignored if any of its bits is
+set; accepted combinations are pos, vel, acc, pos+vel(+acc), vel+acc; others (and
+unknown frames) make the copter stop. FORCE with acceleration is ignored.
+PX4: LOCAL_NED per axis, BODY_NED velocity/acceleration rotated by yaw; other
+frames, FORCE and all-ignored masks are refused with a critical STATUSTEXT.
+A refused setpoint is never applied: :class:`Refused` says why.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim_bridge.geo import LocalFrame
+
+FRAME_GLOBAL, FRAME_LOCAL_NED, FRAME_GLOBAL_REL, FRAME_GLOBAL_INT, FRAME_GLOBAL_REL_INT = 0, 1, 3, 5, 6
+FRAME_LOCAL_OFFSET_NED, FRAME_BODY_NED, FRAME_BODY_OFFSET_NED = 7, 8, 9
+FRAME_GLOBAL_TERRAIN, FRAME_GLOBAL_TERRAIN_INT = 10, 11
+POS_BITS, VEL_BITS, ACC_BITS = 0x7, 0x38, 0x1C0
+FORCE_BIT, YAW_BIT, YAW_RATE_BIT = 0x200, 0x400, 0x800
+NAN3 = np.full(3, np.nan)
+
+
+@dataclass(frozen=True)
+class Target:
+    """A setpoint in mission ENU; NaN components are not controlled. yaw_rad is the NED heading."""
+
+    pos_enu_m: np.ndarray
+    vel_enu_m_s: np.ndarray
+    acc_enu_m_s2: np.ndarray
+    yaw_rad: float = math.nan
+    yaw_rate_rad_s: float = math.nan
+
+    @property
+    def timed_out_by_guid_timeout(self) -> bool:
+        return bool(np.isfinite(self.vel_enu_m_s).any() or np.isfinite(self.acc_enu_m_s2).any())
+
+    def climbs(self, pos_enu_m: np.ndarray) -> bool:
+        """Would this setpoint lift a vehicle off the ground at ``pos_enu_m``?"""
+        if math.isfinite(self.pos_enu_m[2]) and self.pos_enu_m[2] > pos_enu_m[2] + 0.3:
+            return True
+        return bool(math.isfinite(self.vel_enu_m_s[2]) and self.vel_enu_m_s[2] > 0.05)
+
+
+@dataclass(frozen=True)
+class Refused:
+    """A setpoint that is not applied. stop: ArduPilot answers it by stopping; text: PX4's STATUSTEXT."""
+
+    reason: str
+    stop: bool = False
+    text: str | None = None
+
+
+def _rot_yaw(vec_ned, yaw_rad: float) -> np.ndarray:
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    x, y, z = vec_ned
+    return np.array([c * x - s * y, s * x + c * y, z])
+
+
+def _ned_to_enu(v) -> np.ndarray:
+    return np.array([v[1], v[0], -v[2]], dtype=float)
+
+
+def _vec_keep_nan(local: LocalFrame, vec_ned: np.ndarray) -> np.ndarray:
+    """NED vector in the local frame to mission ENU, NaN axes staying NaN (the frames differ by micro-radians)."""
+    v = _ned_to_enu(vec_ned)
+    return np.where(np.isnan(v), np.nan, local.vec_to_mission(np.nan_to_num(v)))
+
+
+def local_ned_target(ardupilot: bool, frame: int, type_mask: int, pos_ned, vel_ned, acc_ned, yaw: float,
+                     yaw_rate: float, local: LocalFrame, pos_enu_m: np.ndarray, yaw_now_rad: float) -> Target | Refused:
+    """Convert one SET_POSITION_TARGET_LOCAL_NED (wire units: m, m/s, m/s^2, rad) for a vehicle at ``pos_enu_m``."""
+    pos_ned, vel_ned, acc_ned = (np.asarray(v, dtype=float) for v in (pos_ned, vel_ned, acc_ned))
+    yaw_t = math.nan if type_mask & YAW_BIT else float(yaw)
+    rate_t = math.nan if type_mask & YAW_RATE_BIT else float(yaw_rate)
+    if ardupilot:
+        return _ardupilot_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t, local, pos_enu_m, yaw_now_rad)
+    return _px4_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t, local, yaw_now_rad)
+
+
+def _ardupilot_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t, local, pos_enu_m, yaw_now):
+    if frame not in (FRAME_LOCAL_NED, FRAME_LOCAL_OFFSET_NED, FRAME_BODY_NED, FRAME_BODY_OFFSET_NED):
+        return Refused(f"frame {frame} unsupported", stop=True)
+    pos_ignore, vel_ignore, acc_ignore = (bool(type_mask & b) for b in (POS_BITS, VEL_BITS, ACC_BITS))
+    if type_mask & FORCE_BIT and not acc_ignore:
+        return Refused("force setpoints unsupported")
+    body = frame in (FRAME_BODY_NED, FRAME_BODY_OFFSET_NED)
+    valid = (not pos_ignore and not vel_ignore) or (pos_ignore and not vel_ignore) or \
+            (pos_ignore and vel_ignore and not acc_ignore) or (not pos_ignore and vel_ignore and acc_ignore)
+    if not valid:
+        return Refused(f"type_mask 0x{type_mask:04X} invalid", stop=True)
+    pos = NAN3
+    if not pos_ignore:
+        p = _rot_yaw(pos_ned, yaw_now) if body else pos_ned
+        if frame == FRAME_LOCAL_NED:
+            pos = local.to_mission_enu(_ned_to_enu(p))
+        else:
+            pos = pos_enu_m + local.vec_to_mission(_ned_to_enu(p))
+    vel = NAN3 if vel_ignore else local.vec_to_mission(_ned_to_enu(_rot_yaw(vel_ned, yaw_now) if body else vel_ned))
+    acc = NAN3 if acc_ignore or (not pos_ignore and vel_ignore) else \
+        local.vec_to_mission(_ned_to_enu(_rot_yaw(acc_ned, yaw_now) if body else acc_ned))
+    if body and math.isfinite(yaw_t):
+        yaw_t = yaw_now + yaw_t
+    return Target(pos, vel, acc, yaw_t, rate_t)
+
+
+def _px4_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t, local, yaw_now):
+    if frame == FRAME_LOCAL_NED:
+        pos = np.where([type_mask & 1, type_mask & 2, type_mask & 4], np.nan, pos_ned)
+        vel = np.where([type_mask & 8, type_mask & 16, type_mask & 32], np.nan, vel_ned)
+        acc = np.where([type_mask & 64, type_mask & 128, type_mask & 256], np.nan, acc_ned)
+        pos_enu = _ned_to_enu(pos)
+        pos_m = np.where(np.isnan(pos_enu), np.nan, local.to_mission_enu(np.nan_to_num(pos_enu)))
+    elif frame == FRAME_BODY_NED:
+        pos_m = NAN3
+        vel = NAN3 if type_mask & VEL_BITS else _rot_yaw(vel_ned, yaw_now)
+        acc = NAN3 if type_mask & ACC_BITS else _rot_yaw(acc_ned, yaw_now)
+    else:
+        text = f"SET_POSITION_TARGET_LOCAL_NED coordinate frame {frame} unsupported"
+        return Refused(f"frame {frame} unsupported", text=text)
+    vel_m, acc_m = _vec_keep_nan(local, vel), _vec_keep_nan(local, acc)
+    if np.isfinite(acc).any() and type_mask & FORCE_BIT:
+        return Refused("force unsupported", text="SET_POSITION_TARGET_LOCAL_NED force not supported")
+    if np.isnan(pos_m).all() and np.isnan(vel).all() and np.isnan(acc).all():
+        return Refused("nothing to control", text="SET_POSITION_TARGET_LOCAL_NED invalid")
+    return Target(pos_m, vel_m, acc_m, yaw_t, rate_t)
+
+
+def global_int_target(ardupilot: bool, frame: int, type_mask: int, lat_deg: float, lon_deg: float, alt_m: float,
+                      vel_ned, acc_ned, yaw: float, yaw_rate: float, pos_from_geodetic, home_alt_amsl_m: float,
+                      local: LocalFrame) -> Target | Refused:
+    """Convert one SET_POSITION_TARGET_GLOBAL_INT; ``pos_from_geodetic(lat, lon, alt_amsl)`` gives mission ENU."""
+    absolute = (FRAME_GLOBAL, FRAME_GLOBAL_INT)
+    relative = (FRAME_GLOBAL_REL, FRAME_GLOBAL_REL_INT)
+    terrain = (FRAME_GLOBAL_TERRAIN, FRAME_GLOBAL_TERRAIN_INT)
+    allowed = absolute + relative + terrain if ardupilot else (FRAME_GLOBAL_INT, FRAME_GLOBAL_REL_INT,
+                                                              FRAME_GLOBAL_TERRAIN_INT)
+    if frame not in allowed:
+        return Refused(f"frame {frame} unsupported", stop=ardupilot,
+                       text=None if ardupilot else f"SET_POSITION_TARGET_GLOBAL_INT invalid coordinate frame {frame}")
+    pos_ignore, vel_ignore, acc_ignore = (bool(type_mask & b) for b in (POS_BITS, VEL_BITS, ACC_BITS))
+    if type_mask & FORCE_BIT and not acc_ignore:
+        return Refused("force unsupported", text=None if ardupilot else "SET_POSITION_TARGET_GLOBAL_INT force not supported")
+    pos = NAN3
+    if not pos_ignore:
+        if frame in absolute:
+            alt_amsl = alt_m
+        elif frame in relative:
+            alt_amsl = home_alt_amsl_m + alt_m
+        else:
+            alt_amsl = None
+        pos = pos_from_geodetic(lat_deg, lon_deg, alt_amsl if alt_amsl is not None else 0.0)
+        if alt_amsl is None:  # terrain frames: height above the (flat) ground
+            pos = np.array([pos[0], pos[1], alt_m])
+    vel = NAN3 if vel_ignore else local.vec_to_mission(_ned_to_enu(vel_ned))
+    acc = NAN3 if acc_ignore else local.vec_to_mission(_ned_to_enu(acc_ned))
+    yaw_t = math.nan if type_mask & YAW_BIT else float(yaw)
+    rate_t = math.nan if type_mask & YAW_RATE_BIT else float(yaw_rate)
+    if np.isnan(pos).all() and np.isnan(vel).all() and np.isnan(acc).all():
+        return Refused("nothing to control", stop=ardupilot)
+    return Target(pos, vel, acc, yaw_t, rate_t)

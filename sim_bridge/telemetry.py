@@ -1,0 +1,135 @@
+"""Telemetry messages for the vehicles that are due, from the world arrays.
+
+Positions get the configured GPS noise here (a seeded white noise per report), then
+are converted to geodetic (GLOBAL_POSITION_INT, GPS_RAW_INT) and to each vehicle's
+own local frame (LOCAL_POSITION_NED), all vectorised over the due vehicles.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from formation.frames import enu_to_geodetic
+from formation.mission import Origin
+from sim_bridge import messages as m
+from sim_bridge import streams as s
+from sim_bridge.autopilot import Vehicle
+from sim_bridge.clock import SimClock
+from sim_bridge.geo import LocalFrame
+from sim_bridge.world import World
+
+G_M_S2 = 9.81
+POSITION_IDS = (s.GLOBAL_POSITION_INT, s.LOCAL_POSITION_NED, s.GPS_RAW_INT, s.VFR_HUD)
+
+
+class Telemetry:
+    """Builds outgoing messages for vehicles of one world."""
+
+    def __init__(self, world: World, vehicles: list[Vehicle], frames: list[LocalFrame], origin: Origin,
+                 clock: SimClock, gps_noise_m: float = 0.0, seed: int = 0) -> None:
+        self.world, self.vehicles, self.frames, self.origin, self.clock = world, vehicles, frames, origin, clock
+        self.rot = np.stack([f.rot for f in frames])
+        self.off = np.stack([f.offset_m for f in frames])
+        self.gps_noise_m = gps_noise_m
+        self.rng = np.random.default_rng(seed + 4242)
+        self._home_cache: dict[int, tuple[int, np.ndarray]] = {}
+
+    def home_lla(self, v: Vehicle) -> np.ndarray:
+        """Geodetic (lat_deg, lon_deg, alt_m AMSL) of the vehicle's home, cached per home version."""
+        cached = self._home_cache.get(v.idx)
+        if cached is None or cached[0] != v.home_version:
+            lla = enu_to_geodetic(v.home_enu_m[None], self.origin)[0]
+            cached = (v.home_version, lla)
+            self._home_cache[v.idx] = cached
+            v.home_alt_amsl_m = float(lla[2])
+        return cached[1]
+
+    def build(self, msg_id: int, idx: np.ndarray, t_s: float) -> list[tuple[int, m.Msg]]:
+        """Messages of type ``msg_id`` for world rows ``idx`` (those not ready get none where the autopilot sends none)."""
+        w, vs = self.world, self.vehicles
+        boot_ms = int(t_s * 1000)
+        out: list[tuple[int, m.Msg]] = []
+        if msg_id in POSITION_IDS:
+            return self._position(msg_id, idx, t_s)
+        for i in idx.tolist():
+            v = vs[i]
+            if v.failed:
+                continue
+            if msg_id == s.HEARTBEAT:
+                msg = m.heartbeat(v.p, v.mode, v.armed, critical=v.gcs_failsafe)
+            elif msg_id == s.SYS_STATUS:
+                msg = m.sys_status(v.ready(t_s))
+            elif msg_id == s.EXTENDED_SYS_STATE:
+                msg = m.extended_sys_state(v.landed_state())
+            elif msg_id == s.ATTITUDE:
+                msg = self._attitude(i, boot_ms)
+            elif msg_id == s.SYSTEM_TIME:
+                msg = m.system_time(self.clock.unix_usec(t_s), boot_ms)
+            elif msg_id == s.EKF_STATUS_REPORT:
+                msg = m.ekf_status_report(v.ready(t_s))
+            elif msg_id == s.HOME_POSITION:
+                msg = self.home_position(v, t_s)
+            elif msg_id == s.AUTOPILOT_VERSION:
+                msg = m.autopilot_version(v.p, v.sysid)
+            else:
+                continue
+            if msg is not None:
+                out.append((i, msg))
+        return out
+
+    def home_position(self, v: Vehicle, t_s: float) -> m.Msg | None:
+        """HOME_POSITION, or None while home is not set (before the vehicle is ready)."""
+        if not v.ready(t_s):
+            return None
+        lla = self.home_lla(v)
+        local = self.frames[v.idx].to_local_enu(v.home_enu_m[None])[0]
+        return m.home_position(int(t_s * 1e6), lla[0], lla[1], lla[2], (local[1], local[0], -local[2]))
+
+    def _attitude(self, i: int, boot_ms: int) -> m.Msg:
+        w = self.world
+        yaw = float(w.yaw_rad[i])
+        a_n, a_e = float(w.acc[i, 1]), float(w.acc[i, 0])
+        fwd = a_n * math.cos(yaw) + a_e * math.sin(yaw)
+        right = -a_n * math.sin(yaw) + a_e * math.cos(yaw)
+        return m.attitude(boot_ms, math.atan2(right, G_M_S2), -math.atan2(fwd, G_M_S2), yaw, float(w.yaw_rate[i]))
+
+    def _position(self, msg_id: int, idx: np.ndarray, t_s: float) -> list[tuple[int, m.Msg]]:
+        w, vs = self.world, self.vehicles
+        idx = np.array([i for i in idx.tolist() if not vs[i].failed], dtype=int)
+        if idx.size == 0:
+            return []
+        if msg_id == s.LOCAL_POSITION_NED:  # only once the EKF origin is set
+            idx = np.array([i for i in idx.tolist() if vs[i].ready(t_s)], dtype=int)
+            if idx.size == 0:
+                return []
+        pos = w.pos[idx]
+        if self.gps_noise_m > 0:
+            pos = pos + self.rng.normal(0.0, self.gps_noise_m, pos.shape)
+        vel = w.vel[idx]
+        boot_ms = int(t_s * 1000)
+        out = []
+        if msg_id == s.LOCAL_POSITION_NED:
+            loc = np.einsum("nij,nj->ni", self.rot[idx], pos - self.off[idx])
+            lvel = np.einsum("nij,nj->ni", self.rot[idx], vel)
+            for k, i in enumerate(idx.tolist()):
+                e, n, u = loc[k].tolist()
+                ve, vn, vu = lvel[k].tolist()
+                out.append((i, m.local_position_ned(boot_ms, (n, e, -u), (vn, ve, -vu))))
+            return out
+        lla = enu_to_geodetic(pos, self.origin)
+        for k, i in enumerate(idx.tolist()):
+            v = vs[i]
+            lat, lon, alt = lla[k].tolist()
+            ve, vn, vu = vel[k].tolist()
+            yaw = float(w.yaw_rad[i])
+            if msg_id == s.GLOBAL_POSITION_INT:
+                home_alt = self.home_lla(v)[2]
+                out.append((i, m.global_position_int(boot_ms, lat, lon, alt, alt - home_alt, (vn, ve, -vu), yaw)))
+            elif msg_id == s.GPS_RAW_INT:
+                out.append((i, m.gps_raw_int(int(t_s * 1e6), v.ready(t_s), lat, lon, alt, math.hypot(ve, vn),
+                                             math.degrees(math.atan2(ve, vn)))))
+            else:
+                out.append((i, m.vfr_hud(math.hypot(ve, vn), yaw, alt, vu, v.armed)))
+        return out
