@@ -207,18 +207,26 @@ def formation_error(traj: Trajectory, plan: FormationPlan, title: str, path: Pat
     err = metrics.formation_error_series(pos, plan.leader_index, plan.offsets_m)
     colours = _colours(traj.n)
     followers = np.nonzero(~plan.is_leader)[0]
-    for i in followers:
-        ax.plot(t, err[:, i], "-", color=colours[i], lw=1, label=traj.names[i])
     if followers.size:
         rms = metrics.formation_rms_series(pos, plan.leader_index, plan.offsets_m, ~plan.is_leader)
-        ax.plot(t, rms, "-", color="k", lw=2.2, label="RMS, all followers")
+        ax.plot(t, rms, "-", color="0.75", lw=4.5, label="RMS, all followers", zorder=1)
+        formed = metrics.time_to_formation(traj.t_s, metrics.formation_rms_series(
+            traj.pos_m, plan.leader_index, plan.offsets_m, ~plan.is_leader))
+        if formed is not None:
+            ax.axvline(traj.t_s[0] + formed, color="k", ls=":", lw=1, label=f"formed for good: {formed:.1f} s")
+    for i in followers:
+        ax.plot(t, err[:, i], "-", color=colours[i], lw=1.1, label=traj.names[i], zorder=2)
     ax.axhline(metrics.FORMATION_THRESHOLD_M, color="red", ls="--", lw=1,
                label=f"formed: RMS < {metrics.FORMATION_THRESHOLD_M:g} m")
     ax.set_yscale("symlog", linthresh=1.0)
-    ax.set_ylim(bottom=0)
+    top = max(2.0, float(np.nanmax(err)) * 1.2) if err.size else 2.0
+    ax.set_ylim(0, top)
+    ticks = [v for v in (0, 0.25, 0.5, 0.75, 1, 2, 5, 10, 20, 50, 100, 200, 500, 1000) if v <= top]
+    ax.set_yticks(ticks, [f"{v:g}" for v in ticks])
+    ax.minorticks_off()
     ax.set_xlabel("time (s)")
     ax.set_ylabel("formation error (m, log above 1 m)")
-    ax.grid(alpha=0.3, which="both")
+    ax.grid(alpha=0.3)
     _vehicle_legend(ax, traj)
     return _save(fig, path)
 
