@@ -42,7 +42,36 @@ def build_parser() -> argparse.ArgumentParser:
                     help="SYSID stops responding and descends at sim time T (repeatable)")
     ap.add_argument("--gps-noise-m", type=float, default=0.0, help="std dev of reported position noise, m")
     ap.add_argument("--wind-m-s", metavar="E,N", help="constant wind, m/s east and north")
+    ap.add_argument("--refuse-arm", action="append", type=int, default=[], metavar="SYSID",
+                    help="test fault: SYSID refuses every arming request with a PreArm reason (repeatable)")
+    ap.add_argument("--deny-mode", action="append", default=[], metavar="SYSID:MODE",
+                    help="test fault: SYSID refuses to enter MODE, e.g. 2:GUIDED or 3:OFFBOARD (repeatable)")
     return ap
+
+
+def inject_refusals(sim: Simulator, refuse_arm: list[int], deny_mode: list[str]) -> None:
+    """Test faults: wrap the arm / set_mode rules of the chosen vehicles (refusing as the autopilot would)."""
+    denied: dict[int, set[str]] = {}
+    for item in deny_mode:
+        sysid, sep, mode = item.partition(":")
+        if not sep or not sysid.isdigit() or not mode:
+            raise ValueError(f"--deny-mode: expected SYSID:MODE, got {item!r}")
+        denied.setdefault(int(sysid), set()).add(mode)
+    for v in sim.vehicles:
+        if v.sysid in refuse_arm:
+            def arm(t_s, force=False, v=v, orig=v.arm):
+                if v.armed or force:
+                    return orig(t_s, force)
+                v.say(2, "PreArm: Throttle not neutral (injected)" if v.ardupilot else "Preflight Fail: (injected)")
+                return v.p.refused_result
+            v.arm = arm
+        if v.sysid in denied:
+            def set_mode(mode, t_s, v=v, orig=v.set_mode, modes=frozenset(denied[v.sysid])):
+                if mode in modes and mode != v.mode:
+                    v.say(4, f"Flight mode change failed (injected: {mode})")
+                    return 2  # MAV_RESULT_DENIED
+                return orig(mode, t_s)
+            v.set_mode = set_mode
 
 
 def config_from_args(args: argparse.Namespace) -> SimConfig:
@@ -79,6 +108,7 @@ def main(argv: list[str] | None = None) -> int:
         spawn = mission_spawn(load_mission(args.mission)) if args.mission else grid_spawn(args.vehicles)
         spread_homes(spawn, args.home_spread_m, args.seed)
         sim = Simulator(spawn, cfg)
+        inject_refusals(sim, args.refuse_arm, args.deny_mode)
     except (ValueError, MissionError, FaultSpecError) as exc:
         print(f"sim-bridge: {exc}", file=sys.stderr)
         return 2

@@ -193,6 +193,10 @@ def safe_stop(rt: Runtime, crew: Crew | None, vehicles: list[VehicleState], poli
     armed ones on the ground. Best effort, bounded, never raises."""
     rt.jobs.clear()
     rt.abort_armed = False
+    try:  # a fresh look first: heartbeats lag behind acks
+        rt.wait_until(lambda: False, 0.3, wall=True)
+    except Exception:
+        pass
     items = []
     for v in vehicles:
         ap = for_heartbeat(v.autopilot) if v.heartbeats else None

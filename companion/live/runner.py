@@ -253,9 +253,13 @@ class LiveRun:
         tol = opt.altitude_tolerance_m
         timeout = float(self.plan.altitude_m.max()) / m.limits.max_climb_m_s * 3.0 + 30.0
 
+        seen_armed: set[str] = set()
+
         def up() -> bool:
             for v in crew.commanded:
-                if v.heartbeats and not v.armed:
+                if v.armed:
+                    seen_armed.add(v.name)
+                elif v.name in seen_armed:
                     raise phases.NotReadyError(f"vehicle {v.name} disarmed during take-off"
                                                + (f": {v.last_text()}" if v.statustext else ""))
             return all(abs(v.pos_enu_m[2] - self.plan.altitude_m[v.index]) <= tol for v in crew.commanded)
