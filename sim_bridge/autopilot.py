@@ -47,6 +47,8 @@ class Vehicle:
         self.landed_at_s: float | None = None
         self.rtl_phase: str | None = None
         self.takeoff_alt_m: float | None = None
+        self.refuse_arm = False  # test faults (--refuse-arm, --deny-mode)
+        self.denied_modes: frozenset[str] = frozenset()
         self.apply_params()
 
     # ------------------------------------------------------------------ helpers
@@ -95,6 +97,9 @@ class Vehicle:
             return MAV_RESULT_FAILED if self.ardupilot else MAV_RESULT_DENIED
         if mode == self.mode:
             return MAV_RESULT_ACCEPTED
+        if mode in self.denied_modes:
+            self.say(SEV_WARNING, f"Flight mode change failed (injected: {mode})")
+            return MAV_RESULT_DENIED
         behaviour = p.behaviour.get(mode)
         if behaviour is None:
             self.say(SEV_WARNING, "Flight mode change failed" if self.ardupilot
@@ -159,6 +164,10 @@ class Vehicle:
     def arm(self, t_s: float, force: bool = False) -> int:
         if self.armed:
             return MAV_RESULT_ACCEPTED
+        if self.refuse_arm and not force:
+            self.say(SEV_CRITICAL, "PreArm: Throttle not neutral (injected)" if self.ardupilot
+                     else "Preflight Fail: (injected)")
+            return self.p.refused_result
         if not force and not self.ready(t_s):
             self.say(SEV_CRITICAL, "PreArm: Need Position Estimate" if self.ardupilot
                      else "Preflight Fail: No valid global position")

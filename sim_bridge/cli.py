@@ -50,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def inject_refusals(sim: Simulator, refuse_arm: list[int], deny_mode: list[str]) -> None:
-    """Test faults: wrap the arm / set_mode rules of the chosen vehicles (refusing as the autopilot would)."""
+    """Test faults: the chosen vehicles refuse arming / entering the given modes (as the autopilot would)."""
     denied: dict[int, set[str]] = {}
     for item in deny_mode:
         sysid, sep, mode = item.partition(":")
@@ -58,20 +58,8 @@ def inject_refusals(sim: Simulator, refuse_arm: list[int], deny_mode: list[str])
             raise ValueError(f"--deny-mode: expected SYSID:MODE, got {item!r}")
         denied.setdefault(int(sysid), set()).add(mode)
     for v in sim.vehicles:
-        if v.sysid in refuse_arm:
-            def arm(t_s, force=False, v=v, orig=v.arm):
-                if v.armed or force:
-                    return orig(t_s, force)
-                v.say(2, "PreArm: Throttle not neutral (injected)" if v.ardupilot else "Preflight Fail: (injected)")
-                return v.p.refused_result
-            v.arm = arm
-        if v.sysid in denied:
-            def set_mode(mode, t_s, v=v, orig=v.set_mode, modes=frozenset(denied[v.sysid])):
-                if mode in modes and mode != v.mode:
-                    v.say(4, f"Flight mode change failed (injected: {mode})")
-                    return 2  # MAV_RESULT_DENIED
-                return orig(mode, t_s)
-            v.set_mode = set_mode
+        v.refuse_arm = v.sysid in refuse_arm
+        v.denied_modes = frozenset(denied.get(v.sysid, ()))
 
 
 def config_from_args(args: argparse.Namespace) -> SimConfig:

@@ -45,7 +45,8 @@ class StreamTable:
         self.defaults = {mid: DEFAULT_HZ[personality].get(mid, 0.0) for mid in STREAMABLE}
         self.phase = (np.arange(n) * 0.6180339887) % 1.0  # spreads vehicles over each period
         self.interval_s = {mid: np.full(n, _interval(hz)) for mid, hz in self.defaults.items()}
-        self.next_s = {mid: t_s + self.phase * np.where(np.isfinite(iv), iv, 0.0) for mid, iv in self.interval_s.items()}
+        self.next_s = {mid: np.where(np.isfinite(iv), t_s + self.phase * np.where(np.isfinite(iv), iv, 0.0), np.inf)
+                       for mid, iv in self.interval_s.items()}
 
     def set_interval(self, i: int, msg_id: int, interval_s: float | None, t_s: float) -> bool:
         """Set vehicle i's interval for msg_id (None: the default rate; inf: off). False if not streamable."""
@@ -53,7 +54,7 @@ class StreamTable:
             return False
         iv = _interval(self.defaults[msg_id]) if interval_s is None else interval_s
         self.interval_s[msg_id][i] = iv
-        self.next_s[msg_id][i] = t_s + (iv * self.phase[i] if math.isfinite(iv) else 0.0)
+        self.next_s[msg_id][i] = t_s + iv * self.phase[i] if math.isfinite(iv) else math.inf
         return True
 
     def set_rate_hz(self, i: int, msg_id: int, hz: float, t_s: float) -> None:
