@@ -6,8 +6,9 @@ period the core computes setpoints from the current state (recorded with that st
 then the vehicle model advances by the period in ``physics_dt_s`` substeps with the
 setpoint held, as an autopilot holds the last setpoint between ticks.
 
-The run ends when every companion-steered leader has been within its goal tolerance
-and every vehicle slower than :data:`HOLD_SPEED_M_S` for ``mission.hold_s`` seconds
+The run ends when every companion-steered leader has been within its goal tolerance,
+every follower within :data:`HOLD_FORMATION_M` of its slot and every vehicle slower
+than :data:`HOLD_SPEED_M_S` for ``mission.hold_s`` seconds
 without a break (end_reason "hold"), or at ``mission.duration_s`` (end_reason "duration").
 """
 
@@ -26,6 +27,7 @@ from formation.plan import FormationPlan, plan_from_mission
 from companion.rundir import Trajectory, recorder_for
 
 HOLD_SPEED_M_S = 0.2
+HOLD_FORMATION_M = 0.5
 PHYSICS_DT_S = 0.02  # 50 Hz, the simulator's default physics rate
 
 
@@ -47,13 +49,16 @@ def initial_airborne_state(mission: Mission) -> tuple[np.ndarray, np.ndarray]:
     return pos.reshape(-1, 3), vel.reshape(-1, 3)
 
 
-def settled(plan: FormationPlan, pos_m: np.ndarray, vel_m_s: np.ndarray, speed_m_s: float = HOLD_SPEED_M_S) -> bool:
-    """True when every steered leader is within goal tolerance of its goal (horizontally)
-    and every vehicle's 3-D speed is below ``speed_m_s``: the condition the hold counts."""
+def settled(plan: FormationPlan, pos_m: np.ndarray, vel_m_s: np.ndarray, speed_m_s: float = HOLD_SPEED_M_S,
+            formation_m: float = HOLD_FORMATION_M) -> bool:
+    """True when every steered leader is within goal tolerance of its goal (horizontally),
+    every follower within ``formation_m`` of its slot (leader position + offset) and every
+    vehicle's 3-D speed below ``speed_m_s``: the condition the hold at the goal counts."""
     steered = plan.is_leader & plan.steer_leader
     goal_err = np.linalg.norm(pos_m[steered, :2] - plan.goals_m[steered], axis=1)
+    slot_err = np.linalg.norm(pos_m[:, :2] - pos_m[plan.leader_index, :2] - plan.offsets_m, axis=1)[~plan.is_leader]
     slow = np.linalg.norm(vel_m_s, axis=1) < speed_m_s
-    return bool(np.all(goal_err <= plan.leader.goal_tolerance_m) and np.all(slow))
+    return bool(np.all(goal_err <= plan.leader.goal_tolerance_m) and np.all(slot_err <= formation_m) and np.all(slow))
 
 
 def run_offline(mission: Mission, apf_method: str | None = None, physics_dt_s: float = PHYSICS_DT_S) -> OfflineResult:

@@ -13,7 +13,8 @@ Per vehicle i (docs/method.md explains each choice):
    nominal velocity; obstacles are static obstacles and all other UAVs. The improved
    field samples n headings (eq 17) of eq 7 + eq 18 and smooths them over time;
    the classic one follows the negative gradient of eq 7 + eq 8;
-3. blend: the APF heading takes over continuously as clearance shrinks;
+3. blend: the heading turns from the nominal one to the APF's continuously as
+   clearance shrinks, at the nominal speed (never slower than the weight times cruise);
 4. safety filter: the approach speed to any UAV or obstacle closer than the safety
    distance plus a margin is capped (a discrete barrier condition);
 5. limits: speed, acceleration (change of the command per tick), climb and descent;
@@ -34,7 +35,6 @@ from formation.vehicle_model import clip_norm
 
 ALTITUDE_GAIN_1_S = 0.8
 SAFETY_GAIN_1_S = 1.0
-SAFETY_MARGIN_M = 3.0
 
 
 @dataclass(frozen=True)
@@ -81,87 +81,144 @@ def _smoothstep(x: np.ndarray) -> np.ndarray:
     return x * x * (3.0 - 2.0 * x)
 
 
-def _repulsion_sets(plan: FormationPlan, pos2: np.ndarray):
-    """Pairs (UAV, obstacle-like) within the potential's reach: static obstacles and other UAVs.
+OBSTACLE, OTHER_UAV, MATE = 0, 1, 2
 
-    Returns pair_i, centre (P, 2), radius (P,), sigma (P,), is_uav (P,), pair_j (P,)."""
+
+@dataclass(frozen=True)
+class Pairs:
+    """(UAV, body) pairs within reach, one entry each: ``uav`` index, ``kind`` (OBSTACLE,
+    OTHER_UAV of another group, MATE of the same group), ``other`` index into the
+    obstacles or the UAVs, ``centre_m`` (P, 2), ``radius_m`` (P,), ``sigma_m`` (P,) of eq 18."""
+
+    uav: np.ndarray
+    kind: np.ndarray
+    other: np.ndarray
+    centre_m: np.ndarray
+    radius_m: np.ndarray
+    sigma_m: np.ndarray
+
+    @property
+    def is_uav(self) -> np.ndarray:
+        return self.kind != OBSTACLE
+
+
+def find_pairs(plan: FormationPlan, pos2: np.ndarray) -> Pairs:
+    """Static obstacles and other UAVs close enough to repel or to be blended in."""
     apf = plan.apf
     r_u = plan.uav_radius_m
     c = apf.cutoff_sigmas
-    reach_obs = np.sqrt((c * apf.sigma_obstacle_m) ** 2 + r_u**2 + plan.obstacle_radius_m**2)
-    reach_obs = np.maximum(reach_obs, plan.obstacle_radius_m + max(apf.influence_m, apf.blend_start_m))
+    # beyond these distances the exponent of eq 18 exceeds cutoff_sigmas^2 (e^-9 by default)
+    expo = c * c
+    r_ob = plan.obstacle_radius_m
+    sig_ob = eq18_sigma(np.full_like(r_ob, apf.sigma_obstacle_m), r_ob)
+    reach_obs = np.maximum(np.sqrt(r_ob**2 + r_u**2 + expo * sig_ob**2),
+                           r_ob + max(apf.influence_m, apf.blend_start_m))
     oi, oj = obstacle_pairs(pos2, plan.obstacle_center_m, reach_obs)
-    reach_uav = max(np.sqrt((c * apf.sigma_uav_m) ** 2 + 2 * r_u**2), 2.0 * plan.safety_distance_m, apf.influence_m)
+    sig_uav = float(eq18_sigma(np.array(max(apf.sigma_uav_m, apf.sigma_mate_m)), np.array(r_u)))
+    reach_uav = max(np.sqrt(expo * sig_uav**2 + 2 * r_u**2), apf.blend_uav_start_m,
+                    2.0 * plan.safety_distance_m, apf.influence_m)
     ui, uj = uav_pairs(pos2, reach_uav)
-    pair_i = np.concatenate([oi, ui])
-    centre = np.concatenate([plan.obstacle_center_m[oj], pos2[uj]])
+    mate = plan.group_index[ui] == plan.group_index[uj]
+    kind = np.concatenate([np.full(len(oi), OBSTACLE), np.where(mate, MATE, OTHER_UAV)])
+    sigma_uav = np.where(mate, apf.sigma_mate_m, apf.sigma_uav_m)
     radius = np.concatenate([plan.obstacle_radius_m[oj], np.full(len(ui), r_u)])
-    sigma = np.concatenate([np.full(len(oi), apf.sigma_obstacle_m), np.full(len(ui), apf.sigma_uav_m)])
-    is_uav = np.concatenate([np.zeros(len(oi), bool), np.ones(len(ui), bool)])
-    pair_j = np.concatenate([oj, uj])
-    return pair_i, centre, radius, sigma, is_uav, pair_j
+    sigma_c = np.concatenate([np.full(len(oi), apf.sigma_obstacle_m), sigma_uav])
+    return Pairs(
+        uav=np.concatenate([oi, ui]),
+        kind=kind,
+        other=np.concatenate([oj, uj]),
+        centre_m=np.concatenate([plan.obstacle_center_m[oj], pos2[uj]]),
+        radius_m=radius,
+        sigma_m=eq18_sigma(sigma_c, radius),
+    )
 
 
-def _blend_weight(plan: FormationPlan, pos2, pair_i, centre, radius, is_uav) -> np.ndarray:
-    """APF weight in [0, 1]: rises smoothly from 0 at the blend start to 1 at full blend.
+def eq18_sigma(clearance_scale_m: np.ndarray, radius_m: np.ndarray) -> np.ndarray:
+    """sigma of eq 18 for a body of radius r whose repulsion falls to 1/e at clearance c.
 
-    Obstacles count their clearance to the surface against (blend_start_m, blend_full_m);
-    UAVs count their centre distance against (2, 1) times the safety distance."""
+    Eq 18's exponent is (|P_u - P_ob|^2 - r_u^2 - r_ob^2) / sigma^2, about (2 r c + c^2) / sigma^2
+    at surface clearance c: with one sigma for all, a large obstacle repels over a far
+    shorter clearance than a small one. sigma^2 = c^2 + 2 r c makes the exponent 1 at
+    clearance c for every radius (docs/method.md)."""
+    return np.sqrt(clearance_scale_m**2 + 2.0 * radius_m * clearance_scale_m)
+
+
+def _clearance(pos2: np.ndarray, pairs: Pairs) -> tuple[np.ndarray, np.ndarray]:
+    """Unit vector from the body to the UAV and the clearance: to an obstacle's surface,
+    or the centre distance to another UAV (the safety distance is centre to centre)."""
+    normal, dist = _unit(pos2[pairs.uav] - pairs.centre_m)
+    return normal, np.where(pairs.is_uav, dist, dist - pairs.radius_m)
+
+
+def _blend_weight(plan: FormationPlan, pos2: np.ndarray, pairs: Pairs) -> np.ndarray:
+    """APF weight in [0, 1] per UAV: the largest over its pairs of a smoothstep from the
+    blend start (weight 0) to the full blend (weight 1) of that pair's kind."""
     w = np.zeros(len(pos2))
-    if pair_i.size == 0:
+    if pairs.uav.size == 0:
         return w
-    dist = np.linalg.norm(pos2[pair_i] - centre, axis=1)
+    _, clearance = _clearance(pos2, pairs)
     apf = plan.apf
     s = plan.safety_distance_m
-    start = np.where(is_uav, 2.0 * s, apf.blend_start_m)
-    full = np.where(is_uav, s, apf.blend_full_m)
-    clearance = np.where(is_uav, dist, dist - radius)
-    np.maximum.at(w, pair_i, _smoothstep((start - clearance) / (start - full)))
+    start = np.choose(pairs.kind, [apf.blend_start_m, apf.blend_uav_start_m, 2.0 * s])
+    full = np.choose(pairs.kind, [apf.blend_full_m, apf.blend_uav_full_m, s])
+    x = (start - clearance) / (start - full)
+    if plan.apf.method == "classic":
+        np.maximum.at(w, pairs.uav, (x > 0).astype(float))
+    else:
+        np.maximum.at(w, pairs.uav, _smoothstep(x))
     return w
 
 
-def _apf_heading(plan, pos2, target, state, pair_i, centre, radius, sigma):
+def _apf_heading(plan: FormationPlan, pos2: np.ndarray, target: np.ndarray, state: ControlState, pairs: Pairs):
     """Heading (N,) chosen by the potential field and the new smoothed potential."""
     apf = plan.apf
     n = len(pos2)
     if apf.method == "classic":
         grad = 2.0 * apf.attraction_gain * (pos2 - target)
-        _, rep_grad = potential.classic_repulsion(pos2, pair_i, centre, radius, apf.classic_gain, apf.influence_m, n)
+        _, rep_grad = potential.classic_repulsion(pos2, pairs.uav, pairs.centre_m, pairs.radius_m,
+                                                  apf.classic_gain, apf.influence_m, n)
         force = -(grad + rep_grad)
         return np.arctan2(force[:, 1], force[:, 0]), None
     eta = potential.headings(apf.headings)
     points = potential.candidate_points(pos2, eta, apf.step_m)
     total = potential.attraction(points, target, apf.attraction_gain) + potential.gaussian_repulsion(
-        points, pair_i, centre, radius, sigma, plan.uav_radius_m, apf.repulsion_gain
+        points, pairs.uav, pairs.centre_m, pairs.radius_m, pairs.sigma_m, plan.uav_radius_m, apf.repulsion_gain
     )
     smoothed = potential.smooth(total, state.smoothed, apf.smoothing)
     return potential.best_heading(smoothed, eta), smoothed
 
 
-def _safety_filter(plan, vel2, pos2, pair_i, centre, radius, is_uav, pair_j, neighbour_vel2) -> np.ndarray:
-    """Cap the approach speed: along the unit vector n from the other body to the UAV,
-    v . n >= -k (clearance - safety distance) (+ the other UAV's own speed along n, shared
-    half and half). A few projection passes handle several neighbours at once."""
-    if pair_i.size == 0:
+def _safety_filter(plan: FormationPlan, vel2: np.ndarray, pos2: np.ndarray, pairs: Pairs,
+                   measured_vel2: np.ndarray) -> np.ndarray:
+    """Cap the closing speed to every body within reach (a discrete barrier condition).
+
+    With n the unit vector from the body to the UAV and h its clearance beyond the
+    safety distance, the closing speed may not exceed min(k h, sqrt(a h)), the speed
+    from which the UAV still stops within h braking at half its acceleration limit.
+    A static obstacle leaves the whole correction to the UAV; two UAVs share it half
+    and half, each assuming the other keeps its measured velocity (reciprocal
+    avoidance). Projection passes handle several neighbours at once; the last passes
+    enforce the static obstacles alone, which cannot yield, so a UAV squeezed between
+    other UAVs and an obstacle is never pushed into the obstacle."""
+    if pairs.uav.size == 0:
         return vel2
-    rel = pos2[pair_i] - centre
-    normal, dist = _unit(rel)
-    clearance = np.where(is_uav, dist, dist - radius)
-    s = plan.safety_distance_m
-    active = clearance < s + SAFETY_MARGIN_M
-    if not np.any(active):
-        return vel2
-    normal, clearance = normal[active], clearance[active]
-    who, other, uav = pair_i[active], pair_j[active], is_uav[active]
-    other_speed = np.where(uav, np.einsum("pd,pd->p", neighbour_vel2[other], normal), 0.0)
-    share = np.where(uav, 0.5, 1.0)
-    bound = share * (-SAFETY_GAIN_1_S * (clearance - s)) + np.where(uav, 0.5 * other_speed, 0.0)
+    normal, clearance = _clearance(pos2, pairs)
+    h = np.maximum(clearance - plan.safety_distance_m, 0.0)
+    who, other, uav = pairs.uav, pairs.other, pairs.is_uav
+    budget = np.minimum(SAFETY_GAIN_1_S * h, np.sqrt(plan.limits.max_accel_m_s2 * h))
+    own = np.einsum("pd,pd->p", vel2[who], normal)
+    other_along = np.where(uav, np.einsum("pd,pd->p", measured_vel2[other], normal), 0.0)
+    # v_i . n must reach: obstacle -budget; UAV pair half of the missing closing speed
+    bound = np.where(uav, own + 0.5 * np.maximum(other_along - own - budget, 0.0), -budget)
     out = vel2.copy()
-    for _ in range(3):
-        along = np.einsum("pd,pd->p", out[who], normal)
-        deficit = np.maximum(bound - along, 0.0)
-        if not np.any(deficit > 0):
-            break
+    for hard_only in (False,) * 5 + (True,) * 3:
+        deficit = np.maximum(bound - np.einsum("pd,pd->p", out[who], normal), 0.0)
+        if hard_only:
+            deficit[uav] = 0.0
+        if not np.any(deficit > 1e-9):
+            if hard_only:
+                break
+            continue
         push = np.zeros_like(out)
         np.add.at(push, who, deficit[:, None] * normal)
         out = out + push
@@ -192,28 +249,37 @@ def control_step(
     pos2, vel2 = pos_m[:, :2], vel_m_s[:, :2]
     lim = plan.limits
 
-    # 1. nominal law
-    acc_cons = consensus_accel(pos2, vel2, plan.offsets_m, plan.leader_index, plan.laplacian,
-                               plan.pinning, plan.consensus.omega, plan.consensus.phi)
-    nominal = vel2 + dt_s * acc_cons
+    # 1. nominal law. The velocity state of eq 16 is the controller's own reference (the
+    # last command), positions are measured: feeding measured velocities back through the
+    # acceleration feed-forward would close a positive loop around the autopilot's lag.
     steer = plan.is_leader & plan.steer_leader
+    reads_only = (plan.is_leader & ~plan.steer_leader) | ~active
+    vel_ref = np.where(reads_only[:, None], vel2, state.cmd_vel_m_s[:, :2])
+    acc_cons = consensus_accel(pos2, vel_ref, plan.offsets_m, plan.leader_index, plan.laplacian,
+                               plan.pinning, plan.consensus.omega, plan.consensus.phi)
+    nominal = vel_ref + dt_s * acc_cons
     nominal[steer] = leader_velocity(pos2[steer], plan.goals_m[steer], plan)
-    nominal[plan.is_leader & ~plan.steer_leader] = vel2[plan.is_leader & ~plan.steer_leader]
+    nominal[reads_only & plan.is_leader] = vel2[reads_only & plan.is_leader]
     nominal = clip_norm(nominal, lim.max_speed_m_s)
 
     # 2. potential field
-    pair_i, centre, radius, sigma, is_uav, pair_j = _repulsion_sets(plan, pos2)
+    pairs = find_pairs(plan, pos2)
     target = pos2 + nominal * (plan.apf.lookahead_m / plan.leader.cruise_speed_m_s)
-    heading, smoothed = _apf_heading(plan, pos2, target, state, pair_i, centre, radius, sigma)
+    if plan.apf.method == "classic":
+        slot = pos2[plan.leader_index] + plan.offsets_m
+        target = np.where(plan.is_leader[:, None], plan.goals_m, slot)
+    heading, smoothed = _apf_heading(plan, pos2, target, state, pairs)
 
     # 3. blend
-    w = _blend_weight(plan, pos2, pair_i, centre, radius, is_uav)
+    w = _blend_weight(plan, pos2, pairs)
+    nominal_heading = np.arctan2(nominal[:, 1], nominal[:, 0])
+    turn = np.angle(np.exp(1j * (heading - nominal_heading)))
+    blended = nominal_heading + w * turn
     speed = np.maximum(np.linalg.norm(nominal, axis=1), w * plan.leader.cruise_speed_m_s)
-    apf_vel = speed[:, None] * np.column_stack([np.cos(heading), np.sin(heading)])
-    horiz = (1.0 - w)[:, None] * nominal + w[:, None] * apf_vel
+    horiz = speed[:, None] * np.column_stack([np.cos(blended), np.sin(blended)])
 
     # 4. safety filter, 5. limits
-    horiz = _safety_filter(plan, horiz, pos2, pair_i, centre, radius, is_uav, pair_j, vel2)
+    horiz = _safety_filter(plan, horiz, pos2, pairs, vel2)
     horiz = clip_norm(horiz, lim.max_speed_m_s)
     prev = state.cmd_vel_m_s
     horiz = prev[:, :2] + clip_norm(horiz - prev[:, :2], lim.max_accel_m_s2 * dt_s)

@@ -36,8 +36,8 @@ class Origin:
 class ConsensusGains:
     """Second-order consensus gains of eq 5: omega on positions, phi on velocities."""
 
-    omega: float = 0.08
-    phi: float = 0.6
+    omega: float = 0.15
+    phi: float = 1.5
 
 
 @dataclass(frozen=True)
@@ -63,28 +63,33 @@ class ApfParams:
     smoothing: b of U_s = b U + (1 - b) U_s(previous step); 1 disables smoothing.
     attraction_gain: zeta_a of eq 7; lookahead_m: distance of the attraction point
     ahead of the UAV along its nominal velocity (see docs/method.md).
-    repulsion_gain: zeta_rep of eq 18; sigma_obstacle_m / sigma_uav_m: sigma of eq 18
-    for static obstacles and for other UAVs; cutoff_sigmas: terms beyond this many
-    sigmas of clearance are dropped.
+    repulsion_gain: zeta_rep of eq 18; sigma_obstacle_m / sigma_uav_m / sigma_mate_m:
+    sigma of eq 18 for static obstacles, UAVs of other groups and the UAV's own group
+    mates; cutoff_sigmas: terms beyond this many sigmas are dropped.
     classic_gain: psi of eq 8; influence_m: lambda_0 of eq 8 (clearance).
-    blend_start_m / blend_full_m: clearance at which the APF starts to take over from
-    the nominal law and at which it has taken over completely.
+    blend_start_m / blend_full_m: clearance to an obstacle's surface at which the APF
+    starts to take over from the nominal law and at which it has taken over completely;
+    blend_uav_start_m / blend_uav_full_m: the same for the centre distance to a UAV of
+    another group (group mates use twice and once the safety distance).
     """
 
     method: str = "improved"
     headings: int = 72
-    step_m: float = 1.0
+    step_m: float = 2.0
     smoothing: float = 0.3
     attraction_gain: float = 1.0
-    lookahead_m: float = 10.0
+    lookahead_m: float = 5.0
     repulsion_gain: float = 400.0
-    sigma_obstacle_m: float = 6.0
-    sigma_uav_m: float = 4.0
+    sigma_obstacle_m: float = 4.0
+    sigma_uav_m: float = 8.0
+    sigma_mate_m: float = 3.0
     cutoff_sigmas: float = 3.0
-    classic_gain: float = 4000.0
-    influence_m: float = 15.0
+    classic_gain: float = 300000.0
+    influence_m: float = 25.0
     blend_start_m: float = 15.0
-    blend_full_m: float = 8.0
+    blend_full_m: float = 4.0
+    blend_uav_start_m: float = 25.0
+    blend_uav_full_m: float = 10.0
 
 
 @dataclass(frozen=True)
@@ -216,9 +221,10 @@ _RULES: dict[str, tuple[float | None, bool, float | None, bool]] = {
     "headings": (4, False, 3600, True), "step_m": (0, True, None, False), "smoothing": (0, True, 1, False),
     "attraction_gain": (0, True, None, False), "lookahead_m": (0, True, None, False),
     "repulsion_gain": (0, False, None, False), "sigma_obstacle_m": (0, True, None, False),
-    "sigma_uav_m": (0, True, None, False), "cutoff_sigmas": (0.5, False, None, False),
+    "sigma_uav_m": (0, True, None, False), "sigma_mate_m": (0, True, None, False), "cutoff_sigmas": (0.5, False, None, False),
     "classic_gain": (0, False, None, False), "influence_m": (0, True, None, False),
     "blend_start_m": (0, True, None, False), "blend_full_m": (0, False, None, False),
+    "blend_uav_start_m": (0, True, None, False), "blend_uav_full_m": (0, False, None, False),
     "max_speed_m_s": (0, True, None, False), "max_accel_m_s2": (0, True, None, False),
     "max_climb_m_s": (0, True, None, False), "max_descent_m_s": (0, True, None, False),
     "vel_time_constant_s": (0, True, None, False),
@@ -376,6 +382,9 @@ def _check_cross_fields(mission: Mission) -> None:
     apf = mission.apf
     if apf.blend_full_m >= apf.blend_start_m:
         raise MissionError(f"apf.blend_full_m: must be < apf.blend_start_m ({apf.blend_start_m}), got {apf.blend_full_m}")
+    if apf.blend_uav_full_m >= apf.blend_uav_start_m:
+        raise MissionError(f"apf.blend_uav_full_m: must be < apf.blend_uav_start_m ({apf.blend_uav_start_m}), "
+                           f"got {apf.blend_uav_full_m}")
     if mission.safety_distance_m <= 2 * mission.uav_radius_m:
         raise MissionError("safety_distance_m: must exceed twice uav_radius_m")
     # imported here: the graph module is the authority on reachability

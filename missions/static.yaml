@@ -22,6 +22,6 @@ groups:
     topology: complete
     vehicles:
       - {name: leader, role: leader, position_m: [20, 20], velocity_m_s: [1, 1], sysid: 1}
-      - {name: follower1, role: follower, position_m: [0, 0], velocity_m_s: [5, 0], offset_m: [-12, 0], sysid: 2}
+      - {name: follower1, role: follower, position_m: [0, 0], velocity_m_s: [5, 0], offset_m: [-12, -12], sysid: 2}
       - {name: follower2, role: follower, position_m: [60, 5], velocity_m_s: [0, 3], offset_m: [0, -12], sysid: 3}
-      - {name: follower3, role: follower, position_m: [30, 50], velocity_m_s: [2, 2], offset_m: [-12, -12], sysid: 4}
+      - {name: follower3, role: follower, position_m: [30, 50], velocity_m_s: [2, 2], offset_m: [-12, 0], sysid: 4}
