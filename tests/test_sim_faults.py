@@ -1,0 +1,219 @@
+"""Faults and robustness over MAVLink: bad input, loss, latency, outages, failures, collisions, shared port, speedup."""
+
+from __future__ import annotations
+
+import math
+import socket
+import statistics
+import textwrap
+import time
+
+import pytest
+
+from sim_bridge.launch import SimProcess
+from test_sim_client import ARMED, MavClient
+
+pytestmark = pytest.mark.integration
+
+
+def _sim(*args: str) -> SimProcess:
+    return SimProcess(["--base-port", "0", *args])
+
+
+def test_garbage_corrupt_and_foreign_commands_are_counted_and_ignored():
+    with _sim("--vehicles", "2") as sim:
+        cli = MavClient(sim.ports[1])
+        cli.wait("HEARTBEAT")
+        raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        raw.sendto(b"\x00\x01 not mavlink at all \xff" * 3, ("127.0.0.1", sim.ports[1]))
+        raw.sendto(b"\xfd\x09\x00\x00\x07\xff\xbe\x00\x00\x00garbage", ("127.0.0.1", sim.ports[1]))  # truncated
+        frame = bytearray(cli.mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(cli.mav))
+        frame[-2] ^= 0x55  # corrupt CRC: must not arm
+        raw.sendto(bytes(frame), ("127.0.0.1", sim.ports[1]))
+        cli.mav.command_long_send(9, 1, 400, 0, 1, 21196, 0, 0, 0, 0, 0)  # sysid 9 is not behind this port
+        cli.mav.command_long_send(2, 1, 400, 0, 1, 21196, 0, 0, 0, 0, 0)  # nor is sysid 2
+        assert cli.command(511, 33, 100000) == 0  # still serving
+        cli.wait("GLOBAL_POSITION_INT")
+        assert not cli.wait("HEARTBEAT").base_mode & ARMED
+        assert not any(m.get_type() == "COMMAND_ACK" and m.command == 400 for m in cli.received)
+        raw.close()
+        report = sim.stop()
+    counters = report["counters"]
+    assert counters["bad_data"] >= 2 and counters["truncated"] >= 1 and counters["foreign_target"] == 2
+    assert not report["per_vehicle"]["vehicle1"]["armed"] and not report["per_vehicle"]["vehicle2"]["armed"]
+
+
+def _seq_loss(cli: MavClient, msg_type: str, count: int) -> float:
+    seqs = [cli.wait(msg_type, timeout_s=5).get_seq() for _ in range(count)]
+    sent = sum((b - a) % 256 for a, b in zip(seqs, seqs[1:]))
+    return 1.0 - (len(seqs) - 1) / sent
+
+
+def test_measured_uplink_loss_matches_the_configured_rate():
+    with _sim("--vehicles", "1", "--loss", "up=0.25", "--seed", "3", "--speedup", "10") as sim:
+        cli = MavClient(sim.ports[1])
+        cli.set_interval(33, 50)
+        loss = _seq_loss(cli, "GLOBAL_POSITION_INT", 1200)
+    assert loss == pytest.approx(0.25, abs=0.05)  # every message has its own seq: gaps are losses
+
+
+def test_downlink_loss_drops_requests():
+    with _sim("--vehicles", "1", "--loss", "down=0.3", "--seed", "5") as sim:
+        cli = MavClient(sim.ports[1], heartbeat=False)
+        n, answered = 300, 0
+        for k in range(n):
+            cli.mav.param_request_read_send(1, 1, b"", k % 5)
+            time.sleep(0.002)
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline:
+            msg = cli.conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.2)
+            answered += msg is not None
+        report = sim.stop()
+    assert answered / n == pytest.approx(0.7, abs=0.08)
+    assert report["counters"]["dropped_down"] == n - answered
+
+
+def _rtt_s(cli: MavClient, samples: int = 8) -> list[float]:
+    rtts = []
+    for _ in range(samples):
+        t0 = time.monotonic()
+        assert cli.command(510, 0) == 0  # GET_MESSAGE_INTERVAL: answered at once
+        rtts.append(time.monotonic() - t0)
+    return rtts
+
+
+def test_latency_and_jitter_are_measured():
+    with _sim("--vehicles", "1") as sim:
+        base = statistics.median(_rtt_s(MavClient(sim.ports[1])))
+    with _sim("--vehicles", "1", "--latency-ms", "up=60,down=40") as sim:
+        rtts = _rtt_s(MavClient(sim.ports[1]))
+    assert statistics.median(rtts) - base == pytest.approx(0.100, abs=0.03)
+    with _sim("--vehicles", "1", "--latency-ms", "50", "--jitter-ms", "40", "--seed", "1") as sim:
+        jittered = _rtt_s(MavClient(sim.ports[1]), 12)
+    assert min(jittered) >= 0.0099 and max(jittered) - min(jittered) > 0.03
+
+
+def test_outage_silences_one_vehicle_for_its_window():
+    with _sim("--vehicles", "2", "--outage", "1:2:4", "--speedup", "4") as sim:
+        one, two = MavClient(sim.ports[1]), MavClient(sim.ports[2], sysid=2)
+        one.set_interval(33, 10)
+        two.set_interval(33, 10)
+        two.wait("GLOBAL_POSITION_INT", lambda m: m.time_boot_ms > 5000, 10)
+        one.wait("GLOBAL_POSITION_INT", lambda m: m.time_boot_ms > 5000, 10)
+        times = [m.time_boot_ms for m in one.received if m.get_type() == "GLOBAL_POSITION_INT"]
+        assert not [t for t in times if 2000 <= t < 4000] and [t for t in times if t < 2000]
+        assert [m for m in two.received if m.get_type() == "GLOBAL_POSITION_INT" and 2000 <= m.time_boot_ms < 4000]
+
+
+def _mission(tmp_path, body: str) -> str:
+    path = tmp_path / "mission.yaml"
+    path.write_text(textwrap.dedent(body))
+    return str(path)
+
+
+HEAD_ON = """
+    scene: head_on
+    start: airborne
+    obstacles:
+      - {center_m: [0, 60], radius_m: 5}
+    groups:
+      - name: a
+        goal_m: [100, 0]
+        altitude_m: 10
+        vehicles:
+          - {name: east, role: leader, position_m: [0, 0], velocity_m_s: [3, 0], sysid: 1}
+          - {name: north, role: follower, position_m: [0, 40], velocity_m_s: [0, 4], offset_m: [0, 10], sysid: 2}
+      - name: b
+        goal_m: [0, 0]
+        altitude_m: 10
+        vehicles:
+          - {name: west, role: leader, position_m: [12, 0], velocity_m_s: [-3, 0], sysid: 3}
+"""
+
+
+def test_collisions_are_counted_in_the_report(tmp_path):
+    with SimProcess(["--mission", _mission(tmp_path, HEAD_ON), "--base-port", "0", "--speedup", "4"]) as sim:
+        assert sim.names == {1: "east", 2: "north", 3: "west"}
+        cli = MavClient(sim.ports[1])
+        hb = cli.wait("HEARTBEAT")
+        assert hb.base_mode & ARMED and hb.custom_mode == 4  # airborne: armed, GUIDED
+        cli.set_interval(33, 10)
+        cli.wait("GLOBAL_POSITION_INT", lambda m: m.time_boot_ms > 6000, 10)
+        report = sim.stop()
+    kinds = sorted((e["kind"], e["a"], e["b"]) for e in report["collision_events"])
+    assert kinds == [("obstacle", "north", "obstacle0"), ("vehicle", "east", "west")]
+    assert report["collisions"] == 2
+    assert report["min_separation_m"] < 1.0 and report["min_obstacle_clearance_m"] < 0.5
+
+
+def test_failed_vehicle_stops_responding_and_descends(tmp_path):
+    with SimProcess(["--mission", _mission(tmp_path, HEAD_ON), "--base-port", "0", "--speedup", "8",
+                     "--fail", "2:1.0"]) as sim:
+        cli = MavClient(sim.ports[2], sysid=2)
+        cli.wait("HEARTBEAT")
+        watch = MavClient(sim.ports[3], sysid=3)
+        watch.set_interval(33, 10)
+        watch.wait("GLOBAL_POSITION_INT", lambda m: m.time_boot_ms > 12000, 10)  # 10 m at 1.5 m/s: down by then
+        late = [m for m in cli.received if m.get_type() == "HEARTBEAT"]
+        report = sim.stop()
+    assert len(late) <= 2
+    state = report["per_vehicle"]["north"]
+    assert state["failed"] and not state["flying"] and not state["armed"] and state["position_enu_m"][2] == 0.0
+
+
+def test_shared_port_serves_several_sysids():
+    with SimProcess(["--vehicles", "3", "--shared-port", "0", "--ready-after-s", "0.5"]) as sim:
+        assert len(set(sim.ports.values())) == 1
+        cli = MavClient(sim.ports[1])
+        seen = set()
+        while seen != {1, 2, 3}:
+            msg = cli.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=3)
+            assert msg is not None
+            seen.add(msg.get_srcSystem())
+        cli.set_interval(1, 5, sysid=2)
+        cli.wait_ready(sysid=2)
+        assert cli.command(400, 1, sysid=2) == 0
+        cli.wait("HEARTBEAT", lambda m: m.base_mode & ARMED, sysid=2)
+        others = [cli.wait("HEARTBEAT", sysid=s) for s in (1, 3)]
+        assert not any(h.base_mode & ARMED for h in others)
+
+
+def test_speedup_scales_timestamps():
+    with _sim("--vehicles", "1", "--speedup", "5") as sim:
+        cli = MavClient(sim.ports[1])
+        cli.set_interval(2, 10)  # SYSTEM_TIME
+        first = cli.wait("SYSTEM_TIME")
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 1.0:
+            last = cli.wait("SYSTEM_TIME")
+        wall = time.monotonic() - t0
+    assert (last.time_boot_ms - first.time_boot_ms) / 1000 / wall == pytest.approx(5.0, rel=0.1)
+    assert (last.time_unix_usec - first.time_unix_usec) / 1e6 / wall == pytest.approx(5.0, rel=0.1)
+
+
+def test_home_spread_puts_each_origin_elsewhere():
+    with _sim("--vehicles", "2", "--home-spread-m", "100", "--seed", "7", "--ready-after-s", "0.5") as sim:
+        one = MavClient(sim.ports[1])
+        one.set_interval(32, 10)
+        local = one.wait("LOCAL_POSITION_NED")
+        two = MavClient(sim.ports[2], sysid=2)
+        two.set_interval(32, 10)
+        local2 = two.wait("LOCAL_POSITION_NED")
+    assert 50 <= math.hypot(local.x, local.y) <= 100 and 50 <= math.hypot(local2.x, local2.y) <= 100
+    assert local.z == pytest.approx(0.0, abs=0.01)  # on the ground (the earth's curvature: ~1 mm)
+
+
+def test_out_base_sends_to_a_listening_client_and_ardupilot_starts_quiet():
+    listen = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    listen.bind(("127.0.0.1", 0))
+    listen.settimeout(3)
+    port = listen.getsockname()[1]
+    with _sim("--vehicles", "1", "--out-base", str(port), "--speedup", "4") as sim:
+        names = set()
+        deadline = time.monotonic() + 1.2
+        while time.monotonic() < deadline:
+            data, addr = listen.recvfrom(4096)
+            assert addr == ("127.0.0.1", sim.ports[1])
+            names.add(data[7] | data[8] << 8 | data[9] << 16)  # MAVLink 2 message id
+    listen.close()
+    assert 0 in names and 33 not in names and 32 not in names  # heartbeats, no position until asked
