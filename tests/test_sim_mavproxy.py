@@ -205,6 +205,8 @@ def test_mavproxy_guided_arm_takeoff(tmp_path: Path) -> None:
         assert sim_proc.poll() is None, "simulator died"
     # The simulator wrote its ground truth at SIGINT.
     report = json.loads(report_path.read_text())
-    vehicle = report["per_vehicle"][0] if isinstance(report["per_vehicle"], list) else report["per_vehicle"]["1"]
-    assert vehicle["armed"] is True
-    assert str(vehicle["mode"]).upper() == "GUIDED"
+    (vehicle,) = (v for v in report["per_vehicle"].values() if v["sysid"] == 1)
+    assert vehicle["armed"] is True and vehicle["flying"] is True
+    assert vehicle["mode"] == "GUIDED"
+    assert 9.5 < vehicle["position_enu_m"][2] < 10.5, vehicle
+    assert report["collisions"] == 0

@@ -21,7 +21,7 @@ How the native MAVSDK 4.x Python binding works (read from mavsdk 4.1.0 in site-p
   MAVSDK's callback thread; closing one unsubscribes. ``<topic>()`` returns the last value
   without waiting. ``set_rate_<topic>(hz)`` sends MAV_CMD_SET_MESSAGE_INTERVAL: position ->
   GLOBAL_POSITION_INT, position_velocity_ned -> LOCAL_POSITION_NED, home -> HOME_POSITION,
-  landed_state / in_air -> EXTENDED_SYS_STATE, gps_info -> GPS_RAW_INT. ArduPilot streams
+  landed_state / in_air -> EXTENDED_SYS_STATE, gps_info -> GPS_RAW_INT, health -> SYS_STATUS. ArduPilot streams
   nothing until asked, so an ArduPilot client must call these; PX4 streams by default.
 - Action. ``arm()`` (COMMAND_LONG 400), ``takeoff()`` (PX4: NAV_TAKEOFF with NaN params, the
   vehicle's default altitude; ArduPilot: switch to GUIDED, then NAV_TAKEOFF param7 =
@@ -42,6 +42,7 @@ import os
 import queue
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -234,6 +235,7 @@ async def request_ardupilot_streams(v: Vehicle) -> None:
     await tel.set_rate_home(1.0)
     await tel.set_rate_landed_state(2.0)
     await tel.set_rate_gps_info(1.0)
+    await tel.set_rate_health(1.0)  # SYS_STATUS: health bits and pre-arm state
     await tel.set_rate_attitude_euler(5.0)
 
 
@@ -292,7 +294,7 @@ async def fly_offboard_velocity(v: Vehicle, vel_ned_m_s: tuple[float, float, flo
     cos = (dn * north + de * east + dd * down) / (moved_m * speed_m_s)
     assert cos > 0.98, f"moved ({dn:.2f}, {de:.2f}, {dd:.2f}) m for command {vel_ned_m_s}"
     # Size: at the commanded speed in real time (wall clock, telemetry at 10 Hz).
-    assert 0.6 * speed_m_s < moved_m / elapsed_s < 1.4 * speed_m_s, f"{moved_m:.1f} m in {elapsed_s:.2f} s"
+    assert 0.8 * speed_m_s < moved_m / elapsed_s < 1.2 * speed_m_s, f"{moved_m:.1f} m in {elapsed_s:.2f} s"
 
     await v.offboard.stop()
     await first_match(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 5.0, "flight mode HOLD")
@@ -318,10 +320,18 @@ async def land_and_disarm(v: Vehicle) -> None:
 
 
 @contextlib.asynccontextmanager
-async def mavsdk_client(port: int) -> AsyncIterator[Mavsdk]:
+async def mavsdk_client(port: int, listen: bool = False) -> AsyncIterator[Mavsdk]:
+    """MAVSDK sending to a vehicle port (udpout), or listening on 127.0.0.1:port (udpin, PX4 SITL style)."""
+    url = f"udpin://127.0.0.1:{port}" if listen else f"udpout://127.0.0.1:{port}"
     async with Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION)) as sdk:
-        await sdk.add_any_connection(f"udpout://127.0.0.1:{port}")
+        await sdk.add_any_connection(url)
         yield sdk
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
 def run(coro: Any, timeout_s: float = FLIGHT_TIMEOUT_S) -> Any:
@@ -358,22 +368,49 @@ def test_mavsdk_full_flight(personality: str) -> None:
 
 @pytest.mark.parametrize("personality", ["px4", "ardupilot"])
 def test_mavsdk_arm_refused_before_ready(personality: str) -> None:
-    """Before the vehicle is ready MAVSDK sees health not ok and arming is denied, not ignored."""
+    """Before the vehicle is ready MAVSDK sees health not ok and arming is denied, not ignored.
+
+    MAVSDK listens here on 127.0.0.1 and the simulator sends to it (``--out-base``), as PX4
+    SITL sends to its offboard API port.
+    """
 
     async def attempt(port: int) -> None:
-        async with mavsdk_client(port) as sdk:
+        async with mavsdk_client(port, listen=True) as sdk:
             v = Vehicle.of(1, (await wait_systems(sdk, {1}, 10.0))[1])
             if personality == "ardupilot":
                 await request_ardupilot_streams(v)
             await first_match(v.telemetry.subscribe_position(), lambda p: math.isfinite(p.latitude_deg), 10.0, "position")
             assert not await v.telemetry.health_all_ok()
+            reason = asyncio.create_task(first_match(v.telemetry.subscribe_status_text(), lambda t: True, 5.0, "reason"))
+            await asyncio.sleep(0)  # one loop turn: the task subscribes before the command goes out
             with pytest.raises(ActionError) as err:
                 await v.action.arm()
-            assert err.value.result == ActionResult.COMMAND_DENIED
+            text = (await reason).text
+            assert "arm" in text.lower() or "preflight" in text.lower(), text
+            # ArduCopter answers MAV_RESULT_FAILED, PX4 TEMPORARILY_REJECTED (MAVSDK: COMMAND_DENIED).
+            expected = {"ardupilot": ActionResult.FAILED, "px4": ActionResult.COMMAND_DENIED}[personality]
+            assert err.value.result == expected
             assert not await v.telemetry.armed()
 
-    with running_sim("--vehicles", "1", "--base-port", "0", "--personality", personality, "--ready-after-s", "60") as sim:
-        run(attempt(sim.ports_by_sysid[1]), timeout_s=40.0)
+    api_port = free_udp_port()
+    with running_sim("--vehicles", "1", "--base-port", "0", "--personality", personality, "--ready-after-s", "60",
+                     "--out-base", str(api_port)):
+        run(attempt(api_port), timeout_s=40.0)
+
+
+def test_mavsdk_ardupilot_streams_nothing_until_asked() -> None:
+    """As on a real ArduCopter, a MAVSDK client that sets no rates gets no position, then gets one."""
+
+    async def attempt(port: int) -> None:
+        async with mavsdk_client(port) as sdk:
+            v = Vehicle.of(1, (await wait_systems(sdk, {1}, 10.0))[1])
+            with pytest.raises(AssertionError, match="no position"):
+                await first_match(v.telemetry.subscribe_position(), lambda p: True, 3.0, "position")
+            await v.telemetry.set_rate_position(10.0)
+            await first_match(v.telemetry.subscribe_position(), lambda p: True, 2.0, "position after set_rate_position")
+
+    with running_sim("--vehicles", "1", "--base-port", "0", "--personality", "ardupilot", "--ready-after-s", "0") as sim:
+        run(attempt(sim.ports_by_sysid[1]), timeout_s=30.0)
 
 
 def test_mavsdk_several_systems_on_one_link() -> None:
