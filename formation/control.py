@@ -31,9 +31,10 @@ from formation import potential
 from formation.consensus import consensus_accel
 from formation.neighbours import obstacle_pairs, uav_pairs
 from formation.plan import FormationPlan
-from formation.vehicle_model import clip_norm
+from formation.vehicle_model import clip_norm, limit_velocity
 
 ALTITUDE_GAIN_1_S = 0.8
+KEEP_RIGHT = 1e-3
 SAFETY_GAIN_1_S = 1.0
 
 
@@ -49,7 +50,8 @@ class ControlState:
 @dataclass(frozen=True)
 class Command:
     """Setpoints of one tick, ENU: vel_m_s (N, 3), acc_m_s2 (N, 3) feed-forward,
-    apf_weight (N,) in [0, 1], and valid (N,) False where a non-finite value was replaced by a stop."""
+    apf_weight (N,) in [0, 1], and valid (N,): False for a vehicle that must not be sent
+    this setpoint (inactive, unknown state, or a non-finite result); its rows are zero."""
 
     vel_m_s: np.ndarray
     acc_m_s2: np.ndarray
@@ -102,8 +104,10 @@ class Pairs:
         return self.kind != OBSTACLE
 
 
-def find_pairs(plan: FormationPlan, pos2: np.ndarray) -> Pairs:
-    """Static obstacles and other UAVs close enough to repel or to be blended in."""
+def find_pairs(plan: FormationPlan, pos2: np.ndarray, present: np.ndarray) -> Pairs:
+    """Static obstacles and other UAVs close enough to repel or to be blended in.
+
+    present (N,) bool: UAVs whose position is known (finite); the others take no part."""
     apf = plan.apf
     r_u = plan.uav_radius_m
     c = apf.cutoff_sigmas
@@ -113,11 +117,14 @@ def find_pairs(plan: FormationPlan, pos2: np.ndarray) -> Pairs:
     sig_ob = eq18_sigma(np.full_like(r_ob, apf.sigma_obstacle_m), r_ob)
     reach_obs = np.maximum(np.sqrt(r_ob**2 + r_u**2 + expo * sig_ob**2),
                            r_ob + max(apf.influence_m, apf.blend_start_m))
-    oi, oj = obstacle_pairs(pos2, plan.obstacle_center_m, reach_obs)
+    known = np.flatnonzero(present)
+    oi, oj = obstacle_pairs(pos2[known], plan.obstacle_center_m, reach_obs)
+    oi = known[oi]
     sig_uav = float(eq18_sigma(np.array(max(apf.sigma_uav_m, apf.sigma_mate_m)), np.array(r_u)))
     reach_uav = max(np.sqrt(expo * sig_uav**2 + 2 * r_u**2), apf.blend_uav_start_m,
                     2.0 * plan.safety_distance_m, apf.influence_m)
-    ui, uj = uav_pairs(pos2, reach_uav)
+    ui, uj = uav_pairs(pos2[known], reach_uav)
+    ui, uj = known[ui], known[uj]
     mate = plan.group_index[ui] == plan.group_index[uj]
     kind = np.concatenate([np.full(len(oi), OBSTACLE), np.where(mate, MATE, OTHER_UAV)])
     sigma_uav = np.where(mate, apf.sigma_mate_m, apf.sigma_uav_m)
@@ -169,7 +176,8 @@ def _blend_weight(plan: FormationPlan, pos2: np.ndarray, pairs: Pairs) -> np.nda
     return w
 
 
-def _apf_heading(plan: FormationPlan, pos2: np.ndarray, target: np.ndarray, state: ControlState, pairs: Pairs):
+def _apf_heading(plan: FormationPlan, pos2: np.ndarray, target: np.ndarray, nominal_heading: np.ndarray,
+                 state: ControlState, pairs: Pairs):
     """Heading (N,) chosen by the potential field and the new smoothed potential."""
     apf = plan.apf
     n = len(pos2)
@@ -184,6 +192,10 @@ def _apf_heading(plan: FormationPlan, pos2: np.ndarray, target: np.ndarray, stat
     total = potential.attraction(points, target, apf.attraction_gain) + potential.gaussian_repulsion(
         points, pairs.uav, pairs.centre_m, pairs.radius_m, pairs.sigma_m, plan.uav_radius_m, apf.repulsion_gain
     )
+    # keep right: a tilt of 0.1 % of the sampled spread towards headings right of the
+    # nominal one decides exact ties (two UAVs head-on on one line) the same way for both
+    spread = np.ptp(total, axis=1, keepdims=True)
+    total = total + KEEP_RIGHT * spread * np.sin(eta[None, :] - nominal_heading[:, None])
     smoothed = potential.smooth(total, state.smoothed, apf.smoothing)
     return potential.best_heading(smoothed, eta), smoothed
 
@@ -246,6 +258,10 @@ def control_step(
     if pos_m.shape != (n, 3) or vel_m_s.shape != (n, 3):
         raise ValueError(f"expected (N, 3) = ({n}, 3) positions and velocities, got {pos_m.shape} and {vel_m_s.shape}")
     active = np.ones(n, dtype=bool) if active is None else np.asarray(active, dtype=bool)
+    present = np.isfinite(pos_m).all(axis=1) & np.isfinite(vel_m_s).all(axis=1)
+    active = active & present
+    pos_m = np.where(present[:, None], pos_m, 0.0)
+    vel_m_s = np.where(present[:, None], vel_m_s, 0.0)
     pos2, vel2 = pos_m[:, :2], vel_m_s[:, :2]
     lim = plan.limits
 
@@ -263,16 +279,16 @@ def control_step(
     nominal = clip_norm(nominal, lim.max_speed_m_s)
 
     # 2. potential field
-    pairs = find_pairs(plan, pos2)
+    pairs = find_pairs(plan, pos2, present)
+    nominal_heading = np.arctan2(nominal[:, 1], nominal[:, 0])
     target = pos2 + nominal * (plan.apf.lookahead_m / plan.leader.cruise_speed_m_s)
     if plan.apf.method == "classic":
         slot = pos2[plan.leader_index] + plan.offsets_m
         target = np.where(plan.is_leader[:, None], plan.goals_m, slot)
-    heading, smoothed = _apf_heading(plan, pos2, target, state, pairs)
+    heading, smoothed = _apf_heading(plan, pos2, target, nominal_heading, state, pairs)
 
     # 3. blend
     w = _blend_weight(plan, pos2, pairs)
-    nominal_heading = np.arctan2(nominal[:, 1], nominal[:, 0])
     turn = np.angle(np.exp(1j * (heading - nominal_heading)))
     blended = nominal_heading + w * turn
     speed = np.maximum(np.linalg.norm(nominal, axis=1), w * plan.leader.cruise_speed_m_s)
@@ -280,20 +296,20 @@ def control_step(
 
     # 4. safety filter, 5. limits
     horiz = _safety_filter(plan, horiz, pos2, pairs, vel2)
-    horiz = clip_norm(horiz, lim.max_speed_m_s)
+    vert = ALTITUDE_GAIN_1_S * (plan.altitude_m - pos_m[:, 2])
+    wanted = limit_velocity(np.column_stack([horiz, vert]), lim)
+    # the acceleration limit holds for the 3-D change of the command; stepping from one
+    # admissible velocity towards another keeps the speed limits too (the set is convex)
     prev = state.cmd_vel_m_s
-    horiz = prev[:, :2] + clip_norm(horiz - prev[:, :2], lim.max_accel_m_s2 * dt_s)
-    vert = np.clip(ALTITUDE_GAIN_1_S * (plan.altitude_m - pos_m[:, 2]), -lim.max_descent_m_s, lim.max_climb_m_s)
-    vert = prev[:, 2] + np.clip(vert - prev[:, 2], -lim.max_accel_m_s2 * dt_s, lim.max_accel_m_s2 * dt_s)
-    vel_cmd = np.column_stack([horiz, vert])
-    vel_cmd[~active] = 0.0
-    acc_cmd = clip_norm((vel_cmd - prev) / dt_s, lim.max_accel_m_s2)
-    acc_cmd[~active] = 0.0
+    vel_cmd = prev + clip_norm(wanted - prev, lim.max_accel_m_s2 * dt_s)
+    acc_cmd = (vel_cmd - prev) / dt_s
 
-    valid = np.isfinite(vel_cmd).all(axis=1) & np.isfinite(acc_cmd).all(axis=1)
+    valid = active & np.isfinite(vel_cmd).all(axis=1)
     vel_cmd[~valid] = 0.0
     acc_cmd[~valid] = 0.0
     if smoothed is not None and not np.isfinite(smoothed).all():
         smoothed = None
+    # a vehicle without a fresh command restarts its reference from what it does
+    reference = np.where(valid[:, None], vel_cmd, vel_m_s)
     command = Command(vel_m_s=vel_cmd, acc_m_s2=acc_cmd, apf_weight=w, valid=valid)
-    return command, ControlState(smoothed=smoothed, cmd_vel_m_s=vel_cmd.copy())
+    return command, ControlState(smoothed=smoothed, cmd_vel_m_s=reference)

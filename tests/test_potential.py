@@ -72,14 +72,16 @@ def test_best_heading_refines_between_samples():
     assert abs(got - true) < np.deg2rad(0.3)  # grid step is 10 degrees
 
 
-def test_sampled_field_steers_around_an_obstacle_in_the_way():
+@pytest.mark.parametrize("gain", [100.0, 400.0])
+def test_sampled_field_steers_around_an_obstacle_in_the_way(gain):
     eta = potential.headings(72)
     pos = np.array([[0.0, 0.0]])
-    pts = potential.candidate_points(pos, eta, 1.0)
-    target = np.array([[10.0, 0.0]])
-    centre, radius = np.array([[6.0, 0.3]]), np.array([2.0])
+    pts = potential.candidate_points(pos, eta, 2.0)
+    target = np.array([[5.0, 0.0]])  # the attraction point lookahead_m ahead
+    centre, radius = np.array([[10.0, 0.5]]), np.array([2.0])
     total = potential.attraction(pts, target, 1.0) + potential.gaussian_repulsion(
-        pts, np.array([0]), centre, radius, eq18_sigma(np.array([3.0]), radius), 0.5, 400.0)
-    heading = potential.best_heading(total, eta)[0]
-    # the obstacle sits slightly left of the straight line: the UAV turns right, not into it
-    assert -np.pi / 2 < np.angle(np.exp(1j * heading)) < -0.1
+        pts, np.array([0]), centre, radius, eq18_sigma(np.array([4.0]), radius), 0.5, gain)
+    heading = np.angle(np.exp(1j * potential.best_heading(total, eta)[0]))
+    # the obstacle sits slightly left of the straight line: the UAV turns right, not into
+    # it, and does not turn back
+    assert np.deg2rad(-100) < heading < np.deg2rad(-5)

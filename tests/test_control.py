@@ -1,0 +1,126 @@
+"""The control step: limits always hold, no NaN leaves it, the leader settles, the filter protects."""
+
+import numpy as np
+import pytest
+
+from formation.control import control_step, initial_state
+from formation.mission import parse_mission
+from formation.plan import plan_from_mission
+from formation.vehicle_model import step
+
+
+def _mission(**over):
+    data = {
+        "scene": "t",
+        "groups": [{
+            "name": "g", "goal_m": [100, 0], "altitude_m": 10,
+            "vehicles": [
+                {"name": "L", "role": "leader", "position_m": [0, 0]},
+                {"name": "a", "role": "follower", "position_m": [-20, 15], "offset_m": [-12, 0]},
+                {"name": "b", "role": "follower", "position_m": [-30, -15], "offset_m": [0, -12]},
+            ],
+        }],
+    }
+    data.update(over)
+    return parse_mission(data)
+
+
+def _fly(mission, seconds, pos=None, vel=None, method=None):
+    plan = plan_from_mission(mission, method)
+    if pos is None:
+        pos = np.array([[*v.position_m, 10.0] for v in mission.vehicles])
+    if vel is None:
+        vel = np.array([[*v.velocity_m_s, 0.0] for v in mission.vehicles])
+    state = initial_state(vel)
+    dt = mission.time_step_s
+    cmds = []
+    for _ in range(int(seconds / dt)):
+        cmd, state = control_step(plan, pos, vel, state, dt)
+        cmds.append(cmd)
+        pos, vel = step(pos, vel, cmd.vel_m_s, cmd.acc_m_s2, dt, mission.limits)
+    return plan, pos, vel, cmds
+
+
+def test_speed_and_acceleration_limits_hold_every_tick():
+    mission = _mission(limits={"max_speed_m_s": 4.0, "max_accel_m_s2": 1.5},
+                       obstacles=[{"center_m": [50, 2], "radius_m": 6}])
+    _, _, _, cmds = _fly(mission, 60.0)
+    vel = np.array([c.vel_m_s for c in cmds])
+    acc = np.array([c.acc_m_s2 for c in cmds])
+    assert np.linalg.norm(vel[:, :, :2], axis=-1).max() <= 4.0 + 1e-9
+    assert np.linalg.norm(acc, axis=-1).max() <= 1.5 + 1e-9
+    dv = np.linalg.norm(np.diff(vel, axis=0), axis=-1).max() / mission.time_step_s
+    assert dv <= 1.5 + 1e-6
+
+
+def test_leader_settles_at_goal_and_followers_in_formation():
+    mission = _mission()
+    plan, pos, vel, _ = _fly(mission, 120.0)
+    assert np.linalg.norm(pos[0, :2] - [100, 0]) < 0.05
+    slots = pos[0, :2] + plan.offsets_m
+    assert np.linalg.norm(pos[1:, :2] - slots[1:], axis=1).max() < 0.2
+    assert np.linalg.norm(vel, axis=1).max() < 0.05
+    assert abs(pos[:, 2] - 10).max() < 0.05
+
+
+def test_non_finite_input_never_leaves_as_a_setpoint():
+    mission = _mission()
+    plan = plan_from_mission(mission)
+    pos = np.array([[0, 0, 10], [np.nan, 5, 10], [-30, -15, 10]], dtype=float)
+    vel = np.zeros((3, 3))
+    cmd, state = control_step(plan, pos, vel, initial_state(vel), 0.05)
+    assert np.isfinite(cmd.vel_m_s).all() and np.isfinite(cmd.acc_m_s2).all()
+    assert not cmd.valid[1]
+    np.testing.assert_array_equal(cmd.vel_m_s[1], 0.0)
+    assert np.isfinite(state.cmd_vel_m_s).all()
+
+
+def test_inactive_vehicles_are_told_to_stop_but_still_avoided():
+    mission = _mission()
+    plan = plan_from_mission(mission)
+    # b sits stale right on a's path; a must not fly into it
+    pos = np.array([[0, 0, 10], [-20, 0, 10], [-12, 0, 10]], dtype=float)
+    vel = np.array([[0, 0, 0], [3, 0, 0], [0, 0, 0]], dtype=float)
+    state = initial_state(vel)
+    active = np.array([True, True, False])
+    for _ in range(200):
+        cmd, state = control_step(plan, pos, vel, state, 0.05, active=active)
+        np.testing.assert_array_equal(cmd.vel_m_s[2], 0.0)
+        pos, vel = step(pos, vel, cmd.vel_m_s, cmd.acc_m_s2, 0.05, mission.limits)
+        pos[2], vel[2] = [-12, 0, 10], 0.0
+        assert np.linalg.norm(pos[1, :2] - pos[2, :2]) > mission.safety_distance_m - 0.2
+
+
+def test_head_on_pair_keeps_the_safety_distance():
+    """Two groups of one flying straight at each other along the same line (the symmetric hard case)."""
+    data = {"scene": "head-on", "groups": [
+        {"name": "g1", "goal_m": [100, 0], "altitude_m": 10,
+         "vehicles": [{"name": "a", "role": "leader", "position_m": [0, 0]}]},
+        {"name": "g2", "goal_m": [0, 0], "altitude_m": 10,
+         "vehicles": [{"name": "b", "role": "leader", "position_m": [100, 0]}]},
+    ]}
+    mission = parse_mission(data)
+    plan = plan_from_mission(mission)
+    pos = np.array([[0, 0, 10], [100, 0, 10]], dtype=float)
+    vel = np.zeros((2, 3))
+    state = initial_state(vel)
+    closest = np.inf
+    for _ in range(int(120 / 0.05)):
+        cmd, state = control_step(plan, pos, vel, state, 0.05)
+        pos, vel = step(pos, vel, cmd.vel_m_s, cmd.acc_m_s2, 0.05, mission.limits)
+        closest = min(closest, np.linalg.norm(pos[0, :2] - pos[1, :2]))
+    assert closest >= mission.safety_distance_m
+    np.testing.assert_allclose(pos[:, :2], [[100, 0], [0, 0]], atol=0.5)  # and both got through
+
+
+def test_shape_mismatch_is_a_clear_error():
+    plan = plan_from_mission(_mission())
+    with pytest.raises(ValueError, match=r"\(N, 3\)"):
+        control_step(plan, np.zeros((2, 3)), np.zeros((2, 3)), initial_state(np.zeros((3, 3))), 0.05)
+
+
+@pytest.mark.parametrize("method", ["improved", "classic"])
+def test_obstacle_on_the_line_is_passed_with_clearance(method):
+    mission = _mission(obstacles=[{"center_m": [50, 0], "radius_m": 8}])
+    plan, pos, _, _ = _fly(mission, 120.0, method=method)
+    assert np.linalg.norm(pos[0, :2] - [100, 0]) < 0.1

@@ -1,0 +1,93 @@
+"""What issue 2 asks of the method on the paper's scenes and on randomised ones."""
+
+from pathlib import Path
+
+import pytest
+
+from companion.offline import run_offline
+from formation.metrics import summarise
+from formation.mission import load_mission
+from random_scenes import random_mission
+
+MISSIONS = Path(__file__).resolve().parents[1] / "missions"
+
+
+def _summary(mission, method=None):
+    result = run_offline(mission, method)
+    t = result.trajectory
+    summary = summarise(result.plan, t.t_s, t.pos_m, t.vel_m_s, t.cmd_vel_m_s, scene=mission.scene, wall_s=result.wall_s)
+    return result, summary
+
+
+@pytest.fixture(scope="module")
+def static_runs():
+    mission = load_mission(MISSIONS / "static.yaml")
+    return {m: _summary(mission, m)[1] for m in ("improved", "classic")}
+
+
+@pytest.fixture(scope="module")
+def dynamic_run():
+    return _summary(load_mission(MISSIONS / "dynamic.yaml"))
+
+
+def _assert_paper_bar(summary, mission):
+    assert summary["collisions"] == 0
+    assert summary["min_separation_m"] >= mission.safety_distance_m
+    assert summary["leader_goal_error_m"] <= 1.0
+    assert summary["final_speed_max_mps"] <= 0.2
+    assert summary["formation_error_final_rms_m"] <= 0.5
+
+
+def test_static_scene_meets_the_bar(static_runs):
+    mission = load_mission(MISSIONS / "static.yaml")
+    summary = static_runs["improved"]
+    _assert_paper_bar(summary, mission)
+    assert summary["min_obstacle_clearance_m"] >= mission.safety_distance_m
+    assert summary["min_separation_other_group_m"] is None
+
+
+def test_dynamic_scene_meets_the_bar(dynamic_run):
+    result, summary = dynamic_run
+    mission = load_mission(MISSIONS / "dynamic.yaml")
+    _assert_paper_bar(summary, mission)
+    assert summary["min_separation_other_group_m"] >= mission.safety_distance_m
+    assert summary["min_separation_same_group_m"] >= mission.safety_distance_m
+    assert result.end_reason == "hold"
+
+
+def test_improved_apf_jitters_at_most_a_third_of_the_classic(static_runs):
+    improved, classic = static_runs["improved"]["heading_jitter_rad_s"], static_runs["classic"]["heading_jitter_rad_s"]
+    assert improved <= classic / 3.0, (improved, classic)
+
+
+def test_static_obstacles_are_really_in_the_way():
+    """The straight flight of the formation from its slots at the start would hit both obstacles."""
+    import numpy as np
+
+    mission = load_mission(MISSIONS / "static.yaml")
+    group = mission.groups[0]
+    leader = np.array(group.leader_vehicle.position_m)
+    goal = np.array(group.goal_m)
+    hits = set()
+    for vehicle in group.vehicles:
+        start, end = leader + vehicle.offset_m, goal + vehicle.offset_m
+        for k, ob in enumerate(mission.obstacles):
+            c = np.array(ob.center_m)
+            u = (end - start) / np.linalg.norm(end - start)
+            closest = start + np.clip((c - start) @ u, 0, np.linalg.norm(end - start)) * u
+            if np.linalg.norm(c - closest) < ob.radius_m + mission.uav_radius_m:
+                hits.add(k)
+    assert hits == set(range(len(mission.obstacles))) and len(hits) >= 2
+
+
+@pytest.mark.parametrize("seed", [0, 5, 7, 13, 15, 21])
+def test_randomised_missions_stay_collision_free(seed):
+    mission = random_mission(seed)
+    assert 8 <= len(mission.vehicles) <= 16
+    result, summary = _summary(mission)
+    assert summary["collisions"] == 0
+    assert summary["min_separation_m"] >= mission.safety_distance_m
+    if mission.obstacles:
+        assert summary["min_obstacle_clearance_m"] >= mission.safety_distance_m
+    assert summary["leader_goal_error_m"] <= 1.0
+    assert result.end_reason == "hold"
