@@ -1,0 +1,53 @@
+"""The shared point-mass model: limits, tracking, exact integration."""
+
+import numpy as np
+
+from formation.vehicle_model import VehicleLimits, clip_norm, step
+
+LIM = VehicleLimits(max_speed_m_s=5.0, max_accel_m_s2=2.0, max_climb_m_s=2.0, max_descent_m_s=1.0, vel_time_constant_s=0.3)
+
+
+def test_tracks_a_commanded_velocity():
+    pos, vel = np.zeros((1, 3)), np.zeros((1, 3))
+    for _ in range(500):
+        pos, vel = step(pos, vel, np.array([[3.0, -1.0, 0.5]]), np.zeros((1, 3)), 0.02, LIM)
+    np.testing.assert_allclose(vel[0], [3.0, -1.0, 0.5], atol=1e-6)
+
+
+def test_limits_hold_whatever_is_asked():
+    pos, vel = np.zeros((2, 3)), np.zeros((2, 3))
+    cmd = np.array([[100.0, 0, 10.0], [0, -100.0, -10.0]])
+    for _ in range(300):
+        new_pos, new_vel = step(pos, vel, cmd, np.full((2, 3), 50.0), 0.02, LIM)
+        acc = np.linalg.norm(new_vel - vel, axis=1) / 0.02
+        assert acc.max() <= LIM.max_accel_m_s2 + 1e-9
+        pos, vel = new_pos, new_vel
+        assert np.linalg.norm(vel[:, :2], axis=1).max() <= 5.0 + 1e-9
+        assert vel[:, 2].max() <= 2.0 + 1e-9 and vel[:, 2].min() >= -1.0 - 1e-9
+
+
+def test_constant_acceleration_is_integrated_exactly():
+    pos, vel = np.zeros((1, 3)), np.array([[1.0, 0, 0]])
+    lim = VehicleLimits(max_speed_m_s=100, max_accel_m_s2=100, vel_time_constant_s=1e9)
+    new_pos, new_vel = step(pos, vel, vel, np.array([[2.0, 0, 0]]), 0.5, lim)
+    np.testing.assert_allclose(new_pos[0, 0], 1.0 * 0.5 + 0.5 * 2.0 * 0.25)
+    np.testing.assert_allclose(new_vel[0, 0], 2.0)
+
+
+def test_large_step_does_not_overshoot():
+    pos, vel = np.zeros((1, 3)), np.zeros((1, 3))
+    lim = VehicleLimits(max_accel_m_s2=100.0, vel_time_constant_s=0.1)
+    _, vel = step(pos, vel, np.array([[2.0, 0, 0]]), np.zeros((1, 3)), 0.5, lim)
+    assert vel[0, 0] <= 2.0 + 1e-12
+
+
+def test_wind_pushes_and_the_loop_rejects_most_of_it():
+    pos, vel = np.zeros((1, 3)), np.zeros((1, 3))
+    for _ in range(500):
+        pos, vel = step(pos, vel, np.zeros((1, 3)), np.zeros((1, 3)), 0.02, LIM, wind_m_s=np.array([5.0, 0, 0]))
+    assert 0.2 < vel[0, 0] < 1.5
+
+
+def test_clip_norm_rows():
+    out = clip_norm(np.array([[3.0, 4.0], [0.3, 0.4]]), 1.0)
+    np.testing.assert_allclose(np.linalg.norm(out, axis=1), [1.0, 0.5])
