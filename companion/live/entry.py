@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import shlex
+import sys
 from pathlib import Path
 
 from formation.mission import Mission
@@ -90,4 +91,6 @@ def run_live(mission: Mission, mission_path: Path, args: argparse.Namespace, out
         if sim is not None and sim.proc.poll() is None:
             sim.stop()
     print_summary(summary, out_dir)
+    if code != 0 and summary.get("error"):
+        print(f"companion: error: {summary['error']}", file=sys.stderr, flush=True)
     return code

@@ -29,7 +29,7 @@ from companion.live import messages
 from companion.live.autopilots import Mode
 from companion.live.phases import Crew
 from companion.live.runtime import Runtime
-from companion.live.vehicle_state import VehicleState
+from companion.live.vehicle_state import VehicleState, positions_enu
 
 HOVER, CLIMB, FORMATION = "hover", "climb", "formation"
 
@@ -77,6 +77,7 @@ class ControlLoop:
                  on_tick: Callable[[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
                  log: Callable[[str], None] = lambda s: None) -> None:
         self.rt, self.crew, self.plan, self.dt_s = rt, crew, plan, dt_s
+        self.plan_origin = crew.vehicles[0].origin if crew.vehicles else None
         self.stale_s, self.release_s, self.accel_ff = stale_s, release_s, accel_ff
         self.on_tick, self.log = on_tick, log
         self.pacer = TickPacer(dt_s)
@@ -99,13 +100,14 @@ class ControlLoop:
 
     # ------------------------------------------------------------ state gathering
 
-    def _arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        now = self.rt.clock.now()
+    def _arrays(self, now: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         vs = self.crew.vehicles
-        pos = np.array([v.pos_enu_m if v.pos_enu_m is not None else (np.nan,) * 3 for v in vs], dtype=float)
+        pos = positions_enu(vs, self.plan_origin)
         vel = np.array([v.vel_enu_m_s if v.vel_enu_m_s is not None else (0.0,) * 3 for v in vs], dtype=float)
-        fresh = np.array([v.sample_age_s(now) <= self.stale_s for v in vs])
-        return pos, vel, fresh
+        return pos, vel, self._fresh(now)
+
+    def _fresh(self, now: float) -> np.ndarray:
+        return np.array([v.t_sample_s is not None and now - v.t_sample_s <= self.stale_s for v in self.crew.vehicles])
 
     def _update_liveness(self, fresh: np.ndarray, now: float) -> None:
         for v, ok in zip(self.crew.vehicles, fresh):
@@ -149,11 +151,13 @@ class ControlLoop:
 
     def __call__(self) -> None:
         now = self.rt.clock.now()
-        pos, vel, fresh = self._arrays()
-        samples = [v.t_sample_s for v, ok in zip(self.crew.vehicles, fresh) if ok and v.t_sample_s is not None]
+        stale = self.stale_s
+        samples = [v.t_sample_s for v in self.crew.vehicles
+                   if v.t_sample_s is not None and now - v.t_sample_s <= stale]
         t = self.pacer.due(now, samples)
         if t is None:
             return
+        pos, vel, fresh = self._arrays(now)
         self._update_liveness(fresh, now)
         if self.mode == FORMATION:
             vel_cmd, acc_cmd = self._formation(t, pos, vel, fresh)

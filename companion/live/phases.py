@@ -24,6 +24,8 @@ STREAMS_S = {  # message -> interval (s); GLOBAL_POSITION_INT's comes from the c
     MsgId.SYS_STATUS: 0.5, MsgId.GPS_RAW_INT: 0.5, MsgId.EXTENDED_SYS_STATE: 0.5, MsgId.HOME_POSITION: 2.0,
 }
 ARDUPILOT_ONLY_STREAMS_S = {MsgId.EKF_STATUS_REPORT: 0.5}
+# PX4 streams these at 10 Hz and more by default: 1 Hz keeps the tlog useful and the link light
+PX4_ONLY_STREAMS_S = {MsgId.ATTITUDE: 1.0, MsgId.LOCAL_POSITION_NED: 1.0, MsgId.VFR_HUD: 1.0}
 
 
 @dataclass
@@ -67,8 +69,7 @@ def request_streams(rt: Runtime, crew: Crew, position_interval_s: float) -> None
     items = []
     for v in crew.vehicles:
         streams = {MsgId.GLOBAL_POSITION_INT: position_interval_s, **STREAMS_S}
-        if crew.ap(v).name == "ArduPilot":
-            streams.update(ARDUPILOT_ONLY_STREAMS_S)
+        streams.update(ARDUPILOT_ONLY_STREAMS_S if crew.ap(v).name == "ArduPilot" else PX4_ONLY_STREAMS_S)
         for msg_id, interval in streams.items():
             items.append((v, messages.set_message_interval(v.sysid, 1, int(msg_id), interval),
                           f"SET_MESSAGE_INTERVAL {msg_id.name}"))

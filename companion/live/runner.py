@@ -154,6 +154,8 @@ class LiveRun:
         return code, summary
 
     def _show(self, rt: Runtime) -> None:
+        if not self.status.enabled:
+            return
         if self.crew is None:
             modes = {}
         else:

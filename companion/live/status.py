@@ -42,8 +42,7 @@ class StatusDisplay:
         self.phase = "start"
 
     def event(self, text: str) -> None:
-        if not self.enabled:
-            return
+        """An event line (always shown, also without the status display)."""
         self._clear()
         self.stream.write(text + "\n")
         self.stream.flush()

@@ -51,7 +51,8 @@ mission clock's observe)."""
         self.heartbeats = 0
         self.t_heartbeat_s: float | None = None
         # position
-        self.pos_enu_m: np.ndarray | None = None
+        self.lla: tuple[float, float, float] | None = None  # lat_deg, lon_deg, alt_m AMSL
+        self._pos_enu_m: np.ndarray | None = None
         self.vel_enu_m_s: np.ndarray | None = None
         self.boot_s: float | None = None
         self.home_alt_amsl_m: float | None = None
@@ -72,6 +73,13 @@ mission clock's observe)."""
     # ------------------------------------------------------------ derived state
 
     @property
+    def pos_enu_m(self) -> np.ndarray | None:
+        """Position in the mission frame (east, north, up metres about the mission origin)."""
+        if self._pos_enu_m is None and self.lla is not None:
+            self._pos_enu_m = geodetic_to_enu(np.array([self.lla]), self.origin)[0]
+        return self._pos_enu_m
+
+    @property
     def armed(self) -> bool:
         return bool(self.base_mode & MavModeFlag.SAFETY_ARMED)
 
@@ -81,7 +89,7 @@ mission clock's observe)."""
             return True
         if self.landed_state == LandedState.ON_GROUND:
             return False
-        return self.armed and self.pos_enu_m is not None and self.relative_alt_m > 0.5
+        return self.armed and self.lla is not None and self.relative_alt_m > 0.5
 
     @property
     def relative_alt_m(self) -> float:
@@ -102,7 +110,7 @@ mission clock's observe)."""
 
     def ready_to_arm(self) -> bool:
         """GPS 3-D fix, a position, and (where reported) pre-arm checks and EKF good."""
-        return (self.gps_fix >= 3 and self.pos_enu_m is not None and self.prearm_ok is not False
+        return (self.gps_fix >= 3 and self.lla is not None and self.prearm_ok is not False
                 and self.ekf_ok is not False)
 
     def not_ready_reason(self) -> str:
@@ -140,8 +148,8 @@ mission clock's observe)."""
         self.t_heartbeat_s = self.t_any_s
 
     def handle_message_global_position_int(self, msg) -> None:
-        lla = np.array([[msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3]])
-        self.pos_enu_m = geodetic_to_enu(lla, self.origin)[0]
+        self.lla = (msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
+        self._pos_enu_m = None  # converted on first use (vectorised at the control tick)
         self.vel_enu_m_s = np.array([msg.vy * 0.01, msg.vx * 0.01, -msg.vz * 0.01])
         self._relative_alt_m = msg.relative_alt * 1e-3
         if self.home_alt_amsl_m is None:
@@ -182,3 +190,17 @@ mission clock's observe)."""
         self.acks[msg.command] = Ack(msg.result, self.t_any_s, getattr(msg, "progress", 0) or 0)
         if msg.result not in (MavResult.ACCEPTED, MavResult.IN_PROGRESS):
             self._log(f"{self.name}: command {msg.command} result {MavResult(msg.result).name if msg.result in MavResult._value2member_map_ else msg.result}")
+
+
+def positions_enu(vehicles: list[VehicleState], origin: Origin) -> np.ndarray:
+    """(N, 3) mission-frame positions of all vehicles in one geodesy call (NaN where none yet)."""
+    out = np.full((len(vehicles), 3), np.nan)
+    todo = [i for i, v in enumerate(vehicles) if v.lla is not None and v._pos_enu_m is None]
+    if todo:
+        enu = geodetic_to_enu(np.array([vehicles[i].lla for i in todo]), origin)
+        for k, i in enumerate(todo):
+            vehicles[i]._pos_enu_m = enu[k]
+    for i, v in enumerate(vehicles):
+        if v._pos_enu_m is not None:
+            out[i] = v._pos_enu_m
+    return out

@@ -1,0 +1,119 @@
+"""Refusals, silence, duplicates and signals: a clear message, the others safe, a non-zero exit.
+
+The simulator's own report is the judge of what the vehicles did."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from pymavlink import mavutil
+
+from companion.live.codec import free_udp_port
+from live_procs import MISSIONS, REPO, Sim, companion, small_mission, summary
+
+pytestmark = pytest.mark.integration
+
+
+def _modes(report):
+    return {n: (v["mode"], v["armed"], v["flying"]) for n, v in report["per_vehicle"].items()}
+
+
+def test_vehicle_that_will_not_arm(tmp_path):
+    path = small_mission(tmp_path / "m.yaml")
+    sim = Sim(path, tmp_path / "r.json", "--refuse-arm", "2")
+    try:
+        proc = companion(path, tmp_path / "run", *sim.connects(), "--ready-timeout", "6", "--no-figures")
+    finally:
+        report = sim.stop()
+    assert proc.returncode == 3
+    assert "companion: error: vehicle left refused (FAILED) arm: PreArm: Throttle not neutral (injected)" in proc.stderr
+    modes = _modes(report)
+    assert modes["left"][1] is False
+    for name in ("lead", "right"):  # armed at once and took off: now braked in the air
+        assert modes[name] == ("BRAKE", True, True), modes
+    s = summary(tmp_path / "run")
+    assert s["exit_code"] == 3 and "left refused" in s["error"]
+
+
+def test_denied_mode_change(tmp_path):
+    path = small_mission(tmp_path / "m.yaml", start="airborne")
+    sim = Sim(path, tmp_path / "r.json", "--personality", "px4", "--deny-mode", "3:OFFBOARD")
+    try:
+        proc = companion(path, tmp_path / "run", *sim.connects(), "--no-figures")
+    finally:
+        report = sim.stop()
+    assert proc.returncode == 3
+    assert "vehicle right refused (DENIED) mode OFFBOARD: Flight mode change failed (injected: OFFBOARD)" in proc.stderr
+    modes = _modes(report)
+    assert all(m == ("AUTO.LOITER", True, True) for m in modes.values()), modes  # every one holding in the air
+
+
+def test_vehicle_that_never_sends_a_heartbeat(tmp_path):
+    path = small_mission(tmp_path / "m.yaml", start="airborne")
+    sim = Sim(path, tmp_path / "r.json")
+    port = free_udp_port()
+    try:
+        proc = companion(path, tmp_path / "run", *sim.connects(right=f"udpout:127.0.0.1:{port}"),
+                         "--connect-timeout", "3", "--no-figures")
+    finally:
+        report = sim.stop()
+    assert proc.returncode == 3
+    assert f"no heartbeat from right (sysid 3) on udpout:127.0.0.1:{port} within 3 s" in proc.stderr
+    modes = _modes(report)
+    assert modes["lead"] == ("BRAKE", True, True) and modes["left"] == ("BRAKE", True, True), modes
+    assert "safe stop" in (tmp_path / "run" / "events.log").read_text()
+
+
+def test_two_vehicles_with_one_system_id_are_refused(tmp_path):
+    path = small_mission(tmp_path / "m.yaml", start="airborne")
+    sim = Sim(path, tmp_path / "r.json")
+    other = Sim(MISSIONS / "static.yaml", tmp_path / "r2.json")  # its leader is sysid 1 as well
+    try:
+        proc = companion(path, tmp_path / "run", *sim.connects(right=f"udpout:127.0.0.1:{other.ports['leader']}"),
+                         "--connect-timeout", "3", "--no-figures")
+    finally:
+        sim.stop()
+        other.stop()
+    assert proc.returncode == 3
+    assert "two vehicles report system id 1" in proc.stderr
+
+
+@pytest.mark.parametrize("sig,abort,mode,code", [(signal.SIGINT, "brake", "BRAKE", 130),
+                                                 (signal.SIGTERM, "land", "LAND", 143)])
+def test_signal_mid_flight_stops_every_vehicle_and_leaves_a_readable_tlog(sig, abort, mode, code, tmp_path):
+    path = tmp_path / "static.yaml"
+    path.write_text((MISSIONS / "static.yaml").read_text().replace("abort: brake", f"abort: {abort}"))
+    sim = Sim(path, tmp_path / "r.json")
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "companion", "--mission", str(path), "--out", str(out),
+                             "--no-status", "--no-figures", *sim.connects()],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:  # an event, not a sleep: wait for the formation phase
+            log = out / "events.log"
+            if log.exists() and "formation flight" in log.read_text():
+                break
+            time.sleep(0.05)
+        time.sleep(1.0)  # a few seconds of vehicle time into the flight
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        report = sim.stop()
+    assert proc.returncode == code, err
+    modes = _modes(report)
+    assert all(m[0] == mode and m[1] for m in modes.values()), modes
+    s = summary(out)
+    assert s["end_reason"] == "aborted" and s["exit_code"] == code
+    tlog = mavutil.mavlink_connection(str(out / "telemetry.tlog"))
+    types = set()
+    while (m := tlog.recv_match()) is not None:
+        types.add(m.get_type())
+    assert {"HEARTBEAT", "GLOBAL_POSITION_INT", "SET_POSITION_TARGET_LOCAL_NED", "COMMAND_ACK"} <= types
+    assert (out / "trajectory.csv").stat().st_size > 1000
