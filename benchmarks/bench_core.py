@@ -1,0 +1,71 @@
+"""Benchmark of the control step: wall time per tick and peak memory against N.
+
+Run: python benchmarks/bench_core.py [--sizes 4,16,64,200,500] [--ticks 200]
+N UAVs in groups of eight fly in a square grid 12 m apart with obstacles among them,
+so the neighbour queries find realistic numbers of pairs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import time
+import tracemalloc
+
+import numpy as np
+
+from formation.control import control_step, initial_state
+from formation.mission import parse_mission
+from formation.plan import plan_from_mission
+
+
+def mission_of(n: int):
+    side = int(np.ceil(np.sqrt(n)))
+    groups = []
+    for g in range(int(np.ceil(n / 8))):
+        vehicles = []
+        for k in range(min(8, n - 8 * g)):
+            i = 8 * g + k
+            vehicles.append({"name": f"u{i}", "role": "leader" if k == 0 else "follower",
+                             "position_m": [12.0 * (i % side), 12.0 * (i // side)],
+                             "offset_m": [0, 0] if k == 0 else [-12.0 * (k % 3), -12.0 * (k // 3)]})
+        groups.append({"name": f"g{g}", "goal_m": [500.0, 500.0], "altitude_m": 10, "vehicles": vehicles})
+    obstacles = [{"center_m": [12.0 * side * x + 6, 12.0 * side * y + 6], "radius_m": 4}
+                 for x in (0.25, 0.75) for y in (0.25, 0.75)]
+    return parse_mission({"scene": f"bench-{n}", "groups": groups, "obstacles": obstacles})
+
+
+def bench(n: int, ticks: int) -> tuple[float, float]:
+    mission = mission_of(n)
+    plan = plan_from_mission(mission)
+    rng = np.random.default_rng(0)
+    pos = np.array([[*v.position_m, 10.0] for v in mission.vehicles]) + rng.normal(0, 1, (n, 3))
+    vel = rng.normal(0, 1, (n, 3))
+    state = initial_state(vel)
+    control_step(plan, pos, vel, state, 0.05)  # warm-up
+    start = time.perf_counter()
+    for _ in range(ticks):
+        _, state = control_step(plan, pos, vel, state, 0.05)
+    per_tick = (time.perf_counter() - start) / ticks
+    tracemalloc.start()
+    control_step(plan, pos, vel, state, 0.05)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    return per_tick, peak
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", default="4,16,64,200,500")
+    parser.add_argument("--ticks", type=int, default=200)
+    args = parser.parse_args()
+    cpu = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")), "?")
+    print(f"machine: {cpu}, python {platform.python_version()}, numpy {np.__version__}")
+    print(f"{'N':>6} {'ms/tick':>9} {'max Hz':>8} {'peak MiB':>9}")
+    for n in (int(s) for s in args.sizes.split(",")):
+        per_tick, peak = bench(n, args.ticks)
+        print(f"{n:>6} {per_tick * 1e3:>9.2f} {1 / per_tick:>8.0f} {peak / 2**20:>9.1f}")
+
+
+if __name__ == "__main__":
+    main()
