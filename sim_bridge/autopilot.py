@@ -2,7 +2,8 @@
 
 One :class:`Vehicle` per simulated autopilot holds the discrete state and acts on
 the shared :class:`~sim_bridge.world.World` arrays through its index. Rules and
-parameter names follow the personality (ArduCopter or PX4). Messages it wants to
+parameter names follow the personality (ArduCopter or PX4); the timers and failsafes
+that run every tick are in :mod:`sim_bridge.failsafes`. Messages it wants to
 say (STATUSTEXT) go to ``outbox``; the server sends them. All times are sim seconds.
 """
 
@@ -46,6 +47,8 @@ class Vehicle:
         self.ground_since_s: float | None = None
         self.landed_at_s: float | None = None
         self.rtl_phase: str | None = None
+        self.rtl_alt_m = 0.0
+        self.home_alt_amsl_m = 0.0  # kept by the telemetry from the geodetic home
         self.takeoff_alt_m: float | None = None
         self.refuse_arm = False  # test faults (--refuse-arm, --deny-mode)
         self.denied_modes: frozenset[str] = frozenset()
@@ -218,8 +221,6 @@ class Vehicle:
         self.start_takeoff(alt)
         return MAV_RESULT_ACCEPTED
 
-    home_alt_amsl_m = 0.0  # set by the server from the geodetic home
-
     def start_takeoff(self, alt_m: float) -> None:
         i, w = self.idx, self.world
         self.takeoff_alt_m = alt_m
@@ -250,7 +251,7 @@ class Vehicle:
         w.tgt_pos[i], w.tgt_vel[i], w.tgt_acc[i] = target.pos_enu_m, target.vel_enu_m_s, target.acc_enu_m_s2
         w.tgt_yaw[i], w.tgt_yaw_rate[i] = target.yaw_rad, target.yaw_rate_rad_s
 
-    # ------------------------------------------------------------------ failsafes and timers
+    # ------------------------------------------------------------------ link and failure
     def gcs_heartbeat(self, src_sysid: int, mav_type: int, t_s: float) -> None:
         """Heartbeats from the GCS: ArduPilot counts SYSID_MYGCS only, PX4 any GCS-type sender."""
         if self.ardupilot and src_sysid != int(self.params["SYSID_MYGCS"]):
@@ -267,92 +268,3 @@ class Vehicle:
         self.failed = True
         if self.flying:
             self.world.fall(self.idx)
-
-    def tick(self, t_s: float, touchdown: bool) -> None:
-        """Timers and failsafes; call at the physics rate with this vehicle's touchdown event."""
-        if touchdown:
-            self.on_touchdown(t_s)
-        if self.failed:
-            return
-        prm = self.params
-        if self.takeoff_alt_m is not None and abs(self.world.pos[self.idx, 2] - self.takeoff_alt_m) < 0.15:
-            self.takeoff_alt_m = None
-            if not self.ardupilot:
-                self.enter("AUTO.LOITER", t_s)
-        if self.rtl_phase:
-            self.rtl_step()
-        if self.ardupilot and self.mode == "GUIDED" and self.last_vel_sp_s is not None \
-                and t_s - self.last_vel_sp_s > prm["GUID_TIMEOUT"]:
-            self.guided_timeout()
-        if not self.ardupilot and self.mode == "OFFBOARD" and not self.offboard_stream_ok(t_s):
-            self.say(SEV_CRITICAL, "Failsafe: offboard control lost")
-            action = int(prm["COM_OBL_RC_ACT"])
-            self.enter({3: "AUTO.RTL", 4: "AUTO.LAND"}.get(action, "AUTO.LOITER"), t_s)
-        self.check_gcs_failsafe(t_s)
-        self.check_auto_disarm(t_s)
-
-    def guided_timeout(self) -> None:
-        """GUID_TIMEOUT: velocity and acceleration targets are zeroed; position targets hold."""
-        i, w = self.idx, self.world
-        self.last_vel_sp_s = None
-        if np.isfinite(w.tgt_pos[i]).any():
-            w.tgt_vel[i] = np.where(np.isfinite(w.tgt_vel[i]), 0.0, np.nan)
-            w.tgt_acc[i] = np.nan
-        else:
-            w.brake(i)
-
-    def rtl_step(self) -> None:
-        i, w = self.idx, self.world
-        if self.rtl_phase == "climb" and w.pos[i, 2] >= self.rtl_alt_m - 0.3:
-            self.rtl_phase = "return"
-            w.go_to(i, (self.home_enu_m[0], self.home_enu_m[1], self.rtl_alt_m))
-        elif self.rtl_phase == "return" and np.hypot(*(w.pos[i, :2] - self.home_enu_m[:2])) < 0.5 \
-                and np.linalg.norm(w.vel[i]) < 0.5:
-            self.rtl_phase = "land"
-            w.land(i)
-
-    def check_gcs_failsafe(self, t_s: float) -> None:
-        prm = self.params
-        if self.ardupilot:
-            action, timeout = int(prm["FS_GCS_ENABLE"]), prm["FS_GCS_TIMEOUT"]
-        else:
-            action, timeout = int(prm["NAV_DLL_ACT"]), prm["COM_DL_LOSS_T"]
-        if action == 0 or not self.armed or self.gcs_failsafe or self.last_gcs_hb_s is None:
-            return
-        if t_s - self.last_gcs_hb_s <= timeout:
-            return
-        self.gcs_failsafe = True
-        self.say(SEV_CRITICAL, "GCS Failsafe" if self.ardupilot else "Failsafe: no datalink")
-        if not self.flying:
-            self.disarm(t_s, force=True)
-        elif self.ardupilot:
-            self.enter("LAND" if action == 5 else "RTL", t_s)
-        else:
-            self.enter({1: "AUTO.LOITER", 3: "AUTO.LAND"}.get(action, "AUTO.RTL"), t_s)
-
-    def check_auto_disarm(self, t_s: float) -> None:
-        """ArduPilot DISARM_DELAY / PX4 COM_DISARM_PRFLT on the ground after arming, COM_DISARM_LAND after landing."""
-        if not self.armed or self.flying:
-            self.ground_since_s = None if self.flying else self.ground_since_s
-            return
-        if self.landed_at_s is not None and not self.ardupilot:
-            if t_s - self.landed_at_s >= self.params["COM_DISARM_LAND"]:
-                self.disarm(t_s)
-            return
-        if self.ground_since_s is None:
-            self.ground_since_s = t_s
-        delay = self.params["DISARM_DELAY"] if self.ardupilot else self.params["COM_DISARM_PRFLT"]
-        if delay > 0 and t_s - self.ground_since_s >= delay:
-            self.disarm(t_s)
-
-    def on_touchdown(self, t_s: float) -> None:
-        self.rtl_phase = None
-        self.world.hold_here(self.idx)
-        if self.failed or not self.armed:
-            self.armed = False
-            return
-        if self.ardupilot:
-            self.disarm(t_s)
-        else:
-            self.landed_at_s = t_s
-

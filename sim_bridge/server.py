@@ -17,6 +17,7 @@ import numpy as np
 
 from formation.frames import geodetic_to_enu
 from sim_bridge import commands as c
+from sim_bridge import failsafes
 from sim_bridge import messages as m
 from sim_bridge import streams as s
 from sim_bridge.autopilot import Vehicle
@@ -155,7 +156,7 @@ class Simulator:
                 self.by_sysid[sysid].fail()
         touchdown = events["touchdown"].tolist()
         for v in self.vehicles:
-            v.tick(t, touchdown[v.idx])
+            failsafes.tick(v, t, touchdown[v.idx])
         for msg_id, idx in self.streams.due(t).items():
             for i, msg in self.telemetry.build(msg_id, idx, t):
                 self.send(self.vehicles[i], msg)
