@@ -151,6 +151,8 @@ class World:
         descending = (self.guide == LAND) | (self.guide == FALL)
         touchdown = self.flying & descending & (self.pos[:, 2] <= TOUCHDOWN_M)
         self.flying &= ~touchdown
+        self.pos[touchdown, 2] = 0.0
+        self.vel[touchdown] = 0.0
         brake_done = (self.guide == BRAKE) & (np.linalg.norm(self.vel, axis=1) < BRAKE_DONE_M_S)
         if brake_done.any():
             self.hold_here(brake_done)
