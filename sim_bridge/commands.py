@@ -35,6 +35,11 @@ class CommandContext:
         self.enu_from_geodetic = enu_from_geodetic
 
 
+def _int(x: float) -> int:
+    """A float parameter as an int (-1 for NaN and infinities)."""
+    return int(x) if math.isfinite(x) else -1
+
+
 def handle_command(ctx: CommandContext, v: Vehicle, command: int, p: list[float], t_s: float, reply: Reply) -> int:
     """Execute one command (params p[0..6] = param1..param7) and return its MAV_RESULT."""
     if command == COMPONENT_ARM_DISARM:
@@ -42,8 +47,8 @@ def handle_command(ctx: CommandContext, v: Vehicle, command: int, p: list[float]
         return v.arm(t_s, force) if p[0] > 0.5 else v.disarm(t_s, force)
     if command == DO_SET_MODE:
         if v.ardupilot:
-            return v.set_mode(v.p.decode_mode(int(p[1])) if int(p[0]) & 1 else None, t_s)
-        return v.set_mode(v.p.decode_mode(int(p[1]), int(p[2])), t_s)
+            return v.set_mode(v.p.decode_mode(_int(p[1])) if _int(p[0]) & 1 else None, t_s)
+        return v.set_mode(v.p.decode_mode(_int(p[1]), max(_int(p[2]), 0)), t_s)
     if command == NAV_TAKEOFF:
         return v.takeoff(p[6], t_s)
     if command == NAV_LAND:
@@ -51,13 +56,13 @@ def handle_command(ctx: CommandContext, v: Vehicle, command: int, p: list[float]
     if command == NAV_RETURN_TO_LAUNCH:
         return v.set_mode(v.p.rtl_mode, t_s)
     if command == SET_MESSAGE_INTERVAL:
-        return _set_interval(ctx, v, int(p[0]), p[1], t_s)
+        return _set_interval(ctx, v, _int(p[0]), p[1], t_s)
     if command == GET_MESSAGE_INTERVAL:
-        reply(m.message_interval(int(p[0]), ctx.streams.interval_us(v.idx, int(p[0]))))
+        reply(m.message_interval(_int(p[0]), ctx.streams.interval_us(v.idx, _int(p[0]))))
         return MAV_RESULT_ACCEPTED
     if command in (REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION):
         msg_id = {REQUEST_AUTOPILOT_CAPABILITIES: s.AUTOPILOT_VERSION, GET_HOME_POSITION: s.HOME_POSITION}.get(
-            command, int(p[0]))
+            command, _int(p[0]))
         return _request(ctx, v, msg_id, t_s, reply)
     if command == DO_SET_HOME:
         return _set_home(ctx, v, p, t_s)
@@ -65,6 +70,8 @@ def handle_command(ctx: CommandContext, v: Vehicle, command: int, p: list[float]
 
 
 def _set_interval(ctx: CommandContext, v: Vehicle, msg_id: int, interval_us: float, t_s: float) -> int:
+    if not math.isfinite(interval_us):
+        return MAV_RESULT_DENIED
     if interval_us < -0.5:
         interval = math.inf
     elif interval_us < 0.5:

@@ -143,9 +143,9 @@ def param_value(name: str, wire_value: float, ptype: int, count: int, index: int
                                "param_count": count, "param_index": index})
 
 
-def timesync_reply(now_ns: int, ts1: int, target_system: int = 0, target_component: int = 0) -> Msg:
-    return Msg("TIMESYNC", {"tc1": now_ns, "ts1": ts1, "target_system": target_system,
-                            "target_component": target_component})
+def timesync_reply(now_ns: int, ts1: int) -> Msg:
+    """Answer to a TIMESYNC request (tc1 = 0): our time in tc1, the request's ts1 echoed."""
+    return Msg("TIMESYNC", {"tc1": now_ns, "ts1": ts1})
 
 
 def system_time(time_unix_usec: int, time_boot_ms: int) -> Msg:

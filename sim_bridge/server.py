@@ -274,7 +274,7 @@ class Simulator:
 
     def on_timesync(self, v: Vehicle, msg, peer: Peer, t: float) -> None:
         if msg.tc1 == 0:
-            self.send(v, m.timesync_reply(int(t * 1e9), msg.ts1, msg.get_srcSystem(), msg.get_srcComponent()), peer)
+            self.send(v, m.timesync_reply(int(t * 1e9), msg.ts1), peer)
 
     def on_request_data_stream(self, v: Vehicle, msg, peer: Peer, t: float) -> None:
         if not v.ardupilot:

@@ -89,6 +89,26 @@ def test_messages_encode_and_parse_round_trip():
     assert counters == Counter()
 
 
+def test_every_builder_encodes():
+    from sim_bridge.link import encode, encoder, new_parser, parse_datagram
+
+    msgs = [m.sys_status(True), m.gps_raw_int(1, True, 47, 8, 488, 1, 2), m.local_position_ned(1, (1, 2, 3), (0, 0, 0)),
+            m.attitude(1, 0.1, 0.2, 4.0, 0.0), m.vfr_hud(1.0, 0.5, 490.0, 0.1, True),
+            m.home_position(1, 47, 8, 488, (0, 0, 0)), m.extended_sys_state(1), m.ekf_status_report(False),
+            m.command_ack(22, 0, 255, 190), m.timesync_reply(5, 6), m.system_time(7, 8), m.message_interval(33, -1),
+            m.heartbeat(PX4, "AUTO.LOITER", True)]
+    codec, parser, counters = encoder(3), new_parser(), Counter()
+    for msg in msgs:
+        (decoded,) = parse_datagram(parser, encode(codec, msg), counters)
+        assert decoded.get_type() == msg.name
+        for key, value in msg.fields.items():
+            got = getattr(decoded, key)
+            if isinstance(value, float):
+                assert got == pytest.approx(value, rel=1e-6), key
+            elif not isinstance(value, list):
+                assert got == value, key
+
+
 def test_parse_datagram_counts_garbage_corrupt_truncated_unknown():
     from sim_bridge.link import encode, encoder, new_parser, parse_datagram
 
