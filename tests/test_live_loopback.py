@@ -11,10 +11,13 @@ Stated tolerances, live minus offline:
   time_to_formation_s within 15 s;
 - against the offline run started from the live run's first sample (the same law from
   the same state, without MAVLink): min_separation_m and min_obstacle_clearance_m within
-  0.5 m, time_to_formation_s and sim_duration_s within 3 s, heading_jitter_rad_s within
-  0.05 rad/s, formation_error_final_rms_m and leader_goal_error_m within 0.2 m; trajectory
-  figure: mean horizontal deviation <= 1 m, max <= 3 m, final <= 1 m; speed figure: mean
-  |difference| <= 0.3 m/s.
+  0.5 m, sim_duration_s within 3 s, heading_jitter_rad_s within 0.05 rad/s,
+  formation_error_final_rms_m and leader_goal_error_m within 0.2 m; trajectory figure: mean
+  horizontal deviation <= 1 m, max <= 3 m, final <= 1 m; speed figure: mean |difference|
+  <= 0.3 m/s; formation-error figure: the RMS series within 0.3 m at every time; pairwise
+  distance figure: the minimum-distance series within 1 m at every time.
+  time_to_formation_s is not compared tightly: in the dynamic scene the RMS error comes back
+  to ~0.97-1.0 m at t ~ 77 s after the crossing, so a 0.03 m difference moves it by ~9 s.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ import pytest
 
 from formation import metrics
 from formation.mission import load_mission
+from formation.plan import plan_from_mission
 from companion.offline import run_offline
 from companion.rundir import read_trajectory, save_run
 from live_procs import MISSIONS, Sim, companion, summary
@@ -87,16 +91,22 @@ def compare_with_offline(live: dict, live_traj, shipped: dict, mission) -> dict:
     _close(live, shipped, (("min_separation_m", 1.5), ("min_obstacle_clearance_m", 1.5),
                            ("formation_error_final_rms_m", 0.3), ("time_to_formation_s", 15.0)), "offline")
     matched, off_traj = offline_from_live_start(mission, live_traj)
-    _close(live, matched, (("min_separation_m", 0.5), ("min_obstacle_clearance_m", 0.5), ("time_to_formation_s", 3.0),
+    _close(live, matched, (("min_separation_m", 0.5), ("min_obstacle_clearance_m", 0.5),
                            ("sim_duration_s", 3.0), ("heading_jitter_rad_s", 0.05),
                            ("formation_error_final_rms_m", 0.2), ("leader_goal_error_m", 0.2)), "matched offline")
     ts = np.arange(0.0, min(live_traj.t_s[-1], off_traj.t_s[-1]), 0.25)
     pl, sl = _resample(live_traj, ts)
     po, so = _resample(off_traj, ts)
     dev = np.linalg.norm(pl[:, :, :2] - po[:, :, :2], axis=2)
+    plan = plan_from_mission(mission)
+    rms = [metrics.formation_rms_series(p, plan.leader_index, plan.offsets_m, ~plan.is_leader) for p in (pl, po)]
+    iu = np.triu_indices(plan.n, 1)
+    sep = [np.linalg.norm(p[:, :, None, :] - p[:, None, :, :], axis=3)[:, iu[0], iu[1]].min(axis=1) for p in (pl, po)]
     final = np.linalg.norm(live_traj.pos_m[-1, :, :2] - off_traj.pos_m[-1, :, :2], axis=1)
     figures = {"mean_dev_m": round(float(dev.mean()), 3), "max_dev_m": round(float(dev.max()), 3),
                "final_dev_m": round(float(final.max()), 3), "speed_diff_m_s": round(float(np.abs(sl - so).mean()), 3),
+               "formation_rms_diff_m": round(float(np.abs(rms[0] - rms[1]).max()), 3),
+               "min_distance_diff_m": round(float(np.abs(sep[0] - sep[1]).max()), 3),
                "start_offset_m": round(float(np.linalg.norm(live_traj.pos_m[0, :, :2]
                                                             - np.array([v.position_m for v in mission.vehicles]),
                                                             axis=1).max()), 2),
@@ -104,6 +114,7 @@ def compare_with_offline(live: dict, live_traj, shipped: dict, mission) -> dict:
                   for k in ("min_separation_m", "time_to_formation_s", "formation_error_final_rms_m")}}
     assert figures["mean_dev_m"] <= 1.0 and figures["max_dev_m"] <= 3.0, figures
     assert figures["final_dev_m"] <= 1.0 and figures["speed_diff_m_s"] <= 0.3, figures
+    assert figures["formation_rms_diff_m"] <= 0.3 and figures["min_distance_diff_m"] <= 1.0, figures
     return figures
 
 
