@@ -15,8 +15,11 @@ cheap) and derives:
 A count is "real time" when the real-time factor is at least 0.98 and the worst vehicle gets
 at least 9 Hz of both streams. Usage::
 
-    python benchmarks/bench_sim.py                      # N = 25, 50, 100, 200, 300
-    python benchmarks/bench_sim.py --counts 50,100 --measure-s 5 --write-docs docs/benchmarks.md
+    python benchmarks/bench_sim.py                      # N = 25, 50, 100, 200, 254, 300
+
+System ids are one byte and 255 is the GCS, so one MAVLink simulator process has at most
+254 vehicles; 300 is tried to show the simulator's own refusal.
+    python benchmarks/bench_sim.py --counts 50,100 --personality ardupilot,px4 --write-docs docs/benchmarks.md
 """
 
 from __future__ import annotations
@@ -70,7 +73,9 @@ def iter_frames(data: bytes):
 def stream_requests(codec: mavlink.MAVLink, sysid: int, rate_hz: float) -> list[bytes]:
     """Packed SET_MESSAGE_INTERVAL commands for both position streams of one vehicle."""
     return [
-        codec.command_long_encode(sysid, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 1e6 / rate_hz, 0, 0, 0, 0, 0).pack(codec)
+        codec.command_long_encode(
+            sysid, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 1e6 / rate_hz, 0, 0, 0, 0, 0
+        ).pack(codec)
         for msg_id in STREAM_IDS
     ]
 
@@ -134,8 +139,10 @@ def cpu_s(pid: int) -> float:
 def start_sim(n: int, personality: str, rate_hz: float, report: Path) -> tuple[subprocess.Popen[str], dict[int, int]]:
     cmd = [*sim_command(), "--vehicles", str(n), "--base-port", "0", "--personality", personality,
            "--ready-after-s", "0", "--rate-hz", str(rate_hz), "--report", str(report)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL,
-                            text=True, start_new_session=True)
+    err_path = report.with_suffix(".stderr")
+    with err_path.open("w") as err:
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, stdin=subprocess.DEVNULL,
+                                text=True, start_new_session=True)
     ports: dict[int, int] = {}
     sel = selectors.DefaultSelector()
     sel.register(proc.stdout, selectors.EVENT_READ)
@@ -145,7 +152,8 @@ def start_sim(n: int, personality: str, rate_hz: float, report: Path) -> tuple[s
     while "ready" not in buf.splitlines():
         if time.monotonic() > deadline or proc.poll() is not None:
             stop_sim(proc)
-            raise RuntimeError(f"sim-bridge with {n} vehicles did not get ready")
+            why = err_path.read_text().strip().splitlines()[-1:] or ["no output"]
+            raise RuntimeError(f"sim-bridge with {n} vehicles did not get ready: {why[0]}")
         if sel.select(timeout=0.5):
             chunk = os.read(proc.stdout.fileno(), 65536).decode()
             if not chunk:
@@ -195,6 +203,8 @@ def run_count(n: int, personality: str, rate_hz: float, stream_hz: float, warmup
             cpu0 = client_cpu0 = 0.0
             while True:
                 now = time.monotonic()
+                if proc.poll() is not None:
+                    raise RuntimeError(f"sim-bridge exited with {proc.returncode} during the run")
                 if now >= next_hb:
                     for v in vehicles:
                         v.sock.sendto(hb, ("127.0.0.1", v.port))
@@ -243,6 +253,7 @@ def run_count(n: int, personality: str, rate_hz: float, stream_hz: float, warmup
         "acked": sum(v.acks >= len(STREAM_IDS) for v in vehicles),
         "counters": report.get("counters", {}),
         "sim_time_s": report.get("sim_time_s"),
+        "max_lag_s": report.get("max_lag_s"),
     }
     result["real_time"] = bool(
         result["rtf"] >= 0.98 and result["gpi_min_hz"] >= 0.9 * stream_hz and result["lpn_min_hz"] >= 0.9 * stream_hz
@@ -264,41 +275,53 @@ def machine() -> dict[str, str]:
             "platform": platform.platform()}
 
 
-HEADER = ("| vehicles | GPI Hz mean / worst | LPN Hz mean / worst | real-time factor | sim CPU | client CPU "
-          "| streams acked | real time |")
+HEADER = ("| vehicles | GPI Hz mean / worst | LPN Hz mean / worst | real-time factor | sim max lag | sim CPU "
+          "| client CPU | streams acked | real time |")
+
+
+def _lag(lag_s: float | None) -> str:
+    return "n/a" if lag_s is None else f"{1000 * lag_s:.0f} ms"
 
 
 def table(results: list[dict]) -> str:
-    rows = [HEADER, "|" + "---|" * 8]
+    rows = [HEADER, "|" + "---|" * 9]
     for r in results:
         rows.append(
-            f"| {r['n']} | {r['gpi_mean_hz']:.1f} / {r['gpi_min_hz']:.1f} | {r['lpn_mean_hz']:.1f} / {r['lpn_min_hz']:.1f} "
-            f"| {r['rtf']:.3f} | {100 * r['sim_cpu']:.0f} % | {100 * r['client_cpu']:.0f} % | {r['acked']}/{r['n']} "
+            f"| {r['n']} | {r['gpi_mean_hz']:.1f} / {r['gpi_min_hz']:.1f} "
+            f"| {r['lpn_mean_hz']:.1f} / {r['lpn_min_hz']:.1f} | {r['rtf']:.3f} | {_lag(r['max_lag_s'])} "
+            f"| {100 * r['sim_cpu']:.0f} % | {100 * r['client_cpu']:.0f} % | {r['acked']}/{r['n']} "
             f"| {'yes' if r['real_time'] else 'no'} |"
         )
     return "\n".join(rows)
 
 
-def write_docs(path: Path, results: list[dict], args: argparse.Namespace) -> None:
+def write_docs(path: Path, runs: dict[str, tuple[list[dict], list[str]]], args: argparse.Namespace) -> None:
+    """Replace (or append) the '## Simulator' section of ``path`` with these runs."""
     m = machine()
-    served = [r["n"] for r in results if r["real_time"]]
-    section = "\n".join([
+    lines = [
         "## Simulator",
         "",
-        "`python benchmarks/bench_sim.py --counts " + ",".join(str(r["n"]) for r in results)
-        + f" --measure-s {args.measure_s:g}` ({time.strftime('%Y-%m-%d', time.gmtime())}).",
-        f"One sim-bridge process, {args.personality} personality, {args.rate_hz:g} Hz physics; one client socket per "
-        f"vehicle asks for GLOBAL_POSITION_INT (GPI) and LOCAL_POSITION_NED (LPN) at {args.stream_hz:g} Hz with "
-        "SET_MESSAGE_INTERVAL and sends a 1 Hz heartbeat. Real-time factor = simulator time "
-        "(GPI time_boot_ms) over wall time; CPU = share of one core. Client and simulator share the machine.",
+        f"`python benchmarks/bench_sim.py --counts {args.counts} --personality {args.personality} "
+        f"--measure-s {args.measure_s:g}` ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}).",
+        f"One sim-bridge process, {args.rate_hz:g} Hz physics; one client socket per vehicle asks for "
+        f"GLOBAL_POSITION_INT (GPI) and LOCAL_POSITION_NED (LPN) at {args.stream_hz:g} Hz with SET_MESSAGE_INTERVAL "
+        "and sends a 1 Hz heartbeat. Real-time factor = simulator time (GPI time_boot_ms) over wall time; sim max "
+        "lag = the simulator's own worst lag of physics behind the clock over the whole run (report `max_lag_s`, "
+        "startup included); CPU = share of one core. Client and simulator share the machine. PX4 also streams "
+        "its default set (ATTITUDE 10 Hz, VFR_HUD 4 Hz, SYS_STATUS, GPS_RAW_INT, ...), ArduPilot only what is asked.",
         "",
         f"Machine: {m['nproc']} CPUs ({m['cpu']}), Python {m['python']}, {m['platform']}.",
         "",
-        table(results),
-        "",
-        f"Largest count served in real time: {max(served) if served else 'none'}.",
-        "",
-    ])
+        "System ids are one byte and 255 is the GCS, so one simulator process serves at most 254 vehicles "
+        "(the simulator refuses more); past that, run several processes.",
+    ]
+    for personality, (results, failures) in runs.items():
+        served = [r["n"] for r in results if r["real_time"]]
+        lines += ["", f"### {personality}", "", table(results), "",
+                  f"Largest count served in real time: {max(served) if served else 'none'}."]
+        lines += ([""] + [f"- {f}" for f in failures]) if failures else []
+    lines.append("")
+    section = "\n".join(lines)
     text = path.read_text() if path.exists() else "# Benchmarks\n\n"
     start = text.find("## Simulator")
     if start >= 0:
@@ -309,31 +332,43 @@ def write_docs(path: Path, results: list[dict], args: argparse.Namespace) -> Non
     path.write_text(text)
 
 
+def run_personality(personality: str, args: argparse.Namespace) -> tuple[list[dict], list[str]]:
+    results: list[dict] = []
+    failures: list[str] = []
+    for n in (int(c) for c in args.counts.split(",")):
+        try:
+            r = run_count(n, personality, args.rate_hz, args.stream_hz, args.warmup_s, args.measure_s)
+        except RuntimeError as e:
+            print(f"{personality} N={n}: {e}", file=sys.stderr)
+            failures.append(f"N={n}: {e}")
+            continue
+        results.append(r)
+        print(f"{personality} N={n}: rtf {r['rtf']:.3f}, GPI worst {r['gpi_min_hz']:.1f} Hz, "
+              f"sim CPU {100 * r['sim_cpu']:.0f} %, max lag {_lag(r['max_lag_s'])}", flush=True)
+    return results, failures
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--counts", default="25,50,100,200,300", help="vehicle counts, comma-separated")
-    p.add_argument("--personality", default="ardupilot", choices=["ardupilot", "px4"])
+    p.add_argument("--counts", default="25,50,100,200,254,300", help="vehicle counts, comma-separated")
+    p.add_argument("--personality", default="ardupilot", help="ardupilot, px4 or both, comma-separated")
     p.add_argument("--rate-hz", type=float, default=50.0, help="physics rate (default 50)")
     p.add_argument("--stream-hz", type=float, default=10.0, help="requested rate of each position stream")
     p.add_argument("--warmup-s", type=float, default=3.0)
     p.add_argument("--measure-s", type=float, default=6.0)
     p.add_argument("--write-docs", type=Path, default=None, help="update the 'Simulator' section of this file")
     args = p.parse_args(argv)
-    results = []
-    for n in (int(c) for c in args.counts.split(",")):
-        try:
-            r = run_count(n, args.personality, args.rate_hz, args.stream_hz, args.warmup_s, args.measure_s)
-        except RuntimeError as e:
-            print(f"N={n}: {e}", file=sys.stderr)
-            continue
-        results.append(r)
-        extra = {k: v for k, v in r["counters"].items() if any(s in k for s in ("overrun", "late", "lag", "slip"))}
-        print(f"N={n}: rtf {r['rtf']:.3f}, GPI worst {r['gpi_min_hz']:.1f} Hz, sim CPU {100 * r['sim_cpu']:.0f} %"
-              + (f", sim counters {extra}" if extra else ""), flush=True)
-    print(table(results))
+    personalities = args.personality.split(",")
+    if not set(personalities) <= {"ardupilot", "px4"}:
+        p.error(f"--personality: ardupilot or px4, got {args.personality}")
+    runs = {name: run_personality(name, args) for name in personalities}
+    for name, (results, failures) in runs.items():
+        print(f"\n{name}\n{table(results)}")
+        for f in failures:
+            print(f)
     print(json.dumps(machine()))
-    if args.write_docs and results:
-        write_docs(args.write_docs, results, args)
+    if args.write_docs and any(results for results, _ in runs.values()):
+        write_docs(args.write_docs, runs, args)
     return 0
 
 

@@ -8,6 +8,7 @@ How the native MAVSDK 4.x Python binding works (read from mavsdk 4.1.0 in site-p
   compid 190. ``async with`` calls ``destroy()`` at the end. ``await
   sdk.add_any_connection("udpout://127.0.0.1:PORT")`` returns a handle; MAVSDK sends its own
   HEARTBEAT first, which is how a vehicle that answers "every peer that has sent to it" finds it.
+  ``udpin://127.0.0.1:PORT`` listens instead (a vehicle started with ``--out-base`` sends to it).
 - Discovery. ``first_autopilot(timeout_s)`` returns the first autopilot System (or None);
   for several systems on one link ``on_new_system()`` (an async generator that yields once
   per new system) plus ``get_systems()``; ``System.get_system_id()``, ``is_connected()``,
@@ -21,8 +22,9 @@ How the native MAVSDK 4.x Python binding works (read from mavsdk 4.1.0 in site-p
   MAVSDK's callback thread; closing one unsubscribes. ``<topic>()`` returns the last value
   without waiting. ``set_rate_<topic>(hz)`` sends MAV_CMD_SET_MESSAGE_INTERVAL: position ->
   GLOBAL_POSITION_INT, position_velocity_ned -> LOCAL_POSITION_NED, home -> HOME_POSITION,
-  landed_state / in_air -> EXTENDED_SYS_STATE, gps_info -> GPS_RAW_INT, health -> SYS_STATUS. ArduPilot streams
-  nothing until asked, so an ArduPilot client must call these; PX4 streams by default.
+  landed_state / in_air -> EXTENDED_SYS_STATE, gps_info -> GPS_RAW_INT, health -> SYS_STATUS.
+  ArduPilot streams nothing until asked, so an ArduPilot client must call these (without
+  ``set_rate_health`` it never learns health_all_ok); PX4 streams by default.
 - Action. ``arm()`` (COMMAND_LONG 400), ``takeoff()`` (PX4: NAV_TAKEOFF with NaN params, the
   vehicle's default altitude; ArduPilot: switch to GUIDED, then NAV_TAKEOFF param7 =
   ``get_takeoff_altitude()``, 2 m unless ``set_takeoff_altitude``), ``land()`` (NAV_LAND),
@@ -286,7 +288,8 @@ async def fly_offboard_velocity(v: Vehicle, vel_ned_m_s: tuple[float, float, flo
     def travelled(pv: Any) -> bool:
         return math.dist((0, 0, 0), ned_distance_m(start.position, pv.position)) >= distance_m
 
-    end = await first_match(tel.subscribe_position_velocity_ned(), travelled, 3.0 * distance_m / speed_m_s + 5.0, "travel")
+    travel_timeout_s = 3.0 * distance_m / speed_m_s + 5.0
+    end = await first_match(tel.subscribe_position_velocity_ned(), travelled, travel_timeout_s, "travel")
     elapsed_s = time.monotonic() - t0
     dn, de, dd = ned_distance_m(start.position, end.position)
     moved_m = math.hypot(dn, de, dd)
@@ -360,7 +363,8 @@ def test_mavsdk_full_flight(personality: str) -> None:
             await fly_offboard_velocity(v, (2.0, -1.0, 0.0), distance_m=5.0)
             await land_and_disarm(v)
 
-    with running_sim("--vehicles", "1", "--base-port", "0", "--personality", personality, "--ready-after-s", "2") as sim:
+    args = ("--vehicles", "1", "--base-port", "0", "--personality", personality, "--ready-after-s", "2")
+    with running_sim(*args) as sim:
         assert set(sim.ports_by_sysid) == {1}
         run(flight(sim.ports_by_sysid[1]))
         assert sim.proc.poll() is None, "simulator died during the flight"
@@ -379,9 +383,10 @@ def test_mavsdk_arm_refused_before_ready(personality: str) -> None:
             v = Vehicle.of(1, (await wait_systems(sdk, {1}, 10.0))[1])
             if personality == "ardupilot":
                 await request_ardupilot_streams(v)
-            await first_match(v.telemetry.subscribe_position(), lambda p: math.isfinite(p.latitude_deg), 10.0, "position")
+            await first_match(v.telemetry.subscribe_position(), lambda p: True, 10.0, "position")
             assert not await v.telemetry.health_all_ok()
-            reason = asyncio.create_task(first_match(v.telemetry.subscribe_status_text(), lambda t: True, 5.0, "reason"))
+            texts = v.telemetry.subscribe_status_text()
+            reason = asyncio.create_task(first_match(texts, lambda t: True, 5.0, "STATUSTEXT reason"))
             await asyncio.sleep(0)  # one loop turn: the task subscribes before the command goes out
             with pytest.raises(ActionError) as err:
                 await v.action.arm()
@@ -409,7 +414,8 @@ def test_mavsdk_ardupilot_streams_nothing_until_asked() -> None:
             await v.telemetry.set_rate_position(10.0)
             await first_match(v.telemetry.subscribe_position(), lambda p: True, 2.0, "position after set_rate_position")
 
-    with running_sim("--vehicles", "1", "--base-port", "0", "--personality", "ardupilot", "--ready-after-s", "0") as sim:
+    args = ("--vehicles", "1", "--base-port", "0", "--personality", "ardupilot", "--ready-after-s", "0")
+    with running_sim(*args) as sim:
         run(attempt(sim.ports_by_sysid[1]), timeout_s=30.0)
 
 
