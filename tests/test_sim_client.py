@@ -108,7 +108,7 @@ def guided_takeoff(cli: MavClient, alt_m: float = 5.0) -> None:
 
 @pytest.fixture
 def ardupilot():
-    with SimProcess(["--vehicles", "1", "--base-port", "0", "--speedup", "4", "--ready-after-s", "2"]) as sim:
+    with SimProcess(["--vehicles", "1", "--base-port", "0", "--speedup", "8", "--ready-after-s", "2"]) as sim:
         cli = MavClient(sim.ports[1])
         yield sim, cli
         cli.close()
@@ -125,7 +125,7 @@ def test_guided_velocity_flight_brakes_lands_and_disarms(ardupilot):
     cli.wait_ready()
     guided_takeoff(cli)
     start = cli.wait("LOCAL_POSITION_NED")
-    deadline = time.monotonic() + 3.0
+    deadline = time.monotonic() + 1.5
     while time.monotonic() < deadline:  # 2 m/s north, 1 m/s east for ~12 sim seconds
         cli.velocity(2.0, 1.0, 0.0)
         msg = cli.wait("LOCAL_POSITION_NED", timeout_s=2)

@@ -64,10 +64,8 @@ def test_downlink_loss_drops_requests():
         for k in range(n):
             cli.mav.param_request_read_send(1, 1, b"", k % 5)
             time.sleep(0.002)
-        deadline = time.monotonic() + 2.0
-        while time.monotonic() < deadline:
-            msg = cli.conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.2)
-            answered += msg is not None
+        while cli.conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.5) is not None:
+            answered += 1
         report = sim.stop()
     assert answered / n == pytest.approx(0.7, abs=0.08)
     assert report["counters"]["dropped_down"] == n - answered
