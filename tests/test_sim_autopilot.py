@@ -176,3 +176,26 @@ def test_failure_descends_and_disarms():
     r.v.fail()
     r.run(10, until=lambda: r.z == 0.0)
     assert r.t == pytest.approx(6 / 1.5, abs=0.6) and not r.v.armed and r.v.failed
+
+
+def test_px4_data_link_loss_action():
+    r = Rig(PX4, ready_at_s=0.0)
+    r.v.params["NAV_DLL_ACT"] = 3  # land
+    r.v.arm(r.t), r.v.takeoff(math.nan, r.t)
+    r.v.gcs_heartbeat(255, 2, r.t)  # not a GCS-type heartbeat: does not count
+    r.run(15)
+    assert r.v.mode == "AUTO.LOITER"
+    r.v.gcs_heartbeat(7, 6, r.t)
+    r.run(9.9)
+    assert r.v.mode == "AUTO.LOITER"
+    r.run(0.3)
+    assert r.v.mode == "AUTO.LAND" and "Failsafe: no datalink" in r.texts()
+
+
+def test_wind_pushes_a_hovering_vehicle_downwind_but_the_hold_holds():
+    world = World(np.array([[0.0, 0.0, 10.0]]), np.zeros((1, 3)), VehicleLimits(), ["v"],
+                  wind_m_s=np.array([5.0, 0.0, 0.0]))
+    for _ in range(1000):
+        world.step(DT)
+    assert 0.3 < world.pos[0, 0] < 3.0 and abs(world.pos[0, 1]) < 1e-6 and world.pos[0, 2] == pytest.approx(10.0)
+    assert np.linalg.norm(world.vel[0]) < 0.01

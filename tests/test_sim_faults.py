@@ -215,3 +215,13 @@ def test_out_base_sends_to_a_listening_client_and_ardupilot_starts_quiet():
             names.add(data[7] | data[8] << 8 | data[9] << 16)  # MAVLink 2 message id
     listen.close()
     assert 0 in names and 33 not in names and 32 not in names  # heartbeats, no position until asked
+
+
+def test_gps_noise_has_the_configured_spread():
+    with _sim("--vehicles", "1", "--gps-noise-m", "2.0", "--seed", "4", "--speedup", "10", "--ready-after-s", "0") as sim:
+        cli = MavClient(sim.ports[1])
+        cli.set_interval(32, 50)
+        xs = [cli.wait("LOCAL_POSITION_NED").x for _ in range(300)]
+        report = sim.stop()
+    assert statistics.pstdev(xs) == pytest.approx(2.0, rel=0.2) and abs(statistics.mean(xs)) < 0.5
+    assert report["per_vehicle"]["vehicle1"]["position_enu_m"] == [0.0, 0.0, 0.0]  # the truth is not noisy
