@@ -1,0 +1,50 @@
+"""The newcomer's path (bundled simulator child process) and speed-up invariance."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from companion.rundir import read_trajectory
+from live_procs import Sim, companion, small_mission, summary
+
+pytestmark = pytest.mark.integration
+
+
+def test_bundled_simulator_flies_a_mission_without_connections(tmp_path):
+    path = small_mission(tmp_path / "m.yaml")
+    proc = companion(path, tmp_path / "run", "--sim-speedup", "5", "--no-figures")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    s = summary(tmp_path / "run")
+    assert s["end_reason"] == "hold" and s["sim_collisions"] == 0 and s["sim_min_separation_m"] >= 5
+    assert all(url.startswith("udpout:127.0.0.1:") for url in s["connections"].values())
+    report = s["sim_report"]
+    assert all(not v["armed"] and not v["flying"] for v in report["per_vehicle"].values())  # landed
+    assert (tmp_path / "run" / "sim_report.json").exists()
+    assert '"sim_collisions": 0' in proc.stdout  # the summary is printed
+
+
+def test_speedup_gives_the_same_flight(tmp_path):
+    """Paced on the vehicles' own timestamps, a 10x run flies like a 2x run (tolerances below)."""
+    path = small_mission(tmp_path / "m.yaml", start="airborne", end="hold")
+    runs = {}
+    for k in (2, 10):
+        sim = Sim(path, tmp_path / f"r{k}.json", speedup=k)
+        try:
+            proc = companion(path, tmp_path / f"run{k}", *sim.connects(), "--no-figures")
+        finally:
+            sim.stop()
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        runs[k] = (summary(tmp_path / f"run{k}"), read_trajectory(tmp_path / f"run{k}" / "trajectory.csv"))
+    (s2, t2), (s10, t10) = runs[2], runs[10]
+    assert s2["clock_rate"] == pytest.approx(2, rel=0.05) and s10["clock_rate"] == pytest.approx(10, rel=0.05)
+    assert abs(s2["sim_duration_s"] - s10["sim_duration_s"]) <= 1.0
+    ts = np.arange(0, min(t2.t_s[-1], t10.t_s[-1]), 0.25)
+    dev = [np.hypot(np.interp(ts, t2.t_s, t2.pos_m[:, i, 0]) - np.interp(ts, t10.t_s, t10.pos_m[:, i, 0]),
+                    np.interp(ts, t2.t_s, t2.pos_m[:, i, 1]) - np.interp(ts, t10.t_s, t10.pos_m[:, i, 1]))
+           for i in range(t2.n)]
+    # the companion's own processing delay (a few wall ms) is K times more vehicle time at 10x:
+    # the 10x leader trails by ~0.1 s of cruise (~0.3 m) and catches up at the goal
+    assert max(float(d.max()) for d in dev) <= 1.0
+    assert float(np.mean([d.mean() for d in dev])) <= 0.3
+    assert max(float(d[-1]) for d in dev) <= 0.2
