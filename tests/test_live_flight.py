@@ -1,0 +1,134 @@
+"""The control tick on a fake runtime: fresh setpoints per tick, the telemetry-loss policy,
+pilot take-over, and the CLI's connection handling."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import pytest
+
+from formation.mission import parse_mission
+from formation.plan import plan_from_mission
+from companion.live.autopilots import ARDUPILOT
+from companion.live.entry import connections
+from companion.live.errors import ConnectionStringError
+from companion.live.flight import FORMATION, ControlLoop
+from companion.live.phases import Crew
+from companion.live.status import StatusDisplay
+from live_fakes import heartbeat, make_runtime, msg
+
+MISSION = {"scene": "t", "groups": [{"name": "g", "goal_m": [100, 0], "altitude_m": 10, "vehicles": [
+    {"name": "v1", "role": "leader", "position_m": [0, 0]},
+    {"name": "v2", "role": "follower", "position_m": [-10, 0], "offset_m": [-10, 0]}]}]}
+
+
+def _position(sysid, boot_ms, east_m=0.0, vx_north_cm_s=0):
+    lat0, lon0 = 47.397742, 8.545594
+    return msg("GLOBAL_POSITION_INT", sysid, time_boot_ms=boot_ms, lat=int(lat0 * 1e7),
+               lon=int((lon0 + east_m / 75300.0) * 1e7), alt=498000, relative_alt=10000, vx=vx_north_cm_s, vy=0,
+               vz=0, hdg=0)
+
+
+def _setup(silent=()):
+    mission = parse_mission(MISSION)
+    plan = plan_from_mission(mission)
+    rt, link, wall, hooks = make_runtime(2)
+    crew = Crew(rt.vehicles, rt.vehicles, {"v1": ARDUPILOT, "v2": ARDUPILOT})
+    logs = []
+    loop = ControlLoop(rt, crew, plan, 0.05, stale_s=1.0, release_s=3.0, log=logs.append)
+    loop.set_mode(FORMATION)
+    rt.jobs.append(loop)
+    state = {"boot_ms": 1000, "mode": {1: 4, 2: 4}}
+
+    def telemetry():  # 20 Hz position samples and 1 Hz heartbeats in vehicle time = wall time
+        state["boot_ms"] += 1
+        if state["boot_ms"] % 50 == 0:
+            for sysid, east in ((1, 0.0), (2, -10.0)):
+                if sysid not in silent or state["boot_ms"] < 2000:
+                    link.inbox.append(_position(sysid, state["boot_ms"], east))
+        if state["boot_ms"] % 1000 == 0:
+            for sysid in (1, 2):
+                if sysid not in silent or state["boot_ms"] < 2000:
+                    link.inbox.append(heartbeat(sysid, custom_mode=state["mode"][sysid], base_mode=129))
+    hooks.append(telemetry)
+    _setup.state = state
+    return rt, link, loop, logs
+
+
+def _run(rt, seconds):
+    t_end = rt.clock.wall() + seconds
+    while rt.clock.wall() < t_end:
+        rt.poll(0.001)
+
+
+def _setpoints(link, sysid):
+    return [m for m in link.sent if m.type == "SET_POSITION_TARGET_LOCAL_NED" and m.fields["target_system"] == sysid]
+
+
+def test_one_fresh_setpoint_per_vehicle_per_tick():
+    rt, link, loop, logs = _setup()
+    _run(rt, 3.0)
+    n1, n2 = len(_setpoints(link, 1)), len(_setpoints(link, 2))
+    assert n1 == n2 == loop.stats.ticks
+    assert 50 <= loop.stats.ticks <= 62  # 20 Hz over ~2.9 s of telemetry
+    stamps = [m.fields["time_boot_ms"] for m in _setpoints(link, 1)]
+    assert np.all(np.diff(stamps) == 50)  # paced on vehicle time, one per period
+    last = _setpoints(link, 1)[-1].fields
+    assert last["vy"] > 0 and last["type_mask"] == 0x0C07  # the leader heads east (NED y) to its goal
+
+
+def test_stale_vehicle_is_stopped_then_released_with_brake():
+    rt, link, loop, logs = _setup(silent=(2,))
+    _run(rt, 7.0)
+    assert any("v2: telemetry stale" in line for line in logs)
+    assert "v2" in loop.released and "v1" not in loop.released
+    brakes = [m for m in link.sent if m.type == "COMMAND_LONG" and m.fields["target_system"] == 2
+              and m.fields["command"] == 176]
+    assert brakes and brakes[0].fields["param2"] == 17.0  # BRAKE
+    v2 = _setpoints(link, 2)
+    stale_at = [m for m in v2 if m.fields["time_boot_ms"] > 3100]
+    assert all(m.fields["vx"] == m.fields["vy"] == 0.0 for m in stale_at)  # told to stop while stale
+    assert max(m.fields["time_boot_ms"] for m in v2) < 5200  # nothing after the release
+    assert len(_setpoints(link, 1)) > len(v2)  # the leader flies on
+
+
+def test_vehicle_leaving_guided_is_released_without_a_fight():
+    rt, link, loop, logs = _setup()
+    loop.guard_modes = True
+    _run(rt, 2.0)
+    _setup.state["mode"][2] = 5  # a pilot switched v2 to LOITER
+    _run(rt, 3.0)
+    assert "v2" in loop.released
+    assert any("left GUIDED by itself (now LOITER)" in line for line in logs)
+    assert not [m for m in link.sent if m.type == "COMMAND_LONG" and m.fields["target_system"] == 2]
+
+
+def test_connect_overrides_and_errors():
+    mission = parse_mission(MISSION)
+    assert connections(mission, ["v1=tcp:127.0.0.1:5760"]) == {"v1": "tcp:127.0.0.1:5760", "v2": None}
+    with pytest.raises(ConnectionStringError, match="no vehicle named 'v9'"):
+        connections(mission, ["v9=udpout:127.0.0.1:1"])
+    with pytest.raises(ConnectionStringError, match="expected NAME=URL"):
+        connections(mission, ["udpout:127.0.0.1:1"])
+    with pytest.raises(ConnectionStringError, match="vehicle v2: bad connection string 'udp:x'"):
+        connections(mission, ["v2=udp:x"])
+
+
+def test_status_degrades_to_plain_lines_without_a_terminal():
+    import io
+
+    rt, link, loop, logs = _setup()
+    _run(rt, 1.5)
+    out = io.StringIO()
+    status = StatusDisplay(stream=out, tty=False, line_period_s=5.0)
+    status.phase = "formation"
+    status.update(rt.vehicles, 10.0, None, {})
+    status.update(rt.vehicles, 11.0, None, {})  # within the line period: nothing
+    status.event("something happened")
+    text = out.getvalue()
+    assert "\x1b[" not in text and text.count("[formation] t=10.0 s") == 1 and "something happened" in text
+    tty = io.StringIO()
+    block = StatusDisplay(stream=tty, tty=True, period_s=0.0)
+    block.update(rt.vehicles, 10.0, None, {"v1": "GUIDED"})
+    assert "v1" in tty.getvalue() and "GUIDED" in tty.getvalue()
