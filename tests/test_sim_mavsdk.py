@@ -62,6 +62,7 @@ pytest.importorskip("sim_bridge.cli")
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, System  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync, ActionError, ActionResult  # noqa: E402
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw  # noqa: E402
+from mavsdk.asyncio.plugins.param import ParamAsync, ParamError, ParamResult  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa: E402
 
 pytestmark = pytest.mark.integration
@@ -401,6 +402,31 @@ def test_mavsdk_arm_refused_before_ready(personality: str) -> None:
     with running_sim("--vehicles", "1", "--base-port", "0", "--personality", personality, "--ready-after-s", "60",
                      "--out-base", str(api_port)):
         run(attempt(api_port), timeout_s=40.0)
+
+
+@pytest.mark.parametrize(
+    ("personality", "sysid_param", "float_param", "new_value"),
+    [("ardupilot", "SYSID_THISMAV", "FS_GCS_TIMEOUT", 7.5), ("px4", "MAV_SYS_ID", "COM_OF_LOSS_T", 2.5)],
+)
+def test_mavsdk_parameters(personality: str, sysid_param: str, float_param: str, new_value: float) -> None:
+    """MAVSDK's parameter client (PX4: int32 bytewise in the float, ArduPilot: cast) reads and sets."""
+
+    async def params(port: int) -> None:
+        async with mavsdk_client(port) as sdk:
+            system = (await wait_systems(sdk, {3}, 10.0))[3]
+            param = ParamAsync(system)
+            assert await param.get_param_int(sysid_param) == 3
+            await param.set_param_float(float_param, new_value)
+            assert await param.get_param_float(float_param) == pytest.approx(new_value)
+            with pytest.raises(ParamError) as err:  # a real int parameter read as float
+                await param.get_param_float(sysid_param)
+            assert err.value.result == ParamResult.WRONG_TYPE
+            if personality == "px4":  # MAVSDK reads PX4's takeoff altitude from MIS_TAKEOFF_ALT
+                assert await ActionAsync(system).get_takeoff_altitude() == pytest.approx(2.5)
+
+    args = ("--vehicles", "3", "--base-port", "0", "--personality", personality, "--ready-after-s", "0")
+    with running_sim(*args) as sim:
+        run(params(sim.ports_by_sysid[3]), timeout_s=40.0)
 
 
 def test_mavsdk_ardupilot_streams_nothing_until_asked() -> None:
