@@ -48,3 +48,32 @@ def test_speedup_gives_the_same_flight(tmp_path):
     assert max(float(d.max()) for d in dev) <= 1.0
     assert float(np.mean([d.mean() for d in dev])) <= 0.3
     assert max(float(d[-1]) for d in dev) <= 0.2
+
+
+def test_autopilot_led_leader_is_only_read(tmp_path):
+    """leader: autopilot: the companion commands the followers only; the leader gets no
+    setpoint and no command beyond the stream requests it needs to be read."""
+    from pymavlink import mavutil
+
+    path = small_mission(tmp_path / "m.yaml", start="airborne", end="hold")
+    text = path.read_text().replace("topology: complete", "topology: complete\n  leader: autopilot")
+    path.write_text(text)
+    sim = Sim(path, tmp_path / "r.json")
+    try:
+        proc = companion(path, tmp_path / "run", *sim.connects(), "--no-figures")
+    finally:
+        report = sim.stop()
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    s = summary(tmp_path / "run")
+    assert s["formation_error_final_rms_m"] <= 1.0 and report["collisions"] == 0
+    log = mavutil.mavlink_connection(str(tmp_path / "run" / "telemetry.tlog"))
+    to_leader, to_followers = set(), 0
+    while (m := log.recv_match(type=["SET_POSITION_TARGET_LOCAL_NED", "COMMAND_LONG"])) is not None:
+        if m.get_srcSystem() != 255:
+            continue
+        if m.target_system == 1:
+            to_leader.add((m.get_type(), getattr(m, "command", None)))
+        elif m.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+            to_followers += 1
+    assert to_leader == {("COMMAND_LONG", 511)} and to_followers > 100
+    assert report["per_vehicle"]["lead"]["mode"] == "GUIDED"  # never switched by the companion

@@ -140,3 +140,31 @@ def test_arm_retries_refusals_then_reports_the_reason():
     with pytest.raises(CommandError, match="vehicle v1 refused .FAILED. arm: PreArm: EKF not started"):
         phases.arm_all(rt, crew.commanded, timeout_s=5.0, retry_s=1.0, on_armed=armed.append)
     assert armed == [] and 4 <= len(_commands(link, 400)) <= 6
+
+
+def test_streams_fall_back_to_request_data_stream_when_interval_is_refused():
+    rt, link, wall, hooks = make_runtime(1)
+    crew = Crew(rt.vehicles, rt.vehicles, {"v1": ARDUPILOT})
+
+    def answer():  # an old ArduPilot: MAV_CMD_SET_MESSAGE_INTERVAL unsupported
+        n = len(_commands(link, 511))
+        if n > answer.n:
+            answer.n = n
+            link.inbox.append(ack(1, 511, result=3))
+    answer.n = 0
+    hooks.append(answer)
+    phases.request_streams(rt, crew, 0.05)
+    streams = [m for m in link.sent if m.type == "REQUEST_DATA_STREAM"]
+    assert {(m.fields["req_stream_id"], m.fields["req_message_rate"]) for m in streams} >= {(6, 20), (2, 2)}
+    assert all(m.fields["target_system"] == 1 and m.fields["start_stop"] == 1 for m in streams)
+    asked = [m.fields["param1"] for m in _commands(link, 511)]
+    assert asked[0] == 33.0 and _commands(link, 511)[0].fields["param2"] == 50000.0
+
+
+def test_px4_refusing_the_position_interval_is_an_error():
+    rt, link, wall, hooks = make_runtime(1)
+    crew = Crew(rt.vehicles, rt.vehicles, {"v1": PX4})
+    hooks.append(lambda: link.inbox.append(ack(1, 511, result=2)) if _commands(link, 511) and not link.inbox
+                 else None)
+    with pytest.raises(CommandError, match="vehicle v1 refused .DENIED. SET_MESSAGE_INTERVAL GLOBAL_POSITION_INT"):
+        phases.request_streams(rt, crew, 0.05)
