@@ -3,7 +3,7 @@
 ArduCopter (GUIDED): frames LOCAL_NED, LOCAL_OFFSET_NED, BODY_NED, BODY_OFFSET_NED;
 a field group (position, velocity, acceleration) is ignored if any of its bits is
 set; accepted combinations are pos, vel, acc, pos+vel(+acc), vel+acc; others (and
-unknown frames) make the copter stop. FORCE with acceleration is ignored.
+unknown frames, FORCE with acceleration) make the copter stop.
 PX4: LOCAL_NED per axis, BODY_NED velocity/acceleration rotated by yaw; other
 frames, FORCE and all-ignored masks are refused with a critical STATUSTEXT.
 A refused setpoint is never applied: :class:`Refused` says why.
@@ -88,7 +88,7 @@ def _ardupilot_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t,
         return Refused(f"frame {frame} unsupported", stop=True)
     pos_ignore, vel_ignore, acc_ignore = (bool(type_mask & b) for b in (POS_BITS, VEL_BITS, ACC_BITS))
     if type_mask & FORCE_BIT and not acc_ignore:
-        return Refused("force setpoints unsupported")
+        return Refused("force setpoints unsupported", stop=True)
     body = frame in (FRAME_BODY_NED, FRAME_BODY_OFFSET_NED)
     valid = (not pos_ignore and not vel_ignore) or (pos_ignore and not vel_ignore) or \
             (pos_ignore and vel_ignore and not acc_ignore) or (not pos_ignore and vel_ignore and acc_ignore)
@@ -145,7 +145,8 @@ def global_int_target(ardupilot: bool, frame: int, type_mask: int, lat_deg: floa
                        text=None if ardupilot else f"SET_POSITION_TARGET_GLOBAL_INT invalid coordinate frame {frame}")
     pos_ignore, vel_ignore, acc_ignore = (bool(type_mask & b) for b in (POS_BITS, VEL_BITS, ACC_BITS))
     if type_mask & FORCE_BIT and not acc_ignore:
-        return Refused("force unsupported", text=None if ardupilot else "SET_POSITION_TARGET_GLOBAL_INT force not supported")
+        return Refused("force unsupported", stop=ardupilot,
+                       text=None if ardupilot else "SET_POSITION_TARGET_GLOBAL_INT force not supported")
     pos = NAN3
     if not pos_ignore:
         if frame in absolute:

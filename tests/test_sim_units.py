@@ -199,7 +199,7 @@ def test_ardupilot_offset_and_body_frames():
 
 
 @pytest.mark.parametrize("frame,mask,stop", [(0, 0x0DC7, True), (12, 0x0DC7, True), (1, 0x0DF8 & ~0x1C0, True),
-                                             (1, 0x0FFF, True), (1, 0x0200 | 0x0007, False)])
+                                             (1, 0x0FFF, True), (1, 0x0200 | 0x0007, True)])
 def test_ardupilot_refusals(frame, mask, stop):
     t = _local(True, frame, mask)
     assert isinstance(t, Refused) and t.stop == stop
