@@ -31,7 +31,8 @@ class SimProcess:
             os.close(fd)
             self.report_path = Path(path)
             argv += ["--report", path]
-        self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.stderr = tempfile.TemporaryFile(mode="w+")  # a file, so a chatty child never blocks on a full pipe
+        self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=self.stderr, text=True)
         self.ports: dict[int, int] = {}
         self.names: dict[int, str] = {}
         self.report: dict | None = None
@@ -39,8 +40,8 @@ class SimProcess:
         while True:
             line = self.proc.stdout.readline()
             if not line:
-                err = self.proc.stderr.read()
-                raise RuntimeError(f"sim_bridge exited before ready: {err.strip()}")
+                self.proc.wait()
+                raise RuntimeError(f"sim_bridge exited before ready: {self.stderr_text().strip()}")
             line = line.strip()
             if line == "ready":
                 break
@@ -51,6 +52,12 @@ class SimProcess:
             if time.monotonic() > deadline:
                 self.proc.kill()
                 raise RuntimeError("sim_bridge did not print ready in time")
+
+    def stderr_text(self) -> str:
+        """What the child wrote to stderr so far."""
+        self.stderr.flush()
+        self.stderr.seek(0)
+        return self.stderr.read()
 
     def stop(self, timeout_s: float = 10.0) -> dict | None:
         """SIGTERM, wait, and return the report (None without one)."""

@@ -33,6 +33,7 @@ from sim_bridge.world import World
 
 log = logging.getLogger("sim_bridge")
 MAX_CATCHUP_TICKS = 25
+MAX_LOGGED_ERRORS = 10
 SET_MODE_MSG_ID = 11
 
 
@@ -206,7 +207,8 @@ class Simulator:
                 handler(v, msg, peer, t)
             except Exception:  # noqa: BLE001 - one bad message must not stop the simulator
                 self.counters["handler_errors"] += 1
-                log.exception("handler for %s failed", name)
+                if self.counters["handler_errors"] <= MAX_LOGGED_ERRORS:
+                    log.exception("handler for %s failed", name)
 
     def on_heartbeat(self, v: Vehicle, msg, peer: Peer, t: float) -> None:
         v.gcs_heartbeat(msg.get_srcSystem(), msg.type, t)
