@@ -61,7 +61,7 @@ pytest.importorskip("sim_bridge.cli")
 
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, System  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync, ActionError, ActionResult  # noqa: E402
-from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw  # noqa: E402
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw, VelocityNedYaw  # noqa: E402
 from mavsdk.asyncio.plugins.param import ParamAsync, ParamError, ParamResult  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa: E402
 
@@ -268,8 +268,11 @@ async def arm_and_take_off(v: Vehicle, min_alt_m: float = 1.5) -> None:
     )
 
 
-async def fly_offboard_velocity(v: Vehicle, vel_ned_m_s: tuple[float, float, float], distance_m: float) -> None:
-    """Offboard velocity control moves the vehicle as commanded, then stop() holds it."""
+async def fly_offboard(
+    v: Vehicle, vel_ned_m_s: tuple[float, float, float], distance_m: float, fly_back: bool = False
+) -> None:
+    """Offboard velocity control moves the vehicle as commanded (then, with ``fly_back``, a
+    position setpoint in the vehicle's local NED frame takes it back), and stop() holds it."""
     tel = v.telemetry
     north, east, down = vel_ned_m_s
     speed_m_s = math.hypot(north, east, down)
@@ -299,6 +302,19 @@ async def fly_offboard_velocity(v: Vehicle, vel_ned_m_s: tuple[float, float, flo
     assert cos > 0.98, f"moved ({dn:.2f}, {de:.2f}, {dd:.2f}) m for command {vel_ned_m_s}"
     # Size: at the commanded speed in real time (wall clock, telemetry at 10 Hz).
     assert 0.8 * speed_m_s < moved_m / elapsed_s < 1.2 * speed_m_s, f"{moved_m:.1f} m in {elapsed_s:.2f} s"
+    last = end.position
+    if fly_back:  # LOCAL_NED position target = the LOCAL_POSITION_NED where the leg began
+        target = start.position
+        await v.offboard.set_position_ned(PositionNedYaw(target.north_m, target.east_m, target.down_m, 0.0))
+
+        def arrived(pv: Any) -> bool:
+            vel = pv.velocity
+            return math.dist((0, 0, 0), ned_distance_m(target, pv.position)) < 0.3 and \
+                math.hypot(vel.north_m_s, vel.east_m_s, vel.down_m_s) < 0.2
+
+        back = await first_match(tel.subscribe_position_velocity_ned(), arrived, 20.0, "return by position setpoint")
+        assert await tel.flight_mode() == FlightMode.OFFBOARD
+        last = back.position
 
     await v.offboard.stop()
     await first_match(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 5.0, "flight mode HOLD")
@@ -309,7 +325,7 @@ async def fly_offboard_velocity(v: Vehicle, vel_ned_m_s: tuple[float, float, flo
         "hover after offboard stop",
     )
     # Held in place: a few metres of braking, not drifting on with the old command.
-    drift = ned_distance_m(end.position, still.position)
+    drift = ned_distance_m(last, still.position)
     assert math.dist((0, 0, 0), drift) < 3.0 * speed_m_s, f"drifted {drift} m after stop"
 
 
@@ -351,7 +367,7 @@ def run(coro: Any, timeout_s: float = FLIGHT_TIMEOUT_S) -> Any:
 
 @pytest.mark.parametrize("personality", ["px4", "ardupilot"])
 def test_mavsdk_full_flight(personality: str) -> None:
-    """connect, position, home, health_all_ok, arm, takeoff, offboard velocity, hold, land, disarm."""
+    """connect, position, home, health_all_ok, arm, takeoff, offboard velocity and position, hold, land, disarm."""
 
     async def flight(port: int) -> None:
         async with mavsdk_client(port) as sdk:
@@ -360,11 +376,15 @@ def test_mavsdk_full_flight(personality: str) -> None:
             assert (await system.autopilot_type()).name.upper() == expected
             v = Vehicle.of(1, system)
             await prepare(v, personality)
+            local = (await v.telemetry.position_velocity_ned()).position
+            assert 20.0 - 0.5 <= math.hypot(local.north_m, local.east_m) <= 40.0 + 0.5, "not relative to the origin"
             await arm_and_take_off(v)
-            await fly_offboard_velocity(v, (2.0, -1.0, 0.0), distance_m=5.0)
+            await fly_offboard(v, (2.0, -1.0, 0.0), distance_m=5.0, fly_back=True)
             await land_and_disarm(v)
 
-    args = ("--vehicles", "1", "--base-port", "0", "--personality", personality, "--ready-after-s", "2")
+    # Home and EKF origin 20..40 m from the spawn point: the local frame is the vehicle's own.
+    args = ("--vehicles", "1", "--base-port", "0", "--personality", personality, "--ready-after-s", "2",
+            "--home-spread-m", "40")
     with running_sim(*args) as sim:
         assert set(sim.ports_by_sysid) == {1}
         run(flight(sim.ports_by_sysid[1]))
@@ -463,7 +483,7 @@ def test_mavsdk_several_systems_on_one_link() -> None:
             await first_match(vehicles[2].telemetry.subscribe_armed(), lambda a: not a, 5.0, "vehicle 2 disarmed")
             # All three fly, each its own velocity.
             await asyncio.gather(*(arm_and_take_off(v) for v in vehicles.values()))
-            await asyncio.gather(*(fly_offboard_velocity(v, commands[k], 4.0) for k, v in vehicles.items()))
+            await asyncio.gather(*(fly_offboard(v, commands[k], 4.0) for k, v in vehicles.items()))
             await asyncio.gather(*(land_and_disarm(v) for v in vehicles.values()))
 
     with running_sim(
