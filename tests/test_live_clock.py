@@ -66,3 +66,26 @@ def test_pacer_waits_for_fresh_samples_or_half_a_period():
     assert p.skipped == 0
     assert p.due(0.60, [0.6]) == pytest.approx(0.15)  # far behind: run once, skip the rest
     assert p.skipped == 8 and p.next_t == pytest.approx(0.60)
+
+
+def test_clock_waits_for_silent_vehicles():
+    wall = FakeWall(0.0)
+    clock = MissionClock(wall)
+    for k in range(40):
+        wall.advance(0.05)
+        clock.observe(1, k * 0.05)
+    last = clock.now()
+    wall.advance(10.0)  # every vehicle silent
+    assert clock.now() - last <= 0.25 + 1e-9
+
+
+def test_all_links_silent_stops_the_run():
+    from companion.live.errors import VehicleLostError
+    from live_fakes import heartbeat, make_runtime
+
+    rt, link, wall, hooks = make_runtime(1)
+    link.inbox = [heartbeat(1)]
+    rt.poll()
+    with pytest.raises(VehicleLostError, match="no message from any vehicle for 5 s"):
+        while True:
+            rt.poll(0.1)

@@ -168,3 +168,30 @@ def test_px4_refusing_the_position_interval_is_an_error():
                  else None)
     with pytest.raises(CommandError, match="vehicle v1 refused .DENIED. SET_MESSAGE_INTERVAL GLOBAL_POSITION_INT"):
         phases.request_streams(rt, crew, 0.05)
+
+
+def test_refusal_waits_briefly_for_the_statustext_that_follows_the_ack():
+    rt, link, wall, hooks = make_runtime(1)
+    v = rt.vehicles[0]
+    state = {"n": 0}
+
+    def answer():
+        if _commands(link, 176):
+            state["n"] += 1
+            if state["n"] == 1:
+                link.inbox.append(ack(1, 176, result=2))
+            if state["n"] == 50:  # 50 ms later
+                link.inbox.append(msg("STATUSTEXT", 1, severity=4, text="Flight mode change failed"))
+    hooks.append(answer)
+    with pytest.raises(CommandError, match=r"refused \(DENIED\) mode GUIDED: Flight mode change failed$"):
+        rt.run_commands([(v, ARDUPILOT.set_mode(1, Mode.OFFBOARD), "mode GUIDED")])
+
+
+def test_refusal_without_any_statustext_still_ends():
+    rt, link, wall, hooks = make_runtime(1)
+    v = rt.vehicles[0]
+    hooks.append(lambda: link.inbox.append(ack(1, 176, result=2)) if _commands(link, 176) and not v.acks else None)
+    t0 = wall.t
+    with pytest.raises(CommandError, match=r"vehicle v1 refused \(DENIED\) mode GUIDED$"):
+        rt.run_commands([(v, ARDUPILOT.set_mode(1, Mode.OFFBOARD), "mode GUIDED")])
+    assert wall.t - t0 < 0.5

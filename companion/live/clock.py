@@ -7,7 +7,10 @@ behaves exactly as in real time. Mission time:
 - before any vehicle timestamp: the wall clock (from the start);
 - then: the freshest sample's vehicle time (time_boot_ms, shifted by a per-vehicle
   offset so vehicles that booted at different times share one clock), extrapolated
-  between samples with the measured rate of vehicle time over wall time.
+  between samples with the measured rate of vehicle time over wall time, but never more
+  than MAX_EXTRAPOLATION_S ahead of it: when every vehicle falls silent (or a sped-up
+  simulator lags) mission time waits for them, so ages between vehicles stay honest and
+  no tick runs on a clock the vehicles have not reached.
 
 The first vehicle sampled is the reference: its offset is fixed at its first sample.
 Another vehicle's offset is the smallest (mission time at reception - its time_boot_ms)
@@ -24,6 +27,7 @@ from typing import Callable
 
 RATE_WINDOW_S = 2.0  # wall seconds of samples for the rate estimate
 RATE_MIN, RATE_MAX = 0.05, 200.0
+MAX_EXTRAPOLATION_S = 0.25  # mission seconds the clock runs ahead of the freshest sample
 
 
 class MissionClock:
@@ -46,7 +50,7 @@ class MissionClock:
         if self._anchor_t is None:
             t = wall - self._wall0
         else:
-            t = self._anchor_t + self.rate * (wall - self._anchor_wall)
+            t = self._anchor_t + min(self.rate * (wall - self._anchor_wall), MAX_EXTRAPOLATION_S)
         self._floor = max(self._floor, t)  # never runs backwards
         return self._floor
 

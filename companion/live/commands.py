@@ -22,6 +22,7 @@ from companion.live.vehicle_state import VehicleState
 DEFAULT_TIMEOUT_S = 1.0
 DEFAULT_RETRIES = 3
 IN_PROGRESS_EXTRA_S = 10.0
+REASON_GRACE_S = 0.3  # wall seconds to wait after a refusal for the STATUSTEXT that explains it
 
 
 def command_name(command: int) -> str:
@@ -55,6 +56,7 @@ class PendingCommand:
     done: bool = False
     result: int | None = None
     error: CommandError | None = None
+    refused_at: float | None = None
 
     @property
     def command(self) -> int:
@@ -121,8 +123,12 @@ class CommandTracker:
                     continue
                 if ack.result == MavResult.ACCEPTED:
                     self._finish(p, ack.result, None)
-                else:
-                    reason = "; ".join(p.vehicle.texts_since(p.texts_at_start)[-2:])
+                    continue
+                texts = p.vehicle.texts_since(p.texts_at_start)
+                if not texts and p.refused_at is None:  # the reason often follows the ack
+                    p.refused_at = now
+                if texts or now - p.refused_at >= REASON_GRACE_S:
+                    reason = "; ".join(texts[-2:])
                     self._finish(p, ack.result, CommandError(p.vehicle.name, p.what, result_name(ack.result), reason))
                 continue
             if now >= p.deadline:

@@ -17,13 +17,14 @@ from typing import Callable, Iterable, Protocol
 from companion.live import messages
 from companion.live.clock import MissionClock
 from companion.live.commands import CommandTracker, PendingCommand
-from companion.live.errors import AbortRequested, LiveError
+from companion.live.errors import AbortRequested, LiveError, VehicleLostError
 from companion.live.events import EventLog
 from companion.live.messages import Outgoing
 from companion.live.router import Router
 from companion.live.vehicle_state import VehicleState
 
 HEARTBEAT_PERIOD_S = 1.0
+SILENCE_TIMEOUT_S = 5.0  # wall seconds without any message from any vehicle: the run stops
 
 
 class LinkLike(Protocol):
@@ -65,6 +66,8 @@ class Runtime:
         self.abort_armed = True
         self._hb_mission = -1e9
         self._hb_wall = -1e9
+        self.last_rx_wall: float | None = None
+        self.silence_timeout_s = SILENCE_TIMEOUT_S
 
     # ------------------------------------------------------------ sending
 
@@ -94,10 +97,19 @@ class Runtime:
     def poll(self, timeout_s: float = 0.005) -> None:
         self._heartbeat()
         self._wait(self.links.values(), timeout_s)
+        got = False
         for link in self.links.values():
-            self.router.dispatch_all(link.receive())
+            msgs = link.receive()
+            if msgs:
+                got = True
+                self.router.dispatch_all(msgs)
         if self.router.duplicate is not None:
             raise self.router.duplicate
+        wall = self.clock.wall()
+        if got:
+            self.last_rx_wall = wall
+        elif self.last_rx_wall is not None and wall - self.last_rx_wall > self.silence_timeout_s and self.abort_armed:
+            raise VehicleLostError(f"no message from any vehicle for {self.silence_timeout_s:g} s: all links lost")
         self._heartbeat()
         self.commands.poll()
         for job in list(self.jobs):
