@@ -38,10 +38,3 @@ class LocalFrame:
     def vec_to_mission(self, vec_local: np.ndarray) -> np.ndarray:
         return np.asarray(vec_local) @ self.rot
 
-
-def ned(vec_enu) -> np.ndarray:
-    v = np.asarray(vec_enu, dtype=float)
-    return np.stack([v[..., 1], v[..., 0], -v[..., 2]], axis=-1)
-
-
-enu = ned  # the swap is its own inverse

@@ -48,7 +48,7 @@ class Telemetry:
 
     def build(self, msg_id: int, idx: np.ndarray, t_s: float) -> list[tuple[int, m.Msg]]:
         """Messages of type ``msg_id`` for world rows ``idx`` (those not ready get none where the autopilot sends none)."""
-        w, vs = self.world, self.vehicles
+        vs = self.vehicles
         boot_ms = int(t_s * 1000)
         out: list[tuple[int, m.Msg]] = []
         if msg_id in POSITION_IDS:
