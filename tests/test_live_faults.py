@@ -117,3 +117,26 @@ def test_signal_mid_flight_stops_every_vehicle_and_leaves_a_readable_tlog(sig, a
         types.add(m.get_type())
     assert {"HEARTBEAT", "GLOBAL_POSITION_INT", "SET_POSITION_TARGET_LOCAL_NED", "COMMAND_ACK"} <= types
     assert (out / "trajectory.csv").stat().st_size > 1000
+
+
+@pytest.mark.parametrize("window,released", [("10:11.5", False), ("10:16", True)])
+def test_telemetry_outage_policy(window, released, tmp_path):
+    """A short outage: the vehicle is stopped while stale and rejoins; a long one: it is
+    released (BRAKE) and the others finish the mission."""
+    path = small_mission(tmp_path / "m.yaml", start="airborne", end="hold")
+    sim = Sim(path, tmp_path / "r.json", "--outage", f"2:{window}")
+    try:
+        proc = companion(path, tmp_path / "run", *sim.connects(), "--no-figures")
+    finally:
+        report = sim.stop()
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    events = (tmp_path / "run" / "events.log").read_text()
+    assert "left: telemetry stale" in events
+    s = summary(tmp_path / "run")
+    assert report["collisions"] == 0
+    if released:
+        assert s["released"] == ["left"] and "left: released from the formation: no telemetry" in events
+        assert report["per_vehicle"]["left"]["mode"] == "BRAKE"
+    else:
+        assert s["released"] == [] and "left: telemetry back" in events
+        assert s["formation_error_final_rms_m"] <= 1.0

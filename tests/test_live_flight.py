@@ -3,7 +3,6 @@ pilot take-over, and the CLI's connection handling."""
 
 from __future__ import annotations
 
-import argparse
 
 import numpy as np
 import pytest

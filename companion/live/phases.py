@@ -15,7 +15,7 @@ from typing import Callable
 
 from companion.live import messages
 from companion.live.autopilots import Autopilot, Mode, for_heartbeat
-from companion.live.enums import MavAutopilot, MavResult, MsgId, DataStream
+from companion.live.enums import DataStream, LandedState, MavAutopilot, MsgId
 from companion.live.errors import CommandError, HeartbeatTimeout, NotReadyError
 from companion.live.runtime import Runtime, check_unexpected
 from companion.live.vehicle_state import VehicleState
@@ -180,7 +180,8 @@ def finish(rt: Runtime, crew: Crew, end: str, land_timeout_s: float) -> None:
 def land(rt: Runtime, crew: Crew, vehicles: list[VehicleState], timeout_s: float) -> None:
     airborne = [v for v in vehicles if v.armed]
     rt.run_commands([(v, messages.land(v.sysid), "land") for v in airborne])
-    if not rt.wait_until(lambda: all(not v.armed or v.landed_state == 1 for v in airborne), timeout_s):
+    if not rt.wait_until(lambda: all(not v.armed or v.landed_state == LandedState.ON_GROUND for v in airborne),
+                         timeout_s):
         names = ", ".join(v.name for v in airborne if v.armed)
         raise NotReadyError(f"{names} still airborne {timeout_s:g} s after the land command")
     still = [v for v in airborne if v.armed]
@@ -203,7 +204,7 @@ def safe_stop(rt: Runtime, crew: Crew | None, vehicles: list[VehicleState], poli
         ap = for_heartbeat(v.autopilot) if v.heartbeats else None
         if ap is None or (crew is not None and v not in crew.commanded):
             continue
-        if v.armed and (v.in_air or v.landed_state != 1):
+        if v.armed and (v.in_air or v.landed_state != LandedState.ON_GROUND):
             if policy == "land":
                 items.append((v, messages.land(v.sysid), "land"))
             else:
@@ -224,4 +225,4 @@ def safe_stop(rt: Runtime, crew: Crew | None, vehicles: list[VehicleState], poli
 
 
 __all__ = ["Crew", "connect", "request_streams", "wait_positions", "wait_ready", "set_modes", "arm_all",
-           "takeoff_altitude_m", "check_airborne", "finish", "land", "safe_stop", "MavResult"]
+           "takeoff_altitude_m", "check_airborne", "finish", "land", "safe_stop", "NotReadyError"]

@@ -91,6 +91,9 @@ class LiveRun:
         self.record = FlightRecord()
         self.status = StatusDisplay(enabled=options.status)
         self.clock = MissionClock()
+        self.crew: Crew | None = None
+        self.loop: ControlLoop | None = None
+        self._progress = None
 
     # ------------------------------------------------------------ set-up
 
@@ -110,7 +113,6 @@ class LiveRun:
         events = EventLog(self.out_dir / EVENTS, self.clock.now, echo=self.status.event)
         tlog = Tlog(self.out_dir / TLOG)
         vehicles = self._vehicles(events)
-        self.crew: Crew | None = None
         rt: Runtime | None = None
         code, error = EXIT_OK, None
         previous = {}
@@ -161,7 +163,7 @@ class LiveRun:
         else:
             modes = {v.name: self.crew.ap(v).mode_name(v.custom_mode) for v in self.crew.vehicles}
         self.status.phase = rt.events.phase
-        self.status.update(rt.vehicles, self.clock.now(), getattr(self, "_progress", None), modes)
+        self.status.update(rt.vehicles, self.clock.now(), self._progress, modes)
 
     def _fly(self, rt: Runtime, vehicles: list[VehicleState], events: EventLog) -> None:
         m, opt = self.mission, self.opt
@@ -299,8 +301,8 @@ class LiveRun:
                  "mission_file": str(self.mission_path) if self.mission_path else None,
                  "connections": dict(self.urls),
                  "autopilots": {v: ap.name for v, ap in (self.crew.autopilot_of.items() if self.crew else [])},
-                 "released": list(getattr(self, "loop", None).released) if getattr(self, "loop", None) else [],
-                 "skipped_ticks": self.loop.pacer.skipped if getattr(self, "loop", None) else 0,
+                 "released": sorted(self.loop.released) if self.loop is not None else [],
+                 "skipped_ticks": self.loop.pacer.skipped if self.loop is not None else 0,
                  "clock_rate": round(self.clock.rate, 3)}
         facts.update(extra)
         if len(self.recorder):
