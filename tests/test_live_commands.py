@@ -195,3 +195,20 @@ def test_refusal_without_any_statustext_still_ends():
     with pytest.raises(CommandError, match=r"vehicle v1 refused \(DENIED\) mode GUIDED$"):
         rt.run_commands([(v, ARDUPILOT.set_mode(1, Mode.OFFBOARD), "mode GUIDED")])
     assert wall.t - t0 < 0.5
+
+
+def test_take_off_refused_when_the_origin_altitude_is_wrong():
+    import numpy as np
+
+    from companion.live.errors import NotReadyError
+
+    rt, link, wall, hooks = make_runtime(2)
+    crew = Crew(rt.vehicles, rt.vehicles, {"v1": ARDUPILOT, "v2": ARDUPILOT})
+    rt.vehicles[0].home_alt_amsl_m = 489.0
+    rt.vehicles[1].home_alt_amsl_m = 584.0  # SITL at CMAC, mission origin at 488 m
+    logs = []
+    with pytest.raises(NotReadyError, match=r"vehicle v2: its home is 96.0 m above the mission origin"):
+        phases.check_ground_heights(crew, np.array([10.0, 10.0]), 488.0, logs.append)
+    rt.vehicles[1].home_alt_amsl_m = 494.0
+    phases.check_ground_heights(crew, np.array([10.0, 10.0]), 488.0, logs.append)
+    assert logs == ["v2: home +6.0 m from the mission origin's altitude"]

@@ -161,6 +161,24 @@ def takeoff_altitude_m(v: VehicleState, ap: Autopilot, altitude_m: float, origin
     return max(1.0, target_amsl - home)
 
 
+def check_ground_heights(crew: Crew, altitude_m, origin_alt_m: float, log: Callable[[str], None],
+                         min_clearance_m: float = 2.0) -> None:
+    """Refuse a take-off whose group altitude (metres above the mission origin) would put a
+    vehicle less than ``min_clearance_m`` above its own home: origin.alt_m is probably not
+    the site's ground altitude AMSL."""
+    for v in crew.commanded:
+        if v.home_alt_amsl_m is None:
+            continue
+        ground_m = v.home_alt_amsl_m - origin_alt_m
+        if altitude_m[v.index] - ground_m < min_clearance_m:
+            raise NotReadyError(f"vehicle {v.name}: its home is {ground_m:.1f} m above the mission origin, so the "
+                                f"group altitude {altitude_m[v.index]:g} m is only "
+                                f"{altitude_m[v.index] - ground_m:.1f} m above it; set origin.alt_m to the "
+                                f"site's ground altitude AMSL")
+        if abs(ground_m) > 5.0:
+            log(f"{v.name}: home {ground_m:+.1f} m from the mission origin's altitude")
+
+
 def check_airborne(crew: Crew) -> None:
     bad = [v for v in crew.commanded if not (v.armed and v.in_air)]
     if bad:

@@ -223,6 +223,7 @@ class LiveRun:
     def _take_off(self, rt: Runtime, crew: Crew, loop: ControlLoop, events: EventLog) -> None:
         m, opt = self.mission, self.opt
         events.phase = "preflight"
+        phases.check_ground_heights(crew, self.plan.altitude_m, m.origin.alt_m, events.log)
         if not phases.wait_ready(rt, crew, opt.ready_timeout_s, events.log):
             events.log("readiness not reported in time; trying to arm anyway")
         events.phase = "mode"
@@ -306,12 +307,28 @@ class LiveRun:
                  "clock_rate": round(self.clock.rate, 3)}
         facts.update(extra)
         if len(self.recorder):
-            return save_run(self.out_dir, plan=self.plan, trajectory=self.recorder.trajectory(),
-                            scene=self.mission.scene, mission_path=self.mission_path, wall_s=wall_s,
-                            extra=facts, figures=self.opt.figures)
-        summary = {"scene": self.mission.scene, "uavs": self.plan.n, "wall_s": wall_s, **facts}
+            for figures in ((self.opt.figures, False) if self.opt.figures else (False,)):
+                try:
+                    return save_run(self.out_dir, plan=self.plan, trajectory=self.recorder.trajectory(),
+                                    scene=self.mission.scene, mission_path=self.mission_path, wall_s=wall_s,
+                                    extra=facts, figures=figures)
+                except Exception as exc:  # never lose the record over a figure
+                    facts["figures_error"] = f"{type(exc).__name__}: {exc}"
+        summary = {**self._empty_summary(), "wall_s": wall_s, **facts}
         write_summary(self.out_dir / SUMMARY_JSON, summary)
         return summary
+
+    def _empty_summary(self) -> dict[str, Any]:
+        """The offline summary's keys, all None (no formation flight took place)."""
+        from formation import metrics
+        from companion.offline import initial_airborne_state
+
+        pos, vel = initial_airborne_state(self.mission)
+        keys = metrics.summarise(self.plan, np.array([0.0]), pos[None], vel[None], vel[None],
+                                 scene=self.mission.scene, wall_s=0.0)
+        out = {k: None for k in keys}
+        out.update(scene=self.mission.scene, uavs=self.plan.n, collisions=None, collision_events=[])
+        return out
 
 
 def _takeoff(v: VehicleState, alt_m: float):
