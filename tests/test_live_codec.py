@@ -87,3 +87,62 @@ def test_udp_link_roundtrip_and_tlog_readable_by_mavutil(tmp_path):
     while (m := log.recv_match()) is not None:
         types.append(m.get_type())
     assert types == ["HEARTBEAT", "HEARTBEAT", "GLOBAL_POSITION_INT"]
+
+
+def _vehicle_packet(sysid=3):
+    mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1)
+    return mavlink.MAVLink_heartbeat_message(2, 12, 129, 6 << 16, 4, 3).pack(mav)
+
+
+def _receive(link, n=1):
+    import time
+
+    got = []
+    for _ in range(400):
+        got += link.receive()
+        if len(got) >= n:
+            return got
+        time.sleep(0.005)
+    return got
+
+
+def test_udpin_link_answers_the_vehicle_that_sent_to_it():
+    from companion.live.codec import free_udp_port
+
+    port = free_udp_port()
+    link = Link(f"udpin:127.0.0.1:{port}")
+    vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    vehicle.bind(("127.0.0.1", 0))
+    vehicle.settimeout(2.0)
+    try:
+        vehicle.sendto(_vehicle_packet(), ("127.0.0.1", port))
+        (hb,) = _receive(link)
+        assert hb.sysid == 3 and hb.autopilot == 12 and hb.peer == vehicle.getsockname()
+        link.send(messages.arm(3))
+        data, _ = vehicle.recvfrom(1024)
+        (cmd,) = mavlink.MAVLink(None).parse_buffer(data)
+        assert cmd.get_type() == "COMMAND_LONG" and cmd.command == 400 and cmd.target_system == 3
+    finally:
+        link.close()
+        vehicle.close()
+
+
+def test_tcp_link_to_a_listening_autopilot():
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(1)
+    port = server.getsockname()[1]
+    link = Link(f"tcp:127.0.0.1:{port}")
+    conn, _ = server.accept()
+    conn.settimeout(2.0)
+    try:
+        conn.sendall(_vehicle_packet(1) + _vehicle_packet(2))
+        got = _receive(link, 2)
+        assert [m.sysid for m in got] == [1, 2] and got[0].peer is None
+        link.send(messages.heartbeat_gcs())
+        (hb,) = mavlink.MAVLink(None).parse_buffer(conn.recv(1024))
+        assert hb.type == 6 and hb.get_srcSystem() == 255
+    finally:
+        link.close()
+        conn.close()
+        server.close()

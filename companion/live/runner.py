@@ -139,8 +139,7 @@ class LiveRun:
             events.log(f"error: {exc}")
             if rt is not None:
                 phases.safe_stop(rt, self.crew, vehicles, self.mission.abort, events.log)
-        finally:
-            _restore_signals(previous)
+        finally:  # signals keep being caught (not raised) until every output is written
             if rt is not None:
                 rt.close()
             tlog.close()
@@ -153,6 +152,7 @@ class LiveRun:
             summary = self._save(code, error, time.monotonic() - wall0, extra, vehicles)
             events.close()
             self.status.close()
+            _restore_signals(previous)
         return code, summary
 
     def _show(self, rt: Runtime) -> None:
