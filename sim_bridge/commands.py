@@ -17,7 +17,7 @@ from sim_bridge.personality import (MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_
                                     MAV_RESULT_UNSUPPORTED)
 
 NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF = 20, 21, 22
-DO_SET_MODE, DO_SET_HOME = 176, 179
+DO_SET_MODE, DO_SET_HOME, DO_REPOSITION = 176, 179, 192
 GET_HOME_POSITION, COMPONENT_ARM_DISARM = 410, 400
 GET_MESSAGE_INTERVAL, SET_MESSAGE_INTERVAL, REQUEST_MESSAGE = 510, 511, 512
 REQUEST_AUTOPILOT_CAPABILITIES = 520
@@ -40,8 +40,12 @@ def _int(x: float) -> int:
     return int(x) if math.isfinite(x) else -1
 
 
-def handle_command(ctx: CommandContext, v: Vehicle, command: int, p: list[float], t_s: float, reply: Reply) -> int:
-    """Execute one command (params p[0..6] = param1..param7) and return its MAV_RESULT."""
+def handle_command(ctx: CommandContext, v: Vehicle, command: int, p: list[float], t_s: float, reply: Reply,
+                   relative_alt: bool = False) -> int:
+    """Execute one command (params p[0..6] = param1..param7) and return its MAV_RESULT.
+
+    relative_alt: param7 is above home (COMMAND_INT in a relative-altitude frame), else AMSL.
+    """
     if command == COMPONENT_ARM_DISARM:
         force = abs(p[1] - FORCE_MAGIC) < 0.5
         return v.arm(t_s, force) if p[0] > 0.5 else v.disarm(t_s, force)
@@ -66,7 +70,32 @@ def handle_command(ctx: CommandContext, v: Vehicle, command: int, p: list[float]
         return _request(ctx, v, msg_id, t_s, reply)
     if command == DO_SET_HOME:
         return _set_home(ctx, v, p, t_s)
+    if command == DO_REPOSITION:
+        return _reposition(ctx, v, p, t_s, relative_alt)
     return MAV_RESULT_UNSUPPORTED
+
+
+def _reposition(ctx: CommandContext, v: Vehicle, p: list[float], t_s: float, relative_alt: bool) -> int:
+    """DO_REPOSITION: fly to lat/lon/alt (NaN keeps that coordinate). ArduPilot in GUIDED (bit 1 of
+    param2 switches to it), PX4 in Hold."""
+    if not v.armed or not v.flying:
+        return v.p.refused_result
+    if v.ardupilot and v.mode != "GUIDED":
+        if not _int(p[1]) & 1 or v.set_mode("GUIDED", t_s) != MAV_RESULT_ACCEPTED:
+            return MAV_RESULT_FAILED
+    elif not v.ardupilot and v.mode != v.p.hold_mode:
+        v.enter(v.p.hold_mode, t_s)
+    target = v.world.pos[v.idx].copy()
+    alt_amsl = p[6] + v.home_alt_amsl_m if relative_alt else p[6]
+    if math.isfinite(p[4]) and math.isfinite(p[5]):
+        target = ctx.enu_from_geodetic(p[4], p[5], alt_amsl if math.isfinite(alt_amsl) else v.home_alt_amsl_m)
+        if not math.isfinite(alt_amsl):
+            target[2] = v.world.pos[v.idx, 2]
+    elif math.isfinite(alt_amsl):
+        target[2] = alt_amsl - v.home_alt_amsl_m  # the ground is flat: height above home
+    v.world.go_to(v.idx, target)
+    v.last_vel_sp_s = None
+    return MAV_RESULT_ACCEPTED
 
 
 def _set_interval(ctx: CommandContext, v: Vehicle, msg_id: int, interval_us: float, t_s: float) -> int:

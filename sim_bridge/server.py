@@ -214,13 +214,15 @@ class Simulator:
         v.gcs_heartbeat(msg.get_srcSystem(), msg.type, t)
 
     def on_command(self, v: Vehicle, msg, peer: Peer, t: float) -> None:
+        relative = False
         if msg.get_type() == "COMMAND_INT":
             scale = 1e-7 if msg.frame in (0, 3, 5, 6, 10, 11) else 1.0
             p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.x * scale, msg.y * scale, msg.z]
+            relative = msg.frame in (3, 6)
         else:
             p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
         reply = lambda out: self.send(v, out, peer)  # noqa: E731
-        result = c.handle_command(self.ctx, v, msg.command, p, t, reply)
+        result = c.handle_command(self.ctx, v, msg.command, p, t, reply, relative)
         if result == c.MAV_RESULT_UNSUPPORTED:
             self.counters["unsupported_commands"] += 1
         self.send(v, m.command_ack(msg.command, result, msg.get_srcSystem(), msg.get_srcComponent()), peer)
