@@ -212,3 +212,50 @@ def test_take_off_refused_when_the_origin_altitude_is_wrong():
     rt.vehicles[1].home_alt_amsl_m = 494.0
     phases.check_ground_heights(crew, np.array([10.0, 10.0]), 488.0, logs.append)
     assert logs == ["v2: home +6.0 m from the mission origin's altitude"]
+
+
+def test_takeoff_altitude_is_above_home_for_ardupilot_and_amsl_for_px4():
+    rt, link, wall, hooks = make_runtime(1)
+    v = rt.vehicles[0]
+    v.home_alt_amsl_m = 490.0
+    assert phases.takeoff_altitude_m(v, ARDUPILOT, 10.0, 488.0) == pytest.approx(8.0)
+    assert phases.takeoff_altitude_m(v, PX4, 10.0, 488.0) == pytest.approx(498.0)
+
+
+def test_airborne_start_refuses_vehicles_on_the_ground():
+    from companion.live.errors import NotReadyError
+
+    rt, link, wall, hooks = make_runtime(2)
+    link.inbox = [heartbeat(1, custom_mode=4, base_mode=129), heartbeat(2, custom_mode=0, base_mode=1),
+                  msg("EXTENDED_SYS_STATE", 1, vtol_state=0, landed_state=2),
+                  msg("EXTENDED_SYS_STATE", 2, vtol_state=0, landed_state=1)]
+    rt.poll()
+    crew = Crew(rt.vehicles, rt.vehicles, {"v1": ARDUPILOT, "v2": ARDUPILOT})
+    with pytest.raises(NotReadyError, match=r"start is 'airborne' but v2 \(disarmed, 0.0 m above home\) not flying"):
+        phases.check_airborne(crew)
+
+
+@pytest.mark.parametrize("policy,expect", [("brake", (176, 17.0)), ("land", (21, 0.0))])
+def test_safe_stop_brakes_or_lands_the_flying_disarms_the_grounded_skips_the_unheard(policy, expect):
+    rt, link, wall, hooks = make_runtime(3)
+    link.inbox = [heartbeat(1, custom_mode=4, base_mode=129), heartbeat(2, custom_mode=4, base_mode=129),
+                  msg("EXTENDED_SYS_STATE", 1, vtol_state=0, landed_state=2),
+                  msg("EXTENDED_SYS_STATE", 2, vtol_state=0, landed_state=1)]  # v3 never heard
+    rt.poll()
+
+    def answer():
+        for m in _commands(link):
+            key = (m.fields["target_system"], m.fields["command"])
+            if key not in answer.done:
+                answer.done.add(key)
+                link.inbox.append(ack(*key))
+    answer.done = set()
+    hooks.append(answer)
+    logs = []
+    phases.safe_stop(rt, None, rt.vehicles, policy, logs.append)
+    sent = {(m.fields["target_system"], m.fields["command"]): m.fields for m in _commands(link)}
+    cmd, param = expect
+    assert (1, cmd) in sent and (sent[(1, cmd)]["param2"] if cmd == 176 else 0.0) == param
+    assert sent[(2, 400)]["param1"] == 0.0  # disarm on the ground
+    assert not any(k[0] == 3 for k in sent)
+    assert logs and logs[0].startswith("safe stop: v1 ")
