@@ -41,9 +41,10 @@ def _int(x: float) -> int:
 
 
 def handle_command(ctx: CommandContext, v: Vehicle, command: int, p: list[float], t_s: float, reply: Reply,
-                   relative_alt: bool = False) -> int:
+                   slot: int | None = None, relative_alt: bool = False) -> int:
     """Execute one command (params p[0..6] = param1..param7) and return its MAV_RESULT.
 
+    slot: the stream slot of the link the command came on (message rates are per link; None: no link).
     relative_alt: param7 is above home (COMMAND_INT in a relative-altitude frame), else AMSL.
     """
     if command == COMPONENT_ARM_DISARM:
@@ -59,10 +60,12 @@ def handle_command(ctx: CommandContext, v: Vehicle, command: int, p: list[float]
         return v.set_mode(v.p.land_mode, t_s)
     if command == NAV_RETURN_TO_LAUNCH:
         return v.set_mode(v.p.rtl_mode, t_s)
+    if command in (SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL) and slot is None:
+        return MAV_RESULT_DENIED
     if command == SET_MESSAGE_INTERVAL:
-        return _set_interval(ctx, v, _int(p[0]), p[1], t_s)
+        return _set_interval(ctx, slot, _int(p[0]), p[1], t_s)
     if command == GET_MESSAGE_INTERVAL:
-        reply(m.message_interval(_int(p[0]), ctx.streams.interval_us(v.idx, _int(p[0]))))
+        reply(m.message_interval(_int(p[0]), ctx.streams.interval_us(slot, _int(p[0]))))
         return MAV_RESULT_ACCEPTED
     if command in (REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION):
         msg_id = {REQUEST_AUTOPILOT_CAPABILITIES: s.AUTOPILOT_VERSION, GET_HOME_POSITION: s.HOME_POSITION}.get(
@@ -98,7 +101,7 @@ def _reposition(ctx: CommandContext, v: Vehicle, p: list[float], t_s: float, rel
     return MAV_RESULT_ACCEPTED
 
 
-def _set_interval(ctx: CommandContext, v: Vehicle, msg_id: int, interval_us: float, t_s: float) -> int:
+def _set_interval(ctx: CommandContext, slot: int, msg_id: int, interval_us: float, t_s: float) -> int:
     if not math.isfinite(interval_us):
         return MAV_RESULT_DENIED
     if interval_us < -0.5:
@@ -107,7 +110,7 @@ def _set_interval(ctx: CommandContext, v: Vehicle, msg_id: int, interval_us: flo
         interval = None  # the default rate
     else:
         interval = interval_us * 1e-6
-    if not ctx.streams.set_interval(v.idx, msg_id, interval, t_s):
+    if not ctx.streams.set_interval(slot, msg_id, interval, t_s):
         return MAV_RESULT_DENIED
     return MAV_RESULT_ACCEPTED
 

@@ -76,6 +76,7 @@ class Peer:
     parser: object = field(default_factory=new_parser)
     codecs: dict = field(default_factory=dict)
     permanent: bool = False
+    slots: dict = field(default_factory=dict)  # vehicle index -> stream slot (kept by the server)
 
     def codec(self, sysid: int):
         c = self.codecs.get(sysid)
@@ -97,6 +98,14 @@ class Endpoint:
         self.peers: dict[tuple[str, int], Peer] = {}
         if out_addr is not None:
             self.peers[out_addr] = Peer(out_addr, 0.0, permanent=True)
+
+    def alive(self, peer: Peer, now_s: float) -> bool:
+        """Is ``peer`` still served? A silent peer is forgotten after PEER_TIMEOUT_S."""
+        if peer.permanent or now_s - peer.last_heard_s <= PEER_TIMEOUT_S:
+            return self.peers.get(peer.addr) is peer
+        if self.peers.get(peer.addr) is peer:
+            del self.peers[peer.addr]
+        return False
 
     def live_peers(self, now_s: float) -> list[Peer]:
         dead = [a for a, p in self.peers.items() if not p.permanent and now_s - p.last_heard_s > PEER_TIMEOUT_S]

@@ -134,6 +134,7 @@ ARDUPILOT = Personality(
     refused_result=MAV_RESULT_FAILED,
     params={
         "SYSID_THISMAV": Param(1, _I), "SYSID_MYGCS": Param(255, _I), "GUID_TIMEOUT": Param(3.0),
+        "ARMING_CHECK": Param(1, _I),  # all checks on; MAVProxy announces "Arming checks disabled" without it
         "FS_GCS_ENABLE": Param(0, _I), "FS_GCS_TIMEOUT": Param(5.0), "DISARM_DELAY": Param(10, _I),
         "RTL_ALT": Param(1500, _I), "LAND_SPEED": Param(50, _I), "LAND_ALT_LOW": Param(1000, _I),
     },

@@ -77,7 +77,8 @@ class Simulator:
         if spawn.airborne:
             for v in self.vehicles:
                 self._spawn_airborne(v)
-        self.streams = s.StreamTable(n, p.name)
+        self.streams = s.StreamTable(p.name)
+        self.slot_owner: list[tuple[Endpoint, Peer]] = []
         self.clock = SimClock(cfg.speedup, wall_s)
         self.telemetry = Telemetry(self.world, self.vehicles, self.frames, spawn.origin, self.clock,
                                    cfg.gps_noise_m, cfg.seed)
@@ -88,6 +89,9 @@ class Simulator:
         self.counters = self.link.counters
         self.endpoint_of: list[Endpoint] = []
         self._open_endpoints()
+        for ep in self.link.endpoints:
+            for peer in ep.peers.values():  # --out-base destinations
+                self.attach(ep, peer)
         self.dt_s = 1.0 / cfg.rate_hz
         self.pending_failures = sorted(cfg.failures, key=lambda f: f[1])
         self.outage_sysids = {o.sysid for o in cfg.outages}
@@ -124,6 +128,17 @@ class Simulator:
             out = ("127.0.0.1", cfg.out_base + k) if cfg.out_base else None
             self.endpoint_of.append(self.link.open(port, [k], v.sysid, out))
 
+    def attach(self, ep: Endpoint, peer: Peer) -> None:
+        """Give a new peer stream slots (default rates) for every vehicle behind ``ep``."""
+        first = self.streams.add_slots(ep.indices, self.world.time_s)
+        peer.slots = {i: first + k for k, i in enumerate(ep.indices)}
+        self.slot_owner.extend((ep, peer) for _ in ep.indices)
+
+    def detach(self, peer: Peer) -> None:
+        for slot in peer.slots.values():
+            self.streams.free(slot)
+        peer.slots = {}
+
     def endpoint_lines(self) -> list[str]:
         return [f"vehicle sysid={v.sysid} name={v.name} port={self.endpoint_of[v.idx].port}" for v in self.vehicles]
 
@@ -158,9 +173,19 @@ class Simulator:
         touchdown = events["touchdown"].tolist()
         for v in self.vehicles:
             failsafes.tick(v, t, touchdown[v.idx])
-        for msg_id, idx in self.streams.due(t).items():
-            for i, msg in self.telemetry.build(msg_id, idx, t):
-                self.send(self.vehicles[i], msg)
+        now = self.wall_s()
+        for msg_id, slots in self.streams.due(t).items():
+            owners = self.streams.vehicle[slots]
+            built = dict(self.telemetry.build(msg_id, np.unique(owners), t))
+            for slot, i in zip(slots.tolist(), owners.tolist()):
+                msg = built.get(i)
+                if msg is None:
+                    continue
+                ep, peer = self.slot_owner[slot]
+                if ep.alive(peer, now):
+                    self.send(self.vehicles[i], msg, peer)
+                else:
+                    self.detach(peer)
         self.flush_outboxes()
 
     def flush_outboxes(self) -> None:
@@ -181,6 +206,8 @@ class Simulator:
     # ------------------------------------------------------------------ dispatch
     def dispatch(self, ep: Endpoint, peer: Peer, msg) -> None:
         """Route one message to the vehicles of ``ep`` it targets and run its handler for each."""
+        if not peer.slots:
+            self.attach(ep, peer)
         name = msg.get_type()
         handler = self.handlers.get(name)
         if handler is None:
@@ -222,7 +249,7 @@ class Simulator:
         else:
             p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
         reply = lambda out: self.send(v, out, peer)  # noqa: E731
-        result = c.handle_command(self.ctx, v, msg.command, p, t, reply, relative)
+        result = c.handle_command(self.ctx, v, msg.command, p, t, reply, peer.slots[v.idx], relative)
         if result == c.MAV_RESULT_UNSUPPORTED:
             self.counters["unsupported_commands"] += 1
         self.send(v, m.command_ack(msg.command, result, msg.get_srcSystem(), msg.get_srcComponent()), peer)
@@ -285,7 +312,7 @@ class Simulator:
             return  # PX4 does not implement REQUEST_DATA_STREAM
         hz = float(msg.req_message_rate) if msg.start_stop else 0.0
         for msg_id in s.DATA_STREAMS.get(msg.req_stream_id, ()):
-            self.streams.set_rate_hz(v.idx, msg_id, hz, t)
+            self.streams.set_rate_hz(peer.slots[v.idx], msg_id, hz, t)
 
     # ------------------------------------------------------------------ helpers
     def build_one(self, v: Vehicle, msg_id: int, t: float) -> m.Msg | None:

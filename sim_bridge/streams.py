@@ -1,9 +1,10 @@
-"""Periodic message streams: one interval per (vehicle, message id), vectorised over vehicles.
+"""Periodic message streams, per link as on the real autopilots: one slot per (peer, vehicle).
 
-Defaults follow the autopilot: ArduPilot sends only HEARTBEAT (and, here, a HOME_POSITION
-every 5 s once home is set) until streams are requested with SET_MESSAGE_INTERVAL or
-REQUEST_DATA_STREAM; PX4 streams its normal set by default. Rates are kept per
-vehicle (shared by all its links), a simplification of ArduPilot's per-link rates.
+Every peer that talks to a vehicle gets a slot with the personality's default rates:
+ArduPilot sends only HEARTBEAT (and, here, a HOME_POSITION every 5 s once home is set)
+until that link asks with SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM; PX4 streams its
+normal set. Intervals and due times are arrays over all slots, so finding what is due
+is a few vectorised operations per tick whatever the number of links.
 """
 
 from __future__ import annotations
@@ -38,44 +39,63 @@ DATA_STREAMS[0] = tuple(sorted({mid for ids in DATA_STREAMS.values() for mid in 
 
 
 class StreamTable:
-    """Intervals (sim seconds, inf = off) and next due times for N vehicles."""
+    """Intervals (sim seconds, inf = off) and next due times of every link slot."""
 
-    def __init__(self, n: int, personality: str, t_s: float = 0.0) -> None:
-        self.n = n
-        self.defaults = {mid: DEFAULT_HZ[personality].get(mid, 0.0) for mid in STREAMABLE}
-        self.phase = (np.arange(n) * 0.6180339887) % 1.0  # spreads vehicles over each period
-        self.interval_s = {mid: np.full(n, _interval(hz)) for mid, hz in self.defaults.items()}
-        self.next_s = {mid: np.where(np.isfinite(iv), t_s + self.phase * np.where(np.isfinite(iv), iv, 0.0), np.inf)
-                       for mid, iv in self.interval_s.items()}
+    def __init__(self, personality: str) -> None:
+        self.defaults = {mid: _interval(DEFAULT_HZ[personality].get(mid, 0.0)) for mid in STREAMABLE}
+        self.vehicle = np.zeros(0, dtype=int)  # the vehicle (world row) of each slot
+        self.interval_s = {mid: np.zeros(0) for mid in STREAMABLE}
+        self.next_s = {mid: np.zeros(0) for mid in STREAMABLE}
 
-    def set_interval(self, i: int, msg_id: int, interval_s: float | None, t_s: float) -> bool:
-        """Set vehicle i's interval for msg_id (None: the default rate; inf: off). False if not streamable."""
+    def __len__(self) -> int:
+        return len(self.vehicle)
+
+    def add_slots(self, vehicles: list[int], t_s: float) -> int:
+        """New slots (default rates) for the given vehicles; returns the first slot's index."""
+        first, k = len(self), len(vehicles)
+        phase = ((first + np.arange(k)) * 0.6180339887) % 1.0  # spreads the links over each period
+        self.vehicle = np.concatenate([self.vehicle, np.asarray(vehicles, dtype=int)])
+        for mid, default in self.defaults.items():
+            iv = np.full(k, default)
+            nxt = t_s + phase * default if math.isfinite(default) else np.full(k, math.inf)
+            self.interval_s[mid] = np.concatenate([self.interval_s[mid], iv])
+            self.next_s[mid] = np.concatenate([self.next_s[mid], nxt])
+        return first
+
+    def free(self, slot: int) -> None:
+        """Stop every stream of a slot (its peer went away)."""
+        for mid in self.interval_s:
+            self.interval_s[mid][slot] = math.inf
+            self.next_s[mid][slot] = math.inf
+
+    def set_interval(self, slot: int, msg_id: int, interval_s: float | None, t_s: float) -> bool:
+        """Set a slot's interval for msg_id (None: the default rate; inf: off). False if not streamable."""
         if msg_id not in self.interval_s:
             return False
-        iv = _interval(self.defaults[msg_id]) if interval_s is None else interval_s
-        self.interval_s[msg_id][i] = iv
-        self.next_s[msg_id][i] = t_s + iv * self.phase[i] if math.isfinite(iv) else math.inf
+        iv = self.defaults[msg_id] if interval_s is None else interval_s
+        self.interval_s[msg_id][slot] = iv
+        self.next_s[msg_id][slot] = t_s if math.isfinite(iv) else math.inf
         return True
 
-    def set_rate_hz(self, i: int, msg_id: int, hz: float, t_s: float) -> None:
-        self.set_interval(i, msg_id, _interval(hz), t_s)
+    def set_rate_hz(self, slot: int, msg_id: int, hz: float, t_s: float) -> None:
+        self.set_interval(slot, msg_id, _interval(hz), t_s)
 
-    def interval_us(self, i: int, msg_id: int) -> int:
+    def interval_us(self, slot: int, msg_id: int) -> int:
         """MESSAGE_INTERVAL's interval_us: -1 off, 0 not available."""
         if msg_id not in self.interval_s:
             return 0
-        iv = self.interval_s[msg_id][i]
+        iv = self.interval_s[msg_id][slot]
         return -1 if not math.isfinite(iv) else int(round(iv * 1e6))
 
     def due(self, t_s: float) -> dict[int, np.ndarray]:
-        """Vehicle indices due for each message id at sim time ``t_s``; advances their next due time."""
+        """Slots due for each message id at sim time ``t_s``; advances their next due time."""
         out = {}
         for mid, nxt in self.next_s.items():
-            idx = np.flatnonzero(nxt <= t_s)
-            if idx.size:
-                iv = self.interval_s[mid][idx]
-                nxt[idx] = np.maximum(nxt[idx] + iv, t_s + 0.5 * iv)
-                out[mid] = idx
+            slots = np.flatnonzero(nxt <= t_s)
+            if slots.size:
+                iv = self.interval_s[mid][slots]
+                nxt[slots] = np.maximum(nxt[slots] + iv, t_s + 0.5 * iv)
+                out[mid] = slots
         return out
 
 

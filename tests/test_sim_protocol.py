@@ -87,3 +87,21 @@ def test_global_int_setpoint_flies_to_a_relative_altitude(sim):
     cli.wait("HEARTBEAT")
     proc_report = sim[0].stop()
     assert proc_report["counters"]["setpoints_refused"] == 1  # MAV_FRAME_MISSION (2) is no position frame
+
+
+def test_message_rates_are_per_link():
+    with SimProcess(["--vehicles", "1", "--base-port", "0", "--speedup", "4"]) as proc:
+        fast, quiet = MavClient(proc.ports[1]), MavClient(proc.ports[1], source_system=254)
+        fast.set_interval(33, 20)
+        fast.wait("GLOBAL_POSITION_INT")
+        quiet.wait("HEARTBEAT")
+        for _ in range(20):
+            fast.wait("GLOBAL_POSITION_INT")
+            quiet.pump()
+        quiet.wait("HEARTBEAT")
+        assert not [m for m in quiet.received if m.get_type() == "GLOBAL_POSITION_INT"]
+        mark = len(quiet.received)
+        assert quiet.command(510, 33) == 0
+        assert quiet.wait("MESSAGE_INTERVAL", since=mark).interval_us == -1
+        fast.close()
+        quiet.close()

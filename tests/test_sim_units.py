@@ -338,9 +338,10 @@ def test_landing_and_brake():
 # ---------------------------------------------------------------- streams and frames
 
 
-def test_stream_defaults_and_intervals():
-    ap = s.StreamTable(3, "ardupilot")
-    px = s.StreamTable(3, "px4")
+def test_stream_slots_defaults_and_intervals():
+    ap, px = s.StreamTable("ardupilot"), s.StreamTable("px4")
+    assert ap.add_slots([0, 1, 2], 0.0) == 0 and px.add_slots([0, 1, 2], 0.0) == 0
+    assert ap.add_slots([1], 0.0) == 3 and list(ap.vehicle) == [0, 1, 2, 1]  # a second link to vehicle 1
     assert math.isinf(ap.interval_s[s.GLOBAL_POSITION_INT][0]) and px.interval_s[s.GLOBAL_POSITION_INT][0] == 0.1
     assert ap.interval_us(0, s.HEARTBEAT) == 1_000_000 and ap.interval_us(0, s.LOCAL_POSITION_NED) == -1
     assert ap.set_interval(1, s.GLOBAL_POSITION_INT, 0.05, 0.0)
@@ -349,12 +350,15 @@ def test_stream_defaults_and_intervals():
     t = 0.0
     for _ in range(99):  # 1.98 s at 50 Hz
         t += 0.02
-        for mid, idx in ap.due(t).items():
-            counts.update((mid, int(i)) for i in idx)
+        for mid, slots in ap.due(t).items():
+            counts.update((mid, int(k)) for k in slots)
     assert counts[(s.GLOBAL_POSITION_INT, 1)] == pytest.approx(40, abs=1)
+    assert counts[(s.GLOBAL_POSITION_INT, 3)] == 0  # the other link to the same vehicle did not ask
     assert counts[(s.GLOBAL_POSITION_INT, 0)] == 0 and counts[(s.HEARTBEAT, 0)] == 2
     ap.set_interval(1, s.GLOBAL_POSITION_INT, None, t)  # default: off again for ArduPilot
     assert ap.interval_us(1, s.GLOBAL_POSITION_INT) == -1
+    ap.free(3)
+    assert ap.interval_us(3, s.HEARTBEAT) == -1
     assert set(s.DATA_STREAMS[6]) == {s.GLOBAL_POSITION_INT, s.LOCAL_POSITION_NED}
 
 
