@@ -69,6 +69,13 @@ class LineReader:
             if m := re.search(pattern, line):
                 return m
 
+    def drain(self) -> list[str]:
+        """Every line read so far, without waiting."""
+        with contextlib.suppress(queue.Empty):
+            while (line := self._queue.get_nowait()) is not None:
+                self.lines.append(line)
+        return self.lines
+
 
 def stop_group(proc: subprocess.Popen[str], first: int, timeout_s: float = 5.0) -> None:
     """Send ``first`` to the process, then SIGKILL its whole process group if it lingers."""
@@ -140,23 +147,24 @@ class Observer:
     def __init__(self, port: int) -> None:
         self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=250, source_component=190)
         self.conn.port.bind(("127.0.0.1", 0))
-        self._last_hb_s = 0.0
-        self.heartbeat()
+        self._stop = threading.Event()
+        self._beat = threading.Thread(target=self._heartbeats, daemon=True)  # stays a "recent peer"
+        self._beat.start()
         for msg_id, hz in ((mavutil.mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 10),
                            (mavutil.mavlink.MAVLINK_MSG_ID_SYS_STATUS, 2)):
             self.conn.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                                             msg_id, 1e6 / hz, 0, 0, 0, 0, 0)
 
-    def heartbeat(self) -> None:
-        self.conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        self._last_hb_s = time.monotonic()
+    def _heartbeats(self) -> None:
+        while True:
+            self.conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            if self._stop.wait(1.0):
+                return
 
     def wait(self, msg_type: str, pred: Callable[[Any], bool], timeout_s: float, what: str) -> Any:
         deadline = time.monotonic() + timeout_s
         last = None
         while (left := deadline - time.monotonic()) > 0:
-            if time.monotonic() - self._last_hb_s > 1.0:
-                self.heartbeat()  # stay a "recent peer"
             msg = self.conn.recv_match(type=msg_type, blocking=True, timeout=min(left, 0.5))
             if msg is None or msg.get_srcSystem() != 1:
                 continue
@@ -166,6 +174,8 @@ class Observer:
         raise AssertionError(f"no {what} within {timeout_s} s; last {msg_type}: {last}")
 
     def close(self) -> None:
+        self._stop.set()
+        self._beat.join(2.0)
         self.conn.close()
 
 
@@ -183,6 +193,9 @@ def test_mavproxy_guided_arm_takeoff(tmp_path: Path) -> None:
         try:
             with running_mavproxy(tmp_path, mp_port) as (mavproxy, mp_out):
                 mp_out.expect(r"online system 1", 20.0)
+                t0 = time.monotonic()
+                mp_out.expect(r"Received \d+ parameters", 30.0)  # as a user waits for the parameter count
+                print(f"MAVProxy had its parameters after {time.monotonic() - t0:.1f} s")
                 observer.wait("SYS_STATUS", lambda m: m.onboard_control_sensors_health & PREARM_OK, 20.0, "pre-arm ok")
 
                 type_line(mavproxy, "mode GUIDED")
@@ -199,6 +212,12 @@ def test_mavproxy_guided_arm_takeoff(tmp_path: Path) -> None:
                 hb = observer.wait("HEARTBEAT", lambda m: True, 3.0, "heartbeat")
                 assert hb.custom_mode == COPTER_GUIDED and hb.base_mode & ARMED
                 assert mavproxy.poll() is None, "MAVProxy exited"
+                # MAVProxy's own view: every command acknowledged, the copter's arming checks on.
+                mp_out.expect(r"Got COMMAND_ACK: NAV_TAKEOFF: ACCEPTED", 5.0)
+                said = mp_out.drain()
+                for command in ("DO_SET_MODE", "COMPONENT_ARM_DISARM"):
+                    assert f"Got COMMAND_ACK: {command}: ACCEPTED" in "\n".join(said), said
+                assert not any("Arming checks disabled" in line for line in said), said
         finally:
             observer.close()
         assert sim_proc.poll() is None, "simulator died"
@@ -209,3 +228,19 @@ def test_mavproxy_guided_arm_takeoff(tmp_path: Path) -> None:
     assert vehicle["mode"] == "GUIDED"
     assert 9.5 < vehicle["position_enu_m"][2] < 10.5, vehicle
     assert report["collisions"] == 0
+
+
+def test_ftp_reply_fields() -> None:
+    """The simulator's MAVFTP answer: NAK FileNotFound to an open, ACK to a session end, seq + 1."""
+    from sim_bridge.messages import ftp_reply
+
+    open_ro = bytes([0x34, 0x12, 0, 4, 17, 0, 0, 0, 0, 0, 0, 0]) + b"@PARAM/param.pck"
+    nak = ftp_reply(open_ro, 255, 230)
+    assert nak.name == "FILE_TRANSFER_PROTOCOL"
+    assert (nak.fields["target_system"], nak.fields["target_component"]) == (255, 230)
+    payload = nak.fields["payload"]
+    assert len(payload) == 251
+    assert payload[:2] == [0x35, 0x12] and payload[3] == 129 and payload[4] == 1 and payload[5] == 4
+    assert payload[12] == 10  # FileNotFound
+    terminate = ftp_reply(bytes([0xFF, 0xFF, 3, 1] + [0] * 8), 255, 230).fields["payload"]
+    assert terminate[:4] == [0, 0, 3, 128] and terminate[4] == 0 and terminate[5] == 1
