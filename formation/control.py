@@ -9,14 +9,15 @@ Per vehicle i (docs/method.md explains each choice):
 1. nominal velocity: a companion-steered leader flies to its goal with a speed that
    falls to zero at the goal (so it settles, unlike the paper's leader); a follower
    takes one step of eq 16 with the consensus acceleration (eqs 5, 10-12 corrected);
-2. potential field: the attraction point of eq 7 sits ahead of the UAV along its
-   nominal velocity; obstacles are static obstacles and all other UAVs. The improved
-   field samples n headings (eq 17) of eq 7 + eq 18 and smooths them over time;
-   the classic one follows the negative gradient of eq 7 + eq 8;
-3. blend: the heading turns from the nominal one to the APF's continuously as
+2. potential field: obstacles are static obstacles and all other UAVs. The improved
+   field attracts to a point ahead of the UAV along its nominal velocity, samples n
+   headings (eq 17) of eq 7 + eq 18 and smooths them over time; the classic baseline
+   follows the negative gradient of eq 7 (to the goal or the formation slot) + eq 8;
+3. blend: the improved heading turns from the nominal one to the APF's continuously as
    clearance shrinks, at the nominal speed (never slower than the weight times cruise);
-4. safety filter: the approach speed to any UAV or obstacle closer than the safety
-   distance plus a margin is capped (a discrete barrier condition);
+   the classic baseline switches, as the paper describes;
+4. safety filter: the closing speed to every UAV or obstacle within reach is capped so
+   that the UAV can still stop before the safety distance (a discrete barrier condition);
 5. limits: speed, acceleration (change of the command per tick), climb and descent;
    a vehicle whose command is not finite is told to stop instead.
 """
@@ -61,7 +62,8 @@ class Command:
 
 def initial_state(vel_m_s: np.ndarray) -> ControlState:
     """State before the first tick: the command starts from the vehicles' own velocity."""
-    return ControlState(smoothed=None, cmd_vel_m_s=np.array(vel_m_s, dtype=float, copy=True))
+    return ControlState(smoothed=None, cmd_vel_m_s=np.nan_to_num(np.array(vel_m_s, dtype=float), nan=0.0,
+                                                                 posinf=0.0, neginf=0.0))
 
 
 def _unit(vec: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -270,6 +272,7 @@ def control_step(
     # acceleration feed-forward would close a positive loop around the autopilot's lag.
     steer = plan.is_leader & plan.steer_leader
     reads_only = (plan.is_leader & ~plan.steer_leader) | ~active
+    reads_only |= ~np.isfinite(state.cmd_vel_m_s).all(axis=1)
     vel_ref = np.where(reads_only[:, None], vel2, state.cmd_vel_m_s[:, :2])
     acc_cons = consensus_accel(pos2, vel_ref, plan.offsets_m, plan.leader_index, plan.laplacian,
                                plan.pinning, plan.consensus.omega, plan.consensus.phi)

@@ -124,3 +124,15 @@ def test_obstacle_on_the_line_is_passed_with_clearance(method):
     mission = _mission(obstacles=[{"center_m": [50, 0], "radius_m": 8}])
     plan, pos, _, _ = _fly(mission, 120.0, method=method)
     assert np.linalg.norm(pos[0, :2] - [100, 0]) < 0.1
+
+
+def test_a_vehicle_never_heard_does_not_poison_its_group():
+    mission = _mission()
+    plan = plan_from_mission(mission)
+    pos = np.array([[0, 0, 10], [np.nan, np.nan, np.nan], [-30, -15, 10]], dtype=float)
+    vel = np.array([[0, 0, 0], [np.nan, np.nan, np.nan], [1, 0, 0]], dtype=float)
+    state = initial_state(vel)
+    for _ in range(5):
+        cmd, state = control_step(plan, pos, vel, state, 0.05, active=np.array([True, False, True]))
+        assert cmd.valid.tolist() == [True, False, True]
+        assert np.isfinite(cmd.vel_m_s).all() and np.abs(cmd.vel_m_s[2]).sum() > 0
