@@ -20,6 +20,7 @@ at least 9 Hz of both streams. Usage::
 System ids are one byte and 255 is the GCS, so one MAVLink simulator process has at most
 254 vehicles; 300 is tried to show the simulator's own refusal.
     python benchmarks/bench_sim.py --counts 50,100 --personality ardupilot,px4 --write-docs docs/benchmarks.md
+    python benchmarks/bench_sim.py --counts 254 --headroom-hz 25,50   # faster streams at the largest count
 """
 
 from __future__ import annotations
@@ -255,6 +256,7 @@ def run_count(n: int, personality: str, rate_hz: float, stream_hz: float, warmup
         "sim_time_s": report.get("sim_time_s"),
         "max_lag_s": report.get("max_lag_s"),
     }
+    result["stream_hz"] = stream_hz
     result["real_time"] = bool(
         result["rtf"] >= 0.98 and result["gpi_min_hz"] >= 0.9 * stream_hz and result["lpn_min_hz"] >= 0.9 * stream_hz
     )
@@ -295,7 +297,38 @@ def table(results: list[dict]) -> str:
     return "\n".join(rows)
 
 
-def write_docs(path: Path, runs: dict[str, tuple[list[dict], list[str]]], args: argparse.Namespace) -> None:
+def headroom_table(rows: list[tuple[str, dict]]) -> str:
+    out = ["| personality | vehicles | requested Hz per stream | GPI Hz mean / worst | LPN Hz mean / worst "
+           "| position msgs/s | real-time factor | sim CPU | real time |", "|" + "---|" * 9]
+    for name, r in rows:
+        out.append(
+            f"| {name} | {r['n']} | {r['stream_hz']:g} | {r['gpi_mean_hz']:.1f} / {r['gpi_min_hz']:.1f} "
+            f"| {r['lpn_mean_hz']:.1f} / {r['lpn_min_hz']:.1f} | {r['n'] * (r['gpi_mean_hz'] + r['lpn_mean_hz']):.0f} "
+            f"| {r['rtf']:.3f} | {100 * r['sim_cpu']:.0f} % | {'yes' if r['real_time'] else 'no'} |"
+        )
+    return "\n".join(out)
+
+
+def run_headroom(runs: dict[str, tuple[list[dict], list[str]]], args: argparse.Namespace) -> list[tuple[str, dict]]:
+    """The largest count served in real time again, with faster position streams."""
+    rows: list[tuple[str, dict]] = []
+    for name, (results, _) in runs.items():
+        served = [r["n"] for r in results if r["real_time"]]
+        if not served:
+            continue
+        for hz in (float(h) for h in args.headroom_hz.split(",") if h):
+            try:
+                r = run_count(max(served), name, args.rate_hz, hz, args.warmup_s, args.measure_s)
+            except RuntimeError as e:
+                print(f"{name} headroom {hz:g} Hz: {e}", file=sys.stderr)
+                continue
+            rows.append((name, r))
+            print(f"{name} N={r['n']} at {hz:g} Hz: rtf {r['rtf']:.3f}, sim CPU {100 * r['sim_cpu']:.0f} %", flush=True)
+    return rows
+
+
+def write_docs(path: Path, runs: dict[str, tuple[list[dict], list[str]]], args: argparse.Namespace,
+               headroom: list[tuple[str, dict]] | None = None) -> None:
     """Replace (or append) the '## Simulator' section of ``path`` with these runs."""
     m = machine()
     lines = [
@@ -320,6 +353,11 @@ def write_docs(path: Path, runs: dict[str, tuple[list[dict], list[str]]], args: 
         lines += ["", f"### {personality}", "", table(results), "",
                   f"Largest count served in real time: {max(served) if served else 'none'}."]
         lines += ([""] + [f"- {f}" for f in failures]) if failures else []
+    if headroom:
+        lines += ["", "### Headroom", "",
+                  "The largest real-time count again with faster position streams (`--headroom-hz "
+                  f"{args.headroom_hz}`): the position messages per second one process sustains.",
+                  "", headroom_table(headroom)]
     lines.append("")
     section = "\n".join(lines)
     text = path.read_text() if path.exists() else "# Benchmarks\n\n"
@@ -356,6 +394,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--stream-hz", type=float, default=10.0, help="requested rate of each position stream")
     p.add_argument("--warmup-s", type=float, default=3.0)
     p.add_argument("--measure-s", type=float, default=6.0)
+    p.add_argument("--headroom-hz", default="25,50", help="stream rates to retry the largest real-time count at "
+                   "(comma-separated, empty: none)")
     p.add_argument("--write-docs", type=Path, default=None, help="update the 'Simulator' section of this file")
     args = p.parse_args(argv)
     personalities = args.personality.split(",")
@@ -366,9 +406,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\n{name}\n{table(results)}")
         for f in failures:
             print(f)
+    headroom = run_headroom(runs, args)
+    if headroom:
+        print(f"\n{headroom_table(headroom)}")
     print(json.dumps(machine()))
     if args.write_docs and any(results for results, _ in runs.values()):
-        write_docs(args.write_docs, runs, args)
+        write_docs(args.write_docs, runs, args, headroom)
     return 0
 
 
