@@ -38,7 +38,9 @@ def test_speedup_gives_the_same_flight(tmp_path):
         runs[k] = (summary(tmp_path / f"run{k}"), read_trajectory(tmp_path / f"run{k}" / "trajectory.csv"))
     (s2, t2), (s10, t10) = runs[2], runs[10]
     assert s2["clock_rate"] == pytest.approx(2, rel=0.05) and s10["clock_rate"] == pytest.approx(10, rel=0.05)
-    assert abs(s2["sim_duration_s"] - s10["sim_duration_s"]) <= 1.0
+    # the hold starts when every speed is below 0.2 m/s: a slow exponential approach, so the
+    # 10x run's small lag shifts the end by ~1 s
+    assert abs(s2["sim_duration_s"] - s10["sim_duration_s"]) <= 2.0
     ts = np.arange(0, min(t2.t_s[-1], t10.t_s[-1]), 0.25)
     dev = [np.hypot(np.interp(ts, t2.t_s, t2.pos_m[:, i, 0]) - np.interp(ts, t10.t_s, t10.pos_m[:, i, 0]),
                     np.interp(ts, t2.t_s, t2.pos_m[:, i, 1]) - np.interp(ts, t10.t_s, t10.pos_m[:, i, 1]))

@@ -10,7 +10,10 @@ time-out acts (ArduPilot GUID_TIMEOUT, PX4 COM_OF_LOSS_T).
 Telemetry-loss policy: a vehicle whose last position sample is older than
 ``stale_s`` is inactive in control_step (commanded zero velocity, avoided by the
 others at its last known position); after ``release_s`` of staleness it is sent
-BRAKE/HOLD once and released: it gets no more setpoints, even if it comes back.
+BRAKE/HOLD and released: it gets no more setpoints, even if it comes back (BRAKE is
+repeated when it is heard again, in case it missed the first). Released followers do not
+count in the hold-at-goal condition (runner.py); they still couple the others through
+the consensus graph, so a group whose member was released may not reach its formation.
 A vehicle that leaves GUIDED/OFFBOARD by itself (pilot, failsafe) is released too.
 """
 
@@ -32,6 +35,7 @@ from companion.live.runtime import Runtime
 from companion.live.vehicle_state import VehicleState, positions_enu
 
 HOVER, CLIMB, FORMATION = "hover", "climb", "formation"
+MAX_BRAKE_TRIES = 3
 
 
 class TickPacer:
@@ -88,6 +92,8 @@ class ControlLoop:
         self.excluded: set[str] = set()  # get no setpoints for now (ArduPilot during NAV_TAKEOFF)
         self.guard_modes = False  # release vehicles that leave the offboard mode (set once it is confirmed)
         self._stale_since: dict[str, float] = {}
+        self._brake_wanted: dict[str, object] = {}
+        self._brake_tries: dict[str, int] = {}
         self._left_mode_since: dict[str, float] = {}
         self.stats = FlightStats()
         self.t_start: float | None = None
@@ -143,9 +149,26 @@ class ControlLoop:
         self.stats.released.append(v.name)
         self.log(f"{v.name}: released from the formation: {why}")
         if command:
-            ap = self.crew.ap(v)
-            self.rt.commands.submit(v, ap.set_mode(v.sysid, Mode.BRAKE), f"mode {ap.wanted_name(Mode.BRAKE)}",
-                                    0.5, 3)
+            self._brake_wanted[v.name] = None
+            self._brake(v)
+
+    def _brake(self, v: VehicleState) -> None:
+        ap = self.crew.ap(v)
+        self._brake_wanted[v.name] = self.rt.commands.submit(
+            v, ap.set_mode(v.sysid, Mode.BRAKE), f"mode {ap.wanted_name(Mode.BRAKE)}", 0.5, 3)
+        self._brake_tries[v.name] = self._brake_tries.get(v.name, 0) + 1
+
+    def _rebrake(self, fresh: np.ndarray) -> None:
+        """A vehicle released for lost telemetry may not have heard BRAKE: say it again
+        once it is heard from (at most MAX_BRAKE_TRIES times)."""
+        for v, ok in zip(self.crew.vehicles, fresh):
+            pending = self._brake_wanted.get(v.name, False)
+            if pending is False or not ok or self.crew.ap(v).is_mode(v.custom_mode, Mode.BRAKE):
+                continue
+            missed = pending is None or (pending.done and not pending.ok)
+            if missed and self._brake_tries.get(v.name, 0) < MAX_BRAKE_TRIES:
+                self.log(f"{v.name}: heard again after its release, commanding BRAKE again")
+                self._brake(v)
 
     # ------------------------------------------------------------ the tick
 
@@ -159,6 +182,7 @@ class ControlLoop:
             return
         pos, vel, fresh = self._arrays(now)
         self._update_liveness(fresh, now)
+        self._rebrake(fresh)
         if self.mode == FORMATION:
             vel_cmd, acc_cmd = self._formation(t, pos, vel, fresh)
         else:

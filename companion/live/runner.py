@@ -280,7 +280,7 @@ class LiveRun:
         rec = self.record
         self.recorder.add(t_s, pos, vel, cmd)
         rec.last_t = t_s
-        if settled(self.plan, pos, vel):
+        if settled(self.plan, *self._without_released(pos, vel)):
             rec.hold_since = t_s if rec.hold_since is None else rec.hold_since
             if t_s - rec.hold_since >= self.mission.hold_s - 1e-9:
                 rec.end_reason = "hold"
@@ -290,6 +290,19 @@ class LiveRun:
             rec.end_reason = "duration"
         held = t_s - rec.hold_since if rec.hold_since is not None else 0.0
         self._progress = progress_of(self.plan, t_s, pos, held)
+
+    def _without_released(self, pos: np.ndarray, vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The offline hold rule, applied to the vehicles still in the formation: a released
+        follower is put at its slot, at rest (its real state stays in the record)."""
+        gone = [i for i, name in enumerate(self.plan.names) if self.loop is not None and name in self.loop.released
+                and not self.plan.is_leader[i]]
+        if not gone:
+            return pos, vel
+        pos, vel = pos.copy(), vel.copy()
+        for i in gone:
+            pos[i, :2] = pos[self.plan.leader_index[i], :2] + self.plan.offsets_m[i]
+            vel[i] = 0.0
+        return pos, vel
 
     # ------------------------------------------------------------ outputs
 
