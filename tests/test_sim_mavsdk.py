@@ -465,8 +465,10 @@ def test_mavsdk_ardupilot_streams_nothing_until_asked() -> None:
         run(attempt(sim.ports_by_sysid[1]), timeout_s=30.0)
 
 
-def test_mavsdk_several_systems_on_one_link() -> None:
-    """Three vehicles behind one UDP port: MAVSDK discovers each by sysid and commands reach only it."""
+@pytest.mark.parametrize("personality", ["px4", "ardupilot"])
+def test_mavsdk_several_systems_on_one_link(personality: str) -> None:
+    """Three vehicles behind one UDP port (a radio or router): MAVSDK discovers each by sysid,
+    stream requests and commands reach only the system they target."""
     sysids = {1, 2, 3}
     commands = {1: (1.5, 0.0, 0.0), 2: (0.0, 1.5, 0.0), 3: (-1.5, 0.0, 0.0)}
 
@@ -474,7 +476,7 @@ def test_mavsdk_several_systems_on_one_link() -> None:
         async with mavsdk_client(port) as sdk:
             systems = await wait_systems(sdk, sysids, 15.0)
             vehicles = {sysid: Vehicle.of(sysid, s) for sysid, s in systems.items()}
-            await asyncio.gather(*(prepare(v, "px4") for v in vehicles.values()))
+            await asyncio.gather(*(prepare(v, personality) for v in vehicles.values()))
             # Only vehicle 2 is armed: the arm command must not reach 1 or 3.
             await vehicles[2].action.arm()
             await first_match(vehicles[2].telemetry.subscribe_armed(), bool, 5.0, "vehicle 2 armed")
@@ -487,7 +489,7 @@ def test_mavsdk_several_systems_on_one_link() -> None:
             await asyncio.gather(*(land_and_disarm(v) for v in vehicles.values()))
 
     with running_sim(
-        "--vehicles", "3", "--base-port", "0", "--shared-port", "0", "--personality", "px4", "--ready-after-s", "2"
+        "--vehicles", "3", "--base-port", "0", "--shared-port", "0", "--personality", personality, "--ready-after-s", "2"
     ) as sim:
         ports = set(sim.ports_by_sysid.values())
         assert set(sim.ports_by_sysid) == sysids and len(ports) == 1, sim.lines
