@@ -488,9 +488,9 @@ def test_mavsdk_several_systems_on_one_link(personality: str) -> None:
             await asyncio.gather(*(fly_offboard(v, commands[k], 4.0) for k, v in vehicles.items()))
             await asyncio.gather(*(land_and_disarm(v) for v in vehicles.values()))
 
-    with running_sim(
-        "--vehicles", "3", "--base-port", "0", "--shared-port", "0", "--personality", personality, "--ready-after-s", "2"
-    ) as sim:
+    args = ("--vehicles", "3", "--base-port", "0", "--shared-port", "0", "--personality", personality,
+            "--ready-after-s", "2")
+    with running_sim(*args) as sim:
         ports = set(sim.ports_by_sysid.values())
         assert set(sim.ports_by_sysid) == sysids and len(ports) == 1, sim.lines
         run(fleet(ports.pop()), timeout_s=150.0)
