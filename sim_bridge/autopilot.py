@@ -108,7 +108,7 @@ class Vehicle:
             self.say(SEV_WARNING, "Flight mode change failed" if self.ardupilot
                      else f"Switching to {mode} is currently not available")
             return p.refused_result
-        if not self.ready(t_s) and behaviour in ("guided", "rtl", "brake", "hold") and mode != p.boot_mode:
+        if not self.ready(t_s) and mode in p.position_modes and mode != p.boot_mode:
             self.say(SEV_WARNING, "Flight mode change failed: requires position" if self.ardupilot
                      else "Switching to mode denied: no valid position estimate")
             return p.refused_result

@@ -154,3 +154,27 @@ def system_time(time_unix_usec: int, time_boot_ms: int) -> Msg:
 
 def message_interval(message_id: int, interval_us: int) -> Msg:
     return Msg("MESSAGE_INTERVAL", {"message_id": message_id, "interval_us": interval_us})
+
+
+FTP_ACK, FTP_NAK = 128, 129
+FTP_TERMINATE_SESSION, FTP_RESET_SESSIONS = 1, 2
+FTP_ERR_FILE_NOT_FOUND = 10
+FTP_PAYLOAD_LEN = 251
+
+
+def ftp_reply(request: bytes, target_system: int, target_component: int) -> Msg:
+    """FILE_TRANSFER_PROTOCOL answer to one MAVFTP request: no files are served.
+
+    Session ends are ACKed, everything else is NAKed with FileNotFound, so that a client
+    (MAVProxy fetches parameters by FTP first) falls back at once instead of timing out.
+    Header: seq u16 (request + 1), session, opcode, size, req_opcode, burst_complete, pad, offset u32.
+    """
+    seq = (int.from_bytes(bytes(request[0:2]), "little") + 1) & 0xFFFF
+    session, req_opcode = request[2], request[3]
+    ack = req_opcode in (FTP_TERMINATE_SESSION, FTP_RESET_SESSIONS)
+    header = seq.to_bytes(2, "little") + bytes([session, FTP_ACK if ack else FTP_NAK, 0 if ack else 1,
+                                                 req_opcode, 0, 0]) + bytes(4)
+    data = header + (b"" if ack else bytes([FTP_ERR_FILE_NOT_FOUND]))
+    payload = list(data) + [0] * (FTP_PAYLOAD_LEN - len(data))
+    return Msg("FILE_TRANSFER_PROTOCOL", {"target_network": 0, "target_system": target_system,
+                                          "target_component": target_component, "payload": payload})

@@ -68,6 +68,7 @@ class Personality:
     rtl_mode: str
     airborne_mode: str
     armable_modes: frozenset[str]
+    position_modes: frozenset[str]  # modes that need a position estimate (refused before ready)
     refused_result: int  # result of a command that is understood but not allowed now
     params: dict[str, Param] = field(default_factory=dict)
     sysid_param: str = "SYSID_THISMAV"
@@ -131,6 +132,7 @@ ARDUPILOT = Personality(
     behaviour=ARDUCOPTER_BEHAVIOUR, boot_mode="STABILIZE", hold_mode="LOITER", guided_mode="GUIDED",
     land_mode="LAND", rtl_mode="RTL", airborne_mode="GUIDED",
     armable_modes=frozenset({"STABILIZE", "ALT_HOLD", "LOITER", "POSHOLD", "GUIDED"}),
+    position_modes=frozenset({"AUTO", "GUIDED", "LOITER", "RTL", "CIRCLE", "POSHOLD", "BRAKE", "SMART_RTL"}),
     refused_result=MAV_RESULT_FAILED,
     params={
         "SYSID_THISMAV": Param(1, _I), "SYSID_MYGCS": Param(255, _I), "GUID_TIMEOUT": Param(3.0),
@@ -148,6 +150,8 @@ PX4 = Personality(
     land_mode="AUTO.LAND", rtl_mode="AUTO.RTL", airborne_mode="AUTO.LOITER",
     armable_modes=frozenset({"AUTO.LOITER", "AUTO.TAKEOFF", "OFFBOARD", "POSCTL", "ALTCTL", "MANUAL",
                              "STABILIZED", "ACRO"}),
+    position_modes=frozenset({"POSCTL", "OFFBOARD", "AUTO.TAKEOFF", "AUTO.LOITER", "AUTO.MISSION", "AUTO.RTL",
+                              "AUTO.LAND"}),
     refused_result=MAV_RESULT_TEMPORARILY_REJECTED,
     params={
         "MAV_SYS_ID": Param(1, _I), "COM_OF_LOSS_T": Param(1.0), "COM_OBL_RC_ACT": Param(0, _I),
