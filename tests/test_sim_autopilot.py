@@ -199,3 +199,13 @@ def test_wind_pushes_a_hovering_vehicle_downwind_but_the_hold_holds():
         world.step(DT)
     assert 0.3 < world.pos[0, 0] < 3.0 and abs(world.pos[0, 1]) < 1e-6 and world.pos[0, 2] == pytest.approx(10.0)
     assert np.linalg.norm(world.vel[0]) < 0.01
+
+
+def test_only_position_modes_wait_for_a_position():
+    r = Rig(ARDUPILOT, ready_at_s=5.0)
+    assert r.v.set_mode("ALT_HOLD", r.t) == OK and r.v.set_mode("STABILIZE", r.t) == OK
+    assert r.v.set_mode("LOITER", r.t) == MAV_RESULT_FAILED and r.v.set_mode("GUIDED", r.t) == MAV_RESULT_FAILED
+    assert r.v.set_mode("LAND", r.t) == OK
+    p = Rig(PX4, ready_at_s=5.0)
+    assert p.v.set_mode("AUTO.RTL", p.t) == MAV_RESULT_TEMPORARILY_REJECTED
+    assert p.v.set_mode("MANUAL", p.t) == MAV_RESULT_TEMPORARILY_REJECTED  # no RC in the simulator
