@@ -147,3 +147,38 @@ def test_telemetry_outage_policy(window, released, tmp_path):
         assert proc.returncode == 0, proc.stderr[-2000:]
         assert s["released"] == [] and "left: telemetry back" in events
         assert s["formation_error_final_rms_m"] <= 1.0
+
+
+def test_ctrl_c_while_waiting_for_readiness_exits_130_with_every_vehicle_disarmed(tmp_path):
+    path = small_mission(tmp_path / "m.yaml")
+    sim = Sim(path, tmp_path / "r.json", "--ready-after-s", "100000")
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "companion", "--mission", str(path), "--out", str(out),
+                             "--no-status", "--no-figures", *sim.connects()],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            log = out / "events.log"
+            if log.exists() and "[preflight] waiting for lead" in log.read_text():
+                break
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        report = sim.stop()
+    assert proc.returncode == 130, err
+    assert "companion: error: interrupted by signal 2" in err
+    assert all(not v["armed"] for v in report["per_vehicle"].values())
+    text = (out / "events.log").read_text()
+    assert "GPS fix type" in text or "pre-arm" in text  # the readiness reason was shown
+
+
+def test_bad_connection_string_is_a_one_line_usage_error(tmp_path):
+    proc = companion(MISSIONS / "static.yaml", tmp_path / "run", "--connect", "leader=udpout:127.0.0.1")
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        "companion: error: vehicle leader: bad connection string 'udpout:127.0.0.1': udpout needs HOST:PORT "
+        "with a port 1-65535"]
