@@ -7,5 +7,6 @@ Module map: ``codec`` (the only pymavlink importer: links, encode/decode, tlog),
 PX4 strategies), ``commands`` (COMMAND_LONG with ack, time-out and retries), ``runtime``
 (the receive/heartbeat/command loop), ``phases`` (connect, streams, arm, take off, land),
 ``flight`` (the formation control tick), ``runner`` (one whole run), ``status``
-(terminal status), ``bundled`` (the simulator as a child process), ``entry`` (CLI glue).
+(terminal status), ``events`` (events.log), ``errors`` (the LiveError family),
+``bundled`` (the simulator as a child process), ``entry`` (CLI glue).
 """

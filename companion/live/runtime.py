@@ -17,7 +17,7 @@ from typing import Callable, Iterable, Protocol
 from companion.live import messages
 from companion.live.clock import MissionClock
 from companion.live.commands import CommandTracker, PendingCommand
-from companion.live.errors import AbortRequested, LiveError, VehicleLostError
+from companion.live.errors import AbortRequested, VehicleLostError
 from companion.live.events import EventLog
 from companion.live.messages import Outgoing
 from companion.live.router import Router
@@ -155,4 +155,4 @@ def check_unexpected(rt: Runtime) -> str:
     return f" (heard system id {ids} instead: check the mission's sysid fields)"
 
 
-__all__ = ["Runtime", "select_wait", "check_unexpected", "LiveError"]
+__all__ = ["Runtime", "select_wait", "check_unexpected"]
