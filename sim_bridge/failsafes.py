@@ -102,6 +102,9 @@ def on_touchdown(v: Vehicle, t_s: float) -> None:
         v.armed = False
         return
     if v.ardupilot:
-        v.disarm(t_s)
+        if v.behaviour in ("land", "rtl"):
+            v.disarm(t_s)  # LAND disarms on touchdown; other modes wait DISARM_DELAY on the ground
+        else:
+            v.ground_since_s = t_s
     else:
         v.landed_at_s = t_s

@@ -21,6 +21,7 @@ POS_GAIN_1_S = 1.0
 YAW_RATE_MAX_RAD_S = 1.5
 BRAKE_DONE_M_S = 0.2
 TOUCHDOWN_M = 0.02
+SETTLED_M_S = 0.5
 
 
 @dataclass
@@ -134,7 +135,7 @@ class World:
         return vel_cmd, acc_ff
 
     def step(self, dt_s: float) -> dict[str, np.ndarray]:
-        """Advance by ``dt_s``; returns masks of events: touchdown, brake_done."""
+        """Advance by ``dt_s``; returns masks of events: touchdown (landed, whatever the guidance), brake_done."""
         vel_cmd, acc_ff = self.guidance()
         grounded = ~self.flying
         vel_cmd[grounded] = 0.0
@@ -149,7 +150,8 @@ class World:
         self.vel[grounded] = 0.0
         self._step_yaw(dt_s)
         descending = (self.guide == LAND) | (self.guide == FALL)
-        touchdown = self.flying & descending & (self.pos[:, 2] <= TOUCHDOWN_M)
+        settled = (vel_cmd[:, 2] <= 0.0) & (np.linalg.norm(self.vel, axis=1) < SETTLED_M_S)  # a land detector
+        touchdown = self.flying & (descending | settled) & (self.pos[:, 2] <= TOUCHDOWN_M)
         self.flying &= ~touchdown
         self.pos[touchdown, 2] = 0.0
         self.vel[touchdown] = 0.0

@@ -209,3 +209,16 @@ def test_only_position_modes_wait_for_a_position():
     p = Rig(PX4, ready_at_s=5.0)
     assert p.v.set_mode("AUTO.RTL", p.t) == MAV_RESULT_TEMPORARILY_REJECTED
     assert p.v.set_mode("MANUAL", p.t) == MAV_RESULT_TEMPORARILY_REJECTED  # no RC in the simulator
+
+
+def test_landing_by_setpoints_is_detected_and_disarm_delay_follows():
+    r = Rig(ARDUPILOT, ready_at_s=0.0)
+    r.v.set_mode("GUIDED", r.t), r.v.arm(r.t), r.v.takeoff(2.0, r.t)
+    r.run(10, until=lambda: r.z > 1.95)
+    r.v.setpoint(velocity(0.0, 0.0, -1.5), r.t)  # down within GUID_TIMEOUT
+    r.run(5, until=lambda: not r.world.flying[0])
+    assert not r.world.flying[0] and r.z == 0.0 and r.v.armed and r.v.mode == "GUIDED"
+    landed = r.t
+    r.run(12, until=lambda: not r.v.armed)
+    assert not r.v.armed and r.t - landed == pytest.approx(10.0, abs=0.1)
+    assert not r.v.setpoint(velocity(0.0, 0.0, 1.0), r.t)  # on the ground GUIDED waits for a takeoff

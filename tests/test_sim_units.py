@@ -314,12 +314,11 @@ def test_no_collision_when_passing_apart_and_ground_contact():
     for _ in range(600):
         touchdowns += int(w.step(0.02)["touchdown"].sum())
     assert w.log.events == [] and w.log.min_separation_m == pytest.approx(5.0)
-    assert (w.pos[:, 2] >= 0).all() and touchdowns == 0  # velocity descent is not a landing
+    assert (w.pos[:, 2] == 0).all() and touchdowns == 2 and not w.flying.any()  # the land detector
     w.land(0)
-    w.land(1)
     for _ in range(50):
         touchdowns += int(w.step(0.02)["touchdown"].sum())
-    assert touchdowns == 2 and not w.flying.any()
+    assert touchdowns == 2 and (w.pos[:, 2] == 0).all()  # on the ground already: no second touchdown
 
 
 def test_landing_and_brake():
