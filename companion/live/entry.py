@@ -2,7 +2,7 @@
 
     companion --mission PATH [--connect NAME=URL ...] [--out DIR] [--sim-speedup K]
               [--sim-personality ardupilot|px4] [--sim-arg ARG ...] [--connect-timeout S]
-              [--ready-timeout S] [--no-status] [--no-accel-ff]
+              [--ready-timeout S] [--gcs-sysid ID] [--no-status] [--no-accel-ff]
 
 Without any connection (none in the mission, no --connect) the bundled simulator is
 started as a child process; see bundled.py. Exit codes: runner.py.
@@ -35,6 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="wall seconds to wait for every vehicle's heartbeat (default 15)")
     g.add_argument("--ready-timeout", type=float, default=120.0, metavar="S",
                    help="seconds (vehicle time) to wait for pre-arm readiness and arming (default 120)")
+    g.add_argument("--gcs-sysid", type=int, default=255, metavar="ID",
+                   help="the companion's own MAVLink system id (default 255, ArduPilot's SYSID_MYGCS)")
     g.add_argument("--no-status", action="store_true", help="no live status display (events still logged)")
     g.add_argument("--no-accel-ff", action="store_true", help="send velocity setpoints without acceleration")
 
@@ -64,6 +66,12 @@ def run_live(mission: Mission, mission_path: Path, args: argparse.Namespace, out
     from companion.live.bundled import BundledSim, fold_report
     from companion.live.runner import LiveOptions, LiveRun
 
+    if not 1 <= args.gcs_sysid <= 255:
+        raise ConnectionStringError(f"--gcs-sysid: must be 1..255, got {args.gcs_sysid}")
+    from companion.live.runner import vehicle_sysids
+
+    if args.gcs_sysid in vehicle_sysids(mission):
+        raise ConnectionStringError(f"--gcs-sysid {args.gcs_sysid}: a mission vehicle has that system id")
     urls = connections(mission, args.connect)
     missing = [n for n, u in urls.items() if u is None]
     sim = None
@@ -83,7 +91,7 @@ def run_live(mission: Mission, mission_path: Path, args: argparse.Namespace, out
         urls = dict(sim.urls)
     options = LiveOptions(apf_method=args.apf, connect_timeout_s=args.connect_timeout,
                           ready_timeout_s=args.ready_timeout, status=not args.no_status,
-                          accel_ff=not args.no_accel_ff, figures=not args.no_figures)
+                          accel_ff=not args.no_accel_ff, figures=not args.no_figures, gcs_sysid=args.gcs_sysid)
     finalize = (lambda: fold_report(sim.stop())) if sim is not None else None
     try:
         code, summary = LiveRun(mission, mission_path, urls, out_dir, options, finalize).run()

@@ -48,7 +48,9 @@ class LiveOptions:
     ready_timeout_s: pre-arm readiness and arming retries (mission); arm_retry_s: between
     arming attempts; stale_s / release_s: telemetry-loss policy (flight.py);
     altitude_tolerance_m: take-off done within this of the group altitude;
-    accel_ff: send the acceleration feed-forward; status: live status display."""
+    accel_ff: send the acceleration feed-forward; gcs_sysid: the companion's own system id
+    (ArduPilot's GCS failsafe counts heartbeats from SYSID_MYGCS, 255 by default);
+    status: live status display."""
 
     apf_method: str | None = None
     connect_timeout_s: float = 15.0
@@ -59,6 +61,7 @@ class LiveOptions:
     release_s: float = 3.0
     altitude_tolerance_m: float = 1.0
     accel_ff: bool = True
+    gcs_sysid: int = 255
     status: bool = True
     figures: bool = True
 
@@ -117,8 +120,9 @@ class LiveRun:
         code, error = EXIT_OK, None
         previous = {}
         try:
-            links = open_links(list(dict.fromkeys(self.urls[v.name] for v in vehicles)), tlog)
-            rt = Runtime(links, vehicles, self.urls, self.clock, events)
+            links = open_links(list(dict.fromkeys(self.urls[v.name] for v in vehicles)), tlog,
+                               source_system=self.opt.gcs_sysid)
+            rt = Runtime(links, vehicles, self.urls, self.clock, events, own_sysid=self.opt.gcs_sysid)
             previous = _install_signals(rt)
             rt.jobs.append(lambda: self._show(rt))
             self._fly(rt, vehicles, events)

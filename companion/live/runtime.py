@@ -56,10 +56,10 @@ class Runtime:
 
     def __init__(self, links: dict[str, LinkLike], vehicles: list[VehicleState], urls: dict[str, str],
                  clock: MissionClock, events: EventLog,
-                 wait: Callable[[Iterable[LinkLike], float], None] = select_wait) -> None:
+                 wait: Callable[[Iterable[LinkLike], float], None] = select_wait, own_sysid: int = 255) -> None:
         self.links, self.vehicles, self.urls = links, vehicles, urls
         self.clock, self.events, self._wait = clock, events, wait
-        self.router = Router({v.sysid: v for v in vehicles}, log=events.log)
+        self.router = Router({v.sysid: v for v in vehicles}, log=events.log, own_sysid=own_sysid)
         self.commands = CommandTracker(self.send_to, clock.wall, events.log)
         self.jobs: list[Callable[[], None]] = []
         self.abort_signal: int | None = None
