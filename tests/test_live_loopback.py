@@ -118,6 +118,20 @@ def compare_with_offline(live: dict, live_traj, shipped: dict, mission) -> dict:
     return figures
 
 
+def _homes_m(tlog_path, mission) -> list:
+    """Each vehicle's home (HOME_POSITION in the tlog) in the mission frame, east/north m."""
+    from pymavlink import mavutil
+
+    from formation.frames import geodetic_to_enu
+
+    homes = {}
+    log = mavutil.mavlink_connection(str(tlog_path))
+    while (m := log.recv_match(type="HOME_POSITION")) is not None:
+        homes[m.get_srcSystem()] = (m.latitude * 1e-7, m.longitude * 1e-7, m.altitude * 1e-3)
+    assert len(homes) == len(mission.vehicles)
+    return [geodetic_to_enu(np.array([h]), mission.origin)[0, :2] for h in homes.values()]
+
+
 def check_run(out, report, *, code=0):
     s = summary(out)
     assert s["exit_code"] == code and s["end_reason"] == "hold", s.get("error")
@@ -131,7 +145,7 @@ def check_run(out, report, *, code=0):
 
 @pytest.mark.parametrize("scene,personality,sim_args", [
     ("static", "ardupilot", []),
-    ("static", "px4", []),
+    ("static", "px4", ["--home-spread-m", "300", "--seed", "4"]),  # homes / EKF origins 150-300 m away
     ("dynamic", "ardupilot", ["--shared-port", "0"]),  # all eight vehicles behind one UDP port
     ("dynamic", "px4", []),
 ])
@@ -148,27 +162,16 @@ def test_shipped_missions_fly_over_mavlink(scene, personality, sim_args, tmp_pat
     assert set(s["autopilots"].values()) == {"ArduPilot" if personality == "ardupilot" else "PX4"}
     if "--shared-port" in sim_args:
         assert len(set(s["connections"].values())) == 1
+    if "--home-spread-m" in sim_args:  # different homes fly the mission as well as a common one
+        homes = _homes_m(tmp_path / "run" / "telemetry.tlog", load_mission(path))
+        gaps = [np.linalg.norm(a - b) for i, a in enumerate(homes) for b in homes[i + 1:]]
+        assert min(gaps) >= 50.0 and max(gaps) <= 650.0, gaps
     off = offline(path, tmp_path_factory)
     cmp = compare_with_offline(s, read_trajectory(tmp_path / "run" / "trajectory.csv"), off, load_mission(path))
     print(scene, personality, cmp, {k: s[k] for k in ("min_separation_m", "time_to_formation_s")})
     assert (tmp_path / "run" / "telemetry.tlog").stat().st_size > 10000
     if not figures:
         assert len(list((tmp_path / "run" / "figures").glob("*.png"))) >= 4
-
-
-def test_homes_hundreds_of_metres_apart_fly_as_well(tmp_path, tmp_path_factory):
-    """Each vehicle's home / EKF origin 150-300 m from its spawn: positions come from
-    GLOBAL_POSITION_INT in the mission frame, so the result matches the common-home run."""
-    path = MISSIONS / "dynamic.yaml"
-    sim = Sim(path, tmp_path / "report.json", "--home-spread-m", "300", "--seed", "4")
-    try:
-        proc = companion(path, tmp_path / "run", *sim.connects(), "--no-figures")
-    finally:
-        report = sim.stop()
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    s = check_run(tmp_path / "run", report)
-    off = offline(path, tmp_path_factory)
-    print(compare_with_offline(s, read_trajectory(tmp_path / "run" / "trajectory.csv"), off, load_mission(path)))
 
 
 @pytest.mark.parametrize("personality", ["ardupilot", "px4"])
