@@ -57,6 +57,32 @@ def consensus_accel(
     return coupling + pinned
 
 
+def without_inactive(laplacian: np.ndarray, pinning: np.ndarray, leader_index: np.ndarray,
+                     active: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The follower Laplacian and pinning with inactive vehicles taken out of the graph.
+
+    Edges to an inactive follower are dropped (its stale state must not pull on the
+    others). A follower left with no path to its leader through active followers,
+    or whose leader is inactive, is pinned to its leader directly (b_i = 1): the
+    companion knows every state, so this degraded graph still has a spanning tree.
+    """
+    if active.all():
+        return laplacian, pinning
+    adj = np.diag(np.diag(laplacian)) - laplacian
+    adj[~active, :] = 0.0
+    adj[:, ~active] = 0.0
+    pin = np.where(active & active[leader_index], pinning, 0.0)
+    # followers reachable from a pinned follower through active edges keep their graph
+    reached = pin > 0
+    frontier = reached.copy()
+    while frontier.any():
+        frontier = (adj[frontier].sum(axis=0) > 0) & ~reached
+        reached |= frontier
+    is_follower = np.arange(len(pin)) != leader_index
+    pin = np.where(is_follower & active & ~reached, 1.0, pin)
+    return np.diag(adj.sum(axis=1)) - adj, pin
+
+
 def step_state(pos_m: np.ndarray, vel_m_s: np.ndarray, accel_m_s2: np.ndarray, period_s: float) -> tuple[np.ndarray, np.ndarray]:
     """One step of eq 16, s((k+1)T) = Kd s(kT) + Zd a(kT), for (N, d) arrays."""
     return pos_m + period_s * vel_m_s + 0.5 * period_s**2 * accel_m_s2, vel_m_s + period_s * accel_m_s2

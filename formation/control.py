@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from formation import potential
-from formation.consensus import consensus_accel
+from formation.consensus import consensus_accel, without_inactive
 from formation.neighbours import obstacle_pairs, uav_pairs
 from formation.plan import FormationPlan
 from formation.vehicle_model import clip_norm, limit_velocity
@@ -249,10 +249,11 @@ def control_step(
 ) -> tuple[Command, ControlState]:
     """Setpoints for all N vehicles from their (N, 3) ENU positions and velocities.
 
-    active (N,) bool: vehicles whose telemetry is fresh; the others are still avoided
-    as obstacles at their last known position but are commanded to stop (and take no
-    part in consensus as leaders of anyone: their followers hold their own formation
-    slot relative to the stale leader state, which is the safest known reference).
+    active (N,) bool: vehicles whose telemetry is fresh (and which are still under the
+    companion's control). The others are avoided as obstacles at their last known
+    position, get no valid setpoint, and leave the consensus graph: followers cut off
+    from their leader by them are pinned to it directly, and followers of an inactive
+    leader hold their slots around its last known position.
     """
     pos_m = np.asarray(pos_m, dtype=float)
     vel_m_s = np.asarray(vel_m_s, dtype=float)
@@ -274,8 +275,12 @@ def control_step(
     reads_only = (plan.is_leader & ~plan.steer_leader) | ~active
     reads_only |= ~np.isfinite(state.cmd_vel_m_s).all(axis=1)
     vel_ref = np.where(reads_only[:, None], vel2, state.cmd_vel_m_s[:, :2])
-    acc_cons = consensus_accel(pos2, vel_ref, plan.offsets_m, plan.leader_index, plan.laplacian,
-                               plan.pinning, plan.consensus.omega, plan.consensus.phi)
+    # an inactive leader is taken as hovering where it was last seen, so that its
+    # followers hold their slots instead of flying on with a stale velocity
+    vel_ref[~active] = 0.0
+    lap, pinning = without_inactive(plan.laplacian, plan.pinning, plan.leader_index, active)
+    acc_cons = consensus_accel(pos2, vel_ref, plan.offsets_m, plan.leader_index, lap,
+                               pinning, plan.consensus.omega, plan.consensus.phi)
     nominal = vel_ref + dt_s * acc_cons
     nominal[steer] = leader_velocity(pos2[steer], plan.goals_m[steer], plan)
     nominal[reads_only & plan.is_leader] = vel2[reads_only & plan.is_leader]

@@ -73,3 +73,28 @@ def test_leader_rows_get_no_consensus_acceleration():
                         np.zeros((2, 2)), np.array([0.0, 1.0]), 0.3, 1.0)
     np.testing.assert_array_equal(a[0], [0, 0])
     np.testing.assert_allclose(a[1], [-1.5, -1.5])
+
+
+def test_inactive_follower_leaves_the_graph_and_cut_off_followers_are_pinned():
+    from formation.consensus import without_inactive
+
+    # leader 0; chain 0-1-2-3 among followers (pinning only on 1)
+    lap = np.zeros((4, 4))
+    lap[1:, 1:] = laplacian(adjacency_from_edges(3, [(0, 1), (1, 2)]))
+    pinning = np.array([0.0, 1.0, 0.0, 0.0])
+    leader = np.zeros(4, dtype=int)
+    new_lap, new_pin = without_inactive(lap, pinning, leader, np.array([True, True, False, True]))
+    np.testing.assert_array_equal(new_lap[2], 0.0)
+    np.testing.assert_array_equal(new_lap[:, 2], 0.0)
+    np.testing.assert_array_equal(new_pin, [0.0, 1.0, 0.0, 1.0])  # 3 lost its path through 2
+    same = without_inactive(lap, pinning, leader, np.ones(4, dtype=bool))
+    assert same[0] is lap and same[1] is pinning
+
+
+def test_followers_of_an_inactive_leader_are_pinned_and_hold():
+    from formation.consensus import without_inactive
+
+    lap = np.zeros((3, 3))
+    lap[1:, 1:] = laplacian(adjacency_from_edges(2, [(0, 1)]))
+    _, pin = without_inactive(lap, np.array([0.0, 1.0, 1.0]), np.zeros(3, dtype=int), np.array([False, True, True]))
+    np.testing.assert_array_equal(pin, [0.0, 1.0, 1.0])

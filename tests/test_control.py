@@ -136,3 +136,24 @@ def test_a_vehicle_never_heard_does_not_poison_its_group():
         cmd, state = control_step(plan, pos, vel, state, 0.05, active=np.array([True, False, True]))
         assert cmd.valid.tolist() == [True, False, True]
         assert np.isfinite(cmd.vel_m_s).all() and np.abs(cmd.vel_m_s[2]).sum() > 0
+
+
+def test_a_stale_follower_does_not_hold_the_others_back():
+    mission = _mission(groups=[{
+        "name": "g", "goal_m": [100, 0], "altitude_m": 10, "topology": "chain",
+        "vehicles": [{"name": "L", "role": "leader", "position_m": [0, 0]},
+                     {"name": "a", "role": "follower", "position_m": [-12, 0], "offset_m": [-12, 0]},
+                     {"name": "b", "role": "follower", "position_m": [-24, 0], "offset_m": [-24, 0]}],
+    }])
+    plan = plan_from_mission(mission)
+    pos = np.array([[0, 0, 10], [-12, 30, 10], [-24, 0, 10]], dtype=float)  # a is stuck far off
+    vel = np.zeros((3, 3))
+    state = initial_state(vel)
+    active = np.array([True, False, True])
+    for _ in range(int(90 / 0.05)):
+        cmd, state = control_step(plan, pos, vel, state, 0.05, active=active)
+        new_pos, vel = step(pos, vel, cmd.vel_m_s, cmd.acc_m_s2, 0.05, mission.limits)
+        pos = np.where(active[:, None], new_pos, pos)
+    # b was reachable only through a: it is pinned to the leader and keeps its slot
+    np.testing.assert_allclose(pos[2, :2] - pos[0, :2], [-24, 0], atol=0.3)
+    assert np.linalg.norm(pos[0, :2] - [100, 0]) < 0.5
