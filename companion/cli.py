@@ -97,11 +97,15 @@ def default_out_dir(scene: str, now: _dt.datetime | None = None, base: Path = Pa
 
 
 def print_summary(summary: dict[str, Any], run_dir: Path | None = None) -> None:
-    """The summary as JSON on stdout (collision event list shortened), the directory on stderr."""
+    """The summary as JSON on stdout, the directory on stderr. Long lists and nested
+    records (the simulator's per-vehicle report) are shortened; summary.json has them whole."""
     shown = dict(summary)
     events = shown.get("collision_events")
     if isinstance(events, list) and len(events) > 10:
         shown["collision_events"] = events[:10] + [f"... {len(events) - 10} more in {SUMMARY_JSON}"]
+    for key, value in summary.items():
+        if isinstance(value, dict) and any(isinstance(v, dict) for v in value.values()):
+            shown[key] = f"(in {SUMMARY_JSON})"
     print(json.dumps(shown, indent=2), flush=True)
     if run_dir is not None:
         print(f"run directory: {run_dir}", file=sys.stderr, flush=True)

@@ -19,7 +19,8 @@ Per vehicle i (docs/method.md explains each choice):
 4. safety filter: the closing speed to every UAV or obstacle within reach is capped so
    that the UAV can still stop before the safety distance (a discrete barrier condition);
 5. limits: speed, acceleration (change of the command per tick), climb and descent;
-   a vehicle whose command is not finite is told to stop instead.
+   an inactive vehicle is braked at the acceleration limit; a vehicle whose command is
+   not finite is told to stop instead.
 """
 
 from __future__ import annotations
@@ -51,8 +52,9 @@ class ControlState:
 @dataclass(frozen=True)
 class Command:
     """Setpoints of one tick, ENU: vel_m_s (N, 3), acc_m_s2 (N, 3) feed-forward,
-    apf_weight (N,) in [0, 1], and valid (N,): False for a vehicle that must not be sent
-    this setpoint (inactive, unknown state, or a non-finite result); its rows are zero."""
+    apf_weight (N,) in [0, 1], and valid (N,): False where the result was not finite
+    (its rows are then zero: stop). Inactive vehicles get a braking ramp at the
+    acceleration limit, valid to send in case they still hear the companion."""
 
     vel_m_s: np.ndarray
     acc_m_s2: np.ndarray
@@ -251,7 +253,8 @@ def control_step(
 
     active (N,) bool: vehicles whose telemetry is fresh (and which are still under the
     companion's control). The others are avoided as obstacles at their last known
-    position, get no valid setpoint, and leave the consensus graph: followers cut off
+    position, are braked to a stop at the acceleration limit, and leave the consensus
+    graph: followers cut off
     from their leader by them are pinned to it directly, and followers of an inactive
     leader hold their slots around its last known position.
     """
@@ -306,18 +309,19 @@ def control_step(
     horiz = _safety_filter(plan, horiz, pos2, pairs, vel2)
     vert = ALTITUDE_GAIN_1_S * (plan.altitude_m - pos_m[:, 2])
     wanted = limit_velocity(np.column_stack([horiz, vert]), lim)
+    wanted[~active] = 0.0  # an inactive vehicle is braked to a stop
     # the acceleration limit holds for the 3-D change of the command; stepping from one
     # admissible velocity towards another keeps the speed limits too (the set is convex)
     prev = state.cmd_vel_m_s
     vel_cmd = prev + clip_norm(wanted - prev, lim.max_accel_m_s2 * dt_s)
     acc_cmd = (vel_cmd - prev) / dt_s
 
-    valid = active & np.isfinite(vel_cmd).all(axis=1)
+    valid = np.isfinite(vel_cmd).all(axis=1) & np.isfinite(acc_cmd).all(axis=1)
     vel_cmd[~valid] = 0.0
     acc_cmd[~valid] = 0.0
     if smoothed is not None and not np.isfinite(smoothed).all():
         smoothed = None
-    # a vehicle without a fresh command restarts its reference from what it does
+    # a vehicle whose command could not be computed restarts its reference from what it does
     reference = np.where(valid[:, None], vel_cmd, vel_m_s)
     command = Command(vel_m_s=vel_cmd, acc_m_s2=acc_cmd, apf_weight=w, valid=valid)
     return command, ControlState(smoothed=smoothed, cmd_vel_m_s=reference)

@@ -70,9 +70,23 @@ def test_non_finite_input_never_leaves_as_a_setpoint():
     vel = np.zeros((3, 3))
     cmd, state = control_step(plan, pos, vel, initial_state(vel), 0.05)
     assert np.isfinite(cmd.vel_m_s).all() and np.isfinite(cmd.acc_m_s2).all()
-    assert not cmd.valid[1]
-    np.testing.assert_array_equal(cmd.vel_m_s[1], 0.0)
+    np.testing.assert_array_equal(cmd.vel_m_s[1], 0.0)  # unknown state: stop
     assert np.isfinite(state.cmd_vel_m_s).all()
+
+
+def test_inactive_vehicle_is_braked_within_the_acceleration_limit():
+    mission = _mission()
+    plan = plan_from_mission(mission)
+    pos = np.array([[0, 0, 10], [-20, 15, 10], [-30, -15, 10]], dtype=float)
+    vel = np.array([[3, 0, 0], [6, 0, 0], [3, 0, 0]], dtype=float)
+    state = initial_state(vel)
+    speeds = []
+    for _ in range(60):
+        cmd, state = control_step(plan, pos, vel, state, 0.05, active=np.array([True, False, True]))
+        speeds.append(np.linalg.norm(cmd.vel_m_s[1]))
+    steps = -np.diff([6.0] + speeds)
+    assert np.all(steps <= mission.limits.max_accel_m_s2 * 0.05 + 1e-9) and np.all(steps >= 0)
+    assert speeds[-1] == 0.0 and cmd.valid.all()
 
 
 def test_inactive_vehicles_are_told_to_stop_but_still_avoided():
@@ -134,7 +148,8 @@ def test_a_vehicle_never_heard_does_not_poison_its_group():
     state = initial_state(vel)
     for _ in range(5):
         cmd, state = control_step(plan, pos, vel, state, 0.05, active=np.array([True, False, True]))
-        assert cmd.valid.tolist() == [True, False, True]
+        assert cmd.valid.all()
+        np.testing.assert_array_equal(cmd.vel_m_s[1], 0.0)
         assert np.isfinite(cmd.vel_m_s).all() and np.abs(cmd.vel_m_s[2]).sum() > 0
 
 

@@ -8,12 +8,14 @@ resent between ticks: if the companion stalls, the autopilot's own setpoint
 time-out acts (ArduPilot GUID_TIMEOUT, PX4 COM_OF_LOSS_T).
 
 Telemetry-loss policy: a vehicle whose last position sample is older than
-``stale_s`` is inactive in control_step (commanded zero velocity, avoided by the
-others at its last known position); after ``release_s`` of staleness it is sent
-BRAKE/HOLD and released: it gets no more setpoints, even if it comes back (BRAKE is
-repeated when it is heard again, in case it missed the first). Released followers do not
-count in the hold-at-goal condition (runner.py); they still couple the others through
-the consensus graph, so a group whose member was released may not reach its formation.
+``stale_s`` is inactive in control_step: its setpoints ramp down to a stop at the
+acceleration limit (in case it still hears us), the others avoid it at its last known
+position, and it leaves the consensus graph (followers cut off by it are pinned to
+their leader). After ``release_s`` of staleness it is sent BRAKE/HOLD and released: it
+gets no more setpoints, even if it comes back (BRAKE is repeated when it is heard
+again, in case it missed the first). Released followers do not count in the
+hold-at-goal condition (runner.py). A vehicle never heard has an unknown (NaN) state,
+which control_step leaves out of every pair.
 A vehicle that leaves GUIDED/OFFBOARD by itself (pilot, failsafe) is released too.
 """
 
@@ -205,8 +207,6 @@ class ControlLoop:
             self.state = initial_state(vel)
             self.t_start = t
         active = fresh & np.array([v.name not in self.released for v in self.crew.vehicles])
-        if not np.all(np.isfinite(pos)):
-            pos = np.where(np.isfinite(pos), pos, 0.0)  # never-heard vehicles are inactive
         command, self.state = control_step(self.plan, pos, vel, self.state, self.dt_s, active)
         if self.on_tick is not None:
             self.on_tick(t - self.t_start, pos, vel, command.vel_m_s, active)
