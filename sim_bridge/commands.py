@@ -65,7 +65,10 @@ def handle_command(ctx: CommandContext, v: Vehicle, command: int, p: list[float]
     if command == SET_MESSAGE_INTERVAL:
         return _set_interval(ctx, slot, _int(p[0]), p[1], t_s)
     if command == GET_MESSAGE_INTERVAL:
-        reply(m.message_interval(_int(p[0]), ctx.streams.interval_us(slot, _int(p[0]))))
+        msg_id = _int(p[0])
+        if not 0 <= msg_id <= 0xFFFF:
+            return MAV_RESULT_DENIED
+        reply(m.message_interval(msg_id, ctx.streams.interval_us(slot, msg_id)))
         return MAV_RESULT_ACCEPTED
     if command in (REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION):
         msg_id = {REQUEST_AUTOPILOT_CAPABILITIES: s.AUTOPILOT_VERSION, GET_HOME_POSITION: s.HOME_POSITION}.get(
@@ -76,6 +79,10 @@ def handle_command(ctx: CommandContext, v: Vehicle, command: int, p: list[float]
     if command == DO_REPOSITION:
         return _reposition(ctx, v, p, t_s, relative_alt)
     return MAV_RESULT_UNSUPPORTED
+
+
+def _valid_geodetic(lat_deg: float, lon_deg: float, alt_m: float) -> bool:
+    return abs(lat_deg) <= 90 and abs(lon_deg) <= 180 and -1000 <= alt_m <= 20000
 
 
 def _reposition(ctx: CommandContext, v: Vehicle, p: list[float], t_s: float, relative_alt: bool) -> int:
@@ -90,6 +97,9 @@ def _reposition(ctx: CommandContext, v: Vehicle, p: list[float], t_s: float, rel
         v.enter(v.p.hold_mode, t_s)
     target = v.world.pos[v.idx].copy()
     alt_amsl = p[6] + v.home_alt_amsl_m if relative_alt else p[6]
+    if any(math.isfinite(x) for x in p[4:6]) and not _valid_geodetic(p[4], p[5], 0.0) \
+            or math.isfinite(alt_amsl) and not _valid_geodetic(0.0, 0.0, alt_amsl):
+        return MAV_RESULT_DENIED
     if math.isfinite(p[4]) and math.isfinite(p[5]):
         target = ctx.enu_from_geodetic(p[4], p[5], alt_amsl if math.isfinite(alt_amsl) else v.home_alt_amsl_m)
         if not math.isfinite(alt_amsl):
@@ -130,7 +140,7 @@ def _set_home(ctx: CommandContext, v: Vehicle, p: list[float], t_s: float) -> in
         home = v.world.pos[v.idx].copy()
         home[2] = 0.0
     else:
-        if not (math.isfinite(p[4]) and math.isfinite(p[5]) and math.isfinite(p[6])):
+        if not _valid_geodetic(p[4], p[5], p[6]):  # also false for NaN
             return MAV_RESULT_FAILED
         home = ctx.enu_from_geodetic(p[4], p[5], p[6])
     v.home_enu_m = home

@@ -13,6 +13,7 @@ from __future__ import annotations
 import heapq
 import selectors
 import socket
+import struct
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -148,7 +149,11 @@ class Link:
             return
         channel = self.up_channel(sysid) if self.up.active else None
         for p in peers:
-            data = encode(p.codec(sysid), msg)
+            try:
+                data = encode(p.codec(sysid), msg)
+            except (struct.error, ValueError, TypeError, OverflowError):  # a bug costs this message only
+                self.counters["encode_errors"] += 1
+                continue
             if channel is not None:
                 delay = channel.delay_s()
                 if delay is None:

@@ -35,6 +35,19 @@ MAV_LANDED_STATE_LANDING = 4
 CAPABILITIES = 0x2 | 0x4 | 0x8 | 0x80 | 0x100 | 0x2000
 
 
+def _i32(x: float) -> int:
+    """Round and saturate to int32 (a wire field never overflows, whatever the state)."""
+    return int(min(max(round(x), -2**31), 2**31 - 1)) if math.isfinite(x) else 0
+
+
+def _i16(x: float) -> int:
+    return int(min(max(round(x), -2**15), 2**15 - 1)) if math.isfinite(x) else 0
+
+
+def _u16(x: float) -> int:
+    return int(min(max(round(x), 0), 2**16 - 1)) if math.isfinite(x) else 0
+
+
 class Msg(NamedTuple):
     """One outgoing message: its MAVLink name and its wire fields."""
 
@@ -63,19 +76,19 @@ def sys_status(ready: bool, battery_remaining_pct: int = 100, drop_rate_pct: flo
 def gps_raw_int(time_usec: int, ready: bool, lat_deg: float, lon_deg: float, alt_amsl_m: float,
                 ground_speed_m_s: float, course_deg: float) -> Msg:
     return Msg("GPS_RAW_INT", {
-        "time_usec": time_usec, "fix_type": 3 if ready else 1, "lat": round(lat_deg * 1e7) if ready else 0,
-        "lon": round(lon_deg * 1e7) if ready else 0, "alt": round(alt_amsl_m * 1000) if ready else 0,
-        "eph": 70 if ready else 9999, "epv": 120 if ready else 9999, "vel": round(ground_speed_m_s * 100),
-        "cog": round((course_deg % 360.0) * 100), "satellites_visible": 14 if ready else 3})
+        "time_usec": time_usec, "fix_type": 3 if ready else 1, "lat": _i32(lat_deg * 1e7) if ready else 0,
+        "lon": _i32(lon_deg * 1e7) if ready else 0, "alt": _i32(alt_amsl_m * 1000) if ready else 0,
+        "eph": 70 if ready else 9999, "epv": 120 if ready else 9999, "vel": _u16(ground_speed_m_s * 100),
+        "cog": _u16((course_deg % 360.0) * 100) % 36000, "satellites_visible": 14 if ready else 3})
 
 
 def global_position_int(time_boot_ms: int, lat_deg: float, lon_deg: float, alt_amsl_m: float,
                         relative_alt_m: float, vel_ned_m_s: tuple[float, float, float], yaw_rad: float) -> Msg:
     return Msg("GLOBAL_POSITION_INT", {
-        "time_boot_ms": time_boot_ms, "lat": round(lat_deg * 1e7), "lon": round(lon_deg * 1e7),
-        "alt": round(alt_amsl_m * 1000), "relative_alt": round(relative_alt_m * 1000),
-        "vx": round(vel_ned_m_s[0] * 100), "vy": round(vel_ned_m_s[1] * 100), "vz": round(vel_ned_m_s[2] * 100),
-        "hdg": round(math.degrees(yaw_rad) % 360.0 * 100) % 36000})
+        "time_boot_ms": time_boot_ms, "lat": _i32(lat_deg * 1e7), "lon": _i32(lon_deg * 1e7),
+        "alt": _i32(alt_amsl_m * 1000), "relative_alt": _i32(relative_alt_m * 1000),
+        "vx": _i16(vel_ned_m_s[0] * 100), "vy": _i16(vel_ned_m_s[1] * 100), "vz": _i16(vel_ned_m_s[2] * 100),
+        "hdg": _u16(math.degrees(yaw_rad) % 360.0 * 100) % 36000})
 
 
 def local_position_ned(time_boot_ms: int, pos_ned_m: tuple[float, float, float],
@@ -93,14 +106,14 @@ def attitude(time_boot_ms: int, roll_rad: float, pitch_rad: float, yaw_rad: floa
 
 def vfr_hud(ground_speed_m_s: float, yaw_rad: float, alt_amsl_m: float, climb_m_s: float, armed: bool) -> Msg:
     return Msg("VFR_HUD", {"airspeed": ground_speed_m_s, "groundspeed": ground_speed_m_s,
-                           "heading": round(math.degrees(yaw_rad)) % 360, "throttle": 50 if armed else 0,
+                           "heading": _i16(math.degrees(yaw_rad)) % 360, "throttle": 50 if armed else 0,
                            "alt": alt_amsl_m, "climb": climb_m_s})
 
 
 def home_position(time_usec: int, lat_deg: float, lon_deg: float, alt_amsl_m: float,
                   home_ned_m: tuple[float, float, float]) -> Msg:
     return Msg("HOME_POSITION", {
-        "latitude": round(lat_deg * 1e7), "longitude": round(lon_deg * 1e7), "altitude": round(alt_amsl_m * 1000),
+        "latitude": _i32(lat_deg * 1e7), "longitude": _i32(lon_deg * 1e7), "altitude": _i32(alt_amsl_m * 1000),
         "x": home_ned_m[0], "y": home_ned_m[1], "z": home_ned_m[2], "q": [1.0, 0.0, 0.0, 0.0],
         "approach_x": 0.0, "approach_y": 0.0, "approach_z": 0.0, "time_usec": time_usec})
 

@@ -66,6 +66,22 @@ def _ned_to_enu(v) -> np.ndarray:
     return np.array([v[1], v[0], -v[2]], dtype=float)
 
 
+MAX_POS_M, MAX_VEL_M_S = 1e7, 1e3
+
+
+def _insane(ardupilot: bool, type_mask: int, *groups: np.ndarray) -> Refused | None:
+    """Refuse infinite or absurd values in the fields the mask uses (ArduPilot also NaN; PX4 reads NaN as unset)."""
+    raw = np.concatenate(groups)
+    used = np.array([not type_mask >> b & 1 for b in range(9)])
+    limit = np.array([MAX_POS_M] * 3 + [MAX_VEL_M_S] * 6)
+    with np.errstate(invalid="ignore"):
+        bad = used & (np.isinf(raw) | (np.abs(raw) > limit) | (np.isnan(raw) if ardupilot else False))
+    if bad.any():
+        return Refused("values out of range", stop=ardupilot,
+                       text=None if ardupilot else "SET_POSITION_TARGET_LOCAL_NED invalid")
+    return None
+
+
 def _vec_keep_nan(local: LocalFrame, vec_ned: np.ndarray) -> np.ndarray:
     """NED vector in the local frame to mission ENU, NaN axes staying NaN (the frames differ by micro-radians)."""
     v = _ned_to_enu(vec_ned)
@@ -76,8 +92,11 @@ def local_ned_target(ardupilot: bool, frame: int, type_mask: int, pos_ned, vel_n
                      yaw_rate: float, local: LocalFrame, pos_enu_m: np.ndarray, yaw_now_rad: float) -> Target | Refused:
     """Convert one SET_POSITION_TARGET_LOCAL_NED (wire units: m, m/s, m/s^2, rad) for a vehicle at ``pos_enu_m``."""
     pos_ned, vel_ned, acc_ned = (np.asarray(v, dtype=float) for v in (pos_ned, vel_ned, acc_ned))
-    yaw_t = math.nan if type_mask & YAW_BIT else float(yaw)
-    rate_t = math.nan if type_mask & YAW_RATE_BIT else float(yaw_rate)
+    insane = _insane(ardupilot, type_mask, pos_ned, vel_ned, acc_ned)
+    if insane is not None:
+        return insane
+    yaw_t = math.nan if type_mask & YAW_BIT or not math.isfinite(yaw) else float(yaw)
+    rate_t = math.nan if type_mask & YAW_RATE_BIT or not math.isfinite(yaw_rate) else float(yaw_rate)
     if ardupilot:
         return _ardupilot_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t, local, pos_enu_m, yaw_now_rad)
     return _px4_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t, local, yaw_now_rad)
@@ -144,11 +163,18 @@ def global_int_target(ardupilot: bool, frame: int, type_mask: int, lat_deg: floa
         return Refused(f"frame {frame} unsupported", stop=ardupilot,
                        text=None if ardupilot else f"SET_POSITION_TARGET_GLOBAL_INT invalid coordinate frame {frame}")
     pos_ignore, vel_ignore, acc_ignore = (bool(type_mask & b) for b in (POS_BITS, VEL_BITS, ACC_BITS))
+    vel_ned, acc_ned = np.asarray(vel_ned, dtype=float), np.asarray(acc_ned, dtype=float)
+    insane = _insane(ardupilot, type_mask | POS_BITS, np.zeros(3), vel_ned, acc_ned)  # lat/lon: checked below
+    if insane is not None:
+        return Refused(insane.reason, stop=ardupilot,
+                       text=None if ardupilot else "SET_POSITION_TARGET_GLOBAL_INT invalid")
     if type_mask & FORCE_BIT and not acc_ignore:
         return Refused("force unsupported", stop=ardupilot,
                        text=None if ardupilot else "SET_POSITION_TARGET_GLOBAL_INT force not supported")
     pos = NAN3
     if not pos_ignore:
+        if not (abs(lat_deg) <= 90 and abs(lon_deg) <= 180 and math.isfinite(alt_m)):
+            return Refused("latitude/longitude out of range", stop=ardupilot)
         if frame in absolute:
             alt_amsl = alt_m
         elif frame in relative:

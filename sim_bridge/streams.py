@@ -85,7 +85,7 @@ class StreamTable:
         if msg_id not in self.interval_s:
             return 0
         iv = self.interval_s[msg_id][slot]
-        return -1 if not math.isfinite(iv) else int(round(iv * 1e6))
+        return -1 if not math.isfinite(iv) else int(min(round(iv * 1e6), 2**31 - 1))
 
     def due(self, t_s: float) -> dict[int, np.ndarray]:
         """Slots due for each message id at sim time ``t_s``; advances their next due time."""

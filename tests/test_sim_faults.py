@@ -225,3 +225,48 @@ def test_gps_noise_has_the_configured_spread():
         report = sim.stop()
     assert statistics.pstdev(xs) == pytest.approx(2.0, rel=0.2) and abs(statistics.mean(xs)) < 0.5
     assert report["per_vehicle"]["vehicle1"]["position_enu_m"] == [0.0, 0.0, 0.0]  # the truth is not noisy
+
+
+def test_random_valid_messages_never_break_the_simulator():
+    import random
+
+    rng = random.Random(11)
+    weird = [0.0, 1.0, -1.0, 1e30, -1e30, math.nan, math.inf, -math.inf, 21196.0, 4.0, 33.0, 1e6]
+
+    def val():
+        return rng.choice(weird) if rng.random() < 0.5 else rng.uniform(-100, 100)
+
+    with _sim("--vehicles", "1", "--ready-after-s", "0", "--speedup", "4") as sim:
+        cli = MavClient(sim.ports[1])
+        cli.wait("HEARTBEAT")
+        assert cli.command(176, 1, 4) == 0 and cli.command(400, 1) == 0 and cli.command(22, 0, 0, 0, 0, 0, 0, 5) == 0
+        cli.heartbeat = False  # only the random traffic from now on
+        for k in range(600):
+            if k % 100 == 99:  # a round trip now and then: still serving, and the socket buffer never overflows
+                cli.mav.timesync_send(0, k)
+                cli.wait("TIMESYNC", lambda m, k=k: m.ts1 == k)
+            kind = k % 6
+            if kind == 0:
+                cmd = rng.choice([20, 21, 22, 176, 179, 192, 400, 410, 510, 511, 512, 520, rng.randrange(65536)])
+                cli.mav.command_long_send(1, 1, cmd, 0, *[val() for _ in range(7)])
+            elif kind == 1:
+                cli.mav.set_position_target_local_ned_send(0, 1, 1, rng.randrange(22), rng.randrange(4096),
+                                                           *[val() for _ in range(11)])
+            elif kind == 2:
+                cli.mav.set_position_target_global_int_send(0, 1, 1, rng.randrange(22), rng.randrange(4096),
+                                                            rng.randrange(-900000000, 900000000),
+                                                            rng.randrange(-1800000000, 1800000000),
+                                                            *[val() for _ in range(9)])
+            elif kind == 3:
+                name = rng.choice([b"GUID_TIMEOUT", b"LAND_SPEED", b"RTL_ALT", b"FS_GCS_ENABLE", b"BOGUS"])
+                cli.mav.param_set_send(1, 1, name, val(), rng.choice([6, 9]))
+            elif kind == 4:
+                cli.mav.set_mode_send(1, rng.randrange(256), rng.randrange(2 ** 32))
+            else:
+                cli.mav.request_data_stream_send(1, 1, rng.randrange(16), rng.randrange(100), rng.randrange(2))
+        cli.mav.timesync_send(0, 987654321)
+        cli.wait("TIMESYNC", lambda m: m.ts1 == 987654321)  # still serving (HEARTBEAT may have been switched off)
+        report = sim.stop()
+    assert report["counters"]["messages_in"] >= 600 and report["counters"].get("handler_errors", 0) == 0 and report["counters"].get("encode_errors", 0) == 0
+    state = report["per_vehicle"]["vehicle1"]
+    assert all(math.isfinite(x) for x in state["position_enu_m"] + state["velocity_enu_m_s"])
