@@ -172,11 +172,18 @@ class Simulator(MessageHandlers):
                 self.by_sysid[sysid].fail()
         touchdown = events["touchdown"].tolist()
         for v in self.vehicles:
-            failsafes.tick(v, t, touchdown[v.idx])
+            try:
+                failsafes.tick(v, t, touchdown[v.idx])
+            except Exception:  # noqa: BLE001 - a bug in one vehicle's timers must not stop the others
+                self._error("timers of %s", v.name)
         now = self.wall_s()
         for msg_id, slots in self.streams.due(t).items():
             owners = self.streams.vehicle[slots]
-            built = dict(self.telemetry.build(msg_id, np.unique(owners), t))
+            try:
+                built = dict(self.telemetry.build(msg_id, np.unique(owners), t))
+            except Exception:  # noqa: BLE001 - costs this tick's messages of this type only
+                self._error("telemetry %d", msg_id)
+                continue
             for slot, i in zip(slots.tolist(), owners.tolist()):
                 msg = built.get(i)
                 if msg is None:
@@ -187,6 +194,12 @@ class Simulator(MessageHandlers):
                 else:
                     self.detach(peer)
         self.flush_outboxes()
+
+    def _error(self, what: str, *args) -> None:
+        """Log an unexpected exception (the first few only) and count it."""
+        self.counters["errors"] += 1
+        if self.counters["errors"] <= MAX_LOGGED_ERRORS:
+            log.exception("failed: " + what, *args)
 
     def flush_outboxes(self) -> None:
         for v in self.vehicles:
@@ -234,8 +247,7 @@ class Simulator(MessageHandlers):
                 handler(v, msg, peer, t)
             except Exception:  # noqa: BLE001 - one bad message must not stop the simulator
                 self.counters["handler_errors"] += 1
-                if self.counters["handler_errors"] <= MAX_LOGGED_ERRORS:
-                    log.exception("handler for %s failed", name)
+                self._error("handler for %s", name)
 
     # ------------------------------------------------------------------ helpers
     def build_one(self, v: Vehicle, msg_id: int, t: float) -> m.Msg | None:
