@@ -267,6 +267,7 @@ def test_random_valid_messages_never_break_the_simulator():
         cli.mav.timesync_send(0, 987654321)
         cli.wait("TIMESYNC", lambda m: m.ts1 == 987654321)  # still serving (HEARTBEAT may have been switched off)
         report = sim.stop()
-    assert report["counters"]["messages_in"] >= 600 and report["counters"].get("errors", 0) == 0 and report["counters"].get("encode_errors", 0) == 0
+    counters = report["counters"]
+    assert counters["messages_in"] >= 600 and counters.get("errors", 0) == 0 and counters.get("encode_errors", 0) == 0
     state = report["per_vehicle"]["vehicle1"]
     assert all(math.isfinite(x) for x in state["position_enu_m"] + state["velocity_enu_m_s"])
