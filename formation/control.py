@@ -235,9 +235,7 @@ def _safety_filter(plan: FormationPlan, vel2: np.ndarray, pos2: np.ndarray, pair
             if hard_only:
                 break
             continue
-        push = np.zeros_like(out)
-        np.add.at(push, who, deficit[:, None] * normal)
-        out = out + push
+        out = out + potential.sum_by(who, deficit[:, None] * normal, len(out))
     return out
 
 

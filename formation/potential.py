@@ -28,6 +28,18 @@ def attraction(points_m: np.ndarray, target_m: np.ndarray, gain: float) -> np.nd
     return gain * np.einsum("nkd,nkd->nk", diff, diff)
 
 
+def sum_by(index: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
+    """Rows of ``values`` summed by ``index`` into n rows (np.add.at, but sorted and reduced)."""
+    out = np.zeros((n,) + values.shape[1:])
+    if index.size == 0:
+        return out
+    order = np.argsort(index, kind="stable")
+    idx = index[order]
+    starts = np.flatnonzero(np.r_[True, idx[1:] != idx[:-1]])
+    out[idx[starts]] = np.add.reduceat(values[order], starts, axis=0)
+    return out
+
+
 def gaussian_repulsion(
     points_m: np.ndarray,
     pair_i: np.ndarray,
@@ -43,14 +55,12 @@ def gaussian_repulsion(
     pair arrays of equal length: pair_i (UAV index), obstacle_xy_m (P, 2),
     obstacle_r_m (P,), sigma_m (P,).
     """
-    out = np.zeros(points_m.shape[:2])
     if pair_i.size == 0:
-        return out
+        return np.zeros(points_m.shape[:2])
     diff = points_m[pair_i] - obstacle_xy_m[:, None, :]
     d2 = np.einsum("pkd,pkd->pk", diff, diff)
     expo = -(d2 - uav_radius_m**2 - obstacle_r_m[:, None] ** 2) / sigma_m[:, None] ** 2
-    np.add.at(out, pair_i, gain * np.exp(np.minimum(expo, 50.0)))
-    return out
+    return sum_by(pair_i, gain * np.exp(np.minimum(expo, 50.0)), points_m.shape[0])
 
 
 def classic_repulsion(
@@ -64,20 +74,16 @@ def classic_repulsion(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Eq 8, U = 1/2 psi (1/lambda - 1/lambda_0)^2 inside lambda_0, with lambda the
     clearance to the obstacle's surface. Returns (potential (N,), gradient (N, 2))."""
-    pot = np.zeros(n)
-    grad = np.zeros((n, 2))
     if pair_i.size == 0:
-        return pot, grad
+        return np.zeros(n), np.zeros((n, 2))
     diff = pos_m[pair_i] - obstacle_xy_m
     dist = np.linalg.norm(diff, axis=1)
     lam = np.maximum(dist - obstacle_r_m, 0.05)
     inside = lam < influence_m
     inv = np.where(inside, 1.0 / lam - 1.0 / influence_m, 0.0)
-    np.add.at(pot, pair_i, 0.5 * gain * inv**2)
     # dU/dP = -psi (1/lam - 1/lam0) / lam^2 * unit(P - P_ob)
     unit = diff / np.maximum(dist, 1e-9)[:, None]
-    np.add.at(grad, pair_i, (-gain * inv / lam**2)[:, None] * unit)
-    return pot, grad
+    return sum_by(pair_i, 0.5 * gain * inv**2, n), sum_by(pair_i, (-gain * inv / lam**2)[:, None] * unit, n)
 
 
 def smooth(now: np.ndarray, previous: np.ndarray | None, ratio: float) -> np.ndarray:
