@@ -98,7 +98,8 @@ def local_ned_target(ardupilot: bool, frame: int, type_mask: int, pos_ned, vel_n
     yaw_t = math.nan if type_mask & YAW_BIT or not math.isfinite(yaw) else float(yaw)
     rate_t = math.nan if type_mask & YAW_RATE_BIT or not math.isfinite(yaw_rate) else float(yaw_rate)
     if ardupilot:
-        return _ardupilot_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t, local, pos_enu_m, yaw_now_rad)
+        return _ardupilot_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t, local, pos_enu_m,
+                                yaw_now_rad)
     return _px4_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t, local, yaw_now_rad)
 
 

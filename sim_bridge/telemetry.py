@@ -47,7 +47,7 @@ class Telemetry:
         return cached[1]
 
     def build(self, msg_id: int, idx: np.ndarray, t_s: float) -> list[tuple[int, m.Msg]]:
-        """Messages of type ``msg_id`` for world rows ``idx`` (those not ready get none where the autopilot sends none)."""
+        """Messages of type ``msg_id`` for world rows ``idx`` (none where the autopilot would send none)."""
         vs = self.vehicles
         boot_ms = int(t_s * 1000)
         out: list[tuple[int, m.Msg]] = []

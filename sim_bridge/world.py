@@ -189,7 +189,8 @@ class World:
         if len(self._obs_r):
             d = np.linalg.norm(self.pos[:, None, :2] - self._obs_c[None], axis=2) - self._obs_r[None]
             m = float(d.min())
-            log.min_obstacle_clearance_m = m if log.min_obstacle_clearance_m is None else min(log.min_obstacle_clearance_m, m)
+            old = log.min_obstacle_clearance_m
+            log.min_obstacle_clearance_m = m if old is None else min(old, m)
             contact = d < log.uav_radius_m
             new = contact & ~self._obs_contact
             for i, k in zip(*np.nonzero(new)):

@@ -218,7 +218,8 @@ def test_out_base_sends_to_a_listening_client_and_ardupilot_starts_quiet():
 
 
 def test_gps_noise_has_the_configured_spread():
-    with _sim("--vehicles", "1", "--gps-noise-m", "2.0", "--seed", "4", "--speedup", "10", "--ready-after-s", "0") as sim:
+    args = ("--vehicles", "1", "--gps-noise-m", "2.0", "--seed", "4", "--speedup", "10", "--ready-after-s", "0")
+    with _sim(*args) as sim:
         cli = MavClient(sim.ports[1])
         cli.set_interval(32, 50)
         xs = [cli.wait("LOCAL_POSITION_NED").x for _ in range(300)]
