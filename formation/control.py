@@ -239,6 +239,60 @@ def _safety_filter(plan: FormationPlan, vel2: np.ndarray, pos2: np.ndarray, pair
     return out
 
 
+def _nominal_velocity(plan: FormationPlan, pos2: np.ndarray, vel2: np.ndarray, state: ControlState,
+                      active: np.ndarray, dt_s: float) -> np.ndarray:
+    """Step 1, (N, 2): eq 16 with the consensus acceleration for followers, goal seeking
+    for steered leaders, the measured velocity for leaders that are only read.
+
+    The velocity state of eq 16 is the controller's own reference (the last command);
+    positions are measured. Feeding measured velocities back through the acceleration
+    feed-forward would close a positive loop around the autopilot's lag."""
+    steer = plan.is_leader & plan.steer_leader
+    reads_only = (plan.is_leader & ~plan.steer_leader) | ~active | ~np.isfinite(state.cmd_vel_m_s).all(axis=1)
+    vel_ref = np.where(reads_only[:, None], vel2, state.cmd_vel_m_s[:, :2])
+    # an inactive leader is taken as hovering where it was last seen, so that its
+    # followers hold their slots instead of flying on with a stale velocity
+    vel_ref[~active] = 0.0
+    lap, pinning = without_inactive(plan.laplacian, plan.pinning, plan.leader_index, active)
+    acc = consensus_accel(pos2, vel_ref, plan.offsets_m, plan.leader_index, lap, pinning,
+                          plan.consensus.omega, plan.consensus.phi)
+    nominal = vel_ref + dt_s * acc
+    nominal[steer] = leader_velocity(pos2[steer], plan.goals_m[steer], plan)
+    nominal[reads_only & plan.is_leader] = vel2[reads_only & plan.is_leader]
+    return clip_norm(nominal, plan.limits.max_speed_m_s)
+
+
+def _avoiding_velocity(plan: FormationPlan, pos2: np.ndarray, nominal: np.ndarray, state: ControlState,
+                       pairs: Pairs) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Steps 2-3, (N, 2): the potential field's heading blended into the nominal one.
+
+    Returns the velocity, the APF weight (N,) and the new smoothed potential."""
+    nominal_heading = np.arctan2(nominal[:, 1], nominal[:, 0])
+    if plan.apf.method == "classic":
+        slot = pos2[plan.leader_index] + plan.offsets_m
+        target = np.where(plan.is_leader[:, None], plan.goals_m, slot)
+    else:
+        target = pos2 + nominal * (plan.apf.lookahead_m / plan.leader.cruise_speed_m_s)
+    heading, smoothed = _apf_heading(plan, pos2, target, nominal_heading, state, pairs)
+    w = _blend_weight(plan, pos2, pairs)
+    blended = nominal_heading + w * np.angle(np.exp(1j * (heading - nominal_heading)))
+    speed = np.maximum(np.linalg.norm(nominal, axis=1), w * plan.leader.cruise_speed_m_s)
+    return speed[:, None] * np.column_stack([np.cos(blended), np.sin(blended)]), w, smoothed
+
+
+def _limited(plan: FormationPlan, wanted: np.ndarray, previous: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Step 5: (velocity, acceleration) within every limit, stepping from the previous command.
+
+    The acceleration limit holds for the 3-D change of the command; stepping from one
+    admissible velocity towards another keeps the speed limits too (the set is convex).
+    A previous command outside the limits (a vehicle measured faster than allowed at the
+    start) is first brought inside them: the speed limit comes first."""
+    lim = plan.limits
+    previous = limit_velocity(previous, lim)
+    vel = previous + clip_norm(limit_velocity(wanted, lim) - previous, lim.max_accel_m_s2 * dt_s)
+    return vel, (vel - previous) / dt_s
+
+
 def control_step(
     plan: FormationPlan,
     pos_m: np.ndarray,
@@ -252,67 +306,30 @@ def control_step(
     active (N,) bool: vehicles whose telemetry is fresh (and which are still under the
     companion's control). The others are avoided as obstacles at their last known
     position, are braked to a stop at the acceleration limit, and leave the consensus
-    graph: followers cut off
-    from their leader by them are pinned to it directly, and followers of an inactive
-    leader hold their slots around its last known position.
+    graph: followers cut off from their leader by them are pinned to it directly, and
+    followers of an inactive leader hold their slots around its last known position.
+    A vehicle with a non-finite position or velocity is inactive and left out of every pair.
     """
     pos_m = np.asarray(pos_m, dtype=float)
     vel_m_s = np.asarray(vel_m_s, dtype=float)
     n = plan.n
     if pos_m.shape != (n, 3) or vel_m_s.shape != (n, 3):
         raise ValueError(f"expected (N, 3) = ({n}, 3) positions and velocities, got {pos_m.shape} and {vel_m_s.shape}")
-    active = np.ones(n, dtype=bool) if active is None else np.asarray(active, dtype=bool)
+    if not dt_s > 0:
+        raise ValueError(f"dt_s must be > 0, got {dt_s}")
     present = np.isfinite(pos_m).all(axis=1) & np.isfinite(vel_m_s).all(axis=1)
-    active = active & present
+    active = present if active is None else np.asarray(active, dtype=bool) & present
     pos_m = np.where(present[:, None], pos_m, 0.0)
     vel_m_s = np.where(present[:, None], vel_m_s, 0.0)
-    pos2, vel2 = pos_m[:, :2], vel_m_s[:, :2]
-    lim = plan.limits
+    pos2 = pos_m[:, :2]
 
-    # 1. nominal law. The velocity state of eq 16 is the controller's own reference (the
-    # last command), positions are measured: feeding measured velocities back through the
-    # acceleration feed-forward would close a positive loop around the autopilot's lag.
-    steer = plan.is_leader & plan.steer_leader
-    reads_only = (plan.is_leader & ~plan.steer_leader) | ~active
-    reads_only |= ~np.isfinite(state.cmd_vel_m_s).all(axis=1)
-    vel_ref = np.where(reads_only[:, None], vel2, state.cmd_vel_m_s[:, :2])
-    # an inactive leader is taken as hovering where it was last seen, so that its
-    # followers hold their slots instead of flying on with a stale velocity
-    vel_ref[~active] = 0.0
-    lap, pinning = without_inactive(plan.laplacian, plan.pinning, plan.leader_index, active)
-    acc_cons = consensus_accel(pos2, vel_ref, plan.offsets_m, plan.leader_index, lap,
-                               pinning, plan.consensus.omega, plan.consensus.phi)
-    nominal = vel_ref + dt_s * acc_cons
-    nominal[steer] = leader_velocity(pos2[steer], plan.goals_m[steer], plan)
-    nominal[reads_only & plan.is_leader] = vel2[reads_only & plan.is_leader]
-    nominal = clip_norm(nominal, lim.max_speed_m_s)
-
-    # 2. potential field
+    nominal = _nominal_velocity(plan, pos2, vel_m_s[:, :2], state, active, dt_s)
     pairs = find_pairs(plan, pos2, present)
-    nominal_heading = np.arctan2(nominal[:, 1], nominal[:, 0])
-    target = pos2 + nominal * (plan.apf.lookahead_m / plan.leader.cruise_speed_m_s)
-    if plan.apf.method == "classic":
-        slot = pos2[plan.leader_index] + plan.offsets_m
-        target = np.where(plan.is_leader[:, None], plan.goals_m, slot)
-    heading, smoothed = _apf_heading(plan, pos2, target, nominal_heading, state, pairs)
-
-    # 3. blend
-    w = _blend_weight(plan, pos2, pairs)
-    turn = np.angle(np.exp(1j * (heading - nominal_heading)))
-    blended = nominal_heading + w * turn
-    speed = np.maximum(np.linalg.norm(nominal, axis=1), w * plan.leader.cruise_speed_m_s)
-    horiz = speed[:, None] * np.column_stack([np.cos(blended), np.sin(blended)])
-
-    # 4. safety filter, 5. limits
-    horiz = _safety_filter(plan, horiz, pos2, pairs, vel2)
-    vert = ALTITUDE_GAIN_1_S * (plan.altitude_m - pos_m[:, 2])
-    wanted = limit_velocity(np.column_stack([horiz, vert]), lim)
+    horiz, w, smoothed = _avoiding_velocity(plan, pos2, nominal, state, pairs)
+    horiz = _safety_filter(plan, horiz, pos2, pairs, vel_m_s[:, :2])
+    wanted = np.column_stack([horiz, ALTITUDE_GAIN_1_S * (plan.altitude_m - pos_m[:, 2])])
     wanted[~active] = 0.0  # an inactive vehicle is braked to a stop
-    # the acceleration limit holds for the 3-D change of the command; stepping from one
-    # admissible velocity towards another keeps the speed limits too (the set is convex)
-    prev = state.cmd_vel_m_s
-    vel_cmd = prev + clip_norm(wanted - prev, lim.max_accel_m_s2 * dt_s)
-    acc_cmd = (vel_cmd - prev) / dt_s
+    vel_cmd, acc_cmd = _limited(plan, wanted, state.cmd_vel_m_s, dt_s)
 
     valid = np.isfinite(vel_cmd).all(axis=1) & np.isfinite(acc_cmd).all(axis=1)
     vel_cmd[~valid] = 0.0

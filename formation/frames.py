@@ -32,7 +32,5 @@ def enu_to_ned(vec_enu: np.ndarray) -> np.ndarray:
     return np.stack([vec[..., 1], vec[..., 0], -vec[..., 2]], axis=-1)
 
 
-def ned_to_enu(vec_ned: np.ndarray) -> np.ndarray:
-    """Swap an (..., 3) NED vector to ENU (east, north, up); its own inverse's mirror."""
-    vec = np.asarray(vec_ned, dtype=float)
-    return np.stack([vec[..., 1], vec[..., 0], -vec[..., 2]], axis=-1)
+# the swap of the first two axes and the sign of the third is its own inverse
+ned_to_enu = enu_to_ned

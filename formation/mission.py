@@ -10,7 +10,7 @@ the origin's altitude.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -105,7 +105,8 @@ class Vehicle:
     """One UAV of a group.
 
     connection: pymavlink connection string (None: the bundled simulator's endpoint).
-    sysid: the MAVLink system id it is expected to report.
+    sysid: the MAVLink system id it is expected to report (default: its index in the
+    mission, counting from 1, filled in by parse_mission).
     offset_m: formation offset F_i from the leader (east, north); (0, 0) for the leader.
     """
 
@@ -346,10 +347,11 @@ def parse_mission(data: Any) -> Mission:
         obstacles.append(Obstacle(_vec2(ob["center_m"], f"obstacles[{i}].center_m"),
                                   _number(ob["radius_m"], f"obstacles[{i}].radius_m", minimum=0, strict_min=True)))
     kwargs: dict[str, Any] = {}
-    for key, lo, strict in (("time_step_s", 0, True), ("duration_s", 0, True), ("hold_s", 0, False),
-                            ("uav_radius_m", 0, True), ("safety_distance_m", 0, True)):
+    for key, lo, strict, hi in (("time_step_s", 0.005, False, 1.0), ("duration_s", 0, True, None),
+                                ("hold_s", 0, False, None), ("uav_radius_m", 0, True, None),
+                                ("safety_distance_m", 0, True, None)):
         if key in data:
-            kwargs[key] = _number(data[key], key, minimum=lo, strict_min=strict)
+            kwargs[key] = _number(data[key], key, minimum=lo, strict_min=strict, maximum=hi)
     for key, options in (("start", ("ground", "airborne")), ("end", ("land", "hold")),
                          ("abort", ("brake", "land"))):
         if key in data:
@@ -359,9 +361,21 @@ def parse_mission(data: Any) -> Mission:
     for key, cls, choices in sections:
         if key in data:
             kwargs[key] = _section(cls, data[key], key, choices)
-    mission = Mission(scene=scene, groups=groups, obstacles=tuple(obstacles), **kwargs)
+    mission = Mission(scene=scene, groups=_default_sysids(groups), obstacles=tuple(obstacles), **kwargs)
     _check_cross_fields(mission)
     return mission
+
+
+def _default_sysids(groups: tuple[Group, ...]) -> tuple[Group, ...]:
+    """Give every vehicle without a sysid its mission index + 1 (the simulator's numbering)."""
+    out, index = [], 0
+    for group in groups:
+        vehicles = []
+        for vehicle in group.vehicles:
+            index += 1
+            vehicles.append(vehicle if vehicle.sysid is not None else replace(vehicle, sysid=index))
+        out.append(replace(group, vehicles=tuple(vehicles)))
+    return tuple(out)
 
 
 def _check_cross_fields(mission: Mission) -> None:
@@ -373,10 +387,12 @@ def _check_cross_fields(mission: Mission) -> None:
             if vehicle.name in seen_names:
                 raise MissionError(f"{path}.name: {vehicle.name!r} already used at {seen_names[vehicle.name]}")
             seen_names[vehicle.name] = path
-            if vehicle.sysid is not None:
-                if vehicle.sysid in seen_sysids:
-                    raise MissionError(f"{path}.sysid: {vehicle.sysid} already used by {seen_sysids[vehicle.sysid]}")
-                seen_sysids[vehicle.sysid] = vehicle.name
+            if vehicle.sysid in seen_sysids:
+                raise MissionError(f"{path}.sysid: {vehicle.sysid} already used by {seen_sysids[vehicle.sysid]}"
+                                   " (a vehicle without sysid gets its index + 1)")
+            seen_sysids[vehicle.sysid] = vehicle.name
+    if mission.hold_s >= mission.duration_s:
+        raise MissionError(f"hold_s: must be shorter than duration_s ({mission.duration_s}), got {mission.hold_s}")
     if len({g.name for g in mission.groups}) != len(mission.groups):
         raise MissionError("groups: group names must be unique")
     apf = mission.apf

@@ -172,3 +172,20 @@ def test_a_stale_follower_does_not_hold_the_others_back():
     # b was reachable only through a: it is pinned to the leader and keeps its slot
     np.testing.assert_allclose(pos[2, :2] - pos[0, :2], [-24, 0], atol=0.3)
     assert np.linalg.norm(pos[0, :2] - [100, 0]) < 0.5
+
+
+def test_a_vehicle_faster_than_the_limit_is_commanded_within_it_at_once():
+    mission = _mission(limits={"max_speed_m_s": 8.0})
+    plan = plan_from_mission(mission)
+    pos = np.array([[*v.position_m, 10.0] for v in mission.vehicles])
+    vel = np.array([[12.0, 0, 0], [0, 11.0, 0], [0, 0, 0]])
+    cmd, _ = control_step(plan, pos, vel, initial_state(vel), 0.05)
+    assert np.linalg.norm(cmd.vel_m_s[:, :2], axis=1).max() <= 8.0 + 1e-9
+    assert np.linalg.norm(cmd.acc_m_s2, axis=1).max() <= mission.limits.max_accel_m_s2 + 1e-9
+
+
+@pytest.mark.parametrize("dt", [0.0, -0.05, float("nan")])
+def test_a_non_positive_period_is_refused(dt):
+    plan = plan_from_mission(_mission())
+    with pytest.raises(ValueError, match="dt_s must be > 0"):
+        control_step(plan, np.zeros((3, 3)), np.zeros((3, 3)), initial_state(np.zeros((3, 3))), dt)

@@ -38,13 +38,16 @@ def test_shipped_missions_load():
 
 def test_defaults_are_documented_values():
     m = parse_mission({"scene": "s", "groups": [{"name": "g", "goal_m": [1, 1], "altitude_m": 5,
-                                                  "vehicles": [{"name": "L", "role": "leader", "position_m": [0, 0]}]}]})
+                                                  "vehicles": [{"name": "L", "role": "leader", "position_m": [0, 0]},
+                                                               {"name": "f", "role": "follower", "position_m": [5, 0],
+                                                                "sysid": 7}]}]})
     assert m.safety_distance_m == 5.0 and m.apf.method == "improved" and m.time_step_s == 0.05
+    assert [v.sysid for v in m.vehicles] == [1, 7]  # index + 1 unless given
 
 
 @pytest.mark.parametrize("mutate,field", [
     (lambda d: d.pop("groups"), "mission.groups: missing"),
-    (lambda d: d.update(time_step_s=-1), "time_step_s: must be > 0"),
+    (lambda d: d.update(time_step_s=-1), "time_step_s: must be >= 0.005"),
     (lambda d: d.update(tim_step_s=0.1), "mission.tim_step_s: unknown field"),
     (lambda d: d["groups"][0]["vehicles"][2].update(position_m=[1, 2, 3]), "groups[0].vehicles[2].position_m"),
     (lambda d: d["groups"][0]["vehicles"][1].update(role="boss"), "groups[0].vehicles[1].role"),
@@ -69,6 +72,11 @@ def test_defaults_are_documented_values():
     (lambda d: d.update(origin={"lat_deg": 95}), "origin.lat_deg: must be <= 90"),
     (lambda d: d.update(safety_distance_m=0.5), "safety_distance_m: must exceed twice uav_radius_m"),
     (lambda d: d.update(duration_s=float("nan")), "duration_s: must be finite"),
+    (lambda d: d.update(hold_s=300), "hold_s: must be shorter than duration_s"),
+    (lambda d: d.update(time_step_s=2.0), "time_step_s: must be <= 1.0"),
+    (lambda d: d.update(time_step_s=1e-6), "time_step_s: must be >= 0.005"),
+    (lambda d: (d["groups"][0]["vehicles"][0].pop("sysid"), d["groups"][0]["vehicles"][1].update(sysid=1)),
+     "groups[0].vehicles[1].sysid: 1 already used by leader"),
 ])
 def test_each_bad_field_is_named(base, mutate, field):
     data = copy.deepcopy(base)
