@@ -6,12 +6,12 @@ here is plain numpy so that the control step is a pure function of arrays.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from formation.graph import group_laplacian
-from formation.mission import ApfParams, ConsensusGains, LeaderParams, Mission
+from formation.mission import ApfParams, ConsensusGains, Group, LeaderParams, Mission
 from formation.vehicle_model import VehicleLimits
 
 
@@ -52,55 +52,47 @@ class FormationPlan:
         return len(self.names)
 
 
+def follower_graph(group: Group) -> tuple[np.ndarray, np.ndarray, int]:
+    """A group's graph split for eq 10 with the leader term apart: the Laplacian among
+    its followers (zero row and column for the leader), the pinning b_i (1 for followers
+    adjacent to the leader) and the leader's index within the group."""
+    glap, leader = group_laplacian(group)
+    adj = np.diag(np.diag(glap)) - glap
+    pinning = adj[:, leader].copy()
+    adj[leader, :] = 0.0
+    adj[:, leader] = 0.0
+    return np.diag(adj.sum(axis=1)) - adj, pinning, leader
+
+
 def plan_from_mission(mission: Mission, apf_method: str | None = None) -> FormationPlan:
     """Build the plan; ``apf_method`` overrides the mission's APF method ("improved"/"classic")."""
-    names, group_index, leader_index, is_leader, steer = [], [], [], [], []
-    offsets, goals, alts = [], [], []
-    n_total = len(mission.vehicles)
-    lap = np.zeros((n_total, n_total))
-    pinning = np.zeros(n_total)
+    n = len(mission.vehicles)
+    lap, pinning = np.zeros((n, n)), np.zeros(n)
+    group_index, leader_index, is_leader, steer = (np.zeros(n, dtype=int), np.zeros(n, dtype=int),
+                                                   np.zeros(n, dtype=bool), np.zeros(n, dtype=bool))
     start = 0
     for gi, group in enumerate(mission.groups):
-        glap, leader_local = group_laplacian(group)
-        k = len(group.vehicles)
-        leader = start + leader_local
-        # the leader's row/column: followers adjacent to it are pinned (b_i = 1); the
-        # follower-follower block is the Laplacian among followers (eq 10 with the leader term apart)
-        adj = np.diag(np.diag(glap)) - glap
-        followers = [i for i in range(k) if i != leader_local]
-        sub = adj[np.ix_(followers, followers)]
-        idx = [start + i for i in followers]
-        lap[np.ix_(idx, idx)] = np.diag(sub.sum(axis=1)) - sub
-        pinning[idx] = adj[followers, leader_local]
-        for i, vehicle in enumerate(group.vehicles):
-            names.append(vehicle.name)
-            group_index.append(gi)
-            leader_index.append(leader)
-            is_leader.append(i == leader_local)
-            steer.append(i == leader_local and group.leader == "companion")
-            offsets.append(vehicle.offset_m)
-            goals.append(group.goal_m)
-            alts.append(group.altitude_m)
-        start += k
-    obstacles = mission.obstacles
-    apf = mission.apf
-    if apf_method is not None:
-        from dataclasses import replace
-
-        apf = replace(apf, method=apf_method)
+        block = slice(start, start + len(group.vehicles))
+        lap[block, block], pinning[block], leader = follower_graph(group)
+        group_index[block] = gi
+        leader_index[block] = start + leader
+        is_leader[start + leader] = True
+        steer[start + leader] = group.leader == "companion"
+        start = block.stop
+    apf = mission.apf if apf_method is None else replace(mission.apf, method=apf_method)
     return FormationPlan(
-        names=tuple(names),
-        group_index=np.array(group_index, dtype=int),
-        leader_index=np.array(leader_index, dtype=int),
-        is_leader=np.array(is_leader, dtype=bool),
-        steer_leader=np.array(steer, dtype=bool),
-        offsets_m=np.array(offsets, dtype=float),
-        goals_m=np.array(goals, dtype=float),
-        altitude_m=np.array(alts, dtype=float),
+        names=tuple(v.name for v in mission.vehicles),
+        group_index=group_index,
+        leader_index=leader_index,
+        is_leader=is_leader,
+        steer_leader=steer,
+        offsets_m=np.array([v.offset_m for v in mission.vehicles], dtype=float),
+        goals_m=np.array([g.goal_m for g in mission.groups for _ in g.vehicles], dtype=float),
+        altitude_m=np.array([g.altitude_m for g in mission.groups for _ in g.vehicles], dtype=float),
         laplacian=lap,
         pinning=pinning,
-        obstacle_center_m=np.array([o.center_m for o in obstacles], dtype=float).reshape(-1, 2),
-        obstacle_radius_m=np.array([o.radius_m for o in obstacles], dtype=float),
+        obstacle_center_m=np.array([o.center_m for o in mission.obstacles], dtype=float).reshape(-1, 2),
+        obstacle_radius_m=np.array([o.radius_m for o in mission.obstacles], dtype=float),
         uav_radius_m=mission.uav_radius_m,
         safety_distance_m=mission.safety_distance_m,
         limits=mission.limits,

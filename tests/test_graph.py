@@ -59,3 +59,13 @@ def test_follower_without_path_from_leader_is_named():
 def test_reachable_through_other_followers_is_fine():
     lap, leader = group_laplacian(_group((("L", "a"), ("a", "b"), ("b", "c"))))
     assert leader == 0 and lap[3, 3] == 1
+
+
+def test_follower_graph_splits_off_the_leader():
+    from formation.plan import follower_graph
+
+    group = _group((("L", "a"), ("a", "b"), ("b", "c"), ("L", "c")))
+    lap, pinning, leader = follower_graph(group)
+    assert leader == 0
+    np.testing.assert_array_equal(pinning, [0, 1, 0, 1])
+    np.testing.assert_array_equal(lap, [[0, 0, 0, 0], [0, 1, -1, 0], [0, -1, 2, -1], [0, 0, -1, 1]])
