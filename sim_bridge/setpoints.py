@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from formation.frames import ned_to_enu
 from sim_bridge.geo import LocalFrame
 
 FRAME_GLOBAL, FRAME_LOCAL_NED, FRAME_GLOBAL_REL, FRAME_GLOBAL_INT, FRAME_GLOBAL_REL_INT = 0, 1, 3, 5, 6
@@ -62,10 +63,6 @@ def _rot_yaw(vec_ned, yaw_rad: float) -> np.ndarray:
     return np.array([c * x - s * y, s * x + c * y, z])
 
 
-def _ned_to_enu(v) -> np.ndarray:
-    return np.array([v[1], v[0], -v[2]], dtype=float)
-
-
 MAX_POS_M, MAX_VEL_M_S = 1e7, 1e3
 
 
@@ -84,7 +81,7 @@ def _insane(ardupilot: bool, type_mask: int, *groups: np.ndarray) -> Refused | N
 
 def _vec_keep_nan(local: LocalFrame, vec_ned: np.ndarray) -> np.ndarray:
     """NED vector in the local frame to mission ENU, NaN axes staying NaN (the frames differ by micro-radians)."""
-    v = _ned_to_enu(vec_ned)
+    v = ned_to_enu(vec_ned)
     return np.where(np.isnan(v), np.nan, local.vec_to_mission(np.nan_to_num(v)))
 
 
@@ -118,12 +115,12 @@ def _ardupilot_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t,
     if not pos_ignore:
         p = _rot_yaw(pos_ned, yaw_now) if body else pos_ned
         if frame == FRAME_LOCAL_NED:
-            pos = local.to_mission_enu(_ned_to_enu(p))
+            pos = local.to_mission_enu(ned_to_enu(p))
         else:
-            pos = pos_enu_m + local.vec_to_mission(_ned_to_enu(p))
-    vel = NAN3 if vel_ignore else local.vec_to_mission(_ned_to_enu(_rot_yaw(vel_ned, yaw_now) if body else vel_ned))
+            pos = pos_enu_m + local.vec_to_mission(ned_to_enu(p))
+    vel = NAN3 if vel_ignore else local.vec_to_mission(ned_to_enu(_rot_yaw(vel_ned, yaw_now) if body else vel_ned))
     acc = NAN3 if acc_ignore or (not pos_ignore and vel_ignore) else \
-        local.vec_to_mission(_ned_to_enu(_rot_yaw(acc_ned, yaw_now) if body else acc_ned))
+        local.vec_to_mission(ned_to_enu(_rot_yaw(acc_ned, yaw_now) if body else acc_ned))
     if body and math.isfinite(yaw_t):
         yaw_t = yaw_now + yaw_t
     return Target(pos, vel, acc, yaw_t, rate_t)
@@ -134,7 +131,7 @@ def _px4_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t, local
         pos = np.where([type_mask & 1, type_mask & 2, type_mask & 4], np.nan, pos_ned)
         vel = np.where([type_mask & 8, type_mask & 16, type_mask & 32], np.nan, vel_ned)
         acc = np.where([type_mask & 64, type_mask & 128, type_mask & 256], np.nan, acc_ned)
-        pos_enu = _ned_to_enu(pos)
+        pos_enu = ned_to_enu(pos)
         pos_m = np.where(np.isnan(pos_enu), np.nan, local.to_mission_enu(np.nan_to_num(pos_enu)))
     elif frame == FRAME_BODY_NED:
         pos_m = NAN3
@@ -185,8 +182,8 @@ def global_int_target(ardupilot: bool, frame: int, type_mask: int, lat_deg: floa
         pos = pos_from_geodetic(lat_deg, lon_deg, alt_amsl if alt_amsl is not None else 0.0)
         if alt_amsl is None:  # terrain frames: height above the (flat) ground
             pos = np.array([pos[0], pos[1], alt_m])
-    vel = NAN3 if vel_ignore else local.vec_to_mission(_ned_to_enu(vel_ned))
-    acc = NAN3 if acc_ignore else local.vec_to_mission(_ned_to_enu(acc_ned))
+    vel = NAN3 if vel_ignore else local.vec_to_mission(ned_to_enu(vel_ned))
+    acc = NAN3 if acc_ignore else local.vec_to_mission(ned_to_enu(acc_ned))
     yaw_t = math.nan if type_mask & YAW_BIT else float(yaw)
     rate_t = math.nan if type_mask & YAW_RATE_BIT else float(yaw_rate)
     if np.isnan(pos).all() and np.isnan(vel).all() and np.isnan(acc).all():

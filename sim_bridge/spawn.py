@@ -48,11 +48,9 @@ def mission_spawn(mission: Mission) -> Spawn:
     for group in mission.groups:
         for v in group.vehicles:
             names.append(v.name)
-            sysids.append(v.sysid if v.sysid is not None else len(sysids) + 1)
+            sysids.append(v.sysid)  # parse_mission gives every vehicle a unique one
             pos.append((v.position_m[0], v.position_m[1], group.altitude_m if airborne else 0.0))
             vel.append((v.velocity_m_s[0], v.velocity_m_s[1], 0.0) if airborne else (0.0, 0.0, 0.0))
-    if len(set(sysids)) != len(sysids):
-        raise ValueError("mission: vehicles without a sysid take index+1, which clashes with a given sysid")
     pos_a = np.array(pos, dtype=float)
     home = pos_a.copy()
     home[:, 2] = 0.0
