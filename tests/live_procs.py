@@ -8,6 +8,7 @@ import os
 import re
 import selectors
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -19,6 +20,40 @@ REPO = Path(__file__).resolve().parents[1]
 MISSIONS = REPO / "missions"
 SPEEDUP = 5  # 1 s of vehicle time = 0.2 s wall: PX4 offboard loss (1 s) survives a loaded 2-core machine
 _LINE = re.compile(r"^vehicle sysid=(\d+) name=(\S+) port=(\d+)$")
+
+
+def free_udp_port() -> int:
+    """A free UDP port on 127.0.0.1."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for(predicate, timeout_s: float = 30.0, what: str = "the condition", proc=None):
+    """Wait for an event seen in the file system (an events.log line, trajectory rows);
+    fails the test on time-out or when ``proc`` exits first. Returns predicate's value."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        value = predicate()
+        if value:
+            return value
+        assert proc is None or proc.poll() is None, f"the process exited (code {proc.returncode}) before {what}"
+        assert time.monotonic() < deadline, f"no {what} within {timeout_s:g} s"
+        time.sleep(0.02)
+
+
+def events_text(out: Path) -> str:
+    path = out / "events.log"
+    return path.read_text() if path.exists() else ""
+
+
+def trajectory_time_s(out: Path) -> float:
+    """The latest time_s in a trajectory.csv being written (0 while there is none)."""
+    path = out / "trajectory.csv"
+    if not path.exists():
+        return 0.0
+    lines = [ln for ln in path.read_text().splitlines()[1:] if ln.count(",") == 12]
+    return float(lines[-1].split(",")[0]) if lines else 0.0
 
 
 class Sim:

@@ -1,6 +1,8 @@
 """Connection strings, links on 127.0.0.1 and the tlog."""
 
+import select
 import socket
+import time
 
 import pytest
 from pymavlink import mavutil
@@ -50,6 +52,14 @@ def test_tcp_to_closed_port_is_a_link_error():
         Link(f"tcp:127.0.0.1:{port}")
 
 
+def test_unresolvable_host_is_a_one_line_link_error():
+    with pytest.raises(LinkError) as info:
+        Link("udpout:no-such-host.invalid:14550")
+    assert str(info.value).startswith("cannot open udpout:no-such-host.invalid:14550: host 'no-such-host.invalid' "
+                                      "does not resolve")
+    assert "\n" not in str(info.value)
+
+
 def test_udp_link_roundtrip_and_tlog_readable_by_mavutil(tmp_path):
     path = tmp_path / "t.tlog"
     tlog = Tlog(path)
@@ -68,13 +78,7 @@ def test_udp_link_roundtrip_and_tlog_readable_by_mavutil(tmp_path):
                                                              100, -200, 0, 0).pack(vehicle)
                + b"\xfe\x00garbage")
         peer.sendto(two, addr)
-        got = []
-        for _ in range(200):
-            got += link.receive()
-            if len(got) >= 2:
-                break
-            import time
-            time.sleep(0.005)
+        got = _receive(link, 2)
         assert [m.type for m in got] == ["HEARTBEAT", "GLOBAL_POSITION_INT"]
         assert got[0].sysid == 7 and got[0].custom_mode == 4 and got[1].lat == 473977420
         assert got[1].link == link.url and got[1].peer == peer.getsockname()
@@ -94,20 +98,18 @@ def _vehicle_packet(sysid=3):
     return mavlink.MAVLink_heartbeat_message(2, 12, 129, 6 << 16, 4, 3).pack(mav)
 
 
-def _receive(link, n=1):
-    import time
-
+def _receive(link, n=1, timeout_s=5.0):
+    """Messages from ``link`` until ``n`` arrived: waits on its socket (select), not on sleeps."""
     got = []
-    for _ in range(400):
+    deadline = time.monotonic() + timeout_s
+    while len(got) < n and time.monotonic() < deadline:
+        select.select([link.fileno()], [], [], deadline - time.monotonic())
         got += link.receive()
-        if len(got) >= n:
-            return got
-        time.sleep(0.005)
     return got
 
 
 def test_udpin_link_answers_the_vehicle_that_sent_to_it():
-    from companion.live.codec import free_udp_port
+    from live_procs import free_udp_port
 
     port = free_udp_port()
     link = Link(f"udpin:127.0.0.1:{port}")

@@ -259,3 +259,125 @@ def test_safe_stop_brakes_or_lands_the_flying_disarms_the_grounded_skips_the_unh
     assert sent[(2, 400)]["param1"] == 0.0  # disarm on the ground
     assert not any(k[0] == 3 for k in sent)
     assert logs and logs[0].startswith("safe stop: v1 ")
+
+
+def _position(sysid, boot_ms):
+    return msg("GLOBAL_POSITION_INT", sysid, time_boot_ms=boot_ms, lat=473977420, lon=85455940, alt=498000,
+               relative_alt=10000, vx=0, vy=0, vz=0, hdg=0)
+
+
+def test_mission_time_wait_expires_in_wall_time_when_the_vehicle_clock_stands_still():
+    """Positions keep coming but their time_boot_ms is stuck: mission time stands still
+    (at most 0.25 s past the freshest sample), yet a 10 s mission-time wait must end."""
+    rt, link, wall, hooks = make_runtime(1)
+    link.inbox = [heartbeat(1), _position(1, 1000)]
+    rt.poll()
+    hooks.append(lambda: link.inbox.append(_position(1, 1000)))
+    w0 = wall.t
+    assert rt.wait_until(lambda: wall.t - w0 > 600, 10.0) is False
+    assert 10.0 <= wall.t - w0 <= 13.0  # 1.25 x the wait at clock rate 1, not 600 s
+
+
+def test_positions_stopping_while_heartbeats_arrive_is_vehicle_lost():
+    from companion.live.errors import VehicleLostError
+
+    rt, link, wall, hooks = make_runtime(1)
+    link.inbox = [heartbeat(1), _position(1, 1000)]
+    rt.poll()
+    count = [0]
+
+    def heartbeats_only():
+        count[0] += 1
+        if count[0] % 100 == 0:
+            link.inbox.append(heartbeat(1))
+    hooks.append(heartbeats_only)
+    w0 = wall.t
+    with pytest.raises(VehicleLostError, match="no position from any vehicle for 5 s"):
+        rt.wait_until(lambda: False, 1e6)  # e.g. the formation phase (no time-out of its own)
+    assert wall.t - w0 == pytest.approx(5.0, abs=0.1)
+
+
+def test_safe_stop_cancels_commands_in_flight_and_brakes_at_once():
+    """A mode change still being retried when the abort comes is not resent after it:
+    the first command after the abort is BRAKE."""
+    from companion.live.errors import AbortRequested
+
+    rt, link, wall, hooks = make_runtime(1)
+    link.inbox = [heartbeat(1, base_mode=129, custom_mode=5), msg("EXTENDED_SYS_STATE", 1, vtol_state=0,
+                                                                   landed_state=2)]
+    rt.poll()
+    hooks.append(lambda: link.inbox.append(heartbeat(1, base_mode=129, custom_mode=5)))
+    crew = Crew(rt.vehicles, rt.vehicles, {"v1": ARDUPILOT})
+    p = rt.commands.submit(rt.vehicles[0], ARDUPILOT.set_mode(1, Mode.OFFBOARD), "mode GUIDED")
+    rt.abort_signal = 2
+    with pytest.raises(AbortRequested):
+        rt.poll()
+    n_before = len(_commands(link))
+    phases.safe_stop(rt, crew, rt.vehicles, "brake", lambda s: None)
+    after = [(m.fields["command"], m.fields["param2"]) for m in _commands(link)[n_before:]]
+    assert p.done and p.error is not None and p.error.result == "CANCELLED"
+    assert after and set(after) == {(176, 17.0)}, after  # only BRAKE (and its retries), no GUIDED
+
+
+def test_cancel_all_ends_active_and_queued_commands():
+    rt, link, wall, hooks = make_runtime(1)
+    v = rt.vehicles[0]
+    first = rt.commands.submit(v, messages.arm(1), "arm")
+    queued = rt.commands.submit(v, messages.arm(1), "arm again")  # same id: waits for the first
+    assert len(_commands(link, 400)) == 1
+    assert {p.what for p in rt.commands.cancel_all()} == {"arm", "arm again"}
+    assert first.done and queued.done and not first.ok and not queued.ok
+    for _ in range(500):
+        rt.poll()
+    assert len(_commands(link, 400)) == 1  # nothing resent, the queued one never sent
+
+
+def test_in_progress_acks_cannot_extend_a_command_forever():
+    from companion.live.commands import IN_PROGRESS_MAX_S
+
+    rt, link, wall, hooks = make_runtime(1)
+    v = rt.vehicles[0]
+    count = [0]
+
+    def in_progress_every_second():
+        count[0] += 1
+        if count[0] % 200 == 0:
+            link.inbox.append(ack(1, 22, result=5))
+    hooks.append(in_progress_every_second)
+    t0 = wall.t
+    with pytest.raises(CommandError, match="did not acknowledge take-off: still IN_PROGRESS after 30 s"):
+        rt.run_commands([(v, messages.takeoff(1, 1, 10), "take-off")], timeout_s=0.5, retries=3)
+    assert wall.t - t0 == pytest.approx(IN_PROGRESS_MAX_S, abs=0.1)
+
+
+def test_safe_stop_brakes_autopilot_led_leaders_too():
+    rt, link, wall, hooks = make_runtime(2)
+    link.inbox = [heartbeat(1, custom_mode=3, base_mode=129), heartbeat(2, custom_mode=4, base_mode=129),
+                  msg("EXTENDED_SYS_STATE", 1, vtol_state=0, landed_state=2),
+                  msg("EXTENDED_SYS_STATE", 2, vtol_state=0, landed_state=2)]
+    rt.poll()
+    hooks.append(lambda: [link.inbox.append(ack(m.fields["target_system"], 176)) for m in _commands(link)[-1:]])
+    crew = Crew(rt.vehicles, rt.vehicles[1:], {"v1": ARDUPILOT, "v2": ARDUPILOT})  # v1 flies its own mission
+    phases.safe_stop(rt, crew, rt.vehicles, "brake", lambda s: None)
+    braked = {m.fields["target_system"] for m in _commands(link, 176) if m.fields["param2"] == 17.0}
+    assert braked == {1, 2}
+
+
+def test_acks_and_state_only_from_the_autopilot_component_and_for_us():
+    rt, link, wall, hooks = make_runtime(1)
+    v = rt.vehicles[0]
+    link.inbox = [heartbeat(1),
+                  ack(1, 400, compid=100),  # a camera's ack
+                  ack(1, 400, target_system=254),  # an answer to another ground station
+                  msg("GLOBAL_POSITION_INT", 1, compid=191, time_boot_ms=1000, lat=1, lon=1, alt=0,
+                      relative_alt=0, vx=0, vy=0, vz=0, hdg=0),
+                  msg("SYS_STATUS", 1, compid=191, onboard_control_sensors_present=0x10000000,
+                      onboard_control_sensors_health=0),
+                  msg("EKF_STATUS_REPORT", 1, compid=191, flags=0),
+                  msg("EXTENDED_SYS_STATE", 1, compid=191, vtol_state=0, landed_state=2)]
+    rt.poll()
+    assert v.acks == {} and v.positions == 0 and v.lla is None
+    assert v.prearm_ok is None and v.ekf_ok is None and v.landed_state == 0
+    link.inbox = [ack(1, 400, target_system=255), _position(1, 1000)]
+    rt.poll()
+    assert 400 in v.acks and v.positions == 1

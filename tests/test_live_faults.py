@@ -12,8 +12,7 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from companion.live.codec import free_udp_port
-from live_procs import MISSIONS, REPO, Sim, companion, small_mission, summary
+from live_procs import MISSIONS, REPO, Sim, companion, free_udp_port, small_mission, summary
 
 pytestmark = pytest.mark.integration
 

@@ -22,11 +22,11 @@ MISSION = {"scene": "t", "groups": [{"name": "g", "goal_m": [100, 0], "altitude_
     {"name": "v2", "role": "follower", "position_m": [-10, 0], "offset_m": [-10, 0]}]}]}
 
 
-def _position(sysid, boot_ms, east_m=0.0, vx_north_cm_s=0):
+def _position(sysid, boot_ms, east_m=0.0, vx_north_cm_s=0, up_m=10.0):
     lat0, lon0 = 47.397742, 8.545594
     return msg("GLOBAL_POSITION_INT", sysid, time_boot_ms=boot_ms, lat=int(lat0 * 1e7),
-               lon=int((lon0 + east_m / 75300.0) * 1e7), alt=498000, relative_alt=10000, vx=vx_north_cm_s, vy=0,
-               vz=0, hdg=0)
+               lon=int((lon0 + east_m / 75300.0) * 1e7), alt=int((488.0 + up_m) * 1000),
+               relative_alt=int(up_m * 1000), vx=vx_north_cm_s, vy=0, vz=0, hdg=0)
 
 
 def _setup(silent=()):
@@ -38,14 +38,14 @@ def _setup(silent=()):
     loop = ControlLoop(rt, crew, plan, 0.05, stale_s=1.0, release_s=3.0, log=logs.append)
     loop.set_mode(FORMATION)
     rt.jobs.append(loop)
-    state = {"boot_ms": 1000, "mode": {1: 4, 2: 4}}
+    state = {"boot_ms": 1000, "mode": {1: 4, 2: 4}, "up_m": 10.0}
 
     def telemetry():  # 20 Hz position samples and 1 Hz heartbeats in vehicle time = wall time
         state["boot_ms"] += 1
         if state["boot_ms"] % 50 == 0:
             for sysid, east in ((1, 0.0), (2, -10.0)):
                 if sysid not in silent or state["boot_ms"] < 2000:
-                    link.inbox.append(_position(sysid, state["boot_ms"], east))
+                    link.inbox.append(_position(sysid, state["boot_ms"], east, up_m=state["up_m"]))
         if state["boot_ms"] % 1000 == 0:
             for sysid in (1, 2):
                 if sysid not in silent or state["boot_ms"] < 2000:
@@ -131,3 +131,76 @@ def test_status_degrades_to_plain_lines_without_a_terminal():
     block = StatusDisplay(stream=tty, tty=True, period_s=0.0)
     block.update(rt.vehicles, 10.0, None, {"v1": "GUIDED"})
     assert "v1" in tty.getvalue() and "GUIDED" in tty.getvalue()
+
+
+def _vel_ned(link, sysid):
+    return np.array([[m.fields["vx"], m.fields["vy"], m.fields["vz"]] for m in _setpoints(link, sysid)])
+
+
+def test_climb_and_hover_setpoints_ramp_at_the_acceleration_limit():
+    from companion.live.flight import CLIMB, HOVER
+
+    rt, link, loop, logs = _setup()
+    lim = loop.plan.limits
+    loop.set_mode(CLIMB)
+    _setup.state["up_m"] = 0.0  # on the ground, 10 m below the group altitude
+    _run(rt, 2.0)
+    climb = _vel_ned(link, 1)
+    assert climb[0, 2] >= -lim.max_accel_m_s2 * 0.05 - 1e-9  # NED down: the first tick climbs by one step only
+    assert climb[:, 2].min() == pytest.approx(-lim.max_climb_m_s)  # then reaches the climb limit
+    steps = np.linalg.norm(np.diff(climb, axis=0), axis=1)
+    assert steps.max() <= lim.max_accel_m_s2 * 0.05 + 1e-9
+    n = len(climb)
+    loop.set_mode(HOVER)
+    _run(rt, 2.0)
+    hover = _vel_ned(link, 1)[n - 1:]
+    assert hover[1, 2] < -2.0  # no snap to zero at the switch...
+    assert np.linalg.norm(np.diff(hover, axis=0), axis=1).max() <= lim.max_accel_m_s2 * 0.05 + 1e-9
+    assert np.allclose(hover[-1], 0.0)  # ...but a ramp down to a hover
+
+
+def test_setpoints_never_exceed_the_limits_and_are_never_nan():
+    rt, link, loop, logs = _setup()
+    lim = loop.plan.limits
+    real_step = loop.__class__._formation
+
+    def wild(self, t, pos, vel, fresh):  # a core gone wrong: huge and NaN commands
+        vel_cmd, acc = real_step(self, t, pos, vel, fresh)
+        vel_cmd = vel_cmd * 100.0
+        vel_cmd[1] = np.nan
+        return vel_cmd, acc
+    loop._formation = wild.__get__(loop)
+    _run(rt, 2.0)
+    for sysid in (1, 2):
+        vel = _vel_ned(link, sysid)
+        assert len(vel) > 20 and np.isfinite(vel).all()
+        assert np.hypot(vel[:, 0], vel[:, 1]).max() <= lim.max_speed_m_s + 1e-9
+        assert vel[:, 2].max() <= lim.max_descent_m_s + 1e-9 and -vel[:, 2].max() <= lim.max_climb_m_s + 1e-9
+    assert np.allclose(_vel_ned(link, 2)[-1], 0.0)
+    assert any("non-finite setpoint for v2" in line for line in logs)
+    with pytest.raises(ValueError, match="non-finite"):
+        from companion.live import messages
+        messages.velocity_setpoint(2, 1, 0, [np.nan, 0.0, 0.0])
+
+
+def test_one_failing_link_marks_it_dead_and_the_others_are_served():
+    from companion.live.errors import LinkError
+    from live_fakes import FakeLink
+
+    rt, link, loop, logs = _setup()
+
+    class BrokenLink(FakeLink):
+        def receive(self):
+            raise LinkError(f"link {self.url} failed: Connection reset by peer")
+    broken = BrokenLink("tcp:127.0.0.1:9")
+    rt.links[broken.url] = broken
+    rt.urls["v2"] = broken.url  # v2 is configured on it (the router still routes by sysid)
+    events = []
+    rt.events.echo = events.append
+    _run(rt, 2.0)
+    assert broken.url in rt.dead_links and len(_setpoints(link, 1)) > 20
+    assert any("tcp:127.0.0.1:9 failed" in e for e in events)
+    rt.links.pop(link.url)
+    with pytest.raises(LinkError, match="every link failed"):
+        rt.links[link.url] = BrokenLink(link.url)
+        rt.poll()

@@ -6,6 +6,11 @@ options given), reads its ``vehicle sysid=.. name=.. port=..`` lines up to ``rea
 connects to each vehicle with ``udpout:127.0.0.1:PORT``, and at the end stops it with
 SIGINT and folds its report (the simulator is the ground truth for collisions and
 separations) into the summary under ``sim_*`` keys.
+
+The child runs in its own session (``start_new_session``): a Ctrl-C at the terminal
+reaches the companion only, which brakes the vehicles before it stops the simulator.
+On Linux the child also gets SIGTERM when the companion dies (PR_SET_PDEATHSIG), so a
+killed companion leaves no simulator behind.
 """
 
 from __future__ import annotations
@@ -39,7 +44,8 @@ class BundledSim:
         self.cmd = cmd
         self._stderr = open(log_path, "wb") if log_path is not None else subprocess.DEVNULL
         try:
-            self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=self._stderr, stdin=subprocess.DEVNULL)
+            self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=self._stderr, stdin=subprocess.DEVNULL,
+                                         start_new_session=True, preexec_fn=_die_with_parent(os.getpid()))
         except OSError as exc:
             raise LinkError(f"cannot start the bundled simulator: {exc.strerror or exc}") from None
         self.urls: dict[str, str] = {}
@@ -95,6 +101,25 @@ class BundledSim:
             return json.loads(self.report_path.read_text(encoding="utf-8"))
         except (OSError, ValueError):
             return {}
+
+
+def _die_with_parent(parent_pid: int):
+    """A preexec_fn asking Linux to SIGTERM the child when its parent dies (elsewhere None)."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        import ctypes
+
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+
+    def preexec() -> None:
+        prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG
+        if os.getppid() != parent_pid:  # the parent died before prctl
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    return preexec
 
 
 def fold_report(report: dict[str, Any]) -> dict[str, Any]:

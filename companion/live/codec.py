@@ -15,7 +15,7 @@ import re
 import socket
 import struct
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, BinaryIO
 
 os.environ.setdefault("MAVLINK20", "1")  # speak MAVLink 2 from the first packet
@@ -67,6 +67,19 @@ def parse_connection(text: str) -> ConnectionSpec:
     raise ConnectionStringError(f"bad connection string {text!r}: expected {CONNECTION_FORMS}")
 
 
+def _resolve(spec: ConnectionSpec, url: str) -> None:
+    """A network link's host must resolve (pymavlink would fail later, or silently for udpout)."""
+    if spec.kind not in ("udpin", "udpout", "tcp", "tcpin"):
+        return
+    host, _, port = spec.device.split(":", 1)[1].rpartition(":")
+    host = host.strip("[]")
+    try:
+        socket.getaddrinfo(host, int(port), 0, socket.SOCK_DGRAM if spec.kind.startswith("udp") else socket.SOCK_STREAM)
+    except (socket.gaierror, UnicodeError) as exc:
+        reason = exc.strerror if isinstance(exc, socket.gaierror) and exc.strerror else str(exc)
+        raise LinkError(f"cannot open {url}: host {host!r} does not resolve ({reason})") from None
+
+
 class Tlog:
     """Telemetry log of every message in and out, in the .tlog format; flushed every
     ``flush_s`` seconds and on close (so a crash loses at most that much)."""
@@ -83,8 +96,12 @@ class Tlog:
         usec = int((time.time() if t_unix_s is None else t_unix_s) * 1e6) & ~3
         self._fh.write(struct.pack(">Q", usec) + bytes(packet))
         self.count += 1
+        self.flush_if_due()
+
+    def flush_if_due(self) -> None:
+        """Flush when ``flush_s`` has passed since the last flush (also called by the loop)."""
         now = time.monotonic()
-        if now - self._last_flush >= self._flush_s:
+        if self._fh is not None and now - self._last_flush >= self._flush_s:
             self._fh.flush()
             self._last_flush = now
 
@@ -136,7 +153,6 @@ class LinkCounters:
     sent: int = 0
     bad: int = 0
     send_errors: int = 0
-    extra: dict[str, int] = field(default_factory=dict)
 
 
 class Link:
@@ -148,6 +164,7 @@ class Link:
         self.spec = parse_connection(url)
         self.tlog = tlog
         self.counters = LinkCounters()
+        _resolve(self.spec, url)
         try:
             self.conn = mavutil.mavlink_connection(self.spec.device, baud=self.spec.baud, source_system=source_system,
                                                    source_component=source_component, retries=1,
@@ -238,16 +255,3 @@ def open_links(urls: list[str], tlog: Tlog | None, source_system: int = 255) -> 
             link.close()
         raise
     return links
-
-
-def mavlink_message_name(msg_id: int) -> str:
-    """Name of a message id (for log lines)."""
-    entry = mavlink.mavlink_map.get(int(msg_id))
-    return entry.msgname if entry is not None else str(msg_id)
-
-
-def free_udp_port() -> int:
-    """A free UDP port on 127.0.0.1 (for tests and the bundled simulator's peers)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]

@@ -21,7 +21,8 @@ from companion.live.vehicle_state import VehicleState
 
 DEFAULT_TIMEOUT_S = 1.0
 DEFAULT_RETRIES = 3
-IN_PROGRESS_EXTRA_S = 10.0
+IN_PROGRESS_EXTRA_S = 10.0  # an IN_PROGRESS ack extends the deadline by this much...
+IN_PROGRESS_MAX_S = 30.0  # ...but a command waits at most this long (wall) after its first send
 REASON_GRACE_S = 0.3  # wall seconds to wait after a refusal for the STATUSTEXT that explains it
 
 
@@ -53,10 +54,12 @@ class PendingCommand:
     attempts: int = 0
     deadline: float = 0.0
     texts_at_start: int = 0
+    started: float | None = None  # wall time of the first send
     done: bool = False
     result: int | None = None
     error: CommandError | None = None
     refused_at: float | None = None
+    in_progress: bool = False
 
     @property
     def command(self) -> int:
@@ -105,6 +108,8 @@ class CommandTracker:
         fields = dict(p.message.fields, confirmation=p.attempts & 0xFF)
         p.attempts += 1
         p.deadline = self._now() + p.timeout_s
+        if p.started is None:
+            p.started = self._now()
         self._send(p.vehicle, replace(p.message, fields=fields))
 
     def _finish(self, p: PendingCommand, result: int | None, error: CommandError | None) -> None:
@@ -119,7 +124,8 @@ class CommandTracker:
             if ack is not None:
                 if ack.result == MavResult.IN_PROGRESS:
                     p.vehicle.acks.pop(p.command, None)
-                    p.deadline = now + IN_PROGRESS_EXTRA_S
+                    p.deadline = min(now + IN_PROGRESS_EXTRA_S, p.started + IN_PROGRESS_MAX_S)
+                    p.in_progress = True
                     continue
                 if ack.result == MavResult.ACCEPTED:
                     self._finish(p, ack.result, None)
@@ -132,14 +138,24 @@ class CommandTracker:
                     self._finish(p, ack.result, CommandError(p.vehicle.name, p.what, result_name(ack.result), reason))
                 continue
             if now >= p.deadline:
-                if p.attempts <= p.retries:
+                capped = now - p.started >= IN_PROGRESS_MAX_S
+                if p.attempts <= p.retries and not capped:
                     self._transmit(p)
                 else:
                     reason = "; ".join(p.vehicle.texts_since(p.texts_at_start)[-2:])
+                    if p.in_progress and capped:
+                        reason = reason or f"still IN_PROGRESS after {IN_PROGRESS_MAX_S:g} s"
                     self._finish(p, None, CommandError(p.vehicle.name, p.what, "TIMEOUT",
                                                        reason or f"no COMMAND_ACK after {p.attempts} tries"))
         self._start_queued()
 
-    @property
-    def busy(self) -> bool:
-        return bool(self._active or self._queued)
+    def cancel_all(self, why: str = "cancelled") -> list[PendingCommand]:
+        """Stop every command in flight or queued (no more resends); each ends with a
+        CANCELLED CommandError. Returns them."""
+        cancelled = list(self._active.values()) + list(self._queued)
+        self._queued.clear()
+        for p in cancelled:
+            self._finish(p, None, CommandError(p.vehicle.name, p.what, "CANCELLED", why))
+        if cancelled:
+            self._log("cancelled: " + ", ".join(f"{p.vehicle.name} {p.what}" for p in cancelled))
+        return cancelled

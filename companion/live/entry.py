@@ -62,43 +62,66 @@ def connections(mission: Mission, overrides: list[str]) -> dict[str, str | None]
 
 
 def run_live(mission: Mission, mission_path: Path, args: argparse.Namespace, out_dir: Path) -> int:
-    from companion.cli import print_summary
-    from companion.live.bundled import BundledSim, fold_report
-    from companion.live.runner import LiveOptions, LiveRun
+    from companion.live.signals import SignalTrap
 
-    if not 1 <= args.gcs_sysid <= 255:
-        raise ConnectionStringError(f"--gcs-sysid: must be 1..255, got {args.gcs_sysid}")
-    from companion.live.runner import vehicle_sysids
-
-    if args.gcs_sysid in vehicle_sysids(mission):
-        raise ConnectionStringError(f"--gcs-sysid {args.gcs_sysid}: a mission vehicle has that system id")
+    check_gcs_sysid(mission, args.gcs_sysid)
     urls = connections(mission, args.connect)
     missing = [n for n, u in urls.items() if u is None]
-    sim = None
     if missing and len(missing) < len(urls):
         raise ConnectionStringError(f"vehicle {missing[0]} has no connection: give it one in the mission or with "
                                     f"--connect {missing[0]}=URL (or give none to fly the bundled simulator)")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    if missing:
-        extra = [a for item in args.sim_arg for a in shlex.split(item)]
-        sim = BundledSim(mission_path, out_dir / "sim_report.json", speedup=args.sim_speedup,
-                         personality=args.sim_personality, extra_args=extra, log_path=out_dir / "sim.log")
-        for name in urls:
-            if name not in sim.urls:
-                sim.stop()
-                raise ConnectionStringError(f"the bundled simulator did not report vehicle {name}")
-        urls = dict(sim.urls)
+    trap = SignalTrap().install()  # before the simulator starts: a Ctrl-C from here on ends in the safe stop
+    sim = None
+    try:
+        if missing:
+            sim = _start_sim(mission_path, args, out_dir, urls)
+            urls = dict(sim.urls)
+        return _fly(mission, mission_path, args, out_dir, urls, sim, trap)
+    finally:
+        if sim is not None and sim.proc.poll() is None:
+            sim.stop()
+        trap.restore()
+
+
+def check_gcs_sysid(mission: Mission, gcs_sysid: int) -> None:
+    from companion.live.runner import vehicle_sysids
+
+    if not 1 <= gcs_sysid <= 255:
+        raise ConnectionStringError(f"--gcs-sysid: must be 1..255, got {gcs_sysid}")
+    if gcs_sysid in vehicle_sysids(mission):
+        raise ConnectionStringError(f"--gcs-sysid {gcs_sysid}: a mission vehicle has that system id")
+
+
+def _start_sim(mission_path: Path, args: argparse.Namespace, out_dir: Path, urls: dict[str, str | None]):
+    from companion.live.bundled import BundledSim
+
+    extra = [a for item in args.sim_arg for a in shlex.split(item)]
+    sim = BundledSim(mission_path, out_dir / "sim_report.json", speedup=args.sim_speedup,
+                     personality=args.sim_personality, extra_args=extra, log_path=out_dir / "sim.log")
+    for name in urls:
+        if name not in sim.urls:
+            sim.stop()
+            raise ConnectionStringError(f"the bundled simulator did not report vehicle {name}")
+    return sim
+
+
+def _fly(mission: Mission, mission_path: Path, args: argparse.Namespace, out_dir: Path, urls: dict[str, str],
+         sim, trap) -> int:
+    from companion.cli import print_summary
+    from companion.live.bundled import fold_report
+    from companion.live.runner import LiveOptions, LiveRun
+
     options = LiveOptions(apf_method=args.apf, connect_timeout_s=args.connect_timeout,
                           ready_timeout_s=args.ready_timeout, status=not args.no_status,
                           accel_ff=not args.no_accel_ff, figures=not args.no_figures, gcs_sysid=args.gcs_sysid)
     finalize = (lambda: fold_report(sim.stop())) if sim is not None else None
-    try:
-        code, summary = LiveRun(mission, mission_path, urls, out_dir, options, finalize).run()
-    finally:
-        if sim is not None and sim.proc.poll() is None:
-            sim.stop()
+    run = LiveRun(mission, mission_path, urls, out_dir, options, finalize, signals=trap)
+    code, summary = run.run()
     print_summary(summary, out_dir)
+    if run.crash_traceback:  # a bug: the vehicles are stopped and the outputs saved; show where
+        print(run.crash_traceback, file=sys.stderr, end="", flush=True)
     if code != 0 and summary.get("error"):
         print(f"companion: error: {summary['error']}", file=sys.stderr, flush=True)
     return code

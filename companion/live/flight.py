@@ -22,13 +22,14 @@ A vehicle that leaves GUIDED/OFFBOARD by itself (pilot, failsafe) is released to
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
 from formation.control import ALTITUDE_GAIN_1_S, ControlState, control_step, initial_state
 from formation.frames import enu_to_ned
+from formation.vehicle_model import clip_norm
 from formation.plan import FormationPlan
 from companion.live import messages
 from companion.live.autopilots import Mode
@@ -53,7 +54,7 @@ class TickPacer:
         if self.next_t is None:
             self.next_t = now_s
         t = self.next_t
-        fresh = all(s >= t - 1e-6 for s in sample_times_s)
+        fresh = bool(sample_times_s) and all(s >= t - 1e-6 for s in sample_times_s)  # none fresh: by the clock
         if not (fresh or now_s >= t + 0.5 * self.dt_s):
             return None
         self.next_t = t + self.dt_s
@@ -68,8 +69,8 @@ class TickPacer:
 @dataclass
 class FlightStats:
     ticks: int = 0
-    released: list[str] = field(default_factory=list)
     stale_events: int = 0
+    non_finite: int = 0  # ticks with a non-finite command (never sent: ramped to a stop instead)
 
 
 class ControlLoop:
@@ -99,6 +100,7 @@ class ControlLoop:
         self._left_mode_since: dict[str, float] = {}
         self.stats = FlightStats()
         self.t_start: float | None = None
+        self._last_cmd: np.ndarray | None = None  # ENU velocity sent at the previous tick (N, 3)
 
     def set_mode(self, mode: str) -> None:
         self.mode = mode
@@ -148,7 +150,6 @@ class ControlLoop:
     def release(self, v: VehicleState, why: str, command: bool = True) -> None:
         """Take a vehicle out of the formation (it stays an obstacle for the others)."""
         self.released.add(v.name)
-        self.stats.released.append(v.name)
         self.log(f"{v.name}: released from the formation: {why}")
         if command:
             self._brake_wanted[v.name] = None
@@ -185,22 +186,56 @@ class ControlLoop:
         pos, vel, fresh = self._arrays(now)
         self._update_liveness(fresh, now)
         self._rebrake(fresh)
+        if self._last_cmd is None:  # ramp from what the vehicles do now
+            self._last_cmd = self._within_limits(np.nan_to_num(vel))
         if self.mode == FORMATION:
             vel_cmd, acc_cmd = self._formation(t, pos, vel, fresh)
         else:
             vel_cmd, acc_cmd = self._simple(pos, fresh)
+        vel_cmd, acc_cmd = self._finite(vel_cmd, acc_cmd)
+        vel_cmd = self._within_limits(vel_cmd)  # a guard: the core keeps the limits itself
+        self._last_cmd = vel_cmd
         self._send(vel_cmd, acc_cmd, t)
         self.stats.ticks += 1
 
+    def _ramp(self, wanted: np.ndarray) -> np.ndarray:
+        """One tick from the previous command towards ``wanted`` at the acceleration limit
+        (as the core does), within the speed limits."""
+        step = clip_norm(wanted - self._last_cmd, self.plan.limits.max_accel_m_s2 * self.dt_s)
+        return self._within_limits(self._last_cmd + step)
+
+    def _within_limits(self, vel_cmd: np.ndarray) -> np.ndarray:
+        lim = self.plan.limits
+        out = vel_cmd.astype(float).copy()
+        out[:, :2] = clip_norm(out[:, :2], lim.max_speed_m_s)
+        out[:, 2] = np.clip(out[:, 2], -lim.max_descent_m_s, lim.max_climb_m_s)
+        return out
+
     def _simple(self, pos: np.ndarray, fresh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        vel_cmd = np.zeros((self.plan.n, 3))
+        """HOVER: ramp to zero velocity; CLIMB: ramp to the vertical speed that takes each
+        fresh vehicle to its group altitude (zero for a stale one)."""
+        wanted = np.zeros((self.plan.n, 3))
         if self.mode == CLIMB:
             lim = self.plan.limits
             z = np.nan_to_num(pos[:, 2], nan=self.plan.altitude_m.mean())
-            vel_cmd[:, 2] = np.clip(ALTITUDE_GAIN_1_S * (self.plan.altitude_m - z), -lim.max_descent_m_s,
-                                    lim.max_climb_m_s)
-            vel_cmd[~fresh] = 0.0
-        return vel_cmd, np.zeros_like(vel_cmd)
+            wanted[:, 2] = np.clip(ALTITUDE_GAIN_1_S * (self.plan.altitude_m - z), -lim.max_descent_m_s,
+                                   lim.max_climb_m_s)
+            wanted[~fresh] = 0.0
+        return self._ramp(wanted), np.zeros_like(wanted)
+
+    def _finite(self, vel_cmd: np.ndarray, acc_cmd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A non-finite command is never sent: that vehicle ramps to a stop instead."""
+        bad = ~(np.isfinite(vel_cmd).all(axis=1) & np.isfinite(acc_cmd).all(axis=1))
+        if not bad.any():
+            return vel_cmd, acc_cmd
+        if self.stats.non_finite == 0:
+            names = ", ".join(n for n, b in zip(self.plan.names, bad) if b)
+            self.log(f"non-finite setpoint for {names}: ramping to a stop instead")
+        self.stats.non_finite += 1
+        vel_cmd, acc_cmd = vel_cmd.copy(), acc_cmd.copy()
+        vel_cmd[bad] = self._ramp(np.zeros_like(vel_cmd))[bad]
+        acc_cmd[bad] = 0.0
+        return vel_cmd, acc_cmd
 
     def _formation(self, t: float, pos: np.ndarray, vel: np.ndarray, fresh: np.ndarray):
         if self.state is None:

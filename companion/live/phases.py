@@ -209,10 +209,12 @@ def land(rt: Runtime, crew: Crew, vehicles: list[VehicleState], timeout_s: float
 
 def safe_stop(rt: Runtime, crew: Crew | None, vehicles: list[VehicleState], policy: str,
               log: Callable[[str], None], timeout_s: float = 4.0) -> None:
-    """Brake-and-hold (or land, ``policy`` "land") every airborne vehicle heard, disarm
-    armed ones on the ground. Best effort, bounded, never raises."""
+    """Brake-and-hold (or land, ``policy`` "land") every airborne vehicle heard (the
+    autopilot-led leaders too), disarm armed ones on the ground. Commands still in flight
+    (mode, arm, take-off retries) are cancelled first. Best effort, bounded, never raises."""
     rt.jobs.clear()
     rt.abort_armed = False
+    rt.commands.cancel_all("safe stop")
     try:  # a fresh look first: heartbeats lag behind acks
         rt.wait_until(lambda: False, 0.3, wall=True)
     except Exception:
@@ -220,7 +222,7 @@ def safe_stop(rt: Runtime, crew: Crew | None, vehicles: list[VehicleState], poli
     items = []
     for v in vehicles:
         ap = for_heartbeat(v.autopilot) if v.heartbeats else None
-        if ap is None or (crew is not None and v not in crew.commanded):
+        if ap is None:  # never heard, or not a supported autopilot: nothing to command
             continue
         if v.armed and (v.in_air or v.landed_state != LandedState.ON_GROUND):
             if policy == "land":

@@ -12,9 +12,10 @@ telemetry.tlog, events.log, trajectory.csv and summary.json are closed and writt
 from __future__ import annotations
 
 import math
-import signal
 import time
-from dataclasses import dataclass, field
+import traceback
+from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any, Callable
 
@@ -23,8 +24,8 @@ import numpy as np
 from formation.mission import Mission
 from formation.plan import FormationPlan, plan_from_mission
 from companion.offline import settled
-from companion.rundir import recorder_for, save_run, write_summary, SUMMARY_JSON
-from companion.live import phases
+from companion.rundir import TRAJECTORY_CSV, recorder_for, save_run, write_summary, SUMMARY_JSON
+from companion.live import messages, phases
 from companion.live.autopilots import Mode
 from companion.live.clock import MissionClock
 from companion.live.codec import Tlog, open_links
@@ -33,10 +34,12 @@ from companion.live.events import EventLog
 from companion.live.flight import CLIMB, FORMATION, HOVER, ControlLoop
 from companion.live.phases import Crew
 from companion.live.runtime import Runtime
+from companion.live.signals import SignalTrap
 from companion.live.status import StatusDisplay, progress_of
+from companion.live.trajectory_stream import TrajectoryStream
 from companion.live.vehicle_state import VehicleState
 
-EXIT_OK, EXIT_DURATION = 0, 1
+EXIT_OK, EXIT_DURATION, EXIT_INTERNAL = 0, 1, 4
 TLOG, EVENTS = "telemetry.tlog", "events.log"
 
 
@@ -73,7 +76,6 @@ class FlightRecord:
     end_reason: str | None = None
     hold_since: float | None = None
     last_t: float = 0.0
-    extra: dict[str, Any] = field(default_factory=dict)
 
 
 def vehicle_sysids(mission: Mission) -> list[int]:
@@ -86,11 +88,14 @@ class LiveRun:
 
     def __init__(self, mission: Mission, mission_path: Path | None, urls: dict[str, str], out_dir: Path,
                  options: LiveOptions = LiveOptions(),
-                 finalize: Callable[[], dict[str, Any]] | None = None) -> None:
+                 finalize: Callable[[], dict[str, Any]] | None = None, signals: SignalTrap | None = None) -> None:
         self.mission, self.mission_path, self.urls, self.out_dir = mission, mission_path, urls, Path(out_dir)
         self.opt, self._finalize = options, finalize
+        self.signals = signals  # installed by the caller (before the bundled simulator starts), else by run()
+        self.crash_traceback: str | None = None  # set when an unexpected exception ended the run
         self.plan: FormationPlan = plan_from_mission(mission, options.apf_method)
         self.recorder = recorder_for(self.plan, tuple(g.name for g in mission.groups))
+        self.stream = TrajectoryStream(self.out_dir / TRAJECTORY_CSV, self.recorder)
         self.record = FlightRecord()
         self.status = StatusDisplay(enabled=options.status)
         self.clock = MissionClock()
@@ -101,7 +106,8 @@ class LiveRun:
     # ------------------------------------------------------------ set-up
 
     def _vehicles(self, events: EventLog) -> list[VehicleState]:
-        return [VehicleState(v.name, sysid, i, self.mission.origin, self.clock.now, self.clock.observe, events.log)
+        return [VehicleState(v.name, sysid, i, self.mission.origin, self.clock.now, self.clock.observe, events.log,
+                             gcs_sysid=self.opt.gcs_sysid)
                 for i, (v, sysid) in enumerate(zip(self.mission.vehicles, vehicle_sysids(self.mission)))]
 
     def _crew(self, vehicles, aps) -> Crew:
@@ -111,53 +117,80 @@ class LiveRun:
     # ------------------------------------------------------------ the run
 
     def run(self) -> tuple[int, dict[str, Any]]:
+        """Fly the mission; whatever happens, stop the vehicles safely and write the outputs."""
         self.out_dir.mkdir(parents=True, exist_ok=True)
         wall0 = time.monotonic()
         events = EventLog(self.out_dir / EVENTS, self.clock.now, echo=self.status.event)
         tlog = Tlog(self.out_dir / TLOG)
         vehicles = self._vehicles(events)
+        own_trap = self.signals is None
+        trap = SignalTrap().install() if own_trap else self.signals
         rt: Runtime | None = None
-        code, error = EXIT_OK, None
-        previous = {}
+        code, error = EXIT_INTERNAL, "stopped before the end"  # only if a BaseException escapes
         try:
-            links = open_links(list(dict.fromkeys(self.urls[v.name] for v in vehicles)), tlog,
-                               source_system=self.opt.gcs_sysid)
-            rt = Runtime(links, vehicles, self.urls, self.clock, events, own_sysid=self.opt.gcs_sysid)
-            previous = _install_signals(rt)
-            rt.jobs.append(lambda: self._show(rt))
-            self._fly(rt, vehicles, events)
-            if self.record.end_reason == "duration":
-                code = EXIT_DURATION
-                error = f"the goal was not held within duration_s = {self.mission.duration_s:g} s"
-                events.log(error)
-                phases.safe_stop(rt, self.crew, vehicles, self.mission.abort, events.log)
-        except AbortRequested as exc:
-            code, error = exc.exit_code, f"interrupted by signal {exc.signum}"
-            events.phase = "abort"
-            events.log(f"{error}: {self.mission.abort} for every vehicle")
-            if rt is not None:
-                phases.safe_stop(rt, self.crew, vehicles, self.mission.abort, events.log)
-        except LiveError as exc:
-            code, error = exc.exit_code, str(exc)
-            events.phase = "failed"
-            events.log(f"error: {exc}")
+            rt = self._open(vehicles, tlog, events, trap)
+            code, error = self._fly_and_judge(rt, vehicles, events)
+        except Exception as exc:  # noqa: BLE001 - every failure ends in the safe stop
+            code, error = self._failed(exc, events)
             if rt is not None:
                 phases.safe_stop(rt, self.crew, vehicles, self.mission.abort, events.log)
         finally:  # signals keep being caught (not raised) until every output is written
-            if rt is not None:
-                rt.close()
-            tlog.close()
-            events.log(f"telemetry.tlog: {tlog.count} messages")
-            try:
-                extra = self._finalize() if self._finalize is not None else {}
-            except Exception as exc:  # the outputs must still be written
-                extra = {"finalize_error": f"{type(exc).__name__}: {exc}"}
-                events.log(extra["finalize_error"])
-            summary = self._save(code, error, time.monotonic() - wall0, extra, vehicles)
-            events.close()
-            self.status.close()
-            _restore_signals(previous)
+            summary = self._close_and_save(rt, tlog, events, code, error, wall0, vehicles)
+            if own_trap:
+                trap.restore()
         return code, summary
+
+    def _open(self, vehicles: list[VehicleState], tlog: Tlog, events: EventLog, trap: SignalTrap) -> Runtime:
+        links = open_links(list(dict.fromkeys(self.urls[v.name] for v in vehicles)), tlog,
+                           source_system=self.opt.gcs_sysid)
+        rt = Runtime(links, vehicles, self.urls, self.clock, events, own_sysid=self.opt.gcs_sysid)
+        rt.signals = trap
+        rt.jobs.append(lambda: self._show(rt))
+        rt.jobs.append(tlog.flush_if_due)
+        rt.jobs.append(self.stream.flush_if_due)
+        return rt
+
+    def _fly_and_judge(self, rt: Runtime, vehicles: list[VehicleState], events: EventLog) -> tuple[int, str | None]:
+        self._fly(rt, vehicles, events)
+        if self.record.end_reason != "duration":
+            return EXIT_OK, None
+        error = f"the goal was not held within duration_s = {self.mission.duration_s:g} s"
+        events.log(error)
+        phases.safe_stop(rt, self.crew, vehicles, self.mission.abort, events.log)
+        return EXIT_DURATION, error
+
+    def _failed(self, exc: Exception, events: EventLog) -> tuple[int, str]:
+        """Exit code and one-line error of what ended the run (logged; a bug keeps its traceback)."""
+        if isinstance(exc, AbortRequested):
+            error = f"interrupted by signal {exc.signum}"
+            events.phase = "abort"
+            events.log(f"{error}: {self.mission.abort} for every vehicle")
+            return exc.exit_code, error
+        events.phase = "failed"
+        if isinstance(exc, LiveError):
+            events.log(f"error: {exc}")
+            return exc.exit_code, str(exc)
+        self.crash_traceback = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
+        error = f"internal error: {type(exc).__name__}: {exc}"
+        events.log(f"{error}; safe stop, then the traceback:\n{self.crash_traceback}")
+        return EXIT_INTERNAL, error
+
+    def _close_and_save(self, rt: Runtime | None, tlog: Tlog, events: EventLog, code: int, error: str | None,
+                        wall0: float, vehicles: list[VehicleState]) -> dict[str, Any]:
+        if rt is not None:
+            rt.close()
+        tlog.close()
+        self.stream.close()
+        events.log(f"telemetry.tlog: {tlog.count} messages")
+        try:
+            extra = self._finalize() if self._finalize is not None else {}
+        except Exception as exc:  # the outputs must still be written
+            extra = {"finalize_error": f"{type(exc).__name__}: {exc}"}
+            events.log(extra["finalize_error"])
+        summary = self._save(code, error, time.monotonic() - wall0, extra, vehicles)
+        events.close()
+        self.status.close()
+        return summary
 
     def _show(self, rt: Runtime) -> None:
         if not self.status.enabled:
@@ -225,11 +258,30 @@ class LiveRun:
             self._offboard_prestream(rt, crew, loop, todo)
 
     def _take_off(self, rt: Runtime, crew: Crew, loop: ControlLoop, events: EventLog) -> None:
-        m, opt = self.mission, self.opt
+        """Ground start: readiness, mode, arm (each vehicle takes off as soon as it is armed), climb."""
+        self._preflight(rt, crew, events)
+        by_command = self._takeoff_modes(rt, crew, loop, events)
+        takeoffs: list = []
+        phases.arm_all(rt, crew.commanded, self.opt.ready_timeout_s, self.opt.arm_retry_s,
+                       partial(self._launch, rt, crew, loop, events, takeoffs))
+        rt.wait_until(lambda: all(p.done for p in takeoffs), 30.0, wall=True)
+        for p in takeoffs:
+            if p.error is not None:
+                raise p.error
+        events.phase = "takeoff"
+        if len(by_command) < len(crew.commanded) and loop.mode != CLIMB:
+            loop.set_mode(CLIMB)
+        self._climb(rt, crew)
+        loop.excluded = set()
+
+    def _preflight(self, rt: Runtime, crew: Crew, events: EventLog) -> None:
         events.phase = "preflight"
-        phases.check_ground_heights(crew, self.plan.altitude_m, m.origin.alt_m, events.log)
-        if not phases.wait_ready(rt, crew, opt.ready_timeout_s, events.log):
+        phases.check_ground_heights(crew, self.plan.altitude_m, self.mission.origin.alt_m, events.log)
+        if not phases.wait_ready(rt, crew, self.opt.ready_timeout_s, events.log):
             events.log("readiness not reported in time; trying to arm anyway")
+
+    def _takeoff_modes(self, rt: Runtime, crew: Crew, loop: ControlLoop, events: EventLog) -> list[VehicleState]:
+        """GUIDED / OFFBOARD before arming; returns the vehicles that take off by NAV_TAKEOFF."""
         events.phase = "mode"
         by_command = [v for v in crew.commanded if crew.ap(v).takeoff_by_command]
         by_setpoint = [v for v in crew.commanded if not crew.ap(v).takeoff_by_command]
@@ -239,50 +291,46 @@ class LiveRun:
         if by_command:
             phases.set_modes(rt, by_command, crew, Mode.OFFBOARD)
         events.phase = "arm"
-        takeoffs = []
+        return by_command
 
-        def armed(v: VehicleState) -> None:  # take off at once: ArduPilot disarms after 10 s idle
-            ap = crew.ap(v)
-            if ap.takeoff_by_command:
-                alt = phases.takeoff_altitude_m(v, ap, self.plan.altitude_m[v.index], m.origin.alt_m)
-                events.log(f"{v.name}: armed, take-off to {alt:.1f} m")
-                takeoffs.append(rt.commands.submit(v, _takeoff(v, alt), "take-off"))
-            else:
-                events.log(f"{v.name}: armed, climbing")
-                loop.set_mode(CLIMB)
-
-        phases.arm_all(rt, crew.commanded, opt.ready_timeout_s, opt.arm_retry_s, armed)
-        rt.wait_until(lambda: all(p.done for p in takeoffs), 30.0, wall=True)
-        for p in takeoffs:
-            if p.error is not None:
-                raise p.error
-        events.phase = "takeoff"
-        if by_setpoint and loop.mode != CLIMB:
+    def _launch(self, rt: Runtime, crew: Crew, loop: ControlLoop, events: EventLog, takeoffs: list,
+                v: VehicleState) -> None:
+        """Take off at once once armed (ArduPilot disarms an idle armed copter after 10 s)."""
+        ap = crew.ap(v)
+        if ap.takeoff_by_command:
+            alt = phases.takeoff_altitude_m(v, ap, self.plan.altitude_m[v.index], self.mission.origin.alt_m)
+            events.log(f"{v.name}: armed, take-off to {alt:.1f} m")
+            takeoffs.append(rt.commands.submit(v, messages.takeoff(v.sysid, 1, alt), "take-off"))
+        else:
+            events.log(f"{v.name}: armed, climbing")
             loop.set_mode(CLIMB)
-        tol = opt.altitude_tolerance_m
-        timeout = float(self.plan.altitude_m.max()) / m.limits.max_climb_m_s * 3.0 + 30.0
 
+    def _climb(self, rt: Runtime, crew: Crew) -> None:
+        """Wait (mission time) until every commanded vehicle is at its group altitude."""
+        timeout = float(self.plan.altitude_m.max()) / self.mission.limits.max_climb_m_s * 3.0 + 30.0
         seen_armed: set[str] = set()
-
-        def up() -> bool:
-            for v in crew.commanded:
-                if v.armed:
-                    seen_armed.add(v.name)
-                elif v.name in seen_armed:
-                    raise phases.NotReadyError(f"vehicle {v.name} disarmed during take-off"
-                                               + (f": {v.last_text()}" if v.statustext else ""))
-            return all(abs(v.pos_enu_m[2] - self.plan.altitude_m[v.index]) <= tol for v in crew.commanded)
-
-        if not rt.wait_until(up, timeout):
+        if not rt.wait_until(partial(self._at_altitude, crew, seen_armed), timeout):
             low = ", ".join(f"{v.name} at {v.pos_enu_m[2]:.1f} m" for v in crew.commanded)
             raise phases.NotReadyError(f"take-off not done within {timeout:.0f} s: {low}")
-        loop.excluded = set()
+
+    def _at_altitude(self, crew: Crew, seen_armed: set[str]) -> bool:
+        """Every commanded vehicle within the tolerance of its altitude; a vehicle that
+        disarms during the climb (after it was seen armed) is an error."""
+        for v in crew.commanded:
+            if v.armed:
+                seen_armed.add(v.name)
+            elif v.name in seen_armed:
+                raise phases.NotReadyError(f"vehicle {v.name} disarmed during take-off"
+                                           + (f": {v.last_text()}" if v.statustext else ""))
+        tol = self.opt.altitude_tolerance_m
+        return all(abs(v.pos_enu_m[2] - self.plan.altitude_m[v.index]) <= tol for v in crew.commanded)
 
     # ------------------------------------------------------------ per tick
 
     def _on_tick(self, t_s: float, pos: np.ndarray, vel: np.ndarray, cmd: np.ndarray, active: np.ndarray) -> None:
         rec = self.record
         self.recorder.add(t_s, pos, vel, cmd)
+        self.stream.add(t_s, pos, vel, cmd)
         rec.last_t = t_s
         if settled(self.plan, *self._without_released(pos, vel)):
             rec.hold_since = t_s if rec.hold_since is None else rec.hold_since
@@ -346,28 +394,3 @@ class LiveRun:
         out = {k: None for k in keys}
         out.update(scene=self.mission.scene, uavs=self.plan.n, collisions=None, collision_events=[])
         return out
-
-
-def _takeoff(v: VehicleState, alt_m: float):
-    from companion.live import messages
-
-    return messages.takeoff(v.sysid, 1, alt_m)
-
-
-def _install_signals(rt: Runtime) -> dict:
-    def handler(signum, frame):  # noqa: ARG001
-        if rt.abort_signal is None:
-            rt.abort_signal = signum
-
-    previous = {}
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        try:
-            previous[sig] = signal.signal(sig, handler)
-        except ValueError:  # not the main thread (tests)
-            pass
-    return previous
-
-
-def _restore_signals(previous: dict) -> None:
-    for sig, old in previous.items():
-        signal.signal(sig, old)

@@ -17,7 +17,7 @@ from typing import Callable, Iterable, Protocol
 from companion.live import messages
 from companion.live.clock import MissionClock
 from companion.live.commands import CommandTracker, PendingCommand
-from companion.live.errors import AbortRequested, VehicleLostError
+from companion.live.errors import AbortRequested, LinkError, VehicleLostError
 from companion.live.events import EventLog
 from companion.live.messages import Outgoing
 from companion.live.router import Router
@@ -25,6 +25,9 @@ from companion.live.vehicle_state import VehicleState
 
 HEARTBEAT_PERIOD_S = 1.0
 SILENCE_TIMEOUT_S = 5.0  # wall seconds without any message from any vehicle: the run stops
+POSITION_SILENCE_S = 5.0  # wall seconds without a position from any vehicle (heartbeats or not): stop
+WALL_DEADLINE_SLACK = 1.25  # a mission-time wait also ends after this x its length in (rate-scaled) wall time
+WALL_RATE_FLOOR = 0.5  # ...with the clock rate taken as at least this (a stuck vehicle clock reads ~0)
 
 
 class LinkLike(Protocol):
@@ -68,6 +71,11 @@ class Runtime:
         self._hb_wall = -1e9
         self.last_rx_wall: float | None = None
         self.silence_timeout_s = SILENCE_TIMEOUT_S
+        self.position_silence_s = POSITION_SILENCE_S
+        self.dead_links: dict[str, str] = {}  # url -> why (its vehicles go stale; the others fly on)
+        self.signals = None  # a SignalTrap whose caught signal becomes abort_signal
+        self._positions_seen = 0
+        self._last_position_wall: float | None = None
 
     # ------------------------------------------------------------ sending
 
@@ -78,11 +86,14 @@ class Runtime:
         return self.links[self.urls[vehicle.name]]
 
     def send_to(self, vehicle: VehicleState, out: Outgoing) -> None:
-        self.link_of(vehicle).send(out)
+        link = self.link_of(vehicle)
+        if link.url not in self.dead_links:
+            link.send(out)
 
     def broadcast(self, out: Outgoing) -> None:
-        for link in self.links.values():
-            link.send(out)
+        for url, link in self.links.items():
+            if url not in self.dead_links:
+                link.send(out)
 
     def _heartbeat(self) -> None:
         """1 Hz in mission time and at least 1 Hz of wall time (a sped-up simulator
@@ -94,37 +105,75 @@ class Runtime:
 
     # ------------------------------------------------------------ the loop
 
-    def poll(self, timeout_s: float = 0.005) -> None:
-        self._heartbeat()
-        self._wait(self.links.values(), timeout_s)
+    def _receive_all(self) -> bool:
+        """Receive and route from every live link; a link that fails is marked dead (its
+        vehicles go stale) and the others are served on. True if anything arrived."""
         got = False
-        for link in self.links.values():
-            msgs = link.receive()
+        for url, link in self.links.items():
+            if url in self.dead_links:
+                continue
+            try:
+                msgs = link.receive()
+            except LinkError as exc:
+                self.dead_links[url] = str(exc)
+                names = ", ".join(v.name for v in self.vehicles if self.link_of(v) is link)
+                self.events.log(f"{exc}: link closed, its vehicles ({names or 'none heard'}) go stale")
+                continue
             if msgs:
                 got = True
                 self.router.dispatch_all(msgs)
-        if self.router.duplicate is not None:
-            raise self.router.duplicate
+        if self.dead_links and len(self.dead_links) == len(self.links) and self.abort_armed:
+            raise LinkError("every link failed: " + "; ".join(self.dead_links.values()))
+        return got
+
+    def _check_silence(self, got: bool) -> None:
         wall = self.clock.wall()
         if got:
             self.last_rx_wall = wall
         elif self.last_rx_wall is not None and wall - self.last_rx_wall > self.silence_timeout_s and self.abort_armed:
             raise VehicleLostError(f"no message from any vehicle for {self.silence_timeout_s:g} s: all links lost")
+        positions = sum(v.positions for v in self.vehicles)
+        if positions != self._positions_seen:
+            self._positions_seen, self._last_position_wall = positions, wall
+        elif (self._last_position_wall is not None and wall - self._last_position_wall > self.position_silence_s
+              and self.abort_armed):
+            raise VehicleLostError(f"no position from any vehicle for {self.position_silence_s:g} s: "
+                                   f"telemetry lost")
+
+    def poll(self, timeout_s: float = 0.005) -> None:
+        self._heartbeat()
+        self._wait([link for url, link in self.links.items() if url not in self.dead_links], timeout_s)
+        got = self._receive_all()
+        if self.router.duplicate is not None:
+            raise self.router.duplicate
+        self._check_silence(got)
         self._heartbeat()
         self.commands.poll()
         for job in list(self.jobs):
             job()
+        if self.abort_signal is None and self.signals is not None:
+            self.abort_signal = self.signals.signum
         if self.abort_signal is not None and self.abort_armed:
             raise AbortRequested(self.abort_signal)
 
     def wait_until(self, predicate: Callable[[], bool], timeout_s: float, *, wall: bool = False,
                    poll_s: float = 0.005) -> bool:
         """Poll until ``predicate()`` holds (True) or ``timeout_s`` passed (False); the
-        time-out counts mission seconds, or wall seconds with ``wall=True``."""
-        now = self.clock.wall if wall else self.clock.now
-        deadline = now() + timeout_s
+        time-out counts mission seconds, or wall seconds with ``wall=True``.
+
+        A mission-time wait also ends after WALL_DEADLINE_SLACK x ``timeout_s`` of wall
+        time scaled by the clock rate at its start (at least WALL_RATE_FLOOR): mission time
+        stands still while no fresh position arrives, and a wait must not outlive that."""
+        clock = self.clock
+        if wall:
+            deadline = clock.wall() + timeout_s
+            expired = lambda: clock.wall() >= deadline  # noqa: E731
+        else:
+            deadline = clock.now() + timeout_s
+            wall_deadline = clock.wall() + WALL_DEADLINE_SLACK * timeout_s / max(clock.rate, WALL_RATE_FLOOR)
+            expired = lambda: clock.now() >= deadline or clock.wall() >= wall_deadline  # noqa: E731
         while not predicate():
-            if now() >= deadline:
+            if expired():
                 return False
             self.poll(poll_s)
         return True

@@ -14,10 +14,13 @@ from typing import Callable
 
 import numpy as np
 
-from formation.frames import geodetic_to_enu
+from formation.frames import enu_to_ned, geodetic_to_enu
 from formation.mission import Origin
 from companion.live.enums import (EKF_CONST_POS_MODE, EKF_POS_HORIZ_ABS, SENSOR_PREARM_CHECK, LandedState,
                                   MavModeFlag, MavResult)
+
+
+AUTOPILOT_COMPID = 1  # MAV_COMP_ID_AUTOPILOT1
 
 
 @dataclass(frozen=True)
@@ -34,12 +37,15 @@ class VehicleState:
 
     index: position in the mission's vehicle order; sysid: expected system id;
     on_position(sysid, boot_s) -> mission time is called on every position sample (the
-mission clock's observe)."""
+    mission clock's observe); gcs_sysid: the companion's own system id (acks addressed to
+    another ground station are not ours). State and acks count only from the autopilot
+    (component 1), never from a camera or companion computer sharing the system id."""
 
     def __init__(self, name: str, sysid: int, index: int, origin: Origin, now: Callable[[], float],
                  on_position: Callable[[int, float], None] | None = None,
-                 log: Callable[[str], None] = lambda s: None) -> None:
+                 log: Callable[[str], None] = lambda s: None, gcs_sysid: int = 255) -> None:
         self.name, self.sysid, self.index, self.origin = name, sysid, index, origin
+        self.gcs_sysid = gcs_sysid
         self._now, self._on_position, self._log = now, on_position, log
         self.link: str | None = None
         # heartbeat
@@ -54,9 +60,7 @@ mission clock's observe)."""
         self.lla: tuple[float, float, float] | None = None  # lat_deg, lon_deg, alt_m AMSL
         self._pos_enu_m: np.ndarray | None = None
         self.vel_enu_m_s: np.ndarray | None = None
-        self.boot_s: float | None = None
         self.home_alt_amsl_m: float | None = None
-        self.t_position_s: float | None = None
         self.t_sample_s: float | None = None  # mission time of the position sample (its own stamp)
         self._relative_alt_m = 0.0
         self.positions = 0
@@ -135,13 +139,13 @@ mission clock's observe)."""
         self.t_any_s = self._now()
         if self.link is None:
             self.link = msg.link
+        if msg.compid != AUTOPILOT_COMPID and msg.type != "STATUSTEXT":
+            return  # another component of the vehicle: its reasons (STATUSTEXT) are still shown
         method = getattr(self, f"handle_message_{msg.type.lower()}", None)
         if method is not None:
             method(msg)
 
     def handle_message_heartbeat(self, msg) -> None:
-        if msg.compid != 1:
-            return
         self.autopilot, self.mav_type = msg.autopilot, msg.type
         self.base_mode, self.custom_mode, self.system_status = msg.base_mode, msg.custom_mode, msg.system_status
         self.heartbeats += 1
@@ -150,13 +154,11 @@ mission clock's observe)."""
     def handle_message_global_position_int(self, msg) -> None:
         self.lla = (msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
         self._pos_enu_m = None  # converted on first use (vectorised at the control tick)
-        self.vel_enu_m_s = np.array([msg.vy * 0.01, msg.vx * 0.01, -msg.vz * 0.01])
+        self.vel_enu_m_s = enu_to_ned(np.array([msg.vx, msg.vy, msg.vz]) * 0.01)  # NED -> ENU (its own inverse)
         self._relative_alt_m = msg.relative_alt * 1e-3
         if self.home_alt_amsl_m is None:
             self.home_alt_amsl_m = (msg.alt - msg.relative_alt) * 1e-3
         boot_s = msg.time_boot_ms * 1e-3
-        self.boot_s = boot_s
-        self.t_position_s = self.t_any_s
         self.positions += 1
         self.t_sample_s = self._on_position(self.sysid, boot_s) if self._on_position else self.t_any_s
 
@@ -187,6 +189,8 @@ mission clock's observe)."""
             self._log(f"{self.name}: {text}")
 
     def handle_message_command_ack(self, msg) -> None:
+        if getattr(msg, "target_system", 0) not in (0, self.gcs_sysid):
+            return  # an answer to another ground station's command
         self.acks[msg.command] = Ack(msg.result, self.t_any_s, getattr(msg, "progress", 0) or 0)
         if msg.result not in (MavResult.ACCEPTED, MavResult.IN_PROGRESS):
             self._log(f"{self.name}: command {msg.command} result {MavResult(msg.result).name if msg.result in MavResult._value2member_map_ else msg.result}")

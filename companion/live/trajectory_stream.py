@@ -1,0 +1,49 @@
+"""trajectory.csv written while flying, so a hard crash (SIGKILL, power loss) leaves the
+flight so far on disk. Rows are in the format of ``companion.rundir.write_trajectory``
+(the final save rewrites the whole file with the same content); the file is opened at
+the first sample and flushed at least every ``flush_s`` wall seconds."""
+
+from __future__ import annotations
+
+import os
+import time
+from typing import TextIO
+
+import numpy as np
+
+from companion.rundir import CSV_COLUMNS, TrajectoryRecorder
+
+_FMT = ",".join(["%.6f"] * 9)
+
+
+class TrajectoryStream:
+    """Appends one sample (every vehicle's row) per control tick to ``path``."""
+
+    def __init__(self, path: str | os.PathLike, recorder: TrajectoryRecorder, flush_s: float = 1.0) -> None:
+        self.path, self.flush_s = path, flush_s
+        self._labels = [f"{n},{g},{r}" for n, g, r in zip(recorder.names, recorder.groups, recorder.roles)]
+        self._fh: TextIO | None = None
+        self._last_flush = time.monotonic()
+        self._closed = False
+
+    def add(self, t_s: float, pos_m: np.ndarray, vel_m_s: np.ndarray, cmd_vel_m_s: np.ndarray) -> None:
+        if self._closed:
+            return
+        if self._fh is None:
+            self._fh = open(self.path, "w", encoding="utf-8", newline="")
+            self._fh.write(",".join(CSV_COLUMNS) + "\n")
+        rows = np.concatenate([pos_m, vel_m_s, cmd_vel_m_s], axis=1)
+        self._fh.writelines(f"{t_s:.6f},{label}," + _FMT % tuple(vals) + "\n" for label, vals in zip(self._labels, rows))
+        self.flush_if_due()
+
+    def flush_if_due(self) -> None:
+        now = time.monotonic()
+        if self._fh is not None and now - self._last_flush >= self.flush_s:
+            self._fh.flush()
+            self._last_flush = now
+
+    def close(self) -> None:
+        self._closed = True
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
