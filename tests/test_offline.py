@@ -149,7 +149,7 @@ def test_a_vehicle_resting_at_its_goal_ends_after_the_hold_time():
 
 
 def test_the_run_stops_at_the_duration():
-    mission = _mission(duration_s=1.0, groups=[{"name": "g", "goal_m": [500, 0], "altitude_m": 10,
+    mission = _mission(duration_s=1.0, hold_s=0.5, groups=[{"name": "g", "goal_m": [500, 0], "altitude_m": 10,
                                                  "vehicles": [{"name": "l", "role": "leader", "position_m": [0, 0],
                                                                "velocity_m_s": [2, 0]}]}])
     result = run_offline(mission)
