@@ -2,11 +2,18 @@
 
 from __future__ import annotations
 
+import json
+import os
+import signal
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
 from companion.rundir import read_trajectory
-from live_procs import Sim, companion, small_mission, summary
+from live_procs import (MISSIONS, REPO, Sim, companion, events_text, small_mission, summary, trajectory_time_s,
+                        wait_for)
 
 pytestmark = pytest.mark.integration
 
@@ -22,6 +29,74 @@ def test_bundled_simulator_flies_a_mission_without_connections(tmp_path):
     assert all(not v["armed"] and not v["flying"] for v in report["per_vehicle"].values())  # landed
     assert (tmp_path / "run" / "sim_report.json").exists()
     assert '"sim_collisions": 0' in proc.stdout  # the summary is printed
+
+
+def test_newcomers_command_flies_the_shipped_static_mission(tmp_path):
+    """`companion --mission missions/static.yaml`, the shipped file, no connections: the
+    bundled simulator (here 5x faster than real time)."""
+    proc = companion(MISSIONS / "static.yaml", tmp_path / "run", "--sim-speedup", "5", "--no-figures")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    s = summary(tmp_path / "run")
+    assert s["exit_code"] == 0 and s["end_reason"] == "hold"
+    assert s["sim_collisions"] == 0 and s["sim_min_separation_m"] >= 5.0 and s["min_separation_m"] >= 5.0
+    assert s["leader_goal_error_m"] <= 2.0 and s["formation_error_final_rms_m"] <= 1.0
+    assert s["clock_rate"] == pytest.approx(5, rel=0.1)
+
+
+def _companion_in_own_group(mission, out, *args):
+    """The companion as a terminal would run it: the leader of its own process group."""
+    return subprocess.Popen([sys.executable, "-m", "companion", "--mission", str(mission), "--out", str(out),
+                             "--no-status", "--no-figures", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, cwd=REPO, start_new_session=True)
+
+
+def _flying(out, proc, t_s=3.0):
+    wait_for(lambda: "formation flight" in events_text(out), 60, "formation phase", proc)
+    wait_for(lambda: trajectory_time_s(out) >= t_s, 60, f"{t_s:g} s of formation flight", proc)
+
+
+def test_ctrl_c_at_the_terminal_brakes_the_bundled_simulators_vehicles(tmp_path):
+    """A terminal's Ctrl-C goes to the whole foreground process group: the simulator child
+    must not get it (it would exit before the companion could brake the vehicles)."""
+    out = tmp_path / "run"
+    proc = _companion_in_own_group(MISSIONS / "static.yaml", out, "--sim-speedup", "5")
+    try:
+        _flying(out, proc)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err[-2000:]
+    report = json.loads((out / "sim_report.json").read_text())
+    modes = {n: (v["mode"], v["armed"], v["flying"]) for n, v in report["per_vehicle"].items()}
+    assert all(m == ("BRAKE", True, True) for m in modes.values()), modes
+    assert summary(out)["sim_collisions"] == 0
+
+
+def test_a_killed_companion_leaves_readable_partial_logs_and_no_simulator(tmp_path):
+    """SIGKILL mid-flight: trajectory.csv and telemetry.tlog were flushed while flying, and
+    the bundled simulator (told by the kernel that its parent died) writes its report and exits."""
+    from pymavlink import mavutil
+
+    out = tmp_path / "run"
+    proc = _companion_in_own_group(MISSIONS / "static.yaml", out, "--sim-speedup", "5")
+    try:
+        _flying(out, proc, 4.0)
+        proc.kill()
+        proc.wait(timeout=10)
+        wait_for(lambda: (out / "sim_report.json").exists(), 20, "simulator report after the kill")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    traj = read_trajectory(out / "trajectory.csv")
+    assert traj.n == 4 and traj.t_s[-1] >= 3.0 and np.isfinite(traj.pos_m).all()
+    log = mavutil.mavlink_connection(str(out / "telemetry.tlog"))
+    types = {}
+    while (m := log.recv_match()) is not None:
+        types[m.get_type()] = types.get(m.get_type(), 0) + 1
+    assert types.get("GLOBAL_POSITION_INT", 0) > 100 and types.get("SET_POSITION_TARGET_LOCAL_NED", 0) > 100, types
+    assert not (out / "summary.json").exists()  # nothing after the kill: the partial files are all there is
 
 
 def test_speedup_gives_the_same_flight(tmp_path):

@@ -12,7 +12,8 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from live_procs import MISSIONS, REPO, Sim, companion, free_udp_port, small_mission, summary
+from live_procs import (MISSIONS, REPO, Sim, companion, events_text, free_udp_port, small_mission, summary,
+                        trajectory_time_s, wait_for)
 
 pytestmark = pytest.mark.integration
 
@@ -91,14 +92,9 @@ def test_signal_mid_flight_stops_every_vehicle_and_leaves_a_readable_tlog(sig, a
     proc = subprocess.Popen([sys.executable, "-m", "companion", "--mission", str(path), "--out", str(out),
                              "--no-status", "--no-figures", *sim.connects()],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
-    try:
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:  # an event, not a sleep: wait for the formation phase
-            log = out / "events.log"
-            if log.exists() and "formation flight" in log.read_text():
-                break
-            time.sleep(0.05)
-        time.sleep(1.0)  # a few seconds of vehicle time into the flight
+    try:  # events, not sleeps: the formation phase, then 3 s of it in trajectory.csv (written while flying)
+        wait_for(lambda: "formation flight" in events_text(out), 30, "formation phase", proc)
+        wait_for(lambda: trajectory_time_s(out) >= 3.0, 30, "3 s of formation flight", proc)
         proc.send_signal(sig)
         _, err = proc.communicate(timeout=30)
     finally:
@@ -149,6 +145,8 @@ def test_telemetry_outage_policy(window, released, tmp_path):
 
 
 def test_ctrl_c_while_waiting_for_readiness_exits_130_with_every_vehicle_disarmed(tmp_path):
+    """The signal must land in the readiness wait (asserted), end it at once (not after the
+    120 s ready time-out) and arm nothing."""
     path = small_mission(tmp_path / "m.yaml")
     sim = Sim(path, tmp_path / "r.json", "--ready-after-s", "100000")
     out = tmp_path / "run"
@@ -156,23 +154,27 @@ def test_ctrl_c_while_waiting_for_readiness_exits_130_with_every_vehicle_disarme
                              "--no-status", "--no-figures", *sim.connects()],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
     try:
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:
-            log = out / "events.log"
-            if log.exists() and "[preflight] waiting for lead" in log.read_text():
-                break
-            time.sleep(0.05)
+        wait_for(lambda: "[preflight] waiting for lead" in events_text(out), 30, "the readiness wait", proc)
+        t_signal = time.monotonic()
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=30)
+        took_s = time.monotonic() - t_signal
     finally:
         if proc.poll() is None:
             proc.kill()
         report = sim.stop()
     assert proc.returncode == 130, err
-    assert "companion: error: interrupted by signal 2" in err
-    assert all(not v["armed"] for v in report["per_vehicle"].values())
-    text = (out / "events.log").read_text()
+    assert "companion: error: interrupted by signal 2" in err and took_s < 10.0
+    text = events_text(out)
+    assert "[abort] interrupted by signal 2" in text and "[preflight] readiness not reported" not in text
+    assert "[arm]" not in text  # interrupted before any arming
     assert "GPS fix type" in text or "pre-arm" in text  # the readiness reason was shown
+    assert all(not v["armed"] and not v["flying"] for v in report["per_vehicle"].values())
+    s = summary(out)
+    assert s["exit_code"] == 130 and s["end_reason"] == "aborted"
+    tlog = mavutil.mavlink_connection(str(out / "telemetry.tlog"))
+    while (m := tlog.recv_match(type="COMMAND_LONG")) is not None:
+        assert not (m.get_srcSystem() == 255 and m.command == 400 and m.param1 == 1.0), "an arm command was sent"
 
 
 def test_bad_connection_string_is_a_one_line_usage_error(tmp_path):

@@ -15,7 +15,12 @@ Stated tolerances, live minus offline:
   formation_error_final_rms_m and leader_goal_error_m within 0.2 m; trajectory figure: mean
   horizontal deviation <= 1 m, max <= 3 m, final <= 1 m; speed figure: mean |difference|
   <= 0.3 m/s; formation-error figure: the RMS series within 0.3 m at every time; pairwise
-  distance figure: the minimum-distance series within 1 m at every time.
+  distance figure: the minimum-distance series within 1 m at every time; UAV-obstacle
+  distance figure: the closest UAV-obstacle clearance series within 1 m at every time and
+  every UAV-obstacle pair's series within 2 m (mean 0.5 m); commanded-heading figure: where
+  both runs command at least 0.5 m/s horizontally, the heading difference (wrapped) has a
+  mean within 0.05 rad and a 95th percentile within 0.2 rad (seen: 0.2-0.3 m, 0.27 m,
+  0.04-0.08 m; 0.002 rad, 0.007 rad).
   time_to_formation_s is not compared tightly: in the dynamic scene the RMS error comes back
   to ~0.97-1.0 m at t ~ 77 s after the crossing, so a 0.03 m difference moves it by ~9 s.
 """
@@ -56,6 +61,31 @@ def _resample(traj, ts):
                     for i in range(traj.n)], 1)
     speed = np.stack([np.interp(ts, traj.t_s, np.linalg.norm(traj.vel_m_s[:, i], axis=1)) for i in range(traj.n)], 1)
     return pos, speed
+
+
+def _resample_cmd(traj, ts):
+    """Commanded horizontal velocity (T, N, 2) at ``ts``."""
+    return np.stack([np.stack([np.interp(ts, traj.t_s, traj.cmd_vel_m_s[:, i, k]) for k in range(2)], -1)
+                     for i in range(traj.n)], 1)
+
+
+def _heading_figures(live_traj, off_traj, ts) -> dict:
+    cl, co = _resample_cmd(live_traj, ts), _resample_cmd(off_traj, ts)
+    moving = (np.linalg.norm(cl, axis=2) >= 0.5) & (np.linalg.norm(co, axis=2) >= 0.5)
+    diff = np.angle(np.exp(1j * (np.arctan2(cl[..., 1], cl[..., 0]) - np.arctan2(co[..., 1], co[..., 0]))))
+    d = np.abs(diff[moving])
+    return {"heading_mean_diff_rad": round(float(d.mean()), 3),
+            "heading_p95_diff_rad": round(float(np.percentile(d, 95)), 3), "heading_samples": int(moving.sum())}
+
+
+def _obstacle_figures(pl, po, plan) -> dict:
+    if not len(plan.obstacle_radius_m):
+        return {}
+    cl, co = (metrics.obstacle_clearance_series(p, plan.obstacle_center_m, plan.obstacle_radius_m) for p in (pl, po))
+    pair = np.abs(cl - co)
+    return {"obstacle_min_diff_m": round(float(np.abs(cl.min(axis=(1, 2)) - co.min(axis=(1, 2))).max()), 3),
+            "obstacle_pair_max_diff_m": round(float(pair.max()), 3),
+            "obstacle_pair_mean_diff_m": round(float(pair.mean()), 3)}
 
 
 def offline_from_live_start(mission, live_traj):
@@ -110,11 +140,17 @@ def compare_with_offline(live: dict, live_traj, shipped: dict, mission) -> dict:
                "start_offset_m": round(float(np.linalg.norm(live_traj.pos_m[0, :, :2]
                                                             - np.array([v.position_m for v in mission.vehicles]),
                                                             axis=1).max()), 2),
+               **_heading_figures(live_traj, off_traj, ts), **_obstacle_figures(pl, po, plan),
                **{f"{k}_live_matched_shipped": (round(live[k], 3), round(matched[k], 3), round(shipped[k], 3))
                   for k in ("min_separation_m", "time_to_formation_s", "formation_error_final_rms_m")}}
     assert figures["mean_dev_m"] <= 1.0 and figures["max_dev_m"] <= 3.0, figures
     assert figures["final_dev_m"] <= 1.0 and figures["speed_diff_m_s"] <= 0.3, figures
     assert figures["formation_rms_diff_m"] <= 0.3 and figures["min_distance_diff_m"] <= 1.0, figures
+    assert figures["heading_mean_diff_rad"] <= 0.05 and figures["heading_p95_diff_rad"] <= 0.2, figures
+    assert figures["heading_samples"] > 100, figures
+    if plan.obstacle_radius_m.size:
+        assert figures["obstacle_min_diff_m"] <= 1.0, figures
+        assert figures["obstacle_pair_max_diff_m"] <= 2.0 and figures["obstacle_pair_mean_diff_m"] <= 0.5, figures
     return figures
 
 
@@ -143,9 +179,11 @@ def check_run(out, report, *, code=0):
     return s
 
 
+# homes / EKF origins 125-250 m from the spawn points, 50-500 m apart (seeds checked: 141-428 m, 175-332 m);
+# the shipped static scene with a common home is flown by test_live_bundled (the newcomer's command)
 @pytest.mark.parametrize("scene,personality,sim_args", [
-    ("static", "ardupilot", []),
-    ("static", "px4", ["--home-spread-m", "300", "--seed", "4"]),  # homes / EKF origins 150-300 m away
+    ("static", "ardupilot", ["--home-spread-m", "250", "--seed", "0"]),
+    ("static", "px4", ["--home-spread-m", "250", "--seed", "4"]),
     ("dynamic", "ardupilot", ["--shared-port", "0"]),  # all eight vehicles behind one UDP port
     ("dynamic", "px4", []),
 ])
@@ -165,7 +203,7 @@ def test_shipped_missions_fly_over_mavlink(scene, personality, sim_args, tmp_pat
     if "--home-spread-m" in sim_args:  # different homes fly the mission as well as a common one
         homes = _homes_m(tmp_path / "run" / "telemetry.tlog", load_mission(path))
         gaps = [np.linalg.norm(a - b) for i, a in enumerate(homes) for b in homes[i + 1:]]
-        assert min(gaps) >= 50.0 and max(gaps) <= 650.0, gaps
+        assert min(gaps) >= 50.0 and max(gaps) <= 500.0, gaps
     off = offline(path, tmp_path_factory)
     cmp = compare_with_offline(s, read_trajectory(tmp_path / "run" / "trajectory.csv"), off, load_mission(path))
     print(scene, personality, cmp, {k: s[k] for k in ("min_separation_m", "time_to_formation_s")})

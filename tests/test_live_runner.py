@@ -54,3 +54,23 @@ def test_any_exception_ends_in_the_safe_stop_and_a_nonzero_summary(error, code, 
     if traceback:
         assert saved["error"] == "internal error: ZeroDivisionError: a bug"
         assert "Traceback" in run.crash_traceback and "ZeroDivisionError" in (tmp_path / "events.log").read_text()
+
+
+def test_streamed_trajectory_is_the_file_the_final_save_writes(tmp_path):
+    import numpy as np
+
+    from companion.live.trajectory_stream import TrajectoryStream
+    from companion.rundir import TrajectoryRecorder, read_trajectory, write_trajectory
+
+    rec = TrajectoryRecorder(("a", "b"), ("g", "g"), ("leader", "follower"))
+    stream = TrajectoryStream(tmp_path / "streamed.csv", rec, flush_s=0.0)
+    rng = np.random.default_rng(1)
+    for k in range(5):
+        sample = [rng.normal(size=(2, 3)) * 50 for _ in range(3)]
+        rec.add(0.05 * k, *sample)
+        stream.add(0.05 * k, *sample)
+        if k == 2:  # flushed while flying: readable before the close
+            assert len(read_trajectory(tmp_path / "streamed.csv").t_s) == 3
+    stream.close()
+    write_trajectory(tmp_path / "final.csv", rec.trajectory())
+    assert (tmp_path / "streamed.csv").read_text() == (tmp_path / "final.csv").read_text()

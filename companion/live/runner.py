@@ -3,10 +3,13 @@
 Exit codes: 0 mission flown (held at the goal, then landed or holding); 1 the goal
 was not held within ``duration_s`` (vehicles stopped per ``mission.abort``); 2 bad
 input (connection string, options); 3 a vehicle failed or refused (no heartbeat,
-arming or a mode refused, not ready, duplicate system id); 128 + signal number when
-interrupted (130 Ctrl-C, 143 SIGTERM). Whatever happens, the vehicles heard are
-brought to a safe state (``mission.abort``: brake-and-hold or land) and
-telemetry.tlog, events.log, trajectory.csv and summary.json are closed and written.
+arming or a mode refused, not ready, duplicate system id, telemetry lost); 4 an
+internal error (any other exception: a bug; its traceback is kept in
+``LiveRun.crash_traceback`` and events.log); 128 + signal number when interrupted (130
+Ctrl-C, 143 SIGTERM). Whatever happens, the vehicles heard are brought to a safe state
+(``mission.abort``: brake-and-hold or land) and telemetry.tlog, events.log,
+trajectory.csv and summary.json are closed and written (trajectory.csv and the tlog are
+also written while flying, so a hard crash leaves them readable).
 """
 
 from __future__ import annotations

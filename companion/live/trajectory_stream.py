@@ -33,7 +33,8 @@ class TrajectoryStream:
             self._fh = open(self.path, "w", encoding="utf-8", newline="")
             self._fh.write(",".join(CSV_COLUMNS) + "\n")
         rows = np.concatenate([pos_m, vel_m_s, cmd_vel_m_s], axis=1)
-        self._fh.writelines(f"{t_s:.6f},{label}," + _FMT % tuple(vals) + "\n" for label, vals in zip(self._labels, rows))
+        self._fh.writelines(f"{t_s:.6f},{label}," + _FMT % tuple(vals) + "\n"
+                            for label, vals in zip(self._labels, rows))
         self.flush_if_due()
 
     def flush_if_due(self) -> None:
