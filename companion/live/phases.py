@@ -5,7 +5,8 @@ take off | (airborne start) check_airborne -> [formation flight: flight.py] -> f
 (hold or land, disarm). ``safe_stop`` brings every vehicle heard to a safe state
 (brake/hold or land in the air, disarm on the ground) and never raises.
 Mission-time time-outs follow the vehicles' clocks (a sped-up simulator is waited
-for in its own time); ack and heartbeat time-outs are wall seconds.
+for in its own time) and are bounded in wall time (Runtime.wait_until); ack and
+heartbeat time-outs are wall seconds.
 """
 
 from __future__ import annotations

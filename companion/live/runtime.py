@@ -6,6 +6,10 @@ tracker, runs the registered jobs (the control tick) and raises
 :class:`AbortRequested` once a signal was caught. Phases are plain sequential code
 built on ``wait_until`` and ``run_commands``. The wall clock and the wait are
 injectable, so tests drive the loop on fake links and a fake clock.
+
+A link whose socket fails is marked dead (its vehicles go stale, the others are served
+on); every link dead, no message for SILENCE_TIMEOUT_S or no position for
+POSITION_SILENCE_S (wall) stops the run.
 """
 
 from __future__ import annotations
