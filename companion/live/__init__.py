@@ -8,5 +8,6 @@ PX4 strategies), ``commands`` (COMMAND_LONG with ack, time-out and retries), ``r
 (the receive/heartbeat/command loop), ``phases`` (connect, streams, arm, take off, land),
 ``flight`` (the formation control tick), ``runner`` (one whole run), ``status``
 (terminal status), ``events`` (events.log), ``errors`` (the LiveError family),
-``bundled`` (the simulator as a child process), ``entry`` (CLI glue).
+``signals`` (Ctrl-C/SIGTERM caught as data), ``trajectory_stream`` (trajectory.csv
+written while flying), ``bundled`` (the simulator as a child process), ``entry`` (CLI glue).
 """
