@@ -130,7 +130,7 @@ def arm_all(rt: Runtime, vehicles: list[VehicleState], timeout_s: float, retry_s
             on_armed: Callable[[VehicleState], None]) -> None:
     """Arm every vehicle, retrying refusals every ``retry_s`` mission seconds until
     ``timeout_s``; ``on_armed(v)`` runs as soon as each one is armed (take off promptly)."""
-    deadline = rt.clock.now() + timeout_s
+    expired = rt.expiry(timeout_s - retry_s)  # a retry must fit before the time-out
     todo = list(vehicles)
     while todo:
         pending = {v.name: rt.commands.submit(v, messages.arm(v.sysid), "arm") for v in todo}
@@ -147,7 +147,7 @@ def arm_all(rt: Runtime, vehicles: list[VehicleState], timeout_s: float, retry_s
             return
         retryable = all(e is not None and e.result in ("TEMPORARILY_REJECTED", "FAILED", "DENIED", "TIMEOUT")
                         for _, e in failed)
-        if rt.clock.now() + retry_s > deadline or not retryable:
+        if expired() or not retryable:
             raise failed[0][1]
         rt.events.log("arming refused, retrying: " + "; ".join(str(e) for _, e in failed))
         rt.wait_until(lambda: False, retry_s)

@@ -168,19 +168,22 @@ class Runtime:
         A mission-time wait also ends after WALL_DEADLINE_SLACK x ``timeout_s`` of wall
         time scaled by the clock rate at its start (at least WALL_RATE_FLOOR): mission time
         stands still while no fresh position arrives, and a wait must not outlive that."""
-        clock = self.clock
-        if wall:
-            deadline = clock.wall() + timeout_s
-            expired = lambda: clock.wall() >= deadline  # noqa: E731
-        else:
-            deadline = clock.now() + timeout_s
-            wall_deadline = clock.wall() + WALL_DEADLINE_SLACK * timeout_s / max(clock.rate, WALL_RATE_FLOOR)
-            expired = lambda: clock.now() >= deadline or clock.wall() >= wall_deadline  # noqa: E731
+        expired = self.expiry(timeout_s, wall=wall)
         while not predicate():
             if expired():
                 return False
             self.poll(poll_s)
         return True
+
+    def expiry(self, timeout_s: float, *, wall: bool = False) -> Callable[[], bool]:
+        """A check that turns True once ``timeout_s`` has passed (as in ``wait_until``)."""
+        clock = self.clock
+        if wall:
+            deadline = clock.wall() + timeout_s
+            return lambda: clock.wall() >= deadline
+        deadline = clock.now() + timeout_s
+        wall_deadline = clock.wall() + WALL_DEADLINE_SLACK * timeout_s / max(clock.rate, WALL_RATE_FLOOR)
+        return lambda: clock.now() >= deadline or clock.wall() >= wall_deadline
 
     def run_commands(self, items: list[tuple[VehicleState, Outgoing, str]], *, raise_errors: bool = True,
                      timeout_s: float = 1.0, retries: int = 3) -> list[PendingCommand]:
