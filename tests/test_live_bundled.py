@@ -113,9 +113,13 @@ def test_speedup_gives_the_same_flight(tmp_path):
         runs[k] = (summary(tmp_path / f"run{k}"), read_trajectory(tmp_path / f"run{k}" / "trajectory.csv"))
     (s2, t2), (s10, t10) = runs[2], runs[10]
     assert s2["clock_rate"] == pytest.approx(2, rel=0.05) and s10["clock_rate"] == pytest.approx(10, rel=0.05)
-    # the hold starts when every speed is below 0.2 m/s: a slow exponential approach, so the
-    # 10x run's small lag shifts the end by ~1 s
-    assert abs(s2["sim_duration_s"] - s10["sim_duration_s"]) <= 2.0
+    # the end of the hold hangs on thresholds crossed by slow exponential approaches (speed
+    # below 0.2 m/s, slots within 0.5 m), so it is compared loosely; the arrival of the
+    # leader at its goal is a crisp event and is compared tightly
+    assert abs(s2["sim_duration_s"] - s10["sim_duration_s"]) <= 5.0
+    lead = t2.names.index("lead")
+    arrive = [t.t_s[np.argmax(np.hypot(t.pos_m[:, lead, 0] - 30.0, t.pos_m[:, lead, 1]) < 1.0)] for t in (t2, t10)]
+    assert abs(arrive[0] - arrive[1]) <= 1.0, arrive
     ts = np.arange(0, min(t2.t_s[-1], t10.t_s[-1]), 0.25)
     dev = [np.hypot(np.interp(ts, t2.t_s, t2.pos_m[:, i, 0]) - np.interp(ts, t10.t_s, t10.pos_m[:, i, 0]),
                     np.interp(ts, t2.t_s, t2.pos_m[:, i, 1]) - np.interp(ts, t10.t_s, t10.pos_m[:, i, 1]))
