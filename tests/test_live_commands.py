@@ -127,7 +127,6 @@ def test_gcs_heartbeat_is_one_hertz_of_wall_time():
 
 def test_arm_retries_refusals_then_reports_the_reason():
     rt, link, wall, hooks = make_runtime(1)
-    v = rt.vehicles[0]
     crew = Crew(rt.vehicles, rt.vehicles, {"v1": ARDUPILOT})
 
     def answer():
