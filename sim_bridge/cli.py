@@ -1,4 +1,4 @@
-"""``sim-bridge``: the MAVLink point-mass simulator of many vehicles (see docs/team-brief.md for the contract)."""
+"""``sim-bridge``: the MAVLink point-mass simulator of many vehicles (options and behaviour: sim_bridge/README.md)."""
 
 from __future__ import annotations
 
