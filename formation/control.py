@@ -33,7 +33,7 @@ from formation import potential
 from formation.consensus import consensus_accel, without_inactive
 from formation.neighbours import obstacle_pairs, uav_pairs
 from formation.plan import FormationPlan
-from formation.vehicle_model import clip_norm, limit_velocity
+from formation.vehicle_model import VehicleLimits, clip_norm, limit_velocity
 
 ALTITUDE_GAIN_1_S = 0.8
 KEEP_RIGHT = 1e-3
@@ -280,14 +280,15 @@ def _avoiding_velocity(plan: FormationPlan, pos2: np.ndarray, nominal: np.ndarra
     return speed[:, None] * np.column_stack([np.cos(blended), np.sin(blended)]), w, smoothed
 
 
-def _limited(plan: FormationPlan, wanted: np.ndarray, previous: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+def limited_step(limits: VehicleLimits, wanted: np.ndarray, previous: np.ndarray,
+                 dt_s: float) -> tuple[np.ndarray, np.ndarray]:
     """Step 5: (velocity, acceleration) within every limit, stepping from the previous command.
 
     The acceleration limit holds for the 3-D change of the command; stepping from one
     admissible velocity towards another keeps the speed limits too (the set is convex).
     A previous command outside the limits (a vehicle measured faster than allowed at the
     start) is first brought inside them: the speed limit comes first."""
-    lim = plan.limits
+    lim = limits
     previous = limit_velocity(previous, lim)
     vel = previous + clip_norm(limit_velocity(wanted, lim) - previous, lim.max_accel_m_s2 * dt_s)
     return vel, (vel - previous) / dt_s
@@ -329,7 +330,7 @@ def control_step(
     horiz = _safety_filter(plan, horiz, pos2, pairs, vel_m_s[:, :2])
     wanted = np.column_stack([horiz, ALTITUDE_GAIN_1_S * (plan.altitude_m - pos_m[:, 2])])
     wanted[~active] = 0.0  # an inactive vehicle is braked to a stop
-    vel_cmd, acc_cmd = _limited(plan, wanted, state.cmd_vel_m_s, dt_s)
+    vel_cmd, acc_cmd = limited_step(plan.limits, wanted, state.cmd_vel_m_s, dt_s)
 
     valid = np.isfinite(vel_cmd).all(axis=1) & np.isfinite(acc_cmd).all(axis=1)
     vel_cmd[~valid] = 0.0

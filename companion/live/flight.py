@@ -27,9 +27,9 @@ from typing import Callable
 
 import numpy as np
 
-from formation.control import ALTITUDE_GAIN_1_S, ControlState, control_step, initial_state
+from formation.control import ALTITUDE_GAIN_1_S, ControlState, control_step, initial_state, limited_step
 from formation.frames import enu_to_ned
-from formation.vehicle_model import clip_norm
+from formation.vehicle_model import limit_velocity
 from formation.plan import FormationPlan
 from companion.live import messages
 from companion.live.autopilots import Mode
@@ -187,29 +187,21 @@ class ControlLoop:
         self._update_liveness(fresh, now)
         self._rebrake(fresh)
         if self._last_cmd is None:  # ramp from what the vehicles do now
-            self._last_cmd = self._within_limits(np.nan_to_num(vel))
+            self._last_cmd = limit_velocity(np.nan_to_num(vel), self.plan.limits)
         if self.mode == FORMATION:
             vel_cmd, acc_cmd = self._formation(t, pos, vel, fresh)
         else:
             vel_cmd, acc_cmd = self._simple(pos, fresh)
         vel_cmd, acc_cmd = self._finite(vel_cmd, acc_cmd)
-        vel_cmd = self._within_limits(vel_cmd)  # a guard: the core keeps the limits itself
+        vel_cmd = limit_velocity(vel_cmd, self.plan.limits)  # a guard: the core keeps the limits itself
         self._last_cmd = vel_cmd
         self._send(vel_cmd, acc_cmd, t)
         self.stats.ticks += 1
 
     def _ramp(self, wanted: np.ndarray) -> np.ndarray:
-        """One tick from the previous command towards ``wanted`` at the acceleration limit
-        (as the core does), within the speed limits."""
-        step = clip_norm(wanted - self._last_cmd, self.plan.limits.max_accel_m_s2 * self.dt_s)
-        return self._within_limits(self._last_cmd + step)
-
-    def _within_limits(self, vel_cmd: np.ndarray) -> np.ndarray:
-        lim = self.plan.limits
-        out = vel_cmd.astype(float).copy()
-        out[:, :2] = clip_norm(out[:, :2], lim.max_speed_m_s)
-        out[:, 2] = np.clip(out[:, 2], -lim.max_descent_m_s, lim.max_climb_m_s)
-        return out
+        """One tick from the previous command towards ``wanted`` at the acceleration limit,
+        within the speed limits (the core's own step)."""
+        return limited_step(self.plan.limits, wanted, self._last_cmd, self.dt_s)[0]
 
     def _simple(self, pos: np.ndarray, fresh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """HOVER: ramp to zero velocity; CLIMB: ramp to the vertical speed that takes each
