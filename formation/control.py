@@ -38,15 +38,26 @@ from formation.vehicle_model import VehicleLimits, clip_norm, limit_velocity
 ALTITUDE_GAIN_1_S = 0.8
 KEEP_RIGHT = 1e-3
 SAFETY_GAIN_1_S = 1.0
+SAFETY_CYCLES = 4
+import os
+REF_MODE = os.environ.get('REF_MODE', 'nominal')
+ATT_MODE = os.environ.get('ATT_MODE', 'fixed')
+LAG = os.environ.get('LAG', '1')
+MATE_BAND_SHARE = 0.8
+APPROACH_TURN_RAD = np.radians(80.0)
 
 
 @dataclass(frozen=True)
 class ControlState:
     """What a tick passes to the next: the smoothed sampled potential (N, n) of the
-    improved APF (None before the first tick) and the last commanded velocity (N, 3)."""
+    improved APF (None before the first tick), the last commanded velocity (N, 3), from
+    which the limits step, and the horizontal velocity reference (N, 2): the velocity
+    state of eq 16, i.e. the last tick's wanted velocity (consensus, field and safety
+    filter) before the speed and acceleration limits."""
 
     smoothed: np.ndarray | None
     cmd_vel_m_s: np.ndarray
+    ref_vel_m_s: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -63,9 +74,9 @@ class Command:
 
 
 def initial_state(vel_m_s: np.ndarray) -> ControlState:
-    """State before the first tick: the command starts from the vehicles' own velocity."""
-    return ControlState(smoothed=None, cmd_vel_m_s=np.nan_to_num(np.array(vel_m_s, dtype=float), nan=0.0,
-                                                                 posinf=0.0, neginf=0.0))
+    """State before the first tick: command and reference start from the vehicles' own velocity."""
+    vel = np.nan_to_num(np.array(vel_m_s, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
+    return ControlState(smoothed=None, cmd_vel_m_s=vel, ref_vel_m_s=vel[:, :2].copy())
 
 
 def _unit(vec: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -163,21 +174,44 @@ def _clearance(pos2: np.ndarray, pairs: Pairs) -> tuple[np.ndarray, np.ndarray]:
 
 def _blend_weight(plan: FormationPlan, pos2: np.ndarray, pairs: Pairs) -> np.ndarray:
     """APF weight in [0, 1] per UAV: the largest over its pairs of a smoothstep from the
-    blend start (weight 0) to the full blend (weight 1) of that pair's kind."""
+    blend start (weight 0) to the full blend (weight 1) of that pair's kind.
+
+    Group mates blend from min(2 s, s + 0.8 (|F_i - F_j| - s)) to s (s the safety distance),
+    so two mates whose slots are closer than twice the safety distance are outside the
+    band when they hold their slots (validation keeps slots at least s apart)."""
     w = np.zeros(len(pos2))
     if pairs.uav.size == 0:
         return w
     _, clearance = _clearance(pos2, pairs)
     apf = plan.apf
     s = plan.safety_distance_m
-    start = np.choose(pairs.kind, [apf.blend_start_m, apf.blend_uav_start_m, 2.0 * s])
+    mate = pairs.kind == MATE
+    slot_gap = np.linalg.norm(plan.offsets_m[pairs.uav] - plan.offsets_m[np.where(mate, pairs.other, pairs.uav)],
+                              axis=1)
+    mate_start = np.minimum(2.0 * s, s + MATE_BAND_SHARE * (slot_gap - s))
+    start = np.choose(pairs.kind, [apf.blend_start_m, apf.blend_uav_start_m, mate_start])
     full = np.choose(pairs.kind, [apf.blend_full_m, apf.blend_uav_full_m, s])
-    x = (start - clearance) / (start - full)
+    x = (start - clearance) / np.maximum(start - full, 1e-9)
     if plan.apf.method == "classic":
         np.maximum.at(w, pairs.uav, (x > 0).astype(float))
     else:
         np.maximum.at(w, pairs.uav, _smoothstep(x))
     return w
+
+
+def turn_limit_rad(plan: FormationPlan, pos2: np.ndarray) -> np.ndarray:
+    """Largest turn (N,) the improved APF may impose away from the nominal heading.
+
+    Within reach of its final target (a steered leader's goal; a follower's goal + offset)
+    the turn is limited to APPROACH_TURN_RAD * d / apf.goal_approach_m at distance d, so the
+    UAV keeps closing on the target and the repulsion's effect vanishes at it: the fix for
+    goals non-reachable with obstacles nearby (a goal beside an obstacle is otherwise an
+    equilibrium short of the goal). Farther away (and in groups whose leader flies its own
+    mission) the turn is free (pi)."""
+    target = plan.goals_m + plan.offsets_m
+    d = np.linalg.norm(target - pos2, axis=1)
+    d = np.where(plan.steer_leader[plan.leader_index], d, np.inf)
+    return np.minimum(np.pi, APPROACH_TURN_RAD * d / plan.apf.goal_approach_m)
 
 
 def _apf_heading(plan: FormationPlan, pos2: np.ndarray, target: np.ndarray, nominal_heading: np.ndarray,
@@ -204,8 +238,15 @@ def _apf_heading(plan: FormationPlan, pos2: np.ndarray, target: np.ndarray, nomi
     return potential.best_heading(smoothed, eta), smoothed
 
 
+def stopping_speed(distance_m: np.ndarray, decel_m_s2: float, lag_s: float) -> np.ndarray:
+    """The speed v from which a vehicle that reacts after ``lag_s`` and then brakes at
+    ``decel_m_s2`` stops within ``distance_m``: v lag + v^2 / (2 decel) = distance."""
+    reach = decel_m_s2 * lag_s
+    return np.sqrt(reach * reach + 2.0 * decel_m_s2 * distance_m) - reach
+
+
 def _safety_filter(plan: FormationPlan, vel2: np.ndarray, pos2: np.ndarray, pairs: Pairs,
-                   measured_vel2: np.ndarray) -> np.ndarray:
+                   measured_vel2: np.ndarray, dt_s: float) -> np.ndarray:
     """Cap the closing speed to every body within reach (a discrete barrier condition).
 
     With n the unit vector from the body to the UAV and h its clearance beyond the
@@ -213,29 +254,43 @@ def _safety_filter(plan: FormationPlan, vel2: np.ndarray, pos2: np.ndarray, pair
     from which the UAV still stops within h braking at half its acceleration limit.
     A static obstacle leaves the whole correction to the UAV; two UAVs share it half
     and half, each assuming the other keeps its measured velocity (reciprocal
-    avoidance). Projection passes handle several neighbours at once; the last passes
-    enforce the static obstacles alone, which cannot yield, so a UAV squeezed between
-    other UAVs and an obstacle is never pushed into the obstacle."""
+    avoidance). Each constraint n . v >= bound is a half-plane; the velocity is
+    projected onto them one at a time (cyclic projections, which stay bounded even when
+    the half-planes have no common point), vectorised over UAVs: round r projects every
+    UAV's r-th constraint. A UAV's static obstacles come last in every cycle and alone
+    in a final cycle: they cannot yield, so a UAV squeezed between other UAVs and an
+    obstacle is never pushed into the obstacle."""
     if pairs.uav.size == 0:
         return vel2
     normal, clearance = _clearance(pos2, pairs)
     h = np.maximum(clearance - plan.safety_distance_m, 0.0)
     who, other, uav = pairs.uav, pairs.other, pairs.is_uav
-    budget = np.minimum(SAFETY_GAIN_1_S * h, np.sqrt(plan.limits.max_accel_m_s2 * h))
+    if LAG == '1':
+        budget = np.minimum(SAFETY_GAIN_1_S * h, stopping_speed(h, 0.5 * plan.limits.max_accel_m_s2, plan.limits.vel_time_constant_s + dt_s))
+    else:
+        budget = np.minimum(SAFETY_GAIN_1_S * h, np.sqrt(plan.limits.max_accel_m_s2 * h))
     own = np.einsum("pd,pd->p", vel2[who], normal)
-    other_along = np.where(uav, np.einsum("pd,pd->p", measured_vel2[other], normal), 0.0)
+    other_along = np.zeros(len(who))  # ``other`` indexes obstacles, not UAVs, where ``uav`` is False
+    other_along[uav] = np.einsum("pd,pd->p", measured_vel2[other[uav]], normal[uav])
     # v_i . n must reach: obstacle -budget; UAV pair half of the missing closing speed
     bound = np.where(uav, own + 0.5 * np.maximum(other_along - own - budget, 0.0), -budget)
+    # a half-plane n . v >= bound below -2 v_max never binds a velocity within the limits
+    keep = bound > -2.0 * plan.limits.max_speed_m_s
+    who, normal, bound, uav = who[keep], normal[keep], bound[keep], uav[keep]
+    if who.size == 0:
+        return vel2
+    order = np.lexsort((~uav, who))  # by UAV, its static obstacles last
+    who, normal, bound, uav = who[order], normal[order], bound[order], uav[order]
+    first = np.flatnonzero(np.r_[True, who[1:] != who[:-1]])
+    rank = np.arange(len(who)) - np.repeat(first, np.diff(np.r_[first, len(who)]))
     out = vel2.copy()
-    for hard_only in (False,) * 5 + (True,) * 3:
-        deficit = np.maximum(bound - np.einsum("pd,pd->p", out[who], normal), 0.0)
-        if hard_only:
-            deficit[uav] = 0.0
-        if not np.any(deficit > 1e-9):
-            if hard_only:
-                break
-            continue
-        out = out + potential.sum_by(who, deficit[:, None] * normal, len(out))
+    rounds = [rank == r for r in range(int(rank.max()) + 1)]
+    hard = [sel & ~uav for sel in rounds]
+    for cycle in [rounds] * SAFETY_CYCLES + [hard]:
+        for sel in cycle:
+            i = who[sel]
+            deficit = np.maximum(bound[sel] - np.einsum("pd,pd->p", out[i], normal[sel]), 0.0)
+            out[i] += deficit[:, None] * normal[sel]
     return out
 
 
@@ -244,12 +299,15 @@ def _nominal_velocity(plan: FormationPlan, pos2: np.ndarray, vel2: np.ndarray, s
     """Step 1, (N, 2): eq 16 with the consensus acceleration for followers, goal seeking
     for steered leaders, the measured velocity for leaders that are only read.
 
-    The velocity state of eq 16 is the controller's own reference (the last command);
-    positions are measured. Feeding measured velocities back through the acceleration
-    feed-forward would close a positive loop around the autopilot's lag."""
+    The velocity state of eq 16 is the controller's own reference (the previous tick's
+    wanted velocity, before the limits); positions are measured. Feeding measured
+    velocities back through the acceleration feed-forward would close a positive loop
+    around the autopilot's lag; feeding back the acceleration-limited command lets a
+    follower boxed in by its mates stall (its wanted heading flips between two ways round
+    faster than the limited command can follow, and the reference shrinks with it)."""
     steer = plan.is_leader & plan.steer_leader
-    reads_only = (plan.is_leader & ~plan.steer_leader) | ~active | ~np.isfinite(state.cmd_vel_m_s).all(axis=1)
-    vel_ref = np.where(reads_only[:, None], vel2, state.cmd_vel_m_s[:, :2])
+    reads_only = (plan.is_leader & ~plan.steer_leader) | ~active | ~np.isfinite(state.ref_vel_m_s).all(axis=1)
+    vel_ref = np.where(reads_only[:, None], vel2, state.ref_vel_m_s)
     # an inactive leader is taken as hovering where it was last seen, so that its
     # followers hold their slots instead of flying on with a stale velocity
     vel_ref[~active] = 0.0
@@ -272,11 +330,19 @@ def _avoiding_velocity(plan: FormationPlan, pos2: np.ndarray, nominal: np.ndarra
         slot = pos2[plan.leader_index] + plan.offsets_m
         target = np.where(plan.is_leader[:, None], plan.goals_m, slot)
     else:
-        target = pos2 + nominal * (plan.apf.lookahead_m / plan.leader.cruise_speed_m_s)
+        if ATT_MODE == 'speed':
+            target = pos2 + nominal * (plan.apf.lookahead_m / plan.leader.cruise_speed_m_s)
+        else:
+            un, nn = _unit(nominal)
+            target = pos2 + un * np.minimum(plan.apf.lookahead_m, nn * 1e6)[:, None]
     heading, smoothed = _apf_heading(plan, pos2, target, nominal_heading, state, pairs)
     w = _blend_weight(plan, pos2, pairs)
-    blended = nominal_heading + w * np.angle(np.exp(1j * (heading - nominal_heading)))
-    speed = np.maximum(np.linalg.norm(nominal, axis=1), w * plan.leader.cruise_speed_m_s)
+    turn = w * np.angle(np.exp(1j * (heading - nominal_heading)))
+    if plan.apf.method != "classic":
+        limit = turn_limit_rad(plan, pos2)
+        turn = np.clip(turn, -limit, limit)
+    blended = nominal_heading + turn
+    speed = np.linalg.norm(nominal, axis=1)
     return speed[:, None] * np.column_stack([np.cos(blended), np.sin(blended)]), w, smoothed
 
 
@@ -327,7 +393,8 @@ def control_step(
     nominal = _nominal_velocity(plan, pos2, vel_m_s[:, :2], state, active, dt_s)
     pairs = find_pairs(plan, pos2, present)
     horiz, w, smoothed = _avoiding_velocity(plan, pos2, nominal, state, pairs)
-    horiz = _safety_filter(plan, horiz, pos2, pairs, vel_m_s[:, :2])
+    blended = horiz
+    horiz = _safety_filter(plan, horiz, pos2, pairs, vel_m_s[:, :2], dt_s)
     wanted = np.column_stack([horiz, ALTITUDE_GAIN_1_S * (plan.altitude_m - pos_m[:, 2])])
     wanted[~active] = 0.0  # an inactive vehicle is braked to a stop
     vel_cmd, acc_cmd = limited_step(plan.limits, wanted, state.cmd_vel_m_s, dt_s)
@@ -337,7 +404,8 @@ def control_step(
     acc_cmd[~valid] = 0.0
     if smoothed is not None and not np.isfinite(smoothed).all():
         smoothed = None
-    # a vehicle whose command could not be computed restarts its reference from what it does
-    reference = np.where(valid[:, None], vel_cmd, vel_m_s)
+    # a vehicle whose command could not be computed restarts from what it does
+    ok = valid & np.isfinite(horiz).all(axis=1)
     command = Command(vel_m_s=vel_cmd, acc_m_s2=acc_cmd, apf_weight=w, valid=valid)
-    return command, ControlState(smoothed=smoothed, cmd_vel_m_s=reference)
+    return command, ControlState(smoothed=smoothed, cmd_vel_m_s=np.where(valid[:, None], vel_cmd, vel_m_s),
+                                 ref_vel_m_s=np.where(ok[:, None], {'nominal': nominal, 'blend': blended, 'filtered': horiz}[REF_MODE], vel_m_s[:, :2]))

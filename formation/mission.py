@@ -90,6 +90,7 @@ class ApfParams:
     blend_full_m: float = 4.0
     blend_uav_start_m: float = 25.0
     blend_uav_full_m: float = 10.0
+    goal_approach_m: float = 10.0
 
 
 @dataclass(frozen=True)
@@ -226,6 +227,7 @@ _RULES: dict[str, tuple[float | None, bool, float | None, bool]] = {
     "classic_gain": (0, False, None, False), "influence_m": (0, True, None, False),
     "blend_start_m": (0, True, None, False), "blend_full_m": (0, False, None, False),
     "blend_uav_start_m": (0, True, None, False), "blend_uav_full_m": (0, False, None, False),
+    "goal_approach_m": (0, True, None, False),
     "max_speed_m_s": (0, True, None, False), "max_accel_m_s2": (0, True, None, False),
     "max_climb_m_s": (0, True, None, False), "max_descent_m_s": (0, True, None, False),
     "vel_time_constant_s": (0, True, None, False),
