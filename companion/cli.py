@@ -3,6 +3,7 @@
     companion --mission PATH --offline [--apf improved|classic] [--out DIR]
     companion --mission PATH [live options] [--apf ...] [--out DIR]     # live MAVLink run
     companion report DIR
+    companion sweep --out DIR [...]     # seeded random missions flown offline (companion/sweep_cli.py)
 
 Every run writes a run directory (default ``runs/<scene>-<UTC timestamp>``) and prints
 its summary as JSON on stdout; progress and the directory go to stderr. User errors
@@ -35,6 +36,7 @@ from typing import Any
 
 from formation.mission import Mission, MissionError, load_mission
 from companion.rundir import MISSION_COPY, SUMMARY_JSON, TRAJECTORY_CSV, RunDirError
+from companion.sweep import SweepError
 
 EXIT_OK = 0
 EXIT_USAGE = 2
@@ -63,7 +65,8 @@ def run_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="companion",
         description="Fly UAV groups in formation (second-order consensus + improved APF). "
-                    "'companion report DIR' re-draws the figures of a run directory.",
+                    "'companion report DIR' re-draws the figures of a run directory; "
+                    "'companion sweep --out DIR' flies seeded random missions offline (--help there).",
     )
     parser.add_argument("--mission", required=True, metavar="PATH", help="mission YAML file")
     parser.add_argument("--offline", action="store_true",
@@ -166,8 +169,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if argv[:1] == ["report"]:
             return report(report_parser().parse_args(argv[1:]).run_dir)
+        if argv[:1] == ["sweep"]:
+            from companion.sweep_cli import sweep
+
+            return sweep(argv[1:])
         return _run(argv)
-    except (MissionError, RunDirError, CompanionError) as exc:
+    except (MissionError, RunDirError, CompanionError, SweepError) as exc:
         print(f"companion: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except OSError as exc:

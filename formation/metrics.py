@@ -305,3 +305,57 @@ def summarise(
 def _max_or_none(values: np.ndarray) -> float | None:
     finite = values[np.isfinite(values)]
     return float(finite.max()) if finite.size else None
+
+
+# ---------------------------------------------------------------- safety distance and arrival (the sweep)
+
+
+BREACH_TOLERANCE_M = 0.01
+
+
+def safety_breaches(plan: FormationPlan, pos_m: np.ndarray,
+                    tolerance_m: float = BREACH_TOLERANCE_M) -> tuple[int, float | None]:
+    """Breaches of the safety distance and the deepest approach. pos_m (T, N, 3).
+
+    Counted as collisions are (an entry counts once until it is left): a UAV pair whose 3-D
+    centre distance falls below ``plan.safety_distance_m - tolerance_m``, or a UAV whose
+    clearance to an obstacle surface does. The default tolerance of 1 cm is the resolution
+    of GLOBAL_POSITION_INT (1e-7 degree), through which live runs are measured; it keeps a
+    pair that holds exactly at the safety distance from counting float rounding as entries.
+    The second value is the safety distance minus the smallest such distance, whatever its
+    depth (None if nothing came closer than the safety distance)."""
+    pos_m = np.asarray(pos_m, dtype=float)
+    n_t, n = pos_m.shape[:2]
+    s = plan.safety_distance_m
+    inside = s - tolerance_m
+    pi, pj = pair_indices(n)
+    count, closest = 0, np.inf
+    prev = np.zeros(len(pi), dtype=bool)
+    for sl in _time_chunks(n_t, len(pi)):
+        d = np.sqrt(_pair_sq_distances(pos_m[sl], pi, pj))
+        entered, prev = count_events(d < inside, prev)
+        count += int(entered.sum())
+        closest = min(closest, float(np.nanmin(d, initial=np.inf)))
+    m = len(plan.obstacle_radius_m)
+    prev = np.zeros(n * m, dtype=bool)
+    for sl in _time_chunks(n_t, 3 * n * m) if m else ():
+        c = obstacle_clearance_series(pos_m[sl], plan.obstacle_center_m, plan.obstacle_radius_m).reshape(-1, n * m)
+        entered, prev = count_events(c < inside, prev)
+        count += int(entered.sum())
+        closest = min(closest, float(np.nanmin(c, initial=np.inf)))
+    return count, (s - closest if closest < s else None)
+
+
+def time_to_goal(plan: FormationPlan, t_s: np.ndarray, pos_m: np.ndarray) -> float | None:
+    """Time from t_s[0] at which the last companion-steered leader first came within its goal
+    tolerance (horizontally); None if one never did, or no leader is steered."""
+    t_s, pos_m = np.asarray(t_s, dtype=float), np.asarray(pos_m, dtype=float)
+    steered = np.flatnonzero(plan.is_leader & plan.steer_leader)
+    if steered.size == 0:
+        return None
+    err = np.linalg.norm(pos_m[:, steered, :2] - plan.goals_m[steered][None], axis=-1)
+    arrived = err <= plan.leader.goal_tolerance_m
+    if not arrived.any(axis=0).all():
+        return None
+    first = arrived.argmax(axis=0)
+    return round(float(t_s[first.max()] - t_s[0]), 6)
