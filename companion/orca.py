@@ -7,7 +7,9 @@ Each control period, as in :func:`companion.offline.run_offline`:
    (:func:`formation.control.leader_velocity`); a follower flies towards its slot
    (its leader's position + offset) with that same profile, plus its leader's measured
    velocity, capped at the speed limit (our followers' consensus is not ORCA's to use);
-   a leader flown by its autopilot keeps its measured velocity;
+   a leader flown by its autopilot keeps its measured velocity; every preferred velocity
+   is turned right by :data:`KEEP_RIGHT_RAD`, as the RVO2 examples perturb theirs, or
+   two UAVs meeting exactly head-on stop nose to nose (ORCA's symmetric deadlock);
 2. ORCA picks, for every UAV, the velocity closest to the preferred one that avoids the
    others (reciprocally, from their measured positions and velocities) and the static
    obstacles over the time horizons below. Agents have radius safety_distance_m / 2, so
@@ -40,6 +42,7 @@ TIME_HORIZON_S = 5.0  # how far ahead ORCA avoids other UAVs ...
 TIME_HORIZON_OBSTACLE_S = 5.0  # ... and static obstacles
 NEIGHBOUR_DIST_M = 50.0  # UAVs within this distance are considered
 MAX_NEIGHBOURS = 16
+KEEP_RIGHT_RAD = 0.01
 
 
 class OrcaUnavailable(RuntimeError):
@@ -72,7 +75,8 @@ def preferred_velocity(plan: FormationPlan, pos2: np.ndarray, vel2: np.ndarray) 
     lead = plan.leader_index[follow]
     slot = pos2[lead] + plan.offsets_m[follow]
     pref[follow] = vel2[lead] + leader_velocity(pos2[follow], slot, plan)
-    return clip_norm(pref, plan.limits.max_speed_m_s)
+    c, s = math.cos(KEEP_RIGHT_RAD), math.sin(KEEP_RIGHT_RAD)
+    return clip_norm(pref @ np.array([[c, -s], [s, c]]), plan.limits.max_speed_m_s)
 
 
 def _simulator(plan: FormationPlan, pos2: np.ndarray, dt_s: float):

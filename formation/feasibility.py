@@ -31,7 +31,8 @@ def _vec(value: Any) -> np.ndarray:
 
 
 def _closest_pair(a: np.ndarray, b: np.ndarray | None = None) -> tuple[float, int, int]:
-    """Smallest distance between points of ``a`` and ``b`` (within ``a`` if b is None) and its indices."""
+    """Smallest distance between points of ``a`` and ``b`` (within ``a`` if b is None: then
+    the first index is the later point) and the indices of the pair."""
     other = a if b is None else b
     d = np.linalg.norm(a[:, None] - other[None], axis=-1)
     if b is None:
@@ -65,7 +66,7 @@ def feasibility_problems(mission: dict[str, Any], margin_m: float) -> list[str]:
         offsets = _vec([v.get("offset_m", [0.0, 0.0]) for v in vehicles])
         d, i, j = _closest_pair(offsets)
         if d < need:
-            problems.append(f"groups[{gi}].vehicles[{j}].offset_m: slot {d:.2f} m from vehicles[{i}]'s "
+            problems.append(f"groups[{gi}].vehicles[{i}].offset_m: slot {d:.2f} m from vehicles[{j}]'s "
                             f"(need {need:.2f} m)")
         final = _vec(group["goal_m"]) + offsets
         c, i, k = _worst_clearance(final, centre, radius)
@@ -78,7 +79,7 @@ def feasibility_problems(mission: dict[str, Any], margin_m: float) -> list[str]:
     start = np.concatenate(starts)
     d, i, j = _closest_pair(start)
     if d < need:
-        problems.append(f"{labels[j]}.position_m: {d:.2f} m from {labels[i]} (need {need:.2f} m)")
+        problems.append(f"{labels[i]}.position_m: {d:.2f} m from {labels[j]} (need {need:.2f} m)")
     c, i, k = _worst_clearance(start, centre, radius)
     if c < need:
         problems.append(f"{labels[i]}.position_m: {c:.2f} m from the surface of obstacles[{k}] (need {need:.2f} m)")
