@@ -83,7 +83,12 @@ def approach_distance(points_m: np.ndarray, direction: np.ndarray, reach_m: floa
 
 def _r(values: Any) -> list[float]:
     """Plain floats rounded to the millimetre (mission files stay readable and round-trip)."""
-    return [round(float(x), 3) for x in np.ravel(values)]
+    return [_mm(x) for x in np.ravel(values)]
+
+
+def _mm(value: float) -> float:
+    """A plain float rounded to the millimetre."""
+    return round(float(value), 3)
 
 
 # ---------------------------------------------------------------- building blocks
@@ -122,7 +127,7 @@ def _group(rng: np.random.Generator, gi: int, start_m: np.ndarray, goal_m: np.nd
         vel = rng.uniform(-2.0, 2.0, size=2) if start_mode == "airborne" else np.zeros(2)
         vehicles.append({"name": f"g{gi}_{k}", "role": "leader" if k == 0 else "follower", "position_m": _r(p),
                          "velocity_m_s": _r(vel), "offset_m": _r(offsets_m[k]) if k else [0.0, 0.0]})
-    return {"name": f"group{gi}", "goal_m": _r(goal_m), "altitude_m": round(altitude_m, 3),
+    return {"name": f"group{gi}", "goal_m": _r(goal_m), "altitude_m": _mm(altitude_m),
             "topology": str(rng.choice(TOPOLOGIES)), "vehicles": vehicles}
 
 
@@ -141,7 +146,7 @@ def _place_obstacles(rng: np.random.Generator, count: int, sample: Callable[[], 
             continue
         if any(np.linalg.norm(c - np.array(o["center_m"])) - r - o["radius_m"] < gap_m for o in out):
             continue
-        out.append({"center_m": _r(c), "radius_m": round(r, 3)})
+        out.append({"center_m": _r(c), "radius_m": _mm(r)})
         placed += 1
     return out if placed == count else None
 
@@ -233,7 +238,7 @@ def obstacle_field(rng: np.random.Generator) -> Mission | None:
     return None if obstacles is None else _mission(groups, obstacles, mode)
 
 
-def _wall(rng: np.random.Generator, centre: np.ndarray, across: np.ndarray, extent: tuple[float, float],
+def _wall(centre: np.ndarray, across: np.ndarray, extent: tuple[float, float],
           gaps: list[tuple[float, float]], radius_m: float) -> list[dict]:
     """Cylinders of radius ``radius_m`` touching along a line (``across``, from -extent[0] to
     +extent[1] about ``centre``), except in the ``gaps`` (intervals along that line)."""
@@ -243,7 +248,7 @@ def _wall(rng: np.random.Generator, centre: np.ndarray, across: np.ndarray, exte
         n = max(1, math.ceil((b - a) / (2 * radius_m)))
         r = min(radius_m, (b - a) / 2)
         for c in np.linspace(a + r, b - r, n) if n > 1 else [(a + b) / 2]:
-            out.append({"center_m": _r(centre + c * across), "radius_m": round(r, 3)})
+            out.append({"center_m": _r(centre + c * across), "radius_m": _mm(r)})
     return out
 
 
@@ -271,7 +276,7 @@ def gap(rng: np.random.Generator) -> Mission | None:
     if min(lo for lo, _ in gaps) < -extent[0] + 6 or max(hi for _, hi in gaps) > extent[1] - 6:
         return None
     wall_at = mid + rng.uniform(-15.0, 15.0) * along
-    obstacles = _wall(rng, wall_at, across, extent, gaps, float(rng.uniform(3.0, 6.0)))
+    obstacles = _wall(wall_at, across, extent, gaps, float(rng.uniform(3.0, 6.0)))
     taken: list[np.ndarray] = []
     groups = [_group(rng, 0, mid - length / 2 * along, mid + length / 2 * along, offsets, mode, alt, taken)]
     if rng.random() < 0.3:
@@ -304,7 +309,7 @@ def beside(rng: np.random.Generator) -> Mission | None:
         d, r = _unit(rng.uniform(0, 2 * math.pi)), float(rng.uniform(3.0, 10.0))
         reach = r + SAFETY_M + rng.uniform(MARGIN_M + 0.05, 2.5)
         obstacles.append({"center_m": _r(goals[gi] + approach_distance(offsets[gi], d, reach) * d),
-                          "radius_m": round(r, 3)})
+                          "radius_m": _mm(r)})
     groups, taken = [], []
     for gi in range(n_groups):
         start = goals[gi] - rng.uniform(120.0, 180.0) * _unit(headings[gi])
@@ -415,7 +420,7 @@ def random_crossing(rng: np.random.Generator) -> Mission | None:
             clear_of_others = all(np.linalg.norm(centre - np.array(o["center_m"])) > radius + o["radius_m"] + 20
                                   for o in obstacles)
             if clear_of_starts and clear_of_goals and clear_of_others:
-                obstacles.append({"center_m": _r(centre), "radius_m": round(radius, 3)})
+                obstacles.append({"center_m": _r(centre), "radius_m": _mm(radius)})
                 break
     return {"scene": "", "start": "airborne", "duration_s": 400.0, "hold_s": 5.0, "groups": groups,
             "obstacles": obstacles}

@@ -74,6 +74,22 @@ def test_every_generated_mission_parses_and_keeps_the_rules_with_the_margin(fami
             assert all(v.velocity_m_s == (0.0, 0.0) for v in mission.vehicles)
 
 
+def _plain(value) -> bool:
+    if isinstance(value, dict):
+        return all(isinstance(k, str) and _plain(v) for k, v in value.items())
+    if isinstance(value, list):
+        return all(_plain(v) for v in value)
+    return type(value) in (str, int, float, bool)
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_missions_hold_plain_python_values_that_yaml_and_json_write(family):
+    for seed in SEEDS:
+        data = generate(family, seed)
+        assert _plain(data), seed  # numpy scalars are neither safe YAML nor JSON
+        assert yaml.safe_load(yaml.safe_dump(data)) == data
+
+
 def test_both_start_modes_occur_in_every_family_but_random():
     for family in FAMILIES:
         modes = {generate(family, seed)["start"] for seed in SEEDS}
