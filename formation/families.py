@@ -117,9 +117,9 @@ def _starts(rng: np.random.Generator, centre_m: np.ndarray, offsets_m: np.ndarra
 
 
 def _group(rng: np.random.Generator, gi: int, start_m: np.ndarray, goal_m: np.ndarray, offsets_m: np.ndarray,
-           start_mode: str, altitude_m: float, taken: list[np.ndarray], style: str | None = None) -> dict | None:
-    style = style or str(rng.choice(["formed", "scattered"]))
-    starts = _starts(rng, start_m, offsets_m, style, taken)
+           start_mode: str, altitude_m: float, taken: list[np.ndarray]) -> dict | None:
+    """Group ``gi`` (mapping), its vehicles starting formed or scattered (drawn) about ``start_m``."""
+    starts = _starts(rng, start_m, offsets_m, str(rng.choice(["formed", "scattered"])), taken)
     if starts is None:
         return None
     vehicles = []
@@ -175,10 +175,11 @@ def _draw_formation(rng: np.random.Generator, heading: float, sizes: tuple[int, 
 
 
 def _through_centre(rng: np.random.Generator, n_groups: int, radius_m: tuple[float, float], goal_jitter_m: float,
-                    sizes: tuple[int, int], spacing: tuple[float, float], start_mode: str, altitude_m: float,
-                    shapes: tuple[str, ...] = SHAPES) -> list[dict] | None:
-    """Groups starting on a circle (evenly spread, jittered by up to 30 % of their share) and
-    flying across it, through its centre, to the far side (goal jitter in metres)."""
+                    sizes: tuple[int, int], spacing: tuple[float, float], start_mode: str,
+                    altitude_m: float) -> list[dict] | None:
+    """Groups starting on a circle (evenly spread, each moved by up to 15 % of its share of the
+    circle either way) and flying across it, through its centre, to the far side (goals
+    jittered by up to ``goal_jitter_m`` on each axis)."""
     centre = rng.uniform(-20.0, 20.0, size=2)
     base = rng.uniform(0.0, 2 * math.pi)
     groups, taken = [], []
@@ -188,7 +189,7 @@ def _through_centre(rng: np.random.Generator, n_groups: int, radius_m: tuple[flo
         start = centre + r * _unit(angle)
         goal = centre - r * _unit(angle) + rng.uniform(-goal_jitter_m, goal_jitter_m, size=2)
         heading = math.atan2(*(goal - start)[::-1])
-        group = _group(rng, gi, start, goal, _draw_formation(rng, heading, sizes, spacing, shapes), start_mode,
+        group = _group(rng, gi, start, goal, _draw_formation(rng, heading, sizes, spacing), start_mode,
                        altitude_m, taken)
         if group is None:
             return None
