@@ -38,7 +38,7 @@ from formation.vehicle_model import VehicleLimits, clip_norm, limit_velocity
 ALTITUDE_GAIN_1_S = 0.8
 KEEP_RIGHT = 1e-3
 SAFETY_GAIN_1_S = 1.0
-SAFETY_CYCLES = 4
+SAFETY_ITERATIONS = 12
 import os
 REF_MODE = os.environ.get('REF_MODE', 'nominal')
 ATT_MODE = os.environ.get('ATT_MODE', 'fixed')
@@ -246,51 +246,70 @@ def stopping_speed(distance_m: np.ndarray, decel_m_s2: float, lag_s: float) -> n
 
 
 def _safety_filter(plan: FormationPlan, vel2: np.ndarray, pos2: np.ndarray, pairs: Pairs,
-                   measured_vel2: np.ndarray, dt_s: float) -> np.ndarray:
+                   measured_vel2: np.ndarray, commanded: np.ndarray, dt_s: float) -> np.ndarray:
     """Cap the closing speed to every body within reach (a discrete barrier condition).
 
     With n the unit vector from the body to the UAV and h its clearance beyond the
-    safety distance, the closing speed may not exceed min(k h, sqrt(a h)), the speed
-    from which the UAV still stops within h braking at half its acceleration limit.
-    A static obstacle leaves the whole correction to the UAV; two UAVs share it half
-    and half, each assuming the other keeps its measured velocity (reciprocal
-    avoidance). Each constraint n . v >= bound is a half-plane; the velocity is
-    projected onto them one at a time (cyclic projections, which stay bounded even when
-    the half-planes have no common point), vectorised over UAVs: round r projects every
-    UAV's r-th constraint. A UAV's static obstacles come last in every cycle and alone
-    in a final cycle: they cannot yield, so a UAV squeezed between other UAVs and an
-    obstacle is never pushed into the obstacle."""
+    safety distance, the closing speed may not exceed min(k h, v_stop(h)), v_stop the
+    speed from which the UAV still stops within h, reacting after its velocity loop's
+    lag and braking at half its acceleration limit. The companion commands both UAVs of
+    a pair, so the constraint is on their relative velocity and the correction is
+    shared half and half; a UAV it does not command (stale, released, or a leader that
+    flies its own mission) is taken to keep its measured velocity, and a static obstacle
+    cannot yield: there the UAV takes the whole correction. The constraints (half-planes
+    in velocity) are met by averaged projections (each vehicle moves by the mean of the
+    corrections it is owed; they converge when the half-planes have a common point and
+    stay bounded when not); a last cycle enforces each UAV's static obstacles one at a
+    time, so a UAV squeezed between other UAVs and an obstacle is never pushed into it."""
     if pairs.uav.size == 0:
         return vel2
     normal, clearance = _clearance(pos2, pairs)
     h = np.maximum(clearance - plan.safety_distance_m, 0.0)
+    lim = plan.limits
+    budget = np.minimum(SAFETY_GAIN_1_S * h, stopping_speed(h, 0.5 * lim.max_accel_m_s2, lim.vel_time_constant_s + dt_s))
     who, other, uav = pairs.uav, pairs.other, pairs.is_uav
-    if LAG == '1':
-        budget = np.minimum(SAFETY_GAIN_1_S * h, stopping_speed(h, 0.5 * plan.limits.max_accel_m_s2, plan.limits.vel_time_constant_s + dt_s))
-    else:
-        budget = np.minimum(SAFETY_GAIN_1_S * h, np.sqrt(plan.limits.max_accel_m_s2 * h))
-    own = np.einsum("pd,pd->p", vel2[who], normal)
-    other_along = np.zeros(len(who))  # ``other`` indexes obstacles, not UAVs, where ``uav`` is False
-    other_along[uav] = np.einsum("pd,pd->p", measured_vel2[other[uav]], normal[uav])
-    # v_i . n must reach: obstacle -budget; UAV pair half of the missing closing speed
-    bound = np.where(uav, own + 0.5 * np.maximum(other_along - own - budget, 0.0), -budget)
-    # a half-plane n . v >= bound below -2 v_max never binds a velocity within the limits
-    keep = bound > -2.0 * plan.limits.max_speed_m_s
-    who, normal, bound, uav = who[keep], normal[keep], bound[keep], uav[keep]
-    if who.size == 0:
+    mine = commanded[who]
+    theirs = np.zeros(len(who), dtype=bool)
+    theirs[uav] = commanded[other[uav]]
+    joint = uav & mine & theirs & (who < other)  # each commanded pair once
+    one_sided = mine & ((uav & ~theirs) | ~uav)
+    rhs = -budget
+    moving = uav & ~theirs
+    rhs[moving] += np.einsum("pd,pd->p", measured_vel2[other[moving]], normal[moving])
+    # a half-plane that no velocity within the limits can cross is dropped
+    reach = np.where(joint, 2.0, 1.0) * lim.max_speed_m_s
+    keep = (joint | one_sided) & (rhs > -reach)
+    if not keep.any():
         return vel2
-    order = np.lexsort((~uav, who))  # by UAV, its static obstacles last
-    who, normal, bound, uav = who[order], normal[order], bound[order], uav[order]
-    first = np.flatnonzero(np.r_[True, who[1:] != who[:-1]])
-    rank = np.arange(len(who)) - np.repeat(first, np.diff(np.r_[first, len(who)]))
+    who, other, normal, rhs, joint = who[keep], other[keep], normal[keep], rhs[keep], joint[keep]
+    obstacle = ~uav[keep]
+    share = np.where(joint, 0.5, 1.0)
+    partner = np.where(joint, other, who)
     out = vel2.copy()
-    rounds = [rank == r for r in range(int(rank.max()) + 1)]
-    hard = [sel & ~uav for sel in rounds]
-    for cycle in [rounds] * SAFETY_CYCLES + [hard]:
-        for sel in cycle:
-            i = who[sel]
-            deficit = np.maximum(bound[sel] - np.einsum("pd,pd->p", out[i], normal[sel]), 0.0)
-            out[i] += deficit[:, None] * normal[sel]
+    n = len(out)
+    for _ in range(SAFETY_ITERATIONS):
+        along = np.einsum("pd,pd->p", out[who], normal) - joint * np.einsum("pd,pd->p", out[partner], normal)
+        deficit = np.maximum(rhs - along, 0.0)
+        hit = deficit > 1e-9
+        if not hit.any():
+            break
+        owed = (deficit * share)[:, None] * normal
+        count = potential.sum_by(who, hit.astype(float), n) + potential.sum_by(partner[joint], hit[joint].astype(float), n)
+        delta = potential.sum_by(who, owed, n) - potential.sum_by(partner[joint], owed[joint], n)
+        out = out + delta / np.maximum(count, 1.0)[:, None]
+    # last: each UAV's static obstacles, one at a time (round r takes every UAV's r-th)
+    who, normal, rhs = who[obstacle], normal[obstacle], rhs[obstacle]
+    if who.size:
+        order = np.argsort(who, kind="stable")
+        who, normal, rhs = who[order], normal[order], rhs[order]
+        first = np.flatnonzero(np.r_[True, who[1:] != who[:-1]])
+        rank = np.arange(len(who)) - np.repeat(first, np.diff(np.r_[first, len(who)]))
+        for _ in range(2):
+            for r in range(int(rank.max()) + 1):
+                sel = rank == r
+                i = who[sel]
+                deficit = np.maximum(rhs[sel] - np.einsum("pd,pd->p", out[i], normal[sel]), 0.0)
+                out[i] += deficit[:, None] * normal[sel]
     return out
 
 
@@ -394,7 +413,7 @@ def control_step(
     pairs = find_pairs(plan, pos2, present)
     horiz, w, smoothed = _avoiding_velocity(plan, pos2, nominal, state, pairs)
     blended = horiz
-    horiz = _safety_filter(plan, horiz, pos2, pairs, vel_m_s[:, :2], dt_s)
+    horiz = _safety_filter(plan, horiz, pos2, pairs, vel_m_s[:, :2], active & ~(plan.is_leader & ~plan.steer_leader), dt_s)
     wanted = np.column_stack([horiz, ALTITUDE_GAIN_1_S * (plan.altitude_m - pos_m[:, 2])])
     wanted[~active] = 0.0  # an inactive vehicle is braked to a stop
     vel_cmd, acc_cmd = limited_step(plan.limits, wanted, state.cmd_vel_m_s, dt_s)
