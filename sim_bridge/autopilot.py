@@ -125,6 +125,7 @@ class Vehicle:
         self.mode = mode
         self.rtl_phase = None
         i, w = self.idx, self.world
+        w.reinit_loop(i)
         behaviour = self.behaviour
         if behaviour != "takeoff":
             self.takeoff_alt_m = None

@@ -4,6 +4,8 @@ Each loop turn waits for datagrams until the next physics tick (or delayed datag
 is due, dispatches what arrived by message type to the vehicles it targets, then
 runs the physics ticks that wall time asks for (sim time = wall time x speedup) and
 sends the telemetry that became due. A failing handler costs one message only.
+The world runs on the vehicles' clock (``world.time_s``): a PX4 SIH clock runs slow
+(navigation ``clock_rate``), so each tick advances it by ``clock_rate / rate_hz``.
 """
 
 from __future__ import annotations
@@ -23,12 +25,15 @@ from sim_bridge import streams as s
 from sim_bridge.autopilot import Vehicle
 from sim_bridge.clock import SimClock
 from sim_bridge.faults import LinkFaults, Outage, in_outage
+from sim_bridge.fleet_model import FleetModel
+from sim_bridge.navigation import NAV_DEFAULTS, send_time_s, with_nav_overrides
 from sim_bridge.geo import LocalFrame
 from sim_bridge.handlers import MessageHandlers
 from sim_bridge.link import Endpoint, Link, Peer
 from sim_bridge.personality import PERSONALITIES
 from sim_bridge.spawn import Spawn
 from sim_bridge.telemetry import Telemetry
+from sim_bridge.wind import WindParams
 from sim_bridge.world import World
 
 log = logging.getLogger("sim_bridge")
@@ -55,6 +60,11 @@ class SimConfig:
     failures: list[tuple[int, float]] = field(default_factory=list)
     gps_noise_m: float = 0.0
     wind_m_s: tuple[float, float] | None = None
+    gust_std_m_s: float = 0.0
+    gust_tau_s: float = 3.0
+    vehicle_model: str = "realistic"  # realistic: the personality's response and navigation; ideal: exact
+    vehicle_params: dict[str, float] = field(default_factory=dict)
+    nav_params: dict[str, float] = field(default_factory=dict)
 
 
 class Simulator(MessageHandlers):
@@ -65,10 +75,21 @@ class Simulator(MessageHandlers):
         p = PERSONALITIES[cfg.personality]
         self.p = p
         n = len(spawn.names)
-        wind = None if cfg.wind_m_s is None else np.array([cfg.wind_m_s[0], cfg.wind_m_s[1], 0.0])
+        if cfg.vehicle_model not in ("realistic", "ideal"):
+            raise ValueError(f"--vehicle-model: expected realistic or ideal, got {cfg.vehicle_model!r}")
+        mean = None if cfg.wind_m_s is None else (cfg.wind_m_s[0], cfg.wind_m_s[1], 0.0)
+        wind = WindParams(mean, cfg.gust_std_m_s, cfg.gust_tau_s)
+        self.dt_s = 1.0 / cfg.rate_hz  # simulator (host) seconds per tick
+        model = p.name if cfg.vehicle_model == "realistic" else "ideal"
+        self.clock_rate = with_nav_overrides(NAV_DEFAULTS[model], cfg.nav_params).clock_rate
+        self.vehicle_dt_s = self.dt_s * self.clock_rate
+        fleet = FleetModel(model, spawn.pos_enu_m, spawn.vel_enu_m_s, spawn.limits, cfg.seed, cfg.vehicle_params,
+                           cfg.nav_params, wind, self.vehicle_dt_s)
+        self.host_time_s = 0.0
         self.origin = spawn.origin
         self.world = World(spawn.pos_enu_m, spawn.vel_enu_m_s, spawn.limits, spawn.names, spawn.obstacles,
-                           spawn.uav_radius_m, wind)
+                           spawn.uav_radius_m, fleet=fleet)
+        self._flying_since_s = np.where(self.world.flying, 0.0, np.nan)
         self.frames = [LocalFrame(spawn.home_enu_m[i], spawn.origin) for i in range(n)]
         ready_at = 0.0 if spawn.airborne else cfg.ready_after_s
         self.vehicles = [Vehicle(i, spawn.sysids[i], spawn.names[i], p, self.world, spawn.home_enu_m[i], ready_at)
@@ -77,11 +98,12 @@ class Simulator(MessageHandlers):
         if spawn.airborne:
             for v in self.vehicles:
                 self._spawn_airborne(v)
-        self.streams = s.StreamTable(p.name)
+        nav = fleet.nav
+        self.streams = s.StreamTable(p.name, None if nav.stream_quantum_s <= 0 else lambda t: send_time_s(nav, t))
         self.slot_owner: list[tuple[Endpoint, Peer]] = []
         self.clock = SimClock(cfg.speedup, wall_s)
         self.telemetry = Telemetry(self.world, self.vehicles, self.frames, spawn.origin, self.clock,
-                                   cfg.gps_noise_m, cfg.seed)
+                                   cfg.gps_noise_m, cfg.seed, nav.no_position_s)
         for v in self.vehicles:
             self.telemetry.home_lla(v)
         self.ctx = c.CommandContext(self.streams, self.build_one, self.enu_from_geodetic)
@@ -92,7 +114,6 @@ class Simulator(MessageHandlers):
         for ep in self.link.endpoints:
             for peer in ep.peers.values():  # --out-base destinations
                 self.attach(ep, peer)
-        self.dt_s = 1.0 / cfg.rate_hz
         self.pending_failures = sorted(cfg.failures, key=lambda f: f[1])
         self.outage_sysids = {o.sysid for o in cfg.outages}
         self.max_lag_s = 0.0
@@ -145,9 +166,9 @@ class Simulator(MessageHandlers):
     # ------------------------------------------------------------------ loop
     def run(self, should_stop) -> None:
         dt = self.dt_s
-        self.clock.wall_start_s = self.wall_s() - self.world.time_s / self.clock.speedup
+        self.clock.wall_start_s = self.wall_s() - self.host_time_s / self.clock.speedup
         while not should_stop():
-            wake = self.clock.wall_at(self.world.time_s + dt)
+            wake = self.clock.wall_at(self.host_time_s + dt)
             due = self.link.next_due_s()
             if due is not None:
                 wake = min(wake, due)
@@ -155,16 +176,21 @@ class Simulator(MessageHandlers):
                 self.dispatch(ep, peer, msg)
             self.flush_outboxes()
             ticks = 0
-            while ticks < MAX_CATCHUP_TICKS and self.wall_s() >= self.clock.wall_at(self.world.time_s + dt):
+            while ticks < MAX_CATCHUP_TICKS and self.wall_s() >= self.clock.wall_at(self.host_time_s + dt):
                 self.tick()
                 ticks += 1
             if ticks:
-                self.max_lag_s = max(self.max_lag_s, self.clock.now_s() - self.world.time_s)
+                self.max_lag_s = max(self.max_lag_s, self.clock.now_s() - self.host_time_s)
 
     def tick(self) -> None:
         """One physics step, the vehicles' timers, failures and due telemetry."""
-        events = self.world.step(self.dt_s)
-        t = self.world.time_s
+        w = self.world
+        window = self.world.fleet.nav.home_alt_jump_window_s
+        since = np.where(w.flying, np.where(np.isnan(self._flying_since_s), w.time_s, self._flying_since_s), np.nan)
+        self._flying_since_s = since
+        events = w.step(self.vehicle_dt_s, home_moving=~w.flying | (w.time_s - since < window))
+        self.host_time_s += self.dt_s
+        t = w.time_s
         self.counters["ticks"] += 1
         while self.pending_failures and self.pending_failures[0][1] <= t:
             sysid, _ = self.pending_failures.pop(0)
@@ -177,10 +203,11 @@ class Simulator(MessageHandlers):
             except Exception:  # noqa: BLE001 - a bug in one vehicle's timers must not stop the others
                 self._error("timers of %s", v.name)
         now = self.wall_s()
-        for msg_id, slots in self.streams.due(t).items():
+        for msg_id, (slots, stamps) in self.streams.due_stamped(t).items():
             owners = self.streams.vehicle[slots]
             try:
-                built = dict(self.telemetry.build(msg_id, np.unique(owners), t))
+                unique, first = np.unique(owners, return_index=True)  # a vehicle's links share its sample
+                built = dict(self.telemetry.build(msg_id, unique, stamps[first]))
             except Exception:  # noqa: BLE001 - costs this tick's messages of this type only
                 self._error("telemetry %d", msg_id)
                 continue
@@ -265,7 +292,7 @@ class Simulator(MessageHandlers):
         return geodetic_to_enu(np.array([[lat_deg, lon_deg, alt_m]]), self.origin)[0]
 
     def report(self) -> dict:
-        """The ground truth at exit (keys fixed by the team brief)."""
+        """The ground truth at exit (keys fixed by the team brief), the clocks and the vehicle model."""
         w, logc = self.world, self.world.log
         per_vehicle = {}
         for v in self.vehicles:
@@ -279,7 +306,8 @@ class Simulator(MessageHandlers):
             "min_separation_m": None if math.isinf(logc.min_separation_m) else round(logc.min_separation_m, 3),
             "min_obstacle_clearance_m": None if logc.min_obstacle_clearance_m is None
             else round(logc.min_obstacle_clearance_m, 3),
-            "per_vehicle": per_vehicle, "counters": dict(self.counters), "sim_time_s": round(w.time_s, 3),
-            "personality": self.p.name, "max_lag_s": round(self.max_lag_s, 4),
+            "per_vehicle": per_vehicle, "counters": dict(self.counters), "sim_time_s": round(self.host_time_s, 3),
+            "vehicle_time_s": round(w.time_s, 3), "personality": self.p.name, "max_lag_s": round(self.max_lag_s, 4),
+            "model": w.fleet.describe(),
         }
 

@@ -4,12 +4,15 @@ Every peer that talks to a vehicle gets a slot with the personality's default ra
 ArduPilot sends only HEARTBEAT (and, here, a HOME_POSITION every 5 s once home is set)
 until that link asks with SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM; PX4 streams its
 normal set. Intervals and due times are arrays over all slots, so finding what is due
-is a few vectorised operations per tick whatever the number of links.
+is a few vectorised operations per tick whatever the number of links. Times are the
+vehicle's seconds; an optional ``send_time`` maps each nominal due instant onto the
+autopilot's own send grid (navigation.send_time_s), and that instant stamps the message.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Callable
 
 import numpy as np
 
@@ -41,11 +44,12 @@ DATA_STREAMS[0] = tuple(sorted({mid for ids in DATA_STREAMS.values() for mid in 
 class StreamTable:
     """Intervals (sim seconds, inf = off) and next due times of every link slot."""
 
-    def __init__(self, personality: str) -> None:
+    def __init__(self, personality: str, send_time: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
         self.defaults = {mid: _interval(DEFAULT_HZ[personality].get(mid, 0.0)) for mid in STREAMABLE}
         self.vehicle = np.zeros(0, dtype=int)  # the vehicle (world row) of each slot
         self.interval_s = {mid: np.zeros(0) for mid in STREAMABLE}
         self.next_s = {mid: np.zeros(0) for mid in STREAMABLE}
+        self.send_time = send_time
 
     def __len__(self) -> int:
         return len(self.vehicle)
@@ -88,14 +92,20 @@ class StreamTable:
         return -1 if not math.isfinite(iv) else int(min(round(iv * 1e6), 2**31 - 1))
 
     def due(self, t_s: float) -> dict[int, np.ndarray]:
-        """Slots due for each message id at sim time ``t_s``; advances their next due time."""
+        """Slots due for each message id at time ``t_s``; advances their next due time."""
+        return {mid: slots for mid, (slots, _) in self.due_stamped(t_s).items()}
+
+    def due_stamped(self, t_s: float) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        """Like :meth:`due`, with each slot's send instant (``t_s`` itself without a send grid)."""
         out = {}
         for mid, nxt in self.next_s.items():
-            slots = np.flatnonzero(nxt <= t_s)
+            send = nxt if self.send_time is None else self.send_time(nxt)
+            slots = np.flatnonzero(send <= t_s)
             if slots.size:
+                stamps = np.full(slots.size, t_s) if self.send_time is None else send[slots]
                 iv = self.interval_s[mid][slots]
                 nxt[slots] = np.maximum(nxt[slots] + iv, t_s + 0.5 * iv)
-                out[mid] = slots
+                out[mid] = (slots, stamps)
         return out
 
 

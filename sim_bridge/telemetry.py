@@ -1,8 +1,11 @@
 """Telemetry messages for the vehicles that are due, from the world arrays.
 
-Positions get the configured GPS noise here (a seeded white noise per report), then
-are converted to geodetic (GLOBAL_POSITION_INT, GPS_RAW_INT) and to each vehicle's
-own local frame (LOCAL_POSITION_NED), all vectorised over the due vehicles.
+Positions and velocities are the estimator's (the fleet model's reported state), plus
+the configured GPS noise here (a seeded white noise per report); they are converted to
+geodetic (GLOBAL_POSITION_INT, GPS_RAW_INT) and to each vehicle's own local frame
+(LOCAL_POSITION_NED), all vectorised over the due vehicles. Each message is stamped with
+its send instant on the vehicle's clock. GLOBAL_POSITION_INT's ``relative_alt`` is taken
+from the autopilot's HOME altitude, which PX4 keeps moving (``alt`` AMSL does not).
 """
 
 from __future__ import annotations
@@ -28,11 +31,12 @@ class Telemetry:
     """Builds outgoing messages for vehicles of one world."""
 
     def __init__(self, world: World, vehicles: list[Vehicle], frames: list[LocalFrame], origin: Origin,
-                 clock: SimClock, gps_noise_m: float = 0.0, seed: int = 0) -> None:
+                 clock: SimClock, gps_noise_m: float = 0.0, seed: int = 0, no_position_s: float = 0.0) -> None:
         self.world, self.vehicles, self.frames, self.origin, self.clock = world, vehicles, frames, origin, clock
         self.rot = np.stack([f.rot for f in frames])
         self.off = np.stack([f.offset_m for f in frames])
         self.gps_noise_m = gps_noise_m
+        self.no_position_s = no_position_s  # GLOBAL_POSITION_INT lat = lon = 0 before min(this, ready)
         self.rng = np.random.default_rng(seed + 4242)
         self._home_cache: dict[int, tuple[int, np.ndarray]] = {}
 
@@ -46,14 +50,18 @@ class Telemetry:
             v.home_alt_amsl_m = float(lla[2])
         return cached[1]
 
-    def build(self, msg_id: int, idx: np.ndarray, t_s: float) -> list[tuple[int, m.Msg]]:
-        """Messages of type ``msg_id`` for world rows ``idx`` (none where the autopilot would send none)."""
+    def build(self, msg_id: int, idx: np.ndarray, t_s: float | np.ndarray) -> list[tuple[int, m.Msg]]:
+        """Messages of type ``msg_id`` for world rows ``idx`` (none where the autopilot would send none).
+
+        t_s: the vehicle time stamping them, one for all or one per row of ``idx``.
+        """
         vs = self.vehicles
-        boot_ms = int(t_s * 1000)
+        times = np.broadcast_to(np.asarray(t_s, dtype=float), idx.shape)
         out: list[tuple[int, m.Msg]] = []
         if msg_id in POSITION_IDS:
-            return self._position(msg_id, idx, t_s)
-        for i in idx.tolist():
+            return self._position(msg_id, idx, times)
+        for i, t_s in zip(idx.tolist(), times.tolist()):
+            boot_ms = int(t_s * 1000)
             v = vs[i]
             if v.failed:
                 continue
@@ -85,7 +93,8 @@ class Telemetry:
             return None
         lla = self.home_lla(v)
         local = self.frames[v.idx].to_local_enu(v.home_enu_m[None])[0]
-        return m.home_position(int(t_s * 1e6), lla[0], lla[1], lla[2], (local[1], local[0], -local[2]))
+        alt = lla[2] + float(self.world.fleet.home_alt_offset_m[v.idx])
+        return m.home_position(int(t_s * 1e6), lla[0], lla[1], alt, (local[1], local[0], -local[2]))
 
     def _attitude(self, i: int, boot_ms: int) -> m.Msg:
         w = self.world
@@ -95,20 +104,19 @@ class Telemetry:
         right = -a_n * math.sin(yaw) + a_e * math.cos(yaw)
         return m.attitude(boot_ms, math.atan2(right, G_M_S2), -math.atan2(fwd, G_M_S2), yaw, float(w.yaw_rate[i]))
 
-    def _position(self, msg_id: int, idx: np.ndarray, t_s: float) -> list[tuple[int, m.Msg]]:
+    def _position(self, msg_id: int, idx: np.ndarray, times: np.ndarray) -> list[tuple[int, m.Msg]]:
         w, vs = self.world, self.vehicles
-        idx = np.array([i for i in idx.tolist() if not vs[i].failed], dtype=int)
-        if idx.size == 0:
+        keep = [k for k, i in enumerate(idx.tolist()) if not vs[i].failed and
+                (msg_id != s.LOCAL_POSITION_NED or vs[i].ready(times[k]))]  # LPN only once the EKF origin is set
+        if not keep:
             return []
-        if msg_id == s.LOCAL_POSITION_NED:  # only once the EKF origin is set
-            idx = np.array([i for i in idx.tolist() if vs[i].ready(t_s)], dtype=int)
-            if idx.size == 0:
-                return []
-        pos = w.pos[idx]
+        idx, times = idx[keep], times[keep]
+        rep_pos, rep_vel = w.fleet.reported()
+        pos = rep_pos[idx]
         if self.gps_noise_m > 0:
             pos = pos + self.rng.normal(0.0, self.gps_noise_m, pos.shape)
-        vel = w.vel[idx]
-        boot_ms = int(t_s * 1000)
+        vel = rep_vel[idx]
+        boot = [int(t * 1000) for t in times.tolist()]
         out = []
         if msg_id == s.LOCAL_POSITION_NED:
             loc = np.einsum("nij,nj->ni", self.rot[idx], pos - self.off[idx])
@@ -116,17 +124,22 @@ class Telemetry:
             for k, i in enumerate(idx.tolist()):
                 e, n, u = loc[k].tolist()
                 ve, vn, vu = lvel[k].tolist()
-                out.append((i, m.local_position_ned(boot_ms, (n, e, -u), (vn, ve, -vu))))
+                out.append((i, m.local_position_ned(boot[k], (n, e, -u), (vn, ve, -vu))))
             return out
         lla = enu_to_geodetic(pos, self.origin)
+        home_off = w.fleet.home_alt_offset_m
         for k, i in enumerate(idx.tolist()):
             v = vs[i]
+            t_s = float(times[k])
             lat, lon, alt = lla[k].tolist()
             ve, vn, vu = vel[k].tolist()
             yaw = float(w.yaw_rad[i])
             if msg_id == s.GLOBAL_POSITION_INT:
-                home_alt = self.home_lla(v)[2]
-                out.append((i, m.global_position_int(boot_ms, lat, lon, alt, alt - home_alt, (vn, ve, -vu), yaw)))
+                if t_s < min(self.no_position_s, v.ready_at_s):  # ArduPilot before it has a position
+                    out.append((i, m.global_position_int(boot[k], 0.0, 0.0, 0.0, 0.0, (0.0, 0.0, 0.0), yaw)))
+                    continue
+                home_alt = self.home_lla(v)[2] + float(home_off[i])
+                out.append((i, m.global_position_int(boot[k], lat, lon, alt, alt - home_alt, (vn, ve, -vu), yaw)))
             elif msg_id == s.GPS_RAW_INT:
                 out.append((i, m.gps_raw_int(int(t_s * 1e6), v.ready(t_s), lat, lon, alt, math.hypot(ve, vn),
                                              math.degrees(math.atan2(ve, vn)))))

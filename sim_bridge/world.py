@@ -1,9 +1,11 @@
-"""All vehicles' continuous state as (N, 3) ENU arrays, advanced by the shared vehicle model.
+"""All vehicles' continuous state as (N, 3) ENU arrays, advanced by a fleet model.
 
 Frame: east-north-up metres about the mission origin, z = height above the ground
 (the ground is the plane z = 0). Guidance turns each vehicle's targets into a
-commanded velocity and acceleration feed-forward for ``formation.vehicle_model.step``;
-the world also keeps the safety ground truth: collisions and minimum separations.
+commanded velocity and acceleration feed-forward for the autopilot's velocity loop
+(:class:`~sim_bridge.fleet_model.FleetModel`: ideal, ArduPilot or PX4); ``pos``/``vel``
+are the true state. The world also keeps the safety ground truth: collisions and
+minimum separations.
 """
 
 from __future__ import annotations
@@ -13,7 +15,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.distance import pdist
 
-from formation.vehicle_model import VehicleLimits, step
+from formation.vehicle_model import VehicleLimits
+from sim_bridge.fleet_model import FleetModel
+from sim_bridge.wind import WindParams
 
 # guidance kinds
 TARGET, LAND, FALL, BRAKE = 0, 1, 2, 3
@@ -39,7 +43,8 @@ class World:
 
     def __init__(self, pos_enu_m: np.ndarray, vel_enu_m_s: np.ndarray, limits: VehicleLimits,
                  names: list[str], obstacles: tuple = (), uav_radius_m: float = 0.5,
-                 wind_m_s: np.ndarray | None = None) -> None:
+                 wind_m_s: np.ndarray | None = None, fleet: FleetModel | None = None) -> None:
+        """``fleet`` carries the physics; without one, the ideal model with ``wind_m_s`` (3,) as the mean wind."""
         pos = np.array(pos_enu_m, dtype=float)
         if pos.ndim != 2 or pos.shape[1] != 3:
             raise ValueError(f"pos_enu_m must be (N, 3), got {pos.shape}")
@@ -47,8 +52,10 @@ class World:
         self.n = n
         self.names = list(names)
         self.limits = limits
-        self.pos = pos
-        self.vel = np.array(vel_enu_m_s, dtype=float).reshape(n, 3)
+        if fleet is None:
+            wind = WindParams(None if wind_m_s is None else tuple(np.asarray(wind_m_s, dtype=float).tolist()))
+            fleet = FleetModel("ideal", pos, np.array(vel_enu_m_s, dtype=float).reshape(n, 3), limits, wind=wind)
+        self.fleet = fleet
         self.acc = np.zeros((n, 3))
         vh = self.vel[:, :2]
         self.yaw_rad = np.where(np.hypot(vh[:, 0], vh[:, 1]) > 0.1, np.arctan2(vh[:, 0], vh[:, 1]), 0.0)
@@ -62,7 +69,6 @@ class World:
         self.land_speed_m_s = np.full(n, 0.5)
         self.land_alt_low_m = np.full(n, 10.0)
         self.flying = pos[:, 2] > TOUCHDOWN_M
-        self.wind_m_s = None if wind_m_s is None else np.asarray(wind_m_s, dtype=float)
         self.time_s = 0.0
         self.obstacles = obstacles
         self._obs_c = np.array([o.center_m for o in obstacles], dtype=float).reshape(-1, 2)
@@ -74,7 +80,31 @@ class World:
         self.hold_here(np.ones(n, dtype=bool))
         self.check_safety()
 
+    @property
+    def pos(self) -> np.ndarray:
+        """True positions (N, 3), the fleet model's array (writable in place)."""
+        return self.fleet.pos_enu_m
+
+    @pos.setter
+    def pos(self, value: np.ndarray) -> None:
+        self.fleet.pos_enu_m = value
+
+    @property
+    def vel(self) -> np.ndarray:
+        """True velocities (N, 3), the fleet model's array (writable in place)."""
+        return self.fleet.vel_enu_m_s
+
+    @vel.setter
+    def vel(self, value: np.ndarray) -> None:
+        self.fleet.vel_enu_m_s = value
+
     # ------------------------------------------------------------------ targets
+    def reinit_loop(self, i) -> None:
+        """A mode switch: the autopilot re-initialises its position/velocity targets on the current state."""
+        mask = np.zeros(self.n, dtype=bool)
+        mask[i] = True
+        self.fleet.reset(mask)
+
     def clear_targets(self, i) -> None:
         self.tgt_pos[i] = np.nan
         self.tgt_vel[i] = np.nan
@@ -134,14 +164,18 @@ class World:
         acc_ff = np.where(acc_set, self.tgt_acc, 0.0)
         return vel_cmd, acc_ff
 
-    def step(self, dt_s: float) -> dict[str, np.ndarray]:
-        """Advance by ``dt_s``; returns masks of events: touchdown (landed, whatever the guidance), brake_done."""
+    def step(self, dt_s: float, home_moving: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Advance by ``dt_s``; returns masks of events: touchdown (landed, whatever the guidance), brake_done.
+
+        home_moving: (N,) where the autopilot is still moving its home altitude (PX4; see navigation.nav_step).
+        """
         vel_cmd, acc_ff = self.guidance()
         grounded = ~self.flying
         vel_cmd[grounded] = 0.0
         acc_ff[grounded] = 0.0
         old_vel = self.vel
-        self.pos, self.vel = step(self.pos, self.vel, vel_cmd, acc_ff, dt_s, self.limits, self.wind_m_s)
+        position_control = np.isfinite(self.tgt_pos).any(axis=1) | (self.guide == BRAKE) | (self.guide == LAND)
+        self.fleet.step(vel_cmd, acc_ff, dt_s, home_moving, position_control)
         self.acc = (self.vel - old_vel) / dt_s
         below = self.pos[:, 2] <= 0.0
         rest = grounded | below
@@ -155,6 +189,7 @@ class World:
         self.flying &= ~touchdown
         self.pos[touchdown, 2] = 0.0
         self.vel[touchdown] = 0.0
+        self.fleet.reset(grounded | touchdown, keep_integrator=False)
         brake_done = (self.guide == BRAKE) & (np.linalg.norm(self.vel, axis=1) < BRAKE_DONE_M_S)
         if brake_done.any():
             self.hold_here(brake_done)

@@ -45,7 +45,10 @@ def test_airborne_mission_start(personality, mode):
         for _ in range(100):  # 2 s: ArduPilot still flies its initial velocity, PX4 brakes in Hold
             sim.tick()
         speed = np.linalg.norm(sim.world.vel[1])
-        assert speed == pytest.approx(5.0, abs=0.01) if personality == "ardupilot" else speed < 0.3
+        # ArduPilot tracks a steady velocity exactly (its integrator started in steady state); PX4 Hold brakes on
+        # its trajectory (MPC_ACC_HOR 3 m/s^2, jerk 4 m/s^3): with the ramp and the loop's lag at least half of
+        # 3 m/s^2 on average over the 2 s, so below 5 - 1.5 x 2 = 2 m/s
+        assert speed == pytest.approx(5.0, abs=0.01) if personality == "ardupilot" else speed < 2.0
         for _ in range(200):  # GUID_TIMEOUT (3 s) has passed: every vehicle is stopping or stopped
             sim.tick()
         assert np.linalg.norm(sim.world.vel, axis=1).max() < 1.0

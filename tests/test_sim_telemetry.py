@@ -13,10 +13,10 @@ from sim_bridge.spawn import grid_spawn, spread_homes
 
 
 @pytest.fixture
-def sim_px4():
+def sim_px4():  # frames and units, not physics: the ideal model reports the truth exactly
     spawn = grid_spawn(2)
     spread_homes(spawn, 300.0, seed=1)
-    sim = Simulator(spawn, SimConfig(personality="px4", base_port=0, ready_after_s=0.0))
+    sim = Simulator(spawn, SimConfig(personality="px4", base_port=0, ready_after_s=0.0, vehicle_model="ideal"))
     yield sim
     sim.link.close()
 
