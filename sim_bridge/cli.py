@@ -41,7 +41,17 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--fail", action="append", default=[], metavar="SYSID:T",
                     help="SYSID stops responding and descends at sim time T (repeatable)")
     ap.add_argument("--gps-noise-m", type=float, default=0.0, help="std dev of reported position noise, m")
-    ap.add_argument("--wind-m-s", metavar="E,N", help="constant wind, m/s east and north")
+    ap.add_argument("--wind-m-s", metavar="E,N", help="mean wind, m/s east and north")
+    ap.add_argument("--gust-std-m-s", type=float, default=0.0, metavar="S",
+                    help="std of each vehicle's Gauss-Markov gust per horizontal axis (half vertically), m/s")
+    ap.add_argument("--gust-tau-s", type=float, default=3.0, metavar="T", help="gust correlation time, s (3)")
+    ap.add_argument("--vehicle-model", choices=("realistic", "ideal"), default="realistic",
+                    help="realistic: the personality's velocity loop and estimator (default); ideal: the "
+                    "controller's own model, exact telemetry")
+    ap.add_argument("--vehicle-param", action="append", default=[], metavar="NAME=VALUE",
+                    help="override a velocity-loop parameter (repeatable; names in sim_bridge/README.md)")
+    ap.add_argument("--nav-param", action="append", default=[], metavar="NAME=VALUE",
+                    help="override an estimator parameter (repeatable; names in sim_bridge/README.md)")
     ap.add_argument("--refuse-arm", action="append", type=int, default=[], metavar="SYSID",
                     help="test fault: SYSID refuses every arming request with a PreArm reason (repeatable)")
     ap.add_argument("--deny-mode", action="append", default=[], metavar="SYSID:MODE",
@@ -60,6 +70,20 @@ def inject_refusals(sim: Simulator, refuse_arm: list[int], deny_mode: list[str])
     for v in sim.vehicles:
         v.refuse_arm = v.sysid in refuse_arm
         v.denied_modes = frozenset(denied.get(v.sysid, ()))
+
+
+def parse_assignments(items: list[str], option: str) -> dict[str, float]:
+    """NAME=VALUE items into a dict; ValueError naming the option and the item on a malformed one."""
+    out: dict[str, float] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip():
+            raise ValueError(f"{option}: expected NAME=VALUE, got {item!r}")
+        try:
+            out[name.strip()] = float(value)
+        except ValueError:
+            raise ValueError(f"{option}: {name.strip()}: not a number: {value!r}") from None
+    return out
 
 
 def config_from_args(args: argparse.Namespace) -> SimConfig:
@@ -86,7 +110,10 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
                      out_base=args.out_base, speedup=args.speedup, rate_hz=args.rate_hz,
                      ready_after_s=args.ready_after_s, seed=args.seed, up=up, down=down,
                      outages=[parse_outage(o) for o in args.outage], failures=[parse_failure(f) for f in args.fail],
-                     gps_noise_m=args.gps_noise_m, wind_m_s=wind)
+                     gps_noise_m=args.gps_noise_m, wind_m_s=wind, gust_std_m_s=args.gust_std_m_s,
+                     gust_tau_s=args.gust_tau_s, vehicle_model=args.vehicle_model,
+                     vehicle_params=parse_assignments(args.vehicle_param, "--vehicle-param"),
+                     nav_params=parse_assignments(args.nav_param, "--nav-param"))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -352,9 +352,13 @@ def step(params: Params, state: ResponseState, vel_cmd_enu_m_s: np.ndarray, acc_
 def with_overrides(params: Params, overrides: dict[str, float], option: str = "--vehicle-param") -> Params:
     """``params`` with named fields replaced; ValueError naming the option and field on a bad name or value."""
     known = {f.name for f in fields(params) if f.type in ("float", float)}
+    model = {IdealParams: "ideal", ArduPilotParams: "ardupilot", Px4Params: "px4"}[type(params)]
     for name, value in overrides.items():
+        if not known:
+            raise ValueError(f"{option}: the ideal model has no parameters of its own (it flies the mission's "
+                             f"limits), got {name!r}")
         if name not in known:
-            raise ValueError(f"{option}: unknown name {name!r} for this model (known: {', '.join(sorted(known))})")
+            raise ValueError(f"{option}: unknown name {name!r} for the {model} model (known: {', '.join(sorted(known))})")
         if not (math.isfinite(value) and (value > 0 if name in POSITIVE else value >= 0)):
             need = "> 0" if name in POSITIVE else ">= 0"
             raise ValueError(f"{option}: {name} must be a finite number {need}, got {value!r}")

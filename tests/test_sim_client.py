@@ -157,13 +157,16 @@ def test_global_position_and_home(ardupilot):
     cli.set_interval(33, 10)
     cli.set_interval(1, 4)
     gpi = cli.wait("GLOBAL_POSITION_INT")
-    assert gpi.lat == pytest.approx(47.397742e7, abs=2) and gpi.lon == pytest.approx(8.545594e7, abs=2)
-    assert gpi.alt == pytest.approx(488000, abs=2) and gpi.relative_alt == 0
+    assert (gpi.lat, gpi.lon, gpi.relative_alt) == (0, 0, 0)  # ArduPilot before it has a position
     assert cli.command(512, 242) == 4  # no home before the EKF origin is set
     cli.wait_ready()
+    gpi = cli.wait("GLOBAL_POSITION_INT", lambda m: m.lat != 0)
+    # 1e-7 deg is 1.1 cm: abs=2 is 4 x the 5 mm std of ArduPilot's position error; alt (mm) 5 x its 10 mm std
+    assert gpi.lat == pytest.approx(47.397742e7, abs=2) and gpi.lon == pytest.approx(8.545594e7, abs=2)
+    assert gpi.alt == pytest.approx(488000, abs=50) and gpi.relative_alt == pytest.approx(0, abs=50)
     assert cli.command(512, 242) == 0
     home = cli.wait("HOME_POSITION", since=cli.mark)
-    assert home.latitude == gpi.lat and home.altitude == pytest.approx(488000, abs=2)
+    assert home.latitude == pytest.approx(47.397742e7, abs=1) and home.altitude == pytest.approx(488000, abs=2)
     assert cli.command(512, 148) == 0
     version = cli.wait("AUTOPILOT_VERSION", since=cli.mark)
     assert version.capabilities & 0x80 and version.capabilities & 0x2000
