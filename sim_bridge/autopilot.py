@@ -145,8 +145,8 @@ class Vehicle:
         elif behaviour == "rtl":
             if self.flying:
                 self.rtl_phase = "climb"
-                self.rtl_alt_m = max(float(w.pos[i, 2]), self.rtl_altitude_m())
-                w.go_to(i, (w.pos[i, 0], w.pos[i, 1], self.rtl_alt_m))
+                self.rtl_alt_m = max(float(w.est_pos[i, 2]), self.rtl_altitude_m())
+                w.go_to(i, (w.est_pos[i, 0], w.est_pos[i, 1], self.rtl_alt_m))
             else:
                 w.hold_here(i)
         elif behaviour == "takeoff":
@@ -185,7 +185,7 @@ class Vehicle:
         self.armed = True
         self.ground_since_s = t_s
         self.landed_at_s = None
-        self.home_enu_m = self.world.pos[self.idx].copy()
+        self.home_enu_m = self.world.est_pos[self.idx].copy()
         self.home_enu_m[2] = 0.0
         self.home_version += 1
         self.say(SEV_INFO, "Arming motors" if self.ardupilot else "Armed by external command")
@@ -226,7 +226,7 @@ class Vehicle:
         i, w = self.idx, self.world
         self.takeoff_alt_m = alt_m
         w.flying[i] = True
-        w.go_to(i, (w.pos[i, 0], w.pos[i, 1], alt_m))
+        w.go_to(i, (w.est_pos[i, 0], w.est_pos[i, 1], alt_m))
 
     def setpoint(self, target, t_s: float) -> bool:
         """A SET_POSITION_TARGET_* already converted to world ENU; True if it was applied."""

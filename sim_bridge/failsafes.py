@@ -50,10 +50,10 @@ def guided_timeout(v: Vehicle) -> None:
 
 def rtl_step(v: Vehicle) -> None:
     i, w = v.idx, v.world
-    if v.rtl_phase == "climb" and w.pos[i, 2] >= v.rtl_alt_m - 0.3:
+    if v.rtl_phase == "climb" and w.est_pos[i, 2] >= v.rtl_alt_m - 0.3:
         v.rtl_phase = "return"
         w.go_to(i, (v.home_enu_m[0], v.home_enu_m[1], v.rtl_alt_m))
-    elif v.rtl_phase == "return" and np.hypot(*(w.pos[i, :2] - v.home_enu_m[:2])) < 0.5 \
+    elif v.rtl_phase == "return" and np.hypot(*(w.est_pos[i, :2] - v.home_enu_m[:2])) < 0.5 \
             and np.linalg.norm(w.vel[i]) < 0.5:
         v.rtl_phase = "land"
         w.land(i)

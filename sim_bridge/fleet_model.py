@@ -106,6 +106,12 @@ class FleetModel:
         return self.reported()[1]
 
     @property
+    def estimated_pos_enu_m(self) -> np.ndarray:
+        """(N, 3) the autopilot's own position estimate now: truth plus the slow drift, without the white noise
+        and the report latency (its controller filters those); a fresh array."""
+        return self.state.pos_enu_m + self.nav_state.pos_err_enu_m
+
+    @property
     def home_alt_offset_m(self) -> np.ndarray:
         """(N,) how far the autopilot's HOME altitude is off the true home (PX4's moving home)."""
         return self.nav_state.home_alt_offset_m

@@ -49,7 +49,7 @@ class MessageHandlers:
         w = self.world
         target = local_ned_target(v.ardupilot, msg.coordinate_frame, msg.type_mask, (msg.x, msg.y, msg.z),
                                   (msg.vx, msg.vy, msg.vz), (msg.afx, msg.afy, msg.afz), msg.yaw, msg.yaw_rate,
-                                  self.frames[v.idx], w.pos[v.idx], float(w.yaw_rad[v.idx]))
+                                  self.frames[v.idx], w.est_pos[v.idx], float(w.yaw_rad[v.idx]))
         self._apply_target(v, target, t)
 
     def on_global_target(self, v: Vehicle, msg, peer: Peer, t: float) -> None:

@@ -79,7 +79,7 @@ class NavState:
 
     pos_err_enu_m: the Gauss-Markov position error; pos_noise_enu_m, vel_noise_enu_m_s: this sample's white noise.
     home_alt_offset_m: (N,) PX4's HOME altitude minus the true home's (m).
-    truth_delay: (N, K, 6) the last K true positions and velocities, oldest first (the latency).
+    truth_delay: (N, K + 1, 6) the true positions and velocities of the last K steps and this one, oldest first.
     """
 
     pos_err_enu_m: np.ndarray
@@ -109,7 +109,8 @@ def initial_nav_state(p: NavParams, pos_enu_m: np.ndarray, vel_enu_m_s: np.ndarr
     err = std * rng.standard_normal((n, 3)) if std.any() else np.zeros((n, 3))
     k = int(round(p.latency_s / dt_s))
     truth = np.concatenate([pos_enu_m, vel_enu_m_s], axis=1)
-    return NavState(err, np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n), np.repeat(truth[:, None], k, axis=1))
+    line = np.repeat(truth[:, None], k + 1 if k else 0, axis=1)  # this step's truth and the k before it
+    return NavState(err, np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n), line)
 
 
 def nav_step(p: NavParams, s: NavState, true_pos_enu_m: np.ndarray, true_vel_enu_m_s: np.ndarray, dt_s: float,

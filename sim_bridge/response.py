@@ -127,7 +127,7 @@ class Px4Params:
     max_tilt_deg: float = 45.0
     max_accel_z_m_s2: float = 5.0
     wander_std_m_s: float = 0.08
-    wander_tau_s: float = 4.0
+    wander_tau_s: float = 6.0
     wander_z_std_m_s: float = 0.06
     wander_z_tau_s: float = 30.0
     pos_p_xy_1_s: float = 0.95

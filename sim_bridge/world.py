@@ -98,6 +98,12 @@ class World:
     def vel(self, value: np.ndarray) -> None:
         self.fleet.vel_enu_m_s = value
 
+    @property
+    def est_pos(self) -> np.ndarray:
+        """Positions (N, 3) as each autopilot's own controller sees them (truth + estimator drift): what its
+        position targets and hold points refer to, so that the reported position converges on them."""
+        return self.fleet.estimated_pos_enu_m
+
     # ------------------------------------------------------------------ targets
     def reinit_loop(self, i) -> None:
         """A mode switch: the autopilot re-initialises its position/velocity targets on the current state."""
@@ -116,7 +122,7 @@ class World:
     def hold_here(self, i) -> None:
         """Hold the current position (hovering or, on the ground, resting)."""
         self.clear_targets(i)
-        self.tgt_pos[i] = self.pos[i]
+        self.tgt_pos[i] = self.est_pos[i]
 
     def brake(self, i) -> None:
         """Decelerate to a stop, then hold where stopped."""
@@ -131,7 +137,7 @@ class World:
     def land(self, i: int) -> None:
         """Descend over the current point; the descent slows to land_speed below land_alt_low."""
         self.clear_targets(i)
-        self.tgt_pos[i, :2] = self.pos[i, :2]
+        self.tgt_pos[i, :2] = self.est_pos[i, :2]
         self.guide[i] = LAND
 
     def fall(self, i: int) -> None:
@@ -146,12 +152,12 @@ class World:
         lim = self.limits
         land = self.guide == LAND
         if land.any():
-            high = self.pos[:, 2] > self.land_alt_low_m
+            high = self.est_pos[:, 2] > self.land_alt_low_m
             self.tgt_vel[land, 2] = -np.where(high, lim.max_descent_m_s, self.land_speed_m_s)[land]
         pos_set = np.isfinite(self.tgt_pos)
         vel_set = np.isfinite(self.tgt_vel)
         acc_set = np.isfinite(self.tgt_acc)
-        err = np.where(pos_set, self.tgt_pos - self.pos, 0.0)
+        err = np.where(pos_set, self.tgt_pos - self.est_pos, 0.0)
         a_eff = 0.5 * lim.max_accel_m_s2
         dist_h = np.hypot(err[:, 0], err[:, 1])
         speed_h = np.minimum(lim.max_speed_m_s, np.minimum(POS_GAIN_1_S * dist_h, np.sqrt(2 * a_eff * dist_h)))

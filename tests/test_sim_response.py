@@ -194,3 +194,21 @@ def test_overrides_name_the_option_and_the_field():
         r.with_overrides(r.ArduPilotParams(), {"jerk_max_xy_m_s3": 0.0})
     with pytest.raises(ValueError, match="ideal model has no parameters"):
         r.with_overrides(r.IdealParams(), {"drag_1_s": 1.0})
+
+
+def test_every_model_parameter_is_in_the_readme_table_with_its_defaults():
+    from dataclasses import fields
+    from pathlib import Path
+
+    from sim_bridge.navigation import NAV_DEFAULTS, NavParams
+
+    doc = (Path(__file__).resolve().parents[1] / "sim_bridge" / "README.md").read_text()
+    rows = {line.split("`")[1]: [c.strip() for c in line.split("|")] for line in doc.splitlines()
+            if line.startswith("| `")}
+    for cls, defaults in ((r.ArduPilotParams, (r.ArduPilotParams(), None)), (r.Px4Params, (None, r.Px4Params())),
+                          (NavParams, (NAV_DEFAULTS["ardupilot"], NAV_DEFAULTS["px4"]))):
+        for f in fields(cls):
+            assert f.name in rows, f"{cls.__name__}.{f.name} is not in sim_bridge/README.md"
+            for column, obj in zip((3, 4), defaults):
+                if obj is not None:
+                    assert rows[f.name][column] == f"{getattr(obj, f.name):g}", (f.name, rows[f.name])
