@@ -241,7 +241,7 @@ class Vehicle:
         self.last_sp = target
         if self.mode != "OFFBOARD" or not self.armed:
             return False
-        if not self.flying and target.climbs(self.world.pos[self.idx]):
+        if not self.flying and target.climbs(self.world.est_pos[self.idx]):
             self.world.flying[self.idx] = True
         self.apply_target(target)
         return True

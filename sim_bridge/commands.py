@@ -95,7 +95,7 @@ def _reposition(ctx: CommandContext, v: Vehicle, p: list[float], t_s: float, rel
             return MAV_RESULT_FAILED
     elif not v.ardupilot and v.mode != v.p.hold_mode:
         v.enter(v.p.hold_mode, t_s)
-    target = v.world.pos[v.idx].copy()
+    target = v.world.est_pos[v.idx].copy()
     alt_amsl = p[6] + v.home_alt_amsl_m if relative_alt else p[6]
     if any(math.isfinite(x) for x in p[4:6]) and not _valid_geodetic(p[4], p[5], 0.0) \
             or math.isfinite(alt_amsl) and not _valid_geodetic(0.0, 0.0, alt_amsl):
@@ -103,7 +103,7 @@ def _reposition(ctx: CommandContext, v: Vehicle, p: list[float], t_s: float, rel
     if math.isfinite(p[4]) and math.isfinite(p[5]):
         target = ctx.enu_from_geodetic(p[4], p[5], alt_amsl if math.isfinite(alt_amsl) else v.home_alt_amsl_m)
         if not math.isfinite(alt_amsl):
-            target[2] = v.world.pos[v.idx, 2]
+            target[2] = v.world.est_pos[v.idx, 2]
     elif math.isfinite(alt_amsl):
         target[2] = alt_amsl - v.home_alt_amsl_m  # the ground is flat: height above home
     v.world.go_to(v.idx, target)
@@ -137,7 +137,7 @@ def _set_home(ctx: CommandContext, v: Vehicle, p: list[float], t_s: float) -> in
     if not v.ready(t_s):
         return MAV_RESULT_FAILED
     if p[0] > 0.5:
-        home = v.world.pos[v.idx].copy()
+        home = v.world.est_pos[v.idx].copy()
         home[2] = 0.0
     else:
         if not _valid_geodetic(p[4], p[5], p[6]):  # also false for NaN

@@ -20,7 +20,7 @@ def tick(v: Vehicle, t_s: float, touchdown: bool) -> None:
     if v.failed:
         return
     prm = v.params
-    if v.takeoff_alt_m is not None and abs(v.world.pos[v.idx, 2] - v.takeoff_alt_m) < 0.15:
+    if v.takeoff_alt_m is not None and abs(v.world.est_pos[v.idx, 2] - v.takeoff_alt_m) < 0.15:
         v.takeoff_alt_m = None
         if not v.ardupilot:
             v.enter("AUTO.LOITER", t_s)

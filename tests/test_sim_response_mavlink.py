@@ -63,9 +63,12 @@ def test_ardupilot_velocity_step_over_mavlink_is_the_jerk_limited_s_curve():
 
 
 def test_px4_offboard_velocity_step_over_mavlink_covers_two_thirds_in_a_second_then_creeps():
-    # speedup 2: PX4 drops OFFBOARD after COM_OF_LOSS_T = 1 s of vehicle time without a setpoint, 0.5 s of wall time
+    # speedup 2: PX4 drops OFFBOARD after COM_OF_LOSS_T = 1 s of vehicle time without a setpoint, 0.5 s of wall time.
+    # The wander (0.08 m/s, 3 points of the step, at the start and at every sample) is off: its statistics are
+    # test_sim_navigation's; here the shape of the step is the point.
     with SimProcess(["--vehicles", "1", "--base-port", "0", "--personality", "px4", "--speedup", "2",
-                     "--ready-after-s", "1", "--seed", "2"]) as sim:
+                     "--ready-after-s", "1", "--seed", "2", "--vehicle-param", "wander_std_m_s=0",
+                     "--vehicle-param", "wander_z_std_m_s=0"]) as sim:
         cli = MavClient(sim.ports[1])
         cli.request_position_streams(20.0)
         cli.wait_ready()
@@ -82,12 +85,12 @@ def test_px4_offboard_velocity_step_over_mavlink_covers_two_thirds_in_a_second_t
         frac = np.array([m.vx for m in lpn]) / STEP_M_S
         t10 = crossing_s(t, frac, 0.1)
         # README: 67 (62-73) % 1 s after the setpoint, 10 % after 0.26 s; so 0.74 s after the 10 % crossing.
-        # +-10 points: the README's across-step spread for PX4 (its velocity noise, 0.08 m/s, is 3 points of 3 m/s)
+        # +-10 points: the README's across-step spread for PX4
         assert 100 * np.interp(t10 + 0.74, t, frac) == pytest.approx(67, abs=10)
-        # still creeping 5 s later: README 86 % at 5 s; not there yet (below 95 %) and no overshoot, allowing
-        # 4 x the 0.08 m/s wander std (0.32 m/s = 11 points) on any one sample
+        # still creeping 5 s later: README 86 % at 5 s; not there yet (below 95 %), and no overshoot: the white
+        # velocity noise left is 0.012 m/s, 0.4 points; 4 sigma of it on the largest sample
         late = frac[(t > t10 + 4.5) & (t < t10 + 5.5)]
-        assert late.size and late.mean() < 0.95 and frac.max() < 1.11
+        assert late.size and late.mean() < 0.95 and frac.max() < 1.016
         report = sim.stop()
     assert report["model"]["vehicle_model"] == "px4" and report["model"]["nav_params"]["clock_rate"] == 0.976
     assert report["vehicle_time_s"] == pytest.approx(0.976 * report["sim_time_s"], abs=0.03)
