@@ -35,7 +35,12 @@ MODELS = ("ideal", "ardupilot", "px4")
 
 
 class FleetModel:
-    """N vehicles of one model: true state, reported state, and the disturbances acting on them."""
+    """N vehicles of one model: true state, reported state, and the disturbances acting on them.
+
+    model: "ideal", "ardupilot" or "px4"; limits: the mission's, flown by the ideal model only (the autopilot
+    models apply their own, see response.py); vehicle_params / nav_params: overrides by field name (ValueError
+    naming the field); wind: mean and gusts; dt_s: the step the PX4 dead time and the report latency are sized for.
+    """
 
     def __init__(self, model: str, pos_enu_m: np.ndarray, vel_enu_m_s: np.ndarray,
                  limits: VehicleLimits = VehicleLimits(), seed: int = 0,
