@@ -8,8 +8,9 @@ Over a measurement window it counts what arrives (raw MAVLink framing, so the cl
 cheap) and derives:
 
 - the delivered rate of each stream per vehicle (mean and the worst vehicle),
-- the real-time factor: advance of GLOBAL_POSITION_INT.time_boot_ms (simulator time) over
-  the advance of the wall clock, averaged over vehicles (1.00 = real time),
+- the real-time factor: advance of GLOBAL_POSITION_INT.time_boot_ms (the vehicle's clock, divided
+  by its clock rate: PX4's runs 2.4 % slow) over the advance of the wall clock, averaged over
+  vehicles (1.00 = real time),
 - the simulator's CPU use from /proc/PID/stat, and its own counters from the --report JSON.
 
 A count is "real time" when the real-time factor is at least 0.98 and the worst vehicle gets
@@ -241,7 +242,9 @@ def run_count(n: int, personality: str, rate_hz: float, stream_hz: float, warmup
             stop_sim(proc)
         report = json.loads(report_path.read_text()) if report_path.exists() else {}
     rates = {m: [v.counts[m] / window_s for v in vehicles] for m in STREAM_IDS}
-    rtfs = [r for v in vehicles if (r := v.rtf()) is not None]
+    # a PX4 vehicle's clock runs slow by design (time_boot_ms and its stream periods): measure the simulator against it
+    clock_rate = report.get("model", {}).get("nav_params", {}).get("clock_rate", 1.0)
+    rtfs = [r / clock_rate for v in vehicles if (r := v.rtf()) is not None]
     result = {
         "n": n,
         "gpi_mean_hz": sum(rates[MSG_GLOBAL_POSITION_INT]) / n,
@@ -257,9 +260,9 @@ def run_count(n: int, personality: str, rate_hz: float, stream_hz: float, warmup
         "max_lag_s": report.get("max_lag_s"),
     }
     result["stream_hz"] = stream_hz
-    result["real_time"] = bool(
-        result["rtf"] >= 0.98 and result["gpi_min_hz"] >= 0.9 * stream_hz and result["lpn_min_hz"] >= 0.9 * stream_hz
-    )
+    result["clock_rate"] = clock_rate
+    want_hz = 0.9 * stream_hz * clock_rate  # the vehicle streams at stream_hz of its own clock
+    result["real_time"] = bool(result["rtf"] >= 0.98 and result["gpi_min_hz"] >= want_hz and result["lpn_min_hz"] >= want_hz)
     return result
 
 
@@ -338,7 +341,8 @@ def write_docs(path: Path, runs: dict[str, tuple[list[dict], list[str]]], args: 
         f"--measure-s {args.measure_s:g}` ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}).",
         f"One sim-bridge process, {args.rate_hz:g} Hz physics; one client socket per vehicle asks for "
         f"GLOBAL_POSITION_INT (GPI) and LOCAL_POSITION_NED (LPN) at {args.stream_hz:g} Hz with SET_MESSAGE_INTERVAL "
-        "and sends a 1 Hz heartbeat. Real-time factor = simulator time (GPI time_boot_ms) over wall time; sim max "
+        "and sends a 1 Hz heartbeat. Real-time factor = simulator time (GPI time_boot_ms over the vehicle clock rate: "
+        "PX4's runs 2.4 % slow, so it streams 9.76 Hz of host time) over wall time; sim max "
         "lag = the simulator's own worst lag of physics behind the clock over the whole run (report `max_lag_s`, "
         "startup included); CPU = share of one core. Client and simulator share the machine. PX4 also streams "
         "its default set (ATTITUDE 10 Hz, VFR_HUD 4 Hz, SYS_STATUS, GPS_RAW_INT, ...), ArduPilot only what is asked.",
