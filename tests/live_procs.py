@@ -61,8 +61,11 @@ class Sim:
 
     def __init__(self, mission: Path, report: Path, *args: str, speedup: float = SPEEDUP) -> None:
         self.report_path = report
+        # the ideal vehicle model: these tests compare live flights with the offline run of the controller's own
+        # model; the realistic autopilot models (sim_bridge's default) need the control law of issue 7 part 2
         self.proc = subprocess.Popen([sys.executable, "-m", "sim_bridge", "--mission", str(mission), "--base-port",
-                                      "0", "--speedup", str(speedup), "--report", str(report), *args],
+                                      "0", "--speedup", str(speedup), "--report", str(report),
+                                      "--vehicle-model", "ideal", *args],
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=REPO)
         self.ports: dict[str, int] = {}
         sel = selectors.DefaultSelector()
