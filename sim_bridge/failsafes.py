@@ -20,7 +20,7 @@ def tick(v: Vehicle, t_s: float, touchdown: bool) -> None:
     if v.failed:
         return
     prm = v.params
-    if v.takeoff_alt_m is not None and abs(v.world.pos[v.idx, 2] - v.takeoff_alt_m) < 0.15:
+    if v.takeoff_alt_m is not None and abs(v.world.est_pos[v.idx, 2] - v.takeoff_alt_m) < 0.15:
         v.takeoff_alt_m = None
         if not v.ardupilot:
             v.enter("AUTO.LOITER", t_s)
@@ -50,10 +50,10 @@ def guided_timeout(v: Vehicle) -> None:
 
 def rtl_step(v: Vehicle) -> None:
     i, w = v.idx, v.world
-    if v.rtl_phase == "climb" and w.pos[i, 2] >= v.rtl_alt_m - 0.3:
+    if v.rtl_phase == "climb" and w.est_pos[i, 2] >= v.rtl_alt_m - 0.3:
         v.rtl_phase = "return"
         w.go_to(i, (v.home_enu_m[0], v.home_enu_m[1], v.rtl_alt_m))
-    elif v.rtl_phase == "return" and np.hypot(*(w.pos[i, :2] - v.home_enu_m[:2])) < 0.5 \
+    elif v.rtl_phase == "return" and np.hypot(*(w.est_pos[i, :2] - v.home_enu_m[:2])) < 0.5 \
             and np.linalg.norm(w.vel[i]) < 0.5:
         v.rtl_phase = "land"
         w.land(i)
