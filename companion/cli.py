@@ -76,6 +76,10 @@ def run_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", metavar="DIR", type=Path, default=None,
                         help="run directory (default: runs/<scene>-<UTC timestamp>)")
     parser.add_argument("--no-figures", action="store_true", help="skip drawing the PNG figures")
+    parser.add_argument("--vehicle-model", choices=("ideal", "ardupilot", "px4"), default="ideal",
+                        help="with --offline: the vehicles' response and navigation errors (default ideal: the "
+                             "core's own model, exact reports; ardupilot/px4: the bundled simulator's autopilot models)")
+    parser.add_argument("--seed", type=int, default=0, help="with --offline: seed of the vehicle model's noise")
     live = _live_module()
     if live is not None and hasattr(live, "add_arguments"):
         live.add_arguments(parser)
@@ -117,14 +121,20 @@ def print_summary(summary: dict[str, Any], run_dir: Path | None = None) -> None:
 def _run_offline(mission: Mission, mission_path: Path, args: argparse.Namespace, out_dir: Path) -> int:
     from companion.offline import run_offline
     from companion.rundir import save_run
+    from formation.metrics import ground_truth
 
-    result = run_offline(mission, args.apf)
-    extra = {"mode": "offline", "apf_method": result.plan.apf.method, "end_reason": result.end_reason,
+    result = run_offline(mission, args.apf, vehicle_model=args.vehicle_model, seed=args.seed)
+    extra = {"mode": "offline", "apf_method": result.plan.apf.method, "vehicle_model": args.vehicle_model,
+             "seed": args.seed, "end_reason": result.end_reason, "exit_code": result.exit_code,
+             "error": None if result.exit_code == EXIT_OK else
+             f"the goal was not held within duration_s = {mission.duration_s:g} s",
              "mission_file": str(mission_path)}
+    if result.true_pos_m is not None:
+        extra["truth"] = ground_truth(result.plan, result.trajectory.t_s, result.true_pos_m)
     summary = save_run(out_dir, plan=result.plan, trajectory=result.trajectory, scene=mission.scene,
                        mission_path=mission_path, wall_s=result.wall_s, extra=extra, figures=not args.no_figures)
     print_summary(summary, out_dir)
-    return EXIT_OK
+    return result.exit_code
 
 
 def _run(argv: list[str]) -> int:

@@ -1,15 +1,21 @@
-"""The offline run: the control law and the shared vehicle model in one loop, no MAVLink.
+"""The offline run: the control law and a vehicle model in one loop, no MAVLink.
 
 Vehicles start as "airborne" whatever the mission's ``start`` says: at their mission
 positions, at their group's altitude, with their initial velocities. Each control
-period the core computes setpoints from the current state (recorded with that state),
-then the vehicle model advances by the period in ``physics_dt_s`` substeps with the
-setpoint held, as an autopilot holds the last setpoint between ticks.
+period the controller computes setpoints from what the vehicles report (recorded with
+that state), then the vehicle model advances by the period in ``physics_dt_s`` substeps
+with the setpoint held, as an autopilot holds the last setpoint between ticks.
 
-The run ends when every companion-steered leader has been within its goal tolerance,
-every follower within :data:`HOLD_FORMATION_M` of its slot and every vehicle slower
-than :data:`HOLD_SPEED_M_S` for ``mission.hold_s`` seconds
-without a break (end_reason "hold"), or at ``mission.duration_s`` (end_reason "duration").
+The vehicle model is the simulator's (``sim_bridge.fleet_model``): ``ideal`` (the
+core's own first-order model, exact reports) or ``ardupilot`` / ``px4`` (each
+autopilot's velocity loop, estimator errors and report latency, seeded). The
+trajectory holds the reported state, as a live run's does; with a model other than
+``ideal`` the true positions are kept beside it for the ground truth (collisions,
+separations).
+
+The run ends once the hold condition of :mod:`formation.hold` has held for
+``mission.hold_s`` (end_reason "hold"), or at ``mission.duration_s`` (end_reason
+"duration", exit code 1 as in a live run).
 """
 
 from __future__ import annotations
@@ -17,29 +23,39 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
-from formation import vehicle_model
+from formation import hold
 from formation.control import control_step, initial_state
 from formation.mission import Mission
 from formation.plan import FormationPlan, plan_from_mission
 from companion.rundir import Trajectory, recorder_for
+from sim_bridge.fleet_model import MODELS, FleetModel
 
-HOLD_SPEED_M_S = 0.2
-HOLD_FORMATION_M = 0.5
 PHYSICS_DT_S = 0.02  # 50 Hz, the simulator's default physics rate
+EXIT_CODES = {"hold": 0, "duration": 1}
+
+# (plan, reported pos (N, 3), reported vel (N, 3), dt_s) -> (velocity, acceleration) setpoints (N, 3)
+Controller = Callable[[FormationPlan, np.ndarray, np.ndarray, float], tuple[np.ndarray, np.ndarray]]
 
 
 @dataclass(frozen=True)
 class OfflineResult:
-    """A finished offline run: its trajectory, the plan flown, why it ended
-    ("hold" or "duration") and the wall-clock time of the loop."""
+    """A finished offline run: its trajectory (the reported state), the plan flown, why it
+    ended ("hold" or "duration"), the wall-clock time of the loop, and the true positions
+    (T, N, 3) where the vehicle model's reports differ from the truth (None for ``ideal``)."""
 
     trajectory: Trajectory
     plan: FormationPlan
     end_reason: str
     wall_s: float
+    true_pos_m: np.ndarray | None = None
+
+    @property
+    def exit_code(self) -> int:
+        return EXIT_CODES[self.end_reason]
 
 
 def initial_airborne_state(mission: Mission) -> tuple[np.ndarray, np.ndarray]:
@@ -49,45 +65,54 @@ def initial_airborne_state(mission: Mission) -> tuple[np.ndarray, np.ndarray]:
     return pos.reshape(-1, 3), vel.reshape(-1, 3)
 
 
-def settled(plan: FormationPlan, pos_m: np.ndarray, vel_m_s: np.ndarray, speed_m_s: float = HOLD_SPEED_M_S,
-            formation_m: float = HOLD_FORMATION_M) -> bool:
-    """True when every steered leader is within goal tolerance of its goal (horizontally),
-    every follower within ``formation_m`` of its slot (leader position + offset) and every
-    vehicle's 3-D speed below ``speed_m_s``: the condition the hold at the goal counts."""
-    steered = plan.is_leader & plan.steer_leader
-    goal_err = np.linalg.norm(pos_m[steered, :2] - plan.goals_m[steered], axis=1)
-    slot_err = np.linalg.norm(pos_m[:, :2] - pos_m[plan.leader_index, :2] - plan.offsets_m, axis=1)[~plan.is_leader]
-    slow = np.linalg.norm(vel_m_s, axis=1) < speed_m_s
-    return bool(np.all(goal_err <= plan.leader.goal_tolerance_m) and np.all(slot_err <= formation_m) and np.all(slow))
+def formation_controller(vel_m_s: np.ndarray) -> Controller:
+    """The core's control law as a controller, its state kept between calls."""
+    state = initial_state(vel_m_s)
+
+    def control(plan: FormationPlan, pos_m: np.ndarray, vel_m_s: np.ndarray, dt_s: float):
+        nonlocal state
+        command, state = control_step(plan, pos_m, vel_m_s, state, dt_s)
+        return command.vel_m_s, command.acc_m_s2
+
+    return control
 
 
-def run_offline(mission: Mission, apf_method: str | None = None, physics_dt_s: float = PHYSICS_DT_S) -> OfflineResult:
-    """Simulate ``mission`` with the core (``apf_method`` overrides the mission's APF method)."""
-    plan = plan_from_mission(mission, apf_method)
+def run_offline(mission: Mission, apf_method: str | None = None, physics_dt_s: float = PHYSICS_DT_S, *,
+                vehicle_model: str = "ideal", seed: int = 0, controller: Controller | None = None,
+                plan: FormationPlan | None = None) -> OfflineResult:
+    """Fly ``mission`` offline (``apf_method`` overrides the mission's APF method) with
+    ``controller`` (default: the core's law) on ``vehicle_model`` (seeded by ``seed``)."""
+    if vehicle_model not in MODELS:
+        raise ValueError(f"vehicle model: expected one of {', '.join(MODELS)}, got {vehicle_model!r}")
+    plan = plan if plan is not None else plan_from_mission(mission, apf_method)
     dt = mission.time_step_s
     substeps = max(1, math.ceil(dt / physics_dt_s - 1e-9))
     sub_dt = dt / substeps
     n_ticks = math.ceil(mission.duration_s / dt - 1e-9)
     recorder = recorder_for(plan, tuple(g.name for g in mission.groups))
-    pos, vel = initial_airborne_state(mission)
-    state = initial_state(vel)
-    hold_since: float | None = None
+    pos0, vel0 = initial_airborne_state(mission)
+    fleet = FleetModel(vehicle_model, pos0, vel0, mission.limits, seed=seed, dt_s=sub_dt)
+    control = controller if controller is not None else formation_controller(vel0)
+    truth = [] if vehicle_model != "ideal" else None
+    tracker = hold.HoldTracker()
+    flown = np.ones(plan.n, dtype=bool)
     end_reason = "duration"
     start = time.perf_counter()
     for k in range(n_ticks + 1):
         t = round(k * dt, 9)
-        command, state = control_step(plan, pos, vel, state, dt)
-        recorder.add(t, pos, vel, command.vel_m_s)
-        if settled(plan, pos, vel):
-            hold_since = t if hold_since is None else hold_since
-            if t - hold_since >= mission.hold_s - 1e-9:
-                end_reason = "hold"
-                break
-        else:
-            hold_since = None
+        pos, vel = fleet.reported()
+        vel_cmd, acc_cmd = control(plan, pos, vel, dt)
+        recorder.add(t, pos, vel, vel_cmd)
+        if truth is not None:
+            truth.append(fleet.pos_enu_m.copy())
+        tracker = hold.update(tracker, plan, mission.hold, mission.leader.goal_tolerance_m, t, pos, vel, flown)
+        if tracker.held_for_s(t) >= mission.hold_s - 1e-9:
+            end_reason = "hold"
+            break
         if k == n_ticks:
             break
         for _ in range(substeps):
-            pos, vel = vehicle_model.step(pos, vel, command.vel_m_s, command.acc_m_s2, sub_dt, mission.limits)
+            fleet.step(vel_cmd, acc_cmd, sub_dt)
     wall_s = time.perf_counter() - start
-    return OfflineResult(recorder.trajectory(), plan, end_reason, wall_s)
+    return OfflineResult(recorder.trajectory(), plan, end_reason, wall_s,
+                         None if truth is None else np.stack(truth))

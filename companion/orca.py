@@ -17,25 +17,22 @@ Each control period, as in :func:`companion.offline.run_offline`:
    cylinder is a polygon of :data:`POLYGON_SIDES` sides circumscribing radius +
    safety_distance_m / 2, so a disc clear of it keeps the safety distance from the
    cylinder's surface;
-3. the same limits (:func:`formation.control.limited_step`), the same altitude hold and
-   the same vehicle model and physics substeps as our offline run; the same hold
-   condition (:func:`companion.offline.settled`) ends the run.
+3. the same limits (:func:`formation.control.limited_step`) and altitude hold; the offline
+   loop itself (vehicle model, physics substeps, the hold condition of
+   :mod:`formation.hold`) is :func:`companion.offline.run_offline`'s.
 """
 
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 
-from formation import vehicle_model
 from formation.control import ALTITUDE_GAIN_1_S, leader_velocity, limited_step
 from formation.mission import Mission
 from formation.plan import FormationPlan, plan_from_mission
 from formation.vehicle_model import clip_norm
-from companion.offline import PHYSICS_DT_S, OfflineResult, initial_airborne_state, settled
-from companion.rundir import recorder_for
+from companion.offline import PHYSICS_DT_S, OfflineResult, initial_airborne_state, run_offline
 
 POLYGON_SIDES = 16
 TIME_HORIZON_S = 5.0  # how far ahead ORCA avoids other UAVs ...
@@ -111,39 +108,24 @@ def orca_velocity(sim, plan: FormationPlan, pos2: np.ndarray, vel2: np.ndarray) 
     return out
 
 
-def run_orca(mission: Mission, physics_dt_s: float = PHYSICS_DT_S) -> OfflineResult:
-    """Fly ``mission`` offline with ORCA; the result's plan is the mission's (improved APF
-    parameters unused)."""
+def run_orca(mission: Mission, physics_dt_s: float = PHYSICS_DT_S, *, vehicle_model: str = "ideal",
+             seed: int = 0) -> OfflineResult:
+    """Fly ``mission`` offline with ORCA (the offline loop of :func:`companion.offline.run_offline`
+    with this controller); the result's plan is the mission's (improved APF parameters unused)."""
     plan = plan_from_mission(mission)
-    dt = mission.time_step_s
-    substeps = max(1, math.ceil(dt / physics_dt_s - 1e-9))
-    sub_dt = dt / substeps
-    n_ticks = math.ceil(mission.duration_s / dt - 1e-9)
-    recorder = recorder_for(plan, tuple(g.name for g in mission.groups))
-    pos, vel = initial_airborne_state(mission)
-    sim = _simulator(plan, pos[:, :2], dt)
-    previous = vel.copy()
-    hold_since: float | None = None
-    end_reason = "duration"
-    start = time.perf_counter()
-    for k in range(n_ticks + 1):
-        t = round(k * dt, 9)
+    pos0, vel0 = initial_airborne_state(mission)
+    sim = _simulator(plan, pos0[:, :2], mission.time_step_s)
+    previous = vel0.copy()
+
+    def control(plan: FormationPlan, pos: np.ndarray, vel: np.ndarray, dt_s: float):
+        nonlocal previous
         horiz = orca_velocity(sim, plan, pos[:, :2], vel[:, :2])
         wanted = np.column_stack([horiz, ALTITUDE_GAIN_1_S * (plan.altitude_m - pos[:, 2])])
-        cmd_vel, cmd_acc = limited_step(plan.limits, wanted, previous, dt)
+        cmd_vel, cmd_acc = limited_step(plan.limits, wanted, previous, dt_s)
         if not (np.isfinite(cmd_vel).all() and np.isfinite(cmd_acc).all()):
-            raise FloatingPointError(f"ORCA gave a non-finite velocity at t = {t} s")
+            raise FloatingPointError("ORCA gave a non-finite velocity")
         previous = cmd_vel
-        recorder.add(t, pos, vel, cmd_vel)
-        if settled(plan, pos, vel):
-            hold_since = t if hold_since is None else hold_since
-            if t - hold_since >= mission.hold_s - 1e-9:
-                end_reason = "hold"
-                break
-        else:
-            hold_since = None
-        if k == n_ticks:
-            break
-        for _ in range(substeps):
-            pos, vel = vehicle_model.step(pos, vel, cmd_vel, cmd_acc, sub_dt, mission.limits)
-    return OfflineResult(recorder.trajectory(), plan, end_reason, time.perf_counter() - start)
+        return cmd_vel, cmd_acc
+
+    return run_offline(mission, physics_dt_s=physics_dt_s, vehicle_model=vehicle_model, seed=seed,
+                       controller=control, plan=plan)

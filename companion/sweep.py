@@ -50,6 +50,7 @@ class Job:
     seed: int
     method: str
     max_duration_s: float | None = None
+    vehicle_model: str = "ideal"
 
 
 def mission_seed(sweep_seed: int, family: str, index: int) -> int:
@@ -59,9 +60,9 @@ def mission_seed(sweep_seed: int, family: str, index: int) -> int:
 
 
 def plan_jobs(families: Sequence[str], count: int, sweep_seed: int, methods: Sequence[str],
-              max_duration_s: float | None = None) -> list[Job]:
+              max_duration_s: float | None = None, vehicle_model: str = "ideal") -> list[Job]:
     """Jobs in row order: family, then index, then method."""
-    return [Job(f, k, mission_seed(sweep_seed, f, k), m, max_duration_s)
+    return [Job(f, k, mission_seed(sweep_seed, f, k), m, max_duration_s, vehicle_model)
             for f in families for k in range(count) for m in methods]
 
 
@@ -88,14 +89,15 @@ def _one_line(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {text[0] if text else ''}{at}"
 
 
-def _fly(mission: Mission, method: str):
-    if method == ORCA:
+def _fly(mission: Mission, job: Job):
+    """Fly the job's mission; the vehicle model's noise is seeded by the mission seed."""
+    if job.method == ORCA:
         from companion.orca import run_orca
 
-        return run_orca(mission)
+        return run_orca(mission, vehicle_model=job.vehicle_model, seed=job.seed)
     from companion.offline import run_offline
 
-    return run_offline(mission, method)
+    return run_offline(mission, job.method, vehicle_model=job.vehicle_model, seed=job.seed)
 
 
 def _round(value: Any) -> Any:
@@ -115,7 +117,7 @@ def run_job(job: Job) -> dict[str, Any]:
         row.update(scene=mission.scene, start=mission.start, uavs=len(mission.vehicles), groups=len(mission.groups),
                    obstacles=len(mission.obstacles))
         try:
-            row.update(_measure(mission, _fly(mission, job.method)))
+            row.update(_measure(mission, _fly(mission, job)))
         except Exception as exc:  # a failing mission is a row, never the end of the sweep
             row.update(end_reason="error", exit_code=EXIT_ERROR, error=_one_line(exc))
     row["wall_s"] = round(time.perf_counter() - start, 3)
@@ -130,6 +132,9 @@ def _measure(mission: Mission, result) -> dict[str, Any]:
     out.update(end_reason=result.end_reason, exit_code=EXIT_HOLD if result.end_reason == "hold" else EXIT_DURATION,
                safety_breaches=breaches, worst_breach_m=_round(worst),
                time_to_goal_s=metrics.time_to_goal(plan, traj.t_s, traj.pos_m))
+    if result.true_pos_m is not None:  # safety is judged on the truth, not on what the vehicles reported
+        out.update({key: _round(value) for key, value in
+                    metrics.ground_truth(plan, traj.t_s, result.true_pos_m).items()})
     return out
 
 

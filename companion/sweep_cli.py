@@ -58,6 +58,9 @@ def sweep_parser() -> argparse.ArgumentParser:
                         help="write every mission flown as DIR/missions/<family>-<seed>.yaml")
     parser.add_argument("--max-duration-s", type=float, default=None, metavar="S",
                         help="cap every mission's duration_s at S (a quick look; longer missions end 'duration')")
+    parser.add_argument("--vehicle-model", choices=("ideal", "ardupilot", "px4"), default="ideal",
+                        help="the vehicles' response and estimator errors (default ideal); safety figures are "
+                             "then of the true positions")
     parser.add_argument("--no-figures", action="store_true", help="skip the histograms")
     return parser
 
@@ -101,12 +104,13 @@ def sweep(argv: Sequence[str]) -> int:
     if args.out.exists() and not args.out.is_dir():
         raise SweepError(f"--out {args.out}: exists and is not a directory")
     methods = _methods(args.apf)
-    jobs = plan_jobs(families, args.count, args.seed, methods, args.max_duration_s)
+    jobs = plan_jobs(families, args.count, args.seed, methods, args.max_duration_s, args.vehicle_model)
     progress = Progress(len(jobs))
     started = time.perf_counter()
     rows = run_jobs(jobs, args.workers, progress.update, args.ray)
     meta = {"families": families, "count": args.count, "seed": args.seed, "methods": methods,
             "workers": args.workers, "ray": args.ray, "max_duration_s": args.max_duration_s,
+            "vehicle_model": args.vehicle_model,
             "jobs": len(jobs), "wall_s": round(time.perf_counter() - started, 3), "cpu_count": os.cpu_count()}
     sweep_report.write_all(args.out, rows, meta, figures=not args.no_figures, keep_missions=args.keep_missions)
     print((args.out / sweep_report.SUMMARY_MD).read_text(encoding="utf-8"), end="")

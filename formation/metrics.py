@@ -359,3 +359,16 @@ def time_to_goal(plan: FormationPlan, t_s: np.ndarray, pos_m: np.ndarray) -> flo
         return None
     first = arrived.argmax(axis=0)
     return round(float(t_s[first.max()] - t_s[0]), 6)
+
+
+def ground_truth(plan: FormationPlan, t_s: np.ndarray, true_pos_m: np.ndarray) -> dict[str, Any]:
+    """The safety figures of the true positions (T, N, 3) where they differ from the reported
+    ones (a vehicle model with estimator errors): collisions (events), the smallest
+    separation and obstacle clearance, breaches of the safety distance and the deepest one."""
+    t_s, pos_m = _check_series(t_s, true_pos_m)
+    names = list(plan.names)
+    sep = _separation_summary(t_s, pos_m, names, plan.group_index, 2.0 * plan.uav_radius_m)
+    obs = _obstacle_summary(t_s, pos_m, names, plan.obstacle_center_m, plan.obstacle_radius_m, plan.uav_radius_m)
+    breaches, worst = safety_breaches(plan, pos_m)
+    return {"collisions": len(sep["events"]) + len(obs["events"]), "min_separation_m": sep["all"],
+            "min_obstacle_clearance_m": obs["min"], "safety_breaches": breaches, "worst_breach_m": worst}

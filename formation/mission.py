@@ -14,7 +14,9 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
+from scipy.spatial import cKDTree
 
 from formation.vehicle_model import VehicleLimits
 
@@ -45,12 +47,29 @@ class LeaderParams:
     """Goal seeking of a companion-steered leader.
 
     cruise_speed_m_s: speed far from the goal; gain_1_s: proportional gain near it
-    (speed = gain * distance); goal_tolerance_m: distance at which it counts as arrived.
+    (speed = gain * distance); goal_tolerance_m: distance (horizontal, of the filtered
+    position, see HoldParams) at which it counts as arrived.
     """
 
     cruise_speed_m_s: float = 3.0
     gain_1_s: float = 0.4
-    goal_tolerance_m: float = 0.5
+    goal_tolerance_m: float = 1.0
+
+
+@dataclass(frozen=True)
+class HoldParams:
+    """When the formation counts as holding at the goal (formation.hold).
+
+    The tests are on positions and velocities low-pass filtered with time constant
+    filter_s (0: the raw samples), so estimator noise does not break a hold:
+    formation_tolerance_m: largest distance of a follower from its slot (its leader's
+    position plus its offset); speed_m_s: every vehicle slower than this (3-D). The
+    leader's tolerance is leader.goal_tolerance_m, the hold's length hold_s.
+    """
+
+    formation_tolerance_m: float = 1.5
+    speed_m_s: float = 0.3
+    filter_s: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -162,6 +181,7 @@ class Mission:
     consensus: ConsensusGains = field(default_factory=ConsensusGains)
     leader: LeaderParams = field(default_factory=LeaderParams)
     apf: ApfParams = field(default_factory=ApfParams)
+    hold: HoldParams = field(default_factory=HoldParams)
 
     @property
     def vehicles(self) -> tuple[Vehicle, ...]:
@@ -220,6 +240,8 @@ _RULES: dict[str, tuple[float | None, bool, float | None, bool]] = {
     "omega": (0, True, None, False), "phi": (0, True, None, False),
     "cruise_speed_m_s": (0, True, None, False), "gain_1_s": (0, True, None, False),
     "goal_tolerance_m": (0, True, None, False),
+    "formation_tolerance_m": (0, True, None, False), "speed_m_s": (0, True, None, False),
+    "filter_s": (0, False, 60, False),
     "headings": (4, False, 3600, True), "step_m": (0, True, None, False), "smoothing": (0, True, 1, False),
     "attraction_gain": (0, True, None, False), "lookahead_m": (0, True, None, False),
     "repulsion_gain": (0, False, None, False), "sigma_obstacle_m": (0, True, None, False),
@@ -253,7 +275,7 @@ _VEHICLE_KEYS = {"name", "role", "position_m", "velocity_m_s", "offset_m", "conn
 _GROUP_KEYS = {"name", "goal_m", "altitude_m", "vehicles", "topology", "edges", "leader"}
 _TOP_KEYS = {"scene", "groups", "obstacles", "origin", "time_step_s", "duration_s", "hold_s",
              "uav_radius_m", "safety_distance_m", "start", "end", "abort", "limits", "consensus",
-             "leader", "apf"}
+             "leader", "apf", "hold"}
 
 
 def _vehicle(data: Any, path: str) -> Vehicle:
@@ -359,7 +381,8 @@ def parse_mission(data: Any) -> Mission:
         if key in data:
             kwargs[key] = _choice(data[key], key, options)
     sections = (("origin", Origin, None), ("limits", VehicleLimits, None), ("consensus", ConsensusGains, None),
-                ("leader", LeaderParams, None), ("apf", ApfParams, {"method": ("improved", "classic")}))
+                ("leader", LeaderParams, None), ("apf", ApfParams, {"method": ("improved", "classic")}),
+                ("hold", HoldParams, None))
     for key, cls, choices in sections:
         if key in data:
             kwargs[key] = _section(cls, data[key], key, choices)
@@ -405,6 +428,7 @@ def _check_cross_fields(mission: Mission) -> None:
                            f"got {apf.blend_uav_full_m}")
     if mission.safety_distance_m <= 2 * mission.uav_radius_m:
         raise MissionError("safety_distance_m: must exceed twice uav_radius_m")
+    _check_holdable(mission)
     # imported here: the graph module is the authority on reachability
     from formation.graph import GraphError, group_laplacian
 
@@ -413,6 +437,66 @@ def _check_cross_fields(mission: Mission) -> None:
             group_laplacian(group)
         except GraphError as exc:
             raise MissionError(f"groups[{gi}].{'edges' if group.topology == 'edges' else 'topology'}: {exc}") from None
+
+
+def _closest(points: np.ndarray) -> tuple[float, int, int]:
+    """Smallest distance between two of (K, 2) ``points`` and the pair (j < i); inf if K < 2."""
+    if len(points) < 2:
+        return math.inf, -1, -1
+    dist, idx = cKDTree(points).query(points, k=2)
+    i = int(np.argmin(dist[:, 1]))
+    j = int(idx[i, 1] if idx[i, 1] != i else idx[i, 0])  # duplicate points come in either order
+    return float(dist[i, 1]), max(i, j), min(i, j)
+
+
+def _clearance(points: np.ndarray, mission: Mission) -> tuple[float, int, int]:
+    """Smallest clearance of (K, 2) ``points`` to an obstacle surface, the point and the obstacle."""
+    if not mission.obstacles or not len(points):
+        return math.inf, -1, -1
+    centre = np.array([o.center_m for o in mission.obstacles], dtype=float)
+    radius = np.array([o.radius_m for o in mission.obstacles], dtype=float)
+    gap = np.linalg.norm(points[:, None] - centre[None], axis=-1) - radius[None]
+    i, k = np.unravel_index(int(np.argmin(gap)), gap.shape)
+    return float(gap[i, k]), int(i), int(k)
+
+
+def _check_holdable(mission: Mission) -> None:
+    """Refuse formations that cannot be held and starts that are already unsafe: two slots
+    of a group, or the final slots (goal + offset) of two groups, closer than the safety
+    distance; a final slot with less clearance than the safety distance to an obstacle
+    surface; vehicles starting closer than the safety distance to each other or to an
+    obstacle surface. Distances are horizontal; the message names the field."""
+    s = mission.safety_distance_m
+    paths = [(gi, vi) for gi, g in enumerate(mission.groups) for vi in range(len(g.vehicles))]
+    finals = []
+    for gi, group in enumerate(mission.groups):
+        slots = np.array([v.offset_m for v in group.vehicles], dtype=float)
+        d, i, j = _closest(slots)
+        if d < s:
+            raise MissionError(f"groups[{gi}].vehicles[{i}].offset_m: its slot is {d:.2f} m from the slot of "
+                               f"vehicles[{j}], closer than safety_distance_m ({s:g}): the formation cannot be held")
+        final = np.asarray(group.goal_m, dtype=float) + slots
+        c, i, k = _clearance(final, mission)
+        if c < s:
+            raise MissionError(f"groups[{gi}].goal_m: the final slot of vehicles[{i}] (goal + offset) is {c:.2f} m "
+                               f"from the surface of obstacles[{k}], closer than safety_distance_m ({s:g})")
+        finals.append(final)
+    d, i, j = _closest(np.concatenate(finals))
+    if d < s:
+        (ga, va), (gb, vb) = paths[i], paths[j]
+        raise MissionError(f"groups[{ga}].goal_m: the final slot of vehicles[{va}] is {d:.2f} m from that of "
+                           f"groups[{gb}].vehicles[{vb}], closer than safety_distance_m ({s:g})")
+    starts = np.array([v.position_m for v in mission.vehicles], dtype=float)
+    d, i, j = _closest(starts)
+    if d < s:
+        (ga, va), (gb, vb) = paths[i], paths[j]
+        raise MissionError(f"groups[{ga}].vehicles[{va}].position_m: {d:.2f} m from groups[{gb}].vehicles[{vb}], "
+                           f"closer than safety_distance_m ({s:g})")
+    c, i, k = _clearance(starts, mission)
+    if c < s:
+        ga, va = paths[i]
+        raise MissionError(f"groups[{ga}].vehicles[{va}].position_m: {c:.2f} m from the surface of obstacles[{k}], "
+                           f"closer than safety_distance_m ({s:g})")
 
 
 def load_mission(path: str | Path) -> Mission:

@@ -8,24 +8,27 @@ import numpy as np
 import pytest
 
 from formation import metrics
-from formation.mission import parse_mission
+from formation.mission import Group, Mission, Obstacle, Vehicle
 from formation.plan import plan_from_mission
 
 
 def _plan(groups, obstacles=(), uav_radius_m=0.5):
-    """A plan from a compact description: groups = [[(name, role, offset), ...], ...]."""
-    data = {
-        "scene": "test",
-        "uav_radius_m": uav_radius_m,
-        "obstacles": [{"center_m": list(c), "radius_m": r} for c, r in obstacles],
-        "groups": [
-            {"name": f"g{k}", "goal_m": [100.0 * (k + 1), 0.0], "altitude_m": 10,
-             "vehicles": [{"name": n, "role": role, "position_m": [0, 0], "offset_m": list(off)}
-                          for n, role, off in members]}
+    """A plan from a compact description: groups = [[(name, role, offset), ...], ...].
+
+    Built from the mission dataclasses directly, not parsed: these are hand-made
+    trajectories, and their slots need not be a formation that validation would accept."""
+    mission = Mission(
+        scene="test",
+        uav_radius_m=uav_radius_m,
+        obstacles=tuple(Obstacle(tuple(c), r) for c, r in obstacles),
+        groups=tuple(
+            Group(name=f"g{k}", goal_m=(100.0 * (k + 1), 0.0), altitude_m=10,
+                  vehicles=tuple(Vehicle(name=n, role=role, position_m=(0.0, 0.0), offset_m=tuple(off))
+                                 for n, role, off in members))
             for k, members in enumerate(groups)
-        ],
-    }
-    return plan_from_mission(parse_mission(data))
+        ),
+    )
+    return plan_from_mission(mission)
 
 
 def _series(pos):

@@ -40,7 +40,7 @@ def test_defaults_are_documented_values():
     m = parse_mission({"scene": "s", "groups": [{"name": "g", "goal_m": [1, 1], "altitude_m": 5,
                                                   "vehicles": [{"name": "L", "role": "leader", "position_m": [0, 0]},
                                                                {"name": "f", "role": "follower", "position_m": [5, 0],
-                                                                "sysid": 7}]}]})
+                                                                "offset_m": [-8, 0], "sysid": 7}]}]})
     assert m.safety_distance_m == 5.0 and m.apf.method == "improved" and m.time_step_s == 0.05
     assert [v.sysid for v in m.vehicles] == [1, 7]  # index + 1 unless given
 

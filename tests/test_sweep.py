@@ -226,10 +226,10 @@ def test_an_exception_while_flying_is_an_error_row_and_the_sweep_goes_on(monkeyp
 
     real = companion.offline.run_offline
 
-    def flaky(mission, method=None):
+    def flaky(mission, method=None, **kwargs):
         if method == "classic":
             raise RuntimeError("boom\nsecond line")
-        return real(mission, method)
+        return real(mission, method, **kwargs)
 
     monkeypatch.setattr(companion.offline, "run_offline", flaky)
     jobs = plan_jobs(["crossing"], 1, 0, ["improved", "classic"], max_duration_s=2.0)
@@ -287,8 +287,8 @@ def test_kept_missions_reproduce_the_rows_through_companion_offline(swept, tmp_p
     assert yaml.safe_load(path.read_text())["groups"] == expected["groups"]
     assert load_mission(path).duration_s == CAP_S
     code, stdout, stderr = _main(["--mission", str(path), "--offline", "--no-figures", "--out", str(tmp_path / "r")])
-    assert code == 0, stderr
     summary = json.loads(stdout)
+    assert code == row["exit_code"] == summary["exit_code"], stderr  # a run that did not hold exits 1 offline too
     assert summary["end_reason"] == row["end_reason"]
     assert round(summary["min_separation_m"], 4) == row["min_separation_m"]
 

@@ -24,9 +24,9 @@ from typing import Any, Callable
 
 import numpy as np
 
+from formation import hold
 from formation.mission import Mission
 from formation.plan import FormationPlan, plan_from_mission
-from companion.offline import settled
 from companion.rundir import TRAJECTORY_CSV, recorder_for, save_run, write_summary, SUMMARY_JSON
 from companion.live import messages, phases
 from companion.live.autopilots import Mode
@@ -77,7 +77,7 @@ class FlightRecord:
     """What the formation phase produced: end reason, hold bookkeeping, samples."""
 
     end_reason: str | None = None
-    hold_since: float | None = None
+    tracker: hold.HoldTracker = hold.HoldTracker()
     last_t: float = 0.0
 
 
@@ -335,29 +335,16 @@ class LiveRun:
         self.recorder.add(t_s, pos, vel, cmd)
         self.stream.add(t_s, pos, vel, cmd)
         rec.last_t = t_s
-        if settled(self.plan, *self._without_released(pos, vel)):
-            rec.hold_since = t_s if rec.hold_since is None else rec.hold_since
-            if t_s - rec.hold_since >= self.mission.hold_s - 1e-9:
-                rec.end_reason = "hold"
-        else:
-            rec.hold_since = None
+        released = self.loop.released if self.loop is not None else set()
+        flown = np.array([name not in released for name in self.plan.names])
+        rec.tracker = hold.update(rec.tracker, self.plan, self.mission.hold, self.mission.leader.goal_tolerance_m, t_s,
+                               pos, vel, flown)
+        held = rec.tracker.held_for_s(t_s)
+        if held >= self.mission.hold_s - 1e-9:
+            rec.end_reason = "hold"
         if rec.end_reason is None and t_s >= self.mission.duration_s:
             rec.end_reason = "duration"
-        held = t_s - rec.hold_since if rec.hold_since is not None else 0.0
         self._progress = progress_of(self.plan, t_s, pos, held)
-
-    def _without_released(self, pos: np.ndarray, vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The offline hold rule, applied to the vehicles still in the formation: a released
-        follower is put at its slot, at rest (its real state stays in the record)."""
-        gone = [i for i, name in enumerate(self.plan.names) if self.loop is not None and name in self.loop.released
-                and not self.plan.is_leader[i]]
-        if not gone:
-            return pos, vel
-        pos, vel = pos.copy(), vel.copy()
-        for i in gone:
-            pos[i, :2] = pos[self.plan.leader_index[i], :2] + self.plan.offsets_m[i]
-            vel[i] = 0.0
-        return pos, vel
 
     # ------------------------------------------------------------ outputs
 
