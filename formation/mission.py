@@ -99,7 +99,7 @@ class ApfParams:
     attraction_gain: float = 1.0
     lookahead_m: float = 5.0
     repulsion_gain: float = 400.0
-    sigma_obstacle_m: float = 4.0
+    sigma_obstacle_m: float = 2.0
     sigma_uav_m: float = 8.0
     sigma_mate_m: float = 3.0
     cutoff_sigmas: float = 3.0

@@ -10,6 +10,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from formation import routes
 from formation.graph import group_laplacian
 from formation.mission import ApfParams, ConsensusGains, Group, LeaderParams, Mission
 from formation.vehicle_model import VehicleLimits
@@ -25,7 +26,8 @@ class FormationPlan:
     goals_m (N, 2): the group's goal; altitude_m (N,): the group's altitude;
     laplacian (N, N): block-diagonal graph Laplacian over all groups (eqs 1-2);
     pinning (N,): b_i, 1 where a follower hears its leader directly;
-    obstacle_center_m (M, 2), obstacle_radius_m (M,).
+    obstacle_center_m (M, 2), obstacle_radius_m (M,); routes: the shortest routes around
+    the obstacles grown by the safety distance (formation.routes).
     """
 
     names: tuple[str, ...]
@@ -46,6 +48,7 @@ class FormationPlan:
     consensus: ConsensusGains
     leader: LeaderParams
     apf: ApfParams
+    routes: routes.RouteGraph
 
     @property
     def n(self) -> int:
@@ -80,6 +83,8 @@ def plan_from_mission(mission: Mission, apf_method: str | None = None) -> Format
         steer[start + leader] = group.leader == "companion"
         start = block.stop
     apf = mission.apf if apf_method is None else replace(mission.apf, method=apf_method)
+    obstacle_center = np.array([o.center_m for o in mission.obstacles], dtype=float).reshape(-1, 2)
+    obstacle_radius = np.array([o.radius_m for o in mission.obstacles], dtype=float)
     return FormationPlan(
         names=tuple(v.name for v in mission.vehicles),
         group_index=group_index,
@@ -91,12 +96,13 @@ def plan_from_mission(mission: Mission, apf_method: str | None = None) -> Format
         altitude_m=np.array([g.altitude_m for g in mission.groups for _ in g.vehicles], dtype=float),
         laplacian=lap,
         pinning=pinning,
-        obstacle_center_m=np.array([o.center_m for o in mission.obstacles], dtype=float).reshape(-1, 2),
-        obstacle_radius_m=np.array([o.radius_m for o in mission.obstacles], dtype=float),
+        obstacle_center_m=obstacle_center,
+        obstacle_radius_m=obstacle_radius,
         uav_radius_m=mission.uav_radius_m,
         safety_distance_m=mission.safety_distance_m,
         limits=mission.limits,
         consensus=mission.consensus,
         leader=mission.leader,
         apf=apf,
+        routes=routes.build(obstacle_center, obstacle_radius, mission.safety_distance_m),
     )

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from formation import potential
-from formation.control import eq18_sigma
+from formation.pairs import eq18_sigma
 
 
 def test_headings_and_candidate_points_of_eq_17():
