@@ -109,7 +109,7 @@ class ApfParams:
     blend_full_m: float = 4.0
     blend_uav_start_m: float = 25.0
     blend_uav_full_m: float = 10.0
-    goal_approach_m: float = 10.0
+    goal_approach_m: float = 20.0
 
 
 @dataclass(frozen=True)

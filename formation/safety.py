@@ -1,9 +1,10 @@
 """The safety filter: the horizontal commands made safe and flyable (not in the paper).
 
 With n the unit vector from a body to the UAV and h the clearance beyond the safety
-distance, the closing speed may not exceed min(k h, v_stop(h)), v_stop the speed from
-which the UAV still stops within h, reacting after its velocity loop's lag and braking
-at half its acceleration limit (the other half is left for steering). The companion
+distance, the closing speed may not exceed min(k h, v_stop(h)): k h brings the UAV to
+the safety distance without overshoot through its velocity loop's lag, v_stop is the
+speed from which it still stops within h, reacting after that lag and braking at half
+its acceleration limit (the other half is left for steering). The companion
 commands both UAVs of a pair, so that constraint is on their relative velocity and the
 correction is shared half and half; a UAV it does not command (stale, released, or a
 leader that flies its own mission) is taken to keep its measured velocity, and a static
@@ -27,8 +28,8 @@ from formation.plan import FormationPlan
 from formation.potential import sum_by
 from formation.vehicle_model import clip_norm
 
-SAFETY_GAIN_1_S = 1.0
 ITERATIONS = 16
+RIGHT_HAND = 0.5
 _TOL_M_S = 1e-6
 
 
@@ -40,11 +41,15 @@ def stopping_speed(distance_m: np.ndarray, decel_m_s2: float, lag_s: float) -> n
 
 
 def closing_budget(plan: FormationPlan, clearance_m: np.ndarray, dt_s: float) -> np.ndarray:
-    """The largest closing speed allowed at each clearance (module docstring)."""
+    """The largest closing speed allowed at each clearance (module docstring).
+
+    The linear part k h makes the clearance approach the safety distance like
+    h' = -k h, through the vehicle's velocity loop (time constant tau, plus the tick):
+    tau h'' + h' + k h = 0 has no overshoot (no breach) for k <= 1 / (4 tau)."""
     h = np.maximum(clearance_m - plan.safety_distance_m, 0.0)
     lim = plan.limits
-    return np.minimum(SAFETY_GAIN_1_S * h,
-                      stopping_speed(h, 0.5 * lim.max_accel_m_s2, lim.vel_time_constant_s + dt_s))
+    lag_s = lim.vel_time_constant_s + dt_s
+    return np.minimum(h / (4.0 * lag_s), stopping_speed(h, 0.5 * lim.max_accel_m_s2, lag_s))
 
 
 def _obstacle_rounds(who: np.ndarray) -> list[np.ndarray]:
@@ -82,6 +87,7 @@ def safe_velocity(plan: FormationPlan, wanted2: np.ndarray, previous2: np.ndarra
     s_who, s_other, s_n, s_rhs, s_joint = who[soft], other[soft], normal[soft], rhs[soft], joint[soft]
     s_share = np.where(s_joint, 0.5, 1.0)
     s_partner = np.where(s_joint, s_other, s_who)
+    s_right = np.column_stack([-s_n[:, 1], s_n[:, 0]])  # to the right of the UAV's line of sight to the other
     h_who, h_n, h_rhs = who[hard], normal[hard], rhs[hard]
     rounds = _obstacle_rounds(h_who) if h_who.size else []
     n = len(out)
@@ -91,7 +97,7 @@ def safe_velocity(plan: FormationPlan, wanted2: np.ndarray, previous2: np.ndarra
             along = np.einsum("pd,pd->p", out[s_who], s_n) - s_joint * np.einsum("pd,pd->p", out[s_partner], s_n)
             deficit = np.maximum(s_rhs - along, 0.0)
             hit = (deficit > _TOL_M_S).astype(float)
-            owed = (deficit * s_share)[:, None] * s_n
+            owed = (deficit * s_share)[:, None] * (s_n + RIGHT_HAND * s_right)
             count = sum_by(s_who, hit, n) + sum_by(s_partner[s_joint], hit[s_joint], n)
             delta = sum_by(s_who, owed, n) - sum_by(s_partner[s_joint], owed[s_joint], n)
             out = out + delta / np.maximum(count, 1.0)[:, None]
