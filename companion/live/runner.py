@@ -110,7 +110,7 @@ class LiveRun:
 
     def _vehicles(self, events: EventLog) -> list[VehicleState]:
         return [VehicleState(v.name, sysid, i, self.mission.origin, self.clock.now, self.clock.observe, events.log,
-                             gcs_sysid=self.opt.gcs_sysid)
+                             gcs_sysid=self.opt.gcs_sysid, limits=self.mission.limits)
                 for i, (v, sysid) in enumerate(zip(self.mission.vehicles, vehicle_sysids(self.mission)))]
 
     def _crew(self, vehicles, aps) -> Crew:

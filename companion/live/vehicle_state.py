@@ -4,11 +4,18 @@ Wire units are converted here and only here: GLOBAL_POSITION_INT (degE7, mm, cm/
 becomes ``pos_enu_m`` / ``vel_enu_m_s`` in the mission frame (formation.frames, pymap3d),
 so vehicles whose EKF origins differ share one frame. Times: ``t_rx_s`` are the
 mission-clock times of reception, ``boot_s`` the vehicle's own time_boot_ms / 1000.
+
+A position sample is believed only if it is plausible (plausibility.py; its timestamp
+judged by the mission clock): a rejected one changes nothing (position, velocity, sample
+time, the count of positions), so a vehicle whose telemetry stays implausible goes stale
+like a silent one. Rejections are counted per reason (``rejected``) and logged: the first
+of each reason with its detail, then one line of counts per REJECT_LOG_S (or REJECT_LOG_N
+rejections) while they go on.
 """
 
 from __future__ import annotations
 
-from collections import deque
+from collections import Counter, deque
 from dataclasses import dataclass
 from typing import Callable
 
@@ -16,11 +23,16 @@ import numpy as np
 
 from formation.frames import enu_to_ned, geodetic_to_enu
 from formation.mission import Origin
+from formation.vehicle_model import VehicleLimits
+from companion.live import plausibility
+from companion.live.clock import Stamp
 from companion.live.enums import (EKF_CONST_POS_MODE, EKF_POS_HORIZ_ABS, SENSOR_PREARM_CHECK, LandedState,
                                   MavModeFlag, MavResult)
 
 
 AUTOPILOT_COMPID = 1  # MAV_COMP_ID_AUTOPILOT1
+REJECT_LOG_S = 10.0  # mission seconds between two lines of rejection counts of one vehicle...
+REJECT_LOG_N = 200  # ...or this many rejections (mission time waits while no sample is believed)
 
 
 @dataclass(frozen=True)
@@ -36,16 +48,19 @@ class VehicleState:
     """What the companion knows about one vehicle.
 
     index: position in the mission's vehicle order; sysid: expected system id;
-    on_position(sysid, boot_s) -> mission time is called on every position sample (the
-    mission clock's observe); gcs_sysid: the companion's own system id (acks addressed to
-    another ground station are not ours). State and acks count only from the autopilot
-    (component 1), never from a camera or companion computer sharing the system id."""
+    on_position(sysid, boot_s) -> Stamp judges the timestamp of every plausible position
+    sample (the mission clock's observe); limits: the mission's, for the plausibility
+    bounds; gcs_sysid: the companion's own system id (acks addressed to another ground
+    station are not ours). State and acks count only from the autopilot (component 1),
+    never from a camera or companion computer sharing the system id."""
 
     def __init__(self, name: str, sysid: int, index: int, origin: Origin, now: Callable[[], float],
-                 on_position: Callable[[int, float], None] | None = None,
-                 log: Callable[[str], None] = lambda s: None, gcs_sysid: int = 255) -> None:
+                 on_position: Callable[[int, float], Stamp] | None = None,
+                 log: Callable[[str], None] = lambda s: None, gcs_sysid: int = 255,
+                 limits: VehicleLimits = VehicleLimits()) -> None:
         self.name, self.sysid, self.index, self.origin = name, sysid, index, origin
         self.gcs_sysid = gcs_sysid
+        self.bounds = plausibility.Bounds.from_limits(limits)
         self._now, self._on_position, self._log = now, on_position, log
         self.link: str | None = None
         # heartbeat
@@ -64,6 +79,9 @@ class VehicleState:
         self.t_sample_s: float | None = None  # mission time of the position sample (its own stamp)
         self._relative_alt_m = 0.0
         self.positions = 0
+        self.rejected: Counter[str] = Counter()  # position samples not believed, by reason
+        self._rejected_logged: Counter[str] = Counter()  # the counts at the last log line
+        self._t_reject_log_s: float | None = None
         # health
         self.gps_fix = 0
         self.prearm_ok: bool | None = None
@@ -79,8 +97,6 @@ class VehicleState:
     @property
     def pos_enu_m(self) -> np.ndarray | None:
         """Position in the mission frame (east, north, up metres about the mission origin)."""
-        if self._pos_enu_m is None and self.lla is not None:
-            self._pos_enu_m = geodetic_to_enu(np.array([self.lla]), self.origin)[0]
         return self._pos_enu_m
 
     @property
@@ -152,15 +168,48 @@ class VehicleState:
         self.t_heartbeat_s = self.t_any_s
 
     def handle_message_global_position_int(self, msg) -> None:
-        self.lla = (msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
-        self._pos_enu_m = None  # converted on first use (vectorised at the control tick)
-        self.vel_enu_m_s = enu_to_ned(np.array([msg.vx, msg.vy, msg.vz]) * 0.01)  # NED -> ENU (its own inverse)
+        lla = (msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
+        vel = enu_to_ned(np.array([msg.vx, msg.vy, msg.vz]) * 0.01)  # NED -> ENU (its own inverse)
+        bad = plausibility.check_fix(*lla) or plausibility.check_velocity(vel, self.bounds)
+        if bad is not None:
+            return self._reject(bad)
+        stamp = self._on_position(self.sysid, msg.time_boot_ms * 1e-3) if self._on_position else Stamp(self.t_any_s)
+        if stamp.t_s is None:
+            return self._reject(plausibility.Rejection(stamp.reject, f"time_boot_ms {msg.time_boot_ms}"))
+        pos = geodetic_to_enu(np.array([lla]), self.origin)[0]
+        if self._pos_enu_m is not None and self.vel_enu_m_s is not None and self.t_sample_s is not None:
+            bad = plausibility.check_jump(pos - self._pos_enu_m, self.vel_enu_m_s, vel, stamp.t_s - self.t_sample_s,
+                                          self.bounds)
+            if bad is not None:
+                return self._reject(bad)
+        if stamp.resync:
+            self._log(f"{self.name}: vehicle clock restarted (reboot or clock step): time_boot_ms now "
+                      f"{msg.time_boot_ms}")
+        self.lla, self._pos_enu_m, self.vel_enu_m_s = lla, pos, vel
         self._relative_alt_m = msg.relative_alt * 1e-3
         if self.home_alt_amsl_m is None:
             self.home_alt_amsl_m = (msg.alt - msg.relative_alt) * 1e-3
-        boot_s = msg.time_boot_ms * 1e-3
         self.positions += 1
-        self.t_sample_s = self._on_position(self.sysid, boot_s) if self._on_position else self.t_any_s
+        self.t_sample_s = stamp.t_s
+
+    def _reject(self, why: plausibility.Rejection) -> None:
+        """Count a sample not believed; log the first of each reason, then counts every
+        REJECT_LOG_S or REJECT_LOG_N."""
+        first = self.rejected[why.reason] == 0
+        self.rejected[why.reason] += 1
+        now = self._now()
+        if first:
+            self._log(f"{self.name}: position rejected ({why.reason}: {why.detail})")
+            self._rejected_logged[why.reason] += 1
+            if self._t_reject_log_s is None:
+                self._t_reject_log_s = now
+            return
+        new = self.rejected - self._rejected_logged
+        if now - self._t_reject_log_s >= REJECT_LOG_S or sum(new.values()) >= REJECT_LOG_N:
+            self._log(f"{self.name}: {sum(new.values())} more positions rejected ("
+                      + ", ".join(f"{k} {n}" for k, n in sorted(new.items())) + ")")
+            self._rejected_logged = Counter(self.rejected)
+            self._t_reject_log_s = now
 
     def handle_message_home_position(self, msg) -> None:
         self.home_alt_amsl_m = msg.altitude * 1e-3
@@ -196,15 +245,10 @@ class VehicleState:
             self._log(f"{self.name}: command {msg.command} result {MavResult(msg.result).name if msg.result in MavResult._value2member_map_ else msg.result}")
 
 
-def positions_enu(vehicles: list[VehicleState], origin: Origin) -> np.ndarray:
-    """(N, 3) mission-frame positions of all vehicles in one geodesy call (NaN where none yet)."""
+def positions_enu(vehicles: list[VehicleState]) -> np.ndarray:
+    """(N, 3) mission-frame positions of all vehicles (NaN where none yet)."""
     out = np.full((len(vehicles), 3), np.nan)
-    todo = [i for i, v in enumerate(vehicles) if v.lla is not None and v._pos_enu_m is None]
-    if todo:
-        enu = geodetic_to_enu(np.array([vehicles[i].lla for i in todo]), origin)
-        for k, i in enumerate(todo):
-            vehicles[i]._pos_enu_m = enu[k]
     for i, v in enumerate(vehicles):
-        if v._pos_enu_m is not None:
-            out[i] = v._pos_enu_m
+        if v.pos_enu_m is not None:
+            out[i] = v.pos_enu_m
     return out
