@@ -158,16 +158,21 @@ def read_summary(path: str | Path) -> dict[str, Any]:
 
 def save_run(out_dir: str | Path, *, plan: FormationPlan, trajectory: Trajectory, scene: str,
              mission_path: str | Path | None, wall_s: float | None, extra: dict[str, Any] | None = None,
-             figures: bool = True) -> dict[str, Any]:
+             figures: bool = True, released: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
     """Write a complete run directory and return its summary.
 
-    Computes the summary from the trajectory (formation.metrics.summarise), adds
-    ``extra`` (mode, apf_method, end_reason, ...), writes trajectory.csv, summary.json,
-    the mission copy and (unless ``figures`` is False) the figures."""
+    Computes the summary from the trajectory (formation.metrics.summarise; ``released``:
+    the vehicles no longer flown, each with facts (why, when, end state) added to its
+    entry of the summary's ``released`` block), adds ``extra`` (mode, apf_method,
+    end_reason, ...), writes trajectory.csv, summary.json, the mission copy and (unless
+    ``figures`` is False) the figures."""
+    released = released or {}
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     summary = metrics.summarise(plan, trajectory.t_s, trajectory.pos_m, trajectory.vel_m_s, trajectory.cmd_vel_m_s,
-                                scene=scene, wall_s=wall_s)
+                                scene=scene, wall_s=wall_s, released=tuple(released))
+    for name, facts in released.items():
+        summary["released"][name].update(facts)
     summary.update(extra or {})
     if mission_path is not None:
         src = Path(mission_path)

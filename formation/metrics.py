@@ -13,7 +13,12 @@ velocities ``vel_m_s`` and commanded velocities ``cmd_vel_m_s``, each (T, N, 3) 
   counts that as one event at the first sample.
 - Formation error of follower i: horizontal |x_i - (x_L + F_i)|, with x_L its group
   leader's position and F_i its offset. ``formation_error_final_rms_m`` is the RMS
-  over all followers at the last sample.
+  over the followers still flown (not ``released``) at the last sample.
+- ``released``: the vehicles a live run lost or released, each with its own final
+  formation error (None for a leader) and speed; they count in the collisions and
+  separations (they are still there) but not in the formation error, the time to
+  formation, the leader goal error or the final speed, which describe the vehicles
+  still flown. Empty offline.
 - ``time_to_formation_s``: time from the first sample after which the formation RMS
   error stays below ``formation_threshold_m`` (default 1 m) for the rest of the run;
   None if it is not below at the end (or there are no followers).
@@ -31,7 +36,7 @@ stay within a few tens of megabytes.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -264,24 +269,31 @@ def summarise(
     wall_s: float | None = None,
     formation_threshold_m: float = FORMATION_THRESHOLD_M,
     jitter_min_speed_m_s: float = JITTER_MIN_SPEED_M_S,
+    released: Sequence[str] = (),
 ) -> dict[str, Any]:
-    """Every summary key of a run (issue 2), JSON-ready (floats, ints, None, lists).
+    """Every summary key of a run, JSON-ready (floats, ints, None, lists, dicts).
 
     The plan supplies names, groups, leaders, offsets, goals, obstacles and the UAV
-    radius; wall_s is the wall-clock time of the run, passed through."""
+    radius; wall_s is the wall-clock time of the run, passed through; released: names of
+    the vehicles no longer flown (see the module docstring)."""
     t_s, pos_m, vel_m_s, cmd_vel_m_s = _check_series(t_s, pos_m, vel_m_s, cmd_vel_m_s)
     if pos_m.shape[1] != plan.n:
         raise ValueError(f"expected {plan.n} vehicles, got {pos_m.shape[1]}")
     names = list(plan.names)
+    unknown = sorted(set(released) - set(names))
+    if unknown:
+        raise ValueError(f"released: unknown vehicle(s) {', '.join(unknown)}")
+    flown = np.array([name not in released for name in names], dtype=bool)
     sep = _separation_summary(t_s, pos_m, names, plan.group_index, 2.0 * plan.uav_radius_m)
     obs = _obstacle_summary(t_s, pos_m, names, plan.obstacle_center_m, plan.obstacle_radius_m, plan.uav_radius_m)
     events = sorted(sep["events"] + obs["events"], key=lambda e: e["time_s"])
 
-    steered = plan.is_leader & plan.steer_leader
+    steered = plan.is_leader & plan.steer_leader & flown
     goal_err = np.linalg.norm(pos_m[-1, steered, :2] - plan.goals_m[steered], axis=1)
-    followers = ~plan.is_leader
-    rms = formation_rms_series(pos_m, plan.leader_index, plan.offsets_m, followers)
+    rms = formation_rms_series(pos_m, plan.leader_index, plan.offsets_m, ~plan.is_leader & flown)
     final_rms = float(rms[-1]) if np.isfinite(rms[-1]) else None
+    final_err = formation_error_series(pos_m[-1:], plan.leader_index, plan.offsets_m)[0]
+    final_speed = np.linalg.norm(vel_m_s[-1], axis=1)
     return {
         "scene": scene,
         "uavs": int(plan.n),
@@ -291,7 +303,7 @@ def summarise(
         "min_separation_other_group_m": sep["other"],
         "min_obstacle_clearance_m": obs["min"],
         "leader_goal_error_m": _max_or_none(goal_err),
-        "final_speed_max_mps": _max_or_none(np.linalg.norm(vel_m_s[-1], axis=1)),
+        "final_speed_max_mps": _max_or_none(final_speed[flown]),
         "formation_error_final_rms_m": final_rms,
         "time_to_formation_s": time_to_formation(t_s, rms, formation_threshold_m),
         "formation_threshold_m": float(formation_threshold_m),
@@ -299,7 +311,14 @@ def summarise(
         "sim_duration_s": round(float(t_s[-1] - t_s[0]), 6),
         "wall_s": None if wall_s is None else float(wall_s),
         "collision_events": events,
+        "released": {name: {"formation_error_final_m": None if plan.is_leader[i] else _float_or_none(final_err[i]),
+                            "final_speed_mps": _float_or_none(final_speed[i])}
+                     for i, name in enumerate(names) if not flown[i]},
     }
+
+
+def _float_or_none(value: float) -> float | None:
+    return float(value) if np.isfinite(value) else None
 
 
 def _max_or_none(values: np.ndarray) -> float | None:

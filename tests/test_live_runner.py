@@ -74,3 +74,44 @@ def test_streamed_trajectory_is_the_file_the_final_save_writes(tmp_path):
     stream.close()
     write_trajectory(tmp_path / "final.csv", rec.trajectory())
     assert (tmp_path / "streamed.csv").read_text() == (tmp_path / "final.csv").read_text()
+
+
+@pytest.mark.parametrize("end_reason", ["hold", "duration"])
+def test_a_run_that_released_a_vehicle_exits_5_and_says_who_why_and_how_it_ended(end_reason, tmp_path, monkeypatch):
+    """The formation phase is replaced by one that releases v2 (as the telemetry-loss policy
+    does) and ends by ``end_reason``; v2 stays 100 m from its slot, which must not count in
+    the formation error of the vehicles still flown."""
+    import numpy as np
+
+    from companion.live.autopilots import ARDUPILOT
+    from companion.live.flight import ControlLoop
+
+    link = FlyingVehicles("udpout:127.0.0.1:1")
+    monkeypatch.setattr(runner, "open_links", lambda urls, tlog, source_system: {link.url: link})
+
+    def fly(self, rt, vehicles, events):
+        rt.poll()  # heartbeats: GUIDED, armed, in the air (the fake ignores the BRAKE it is sent)
+        self.crew = self._crew(vehicles, {v.name: ARDUPILOT for v in vehicles})
+        self.loop = ControlLoop(rt, self.crew, self.plan, 0.05, log=events.log)
+        self.loop.t_start = rt.clock.now()
+        self.loop.release(vehicles[1], "no telemetry for 3.0 s")
+        for k in range(3):
+            pos = np.array([[100.0, 0.0, 10.0], [-10.0 + 100.0, 100.0, 10.0]])  # v2 100 m north of its slot
+            self.recorder.add(0.05 * k, pos, np.zeros((2, 3)), np.zeros((2, 3)))
+        self.record.end_reason = end_reason
+
+    monkeypatch.setattr(LiveRun, "_fly", fly)
+    run = LiveRun(parse_mission(MISSION), None, {"v1": link.url, "v2": link.url}, tmp_path,
+                  LiveOptions(status=False, figures=False))
+    code, summary = run.run()
+    assert code == runner.EXIT_RELEASED == 5
+    saved = json.loads((tmp_path / "summary.json").read_text())
+    assert saved["exit_code"] == 5 and saved["end_reason"] == end_reason
+    assert saved["error"].startswith("vehicles lost or released: v2 (no telemetry for 3.0 s)")
+    assert ("goal was not held" in saved["error"]) == (end_reason == "duration")
+    gone = saved["released"]["v2"]
+    assert gone["why"] == "no telemetry for 3.0 s" and gone["formation_error_final_m"] == pytest.approx(100.0)
+    assert gone["end_mode"] == "GUIDED" and gone["end_armed"] and gone["end_in_air"]
+    assert set(saved["released"]) == {"v2"}
+    assert saved["formation_error_final_rms_m"] is None  # no follower left in formation
+    assert saved["rejected_positions"] == {"v1": {}, "v2": {}}

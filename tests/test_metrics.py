@@ -216,3 +216,21 @@ def test_large_swarm_stays_cheap():
     s = _summary(plan, pos)
     assert s["min_separation_m"] == pytest.approx(3.0)  # vehicle 1 ends 3 m from vehicle 0
     assert s["collisions"] == 0
+
+
+def test_released_vehicles_are_reported_apart_and_leave_the_formation_metrics():
+    """A lost follower 100 m from its slot, and one at its slot: the RMS is the one still
+    flown; the lost one still counts in collisions (it is still there)."""
+    plan = _plan([[("l", "leader", (0, 0)), ("f1", "follower", (-10, 0)), ("f2", "follower", (10, 0))]])
+    pos = np.array([[[0.0, 0, 10], [-10.0, 0, 10], [10.0, 100.0, 10]],
+                    [[0.0, 0, 10], [-10.3, 0.4, 10], [0.2, 0.0, 10]]])  # f2 drifts into the leader
+    all_in = _summary(plan, pos)
+    out = _summary(plan, pos, released=("f2",))
+    assert set(out) == set(all_in)  # the same keys, offline or live
+    assert all_in["released"] == {}
+    assert out["formation_error_final_rms_m"] == pytest.approx(0.5)
+    assert out["released"] == {"f2": {"formation_error_final_m": pytest.approx(math.hypot(9.8, 0.0)),
+                                      "final_speed_mps": 0.0}}
+    assert out["collisions"] == all_in["collisions"] == 1  # l and f2 0.2 m apart
+    with pytest.raises(ValueError, match="released: unknown vehicle"):
+        _summary(plan, pos, released=("nobody",))

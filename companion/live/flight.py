@@ -91,6 +91,7 @@ class ControlLoop:
         self.state: ControlState | None = None
         self.commanded = {v.name for v in crew.commanded}
         self.released: set[str] = set()
+        self.release_why: dict[str, tuple[float, str]] = {}  # name -> (mission time, why)
         self.excluded: set[str] = set()  # get no setpoints for now (ArduPilot during NAV_TAKEOFF)
         self.guard_modes = False  # release vehicles that leave the offboard mode (set once it is confirmed)
         self._stale_since: dict[str, float] = {}
@@ -149,6 +150,7 @@ class ControlLoop:
     def release(self, v: VehicleState, why: str, command: bool = True) -> None:
         """Take a vehicle out of the formation (it stays an obstacle for the others)."""
         self.released.add(v.name)
+        self.release_why[v.name] = (self.rt.clock.now(), why)
         self.log(f"{v.name}: released from the formation: {why}")
         if command:
             self._brake_wanted[v.name] = None

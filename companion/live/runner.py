@@ -5,8 +5,11 @@ was not held within ``duration_s`` (vehicles stopped per ``mission.abort``); 2 b
 input (connection string, options); 3 a vehicle failed or refused (no heartbeat,
 arming or a mode refused, not ready, duplicate system id, telemetry lost); 4 an
 internal error (any other exception: a bug; its traceback is kept in
-``LiveRun.crash_traceback`` and events.log); 128 + signal number when interrupted (130
-Ctrl-C, 143 SIGTERM). Whatever happens, the vehicles heard are brought to a safe state
+``LiveRun.crash_traceback`` and events.log); 5 the formation flight ended (held at
+the goal, or at ``duration_s``: ``end_reason`` says which) with vehicles lost or
+released (telemetry lost, or out of the offboard mode by themselves): summary.json's
+``released`` says which, why, when and in what state they ended; 128 + signal number
+when interrupted (130 Ctrl-C, 143 SIGTERM). Whatever happens, the vehicles heard are brought to a safe state
 (``mission.abort``: brake-and-hold or land) and telemetry.tlog, events.log,
 trajectory.csv and summary.json are closed and written (trajectory.csv and the tlog are
 also written while flying, so a hard crash leaves them readable).
@@ -42,7 +45,7 @@ from companion.live.status import StatusDisplay, progress_of
 from companion.live.trajectory_stream import TrajectoryStream
 from companion.live.vehicle_state import VehicleState
 
-EXIT_OK, EXIT_DURATION, EXIT_INTERNAL = 0, 1, 4
+EXIT_OK, EXIT_DURATION, EXIT_INTERNAL, EXIT_RELEASED = 0, 1, 4, 5
 TLOG, EVENTS = "telemetry.tlog", "events.log"
 
 
@@ -79,6 +82,10 @@ class FlightRecord:
     end_reason: str | None = None
     hold_since: float | None = None
     last_t: float = 0.0
+
+
+def _rounded(value: float) -> float | None:
+    return round(value, 3) if math.isfinite(value) else None
 
 
 def vehicle_sysids(mission: Mission) -> list[int]:
@@ -155,12 +162,16 @@ class LiveRun:
 
     def _fly_and_judge(self, rt: Runtime, vehicles: list[VehicleState], events: EventLog) -> tuple[int, str | None]:
         self._fly(rt, vehicles, events)
-        if self.record.end_reason != "duration":
-            return EXIT_OK, None
-        error = f"the goal was not held within duration_s = {self.mission.duration_s:g} s"
-        events.log(error)
-        phases.safe_stop(rt, self.crew, vehicles, self.mission.abort, events.log)
-        return EXIT_DURATION, error
+        code, error = EXIT_OK, None
+        if self.record.end_reason == "duration":
+            code, error = EXIT_DURATION, f"the goal was not held within duration_s = {self.mission.duration_s:g} s"
+            events.log(error)
+            phases.safe_stop(rt, self.crew, vehicles, self.mission.abort, events.log)
+        if self.loop is not None and self.loop.released:
+            lost = "; ".join(f"{name} ({why})" for name, (_, why) in sorted(self.loop.release_why.items()))
+            code, error = EXIT_RELEASED, f"vehicles lost or released: {lost}" + (f"; {error}" if error else "")
+            events.log(error)
+        return code, error
 
     def _failed(self, exc: Exception, events: EventLog) -> tuple[int, str]:
         """Exit code and one-line error of what ended the run (logged; a bug keeps its traceback)."""
@@ -364,27 +375,45 @@ class LiveRun:
     def _save(self, code: int, error: str | None, wall_s: float, extra: dict[str, Any],
               vehicles: list[VehicleState]) -> dict[str, Any]:
         facts = {"mode": "live", "apf_method": self.plan.apf.method,
-                 "end_reason": self.record.end_reason if code in (EXIT_OK, EXIT_DURATION) else
+                 "end_reason": self.record.end_reason if code in (EXIT_OK, EXIT_DURATION, EXIT_RELEASED) else
                  ("aborted" if code >= 128 else "error"),
                  "exit_code": code, "error": error,
                  "mission_file": str(self.mission_path) if self.mission_path else None,
                  "connections": dict(self.urls),
                  "autopilots": {v: ap.name for v, ap in (self.crew.autopilot_of.items() if self.crew else [])},
-                 "released": sorted(self.loop.released) if self.loop is not None else [],
+                 "rejected_positions": {v.name: dict(sorted(v.rejected.items())) for v in vehicles},
                  "skipped_ticks": self.loop.pacer.skipped if self.loop is not None else 0,
                  "clock_rate": round(self.clock.rate, 3)}
         facts.update(extra)
+        released = self._released_facts(vehicles)
         if len(self.recorder):
             for figures in ((self.opt.figures, False) if self.opt.figures else (False,)):
                 try:
                     return save_run(self.out_dir, plan=self.plan, trajectory=self.recorder.trajectory(),
                                     scene=self.mission.scene, mission_path=self.mission_path, wall_s=wall_s,
-                                    extra=facts, figures=figures)
+                                    extra=facts, figures=figures, released=released)
                 except Exception as exc:  # never lose the record over a figure
                     facts["figures_error"] = f"{type(exc).__name__}: {exc}"
-        summary = {**self._empty_summary(), "wall_s": wall_s, **facts}
+        summary = {**self._empty_summary(), "wall_s": wall_s, **facts, "released": released}
         write_summary(self.out_dir / SUMMARY_JSON, summary)
         return summary
+
+    def _released_facts(self, vehicles: list[VehicleState]) -> dict[str, dict[str, Any]]:
+        """Why, when (mission s into the formation flight) and in what state each released vehicle ended."""
+        if self.loop is None:
+            return {}
+        t0 = self.loop.t_start or 0.0
+        out = {}
+        for v in vehicles:
+            if v.name not in self.loop.released:
+                continue
+            t_s, why = self.loop.release_why[v.name]
+            ap = self.crew.ap(v) if self.crew is not None else None
+            out[v.name] = {"why": why, "released_at_s": round(t_s - t0, 3),
+                           "end_mode": ap.mode_name(v.custom_mode) if ap is not None and v.heartbeats else None,
+                           "end_armed": v.armed, "end_in_air": v.in_air,
+                           "last_heard_s_before_end": _rounded(v.link_age_s())}
+        return out
 
     def _empty_summary(self) -> dict[str, Any]:
         """The offline summary's keys, all None (no formation flight took place)."""
