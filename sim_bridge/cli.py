@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 from formation.mission import MissionError, load_mission
-from sim_bridge.faults import FaultSpecError, link_faults, parse_failure, parse_outage
+from sim_bridge.faults import FaultSpecError, link_faults, parse_failure, parse_gps_glitch, parse_outage
 from sim_bridge.server import SimConfig, Simulator
 from sim_bridge.spawn import grid_spawn, mission_spawn, spread_homes
 
@@ -41,6 +41,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--fail", action="append", default=[], metavar="SYSID:T",
                     help="SYSID stops responding and descends at sim time T (repeatable)")
     ap.add_argument("--gps-noise-m", type=float, default=0.0, help="std dev of reported position noise, m")
+    ap.add_argument("--gps-glitch", action="append", default=[], metavar="SYSID:T0:T1:DE,DN",
+                    help="SYSID reports its position DE m east, DN m north off from sim time T0 to T1 (repeatable)")
     ap.add_argument("--wind-m-s", metavar="E,N", help="constant wind, m/s east and north")
     ap.add_argument("--refuse-arm", action="append", type=int, default=[], metavar="SYSID",
                     help="test fault: SYSID refuses every arming request with a PreArm reason (repeatable)")
@@ -86,7 +88,8 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
                      out_base=args.out_base, speedup=args.speedup, rate_hz=args.rate_hz,
                      ready_after_s=args.ready_after_s, seed=args.seed, up=up, down=down,
                      outages=[parse_outage(o) for o in args.outage], failures=[parse_failure(f) for f in args.fail],
-                     gps_noise_m=args.gps_noise_m, wind_m_s=wind)
+                     gps_noise_m=args.gps_noise_m, wind_m_s=wind,
+                     gps_glitches=[parse_gps_glitch(g) for g in args.gps_glitch])
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,4 +1,4 @@
-"""Link and vehicle faults: loss, latency and jitter per direction, outages, failures.
+"""Link and vehicle faults: loss, latency and jitter per direction, outages, failures, GPS glitches.
 
 Everything is seeded: each (vehicle, direction) has its own random stream, so the
 faults one vehicle sees do not depend on the traffic of the others.
@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import random
 from dataclasses import dataclass
+
+import numpy as np
 
 
 class FaultSpecError(ValueError):
@@ -130,3 +132,40 @@ def parse_failure(text: str) -> tuple[int, float]:
 def in_outage(outages: list[Outage], sysid: int, t_s: float) -> bool:
     """True while vehicle ``sysid``'s link is cut at sim time ``t_s``."""
     return any(o.sysid == sysid and o.t0_s <= t_s < o.t1_s for o in outages)
+
+
+@dataclass(frozen=True)
+class GpsGlitch:
+    """Vehicle ``sysid`` reports its position ``offset_en_m`` (east, north metres) off while
+    t0_s <= sim time < t1_s; its velocity and its true position are untouched."""
+
+    sysid: int
+    t0_s: float
+    t1_s: float
+    offset_en_m: tuple[float, float]
+
+
+def parse_gps_glitch(text: str) -> GpsGlitch:
+    """Parse ``SYSID:T0:T1:DE,DN`` (sim seconds, metres east and north)."""
+    parts = text.split(":")
+    try:
+        if len(parts) != 4:
+            raise ValueError
+        de, dn = (float(x) for x in parts[3].split(","))
+        glitch = GpsGlitch(int(parts[0]), float(parts[1]), float(parts[2]), (de, dn))
+    except ValueError:
+        raise FaultSpecError(f"--gps-glitch: expected SYSID:T0:T1:DE,DN, got {text!r}") from None
+    if glitch.t1_s <= glitch.t0_s:
+        raise FaultSpecError(f"--gps-glitch: T1 must be after T0, got {text!r}")
+    return glitch
+
+
+def glitch_offsets_m(glitches: list[GpsGlitch], sysids: list[int], t_s: float) -> np.ndarray:
+    """(N, 3) ENU offsets to add to the reported positions of vehicles ``sysids`` at sim time ``t_s``."""
+    out = np.zeros((len(sysids), 3))
+    for g in glitches:
+        if g.t0_s <= t_s < g.t1_s:
+            for k, sysid in enumerate(sysids):
+                if sysid == g.sysid:
+                    out[k, :2] += g.offset_en_m
+    return out

@@ -22,7 +22,7 @@ from sim_bridge import messages as m
 from sim_bridge import streams as s
 from sim_bridge.autopilot import Vehicle
 from sim_bridge.clock import SimClock
-from sim_bridge.faults import LinkFaults, Outage, in_outage
+from sim_bridge.faults import GpsGlitch, LinkFaults, Outage, in_outage
 from sim_bridge.geo import LocalFrame
 from sim_bridge.handlers import MessageHandlers
 from sim_bridge.link import Endpoint, Link, Peer
@@ -54,6 +54,7 @@ class SimConfig:
     outages: list[Outage] = field(default_factory=list)
     failures: list[tuple[int, float]] = field(default_factory=list)
     gps_noise_m: float = 0.0
+    gps_glitches: list[GpsGlitch] = field(default_factory=list)
     wind_m_s: tuple[float, float] | None = None
 
 
@@ -81,7 +82,7 @@ class Simulator(MessageHandlers):
         self.slot_owner: list[tuple[Endpoint, Peer]] = []
         self.clock = SimClock(cfg.speedup, wall_s)
         self.telemetry = Telemetry(self.world, self.vehicles, self.frames, spawn.origin, self.clock,
-                                   cfg.gps_noise_m, cfg.seed)
+                                   cfg.gps_noise_m, cfg.seed, tuple(cfg.gps_glitches))
         for v in self.vehicles:
             self.telemetry.home_lla(v)
         self.ctx = c.CommandContext(self.streams, self.build_one, self.enu_from_geodetic)

@@ -1,7 +1,7 @@
 """Telemetry messages for the vehicles that are due, from the world arrays.
 
-Positions get the configured GPS noise here (a seeded white noise per report), then
-are converted to geodetic (GLOBAL_POSITION_INT, GPS_RAW_INT) and to each vehicle's
+Positions get the configured GPS noise here (a seeded white noise per report) and the
+injected GPS glitches (``--gps-glitch``: an offset while it lasts), then are converted to geodetic (GLOBAL_POSITION_INT, GPS_RAW_INT) and to each vehicle's
 own local frame (LOCAL_POSITION_NED), all vectorised over the due vehicles.
 """
 
@@ -17,6 +17,7 @@ from sim_bridge import messages as m
 from sim_bridge import streams as s
 from sim_bridge.autopilot import Vehicle
 from sim_bridge.clock import SimClock
+from sim_bridge.faults import GpsGlitch, glitch_offsets_m
 from sim_bridge.geo import LocalFrame
 from sim_bridge.world import World
 
@@ -28,8 +29,10 @@ class Telemetry:
     """Builds outgoing messages for vehicles of one world."""
 
     def __init__(self, world: World, vehicles: list[Vehicle], frames: list[LocalFrame], origin: Origin,
-                 clock: SimClock, gps_noise_m: float = 0.0, seed: int = 0) -> None:
+                 clock: SimClock, gps_noise_m: float = 0.0, seed: int = 0,
+                 gps_glitches: tuple[GpsGlitch, ...] = ()) -> None:
         self.world, self.vehicles, self.frames, self.origin, self.clock = world, vehicles, frames, origin, clock
+        self.gps_glitches = list(gps_glitches)
         self.rot = np.stack([f.rot for f in frames])
         self.off = np.stack([f.offset_m for f in frames])
         self.gps_noise_m = gps_noise_m
@@ -107,6 +110,8 @@ class Telemetry:
         pos = w.pos[idx]
         if self.gps_noise_m > 0:
             pos = pos + self.rng.normal(0.0, self.gps_noise_m, pos.shape)
+        if self.gps_glitches:
+            pos = pos + glitch_offsets_m(self.gps_glitches, [vs[i].sysid for i in idx.tolist()], t_s)
         vel = w.vel[idx]
         boot_ms = int(t_s * 1000)
         out = []

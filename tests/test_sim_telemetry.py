@@ -74,3 +74,29 @@ def test_reposition_flies_a_px4_vehicle_in_hold(sim_px4):
     gpi = _one(sim, s.GLOBAL_POSITION_INT, t=sim.world.time_s)
     assert gpi["lat"] == pytest.approx(lat * 1e7, abs=3) and gpi["lon"] == pytest.approx(lon * 1e7, abs=3)
     assert gpi["alt"] == pytest.approx(495000, abs=50) and v.mode == "AUTO.LOITER"
+
+
+def test_gps_glitch_offsets_the_reported_position_only_while_it_lasts():
+    from sim_bridge.faults import FaultSpecError, parse_gps_glitch
+
+    glitch = parse_gps_glitch("1:5:7:20,-3.5")
+    assert (glitch.sysid, glitch.t0_s, glitch.t1_s, glitch.offset_en_m) == (1, 5.0, 7.0, (20.0, -3.5))
+    for bad in ("1:5:7", "1:5:7:20", "x:5:7:1,1", "1:7:5:1,1"):
+        with pytest.raises(FaultSpecError, match="--gps-glitch"):
+            parse_gps_glitch(bad)
+    spawn = grid_spawn(2)
+    sim = Simulator(spawn, SimConfig(base_port=0, ready_after_s=0.0, gps_glitches=[glitch]))
+    try:
+        sim.world.vel[0] = (1.0, 0.0, 0.0)
+        clean = {t: _one(sim, s.GLOBAL_POSITION_INT, t=t) for t in (4.9, 7.0)}
+        during = _one(sim, s.GLOBAL_POSITION_INT, t=5.0)
+        other = _one(sim, s.GLOBAL_POSITION_INT, i=1, t=5.0)
+        assert (clean[4.9]["lat"], clean[4.9]["lon"]) == (clean[7.0]["lat"], clean[7.0]["lon"])  # T1 excluded
+        e, n, _ = pymap3d.geodetic2enu(during["lat"] * 1e-7, during["lon"] * 1e-7, during["alt"] * 1e-3,
+                                       clean[7.0]["lat"] * 1e-7, clean[7.0]["lon"] * 1e-7, clean[7.0]["alt"] * 1e-3)
+        assert (e, n) == pytest.approx((20.0, -3.5), abs=0.02)
+        assert during["vx"] == clean[7.0]["vx"] and during["vy"] == clean[7.0]["vy"] == 100  # velocity untouched
+        assert other["lat"] == _one(sim, s.GLOBAL_POSITION_INT, i=1, t=4.9)["lat"]  # the other vehicle: no glitch
+        assert sim.world.pos[0].tolist() == spawn.pos_enu_m[0].tolist()  # the truth is untouched
+    finally:
+        sim.link.close()
