@@ -117,9 +117,9 @@ def test_signal_mid_flight_stops_every_vehicle_and_leaves_a_readable_tlog(sig, a
 @pytest.mark.parametrize("window,released", [("10:11.5", False), ("10:16", True)])
 def test_telemetry_outage_policy(window, released, tmp_path):
     """A short outage: the vehicle is stopped while stale and rejoins. A long one: it is
-    released (BRAKE, repeated once it is heard again) and the others stay safe; its group
-    cannot finish the formation (consensus still couples it), so the run ends at
-    duration_s with exit code 1 and every vehicle braked."""
+    released (BRAKE, repeated once it is heard again) and the others stay safe; the run
+    ends (held at the goal, or at duration_s) with exit code 5, the summary naming the
+    released vehicle, why, and how it ended."""
     path = small_mission(tmp_path / "m.yaml", start="airborne", end="hold", duration_s=40)
     sim = Sim(path, tmp_path / "r.json", "--outage", f"2:{window}")
     try:
@@ -131,16 +131,19 @@ def test_telemetry_outage_policy(window, released, tmp_path):
     s = summary(tmp_path / "run")
     assert report["collisions"] == 0 and report["min_separation_m"] >= 5
     if released:
-        assert proc.returncode in (0, 1), proc.stderr[-2000:]
-        assert s["released"] == ["left"] and "left: released from the formation: no telemetry" in events
+        assert proc.returncode == 5, proc.stderr[-2000:]
+        assert "companion: error: vehicles lost or released: left (no telemetry for" in proc.stderr
+        assert list(s["released"]) == ["left"] and "left: released from the formation: no telemetry" in events
+        assert s["released"]["left"]["why"].startswith("no telemetry for") and s["end_reason"] in ("hold", "duration")
         modes = _modes(report)  # BRAKE got through (a retry, or the repeat once it is heard again)
         assert modes["left"][0] == "BRAKE"
-        if proc.returncode == 0:  # held at the goal: the others were told to hold (end: hold)
+        assert s["released"]["left"]["end_mode"] == "BRAKE" and s["released"]["left"]["end_armed"]  # as we saw it
+        if s["end_reason"] == "hold":  # held at the goal: the others were told to hold (end: hold)
             assert modes["lead"][0] == modes["right"][0] == "LOITER"
         assert s["leader_goal_error_m"] <= 0.5
     else:
         assert proc.returncode == 0, proc.stderr[-2000:]
-        assert s["released"] == [] and "left: telemetry back" in events
+        assert s["released"] == {} and "left: telemetry back" in events
         assert s["formation_error_final_rms_m"] <= 1.0
 
 
@@ -183,3 +186,42 @@ def test_bad_connection_string_is_a_one_line_usage_error(tmp_path):
     assert proc.stderr.strip().splitlines() == [
         "companion: error: vehicle leader: bad connection string 'udpout:127.0.0.1': udpout needs HOST:PORT "
         "with a port 1-65535"]
+
+
+def test_gps_glitch_of_20_m_for_2_s_is_not_believed_and_flies_no_one_into_anyone(tmp_path):
+    """The simulator reports follower ``left`` 20 m south (next to ``right``'s slot) for 2 s
+    of sim time while the formation flies a 150 m leg (at speedup 2 the companion is in
+    formation flight by sim time 15 s even on a loaded machine: asserted through the
+    order of events). The glitched samples are rejected as jumps, so ``left`` goes stale
+    (stopped, avoided where it last was) for those 2 s, is heard again before release_s
+    (3 s) and rejoins: the believed position never carries the 20 m, nobody collides, and
+    the run ends held at the goal (exit 0) with no vehicle released."""
+    from companion.rundir import read_trajectory
+    from formation.metrics import formation_error_series
+    from formation.mission import load_mission
+    from formation.plan import plan_from_mission
+
+    import yaml
+
+    path = small_mission(tmp_path / "m.yaml", start="airborne", end="hold", duration_s=90)
+    data = yaml.safe_load(path.read_text())
+    data["groups"][0]["goal_m"] = [150, 0]
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    sim = Sim(path, tmp_path / "r.json", "--gps-glitch", "2:15:17:0,-20", speedup=2)
+    try:
+        proc = companion(path, tmp_path / "run", *sim.connects(), "--no-figures")
+    finally:
+        report = sim.stop()
+    events = (tmp_path / "run" / "events.log").read_text()
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert events.index("formation flight") < events.index("left: position rejected (jump")
+    assert "left: telemetry stale" in events and "left: telemetry back" in events
+    s = summary(tmp_path / "run")
+    assert s["released"] == {} and s["rejected_positions"]["left"]["jump"] >= 10  # 2 s of 10+ Hz samples
+    assert s["rejected_positions"]["lead"] == s["rejected_positions"]["right"] == {}
+    assert report["collisions"] == 0 and report["min_separation_m"] >= 5
+    traj = read_trajectory(tmp_path / "run" / "trajectory.csv")
+    plan = plan_from_mission(load_mission(path))
+    err_left = formation_error_series(traj.pos_m, plan.leader_index, plan.offsets_m)[:, 1]
+    # believed slot error: 2 m at the start, a few metres while the leader accelerates, never the glitch's 20
+    assert err_left.max() < 10.0
