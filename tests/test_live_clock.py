@@ -70,6 +70,22 @@ def test_one_future_stamp_costs_its_sample_and_never_moves_mission_time():
     assert clock.observe(2, 45.05).t_s == pytest.approx(clock.now(), abs=0.06)  # its next true sample is fine
 
 
+@pytest.mark.parametrize("speedup", [1.0, 10.0])
+def test_one_vehicle_alone_at_any_speedup_cannot_jump_the_clock(speedup):
+    """With one vehicle there is no median to out-vote it: the wall clock times the
+    measured rate bounds how far one stamp may advance."""
+    wall = FakeWall(0.0)
+    clock = MissionClock(wall)
+    last = _fleet(wall, clock, (speedup,), (30.0,), 2.0)  # 2 s wall, 20 Hz wall
+    assert clock.rate == pytest.approx(speedup, rel=1e-6)
+    before = clock.now()
+    wall.advance(0.05)
+    boot = 30.0 + speedup * 2.05
+    assert clock.observe(1, boot + 60.0) == Stamp(None, "time_jump")  # a minute ahead
+    assert clock.now() - before <= speedup * 0.05 + 1e-9
+    assert clock.observe(1, boot).t_s == pytest.approx(last[1].t_s + speedup * 0.05, abs=1e-6)
+
+
 def test_one_past_stamp_is_rejected_and_a_reordered_one_is_named_so():
     wall = FakeWall(0.0)
     clock = MissionClock(wall)
