@@ -32,16 +32,25 @@ def test_vehicles_with_different_boot_times_share_the_clock():
     assert clock.vehicle_time(1, sim_t + 5.0) == pytest.approx(clock.vehicle_time(2, sim_t + 50.0), abs=0.01)
 
 
-def test_offset_takes_the_least_delayed_sample():
+def test_a_late_first_sample_is_forgotten_within_the_drift_time_constant():
+    """Vehicle 2's first sample arrives 20 ms late, so its offset starts 20 ms off; it
+    follows vehicle 1 with DRIFT_TAU_S = 1 s: after 4.5 s the error is 20 ms x e^-4.5 = 0.2 ms.
+    A later single late sample moves it by at most its share (0.05 s / 1 s of 20 ms)."""
     wall = FakeWall(0.0)
     clock = MissionClock(wall)
     for k in range(100):
         wall.advance(0.05)
         clock.observe(1, k * 0.05)
-        if k == 10:
-            wall.advance(0.02)  # vehicle 2's first sample arrives late
+        if k < 10:
+            continue  # vehicle 2 is heard from k = 10 on; its first sample and the one at k = 60 are late
+        wall.advance(0.02 if k in (10, 60) else 0.0)
         clock.observe(2, 100 + k * 0.05)
-    assert clock.vehicle_time(2, 100 + 2.0) == pytest.approx(clock.vehicle_time(1, 2.0), abs=1e-6)
+        wall.advance(-0.02 if k in (10, 60) else 0.0)
+        if k == 59:
+            before = clock.vehicle_time(2, 102.0) - clock.vehicle_time(1, 2.0)
+        if k == 60:
+            assert abs(clock.vehicle_time(2, 102.0) - clock.vehicle_time(1, 2.0) - before) <= 0.05 * 0.02 + 1e-9
+    assert clock.vehicle_time(2, 102.0) == pytest.approx(clock.vehicle_time(1, 2.0), abs=1e-3)
 
 
 def _fleet(wall, clock, rates, boots, seconds, period=0.05, hook=None):

@@ -4,31 +4,30 @@ The companion keeps its control law, heartbeat and time-outs in the vehicles' ti
 so that against a simulator run ``--speedup K`` times faster than the wall clock it
 behaves exactly as in real time. Mission time:
 
-- runs at the mission rate times the wall clock: at 1 before any vehicle has a rate,
-  then at the lower median of the vehicles' rates (raw time_boot_ms over wall time
-  over RATE_WINDOW_S, within [RATE_MIN, RATE_MAX]);
-- but never more than MAX_EXTRAPOLATION_S ahead of the vehicles: of the lower median of
-  their latest accepted samples (in mission time), over the vehicles heard within
-  SOURCE_AGE_S (over all of them when none is). When every vehicle falls silent mission
-  time waits for them, so ages between vehicles stay honest and no tick runs on a clock
-  the vehicles have not reached; when they are heard again, the time they were silent
-  has passed (their own stamps say so). Samples that arrive behind it (a sped-up
-  simulator that lags) pull the clock back to them;
-- never runs backwards, and no single vehicle moves it ahead: it depends on the
-  vehicles only through a median rate and a median cap, and a sample is never mapped
-  to a mission time later than its reception.
+- before any vehicle timestamp: the wall clock (from the start);
+- then: the vehicles' time. Each vehicle's latest accepted sample (time_boot_ms plus
+  its offset) is extrapolated at the mission rate, never more than MAX_EXTRAPOLATION_S;
+  mission time is the lower median of these over the vehicles heard within
+  SOURCE_AGE_S (over all of them when none is), and never runs backwards. When every
+  vehicle falls silent (or a sped-up simulator lags) mission time waits for them, so
+  ages between vehicles stay honest and no tick runs on a clock the vehicles have not
+  reached; when they are heard again, the time they were silent has passed (their own
+  stamps say so). One vehicle out of two or more cannot move the lower median ahead.
+- its rate: the lower median of the vehicles' rates (raw time_boot_ms over wall time
+  over RATE_WINDOW_S, within [RATE_MIN, RATE_MAX]); it extrapolates and bounds stamps.
 
-Each vehicle's samples map to mission time by its own offset (the mission rate times
-the wall clock at reception, minus its time_boot_ms): the smallest seen, the estimate least affected by link delay,
-allowed to rise by MAX_DRIFT of the vehicle seconds elapsed, so a clock that runs slower
-than the others (PX4 SIH runs 2.4 % slow against the host) is followed.
+A vehicle's offset is set at its first sample so that it reads the others' time then
+(or the wall clock, for the first vehicle), and then follows the others with a time
+constant of DRIFT_TAU_S of its own seconds: clocks that run at different rates (PX4 SIH
+runs 2.4 % slow against the host) stay together; alone, a vehicle is the mission clock.
 
 A stamp is judged against the vehicle's last accepted one: earlier is ``out_of_order``
 (within REORDER_S) or ``time_back``; further ahead than the mission rate (+ RATE_TOL)
 allows over the wall time between them (+ DELAY_ALLOWANCE_S for link delay) is
-``time_jump``. A rejected stamp costs that sample only. Rejected stamps that agree with
-each other, RESYNC_SAMPLES in a row with nothing accepted meanwhile (a reboot: time_boot_ms
-back to 0; a clock step), start the vehicle on a new offset (``Stamp.resync``).
+``time_jump``: so one vehicle's clock, alone or not, can never jump mission time. A
+rejected stamp costs that sample only. Rejected stamps that agree with each other,
+RESYNC_SAMPLES in a row with nothing accepted meanwhile (a reboot: time_boot_ms back to
+0; a clock step), start the vehicle on a new offset (``Stamp.resync``).
 The wall clock is injectable (``wall``) so tests run on simulated time.
 """
 
@@ -45,7 +44,7 @@ RATE_MIN, RATE_MAX = 0.05, 200.0
 RATE_TOL = 0.1  # a vehicle's clock may run this much faster than the mission rate (drift, rate noise)
 MAX_EXTRAPOLATION_S = 0.25  # mission seconds the clock runs ahead of a vehicle's latest sample
 SOURCE_AGE_S = 0.5  # mission seconds (wall x rate) since a vehicle's last sample for it to steer the clock
-MAX_DRIFT = 0.05  # mission seconds an offset may rise per vehicle second (clock drift between vehicles)
+DRIFT_TAU_S = 1.0  # vehicle seconds over which an offset follows the other vehicles' time
 DELAY_ALLOWANCE_S = 0.5  # wall seconds by which the previous sample may have been delayed more than this one
 REORDER_S = 1.0  # a stamp this little before the last one is a reordered datagram
 RESYNC_SAMPLES = 5
@@ -70,7 +69,7 @@ class _Track:
     t_s: float
     window: deque[tuple[float, float]] = field(default_factory=deque)  # (wall, boot)
     rate: float | None = None
-    chain: list[tuple[float, float, float]] = field(default_factory=list)  # (wall, boot, mission time at rx)
+    chain: list[tuple[float, float]] = field(default_factory=list)  # (wall, boot)
 
 
 class MissionClock:
@@ -78,33 +77,37 @@ class MissionClock:
 
     def __init__(self, wall: Callable[[], float] = time.monotonic) -> None:
         self.wall = wall
+        self._wall0 = wall()
         self._tracks: dict[int, _Track] = {}
         self.rate = 1.0
         self._rate_known = False
-        self._w_a, self._t_a = wall(), 0.0  # the virtual clock: t_a at wall time w_a, then at ``rate``
         self._floor = 0.0
+        self._sources_cache: list[_Track] = []
+        self._sources_until = -float("inf")  # wall time until which _sources_cache holds
 
-    def _virtual(self, wall: float) -> float:
-        """The mission clock before it waits for the vehicles: ``rate`` times the wall clock."""
-        return self._t_a + self.rate * (wall - self._w_a)
+    def _sources(self, wall: float, exclude: int | None = None) -> list[_Track]:
+        """The vehicles heard within SOURCE_AGE_S (all when none is), less ``exclude``. The
+        full set is cached until a sample is accepted or a source ages out (now() runs far
+        more often than either)."""
+        if exclude is None and wall <= self._sources_until:
+            return self._sources_cache
+        tracks = [tr for sysid, tr in self._tracks.items() if sysid != exclude]
+        fresh = [tr for tr in tracks if self.rate * (wall - tr.wall_s) <= SOURCE_AGE_S]
+        if exclude is None:
+            self._sources_cache = fresh or tracks
+            # fresh ones age out, in order; stale ones come back only with a sample (which clears this)
+            self._sources_until = min(tr.wall_s for tr in fresh) + SOURCE_AGE_S / self.rate if fresh else float("inf")
+        return fresh or tracks
 
-    def _cap(self, wall: float) -> float | None:
-        """MAX_EXTRAPOLATION_S past the lower median of the latest samples of the vehicles heard
-        within SOURCE_AGE_S (of all when none is); None before any sample."""
-        tracks = list(self._tracks.values())
-        sources = [tr for tr in tracks if self.rate * (wall - tr.wall_s) <= SOURCE_AGE_S] or tracks
-        if not sources:
-            return None
-        latest = sorted(tr.t_s for tr in sources)
-        return latest[(len(latest) - 1) // 2] + MAX_EXTRAPOLATION_S
+    def _median_time(self, wall: float, exclude: int | None = None, cap_s: float = float("inf")) -> float | None:
+        """Lower median of the sources' latest times extrapolated to ``wall`` (by at most cap_s)."""
+        ests = sorted(tr.t_s + min(self.rate * (wall - tr.wall_s), cap_s) for tr in self._sources(wall, exclude))
+        return ests[(len(ests) - 1) // 2] if ests else None
 
     def now(self) -> float:
         wall = self.wall()
-        t = self._virtual(wall)
-        cap = self._cap(wall)
-        if cap is not None:
-            t = min(t, cap)  # wait for the vehicles
-        self._floor = max(self._floor, t)  # never runs backwards
+        t = self._median_time(wall, cap_s=MAX_EXTRAPOLATION_S)
+        self._floor = max(self._floor, wall - self._wall0 if t is None else t)  # never runs backwards
         return self._floor
 
     def vehicle_time(self, sysid: int, boot_s: float) -> float:
@@ -115,25 +118,32 @@ class MissionClock:
     def observe(self, sysid: int, boot_s: float) -> Stamp:
         """Judge one timestamped sample; its mission time if accepted."""
         wall = self.wall()
-        t_rx = self._virtual(wall)  # not now(): time the clock spent waiting for silent vehicles passed
         tr = self._tracks.get(sysid)
         if tr is None:
-            tr = self._tracks[sysid] = _Track(t_rx - boot_s, boot_s, wall, t_rx)
+            others = self._median_time(wall)
+            t0 = max(self.now(), others if others is not None else -float("inf"))
+            tr = self._tracks[sysid] = _Track(t0 - boot_s, boot_s, wall, t0)
             tr.window.append((wall, boot_s))
-            return Stamp(t_rx)
+            self._sources_until = -float("inf")
+            return Stamp(t0)
         reason = self._judge(tr.boot_s, tr.wall_s, boot_s, wall)
         if reason is None:
             tr.chain.clear()
-            tr.offset_s = min(tr.offset_s + MAX_DRIFT * (boot_s - tr.boot_s), t_rx - boot_s)
+            others = self._median_time(wall, exclude=sysid)
+            if others is not None:  # follow the others' time (drift), over DRIFT_TAU_S of this vehicle's time
+                gain = min(1.0, (boot_s - tr.boot_s) / DRIFT_TAU_S)
+                tr.offset_s += gain * (others - (boot_s + tr.offset_s))
             self._accept(tr, wall, boot_s)
             return Stamp(tr.t_s)
         if tr.chain and self._judge(tr.chain[-1][1], tr.chain[-1][0], boot_s, wall) is not None:
             tr.chain.clear()
-        tr.chain.append((wall, boot_s, t_rx))
+        tr.chain.append((wall, boot_s))
         if len(tr.chain) < RESYNC_SAMPLES:
             return Stamp(None, reason)
-        tr.offset_s = min(t - b for _, b, t in tr.chain)
-        tr.window = deque((w, b) for w, b, _ in tr.chain[:-1])
+        others = self._median_time(wall, exclude=sysid)  # else its own old time, run on by the wall clock
+        t_new = others if others is not None else tr.t_s + self.rate * (wall - tr.wall_s)
+        tr.offset_s = t_new - boot_s
+        tr.window = deque(tr.chain[:-1])
         tr.chain.clear()
         self._accept(tr, wall, boot_s)
         return Stamp(tr.t_s, None, True)
@@ -149,9 +159,7 @@ class MissionClock:
 
     def _accept(self, tr: _Track, wall: float, boot_s: float) -> None:
         tr.boot_s, tr.wall_s, tr.t_s = boot_s, wall, boot_s + tr.offset_s
-        cap = self._cap(wall)
-        if cap is not None and self._virtual(wall) > cap:  # the vehicles lag (a slow simulator): so does the clock
-            self._w_a, self._t_a = wall, cap
+        self._sources_until = -float("inf")
         tr.window.append((wall, boot_s))
         while len(tr.window) > 2 and wall - tr.window[0][0] > RATE_WINDOW_S:
             tr.window.popleft()
@@ -159,8 +167,8 @@ class MissionClock:
         if wall - w0 > RATE_MIN_SPAN_S:  # the rate from raw vehicle time, never from mission time
             tr.rate = min(max((boot_s - b0) / (wall - w0), RATE_MIN), RATE_MAX)
             rates = sorted(t.rate for t in self._tracks.values() if t.rate is not None)
-            self._w_a, self._t_a = wall, self._virtual(wall)  # re-anchored where it is, to change its rate
             self.rate, self._rate_known = rates[(len(rates) - 1) // 2], True
+            self._sources_until = -float("inf")
 
 
 class FakeWall:

@@ -84,6 +84,7 @@ class ControlLoop:
                  on_tick: Callable[[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
                  log: Callable[[str], None] = lambda s: None) -> None:
         self.rt, self.crew, self.plan, self.dt_s = rt, crew, plan, dt_s
+        self.plan_origin = crew.vehicles[0].origin if crew.vehicles else None
         self.stale_s, self.release_s, self.accel_ff = stale_s, release_s, accel_ff
         self.on_tick, self.log = on_tick, log
         self.pacer = TickPacer(dt_s)
@@ -112,7 +113,7 @@ class ControlLoop:
 
     def _arrays(self, now: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         vs = self.crew.vehicles
-        pos = positions_enu(vs)
+        pos = positions_enu(vs, self.plan_origin)
         vel = np.array([v.vel_enu_m_s if v.vel_enu_m_s is not None else (0.0,) * 3 for v in vs], dtype=float)
         return pos, vel, self._fresh(now)
 

@@ -36,9 +36,8 @@ to a vehicle commanded within its limits before the autopilot answers.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
-
-import numpy as np
 
 from formation.vehicle_model import VehicleLimits
 
@@ -84,26 +83,29 @@ def check_fix(lat_deg: float, lon_deg: float, alt_m: float) -> Rejection | None:
     return None
 
 
-def check_velocity(vel_enu_m_s: np.ndarray, bounds: Bounds) -> Rejection | None:
+def check_velocity(vel_enu_m_s: Iterable[float], bounds: Bounds) -> Rejection | None:
     """Horizontal speed and climb/descent rate within the bounds."""
-    speed = math.hypot(vel_enu_m_s[0], vel_enu_m_s[1])
-    up = float(vel_enu_m_s[2])
-    if speed > bounds.speed_m_s or not -bounds.descent_m_s <= up <= bounds.climb_m_s:
-        return Rejection("velocity", f"velocity {speed:.1f} m/s horizontal, {up:+.1f} m/s up beyond the limits")
+    ve, vn, vu = (float(x) for x in vel_enu_m_s)
+    speed = math.hypot(ve, vn)
+    if speed > bounds.speed_m_s or not -bounds.descent_m_s <= vu <= bounds.climb_m_s:
+        return Rejection("velocity", f"velocity {speed:.1f} m/s horizontal, {vu:+.1f} m/s up beyond the limits")
     return None
 
 
-def check_jump(dpos_enu_m: np.ndarray, vel0_enu_m_s: np.ndarray, vel1_enu_m_s: np.ndarray, dt_s: float,
-               bounds: Bounds) -> Rejection | None:
-    """A displacement ``dpos_enu_m`` over ``dt_s`` (>= 0) that a vehicle within the bounds
-    could make, given the velocities reported at both ends (see the module docstring)."""
+def check_jump(dpos_enu_m: Iterable[float], vel0_enu_m_s: Iterable[float], vel1_enu_m_s: Iterable[float],
+               dt_s: float, bounds: Bounds) -> Rejection | None:
+    """A displacement ``dpos_enu_m`` (3 metres) over ``dt_s`` that a vehicle within the
+    bounds could make, given the velocities reported at both ends (see the module docstring).
+    Plain floats: this runs for every sample."""
     dt = max(dt_s, 0.0)
-    resid = dpos_enu_m - 0.5 * (vel0_enu_m_s + vel1_enu_m_s) * dt
+    de, dn, du = (float(x) for x in dpos_enu_m)
+    (e0, n0, u0), (e1, n1, u1) = ((float(x) for x in vel0_enu_m_s), (float(x) for x in vel1_enu_m_s))
     slack = VEL_NOISE_M_S * dt + bounds.accel_m_s2 * dt * dt / 4.0
-    horiz = math.hypot(dpos_enu_m[0], dpos_enu_m[1])
-    up = float(dpos_enu_m[2])
-    if (horiz > NOISE_H_M + bounds.speed_m_s * dt or math.hypot(resid[0], resid[1]) > NOISE_H_M + slack
-            or not -(NOISE_V_M + bounds.descent_m_s * dt) <= up <= NOISE_V_M + bounds.climb_m_s * dt
-            or abs(resid[2]) > NOISE_V_M + slack):
-        return Rejection("jump", f"moved {horiz:.1f} m horizontally, {up:+.1f} m up in {dt:.2f} s")
+    horiz = math.hypot(de, dn)
+    resid_h = math.hypot(de - 0.5 * (e0 + e1) * dt, dn - 0.5 * (n0 + n1) * dt)
+    resid_u = du - 0.5 * (u0 + u1) * dt
+    if (horiz > NOISE_H_M + bounds.speed_m_s * dt or resid_h > NOISE_H_M + slack
+            or not -(NOISE_V_M + bounds.descent_m_s * dt) <= du <= NOISE_V_M + bounds.climb_m_s * dt
+            or abs(resid_u) > NOISE_V_M + slack):
+        return Rejection("jump", f"moved {horiz:.1f} m horizontally, {du:+.1f} m up in {dt:.2f} s")
     return None

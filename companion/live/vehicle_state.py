@@ -21,7 +21,7 @@ from typing import Callable
 
 import numpy as np
 
-from formation.frames import enu_to_ned, geodetic_to_enu
+from formation.frames import displacement_enu_m, enu_to_ned, geodetic_to_enu
 from formation.mission import Origin
 from formation.vehicle_model import VehicleLimits
 from companion.live import plausibility
@@ -97,6 +97,8 @@ class VehicleState:
     @property
     def pos_enu_m(self) -> np.ndarray | None:
         """Position in the mission frame (east, north, up metres about the mission origin)."""
+        if self._pos_enu_m is None and self.lla is not None:
+            self._pos_enu_m = geodetic_to_enu(np.array([self.lla]), self.origin)[0]
         return self._pos_enu_m
 
     @property
@@ -176,16 +178,16 @@ class VehicleState:
         stamp = self._on_position(self.sysid, msg.time_boot_ms * 1e-3) if self._on_position else Stamp(self.t_any_s)
         if stamp.t_s is None:
             return self._reject(plausibility.Rejection(stamp.reject, f"time_boot_ms {msg.time_boot_ms}"))
-        pos = geodetic_to_enu(np.array([lla]), self.origin)[0]
-        if self._pos_enu_m is not None and self.vel_enu_m_s is not None and self.t_sample_s is not None:
-            bad = plausibility.check_jump(pos - self._pos_enu_m, self.vel_enu_m_s, vel, stamp.t_s - self.t_sample_s,
-                                          self.bounds)
+        if self.lla is not None and self.vel_enu_m_s is not None and self.t_sample_s is not None:
+            bad = plausibility.check_jump(displacement_enu_m(self.lla, lla), self.vel_enu_m_s, vel,
+                                          stamp.t_s - self.t_sample_s, self.bounds)
             if bad is not None:
                 return self._reject(bad)
         if stamp.resync:
             self._log(f"{self.name}: vehicle clock restarted (reboot or clock step): time_boot_ms now "
                       f"{msg.time_boot_ms}")
-        self.lla, self._pos_enu_m, self.vel_enu_m_s = lla, pos, vel
+        self.lla, self.vel_enu_m_s = lla, vel
+        self._pos_enu_m = None  # converted on first use (vectorised at the control tick)
         self._relative_alt_m = msg.relative_alt * 1e-3
         if self.home_alt_amsl_m is None:
             self.home_alt_amsl_m = (msg.alt - msg.relative_alt) * 1e-3
@@ -245,10 +247,15 @@ class VehicleState:
             self._log(f"{self.name}: command {msg.command} result {MavResult(msg.result).name if msg.result in MavResult._value2member_map_ else msg.result}")
 
 
-def positions_enu(vehicles: list[VehicleState]) -> np.ndarray:
-    """(N, 3) mission-frame positions of all vehicles (NaN where none yet)."""
+def positions_enu(vehicles: list[VehicleState], origin: Origin) -> np.ndarray:
+    """(N, 3) mission-frame positions of all vehicles in one geodesy call (NaN where none yet)."""
     out = np.full((len(vehicles), 3), np.nan)
+    todo = [i for i, v in enumerate(vehicles) if v.lla is not None and v._pos_enu_m is None]
+    if todo:
+        enu = geodetic_to_enu(np.array([vehicles[i].lla for i in todo]), origin)
+        for k, i in enumerate(todo):
+            vehicles[i]._pos_enu_m = enu[k]
     for i, v in enumerate(vehicles):
-        if v.pos_enu_m is not None:
-            out[i] = v.pos_enu_m
+        if v._pos_enu_m is not None:
+            out[i] = v._pos_enu_m
     return out
