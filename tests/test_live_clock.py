@@ -32,25 +32,16 @@ def test_vehicles_with_different_boot_times_share_the_clock():
     assert clock.vehicle_time(1, sim_t + 5.0) == pytest.approx(clock.vehicle_time(2, sim_t + 50.0), abs=0.01)
 
 
-def test_a_late_first_sample_is_forgotten_within_the_drift_time_constant():
-    """Vehicle 2's first sample arrives 20 ms late, so its offset starts 20 ms off; it
-    follows vehicle 1 with DRIFT_TAU_S = 1 s: after 4.5 s the error is 20 ms x e^-4.5 = 0.2 ms.
-    A later single late sample moves it by at most its share (0.05 s / 1 s of 20 ms)."""
+def test_offset_takes_the_least_delayed_sample():
     wall = FakeWall(0.0)
     clock = MissionClock(wall)
     for k in range(100):
         wall.advance(0.05)
         clock.observe(1, k * 0.05)
-        if k < 10:
-            continue  # vehicle 2 is heard from k = 10 on; its first sample and the one at k = 60 are late
-        wall.advance(0.02 if k in (10, 60) else 0.0)
+        if k == 10:
+            wall.advance(0.02)  # vehicle 2's first sample arrives late
         clock.observe(2, 100 + k * 0.05)
-        wall.advance(-0.02 if k in (10, 60) else 0.0)
-        if k == 59:
-            before = clock.vehicle_time(2, 102.0) - clock.vehicle_time(1, 2.0)
-        if k == 60:
-            assert abs(clock.vehicle_time(2, 102.0) - clock.vehicle_time(1, 2.0) - before) <= 0.05 * 0.02 + 1e-9
-    assert clock.vehicle_time(2, 102.0) == pytest.approx(clock.vehicle_time(1, 2.0), abs=1e-3)
+    assert clock.vehicle_time(2, 100 + 2.0) == pytest.approx(clock.vehicle_time(1, 2.0), abs=1e-6)
 
 
 def _fleet(wall, clock, rates, boots, seconds, period=0.05, hook=None):
@@ -164,6 +155,17 @@ def test_a_vehicle_whose_clock_runs_fast_does_not_speed_up_mission_time():
     _fleet(wall, clock, (1.0, 2.0, 1.0), (5.0, 50.0, 500.0), 20.0)
     assert clock.rate == pytest.approx(1.0, rel=1e-6)
     assert clock.now() == pytest.approx(20.0, abs=0.3)  # wall time: the first sample at wall 0.05 read 0.05
+
+
+def test_a_reference_vehicle_whose_clock_runs_fast_hands_over_to_the_others():
+    """Vehicle 1, heard first, runs twice as fast as the two others: mission time follows
+    the others' rate (it is out of RATE_TOL of their median) and their samples stay fresh."""
+    wall = FakeWall(0.0)
+    clock = MissionClock(wall)
+    last = _fleet(wall, clock, (2.0, 1.0, 1.0), (5.0, 50.0, 500.0), 20.0)
+    assert clock.rate == pytest.approx(1.0, rel=1e-6)
+    now = clock.now()
+    assert now - last[2].t_s <= 0.05 + 1e-9 and now - last[3].t_s <= 0.05 + 1e-9
 
 
 def test_clock_never_runs_backwards():

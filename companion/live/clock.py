@@ -5,29 +5,33 @@ so that against a simulator run ``--speedup K`` times faster than the wall clock
 behaves exactly as in real time. Mission time:
 
 - before any vehicle timestamp: the wall clock (from the start);
-- then: the vehicles' time. Each vehicle's latest accepted sample (time_boot_ms plus
-  its offset) is extrapolated at the mission rate, never more than MAX_EXTRAPOLATION_S;
-  mission time is the lower median of these over the vehicles heard within
-  SOURCE_AGE_S (over all of them when none is), and never runs backwards. When every
-  vehicle falls silent (or a sped-up simulator lags) mission time waits for them, so
-  ages between vehicles stay honest and no tick runs on a clock the vehicles have not
-  reached; when they are heard again, the time they were silent has passed (their own
-  stamps say so). One vehicle out of two or more cannot move the lower median ahead.
-- its rate: the lower median of the vehicles' rates (raw time_boot_ms over wall time
-  over RATE_WINDOW_S, within [RATE_MIN, RATE_MAX]); it extrapolates and bounds stamps.
+- then: the freshest sample's time over the vehicles heard within SOURCE_AGE_S (all of
+  them when none is), extrapolated at the reference vehicle's rate but never more than
+  MAX_EXTRAPOLATION_S ahead of it, and never backwards. When every vehicle falls silent
+  (or a sped-up simulator lags) mission time waits for them, so ages between vehicles
+  stay honest and no tick runs on a clock the vehicles have not reached; when they are
+  heard again, the time they were silent has passed (their own stamps say so).
 
-A vehicle's offset is set at its first sample so that it reads the others' time then
-(or the wall clock, for the first vehicle), and then follows the others with a time
-constant of DRIFT_TAU_S of its own seconds: clocks that run at different rates (PX4 SIH
-runs 2.4 % slow against the host) stay together; alone, a vehicle is the mission clock.
+Each vehicle's samples map to mission time by its own offset. The reference vehicle
+(the first heard; another one when it falls silent) keeps the offset of its first
+sample: its time_boot_ms is mission time, as long as its rate stays within RATE_TOL of
+the lower median of the vehicles' rates (else the vehicle with that rate takes over).
+Every other offset is the smallest (the reference's time at reception - time_boot_ms)
+seen, the estimate least affected by link delay, allowed to rise by MAX_DRIFT of the
+vehicle seconds elapsed, so a clock that runs slower than the reference (PX4 SIH runs
+2.4 % slow against the host) is followed; a sample is so never mapped after the
+reference's time, and no vehicle but the reference moves mission time.
+(A median of the vehicles' times, each offset estimated against it, was measured to
+lose time: every estimate least affected by delay lowers the median it is taken against.)
 
 A stamp is judged against the vehicle's last accepted one: earlier is ``out_of_order``
-(within REORDER_S) or ``time_back``; further ahead than the mission rate (+ RATE_TOL)
-allows over the wall time between them (+ DELAY_ALLOWANCE_S for link delay) is
-``time_jump``: so one vehicle's clock, alone or not, can never jump mission time. A
-rejected stamp costs that sample only. Rejected stamps that agree with each other,
-RESYNC_SAMPLES in a row with nothing accepted meanwhile (a reboot: time_boot_ms back to
-0; a clock step), start the vehicle on a new offset (``Stamp.resync``).
+(within REORDER_S) or ``time_back``; further ahead than the lower median of the
+vehicles' rates (raw time_boot_ms over wall time over RATE_WINDOW_S) plus RATE_TOL allows
+over the wall time between them (+ DELAY_ALLOWANCE_S for link delay) is ``time_jump``.
+So no stamp, the reference's included, jumps mission time: a rejected stamp costs that
+sample only. Rejected stamps that agree with each other, RESYNC_SAMPLES in a row with
+nothing accepted meanwhile (a reboot: time_boot_ms back to 0; a clock step), start the
+vehicle on a new offset that continues the time it had (``Stamp.resync``).
 The wall clock is injectable (``wall``) so tests run on simulated time.
 """
 
@@ -44,7 +48,7 @@ RATE_MIN, RATE_MAX = 0.05, 200.0
 RATE_TOL = 0.1  # a vehicle's clock may run this much faster than the mission rate (drift, rate noise)
 MAX_EXTRAPOLATION_S = 0.25  # mission seconds the clock runs ahead of a vehicle's latest sample
 SOURCE_AGE_S = 0.5  # mission seconds (wall x rate) since a vehicle's last sample for it to steer the clock
-DRIFT_TAU_S = 1.0  # vehicle seconds over which an offset follows the other vehicles' time
+MAX_DRIFT = 0.2  # mission seconds an offset may rise per vehicle second (drift, vehicles that paused)
 DELAY_ALLOWANCE_S = 0.5  # wall seconds by which the previous sample may have been delayed more than this one
 REORDER_S = 1.0  # a stamp this little before the last one is a reordered datagram
 RESYNC_SAMPLES = 5
@@ -73,41 +77,41 @@ class _Track:
 
 
 class MissionClock:
-    """``now()`` is mission time in seconds; ``observe(sysid, boot_s)`` judges and feeds a sample."""
+    """``now()`` is mission time in seconds; ``observe(sysid, boot_s)`` judges and feeds a sample.
+    ``rate``: mission seconds per wall second (the reference vehicle's); ``rate_bound``: the
+    lower median of the vehicles' rates, which bounds how far a stamp may advance."""
 
     def __init__(self, wall: Callable[[], float] = time.monotonic) -> None:
         self.wall = wall
         self._wall0 = wall()
         self._tracks: dict[int, _Track] = {}
+        self._reference: int | None = None
         self.rate = 1.0
-        self._rate_known = False
+        self.rate_bound: float | None = None
         self._floor = 0.0
         self._sources_cache: list[_Track] = []
         self._sources_until = -float("inf")  # wall time until which _sources_cache holds
 
-    def _sources(self, wall: float, exclude: int | None = None) -> list[_Track]:
-        """The vehicles heard within SOURCE_AGE_S (all when none is), less ``exclude``. The
-        full set is cached until a sample is accepted or a source ages out (now() runs far
-        more often than either)."""
-        if exclude is None and wall <= self._sources_until:
+    def _sources(self, wall: float) -> list[_Track]:
+        """The vehicles heard within SOURCE_AGE_S (all when none is). Cached until a sample is
+        accepted or a source ages out (now() runs far more often than either)."""
+        if wall <= self._sources_until:
             return self._sources_cache
-        tracks = [tr for sysid, tr in self._tracks.items() if sysid != exclude]
+        tracks = list(self._tracks.values())
         fresh = [tr for tr in tracks if self.rate * (wall - tr.wall_s) <= SOURCE_AGE_S]
-        if exclude is None:
-            self._sources_cache = fresh or tracks
-            # fresh ones age out, in order; stale ones come back only with a sample (which clears this)
-            self._sources_until = min(tr.wall_s for tr in fresh) + SOURCE_AGE_S / self.rate if fresh else float("inf")
-        return fresh or tracks
-
-    def _median_time(self, wall: float, exclude: int | None = None, cap_s: float = float("inf")) -> float | None:
-        """Lower median of the sources' latest times extrapolated to ``wall`` (by at most cap_s)."""
-        ests = sorted(tr.t_s + min(self.rate * (wall - tr.wall_s), cap_s) for tr in self._sources(wall, exclude))
-        return ests[(len(ests) - 1) // 2] if ests else None
+        self._sources_cache = fresh or tracks
+        # fresh ones age out, in order; stale ones come back only with a sample (which clears this)
+        self._sources_until = min(tr.wall_s for tr in fresh) + SOURCE_AGE_S / self.rate if fresh else float("inf")
+        return self._sources_cache
 
     def now(self) -> float:
         wall = self.wall()
-        t = self._median_time(wall, cap_s=MAX_EXTRAPOLATION_S)
-        self._floor = max(self._floor, wall - self._wall0 if t is None else t)  # never runs backwards
+        sources = self._sources(wall)
+        if sources:
+            t = max(tr.t_s + min(self.rate * (wall - tr.wall_s), MAX_EXTRAPOLATION_S) for tr in sources)
+        else:
+            t = wall - self._wall0
+        self._floor = max(self._floor, t)  # never runs backwards
         return self._floor
 
     def vehicle_time(self, sysid: int, boot_s: float) -> float:
@@ -115,49 +119,55 @@ class MissionClock:
         tr = self._tracks.get(sysid)
         return boot_s + (tr.offset_s if tr is not None else 0.0)
 
+    def _reference_time(self, wall: float) -> float:
+        """The reference vehicle's time now (its latest sample run on at its rate), else mission time."""
+        ref = self._tracks.get(self._reference) if self._reference is not None else None
+        return ref.t_s + self.rate * (wall - ref.wall_s) if ref is not None else self.now()
+
     def observe(self, sysid: int, boot_s: float) -> Stamp:
         """Judge one timestamped sample; its mission time if accepted."""
         wall = self.wall()
         tr = self._tracks.get(sysid)
+        if self._reference is not None and self._tracks[self._reference] not in self._sources(wall):
+            self._reference = None  # silent: the next vehicle heard takes over
+        t_rx = self._reference_time(wall) if sysid != self._reference else self.now()
         if tr is None:
-            others = self._median_time(wall)
-            t0 = max(self.now(), others if others is not None else -float("inf"))
-            tr = self._tracks[sysid] = _Track(t0 - boot_s, boot_s, wall, t0)
+            tr = self._tracks[sysid] = _Track(t_rx - boot_s, boot_s, wall, t_rx)
             tr.window.append((wall, boot_s))
+            self._reference = sysid if self._reference is None else self._reference
             self._sources_until = -float("inf")
-            return Stamp(t0)
+            return Stamp(t_rx)
         reason = self._judge(tr.boot_s, tr.wall_s, boot_s, wall)
         if reason is None:
             tr.chain.clear()
-            others = self._median_time(wall, exclude=sysid)
-            if others is not None:  # follow the others' time (drift), over DRIFT_TAU_S of this vehicle's time
-                gain = min(1.0, (boot_s - tr.boot_s) / DRIFT_TAU_S)
-                tr.offset_s += gain * (others - (boot_s + tr.offset_s))
-            self._accept(tr, wall, boot_s)
+            if self._reference is None:
+                self._reference = sysid
+            elif sysid != self._reference:
+                tr.offset_s = min(tr.offset_s + MAX_DRIFT * (boot_s - tr.boot_s), t_rx - boot_s)
+            self._accept(sysid, tr, wall, boot_s)
             return Stamp(tr.t_s)
         if tr.chain and self._judge(tr.chain[-1][1], tr.chain[-1][0], boot_s, wall) is not None:
             tr.chain.clear()
         tr.chain.append((wall, boot_s))
         if len(tr.chain) < RESYNC_SAMPLES:
             return Stamp(None, reason)
-        others = self._median_time(wall, exclude=sysid)  # else its own old time, run on by the wall clock
-        t_new = others if others is not None else tr.t_s + self.rate * (wall - tr.wall_s)
+        t_new = t_rx if sysid != self._reference else tr.t_s + self.rate * (wall - tr.wall_s)  # its time went on
         tr.offset_s = t_new - boot_s
         tr.window = deque(tr.chain[:-1])
         tr.chain.clear()
-        self._accept(tr, wall, boot_s)
+        self._accept(sysid, tr, wall, boot_s)
         return Stamp(tr.t_s, None, True)
 
     def _judge(self, boot0_s: float, wall0_s: float, boot_s: float, wall_s: float) -> str | None:
         """Why ``boot_s`` (received at ``wall_s``) cannot follow ``boot0_s`` (at ``wall0_s``), or None."""
         if boot_s < boot0_s:
             return "out_of_order" if boot_s >= boot0_s - REORDER_S else "time_back"
-        rate_hi = self.rate * (1.0 + RATE_TOL) if self._rate_known else RATE_MAX
+        rate_hi = self.rate_bound * (1.0 + RATE_TOL) if self.rate_bound is not None else RATE_MAX
         if boot_s - boot0_s > rate_hi * (wall_s - wall0_s + DELAY_ALLOWANCE_S):
             return "time_jump"
         return None
 
-    def _accept(self, tr: _Track, wall: float, boot_s: float) -> None:
+    def _accept(self, sysid: int, tr: _Track, wall: float, boot_s: float) -> None:
         tr.boot_s, tr.wall_s, tr.t_s = boot_s, wall, boot_s + tr.offset_s
         self._sources_until = -float("inf")
         tr.window.append((wall, boot_s))
@@ -166,9 +176,13 @@ class MissionClock:
         w0, b0 = tr.window[0]
         if wall - w0 > RATE_MIN_SPAN_S:  # the rate from raw vehicle time, never from mission time
             tr.rate = min(max((boot_s - b0) / (wall - w0), RATE_MIN), RATE_MAX)
-            rates = sorted(t.rate for t in self._tracks.values() if t.rate is not None)
-            self.rate, self._rate_known = rates[(len(rates) - 1) // 2], True
-            self._sources_until = -float("inf")
+            rated = sorted((t.rate, s) for s, t in self._tracks.items() if t.rate is not None)
+            self.rate_bound, median = rated[(len(rated) - 1) // 2]
+            ref = self._tracks[self._reference] if self._reference is not None else None
+            if ref is None or ref.rate is None or not (self.rate_bound / (1.0 + RATE_TOL) <= ref.rate
+                                                        <= self.rate_bound * (1.0 + RATE_TOL)):
+                self._reference = median  # a reference whose clock runs off the others' hands over
+            self.rate = self._tracks[self._reference].rate or self.rate
 
 
 class FakeWall:
