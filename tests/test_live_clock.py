@@ -108,6 +108,15 @@ def test_a_vehicle_whose_stamps_all_jump_ahead_is_followed_on_a_new_offset_witho
     assert clock.now() == pytest.approx(wall(), abs=0.06)  # the run's time (started at wall 0), not an hour on
 
 
+def test_the_reference_vehicle_stepping_an_hour_ahead_does_not_move_the_clock():
+    wall = FakeWall(0.0)
+    clock = MissionClock(wall)
+    last = _fleet(wall, clock, (1.0, 1.0), (3.0, 40.0), 10.0,
+                  hook=lambda k, step, boot: boot + 3600.0 if k == 0 and step >= 100 else boot)
+    assert clock.now() == pytest.approx(wall(), abs=0.06)
+    assert last[1].t_s == pytest.approx(last[2].t_s, abs=0.06)
+
+
 def test_reboot_starts_a_new_offset_and_mission_time_runs_on():
     """time_boot_ms back to 0 mid-run: RESYNC_SAMPLES samples are rejected (0.25 s at 20 Hz,
     less than stale_s), then the vehicle is followed again; mission time neither jumps
