@@ -1,8 +1,9 @@
 """Telemetry messages for the vehicles that are due, from the world arrays.
 
 Positions get the configured GPS noise here (a seeded white noise per report) and the
-injected GPS glitches (``--gps-glitch``: an offset while it lasts), then are converted to geodetic (GLOBAL_POSITION_INT, GPS_RAW_INT) and to each vehicle's
-own local frame (LOCAL_POSITION_NED), all vectorised over the due vehicles.
+injected GPS glitches (``--gps-glitch``: an offset while it lasts), then are converted
+to geodetic (GLOBAL_POSITION_INT, GPS_RAW_INT) and to each vehicle's own local frame
+(LOCAL_POSITION_NED), all vectorised over the due vehicles.
 """
 
 from __future__ import annotations

@@ -26,12 +26,11 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from pymavlink.generator.mavcrc import x25crc
 
-from formation.mission import MissionError, load_mission
+from formation.mission import MissionError, Origin, load_mission
 from companion.live.clock import FakeWall, MissionClock
 from companion.live.codec import Link
 from companion.live.router import Router
 from companion.live.vehicle_state import VehicleState
-from formation.mission import Origin
 
 REPO = Path(__file__).resolve().parents[1]
 MISSIONS = REPO / "missions"
@@ -131,9 +130,9 @@ def test_a_corrupted_frame_is_counted_bad_and_the_next_one_still_read(rx, good, 
 
 BASE_TEXT = (MISSIONS / "static.yaml").read_text()
 BASE = yaml.safe_load(BASE_TEXT)
-values = st.recursive(st.none() | st.booleans() | st.integers(-10**6, 10**6) | st.floats() | st.text(max_size=10),
-                      lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=8), inner, max_size=3),
-                      max_leaves=6)
+scalars = st.none() | st.booleans() | st.integers(-10**6, 10**6) | st.floats() | st.text(max_size=10)
+values = st.recursive(scalars, lambda inner: st.lists(inner, max_size=3)
+                      | st.dictionaries(st.text(max_size=8), inner, max_size=3), max_leaves=6)
 
 
 def _paths(node, prefix=()):

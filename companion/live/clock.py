@@ -181,8 +181,8 @@ class MissionClock:
             ref = self._tracks[self._reference] if self._reference is not None else None
             if ref is None or ref.rate is None or not (self.rate_bound / (1.0 + RATE_TOL) <= ref.rate
                                                         <= self.rate_bound * (1.0 + RATE_TOL)):
-                self._reference = median  # a reference whose clock runs off the others' hands over
-            self.rate = self._tracks[self._reference].rate or self.rate
+                self._reference, ref = median, self._tracks[median]  # a clock off the others' hands over
+            self.rate = ref.rate if ref.rate is not None else self.rate
 
 
 class FakeWall:

@@ -9,10 +9,10 @@ internal error (any other exception: a bug; its traceback is kept in
 the goal, or at ``duration_s``: ``end_reason`` says which) with vehicles lost or
 released (telemetry lost, or out of the offboard mode by themselves): summary.json's
 ``released`` says which, why, when and in what state they ended; 128 + signal number
-when interrupted (130 Ctrl-C, 143 SIGTERM). Whatever happens, the vehicles heard are brought to a safe state
-(``mission.abort``: brake-and-hold or land) and telemetry.tlog, events.log,
-trajectory.csv and summary.json are closed and written (trajectory.csv and the tlog are
-also written while flying, so a hard crash leaves them readable).
+when interrupted (130 Ctrl-C, 143 SIGTERM). Whatever happens, the vehicles heard are
+brought to a safe state (``mission.abort``: brake-and-hold or land) and telemetry.tlog,
+events.log, trajectory.csv and summary.json are closed and written (trajectory.csv and
+the tlog are also written while flying, so a hard crash leaves them readable).
 """
 
 from __future__ import annotations
