@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 from formation.mission import MissionError, load_mission
-from sim_bridge.faults import FaultSpecError, link_faults, parse_failure, parse_outage
+from sim_bridge.faults import FaultSpecError, link_faults, parse_failure, parse_gps_glitch, parse_outage
 from sim_bridge.server import SimConfig, Simulator
 from sim_bridge.spawn import grid_spawn, mission_spawn, spread_homes
 
@@ -41,6 +41,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--fail", action="append", default=[], metavar="SYSID:T",
                     help="SYSID stops responding and descends at sim time T (repeatable)")
     ap.add_argument("--gps-noise-m", type=float, default=0.0, help="std dev of reported position noise, m")
+    ap.add_argument("--gps-glitch", action="append", default=[], metavar="SYSID:T0:T1:DE,DN",
+                    help="SYSID reports its position DE m east, DN m north off from sim time T0 to T1 (repeatable)")
     ap.add_argument("--wind-m-s", metavar="E,N", help="mean wind, m/s east and north")
     ap.add_argument("--gust-std-m-s", type=float, default=0.0, metavar="S",
                     help="std of each vehicle's Gauss-Markov gust per horizontal axis (half vertically), m/s")
@@ -113,7 +115,8 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
                      gps_noise_m=args.gps_noise_m, wind_m_s=wind, gust_std_m_s=args.gust_std_m_s,
                      gust_tau_s=args.gust_tau_s, vehicle_model=args.vehicle_model,
                      vehicle_params=parse_assignments(args.vehicle_param, "--vehicle-param"),
-                     nav_params=parse_assignments(args.nav_param, "--nav-param"))
+                     nav_params=parse_assignments(args.nav_param, "--nav-param"),
+                     gps_glitches=[parse_gps_glitch(g) for g in args.gps_glitch])
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -24,7 +24,7 @@ from sim_bridge import messages as m
 from sim_bridge import streams as s
 from sim_bridge.autopilot import Vehicle
 from sim_bridge.clock import SimClock
-from sim_bridge.faults import LinkFaults, Outage, in_outage
+from sim_bridge.faults import GpsGlitch, LinkFaults, Outage, in_outage
 from sim_bridge.fleet_model import FleetModel
 from sim_bridge.navigation import NAV_DEFAULTS, send_time_s, with_nav_overrides
 from sim_bridge.geo import LocalFrame
@@ -59,6 +59,7 @@ class SimConfig:
     outages: list[Outage] = field(default_factory=list)
     failures: list[tuple[int, float]] = field(default_factory=list)
     gps_noise_m: float = 0.0
+    gps_glitches: list[GpsGlitch] = field(default_factory=list)
     wind_m_s: tuple[float, float] | None = None
     gust_std_m_s: float = 0.0
     gust_tau_s: float = 3.0
@@ -103,7 +104,7 @@ class Simulator(MessageHandlers):
         self.slot_owner: list[tuple[Endpoint, Peer]] = []
         self.clock = SimClock(cfg.speedup, wall_s)
         self.telemetry = Telemetry(self.world, self.vehicles, self.frames, spawn.origin, self.clock,
-                                   cfg.gps_noise_m, cfg.seed, nav.no_position_s)
+                                   cfg.gps_noise_m, cfg.seed, nav.no_position_s, tuple(cfg.gps_glitches))
         for v in self.vehicles:
             self.telemetry.home_lla(v)
         self.ctx = c.CommandContext(self.streams, self.build_one, self.enu_from_geodetic)

@@ -1,8 +1,9 @@
 """Telemetry messages for the vehicles that are due, from the world arrays.
 
 Positions and velocities are the estimator's (the fleet model's reported state), plus
-the configured GPS noise here (a seeded white noise per report); they are converted to
-geodetic (GLOBAL_POSITION_INT, GPS_RAW_INT) and to each vehicle's own local frame
+the configured GPS noise here (a seeded white noise per report) and the injected GPS
+glitches (``--gps-glitch``: an offset while it lasts); they are converted to geodetic
+(GLOBAL_POSITION_INT, GPS_RAW_INT) and to each vehicle's own local frame
 (LOCAL_POSITION_NED), all vectorised over the due vehicles. Each message is stamped with
 its send instant on the vehicle's clock. GLOBAL_POSITION_INT's ``relative_alt`` is taken
 from the autopilot's HOME altitude, which PX4 keeps moving (``alt`` AMSL does not).
@@ -20,6 +21,7 @@ from sim_bridge import messages as m
 from sim_bridge import streams as s
 from sim_bridge.autopilot import Vehicle
 from sim_bridge.clock import SimClock
+from sim_bridge.faults import GpsGlitch, glitch_offsets_m
 from sim_bridge.geo import LocalFrame
 from sim_bridge.world import World
 
@@ -31,8 +33,10 @@ class Telemetry:
     """Builds outgoing messages for vehicles of one world."""
 
     def __init__(self, world: World, vehicles: list[Vehicle], frames: list[LocalFrame], origin: Origin,
-                 clock: SimClock, gps_noise_m: float = 0.0, seed: int = 0, no_position_s: float = 0.0) -> None:
+                 clock: SimClock, gps_noise_m: float = 0.0, seed: int = 0, no_position_s: float = 0.0,
+                 gps_glitches: tuple[GpsGlitch, ...] = ()) -> None:
         self.world, self.vehicles, self.frames, self.origin, self.clock = world, vehicles, frames, origin, clock
+        self.gps_glitches = list(gps_glitches)
         self.rot = np.stack([f.rot for f in frames])
         self.off = np.stack([f.offset_m for f in frames])
         self.gps_noise_m = gps_noise_m
@@ -115,6 +119,8 @@ class Telemetry:
         pos = rep_pos[idx]
         if self.gps_noise_m > 0:
             pos = pos + self.rng.normal(0.0, self.gps_noise_m, pos.shape)
+        if self.gps_glitches:
+            pos = pos + glitch_offsets_m(self.gps_glitches, [vs[i].sysid for i in idx.tolist()], times)
         vel = rep_vel[idx]
         boot = [int(t * 1000) for t in times.tolist()]
         out = []
