@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from formation.mission import MissionError, load_mission
+from formation.signing import load_key
 from sim_bridge.faults import FaultSpecError, link_faults, parse_failure, parse_outage
 from sim_bridge.server import SimConfig, Simulator
 from sim_bridge.spawn import grid_spawn, mission_spawn, spread_homes
@@ -42,6 +43,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="SYSID stops responding and descends at sim time T (repeatable)")
     ap.add_argument("--gps-noise-m", type=float, default=0.0, help="std dev of reported position noise, m")
     ap.add_argument("--wind-m-s", metavar="E,N", help="constant wind, m/s east and north")
+    ap.add_argument("--signing-key", metavar="FILE",
+                    help="MAVLink 2 signing: every vehicle signs with this key (64 hex digits or a passphrase)")
+    ap.add_argument("--require-signing", action="store_true",
+                    help="drop (and count) unsigned messages; wrongly signed ones are always dropped")
     ap.add_argument("--refuse-arm", action="append", type=int, default=[], metavar="SYSID",
                     help="test fault: SYSID refuses every arming request with a PreArm reason (repeatable)")
     ap.add_argument("--deny-mode", action="append", default=[], metavar="SYSID:MODE",
@@ -82,11 +87,17 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         except ValueError:
             raise ValueError(f"--wind-m-s: expected E,N, got {args.wind_m_s!r}") from None
         wind = (e, n)
+    key = None
+    if args.signing_key:
+        key = load_key(args.signing_key)
+    elif args.require_signing:
+        raise ValueError("--require-signing: needs --signing-key FILE")
     return SimConfig(personality=args.personality, base_port=args.base_port, shared_port=args.shared_port,
                      out_base=args.out_base, speedup=args.speedup, rate_hz=args.rate_hz,
                      ready_after_s=args.ready_after_s, seed=args.seed, up=up, down=down,
                      outages=[parse_outage(o) for o in args.outage], failures=[parse_failure(f) for f in args.fail],
-                     gps_noise_m=args.gps_noise_m, wind_m_s=wind)
+                     gps_noise_m=args.gps_noise_m, wind_m_s=wind, signing_key=key,
+                     require_signing=args.require_signing)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -93,6 +93,14 @@ class MessageHandlers:
         """MAVFTP: no files here; the NAK makes MAVProxy fetch parameters with PARAM_REQUEST_LIST at once."""
         self.send(v, m.ftp_reply(msg.payload, msg.get_srcSystem(), msg.get_srcComponent()), peer)
 
+    def on_setup_signing(self, v: Vehicle, msg, peer: Peer, t: float) -> None:
+        """A new key (or all zeros: signing off); a vehicle that signs takes it only signed with its key."""
+        if self.signing.key(v.sysid) is not None and not msg.get_signed():
+            self.counters["setup_signing_refused"] += 1
+            return
+        self.signing.set_key(v.sysid, bytes(msg.secret_key), msg.initial_timestamp)
+        self.counters["setup_signing"] += 1
+
     def on_timesync(self, v: Vehicle, msg, peer: Peer, t: float) -> None:
         if msg.tc1 == 0:
             self.send(v, m.timesync_reply(int(t * 1e9), msg.ts1), peer)

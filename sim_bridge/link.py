@@ -3,7 +3,8 @@
 An :class:`Endpoint` is one bound UDP socket serving one vehicle (or, with
 ``--shared-port``, all of them). Every peer that sent to it within PEER_TIMEOUT_S
 (wall) receives its vehicles' messages; each (peer, sysid) pair has its own encoder
-and sequence numbers, each peer its own parser. Datagrams are parsed whole; garbage,
+and sequence numbers (one step per packet), each peer its own parser. A vehicle with a
+signing key (sim_bridge.signing) signs what it sends. Datagrams are parsed whole; garbage,
 corrupt, truncated and unknown packets are counted and dropped. Faults (loss,
 latency, jitter per direction) are applied per datagram from seeded channels.
 """
@@ -127,6 +128,7 @@ class Link:
         self.down_channels: dict[int, FaultChannel] = {}
         self._queue: list = []
         self._seq = 0
+        self.signing = None  # a sim_bridge.signing.VehicleSigning: keys of the vehicles that sign
 
     def open(self, port: int, indices: list[int], sysid: int, out_addr=None) -> Endpoint:
         ep = Endpoint(port, indices, out_addr)
@@ -150,7 +152,7 @@ class Link:
         channel = self.up_channel(sysid) if self.up.active else None
         for p in peers:
             try:
-                data = encode(p.codec(sysid), msg)
+                data = encode(self._signed(p.codec(sysid), sysid), msg)
             except (struct.error, ValueError, TypeError, OverflowError):  # a bug costs this message only
                 self.counters["encode_errors"] += 1
                 continue
@@ -163,6 +165,15 @@ class Link:
                     self._push(now + delay, ("out", ep, p.addr, data))
                     continue
             self._sendto(ep, data, p.addr)
+
+    def _signed(self, codec, sysid: int):
+        """Set the codec's signing to the vehicle's key (timestamps: now, growing per stream)."""
+        key = self.signing.key(sysid) if self.signing is not None else None
+        codec.signing.sign_outgoing = key is not None
+        if key is not None:
+            codec.signing.secret_key = key
+            codec.signing.timestamp = max(codec.signing.timestamp, self.signing.now_10us())
+        return codec
 
     def _sendto(self, ep: Endpoint, data: bytes, addr) -> None:
         try:

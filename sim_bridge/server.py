@@ -27,6 +27,7 @@ from sim_bridge.geo import LocalFrame
 from sim_bridge.handlers import MessageHandlers
 from sim_bridge.link import Endpoint, Link, Peer
 from sim_bridge.personality import PERSONALITIES
+from sim_bridge.signing import VehicleSigning
 from sim_bridge.spawn import Spawn
 from sim_bridge.telemetry import Telemetry
 from sim_bridge.world import World
@@ -55,6 +56,8 @@ class SimConfig:
     failures: list[tuple[int, float]] = field(default_factory=list)
     gps_noise_m: float = 0.0
     wind_m_s: tuple[float, float] | None = None
+    signing_key: bytes | None = field(default=None, repr=False)
+    require_signing: bool = False
 
 
 class Simulator(MessageHandlers):
@@ -86,6 +89,7 @@ class Simulator(MessageHandlers):
             self.telemetry.home_lla(v)
         self.ctx = c.CommandContext(self.streams, self.build_one, self.enu_from_geodetic)
         self.link = Link(cfg.up, cfg.down, cfg.seed, wall_s)
+        self.signing = self.link.signing = VehicleSigning(spawn.sysids, cfg.signing_key, cfg.require_signing)
         self.counters = self.link.counters
         self.endpoint_of: list[Endpoint] = []
         self._open_endpoints()
@@ -103,6 +107,7 @@ class Simulator(MessageHandlers):
             "SET_POSITION_TARGET_GLOBAL_INT": self.on_global_target, "PARAM_REQUEST_LIST": self.on_param_list,
             "PARAM_REQUEST_READ": self.on_param_read, "PARAM_SET": self.on_param_set, "TIMESYNC": self.on_timesync,
             "REQUEST_DATA_STREAM": self.on_request_data_stream, "FILE_TRANSFER_PROTOCOL": self.on_ftp,
+            "SETUP_SIGNING": self.on_setup_signing,
         }
 
     def _spawn_airborne(self, v: Vehicle) -> None:
@@ -243,6 +248,11 @@ class Simulator(MessageHandlers):
             if v.sysid in self.outage_sysids and in_outage(self.cfg.outages, v.sysid, t):
                 self.counters["outage_dropped_down"] += 1
                 continue
+            verdict = self.signing.verdict(v.sysid, bytes(msg.get_msgbuf()))
+            if not self.signing.accepts(v.sysid, verdict):
+                self.counters[f"{verdict}_dropped"] += 1
+                continue
+            msg._signed = verdict == "signed"  # what get_signed() tells the handler (SETUP_SIGNING)
             try:
                 handler(v, msg, peer, t)
             except Exception:  # noqa: BLE001 - one bad message must not stop the simulator
@@ -281,5 +291,6 @@ class Simulator(MessageHandlers):
             else round(logc.min_obstacle_clearance_m, 3),
             "per_vehicle": per_vehicle, "counters": dict(self.counters), "sim_time_s": round(w.time_s, 3),
             "personality": self.p.name, "max_lag_s": round(self.max_lag_s, 4),
+            "signing": {v.name: self.signing.summary()[v.sysid] for v in self.vehicles},
         }
 

@@ -1,30 +1,31 @@
 """MAVLink links: the only module of ``companion`` that imports pymavlink.
 
-A :class:`Link` wraps one pymavlink connection (opened by ``mavutil.mavlink_connection``),
-encodes :class:`~companion.live.messages.Outgoing` data, decodes incoming datagrams into
-:class:`Incoming` records and writes every message in and out to a shared
-:class:`Tlog` (the 8-byte big-endian microsecond stamp + raw packet format that
-mavlogdump and MAVExplorer read).
+A :class:`Link` moves bytes over a thin transport of its own (transport.py: UDP, TCP,
+serial) and uses pymavlink only as the codec (the ``MAVLink`` object: pack, parse_buffer,
+signing). It encodes :class:`~companion.live.messages.Outgoing` data with a proper
+sequence number per (own sysid, own compid), signs when asked (MAVLink 2 signing,
+formation.signing checks what comes in), decodes incoming data into :class:`Incoming`
+records and writes every message in and out to a shared :class:`Tlog` (the 8-byte
+big-endian microsecond stamp + raw packet format that mavlogdump and MAVExplorer read).
 """
 
 from __future__ import annotations
 
-import errno
 import os
 import re
 import socket
 import struct
 import time
-from dataclasses import dataclass
-from typing import Any, BinaryIO
+from collections import Counter
+from dataclasses import dataclass, replace
+from typing import Any, BinaryIO, Callable
 
-os.environ.setdefault("MAVLINK20", "1")  # speak MAVLink 2 from the first packet
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from pymavlink import mavutil  # noqa: E402
-from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
-
-from companion.live.errors import ConnectionStringError, LinkError  # noqa: E402
-from companion.live.messages import Outgoing  # noqa: E402
+from formation import signing
+from companion.live.errors import ConnectionStringError, LinkError
+from companion.live.messages import Outgoing
+from companion.live.transport import open_transport
 
 GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER
 CONNECTION_FORMS = "udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT or serial:DEVICE[:BAUD]"
@@ -115,7 +116,9 @@ class Tlog:
 @dataclass(frozen=True)
 class Incoming:
     """A received message: type name, source ids, fields by wire name, the link it came
-    on and the peer address (UDP). Fields read as attributes too (``msg.lat``)."""
+    on, the peer address (UDP, a TCP server's client), the packet as received (``raw``,
+    for forwarding) and whether its signature was checked good (``signed``). Fields read
+    as attributes too (``msg.lat``)."""
 
     type: str
     sysid: int
@@ -123,6 +126,8 @@ class Incoming:
     fields: dict[str, Any]
     link: str = ""
     peer: Any = None
+    raw: bytes = b""
+    signed: bool = False
 
     def __getattr__(self, name: str) -> Any:
         try:
@@ -131,10 +136,10 @@ class Incoming:
             raise AttributeError(name) from None
 
 
-def decode(msg: Any, link: str = "", peer: Any = None) -> Incoming:
+def decode(msg: Any, link: str = "", peer: Any = None, raw: bytes = b"", signed: bool = False) -> Incoming:
     """A pymavlink message into an :class:`Incoming` record."""
     fields = {name: getattr(msg, name) for name in msg.get_fieldnames()}
-    return Incoming(msg.get_type(), msg.get_srcSystem(), msg.get_srcComponent(), fields, link, peer)
+    return Incoming(msg.get_type(), msg.get_srcSystem(), msg.get_srcComponent(), fields, link, peer, raw, signed)
 
 
 def encode(out: Outgoing, mav: Any) -> bytes:
@@ -145,111 +150,158 @@ def encode(out: Outgoing, mav: Any) -> bytes:
     return cls(**out.fields).pack(mav)
 
 
-@dataclass
-class LinkCounters:
-    """Per-link counts: messages in and out, bad data, send errors."""
+@dataclass(frozen=True)
+class LinkSigning:
+    """MAVLink 2 signing of one link: the 32-byte key, its link id, and whether unsigned
+    messages are dropped (``require``). Wrongly signed and replayed messages are always dropped."""
 
-    received: int = 0
-    sent: int = 0
-    bad: int = 0
-    send_errors: int = 0
+    key: bytes
+    link_id: int = 0
+    require: bool = True
+
+    def __repr__(self) -> str:  # never show the key
+        return f"LinkSigning(key={signing.key_id(self.key)}, link_id={self.link_id}, require={self.require})"
+
+
+LOGGED_PER_KIND = 5  # errors of one kind logged one by one; after that every LOG_EVERY-th
+LOG_EVERY = 100
 
 
 class Link:
-    """One MAVLink connection; ``receive()`` never blocks, ``send()`` never raises on a full socket."""
+    """One MAVLink link over a thin transport (transport.py); pymavlink is only the codec.
+
+    ``receive()`` never blocks and ``send()`` never raises: every error is counted in
+    ``counters`` and goes to ``log`` (events.log). Each (own sysid, own compid) has its
+    own sender, whose sequence number advances by one per packet as MAVLink specifies."""
 
     def __init__(self, url: str, tlog: Tlog | None = None, source_system: int = 255,
-                 source_component: int = GCS_COMPONENT_ID) -> None:
+                 source_component: int = GCS_COMPONENT_ID, *, sign: LinkSigning | None = None,
+                 log: Callable[[str], None] = lambda s: None, wall_unix: Callable[[], float] = time.time) -> None:
         self.url = url
         self.spec = parse_connection(url)
         self.tlog = tlog
-        self.counters = LinkCounters()
+        self.counters: Counter[str] = Counter()
+        self.source = (source_system, source_component)
+        self.signing = sign
+        self._check = signing.SignatureCheck(sign.key) if sign is not None else None
+        self._log, self._wall_unix = log, wall_unix
+        self._senders: dict[tuple[int, int], Any] = {}
         _resolve(self.spec, url)
         try:
-            self.conn = mavutil.mavlink_connection(self.spec.device, baud=self.spec.baud, source_system=source_system,
-                                                   source_component=source_component, retries=1,
-                                                   reconnect_delay=0.5, autoreconnect=self.spec.kind == "tcp")
-        except (OSError, ValueError) as exc:
-            reason = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
-            raise LinkError(f"cannot open {url}: {reason}") from None
+            self.transport = open_transport(self.spec.kind, self.spec.device, self.spec.baud, self._error)
+        except OSError as exc:
+            raise LinkError(f"cannot open {url}: {exc.strerror or exc}") from None
         except Exception as exc:  # pyserial raises its own SerialException
             raise LinkError(f"cannot open {url}: {exc}") from None
-        self.conn.mav.robust_parsing = True
+        self._parser = self._new_parser()
+        self._generation = self.transport.generation
+
+    @staticmethod
+    def _new_parser() -> Any:
+        parser = mavlink.MAVLink(None)
+        parser.robust_parsing = True
+        return parser
+
+    def _error(self, kind: str, text: str) -> None:
+        """Count one error of ``kind``; log the first few, then every LOG_EVERY-th."""
+        self.counters[kind] += 1
+        n = self.counters[kind]
+        if n <= LOGGED_PER_KIND or n % LOG_EVERY == 0:
+            self._log(f"link {self.url}: {text}" + (f" ({n} {kind.replace('_', ' ')} so far)" if n > 1 else ""))
 
     def fileno(self) -> int | None:
-        fd = getattr(self.conn, "fd", None)
-        return fd if isinstance(fd, int) and fd >= 0 else None
+        return self.transport.fileno()
 
-    def _datagrams(self, limit: int) -> list[tuple[bytes, Any]]:
-        conn = self.conn
-        out: list[tuple[bytes, Any]] = []
-        if isinstance(conn, mavutil.mavudp):
-            for _ in range(limit):
-                try:
-                    data, addr = conn.port.recvfrom(65535)
-                except (BlockingIOError, InterruptedError):
-                    break
-                except OSError as exc:
-                    if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
-                        break
-                    raise
-                if conn.udp_server:
-                    conn.clients.add(addr)
-                    conn.clients_last_alive[addr] = time.time()
-                out.append((data, addr))
-            return out
-        for _ in range(limit):
-            data = conn.recv(4096)
-            if not data:
-                break
-            out.append((data if isinstance(data, (bytes, bytearray)) else bytes(data, "latin-1"), None))
-        return out
+    def sender(self, source: tuple[int, int] | None = None) -> Any:
+        """The codec of one (own sysid, own compid): its ids, sequence and signing state."""
+        source = source or self.source
+        mav = self._senders.get(source)
+        if mav is None:
+            mav = self._senders[source] = mavlink.MAVLink(None, srcSystem=source[0], srcComponent=source[1])
+            if self.signing is not None:
+                mav.signing.secret_key = self.signing.key
+                mav.signing.link_id = self.signing.link_id
+                mav.signing.sign_outgoing = True
+        return mav
 
-    def receive(self, limit: int = 512) -> list[Incoming]:
-        """Everything that has arrived (up to ``limit`` reads), decoded and logged."""
-        msgs: list[Incoming] = []
+    def _chunks(self, limit: int) -> list[tuple[bytes, Any]]:
         try:
-            chunks = self._datagrams(limit)
+            chunks = self.transport.read(limit)
         except OSError as exc:
             raise LinkError(f"link {self.url} failed: {exc.strerror or exc}") from None
-        for data, peer in chunks:
-            parsed = self.conn.mav.parse_buffer(data) or []
+        if self.transport.generation != self._generation:  # reconnected: a half frame is gone
+            self._generation = self.transport.generation
+            self._parser = self._new_parser()
+        return chunks
+
+    def _verdict(self, raw: bytes) -> str:
+        if self._check is None:
+            return "unsigned"
+        return self._check.verdict(raw, signing.timestamp_10us(self._wall_unix()))
+
+    def receive(self, limit: int = 512) -> list[Incoming]:
+        """Everything that has arrived (up to ``limit`` reads), checked, decoded and logged."""
+        msgs: list[Incoming] = []
+        for data, peer in self._chunks(limit):
+            if self.transport.datagrams:  # a datagram holds whole frames: no state carries over
+                self._parser.buf, self._parser.buf_index = bytearray(), 0
+                self._parser.expected_length = mavlink.HEADER_LEN_V1 + 2
+            try:
+                parsed = self._parser.parse_buffer(data) or []
+            except Exception as exc:  # noqa: BLE001 - a malformed datagram costs itself only
+                self._error("bad", f"undecodable data: {type(exc).__name__}: {exc}")
+                continue
             for m in parsed:
                 if m.get_type() == "BAD_DATA" or m.get_type().startswith("UNKNOWN_"):
-                    self.counters.bad += 1
+                    self.counters["bad"] += 1
                     continue
-                self.counters.received += 1
+                raw = bytes(m.get_msgbuf())
+                verdict = self._verdict(raw)
+                if verdict in ("bad_signature", "replayed") or (verdict == "unsigned" and self.signing is not None
+                                                                and self.signing.require):
+                    kind = "unsigned" if verdict == "unsigned" else verdict
+                    self._error(f"{kind}_dropped", f"{kind.replace('_', ' ')} {m.get_type()} from sysid "
+                                                   f"{m.get_srcSystem()} compid {m.get_srcComponent()} dropped")
+                    continue
+                self.counters["received"] += 1
                 if self.tlog is not None:
-                    self.tlog.write(m.get_msgbuf())
-                msgs.append(decode(m, self.url, peer))
+                    self.tlog.write(raw)
+                msgs.append(decode(m, self.url, peer, raw, verdict == "signed"))
         return msgs
 
-    def send(self, out: Outgoing) -> None:
-        """Encode, send and log one message."""
-        buf = encode(out, self.conn.mav)
-        try:
-            self.conn.write(buf)
-        except OSError:
-            self.counters.send_errors += 1
-            return
-        self.counters.sent += 1
-        if self.tlog is not None:
-            self.tlog.write(buf)
+    def send(self, out: Outgoing, peer: Any = None, source: tuple[int, int] | None = None) -> None:
+        """Encode (signed when the link signs), send and log one message; ``peer`` None: every peer."""
+        mav = self.sender(source)
+        if self.signing is not None:  # the spec's timestamp: now, and strictly growing per stream
+            mav.signing.timestamp = max(mav.signing.timestamp, signing.timestamp_10us(self._wall_unix()))
+        buf = encode(out, mav)
+        mav.seq = (mav.seq + 1) & 0xFF
+        if self.transport.write(buf, peer) > 0:
+            self.counters["sent"] += 1
+            if self.tlog is not None:
+                self.tlog.write(buf)
+
+    def write_raw(self, packet: bytes, peer: Any = None) -> bool:
+        """Relay a packet unchanged (its own ids, sequence and signature); True if it went out."""
+        return self.transport.write(packet, peer) > 0
 
     def close(self) -> None:
         try:
-            self.conn.close()
+            self.transport.close()
         except Exception:  # closing must never mask the real error
             pass
 
 
-def open_links(urls: list[str], tlog: Tlog | None, source_system: int = 255) -> dict[str, Link]:
-    """One Link per distinct connection string (vehicles sharing a string share the link)."""
+def open_links(urls: list[str], tlog: Tlog | None, source_system: int = 255, *,
+               sign: LinkSigning | None = None, log: Callable[[str], None] = lambda s: None) -> dict[str, Link]:
+    """One Link per distinct connection string (vehicles sharing a string share the link);
+    with signing, the k-th link signs with link id ``sign.link_id + k`` (one stream each)."""
     links: dict[str, Link] = {}
     try:
         for url in urls:
             if url not in links:
-                links[url] = Link(url, tlog, source_system)
+                own = None if sign is None else replace(sign, link_id=(sign.link_id + len(links)) & 0xFF)
+                links[url] = Link(url, tlog, source_system, sign=own, log=log)
     except Exception:
         for link in links.values():
             link.close()
