@@ -142,6 +142,21 @@ class Group:
 
 
 @dataclass(frozen=True)
+class Signing:
+    """MAVLink 2 signing of the companion's links; the key itself is never in the mission.
+
+    key_file: a file holding 64 hex digits or a passphrase (relative: to the mission
+    file); key_env: an environment variable holding the same (exactly one of the two);
+    require: drop unsigned messages (wrongly signed ones are always dropped); link_id:
+    the signing link id of the first link (the k-th link uses link_id + k)."""
+
+    key_file: str | None = None
+    key_env: str | None = None
+    require: bool = True
+    link_id: int = 0
+
+
+@dataclass(frozen=True)
 class Mission:
     """A whole mission; see missions/*.yaml for a commented example of every field."""
 
@@ -161,6 +176,7 @@ class Mission:
     consensus: ConsensusGains = field(default_factory=ConsensusGains)
     leader: LeaderParams = field(default_factory=LeaderParams)
     apf: ApfParams = field(default_factory=ApfParams)
+    signing: Signing | None = None
 
     @property
     def vehicles(self) -> tuple[Vehicle, ...]:
@@ -251,7 +267,22 @@ _VEHICLE_KEYS = {"name", "role", "position_m", "velocity_m_s", "offset_m", "conn
 _GROUP_KEYS = {"name", "goal_m", "altitude_m", "vehicles", "topology", "edges", "leader"}
 _TOP_KEYS = {"scene", "groups", "obstacles", "origin", "time_step_s", "duration_s", "hold_s",
              "uav_radius_m", "safety_distance_m", "start", "end", "abort", "limits", "consensus",
-             "leader", "apf"}
+             "leader", "apf", "signing"}
+
+
+def _signing(data: Any, path: str = "signing") -> Signing:
+    data = _mapping(data, path)
+    _check_keys(data, path, {"key_file", "key_env", "require", "link_id"})
+    if ("key_file" in data) == ("key_env" in data):
+        raise MissionError(f"{path}: give exactly one of key_file (a file with the key) or key_env (a variable)")
+    for key in ("key_file", "key_env"):
+        if key in data and (not isinstance(data[key], str) or not data[key]):
+            raise MissionError(f"{path}.{key}: expected a non-empty string, got {data[key]!r}")
+    require = data.get("require", True)
+    if not isinstance(require, bool):
+        raise MissionError(f"{path}.require: expected true or false, got {require!r}")
+    link_id = _number(data.get("link_id", 0), f"{path}.link_id", minimum=0, maximum=255, integer=True)
+    return Signing(key_file=data.get("key_file"), key_env=data.get("key_env"), require=require, link_id=link_id)
 
 
 def _vehicle(data: Any, path: str) -> Vehicle:
@@ -361,6 +392,8 @@ def parse_mission(data: Any) -> Mission:
     for key, cls, choices in sections:
         if key in data:
             kwargs[key] = _section(cls, data[key], key, choices)
+    if "signing" in data:
+        kwargs["signing"] = _signing(data["signing"])
     mission = Mission(scene=scene, groups=_default_sysids(groups), obstacles=tuple(obstacles), **kwargs)
     _check_cross_fields(mission)
     return mission

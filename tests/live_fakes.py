@@ -16,6 +16,8 @@ class FakeLink:
     def __init__(self, url: str = "udpout:127.0.0.1:1") -> None:
         self.url = url
         self.sent = []
+        self.peers = []  # the peer each sent message was addressed to (None: every peer)
+        self.raw = []  # packets relayed unchanged, with their peer
         self.inbox: list[Incoming] = []
         self.closed = False
 
@@ -26,8 +28,13 @@ class FakeLink:
         out, self.inbox = self.inbox, []
         return out
 
-    def send(self, out) -> None:
+    def send(self, out, peer=None) -> None:
         self.sent.append(out)
+        self.peers.append(peer)
+
+    def write_raw(self, packet, peer=None) -> bool:
+        self.raw.append((packet, peer))
+        return True
 
     def close(self) -> None:
         self.closed = True

@@ -35,7 +35,7 @@ class FlyingVehicles(FakeLink):
                                                   (runner.phases.NotReadyError("not ready"), 3, False)])
 def test_any_exception_ends_in_the_safe_stop_and_a_nonzero_summary(error, code, traceback, tmp_path, monkeypatch):
     link = FlyingVehicles("udpout:127.0.0.1:1")
-    monkeypatch.setattr(runner, "open_links", lambda urls, tlog, source_system: {link.url: link})
+    monkeypatch.setattr(runner, "open_links", lambda urls, tlog, source_system, **kw: {link.url: link})
 
     def boom(*args, **kwargs):
         raise error

@@ -3,6 +3,8 @@
     companion --mission PATH [--connect NAME=URL ...] [--out DIR] [--sim-speedup K]
               [--sim-personality ardupilot|px4] [--sim-arg ARG ...] [--connect-timeout S]
               [--ready-timeout S] [--gcs-sysid ID] [--no-status] [--no-accel-ff]
+              [--signing-key FILE [--allow-unsigned]] [--forward URL ... [--forward-commands]]
+    companion signing setup (--mission PATH | --connect NAME=URL ...) --signing-key FILE
 
 Without any connection (none in the mission, no --connect) the bundled simulator is
 started as a child process; see bundled.py. Exit codes: runner.py.
@@ -17,7 +19,7 @@ from pathlib import Path
 
 from formation.mission import Mission
 from companion.live.codec import parse_connection
-from companion.live.errors import ConnectionStringError
+from companion.live.errors import ConnectionStringError, SigningError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -37,6 +39,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="seconds (vehicle time) to wait for pre-arm readiness and arming (default 120)")
     g.add_argument("--gcs-sysid", type=int, default=255, metavar="ID",
                    help="the companion's own MAVLink system id (default 255, ArduPilot's SYSID_MYGCS)")
+    g.add_argument("--signing-key", metavar="FILE",
+                   help="MAVLink 2 signing: sign everything sent and check what comes in with this key (a file of "
+                        "64 hex digits or a passphrase); overrides the mission's signing section")
+    g.add_argument("--allow-unsigned", action="store_true",
+                   help="with a signing key: take unsigned messages too (wrongly signed ones are still dropped)")
+    g.add_argument("--forward", action="append", default=[], metavar="URL",
+                   help="relay every vehicle's telemetry to a ground station, e.g. udpout:127.0.0.1:14550 for "
+                        "QGroundControl (repeatable); read-only unless --forward-commands")
+    g.add_argument("--forward-commands", action="store_true",
+                   help="pass messages from the --forward links to the vehicle they target (take-over by the GCS)")
     g.add_argument("--no-status", action="store_true", help="no live status display (events still logged)")
     g.add_argument("--no-accel-ff", action="store_true", help="send velocity setpoints without acceleration")
 
@@ -66,6 +78,8 @@ def run_live(mission: Mission, mission_path: Path, args: argparse.Namespace, out
 
     check_gcs_sysid(mission, args.gcs_sysid)
     urls = connections(mission, args.connect)
+    check_forward(args.forward, args.forward_commands)
+    sign, key_path = signing_of(mission, mission_path, args.signing_key, args.allow_unsigned)
     missing = [n for n, u in urls.items() if u is None]
     if missing and len(missing) < len(urls):
         raise ConnectionStringError(f"vehicle {missing[0]} has no connection: give it one in the mission or with "
@@ -76,13 +90,51 @@ def run_live(mission: Mission, mission_path: Path, args: argparse.Namespace, out
     sim = None
     try:
         if missing:
-            sim = _start_sim(mission_path, args, out_dir, urls)
+            signed = ["--signing-key", str(key_path), "--require-signing"] if key_path is not None else []
+            sim = _start_sim(mission_path, args, out_dir, urls, signed)
             urls = dict(sim.urls)
-        return _fly(mission, mission_path, args, out_dir, urls, sim, trap)
+        return _fly(mission, mission_path, args, out_dir, urls, sim, trap, sign)
     finally:
         if sim is not None and sim.proc.poll() is None:
             sim.stop()
         trap.restore()
+
+
+def check_forward(urls: list[str], commands: bool) -> None:
+    for url in urls:
+        try:
+            parse_connection(url)
+        except ConnectionStringError as exc:
+            raise ConnectionStringError(f"--forward: {exc}") from None
+    if commands and not urls:
+        raise ConnectionStringError("--forward-commands: needs at least one --forward URL")
+
+
+def signing_of(mission: Mission, mission_path: Path | None, key_file: str | None, allow_unsigned: bool):
+    """The links' signing (None: unsigned) from --signing-key or the mission's signing section,
+    and the key file it came from (None for a variable): the bundled simulator signs with it too."""
+    from companion.live.codec import LinkSigning
+    from formation.signing import SigningKeyError, key_from_env, load_key
+
+    section = mission.signing
+    try:
+        if key_file is not None:
+            key = load_key(key_file)
+        elif section is None:
+            if allow_unsigned:
+                raise SigningError("--allow-unsigned: needs a signing key (--signing-key or the mission's signing)")
+            return None, None
+        elif section.key_env is not None:
+            key = key_from_env(section.key_env)
+        else:
+            key_file = Path(section.key_file)
+            if not key_file.is_absolute() and mission_path is not None:
+                key_file = Path(mission_path).parent / key_file
+            key = load_key(key_file)
+    except SigningKeyError as exc:
+        raise SigningError(str(exc)) from None
+    require = not allow_unsigned and (section.require if section is not None else True)
+    return LinkSigning(key, section.link_id if section is not None else 0, require), key_file
 
 
 def check_gcs_sysid(mission: Mission, gcs_sysid: int) -> None:
@@ -94,10 +146,11 @@ def check_gcs_sysid(mission: Mission, gcs_sysid: int) -> None:
         raise ConnectionStringError(f"--gcs-sysid {gcs_sysid}: a mission vehicle has that system id")
 
 
-def _start_sim(mission_path: Path, args: argparse.Namespace, out_dir: Path, urls: dict[str, str | None]):
+def _start_sim(mission_path: Path, args: argparse.Namespace, out_dir: Path, urls: dict[str, str | None],
+               signed: list[str] | None = None):
     from companion.live.bundled import BundledSim
 
-    extra = [a for item in args.sim_arg for a in shlex.split(item)]
+    extra = [a for item in args.sim_arg for a in shlex.split(item)] + (signed or [])
     sim = BundledSim(mission_path, out_dir / "sim_report.json", speedup=args.sim_speedup,
                      personality=args.sim_personality, extra_args=extra, log_path=out_dir / "sim.log")
     for name in urls:
@@ -108,14 +161,15 @@ def _start_sim(mission_path: Path, args: argparse.Namespace, out_dir: Path, urls
 
 
 def _fly(mission: Mission, mission_path: Path, args: argparse.Namespace, out_dir: Path, urls: dict[str, str],
-         sim, trap) -> int:
+         sim, trap, sign=None) -> int:
     from companion.cli import print_summary
     from companion.live.bundled import fold_report
     from companion.live.runner import LiveOptions, LiveRun
 
     options = LiveOptions(apf_method=args.apf, connect_timeout_s=args.connect_timeout,
                           ready_timeout_s=args.ready_timeout, status=not args.no_status,
-                          accel_ff=not args.no_accel_ff, figures=not args.no_figures, gcs_sysid=args.gcs_sysid)
+                          accel_ff=not args.no_accel_ff, figures=not args.no_figures, gcs_sysid=args.gcs_sysid,
+                          signing=sign, forward=tuple(args.forward), forward_commands=args.forward_commands)
     finalize = (lambda: fold_report(sim.stop())) if sim is not None else None
     run = LiveRun(mission, mission_path, urls, out_dir, options, finalize, signals=trap)
     code, summary = run.run()

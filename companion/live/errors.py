@@ -15,6 +15,12 @@ class ConnectionStringError(LiveError):
     exit_code = 2
 
 
+class SigningError(LiveError):
+    """A signing key cannot be had (file, variable, options)."""
+
+    exit_code = 2
+
+
 class LinkError(LiveError):
     """A link could not be opened or failed."""
 

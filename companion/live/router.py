@@ -1,20 +1,33 @@
-"""Incoming messages: one dispatch keyed by source system id.
+"""Incoming messages: one dispatch keyed by vehicle identity, (network, sysid).
 
-Every message is taken by its source system id, never by the link it came on, so
-several vehicles may share one link (one radio, one router). A system id heard on two
-links, or from two peer addresses of one link, is two vehicles claiming one id: the
-router records a :class:`DuplicateSysidError` that the runner raises. A handler that
-raises costs that one message (counted, the first few logged), never the loop.
+A network is a link today (several vehicles may share one: one radio, one router; a
+system id heard on another link is another network's, not this vehicle). Issue 10's
+networks of several links only change ``networks`` (link url -> network name).
+
+Each vehicle is bound to the source its autopilot (component 1) was first heard from:
+(link, peer address). Another source of the same identity is
+- taken over once the bound one has been silent for ``silence_s`` (wall seconds): a
+  vehicle or radio bridge that comes back from a new UDP port;
+- the winner at once when it is signed (checked good) and the bound one is not;
+- otherwise a second live vehicle claiming the id: before take-off (``strict``) a
+  :class:`DuplicateSysidError` that the runner raises, in flight logged and ignored.
+Other components (cameras, companions) are taken only from the bound source and never
+bind or replace one; the vehicle state reads nothing but STATUSTEXT from them. A handler
+that raises costs that one message (counted, the first few logged), never the loop.
 """
 
 from __future__ import annotations
 
+import time
 from collections import Counter
-from typing import Callable, Protocol
+from dataclasses import dataclass
+from typing import Any, Callable, Protocol
 
 from companion.live.errors import DuplicateSysidError
 
 GCS_SYSIDS_IGNORED = frozenset({255})  # other ground stations on a shared link
+AUTOPILOT_COMPID = 1
+VehicleKey = tuple[str, int]  # (network, sysid)
 
 
 class Handler(Protocol):
@@ -23,58 +36,154 @@ class Handler(Protocol):
     def handle(self, msg) -> None: ...
 
 
+@dataclass
+class Source:
+    """Where a vehicle is heard from: link url, peer address, last heard (wall), signed."""
+
+    link: str
+    peer: Any
+    last_wall_s: float
+    signed: bool
+
+    def where(self) -> str:
+        return self.link + (f" from {self.peer[0]}:{self.peer[1]}" if self.peer else "")
+
+
+def _where(msg) -> str:
+    return msg.link + (f" from {msg.peer[0]}:{msg.peer[1]}" if msg.peer else "")
+
+
 class Router:
-    """Dispatch table sysid -> handler (a VehicleState).
+    """Dispatch table (network, sysid) -> handler (a VehicleState).
 
-    ``unknown`` counts messages from system ids no vehicle expects (shown in hints);
-    ``errors`` counts handler exceptions; ``duplicate`` is set on the first duplicate id."""
+    ``unknown`` counts messages from system ids no vehicle of that network has (shown in
+    hints); ``ignored`` counts, per vehicle name, messages refused from a second source;
+    ``switches`` counts source changes; ``errors`` handler exceptions; ``duplicate`` is the
+    first duplicate while ``strict``."""
 
-    def __init__(self, handlers: dict[int, Handler], log: Callable[[str], None] = lambda s: None,
-                 own_sysid: int = 255) -> None:
+    def __init__(self, handlers: dict[VehicleKey, Handler], log: Callable[[str], None] = lambda s: None,
+                 own_sysid: int = 255, wall: Callable[[], float] = time.monotonic,
+                 networks: dict[str, str] | None = None) -> None:
         self.handlers = dict(handlers)
-        self._log = log
-        self._own = own_sysid
-        self._origin: dict[int, tuple[str, object]] = {}
+        self.networks = dict(networks or {})
+        self._log, self._own, self._wall = log, own_sysid, wall
+        self.sources: dict[VehicleKey, Source] = {}
+        self.strict = True
+        self.silence_s = 1.0
         self.unknown: Counter[int] = Counter()
+        self.ignored: Counter[str] = Counter()
+        self.switches = 0
         self.errors = 0
         self.duplicate: DuplicateSysidError | None = None
+        self._warned: set[tuple[VehicleKey, str]] = set()
+        self._rivals: dict[VehicleKey, dict[tuple[str, Any], list[float]]] = {}  # other sources: [first, last] heard
+        self._names_by_sysid = {key[1]: h.name for key, h in self.handlers.items()}
 
-    def _check_origin(self, msg) -> bool:
-        """False (and record the duplicate) when this sysid was first heard elsewhere."""
-        if msg.compid != 1:
-            return True  # cameras, companions... of a vehicle share its sysid by design
-        where = (msg.link, msg.peer)
-        first = self._origin.setdefault(msg.sysid, where)
-        if first == where:
-            return True
-        if self.duplicate is None:
-            name = self.handlers[msg.sysid].name
-            a = first[0] + (f" from {first[1][0]}:{first[1][1]}" if first[1] else "")
-            b = where[0] + (f" from {where[1][0]}:{where[1][1]}" if where[1] else "")
-            self.duplicate = DuplicateSysidError(
-                f"two vehicles report system id {msg.sysid} (expected for {name}): on {a} and on {b}; "
-                f"give each vehicle its own id (SYSID_THISMAV / MAV_SYS_ID)")
-            self._log(str(self.duplicate))
+    def network(self, link: str) -> str:
+        return self.networks.get(link, link)
+
+    def key(self, msg) -> VehicleKey:
+        return (self.network(msg.link), msg.sysid)
+
+    def key_of_vehicle(self, link: str, sysid: int) -> VehicleKey:
+        return (self.network(link), sysid)
+
+    def _refuse(self, key: VehicleKey, where: str, why: str) -> bool:
+        name = self.handlers[key].name
+        self.ignored[name] += 1
+        if (key, where) not in self._warned:
+            self._warned.add((key, where))
+            self._log(f"{name}: messages from system id {key[1]} on {where} ignored: {why}")
         return False
 
-    def dispatch(self, msg) -> None:
-        """Hand one message to the handler of its source system id."""
-        handler = self.handlers.get(msg.sysid)
+    def _switch(self, key: VehicleKey, msg, why: str) -> bool:
+        old = self.sources[key]
+        self._rivals.pop(key, None)
+        self.sources[key] = Source(msg.link, msg.peer, self._wall(), msg.signed)
+        self.switches += 1
+        self._log(f"{self.handlers[key].name}: now heard on {_where(msg)} instead of {old.where()} ({why})")
+        return True
+
+    def _admit(self, key: VehicleKey, msg) -> bool:
+        """Is this message the vehicle's own (its bound source, or a legitimate new one)?"""
+        now = self._wall()
+        src = self.sources.get(key)
+        if src is not None and src.link == msg.link and src.peer == msg.peer:
+            if msg.compid == AUTOPILOT_COMPID:
+                src.last_wall_s = now
+                src.signed = src.signed or msg.signed
+                self._check_rivals(key, msg, now)
+            return True
+        if msg.compid != AUTOPILOT_COMPID:
+            return self._refuse(key, _where(msg), f"component {msg.compid} is not the vehicle's autopilot "
+                                          f"(only its own source is trusted)")
+        if src is None:
+            self.sources[key] = Source(msg.link, msg.peer, now, msg.signed)
+            return True
+        if msg.signed and not src.signed:
+            return self._switch(key, msg, "its messages are signed, the others' are not")
+        if src.signed and not msg.signed:
+            return self._refuse(key, _where(msg), f"unsigned, while {src.where()} signs")
+        silent_s = now - src.last_wall_s
+        if silent_s > self.silence_s:
+            return self._switch(key, msg, f"the old source silent for {silent_s:.1f} s")
+        seen = self._rivals.setdefault(key, {}).setdefault((msg.link, msg.peer), [now, now])
+        seen[1] = now
+        if src.last_wall_s > seen[0]:  # the bound source spoke after this one appeared: both live
+            self._two_live(key, _where(msg))
+        else:
+            self.ignored[self.handlers[key].name] += 1
+        return False  # held back until the bound source has been silent for silence_s
+
+    def _check_rivals(self, key: VehicleKey, msg, now: float) -> None:
+        """The bound source spoke: a rival heard within silence_s is a second live vehicle."""
+        for (link, peer), (first, last) in self._rivals.get(key, {}).items():
+            if first < now and now - last <= self.silence_s:
+                self._two_live(key, Source(link, peer, last, False).where(), count=False)
+                return
+
+    def _two_live(self, key: VehicleKey, where: str, count: bool = True) -> None:
+        src = self.sources[key]
+        if self.strict:
+            if self.duplicate is None:
+                self.duplicate = DuplicateSysidError(
+                    f"two vehicles report system id {key[1]} (expected for {self.handlers[key].name}): "
+                    f"on {src.where()} and on {where}; give each vehicle its own id (SYSID_THISMAV / MAV_SYS_ID)")
+                self._log(str(self.duplicate))
+        elif count:
+            self._refuse(key, where, f"a second live source of the id (the vehicle is on {src.where()})")
+
+    def _unknown(self, msg) -> None:
+        if msg.sysid == self._own or msg.sysid in GCS_SYSIDS_IGNORED:
+            return
+        if self.unknown[msg.sysid] == 0:
+            owner = self._names_by_sysid.get(msg.sysid)
+            tail = f" ({owner}'s id, but {owner} is not connected there)" if owner else ""
+            self._log(f"messages from unexpected system id {msg.sysid} on {msg.link}{tail} (ignored)")
+        self.unknown[msg.sysid] += 1
+
+    def dispatch(self, msg) -> bool:
+        """Hand one message to its vehicle's handler; True if it was the vehicle's."""
+        key = self.key(msg)
+        handler = self.handlers.get(key)
         if handler is None:
-            if msg.sysid != self._own and msg.sysid not in GCS_SYSIDS_IGNORED:
-                if self.unknown[msg.sysid] == 0:
-                    self._log(f"messages from unexpected system id {msg.sysid} on {msg.link} (ignored)")
-                self.unknown[msg.sysid] += 1
-            return
-        if not self._check_origin(msg):
-            return
+            self._unknown(msg)
+            return False
+        if not self._admit(key, msg):
+            return False
         try:
             handler.handle(msg)
         except Exception as exc:  # one bad message must not stop the loop
             self.errors += 1
             if self.errors <= 5:
                 self._log(f"handler error for {msg.type} from sysid {msg.sysid}: {type(exc).__name__}: {exc}")
+        return True
 
-    def dispatch_all(self, msgs) -> None:
-        for msg in msgs:
-            self.dispatch(msg)
+    def dispatch_all(self, msgs) -> list:
+        """Dispatch each message; returns those that were a vehicle's (what a GCS may see)."""
+        return [msg for msg in msgs if self.dispatch(msg)]
+
+    def report(self) -> dict[str, Any]:
+        return {"ignored_by_vehicle": dict(self.ignored), "source_switches": self.switches,
+                "unknown_sysids": {str(k): v for k, v in sorted(self.unknown.items())},
+                "handler_errors": self.errors}

@@ -26,15 +26,17 @@ import numpy as np
 
 from formation.mission import Mission
 from formation.plan import FormationPlan, plan_from_mission
+from formation.signing import key_id
 from companion.offline import settled
 from companion.rundir import TRAJECTORY_CSV, recorder_for, save_run, write_summary, SUMMARY_JSON
 from companion.live import messages, phases
 from companion.live.autopilots import Mode
 from companion.live.clock import MissionClock
-from companion.live.codec import Tlog, open_links
+from companion.live.codec import LinkSigning, Tlog, open_links
 from companion.live.errors import AbortRequested, LiveError
 from companion.live.events import EventLog
 from companion.live.flight import CLIMB, FORMATION, HOVER, ControlLoop
+from companion.live.forward import Forwarder
 from companion.live.phases import Crew
 from companion.live.runtime import Runtime
 from companion.live.signals import SignalTrap
@@ -56,7 +58,9 @@ class LiveOptions:
     altitude_tolerance_m: take-off done within this of the group altitude;
     accel_ff: send the acceleration feed-forward; gcs_sysid: the companion's own system id
     (ArduPilot's GCS failsafe counts heartbeats from SYSID_MYGCS, 255 by default);
-    status: live status display."""
+    status: live status display; signing: MAVLink 2 signing of the vehicle links (None:
+    unsigned); forward: ground-station links the vehicles' telemetry is relayed to;
+    forward_commands: pass what those send to the vehicle it targets."""
 
     apf_method: str | None = None
     connect_timeout_s: float = 15.0
@@ -70,6 +74,9 @@ class LiveOptions:
     gcs_sysid: int = 255
     status: bool = True
     figures: bool = True
+    signing: LinkSigning | None = None
+    forward: tuple[str, ...] = ()
+    forward_commands: bool = False
 
 
 @dataclass
@@ -144,9 +151,23 @@ class LiveRun:
         return code, summary
 
     def _open(self, vehicles: list[VehicleState], tlog: Tlog, events: EventLog, trap: SignalTrap) -> Runtime:
+        sign = self.opt.signing
+        if sign is not None:
+            events.log(f"signing: key {key_id(sign.key)}, " + ("unsigned messages dropped" if sign.require
+                                                               else "unsigned messages taken"))
         links = open_links(list(dict.fromkeys(self.urls[v.name] for v in vehicles)), tlog,
-                           source_system=self.opt.gcs_sysid)
+                           source_system=self.opt.gcs_sysid, sign=sign, log=events.log)
         rt = Runtime(links, vehicles, self.urls, self.clock, events, own_sysid=self.opt.gcs_sysid)
+        rt.source_stale_s = self.opt.stale_s
+        if self.opt.forward:
+            try:
+                forward = open_links(list(self.opt.forward), tlog, source_system=self.opt.gcs_sysid, log=events.log)
+            except LiveError:
+                rt.close()
+                raise
+            rt.forwarder = Forwarder(forward, self.opt.forward_commands, events.log)
+            events.log(f"forwarding to {', '.join(forward)} (" + ("commands passed" if self.opt.forward_commands
+                                                                    else "read-only") + ")")
         rt.signals = trap
         rt.jobs.append(lambda: self._show(rt))
         rt.jobs.append(tlog.flush_if_due)
@@ -180,6 +201,7 @@ class LiveRun:
 
     def _close_and_save(self, rt: Runtime | None, tlog: Tlog, events: EventLog, code: int, error: str | None,
                         wall0: float, vehicles: list[VehicleState]) -> dict[str, Any]:
+        link_report = rt.link_report() if rt is not None else None
         if rt is not None:
             rt.close()
         tlog.close()
@@ -190,6 +212,8 @@ class LiveRun:
         except Exception as exc:  # the outputs must still be written
             extra = {"finalize_error": f"{type(exc).__name__}: {exc}"}
             events.log(extra["finalize_error"])
+        if link_report is not None:
+            extra["link"] = link_report
         summary = self._save(code, error, time.monotonic() - wall0, extra, vehicles)
         events.close()
         self.status.close()
@@ -214,6 +238,7 @@ class LiveRun:
         events.phase = "streams"
         phases.request_streams(rt, crew, min(0.1, m.time_step_s))
         phases.wait_positions(rt, vehicles, opt.position_timeout_s)
+        rt.router.strict = False  # from here on a second source of a vehicle's id is logged and ignored
         loop = ControlLoop(rt, crew, self.plan, m.time_step_s, stale_s=opt.stale_s, release_s=opt.release_s,
                            accel_ff=opt.accel_ff, on_tick=self._on_tick, log=events.log)
         self.loop = loop

@@ -7,6 +7,8 @@ tracker, runs the registered jobs (the control tick) and raises
 built on ``wait_until`` and ``run_commands``. The wall clock and the wait are
 injectable, so tests drive the loop on fake links and a fake clock.
 
+Vehicles are sent to where the router hears them (their link and peer address); with
+``forwarder`` set, their packets are relayed to ground stations alongside (forward.py).
 A link whose socket fails is marked dead (its vehicles go stale, the others are served
 on); every link dead, no message for SILENCE_TIMEOUT_S or no position for
 POSITION_SILENCE_S (wall) stops the run.
@@ -23,6 +25,7 @@ from companion.live.clock import MissionClock
 from companion.live.commands import CommandTracker, PendingCommand
 from companion.live.errors import AbortRequested, LinkError, VehicleLostError
 from companion.live.events import EventLog
+from companion.live.forward import Forwarder
 from companion.live.messages import Outgoing
 from companion.live.router import Router
 from companion.live.vehicle_state import VehicleState
@@ -41,7 +44,9 @@ class LinkLike(Protocol):
 
     def receive(self) -> list: ...
 
-    def send(self, out: Outgoing) -> None: ...
+    def send(self, out: Outgoing, peer: object = None) -> None: ...
+
+    def write_raw(self, packet: bytes, peer: object = None) -> bool: ...
 
     def close(self) -> None: ...
 
@@ -66,7 +71,10 @@ class Runtime:
                  wait: Callable[[Iterable[LinkLike], float], None] = select_wait, own_sysid: int = 255) -> None:
         self.links, self.vehicles, self.urls = links, vehicles, urls
         self.clock, self.events, self._wait = clock, events, wait
-        self.router = Router({v.sysid: v for v in vehicles}, log=events.log, own_sysid=own_sysid)
+        self.router = Router({(urls[v.name], v.sysid): v for v in vehicles}, log=events.log, own_sysid=own_sysid,
+                             wall=clock.wall)
+        self.source_stale_s = 1.0  # mission seconds a vehicle's source is silent before another may take over
+        self.forwarder: Forwarder | None = None  # --forward: ground stations alongside
         self.commands = CommandTracker(self.send_to, clock.wall, events.log)
         self.jobs: list[Callable[[], None]] = []
         self.abort_signal: int | None = None
@@ -83,21 +91,38 @@ class Runtime:
 
     # ------------------------------------------------------------ sending
 
+    def route(self, vehicle: VehicleState) -> tuple[LinkLike, object]:
+        """The link and peer address a vehicle is heard from (the router's binding), else
+        its configured link and every peer of it."""
+        src = self.router.sources.get(self.router.key_of_vehicle(self.urls[vehicle.name], vehicle.sysid))
+        if src is not None and src.link in self.links:
+            return self.links[src.link], src.peer
+        return self.links[self.urls[vehicle.name]], None
+
     def link_of(self, vehicle: VehicleState) -> LinkLike:
-        """The link a vehicle was heard on, else the one configured for it."""
-        if vehicle.link is not None and vehicle.link in self.links:
-            return self.links[vehicle.link]
-        return self.links[self.urls[vehicle.name]]
+        return self.route(vehicle)[0]
 
     def send_to(self, vehicle: VehicleState, out: Outgoing) -> None:
-        link = self.link_of(vehicle)
+        link, peer = self.route(vehicle)
         if link.url not in self.dead_links:
-            link.send(out)
+            link.send(out, peer)
+
+    def deliver_raw(self, sysid: int, packet: bytes) -> bool:
+        """Pass a ground station's packet unchanged to the mission vehicle(s) of ``sysid``."""
+        done = False
+        for v in self.vehicles:
+            if v.sysid == sysid:
+                link, peer = self.route(v)
+                if link.url not in self.dead_links:
+                    done = link.write_raw(packet, peer) or done
+        return done
 
     def broadcast(self, out: Outgoing) -> None:
         for url, link in self.links.items():
             if url not in self.dead_links:
                 link.send(out)
+        if self.forwarder is not None:
+            self.forwarder.broadcast(out)
 
     def _heartbeat(self) -> None:
         """1 Hz in mission time and at least 1 Hz of wall time (a sped-up simulator
@@ -125,7 +150,12 @@ class Runtime:
                 continue
             if msgs:
                 got = True
-                self.router.dispatch_all(msgs)
+                accepted = self.router.dispatch_all(msgs)
+                if self.forwarder is not None:
+                    self.forwarder.relay(accepted)
+        if self.forwarder is not None:
+            for msg in self.forwarder.receive():
+                self.forwarder.take(msg, self.deliver_raw)
         if self.dead_links and len(self.dead_links) == len(self.links) and self.abort_armed:
             raise LinkError("every link failed: " + "; ".join(self.dead_links.values()))
         return got
@@ -146,7 +176,9 @@ class Runtime:
 
     def poll(self, timeout_s: float = 0.005) -> None:
         self._heartbeat()
-        self._wait([link for url, link in self.links.items() if url not in self.dead_links], timeout_s)
+        self.router.silence_s = self.source_stale_s / max(self.clock.rate, 1.0)  # wall, as the router counts
+        waiting = [link for url, link in self.links.items() if url not in self.dead_links]
+        self._wait(waiting + (self.forwarder.live() if self.forwarder is not None else []), timeout_s)
         got = self._receive_all()
         if self.router.duplicate is not None:
             raise self.router.duplicate
@@ -201,14 +233,32 @@ class Runtime:
     def close(self) -> None:
         for link in self.links.values():
             link.close()
+        if self.forwarder is not None:
+            self.forwarder.close()
+
+    def link_report(self) -> dict:
+        """Per-link counters, the router's identity figures and the forward relay, for summary.json."""
+        out = {"links": {url: dict(getattr(link, "counters", {})) for url, link in self.links.items()},
+               "identity": self.router.report()}
+        if self.forwarder is not None:
+            out["forward"] = self.forwarder.report()
+        return out
 
 
 def check_unexpected(rt: Runtime) -> str:
-    """Hint naming system ids heard that no vehicle expects (a sysid mismatch)."""
-    if not rt.router.unknown:
-        return ""
-    ids = ", ".join(str(s) for s in sorted(rt.router.unknown))
-    return f" (heard system id {ids} instead: check the mission's sysid fields)"
+    """Hint naming system ids heard that no vehicle expects (a sysid mismatch), and messages
+    dropped for want of a signature (a vehicle that does not sign, or another key)."""
+    hint = ""
+    if rt.router.unknown:
+        ids = ", ".join(str(s) for s in sorted(rt.router.unknown))
+        hint = f" (heard system id {ids} instead: check the mission's sysid fields)"
+    for url, link in rt.links.items():
+        counters = getattr(link, "counters", {})
+        unsigned, bad = counters.get("unsigned_dropped", 0), counters.get("bad_signature_dropped", 0)
+        if unsigned or bad:
+            hint += (f" ({unsigned} unsigned and {bad} wrongly signed messages dropped on {url}: does the vehicle "
+                     f"sign with this key? see 'companion signing setup')")
+    return hint
 
 
 __all__ = ["Runtime", "select_wait", "check_unexpected"]

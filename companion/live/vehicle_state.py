@@ -136,11 +136,13 @@ class VehicleState:
     # ------------------------------------------------------------ dispatch
 
     def handle(self, msg) -> None:
+        if msg.compid != AUTOPILOT_COMPID:  # another component is not the vehicle: not even its liveness
+            if msg.type == "STATUSTEXT":
+                self.handle_message_statustext(msg)  # its reasons are still shown
+            return
         self.t_any_s = self._now()
         if self.link is None:
             self.link = msg.link
-        if msg.compid != AUTOPILOT_COMPID and msg.type != "STATUSTEXT":
-            return  # another component of the vehicle: its reasons (STATUSTEXT) are still shown
         method = getattr(self, f"handle_message_{msg.type.lower()}", None)
         if method is not None:
             method(msg)
