@@ -3,6 +3,7 @@
     companion --mission PATH --offline [--apf improved|classic] [--out DIR]
     companion --mission PATH [live options] [--apf ...] [--out DIR]     # live MAVLink run
     companion report DIR
+    companion signing setup --mission PATH --signing-key FILE   # SETUP_SIGNING to the vehicles
 
 Every run writes a run directory (default ``runs/<scene>-<UTC timestamp>``) and prints
 its summary as JSON on stdout; progress and the directory go to stderr. User errors
@@ -166,6 +167,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if argv[:1] == ["report"]:
             return report(report_parser().parse_args(argv[1:]).run_dir)
+        if argv[:2] == ["signing", "setup"]:
+            from companion.live.signing_setup import main as signing_setup
+
+            return signing_setup(argv[2:])
         return _run(argv)
     except (MissionError, RunDirError, CompanionError) as exc:
         print(f"companion: error: {exc}", file=sys.stderr)

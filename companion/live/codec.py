@@ -196,6 +196,15 @@ class Link:
         self._parser = self._new_parser()
         self._generation = self.transport.generation
 
+    def use_signing(self, sign: LinkSigning | None) -> None:
+        """Sign (and check) from now on with another key, or not at all (``None``)."""
+        self.signing = sign
+        self._check = signing.SignatureCheck(sign.key) if sign is not None else None
+        for mav in self._senders.values():
+            mav.signing.sign_outgoing = sign is not None
+            mav.signing.secret_key = sign.key if sign is not None else None
+            mav.signing.link_id = sign.link_id if sign is not None else 0
+
     @staticmethod
     def _new_parser() -> Any:
         parser = mavlink.MAVLink(None)

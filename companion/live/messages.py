@@ -108,3 +108,12 @@ def request_data_stream(target_system: int, target_component: int, stream: DataS
     return Outgoing("REQUEST_DATA_STREAM", {"target_system": target_system, "target_component": target_component,
                                             "req_stream_id": int(stream), "req_message_rate": int(rate_hz),
                                             "start_stop": 1 if start else 0})
+
+
+def setup_signing(target_system: int, target_component: int, key: bytes, initial_timestamp_10us: int) -> Outgoing:
+    """SETUP_SIGNING: the vehicle stores ``key`` and signs from now on (32 zero bytes and
+    timestamp 0 turn signing off). The key travels in plain text: use a trusted link."""
+    if len(key) != 32:
+        raise ValueError(f"a signing key has 32 bytes, got {len(key)}")
+    return Outgoing("SETUP_SIGNING", {"target_system": target_system, "target_component": target_component,
+                                      "secret_key": list(key), "initial_timestamp": int(initial_timestamp_10us)})
