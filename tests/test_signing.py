@@ -1,0 +1,226 @@
+"""MAVLink 2 signing: keys as MAVProxy derives them, the signature check, signed links,
+the mission's signing section, and spoofed telemetry that must not move the companion's picture."""
+
+from __future__ import annotations
+
+import hashlib
+import select
+import socket
+import time
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from formation.mission import MissionError, parse_mission
+from formation.signing import (NEW_STREAM_WINDOW, SignatureCheck, SigningKeyError, key_from_env, key_from_text,
+                               key_id, load_key, timestamp_10us)
+from companion.live import messages
+from companion.live.clock import MissionClock
+from companion.live.codec import Link, LinkSigning
+from companion.live.events import EventLog
+from companion.live.runtime import Runtime
+from companion.live.vehicle_state import VehicleState
+from formation.mission import Origin
+from live_procs import free_udp_port
+
+KEY = bytes(range(32))
+OTHER = bytes(32 - i for i in range(32))
+
+
+def signer(key, sysid=1, compid=1, link_id=0, stamp=None):
+    mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+    mav.signing.secret_key, mav.signing.link_id, mav.signing.sign_outgoing = key, link_id, True
+    mav.signing.timestamp = timestamp_10us(time.time()) if stamp is None else stamp
+    return mav
+
+
+def hb(mav):
+    return mavlink.MAVLink_heartbeat_message(2, 3, 129, 4, 4, 3).pack(mav)
+
+
+def position(mav, lat=473977420, boot_ms=1000):
+    return mavlink.MAVLink_global_position_int_message(boot_ms, lat, 85455940, 498000, 10000, 0, 0, 0, 0).pack(mav)
+
+
+# ------------------------------------------------------------------ keys
+
+
+def test_passphrase_key_is_mavproxys_sha256_and_hex_is_taken_as_is(tmp_path):
+    assert key_from_text("correct horse\n", "x") == hashlib.sha256(b"correct horse").digest()
+    try:
+        from MAVProxy.modules.mavproxy_signing import SigningModule
+    except ImportError:
+        pass
+    else:  # the derivation MAVProxy's "signing setup PASSPHRASE" uses
+        assert key_from_text("correct horse", "x") == SigningModule.passphrase_to_key(None, "correct horse")
+    (tmp_path / "k").write_text(KEY.hex().upper() + "\n")
+    assert load_key(tmp_path / "k") == KEY
+    assert key_from_env("K", {"K": KEY.hex()}) == KEY
+
+
+@pytest.mark.parametrize("content,match", [("", "empty"), ("\n\n", "empty")])
+def test_an_empty_key_file_is_a_one_line_error(tmp_path, content, match):
+    (tmp_path / "k").write_text(content)
+    with pytest.raises(SigningKeyError, match=match):
+        load_key(tmp_path / "k")
+
+
+def test_missing_key_file_and_variable_are_one_line_errors(tmp_path):
+    with pytest.raises(SigningKeyError, match="cannot read"):
+        load_key(tmp_path / "nope")
+    with pytest.raises(SigningKeyError, match="variable NOPE: not set"):
+        key_from_env("NOPE", {})
+
+
+def test_key_id_is_stable_and_does_not_show_the_key():
+    assert key_id(KEY) == key_id(bytes(KEY)) != key_id(OTHER)
+    assert KEY.hex()[:8] not in key_id(KEY) and len(key_id(KEY)) == 8
+
+
+# ------------------------------------------------------------------ the check
+
+
+def test_signature_check_verdicts():
+    now = timestamp_10us(time.time())
+    check = SignatureCheck(KEY)
+    assert check.verdict(hb(mavlink.MAVLink(None, 1, 1)), now) == "unsigned"
+    assert check.verdict(hb(signer(OTHER)), now) == "bad_signature"
+    good = signer(KEY)
+    frame = hb(good)
+    assert check.verdict(frame, now) == "signed"
+    assert check.verdict(frame, now) == "replayed"  # the same timestamp again
+    assert check.verdict(hb(good), now) == "signed"  # pymavlink advanced the timestamp by one
+    old = hb(signer(KEY, sysid=2, stamp=now - NEW_STREAM_WINDOW - 1000))
+    assert check.verdict(old, now) == "replayed"  # a new stream more than a minute behind
+    tampered = bytearray(hb(signer(KEY, sysid=3)))
+    tampered[12] ^= 1
+    assert check.verdict(bytes(tampered), now) == "bad_signature"
+
+
+def test_a_forged_future_timestamp_does_not_lock_the_genuine_stream_out():
+    now = timestamp_10us(time.time())
+    check = SignatureCheck(KEY)
+    genuine = signer(KEY)
+    assert check.verdict(hb(genuine), now) == "signed"
+    forged = bytearray(hb(signer(OTHER, stamp=now + 10**12)))  # far future, wrong key
+    assert check.verdict(bytes(forged), now) == "bad_signature"
+    assert check.verdict(hb(genuine), now) == "signed"
+
+
+# ------------------------------------------------------------------ links
+
+
+def _receive(link, n=1, timeout_s=5.0):
+    got = []
+    deadline = time.monotonic() + timeout_s
+    while len(got) < n and time.monotonic() < deadline:
+        select.select([link.fileno()], [], [], deadline - time.monotonic())
+        got += link.receive()
+    return got
+
+
+def test_a_signing_link_signs_with_growing_timestamps_and_drops_what_is_not_signed_right():
+    port = free_udp_port()
+    logs = []
+    link = Link(f"udpin:127.0.0.1:{port}", sign=LinkSigning(KEY, link_id=7, require=True), log=logs.append)
+    vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    vehicle.bind(("127.0.0.1", 0))
+    vehicle.settimeout(2.0)
+    try:
+        vehicle.sendto(hb(signer(KEY, sysid=3)), ("127.0.0.1", port))
+        (got,) = _receive(link)
+        assert got.signed and got.sysid == 3 and got.raw[0] == 0xFD
+        vehicle.sendto(hb(mavlink.MAVLink(None, 3, 1)) + hb(signer(OTHER, sysid=3)), ("127.0.0.1", port))
+        vehicle.sendto(hb(signer(KEY, sysid=3)), ("127.0.0.1", port))  # a good one after them: the gate
+        assert [m.signed for m in _receive(link)] == [True]
+        assert link.counters["unsigned_dropped"] == 1 and link.counters["bad_signature_dropped"] == 1
+        assert any("unsigned HEARTBEAT from sysid 3" in line for line in logs)
+        link.send(messages.heartbeat_gcs())
+        link.send(messages.heartbeat_gcs())
+        stamps = []
+        for _ in range(2):
+            data, _ = vehicle.recvfrom(1024)
+            check = SignatureCheck(KEY)
+            assert check.verdict(data, timestamp_10us(time.time())) == "signed"
+            assert data[-13] == 7  # the link id
+            stamps.append(int.from_bytes(data[-12:-6], "little"))
+        assert stamps[1] > stamps[0] and abs(stamps[0] - timestamp_10us(time.time())) < 100_000 * 5  # within 5 s
+    finally:
+        link.close()
+        vehicle.close()
+
+
+def test_spoofed_telemetry_does_not_move_the_companions_picture():
+    """A genuine signed position, then an unsigned and a wrongly signed one from the same
+    address claiming 1 km north: the vehicle state keeps the genuine one."""
+    port = free_udp_port()
+    url = f"udpin:127.0.0.1:{port}"
+    clock = MissionClock()
+    events = EventLog(None, clock.now)
+    link = Link(url, sign=LinkSigning(KEY, require=True), log=events.log)
+    v = VehicleState("lead", 1, 0, Origin(), clock.now, clock.observe, events.log)
+    rt = Runtime({url: link}, [v], {"lead": url}, clock, events)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    try:
+        genuine = signer(KEY)
+        sock.sendto(hb(genuine) + position(genuine), ("127.0.0.1", port))
+        assert rt.wait_until(lambda: v.positions == 1, 5.0, wall=True)
+        before = v.pos_enu_m.copy()
+        north_1km = 473977420 + 90_000
+        sock.sendto(position(mavlink.MAVLink(None, 1, 1), lat=north_1km, boot_ms=1100), ("127.0.0.1", port))
+        sock.sendto(position(signer(OTHER), lat=north_1km, boot_ms=1200), ("127.0.0.1", port))
+        sock.sendto(position(genuine, boot_ms=1300), ("127.0.0.1", port))  # the gate: the next genuine one
+        assert rt.wait_until(lambda: v.positions == 2, 5.0, wall=True)
+        assert list(v.pos_enu_m) == pytest.approx(list(before), abs=1e-6)
+        assert link.counters["unsigned_dropped"] == 1 and link.counters["bad_signature_dropped"] == 1
+        report = rt.link_report()["links"][url]
+        assert report["unsigned_dropped"] == 1 and report["bad_signature_dropped"] == 1
+    finally:
+        rt.close()
+        sock.close()
+
+
+# ------------------------------------------------------------------ the mission's section
+
+
+def _mission(**signing):
+    return {"scene": "s", "groups": [{"name": "g", "goal_m": [10, 0], "altitude_m": 5,
+                                      "vehicles": [{"name": "a", "role": "leader", "position_m": [0, 0]}]}],
+            "signing": signing}
+
+
+def test_signing_section_parses_with_defaults():
+    m = parse_mission(_mission(key_file="fleet.key"))
+    assert (m.signing.key_file, m.signing.key_env, m.signing.require, m.signing.link_id) == ("fleet.key", None, True, 0)
+    assert parse_mission(_mission(key_env="FLEET_KEY", require=False, link_id=3)).signing.link_id == 3
+    assert parse_mission({k: v for k, v in _mission().items() if k != "signing"}).signing is None
+
+
+@pytest.mark.parametrize("section,match", [
+    ({}, "signing: give exactly one of key_file"),
+    ({"key_file": "a", "key_env": "B"}, "signing: give exactly one"),
+    ({"key": "00" * 32}, r"signing.key: unknown field"),
+    ({"key_file": ""}, "signing.key_file: expected a non-empty string"),
+    ({"key_env": "K", "require": "yes"}, "signing.require: expected true or false"),
+    ({"key_env": "K", "link_id": 256}, "signing.link_id: must be <= 255"),
+])
+def test_bad_signing_sections_are_one_line_errors(section, match):
+    with pytest.raises(MissionError, match=match) as info:
+        parse_mission(_mission(**section))
+    assert "\n" not in str(info.value)
+
+
+def test_key_file_is_relative_to_the_mission_and_never_in_the_error(tmp_path):
+    from companion.live.entry import signing_of
+    from companion.live.errors import SigningError
+
+    (tmp_path / "fleet.key").write_text("a passphrase\n")
+    mission = parse_mission(_mission(key_file="fleet.key"))
+    sign, path = signing_of(mission, tmp_path / "m.yaml", None, False)
+    assert sign.key == hashlib.sha256(b"a passphrase").digest() and sign.require and path == tmp_path / "fleet.key"
+    assert "a passphrase" not in repr(sign) and sign.key.hex() not in repr(sign)
+    sign, _ = signing_of(mission, tmp_path / "m.yaml", None, True)
+    assert not sign.require
+    with pytest.raises(SigningError, match="cannot read"):
+        signing_of(parse_mission(_mission(key_file="gone.key")), tmp_path / "m.yaml", None, False)
