@@ -95,6 +95,7 @@ def test_reconnection_from_a_new_port_is_taken_once_the_old_one_is_silent():
     logs = []
     a = Recorder("f")
     router = Router({(L, 3): a}, log=logs.append, wall=wall)
+    router.strict = False  # in flight: silence_s (1 s); before take-off STRICT_SILENCE_S (3 s)
     router.dispatch(hb(3, peer=A))
     wall.advance(0.5)  # still within silence_s = 1 s: a second source, not a reconnection
     assert not router.dispatch(hb(3, peer=B))
@@ -103,6 +104,16 @@ def test_reconnection_from_a_new_port_is_taken_once_the_old_one_is_silent():
     assert router.duplicate is None and router.sources[(L, 3)].peer == B and router.switches == 1
     assert any("now heard on" in line and "5001" in line and "silent for 1.1 s" in line for line in logs)
     assert not router.dispatch(hb(3, peer=A))  # the old address is now the stranger
+
+
+def test_before_take_off_a_source_must_be_silent_for_longer_to_be_replaced():
+    wall = FakeWall(0.0)
+    router = Router({(L, 3): Recorder("f")}, wall=wall)
+    router.dispatch(hb(3, peer=A))
+    wall.advance(2.0)  # one or two lost 1 Hz heartbeats: not yet a reconnection
+    assert not router.dispatch(hb(3, peer=B))
+    wall.advance(1.5)  # A silent 3.5 s > STRICT_SILENCE_S
+    assert router.dispatch(hb(3, peer=B)) and router.duplicate is None
 
 
 def test_a_signed_source_wins_over_an_unsigned_one():

@@ -6,8 +6,9 @@ networks of several links only change ``networks`` (link url -> network name).
 
 Each vehicle is bound to the source its autopilot (component 1) was first heard from:
 (link, peer address). Another source of the same identity is
-- taken over once the bound one has been silent for ``silence_s`` (wall seconds): a
-  vehicle or radio bridge that comes back from a new UDP port;
+- taken over once the bound one has been silent for ``silence_s`` (wall seconds; before
+  take-off at least STRICT_SILENCE_S): a vehicle or radio bridge that comes back from a
+  new UDP port;
 - the winner at once when it is signed (checked good) and the bound one is not;
 - otherwise a second live vehicle claiming the id: before take-off (``strict``) a
   :class:`DuplicateSysidError` that the runner raises, in flight logged and ignored.
@@ -27,6 +28,7 @@ from companion.live.errors import DuplicateSysidError
 
 GCS_SYSIDS_IGNORED = frozenset({255})  # other ground stations on a shared link
 AUTOPILOT_COMPID = 1
+STRICT_SILENCE_S = 3.0  # before take-off only heartbeats (1 Hz) may flow: one lost is no reason to switch
 VehicleKey = tuple[str, int]  # (network, sysid)
 
 
@@ -125,7 +127,7 @@ class Router:
         if src.signed and not msg.signed:
             return self._refuse(key, _where(msg), f"unsigned, while {src.where()} signs")
         silent_s = now - src.last_wall_s
-        if silent_s > self.silence_s:
+        if silent_s > self._silence_s():
             return self._switch(key, msg, f"the old source silent for {silent_s:.1f} s")
         seen = self._rivals.setdefault(key, {}).setdefault((msg.link, msg.peer), [now, now])
         seen[1] = now
@@ -135,10 +137,13 @@ class Router:
             self.ignored[self.handlers[key].name] += 1
         return False  # held back until the bound source has been silent for silence_s
 
+    def _silence_s(self) -> float:
+        return max(self.silence_s, STRICT_SILENCE_S) if self.strict else self.silence_s
+
     def _check_rivals(self, key: VehicleKey, msg, now: float) -> None:
         """The bound source spoke: a rival heard within silence_s is a second live vehicle."""
         for (link, peer), (first, last) in self._rivals.get(key, {}).items():
-            if first < now and now - last <= self.silence_s:
+            if first < now and now - last <= self._silence_s():
                 self._two_live(key, Source(link, peer, last, False).where(), count=False)
                 return
 
