@@ -69,17 +69,26 @@ def test_vehicle_that_never_sends_a_heartbeat(tmp_path):
 
 
 def test_two_vehicles_with_one_system_id_are_refused(tmp_path):
+    """Identity is (link, sysid): two simulators both sending to the companion's one udpin
+    port, each with a vehicle of system id 1, are two live sources of one identity."""
     path = small_mission(tmp_path / "m.yaml", start="airborne")
-    sim = Sim(path, tmp_path / "r.json")
-    other = Sim(MISSIONS / "static.yaml", tmp_path / "r2.json")  # its leader is sysid 1 as well
+    port = free_udp_port()
+    sim = Sim(path, tmp_path / "r.json", "--shared-port", "0", "--out-base", str(port))
+    lone = small_mission(tmp_path / "one.yaml", start="airborne", groups=[
+        {"name": "g", "goal_m": [30, 0], "altitude_m": 6, "vehicles": [
+            {"name": "other", "role": "leader", "position_m": [50, 50], "sysid": 1}]}])
+    other = Sim(lone, tmp_path / "r2.json", "--out-base", str(port))
     try:
-        proc = companion(path, tmp_path / "run", *sim.connects(right=f"udpout:127.0.0.1:{other.ports['leader']}"),
-                         "--connect-timeout", "3", "--no-figures")
+        url = f"udpin:127.0.0.1:{port}"
+        proc = companion(path, tmp_path / "run", "--connect", f"lead={url}", "--connect", f"left={url}",
+                         "--connect", f"right={url}", "--connect-timeout", "10", "--no-figures")
     finally:
-        sim.stop()
+        report = sim.stop()
         other.stop()
-    assert proc.returncode == 3
+    assert proc.returncode == 3, proc.stderr[-2000:]
     assert "two vehicles report system id 1" in proc.stderr
+    assert {v["mode"] for v in report["per_vehicle"].values()} <= {"GUIDED", "BRAKE"}  # safe stop, no formation
+    assert report["collisions"] == 0
 
 
 @pytest.mark.parametrize("sig,abort,mode,code", [(signal.SIGINT, "brake", "BRAKE", 130),

@@ -28,6 +28,7 @@ from companion.live.errors import DuplicateSysidError
 
 GCS_SYSIDS_IGNORED = frozenset({255})  # other ground stations on a shared link
 AUTOPILOT_COMPID = 1
+IDENTITY_SETTLE_S = 2.5  # at most this (wall) for two more heartbeats of each vehicle (1 Hz) before flight
 STRICT_SILENCE_S = 3.0  # before take-off only heartbeats (1 Hz) may flow: one lost is no reason to switch
 VehicleKey = tuple[str, int]  # (network, sysid)
 

@@ -38,6 +38,7 @@ from companion.live.events import EventLog
 from companion.live.flight import CLIMB, FORMATION, HOVER, ControlLoop
 from companion.live.forward import Forwarder
 from companion.live.phases import Crew
+from companion.live.router import IDENTITY_SETTLE_S
 from companion.live.runtime import Runtime
 from companion.live.signals import SignalTrap
 from companion.live.status import StatusDisplay, progress_of
@@ -235,10 +236,14 @@ class LiveRun:
         events.log("waiting for heartbeats: " + ", ".join(f"{v.name} (sysid {v.sysid}) on {self.urls[v.name]}"
                                                             for v in vehicles))
         self.crew = crew = self._crew(vehicles, phases.connect(rt, vehicles, opt.connect_timeout_s))
+        beats = {v.name: v.heartbeats for v in vehicles}
         events.phase = "streams"
         phases.request_streams(rt, crew, min(0.1, m.time_step_s))
         phases.wait_positions(rt, vehicles, opt.position_timeout_s)
-        rt.router.strict = False  # from here on a second source of a vehicle's id is logged and ignored
+        # a second vehicle with one of the ids heartbeats within any full heartbeat period (two
+        # more heartbeats of each vehicle): refused before anything is commanded, then ignored
+        rt.wait_until(lambda: all(v.heartbeats >= beats[v.name] + 2 for v in vehicles), IDENTITY_SETTLE_S, wall=True)
+        rt.router.strict = False
         loop = ControlLoop(rt, crew, self.plan, m.time_step_s, stale_s=opt.stale_s, release_s=opt.release_s,
                            accel_ff=opt.accel_ff, on_tick=self._on_tick, log=events.log)
         self.loop = loop
