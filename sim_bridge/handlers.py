@@ -95,7 +95,7 @@ class MessageHandlers:
 
     def on_setup_signing(self, v: Vehicle, msg, peer: Peer, t: float) -> None:
         """A new key (or all zeros: signing off); a vehicle that signs takes it only signed with its key."""
-        if self.signing.key(v.sysid) is not None and not msg.get_signed():
+        if self.signing.key(v.sysid) is not None and not self.signed_now:
             self.counters["setup_signing_refused"] += 1
             return
         self.signing.set_key(v.sysid, bytes(msg.secret_key), msg.initial_timestamp)

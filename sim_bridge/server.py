@@ -90,6 +90,7 @@ class Simulator(MessageHandlers):
         self.ctx = c.CommandContext(self.streams, self.build_one, self.enu_from_geodetic)
         self.link = Link(cfg.up, cfg.down, cfg.seed, wall_s)
         self.signing = self.link.signing = VehicleSigning(spawn.sysids, cfg.signing_key, cfg.require_signing)
+        self.signed_now = False  # was the message being handled signed with the vehicle's key?
         self.counters = self.link.counters
         self.endpoint_of: list[Endpoint] = []
         self._open_endpoints()
@@ -252,7 +253,7 @@ class Simulator(MessageHandlers):
             if not self.signing.accepts(v.sysid, verdict):
                 self.counters[f"{verdict}_dropped"] += 1
                 continue
-            msg._signed = verdict == "signed"  # what get_signed() tells the handler (SETUP_SIGNING)
+            self.signed_now = verdict == "signed"  # read by handlers that care (SETUP_SIGNING)
             try:
                 handler(v, msg, peer, t)
             except Exception:  # noqa: BLE001 - one bad message must not stop the simulator

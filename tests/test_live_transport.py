@@ -202,3 +202,20 @@ def test_serial_link_through_a_pseudo_terminal():
         link.close()
         os.close(master)
         os.close(slave)
+
+
+def test_a_truncated_datagram_costs_itself_only():
+    port = free_udp_port()
+    logs = []
+    link = Link(f"udpin:127.0.0.1:{port}", log=logs.append)
+    vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        frame = _vehicle_hb(5)
+        vehicle.sendto(frame + frame[:7], ("127.0.0.1", port))  # a whole frame, then half of one
+        vehicle.sendto(_vehicle_hb(6), ("127.0.0.1", port))
+        got = _receive(link, 2)
+        assert [m.sysid for m in got] == [5, 6] and link.counters["truncated"] == 1
+        assert "partial frame" in logs[0]
+    finally:
+        link.close()
+        vehicle.close()

@@ -252,17 +252,18 @@ class Link:
         """Everything that has arrived (up to ``limit`` reads), checked, decoded and logged."""
         msgs: list[Incoming] = []
         for data, peer in self._chunks(limit):
-            if self.transport.datagrams:  # a datagram holds whole frames: no state carries over
-                self._parser.buf, self._parser.buf_index = bytearray(), 0
-                self._parser.expected_length = mavlink.HEADER_LEN_V1 + 2
             try:
                 parsed = self._parser.parse_buffer(data) or []
             except Exception as exc:  # noqa: BLE001 - a malformed datagram costs itself only
                 self._error("bad", f"undecodable data: {type(exc).__name__}: {exc}")
+                self._parser = self._new_parser()
                 continue
+            if self.transport.datagrams and self._parser.buf_len() > 0:  # a datagram holds whole frames
+                self._error("truncated", f"a datagram from {peer} ends in a partial frame (dropped)")
+                self._parser = self._new_parser()
             for m in parsed:
                 if m.get_type() == "BAD_DATA" or m.get_type().startswith("UNKNOWN_"):
-                    self.counters["bad"] += 1
+                    self._error("bad", f"undecodable {m.get_type()} from {peer or self.url}")
                     continue
                 raw = bytes(m.get_msgbuf())
                 verdict = self._verdict(raw)
