@@ -236,14 +236,10 @@ class LiveRun:
         events.log("waiting for heartbeats: " + ", ".join(f"{v.name} (sysid {v.sysid}) on {self.urls[v.name]}"
                                                             for v in vehicles))
         self.crew = crew = self._crew(vehicles, phases.connect(rt, vehicles, opt.connect_timeout_s))
-        beats = {v.name: v.heartbeats for v in vehicles}
+        rt.jobs.append(self._identity_settle(rt, vehicles))
         events.phase = "streams"
         phases.request_streams(rt, crew, min(0.1, m.time_step_s))
         phases.wait_positions(rt, vehicles, opt.position_timeout_s)
-        # a second vehicle with one of the ids heartbeats within any full heartbeat period (two
-        # more heartbeats of each vehicle): refused before anything is commanded, then ignored
-        rt.wait_until(lambda: all(v.heartbeats >= beats[v.name] + 2 for v in vehicles), IDENTITY_SETTLE_S, wall=True)
-        rt.router.strict = False
         loop = ControlLoop(rt, crew, self.plan, m.time_step_s, stale_s=opt.stale_s, release_s=opt.release_s,
                            accel_ff=opt.accel_ff, on_tick=self._on_tick, log=events.log)
         self.loop = loop
@@ -268,6 +264,21 @@ class LiveRun:
             sub = Crew(crew.vehicles, live, crew.autopilot_of)
             events.log(f"mission end: {m.end}")
             phases.finish(rt, sub, m.end, self._land_timeout_s())
+
+    def _identity_settle(self, rt: Runtime, vehicles: list[VehicleState]) -> Callable[[], None]:
+        """A job ending the router's strict phase: a second vehicle with one of the ids
+        heartbeats within any full heartbeat period, so once each vehicle has sent two more
+        heartbeats (or IDENTITY_SETTLE_S passed) a second source is logged and ignored, no
+        longer a DuplicateSysidError. A ground start waits for it before arming."""
+        beats = {v.name: v.heartbeats for v in vehicles}
+        deadline = rt.clock.wall() + IDENTITY_SETTLE_S
+
+        def job() -> None:
+            if all(v.heartbeats >= beats[v.name] + 2 for v in vehicles) or rt.clock.wall() >= deadline:
+                rt.router.strict = False
+                rt.jobs.remove(job)
+
+        return job
 
     def _land_timeout_s(self) -> float:
         return float(self.plan.altitude_m.max()) / self.mission.limits.max_descent_m_s * 2.0 + 30.0
@@ -312,6 +323,7 @@ class LiveRun:
         phases.check_ground_heights(crew, self.plan.altitude_m, self.mission.origin.alt_m, events.log)
         if not phases.wait_ready(rt, crew, self.opt.ready_timeout_s, events.log):
             events.log("readiness not reported in time; trying to arm anyway")
+        rt.wait_until(lambda: not rt.router.strict, IDENTITY_SETTLE_S + 1.0, wall=True)  # ids settled before arming
 
     def _takeoff_modes(self, rt: Runtime, crew: Crew, loop: ControlLoop, events: EventLog) -> list[VehicleState]:
         """GUIDED / OFFBOARD before arming; returns the vehicles that take off by NAV_TAKEOFF."""
