@@ -12,9 +12,8 @@ import time
 
 import pytest
 from pymavlink import mavutil
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from formation.signing import key_id, load_key, timestamp_10us
+from formation.signing import key_id, load_key
 from live_procs import REPO, Sim, companion, events_text, free_udp_port, small_mission, summary, wait_for
 
 pytestmark = pytest.mark.integration
