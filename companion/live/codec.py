@@ -34,8 +34,8 @@ _HOST_PORT = re.compile(r"^(?P<host>[A-Za-z0-9_.\-]+|\[[0-9a-fA-F:]+\]):(?P<port
 
 @dataclass(frozen=True)
 class ConnectionSpec:
-    """A parsed connection string: kind (udpin, udpout, tcp, tcpin, serial), device for
-    pymavlink ("udpout:127.0.0.1:14560", "/dev/ttyUSB0") and baud (serial only)."""
+    """A parsed connection string (pymavlink's forms): kind (udpin, udpout, tcp, tcpin,
+    serial), device ("udpout:127.0.0.1:14560", "/dev/ttyUSB0") and baud (serial only)."""
 
     kind: str
     device: str
@@ -69,7 +69,7 @@ def parse_connection(text: str) -> ConnectionSpec:
 
 
 def _resolve(spec: ConnectionSpec, url: str) -> None:
-    """A network link's host must resolve (pymavlink would fail later, or silently for udpout)."""
+    """A network link's host must resolve (one clear line, before any socket is made)."""
     if spec.kind not in ("udpin", "udpout", "tcp", "tcpin"):
         return
     host, _, port = spec.device.split(":", 1)[1].rpartition(":")
