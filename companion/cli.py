@@ -4,6 +4,7 @@
     companion --mission PATH [live options] [--apf ...] [--out DIR]     # live MAVLink run
     companion report DIR
     companion sweep --out DIR [...]     # seeded random missions flown offline (companion/sweep_cli.py)
+    companion signing setup --mission PATH --signing-key FILE   # SETUP_SIGNING to the vehicles
 
 Every run writes a run directory (default ``runs/<scene>-<UTC timestamp>``) and prints
 its summary as JSON on stdout; progress and the directory go to stderr. User errors
@@ -183,6 +184,10 @@ def main(argv: list[str] | None = None) -> int:
             from companion.sweep_cli import sweep
 
             return sweep(argv[1:])
+        if argv[:2] == ["signing", "setup"]:
+            from companion.live.signing_setup import main as signing_setup
+
+            return signing_setup(argv[2:])
         return _run(argv)
     except (MissionError, RunDirError, CompanionError, SweepError) as exc:
         print(f"companion: error: {exc}", file=sys.stderr)

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from formation.mission import MissionError, load_mission
+from formation.signing import load_key
 from sim_bridge.faults import FaultSpecError, link_faults, parse_failure, parse_gps_glitch, parse_outage
 from sim_bridge.server import SimConfig, Simulator
 from sim_bridge.spawn import grid_spawn, mission_spawn, spread_homes
@@ -54,6 +55,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="override a velocity-loop parameter (repeatable; names in sim_bridge/README.md)")
     ap.add_argument("--nav-param", action="append", default=[], metavar="NAME=VALUE",
                     help="override an estimator parameter (repeatable; names in sim_bridge/README.md)")
+    ap.add_argument("--signing-key", metavar="FILE",
+                    help="MAVLink 2 signing: every vehicle signs with this key (64 hex digits or a passphrase)")
+    ap.add_argument("--require-signing", action="store_true",
+                    help="drop (and count) unsigned messages; wrongly signed ones are always dropped")
     ap.add_argument("--refuse-arm", action="append", type=int, default=[], metavar="SYSID",
                     help="test fault: SYSID refuses every arming request with a PreArm reason (repeatable)")
     ap.add_argument("--deny-mode", action="append", default=[], metavar="SYSID:MODE",
@@ -108,6 +113,11 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         except ValueError:
             raise ValueError(f"--wind-m-s: expected E,N, got {args.wind_m_s!r}") from None
         wind = (e, n)
+    key = None
+    if args.signing_key:
+        key = load_key(args.signing_key)
+    elif args.require_signing:
+        raise ValueError("--require-signing: needs --signing-key FILE")
     return SimConfig(personality=args.personality, base_port=args.base_port, shared_port=args.shared_port,
                      out_base=args.out_base, speedup=args.speedup, rate_hz=args.rate_hz,
                      ready_after_s=args.ready_after_s, seed=args.seed, up=up, down=down,
@@ -116,7 +126,8 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
                      gust_tau_s=args.gust_tau_s, vehicle_model=args.vehicle_model,
                      vehicle_params=parse_assignments(args.vehicle_param, "--vehicle-param"),
                      nav_params=parse_assignments(args.nav_param, "--nav-param"),
-                     gps_glitches=[parse_gps_glitch(g) for g in args.gps_glitch])
+                     gps_glitches=[parse_gps_glitch(g) for g in args.gps_glitch],
+                     signing_key=key, require_signing=args.require_signing)
 
 
 def main(argv: list[str] | None = None) -> int:

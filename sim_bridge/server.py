@@ -31,6 +31,7 @@ from sim_bridge.geo import LocalFrame
 from sim_bridge.handlers import MessageHandlers
 from sim_bridge.link import Endpoint, Link, Peer
 from sim_bridge.personality import PERSONALITIES
+from sim_bridge.signing import VehicleSigning
 from sim_bridge.spawn import Spawn
 from sim_bridge.telemetry import Telemetry
 from sim_bridge.wind import WindParams
@@ -66,6 +67,8 @@ class SimConfig:
     vehicle_model: str = "realistic"  # realistic: the personality's response and navigation; ideal: exact
     vehicle_params: dict[str, float] = field(default_factory=dict)
     nav_params: dict[str, float] = field(default_factory=dict)
+    signing_key: bytes | None = field(default=None, repr=False)
+    require_signing: bool = False
 
 
 class Simulator(MessageHandlers):
@@ -109,6 +112,8 @@ class Simulator(MessageHandlers):
             self.telemetry.home_lla(v)
         self.ctx = c.CommandContext(self.streams, self.build_one, self.enu_from_geodetic)
         self.link = Link(cfg.up, cfg.down, cfg.seed, wall_s)
+        self.signing = self.link.signing = VehicleSigning(spawn.sysids, cfg.signing_key, cfg.require_signing)
+        self.signed_now = False  # was the message being handled signed with the vehicle's key?
         self.counters = self.link.counters
         self.endpoint_of: list[Endpoint] = []
         self._open_endpoints()
@@ -125,6 +130,7 @@ class Simulator(MessageHandlers):
             "SET_POSITION_TARGET_GLOBAL_INT": self.on_global_target, "PARAM_REQUEST_LIST": self.on_param_list,
             "PARAM_REQUEST_READ": self.on_param_read, "PARAM_SET": self.on_param_set, "TIMESYNC": self.on_timesync,
             "REQUEST_DATA_STREAM": self.on_request_data_stream, "FILE_TRANSFER_PROTOCOL": self.on_ftp,
+            "SETUP_SIGNING": self.on_setup_signing,
         }
 
     def _spawn_airborne(self, v: Vehicle) -> None:
@@ -271,6 +277,11 @@ class Simulator(MessageHandlers):
             if v.sysid in self.outage_sysids and in_outage(self.cfg.outages, v.sysid, t):
                 self.counters["outage_dropped_down"] += 1
                 continue
+            verdict = self.signing.verdict(v.sysid, bytes(msg.get_msgbuf()))
+            if not self.signing.accepts(v.sysid, verdict):
+                self.counters[f"{verdict}_dropped"] += 1
+                continue
+            self.signed_now = verdict == "signed"  # read by handlers that care (SETUP_SIGNING)
             try:
                 handler(v, msg, peer, t)
             except Exception:  # noqa: BLE001 - one bad message must not stop the simulator
@@ -310,5 +321,6 @@ class Simulator(MessageHandlers):
             "per_vehicle": per_vehicle, "counters": dict(self.counters), "sim_time_s": round(self.host_time_s, 3),
             "vehicle_time_s": round(w.time_s, 3), "personality": self.p.name, "max_lag_s": round(self.max_lag_s, 4),
             "model": w.fleet.describe(),
+            "signing": {v.name: self.signing.summary()[v.sysid] for v in self.vehicles},
         }
 

@@ -30,15 +30,18 @@ import numpy as np
 from formation import hold
 from formation.mission import Mission
 from formation.plan import FormationPlan, plan_from_mission
+from formation.signing import key_id
 from companion.rundir import TRAJECTORY_CSV, recorder_for, save_run, write_summary, SUMMARY_JSON
 from companion.live import messages, phases
 from companion.live.autopilots import Mode
 from companion.live.clock import MissionClock
-from companion.live.codec import Tlog, open_links
+from companion.live.codec import LinkSigning, Tlog, open_links
 from companion.live.errors import AbortRequested, LiveError
 from companion.live.events import EventLog
 from companion.live.flight import CLIMB, FORMATION, HOVER, ControlLoop
+from companion.live.forward import Forwarder
 from companion.live.phases import Crew
+from companion.live.router import IDENTITY_SETTLE_S
 from companion.live.runtime import Runtime
 from companion.live.signals import SignalTrap
 from companion.live.status import StatusDisplay, progress_of
@@ -59,7 +62,9 @@ class LiveOptions:
     altitude_tolerance_m: take-off done within this of the group altitude;
     accel_ff: send the acceleration feed-forward; gcs_sysid: the companion's own system id
     (ArduPilot's GCS failsafe counts heartbeats from SYSID_MYGCS, 255 by default);
-    status: live status display."""
+    status: live status display; signing: MAVLink 2 signing of the vehicle links (None:
+    unsigned); forward: ground-station links the vehicles' telemetry is relayed to;
+    forward_commands: pass what those send to the vehicle it targets."""
 
     apf_method: str | None = None
     connect_timeout_s: float = 15.0
@@ -73,6 +78,9 @@ class LiveOptions:
     gcs_sysid: int = 255
     status: bool = True
     figures: bool = True
+    signing: LinkSigning | None = None
+    forward: tuple[str, ...] = ()
+    forward_commands: bool = False
 
 
 @dataclass
@@ -151,9 +159,23 @@ class LiveRun:
         return code, summary
 
     def _open(self, vehicles: list[VehicleState], tlog: Tlog, events: EventLog, trap: SignalTrap) -> Runtime:
+        sign = self.opt.signing
+        if sign is not None:
+            events.log(f"signing: key {key_id(sign.key)}, " + ("unsigned messages dropped" if sign.require
+                                                               else "unsigned messages taken"))
         links = open_links(list(dict.fromkeys(self.urls[v.name] for v in vehicles)), tlog,
-                           source_system=self.opt.gcs_sysid)
+                           source_system=self.opt.gcs_sysid, sign=sign, log=events.log)
         rt = Runtime(links, vehicles, self.urls, self.clock, events, own_sysid=self.opt.gcs_sysid)
+        rt.source_stale_s = self.opt.stale_s
+        if self.opt.forward:
+            try:
+                forward = open_links(list(self.opt.forward), tlog, source_system=self.opt.gcs_sysid, log=events.log)
+            except LiveError:
+                rt.close()
+                raise
+            rt.forwarder = Forwarder(forward, self.opt.forward_commands, events.log)
+            events.log(f"forwarding to {', '.join(forward)} (" + ("commands passed" if self.opt.forward_commands
+                                                                    else "read-only") + ")")
         rt.signals = trap
         rt.jobs.append(lambda: self._show(rt))
         rt.jobs.append(tlog.flush_if_due)
@@ -191,6 +213,7 @@ class LiveRun:
 
     def _close_and_save(self, rt: Runtime | None, tlog: Tlog, events: EventLog, code: int, error: str | None,
                         wall0: float, vehicles: list[VehicleState]) -> dict[str, Any]:
+        link_report = rt.link_report() if rt is not None else None
         if rt is not None:
             rt.close()
         tlog.close()
@@ -201,6 +224,8 @@ class LiveRun:
         except Exception as exc:  # the outputs must still be written
             extra = {"finalize_error": f"{type(exc).__name__}: {exc}"}
             events.log(extra["finalize_error"])
+        if link_report is not None:
+            extra["link"] = link_report
         summary = self._save(code, error, time.monotonic() - wall0, extra, vehicles)
         events.close()
         self.status.close()
@@ -222,6 +247,7 @@ class LiveRun:
         events.log("waiting for heartbeats: " + ", ".join(f"{v.name} (sysid {v.sysid}) on {self.urls[v.name]}"
                                                             for v in vehicles))
         self.crew = crew = self._crew(vehicles, phases.connect(rt, vehicles, opt.connect_timeout_s))
+        rt.jobs.append(self._identity_settle(rt, vehicles))
         events.phase = "streams"
         phases.request_streams(rt, crew, min(0.1, m.time_step_s))
         phases.wait_positions(rt, vehicles, opt.position_timeout_s)
@@ -249,6 +275,21 @@ class LiveRun:
             sub = Crew(crew.vehicles, live, crew.autopilot_of)
             events.log(f"mission end: {m.end}")
             phases.finish(rt, sub, m.end, self._land_timeout_s())
+
+    def _identity_settle(self, rt: Runtime, vehicles: list[VehicleState]) -> Callable[[], None]:
+        """A job ending the router's strict phase: a second vehicle with one of the ids
+        heartbeats within any full heartbeat period, so once each vehicle has sent two more
+        heartbeats (or IDENTITY_SETTLE_S passed) a second source is logged and ignored, no
+        longer a DuplicateSysidError. A ground start waits for it before arming."""
+        beats = {v.name: v.heartbeats for v in vehicles}
+        deadline = rt.clock.wall() + IDENTITY_SETTLE_S
+
+        def job() -> None:
+            if all(v.heartbeats >= beats[v.name] + 2 for v in vehicles) or rt.clock.wall() >= deadline:
+                rt.router.strict = False
+                rt.jobs.remove(job)
+
+        return job
 
     def _land_timeout_s(self) -> float:
         return float(self.plan.altitude_m.max()) / self.mission.limits.max_descent_m_s * 2.0 + 30.0
@@ -293,6 +334,7 @@ class LiveRun:
         phases.check_ground_heights(crew, self.plan.altitude_m, self.mission.origin.alt_m, events.log)
         if not phases.wait_ready(rt, crew, self.opt.ready_timeout_s, events.log):
             events.log("readiness not reported in time; trying to arm anyway")
+        rt.wait_until(lambda: not rt.router.strict, IDENTITY_SETTLE_S + 1.0, wall=True)  # ids settled before arming
 
     def _takeoff_modes(self, rt: Runtime, crew: Crew, loop: ControlLoop, events: EventLog) -> list[VehicleState]:
         """GUIDED / OFFBOARD before arming; returns the vehicles that take off by NAV_TAKEOFF."""
