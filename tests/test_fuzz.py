@@ -70,7 +70,7 @@ class Receiver:
         self.wall = FakeWall(0.0)
         clock = MissionClock(self.wall)
         self.vehicles = [VehicleState(f"v{s}", s, s - 1, Origin(), clock.now, clock.observe) for s in (1, 2)]
-        self.router = Router({v.sysid: v for v in self.vehicles})
+        self.router = Router({(self.link.url, v.sysid): v for v in self.vehicles})
 
     def send(self, datagram: bytes) -> list:
         """Deliver one datagram and everything decoded from it to the router."""
@@ -118,9 +118,9 @@ def test_a_corrupted_frame_is_counted_bad_and_the_next_one_still_read(rx, good, 
     single-byte error) rejects it; the frame after it in the datagram is read."""
     bad = bytearray(good)
     bad[flip_at % (len(bad) - 6) + 6] ^= flip
-    before = rx.link.counters.bad
+    before = rx.link.counters["bad"]
     msgs = rx.send(bytes(bad) + after)
-    assert rx.link.counters.bad > before
+    assert rx.link.counters["bad"] > before
     assert len(msgs) == 1 and msgs[0].type == mavlink.mavlink_map[after[5]].msgname
     assert rx.router.errors == 0
     _believed_positions_are_plausible(rx)

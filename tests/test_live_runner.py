@@ -87,7 +87,7 @@ def test_a_run_that_released_a_vehicle_exits_5_and_says_who_why_and_how_it_ended
     from companion.live.flight import ControlLoop
 
     link = FlyingVehicles("udpout:127.0.0.1:1")
-    monkeypatch.setattr(runner, "open_links", lambda urls, tlog, source_system: {link.url: link})
+    monkeypatch.setattr(runner, "open_links", lambda urls, tlog, source_system, **kw: {link.url: link})
 
     def fly(self, rt, vehicles, events):
         rt.poll()  # heartbeats: GUIDED, armed, in the air (the fake ignores the BRAKE it is sent)
