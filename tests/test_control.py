@@ -133,11 +133,87 @@ def test_shape_mismatch_is_a_clear_error():
         control_step(plan, np.zeros((2, 3)), np.zeros((2, 3)), initial_state(np.zeros((3, 3))), 0.05)
 
 
+def _fly_track(mission, seconds, method=None):
+    """_fly that also returns the (T, N, 3) positions of every tick."""
+    plan = plan_from_mission(mission, method)
+    pos = np.array([[*v.position_m, 10.0] for v in mission.vehicles])
+    vel = np.array([[*v.velocity_m_s, 0.0] for v in mission.vehicles])
+    state = initial_state(vel)
+    track = []
+    for _ in range(int(seconds / mission.time_step_s)):
+        cmd, state = control_step(plan, pos, vel, state, mission.time_step_s)
+        pos, vel = step(pos, vel, cmd.vel_m_s, cmd.acc_m_s2, mission.time_step_s, mission.limits)
+        track.append(pos.copy())
+    return plan, np.array(track), vel
+
+
 @pytest.mark.parametrize("method", ["improved", "classic"])
-def test_obstacle_on_the_line_is_passed_with_clearance(method):
+def test_obstacle_on_the_line_is_passed_with_clearance_and_the_goal_reached(method):
     mission = _mission(obstacles=[{"center_m": [50, 0], "radius_m": 8}])
-    plan, pos, _, _ = _fly(mission, 120.0, method=method)
-    assert np.linalg.norm(pos[0, :2] - [100, 0]) < 0.1
+    plan, track, _ = _fly_track(mission, 120.0, method=method)
+    clearance = np.linalg.norm(track[:, :, :2] - [50, 0], axis=-1) - 8.0
+    assert clearance.min() >= mission.safety_distance_m - 0.01  # 1 cm: GLOBAL_POSITION_INT's resolution
+    assert clearance[:, 0].min() < 15.0  # the obstacle was really in the leader's way (within the blend band)
+    assert np.linalg.norm(track[-1, 0, :2] - [100, 0]) < 0.1
+
+
+def test_more_obstacles_than_uavs_next_to_a_uav_is_no_crash():
+    """Regression: the safety filter indexed UAV velocities with obstacle indices
+    (IndexError as soon as a UAV came near an obstacle whose index >= N)."""
+    obstacles = [{"center_m": [200 + 30 * k, 200], "radius_m": 2} for k in range(6)] + \
+                [{"center_m": [50, 0], "radius_m": 8}]  # index 6 of 3 UAVs, on the path
+    mission = _mission(obstacles=obstacles)
+    plan, track, _ = _fly_track(mission, 40.0)
+    clearance = np.linalg.norm(track[:, :, :2] - [50, 0], axis=-1) - 8.0
+    assert clearance.min() < 10.0 and clearance.min() >= mission.safety_distance_m - 0.01
+
+
+def _group(name, goal, members, **extra):
+    return {"name": name, "goal_m": goal, "altitude_m": 10,
+            "vehicles": [{"name": n, "role": "leader" if k == 0 else "follower", "position_m": p,
+                          "offset_m": o} for k, (n, p, o) in enumerate(members)], **extra}
+
+
+def test_a_leader_whose_goal_is_beside_an_obstacle_arrives_and_stops():
+    """Goals non-reachable with obstacles nearby: the repulsion must vanish at the goal."""
+    mission = parse_mission({"scene": "t", "obstacles": [{"center_m": [100, 7], "radius_m": 1}],
+                             "groups": [_group("g", [100, 0], [("L", [0, 0], [0, 0])])]})
+    plan, track, vel = _fly_track(mission, 90.0)
+    assert np.linalg.norm(track[-1, 0, :2] - [100, 0]) < 0.05
+    assert np.linalg.norm(vel[0]) < 0.05
+
+
+@pytest.mark.parametrize("layout", ["hold 15 m from an obstacle", "parallel lanes 20 m apart", "slots 9 m apart"])
+def test_a_formation_settles_next_to_obstacles_and_other_groups(layout):
+    """The three layouts that ran to duration_s moving at 0.8-1.8 m/s under the old speed floor."""
+    if layout == "hold 15 m from an obstacle":
+        groups = [_group("g", [100, 0], [("L", [0, 0], [0, 0]), ("a", [-12, 0], [-12, 0])])]
+        obstacles = [{"center_m": [100, 20], "radius_m": 5}]
+    elif layout == "parallel lanes 20 m apart":
+        groups = [_group("g1", [100, 0], [("L1", [0, 0], [0, 0]), ("a1", [-12, 0], [-12, 0])]),
+                  _group("g2", [100, 20], [("L2", [0, 20], [0, 0]), ("a2", [-12, 20], [-12, 0])])]
+        obstacles = []
+    else:
+        groups = [_group("g", [100, 0], [("L", [0, 0], [0, 0]), ("a", [-9, 0], [-9, 0]), ("b", [0, -9], [0, -9])])]
+        obstacles = []
+    mission = parse_mission({"scene": "t", "obstacles": obstacles, "groups": groups})
+    plan, track, vel = _fly_track(mission, 150.0)
+    slots = track[-1, plan.leader_index, :2] + plan.offsets_m
+    assert np.linalg.norm(track[-1, :, :2] - slots, axis=1).max() < 0.2
+    assert np.linalg.norm(vel, axis=1).max() < 0.05  # settled: the ideal model's tail is exponential
+
+
+def test_a_group_behind_a_wall_goes_round_it():
+    """A wall of touching cylinders across the way: the potential field alone stalls in front
+    of it (a local minimum); the route around the static obstacles takes the group past."""
+    wall = [{"center_m": [50, y], "radius_m": 5} for y in range(-60, 61, 10)]
+    groups = [_group("g", [100, 0], [("L", [0, 0], [0, 0]), ("a", [-12, 0], [-12, 0]), ("b", [0, -12], [0, -12])])]
+    mission = parse_mission({"scene": "t", "obstacles": wall, "groups": groups, "duration_s": 300})
+    plan, track, vel = _fly_track(mission, 200.0)
+    centres = np.array([w["center_m"] for w in wall], dtype=float)
+    clearance = np.linalg.norm(track[:, :, None, :2] - centres[None, None], axis=-1) - 5.0
+    assert clearance.min() >= mission.safety_distance_m - 0.01
+    assert np.linalg.norm(track[-1, 0, :2] - [100, 0]) < 0.5
 
 
 def test_a_vehicle_never_heard_does_not_poison_its_group():

@@ -99,3 +99,35 @@ def test_file_errors_name_the_file_and_line(tmp_path):
     top.write_text("- 1\n")
     with pytest.raises(MissionError, match="mission: expected a mapping"):
         load_mission(top)
+
+
+@pytest.mark.parametrize("mutate,needle", [
+    (lambda d: d["groups"][0]["vehicles"][2].update(offset_m=[-12, -8]),
+     "groups[0].vehicles[2].offset_m: its slot is 4.00 m from the slot of vehicles[1]"),
+    (lambda d: d["groups"][0]["vehicles"][1].update(offset_m=[0, -3]),
+     "groups[0].vehicles[1].offset_m: its slot is 3.00 m from the slot of vehicles[0]"),
+    (lambda d: d["obstacles"].append({"center_m": [196, 190], "radius_m": 3}),
+     "groups[0].goal_m: the final slot of vehicles[2] (goal + offset) is 1.47 m from the surface of obstacles[2]"),
+    (lambda d: d["groups"][0]["vehicles"][3].update(position_m=[22, 23]),
+     "groups[0].vehicles[3].position_m: 3.61 m from groups[0].vehicles[0]"),
+    (lambda d: d["groups"][0]["vehicles"][3].update(position_m=[75, 89]),
+     "groups[0].vehicles[3].position_m: 3.00 m from the surface of obstacles[0]"),
+])
+def test_a_formation_that_cannot_be_held_or_an_unsafe_start_is_refused(base, mutate, needle):
+    mutate(base)
+    message = _error(base)
+    assert needle in message and "safety_distance_m (5)" in message
+
+
+def test_final_slots_of_two_groups_closer_than_the_safety_distance_are_refused():
+    data = yaml.safe_load((MISSIONS / "dynamic.yaml").read_text())
+    data["groups"][1]["goal_m"] = [172, 168]  # group 2's leader 2.8 m from group 1's
+    assert "groups[1].goal_m: the final slot of vehicles[0] is 2.83 m from that of groups[0].vehicles[0]" in _error(data)
+
+
+def test_a_mission_file_that_is_not_utf8_is_one_line(tmp_path):
+    path = tmp_path / "latin1.yaml"
+    path.write_bytes("scene: caf\xe9\n".encode("latin-1"))
+    with pytest.raises(MissionError) as info:
+        load_mission(path)
+    assert str(info.value).startswith(str(path)) and "\n" not in str(info.value)

@@ -1,0 +1,84 @@
+"""The safety filter (formation.safety): closing speeds within the stopping budget, shared
+between commanded UAVs, obstacles first, and one tick's acceleration never exceeded."""
+
+import numpy as np
+import pytest
+
+from formation.mission import parse_mission
+from formation.pairs import find_pairs
+from formation.plan import plan_from_mission
+from formation.safety import closing_budget, safe_velocity, stopping_speed
+
+DT = 0.05
+
+
+def _plan(n_groups=2, obstacles=(), max_accel_m_s2=3.0):
+    """Single-UAV groups; a large acceleration limit keeps one tick's disc out of the way
+    where a test is about the clearance constraints alone."""
+    groups = [{"name": f"g{k}", "goal_m": [0, 40.0 * k], "altitude_m": 10,
+               "vehicles": [{"name": f"u{k}", "role": "leader", "position_m": [0, 40.0 * k]}]} for k in range(n_groups)]
+    return plan_from_mission(parse_mission({"scene": "t", "groups": groups, "obstacles": list(obstacles),
+                                            "limits": {"max_accel_m_s2": max_accel_m_s2}}))
+
+
+def _filter(plan, pos2, wanted, previous=None, commanded=None, measured=None):
+    pairs = find_pairs(plan, pos2, np.ones(plan.n, dtype=bool))
+    previous = wanted if previous is None else previous
+    commanded = np.ones(plan.n, dtype=bool) if commanded is None else commanded
+    measured = previous if measured is None else measured
+    return safe_velocity(plan, wanted, previous, pos2, pairs, measured, commanded, DT)
+
+
+def test_stopping_speed_stops_within_the_distance():
+    v = stopping_speed(np.array([0.0, 1.0, 10.0]), 1.5, 0.35)
+    assert v[0] == 0.0
+    np.testing.assert_allclose(v * 0.35 + v**2 / (2 * 1.5), [0.0, 1.0, 10.0])
+
+
+def test_two_commanded_uavs_closing_too_fast_share_the_correction():
+    plan = _plan(max_accel_m_s2=1000.0)
+    pos2 = np.array([[0.0, 0.0], [12.0, 0.0]])
+    wanted = np.array([[3.0, 0.0], [-3.0, 0.0]])  # closing at 6 m/s, 7 m beyond the safety distance
+    out = _filter(plan, pos2, wanted)
+    budget = float(closing_budget(plan, np.array([12.0]), DT)[0])
+    closing = out[0, 0] - out[1, 0]
+    assert closing == pytest.approx(budget, abs=1e-6)
+    assert out[0, 0] == pytest.approx(-out[1, 0])  # half and half
+    assert out[0, 1] < 0 and out[1, 1] > 0  # each sidesteps to its own right (the right-hand rule)
+
+
+def test_a_uav_not_commanded_is_taken_to_keep_its_velocity():
+    plan = _plan(max_accel_m_s2=1000.0)
+    pos2 = np.array([[0.0, 0.0], [12.0, 0.0]])
+    wanted = np.array([[3.0, 0.0], [-3.0, 0.0]])
+    out = _filter(plan, pos2, wanted, commanded=np.array([True, False]))
+    budget = float(closing_budget(plan, np.array([12.0]), DT)[0])
+    assert out[0, 0] - (-3.0) == pytest.approx(budget, abs=1e-6)  # the whole correction on u0
+    np.testing.assert_array_equal(out[1], wanted[1])
+
+
+def test_an_obstacle_cannot_yield_and_comes_last():
+    """u0 between an obstacle ahead and u1 behind it pushing: it must not be pushed into the obstacle."""
+    plan = _plan(obstacles=[{"center_m": [14.5, 0], "radius_m": 3}])
+    pos2 = np.array([[0.0, 0.0], [-6.0, 0.0]])
+    wanted = np.array([[2.0, 0.0], [4.0, 0.0]])
+    out = _filter(plan, pos2, wanted, previous=np.array([[2.0, 0.0], [2.0, 0.0]]))
+    budget_obstacle = float(closing_budget(plan, np.array([14.5 - 3.0]), DT)[0])
+    assert out[0, 0] <= budget_obstacle + 1e-6
+
+
+def test_the_filter_never_asks_more_than_one_tick_of_acceleration():
+    plan = _plan()
+    pos2 = np.array([[0.0, 0.0], [9.0, 0.0]])
+    previous = np.array([[4.0, 0.0], [-4.0, 0.0]])  # closing at 8 m/s, 4 m beyond: too late to meet the budget
+    out = _filter(plan, pos2, previous, previous=previous)
+    step = np.linalg.norm(out - previous, axis=1)
+    assert step.max() <= plan.limits.max_accel_m_s2 * DT + 1e-9
+    assert out[0, 0] < 4.0 and out[1, 0] > -4.0  # and it brakes as hard as it may
+
+
+def test_uavs_far_apart_are_left_alone():
+    plan = _plan()
+    pos2 = np.array([[0.0, 0.0], [40.0, 0.0]])
+    wanted = np.array([[3.0, 0.0], [-3.0, 0.0]])
+    np.testing.assert_array_equal(_filter(plan, pos2, wanted), wanted)
