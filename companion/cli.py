@@ -1,6 +1,6 @@
 """Command line of the companion.
 
-    companion --mission PATH --offline [--apf improved|classic] [--out DIR]
+    companion --mission PATH --offline [--apf improved|classic|paper[+filter|-filter|-smoothing|-routes]] [--out DIR]
     companion --mission PATH [live options] [--apf ...] [--out DIR]     # live MAVLink run
     companion report DIR
     companion sweep --out DIR [...]     # seeded random missions flown offline (companion/sweep_cli.py)
@@ -35,7 +35,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from formation.mission import Mission, MissionError, load_mission
+from formation.mission import Mission, MissionError, apf_variant, load_mission
 from companion.rundir import MISSION_COPY, SUMMARY_JSON, TRAJECTORY_CSV, RunDirError
 from companion.sweep import SweepError
 
@@ -72,8 +72,9 @@ def run_parser() -> argparse.ArgumentParser:
     parser.add_argument("--mission", required=True, metavar="PATH", help="mission YAML file")
     parser.add_argument("--offline", action="store_true",
                         help="simulate with the core and the vehicle model only (no MAVLink)")
-    parser.add_argument("--apf", choices=("improved", "classic"), default=None,
-                        help="override the mission's potential-field method")
+    parser.add_argument("--apf", default=None, metavar="METHOD",
+                        help="override the mission's method: improved, classic or paper (the paper as written), "
+                             "optionally with +filter, -filter, -smoothing or -routes (the ablation's variants)")
     parser.add_argument("--out", metavar="DIR", type=Path, default=None,
                         help="run directory (default: runs/<scene>-<UTC timestamp>)")
     parser.add_argument("--no-figures", action="store_true", help="skip drawing the PNG figures")
@@ -125,7 +126,7 @@ def _run_offline(mission: Mission, mission_path: Path, args: argparse.Namespace,
     from formation.metrics import ground_truth
 
     result = run_offline(mission, args.apf, vehicle_model=args.vehicle_model, seed=args.seed)
-    extra = {"mode": "offline", "apf_method": result.plan.apf.method, "vehicle_model": args.vehicle_model,
+    extra = {"mode": "offline", "apf_method": args.apf or result.plan.apf.method, "vehicle_model": args.vehicle_model,
              "seed": args.seed, "end_reason": result.end_reason, "exit_code": result.exit_code,
              "error": None if result.exit_code == EXIT_OK else
              f"the goal was not held within duration_s = {mission.duration_s:g} s",
@@ -142,6 +143,8 @@ def _run(argv: list[str]) -> int:
     args = run_parser().parse_args(argv)
     mission_path = Path(args.mission)
     mission = load_mission(mission_path)
+    if args.apf is not None:
+        apf_variant(mission.apf, args.apf)  # a wrong name is one line (MissionError), before anything runs
     out_dir = args.out if args.out is not None else default_out_dir(mission.scene)
     if out_dir.exists() and not out_dir.is_dir():
         raise CompanionError(f"--out {out_dir}: exists and is not a directory")
@@ -165,7 +168,7 @@ def report(run_dir: Path) -> int:
     traj = read_trajectory(run_dir / TRAJECTORY_CSV)
     mission = load_mission(run_dir / MISSION_COPY)
     method = summary.get("apf_method")
-    plan = plan_from_mission(mission, method if method in ("improved", "classic") else None)
+    plan = plan_from_mission(mission, method if isinstance(method, str) else None)
     if tuple(plan.names) != traj.names:
         raise CompanionError(f"{run_dir / TRAJECTORY_CSV}: vehicles {', '.join(traj.names)} do not match "
                              f"the mission's {', '.join(plan.names)}")

@@ -20,20 +20,17 @@ from pathlib import Path
 from companion import sweep_report
 from companion.sweep import ORCA, Progress, SweepError, plan_jobs, run_jobs
 from formation.families import FAMILIES
-from formation.mission import MissionError, parse_mission
+from formation.mission import ApfParams, MissionError, apf_variant
 
 
 def check_methods(names: Sequence[str]) -> None:
-    """Raise SweepError unless every name is "orca" or a method the mission schema accepts
-    (asked of parse_mission itself, so a method it learns is accepted here too)."""
+    """Raise SweepError unless every name is "orca" or a method (or ablation variant) the
+    mission schema accepts (formation.mission.apf_variant)."""
     for name in names:
         if name == ORCA:
             continue
-        probe = {"scene": "probe", "apf": {"method": name},
-                 "groups": [{"name": "g", "goal_m": [0, 0], "altitude_m": 10,
-                             "vehicles": [{"name": "l", "role": "leader", "position_m": [0, 0]}]}]}
         try:
-            parse_mission(probe)
+            apf_variant(ApfParams(), name)
         except MissionError as exc:
             raise SweepError(f"--apf {name}: {exc} (or {ORCA})") from None
 
@@ -49,7 +46,8 @@ def sweep_parser() -> argparse.ArgumentParser:
     parser.add_argument("--seed", type=int, default=0, help="sweep seed; mission seeds derive from it (default 0)")
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
     parser.add_argument("--apf", default="improved",
-                        help="comma-separated methods: the mission schema's APF methods and 'orca' (default improved)")
+                        help="comma-separated methods: improved, classic, paper, their ablation variants (e.g. "
+                             "improved-filter, paper+filter) and 'orca' (default improved)")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                         help="processes (default: all cores); 1 runs in this process")
     parser.add_argument("--ray", metavar="ADDRESS", default=None,

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from formation import potential, routes
-from formation.consensus import consensus_accel, without_inactive
+from formation.consensus import consensus_accel, step_state, without_inactive
 from formation.pairs import MATE, OBSTACLE, Pairs, clearance, find_pairs, unit
 from formation.plan import FormationPlan
 from formation.safety import safe_velocity
@@ -124,7 +124,13 @@ def _blend_weight(plan: FormationPlan, pos2: np.ndarray, pairs: Pairs) -> np.nda
     start = np.choose(pairs.kind, [apf.blend_start_m, apf.blend_uav_start_m, mate_start])
     full = np.choose(pairs.kind, [apf.blend_full_m, apf.blend_uav_full_m, s])
     x = (start - gap) / np.maximum(start - full, 1e-9)
-    np.maximum.at(w, pairs.uav, (x > 0).astype(float) if apf.method == "classic" else _smoothstep(x))
+    if apf.method == "improved":
+        np.maximum.at(w, pairs.uav, _smoothstep(x))
+    else:  # the paper switches to the field on meeting an obstacle (the classic baseline too)
+        inside = x > 0
+        if apf.method == "paper":
+            inside &= ~mate  # the paper's obstacles are static obstacles and the other group
+        np.maximum.at(w, pairs.uav, inside.astype(float))
     return w
 
 
@@ -156,9 +162,10 @@ def _apf_heading(plan: FormationPlan, pos2: np.ndarray, target: np.ndarray, nomi
         return np.arctan2(force[:, 1], force[:, 0]), None
     eta = potential.headings(apf.headings)
     points = potential.candidate_points(pos2, eta, apf.step_m)
+    keep = pairs.kind != MATE if apf.method == "paper" else slice(None)
     total = potential.attraction(points, target, apf.attraction_gain) + potential.gaussian_repulsion(
-        points, pairs.uav, pairs.centre_m, pairs.radius_m, pairs.sigma_m, plan.uav_radius_m, apf.repulsion_gain
-    )
+        points, pairs.uav[keep], pairs.centre_m[keep], pairs.radius_m[keep], pairs.sigma_m[keep], plan.uav_radius_m,
+        apf.repulsion_gain)
     # keep right: a tilt of 0.1 % of the sampled spread towards headings right of the
     # nominal one decides exact ties (two UAVs head-on on one line) the same way for both
     spread = np.ptp(total, axis=1, keepdims=True)
@@ -187,7 +194,7 @@ def _nominal_velocity(plan: FormationPlan, pos2: np.ndarray, vel2: np.ndarray, s
     lap, pinning = without_inactive(plan.laplacian, plan.pinning, plan.leader_index, active)
     acc = consensus_accel(pos2, vel_ref, plan.offsets_m, plan.leader_index, lap, pinning,
                           plan.consensus.omega, plan.consensus.phi)
-    nominal = vel_ref + dt_s * acc
+    _, nominal = step_state(pos2, vel_ref, acc, dt_s)  # eq 16: s((k+1)T) = Kd s(kT) + Zd a(kT), velocity row
     around = ~plan.is_leader & active
     slot = pos2[plan.leader_index[around]] + plan.offsets_m[around]
     nominal[around] = _around_obstacles(plan, pos2[around], slot, nominal[around])
@@ -202,20 +209,23 @@ def _avoiding_velocity(plan: FormationPlan, pos2: np.ndarray, nominal: np.ndarra
 
     Returns the velocity, the APF weight (N,) and the new smoothed potential."""
     nominal_heading = np.arctan2(nominal[:, 1], nominal[:, 0])
-    if plan.apf.method == "classic":
-        slot = pos2[plan.leader_index] + plan.offsets_m
-        target = np.where(plan.is_leader[:, None], plan.goals_m, slot)
-    else:
+    method = plan.apf.method
+    if method == "improved":
         ahead, speed = unit(nominal)
         target = pos2 + ahead * np.where(speed > 0, plan.apf.lookahead_m, 0.0)[:, None]
+    else:  # eq 7 as written: the goal, for a follower its formation slot
+        slot = pos2[plan.leader_index] + plan.offsets_m
+        target = np.where(plan.is_leader[:, None], plan.goals_m, slot)
     heading, smoothed = _apf_heading(plan, pos2, target, nominal_heading, state, pairs)
     w = _blend_weight(plan, pos2, pairs)
     turn = w * np.angle(np.exp(1j * (heading - nominal_heading)))
-    if plan.apf.method != "classic":
+    if method == "improved":
         limit = turn_limit_rad(plan, pos2)
         turn = np.clip(turn, -limit, limit)
     blended = nominal_heading + turn
     speed = np.linalg.norm(nominal, axis=1)
+    if method == "paper":  # eq 17: in the field's mode the UAV steps along eta, at the cruise speed
+        speed = np.where(w > 0, plan.leader.cruise_speed_m_s, speed)
     return speed[:, None] * np.column_stack([np.cos(blended), np.sin(blended)]), w, smoothed
 
 
@@ -267,8 +277,9 @@ def control_step(
     pairs = find_pairs(plan, pos2, present)
     horiz, w, smoothed = _avoiding_velocity(plan, pos2, nominal, state, pairs)
     previous = limit_velocity(np.nan_to_num(state.cmd_vel_m_s), plan.limits)
-    commanded = active & ~(plan.is_leader & ~plan.steer_leader)
-    horiz = safe_velocity(plan, horiz, previous[:, :2], pos2, pairs, vel_m_s[:, :2], commanded, dt_s)
+    if plan.apf.filtered:
+        commanded = active & ~(plan.is_leader & ~plan.steer_leader)
+        horiz = safe_velocity(plan, horiz, previous[:, :2], pos2, pairs, vel_m_s[:, :2], commanded, dt_s)
     wanted = np.column_stack([horiz, ALTITUDE_GAIN_1_S * (plan.altitude_m - pos_m[:, 2])])
     wanted[~active] = 0.0  # an inactive vehicle is braked to a stop
     vel_cmd, acc_cmd = limited_step(plan.limits, wanted, previous, dt_s)
@@ -279,7 +290,9 @@ def control_step(
     if smoothed is not None and not np.isfinite(smoothed).all():
         smoothed = None
     # a vehicle whose command could not be computed restarts from what it does
-    ok = valid & np.isfinite(nominal).all(axis=1)
+    # the paper's state s is the UAV's own: its velocity row follows what the UAV is commanded
+    reference = vel_cmd[:, :2] if plan.apf.method == "paper" else nominal
+    ok = valid & np.isfinite(reference).all(axis=1)
     command = Command(vel_m_s=vel_cmd, acc_m_s2=acc_cmd, apf_weight=w, valid=valid)
     return command, ControlState(smoothed=smoothed, cmd_vel_m_s=np.where(valid[:, None], vel_cmd, vel_m_s),
-                                 ref_vel_m_s=np.where(ok[:, None], nominal, vel_m_s[:, :2]))
+                                 ref_vel_m_s=np.where(ok[:, None], reference, vel_m_s[:, :2]))

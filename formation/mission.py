@@ -25,6 +25,9 @@ class MissionError(ValueError):
     """A mission file is malformed; the message names the offending field."""
 
 
+METHODS = ("improved", "classic", "paper")
+
+
 @dataclass(frozen=True)
 class Origin:
     """Geodetic origin of the mission frame (WGS-84 degrees, metres AMSL)."""
@@ -76,8 +79,12 @@ class HoldParams:
 class ApfParams:
     """Potential field parameters (eqs 7, 8, 17, 18).
 
-    method: "improved" (Gaussian repulsion, sampled headings, smoothing) or "classic"
-    (eq 8 repulsion, gradient direction).
+    method: "improved" (ours: Gaussian repulsion, sampled headings, smoothing, continuous
+    blend, routes, safety filter), "classic" (eq 8 repulsion, gradient direction, hard
+    switch) or "paper" (the paper's method as written: eqs 14-16, 17, 18, smoothing, hard
+    switch). safety_filter: the safety filter of formation.safety (default: on for improved
+    and classic, off for paper); routes: improved steers along routes around the static
+    obstacles (formation.routes).
     headings: n, the number of sampled directions of eq 17; step_m: l, the sampling step.
     smoothing: b of U_s = b U + (1 - b) U_s(previous step); 1 disables smoothing.
     attraction_gain: zeta_a of eq 7; lookahead_m: distance of the attraction point
@@ -93,6 +100,8 @@ class ApfParams:
     """
 
     method: str = "improved"
+    safety_filter: bool | None = None
+    routes: bool = True
     headings: int = 72
     step_m: float = 2.0
     smoothing: float = 0.3
@@ -110,6 +119,34 @@ class ApfParams:
     blend_uav_start_m: float = 25.0
     blend_uav_full_m: float = 10.0
     goal_approach_m: float = 20.0
+
+    @property
+    def filtered(self) -> bool:
+        """Whether the safety filter acts: as set, else on for improved and classic, off for paper."""
+        return self.safety_filter if self.safety_filter is not None else self.method != "paper"
+
+
+VARIANT_MODIFIERS = {"+filter": {"safety_filter": True}, "-filter": {"safety_filter": False},
+                     "-smoothing": {"smoothing": 1.0}, "-routes": {"routes": False}}
+
+
+def apf_variant(apf: ApfParams, name: str) -> ApfParams:
+    """``apf`` with the method and modifiers of a variant name: a method of METHODS followed
+    by any of +filter, -filter, -smoothing, -routes ("improved-filter", "paper+filter"), as
+    the ablation flies them. Raises MissionError naming the unknown part."""
+    base = next((m for m in sorted(METHODS, key=len, reverse=True) if name.startswith(m)), None)
+    if base is None:
+        raise MissionError(f"apf method {name!r}: expected one of {', '.join(METHODS)}, optionally followed by "
+                           f"{', '.join(VARIANT_MODIFIERS)}")
+    changes: dict[str, Any] = {"method": base}
+    rest = name[len(base):]
+    while rest:
+        mod = next((m for m in VARIANT_MODIFIERS if rest.startswith(m)), None)
+        if mod is None:
+            raise MissionError(f"apf method {name!r}: unknown modifier {rest!r} (known: {', '.join(VARIANT_MODIFIERS)})")
+        changes.update(VARIANT_MODIFIERS[mod])
+        rest = rest[len(mod):]
+    return replace(apf, **changes)
 
 
 @dataclass(frozen=True)
@@ -272,6 +309,9 @@ _RULES: dict[str, tuple[float | None, bool, float | None, bool]] = {
 }
 
 
+_BOOLEANS = {"safety_filter", "routes"}
+
+
 def _section(cls: type, data: Any, path: str, choices: dict[str, tuple[str, ...]] | None = None):
     """Parse a flat section of numbers (and string choices) into dataclass ``cls``."""
     data = _mapping(data, path)
@@ -281,6 +321,11 @@ def _section(cls: type, data: Any, path: str, choices: dict[str, tuple[str, ...]
     for key, value in data.items():
         if choices and key in choices:
             kwargs[key] = _choice(value, f"{path}.{key}", choices[key])
+            continue
+        if key in _BOOLEANS:
+            if not isinstance(value, bool):
+                raise MissionError(f"{path}.{key}: expected true or false, got {value!r}")
+            kwargs[key] = value
             continue
         lo, strict, hi, integer = _RULES[key]
         kwargs[key] = _number(value, f"{path}.{key}", minimum=lo, maximum=hi, strict_min=strict, integer=integer)
@@ -412,7 +457,7 @@ def parse_mission(data: Any) -> Mission:
         if key in data:
             kwargs[key] = _choice(data[key], key, options)
     sections = (("origin", Origin, None), ("limits", VehicleLimits, None), ("consensus", ConsensusGains, None),
-                ("leader", LeaderParams, None), ("apf", ApfParams, {"method": ("improved", "classic")}),
+                ("leader", LeaderParams, None), ("apf", ApfParams, {"method": METHODS}),
                 ("hold", HoldParams, None))
     for key, cls, choices in sections:
         if key in data:

@@ -75,7 +75,8 @@ def find_pairs(plan: FormationPlan, pos2: np.ndarray, present: np.ndarray) -> Pa
         other=np.concatenate([oj, uj]),
         centre_m=np.concatenate([plan.obstacle_center_m[oj], pos2[uj]]),
         radius_m=radius,
-        sigma_m=eq18_sigma(sigma_c, radius),
+        # the paper's eq 18 takes sigma as it is; ours makes it a clearance scale (eq18_sigma)
+        sigma_m=sigma_c if apf.method == "paper" else eq18_sigma(sigma_c, radius),
     )
 
 

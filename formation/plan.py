@@ -6,13 +6,13 @@ here is plain numpy so that the control step is a pure function of arrays.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
 from formation import routes
 from formation.graph import group_laplacian
-from formation.mission import ApfParams, ConsensusGains, Group, LeaderParams, Mission
+from formation.mission import ApfParams, ConsensusGains, Group, LeaderParams, Mission, apf_variant
 from formation.vehicle_model import VehicleLimits
 
 
@@ -68,7 +68,8 @@ def follower_graph(group: Group) -> tuple[np.ndarray, np.ndarray, int]:
 
 
 def plan_from_mission(mission: Mission, apf_method: str | None = None) -> FormationPlan:
-    """Build the plan; ``apf_method`` overrides the mission's APF method ("improved"/"classic")."""
+    """Build the plan; ``apf_method`` overrides the mission's APF method, a method name or an
+    ablation variant of one (formation.mission.apf_variant)."""
     n = len(mission.vehicles)
     lap, pinning = np.zeros((n, n)), np.zeros(n)
     group_index, leader_index, is_leader, steer = (np.zeros(n, dtype=int), np.zeros(n, dtype=int),
@@ -82,7 +83,7 @@ def plan_from_mission(mission: Mission, apf_method: str | None = None) -> Format
         is_leader[start + leader] = True
         steer[start + leader] = group.leader == "companion"
         start = block.stop
-    apf = mission.apf if apf_method is None else replace(mission.apf, method=apf_method)
+    apf = mission.apf if apf_method is None else apf_variant(mission.apf, apf_method)
     obstacle_center = np.array([o.center_m for o in mission.obstacles], dtype=float).reshape(-1, 2)
     obstacle_radius = np.array([o.radius_m for o in mission.obstacles], dtype=float)
     return FormationPlan(
@@ -104,5 +105,7 @@ def plan_from_mission(mission: Mission, apf_method: str | None = None) -> Format
         consensus=mission.consensus,
         leader=mission.leader,
         apf=apf,
-        routes=routes.build(obstacle_center, obstacle_radius, mission.safety_distance_m),
+        # only the improved method steers along routes; the others' graph is empty (straight lines)
+        routes=routes.build(*((obstacle_center, obstacle_radius) if apf.method == "improved" and apf.routes
+                              else (obstacle_center[:0], obstacle_radius[:0])), mission.safety_distance_m),
     )

@@ -306,7 +306,7 @@ def test_ray_runs_give_the_rows_of_the_local_run(swept):
 
 @pytest.mark.parametrize("argv, needle", [
     (["--families", "crossing,nope"], "--families: unknown family 'nope' (known: crossing,"),
-    (["--apf", "improved,bogus"], "--apf bogus: apf.method: expected one of improved, classic"),
+    (["--apf", "improved,bogus"], "--apf bogus: apf method 'bogus': expected one of improved, classic, paper"),
     (["--count", "0"], "--count: must be >= 1, got 0"),
     (["--workers", "0"], "--workers: must be >= 1, got 0"),
     (["--families", "gap,gap"], "--families: 'gap,gap' names one twice"),

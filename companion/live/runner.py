@@ -403,7 +403,7 @@ class LiveRun:
 
     def _save(self, code: int, error: str | None, wall_s: float, extra: dict[str, Any],
               vehicles: list[VehicleState]) -> dict[str, Any]:
-        facts = {"mode": "live", "apf_method": self.plan.apf.method,
+        facts = {"mode": "live", "apf_method": self.opt.apf_method or self.plan.apf.method,
                  "end_reason": self.record.end_reason if code in (EXIT_OK, EXIT_DURATION, EXIT_RELEASED) else
                  ("aborted" if code >= 128 else "error"),
                  "exit_code": code, "error": error,
