@@ -10,12 +10,14 @@ the origin's altitude.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from formation import networks as _networks
 from formation.vehicle_model import VehicleLimits
 
 
@@ -104,9 +106,12 @@ class Obstacle:
 class Vehicle:
     """One UAV of a group.
 
-    connection: pymavlink connection string (None: the bundled simulator's endpoint).
+    connection: pymavlink connection string (None: the bundled simulator's endpoint, or
+    its network's connections).
+    network: the name of the mission network the vehicle is on (None: its connection is
+    its network; parse_mission names one for a fleet of more than 254).
     sysid: the MAVLink system id it is expected to report (default: its index in the
-    mission, counting from 1, filled in by parse_mission).
+    mission, or in its network, counting from 1, filled in by parse_mission).
     offset_m: formation offset F_i from the leader (east, north); (0, 0) for the leader.
     """
 
@@ -117,6 +122,17 @@ class Vehicle:
     offset_m: tuple[float, float] = (0.0, 0.0)
     connection: str | None = None
     sysid: int | None = None
+    network: str | None = None
+
+
+@dataclass(frozen=True)
+class Network:
+    """A MAVLink network: its own system-id space (1..254), reached over ``connections``
+    (connection strings, as a vehicle's ``connection``; none: the bundled simulator
+    serves it, one simulator process per network)."""
+
+    name: str
+    connections: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -177,6 +193,7 @@ class Mission:
     leader: LeaderParams = field(default_factory=LeaderParams)
     apf: ApfParams = field(default_factory=ApfParams)
     signing: Signing | None = None
+    networks: tuple[Network, ...] = ()
 
     @property
     def vehicles(self) -> tuple[Vehicle, ...]:
@@ -263,11 +280,11 @@ def _section(cls: type, data: Any, path: str, choices: dict[str, tuple[str, ...]
     return cls(**kwargs)
 
 
-_VEHICLE_KEYS = {"name", "role", "position_m", "velocity_m_s", "offset_m", "connection", "sysid"}
+_VEHICLE_KEYS = {"name", "role", "position_m", "velocity_m_s", "offset_m", "connection", "sysid", "network"}
 _GROUP_KEYS = {"name", "goal_m", "altitude_m", "vehicles", "topology", "edges", "leader"}
 _TOP_KEYS = {"scene", "groups", "obstacles", "origin", "time_step_s", "duration_s", "hold_s",
              "uav_radius_m", "safety_distance_m", "start", "end", "abort", "limits", "consensus",
-             "leader", "apf", "signing"}
+             "leader", "apf", "signing", "networks"}
 
 
 def _signing(data: Any, path: str = "signing") -> Signing:
@@ -297,7 +314,13 @@ def _vehicle(data: Any, path: str) -> Vehicle:
         raise MissionError(f"{path}.connection: expected a connection string, got {connection!r}")
     sysid = data.get("sysid")
     if sysid is not None:
-        sysid = _number(sysid, f"{path}.sysid", minimum=1, maximum=254, integer=True)
+        sysid = _number(sysid, f"{path}.sysid", minimum=1, maximum=_networks.MAX_SYSTEMS, integer=True)
+    network = data.get("network")
+    if network is not None and (not isinstance(network, str) or not network):
+        raise MissionError(f"{path}.network: expected a network name, got {network!r}")
+    if network is not None and connection is not None:
+        raise MissionError(f"{path}.connection: a vehicle of network {network!r} is reached over the network's "
+                           f"connections: give network or connection, not both")
     offset = _vec2(data.get("offset_m", [0, 0]), f"{path}.offset_m")
     if role == "leader" and offset != (0.0, 0.0):
         raise MissionError(f"{path}.offset_m: the leader's offset must be [0, 0], got {list(offset)}")
@@ -309,6 +332,7 @@ def _vehicle(data: Any, path: str) -> Vehicle:
         offset_m=offset,
         connection=connection,
         sysid=sysid,
+        network=network,
     )
 
 
@@ -394,36 +418,109 @@ def parse_mission(data: Any) -> Mission:
             kwargs[key] = _section(cls, data[key], key, choices)
     if "signing" in data:
         kwargs["signing"] = _signing(data["signing"])
-    mission = Mission(scene=scene, groups=_default_sysids(groups), obstacles=tuple(obstacles), **kwargs)
+    groups, kwargs["networks"] = _assign_ids(groups, _networks_section(data.get("networks")))
+    mission = Mission(scene=scene, groups=groups, obstacles=tuple(obstacles), **kwargs)
     _check_cross_fields(mission)
     return mission
 
 
-def _default_sysids(groups: tuple[Group, ...]) -> tuple[Group, ...]:
-    """Give every vehicle without a sysid its mission index + 1 (the simulator's numbering)."""
-    out, index = [], 0
-    for group in groups:
-        vehicles = []
-        for vehicle in group.vehicles:
-            index += 1
-            vehicles.append(vehicle if vehicle.sysid is not None else replace(vehicle, sysid=index))
-        out.append(replace(group, vehicles=tuple(vehicles)))
+_NETWORK_NAME = re.compile(r"^[A-Za-z0-9_.\-]+$")  # never a connection string (those hold ':' or '/')
+
+
+def _networks_section(data: Any) -> tuple[Network, ...]:
+    if data is None:
+        return ()
+    if not isinstance(data, list) or not data:
+        raise MissionError("networks: expected a non-empty list of {name, connections}")
+    out: list[Network] = []
+    for i, item in enumerate(data):
+        path = f"networks[{i}]"
+        item = _mapping(item, path)
+        _check_keys(item, path, {"name", "connections"}, {"name"})
+        name = item["name"]
+        if not isinstance(name, str) or not _NETWORK_NAME.match(name):
+            raise MissionError(f"{path}.name: expected letters, digits, '_', '.' or '-', got {name!r}")
+        if any(n.name == name for n in out):
+            raise MissionError(f"{path}.name: {name!r} already names networks[{[n.name for n in out].index(name)}]")
+        raw = item.get("connections", [])
+        raw = [raw] if isinstance(raw, str) else raw
+        if not isinstance(raw, list) or not all(isinstance(c, str) and c for c in raw):
+            raise MissionError(f"{path}.connections: expected a connection string or a list of them, got {raw!r}")
+        out.append(Network(name, tuple(raw)))
     return tuple(out)
+
+
+def _assign_ids(groups: tuple[Group, ...], networks: tuple[Network, ...]) -> tuple[tuple[Group, ...],
+                                                                                  tuple[Network, ...]]:
+    """System ids (and, for a large fleet, networks) of the vehicles that name none.
+
+    A vehicle without sysid gets its index + 1: in its network (file order) if it names
+    one, else in the mission (the simulator's numbering). A mission of more than 254
+    vehicles that names no network, connection or sysid is split into networks
+    net1, net2, ... (formation.networks)."""
+    vehicles = [v for g in groups for v in g.vehicles]
+    if (not networks and len(vehicles) > _networks.MAX_SYSTEMS
+            and all(v.network is None and v.connection is None and v.sysid is None for v in vehicles)):
+        ids = _networks.assign([len(g.vehicles) for g in groups])
+        names = [_networks.AUTO_NAME.format(k + 1) for k in range(ids[-1][0] + 1)]
+        it = iter(ids)
+        groups = tuple(replace(g, vehicles=tuple(replace(v, network=names[net], sysid=sysid)
+                                                 for v, (net, sysid) in zip(g.vehicles, it))) for g in groups)
+        return groups, tuple(Network(name) for name in names)
+    declared = {n.name for n in networks}
+    index: dict[str | None, int] = {}
+    out = []
+    for gi, group in enumerate(groups):
+        updated = []
+        for vi, vehicle in enumerate(group.vehicles):
+            path = f"groups[{gi}].vehicles[{vi}]"
+            if vehicle.network is not None and vehicle.network not in declared:
+                known = ", ".join(sorted(declared)) or "none declared"
+                raise MissionError(f"{path}.network: unknown network {vehicle.network!r} (networks: {known})")
+            if networks and vehicle.network is None and vehicle.connection is None:
+                raise MissionError(f"{path}.network: missing (the mission declares networks: give each vehicle "
+                                   f"one, or a connection)")
+            index[vehicle.network] = index.get(vehicle.network, 0) + 1
+            if vehicle.sysid is None:
+                if index[vehicle.network] > _networks.MAX_SYSTEMS:
+                    raise MissionError(f"{path}.sysid: its default (index + 1 = {index[vehicle.network]}) is above "
+                                       f"{_networks.MAX_SYSTEMS}: give sysids, or put the vehicles on networks "
+                                       f"(docs/missions.md)")
+                vehicle = replace(vehicle, sysid=index[vehicle.network])
+            updated.append(vehicle)
+        out.append(replace(group, vehicles=tuple(updated)))
+    used = {v.network for g in out for v in g.vehicles}
+    for i, n in enumerate(networks):
+        if n.name not in used:
+            raise MissionError(f"networks[{i}]: no vehicle is on network {n.name!r}")
+    return tuple(out), networks
 
 
 def _check_cross_fields(mission: Mission) -> None:
     seen_names: dict[str, str] = {}
-    seen_sysids: dict[int, str] = {}
+    seen_sysids: dict[tuple[str | None, int], str] = {}  # (network, sysid): ids repeat across networks
     for gi, group in enumerate(mission.groups):
         for vi, vehicle in enumerate(group.vehicles):
             path = f"groups[{gi}].vehicles[{vi}]"
             if vehicle.name in seen_names:
                 raise MissionError(f"{path}.name: {vehicle.name!r} already used at {seen_names[vehicle.name]}")
             seen_names[vehicle.name] = path
-            if vehicle.sysid in seen_sysids:
-                raise MissionError(f"{path}.sysid: {vehicle.sysid} already used by {seen_sysids[vehicle.sysid]}"
-                                   " (a vehicle without sysid gets its index + 1)")
-            seen_sysids[vehicle.sysid] = vehicle.name
+            key = (vehicle.network, vehicle.sysid)
+            if key in seen_sysids:
+                where = f" on network {vehicle.network!r}" if vehicle.network is not None else ""
+                raise MissionError(f"{path}.sysid: {vehicle.sysid} already used by {seen_sysids[key]}{where}"
+                                   f" (a vehicle without sysid gets its index + 1{' in its network' if where else ''})")
+            seen_sysids[key] = vehicle.name
+    owner: dict[str, str] = {}  # a connection is one network's: ids heard on it are that network's
+    for i, net in enumerate(mission.networks):
+        for url in net.connections:
+            if owner.setdefault(url, net.name) != net.name:
+                raise MissionError(f"networks[{i}].connections: {url!r} is already network {owner[url]!r}'s")
+    for gi, group in enumerate(mission.groups):
+        for vi, vehicle in enumerate(group.vehicles):
+            if vehicle.connection in owner:
+                raise MissionError(f"groups[{gi}].vehicles[{vi}].connection: {vehicle.connection!r} is network "
+                                   f"{owner[vehicle.connection]!r}'s: give network: {owner[vehicle.connection]} instead")
     if mission.hold_s >= mission.duration_s:
         raise MissionError(f"hold_s: must be shorter than duration_s ({mission.duration_s}), got {mission.hold_s}")
     if len({g.name for g in mission.groups}) != len(mission.groups):

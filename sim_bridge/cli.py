@@ -6,6 +6,7 @@ import argparse
 import json
 import signal
 import sys
+import time
 from pathlib import Path
 
 from formation.mission import MissionError, load_mission
@@ -21,6 +22,8 @@ def build_parser() -> argparse.ArgumentParser:
     src = ap.add_mutually_exclusive_group(required=True)
     src.add_argument("--vehicles", type=int, metavar="N", help="N vehicles on a 10 m grid, sysid k+1")
     src.add_argument("--mission", metavar="PATH", help="one vehicle per mission vehicle, at its start state")
+    ap.add_argument("--network", metavar="NAME",
+                    help="with --mission: serve only the vehicles of this mission network (one process per network)")
     ap.add_argument("--base-port", type=int, default=14560, metavar="P",
                     help="vehicle k listens on 127.0.0.1:P+k (0: ports chosen by the OS; default 14560)")
     ap.add_argument("--shared-port", type=int, metavar="P", help="all vehicles behind one UDP port (0: OS chooses)")
@@ -100,11 +103,27 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
                      require_signing=args.require_signing)
 
 
+def spawn_of(args: argparse.Namespace):
+    """The vehicles to serve: a grid, the mission's, or one network of the mission's."""
+    if not args.mission:
+        if args.network is not None:
+            raise ValueError("--network: needs --mission")
+        return grid_spawn(args.vehicles)
+    mission = load_mission(args.mission)
+    names = [n.name for n in mission.networks]
+    if args.network is None and len(names) > 1:
+        raise ValueError(f"--mission: its vehicles are on networks {', '.join(names)}: serve one with --network NAME")
+    if args.network is not None and args.network not in names:
+        raise ValueError(f"--network: the mission has no network {args.network!r} "
+                         f"(networks: {', '.join(names) or 'none'})")
+    return mission_spawn(mission, args.network if args.network is not None or not names else names[0])
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         cfg = config_from_args(args)
-        spawn = mission_spawn(load_mission(args.mission)) if args.mission else grid_spawn(args.vehicles)
+        spawn = spawn_of(args)
         spread_homes(spawn, args.home_spread_m, args.seed)
         sim = Simulator(spawn, cfg)
         inject_refusals(sim, args.refuse_arm, args.deny_mode)
@@ -128,7 +147,8 @@ def main(argv: list[str] | None = None) -> int:
         sim.run(lambda: stop["now"])
     finally:
         if args.report:
-            Path(args.report).write_text(json.dumps(sim.report(), indent=2) + "\n", encoding="utf-8")
+            report = {**sim.report(), "network": args.network, "cpu_s": round(time.process_time(), 3)}
+            Path(args.report).write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
         sim.link.close()
     return 0
 

@@ -41,14 +41,17 @@ def grid_spawn(n: int) -> Spawn:
     return Spawn([f"vehicle{i + 1}" for i in range(n)], [i + 1 for i in range(n)], pos, np.zeros((n, 3)), pos.copy())
 
 
-def mission_spawn(mission: Mission) -> Spawn:
-    """One vehicle per mission vehicle, airborne at its group's altitude or on the ground."""
+def mission_spawn(mission: Mission, network: str | None = None) -> Spawn:
+    """One vehicle per mission vehicle (of ``network`` only, if given: one simulator
+    process serves one MAVLink network), airborne at its group's altitude or on the ground."""
     airborne = mission.start == "airborne"
     names, sysids, pos, vel = [], [], [], []
     for group in mission.groups:
         for v in group.vehicles:
+            if network is not None and v.network != network:
+                continue
             names.append(v.name)
-            sysids.append(v.sysid)  # parse_mission gives every vehicle a unique one
+            sysids.append(v.sysid)  # parse_mission gives every vehicle one, unique in its network
             pos.append((v.position_m[0], v.position_m[1], group.altitude_m if airborne else 0.0))
             vel.append((v.velocity_m_s[0], v.velocity_m_s[1], 0.0) if airborne else (0.0, 0.0, 0.0))
     pos_a = np.array(pos, dtype=float)

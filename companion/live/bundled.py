@@ -7,6 +7,12 @@ connects to each vehicle with ``udpout:127.0.0.1:PORT``, and at the end stops it
 SIGINT and folds its report (the simulator is the ground truth for collisions and
 separations) into the summary under ``sim_*`` keys.
 
+A mission on several MAVLink networks (more than 254 vehicles) gets one simulator per
+network (``--network NAME``, at most 254 vehicles each, each on its own ports), started
+together (:class:`BundledFleet`); their reports are merged (:func:`merge_reports`). Each
+simulator sees its own network's vehicles only, so the merged ground truth covers pairs
+within a network; the companion's own figures cover every pair.
+
 The child runs in its own session (``start_new_session``): a Ctrl-C at the terminal
 reaches the companion only, which brakes the vehicles before it stops the simulator.
 On Linux the child also gets SIGTERM when the companion dies (PR_SET_PDEATHSIG), so a
@@ -23,9 +29,11 @@ import signal
 import subprocess
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
+from formation.mission import Mission
 from companion.live.errors import LinkError
 
 _VEHICLE_LINE = re.compile(r"^vehicle sysid=(?P<sysid>\d+) name=(?P<name>\S+) port=(?P<port>\d+)\s*$")
@@ -36,11 +44,15 @@ class BundledSim:
 
     def __init__(self, mission_path: Path, report_path: Path, *, speedup: float = 1.0,
                  personality: str = "ardupilot", extra_args: list[str] | None = None,
-                 start_timeout_s: float = 30.0, log_path: Path | None = None) -> None:
+                 start_timeout_s: float | None = 30.0, log_path: Path | None = None,
+                 network: str | None = None) -> None:
+        """Start the child; with ``start_timeout_s`` None, ``wait_ready`` must follow
+        (several simulators start together)."""
         self.report_path = Path(report_path)
+        self.network = network
         cmd = [sys.executable, "-m", "sim_bridge", "--mission", str(mission_path), "--base-port", "0",
                "--personality", personality, "--speedup", f"{speedup:g}", "--report", str(self.report_path),
-               *(extra_args or [])]
+               *(["--network", network] if network is not None else []), *(extra_args or [])]
         self.cmd = cmd
         self._stderr = open(log_path, "wb") if log_path is not None else subprocess.DEVNULL
         try:
@@ -50,8 +62,13 @@ class BundledSim:
             raise LinkError(f"cannot start the bundled simulator: {exc.strerror or exc}") from None
         self.urls: dict[str, str] = {}
         self.sysids: dict[str, int] = {}
+        if start_timeout_s is not None:
+            self.wait_ready(start_timeout_s)
+
+    def wait_ready(self, timeout_s: float) -> None:
+        """Read the vehicles' ports up to ``ready`` (the child is stopped if that fails)."""
         try:
-            self._read_ports(start_timeout_s)
+            self._read_ports(timeout_s)
         except BaseException:
             self.stop()
             raise
@@ -84,10 +101,15 @@ class BundledSim:
                     sel.close()
                     return
 
+    def interrupt(self) -> None:
+        """SIGINT the simulator (it writes its report and exits)."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+
     def stop(self, timeout_s: float = 10.0) -> dict[str, Any]:
         """SIGINT the simulator, wait for it, and return its report (empty if none)."""
         if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
+            self.interrupt()
             try:
                 self.proc.wait(timeout=timeout_s)
             except subprocess.TimeoutExpired:
@@ -101,6 +123,83 @@ class BundledSim:
             return json.loads(self.report_path.read_text(encoding="utf-8"))
         except (OSError, ValueError):
             return {}
+
+
+class BundledFleet:
+    """The bundled simulator of a whole mission: one :class:`BundledSim` per mission
+    network (a mission without networks: one), started together. ``urls``: vehicle name ->
+    connection string; ``networks``: connection string -> network (Runtime's mapping)."""
+
+    def __init__(self, mission: Mission, mission_path: Path, out_dir: Path, *, speedup: float = 1.0,
+                 personality: str = "ardupilot", extra_args: list[str] | None = None,
+                 start_timeout_s: float = 60.0) -> None:
+        out_dir = Path(out_dir)
+        self.report_path = out_dir / "sim_report.json"
+        self.sims: dict[str | None, BundledSim] = {}
+        try:
+            for net in [n.name for n in mission.networks] or [None]:
+                suffix = "" if net is None else f"_{net}"
+                self.sims[net] = BundledSim(mission_path, out_dir / f"sim_report{suffix}.json", speedup=speedup,
+                                            personality=personality, extra_args=extra_args, start_timeout_s=None,
+                                            log_path=out_dir / f"sim{suffix}.log", network=net)
+            deadline = time.monotonic() + start_timeout_s
+            for sim in self.sims.values():
+                sim.wait_ready(max(0.1, deadline - time.monotonic()))
+        except BaseException:
+            self.stop()
+            raise
+        self.urls = {name: url for sim in self.sims.values() for name, url in sim.urls.items()}
+        self.networks = {url: net for net, sim in self.sims.items() if net is not None for url in sim.urls.values()}
+
+    def running(self) -> bool:
+        return any(sim.proc.poll() is None for sim in self.sims.values())
+
+    def stop(self, timeout_s: float = 10.0) -> dict[str, Any]:
+        """Stop every simulator (SIGINT to all first) and return the merged report."""
+        for sim in self.sims.values():
+            sim.interrupt()
+        reports = {net: sim.stop(timeout_s) for net, sim in self.sims.items()}
+        if list(reports) == [None]:
+            return reports[None]
+        merged = merge_reports(reports)
+        if merged:
+            self.report_path.write_text(json.dumps(merged, indent=2) + "\n", encoding="utf-8")
+        return merged
+
+
+def merge_reports(reports: dict[str | None, dict[str, Any]]) -> dict[str, Any]:
+    """One report from the simulators of several networks: collisions summed (events tagged
+    with their network), minimum separations and clearances the smallest, per-vehicle
+    states and counters together, sim time the least, lag the worst, CPU summed; and
+    ``networks`` with each one's own figures (``missing`` lists networks without a report)."""
+    got = {net: r for net, r in reports.items() if r}
+    if not got:
+        return {}
+
+    def least(key: str) -> float | None:
+        values = [r[key] for r in got.values() if r.get(key) is not None]
+        return min(values) if values else None
+
+    counters: Counter[str] = Counter()
+    for r in got.values():
+        counters.update(r.get("counters", {}))
+    first = next(iter(got.values()))
+    return {
+        "collisions": sum(r.get("collisions", 0) for r in got.values()),
+        "collision_events": [{**e, "network": net} for net, r in got.items() for e in r.get("collision_events", [])],
+        "min_separation_m": least("min_separation_m"), "min_obstacle_clearance_m": least("min_obstacle_clearance_m"),
+        "per_vehicle": {name: {**v, "network": net} for net, r in got.items()
+                        for name, v in r.get("per_vehicle", {}).items()},
+        "counters": dict(counters), "sim_time_s": least("sim_time_s"), "personality": first.get("personality"),
+        "max_lag_s": max(r.get("max_lag_s", 0.0) for r in got.values()),
+        "cpu_s": round(sum(r.get("cpu_s", 0.0) for r in got.values()), 3),
+        "signing": {name: v for r in got.values() for name, v in r.get("signing", {}).items()},
+        "networks": {net: {k: r.get(k) for k in ("collisions", "min_separation_m", "min_obstacle_clearance_m",
+                                                 "sim_time_s", "max_lag_s", "cpu_s")}
+                     | {"vehicles": len(r.get("per_vehicle", {}))} for net, r in got.items()},
+        "missing": sorted(str(net) for net in reports if net not in got),
+        "ground_truth": "pairs within each network (each simulator sees its own network's vehicles)",
+    }
 
 
 def _die_with_parent(parent_pid: int):

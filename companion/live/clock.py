@@ -31,7 +31,8 @@ MAX_EXTRAPOLATION_S = 0.25  # mission seconds the clock runs ahead of the freshe
 
 
 class MissionClock:
-    """``now()`` is mission time in seconds; ``observe(sysid, boot_s)`` feeds a sample."""
+    """``now()`` is mission time in seconds; ``observe(key, boot_s)`` feeds a sample of the
+    vehicle ``key``, (network, sysid) in a live run: system ids repeat across networks."""
 
     def __init__(self, wall: Callable[[], float] = time.monotonic) -> None:
         self.wall = wall

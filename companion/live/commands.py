@@ -3,7 +3,8 @@
 A :class:`CommandTracker` keeps every command in flight; ``poll()`` (called by the
 runtime loop) resends a command whose ack is overdue (confirmation + 1), up to
 ``retries`` times, and resolves it on its ack. Commands of the same id to the same
-vehicle go one at a time, because COMMAND_ACK does not say which one it answers.
+vehicle (its (network, sysid): ids repeat across networks) go one at a time, because
+COMMAND_ACK does not say which one it answers; the next one starts when one ends.
 Time-outs are in wall seconds (an ack is a network round trip, whatever the
 simulator's speed-up); the clock is injectable.
 """
@@ -16,6 +17,7 @@ from typing import Callable
 
 from companion.live.enums import MavCmd, MavResult
 from companion.live.errors import CommandError
+from companion.live.events import short_list
 from companion.live.messages import Outgoing
 from companion.live.vehicle_state import VehicleState
 
@@ -76,8 +78,8 @@ class CommandTracker:
     def __init__(self, send: Callable[[VehicleState, Outgoing], None], now: Callable[[], float],
                  log: Callable[[str], None] = lambda s: None) -> None:
         self._send, self._now, self._log = send, now, log
-        self._active: dict[tuple[int, int], PendingCommand] = {}
-        self._queued: deque[PendingCommand] = deque()
+        self._active: dict[tuple, PendingCommand] = {}  # (vehicle key, command id) -> in flight
+        self._queued: dict[tuple, deque[PendingCommand]] = {}  # ... -> waiting for it, in order
 
     def submit(self, vehicle: VehicleState, message: Outgoing, what: str | None = None,
                timeout_s: float = DEFAULT_TIMEOUT_S, retries: int = DEFAULT_RETRIES) -> PendingCommand:
@@ -86,23 +88,18 @@ class CommandTracker:
             raise ValueError(f"only COMMAND_LONG is tracked, got {message.type}")
         pending = PendingCommand(vehicle, message, what or command_name(message.fields["command"]),
                                  timeout_s, retries)
-        self._queued.append(pending)
-        self._start_queued()
+        key = _key(pending)
+        if key in self._active:
+            self._queued.setdefault(key, deque()).append(pending)
+        else:
+            self._start(key, pending)
         return pending
 
-    def _start_queued(self) -> None:
-        waiting: deque[PendingCommand] = deque()
-        while self._queued:
-            p = self._queued.popleft()
-            key = (p.vehicle.sysid, p.command)
-            if key in self._active:
-                waiting.append(p)
-                continue
-            self._active[key] = p
-            p.vehicle.acks.pop(p.command, None)
-            p.texts_at_start = p.vehicle.texts_seen
-            self._transmit(p)
-        self._queued = waiting
+    def _start(self, key: tuple, p: PendingCommand) -> None:
+        self._active[key] = p
+        p.vehicle.acks.pop(p.command, None)
+        p.texts_at_start = p.vehicle.texts_seen
+        self._transmit(p)
 
     def _transmit(self, p: PendingCommand) -> None:
         fields = dict(p.message.fields, confirmation=p.attempts & 0xFF)
@@ -114,7 +111,14 @@ class CommandTracker:
 
     def _finish(self, p: PendingCommand, result: int | None, error: CommandError | None) -> None:
         p.done, p.result, p.error = True, result, error
-        self._active.pop((p.vehicle.sysid, p.command), None)
+        key = _key(p)
+        if self._active.get(key) is p:
+            del self._active[key]
+            waiting = self._queued.get(key)
+            if waiting:
+                self._start(key, waiting.popleft())
+            if not waiting:
+                self._queued.pop(key, None)
 
     def poll(self) -> None:
         """Resolve acked commands, resend overdue ones, fail those out of retries."""
@@ -147,15 +151,18 @@ class CommandTracker:
                         reason = reason or f"still IN_PROGRESS after {IN_PROGRESS_MAX_S:g} s"
                     self._finish(p, None, CommandError(p.vehicle.name, p.what, "TIMEOUT",
                                                        reason or f"no COMMAND_ACK after {p.attempts} tries"))
-        self._start_queued()
 
     def cancel_all(self, why: str = "cancelled") -> list[PendingCommand]:
         """Stop every command in flight or queued (no more resends); each ends with a
         CANCELLED CommandError. Returns them."""
-        cancelled = list(self._active.values()) + list(self._queued)
+        cancelled = list(self._active.values()) + [p for waiting in self._queued.values() for p in waiting]
         self._queued.clear()
         for p in cancelled:
             self._finish(p, None, CommandError(p.vehicle.name, p.what, "CANCELLED", why))
         if cancelled:
-            self._log("cancelled: " + ", ".join(f"{p.vehicle.name} {p.what}" for p in cancelled))
+            self._log("cancelled: " + short_list(f"{p.vehicle.name} {p.what}" for p in cancelled))
         return cancelled
+
+
+def _key(p: PendingCommand) -> tuple:
+    return (p.vehicle.key, p.command)

@@ -7,7 +7,7 @@
     companion signing setup (--mission PATH | --connect NAME=URL ...) --signing-key FILE
 
 Without any connection (none in the mission, no --connect) the bundled simulator is
-started as a child process; see bundled.py. Exit codes: runner.py.
+started as a child process, one per mission network; see bundled.py. Exit codes: runner.py.
 """
 
 from __future__ import annotations
@@ -54,8 +54,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def connections(mission: Mission, overrides: list[str]) -> dict[str, str | None]:
-    """Vehicle name -> connection string (mission's, overridden by --connect)."""
-    urls: dict[str, str | None] = {v.name: v.connection for v in mission.vehicles}
+    """Vehicle name -> connection string (mission's, or its network's first, overridden by --connect)."""
+    first = {n.name: n.connections[0] if n.connections else None for n in mission.networks}
+    urls: dict[str, str | None] = {v.name: v.connection if v.network is None else first[v.network]
+                                   for v in mission.vehicles}
+    for net in mission.networks:
+        for url in net.connections:
+            try:
+                parse_connection(url)
+            except ConnectionStringError as exc:
+                raise ConnectionStringError(f"network {net.name}: {exc}") from None
     for item in overrides:
         name, sep, url = item.partition("=")
         if not sep or not name or not url:
@@ -73,12 +81,26 @@ def connections(mission: Mission, overrides: list[str]) -> dict[str, str | None]
     return urls
 
 
+def network_links(mission: Mission, urls: dict[str, str | None]) -> dict[str, str]:
+    """Connection string -> mission network: every connection of each network, and the
+    --connect URL of a vehicle on a network (it stays in its network's id space)."""
+    out = {url: net.name for net in mission.networks for url in net.connections}
+    for v in mission.vehicles:
+        url = urls[v.name]
+        if v.network is not None and url is not None:
+            if out.setdefault(url, v.network) != v.network:
+                raise ConnectionStringError(f"--connect {v.name}={url}: that connection is network {out[url]}'s, "
+                                            f"and {v.name} is on network {v.network}")
+    return out
+
+
 def run_live(mission: Mission, mission_path: Path, args: argparse.Namespace, out_dir: Path) -> int:
     from companion.live.signals import SignalTrap
 
     check_gcs_sysid(mission, args.gcs_sysid)
     urls = connections(mission, args.connect)
-    check_forward(args.forward, args.forward_commands)
+    networks = network_links(mission, urls)
+    check_forward(args.forward, args.forward_commands, len(mission.networks))
     sign, key_path = signing_of(mission, mission_path, args.signing_key, args.allow_unsigned)
     missing = [n for n, u in urls.items() if u is None]
     if missing and len(missing) < len(urls):
@@ -91,16 +113,16 @@ def run_live(mission: Mission, mission_path: Path, args: argparse.Namespace, out
     try:
         if missing:
             signed = ["--signing-key", str(key_path), "--require-signing"] if key_path is not None else []
-            sim = _start_sim(mission_path, args, out_dir, urls, signed)
-            urls = dict(sim.urls)
-        return _fly(mission, mission_path, args, out_dir, urls, sim, trap, sign)
+            sim = _start_sim(mission, mission_path, args, out_dir, urls, signed)
+            urls, networks = dict(sim.urls), dict(sim.networks)
+        return _fly(mission, mission_path, args, out_dir, urls, sim, trap, sign, networks)
     finally:
-        if sim is not None and sim.proc.poll() is None:
+        if sim is not None and sim.running():
             sim.stop()
         trap.restore()
 
 
-def check_forward(urls: list[str], commands: bool) -> None:
+def check_forward(urls: list[str], commands: bool, networks: int = 0) -> None:
     for url in urls:
         try:
             parse_connection(url)
@@ -108,6 +130,9 @@ def check_forward(urls: list[str], commands: bool) -> None:
             raise ConnectionStringError(f"--forward: {exc}") from None
     if commands and not urls:
         raise ConnectionStringError("--forward-commands: needs at least one --forward URL")
+    if commands and networks > 1:  # a ground station speaks one id space: its command would reach several vehicles
+        raise ConnectionStringError(f"--forward-commands: the mission's vehicles are on {networks} networks, whose "
+                                    f"system ids repeat; a ground station's command could reach several vehicles")
 
 
 def signing_of(mission: Mission, mission_path: Path | None, key_file: str | None, allow_unsigned: bool):
@@ -146,13 +171,13 @@ def check_gcs_sysid(mission: Mission, gcs_sysid: int) -> None:
         raise ConnectionStringError(f"--gcs-sysid {gcs_sysid}: a mission vehicle has that system id")
 
 
-def _start_sim(mission_path: Path, args: argparse.Namespace, out_dir: Path, urls: dict[str, str | None],
-               signed: list[str] | None = None):
-    from companion.live.bundled import BundledSim
+def _start_sim(mission: Mission, mission_path: Path, args: argparse.Namespace, out_dir: Path,
+               urls: dict[str, str | None], signed: list[str] | None = None):
+    from companion.live.bundled import BundledFleet
 
     extra = [a for item in args.sim_arg for a in shlex.split(item)] + (signed or [])
-    sim = BundledSim(mission_path, out_dir / "sim_report.json", speedup=args.sim_speedup,
-                     personality=args.sim_personality, extra_args=extra, log_path=out_dir / "sim.log")
+    sim = BundledFleet(mission, mission_path, out_dir, speedup=args.sim_speedup, personality=args.sim_personality,
+                       extra_args=extra)
     for name in urls:
         if name not in sim.urls:
             sim.stop()
@@ -161,7 +186,7 @@ def _start_sim(mission_path: Path, args: argparse.Namespace, out_dir: Path, urls
 
 
 def _fly(mission: Mission, mission_path: Path, args: argparse.Namespace, out_dir: Path, urls: dict[str, str],
-         sim, trap, sign=None) -> int:
+         sim, trap, sign=None, networks: dict[str, str] | None = None) -> int:
     from companion.cli import print_summary
     from companion.live.bundled import fold_report
     from companion.live.runner import LiveOptions, LiveRun
@@ -171,7 +196,7 @@ def _fly(mission: Mission, mission_path: Path, args: argparse.Namespace, out_dir
                           accel_ff=not args.no_accel_ff, figures=not args.no_figures, gcs_sysid=args.gcs_sysid,
                           signing=sign, forward=tuple(args.forward), forward_commands=args.forward_commands)
     finalize = (lambda: fold_report(sim.stop())) if sim is not None else None
-    run = LiveRun(mission, mission_path, urls, out_dir, options, finalize, signals=trap)
+    run = LiveRun(mission, mission_path, urls, out_dir, options, finalize, signals=trap, networks=networks)
     code, summary = run.run()
     print_summary(summary, out_dir)
     if run.crash_traceback:  # a bug: the vehicles are stopped and the outputs saved; show where

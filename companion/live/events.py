@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import datetime as _dt
 import os
-from typing import Callable, TextIO
+from typing import Callable, Iterable, TextIO
+
+LISTED = 12  # names a log line lists before it counts the rest
 
 
 class EventLog:
@@ -34,3 +36,11 @@ class EventLog:
         if self._fh is not None:
             self._fh.close()
             self._fh = None
+
+
+def short_list(items: Iterable[str], limit: int = LISTED) -> str:
+    """"a, b, c" for a few items; the first ``limit`` and "and K more" for a fleet."""
+    items = list(items)
+    if len(items) <= limit:
+        return ", ".join(items)
+    return ", ".join(items[:limit]) + f" and {len(items) - limit} more"

@@ -18,13 +18,16 @@ from companion.live import messages
 from companion.live.autopilots import Autopilot, Mode, for_heartbeat
 from companion.live.enums import DataStream, LandedState, MavAutopilot, MsgId
 from companion.live.errors import CommandError, HeartbeatTimeout, NotReadyError
+from companion.live.events import LISTED, short_list
 from companion.live.runtime import Runtime, check_unexpected
 from companion.live.vehicle_state import VehicleState
 
-STREAMS_S = {  # message -> interval (s); GLOBAL_POSITION_INT's comes from the control period
-    MsgId.SYS_STATUS: 0.5, MsgId.GPS_RAW_INT: 0.5, MsgId.EXTENDED_SYS_STATE: 0.5, MsgId.HOME_POSITION: 2.0,
+# message -> interval (s); GLOBAL_POSITION_INT's comes from the control period. Status at 1 Hz,
+# as the heartbeat: readiness and the landed state need no more, and a fleet's links carry positions first
+STREAMS_S = {
+    MsgId.SYS_STATUS: 1.0, MsgId.GPS_RAW_INT: 1.0, MsgId.EXTENDED_SYS_STATE: 1.0, MsgId.HOME_POSITION: 2.0,
 }
-ARDUPILOT_ONLY_STREAMS_S = {MsgId.EKF_STATUS_REPORT: 0.5}
+ARDUPILOT_ONLY_STREAMS_S = {MsgId.EKF_STATUS_REPORT: 1.0}
 # PX4 streams these at 10 Hz and more by default: 1 Hz keeps the tlog useful and the link light
 PX4_ONLY_STREAMS_S = {MsgId.ATTITUDE: 1.0, MsgId.LOCAL_POSITION_NED: 1.0, MsgId.VFR_HUD: 1.0}
 
@@ -49,7 +52,8 @@ def connect(rt: Runtime, vehicles: list[VehicleState], timeout_s: float) -> dict
     ok = rt.wait_until(lambda: all(v.heartbeats > 0 for v in vehicles), timeout_s, wall=True)
     if not ok:
         missing = [v for v in vehicles if v.heartbeats == 0]
-        names = ", ".join(f"{v.name} (sysid {v.sysid}) on {rt.urls[v.name]}" for v in missing)
+        names = short_list(f"{v.name} (sysid {v.sysid}{rt.router.on_network(v.network)}) on {rt.urls[v.name]}"
+                           for v in missing)
         raise HeartbeatTimeout(f"no heartbeat from {names} within {timeout_s:g} s{check_unexpected(rt)}")
     out = {}
     for v in vehicles:
@@ -59,8 +63,8 @@ def connect(rt: Runtime, vehicles: list[VehicleState], timeout_s: float) -> dict
                                    f"only ArduPilot ({int(MavAutopilot.ARDUPILOTMEGA)}) and PX4 "
                                    f"({int(MavAutopilot.PX4)}) are supported")
         out[v.name] = ap
-        rt.events.log(f"{v.name}: sysid {v.sysid}, {ap.name}, mode {ap.mode_name(v.custom_mode)}, "
-                      f"{'armed' if v.armed else 'disarmed'}, on {rt.link_of(v).url}")
+        rt.events.log(f"{v.name}: sysid {v.sysid}{rt.router.on_network(v.network)}, {ap.name}, "
+                      f"mode {ap.mode_name(v.custom_mode)}, {'armed' if v.armed else 'disarmed'}, on {rt.link_of(v).url}")
     return out
 
 
@@ -234,7 +238,13 @@ def safe_stop(rt: Runtime, crew: Crew | None, vehicles: list[VehicleState], poli
             items.append((v, messages.arm(v.sysid, armed=False), "disarm"))
     if not items:
         return
-    log("safe stop: " + ", ".join(f"{v.name} {what}" for v, _, what in items))
+    if len(items) <= LISTED:
+        log("safe stop: " + ", ".join(f"{v.name} {what}" for v, _, what in items))
+    else:  # a fleet: one list per command
+        by_what: dict[str, list[str]] = {}
+        for v, _, what in items:
+            by_what.setdefault(what, []).append(v.name)
+        log("safe stop: " + "; ".join(f"{what} for {short_list(names)}" for what, names in by_what.items()))
     try:
         pending = [rt.commands.submit(v, msg, what, 0.5, 3) for v, msg, what in items]
         rt.wait_until(lambda: all(p.done for p in pending), timeout_s, wall=True)

@@ -1,8 +1,9 @@
 """Incoming messages: one dispatch keyed by vehicle identity, (network, sysid).
 
-A network is a link today (several vehicles may share one: one radio, one router; a
-system id heard on another link is another network's, not this vehicle). Issue 10's
-networks of several links only change ``networks`` (link url -> network name).
+A network is a system-id space: a link of its own (several vehicles may share one: one
+radio, one router; a system id heard on another link is another network's, not this
+vehicle), or a mission network of one or more links (``networks``: link url -> network
+name). Log lines and errors name the mission network a vehicle is on.
 
 Each vehicle is bound to the source its autopilot (component 1) was first heard from:
 (link, peer address). Another source of the same identity is
@@ -80,10 +81,17 @@ class Router:
         self.duplicate: DuplicateSysidError | None = None
         self._warned: set[tuple[VehicleKey, str]] = set()
         self._rivals: dict[VehicleKey, dict[tuple[str, Any], list[float]]] = {}  # other sources: [first, last] heard
-        self._names_by_sysid = {key[1]: h.name for key, h in self.handlers.items()}
+        self._declared = set(self.networks.values())
+        self._names_by_sysid: dict[int, list[str]] = {}  # the vehicles of each id, on every network
+        for key, h in self.handlers.items():
+            self._names_by_sysid.setdefault(key[1], []).append(h.name)
 
     def network(self, link: str) -> str:
         return self.networks.get(link, link)
+
+    def on_network(self, network: str) -> str:
+        """" on network NAME" for a mission network; "" for a link that is its own network."""
+        return f" on network {network}" if network in self._declared else ""
 
     def key(self, msg) -> VehicleKey:
         return (self.network(msg.link), msg.sysid)
@@ -96,7 +104,7 @@ class Router:
         self.ignored[name] += 1
         if (key, where) not in self._warned:
             self._warned.add((key, where))
-            self._log(f"{name}: messages from system id {key[1]} on {where} ignored: {why}")
+            self._log(f"{name}: messages from system id {key[1]}{self.on_network(key[0])} on {where} ignored: {why}")
         return False
 
     def _switch(self, key: VehicleKey, msg, why: str) -> bool:
@@ -153,7 +161,8 @@ class Router:
         if self.strict:
             if self.duplicate is None:
                 self.duplicate = DuplicateSysidError(
-                    f"two vehicles report system id {key[1]} (expected for {self.handlers[key].name}): "
+                    f"two vehicles report system id {key[1]}{self.on_network(key[0])} (expected for "
+                    f"{self.handlers[key].name}): "
                     f"on {src.where()} and on {where}; give each vehicle its own id (SYSID_THISMAV / MAV_SYS_ID)")
                 self._log(str(self.duplicate))
         elif count:
@@ -163,9 +172,11 @@ class Router:
         if msg.sysid == self._own or msg.sysid in GCS_SYSIDS_IGNORED:
             return
         if self.unknown[msg.sysid] == 0:
-            owner = self._names_by_sysid.get(msg.sysid)
-            tail = f" ({owner}'s id, but {owner} is not connected there)" if owner else ""
-            self._log(f"messages from unexpected system id {msg.sysid} on {msg.link}{tail} (ignored)")
+            owners = self._names_by_sysid.get(msg.sysid, [])
+            tail = (f" ({owners[0]}'s id, but {owners[0]} is not connected there)" if len(owners) == 1 else
+                    f" (the id of {', '.join(owners)}, none of them connected there)" if owners else "")
+            self._log(f"messages from unexpected system id {msg.sysid}{self.on_network(self.network(msg.link))} "
+                      f"on {msg.link}{tail} (ignored)")
         self.unknown[msg.sysid] += 1
 
     def dispatch(self, msg) -> bool:
@@ -182,7 +193,8 @@ class Router:
         except Exception as exc:  # one bad message must not stop the loop
             self.errors += 1
             if self.errors <= 5:
-                self._log(f"handler error for {msg.type} from sysid {msg.sysid}: {type(exc).__name__}: {exc}")
+                self._log(f"handler error for {msg.type} from sysid {msg.sysid}{self.on_network(key[0])}: "
+                          f"{type(exc).__name__}: {exc}")
         return True
 
     def dispatch_all(self, msgs) -> list:
