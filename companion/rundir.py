@@ -11,16 +11,21 @@ A run directory holds
 - ``figures/``: PNGs (companion.figures).
 
 The live run records its samples with :class:`TrajectoryRecorder` and finishes with
-:func:`save_run`, exactly as the offline run does.
+:func:`save_run`, exactly as the offline run does. The recorder streams the samples to a
+spool file on disk (raw float64 rows) and holds at most SPOOL_BUFFER_BYTES of them in
+memory; its Trajectory is a memory-mapped view of that file, so a long run of many
+vehicles costs disk, not memory, and the summary reads it in time chunks
+(formation.metrics).
 """
 
 from __future__ import annotations
 
 import json
 import shutil
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
@@ -32,6 +37,8 @@ CSV_COLUMNS = ("time_s", "vehicle", "group", "role", "x_m", "y_m", "z_m", "vx_m_
 TRAJECTORY_CSV = "trajectory.csv"
 SUMMARY_JSON = "summary.json"
 MISSION_COPY = "mission.yaml"
+SPOOL_BUFFER_BYTES = 1 << 20  # samples held in memory before they go to the spool file
+_CSV_VALUES = ",".join(["%.6f"] * 9)
 
 
 class RunDirError(ValueError):
@@ -57,29 +64,55 @@ class Trajectory:
 
 
 class TrajectoryRecorder:
-    """Collects one sample per control tick and builds a :class:`Trajectory`."""
+    """Collects one sample per control tick and builds a :class:`Trajectory`.
+
+    Each sample is one row of 1 + 9 N float64 (t, then the (N, 3) position, velocity
+    and commanded velocity) appended to a spool file (an anonymous temporary file), at
+    most SPOOL_BUFFER_BYTES of them held in memory at a time; ``trajectory()`` maps the
+    file (copy-on-write: the arrays can be changed, the file never is)."""
 
     def __init__(self, names, groups, roles) -> None:
         self.names, self.groups, self.roles = tuple(names), tuple(groups), tuple(roles)
-        self._t: list[float] = []
-        self._rows: list[np.ndarray] = []
+        self._width = 1 + 9 * len(self.names)
+        self._buffer = np.empty((max(1, SPOOL_BUFFER_BYTES // (8 * self._width)), self._width), dtype="<f8")
+        self._buffered = 0
+        self._spool: IO[bytes] = tempfile.TemporaryFile(prefix="trajectory-", suffix=".f64")
+        self._count = 0
 
     def __len__(self) -> int:
-        return len(self._t)
+        return self._count
 
     def add(self, t_s: float, pos_m: np.ndarray, vel_m_s: np.ndarray, cmd_vel_m_s: np.ndarray) -> None:
         """Append the state (N, 3) at time t_s and the command computed from it (N, 3)."""
-        row = np.stack([pos_m, vel_m_s, cmd_vel_m_s]).astype(float)
-        if row.shape != (3, len(self.names), 3):
-            raise ValueError(f"expected (N, 3) arrays with N = {len(self.names)}, got {np.shape(pos_m)}")
-        self._t.append(float(t_s))
-        self._rows.append(row)
+        n = len(self.names)
+        if np.shape(pos_m) != (n, 3) or np.shape(vel_m_s) != (n, 3) or np.shape(cmd_vel_m_s) != (n, 3):
+            raise ValueError(f"expected (N, 3) arrays with N = {n}, got {np.shape(pos_m)}")
+        row = self._buffer[self._buffered]
+        row[0] = t_s
+        row[1:1 + 3 * n], row[1 + 3 * n:1 + 6 * n], row[1 + 6 * n:] = (np.ravel(pos_m), np.ravel(vel_m_s),
+                                                                       np.ravel(cmd_vel_m_s))
+        self._buffered += 1
+        self._count += 1
+        if self._buffered == len(self._buffer):
+            self._flush()
+
+    def _flush(self) -> None:
+        if self._buffered:
+            self._spool.write(memoryview(self._buffer[:self._buffered]).cast("B"))
+            self._buffered = 0
+        self._spool.flush()
 
     def trajectory(self) -> Trajectory:
+        """Every sample so far, as arrays mapped from the spool file (t_s (T,), the rest (T, N, 3))."""
         n = len(self.names)
-        rows = np.array(self._rows).reshape(-1, 3, n, 3)
-        return Trajectory(t_s=np.array(self._t, dtype=float), pos_m=rows[:, 0], vel_m_s=rows[:, 1],
-                          cmd_vel_m_s=rows[:, 2], names=self.names, groups=self.groups, roles=self.roles)
+        self._flush()
+        if self._count == 0:
+            empty = np.zeros((0, n, 3))
+            return Trajectory(np.zeros(0), empty, empty.copy(), empty.copy(), self.names, self.groups, self.roles)
+        rows = np.memmap(self._spool, dtype="<f8", mode="c", shape=(self._count, self._width))
+        block = [rows[:, 1 + 3 * n * k:1 + 3 * n * (k + 1)].reshape(self._count, n, 3) for k in range(3)]
+        return Trajectory(t_s=rows[:, 0], pos_m=block[0], vel_m_s=block[1], cmd_vel_m_s=block[2],
+                          names=self.names, groups=self.groups, roles=self.roles)
 
 
 def recorder_for(plan: FormationPlan, group_names: tuple[str, ...]) -> TrajectoryRecorder:
@@ -92,15 +125,25 @@ def recorder_for(plan: FormationPlan, group_names: tuple[str, ...]) -> Trajector
 # ---------------------------------------------------------------- trajectory.csv
 
 
+def csv_labels(names, groups, roles) -> list[str]:
+    """The "vehicle,group,role" column text of each vehicle."""
+    return [f"{name},{group},{role}" for name, group, role in zip(names, groups, roles)]
+
+
+def csv_rows(t_s: float, labels: list[str], pos_m: np.ndarray, vel_m_s: np.ndarray, cmd_vel_m_s: np.ndarray) -> str:
+    """The trajectory.csv rows of one sample (every vehicle in order), newline-terminated."""
+    prefix = f"{t_s:.6f},"
+    values = np.concatenate([pos_m, vel_m_s, cmd_vel_m_s], axis=1).tolist()  # plain floats format fastest
+    return "".join([prefix + label + "," + _CSV_VALUES % tuple(row) + "\n" for label, row in zip(labels, values)])
+
+
 def write_trajectory(path: str | Path, traj: Trajectory) -> None:
     """Write ``traj`` as trajectory.csv (one row per sample and vehicle, in vehicle order)."""
-    num = np.concatenate([traj.pos_m, traj.vel_m_s, traj.cmd_vel_m_s], axis=2)  # (T, N, 9)
-    labels = [f"{name},{group},{role}" for name, group, role in zip(traj.names, traj.groups, traj.roles)]
-    fmt = ",".join(["%.6f"] * 9)
+    labels = csv_labels(traj.names, traj.groups, traj.roles)
     with open(path, "w", encoding="utf-8", newline="") as fh:
         fh.write(",".join(CSV_COLUMNS) + "\n")
-        for t, rows in zip(traj.t_s, num):
-            fh.writelines(f"{t:.6f},{label}," + fmt % tuple(vals) + "\n" for label, vals in zip(labels, rows))
+        for k in range(len(traj.t_s)):
+            fh.write(csv_rows(float(traj.t_s[k]), labels, traj.pos_m[k], traj.vel_m_s[k], traj.cmd_vel_m_s[k]))
 
 
 def read_trajectory(path: str | Path) -> Trajectory:
@@ -158,12 +201,13 @@ def read_summary(path: str | Path) -> dict[str, Any]:
 
 def save_run(out_dir: str | Path, *, plan: FormationPlan, trajectory: Trajectory, scene: str,
              mission_path: str | Path | None, wall_s: float | None, extra: dict[str, Any] | None = None,
-             figures: bool = True) -> dict[str, Any]:
+             figures: bool = True, write_csv: bool = True) -> dict[str, Any]:
     """Write a complete run directory and return its summary.
 
     Computes the summary from the trajectory (formation.metrics.summarise), adds
-    ``extra`` (mode, apf_method, end_reason, ...), writes trajectory.csv, summary.json,
-    the mission copy and (unless ``figures`` is False) the figures."""
+    ``extra`` (mode, apf_method, end_reason, ...), writes trajectory.csv (unless
+    ``write_csv`` is False: a live run streamed it while flying), summary.json, the
+    mission copy and (unless ``figures`` is False) the figures."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     summary = metrics.summarise(plan, trajectory.t_s, trajectory.pos_m, trajectory.vel_m_s, trajectory.cmd_vel_m_s,
@@ -173,7 +217,8 @@ def save_run(out_dir: str | Path, *, plan: FormationPlan, trajectory: Trajectory
         src = Path(mission_path)
         if src.resolve() != (out / MISSION_COPY).resolve():
             shutil.copyfile(src, out / MISSION_COPY)
-    write_trajectory(out / TRAJECTORY_CSV, trajectory)
+    if write_csv:
+        write_trajectory(out / TRAJECTORY_CSV, trajectory)
     write_summary(out / SUMMARY_JSON, summary)
     if figures:
         from companion.figures import draw_figures  # matplotlib only when drawing

@@ -25,12 +25,16 @@ velocities ``vel_m_s`` and commanded velocities ``cmd_vel_m_s``, each (T, N, 3) 
   to its group's goal, worst group (None without a steered leader).
 - ``final_speed_max_mps``: largest 3-D speed of any vehicle at the last sample.
 
-Pairwise work is chunked over time so that N ~ 200 vehicles and T ~ 10^4 samples
-stay within a few tens of megabytes.
+Every (T, N) or (T, pairs) intermediate is computed in time chunks of about
+_CHUNK_ELEMENTS values, so the memory of ``summarise`` stays bounded (a few tens of
+megabytes) whatever T: a memory-mapped trajectory (companion.rundir) is read chunk by
+chunk, never whole. Only (T,) series and (pairs,) minima are kept.
 """
 
 from __future__ import annotations
 
+import itertools
+import math
 from collections.abc import Iterator
 from typing import Any
 
@@ -244,10 +248,31 @@ def heading_rate_series(t_s: np.ndarray, cmd_vel_m_s: np.ndarray,
 
 
 def heading_jitter(t_s: np.ndarray, cmd_vel_m_s: np.ndarray, min_speed_m_s: float = JITTER_MIN_SPEED_M_S) -> float | None:
-    """Mean absolute rate of change of the commanded heading (rad/s), see module docs."""
-    rate = heading_rate_series(t_s, cmd_vel_m_s, min_speed_m_s)
-    rate = rate[np.isfinite(rate)]
-    return float(rate.mean()) if rate.size else None
+    """Mean absolute rate of change of the commanded heading (rad/s), see module docs;
+    in time chunks (each sharing its first sample with the previous chunk's last), summed
+    exactly (math.fsum), so the figure does not depend on the chunk size."""
+    t_s = np.asarray(t_s, dtype=float)
+    count = 0
+
+    def rates() -> Iterator[list[float]]:
+        nonlocal count
+        for sl in _time_chunks(max(len(t_s) - 1, 0), 4 * np.shape(cmd_vel_m_s)[1]):
+            rate = heading_rate_series(t_s[sl.start:sl.stop + 1], cmd_vel_m_s[sl.start:sl.stop + 1], min_speed_m_s)
+            rate = rate[np.isfinite(rate)]
+            count += rate.size
+            yield rate.tolist()
+
+    total = math.fsum(itertools.chain.from_iterable(rates()))
+    return total / count if count else None
+
+
+def _formation_rms(pos_m: np.ndarray, leader_index: np.ndarray, offsets_m: np.ndarray,
+                   is_follower: np.ndarray) -> np.ndarray:
+    """formation_rms_series in time chunks: (T,), never a (T, N) array of the whole run."""
+    out = np.empty(pos_m.shape[0])
+    for sl in _time_chunks(pos_m.shape[0], 4 * pos_m.shape[1]):
+        out[sl] = formation_rms_series(pos_m[sl], leader_index, offsets_m, is_follower)
+    return out
 
 
 # ---------------------------------------------------------------- the summary
@@ -280,7 +305,7 @@ def summarise(
     steered = plan.is_leader & plan.steer_leader
     goal_err = np.linalg.norm(pos_m[-1, steered, :2] - plan.goals_m[steered], axis=1)
     followers = ~plan.is_leader
-    rms = formation_rms_series(pos_m, plan.leader_index, plan.offsets_m, followers)
+    rms = _formation_rms(pos_m, plan.leader_index, plan.offsets_m, followers)
     final_rms = float(rms[-1]) if np.isfinite(rms[-1]) else None
     return {
         "scene": scene,

@@ -1,7 +1,7 @@
 """trajectory.csv written while flying, so a hard crash (SIGKILL, power loss) leaves the
 flight so far on disk. Rows are in the format of ``companion.rundir.write_trajectory``
-(the final save rewrites the whole file with the same content); the file is opened at
-the first sample and flushed at least every ``flush_s`` wall seconds."""
+(the same function formats them; the final save does not write the file again); the
+file is opened at the first sample and flushed at least every ``flush_s`` wall seconds."""
 
 from __future__ import annotations
 
@@ -11,9 +11,7 @@ from typing import TextIO
 
 import numpy as np
 
-from companion.rundir import CSV_COLUMNS, TrajectoryRecorder
-
-_FMT = ",".join(["%.6f"] * 9)
+from companion.rundir import CSV_COLUMNS, TrajectoryRecorder, csv_labels, csv_rows
 
 
 class TrajectoryStream:
@@ -21,7 +19,7 @@ class TrajectoryStream:
 
     def __init__(self, path: str | os.PathLike, recorder: TrajectoryRecorder, flush_s: float = 1.0) -> None:
         self.path, self.flush_s = path, flush_s
-        self._labels = [f"{n},{g},{r}" for n, g, r in zip(recorder.names, recorder.groups, recorder.roles)]
+        self._labels = csv_labels(recorder.names, recorder.groups, recorder.roles)
         self._fh: TextIO | None = None
         self._last_flush = time.monotonic()
         self._closed = False
@@ -32,9 +30,7 @@ class TrajectoryStream:
         if self._fh is None:
             self._fh = open(self.path, "w", encoding="utf-8", newline="")
             self._fh.write(",".join(CSV_COLUMNS) + "\n")
-        rows = np.concatenate([pos_m, vel_m_s, cmd_vel_m_s], axis=1)
-        self._fh.writelines(f"{t_s:.6f},{label}," + _FMT % tuple(vals) + "\n"
-                            for label, vals in zip(self._labels, rows))
+        self._fh.write(csv_rows(t_s, self._labels, pos_m, vel_m_s, cmd_vel_m_s))
         self.flush_if_due()
 
     def flush_if_due(self) -> None:
