@@ -26,10 +26,13 @@ def geodetic_to_enu(lla: np.ndarray, origin: Origin) -> np.ndarray:
     return np.column_stack([e, n, u])
 
 
+_SWAP_AXES = np.array([1, 0, 2])
+_SWAP_SIGN = np.array([1.0, 1.0, -1.0])
+
+
 def enu_to_ned(vec_enu: np.ndarray) -> np.ndarray:
     """Swap an (..., 3) ENU vector to NED (north, east, down)."""
-    vec = np.asarray(vec_enu, dtype=float)
-    return np.stack([vec[..., 1], vec[..., 0], -vec[..., 2]], axis=-1)
+    return np.asarray(vec_enu, dtype=float)[..., _SWAP_AXES] * _SWAP_SIGN
 
 
 # the swap of the first two axes and the sign of the third is its own inverse

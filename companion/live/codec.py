@@ -7,6 +7,10 @@ sequence number per (own sysid, own compid), signs when asked (MAVLink 2 signing
 formation.signing checks what comes in), decodes incoming data into :class:`Incoming`
 records and writes every message in and out to a shared :class:`Tlog` (the 8-byte
 big-endian microsecond stamp + raw packet format that mavlogdump and MAVExplorer read).
+The traffic of every tick takes a fast path (fastpath.py, with pymavlink's own layouts):
+a datagram that is one frame of a message without arrays or text (GLOBAL_POSITION_INT,
+HEARTBEAT, SYS_STATUS, COMMAND_ACK, ...) is unpacked with a struct, and a tick's setpoints
+(messages.SetpointBatch) are packed with one, unless the link signs.
 """
 
 from __future__ import annotations
@@ -14,7 +18,6 @@ from __future__ import annotations
 import os
 import re
 import socket
-import struct
 import time
 from collections import Counter
 from dataclasses import dataclass, replace
@@ -24,10 +27,28 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from formation import signing
 from companion.live.errors import ConnectionStringError, LinkError
-from companion.live.messages import Outgoing
-from companion.live.transport import open_transport
+from companion.live.fastpath import FrameDecoder, FrameEncoder, Layout
+from companion.live.messages import Outgoing, SetpointBatch
+from companion.live.transport import open_transport, reserve_descriptors
 
 GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER
+
+
+def _layout(cls: Any) -> Layout:
+    return Layout(cls.msgname, cls.id, cls.crc_extra, cls.unpacker.format, tuple(cls.ordered_fieldnames))
+
+
+def _plain(cls: Any) -> bool:
+    """No array and no text field: pymavlink's fields are the struct's values as they are."""
+    return not any(cls.array_lengths) and "char" not in cls.fieldtypes
+
+
+FAST_DECODER = FrameDecoder(_layout(cls) for cls in mavlink.mavlink_map.values() if _plain(cls))
+SETPOINT_ENCODER = FrameEncoder(_layout(mavlink.MAVLink_set_position_target_local_ned_message))
+# the wire order Link.send_setpoint builds its rows in; pymavlink's must match
+SETPOINT_WIRE_ORDER = ("time_boot_ms", "x", "y", "z", "vx", "vy", "vz", "afx", "afy", "afz", "yaw", "yaw_rate",
+                       "type_mask", "target_system", "target_component", "coordinate_frame")
+SETPOINT_FAST = SETPOINT_ENCODER.layout.fieldnames == SETPOINT_WIRE_ORDER
 CONNECTION_FORMS = "udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT or serial:DEVICE[:BAUD]"
 _HOST_PORT = re.compile(r"^(?P<host>[A-Za-z0-9_.\-]+|\[[0-9a-fA-F:]+\]):(?P<port>\d{1,5})$")
 
@@ -82,8 +103,9 @@ def _resolve(spec: ConnectionSpec, url: str) -> None:
 
 
 class Tlog:
-    """Telemetry log of every message in and out, in the .tlog format; flushed every
-    ``flush_s`` seconds and on close (so a crash loses at most that much)."""
+    """Telemetry log of every message in and out, in the .tlog format; flushed when
+    ``flush_if_due`` finds ``flush_s`` seconds passed (the loop calls it on every wake-up)
+    and on close (so a crash loses at most that much)."""
 
     def __init__(self, path: str | os.PathLike, flush_s: float = 0.5) -> None:
         self._fh: BinaryIO | None = open(path, "wb")
@@ -95,12 +117,12 @@ class Tlog:
         if self._fh is None:
             return
         usec = int((time.time() if t_unix_s is None else t_unix_s) * 1e6) & ~3
-        self._fh.write(struct.pack(">Q", usec) + bytes(packet))
+        self._fh.write(usec.to_bytes(8, "big"))
+        self._fh.write(packet)
         self.count += 1
-        self.flush_if_due()
 
     def flush_if_due(self) -> None:
-        """Flush when ``flush_s`` has passed since the last flush (also called by the loop)."""
+        """Flush when ``flush_s`` has passed since the last flush."""
         now = time.monotonic()
         if self._fh is not None and now - self._last_flush >= self._flush_s:
             self._fh.flush()
@@ -113,12 +135,14 @@ class Tlog:
             self._fh = None
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Incoming:
     """A received message: type name, source ids, fields by wire name, the link it came
     on, the peer address (UDP, a TCP server's client), the packet as received (``raw``,
     for forwarding) and whether its signature was checked good (``signed``). Fields read
-    as attributes too (``msg.lat``)."""
+    as attributes too (``msg.lat``; ``msg.fields["lat"]`` is quicker). Read-only by
+    convention: slots without the frozen check, which costs more than the rest of a
+    position's decoding (one is made per message)."""
 
     type: str
     sysid: int
@@ -130,8 +154,10 @@ class Incoming:
     signed: bool = False
 
     def __getattr__(self, name: str) -> Any:
+        if name == "fields":  # not set yet (copy, pickle): no look-up through itself
+            raise AttributeError(name)
         try:
-            return self.__dict__["fields"][name]
+            return self.fields[name]
         except KeyError:
             raise AttributeError(name) from None
 
@@ -163,6 +189,7 @@ class LinkSigning:
         return f"LinkSigning(key={signing.key_id(self.key)}, link_id={self.link_id}, require={self.require})"
 
 
+_DROPPED = Incoming("", 0, 0, {})  # the fast path's "dropped" (counted and logged already)
 LOGGED_PER_KIND = 5  # errors of one kind logged one by one; after that every LOG_EVERY-th
 LOG_EVERY = 100
 
@@ -195,6 +222,7 @@ class Link:
             raise LinkError(f"cannot open {url}: {exc}") from None
         self._parser = self._new_parser()
         self._generation = self.transport.generation
+        self.fixed_fd = self.transport.fixed_fd  # the waiter registers it once
 
     def use_signing(self, sign: LinkSigning | None) -> None:
         """Sign (and check) from now on with another key, or not at all (``None``)."""
@@ -223,8 +251,10 @@ class Link:
 
     def sender(self, source: tuple[int, int] | None = None) -> Any:
         """The codec of one (own sysid, own compid): its ids, sequence and signing state."""
+        mav = self._senders.get(source or self.source)
+        if mav is not None:
+            return mav
         source = source or self.source
-        mav = self._senders.get(source)
         if mav is None:
             mav = self._senders[source] = mavlink.MAVLink(None, srcSystem=source[0], srcComponent=source[1])
             if self.signing is not None:
@@ -248,10 +278,39 @@ class Link:
             return "unsigned"
         return self._check.verdict(raw, signing.timestamp_10us(self._wall_unix()))
 
+    def _fast(self, data: bytes, peer: Any, t_unix_s: float) -> Incoming | None:
+        """A datagram that is one good frame of a plain message, decoded without pymavlink
+        (None: not that, the parser takes it; _DROPPED: dropped for its signature, counted)."""
+        decoded = FAST_DECODER.decode(data)
+        if decoded is None:
+            return None
+        name, sysid, compid, fields = decoded
+        raw = data
+        verdict = self._verdict(raw)
+        if verdict in ("bad_signature", "replayed") or (verdict == "unsigned" and self.signing is not None
+                                                        and self.signing.require):
+            kind = "unsigned" if verdict == "unsigned" else verdict
+            self._error(f"{kind}_dropped", f"{kind.replace('_', ' ')} {name} from sysid {sysid} "
+                                           f"compid {compid} dropped")
+            return _DROPPED
+        self.counters["received"] += 1
+        if self.tlog is not None:
+            self.tlog.write(raw, t_unix_s)
+        return Incoming(name, sysid, compid, fields, self.url, peer, raw, verdict == "signed")
+
     def receive(self, limit: int = 512) -> list[Incoming]:
         """Everything that has arrived (up to ``limit`` reads), checked, decoded and logged."""
         msgs: list[Incoming] = []
-        for data, peer in self._chunks(limit):
+        datagrams = self.transport.datagrams
+        chunks = self._chunks(limit)
+        now = time.time() if chunks else 0.0  # one tlog stamp per read
+        for data, peer in chunks:
+            if datagrams:
+                fast = self._fast(data, peer, now)
+                if fast is not None:
+                    if fast is not _DROPPED:
+                        msgs.append(fast)
+                    continue
             try:
                 parsed = self._parser.parse_buffer(data) or []
             except Exception as exc:  # noqa: BLE001 - a malformed datagram costs itself only
@@ -291,6 +350,22 @@ class Link:
             if self.tlog is not None:
                 self.tlog.write(buf)
 
+    def send_setpoint(self, batch: SetpointBatch, i: int, peer: Any = None) -> None:
+        """Row ``i`` of one tick's setpoints, packed with a struct (a signing link: through
+        pymavlink, whose signing state the link keeps), sent and logged as ``send`` does."""
+        if self.signing is not None or not SETPOINT_FAST:
+            self.send(batch.outgoing(i), peer)
+            return
+        mav = self.sender()
+        buf = SETPOINT_ENCODER.encode((batch.time_boot_ms, 0.0, 0.0, 0.0, *batch.vel_ned_m_s[i],
+                                       *batch.acc_ned_m_s2[i], 0.0, 0.0, batch.type_mask, batch.target_system[i],
+                                       batch.target_component, batch.coordinate_frame), mav.seq, *self.source)
+        mav.seq = (mav.seq + 1) & 0xFF
+        if self.transport.write(buf, peer) > 0:
+            self.counters["sent"] += 1
+            if self.tlog is not None:
+                self.tlog.write(buf)
+
     def write_raw(self, packet: bytes, peer: Any = None) -> bool:
         """Relay a packet unchanged (its own ids, sequence and signature); True if it went out."""
         return self.transport.write(packet, peer) > 0
@@ -307,6 +382,10 @@ def open_links(urls: list[str], tlog: Tlog | None, source_system: int = 255, *,
     """One Link per distinct connection string (vehicles sharing a string share the link);
     with signing, the k-th link signs with link id ``sign.link_id + k`` (one stream each)."""
     links: dict[str, Link] = {}
+    try:
+        reserve_descriptors(len(set(urls)))
+    except OSError as exc:
+        raise LinkError(f"cannot open the links: {exc.strerror or exc}") from None
     try:
         for url in urls:
             if url not in links:

@@ -22,6 +22,7 @@ A vehicle that leaves GUIDED/OFFBOARD by itself (pilot, failsafe) is released to
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from typing import Callable
 
@@ -35,7 +36,8 @@ from companion.live import messages
 from companion.live.autopilots import Mode
 from companion.live.phases import Crew
 from companion.live.runtime import Runtime
-from companion.live.vehicle_state import VehicleState, positions_enu
+from companion.live.timing import PhaseTiming
+from companion.live.vehicle_state import VehicleState, positions_enu, velocities_enu
 
 HOVER, CLIMB, FORMATION = "hover", "climb", "formation"
 MAX_BRAKE_TRIES = 3
@@ -82,11 +84,11 @@ class ControlLoop:
     def __init__(self, rt: Runtime, crew: Crew, plan: FormationPlan, dt_s: float, *, stale_s: float = 1.0,
                  release_s: float = 3.0, accel_ff: bool = True,
                  on_tick: Callable[[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
-                 log: Callable[[str], None] = lambda s: None) -> None:
+                 log: Callable[[str], None] = lambda s: None, timing: PhaseTiming | None = None) -> None:
         self.rt, self.crew, self.plan, self.dt_s = rt, crew, plan, dt_s
         self.plan_origin = crew.vehicles[0].origin if crew.vehicles else None
         self.stale_s, self.release_s, self.accel_ff = stale_s, release_s, accel_ff
-        self.on_tick, self.log = on_tick, log
+        self.on_tick, self.log, self.timing = on_tick, log, timing
         self.pacer = TickPacer(dt_s)
         self.mode = HOVER
         self.state: ControlState | None = None
@@ -101,6 +103,7 @@ class ControlLoop:
         self.stats = FlightStats()
         self.t_start: float | None = None
         self._last_cmd: np.ndarray | None = None  # ENU velocity sent at the previous tick (N, 3)
+        self._record: tuple | None = None  # the formation tick's state and command, for on_tick
 
     def set_mode(self, mode: str) -> None:
         self.mode = mode
@@ -113,7 +116,7 @@ class ControlLoop:
     def _arrays(self, now: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         vs = self.crew.vehicles
         pos = positions_enu(vs, self.plan_origin)
-        vel = np.array([v.vel_enu_m_s if v.vel_enu_m_s is not None else (0.0,) * 3 for v in vs], dtype=float)
+        vel = np.nan_to_num(velocities_enu(vs))  # never heard: at rest (it is out of every pair anyway)
         return pos, vel, self._fresh(now)
 
     def _fresh(self, now: float) -> np.ndarray:
@@ -165,8 +168,10 @@ class ControlLoop:
         """A vehicle released for lost telemetry may not have heard BRAKE: say it again
         once it is heard from (at most MAX_BRAKE_TRIES times)."""
         for v, ok in zip(self.crew.vehicles, fresh):
-            pending = self._brake_wanted.get(v.name, False)
-            if pending is False or not ok or self.crew.ap(v).is_mode(v.custom_mode, Mode.BRAKE):
+            if v.name not in self._brake_wanted:
+                continue
+            pending = self._brake_wanted[v.name]
+            if not ok or self.crew.ap(v).is_mode(v.custom_mode, Mode.BRAKE):
                 continue
             missed = pending is None or (pending.done and not pending.ok)
             if missed and self._brake_tries.get(v.name, 0) < MAX_BRAKE_TRIES:
@@ -177,6 +182,8 @@ class ControlLoop:
 
     def __call__(self) -> None:
         now = self.rt.clock.now()
+        if self.pacer.next_t is not None and now < self.pacer.next_t - 1e-6:
+            return  # the clock has not reached the samples of tick t yet: none is due (spares an O(N) look per wake-up)
         stale = self.stale_s
         samples = [v.t_sample_s for v in self.crew.vehicles
                    if v.t_sample_s is not None and now - v.t_sample_s <= stale]
@@ -197,6 +204,12 @@ class ControlLoop:
         self._last_cmd = vel_cmd
         self._send(vel_cmd, acc_cmd, t)
         self.stats.ticks += 1
+        record, self._record = self._record, None
+        if record is not None:  # the setpoints are out: now the bookkeeping (trajectory, hold, timing)
+            if self.timing is not None:
+                self.timing.tick(time.perf_counter() - self.rt.woke_s)
+            if self.on_tick is not None:
+                self.on_tick(*record)
 
     def _ramp(self, wanted: np.ndarray) -> np.ndarray:
         """One tick from the previous command towards ``wanted`` at the acceleration limit,
@@ -234,16 +247,21 @@ class ControlLoop:
             self.state = initial_state(vel)
             self.t_start = t
         active = fresh & np.array([v.name not in self.released for v in self.crew.vehicles])
+        wall0, cpu0 = time.perf_counter(), time.process_time()
         command, self.state = control_step(self.plan, pos, vel, self.state, self.dt_s, active)
-        if self.on_tick is not None:
-            self.on_tick(t - self.t_start, pos, vel, command.vel_m_s, active)
+        if self.timing is not None:
+            self.timing.step(time.perf_counter() - wall0, time.process_time() - cpu0)
+        self._record = (t - self.t_start, pos, vel, command.vel_m_s, active)  # for on_tick, once the setpoints are out
         return command.vel_m_s, command.acc_m_s2
 
     def _send(self, vel_cmd: np.ndarray, acc_cmd: np.ndarray, t: float) -> None:
-        vel_ned, acc_ned = enu_to_ned(vel_cmd), enu_to_ned(acc_cmd)
-        boot_ms = int(max(t, 0.0) * 1000)
-        for i, v in enumerate(self.crew.vehicles):
-            if v.name not in self.commanded or v.name in self.released or v.name in self.excluded:
-                continue
-            acc = acc_ned[i] if (self.accel_ff and self.mode == FORMATION) else None
-            self.rt.send_to(v, messages.velocity_setpoint(v.sysid, 1, boot_ms, vel_ned[i], acc))
+        """One setpoint to every commanded vehicle not released or excluded, as one batch."""
+        rows = [i for i, v in enumerate(self.crew.vehicles)
+                if v.name in self.commanded and v.name not in self.released and v.name not in self.excluded]
+        if not rows:
+            return
+        vel_ned = enu_to_ned(vel_cmd[rows])
+        acc_ned = enu_to_ned(acc_cmd[rows]) if (self.accel_ff and self.mode == FORMATION) else None
+        targets = [self.crew.vehicles[i] for i in rows]
+        batch = messages.velocity_setpoints([v.sysid for v in targets], 1, int(max(t, 0.0) * 1000), vel_ned, acc_ned)
+        self.rt.send_setpoints(targets, batch)

@@ -11,6 +11,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
+import numpy as np
+
 from companion.live.enums import DataStream, MavAutopilot, MavCmd, MavFrame, MavState, MavType
 
 # type_mask bits of SET_POSITION_TARGET_LOCAL_NED (POSITION_TARGET_TYPEMASK)
@@ -38,21 +40,55 @@ def heartbeat_gcs() -> Outgoing:
                                   "mavlink_version": 3})
 
 
+@dataclass(frozen=True)
+class SetpointBatch:
+    """One tick's velocity setpoints: row i (``outgoing(i)``) is the
+    SET_POSITION_TARGET_LOCAL_NED of vehicle ``target_system[i]``, kept as rows of plain
+    floats so that the codec packs them without a message object each."""
+
+    time_boot_ms: int
+    target_system: tuple[int, ...]
+    target_component: int
+    type_mask: int
+    vel_ned_m_s: tuple[tuple[float, float, float], ...]
+    acc_ned_m_s2: tuple[tuple[float, float, float], ...]
+    coordinate_frame: int = int(MavFrame.LOCAL_NED)
+
+    def __len__(self) -> int:
+        return len(self.target_system)
+
+    def outgoing(self, i: int) -> Outgoing:
+        vel, acc = self.vel_ned_m_s[i], self.acc_ned_m_s2[i]
+        return Outgoing("SET_POSITION_TARGET_LOCAL_NED", {
+            "time_boot_ms": self.time_boot_ms, "target_system": self.target_system[i],
+            "target_component": self.target_component, "coordinate_frame": self.coordinate_frame,
+            "type_mask": self.type_mask, "x": 0.0, "y": 0.0, "z": 0.0, "vx": vel[0], "vy": vel[1], "vz": vel[2],
+            "afx": acc[0], "afy": acc[1], "afz": acc[2], "yaw": 0.0, "yaw_rate": 0.0})
+
+
+def velocity_setpoints(target_systems: Sequence[int], target_component: int, time_boot_ms: int,
+                       vel_ned_m_s: Sequence[Sequence[float]],
+                       acc_ned_m_s2: Sequence[Sequence[float]] | None = None) -> SetpointBatch:
+    """SET_POSITION_TARGET_LOCAL_NED in LOCAL_NED for several vehicles ((K, 3) velocities
+    and optional accelerations): velocity, plus the acceleration feed-forward when given;
+    position and yaw ignored (the autopilot keeps its yaw policy). Non-finite: ValueError."""
+    vel = np.asarray(vel_ned_m_s, dtype=float).reshape(-1, 3)
+    acc = np.zeros_like(vel) if acc_ned_m_s2 is None else np.asarray(acc_ned_m_s2, dtype=float).reshape(-1, 3)
+    if len(vel) != len(target_systems) or acc.shape != vel.shape:
+        raise ValueError(f"{len(target_systems)} vehicles, velocities {vel.shape}, accelerations {acc.shape}")
+    if not (np.isfinite(vel).all() and np.isfinite(acc).all()):
+        bad = ~(np.isfinite(vel).all(axis=1) & np.isfinite(acc).all(axis=1))
+        raise ValueError(f"non-finite setpoint {vel[bad][0].tolist()} {acc[bad][0].tolist()}")
+    mask = TYPE_MASK_VELOCITY if acc_ned_m_s2 is None else TYPE_MASK_VELOCITY_ACCEL
+    return SetpointBatch(int(time_boot_ms) & 0xFFFFFFFF, tuple(int(s) for s in target_systems), target_component,
+                         mask, tuple(map(tuple, vel.tolist())), tuple(map(tuple, acc.tolist())))
+
+
 def velocity_setpoint(target_system: int, target_component: int, time_boot_ms: int,
                       vel_ned_m_s: Sequence[float], acc_ned_m_s2: Sequence[float] | None = None) -> Outgoing:
-    """SET_POSITION_TARGET_LOCAL_NED in LOCAL_NED: velocity, plus the acceleration
-    feed-forward when given; position and yaw ignored (the autopilot keeps its yaw policy)."""
-    acc = (0.0, 0.0, 0.0) if acc_ned_m_s2 is None else acc_ned_m_s2
-    vel = [float(v) for v in vel_ned_m_s]
-    acc = [float(a) for a in acc]
-    if not all(math.isfinite(x) for x in vel + acc):
-        raise ValueError(f"non-finite setpoint {vel} {acc}")
-    mask = TYPE_MASK_VELOCITY if acc_ned_m_s2 is None else TYPE_MASK_VELOCITY_ACCEL
-    return Outgoing("SET_POSITION_TARGET_LOCAL_NED", {
-        "time_boot_ms": int(time_boot_ms) & 0xFFFFFFFF, "target_system": target_system,
-        "target_component": target_component, "coordinate_frame": int(MavFrame.LOCAL_NED), "type_mask": mask,
-        "x": 0.0, "y": 0.0, "z": 0.0, "vx": vel[0], "vy": vel[1], "vz": vel[2],
-        "afx": acc[0], "afy": acc[1], "afz": acc[2], "yaw": 0.0, "yaw_rate": 0.0})
+    """One vehicle's setpoint (see :func:`velocity_setpoints`)."""
+    return velocity_setpoints([target_system], target_component, time_boot_ms, [vel_ned_m_s],
+                              None if acc_ned_m_s2 is None else [acc_ned_m_s2]).outgoing(0)
 
 
 def command_long(target_system: int, target_component: int, command: int,

@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import time
 import traceback
+from collections import Counter
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -34,7 +35,7 @@ from companion.live.autopilots import Mode
 from companion.live.clock import MissionClock
 from companion.live.codec import LinkSigning, Tlog, open_links
 from companion.live.errors import AbortRequested, LiveError
-from companion.live.events import EventLog
+from companion.live.events import EventLog, short_list
 from companion.live.flight import CLIMB, FORMATION, HOVER, ControlLoop
 from companion.live.forward import Forwarder
 from companion.live.phases import Crew
@@ -42,6 +43,7 @@ from companion.live.router import IDENTITY_SETTLE_S
 from companion.live.runtime import Runtime
 from companion.live.signals import SignalTrap
 from companion.live.status import StatusDisplay, progress_of
+from companion.live.timing import PhaseTiming
 from companion.live.trajectory_stream import TrajectoryStream
 from companion.live.vehicle_state import VehicleState
 
@@ -99,8 +101,10 @@ class LiveRun:
 
     def __init__(self, mission: Mission, mission_path: Path | None, urls: dict[str, str], out_dir: Path,
                  options: LiveOptions = LiveOptions(),
-                 finalize: Callable[[], dict[str, Any]] | None = None, signals: SignalTrap | None = None) -> None:
+                 finalize: Callable[[], dict[str, Any]] | None = None, signals: SignalTrap | None = None,
+                 networks: dict[str, str] | None = None) -> None:
         self.mission, self.mission_path, self.urls, self.out_dir = mission, mission_path, urls, Path(out_dir)
+        self.networks = dict(networks or {})  # link url -> mission network (Runtime)
         self.opt, self._finalize = options, finalize
         self.signals = signals  # installed by the caller (before the bundled simulator starts), else by run()
         self.crash_traceback: str | None = None  # set when an unexpected exception ended the run
@@ -113,6 +117,8 @@ class LiveRun:
         self.crew: Crew | None = None
         self.loop: ControlLoop | None = None
         self._progress = None
+        self._latest: tuple[float, np.ndarray, float] | None = None
+        self.timing = PhaseTiming()
 
     # ------------------------------------------------------------ set-up
 
@@ -156,9 +162,10 @@ class LiveRun:
         if sign is not None:
             events.log(f"signing: key {key_id(sign.key)}, " + ("unsigned messages dropped" if sign.require
                                                                else "unsigned messages taken"))
-        links = open_links(list(dict.fromkeys(self.urls[v.name] for v in vehicles)), tlog,
-                           source_system=self.opt.gcs_sysid, sign=sign, log=events.log)
-        rt = Runtime(links, vehicles, self.urls, self.clock, events, own_sysid=self.opt.gcs_sysid)
+        urls = list(dict.fromkeys([*(self.urls[v.name] for v in vehicles), *self.networks]))
+        links = open_links(urls, tlog, source_system=self.opt.gcs_sysid, sign=sign, log=events.log)
+        rt = Runtime(links, vehicles, self.urls, self.clock, events, own_sysid=self.opt.gcs_sysid,
+                     networks=self.networks)
         rt.source_stale_s = self.opt.stale_s
         if self.opt.forward:
             try:
@@ -221,8 +228,11 @@ class LiveRun:
         return summary
 
     def _show(self, rt: Runtime) -> None:
-        if not self.status.enabled:
+        if not self.status.due(self.clock.now()):
             return
+        if self._latest is not None:
+            t_s, pos, held = self._latest
+            self._progress = progress_of(self.plan, t_s, pos, held)
         if self.crew is None:
             modes = {}
         else:
@@ -233,15 +243,16 @@ class LiveRun:
     def _fly(self, rt: Runtime, vehicles: list[VehicleState], events: EventLog) -> None:
         m, opt = self.mission, self.opt
         events.phase = "connect"
-        events.log("waiting for heartbeats: " + ", ".join(f"{v.name} (sysid {v.sysid}) on {self.urls[v.name]}"
-                                                            for v in vehicles))
+        events.log("waiting for heartbeats: " + short_list(
+            f"{v.name} (sysid {v.sysid}{rt.router.on_network(v.network)}) on {self.urls[v.name]}" for v in vehicles)
+            + self._networks_text())
         self.crew = crew = self._crew(vehicles, phases.connect(rt, vehicles, opt.connect_timeout_s))
         rt.jobs.append(self._identity_settle(rt, vehicles))
         events.phase = "streams"
         phases.request_streams(rt, crew, min(0.1, m.time_step_s))
         phases.wait_positions(rt, vehicles, opt.position_timeout_s)
         loop = ControlLoop(rt, crew, self.plan, m.time_step_s, stale_s=opt.stale_s, release_s=opt.release_s,
-                           accel_ff=opt.accel_ff, on_tick=self._on_tick, log=events.log)
+                           accel_ff=opt.accel_ff, on_tick=self._on_tick, log=events.log, timing=self.timing)
         self.loop = loop
         if m.start == "ground":
             self._take_off(rt, crew, loop, events)
@@ -254,7 +265,9 @@ class LiveRun:
         loop.guard_modes = True
         if loop not in rt.jobs:
             rt.jobs.append(loop)
+        self.timing.start(rt.links.values(), loop.pacer.skipped)
         rt.wait_until(lambda: self.record.end_reason is not None, math.inf)
+        self.timing.stop(rt.links.values(), loop.pacer.skipped)
         rt.jobs.remove(loop)
         events.log(f"formation phase over ({self.record.end_reason}) after {self.record.last_t:.1f} s; "
                    f"{loop.stats.ticks} ticks, {loop.pacer.skipped} skipped")
@@ -264,6 +277,15 @@ class LiveRun:
             sub = Crew(crew.vehicles, live, crew.autopilot_of)
             events.log(f"mission end: {m.end}")
             phases.finish(rt, sub, m.end, self._land_timeout_s())
+
+    def _networks_text(self) -> str:
+        """"; networks net1 (248 vehicles on 248 links), ..." when the vehicles are on mission networks."""
+        if not self.networks:
+            return ""
+        links = Counter(self.networks.values())
+        count = Counter(self.networks.get(self.urls[v.name]) for v in self.mission.vehicles)
+        return "; networks " + ", ".join(f"{net} ({count[net]} vehicles on {n} link{'s' if n > 1 else ''})"
+                                         for net, n in links.items())
 
     def _identity_settle(self, rt: Runtime, vehicles: list[VehicleState]) -> Callable[[], None]:
         """A job ending the router's strict phase: a second vehicle with one of the ids
@@ -386,7 +408,7 @@ class LiveRun:
         if rec.end_reason is None and t_s >= self.mission.duration_s:
             rec.end_reason = "duration"
         held = t_s - rec.hold_since if rec.hold_since is not None else 0.0
-        self._progress = progress_of(self.plan, t_s, pos, held)
+        self._latest = (t_s, pos, held)  # the status figures are computed when it draws (_show)
 
     def _without_released(self, pos: np.ndarray, vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The offline hold rule, applied to the vehicles still in the formation: a released
@@ -411,9 +433,11 @@ class LiveRun:
                  "exit_code": code, "error": error,
                  "mission_file": str(self.mission_path) if self.mission_path else None,
                  "connections": dict(self.urls),
+                 "networks": self._network_report(),
                  "autopilots": {v: ap.name for v, ap in (self.crew.autopilot_of.items() if self.crew else [])},
                  "released": sorted(self.loop.released) if self.loop is not None else [],
                  "skipped_ticks": self.loop.pacer.skipped if self.loop is not None else 0,
+                 "timing": self.timing.report(self.plan.n),
                  "clock_rate": round(self.clock.rate, 3)}
         facts.update(extra)
         if len(self.recorder):
@@ -421,12 +445,23 @@ class LiveRun:
                 try:
                     return save_run(self.out_dir, plan=self.plan, trajectory=self.recorder.trajectory(),
                                     scene=self.mission.scene, mission_path=self.mission_path, wall_s=wall_s,
-                                    extra=facts, figures=figures)
+                                    extra=facts, figures=figures, write_csv=False)  # streamed while flying
                 except Exception as exc:  # never lose the record over a figure
                     facts["figures_error"] = f"{type(exc).__name__}: {exc}"
         summary = {**self._empty_summary(), "wall_s": wall_s, **facts}
         write_summary(self.out_dir / SUMMARY_JSON, summary)
         return summary
+
+    def _network_report(self) -> dict[str, Any]:
+        """Mission network -> its links and its vehicles (empty when every link is its own network)."""
+        out: dict[str, Any] = {}
+        for url, net in self.networks.items():
+            out.setdefault(net, {"connections": [], "vehicles": []})["connections"].append(url)
+        for v in self.mission.vehicles:
+            net = self.networks.get(self.urls[v.name])
+            if net is not None:
+                out[net]["vehicles"].append(v.name)
+        return out
 
     def _empty_summary(self) -> dict[str, Any]:
         """The offline summary's keys, all None (no formation flight took place)."""

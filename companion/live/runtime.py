@@ -7,8 +7,16 @@ tracker, runs the registered jobs (the control tick) and raises
 built on ``wait_until`` and ``run_commands``. The wall clock and the wait are
 injectable, so tests drive the loop on fake links and a fake clock.
 
-Vehicles are sent to where the router hears them (their link and peer address); with
+Vehicles are sent to where the router hears them (their link and peer address; before
+they are heard, their configured link and the other links of their network); with
 ``forwarder`` set, their packets are relayed to ground stations alongside (forward.py).
+A vehicle is known by (network, sysid): ``networks`` maps a link url to its mission
+network (a link not listed is its own network).
+
+The wait is one epoll selector over every link (:class:`LinkWaiter`; select.select
+cannot watch more than 1,024 descriptors): each wake-up reads only the links that have
+data, each of them drained, so the cost of a wake-up follows the traffic, not the
+number of links.
 A link whose socket fails is marked dead (its vehicles go stale, the others are served
 on); every link dead, no message for SILENCE_TIMEOUT_S or no position for
 POSITION_SILENCE_S (wall) stops the run.
@@ -16,9 +24,9 @@ POSITION_SILENCE_S (wall) stops the run.
 
 from __future__ import annotations
 
-import select
+import selectors
 import time
-from typing import Callable, Iterable, Protocol
+from typing import Callable, Iterable, Protocol, Sequence
 
 from companion.live import messages
 from companion.live.clock import MissionClock
@@ -26,7 +34,7 @@ from companion.live.commands import CommandTracker, PendingCommand
 from companion.live.errors import AbortRequested, LinkError, VehicleLostError
 from companion.live.events import EventLog
 from companion.live.forward import Forwarder
-from companion.live.messages import Outgoing
+from companion.live.messages import Outgoing, SetpointBatch
 from companion.live.router import Router
 from companion.live.vehicle_state import VehicleState
 
@@ -35,6 +43,7 @@ SILENCE_TIMEOUT_S = 5.0  # wall seconds without any message from any vehicle: th
 POSITION_SILENCE_S = 5.0  # wall seconds without a position from any vehicle (heartbeats or not): stop
 WALL_DEADLINE_SLACK = 1.25  # a mission-time wait also ends after this x its length in (rate-scaled) wall time
 WALL_RATE_FLOOR = 0.5  # ...with the clock rate taken as at least this (a stuck vehicle clock reads ~0)
+SILENCE_CHECK_S = 0.1  # wall seconds between two checks of the position silence (an O(N) count)
 
 
 class LinkLike(Protocol):
@@ -46,33 +55,93 @@ class LinkLike(Protocol):
 
     def send(self, out: Outgoing, peer: object = None) -> None: ...
 
+    def send_setpoint(self, batch: SetpointBatch, i: int, peer: object = None) -> None: ...
+
     def write_raw(self, packet: bytes, peer: object = None) -> bool: ...
 
     def close(self) -> None: ...
 
 
-def select_wait(links: Iterable[LinkLike], timeout_s: float) -> None:
-    """Block until a link has data or ``timeout_s`` passed."""
-    fds = [fd for fd in (link.fileno() for link in links) if fd is not None]
-    if not fds:
-        time.sleep(max(0.0, min(timeout_s, 0.01)))
-        return
-    try:
-        select.select(fds, [], [], max(0.0, timeout_s))
-    except (OSError, ValueError, InterruptedError):
-        pass
+class LinkWaiter:
+    """Waits for data on many links with one selector (epoll on Linux).
+
+    ``waiter(links, timeout_s)`` returns the links that have data, plus every link without
+    a descriptor (a TCP client between reconnections: it is read on each wake-up, which
+    drives its reconnection). The descriptors are registered once per list of links (the
+    runtime passes the same list until a link dies); only links whose descriptor can
+    change (``fixed_fd`` false: TCP clients, serial ports) are checked on each call."""
+
+    def __init__(self) -> None:
+        self._sel = selectors.DefaultSelector()
+        self._links: Sequence[LinkLike] | None = None
+        self._fd: dict[int, int | None] = {}  # id(link) -> registered descriptor
+        self._unstable: list[LinkLike] = []
+        self._no_fd: list[LinkLike] = []
+
+    def _register(self, link: LinkLike) -> None:
+        fd = link.fileno()
+        self._fd[id(link)] = fd
+        if fd is None:
+            self._no_fd.append(link)
+        else:
+            self._sel.register(fd, selectors.EVENT_READ, link)
+
+    def _sync(self, links: Sequence[LinkLike]) -> None:
+        if links is not self._links:
+            for key in list(self._sel.get_map().values()):
+                self._sel.unregister(key.fd)
+            self._fd, self._no_fd = {}, []
+            self._links = links
+            self._unstable = [link for link in links if not getattr(link, "fixed_fd", False)]
+            for link in links:
+                self._register(link)
+            return
+        for link in self._unstable:
+            fd = link.fileno()
+            old = self._fd[id(link)]
+            if fd != old:
+                if old is None:
+                    self._no_fd.remove(link)
+                else:
+                    self._sel.unregister(old)
+                self._register(link)
+
+    def __call__(self, links: Sequence[LinkLike], timeout_s: float) -> list[LinkLike]:
+        self._sync(links)
+        if not self._sel.get_map():
+            time.sleep(max(0.0, min(timeout_s, 0.01)))
+            return list(self._no_fd)
+        try:
+            events = self._sel.select(max(0.0, timeout_s))
+        except (OSError, ValueError, InterruptedError):  # a descriptor closed under us: read everything
+            return list(links)
+        return [key.data for key, _ in events] + self._no_fd
+
+    def close(self) -> None:
+        self._sel.close()
 
 
 class Runtime:
-    """Links, vehicles (by sysid), the mission clock, the command tracker, the jobs."""
+    """Links, vehicles (by (network, sysid)), the mission clock, the command tracker, the jobs.
+
+    ``wait(links, timeout_s)`` blocks until a link has data; it returns the links to read
+    (None: read them all). Default: a :class:`LinkWaiter`."""
 
     def __init__(self, links: dict[str, LinkLike], vehicles: list[VehicleState], urls: dict[str, str],
                  clock: MissionClock, events: EventLog,
-                 wait: Callable[[Iterable[LinkLike], float], None] = select_wait, own_sysid: int = 255) -> None:
+                 wait: Callable[[Sequence[LinkLike], float], Iterable[LinkLike] | None] | None = None,
+                 own_sysid: int = 255, networks: dict[str, str] | None = None) -> None:
         self.links, self.vehicles, self.urls = links, vehicles, urls
-        self.clock, self.events, self._wait = clock, events, wait
-        self.router = Router({(urls[v.name], v.sysid): v for v in vehicles}, log=events.log, own_sysid=own_sysid,
-                             wall=clock.wall)
+        self.clock, self.events = clock, events
+        self._wait = wait if wait is not None else LinkWaiter()
+        networks = dict(networks or {})
+        for v in vehicles:
+            v.network = networks.get(urls[v.name], urls[v.name])
+        self._network_urls: dict[str, list[str]] = {}  # mission network -> its links (several: radios, routers)
+        for url, net in networks.items():
+            self._network_urls.setdefault(net, []).append(url)
+        self.router = Router({v.key: v for v in vehicles}, log=events.log, own_sysid=own_sysid, wall=clock.wall,
+                             networks=networks)
         self.source_stale_s = 1.0  # mission seconds a vehicle's source is silent before another may take over
         self.forwarder: Forwarder | None = None  # --forward: ground stations alongside
         self.commands = CommandTracker(self.send_to, clock.wall, events.log)
@@ -88,32 +157,58 @@ class Runtime:
         self.signals = None  # a SignalTrap whose caught signal becomes abort_signal
         self._positions_seen = 0
         self._last_position_wall: float | None = None
+        self._last_silence_check = -1e9
+        self.woke_s = time.perf_counter()
+        self._waitable: list[LinkLike] = []
+        self._waitable_of: tuple | None = None  # what the waitable list was built from
 
     # ------------------------------------------------------------ sending
 
     def route(self, vehicle: VehicleState) -> tuple[LinkLike, object]:
         """The link and peer address a vehicle is heard from (the router's binding), else
         its configured link and every peer of it."""
-        src = self.router.sources.get(self.router.key_of_vehicle(self.urls[vehicle.name], vehicle.sysid))
+        src = self.router.sources.get(vehicle.key)
         if src is not None and src.link in self.links:
             return self.links[src.link], src.peer
         return self.links[self.urls[vehicle.name]], None
+
+    def routes(self, vehicle: VehicleState) -> list[tuple[LinkLike, object]]:
+        """Where to send: the bound source, else the configured link and the other links
+        of the vehicle's network (every peer of each); dead links left out."""
+        src = self.router.sources.get(vehicle.key)
+        if src is not None and src.link in self.links:
+            out = [(self.links[src.link], src.peer)]
+        else:
+            url = self.urls[vehicle.name]
+            out = [(self.links[url], None)] + [(self.links[u], None) for u in self._network_urls.get(vehicle.network, ())
+                                               if u != url and u in self.links]
+        return [(link, peer) for link, peer in out if link.url not in self.dead_links]
 
     def link_of(self, vehicle: VehicleState) -> LinkLike:
         return self.route(vehicle)[0]
 
     def send_to(self, vehicle: VehicleState, out: Outgoing) -> None:
-        link, peer = self.route(vehicle)
-        if link.url not in self.dead_links:
+        for link, peer in self.routes(vehicle):
             link.send(out, peer)
+
+    def send_setpoints(self, vehicles: Sequence[VehicleState], batch: SetpointBatch) -> None:
+        """Row i of ``batch`` to ``vehicles[i]``, routed as send_to routes (the bound source
+        first: one dict look-up per vehicle)."""
+        sources, links, dead = self.router.sources, self.links, self.dead_links
+        for i, v in enumerate(vehicles):
+            src = sources.get(v.key)
+            if src is not None and src.link in links and src.link not in dead:
+                links[src.link].send_setpoint(batch, i, src.peer)
+            else:
+                for link, peer in self.routes(v):
+                    link.send_setpoint(batch, i, peer)
 
     def deliver_raw(self, sysid: int, packet: bytes) -> bool:
         """Pass a ground station's packet unchanged to the mission vehicle(s) of ``sysid``."""
         done = False
         for v in self.vehicles:
             if v.sysid == sysid:
-                link, peer = self.route(v)
-                if link.url not in self.dead_links:
+                for link, peer in self.routes(v):
                     done = link.write_raw(packet, peer) or done
         return done
 
@@ -134,12 +229,25 @@ class Runtime:
 
     # ------------------------------------------------------------ the loop
 
-    def _receive_all(self) -> bool:
-        """Receive and route from every live link; a link that fails is marked dead (its
-        vehicles go stale) and the others are served on. True if anything arrived."""
+    def _waiting(self) -> list[LinkLike]:
+        """The live links and the forward links, as one list kept while they stay the same
+        (so the waiter registers them once)."""
+        forward = self.forwarder.live() if self.forwarder is not None else []
+        of = (len(self.links), len(self.dead_links), tuple(map(id, forward)))
+        if of != self._waitable_of:
+            self._waitable_of = of
+            self._waitable = [link for url, link in self.links.items() if url not in self.dead_links] + forward
+        return self._waitable
+
+    def _receive_all(self, ready: Iterable[LinkLike] | None = None) -> bool:
+        """Receive and route from the ``ready`` links (None: every live link); a link that
+        fails is marked dead (its vehicles go stale) and the others are served on. True if
+        anything arrived."""
         got = False
-        for url, link in self.links.items():
-            if url in self.dead_links:
+        vehicle_links = self.links.values() if ready is None else ready
+        for link in vehicle_links:
+            url = link.url
+            if url in self.dead_links or self.links.get(url) is not link:  # a forward link is read below
                 continue
             try:
                 msgs = link.receive()
@@ -166,6 +274,9 @@ class Runtime:
             self.last_rx_wall = wall
         elif self.last_rx_wall is not None and wall - self.last_rx_wall > self.silence_timeout_s and self.abort_armed:
             raise VehicleLostError(f"no message from any vehicle for {self.silence_timeout_s:g} s: all links lost")
+        if wall - self._last_silence_check < SILENCE_CHECK_S:
+            return
+        self._last_silence_check = wall
         positions = sum(v.positions for v in self.vehicles)
         if positions != self._positions_seen:
             self._positions_seen, self._last_position_wall = positions, wall
@@ -177,9 +288,9 @@ class Runtime:
     def poll(self, timeout_s: float = 0.005) -> None:
         self._heartbeat()
         self.router.silence_s = self.source_stale_s / max(self.clock.rate, 1.0)  # wall, as the router counts
-        waiting = [link for url, link in self.links.items() if url not in self.dead_links]
-        self._wait(waiting + (self.forwarder.live() if self.forwarder is not None else []), timeout_s)
-        got = self._receive_all()
+        ready = self._wait(self._waiting(), timeout_s)
+        self.woke_s = time.perf_counter()  # measured, never decides: the tick latency counts from here
+        got = self._receive_all(ready)
         if self.router.duplicate is not None:
             raise self.router.duplicate
         self._check_silence(got)
@@ -235,6 +346,8 @@ class Runtime:
             link.close()
         if self.forwarder is not None:
             self.forwarder.close()
+        if isinstance(self._wait, LinkWaiter):
+            self._wait.close()
 
     def link_report(self) -> dict:
         """Per-link counters, the router's identity figures and the forward relay, for summary.json."""
@@ -261,4 +374,4 @@ def check_unexpected(rt: Runtime) -> str:
     return hint
 
 
-__all__ = ["Runtime", "select_wait", "check_unexpected"]
+__all__ = ["Runtime", "LinkWaiter", "check_unexpected"]

@@ -3,7 +3,9 @@
 On a terminal the block (phase, per-vehicle position, speed, link age, mode, plus the
 minimum separation, formation error and progress) is redrawn at most every
 ``period_s`` wall seconds and events scroll above it; when stdout/stderr is not a
-terminal a one-line summary is printed every ``line_period_s`` mission seconds.
+terminal a one-line summary is printed every ``line_period_s`` mission seconds. The
+caller asks ``due()`` first and computes the figures only then; the block lists at most
+BLOCK_VEHICLES vehicles (a fleet: the worst links first).
 """
 
 from __future__ import annotations
@@ -14,6 +16,9 @@ from dataclasses import dataclass
 from typing import TextIO
 
 import numpy as np
+from scipy.spatial import cKDTree
+
+BLOCK_VEHICLES = 20
 
 
 @dataclass
@@ -52,20 +57,25 @@ class StatusDisplay:
             self.stream.write(f"\x1b[{self._drawn_lines}F\x1b[J")
             self._drawn_lines = 0
 
-    def update(self, vehicles, mission_t_s: float, progress: Progress | None, modes: dict[str, str]) -> None:
+    def due(self, mission_t_s: float) -> bool:
+        """Would ``update`` draw now? (The figures of a fleet are worth computing only then.)"""
         if not self.enabled:
+            return False
+        if self.tty:
+            return time.monotonic() - self._last_draw >= self.period_s
+        return mission_t_s - self._last_line_t >= self.line_period_s
+
+    def update(self, vehicles, mission_t_s: float, progress: Progress | None, modes: dict[str, str]) -> None:
+        if not self.due(mission_t_s):
             return
         if self.tty:
-            now = time.monotonic()
-            if now - self._last_draw < self.period_s:
-                return
-            self._last_draw = now
+            self._last_draw = time.monotonic()
             self._clear()
             lines = self.block(vehicles, mission_t_s, progress, modes)
             self.stream.write("\n".join(lines) + "\n")
             self.stream.flush()
             self._drawn_lines = len(lines)
-        elif mission_t_s - self._last_line_t >= self.line_period_s:
+        else:
             self._last_line_t = mission_t_s
             self.stream.write(self.line(vehicles, mission_t_s, progress) + "\n")
             self.stream.flush()
@@ -76,7 +86,10 @@ class StatusDisplay:
             head += "  " + _progress_text(progress)
         lines = [head, f"{'vehicle':<14}{'sysid':>5} {'mode':<12}{'east':>8}{'north':>8}{'up':>6}"
                        f"{'speed':>7}{'link':>7}"]
-        for v in vehicles:
+        shown = list(vehicles)
+        if len(shown) > BLOCK_VEHICLES:
+            shown = sorted(shown, key=lambda v: -v.link_age_s(mission_t_s))[:BLOCK_VEHICLES]
+        for v in shown:
             if v.pos_enu_m is None:
                 e = n = u = float("nan")
             else:
@@ -85,6 +98,8 @@ class StatusDisplay:
             age = v.link_age_s(mission_t_s)
             lines.append(f"{v.name:<14}{v.sysid:>5} {modes.get(v.name, '?'):<12}{e:8.1f}{n:8.1f}{u:6.1f}"
                          f"{speed:7.2f}{age:6.1f}s")
+        if len(shown) < len(vehicles):
+            lines.append(f"... and {len(vehicles) - len(shown)} more (these {len(shown)}: the oldest links)")
         return lines
 
     def line(self, vehicles, mission_t_s: float, progress: Progress | None) -> str:
@@ -110,12 +125,11 @@ def _progress_text(p: Progress) -> str:
 
 
 def progress_of(plan, t_s: float, pos_m: np.ndarray, hold_s: float) -> Progress:
-    """Minimum separation, formation RMS error and worst leader goal distance of one sample."""
+    """Minimum separation (nearest neighbours of a k-d tree: O(N log N), not all pairs),
+    formation RMS error and worst leader goal distance of one sample."""
     pos = np.asarray(pos_m, dtype=float)
-    diff = pos[:, None, :] - pos[None, :, :]
-    dist = np.linalg.norm(diff, axis=2)
-    n = len(pos)
-    min_sep = float(dist[np.triu_indices(n, 1)].min()) if n > 1 else None
+    known = pos[np.isfinite(pos).all(axis=1)]
+    min_sep = float(cKDTree(known).query(known, k=2)[0][:, 1].min()) if len(known) > 1 else None
     followers = ~plan.is_leader
     rms = None
     if followers.any():

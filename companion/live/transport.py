@@ -15,6 +15,7 @@ PEER_TIMEOUT_S; tcpin: each connected client).
 from __future__ import annotations
 
 import errno
+import os
 import select
 import selectors
 import socket
@@ -38,6 +39,7 @@ class UdpTransport:
     """udpin (bind and answer whoever sends) or udpout (send to HOST:PORT; only its answers are read)."""
 
     datagrams = True
+    fixed_fd = True  # one socket for the transport's life
 
     def __init__(self, kind: str, host: str, port: int, on_error: ErrorSink, wall=time.monotonic) -> None:
         family, addr = _address(host, port, socket.SOCK_DGRAM)
@@ -58,9 +60,11 @@ class UdpTransport:
 
     def read(self, limit: int) -> list[tuple[bytes, Any]]:
         out = []
+        recvfrom, dest = self.sock.recvfrom, self.dest[:2] if self.dest is not None else None
+        now = self._wall() if dest is None else 0.0  # udpin: when each peer was last heard
         for _ in range(limit):
             try:
-                data, addr = self.sock.recvfrom(65535)
+                data, addr = recvfrom(65535)
             except (BlockingIOError, InterruptedError):
                 break
             except OSError as exc:
@@ -69,11 +73,13 @@ class UdpTransport:
                     continue
                 raise
             addr = addr[:2]
-            if self.dest is not None and addr != self.dest[:2]:
-                self._on_error("foreign_datagrams", f"datagram from {addr[0]}:{addr[1]} ignored "
-                                                    f"(this link talks to {self.dest[0]}:{self.dest[1]} only)")
-                continue
-            self.peers[addr] = self._wall()
+            if dest is not None:
+                if addr != dest:
+                    self._on_error("foreign_datagrams", f"datagram from {addr[0]}:{addr[1]} ignored "
+                                                        f"(this link talks to {dest[0]}:{dest[1]} only)")
+                    continue
+            else:
+                self.peers[addr] = now
             out.append((data, addr))
         return out
 
@@ -87,6 +93,14 @@ class UdpTransport:
 
     def write(self, data: bytes, peer: Any = None) -> int:
         """Send to ``peer`` or every peer; returns how many datagrams went out."""
+        addr = peer if peer is not None else self.dest
+        if addr is not None:  # one destination: the common case, without a list
+            try:
+                self.sock.sendto(data, addr)
+                return 1
+            except OSError as exc:
+                self._on_error("send_errors", f"send to {addr[0]}:{addr[1]}: {exc.strerror or exc}")
+                return 0
         sent = 0
         for addr in self.targets(peer):
             try:
@@ -126,6 +140,7 @@ class TcpClient:
     """tcp:HOST:PORT: connects at open (a refusal is an error then); later drops are reconnected."""
 
     datagrams = False
+    fixed_fd = False  # a new socket on every reconnection
 
     def __init__(self, host: str, port: int, on_error: ErrorSink, wall=time.monotonic, timeout_s: float = 5.0) -> None:
         self.family, self.addr = _address(host, port, socket.SOCK_STREAM)
@@ -221,6 +236,7 @@ class TcpServer:
     """tcpin:HOST:PORT: listens; every connected client is a peer (fileno: one selector for all)."""
 
     datagrams = False
+    fixed_fd = True  # its own selector's descriptor, whatever the clients do
 
     def __init__(self, host: str, port: int, on_error: ErrorSink) -> None:
         family, addr = _address(host, port, socket.SOCK_STREAM)
@@ -300,6 +316,7 @@ class SerialPort:
     """A serial device through pyserial; a port that fails (a USB radio unplugged) is reopened."""
 
     datagrams = False
+    fixed_fd = False  # reopened after a failure
 
     def __init__(self, device: str, baud: int, on_error: ErrorSink, wall=time.monotonic) -> None:
         import serial  # pyserial, a dependency of pymavlink
@@ -361,6 +378,23 @@ class SerialPort:
     def close(self) -> None:
         if self.port is not None:
             self.port.close()
+
+
+def reserve_descriptors(count: int, spare: int = 64) -> None:
+    """Raise the soft limit of open files to hold ``count`` more (a link is a socket each;
+    the usual soft limit, 1024, is below a fleet's) up to the hard limit; OSError with one
+    line if even that is too low."""
+    import resource
+
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    in_use = len(os.listdir("/proc/self/fd")) if os.path.isdir("/proc/self/fd") else 256
+    need = count + spare + in_use
+    if need <= soft or soft == resource.RLIM_INFINITY:
+        return
+    if hard != resource.RLIM_INFINITY and need > hard:
+        raise OSError(errno.EMFILE, f"{count} links need {need} open files, the hard limit is {hard} "
+                                    f"(raise it: ulimit -Hn, /etc/security/limits.conf)")
+    resource.setrlimit(resource.RLIMIT_NOFILE, (need, hard))
 
 
 def open_transport(kind: str, device: str, baud: int, on_error: ErrorSink):

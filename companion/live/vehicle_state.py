@@ -36,15 +36,18 @@ class VehicleState:
     """What the companion knows about one vehicle.
 
     index: position in the mission's vehicle order; sysid: expected system id;
-    on_position(sysid, boot_s) -> mission time is called on every position sample (the
-    mission clock's observe); gcs_sysid: the companion's own system id (acks addressed to
+    network: the MAVLink network it is on (set by the runtime; ``key`` = (network, sysid)
+    is its identity); on_position(key, boot_s) -> mission time is called on every position
+    sample (the mission clock's observe); gcs_sysid: the companion's own system id (acks addressed to
     another ground station are not ours). State and acks count only from the autopilot
     (component 1), never from a camera or companion computer sharing the system id."""
 
     def __init__(self, name: str, sysid: int, index: int, origin: Origin, now: Callable[[], float],
                  on_position: Callable[[int, float], None] | None = None,
-                 log: Callable[[str], None] = lambda s: None, gcs_sysid: int = 255) -> None:
+                 log: Callable[[str], None] = lambda s: None, gcs_sysid: int = 255,
+                 network: str | None = None) -> None:
         self.name, self.sysid, self.index, self.origin = name, sysid, index, origin
+        self.network = network
         self.gcs_sysid = gcs_sysid
         self._now, self._on_position, self._log = now, on_position, log
         self.link: str | None = None
@@ -59,7 +62,8 @@ class VehicleState:
         # position
         self.lla: tuple[float, float, float] | None = None  # lat_deg, lon_deg, alt_m AMSL
         self._pos_enu_m: np.ndarray | None = None
-        self.vel_enu_m_s: np.ndarray | None = None
+        self._vel_ned_cm_s: tuple[int, int, int] | None = None  # as received (converted on first use)
+        self._vel_enu_m_s: np.ndarray | None = None
         self.home_alt_amsl_m: float | None = None
         self.t_sample_s: float | None = None  # mission time of the position sample (its own stamp)
         self._relative_alt_m = 0.0
@@ -77,11 +81,23 @@ class VehicleState:
     # ------------------------------------------------------------ derived state
 
     @property
+    def key(self) -> tuple[str | None, int]:
+        """Identity of the vehicle: (network, sysid); system ids repeat across networks."""
+        return (self.network, self.sysid)
+
+    @property
     def pos_enu_m(self) -> np.ndarray | None:
         """Position in the mission frame (east, north, up metres about the mission origin)."""
         if self._pos_enu_m is None and self.lla is not None:
             self._pos_enu_m = geodetic_to_enu(np.array([self.lla]), self.origin)[0]
         return self._pos_enu_m
+
+    @property
+    def vel_enu_m_s(self) -> np.ndarray | None:
+        """Velocity in the mission frame (east, north, up m/s)."""
+        if self._vel_enu_m_s is None and self._vel_ned_cm_s is not None:
+            self._vel_enu_m_s = velocities_enu([self])[0]
+        return self._vel_enu_m_s
 
     @property
     def armed(self) -> bool:
@@ -148,21 +164,22 @@ class VehicleState:
             method(msg)
 
     def handle_message_heartbeat(self, msg) -> None:
-        self.autopilot, self.mav_type = msg.autopilot, msg.type
+        self.autopilot, self.mav_type = msg.autopilot, msg.fields["type"]  # msg.type is the message's name
         self.base_mode, self.custom_mode, self.system_status = msg.base_mode, msg.custom_mode, msg.system_status
         self.heartbeats += 1
         self.t_heartbeat_s = self.t_any_s
 
     def handle_message_global_position_int(self, msg) -> None:
-        self.lla = (msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
-        self._pos_enu_m = None  # converted on first use (vectorised at the control tick)
-        self.vel_enu_m_s = enu_to_ned(np.array([msg.vx, msg.vy, msg.vz]) * 0.01)  # NED -> ENU (its own inverse)
-        self._relative_alt_m = msg.relative_alt * 1e-3
+        f = msg.fields  # the hot message: plain dict look-ups
+        self.lla = (f["lat"] * 1e-7, f["lon"] * 1e-7, f["alt"] * 1e-3)
+        self._pos_enu_m = None  # both converted on first use (vectorised at the control tick)
+        self._vel_ned_cm_s, self._vel_enu_m_s = (f["vx"], f["vy"], f["vz"]), None
+        self._relative_alt_m = f["relative_alt"] * 1e-3
         if self.home_alt_amsl_m is None:
-            self.home_alt_amsl_m = (msg.alt - msg.relative_alt) * 1e-3
-        boot_s = msg.time_boot_ms * 1e-3
+            self.home_alt_amsl_m = (f["alt"] - f["relative_alt"]) * 1e-3
+        boot_s = f["time_boot_ms"] * 1e-3
         self.positions += 1
-        self.t_sample_s = self._on_position(self.sysid, boot_s) if self._on_position else self.t_any_s
+        self.t_sample_s = self._on_position(self.key, boot_s) if self._on_position else self.t_any_s
 
     def handle_message_home_position(self, msg) -> None:
         self.home_alt_amsl_m = msg.altitude * 1e-3
@@ -196,6 +213,20 @@ class VehicleState:
         self.acks[msg.command] = Ack(msg.result, self.t_any_s, getattr(msg, "progress", 0) or 0)
         if msg.result not in (MavResult.ACCEPTED, MavResult.IN_PROGRESS):
             self._log(f"{self.name}: command {msg.command} result {MavResult(msg.result).name if msg.result in MavResult._value2member_map_ else msg.result}")
+
+
+def velocities_enu(vehicles: list[VehicleState]) -> np.ndarray:
+    """(N, 3) mission-frame velocities of all vehicles in one conversion (NaN where none yet)."""
+    out = np.full((len(vehicles), 3), np.nan)
+    todo = [i for i, v in enumerate(vehicles) if v._vel_ned_cm_s is not None and v._vel_enu_m_s is None]
+    if todo:
+        enu = enu_to_ned(np.array([vehicles[i]._vel_ned_cm_s for i in todo], dtype=float) * 0.01)  # its own inverse
+        for k, i in enumerate(todo):
+            vehicles[i]._vel_enu_m_s = enu[k]
+    for i, v in enumerate(vehicles):
+        if v._vel_enu_m_s is not None:
+            out[i] = v._vel_enu_m_s
+    return out
 
 
 def positions_enu(vehicles: list[VehicleState], origin: Origin) -> np.ndarray:

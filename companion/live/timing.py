@@ -1,0 +1,81 @@
+"""What the formation phase cost: summary.json's ``timing`` (benchmarks/bench_live.py reads it).
+
+Per formation tick: the tick latency, from the wake-up of the loop that brought the
+tick's newest telemetry in (Runtime.woke_s) to the last setpoint of the tick written to
+its socket, and the control step's wall and CPU time. Over the phase: the companion
+process's CPU time and wall time, the messages in and out, the peak resident memory
+(ru_maxrss, so far in the run) and the resident memory at its end. Times come from
+time.perf_counter and time.process_time: they measure, they never decide.
+"""
+
+from __future__ import annotations
+
+import resource
+import time
+from array import array
+from typing import Any, Iterable
+
+import numpy as np
+
+
+def _rss_mb() -> float | None:
+    try:
+        with open("/proc/self/statm") as fh:
+            return int(fh.read().split()[1]) * resource.getpagesize() / 2**20
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+class PhaseTiming:
+    """Collects the figures of one formation phase (one float per tick and series)."""
+
+    def __init__(self) -> None:
+        self.latency_s = array("d")
+        self.step_wall_s = array("d")
+        self.step_cpu_s = array("d")
+        self._start: tuple[float, float, int, int, int] | None = None
+        self._stop: tuple[float, float, int, int, int] | None = None
+        self.rss_end_mb: float | None = None
+
+    @staticmethod
+    def _now(links: Iterable[Any], skipped: int) -> tuple[float, float, int, int, int]:
+        counters = [getattr(link, "counters", {}) for link in links]
+        return (time.perf_counter(), time.process_time(), sum(c.get("received", 0) for c in counters),
+                sum(c.get("sent", 0) for c in counters), skipped)
+
+    def start(self, links: Iterable[Any], skipped: int) -> None:
+        """The phase begins (``skipped``: the pacer's count of skipped ticks so far)."""
+        self._start = self._now(links, skipped)
+
+    def stop(self, links: Iterable[Any], skipped: int) -> None:
+        if self._start is not None and self._stop is None:
+            self._stop = self._now(links, skipped)
+            self.rss_end_mb = _rss_mb()
+
+    def step(self, wall_s: float, cpu_s: float) -> None:
+        self.step_wall_s.append(wall_s)
+        self.step_cpu_s.append(cpu_s)
+
+    def tick(self, latency_s: float) -> None:
+        self.latency_s.append(latency_s)
+
+    def report(self, n_vehicles: int) -> dict[str, Any]:
+        """JSON-ready figures (milliseconds, seconds, MiB); None where the phase did not run."""
+        ticks = len(self.latency_s)
+        skipped = self._stop[4] - self._start[4] if self._start is not None and self._stop is not None else None
+        out: dict[str, Any] = {"vehicles": n_vehicles, "ticks": ticks, "skipped_ticks": skipped,
+                               "missed_ticks_pct": round(100.0 * skipped / (ticks + skipped), 3)
+                               if skipped is not None and ticks + skipped else None}
+        for key, series in (("tick_latency_ms", self.latency_s), ("control_step_ms", self.step_wall_s)):
+            values = np.frombuffer(series, dtype=float) * 1e3 if len(series) else None
+            out[key] = None if values is None else {
+                "p50": round(float(np.percentile(values, 50)), 3), "p99": round(float(np.percentile(values, 99)), 3),
+                "max": round(float(values.max()), 3), "mean": round(float(values.mean()), 3)}
+        if self._start is not None and self._stop is not None:
+            (w0, c0, in0, out0, _), (w1, c1, in1, out1, _) = self._start, self._stop
+            out.update(formation_wall_s=round(w1 - w0, 3), formation_cpu_s=round(c1 - c0, 3),
+                       control_step_cpu_s=round(float(sum(self.step_cpu_s)), 3), messages_in=in1 - in0,
+                       messages_out=out1 - out0)
+        out["rss_peak_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+        out["rss_end_mb"] = None if self.rss_end_mb is None else round(self.rss_end_mb, 1)
+        return out

@@ -1,0 +1,182 @@
+"""The fast paths of the hot messages are byte for byte pymavlink's frames, both ways."""
+
+from __future__ import annotations
+
+import random
+import socket
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from companion.live import messages
+from companion.live.codec import FAST_DECODER, SETPOINT_ENCODER, SETPOINT_FAST, Link, LinkSigning, _layout, _plain
+from companion.live.fastpath import FrameDecoder, FrameEncoder
+
+
+def _gpi(rng: random.Random, zeros: bool = False) -> dict:
+    fields = {"time_boot_ms": rng.randrange(2**32), "lat": rng.randrange(-900_000_000, 900_000_000),
+              "lon": rng.randrange(-1_800_000_000, 1_800_000_000), "alt": rng.randrange(-10**6, 10**7),
+              "relative_alt": rng.randrange(-10**6, 10**6), "vx": rng.randrange(-3000, 3000),
+              "vy": rng.randrange(-3000, 3000), "vz": rng.randrange(-300, 300), "hdg": rng.randrange(36000)}
+    if zeros:  # MAVLink 2 drops the trailing zero bytes of the payload
+        fields.update(vy=0, vz=0, hdg=0)
+    return fields
+
+
+def _packed(fields: dict, seq: int = 7, sysid: int = 3, key: bytes | None = None) -> bytes:
+    mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1)
+    mav.seq = seq
+    if key is not None:
+        mav.signing.secret_key, mav.signing.sign_outgoing, mav.signing.timestamp = key, True, 10**12
+    return mavlink.MAVLink_global_position_int_message(**fields).pack(mav)
+
+
+def _parsed(frame: bytes):
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    return parser.parse_buffer(frame)
+
+
+@pytest.mark.parametrize("zeros", [False, True])
+def test_position_frames_decode_to_pymavlinks_fields(zeros):
+    rng = random.Random(4)
+    for k in range(200):
+        fields = _gpi(rng, zeros)
+        frame = _packed(fields, seq=k % 256, sysid=1 + k % 254)
+        name, sysid, compid, got = FAST_DECODER.decode(frame)
+        (msg,) = _parsed(frame)
+        assert name == "GLOBAL_POSITION_INT"
+        assert (sysid, compid) == (msg.get_srcSystem(), msg.get_srcComponent()) == (1 + k % 254, 1)
+        assert got == {name: getattr(msg, name) for name in msg.get_fieldnames()} == fields
+
+
+def test_signed_position_frames_are_taken_too_and_the_signature_left_to_the_caller():
+    fields = _gpi(random.Random(1))
+    frame = _packed(fields, key=bytes(range(32)))
+    assert frame[2] & 1 and FAST_DECODER.decode(frame)[3] == fields
+
+
+_RANGES = {"int8_t": (-2**7, 2**7 - 1), "uint8_t": (0, 2**8 - 1), "int16_t": (-2**15, 2**15 - 1),
+           "uint16_t": (0, 2**16 - 1), "int32_t": (-2**31, 2**31 - 1), "uint32_t": (0, 2**32 - 1),
+           "int64_t": (-2**63, 2**63 - 1), "uint64_t": (0, 2**64 - 1)}
+
+
+def test_every_plain_message_decodes_to_pymavlinks_fields():
+    """Each message without arrays or text, random values (and often zeros at the end, which
+    MAVLink 2 drops): the fast decoder gives pymavlink's name, ids and fields."""
+    rng = random.Random(7)
+    plain = [cls for cls in mavlink.mavlink_map.values() if _plain(cls)]
+    assert len(plain) > 100 and {"HEARTBEAT", "SYS_STATUS", "COMMAND_ACK", "GPS_RAW_INT"} <= {c.msgname for c in plain}
+    for cls in plain:
+        for k in range(3):
+            values = {}
+            for name, kind in zip(cls.fieldnames, cls.fieldtypes):
+                if kind in ("float", "double"):
+                    values[name] = float(round(rng.uniform(-1e4, 1e4), 2)) if k < 2 else 0.0
+                else:
+                    lo, hi = _RANGES[kind]
+                    values[name] = rng.randint(lo, hi) if k < 2 else 0
+            frame = cls(**values).pack(mavlink.MAVLink(None, srcSystem=5, srcComponent=1))
+            (msg,) = _parsed(frame)
+            assert FAST_DECODER.decode(frame) == (msg.get_type(), 5, 1, {n: getattr(msg, n) for n in cls.fieldnames})
+
+
+def test_anything_but_one_good_plain_frame_goes_to_the_parser():
+    fields = _gpi(random.Random(2))
+    frame = _packed(fields)
+    bad_crc = frame[:-1] + bytes([frame[-1] ^ 0xFF])
+    text = mavlink.MAVLink_statustext_message(6, b"PreArm: no GPS").pack(mavlink.MAVLink(None, 1, 1))
+    mavlink1 = mavlink.MAVLink_global_position_int_message(**fields).pack(mavlink.MAVLink(None, 3, 1),
+                                                                        force_mavlink1=True)
+    unknown_id = frame[:7] + b"\xff\xff\x00" + frame[10:]
+    for data in (bad_crc, frame + frame, frame[:-3], text, mavlink1, unknown_id, b"", b"\xfd" * 12,
+                 frame[:2] + b"\x04" + frame[3:]):  # an unknown incompatibility flag
+        assert FAST_DECODER.decode(data) is None, data.hex()
+
+
+def test_setpoint_frames_are_pymavlinks_bytes():
+    assert SETPOINT_FAST  # the wire order the rows are built in is pymavlink's
+    rng = random.Random(3)
+    mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    for k in range(200):
+        vel = [rng.uniform(-8, 8) for _ in range(3)]
+        acc = None if k % 3 == 0 else [rng.uniform(-3, 3) for _ in range(3)]
+        if k % 7 == 0:
+            vel = [0.0, 0.0, 0.0]
+        batch = messages.velocity_setpoints([1 + k % 254], 1, rng.randrange(2**32), [vel], acc and [acc])
+        out = batch.outgoing(0)
+        mav.seq = k % 256
+        expected = mavlink.MAVLink_set_position_target_local_ned_message(**out.fields).pack(mav)
+        row = tuple(out.fields[name] for name in SETPOINT_ENCODER.layout.fieldnames)
+        assert SETPOINT_ENCODER.encode(row, k % 256, 255, 190) == expected
+
+
+def test_the_encoder_drops_trailing_zero_bytes_as_pymavlink_does():
+    encoder = FrameEncoder(_layout(mavlink.MAVLink_global_position_int_message))
+    decoder = FrameDecoder([_layout(mavlink.MAVLink_global_position_int_message)])
+    fields = _gpi(random.Random(5), zeros=True)
+    frame = encoder.encode(tuple(fields[n] for n in encoder.layout.fieldnames), 7, 3, 1)
+    assert frame == _packed(fields) and frame[1] < 28 and decoder.decode(frame)[3] == fields
+
+
+def _udp_pair(**link_kw) -> tuple[Link, socket.socket]:
+    peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    peer.bind(("127.0.0.1", 0))
+    peer.settimeout(5.0)
+    return Link(f"udpout:127.0.0.1:{peer.getsockname()[1]}", **link_kw), peer
+
+
+def _frames(sock: socket.socket, n: int) -> list[bytes]:
+    return [sock.recvfrom(4096)[0] for _ in range(n)]
+
+
+def test_a_links_setpoints_share_the_sequence_of_its_other_messages():
+    link, peer = _udp_pair()
+    try:
+        link.send(messages.heartbeat_gcs())
+        batch = messages.velocity_setpoints([1, 2, 3], 1, 1000, [[1, 2, 3], [4, 5, 6], [0, 0, 0]])
+        for i in range(3):
+            link.send_setpoint(batch, i)
+        link.send(messages.heartbeat_gcs())
+        parsed = [_parsed(f)[0] for f in _frames(peer, 5)]
+    finally:
+        link.close()
+        peer.close()
+    assert [m.get_seq() for m in parsed] == [0, 1, 2, 3, 4] and link.counters["sent"] == 5
+    sp = parsed[1:4]
+    assert [m.target_system for m in sp] == [1, 2, 3] and (sp[1].vx, sp[1].vy, sp[1].vz) == (4.0, 5.0, 6.0)
+    assert all(m.type_mask == messages.TYPE_MASK_VELOCITY for m in sp)
+
+
+def test_a_signing_link_signs_its_setpoints():
+    key = bytes(range(32))
+    link, peer = _udp_pair(sign=LinkSigning(key))
+    try:
+        batch = messages.velocity_setpoints([4], 1, 5, [[1, 0, 0]], [[0.5, 0, 0]])
+        link.send_setpoint(batch, 0)
+        (frame,) = _frames(peer, 1)
+    finally:
+        link.close()
+        peer.close()
+    from formation.signing import is_signed, signature_ok
+
+    assert is_signed(frame) and signature_ok(key, frame) and _parsed(frame)[0].afx == 0.5
+
+
+def test_a_link_decodes_a_position_datagram_as_the_parser_would():
+    link, peer = _udp_pair()
+    fields = _gpi(random.Random(6))
+    try:
+        link.send(messages.heartbeat_gcs())  # so the link has a peer to hear
+        _frames(peer, 1)
+        frame = _packed(fields, sysid=9)
+        peer.sendto(frame, ("127.0.0.1", link.transport.sock.getsockname()[1]))
+        msgs = []
+        while not msgs:
+            msgs = link.receive()
+    finally:
+        link.close()
+        peer.close()
+    (msg,) = msgs
+    assert (msg.type, msg.sysid, msg.compid, msg.raw, msg.signed) == ("GLOBAL_POSITION_INT", 9, 1, frame, False)
+    assert msg.fields == fields and msg.lat == fields["lat"] and link.counters["received"] == 1
