@@ -91,3 +91,43 @@ def test_randomised_missions_stay_collision_free(seed):
         assert summary["min_obstacle_clearance_m"] >= mission.safety_distance_m
     assert summary["leader_goal_error_m"] <= 1.0
     assert result.end_reason == "hold"
+
+
+def test_swarm_scene_is_what_its_script_writes():
+    import sys
+
+    import yaml
+
+    sys.path.insert(0, str(MISSIONS.parent / "tools"))
+    from swarm_mission import mission as swarm_mission
+
+    assert yaml.safe_load((MISSIONS / "swarm-100.yaml").read_text()) == swarm_mission()
+
+
+def test_swarm_streams_cross_and_their_lanes_pass_obstacles():
+    import numpy as np
+
+    mission = load_mission(MISSIONS / "swarm-100.yaml")
+    assert len(mission.groups) == 12 and len(mission.vehicles) == 96 and mission.start == "airborne"
+    legs = [(np.array(g.leader_vehicle.position_m), np.array(g.goal_m)) for g in mission.groups]
+    headings = {tuple(np.sign(goal - start).astype(int)) for start, goal in legs}
+    assert headings == {(1, 0), (-1, 0), (0, 1), (0, -1)}  # four streams, pairwise crossing or opposed
+    blocked = set()
+    for start, goal in legs:
+        u = (goal - start) / np.linalg.norm(goal - start)
+        for k, ob in enumerate(mission.obstacles):
+            c = np.array(ob.center_m)
+            if np.linalg.norm(c - (start + ((c - start) @ u) * u)) < ob.radius_m:
+                blocked.add(k)
+    assert blocked == set(range(len(mission.obstacles))) == {0, 1, 2, 3}  # each stands on a leader's lane
+
+
+def test_swarm_scene_completes_collision_free():
+    """96 UAVs, 12 groups crossing: the run holds at the goals without a collision (with
+    today's law the closest UAVs of crossing groups come within about 2 m, below the
+    5 m safety distance: the crossings are the hard part of this scene)."""
+    mission = load_mission(MISSIONS / "swarm-100.yaml")
+    result, summary = _summary(mission)
+    assert result.end_reason == "hold" and summary["collisions"] == 0
+    assert summary["min_obstacle_clearance_m"] >= mission.safety_distance_m
+    assert summary["leader_goal_error_m"] <= 1.0 and summary["formation_error_final_rms_m"] <= 0.5
