@@ -1,17 +1,19 @@
 """The live mode: fly a mission over MAVLink (real autopilots or the bundled simulator).
 
 Module map: ``codec`` (the only pymavlink importer: links, encode/decode, signing, tlog),
+``fastpath`` (whole frames in and out with structs, from pymavlink's layouts),
 ``transport`` (the links' own UDP, TCP and serial byte transports),
 ``messages`` (outgoing messages as plain data), ``enums`` (MAVLink constants),
-``router`` (dispatch by identity, (link, sysid), to the source each vehicle is bound to),
+``router`` (dispatch by identity, (network, sysid), to the source each vehicle is bound to),
 ``vehicle_state`` (per-vehicle telemetry),
 ``clock`` (mission time from the vehicles' own timestamps), ``autopilots`` (ArduPilot /
 PX4 strategies), ``commands`` (COMMAND_LONG with ack, time-out and retries), ``runtime``
-(the receive/heartbeat/command loop), ``phases`` (connect, streams, arm, take off, land),
-``flight`` (the formation control tick), ``runner`` (one whole run), ``status``
+(the epoll receive/heartbeat/command loop), ``phases`` (connect, streams, arm, take off, land),
+``flight`` (the formation control tick), ``timing`` (what the ticks cost: summary.json
+``timing``), ``runner`` (one whole run), ``status``
 (terminal status), ``events`` (events.log), ``errors`` (the LiveError family),
 ``signals`` (Ctrl-C/SIGTERM caught as data), ``trajectory_stream`` (trajectory.csv
 written while flying), ``forward`` (ground stations alongside, --forward), ``bundled`` (the
-simulator as a child process), ``signing_setup`` (SETUP_SIGNING to the vehicles), ``entry``
+simulator as child processes, one per network), ``signing_setup`` (SETUP_SIGNING to the vehicles), ``entry``
 (CLI glue).
 """

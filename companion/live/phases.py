@@ -56,6 +56,7 @@ def connect(rt: Runtime, vehicles: list[VehicleState], timeout_s: float) -> dict
                            for v in missing)
         raise HeartbeatTimeout(f"no heartbeat from {names} within {timeout_s:g} s{check_unexpected(rt)}")
     out = {}
+    alike: dict[str, list[str]] = {}  # a fleet: one line per kind of vehicle, not one per vehicle
     for v in vehicles:
         ap = for_heartbeat(v.autopilot)
         if ap is None:
@@ -63,8 +64,13 @@ def connect(rt: Runtime, vehicles: list[VehicleState], timeout_s: float) -> dict
                                    f"only ArduPilot ({int(MavAutopilot.ARDUPILOTMEGA)}) and PX4 "
                                    f"({int(MavAutopilot.PX4)}) are supported")
         out[v.name] = ap
-        rt.events.log(f"{v.name}: sysid {v.sysid}{rt.router.on_network(v.network)}, {ap.name}, "
-                      f"mode {ap.mode_name(v.custom_mode)}, {'armed' if v.armed else 'disarmed'}, on {rt.link_of(v).url}")
+        state = f"{ap.name}, mode {ap.mode_name(v.custom_mode)}, {'armed' if v.armed else 'disarmed'}"
+        if len(vehicles) <= LISTED:
+            rt.events.log(f"{v.name}: sysid {v.sysid}{rt.router.on_network(v.network)}, {state}, on {rt.link_of(v).url}")
+        else:
+            alike.setdefault(state, []).append(f"{v.name} ({v.sysid}{rt.router.on_network(v.network)})")
+    for state, names in alike.items():
+        rt.events.log(f"{len(names)} vehicles {state}: {short_list(names)}")
     return out
 
 

@@ -2,7 +2,7 @@
 
 Per formation tick: the tick latency, from the wake-up of the loop that brought the
 tick's newest telemetry in (Runtime.woke_s) to the last setpoint of the tick written to
-its socket, and the control step's wall and CPU time. Over the phase: the companion
+its socket, and the control step's wall and CPU time (and the latency without the step). Over the phase: the companion
 process's CPU time and wall time, the messages in and out, the peak resident memory
 (ru_maxrss, so far in the run) and the resident memory at its end. Times come from
 time.perf_counter and time.process_time: they measure, they never decide.
@@ -66,8 +66,12 @@ class PhaseTiming:
         out: dict[str, Any] = {"vehicles": n_vehicles, "ticks": ticks, "skipped_ticks": skipped,
                                "missed_ticks_pct": round(100.0 * skipped / (ticks + skipped), 3)
                                if skipped is not None and ticks + skipped else None}
-        for key, series in (("tick_latency_ms", self.latency_s), ("control_step_ms", self.step_wall_s)):
-            values = np.frombuffer(series, dtype=float) * 1e3 if len(series) else None
+        latency, step = np.frombuffer(self.latency_s, dtype=float), np.frombuffer(self.step_wall_s, dtype=float)
+        # a step and a latency per formation tick: what the tick takes besides the law
+        besides = latency - step if len(latency) == len(step) else latency[:0]
+        for key, series in (("tick_latency_ms", latency), ("control_step_ms", step),
+                            ("tick_latency_without_step_ms", besides)):
+            values = series * 1e3 if len(series) else None
             out[key] = None if values is None else {
                 "p50": round(float(np.percentile(values, 50)), 3), "p99": round(float(np.percentile(values, 99)), 3),
                 "max": round(float(values.max()), 3), "mean": round(float(values.mean()), 3)}
