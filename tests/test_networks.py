@@ -216,7 +216,7 @@ def _runtime():
     vehicles = [VehicleState(name, 1, i, Origin(), clock.now, clock.observe, events.log)
                 for i, name in enumerate(("a1", "b1"))]
     rt = Runtime(links, vehicles, {"a1": LA, "b1": LB1}, clock, events, wait=lambda links_, timeout: wall.advance(0.01),
-                 networks={LA: "a", LB1: "b", LB2: "b"})
+                 networks={LA: "a", LB1: "b", LB2: "b"}, network_links={"a": [LA], "b": [LB1, LB2]})
     return rt, links, vehicles, logs
 
 
@@ -248,6 +248,18 @@ def test_unknown_ids_are_logged_with_their_network():
     router.dispatch(heartbeat(1, link=LB1, peer=PEER))
     assert logs == [f"messages from unexpected system id 1 on network b on {LB1} (a1's id, but a1 is not "
                     f"connected there) (ignored)"]
+
+
+def test_a_bundled_vehicle_not_heard_yet_is_sent_on_its_own_link_only():
+    """One simulator endpoint per vehicle: the network gives identity, not a fan-out."""
+    wall = FakeWall(0.0)
+    clock = MissionClock(wall)
+    links = {url: FakeLink(url) for url in (LA, LB1)}
+    vehicles = [VehicleState(name, 1 + i, i, Origin(), clock.now) for i, name in enumerate(("u1", "u2"))]
+    rt = Runtime(links, vehicles, {"u1": LA, "u2": LB1}, clock, EventLog(None), wait=lambda *a: None,
+                 networks={LA: "net1", LB1: "net1"})
+    rt.send_to(vehicles[1], messages.heartbeat_gcs())
+    assert (len(links[LA].sent), len(links[LB1].sent)) == (0, 1)
 
 
 def test_a_vehicle_not_heard_yet_is_sent_on_every_link_of_its_network_then_on_its_own():

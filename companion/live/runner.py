@@ -165,7 +165,7 @@ class LiveRun:
         urls = list(dict.fromkeys([*(self.urls[v.name] for v in vehicles), *self.networks]))
         links = open_links(urls, tlog, source_system=self.opt.gcs_sysid, sign=sign, log=events.log)
         rt = Runtime(links, vehicles, self.urls, self.clock, events, own_sysid=self.opt.gcs_sysid,
-                     networks=self.networks)
+                     networks=self.networks, network_links={n.name: n.connections for n in self.mission.networks})
         rt.source_stale_s = self.opt.stale_s
         if self.opt.forward:
             try:

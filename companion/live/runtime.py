@@ -8,10 +8,11 @@ built on ``wait_until`` and ``run_commands``. The wall clock and the wait are
 injectable, so tests drive the loop on fake links and a fake clock.
 
 Vehicles are sent to where the router hears them (their link and peer address; before
-they are heard, their configured link and the other links of their network); with
-``forwarder`` set, their packets are relayed to ground stations alongside (forward.py).
-A vehicle is known by (network, sysid): ``networks`` maps a link url to its mission
-network (a link not listed is its own network).
+they are heard, their configured link and the other ``network_links`` of their network:
+a mission network's radios); with ``forwarder`` set, their packets are relayed to
+ground stations alongside (forward.py). A vehicle is known by (network, sysid):
+``networks`` maps a link url to its mission network (a link not listed is its own
+network). The links are fixed for the life of a Runtime (they are only marked dead).
 
 The wait is one epoll selector over every link (:class:`LinkWaiter`; select.select
 cannot watch more than 1,024 descriptors): each wake-up reads only the links that have
@@ -130,16 +131,15 @@ class Runtime:
     def __init__(self, links: dict[str, LinkLike], vehicles: list[VehicleState], urls: dict[str, str],
                  clock: MissionClock, events: EventLog,
                  wait: Callable[[Sequence[LinkLike], float], Iterable[LinkLike] | None] | None = None,
-                 own_sysid: int = 255, networks: dict[str, str] | None = None) -> None:
+                 own_sysid: int = 255, networks: dict[str, str] | None = None,
+                 network_links: dict[str, Sequence[str]] | None = None) -> None:
         self.links, self.vehicles, self.urls = links, vehicles, urls
         self.clock, self.events = clock, events
         self._wait = wait if wait is not None else LinkWaiter()
         networks = dict(networks or {})
         for v in vehicles:
             v.network = networks.get(urls[v.name], urls[v.name])
-        self._network_urls: dict[str, list[str]] = {}  # mission network -> its links (several: radios, routers)
-        for url, net in networks.items():
-            self._network_urls.setdefault(net, []).append(url)
+        self._network_urls = {net: list(u) for net, u in (network_links or {}).items()}  # radios, routers
         self.router = Router({v.key: v for v in vehicles}, log=events.log, own_sysid=own_sysid, wall=clock.wall,
                              networks=networks)
         self.source_stale_s = 1.0  # mission seconds a vehicle's source is silent before another may take over
@@ -231,7 +231,7 @@ class Runtime:
 
     def _waiting(self) -> list[LinkLike]:
         """The live links and the forward links, as one list kept while they stay the same
-        (so the waiter registers them once)."""
+        (so the waiter registers them once; a link only ever goes from live to dead)."""
         forward = self.forwarder.live() if self.forwarder is not None else []
         of = (len(self.links), len(self.dead_links), tuple(map(id, forward)))
         if of != self._waitable_of:
