@@ -196,14 +196,15 @@ def run_case(mission: Path, out: Path, rate_hz: float, speedup: float, sample: i
     raw_us = (parse_us * counts[0] + pack_us * counts[1]) / per_tick
     raw_hot_us = (after[0] * counts[0] + after[1] * counts[1]) / per_tick
     sims = report.get("networks") or ({None: report} if report else {})
+    phase_s = timing.get("formation_wall_s") or 0.0
     return {
         "vehicles": n, "rate_hz": rate_hz,
         "exit_code": proc.returncode, "end_reason": summary.get("end_reason"), "wall_s": round(wall, 1),
         "ticks": ticks, "skipped": timing.get("skipped_ticks"), "missed_pct": timing.get("missed_ticks_pct"),
-        "latency_ms": timing.get("tick_latency_ms"), "latency_without_step_ms": timing.get("tick_latency_without_step_ms"),
-        "step_ms": timing.get("control_step_ms"),
-        "companion_cpu_pct": round(100 * cpu / timing["formation_wall_s"], 1) if timing.get("formation_wall_s") else None,
-        "step_cpu_pct": round(100 * step_cpu / timing["formation_wall_s"], 1) if timing.get("formation_wall_s") else None,
+        "latency_ms": timing.get("tick_latency_ms"),
+        "latency_without_step_ms": timing.get("tick_latency_without_step_ms"), "step_ms": timing.get("control_step_ms"),
+        "companion_cpu_pct": round(100 * cpu / phase_s, 1) if phase_s else None,
+        "step_cpu_pct": round(100 * step_cpu / phase_s, 1) if phase_s else None,
         "sim_processes": len(sims), "sim_cpu_pct": round(100 * (report.get("cpu_s") or 0.0) / wall, 1),
         "sim_max_lag_s": report.get("max_lag_s"), "sim_collisions": summary.get("sim_collisions"),
         "rss_peak_mb": timing.get("rss_peak_mb"), "messages_in": timing.get("messages_in"),
@@ -213,7 +214,8 @@ def run_case(mission: Path, out: Path, rate_hz: float, speedup: float, sample: i
         "companion_us_per_vehicle_tick": round(companion_us, 1), "raw_us_per_vehicle_tick": round(raw_us, 1),
         "ratio": round(companion_us / raw_us, 2) if raw_us else None,
         "ratio_hot": round(companion_us / raw_hot_us, 2) if raw_hot_us else None,
-        "load_before": load_before, "load_after": load_now(), "stderr_tail": stderr[-400:] if proc.returncode > 1 else "",
+        "load_before": load_before, "load_after": load_now(),
+        "stderr_tail": stderr[-400:] if proc.returncode > 1 else "",
     }
 
 

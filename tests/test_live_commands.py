@@ -160,6 +160,23 @@ def test_streams_fall_back_to_request_data_stream_when_interval_is_refused():
     assert asked[0] == 33.0 and _commands(link, 511)[0].fields["param2"] == 50000.0
 
 
+@pytest.mark.parametrize("airborne, prearm_us", [(False, 1e6), (True, 5e6)])
+def test_streams_status_at_1_hz_and_pre_arm_status_slower_for_an_airborne_start(airborne, prearm_us):
+    rt, link, wall, hooks = make_runtime(1)
+    crew = Crew(rt.vehicles, rt.vehicles, {"v1": ARDUPILOT})
+
+    def answer():
+        for m in _commands(link, 511)[answer.n:]:
+            link.inbox.append(ack(1, 511))
+        answer.n = len(_commands(link, 511))
+    answer.n = 0
+    hooks.append(answer)
+    phases.request_streams(rt, crew, 0.05, airborne=airborne)
+    asked = {int(m.fields["param1"]): m.fields["param2"] for m in _commands(link, 511)}
+    assert asked[33] == 50000.0 and asked[245] == 1e6  # position at the tick rate; EXTENDED_SYS_STATE 1 Hz
+    assert asked[1] == asked[24] == asked[193] == prearm_us  # SYS_STATUS, GPS_RAW_INT, EKF_STATUS_REPORT
+
+
 def test_px4_refusing_the_position_interval_is_an_error():
     rt, link, wall, hooks = make_runtime(1)
     crew = Crew(rt.vehicles, rt.vehicles, {"v1": PX4})

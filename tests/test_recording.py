@@ -23,8 +23,8 @@ def _fleet_plan(n: int):
             {"name": f"u{4 * g + k}", "role": "leader" if k == 0 else "follower",
              "position_m": [10.0 * g, 10.0 * k], "offset_m": [0, 0] if k == 0 else [0, 10.0 * k]}
             for k in range(4)]})
-    mission = parse_mission({"scene": "rec", "groups": groups,
-                             "obstacles": [{"center_m": [25, -20], "radius_m": 3}, {"center_m": [5, 60], "radius_m": 2}]})
+    obstacles = [{"center_m": [25, -20], "radius_m": 3}, {"center_m": [5, 60], "radius_m": 2}]
+    mission = parse_mission({"scene": "rec", "groups": groups, "obstacles": obstacles})
     return mission, plan_from_mission(mission)
 
 

@@ -189,7 +189,6 @@ class LinkSigning:
         return f"LinkSigning(key={signing.key_id(self.key)}, link_id={self.link_id}, require={self.require})"
 
 
-_DROPPED = Incoming("", 0, 0, {})  # the fast path's "dropped" (counted and logged already)
 LOGGED_PER_KIND = 5  # errors of one kind logged one by one; after that every LOG_EVERY-th
 LOG_EVERY = 100
 
@@ -251,10 +250,8 @@ class Link:
 
     def sender(self, source: tuple[int, int] | None = None) -> Any:
         """The codec of one (own sysid, own compid): its ids, sequence and signing state."""
-        mav = self._senders.get(source or self.source)
-        if mav is not None:
-            return mav
         source = source or self.source
+        mav = self._senders.get(source)
         if mav is None:
             mav = self._senders[source] = mavlink.MAVLink(None, srcSystem=source[0], srcComponent=source[1])
             if self.signing is not None:
@@ -278,39 +275,36 @@ class Link:
             return "unsigned"
         return self._check.verdict(raw, signing.timestamp_10us(self._wall_unix()))
 
-    def _fast(self, data: bytes, peer: Any, t_unix_s: float) -> Incoming | None:
-        """A datagram that is one good frame of a plain message, decoded without pymavlink
-        (None: not that, the parser takes it; _DROPPED: dropped for its signature, counted)."""
-        decoded = FAST_DECODER.decode(data)
-        if decoded is None:
-            return None
-        name, sysid, compid, fields = decoded
-        raw = data
+    def _taken(self, raw: bytes, name: str, sysid: int, compid: int, t_unix_s: float) -> str | None:
+        """The signing verdict of a decoded frame, counted and logged to the tlog; None when
+        it is dropped (wrongly signed, replayed, or unsigned where signing is required)."""
         verdict = self._verdict(raw)
         if verdict in ("bad_signature", "replayed") or (verdict == "unsigned" and self.signing is not None
                                                         and self.signing.require):
             kind = "unsigned" if verdict == "unsigned" else verdict
-            self._error(f"{kind}_dropped", f"{kind.replace('_', ' ')} {name} from sysid {sysid} "
-                                           f"compid {compid} dropped")
-            return _DROPPED
+            self._error(f"{kind}_dropped",
+                        f"{kind.replace('_', ' ')} {name} from sysid {sysid} compid {compid} dropped")
+            return None
         self.counters["received"] += 1
         if self.tlog is not None:
             self.tlog.write(raw, t_unix_s)
-        return Incoming(name, sysid, compid, fields, self.url, peer, raw, verdict == "signed")
+        return verdict
 
     def receive(self, limit: int = 512) -> list[Incoming]:
-        """Everything that has arrived (up to ``limit`` reads), checked, decoded and logged."""
+        """Everything that has arrived (up to ``limit`` reads), checked, decoded and logged.
+        A datagram that is one frame of a plain message is decoded by the fast path."""
         msgs: list[Incoming] = []
         datagrams = self.transport.datagrams
         chunks = self._chunks(limit)
         now = time.time() if chunks else 0.0  # one tlog stamp per read
         for data, peer in chunks:
-            if datagrams:
-                fast = self._fast(data, peer, now)
-                if fast is not None:
-                    if fast is not _DROPPED:
-                        msgs.append(fast)
-                    continue
+            fast = FAST_DECODER.decode(data) if datagrams else None
+            if fast is not None:
+                name, sysid, compid, fields = fast
+                verdict = self._taken(data, name, sysid, compid, now)
+                if verdict is not None:
+                    msgs.append(Incoming(name, sysid, compid, fields, self.url, peer, data, verdict == "signed"))
+                continue
             try:
                 parsed = self._parser.parse_buffer(data) or []
             except Exception as exc:  # noqa: BLE001 - a malformed datagram costs itself only
@@ -325,17 +319,9 @@ class Link:
                     self._error("bad", f"undecodable {m.get_type()} from {peer or self.url}")
                     continue
                 raw = bytes(m.get_msgbuf())
-                verdict = self._verdict(raw)
-                if verdict in ("bad_signature", "replayed") or (verdict == "unsigned" and self.signing is not None
-                                                                and self.signing.require):
-                    kind = "unsigned" if verdict == "unsigned" else verdict
-                    self._error(f"{kind}_dropped", f"{kind.replace('_', ' ')} {m.get_type()} from sysid "
-                                                   f"{m.get_srcSystem()} compid {m.get_srcComponent()} dropped")
-                    continue
-                self.counters["received"] += 1
-                if self.tlog is not None:
-                    self.tlog.write(raw)
-                msgs.append(decode(m, self.url, peer, raw, verdict == "signed"))
+                verdict = self._taken(raw, m.get_type(), m.get_srcSystem(), m.get_srcComponent(), now)
+                if verdict is not None:
+                    msgs.append(decode(m, self.url, peer, raw, verdict == "signed"))
         return msgs
 
     def send(self, out: Outgoing, peer: Any = None, source: tuple[int, int] | None = None) -> None:

@@ -28,6 +28,8 @@ STREAMS_S = {
     MsgId.SYS_STATUS: 1.0, MsgId.GPS_RAW_INT: 1.0, MsgId.EXTENDED_SYS_STATE: 1.0, MsgId.HOME_POSITION: 2.0,
 }
 ARDUPILOT_ONLY_STREAMS_S = {MsgId.EKF_STATUS_REPORT: 1.0}
+PREARM_STREAMS = (MsgId.SYS_STATUS, MsgId.GPS_RAW_INT, MsgId.EKF_STATUS_REPORT, MsgId.HOME_POSITION)
+AIRBORNE_PREARM_S = 5.0  # an airborne start never arms: the pre-arm status is only shown, at this interval
 # PX4 streams these at 10 Hz and more by default: 1 Hz keeps the tlog useful and the link light
 PX4_ONLY_STREAMS_S = {MsgId.ATTITUDE: 1.0, MsgId.LOCAL_POSITION_NED: 1.0, MsgId.VFR_HUD: 1.0}
 
@@ -66,7 +68,8 @@ def connect(rt: Runtime, vehicles: list[VehicleState], timeout_s: float) -> dict
         out[v.name] = ap
         state = f"{ap.name}, mode {ap.mode_name(v.custom_mode)}, {'armed' if v.armed else 'disarmed'}"
         if len(vehicles) <= LISTED:
-            rt.events.log(f"{v.name}: sysid {v.sysid}{rt.router.on_network(v.network)}, {state}, on {rt.link_of(v).url}")
+            rt.events.log(f"{v.name}: sysid {v.sysid}{rt.router.on_network(v.network)}, {state}, "
+                          f"on {rt.link_of(v).url}")
         else:
             alike.setdefault(state, []).append(f"{v.name} ({v.sysid}{rt.router.on_network(v.network)})")
     for state, names in alike.items():
@@ -74,13 +77,16 @@ def connect(rt: Runtime, vehicles: list[VehicleState], timeout_s: float) -> dict
     return out
 
 
-def request_streams(rt: Runtime, crew: Crew, position_interval_s: float) -> None:
-    """SET_MESSAGE_INTERVAL for what the companion reads; REQUEST_DATA_STREAM as the
-    fallback when an ArduPilot refuses or ignores the position interval."""
+def request_streams(rt: Runtime, crew: Crew, position_interval_s: float, airborne: bool = False) -> None:
+    """SET_MESSAGE_INTERVAL for what the companion reads (``airborne``: the pre-arm status
+    slower); REQUEST_DATA_STREAM as the fallback when an ArduPilot refuses or ignores the
+    position interval."""
     items = []
     for v in crew.vehicles:
         streams = {MsgId.GLOBAL_POSITION_INT: position_interval_s, **STREAMS_S}
         streams.update(ARDUPILOT_ONLY_STREAMS_S if crew.ap(v).name == "ArduPilot" else PX4_ONLY_STREAMS_S)
+        if airborne:
+            streams.update({m: AIRBORNE_PREARM_S for m in PREARM_STREAMS if m in streams})
         for msg_id, interval in streams.items():
             items.append((v, messages.set_message_interval(v.sysid, 1, int(msg_id), interval),
                           f"SET_MESSAGE_INTERVAL {msg_id.name}"))

@@ -249,7 +249,7 @@ class LiveRun:
         self.crew = crew = self._crew(vehicles, phases.connect(rt, vehicles, opt.connect_timeout_s))
         rt.jobs.append(self._identity_settle(rt, vehicles))
         events.phase = "streams"
-        phases.request_streams(rt, crew, min(0.1, m.time_step_s))
+        phases.request_streams(rt, crew, min(0.1, m.time_step_s), airborne=m.start == "airborne")
         phases.wait_positions(rt, vehicles, opt.position_timeout_s)
         loop = ControlLoop(rt, crew, self.plan, m.time_step_s, stale_s=opt.stale_s, release_s=opt.release_s,
                            accel_ff=opt.accel_ff, on_tick=self._on_tick, log=events.log, timing=self.timing)

@@ -180,8 +180,8 @@ class Runtime:
             out = [(self.links[src.link], src.peer)]
         else:
             url = self.urls[vehicle.name]
-            out = [(self.links[url], None)] + [(self.links[u], None) for u in self._network_urls.get(vehicle.network, ())
-                                               if u != url and u in self.links]
+            radios = [u for u in self._network_urls.get(vehicle.network, ()) if u != url and u in self.links]
+            out = [(self.links[u], None) for u in [url, *radios]]
         return [(link, peer) for link, peer in out if link.url not in self.dead_links]
 
     def link_of(self, vehicle: VehicleState) -> LinkLike:

@@ -4,13 +4,12 @@ Per formation tick: the tick latency, from the wake-up of the loop that brought 
 tick's newest telemetry in (Runtime.woke_s) to the last setpoint of the tick written to
 its socket, and the control step's wall and CPU time (and the latency without the step). Over the phase: the companion
 process's CPU time and wall time, the messages in and out, the peak resident memory
-(ru_maxrss, so far in the run) and the resident memory at its end. Times come from
+(VmHWM, so far in the run) and the resident memory at its end. Times come from
 time.perf_counter and time.process_time: they measure, they never decide.
 """
 
 from __future__ import annotations
 
-import resource
 import time
 from array import array
 from typing import Any, Iterable
@@ -18,12 +17,17 @@ from typing import Any, Iterable
 import numpy as np
 
 
-def _rss_mb() -> float | None:
+def _status_mb(field: str) -> float | None:
+    """A memory figure of /proc/self/status in MiB (VmRSS: resident now, VmHWM: its peak;
+    ru_maxrss would also count the parent's peak from before the exec)."""
     try:
-        with open("/proc/self/statm") as fh:
-            return int(fh.read().split()[1]) * resource.getpagesize() / 2**20
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith(field + ":"):
+                    return int(line.split()[1]) / 1024
     except (OSError, ValueError, IndexError):
-        return None
+        pass
+    return None
 
 
 class PhaseTiming:
@@ -50,7 +54,7 @@ class PhaseTiming:
     def stop(self, links: Iterable[Any], skipped: int) -> None:
         if self._start is not None and self._stop is None:
             self._stop = self._now(links, skipped)
-            self.rss_end_mb = _rss_mb()
+            self.rss_end_mb = _status_mb("VmRSS")
 
     def step(self, wall_s: float, cpu_s: float) -> None:
         self.step_wall_s.append(wall_s)
@@ -80,6 +84,7 @@ class PhaseTiming:
             out.update(formation_wall_s=round(w1 - w0, 3), formation_cpu_s=round(c1 - c0, 3),
                        control_step_cpu_s=round(float(sum(self.step_cpu_s)), 3), messages_in=in1 - in0,
                        messages_out=out1 - out0)
-        out["rss_peak_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+        peak = _status_mb("VmHWM")
+        out["rss_peak_mb"] = None if peak is None else round(peak, 1)
         out["rss_end_mb"] = None if self.rss_end_mb is None else round(self.rss_end_mb, 1)
         return out

@@ -38,12 +38,12 @@ class VehicleState:
     index: position in the mission's vehicle order; sysid: expected system id;
     network: the MAVLink network it is on (set by the runtime; ``key`` = (network, sysid)
     is its identity); on_position(key, boot_s) -> mission time is called on every position
-    sample (the mission clock's observe); gcs_sysid: the companion's own system id (acks addressed to
-    another ground station are not ours). State and acks count only from the autopilot
+    sample (the mission clock's observe); gcs_sysid: the companion's own system id (acks
+    addressed to another ground station are not ours). State and acks count only from the autopilot
     (component 1), never from a camera or companion computer sharing the system id."""
 
     def __init__(self, name: str, sysid: int, index: int, origin: Origin, now: Callable[[], float],
-                 on_position: Callable[[int, float], None] | None = None,
+                 on_position: Callable[[tuple[str | None, int], float], float] | None = None,
                  log: Callable[[str], None] = lambda s: None, gcs_sysid: int = 255,
                  network: str | None = None) -> None:
         self.name, self.sysid, self.index, self.origin = name, sysid, index, origin
