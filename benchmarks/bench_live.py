@@ -22,6 +22,7 @@ pack_us_after (ratio_hot): the lower bound of what pymavlink costs.
     python benchmarks/bench_live.py                              # N = 10 ... 1000 at 20 Hz, 1000 at 10 Hz
     python benchmarks/bench_live.py --cases 250@20,1000@10 --mission-s 30
     python benchmarks/bench_live.py --swarm missions/swarm-100.yaml   # the shipped swarm, too
+    python benchmarks/bench_live.py --cases 500@20,1000@10 --law-stub    # the MAVLink shell alone
 
 Definitions (docs/benchmarks.md repeats them): missed ticks = ticks the control loop
 skipped because it fell more than a period behind, over the ticks due; tick latency =
@@ -167,11 +168,14 @@ def _in_run_costs(proc: subprocess.Popen, out: Path, mission_s: float, sample: i
     return None
 
 
-def run_case(mission: Path, out: Path, rate_hz: float, speedup: float, sample: int, timeout_s: float) -> dict:
-    """Fly ``mission`` with the companion against its bundled simulators; the figures of the run."""
+def run_case(mission: Path, out: Path, rate_hz: float, speedup: float, sample: int, timeout_s: float,
+             law_stub: bool = False) -> dict:
+    """Fly ``mission`` with the companion against its bundled simulators; the figures of the run
+    (``law_stub``: the control law replaced by stub_law.py's cruise hold)."""
     load_before = load_now()
     t0 = time.monotonic()
-    proc = subprocess.Popen([sys.executable, "-m", "companion", "--mission", str(mission), "--out", str(out),
+    program = [str(REPO / "benchmarks" / "stub_law.py")] if law_stub else ["-m", "companion"]
+    proc = subprocess.Popen([sys.executable, *program, "--mission", str(mission), "--out", str(out),
                              "--no-status", "--no-figures", "--sim-speedup", f"{speedup:g}"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, cwd=REPO)
     try:
@@ -277,6 +281,8 @@ def main() -> None:
     ap.add_argument("--swarm-speedup", type=float, default=1.0)
     ap.add_argument("--sample", type=int, default=20000, help="messages of each direction timed with pymavlink")
     ap.add_argument("--json", metavar="PATH", help="write every figure here too")
+    ap.add_argument("--law-stub", action="store_true",
+                    help="the control law replaced by a cruise hold (benchmarks/stub_law.py): the MAVLink shell alone")
     args = ap.parse_args()
     print(f"machine: {machine()}", flush=True)
     print(f"busiest processes at the start: {others()}", flush=True)
@@ -293,8 +299,9 @@ def main() -> None:
                 timeout, speedup = args.mission_s * 4 + 180, 1.0
             else:
                 timeout, speedup = 1200.0, args.swarm_speedup
-            row = run_case(path, Path(tmp) / f"run-{label}-{hz:g}", hz, speedup, args.sample, timeout)
-            row["label"] = label if speedup == 1.0 else f"{label} ({speedup:g}x)"
+            row = run_case(path, Path(tmp) / f"run-{label}-{hz:g}", hz, speedup, args.sample, timeout, args.law_stub)
+            row["label"] = (label + ("" if speedup == 1.0 else f" ({speedup:g}x)")
+                            + (" (law stub)" if args.law_stub else ""))
             rows.append(row)
             print(json.dumps(row), flush=True)
     print(f"busiest processes at the end: {others()}", flush=True)
