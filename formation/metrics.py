@@ -28,7 +28,9 @@ velocities ``vel_m_s`` and commanded velocities ``cmd_vel_m_s``, each (T, N, 3) 
 Every (T, N) or (T, pairs) intermediate is computed in time chunks of about
 _CHUNK_ELEMENTS values, so the memory of ``summarise`` stays bounded (a few tens of
 megabytes) whatever T: a memory-mapped trajectory (companion.rundir) is read chunk by
-chunk, never whole. Only (T,) series and (pairs,) minima are kept.
+chunk, never whole. Only (T,) series and (pairs,) minima are kept. Above _TREE_PAIRS
+pairs the separations come from a k-d tree per sample (the same figures, with a cost
+that grows with N log N, not N^2).
 """
 
 from __future__ import annotations
@@ -39,12 +41,14 @@ from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from formation.plan import FormationPlan
 
 FORMATION_THRESHOLD_M = 1.0
 JITTER_MIN_SPEED_M_S = 0.5
 _CHUNK_ELEMENTS = 1_000_000  # pair-distance elements per time chunk (8 MB of float64)
+_TREE_PAIRS = 50_000  # above this many pairs (N > 316) the separations come from a k-d tree per sample
 
 
 # ---------------------------------------------------------------- input checks
@@ -157,6 +161,8 @@ def count_events(condition: np.ndarray, previous: np.ndarray | None = None) -> t
 
 
 def _separation_summary(t_s, pos_m, names, group_index, collide_m) -> dict[str, Any]:
+    if pos_m.shape[1] * (pos_m.shape[1] - 1) // 2 > _TREE_PAIRS:
+        return _separation_summary_tree(t_s, pos_m, names, group_index, collide_m)
     n_t, n = pos_m.shape[:2]
     pi, pj = pair_indices(n)
     same = group_index[pi] == group_index[pj]
@@ -177,6 +183,51 @@ def _separation_summary(t_s, pos_m, names, group_index, collide_m) -> dict[str, 
         "other": _nanmin(min_pair[~same]) if (~same).any() else None,
         "events": events,
     }
+
+
+def _separation_summary_tree(t_s, pos_m, names, group_index, collide_m) -> dict[str, Any]:
+    """_separation_summary for a fleet, sample by sample: the same-group pairs directly (a
+    group's own pairs only), the closest pair of different groups and the pairs in contact
+    from a k-d tree of the known positions (each UAV's k nearest, k one more than the
+    largest group, hold its nearest UAV of another group). The cost grows with N log N
+    and the groups' own pairs per sample, not with all N^2 / 2 pairs."""
+    n = pos_m.shape[1]
+    group_index = np.asarray(group_index)
+    mates = [np.flatnonzero(group_index == g) for g in np.unique(group_index)]
+    pairs = [np.triu_indices(len(m), 1) for m in mates]
+    si = np.concatenate([m[a] for m, (a, _) in zip(mates, pairs)]).astype(int)
+    sj = np.concatenate([m[b] for m, (_, b) in zip(mates, pairs)]).astype(int)
+    k = min(n, max(len(m) for m in mates) + 1)
+    best_same = best_other = np.inf
+    before: set[tuple[int, int]] = set()
+    events: list[dict[str, Any]] = []
+    for step in range(pos_m.shape[0]):
+        sample = np.asarray(pos_m[step], dtype=float)
+        if len(si):
+            d2 = ((sample[si] - sample[sj]) ** 2).sum(axis=1)
+            best_same = float(np.fmin(best_same, np.fmin.reduce(d2)))  # fmin skips NaN
+        known = np.flatnonzero(np.isfinite(sample).all(axis=1))
+        contact: set[tuple[int, int]] = set()
+        if len(known) >= 2:
+            tree = cKDTree(sample[known])
+            dist, idx = tree.query(sample[known], k=min(k, len(known)))
+            other = np.where(group_index[known][idx[:, 1:]] != group_index[known][:, None], dist[:, 1:], np.inf)
+            a, b = np.unravel_index(np.argmin(other), other.shape)  # column 0 of idx: the UAV itself
+            if np.isfinite(other[a, b]):  # its distance as the pair sums compute it, for the same figure
+                d2 = float(((sample[known[a]] - sample[known[idx[a, b + 1]]]) ** 2).sum())
+                best_other = min(best_other, math.sqrt(d2))
+            close = tree.query_pairs(collide_m, output_type="ndarray")
+            for a, b in close:
+                i, j = sorted((int(known[a]), int(known[b])))
+                if float(np.sum((sample[i] - sample[j]) ** 2)) < collide_m * collide_m:  # strictly closer
+                    contact.add((i, j))
+        for i, j in sorted(contact - before):
+            events.append({"time_s": float(t_s[step]), "kind": "uav", "vehicle": names[i], "other": names[j]})
+        before = contact
+    same_m = math.sqrt(best_same) if np.isfinite(best_same) else None
+    other_m = best_other if np.isfinite(best_other) else None
+    values = [v for v in (same_m, other_m) if v is not None]
+    return {"all": min(values) if values else None, "same": same_m, "other": other_m, "events": events}
 
 
 def _obstacle_summary(t_s, pos_m, names, center_m, radius_m, uav_radius_m) -> dict[str, Any]:

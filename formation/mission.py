@@ -519,8 +519,9 @@ def _check_cross_fields(mission: Mission) -> None:
     for gi, group in enumerate(mission.groups):
         for vi, vehicle in enumerate(group.vehicles):
             if vehicle.connection in owner:
+                net = owner[vehicle.connection]
                 raise MissionError(f"groups[{gi}].vehicles[{vi}].connection: {vehicle.connection!r} is network "
-                                   f"{owner[vehicle.connection]!r}'s: give network: {owner[vehicle.connection]} instead")
+                                   f"{net!r}'s: give network: {net} instead")
     if mission.hold_s >= mission.duration_s:
         raise MissionError(f"hold_s: must be shorter than duration_s ({mission.duration_s}), got {mission.hold_s}")
     if len({g.name for g in mission.groups}) != len(mission.groups):

@@ -102,3 +102,17 @@ def test_the_trajectory_csv_round_trips_the_recording(tmp_path):
     back = read_trajectory(tmp_path / "t.csv")
     assert back.names == plan.names and back.t_s == pytest.approx(rec.trajectory().t_s)
     np.testing.assert_allclose(back.pos_m, rec.trajectory().pos_m, atol=1e-6)  # %.6f in the file
+
+
+def test_a_fleets_separations_from_the_tree_are_those_of_all_pairs(monkeypatch):
+    """Above _TREE_PAIRS pairs the summary takes a k-d tree per sample: the same figures and
+    collision events as the all-pairs reduction (forced here on a small fleet)."""
+    mission, plan = _fleet_plan(24)
+    samples = list(_samples(mission, 120, seed=3))
+    t = np.array([s[0] for s in samples])
+    pos, vel, cmd = (np.stack([s[k] for s in samples]) for k in (1, 2, 3))
+    pos[10:20, 5] = np.nan  # a vehicle not heard for a while
+    pairs = metrics.summarise(plan, t, pos, vel, cmd, scene="rec")
+    monkeypatch.setattr(metrics, "_TREE_PAIRS", 0)
+    tree = metrics.summarise(plan, t, pos, vel, cmd, scene="rec")
+    assert tree == pairs and pairs["collisions"] > 3

@@ -96,9 +96,6 @@ class Router:
     def key(self, msg) -> VehicleKey:
         return (self.network(msg.link), msg.sysid)
 
-    def key_of_vehicle(self, link: str, sysid: int) -> VehicleKey:
-        return (self.network(link), sysid)
-
     def _refuse(self, key: VehicleKey, where: str, why: str) -> bool:
         name = self.handlers[key].name
         self.ignored[name] += 1
