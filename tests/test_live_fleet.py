@@ -56,7 +56,7 @@ def test_a_fleet_of_300_flies_over_two_networks_of_bundled_simulators(tmp_path):
     assert all(v["armed"] and v["flying"] for v in report["per_vehicle"].values())  # holding in the air
     assert s["timing"]["ticks"] > 0 and s["timing"]["messages_out"] >= s["timing"]["ticks"] * FLEET
     events = (out / "events.log").read_text()
-    assert "networks net1 (" in events and "on network net2" in events
+    assert "; networks net1 (" in events and ", net2 (" in events and "sysid 1 on network net1" in events
     # the streamed trajectory.csv reproduces the summary (to the file's 6 decimals)
     traj = read_trajectory(out / "trajectory.csv")
     again = metrics.summarise(plan_from_mission(mission), traj.t_s, traj.pos_m, traj.vel_m_s, traj.cmd_vel_m_s,
