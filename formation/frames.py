@@ -31,12 +31,13 @@ def displacement_enu_m(lla_from: tuple[float, float, float],
     """East, north, up metres from one (lat_deg, lon_deg, alt_m) point to another (scalars: one sample's check)."""
     e, n, u = pymap3d.geodetic2enu(lla_to[0], lla_to[1], lla_to[2], lla_from[0], lla_from[1], lla_from[2])
     return float(e), float(n), float(u)
+_SWAP_AXES = np.array([1, 0, 2])
+_SWAP_SIGN = np.array([1.0, 1.0, -1.0])
 
 
 def enu_to_ned(vec_enu: np.ndarray) -> np.ndarray:
     """Swap an (..., 3) ENU vector to NED (north, east, down)."""
-    vec = np.asarray(vec_enu, dtype=float)
-    return np.stack([vec[..., 1], vec[..., 0], -vec[..., 2]], axis=-1)
+    return np.asarray(vec_enu, dtype=float)[..., _SWAP_AXES] * _SWAP_SIGN
 
 
 # the swap of the first two axes and the sign of the third is its own inverse

@@ -77,7 +77,8 @@ class _Track:
 
 
 class MissionClock:
-    """``now()`` is mission time in seconds; ``observe(sysid, boot_s)`` judges and feeds a sample.
+    """``now()`` is mission time in seconds; ``observe(key, boot_s)`` judges and feeds a sample of
+    the vehicle ``key``, (network, sysid) in a live run: system ids repeat across networks.
     ``rate``: mission seconds per wall second (the reference vehicle's); ``rate_bound``: the
     lower median of the vehicles' rates, which bounds how far a stamp may advance."""
 

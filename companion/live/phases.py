@@ -18,13 +18,18 @@ from companion.live import messages
 from companion.live.autopilots import Autopilot, Mode, for_heartbeat
 from companion.live.enums import DataStream, LandedState, MavAutopilot, MsgId
 from companion.live.errors import CommandError, HeartbeatTimeout, NotReadyError
+from companion.live.events import LISTED, short_list
 from companion.live.runtime import Runtime, check_unexpected
 from companion.live.vehicle_state import VehicleState
 
-STREAMS_S = {  # message -> interval (s); GLOBAL_POSITION_INT's comes from the control period
-    MsgId.SYS_STATUS: 0.5, MsgId.GPS_RAW_INT: 0.5, MsgId.EXTENDED_SYS_STATE: 0.5, MsgId.HOME_POSITION: 2.0,
+# message -> interval (s); GLOBAL_POSITION_INT's comes from the control period. Status at 1 Hz,
+# as the heartbeat: readiness and the landed state need no more, and a fleet's links carry positions first
+STREAMS_S = {
+    MsgId.SYS_STATUS: 1.0, MsgId.GPS_RAW_INT: 1.0, MsgId.EXTENDED_SYS_STATE: 1.0, MsgId.HOME_POSITION: 2.0,
 }
-ARDUPILOT_ONLY_STREAMS_S = {MsgId.EKF_STATUS_REPORT: 0.5}
+ARDUPILOT_ONLY_STREAMS_S = {MsgId.EKF_STATUS_REPORT: 1.0}
+PREARM_STREAMS = (MsgId.SYS_STATUS, MsgId.GPS_RAW_INT, MsgId.EKF_STATUS_REPORT, MsgId.HOME_POSITION)
+AIRBORNE_PREARM_S = 5.0  # an airborne start never arms: the pre-arm status is only shown, at this interval
 # PX4 streams these at 10 Hz and more by default: 1 Hz keeps the tlog useful and the link light
 PX4_ONLY_STREAMS_S = {MsgId.ATTITUDE: 1.0, MsgId.LOCAL_POSITION_NED: 1.0, MsgId.VFR_HUD: 1.0}
 
@@ -49,9 +54,11 @@ def connect(rt: Runtime, vehicles: list[VehicleState], timeout_s: float) -> dict
     ok = rt.wait_until(lambda: all(v.heartbeats > 0 for v in vehicles), timeout_s, wall=True)
     if not ok:
         missing = [v for v in vehicles if v.heartbeats == 0]
-        names = ", ".join(f"{v.name} (sysid {v.sysid}) on {rt.urls[v.name]}" for v in missing)
+        names = short_list(f"{v.name} (sysid {v.sysid}{rt.router.on_network(v.network)}) on {rt.urls[v.name]}"
+                           for v in missing)
         raise HeartbeatTimeout(f"no heartbeat from {names} within {timeout_s:g} s{check_unexpected(rt)}")
     out = {}
+    alike: dict[str, list[str]] = {}  # a fleet: one line per kind of vehicle, not one per vehicle
     for v in vehicles:
         ap = for_heartbeat(v.autopilot)
         if ap is None:
@@ -59,18 +66,27 @@ def connect(rt: Runtime, vehicles: list[VehicleState], timeout_s: float) -> dict
                                    f"only ArduPilot ({int(MavAutopilot.ARDUPILOTMEGA)}) and PX4 "
                                    f"({int(MavAutopilot.PX4)}) are supported")
         out[v.name] = ap
-        rt.events.log(f"{v.name}: sysid {v.sysid}, {ap.name}, mode {ap.mode_name(v.custom_mode)}, "
-                      f"{'armed' if v.armed else 'disarmed'}, on {rt.link_of(v).url}")
+        state = f"{ap.name}, mode {ap.mode_name(v.custom_mode)}, {'armed' if v.armed else 'disarmed'}"
+        if len(vehicles) <= LISTED:
+            rt.events.log(f"{v.name}: sysid {v.sysid}{rt.router.on_network(v.network)}, {state}, "
+                          f"on {rt.link_of(v).url}")
+        else:
+            alike.setdefault(state, []).append(f"{v.name} ({v.sysid}{rt.router.on_network(v.network)})")
+    for state, names in alike.items():
+        rt.events.log(f"{len(names)} vehicles {state}: {short_list(names)}")
     return out
 
 
-def request_streams(rt: Runtime, crew: Crew, position_interval_s: float) -> None:
-    """SET_MESSAGE_INTERVAL for what the companion reads; REQUEST_DATA_STREAM as the
-    fallback when an ArduPilot refuses or ignores the position interval."""
+def request_streams(rt: Runtime, crew: Crew, position_interval_s: float, airborne: bool = False) -> None:
+    """SET_MESSAGE_INTERVAL for what the companion reads (``airborne``: the pre-arm status
+    slower); REQUEST_DATA_STREAM as the fallback when an ArduPilot refuses or ignores the
+    position interval."""
     items = []
     for v in crew.vehicles:
         streams = {MsgId.GLOBAL_POSITION_INT: position_interval_s, **STREAMS_S}
         streams.update(ARDUPILOT_ONLY_STREAMS_S if crew.ap(v).name == "ArduPilot" else PX4_ONLY_STREAMS_S)
+        if airborne:
+            streams.update({m: AIRBORNE_PREARM_S for m in PREARM_STREAMS if m in streams})
         for msg_id, interval in streams.items():
             items.append((v, messages.set_message_interval(v.sysid, 1, int(msg_id), interval),
                           f"SET_MESSAGE_INTERVAL {msg_id.name}"))
@@ -234,7 +250,13 @@ def safe_stop(rt: Runtime, crew: Crew | None, vehicles: list[VehicleState], poli
             items.append((v, messages.arm(v.sysid, armed=False), "disarm"))
     if not items:
         return
-    log("safe stop: " + ", ".join(f"{v.name} {what}" for v, _, what in items))
+    if len(items) <= LISTED:
+        log("safe stop: " + ", ".join(f"{v.name} {what}" for v, _, what in items))
+    else:  # a fleet: one list per command
+        by_what: dict[str, list[str]] = {}
+        for v, _, what in items:
+            by_what.setdefault(what, []).append(v.name)
+        log("safe stop: " + "; ".join(f"{what} for {short_list(names)}" for what, names in by_what.items()))
     try:
         pending = [rt.commands.submit(v, msg, what, 0.5, 3) for v, msg, what in items]
         rt.wait_until(lambda: all(p.done for p in pending), timeout_s, wall=True)

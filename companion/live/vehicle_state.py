@@ -48,17 +48,19 @@ class VehicleState:
     """What the companion knows about one vehicle.
 
     index: position in the mission's vehicle order; sysid: expected system id;
-    on_position(sysid, boot_s) -> Stamp judges the timestamp of every plausible position
-    sample (the mission clock's observe); limits: the mission's, for the plausibility
-    bounds; gcs_sysid: the companion's own system id (acks addressed to another ground
-    station are not ours). State and acks count only from the autopilot (component 1),
-    never from a camera or companion computer sharing the system id."""
+    network: the MAVLink network it is on (set by the runtime; ``key`` = (network, sysid)
+    is its identity); on_position(key, boot_s) -> Stamp judges the timestamp of every
+    plausible position sample (the mission clock's observe); limits: the mission's, for the
+    plausibility bounds; gcs_sysid: the companion's own system id (acks addressed to another
+    ground station are not ours). State and acks count only from the autopilot (component
+    1), never from a camera or companion computer sharing the system id."""
 
     def __init__(self, name: str, sysid: int, index: int, origin: Origin, now: Callable[[], float],
-                 on_position: Callable[[int, float], Stamp] | None = None,
+                 on_position: Callable[[tuple[str | None, int], float], Stamp] | None = None,
                  log: Callable[[str], None] = lambda s: None, gcs_sysid: int = 255,
-                 limits: VehicleLimits = VehicleLimits()) -> None:
+                 limits: VehicleLimits = VehicleLimits(), network: str | None = None) -> None:
         self.name, self.sysid, self.index, self.origin = name, sysid, index, origin
+        self.network = network
         self.gcs_sysid = gcs_sysid
         self.bounds = plausibility.Bounds.from_limits(limits)
         self._now, self._on_position, self._log = now, on_position, log
@@ -93,6 +95,11 @@ class VehicleState:
         self.acks: dict[int, Ack] = {}
 
     # ------------------------------------------------------------ derived state
+
+    @property
+    def key(self) -> tuple[str | None, int]:
+        """Identity of the vehicle: (network, sysid); system ids repeat across networks."""
+        return (self.network, self.sysid)
 
     @property
     def pos_enu_m(self) -> np.ndarray | None:
@@ -166,20 +173,21 @@ class VehicleState:
             method(msg)
 
     def handle_message_heartbeat(self, msg) -> None:
-        self.autopilot, self.mav_type = msg.autopilot, msg.type
+        self.autopilot, self.mav_type = msg.autopilot, msg.fields["type"]  # msg.type is the message's name
         self.base_mode, self.custom_mode, self.system_status = msg.base_mode, msg.custom_mode, msg.system_status
         self.heartbeats += 1
         self.t_heartbeat_s = self.t_any_s
 
     def handle_message_global_position_int(self, msg) -> None:
-        lla = (msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
-        vel = enu_to_ned(np.array([msg.vx, msg.vy, msg.vz]) * 0.01)  # NED -> ENU (its own inverse)
+        f = msg.fields  # the hot message: plain dict look-ups
+        lla = (f["lat"] * 1e-7, f["lon"] * 1e-7, f["alt"] * 1e-3)
+        vel = enu_to_ned(np.array([f["vx"], f["vy"], f["vz"]]) * 0.01)  # NED -> ENU (its own inverse)
         bad = plausibility.check_fix(*lla) or plausibility.check_velocity(vel, self.bounds)
         if bad is not None:
             return self._reject(bad)
-        stamp = self._on_position(self.sysid, msg.time_boot_ms * 1e-3) if self._on_position else Stamp(self.t_any_s)
+        stamp = self._on_position(self.key, f["time_boot_ms"] * 1e-3) if self._on_position else Stamp(self.t_any_s)
         if stamp.t_s is None:
-            return self._reject(plausibility.Rejection(stamp.reject, f"time_boot_ms {msg.time_boot_ms}"))
+            return self._reject(plausibility.Rejection(stamp.reject, f"time_boot_ms {f['time_boot_ms']}"))
         if self.lla is not None and self.vel_enu_m_s is not None and self.t_sample_s is not None:
             bad = plausibility.check_jump(displacement_enu_m(self.lla, lla), self.vel_enu_m_s, vel,
                                           stamp.t_s - self.t_sample_s, self.bounds)
@@ -187,12 +195,12 @@ class VehicleState:
                 return self._reject(bad)
         if stamp.resync:
             self._log(f"{self.name}: vehicle clock restarted (reboot or clock step): time_boot_ms now "
-                      f"{msg.time_boot_ms}")
+                      f"{f['time_boot_ms']}")
         self.lla, self.vel_enu_m_s = lla, vel
         self._pos_enu_m = None  # converted on first use (vectorised at the control tick)
-        self._relative_alt_m = msg.relative_alt * 1e-3
+        self._relative_alt_m = f["relative_alt"] * 1e-3
         if self.home_alt_amsl_m is None:
-            self.home_alt_amsl_m = (msg.alt - msg.relative_alt) * 1e-3
+            self.home_alt_amsl_m = (f["alt"] - f["relative_alt"]) * 1e-3
         self.positions += 1
         self.t_sample_s = stamp.t_s
 
@@ -247,6 +255,15 @@ class VehicleState:
         self.acks[msg.command] = Ack(msg.result, self.t_any_s, getattr(msg, "progress", 0) or 0)
         if msg.result not in (MavResult.ACCEPTED, MavResult.IN_PROGRESS):
             self._log(f"{self.name}: command {msg.command} result {MavResult(msg.result).name if msg.result in MavResult._value2member_map_ else msg.result}")
+
+
+def velocities_enu(vehicles: list[VehicleState]) -> np.ndarray:
+    """(N, 3) mission-frame velocities of all vehicles (NaN where none yet)."""
+    out = np.full((len(vehicles), 3), np.nan)
+    for i, v in enumerate(vehicles):
+        if v.vel_enu_m_s is not None:
+            out[i] = v.vel_enu_m_s
+    return out
 
 
 def positions_enu(vehicles: list[VehicleState], origin: Origin) -> np.ndarray:
