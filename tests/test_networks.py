@@ -32,8 +32,18 @@ def _mission(groups, **top):
     return {"scene": "n", "groups": groups, **top}
 
 
+_LANES = iter(range(10**6))
+
+
 def _group(name, vehicles):
-    return {"name": name, "goal_m": [100, 0], "altitude_m": 10, "vehicles": vehicles}
+    """A group on a lane of its own (50 m apart), its vehicles 10 m apart in a column: a
+    mission that validation accepts (slots, final slots and starts a safety distance apart)."""
+    lane = 50.0 * next(_LANES)
+    for k, v in enumerate(vehicles):
+        v["position_m"] = [10.0 * k, lane]
+        if v["role"] != "leader":
+            v.setdefault("offset_m", [-10.0 * k, 0.0])
+    return {"name": name, "goal_m": [300, lane], "altitude_m": 10, "vehicles": vehicles}
 
 
 def _two_networks(**top):
