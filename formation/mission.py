@@ -41,10 +41,17 @@ class Origin:
 
 @dataclass(frozen=True)
 class ConsensusGains:
-    """Second-order consensus gains of eq 5: omega on positions, phi on velocities."""
+    """Second-order consensus gains of eq 5: omega on positions, phi on velocities.
+
+    leader_weight: the pinning b_i of followers that do not hear the leader in the graph
+    (those that do have 1): the companion computes every setpoint centrally and knows
+    every slot, and a weak direct leader term keeps sparse graphs (long chains, rings)
+    from taking minutes to form. 0 keeps the graph's own pinning (the paper's method
+    always does)."""
 
     omega: float = 0.15
     phi: float = 1.5
+    leader_weight: float = 0.25
 
 
 @dataclass(frozen=True)
@@ -307,7 +314,7 @@ def _check_keys(data: dict, path: str, allowed: set[str], required: set[str] = f
 # Range rules of the numeric fields of the simple sections: (min, strict, max, integer).
 _RULES: dict[str, tuple[float | None, bool, float | None, bool]] = {
     "lat_deg": (-90, False, 90, False), "lon_deg": (-180, False, 180, False), "alt_m": (None, False, None, False),
-    "omega": (0, True, None, False), "phi": (0, True, None, False),
+    "omega": (0, True, None, False), "phi": (0, True, None, False), "leader_weight": (0, False, 1, False),
     "cruise_speed_m_s": (0, True, None, False), "gain_1_s": (0, True, None, False),
     "goal_tolerance_m": (0, True, None, False),
     "formation_tolerance_m": (0, True, None, False), "speed_m_s": (0, True, None, False),

@@ -84,6 +84,8 @@ def plan_from_mission(mission: Mission, apf_method: str | None = None) -> Format
         steer[start + leader] = group.leader == "companion"
         start = block.stop
     apf = mission.apf if apf_method is None else apf_variant(mission.apf, apf_method)
+    if apf.method != "paper":  # a centralised companion knows every slot: a weak leader term for all followers
+        pinning = np.where(is_leader, 0.0, np.maximum(pinning, mission.consensus.leader_weight))
     obstacle_center = np.array([o.center_m for o in mission.obstacles], dtype=float).reshape(-1, 2)
     obstacle_radius = np.array([o.radius_m for o in mission.obstacles], dtype=float)
     return FormationPlan(
