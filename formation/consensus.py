@@ -84,5 +84,8 @@ def without_inactive(laplacian: np.ndarray, pinning: np.ndarray, leader_index: n
 
 
 def step_state(pos_m: np.ndarray, vel_m_s: np.ndarray, accel_m_s2: np.ndarray, period_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """One step of eq 16, s((k+1)T) = Kd s(kT) + Zd a(kT), for (N, d) arrays."""
-    return pos_m + period_s * vel_m_s + 0.5 * period_s**2 * accel_m_s2, vel_m_s + period_s * accel_m_s2
+    """One step of eq 16, s((k+1)T) = Kd s(kT) + Zd a(kT), for (N, d) arrays, with the Kd
+    and Zd of :func:`discretise` (the control law's consensus step)."""
+    kd, zd = discretise(period_s)
+    return (kd[0, 0] * pos_m + kd[0, 1] * vel_m_s + zd[0, 0] * accel_m_s2,
+            kd[1, 0] * pos_m + kd[1, 1] * vel_m_s + zd[1, 0] * accel_m_s2)
