@@ -4,6 +4,7 @@ processes on 127.0.0.1 (ports read from the simulator's own printout)."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import selectors
@@ -59,13 +60,15 @@ def trajectory_time_s(out: Path) -> float:
 class Sim:
     """A sim_bridge process; ``ports`` maps vehicle name to its UDP port."""
 
-    def __init__(self, mission: Path, report: Path, *args: str, speedup: float = SPEEDUP) -> None:
+    def __init__(self, mission: Path, report: Path, *args: str, speedup: float = SPEEDUP,
+                 model: str = "realistic") -> None:
+        """``model``: the simulator's vehicle model; realistic (its default: the personality's
+        velocity loop and estimator) unless a test's point is the protocol or a comparison
+        with the controller's own model (``ideal``)."""
         self.report_path = report
-        # the ideal vehicle model: these tests compare live flights with the offline run of the controller's own
-        # model; the realistic autopilot models (sim_bridge's default) need the control law of issue 7 part 2
         self.proc = subprocess.Popen([sys.executable, "-m", "sim_bridge", "--mission", str(mission), "--base-port",
                                       "0", "--speedup", str(speedup), "--report", str(report),
-                                      "--vehicle-model", "ideal", *args],
+                                      "--vehicle-model", model, *args],
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=REPO)
         self.ports: dict[str, int] = {}
         sel = selectors.DefaultSelector()
@@ -126,3 +129,53 @@ def small_mission(path: Path, **top) -> Path:
     data.update(top)
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     return path
+
+
+def estimator_sigma_m(report: dict) -> float:
+    """Std (per horizontal axis) of one vehicle's reported position error in the simulator's
+    model (report["model"]): the Gauss-Markov drift and the white noise, independent."""
+    nav = report["model"]["nav_params"]
+    return math.hypot(nav["pos_err_std_xy_m"], nav["pos_noise_std_m"])
+
+
+def separation_margin_m(report: dict) -> float:
+    """How much lower a pair's true distance can be than the one the companion saw: 3 sigma of
+    the pair's relative estimator error along the line between them (two independent errors:
+    sqrt(2) sigma per axis). The law keeps the safety distance between reported positions
+    (its only inputs), so the simulator's true minimum is asserted >= s - this margin
+    (ArduPilot, 5 mm estimator: 0.02 m; PX4, 0.5 m drift: 2.1 m). Obstacles do not move: there
+    one vehicle's error counts, ``clearance_margin_m``."""
+    return 3.0 * math.sqrt(2.0) * estimator_sigma_m(report)
+
+
+def clearance_margin_m(report: dict) -> float:
+    """3 sigma of one vehicle's estimator error: how much closer to a (fixed) obstacle it can
+    truly be than it reported."""
+    return 3.0 * estimator_sigma_m(report)
+
+
+def hold_bounds(mission, report: dict) -> dict[str, float]:
+    """Bounds the hold rule (formation/hold.py) puts on the summary's end state, which is
+    computed from the raw reported samples at the run's last tick, where the rule judged
+    filtered ones and held (the run ends only after hold_s of it).
+
+    Position and velocity go through the same first-order filter (time constant
+    tau = hold.filter_s), so raw minus filtered position is exactly tau times the filtered
+    velocity, plus what the reported velocity does not carry: the estimator's white position
+    noise and its Gauss-Markov drift over the filter's memory (increment std
+    sigma_gm sqrt(2 tau / tau_gm)), 3 sigma of each. The filtered speed is below
+    hold.speed_m_s, so each vehicle's raw position is within
+        lag = tau speed_m_s + 3 (noise + drift increment)
+    of its filtered one (ArduPilot: 0.60 m; PX4: 0.99 m with the defaults). Hence the leader's
+    goal error <= goal_tolerance_m + lag, and each follower's slot error (its own and its
+    leader's lag) <= formation_tolerance_m + 2 lag, so the RMS as well. The final raw speed is
+    the filtered one plus what the filter smooths away: the model's velocity noise and the
+    autopilot's wander, 3 sigma of both."""
+    nav, veh = report["model"]["nav_params"], report["model"]["vehicle_params"]
+    tau, hold = mission.hold.filter_s, mission.hold
+    drift = nav["pos_err_std_xy_m"] * math.sqrt(2.0 * tau / nav["pos_err_tau_s"]) if nav["pos_err_tau_s"] > 0 else 0.0
+    lag = tau * hold.speed_m_s + 3.0 * (nav["pos_noise_std_m"] + drift)
+    wander = veh.get("wander_std_m_s", 0.0)
+    return {"leader_goal_error_m": mission.leader.goal_tolerance_m + lag,
+            "formation_error_final_rms_m": hold.formation_tolerance_m + 2.0 * lag,
+            "final_speed_max_mps": hold.speed_m_s + 3.0 * math.hypot(nav["vel_noise_std_m_s"], wander)}
