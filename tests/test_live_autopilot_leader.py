@@ -9,7 +9,8 @@ import pytest
 from pymavlink import mavutil
 
 from companion.rundir import read_trajectory
-from live_procs import Sim, companion, small_mission, summary
+from formation.mission import load_mission
+from live_procs import Sim, companion, hold_bounds, separation_margin_m, small_mission, summary
 
 pytestmark = pytest.mark.integration
 
@@ -38,5 +39,8 @@ def test_followers_track_a_leader_that_flies_its_own_mission(tmp_path):
     lead = traj.names.index("lead")
     np.testing.assert_allclose(traj.pos_m[-1, lead, :2], [40.0, 0.0], atol=1.0)
     assert traj.pos_m[-1, lead, 0] - traj.pos_m[0, lead, 0] > 10.0  # it really flew while being read
-    assert s["formation_error_final_rms_m"] <= 1.0
-    assert s["min_separation_m"] >= 5.0
+    mission = load_mission(path)
+    assert s["formation_error_final_rms_m"] <= hold_bounds(mission, report)["formation_error_final_rms_m"]
+    # the law keeps s between the positions it is told; the truth within the estimator's margin of it
+    assert s["min_separation_m"] >= mission.safety_distance_m
+    assert report["min_separation_m"] >= mission.safety_distance_m - separation_margin_m(report)

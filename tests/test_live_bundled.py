@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 
 from companion.rundir import read_trajectory
-from live_procs import (MISSIONS, REPO, Sim, companion, events_text, small_mission, summary, trajectory_time_s,
-                        wait_for)
+from formation.mission import load_mission
+from live_procs import (MISSIONS, REPO, Sim, companion, events_text, hold_bounds, separation_margin_m, small_mission,
+                        summary, trajectory_time_s, wait_for)
 
 pytestmark = pytest.mark.integration
 
@@ -38,8 +39,13 @@ def test_newcomers_command_flies_the_shipped_static_mission(tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     s = summary(tmp_path / "run")
     assert s["exit_code"] == 0 and s["end_reason"] == "hold"
-    assert s["sim_collisions"] == 0 and s["sim_min_separation_m"] >= 5.0 and s["min_separation_m"] >= 5.0
-    assert s["leader_goal_error_m"] <= 2.0 and s["formation_error_final_rms_m"] <= 1.0
+    mission, report = load_mission(MISSIONS / "static.yaml"), s["sim_report"]
+    sd = mission.safety_distance_m  # kept between reported positions; the truth within the estimator's margin
+    assert s["sim_collisions"] == 0 and s["min_separation_m"] >= sd
+    assert s["sim_min_separation_m"] >= sd - separation_margin_m(report)
+    bounds = hold_bounds(mission, report)
+    assert s["leader_goal_error_m"] <= bounds["leader_goal_error_m"]
+    assert s["formation_error_final_rms_m"] <= bounds["formation_error_final_rms_m"]
     assert s["clock_rate"] == pytest.approx(5, rel=0.1)
 
 
@@ -104,7 +110,7 @@ def test_speedup_gives_the_same_flight(tmp_path):
     path = small_mission(tmp_path / "m.yaml", start="airborne", end="hold")
     runs = {}
     for k in (2, 10):
-        sim = Sim(path, tmp_path / f"r{k}.json", speedup=k)
+        sim = Sim(path, tmp_path / f"r{k}.json", speedup=k, model="ideal")  # a comparison: no model noise
         try:
             proc = companion(path, tmp_path / f"run{k}", *sim.connects(), "--no-figures")
         finally:
@@ -146,7 +152,8 @@ def test_autopilot_led_leader_is_only_read(tmp_path):
         report = sim.stop()
     assert proc.returncode == 0, proc.stderr[-2000:]
     s = summary(tmp_path / "run")
-    assert s["formation_error_final_rms_m"] <= 1.0 and report["collisions"] == 0
+    bound = hold_bounds(load_mission(path), report)["formation_error_final_rms_m"]
+    assert s["formation_error_final_rms_m"] <= bound and report["collisions"] == 0
     log = mavutil.mavlink_connection(str(tmp_path / "run" / "telemetry.tlog"))
     to_leader, to_followers = set(), 0
     while (m := log.recv_match(type=["SET_POSITION_TARGET_LOCAL_NED", "COMMAND_LONG"])) is not None:

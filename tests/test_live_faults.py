@@ -12,8 +12,9 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from live_procs import (MISSIONS, REPO, Sim, companion, events_text, free_udp_port, small_mission, summary,
-                        trajectory_time_s, wait_for)
+from formation.mission import load_mission
+from live_procs import (MISSIONS, REPO, Sim, companion, events_text, free_udp_port, hold_bounds, small_mission,
+                        summary, trajectory_time_s, wait_for)
 
 pytestmark = pytest.mark.integration
 
@@ -153,7 +154,8 @@ def test_telemetry_outage_policy(window, released, tmp_path):
     else:
         assert proc.returncode == 0, proc.stderr[-2000:]
         assert s["released"] == {} and "left: telemetry back" in events
-        assert s["formation_error_final_rms_m"] <= 1.0
+        bound = hold_bounds(load_mission(path), report)["formation_error_final_rms_m"]
+        assert s["formation_error_final_rms_m"] <= bound, (s["formation_error_final_rms_m"], bound)
 
 
 def test_ctrl_c_while_waiting_for_readiness_exits_130_with_every_vehicle_disarmed(tmp_path):
@@ -207,7 +209,6 @@ def test_gps_glitch_of_20_m_for_2_s_is_not_believed_and_flies_no_one_into_anyone
     the run ends held at the goal (exit 0) with no vehicle released."""
     from companion.rundir import read_trajectory
     from formation.metrics import formation_error_series
-    from formation.mission import load_mission
     from formation.plan import plan_from_mission
 
     import yaml

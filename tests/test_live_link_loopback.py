@@ -48,7 +48,9 @@ def test_an_unsigned_spoofed_setpoint_does_not_move_a_vehicle_that_requires_sign
     (a 3 m/s^2 ramp to 4 m/s covers 2.7 m in 1.3 s, then 4 m/s: over 5 m by 2 s), so the
     test can fail."""
     path = small_mission(tmp_path / "m.yaml", start="airborne")
-    sim = Sim(path, tmp_path / "r.json", "--signing-key", str(key_file), "--require-signing", speedup=1)
+    # the ideal model: the docstring's motion is the controller's first-order model (the point is the protocol)
+    sim = Sim(path, tmp_path / "r.json", "--signing-key", str(key_file), "--require-signing", speedup=1,
+              model="ideal")
     spoof = _peer(sim.ports["left"])
     genuine = _peer(sim.ports["right"], key=load_key(key_file))
     try:
@@ -146,7 +148,7 @@ def test_a_ground_station_alongside_sees_the_fleet_and_takes_over_only_when_allo
     """A pymavlink peer on the forward port sees every vehicle's heartbeat and position,
     and the companion's own heartbeat; its DO_SET_MODE LOITER to 'left' is dropped by
     default and delivered with --forward-commands (the companion then releases 'left':
-    it left GUIDED by itself)."""
+    it left GUIDED by itself, and the run ends with exit code 5: flown with a vehicle released)."""
     path = small_mission(tmp_path / "m.yaml", start="airborne", end="hold", hold_s=20, duration_s=40)
     sim = Sim(path, tmp_path / "r.json")
     gcs_port = free_udp_port()
@@ -182,7 +184,8 @@ def test_a_ground_station_alongside_sees_the_fleet_and_takes_over_only_when_allo
             proc.kill()
         gcs.close()
         report = sim.stop()
-    assert proc.returncode in (0, 1), err[-2000:]
+    # held at the goal (0) or not within duration_s (1); with the take-over, 5: a vehicle released
+    assert proc.returncode in ((5,) if commands else (0, 1)), err[-2000:]
     s = summary(out)
     fwd = s["link"]["forward"]
     assert fwd["relayed"] > 100 and report["collisions"] == 0
@@ -190,7 +193,9 @@ def test_a_ground_station_alongside_sees_the_fleet_and_takes_over_only_when_allo
     # companion's own account: it saw 'left' switch to LOITER and released it
     took_over = "left GUIDED by itself (now LOITER)" in events_text(out)
     if commands:
-        assert took_over and fwd["commands_passed"] == 3 and s["released"] == ["left"]
+        assert took_over and fwd["commands_passed"] == 3 and list(s["released"]) == ["left"]
+        assert s["released"]["left"]["why"] == "left GUIDED by itself (now LOITER)", s["released"]
+        assert "companion: error: vehicles lost or released: left" in err
     else:
-        assert not took_over and fwd["commands_dropped"] == 3 and s["released"] == []
+        assert not took_over and fwd["commands_dropped"] == 3 and s["released"] == {}
         assert fwd.get("commands_passed", 0) == 0

@@ -1,0 +1,320 @@
+"""Fault-injection flights: the companion against the realistic simulator, judged by the simulator.
+
+Each case flies a shipped scene over MAVLink (sim-bridge and the companion as separate
+processes on 127.0.0.1, the autopilot models of ``--personality``) with one fault injected
+by the simulator, and reads the ground truth from the simulator's report: collisions, the
+true minimum separation and obstacle clearance, and every vehicle's end state (mode,
+armed, in the air). The companion's exit code, ``end_reason`` and ``released`` say how it
+judged the run. Usage::
+
+    python benchmarks/reliability.py                          # every case, scene and personality
+    python benchmarks/reliability.py --cases loss,kill --scenes static --personalities px4
+    python benchmarks/reliability.py --write-docs docs/reliability.md   # the table in the docs
+
+Fault times are vehicle seconds (the simulator's clock): each fault starts at ``FAULT_T_S``
+= 40 s, when the formation is in flight (the companion needs a few vehicle seconds to
+connect: the case checks that the formation phase had begun). Latency and jitter are wall
+milliseconds in the simulator, so a case's 100 +- 50 ms (vehicle time) is passed divided
+by the speed-up. The companion is SIGKILLed at ``KILL_T_S`` of mission time; the simulator
+then runs ``AFTER_KILL_S`` more vehicle seconds (awaited on the vehicles' own clocks through
+an independent pymavlink peer) before its report is read, so every autopilot time-out
+(GUID_TIMEOUT 3 s, COM_OF_LOSS_T 1 s, FS_GCS_TIMEOUT 5 s, COM_DL_LOSS_T 10 s) has acted
+and a landing has ended.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+SCENES = ("static", "dynamic")
+PERSONALITIES = ("ardupilot", "px4")
+FAULT_T_S = 40.0  # vehicle s: fault start, mid-way through the formation flight of both scenes
+KILL_T_S = 40.0  # mission s into the formation flight at which the companion is SIGKILLed
+AFTER_KILL_S = 40.0  # vehicle s the simulator runs on after the kill: the longest time-out (COM_DL_LOSS_T 10 s)
+# plus a landing from 10 m at PX4's 0.7 m/s (14 s) and its 2 s auto-disarm, with room
+LEADER, FOLLOWER = 1, 2  # sysids of both scenes' (first group's) leader and first follower
+TABLE_BEGIN, TABLE_END = "<!-- reliability table: begin -->", "<!-- reliability table: end -->"
+
+
+@dataclass(frozen=True)
+class Case:
+    """One fault: the simulator's options (``{speedup}`` is filled in), the parameters set on
+    the vehicles before the flight (per personality), whether the companion is killed, and
+    the outcome the case expects (``exit_codes``: the companion's; for a kill, the end mode
+    every vehicle should be in, per personality)."""
+
+    name: str
+    what: str
+    sim_args: tuple[str, ...] = ()
+    kill: bool = False
+    params: dict[str, dict[str, float]] = field(default_factory=dict)
+    exit_codes: tuple[int, ...] = (0,)
+    kill_end_mode: dict[str, str] = field(default_factory=dict)
+
+
+def _ms(vehicle_ms: float, speedup: float) -> str:
+    return f"{vehicle_ms / speedup:g}"
+
+
+CASES = {c.name: c for c in (
+    Case("nominal", "no fault"),
+    Case("loss", "20 % of datagrams lost, each direction", ("--loss", "0.2")),
+    Case("latency", "100 +- 50 ms one-way latency (vehicle time), each direction",
+         ("--latency-ms", "{latency}", "--jitter-ms", "{jitter}")),
+    # a 10 s outage is longer than release_s (3 s): the vehicle is released (BRAKE / Hold) and the run exits 5
+    Case("follower_outage", "the first follower's link cut for 10 s",
+         ("--outage", f"{FOLLOWER}:{FAULT_T_S:g}:{FAULT_T_S + 10:g}"), exit_codes=(5,)),
+    Case("leader_outage", "the leader's link cut for 10 s",
+         ("--outage", f"{LEADER}:{FAULT_T_S:g}:{FAULT_T_S + 10:g}"), exit_codes=(5,)),
+    # 20 m east: 8 m beyond the second follower's slot (12 m east of the first follower's)
+    Case("gps_glitch", "the first follower reports itself 20 m east for 2 s",
+         ("--gps-glitch", f"{FOLLOWER}:{FAULT_T_S:g}:{FAULT_T_S + 2:g}:20,0")),
+    # across the scenes' north-east course: mean wind towards the south-east
+    Case("wind", "8 m/s crosswind (towards the south-east), 2 m/s gusts (tau 3 s)",
+         ("--wind-m-s", "5.657,-5.657", "--gust-std-m-s", "2")),
+    Case("kill", "companion SIGKILLed mid-flight, autopilot defaults", kill=True,
+         kill_end_mode={"ardupilot": "GUIDED", "px4": "AUTO.LOITER"}),
+    Case("kill_gcs_failsafe", "companion SIGKILLed mid-flight, GCS failsafe on (FS_GCS_ENABLE 5 / NAV_DLL_ACT 3: land)",
+         kill=True, params={"ardupilot": {"FS_GCS_ENABLE": 5}, "px4": {"NAV_DLL_ACT": 3}},
+         kill_end_mode={"ardupilot": "LAND", "px4": "AUTO.LAND"}),
+)}
+
+
+def sim_args(case: Case, speedup: float) -> list[str]:
+    """The case's simulator options with the latency scaled to wall time."""
+    fill = {"latency": _ms(100.0, speedup), "jitter": _ms(50.0, speedup)}
+    return [a.format(**fill) for a in case.sim_args]
+
+
+def set_params(ports: dict[int, int], params: dict[str, float], personality: str, timeout_s: float = 10.0) -> None:
+    """PARAM_SET of integer parameters on every vehicle from an independent peer (system id
+    250), each confirmed by its PARAM_VALUE, as a user would with a ground station before
+    the flight (PX4 carries an INT32 bytewise in the float field; ArduPilot as its value)."""
+    import struct
+
+    from pymavlink import mavutil
+
+    for sysid, port in ports.items():
+        conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=250, source_component=190)
+        try:
+            for name, value in params.items():
+                deadline = time.monotonic() + timeout_s
+                while True:
+                    if time.monotonic() > deadline:
+                        raise RuntimeError(f"vehicle {sysid}: no PARAM_VALUE for {name}")
+                    wire = struct.unpack("<f", struct.pack("<i", int(value)))[0] if personality == "px4" \
+                        else float(value)
+                    conn.mav.param_set_send(sysid, 1, name.encode(), wire, mavutil.mavlink.MAV_PARAM_TYPE_INT32)
+                    m = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.5)
+                    if m is not None and m.get_srcSystem() == sysid and m.param_id == name:
+                        break
+        finally:
+            conn.close()
+
+
+def await_vehicle_time(ports: dict[int, int], t_s: float, timeout_s: float) -> float:
+    """Wait until every vehicle's own clock (GLOBAL_POSITION_INT.time_boot_ms, asked for at 5 Hz
+    by an independent peer of system id 250, which no GCS failsafe counts) reads at least
+    ``t_s`` (0: as soon as each has reported once); returns the smallest reading seen last."""
+    from pymavlink import mavutil
+
+    conns = {sysid: mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=250,
+                                               source_component=190) for sysid, port in ports.items()}
+    latest = {sysid: -1.0 for sysid in ports}
+    deadline = time.monotonic() + timeout_s
+    asked = 0.0
+    try:
+        while min(latest.values()) < max(t_s, 0.0):
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"vehicle clocks at {latest} after {timeout_s:g} s, waiting for {t_s:g} s")
+            if time.monotonic() - asked > 1.0:  # until the stream arrives (a lost request is asked again)
+                asked = time.monotonic()
+                for sysid, conn in conns.items():
+                    if latest[sysid] < 0.0:
+                        conn.mav.heartbeat_send(6, 8, 0, 0, 4)
+                        conn.mav.command_long_send(sysid, 1, 511, 0, 33, 200_000, 0, 0, 0, 0, 0)
+            for sysid, conn in conns.items():
+                while (m := conn.recv_match(type="GLOBAL_POSITION_INT", blocking=False)) is not None:
+                    if m.get_srcSystem() == sysid:
+                        latest[sysid] = max(latest[sysid], m.time_boot_ms / 1000.0)
+            time.sleep(0.05)  # polling the peers' sockets; the condition is the vehicles' clocks
+    finally:
+        for conn in conns.values():
+            conn.close()
+    return min(latest.values())
+
+
+def _trajectory_time_s(path: Path) -> float:
+    if not path.exists():
+        return 0.0
+    lines = [ln for ln in path.read_text().splitlines()[1:] if ln.count(",") == 12]
+    return float(lines[-1].split(",")[0]) if lines else 0.0
+
+
+def end_states(report: dict) -> str:
+    """Every vehicle's end state, grouped: '3 LOITER (air), 1 BRAKE (air)'."""
+    counts = collections.Counter()
+    for v in report["per_vehicle"].values():
+        where = "air" if v["flying"] else ("landed, armed" if v["armed"] else "landed")
+        counts[f"{v['mode']} ({where})"] += 1
+    return ", ".join(f"{n} {state}" for state, n in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
+
+
+def fly(case: Case, scene: str, personality: str, out: Path, speedup: float = 5.0, seed: int = 0) -> dict:
+    """Fly one case; returns its row (the companion's summary and the simulator's report are in ``out``)."""
+    from sim_bridge.launch import SimProcess
+
+    out.mkdir(parents=True, exist_ok=True)
+    mission = REPO / "missions" / f"{scene}.yaml"
+    run = out / "run"
+    t0 = time.monotonic()
+    sim = SimProcess(["--mission", str(mission), "--base-port", "0", "--speedup", f"{speedup:g}",
+                      "--personality", personality, "--seed", str(seed), *sim_args(case, speedup)])
+    try:
+        if case.params.get(personality):
+            set_params(sim.ports, case.params[personality], personality)
+        connects = [a for sysid, port in sim.ports.items()
+                    for a in ("--connect", f"{sim.names[sysid]}=udpout:127.0.0.1:{port}")]
+        cmd = [sys.executable, "-m", "companion", "--mission", str(mission), "--out", str(run), "--no-status",
+               "--no-figures", *connects]
+        with open(out / "companion.stderr", "w") as err, open(out / "companion.stdout", "w") as stdout:
+            proc = subprocess.Popen(cmd, stdout=stdout, stderr=err, cwd=REPO)
+            try:
+                if case.kill:
+                    deadline = time.monotonic() + 600
+                    while _trajectory_time_s(run / "trajectory.csv") < KILL_T_S:
+                        if proc.poll() is not None or time.monotonic() > deadline:
+                            raise RuntimeError(f"the companion ended (code {proc.returncode}) before the kill")
+                        time.sleep(0.05)  # polling the file the companion writes while flying
+                    proc.send_signal(signal.SIGKILL)
+                    proc.wait()
+                    killed_at = await_vehicle_time(sim.ports, 0.0, 30)  # the vehicles' clock at the kill
+                    await_vehicle_time(sim.ports, killed_at + AFTER_KILL_S, 120 + 4 * AFTER_KILL_S / speedup)
+                else:
+                    proc.wait(timeout=900)
+            finally:
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
+    finally:
+        report = sim.stop()
+    summary_path = run / "summary.json"
+    s = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+    (out / "sim_report.json").write_text(json.dumps(report, indent=2) + "\n")
+    stderr = (out / "companion.stderr").read_text()
+    return row(case, scene, personality, proc.returncode, s, report, stderr, time.monotonic() - t0)
+
+
+def row(case: Case, scene: str, personality: str, code: int, s: dict, report: dict, stderr: str,
+        wall_s: float) -> dict:
+    """The table's row: the companion's view and the simulator's ground truth."""
+    released = s.get("released") or {}
+    if case.kill:
+        modes = {v["mode"] for v in report["per_vehicle"].values()}
+        outcome = f"killed; autopilots took over: {end_states(report)}"
+        ok = modes == {case.kill_end_mode[personality]} and report["collisions"] == 0
+    else:
+        if code == 0:
+            outcome = "completed: held at the goal"
+        elif code == 5:
+            outcome = "completed, released " + ", ".join(f"{n} ({r['why']}; ended {r.get('end_mode')})"
+                                                         for n, r in released.items())
+        else:
+            outcome = f"failed: exit {code}, end_reason {s.get('end_reason')}"
+        ok = code in case.exit_codes and s.get("end_reason") == "hold" and report["collisions"] == 0
+    chatter = [ln for ln in stderr.splitlines() if ln and not ln.startswith(("[", "companion: error:", "run directory"))]
+    return {
+        "case": case.name, "scene": scene, "personality": personality, "outcome": outcome, "as_expected": ok,
+        "exit_code": code, "end_reason": s.get("end_reason"), "released": sorted(released),
+        "sim_collisions": report["collisions"], "sim_min_separation_m": report["min_separation_m"],
+        "sim_min_obstacle_clearance_m": report["min_obstacle_clearance_m"],
+        "reported_min_separation_m": s.get("min_separation_m"),
+        "formation_error_final_rms_m": s.get("formation_error_final_rms_m"),
+        "sim_duration_s": s.get("sim_duration_s"), "end_states": end_states(report),
+        "end_modes": dict(collections.Counter(v["mode"] for v in report["per_vehicle"].values())),
+        "stderr_chatter": chatter[:5], "wall_s": round(wall_s, 1),
+    }
+
+
+def _fmt(x, digits: int = 2) -> str:
+    return "–" if x is None else f"{x:.{digits}f}"
+
+
+def markdown(rows: list[dict], speedup: float) -> str:
+    """The table of docs/reliability.md."""
+    head = ("| case | scene | autopilot | outcome | exit | sim collisions | true min separation m | "
+            "min obstacle clearance m | end states (simulator) |\n|---|---|---|---|---|---|---|---|---|\n")
+    lines = [f"| {r['case']} | {r['scene']} | {r['personality']} | {r['outcome']}"
+             f"{'' if r['as_expected'] else ' **(not as expected)**'} | {r['exit_code']} | {r['sim_collisions']} | "
+             f"{_fmt(r['sim_min_separation_m'])} | {_fmt(r['sim_min_obstacle_clearance_m'])} | {r['end_states']} |"
+             for r in rows]
+    return (f"{TABLE_BEGIN}\n{head}" + "\n".join(lines)
+            + f"\n\n`python benchmarks/reliability.py --speedup {speedup:g}`: {len(rows)} flights, "
+            f"{sum(r['as_expected'] for r in rows)} as expected.\n{TABLE_END}")
+
+
+def write_docs(path: Path, table: str) -> None:
+    text = path.read_text()
+    begin, end = text.index(TABLE_BEGIN), text.index(TABLE_END) + len(TABLE_END)
+    path.write_text(text[:begin] + table + text[end:])
+
+
+def _names(text: str, known, option: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    bad = [n for n in names if n not in known]
+    if bad or not names:
+        raise SystemExit(f"reliability.py: {option}: unknown {', '.join(bad) or 'empty list'} "
+                         f"(known: {', '.join(known)})")
+    return names
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cases", default=",".join(CASES), help="comma-separated (default: all)")
+    ap.add_argument("--scenes", default=",".join(SCENES))
+    ap.add_argument("--personalities", default=",".join(PERSONALITIES))
+    ap.add_argument("--speedup", type=float, default=5.0, help="simulator speed-up (default 5)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--jobs", type=int, default=1, help="flights at once (default 1; each takes about one core)")
+    ap.add_argument("--out", type=Path, default=REPO / "runs" / "reliability", help="run directories and results.json")
+    ap.add_argument("--write-docs", type=Path, metavar="MD", help="replace the table between the markers in MD")
+    args = ap.parse_args(argv)
+    if args.speedup <= 0 or args.jobs < 1:
+        raise SystemExit("reliability.py: --speedup must be > 0 and --jobs >= 1")
+    plan = [(CASES[c], sc, p) for c in _names(args.cases, CASES, "--cases")
+            for sc in _names(args.scenes, SCENES, "--scenes")
+            for p in _names(args.personalities, PERSONALITIES, "--personalities")]
+
+    def one(item):
+        case, scene, personality = item
+        r = fly(case, scene, personality, args.out / f"{case.name}-{scene}-{personality}", args.speedup, args.seed)
+        print(f"{r['case']:18s} {r['scene']:8s} {r['personality']:9s} exit {r['exit_code']} "
+              f"collisions {r['sim_collisions']} min sep {_fmt(r['sim_min_separation_m'])} m "
+              f"{'ok' if r['as_expected'] else 'NOT AS EXPECTED'} ({r['wall_s']:.0f} s): {r['outcome']}", flush=True)
+        return r
+
+    with ThreadPoolExecutor(args.jobs) as pool:
+        rows = list(pool.map(one, plan))
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "results.json").write_text(json.dumps(rows, indent=2) + "\n")
+    table = markdown(rows, args.speedup)
+    print(table)
+    if args.write_docs:
+        write_docs(args.write_docs, table)
+    return 0 if all(r["as_expected"] for r in rows) else 1
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("MAVLINK20", "1")
+    sys.exit(main())

@@ -1,0 +1,48 @@
+"""Fault-injection flights, the CI-sized subset of benchmarks/reliability.py (docs/reliability.md
+has the whole table): each fault once, on the static scene (obstacles and four vehicles), the
+personality alternating, against the realistic simulator. The simulator's report is the judge:
+0 collisions, and the outcome each case expects (held at the goal with exit 0; a vehicle
+released with exit 5; after a SIGKILL, every vehicle in the autopilot's failsafe state).
+
+ArduPilot cases run at 10x where the fault allows (its shortest time-out, GUID_TIMEOUT 3 s, is
+0.3 s of wall time: far beyond a loaded machine's scheduling stalls); PX4 cases at 5x
+(COM_OF_LOSS_T 1 s = 0.2 s wall, the project's loopback speed-up). Latency runs at 5x: the
+companion's own processing delay is K times more vehicle time at K x, and adds to the
+injected 100 +- 50 ms (passed in vehicle time: the script scales the simulator's wall ms).
+Not here (docs/reliability.md, reported to the control law): the cases whose flights the
+law does not yet keep safe (a released leader in the dynamic scene, PX4 in 8 m/s wind)."""
+
+from __future__ import annotations
+
+import sys
+
+import pytest
+
+from live_procs import REPO
+
+sys.path.insert(0, str(REPO / "benchmarks"))
+import reliability  # noqa: E402
+
+pytestmark = pytest.mark.integration
+
+
+
+@pytest.mark.parametrize("case,personality,speedup", [
+    ("loss", "px4", 5), ("latency", "ardupilot", 5), ("follower_outage", "px4", 5), ("leader_outage", "ardupilot", 10),
+    ("gps_glitch", "ardupilot", 10), ("wind", "ardupilot", 10), ("kill", "ardupilot", 10),
+    ("kill_gcs_failsafe", "px4", 5),
+])
+def test_fault_flight_collides_with_nothing_and_ends_as_the_case_expects(case, personality, speedup, tmp_path):
+    c = reliability.CASES[case]
+    row = reliability.fly(c, "static", personality, tmp_path, speedup=speedup)
+    print(row)
+    assert row["sim_collisions"] == 0, row
+    assert row["stderr_chatter"] == [], row  # nothing but the companion's own lines on the terminal
+    if c.kill:
+        assert row["exit_code"] == -9, row
+        assert row["end_modes"] == {c.kill_end_mode[personality]: 4}, row
+    else:
+        assert row["exit_code"] in c.exit_codes and row["end_reason"] == "hold", row
+        expected = {"follower_outage": ["follower1"], "leader_outage": ["leader"]}.get(case, [])
+        assert row["released"] == expected, row
+    assert row["as_expected"], row
