@@ -51,8 +51,8 @@ TABLE_BEGIN, TABLE_END = "<!-- reliability table: begin -->", "<!-- reliability 
 class Case:
     """One fault: the simulator's options (``{speedup}`` is filled in), the parameters set on
     the vehicles before the flight (per personality), whether the companion is killed, and
-    the outcome the case expects (``exit_codes``: the companion's; for a kill, the end mode
-    every vehicle should be in, per personality)."""
+    the outcome the case expects (``exit_codes`` and ``end_reasons``: the companion's; for a
+    kill, the end mode every vehicle should be in, per personality)."""
 
     name: str
     what: str
@@ -60,6 +60,7 @@ class Case:
     kill: bool = False
     params: dict[str, dict[str, float]] = field(default_factory=dict)
     exit_codes: tuple[int, ...] = (0,)
+    end_reasons: tuple[str, ...] = ("hold",)
     kill_end_mode: dict[str, str] = field(default_factory=dict)
 
 
@@ -75,8 +76,10 @@ CASES = {c.name: c for c in (
     # a 10 s outage is longer than release_s (3 s): the vehicle is released (BRAKE / Hold) and the run exits 5
     Case("follower_outage", "the first follower's link cut for 10 s",
          ("--outage", f"{FOLLOWER}:{FAULT_T_S:g}:{FAULT_T_S + 10:g}"), exit_codes=(5,)),
+    # the followers then hold around the released leader where it stopped, if their slots there can be held
+    # (next to an obstacle they may not be: the run ends at duration_s, still exit 5)
     Case("leader_outage", "the leader's link cut for 10 s",
-         ("--outage", f"{LEADER}:{FAULT_T_S:g}:{FAULT_T_S + 10:g}"), exit_codes=(5,)),
+         ("--outage", f"{LEADER}:{FAULT_T_S:g}:{FAULT_T_S + 10:g}"), exit_codes=(5,), end_reasons=("hold", "duration")),
     # 20 m east: 8 m beyond the second follower's slot (12 m east of the first follower's)
     Case("gps_glitch", "the first follower reports itself 20 m east for 2 s",
          ("--gps-glitch", f"{FOLLOWER}:{FAULT_T_S:g}:{FAULT_T_S + 2:g}:20,0")),
@@ -209,6 +212,7 @@ def fly(case: Case, scene: str, personality: str, out: Path, speedup: float = 5.
                     proc.wait()
     finally:
         report = sim.stop()
+        (out / "sim.stderr").write_text(sim.stderr_text())
     summary_path = run / "summary.json"
     s = json.loads(summary_path.read_text()) if summary_path.exists() else {}
     (out / "sim_report.json").write_text(json.dumps(report, indent=2) + "\n")
@@ -232,7 +236,7 @@ def row(case: Case, scene: str, personality: str, code: int, s: dict, report: di
                                                          for n, r in released.items())
         else:
             outcome = f"failed: exit {code}, end_reason {s.get('end_reason')}"
-        ok = code in case.exit_codes and s.get("end_reason") == "hold" and report["collisions"] == 0
+        ok = code in case.exit_codes and s.get("end_reason") in case.end_reasons and report["collisions"] == 0
     chatter = [ln for ln in stderr.splitlines() if ln and not ln.startswith(("[", "companion: error:", "run directory"))]
     return {
         "case": case.name, "scene": scene, "personality": personality, "outcome": outcome, "as_expected": ok,

@@ -14,17 +14,26 @@ Two kinds of flight, each judged by the simulator's own report (the true state):
    controller's own, exact reports), the offline run started from the live run's first
    sample. What differs between them, and the bounds derived from it:
    - sample age: the law acts on a GLOBAL_POSITION_INT up to one stream period old (asked
-     at the control period dt = 0.05 s), and the tick fires on the fresh samples, up to one
-     more period late: a delay tau <= 2 dt = 0.1 s, so a position lag <= v_max tau = 0.8 m;
+     at the control period dt = 0.05 s) at a tick that fires up to one tick interval late
+     (the tick phase; on a loaded machine the companion also skips ticks, so the longest
+     interval between two of its ticks is read from trajectory.csv): a delay
+     tau <= dt + longest tick interval (0.1 s when no tick is skipped), so every position
+     within v_max tau of the offline one at the same time (0.8 m at 8 m/s);
    - GLOBAL_POSITION_INT resolution: 1e-7 deg (1.1 cm north, 0.75 cm east here), 1 cm/s,
-     1 mm: two orders below the lag, folded into it;
-   - a delayed stable loop flies the same path delayed (the consensus and the goal
-     attraction are contractive: the delay does not accumulate), so path-level figures
-     (minimum separation and clearance, end state) agree within the lag, and the run's end
-     (the filtered hold condition met for hold_s) comes tau plus one detection tick later:
-     |end time difference| <= tau + dt = 0.15 s, and at their ends both are at the same
-     point of the path, the vehicles slower than hold.speed_m_s: final positions within
-     hold.speed_m_s (tau + dt) + resolution < 0.1 m.
+     1 mm: two orders below that, folded into it;
+   - path-level figures follow from the measured largest deviation d (positions) and dv
+     (speeds): a minimum separation differs by at most 2 d (both vehicles of the pair),
+     an obstacle clearance by d;
+   - the hold's end: a run ends once the hold rule (formation/hold.py, filtered positions
+     and speeds against thresholds) has held for hold_s. The filter is linear, so the live
+     run's filtered state is within d (dv) of the offline one's: its condition holds
+     wherever the offline condition with thresholds tightened by d (a follower's slot by
+     2 d: its own and its leader's deviation; speeds by dv) holds, and only where the
+     offline condition with thresholds widened by the same holds. So the live end lies
+     between the ends of the offline run judged with widened and with tightened
+     thresholds, give or take one tick interval (the live rule is judged at its ticks).
+     At their ends both runs satisfy the hold rule, so their end states are each within
+     live_procs.hold_bounds of the goal and the slots.
    That holds where the path is a continuous function of the state. It is not through the
    dynamic scene's crossing: two groups meeting head on pass each other on one side or the
    other, and which is decided by centimetres (the avoidance amplifies small timing
@@ -41,7 +50,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from formation import metrics
+from formation import hold, metrics
 from formation.mission import load_mission
 from formation.plan import plan_from_mission
 from companion.offline import run_offline
@@ -51,6 +60,7 @@ from live_procs import (MISSIONS, Sim, clearance_margin_m, companion, hold_bound
 
 pytestmark = pytest.mark.integration
 
+HOLD_MORE_S = 40.0  # the offline run's extension past its own hold (the tightened rule ends later)
 SAMPLING_M = 0.1  # the companion's 20 Hz samples vs the simulator's 50 Hz physics: at a closest approach the
 # distance is stationary (relative velocity normal to the line), so the sampled minimum exceeds the
 # true one by v_rel^2 dt^2 / (8 d) <= 16^2 0.05^2 / (8 x 2.9) = 0.03 m; 0.1 m covers it
@@ -70,10 +80,32 @@ def offline_from_live_start(mission, live_traj):
             vs.append(replace(v, position_m=(float(pos0[i, 0]), float(pos0[i, 1])),
                               velocity_m_s=(float(vel0[i, 0]), float(vel0[i, 1]))))
         groups.append(replace(g, vehicles=tuple(vs)))
-    result = run_offline(replace(mission, groups=tuple(groups)))
+    # flown HOLD_MORE_S past its own end (hold_s does not enter the law), so its hold rule can be
+    # judged with tightened thresholds too; the figures are those of the run up to its own end
+    result = run_offline(replace(mission, groups=tuple(groups), hold_s=mission.hold_s + HOLD_MORE_S))
     t = result.trajectory
-    s = metrics.summarise(result.plan, t.t_s, t.pos_m, t.vel_m_s, t.cmd_vel_m_s, scene=mission.scene, wall_s=0.0)
-    return {**s, "end_reason": result.end_reason}, t
+    end = hold_end_s(mission, result.plan, t)
+    k = int(np.searchsorted(t.t_s, end, side="right")) if np.isfinite(end) else len(t.t_s)
+    s = metrics.summarise(result.plan, t.t_s[:k], t.pos_m[:k], t.vel_m_s[:k], t.cmd_vel_m_s[:k], scene=mission.scene,
+                          wall_s=0.0)
+    return {**s, "end_reason": "hold" if np.isfinite(end) else "duration"}, t
+
+
+def hold_end_s(mission, plan, traj, widen_m: float = 0.0, widen_m_s: float = 0.0) -> float:
+    """When the hold rule (formation/hold.py) ends a run flying ``traj``, with its position
+    thresholds widened by ``widen_m`` (a follower's slot by twice that) and its speed
+    threshold by ``widen_m_s`` (negative: tightened); inf if it never does."""
+    h = replace(mission.hold, formation_tolerance_m=mission.hold.formation_tolerance_m + 2.0 * widen_m,
+                speed_m_s=mission.hold.speed_m_s + widen_m_s)
+    goal_m = mission.leader.goal_tolerance_m + widen_m
+    if min(h.formation_tolerance_m, h.speed_m_s, goal_m) <= 0.0:
+        return float("inf")
+    tracker, flown = hold.HoldTracker(), np.ones(plan.n, dtype=bool)
+    for k, t_s in enumerate(traj.t_s):
+        tracker = hold.update(tracker, plan, h, goal_m, float(t_s), traj.pos_m[k], traj.vel_m_s[k], flown)
+        if tracker.held_for_s(float(t_s)) >= mission.hold_s - 1e-9:
+            return float(t_s)
+    return float("inf")
 
 
 def _homes_m(tlog_path, mission) -> list:
@@ -94,9 +126,11 @@ def check_safety(s: dict, report: dict, mission) -> None:
     """Ground truth: no collision, the true distances within the estimator's margin of s, and
     the companion's own figures agreeing with the simulator's within the same margin."""
     sd = mission.safety_distance_m
-    assert report["collisions"] == 0 and s["collisions"] == 0, report["collision_events"]
+    # the law's promise presumes its tick every dt: a companion starved of CPU skips ticks (counted)
+    health = {"skipped_ticks": s.get("skipped_ticks"), "sim_max_lag_s": report.get("max_lag_s")}
+    assert report["collisions"] == 0 and s["collisions"] == 0, (report["collision_events"], health)
     sep_margin = separation_margin_m(report)
-    assert report["min_separation_m"] >= sd - sep_margin, (report["min_separation_m"], sep_margin)
+    assert report["min_separation_m"] >= sd - sep_margin, (report["min_separation_m"], sep_margin, health)
     assert abs(s["min_separation_m"] - report["min_separation_m"]) <= sep_margin + SAMPLING_M, \
         (s["min_separation_m"], report["min_separation_m"])
     if mission.obstacles:
@@ -148,8 +182,9 @@ def test_shipped_scene_holds_on_the_realistic_autopilot_model_within_the_safety_
         assert len(list((tmp_path / "run" / "figures").glob("*.png"))) >= 4
 
 
-def _resample(traj, ts):
-    return np.stack([np.stack([np.interp(ts, traj.t_s, traj.pos_m[:, i, k]) for k in range(3)], -1)
+def _resample(traj, values, ts):
+    """(T, N, 3) ``values`` of ``traj`` at the times ``ts``."""
+    return np.stack([np.stack([np.interp(ts, traj.t_s, values[:, i, k]) for k in range(3)], -1)
                      for i in range(traj.n)], 1)
 
 
@@ -169,7 +204,7 @@ def _first_interaction_s(plan, traj, distance_m: float) -> float:
     ("dynamic", ["--shared-port", "0"]),  # all eight vehicles behind one UDP port
 ])
 def test_live_flight_is_the_offline_law_from_its_first_sample(scene, sim_args, tmp_path):
-    """Tolerances: the module docstring (tau = 2 dt of sample age and tick phase)."""
+    """Tolerances: the module docstring (tau = dt of sample age + the longest tick interval)."""
     path = MISSIONS / f"{scene}.yaml"
     mission = load_mission(path)
     sim = Sim(path, tmp_path / "report.json", *sim_args, model="ideal")
@@ -188,30 +223,42 @@ def test_live_flight_is_the_offline_law_from_its_first_sample(scene, sim_args, t
     off, off_traj = offline_from_live_start(mission, live_traj)
     check_held(s, report, mission)
     check_safety(s, report, mission)
-    assert off["end_reason"] == "hold", off
-    dt = mission.time_step_s
-    tau = 2 * dt
-    lag_m = mission.limits.max_speed_m_s * tau
-    plan = plan_from_mission(mission)
+    assert off["end_reason"] == "hold" and off["collisions"] == 0, off
+    assert off["min_separation_m"] >= mission.safety_distance_m, off
+    dt, plan = mission.time_step_s, plan_from_mission(mission)
+    tick_s = float(np.diff(live_traj.t_s).max())  # the longest interval between two live ticks
+    tau = dt + tick_s
     t_interact = min(_first_interaction_s(plan, t, mission.apf.blend_uav_start_m) for t in (live_traj, off_traj))
-    ts = np.arange(0.0, min(live_traj.t_s[-1], off_traj.t_s[-1], t_interact), 0.25)
-    dev = np.linalg.norm(_resample(live_traj, ts)[:, :, :2] - _resample(off_traj, ts)[:, :, :2], axis=2)
-    figures = {"compared_until_s": round(float(ts[-1]), 1), "max_dev_m": round(float(dev.max()), 3),
-               "end_live_off_s": (s["sim_duration_s"], off["sim_duration_s"]),
+    ts = np.arange(0.0, min(live_traj.t_s[-1], t_interact), dt)
+    pos_l, pos_o = _resample(live_traj, live_traj.pos_m, ts), _resample(off_traj, off_traj.pos_m, ts)
+    vel_l, vel_o = _resample(live_traj, live_traj.vel_m_s, ts), _resample(off_traj, off_traj.vel_m_s, ts)
+    dev_t_m = np.linalg.norm(pos_l[:, :, :2] - pos_o[:, :, :2], axis=2).max(axis=1)
+    dev_t_m_s = np.linalg.norm(vel_l - vel_o, axis=2).max(axis=1)
+    dev_m, dev_m_s = float(dev_t_m.max()), float(dev_t_m_s.max())
+    figures = {"compared_until_s": round(float(ts[-1]), 1), "tau_s": round(tau, 3), "max_dev_m": round(dev_m, 3),
+               "max_dev_m_s": round(dev_m_s, 3), "end_live_off_s": (s["sim_duration_s"], off["sim_duration_s"]),
                "min_sep_live_off_m": (round(s["min_separation_m"], 3), round(off["min_separation_m"], 3))}
-    print(scene, figures)
-    assert dev.max() <= lag_m, figures
-    assert off["collisions"] == 0 and off["min_separation_m"] >= mission.safety_distance_m, off
+    assert dev_m <= mission.limits.max_speed_m_s * tau, figures
     if np.isinf(t_interact):  # the whole flight is a continuous function of the start: path-level figures
-        assert abs(s["min_separation_m"] - off["min_separation_m"]) <= lag_m, figures
+        assert abs(s["min_separation_m"] - off["min_separation_m"]) <= 2 * dev_m + SAMPLING_M, figures
         if mission.obstacles:
-            assert abs(s["min_obstacle_clearance_m"] - off["min_obstacle_clearance_m"]) <= lag_m, figures
-        assert abs(s["sim_duration_s"] - off["sim_duration_s"]) <= tau + dt, figures
-        final = np.linalg.norm(live_traj.pos_m[-1, :, :2] - off_traj.pos_m[-1, :, :2], axis=1)
-        assert final.max() <= mission.hold.speed_m_s * (tau + dt) + 0.02, (final, figures)
+            assert abs(s["min_obstacle_clearance_m"] - off["min_obstacle_clearance_m"]) <= dev_m + SAMPLING_M, figures
+        # The hold is decided on the filtered state of its last stretch: a deviation older than 5 filter
+        # time constants before the hold began weighs less than e^-5 in it. So the deviations that move
+        # the end are those since then (plus e^-5 of the flight's largest), rounded up to the resolution
+        # of GLOBAL_POSITION_INT (1 cm, 1 cm/s); the stretch starts from the earliest possible end.
+        early = hold_end_s(mission, plan, off_traj, dev_m + 0.01, dev_m_s + 0.01)
+        recent = ts >= early - mission.hold_s - 5.0 * mission.hold.filter_s
+        d = float(dev_t_m[recent].max(initial=0.0)) + np.exp(-5.0) * dev_m + 0.01
+        dv = float(dev_t_m_s[recent].max(initial=0.0)) + np.exp(-5.0) * dev_m_s + 0.01
+        early, late = hold_end_s(mission, plan, off_traj, d, dv), hold_end_s(mission, plan, off_traj, -d, -dv)
+        figures["end_window_s"], figures["end_dev_m_m_s"] = (early, late), (round(d, 3), round(dv, 3))
+        assert np.isfinite(late), figures  # the bound is a bound: the tightened rule is met too
+        print(scene, figures)
+        assert early - tick_s <= s["sim_duration_s"] <= late + tick_s, figures
     else:  # through the crossing: safety-level checks only (module docstring)
+        print(scene, figures)
         assert ts[-1] >= 20.0, figures  # the compared stretch is a real part of the flight
-        assert off["sim_duration_s"] < mission.duration_s
 
 
 @pytest.mark.parametrize("personality", ["ardupilot", "px4"])
