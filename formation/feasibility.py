@@ -2,7 +2,7 @@
 mapping (as read from YAML), used by :mod:`formation.families` to redraw a candidate
 until it holds.
 
-The rules are those the mission validation is to enforce (issue 7), plus one between
+The rules are those the mission validation enforces, plus one between
 groups, so a family stays valid whatever that validation's exact code:
 
 (a) the formation slots of a group (the leader at (0, 0), every follower at its

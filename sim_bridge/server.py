@@ -304,7 +304,7 @@ class Simulator(MessageHandlers):
         return geodetic_to_enu(np.array([[lat_deg, lon_deg, alt_m]]), self.origin)[0]
 
     def report(self) -> dict:
-        """The ground truth at exit (keys fixed by the team brief), the clocks and the vehicle model."""
+        """The ground truth at exit (keys the companion and the tests read), the clocks and the vehicle model."""
         w, logc = self.world, self.world.log
         per_vehicle = {}
         for v in self.vehicles:

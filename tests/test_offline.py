@@ -1,6 +1,6 @@
 """The offline run end to end through the CLI, the run directory record and `companion report`.
 
-Control-quality thresholds of issue 2 are asserted elsewhere (the control law's tests);
+Control-quality thresholds are asserted elsewhere (the control law's tests);
 here: the files, the keys, the figures, the record round trip, the stop logic, errors.
 """
 

@@ -1,4 +1,4 @@
-"""What issue 2 asks of the method on the paper's scenes and on randomised ones."""
+"""What the method must do on the paper's scenes and on randomised ones."""
 
 from pathlib import Path
 

@@ -52,6 +52,8 @@ MAX_DRIFT = 0.2  # mission seconds an offset may rise per vehicle second (drift,
 DELAY_ALLOWANCE_S = 0.5  # wall seconds by which the previous sample may have been delayed more than this one
 REORDER_S = 1.0  # a stamp this little before the last one is a reordered datagram
 RESYNC_SAMPLES = 5
+NOW_REFRESH_S = 0.005  # wall seconds between full passes over the sources in now() (samples fold in at once)
+RATE_REFRESH_S = 0.1  # wall seconds between recomputations of the vehicles' median rate
 
 
 class Stamp(NamedTuple):
@@ -90,28 +92,44 @@ class MissionClock:
         self.rate = 1.0
         self.rate_bound: float | None = None
         self._floor = 0.0
-        self._sources_cache: list[_Track] = []
+        self._sources_cache: dict[int, _Track] = {}
         self._sources_until = -float("inf")  # wall time until which _sources_cache holds
+        self._now_wall, self._now_t = -float("inf"), 0.0  # the last full pass of now()
+        self._rated_wall = -float("inf")  # the last recomputation of rate_bound
 
-    def _sources(self, wall: float) -> list[_Track]:
-        """The vehicles heard within SOURCE_AGE_S (all when none is). Cached until a sample is
-        accepted or a source ages out (now() runs far more often than either)."""
+    def _sources(self, wall: float) -> dict[int, _Track]:
+        """The vehicles heard within SOURCE_AGE_S (all when none is), by key. Recomputed only
+        when the oldest of them may have aged out; an accepted sample joins at once
+        (``_join``), so the cost per sample does not grow with the fleet."""
         if wall <= self._sources_until:
             return self._sources_cache
-        tracks = list(self._tracks.values())
-        fresh = [tr for tr in tracks if self.rate * (wall - tr.wall_s) <= SOURCE_AGE_S]
-        self._sources_cache = fresh or tracks
-        # fresh ones age out, in order; stale ones come back only with a sample (which clears this)
-        self._sources_until = min(tr.wall_s for tr in fresh) + SOURCE_AGE_S / self.rate if fresh else float("inf")
+        fresh = {k: tr for k, tr in self._tracks.items() if self.rate * (wall - tr.wall_s) <= SOURCE_AGE_S}
+        self._sources_cache = fresh or dict(self._tracks)
+        # fresh ones age out, in order; stale ones come back only with a sample (_join)
+        self._sources_until = (min(tr.wall_s for tr in fresh.values()) + SOURCE_AGE_S / self.rate
+                               if fresh else float("inf"))
+        self._now_wall = -float("inf")
         return self._sources_cache
+
+    def _join(self, key: int, tr: _Track, wall: float) -> None:
+        """A sample of ``key`` was accepted at ``wall``: it is a source, and now() sees it."""
+        if self._sources_until == float("inf"):  # every source was stale: the fresh one alone steers
+            self._sources_until = -float("inf")
+        elif key not in self._sources_cache:
+            self._sources_cache[key] = tr
+        if self._now_wall > -float("inf"):
+            self._now_t = max(self._now_t, tr.t_s - self.rate * (wall - self._now_wall))
 
     def now(self) -> float:
         wall = self.wall()
         sources = self._sources(wall)
-        if sources:
-            t = max(tr.t_s + min(self.rate * (wall - tr.wall_s), MAX_EXTRAPOLATION_S) for tr in sources)
-        else:
+        if not sources:
             t = wall - self._wall0
+        elif wall - self._now_wall <= NOW_REFRESH_S and wall >= self._now_wall:
+            t = self._now_t + min(self.rate * (wall - self._now_wall), MAX_EXTRAPOLATION_S)
+        else:
+            t = max(tr.t_s + min(self.rate * (wall - tr.wall_s), MAX_EXTRAPOLATION_S) for tr in sources.values())
+            self._now_wall, self._now_t = wall, t
         self._floor = max(self._floor, t)  # never runs backwards
         return self._floor
 
@@ -129,14 +147,14 @@ class MissionClock:
         """Judge one timestamped sample; its mission time if accepted."""
         wall = self.wall()
         tr = self._tracks.get(sysid)
-        if self._reference is not None and self._tracks[self._reference] not in self._sources(wall):
+        if self._reference is not None and self._reference not in self._sources(wall):
             self._reference = None  # silent: the next vehicle heard takes over
         t_rx = self._reference_time(wall) if sysid != self._reference else self.now()
         if tr is None:
             tr = self._tracks[sysid] = _Track(t_rx - boot_s, boot_s, wall, t_rx)
             tr.window.append((wall, boot_s))
             self._reference = sysid if self._reference is None else self._reference
-            self._sources_until = -float("inf")
+            self._join(sysid, tr, wall)
             return Stamp(t_rx)
         reason = self._judge(tr.boot_s, tr.wall_s, boot_s, wall)
         if reason is None:
@@ -170,13 +188,19 @@ class MissionClock:
 
     def _accept(self, sysid: int, tr: _Track, wall: float, boot_s: float) -> None:
         tr.boot_s, tr.wall_s, tr.t_s = boot_s, wall, boot_s + tr.offset_s
-        self._sources_until = -float("inf")
+        self._join(sysid, tr, wall)
         tr.window.append((wall, boot_s))
         while len(tr.window) > 2 and wall - tr.window[0][0] > RATE_WINDOW_S:
             tr.window.popleft()
         w0, b0 = tr.window[0]
         if wall - w0 > RATE_MIN_SPAN_S:  # the rate from raw vehicle time, never from mission time
+            first = tr.rate is None
             tr.rate = min(max((boot_s - b0) / (wall - w0), RATE_MIN), RATE_MAX)
+            if sysid == self._reference:
+                self.rate = tr.rate
+            if not first and wall - self._rated_wall < RATE_REFRESH_S:
+                return  # the median moves slowly: a full pass per RATE_REFRESH_S, not per sample
+            self._rated_wall = wall
             rated = sorted((t.rate, s) for s, t in self._tracks.items() if t.rate is not None)
             self.rate_bound, median = rated[(len(rated) - 1) // 2]
             ref = self._tracks[self._reference] if self._reference is not None else None
