@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from formation.mission import Mission, MissionError, apf_variant, load_mission
+from formation.version import version
 from companion.rundir import MISSION_COPY, SUMMARY_JSON, TRAJECTORY_CSV, RunDirError
 from companion.sweep import SweepError
 
@@ -69,6 +70,7 @@ def run_parser() -> argparse.ArgumentParser:
                     "'companion report DIR' re-draws the figures of a run directory; "
                     "'companion sweep --out DIR' flies seeded random missions offline (--help there).",
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {version()}")
     parser.add_argument("--mission", required=True, metavar="PATH", help="mission YAML file")
     parser.add_argument("--offline", action="store_true",
                         help="simulate with the core and the vehicle model only (no MAVLink)")

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from formation.mission import MissionError, load_mission
 from formation.signing import load_key
+from formation.version import version
 from sim_bridge.faults import FaultSpecError, link_faults, parse_failure, parse_gps_glitch, parse_outage
 from sim_bridge.server import SimConfig, Simulator
 from sim_bridge.spawn import grid_spawn, mission_spawn, spread_homes
@@ -19,6 +20,7 @@ from sim_bridge.spawn import grid_spawn, mission_spawn, spread_homes
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="sim-bridge", description="MAVLink point-mass simulator of many vehicles "
                                  "(ArduCopter or PX4 personality) on UDP 127.0.0.1.")
+    ap.add_argument("--version", action="version", version=f"%(prog)s {version()}")
     src = ap.add_mutually_exclusive_group(required=True)
     src.add_argument("--vehicles", type=int, metavar="N", help="N vehicles on a 10 m grid, sysid k+1")
     src.add_argument("--mission", metavar="PATH", help="one vehicle per mission vehicle, at its start state")
