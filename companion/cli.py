@@ -10,15 +10,8 @@ Every run writes a run directory (default ``runs/<scene>-<UTC timestamp>``) and 
 its summary as JSON on stdout; progress and the directory go to stderr. User errors
 (a bad mission, a bad path) are one line on stderr and exit code 2.
 
-Live-mode hook: the live MAVLink run's CLI glue is the module ``companion.live.entry``
-(LIVE_ENTRY_MODULE), which provides
-
-    add_arguments(parser: argparse.ArgumentParser) -> None
-        adds its options (--connect, ...) to the run parser;
-    run_live(mission: Mission, mission_path: Path, args: argparse.Namespace, out_dir: Path) -> int
-        flies the mission, writes the run directory with companion.rundir.save_run
-        (and its own telemetry.tlog, events.log), prints the summary with
-        companion.cli.print_summary, and returns the exit code.
+The live MAVLink run's options and glue are in ``companion.live.entry`` (imported when a
+run is parsed, so ``report`` and ``sweep`` start without pymavlink).
 
 MissionError, RunDirError, CompanionError and OSError become one-line messages with exit
 code 2; any other exception with an integer ``exit_code`` attribute (the live mode's
@@ -29,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
-import importlib
 import json
 import sys
 from pathlib import Path
@@ -48,19 +40,6 @@ class CompanionError(Exception):
     """Base of the companion's user-facing errors: the message is shown as one line."""
 
     exit_code = EXIT_USAGE
-
-
-LIVE_ENTRY_MODULE = "companion.live.entry"
-
-
-def _live_module():
-    """The live mode's CLI glue (:data:`LIVE_ENTRY_MODULE`), or None while it does not exist."""
-    try:
-        return importlib.import_module(LIVE_ENTRY_MODULE)
-    except ModuleNotFoundError as exc:
-        if exc.name in (LIVE_ENTRY_MODULE, "companion.live"):
-            return None
-        raise
 
 
 def run_parser() -> argparse.ArgumentParser:
@@ -84,9 +63,9 @@ def run_parser() -> argparse.ArgumentParser:
                         help="with --offline: the vehicles' response and navigation errors (default ideal: the "
                              "core's own model, exact reports; ardupilot/px4: the bundled simulator's autopilot models)")
     parser.add_argument("--seed", type=int, default=0, help="with --offline: seed of the vehicle model's noise")
-    live = _live_module()
-    if live is not None and hasattr(live, "add_arguments"):
-        live.add_arguments(parser)
+    from companion.live.entry import add_arguments
+
+    add_arguments(parser)
     return parser
 
 
@@ -152,10 +131,9 @@ def _run(argv: list[str]) -> int:
         raise CompanionError(f"--out {out_dir}: exists and is not a directory")
     if args.offline:
         return _run_offline(mission, mission_path, args, out_dir)
-    live = _live_module()
-    if live is None or not hasattr(live, "run_live"):
-        raise CompanionError("the live MAVLink mode is not available in this build; use --offline")
-    return live.run_live(mission, mission_path, args, out_dir)
+    from companion.live.entry import run_live
+
+    return run_live(mission, mission_path, args, out_dir)
 
 
 def report(run_dir: Path) -> int:

@@ -35,7 +35,7 @@ import numpy as np
 
 from formation import potential, routes
 from formation.consensus import consensus_accel, step_state, without_inactive
-from formation.pairs import MATE, OBSTACLE, Pairs, clearance, find_pairs, unit
+from formation.pairs import MATE, Pairs, clearance, find_pairs, unit
 from formation.plan import FormationPlan
 from formation.safety import safe_velocity
 from formation.vehicle_model import VehicleLimits, clip_norm, limit_velocity

@@ -39,16 +39,12 @@ class FaultChannel:
     def __init__(self, faults: LinkFaults, seed: int) -> None:
         self.faults = faults
         self.rng = random.Random(seed)
-        self.dropped = 0
-        self.passed = 0
 
     def delay_s(self) -> float | None:
         """None if the next datagram is lost, else its delay in wall seconds."""
         f = self.faults
         if f.loss > 0 and self.rng.random() < f.loss:
-            self.dropped += 1
             return None
-        self.passed += 1
         if f.jitter_s > 0:
             return max(0.0, f.latency_s + self.rng.uniform(-f.jitter_s, f.jitter_s))
         return f.latency_s

@@ -29,9 +29,6 @@ class LocalFrame:
         """(N, 3) mission-ENU positions to this frame's ENU metres."""
         return (np.asarray(pos_enu_m) - self.offset_m) @ self.rot.T
 
-    def vec_to_local(self, vec_enu: np.ndarray) -> np.ndarray:
-        return np.asarray(vec_enu) @ self.rot.T
-
     def to_mission_enu(self, local_enu_m: np.ndarray) -> np.ndarray:
         return np.asarray(local_enu_m) @ self.rot + self.offset_m
 

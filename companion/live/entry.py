@@ -1,4 +1,4 @@
-"""CLI glue of the live mode (the hook companion.cli looks for).
+"""CLI glue of the live mode: its options and ``run_live`` (companion.cli calls them).
 
     companion --mission PATH [--connect NAME=URL ...] [--out DIR] [--sim-speedup K]
               [--sim-personality ardupilot|px4] [--sim-arg ARG ...] [--connect-timeout S]

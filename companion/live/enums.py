@@ -11,7 +11,6 @@ class MavCmd(IntEnum):
     DO_SET_MODE = 176
     COMPONENT_ARM_DISARM = 400
     SET_MESSAGE_INTERVAL = 511
-    REQUEST_MESSAGE = 512
 
 
 class MavResult(IntEnum):
@@ -25,24 +24,16 @@ class MavResult(IntEnum):
 
 
 class MavAutopilot(IntEnum):
-    GENERIC = 0
     ARDUPILOTMEGA = 3
     INVALID = 8
     PX4 = 12
 
 
 class MavType(IntEnum):
-    GENERIC = 0
-    QUADROTOR = 2
     GCS = 6
-    ONBOARD_CONTROLLER = 18
 
 
 class MavState(IntEnum):
-    UNINIT = 0
-    BOOT = 1
-    CALIBRATING = 2
-    STANDBY = 3
     ACTIVE = 4
 
 
@@ -66,7 +57,6 @@ class LandedState(IntEnum):
 class MsgId(IntEnum):
     HEARTBEAT = 0
     SYS_STATUS = 1
-    SYSTEM_TIME = 2
     GPS_RAW_INT = 24
     ATTITUDE = 30
     LOCAL_POSITION_NED = 32
@@ -80,10 +70,8 @@ class MsgId(IntEnum):
 class DataStream(IntEnum):
     """MAV_DATA_STREAM ids of the deprecated REQUEST_DATA_STREAM (old ArduPilot)."""
 
-    ALL = 0
     EXTENDED_STATUS = 2
     POSITION = 6
-    EXTRA1 = 10
     EXTRA3 = 12
 
 

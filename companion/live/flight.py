@@ -71,7 +71,6 @@ class TickPacer:
 @dataclass
 class FlightStats:
     ticks: int = 0
-    stale_events: int = 0
     non_finite: int = 0  # ticks with a non-finite command (never sent: ramped to a stop instead)
 
 
@@ -133,7 +132,6 @@ class ControlLoop:
                 continue
             since = self._stale_since.setdefault(v.name, now)
             if since == now:
-                self.stats.stale_events += 1
                 self.log(f"{v.name}: telemetry stale ({v.sample_age_s(now):.1f} s): excluded, commanded to stop")
             if now - since >= self.release_s:
                 self.release(v, f"no telemetry for {now - since:.1f} s")

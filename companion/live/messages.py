@@ -13,7 +13,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from companion.live.enums import DataStream, MavAutopilot, MavCmd, MavFrame, MavState, MavType
+from companion.live.enums import DataStream, MavAutopilot, MavCmd, MavFrame, MavModeFlag, MavState, MavType
 
 # type_mask bits of SET_POSITION_TARGET_LOCAL_NED (POSITION_TARGET_TYPEMASK)
 IGNORE_POSITION = 0x0007
@@ -123,7 +123,8 @@ def land(target_system: int, target_component: int = 1) -> Outgoing:
 def set_mode(target_system: int, target_component: int, main_mode: int, sub_mode: int = 0) -> Outgoing:
     """MAV_CMD_DO_SET_MODE with custom mode enabled: param2 the (main) custom mode,
     param3 the PX4 sub mode (0 for ArduPilot)."""
-    return command_long(target_system, target_component, MavCmd.DO_SET_MODE, [1, main_mode, sub_mode])
+    return command_long(target_system, target_component, MavCmd.DO_SET_MODE,
+                        [MavModeFlag.CUSTOM_MODE_ENABLED, main_mode, sub_mode])
 
 
 def set_message_interval(target_system: int, target_component: int, message_id: int,
@@ -131,11 +132,6 @@ def set_message_interval(target_system: int, target_component: int, message_id: 
     """MAV_CMD_SET_MESSAGE_INTERVAL: param1 message id, param2 interval in us (-1: disable)."""
     interval_us = -1.0 if interval_s is None else float(round(interval_s * 1e6))
     return command_long(target_system, target_component, MavCmd.SET_MESSAGE_INTERVAL, [message_id, interval_us])
-
-
-def request_message(target_system: int, target_component: int, message_id: int) -> Outgoing:
-    """MAV_CMD_REQUEST_MESSAGE: param1 message id (sent once)."""
-    return command_long(target_system, target_component, MavCmd.REQUEST_MESSAGE, [message_id])
 
 
 def request_data_stream(target_system: int, target_component: int, stream: DataStream, rate_hz: int,

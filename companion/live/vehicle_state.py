@@ -72,7 +72,6 @@ class VehicleState:
         self.custom_mode = 0
         self.system_status = 0
         self.heartbeats = 0
-        self.t_heartbeat_s: float | None = None
         # position
         self.lla: tuple[float, float, float] | None = None  # lat_deg, lon_deg, alt_m AMSL
         self._pos_enu_m: np.ndarray | None = None
@@ -176,7 +175,6 @@ class VehicleState:
         self.autopilot, self.mav_type = msg.autopilot, msg.fields["type"]  # msg.type is the message's name
         self.base_mode, self.custom_mode, self.system_status = msg.base_mode, msg.custom_mode, msg.system_status
         self.heartbeats += 1
-        self.t_heartbeat_s = self.t_any_s
 
     def handle_message_global_position_int(self, msg) -> None:
         f = msg.fields  # the hot message: plain dict look-ups
