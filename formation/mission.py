@@ -265,6 +265,15 @@ class Mission:
         """All vehicles, group after group, in file order (the core's index order)."""
         return tuple(v for g in self.groups for v in g.vehicles)
 
+    @property
+    def sysids(self) -> tuple[int, ...]:
+        """Each vehicle's MAVLink system id, in :attr:`vehicles` order: its own, or the default
+        parse_mission gave it (_assign_ids, the one home of that rule)."""
+        ids = tuple(v.sysid for v in self.vehicles if v.sysid is not None)
+        if len(ids) != len(self.vehicles):
+            raise ValueError("a vehicle has no sysid: build missions with parse_mission, which assigns them")
+        return ids
+
 
 # ---------------------------------------------------------------- parsing helpers
 

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from formation.mission import Mission, Obstacle, Origin
+from formation.networks import assign
 from formation.vehicle_model import VehicleLimits
 
 GRID_SPACING_M = 10.0
@@ -34,11 +35,13 @@ class Spawn:
 
 
 def grid_spawn(n: int) -> Spawn:
-    """N vehicles on the ground in a square grid, sysid k+1, named vehicle1..vehicleN."""
+    """N vehicles on the ground in a square grid, named vehicle1..vehicleN, with the system
+    ids a mission of N vehicles that names none gets (1..N; formation.networks.assign)."""
     cols = max(1, math.ceil(math.sqrt(n)))
     k = np.arange(n)
     pos = np.column_stack([GRID_SPACING_M * (k % cols), GRID_SPACING_M * (k // cols), np.zeros(n)])
-    return Spawn([f"vehicle{i + 1}" for i in range(n)], [i + 1 for i in range(n)], pos, np.zeros((n, 3)), pos.copy())
+    sysids = [sysid for _, sysid in assign([n])]
+    return Spawn([f"vehicle{i + 1}" for i in range(n)], sysids, pos, np.zeros((n, 3)), pos.copy())
 
 
 def mission_spawn(mission: Mission, network: str | None = None) -> Spawn:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from dataclasses import replace
 
 import pytest
 
@@ -80,6 +81,14 @@ def test_ids_repeat_across_networks_and_default_to_the_index_in_the_network():
                                                                    ("b1", "b", 1), ("b2", "b", 2)]
     assert [(n.name, n.connections) for n in m.networks] == [("a", ("udpin:0.0.0.0:14550",)),
                                                              ("b", ("udpin:0.0.0.0:14560", "udpin:0.0.0.0:14561"))]
+
+
+def test_mission_sysids_are_the_assigned_ids_and_a_vehicle_without_one_is_refused():
+    m = parse_mission(_two_networks())
+    assert m.sysids == (1, 2, 1, 2)  # what the companion expects to hear: per network, not per mission
+    group = replace(m.groups[0], vehicles=(replace(m.groups[0].vehicles[0], sysid=None),))
+    with pytest.raises(ValueError, match="has no sysid"):
+        _ = replace(m, groups=(group,)).sysids
 
 
 def test_missions_without_networks_keep_their_ids():

@@ -163,11 +163,9 @@ def signing_of(mission: Mission, mission_path: Path | None, key_file: str | None
 
 
 def check_gcs_sysid(mission: Mission, gcs_sysid: int) -> None:
-    from companion.live.runner import vehicle_sysids
-
     if not 1 <= gcs_sysid <= 255:
         raise ConnectionStringError(f"--gcs-sysid: must be 1..255, got {gcs_sysid}")
-    if gcs_sysid in vehicle_sysids(mission):
+    if gcs_sysid in mission.sysids:
         raise ConnectionStringError(f"--gcs-sysid {gcs_sysid}: a mission vehicle has that system id")
 
 

@@ -98,11 +98,6 @@ def _rounded(value: float) -> float | None:
     return round(value, 3) if math.isfinite(value) else None
 
 
-def vehicle_sysids(mission: Mission) -> list[int]:
-    """Expected system id of each vehicle: its sysid, or its index + 1."""
-    return [v.sysid if v.sysid is not None else i + 1 for i, v in enumerate(mission.vehicles)]
-
-
 class LiveRun:
     """A live run; ``run()`` returns (exit code, summary)."""
 
@@ -132,7 +127,7 @@ class LiveRun:
     def _vehicles(self, events: EventLog) -> list[VehicleState]:
         return [VehicleState(v.name, sysid, i, self.mission.origin, self.clock.now, self.clock.observe, events.log,
                              gcs_sysid=self.opt.gcs_sysid, limits=self.mission.limits)
-                for i, (v, sysid) in enumerate(zip(self.mission.vehicles, vehicle_sysids(self.mission)))]
+                for i, (v, sysid) in enumerate(zip(self.mission.vehicles, self.mission.sysids))]
 
     def _crew(self, vehicles, aps) -> Crew:
         autopilot_leaders = {g.leader_vehicle.name for g in self.mission.groups if g.leader == "autopilot"}
