@@ -10,6 +10,9 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass, field
 
+from formation.autopilot_modes import (ARDUCOPTER_MODES, PX4_MODES, arducopter_mode_name, px4_custom_mode,
+                                       px4_main_sub, px4_mode_name)
+
 # MAVLink enum values used here (copies, so this module stays free of pymavlink)
 MAV_TYPE_QUADROTOR = 2
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
@@ -28,17 +31,11 @@ MAV_RESULT_FAILED = 4
 MAV_PARAM_TYPE_INT32 = 6
 MAV_PARAM_TYPE_REAL32 = 9
 
-ARDUCOPTER_MODES: dict[str, int] = {
-    "STABILIZE": 0, "ACRO": 1, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6,
-    "CIRCLE": 7, "LAND": 9, "POSHOLD": 16, "BRAKE": 17, "SMART_RTL": 21,
-}
 ARDUCOPTER_BEHAVIOUR = {
     "STABILIZE": "hold", "ALT_HOLD": "hold", "LOITER": "hold", "POSHOLD": "hold", "GUIDED": "guided",
     "RTL": "rtl", "SMART_RTL": "rtl", "LAND": "land", "BRAKE": "brake",
 }
 
-PX4_MAIN = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6, "STABILIZED": 7}
-PX4_AUTO_SUB = {"READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6, "PRECLAND": 9}
 PX4_BEHAVIOUR = {
     "AUTO.LOITER": "hold", "OFFBOARD": "guided", "AUTO.TAKEOFF": "takeoff", "AUTO.LAND": "land",
     "AUTO.RTL": "rtl",
@@ -63,7 +60,6 @@ class Personality:
     behaviour: dict[str, str]
     boot_mode: str
     hold_mode: str
-    guided_mode: str
     land_mode: str
     rtl_mode: str
     airborne_mode: str
@@ -79,24 +75,15 @@ class Personality:
         """The HEARTBEAT custom_mode of ``mode``."""
         if self.autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:
             return ARDUCOPTER_MODES[mode]
-        main, _, sub = mode.partition(".")
-        return (PX4_MAIN[main] << 16) | ((PX4_AUTO_SUB[sub] << 24) if sub else 0)
+        return px4_custom_mode(*PX4_MODES[mode])
 
     def decode_mode(self, custom_mode: int, custom_sub: int | None = None) -> str | None:
         """Mode name of a custom mode (ArduPilot number; PX4 main in param2, sub in param3 or packed)."""
         if self.autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:
-            return next((n for n, v in ARDUCOPTER_MODES.items() if v == custom_mode), None)
+            return arducopter_mode_name(custom_mode)
         if custom_sub is None:  # packed, as in HEARTBEAT and SET_MODE
-            main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
-        else:
-            main, sub = custom_mode, custom_sub
-        main_name = next((n for n, v in PX4_MAIN.items() if v == main), None)
-        if main_name is None:
-            return None
-        if main_name != "AUTO":
-            return main_name
-        sub_name = next((n for n, v in PX4_AUTO_SUB.items() if v == sub), None)
-        return f"AUTO.{sub_name}" if sub_name else None
+            return px4_mode_name(*px4_main_sub(custom_mode))
+        return px4_mode_name(custom_mode, custom_sub)
 
     def base_mode(self, mode: str, armed: bool) -> int:
         """HEARTBEAT base_mode flags."""
@@ -129,7 +116,7 @@ _I = MAV_PARAM_TYPE_INT32
 
 ARDUPILOT = Personality(
     name="ardupilot", autopilot=MAV_AUTOPILOT_ARDUPILOTMEGA, modes=tuple(ARDUCOPTER_MODES),
-    behaviour=ARDUCOPTER_BEHAVIOUR, boot_mode="STABILIZE", hold_mode="LOITER", guided_mode="GUIDED",
+    behaviour=ARDUCOPTER_BEHAVIOUR, boot_mode="STABILIZE", hold_mode="LOITER",
     land_mode="LAND", rtl_mode="RTL", airborne_mode="GUIDED",
     armable_modes=frozenset({"STABILIZE", "ALT_HOLD", "LOITER", "POSHOLD", "GUIDED"}),
     position_modes=frozenset({"AUTO", "GUIDED", "LOITER", "RTL", "CIRCLE", "POSHOLD", "BRAKE", "SMART_RTL"}),
@@ -146,7 +133,7 @@ PX4 = Personality(
     name="px4", autopilot=MAV_AUTOPILOT_PX4,
     modes=("MANUAL", "ALTCTL", "POSCTL", "ACRO", "STABILIZED", "OFFBOARD", "AUTO.TAKEOFF", "AUTO.LOITER",
            "AUTO.MISSION", "AUTO.RTL", "AUTO.LAND"),
-    behaviour=PX4_BEHAVIOUR, boot_mode="AUTO.LOITER", hold_mode="AUTO.LOITER", guided_mode="OFFBOARD",
+    behaviour=PX4_BEHAVIOUR, boot_mode="AUTO.LOITER", hold_mode="AUTO.LOITER",
     land_mode="AUTO.LAND", rtl_mode="AUTO.RTL", airborne_mode="AUTO.LOITER",
     armable_modes=frozenset({"AUTO.LOITER", "AUTO.TAKEOFF", "OFFBOARD", "POSCTL", "ALTCTL", "MANUAL",
                              "STABILIZED", "ACRO"}),

@@ -3,9 +3,10 @@
 import pytest
 
 from companion.live import messages, phases
-from companion.live.autopilots import ARDUPILOT, PX4, Mode, px4_custom_mode
+from companion.live.autopilots import ARDUPILOT, PX4, Mode
 from companion.live.errors import CommandError, HeartbeatTimeout
 from companion.live.phases import Crew
+from formation.autopilot_modes import px4_custom_mode
 from live_fakes import ack, heartbeat, make_runtime, msg
 
 

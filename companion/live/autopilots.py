@@ -1,7 +1,8 @@
 """Autopilot strategies: how ArduPilot and PX4 name modes, take off and hold.
 
 Each strategy maps the companion's abstract modes (:class:`Mode`) to custom modes,
-builds the DO_SET_MODE message for them and reads the mode back from a heartbeat.
+builds the DO_SET_MODE message for them and reads the mode back from a heartbeat. The
+mode numbers are formation/autopilot_modes.py's, the tables the simulator imitates.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from enum import Enum
 from companion.live import messages
 from companion.live.enums import MavAutopilot
 from companion.live.messages import Outgoing
+from formation.autopilot_modes import ARDUCOPTER_MODES, PX4_MODES, px4_main_sub
 
 
 class Mode(Enum):
@@ -58,11 +60,13 @@ class Autopilot:
         return self.mode_names[self.modes[mode]]
 
 
+_ARDUCOPTER = {name: (number, 0) for name, number in ARDUCOPTER_MODES.items()}
+
 ARDUPILOT = Autopilot(
     name="ArduPilot",
-    modes={Mode.OFFBOARD: (4, 0), Mode.HOLD: (5, 0), Mode.BRAKE: (17, 0), Mode.LAND: (9, 0)},
-    mode_names={(0, 0): "STABILIZE", (4, 0): "GUIDED", (5, 0): "LOITER", (6, 0): "RTL", (9, 0): "LAND",
-                (17, 0): "BRAKE", (3, 0): "AUTO", (2, 0): "ALT_HOLD", (16, 0): "POSHOLD"},
+    modes={Mode.OFFBOARD: _ARDUCOPTER["GUIDED"], Mode.HOLD: _ARDUCOPTER["LOITER"], Mode.BRAKE: _ARDUCOPTER["BRAKE"],
+           Mode.LAND: _ARDUCOPTER["LAND"]},
+    mode_names={key: name for name, key in _ARDUCOPTER.items()},
     takeoff_by_command=True,
     setpoints_before_offboard_s=0.0,
     takeoff_alt_amsl=False,
@@ -72,24 +76,18 @@ ARDUPILOT = Autopilot(
 class _Px4(Autopilot):
     def mode_of(self, custom_mode: int) -> tuple[int, int]:
         """PX4 custom_mode = main << 16 | sub << 24."""
-        return ((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
+        return px4_main_sub(custom_mode)
 
 
 PX4 = _Px4(
     name="PX4",
-    modes={Mode.OFFBOARD: (6, 0), Mode.HOLD: (4, 3), Mode.BRAKE: (4, 3), Mode.LAND: (4, 6)},
-    mode_names={(1, 0): "MANUAL", (2, 0): "ALTCTL", (3, 0): "POSCTL", (5, 0): "ACRO", (6, 0): "OFFBOARD",
-                (7, 0): "STABILIZED", (4, 2): "AUTO.TAKEOFF", (4, 3): "AUTO.LOITER", (4, 4): "AUTO.MISSION",
-                (4, 5): "AUTO.RTL", (4, 6): "AUTO.LAND"},
+    modes={Mode.OFFBOARD: PX4_MODES["OFFBOARD"], Mode.HOLD: PX4_MODES["AUTO.LOITER"],
+           Mode.BRAKE: PX4_MODES["AUTO.LOITER"], Mode.LAND: PX4_MODES["AUTO.LAND"]},
+    mode_names={key: name for name, key in PX4_MODES.items()},
     takeoff_by_command=False,
     setpoints_before_offboard_s=1.0,
     takeoff_alt_amsl=True,
 )
-
-
-def px4_custom_mode(main: int, sub: int = 0) -> int:
-    """The heartbeat custom_mode of a PX4 (main, sub) mode."""
-    return (main << 16) | (sub << 24)
 
 
 def for_heartbeat(autopilot: int) -> Autopilot | None:

@@ -1,0 +1,50 @@
+"""Flight-mode numbers of ArduCopter and PX4 and how a HEARTBEAT's custom_mode packs them.
+
+The one home of these tables: the companion (companion/live/autopilots.py) asks for
+modes and reads them back with them, the simulator (sim_bridge/personality.py) imitates
+the autopilots with them. Plain data and integer arithmetic; no pymavlink.
+
+ArduCopter: custom_mode is the mode number (ArduCopter's ``Mode::Number``).
+PX4: a mode is a main mode and, under AUTO only, a sub mode (``px4_custom_mode.h``);
+HEARTBEAT carries them packed as ``main << 16 | sub << 24``, DO_SET_MODE as param2, param3.
+"""
+
+from __future__ import annotations
+
+ARDUCOPTER_MODES: dict[str, int] = {
+    "STABILIZE": 0, "ACRO": 1, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6,
+    "CIRCLE": 7, "LAND": 9, "POSHOLD": 16, "BRAKE": 17, "SMART_RTL": 21,
+}
+
+PX4_MAIN: dict[str, int] = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6,
+                            "STABILIZED": 7}
+PX4_AUTO_SUB: dict[str, int] = {"READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6,
+                                "PRECLAND": 9}
+PX4_MODES: dict[str, tuple[int, int]] = {
+    **{name: (main, 0) for name, main in PX4_MAIN.items() if name != "AUTO"},
+    **{f"AUTO.{name}": (PX4_MAIN["AUTO"], sub) for name, sub in PX4_AUTO_SUB.items()},
+}
+"""Every PX4 mode by name ("POSCTL", "AUTO.LOITER"): (main mode, sub mode)."""
+
+_ARDUCOPTER_NAMES = {number: name for name, number in ARDUCOPTER_MODES.items()}
+_PX4_NAMES = {key: name for name, key in PX4_MODES.items()}
+
+
+def arducopter_mode_name(custom_mode: int) -> str | None:
+    """The ArduCopter mode of a custom_mode number, None if it names none."""
+    return _ARDUCOPTER_NAMES.get(custom_mode)
+
+
+def px4_custom_mode(main: int, sub: int = 0) -> int:
+    """A PX4 (main, sub) mode packed into a HEARTBEAT custom_mode."""
+    return (main << 16) | (sub << 24)
+
+
+def px4_main_sub(custom_mode: int) -> tuple[int, int]:
+    """(main, sub) of a packed PX4 custom_mode (inverse of :func:`px4_custom_mode`)."""
+    return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+
+
+def px4_mode_name(main: int, sub: int) -> str | None:
+    """The PX4 mode of a (main, sub) pair, None if it names none; the sub mode counts only under AUTO."""
+    return _PX4_NAMES.get((main, sub if main == PX4_MAIN["AUTO"] else 0))
