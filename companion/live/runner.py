@@ -139,7 +139,7 @@ class LiveRun:
         """Fly the mission; whatever happens, stop the vehicles safely and write the outputs."""
         self.out_dir.mkdir(parents=True, exist_ok=True)
         wall0 = time.monotonic()
-        events = EventLog(self.out_dir / EVENTS, self.clock.now, echo=self.status.event)
+        events = EventLog(self.out_dir / EVENTS, self.clock.now, echo=self.status.event, capture_logging=True)
         tlog = Tlog(self.out_dir / TLOG)
         vehicles = self._vehicles(events)
         own_trap = self.signals is None
