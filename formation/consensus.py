@@ -16,7 +16,8 @@ import numpy as np
 
 
 def double_integrator() -> tuple[np.ndarray, np.ndarray]:
-    """K and Z of eq 9 (the printed K = [[0, 1], [0, 1]] is a typo: with it the velocity state would feed back into itself as a position)."""
+    """K and Z of eq 9 (the printed K = [[0, 1], [0, 1]] is a typo: with it the velocity
+    state would feed back into itself as a position)."""
     return np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[0.0], [1.0]])
 
 

@@ -150,8 +150,9 @@ def turn_limit_rad(plan: FormationPlan, pos2: np.ndarray) -> np.ndarray:
 
 
 def _apf_heading(plan: FormationPlan, pos2: np.ndarray, target: np.ndarray, nominal_heading: np.ndarray,
-                 state: ControlState, pairs: Pairs):
-    """Heading (N,) chosen by the potential field and the new smoothed potential."""
+                 state: ControlState, pairs: Pairs) -> tuple[np.ndarray, np.ndarray | None]:
+    """Heading (N,) chosen by the potential field and the new smoothed potential (None for the
+    classic field, which samples no headings)."""
     apf = plan.apf
     n = len(pos2)
     if apf.method == "classic":

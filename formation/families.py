@@ -182,7 +182,8 @@ def _through_centre(rng: np.random.Generator, n_groups: int, radius_m: tuple[flo
     jittered by up to ``goal_jitter_m`` on each axis)."""
     centre = rng.uniform(-20.0, 20.0, size=2)
     base = rng.uniform(0.0, 2 * math.pi)
-    groups, taken = [], []
+    groups: list[dict] = []
+    taken: list[np.ndarray] = []
     for gi in range(n_groups):
         angle = base + 2 * math.pi * gi / n_groups + rng.uniform(-0.3, 0.3) * math.pi / n_groups
         r = rng.uniform(*radius_m)
@@ -219,7 +220,8 @@ def obstacle_field(rng: np.random.Generator) -> Mission | None:
     heading, length = rng.uniform(0, 2 * math.pi), rng.uniform(180.0, 240.0)
     along, across = _unit(heading), _unit(heading + math.pi / 2)
     mid = rng.uniform(-20.0, 20.0, size=2)
-    groups, taken = [], []
+    groups: list[dict] = []
+    taken: list[np.ndarray] = []
     for gi in range(int(rng.integers(1, 3))):
         sign = 1.0 if gi == 0 else -1.0
         lane = 0.0 if gi == 0 else rng.choice([-1.0, 1.0]) * rng.uniform(20.0, 40.0)
@@ -285,7 +287,8 @@ def gap(rng: np.random.Generator) -> Mission | None:
         back = _draw_formation(rng, heading + math.pi, (2, 4), (12.0, 18.0))
         groups.append(_group(rng, 1, mid + length / 2 * along + lane, mid - length / 2 * along + lane, back, mode,
                              alt, taken))
-    return None if any(g is None for g in groups) else _mission(groups, obstacles, mode)
+    flown = [g for g in groups if g is not None]
+    return _mission(flown, obstacles, mode) if len(flown) == len(groups) else None
 
 
 def beside(rng: np.random.Generator) -> Mission | None:
@@ -311,7 +314,8 @@ def beside(rng: np.random.Generator) -> Mission | None:
         reach = r + SAFETY_M + rng.uniform(MARGIN_M + 0.05, 2.5)
         obstacles.append({"center_m": _r(goals[gi] + approach_distance(offsets[gi], d, reach) * d),
                           "radius_m": _mm(r)})
-    groups, taken = [], []
+    groups: list[dict] = []
+    taken: list[np.ndarray] = []
     for gi in range(n_groups):
         start = goals[gi] - rng.uniform(120.0, 180.0) * _unit(headings[gi])
         group = _group(rng, gi, start, goals[gi], offsets[gi], mode, alt, taken)
@@ -319,9 +323,9 @@ def beside(rng: np.random.Generator) -> Mission | None:
             return None
         groups.append(group)
     lo, hi = np.min(_points(groups), axis=0), np.max(_points(groups), axis=0)
-    obstacles = _place_obstacles(rng, int(rng.integers(0, 3)), lambda: rng.uniform(lo, hi), (3.0, 8.0),
-                                 _points(groups), 15.0, 2 * (SAFETY_M + MARGIN_M), obstacles)
-    return None if obstacles is None else _mission(groups, obstacles, mode)
+    placed = _place_obstacles(rng, int(rng.integers(0, 3)), lambda: rng.uniform(lo, hi), (3.0, 8.0),
+                              _points(groups), 15.0, 2 * (SAFETY_M + MARGIN_M), obstacles)
+    return None if placed is None else _mission(groups, placed, mode)
 
 
 def tight(rng: np.random.Generator) -> Mission | None:
@@ -358,7 +362,8 @@ def large(rng: np.random.Generator) -> Mission | None:
     centre = rng.uniform(-20.0, 20.0, size=2)
     base = rng.uniform(0.0, 2 * math.pi)
     radius = 120.0 + 30.0 * len(sizes)
-    groups, taken = [], []
+    groups: list[dict] = []
+    taken: list[np.ndarray] = []
     for gi, size in enumerate(sizes):
         angle = base + 2 * math.pi * gi / len(sizes) + rng.uniform(-0.3, 0.3) * math.pi / len(sizes)
         start = centre + radius * _unit(angle)
@@ -389,7 +394,9 @@ def random_crossing(rng: np.random.Generator) -> Mission | None:
     sizes[: n_total % n_groups] += 1
     sizes = np.minimum(sizes, len(RANDOM_SLOTS))
     base = rng.uniform(0, 2 * np.pi)
-    groups, taken, sysid = [], [], 1
+    groups: list[dict] = []
+    taken: list[np.ndarray] = []
+    sysid = 1
     for gi, size in enumerate(sizes):
         angle = base + 2 * np.pi * gi / n_groups + rng.uniform(-0.3, 0.3)
         start = 130.0 * np.array([np.cos(angle), np.sin(angle)])

@@ -165,7 +165,8 @@ def count_events(condition: np.ndarray, previous: np.ndarray | None = None) -> t
 # ---------------------------------------------------------------- separation and collisions
 
 
-def _separation_summary(t_s, pos_m, names, group_index, collide_m) -> dict[str, Any]:
+def _separation_summary(t_s: np.ndarray, pos_m: np.ndarray, names: Sequence[str], group_index: np.ndarray,
+                        collide_m: float) -> dict[str, Any]:
     if pos_m.shape[1] * (pos_m.shape[1] - 1) // 2 > _TREE_PAIRS:
         return _separation_summary_tree(t_s, pos_m, names, group_index, collide_m)
     n_t, n = pos_m.shape[:2]
@@ -190,7 +191,8 @@ def _separation_summary(t_s, pos_m, names, group_index, collide_m) -> dict[str, 
     }
 
 
-def _separation_summary_tree(t_s, pos_m, names, group_index, collide_m) -> dict[str, Any]:
+def _separation_summary_tree(t_s: np.ndarray, pos_m: np.ndarray, names: Sequence[str], group_index: np.ndarray,
+                             collide_m: float) -> dict[str, Any]:
     """_separation_summary for a fleet, sample by sample: the same-group pairs directly (a
     group's own pairs only), the closest pair of different groups and the pairs in contact
     from a k-d tree of the known positions (each UAV's k nearest, k one more than the
@@ -235,7 +237,8 @@ def _separation_summary_tree(t_s, pos_m, names, group_index, collide_m) -> dict[
     return {"all": min(values) if values else None, "same": same_m, "other": other_m, "events": events}
 
 
-def _obstacle_summary(t_s, pos_m, names, center_m, radius_m, uav_radius_m) -> dict[str, Any]:
+def _obstacle_summary(t_s: np.ndarray, pos_m: np.ndarray, names: Sequence[str], center_m: np.ndarray,
+                      radius_m: np.ndarray, uav_radius_m: float) -> dict[str, Any]:
     n_t, n = pos_m.shape[:2]
     m = len(radius_m)
     if m == 0:

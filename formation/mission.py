@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Collection
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 import yaml
@@ -22,12 +23,15 @@ from scipy.spatial import cKDTree
 from formation import networks as _networks
 from formation.vehicle_model import VehicleLimits
 
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
 
 class MissionError(ValueError):
     """A mission file is malformed; the message names the offending field."""
 
 
-METHODS = ("improved", "classic", "paper")
+METHODS: tuple[str, ...] = ("improved", "classic", "paper")
 
 
 @dataclass(frozen=True)
@@ -135,7 +139,7 @@ class ApfParams:
         return self.safety_filter if self.safety_filter is not None else self.method != "paper"
 
 
-VARIANT_MODIFIERS = {"+filter": {"safety_filter": True}, "-filter": {"safety_filter": False},
+VARIANT_MODIFIERS: dict[str, dict[str, Any]] = {"+filter": {"safety_filter": True}, "-filter": {"safety_filter": False},
                      "-smoothing": {"smoothing": 1.0}, "-routes": {"routes": False}}
 
 
@@ -311,7 +315,7 @@ def _mapping(value: Any, path: str) -> dict:
     return value
 
 
-def _check_keys(data: dict, path: str, allowed: set[str], required: set[str] = frozenset()) -> None:
+def _check_keys(data: dict, path: str, allowed: Collection[str], required: Collection[str] = frozenset()) -> None:
     for key in data:
         if key not in allowed:
             raise MissionError(f"{path}.{key}: unknown field (allowed: {', '.join(sorted(allowed))})")
@@ -345,12 +349,15 @@ _RULES: dict[str, tuple[float | None, bool, float | None, bool]] = {
 _BOOLEANS = {"safety_filter", "routes"}
 
 
-def _section(cls: type, data: Any, path: str, choices: dict[str, tuple[str, ...]] | None = None):
+_Section = TypeVar("_Section", bound="DataclassInstance")
+
+
+def _section(cls: type[_Section], data: Any, path: str, choices: dict[str, tuple[str, ...]] | None = None) -> _Section:
     """Parse a flat section of numbers (and string choices) into dataclass ``cls``."""
     data = _mapping(data, path)
     names = {f.name for f in fields(cls)}
     _check_keys(data, path, names)
-    kwargs = {}
+    kwargs: dict[str, Any] = {}
     for key, value in data.items():
         if choices and key in choices:
             kwargs[key] = _choice(value, f"{path}.{key}", choices[key])
@@ -383,7 +390,7 @@ def _signing(data: Any, path: str = "signing") -> Signing:
     require = data.get("require", True)
     if not isinstance(require, bool):
         raise MissionError(f"{path}.require: expected true or false, got {require!r}")
-    link_id = _number(data.get("link_id", 0), f"{path}.link_id", minimum=0, maximum=255, integer=True)
+    link_id = int(_number(data.get("link_id", 0), f"{path}.link_id", minimum=0, maximum=255, integer=True))
     return Signing(key_file=data.get("key_file"), key_env=data.get("key_env"), require=require, link_id=link_id)
 
 
@@ -399,7 +406,7 @@ def _vehicle(data: Any, path: str) -> Vehicle:
         raise MissionError(f"{path}.connection: expected a connection string, got {connection!r}")
     sysid = data.get("sysid")
     if sysid is not None:
-        sysid = _number(sysid, f"{path}.sysid", minimum=1, maximum=_networks.MAX_SYSTEMS, integer=True)
+        sysid = int(_number(sysid, f"{path}.sysid", minimum=1, maximum=_networks.MAX_SYSTEMS, integer=True))
     network = data.get("network")
     if network is not None and (not isinstance(network, str) or not network):
         raise MissionError(f"{path}.network: expected a network name, got {network!r}")
@@ -584,7 +591,7 @@ def _assign_ids(groups: tuple[Group, ...], networks: tuple[Network, ...]) -> tup
 
 def _check_cross_fields(mission: Mission) -> None:
     seen_names: dict[str, str] = {}
-    seen_sysids: dict[tuple[str | None, int], str] = {}  # (network, sysid): ids repeat across networks
+    seen_sysids: dict[tuple[str | None, int | None], str] = {}  # (network, sysid): ids repeat across networks
     for gi, group in enumerate(mission.groups):
         for vi, vehicle in enumerate(group.vehicles):
             path = f"groups[{gi}].vehicles[{vi}]"
@@ -605,9 +612,9 @@ def _check_cross_fields(mission: Mission) -> None:
     for gi, group in enumerate(mission.groups):
         for vi, vehicle in enumerate(group.vehicles):
             if vehicle.connection in owner:
-                net = owner[vehicle.connection]
+                owned_by = owner[vehicle.connection]
                 raise MissionError(f"groups[{gi}].vehicles[{vi}].connection: {vehicle.connection!r} is network "
-                                   f"{net!r}'s: give network: {net} instead")
+                                   f"{owned_by!r}'s: give network: {owned_by} instead")
     if mission.hold_s >= mission.duration_s:
         raise MissionError(f"hold_s: must be shorter than duration_s ({mission.duration_s}), got {mission.hold_s}")
     if len({g.name for g in mission.groups}) != len(mission.groups):

@@ -113,7 +113,8 @@ def safe_velocity(plan: FormationPlan, wanted2: np.ndarray, previous2: np.ndarra
     return out
 
 
-def _violated(out, s_who, s_partner, s_joint, s_n, s_rhs, h_who, h_n, h_rhs) -> bool:
+def _violated(out: np.ndarray, s_who: np.ndarray, s_partner: np.ndarray, s_joint: np.ndarray, s_n: np.ndarray,
+              s_rhs: np.ndarray, h_who: np.ndarray, h_n: np.ndarray, h_rhs: np.ndarray) -> bool:
     if s_who.size:
         along = np.einsum("pd,pd->p", out[s_who], s_n) - s_joint * np.einsum("pd,pd->p", out[s_partner], s_n)
         if np.any(s_rhs - along > _TOL_M_S):

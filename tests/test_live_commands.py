@@ -167,7 +167,7 @@ def test_streams_status_at_1_hz_and_pre_arm_status_slower_for_an_airborne_start(
     crew = Crew(rt.vehicles, rt.vehicles, {"v1": ARDUPILOT})
 
     def answer():
-        for m in _commands(link, 511)[answer.n:]:
+        for _ in _commands(link, 511)[answer.n:]:
             link.inbox.append(ack(1, 511))
         answer.n = len(_commands(link, 511))
     answer.n = 0

@@ -107,7 +107,8 @@ def test_file_errors_name_the_file_and_line(tmp_path):
     (lambda d: d["groups"][0]["vehicles"][1].update(offset_m=[0, -3]),
      "groups[0].vehicles[1].offset_m: its slot is 3.00 m from the slot of vehicles[0]"),
     (lambda d: d["obstacles"].append({"center_m": [196, 190], "radius_m": 3}),
-     "groups[0].goal_m: the final slot of vehicles[2] (goal + offset) is 1.47 m from the surface of obstacles[2]"),
+     "groups[0].goal_m: the final slot of vehicles[2] (goal + offset) is 1.47 m "
+     "from the surface of obstacles[2]"),
     (lambda d: d["groups"][0]["vehicles"][3].update(position_m=[22, 23]),
      "groups[0].vehicles[3].position_m: 3.61 m from groups[0].vehicles[0]"),
     (lambda d: d["groups"][0]["vehicles"][3].update(position_m=[75, 89]),

@@ -98,8 +98,8 @@ def test_missions_without_networks_keep_their_ids():
 
 @pytest.mark.parametrize("edit, expected", [
     (lambda d: d["groups"][1]["vehicles"][1].update(sysid=1),
-     "groups[1].vehicles[1].sysid: 1 already used by b1 on network 'b' (a vehicle without sysid gets its index + 1 "
-     "in its network)"),
+     "groups[1].vehicles[1].sysid: 1 already used by b1 on network 'b' "
+     "(a vehicle without sysid gets its index + 1 in its network)"),
     (lambda d: d["groups"][0]["vehicles"][1].update(network="c"),
      "groups[0].vehicles[1].network: unknown network 'c' (networks: a, b)"),
     (lambda d: d["groups"][0]["vehicles"][1].update(connection="udpin:0.0.0.0:9"),

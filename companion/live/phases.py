@@ -150,7 +150,7 @@ def arm_all(rt: Runtime, vehicles: list[VehicleState], timeout_s: float, retry_s
     todo = list(vehicles)
     while todo:
         pending = {v.name: rt.commands.submit(v, messages.arm(v.sysid), "arm") for v in todo}
-        rt.wait_until(lambda: all(p.done for p in pending.values()), 30.0, wall=True)
+        rt.wait_until(lambda: all(p.done for p in pending.values()), 30.0, wall=True)  # noqa: B023 - called here
         failed = []
         for v in todo:
             p = pending[v.name]

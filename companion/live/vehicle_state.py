@@ -252,7 +252,8 @@ class VehicleState:
             return  # an answer to another ground station's command
         self.acks[msg.command] = Ack(msg.result, self.t_any_s, getattr(msg, "progress", 0) or 0)
         if msg.result not in (MavResult.ACCEPTED, MavResult.IN_PROGRESS):
-            self._log(f"{self.name}: command {msg.command} result {MavResult(msg.result).name if msg.result in MavResult._value2member_map_ else msg.result}")
+            result = MavResult(msg.result).name if msg.result in MavResult._value2member_map_ else msg.result
+            self._log(f"{self.name}: command {msg.command} result {result}")
 
 
 def velocities_enu(vehicles: list[VehicleState]) -> np.ndarray:
