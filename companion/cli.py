@@ -27,10 +27,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from formation.mission import Mission, MissionError, apf_variant, load_mission
-from formation.version import version
 from companion.rundir import MISSION_COPY, SUMMARY_JSON, TRAJECTORY_CSV, RunDirError
 from companion.sweep import SweepError
+from formation.mission import Mission, MissionError, apf_variant, load_mission
+from formation.version import version
 
 EXIT_OK = 0
 EXIT_USAGE = 2

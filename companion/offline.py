@@ -22,16 +22,16 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
+from companion.rundir import Trajectory, recorder_for
 from formation import hold
 from formation.control import control_step, initial_state
 from formation.mission import Mission
 from formation.plan import FormationPlan, plan_from_mission
-from companion.rundir import Trajectory, recorder_for
 from sim_bridge.fleet_model import MODELS, FleetModel
 
 PHYSICS_DT_S = 0.02  # 50 Hz, the simulator's default physics rate

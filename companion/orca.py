@@ -28,11 +28,11 @@ import math
 
 import numpy as np
 
+from companion.offline import PHYSICS_DT_S, OfflineResult, initial_airborne_state, run_offline
 from formation.control import ALTITUDE_GAIN_1_S, leader_velocity, limited_step
 from formation.mission import Mission
 from formation.plan import FormationPlan, plan_from_mission
 from formation.vehicle_model import clip_norm
-from companion.offline import PHYSICS_DT_S, OfflineResult, initial_airborne_state, run_offline
 
 POLYGON_SIDES = 16
 TIME_HORIZON_S = 5.0  # how far ahead ORCA avoids other UAVs ...

@@ -78,7 +78,7 @@ def algebraic_connectivity(lap: np.ndarray) -> float:
     return float(eig[1]) if eig.size > 1 else 0.0
 
 
-def group_laplacian(group: "Group") -> tuple[np.ndarray, int]:
+def group_laplacian(group: Group) -> tuple[np.ndarray, int]:
     """Laplacian of a mission group's graph and the leader's node index.
 
     Raises GraphError naming the followers that have no path from the leader.

@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import math
 from bisect import bisect_right
+from collections.abc import Sequence
 from itertools import accumulate
-from typing import Sequence
 
 MAX_SYSTEMS = 254  # ids 1..254 (255 is the ground station's)
 AUTO_NAME = "net{}"  # names of the networks assigned to a mission (net1, net2, ...)

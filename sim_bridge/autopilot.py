@@ -14,8 +14,13 @@ import math
 import numpy as np
 
 from sim_bridge import messages as m
-from sim_bridge.personality import (MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED,
-                                    MAV_RESULT_FAILED, Personality)
+from sim_bridge.personality import (
+    MAV_AUTOPILOT_ARDUPILOTMEGA,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_DENIED,
+    MAV_RESULT_FAILED,
+    Personality,
+)
 from sim_bridge.world import LAND, World
 
 SEV_CRITICAL, SEV_WARNING, SEV_INFO = 2, 4, 6

@@ -7,7 +7,7 @@ use sim time; only the link's latency/jitter and peer expiry are in wall time.
 from __future__ import annotations
 
 import time
-from typing import Callable
+from collections.abc import Callable
 
 
 class SimClock:

@@ -8,13 +8,12 @@ Each handler returns a MAV_RESULT for the COMMAND_ACK; replies that are messages
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 from sim_bridge import messages as m
 from sim_bridge import streams as s
 from sim_bridge.autopilot import FORCE_MAGIC, Vehicle
-from sim_bridge.personality import (MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_FAILED,
-                                    MAV_RESULT_UNSUPPORTED)
+from sim_bridge.personality import MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_FAILED, MAV_RESULT_UNSUPPORTED
 
 NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF = 20, 21, 22
 DO_SET_MODE, DO_SET_HOME, DO_REPOSITION = 176, 179, 192

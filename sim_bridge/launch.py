@@ -73,7 +73,7 @@ class SimProcess:
             self.report_path.unlink()
         return self.report
 
-    def __enter__(self) -> "SimProcess":
+    def __enter__(self) -> SimProcess:
         return self
 
     def __exit__(self, *exc) -> None:

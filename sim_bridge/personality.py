@@ -10,8 +10,14 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass, field
 
-from formation.autopilot_modes import (ARDUCOPTER_MODES, PX4_MODES, arducopter_mode_name, px4_custom_mode,
-                                       px4_main_sub, px4_mode_name)
+from formation.autopilot_modes import (
+    ARDUCOPTER_MODES,
+    PX4_MODES,
+    arducopter_mode_name,
+    px4_custom_mode,
+    px4_main_sub,
+    px4_mode_name,
+)
 
 # MAVLink enum values used here (copies, so this module stays free of pymavlink)
 MAV_TYPE_QUADROTOR = 2

@@ -26,10 +26,10 @@ from sim_bridge.autopilot import Vehicle
 from sim_bridge.clock import SimClock
 from sim_bridge.faults import GpsGlitch, LinkFaults, Outage, in_outage
 from sim_bridge.fleet_model import FleetModel
-from sim_bridge.navigation import NAV_DEFAULTS, send_time_s, with_nav_overrides
 from sim_bridge.geo import LocalFrame
 from sim_bridge.handlers import MessageHandlers
 from sim_bridge.link import Endpoint, Link, Peer
+from sim_bridge.navigation import NAV_DEFAULTS, send_time_s, with_nav_overrides
 from sim_bridge.personality import PERSONALITIES
 from sim_bridge.signing import VehicleSigning
 from sim_bridge.spawn import Spawn

@@ -12,7 +12,7 @@ autopilot's own send grid (navigation.send_time_s), and that instant stamps the 
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from companion.live.codec import Incoming
 from companion.live.clock import FakeWall, MissionClock
+from companion.live.codec import Incoming
 from companion.live.events import EventLog
 from companion.live.runtime import Runtime
 from companion.live.vehicle_state import VehicleState

@@ -4,8 +4,14 @@ import pytest
 
 from companion.live import autopilots
 from companion.live.autopilots import Mode
-from formation.autopilot_modes import (ARDUCOPTER_MODES, PX4_MODES, arducopter_mode_name, px4_custom_mode,
-                                       px4_main_sub, px4_mode_name)
+from formation.autopilot_modes import (
+    ARDUCOPTER_MODES,
+    PX4_MODES,
+    arducopter_mode_name,
+    px4_custom_mode,
+    px4_main_sub,
+    px4_mode_name,
+)
 from sim_bridge import personality
 
 

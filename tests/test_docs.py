@@ -5,9 +5,18 @@ from pathlib import Path
 
 import pytest
 
-from formation.mission import (ApfParams, ConsensusGains, Group, HoldParams, LeaderParams, Mission, Network, Origin,
-                               Signing,
-                               Vehicle)
+from formation.mission import (
+    ApfParams,
+    ConsensusGains,
+    Group,
+    HoldParams,
+    LeaderParams,
+    Mission,
+    Network,
+    Origin,
+    Signing,
+    Vehicle,
+)
 from formation.vehicle_model import VehicleLimits
 
 DOC = (Path(__file__).resolve().parents[1] / "docs" / "missions.md").read_text()

@@ -3,8 +3,16 @@
 import numpy as np
 import pytest
 
-from formation.graph import (GraphError, adjacency_from_edges, algebraic_connectivity, degree_matrix,
-                             group_laplacian, laplacian, topology_edges, unreachable_from)
+from formation.graph import (
+    GraphError,
+    adjacency_from_edges,
+    algebraic_connectivity,
+    degree_matrix,
+    group_laplacian,
+    laplacian,
+    topology_edges,
+    unreachable_from,
+)
 from formation.mission import Group, Vehicle
 
 FIG1_EDGES = [(0, 2), (1, 2), (2, 3), (2, 4), (3, 4)]  # 1-3, 2-3, 3-4, 3-5, 4-5

@@ -13,8 +13,19 @@ import pytest
 
 from companion.rundir import read_trajectory
 from formation.mission import load_mission
-from live_procs import (MISSIONS, REPO, Sim, companion, events_text, hold_bounds, separation_margin_m, small_mission,
-                        summary, trajectory_time_s, wait_for)
+from live_procs import (
+    MISSIONS,
+    REPO,
+    Sim,
+    companion,
+    events_text,
+    hold_bounds,
+    separation_margin_m,
+    small_mission,
+    summary,
+    trajectory_time_s,
+    wait_for,
+)
 
 pytestmark = pytest.mark.integration
 

@@ -13,8 +13,19 @@ import pytest
 from pymavlink import mavutil
 
 from formation.mission import load_mission
-from live_procs import (MISSIONS, REPO, Sim, companion, events_text, free_udp_port, hold_bounds, small_mission,
-                        summary, trajectory_time_s, wait_for)
+from live_procs import (
+    MISSIONS,
+    REPO,
+    Sim,
+    companion,
+    events_text,
+    free_udp_port,
+    hold_bounds,
+    small_mission,
+    summary,
+    trajectory_time_s,
+    wait_for,
+)
 
 pytestmark = pytest.mark.integration
 
@@ -207,11 +218,11 @@ def test_gps_glitch_of_20_m_for_2_s_is_not_believed_and_flies_no_one_into_anyone
     (stopped, avoided where it last was) for those 2 s, is heard again before release_s
     (3 s) and rejoins: the believed position never carries the 20 m, nobody collides, and
     the run ends held at the goal (exit 0) with no vehicle released."""
+    import yaml
+
     from companion.rundir import read_trajectory
     from formation.metrics import formation_error_series
     from formation.plan import plan_from_mission
-
-    import yaml
 
     path = small_mission(tmp_path / "m.yaml", start="airborne", end="hold", duration_s=90)
     data = yaml.safe_load(path.read_text())

@@ -3,18 +3,17 @@ pilot take-over, and the CLI's connection handling."""
 
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 
-from formation.mission import parse_mission
-from formation.plan import plan_from_mission
 from companion.live.autopilots import ARDUPILOT
 from companion.live.entry import connections
 from companion.live.errors import ConnectionStringError
 from companion.live.flight import FORMATION, ControlLoop
 from companion.live.phases import Crew
 from companion.live.status import StatusDisplay
+from formation.mission import parse_mission
+from formation.plan import plan_from_mission
 from live_fakes import heartbeat, make_runtime, msg
 
 MISSION = {"scene": "t", "groups": [{"name": "g", "goal_m": [100, 0], "altitude_m": 10, "vehicles": [

@@ -50,13 +50,21 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from companion.offline import run_offline
+from companion.rundir import read_trajectory
 from formation import hold, metrics
 from formation.mission import load_mission
 from formation.plan import plan_from_mission
-from companion.offline import run_offline
-from companion.rundir import read_trajectory
-from live_procs import (MISSIONS, Sim, clearance_margin_m, companion, hold_bounds, separation_margin_m, small_mission,
-                        summary)
+from live_procs import (
+    MISSIONS,
+    Sim,
+    clearance_margin_m,
+    companion,
+    hold_bounds,
+    separation_margin_m,
+    small_mission,
+    summary,
+)
 
 pytestmark = pytest.mark.integration
 

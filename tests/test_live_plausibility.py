@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from formation.frames import enu_to_geodetic
-from formation.mission import Origin
-from formation.vehicle_model import VehicleLimits
 from companion.live import plausibility as pl
 from companion.live.clock import FakeWall, MissionClock
 from companion.live.vehicle_state import REJECT_LOG_N, VehicleState
+from formation.frames import enu_to_geodetic
+from formation.mission import Origin
+from formation.vehicle_model import VehicleLimits
 from live_fakes import msg
 
 ORIGIN = Origin()

@@ -195,7 +195,7 @@ def test_vehicle_state_converts_global_position_to_mission_enu():
     v = rt.vehicles[0]
     # origin default 47.397742, 8.545594, 488 m; ~11.1 m north, vx (north) 1 m/s, vz -0.5 (climbing)
     link.inbox = [msg("GLOBAL_POSITION_INT", 1, time_boot_ms=2000, lat=int(473977420 + 1000),
-                      lon=int(85455940), alt=498000, relative_alt=10000, vx=100, vy=-200, vz=-50, hdg=0)]
+                      lon=85455940, alt=498000, relative_alt=10000, vx=100, vy=-200, vz=-50, hdg=0)]
     rt.poll()
     assert v.pos_enu_m[1] == pytest.approx(11.12, abs=0.05) and abs(v.pos_enu_m[0]) < 0.01
     assert v.pos_enu_m[2] == pytest.approx(10.0, abs=0.01)

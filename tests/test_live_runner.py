@@ -6,9 +6,9 @@ import json
 
 import pytest
 
-from formation.mission import parse_mission
 from companion.live import runner
 from companion.live.runner import EXIT_INTERNAL, LiveOptions, LiveRun
+from formation.mission import parse_mission
 from live_fakes import FakeLink, ack, heartbeat, msg
 
 MISSION = {"scene": "t", "start": "airborne", "groups": [{"name": "g", "goal_m": [100, 0], "altitude_m": 10,

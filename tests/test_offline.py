@@ -19,8 +19,7 @@ import pytest
 
 from companion import cli
 from companion.offline import run_offline
-from companion.rundir import (CSV_COLUMNS, RunDirError, Trajectory, read_trajectory, save_run,
-                              write_trajectory)
+from companion.rundir import CSV_COLUMNS, RunDirError, Trajectory, read_trajectory, save_run, write_trajectory
 from formation import metrics
 from formation.mission import load_mission, parse_mission
 from formation.plan import plan_from_mission

@@ -11,16 +11,23 @@ import time
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from formation.mission import MissionError, parse_mission
-from formation.signing import (NEW_STREAM_WINDOW, SignatureCheck, SigningKeyError, key_from_env, key_from_text,
-                               key_id, load_key, timestamp_10us)
 from companion.live import messages
 from companion.live.clock import MissionClock
 from companion.live.codec import Link, LinkSigning
 from companion.live.events import EventLog
 from companion.live.runtime import Runtime
 from companion.live.vehicle_state import VehicleState
-from formation.mission import Origin
+from formation.mission import MissionError, Origin, parse_mission
+from formation.signing import (
+    NEW_STREAM_WINDOW,
+    SignatureCheck,
+    SigningKeyError,
+    key_from_env,
+    key_from_text,
+    key_id,
+    load_key,
+    timestamp_10us,
+)
 from live_procs import free_udp_port
 
 KEY = bytes(range(32))

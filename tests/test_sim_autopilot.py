@@ -10,8 +10,8 @@ import pytest
 from formation.vehicle_model import VehicleLimits
 from sim_bridge import failsafes
 from sim_bridge.autopilot import Vehicle
-from sim_bridge.personality import ARDUPILOT, PX4, MAV_RESULT_ACCEPTED as OK, MAV_RESULT_FAILED, \
-    MAV_RESULT_TEMPORARILY_REJECTED
+from sim_bridge.personality import ARDUPILOT, MAV_RESULT_FAILED, MAV_RESULT_TEMPORARILY_REJECTED, PX4
+from sim_bridge.personality import MAV_RESULT_ACCEPTED as OK
 from sim_bridge.setpoints import Target
 from sim_bridge.world import World
 

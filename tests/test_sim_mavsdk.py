@@ -226,7 +226,7 @@ class Vehicle:
     telemetry: TelemetryAsync
 
     @classmethod
-    def of(cls, sysid: int, system: System) -> "Vehicle":
+    def of(cls, sysid: int, system: System) -> Vehicle:
         return cls(sysid, system, ActionAsync(system), OffboardAsync(system), TelemetryAsync(system))
 
 

@@ -13,12 +13,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from formation.mission import load_mission
 from sim_bridge import navigation as nav
 from sim_bridge import streams as s
 from sim_bridge.fleet_model import FleetModel
 from sim_bridge.server import SimConfig, Simulator
 from sim_bridge.spawn import grid_spawn, mission_spawn
-from formation.mission import load_mission
 
 DATA = Path(__file__).resolve().parent / "data"
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"

@@ -12,10 +12,18 @@ from formation.mission import Obstacle, Origin
 from formation.vehicle_model import VehicleLimits
 from sim_bridge import messages as m
 from sim_bridge import streams as s
-from sim_bridge.faults import (FaultChannel, FaultSpecError, LinkFaults, in_outage, link_faults, parse_directional,
-                               parse_failure, parse_outage)
+from sim_bridge.faults import (
+    FaultChannel,
+    FaultSpecError,
+    LinkFaults,
+    in_outage,
+    link_faults,
+    parse_directional,
+    parse_failure,
+    parse_outage,
+)
 from sim_bridge.geo import LocalFrame
-from sim_bridge.personality import ARDUPILOT, PX4, MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32
+from sim_bridge.personality import ARDUPILOT, MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, PX4
 from sim_bridge.setpoints import Refused, Target, global_int_target, local_ned_target
 from sim_bridge.world import World
 

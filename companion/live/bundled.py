@@ -33,8 +33,8 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from formation.mission import Mission
 from companion.live.errors import LinkError
+from formation.mission import Mission
 
 _VEHICLE_LINE = re.compile(r"^vehicle sysid=(?P<sysid>\d+) name=(?P<name>\S+) port=(?P<port>\d+)\s*$")
 

@@ -39,8 +39,9 @@ from __future__ import annotations
 
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable, NamedTuple
+from typing import NamedTuple
 
 RATE_WINDOW_S = 2.0  # wall seconds of samples for a vehicle's rate
 RATE_MIN_SPAN_S = 0.2  # wall seconds of samples before a vehicle's rate counts

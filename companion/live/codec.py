@@ -20,16 +20,17 @@ import re
 import socket
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Any, BinaryIO, Callable
+from typing import Any, BinaryIO
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from formation import signing
 from companion.live.errors import ConnectionStringError, LinkError
 from companion.live.fastpath import FrameDecoder, FrameEncoder, Layout
 from companion.live.messages import Outgoing, SetpointBatch
 from companion.live.transport import open_transport, reserve_descriptors
+from formation import signing
 
 GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER
 

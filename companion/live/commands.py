@@ -12,8 +12,8 @@ simulator's speed-up); the clock is injectable.
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Callable
 
 from companion.live.enums import MavCmd, MavResult
 from companion.live.errors import CommandError

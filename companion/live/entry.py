@@ -17,9 +17,9 @@ import shlex
 import sys
 from pathlib import Path
 
-from formation.mission import Mission
 from companion.live.codec import parse_connection
 from companion.live.errors import ConnectionStringError, SigningError
+from formation.mission import Mission
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -18,7 +18,8 @@ from __future__ import annotations
 import datetime as _dt
 import logging
 import os
-from typing import Callable, Iterable, TextIO
+from collections.abc import Callable, Iterable
+from typing import TextIO
 
 LISTED = 12  # names a log line lists before it counts the rest
 LIBRARY_LEVEL = logging.WARNING  # below it, pymavlink logs per packet (e.g. each badly signed one)

@@ -19,8 +19,9 @@ made) by the caller.
 from __future__ import annotations
 
 import struct
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any, Iterable
+from typing import Any
 
 from fastcrc.crc16 import mcrf4xx
 

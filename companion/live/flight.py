@@ -23,21 +23,21 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
-from formation.control import ALTITUDE_GAIN_1_S, ControlState, control_step, initial_state, limited_step
-from formation.frames import enu_to_ned
-from formation.vehicle_model import limit_velocity
-from formation.plan import FormationPlan
 from companion.live import messages
 from companion.live.autopilots import Mode
 from companion.live.phases import Crew
 from companion.live.runtime import Runtime
 from companion.live.timing import PhaseTiming
 from companion.live.vehicle_state import VehicleState, positions_enu, velocities_enu
+from formation.control import ALTITUDE_GAIN_1_S, ControlState, control_step, initial_state, limited_step
+from formation.frames import enu_to_ned
+from formation.plan import FormationPlan
+from formation.vehicle_model import limit_velocity
 
 HOVER, CLIMB, FORMATION = "hover", "climb", "formation"
 MAX_BRAKE_TRIES = 3

@@ -14,7 +14,7 @@ that requires signing takes such a command only if the ground station signs it i
 from __future__ import annotations
 
 from collections import Counter
-from typing import Callable
+from collections.abc import Callable
 
 from companion.live.errors import LinkError
 

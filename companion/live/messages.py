@@ -8,8 +8,9 @@ Frames: velocities and accelerations are NED (north, east, down) in m/s and m/s^
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 

@@ -11,8 +11,8 @@ heartbeat time-outs are wall seconds.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from companion.live import messages
 from companion.live.autopilots import Autopilot, Mode, for_heartbeat

@@ -21,18 +21,14 @@ import math
 import time
 import traceback
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
-from formation import hold
-from formation.mission import Mission
-from formation.plan import FormationPlan, plan_from_mission
-from formation.signing import key_id
-from companion.rundir import TRAJECTORY_CSV, recorder_for, save_run, write_summary, SUMMARY_JSON
 from companion.live import messages, phases
 from companion.live.autopilots import Mode
 from companion.live.clock import MissionClock
@@ -49,6 +45,11 @@ from companion.live.status import StatusDisplay, progress_of
 from companion.live.timing import PhaseTiming
 from companion.live.trajectory_stream import TrajectoryStream
 from companion.live.vehicle_state import VehicleState
+from companion.rundir import SUMMARY_JSON, TRAJECTORY_CSV, recorder_for, save_run, write_summary
+from formation import hold
+from formation.mission import Mission
+from formation.plan import FormationPlan, plan_from_mission
+from formation.signing import key_id
 
 EXIT_OK, EXIT_DURATION, EXIT_INTERNAL, EXIT_RELEASED = 0, 1, 4, 5
 TLOG, EVENTS = "telemetry.tlog", "events.log"
@@ -477,8 +478,8 @@ class LiveRun:
 
     def _empty_summary(self) -> dict[str, Any]:
         """The offline summary's keys, all None (no formation flight took place)."""
-        from formation import metrics
         from companion.offline import initial_airborne_state
+        from formation import metrics
 
         pos, vel = initial_airborne_state(self.mission)
         keys = metrics.summarise(self.plan, np.array([0.0]), pos[None], vel[None], vel[None],

@@ -27,7 +27,8 @@ from __future__ import annotations
 
 import selectors
 import time
-from typing import Callable, Iterable, Protocol, Sequence
+from collections.abc import Callable, Iterable, Sequence
+from typing import Protocol
 
 from companion.live import messages
 from companion.live.clock import MissionClock

@@ -21,7 +21,7 @@ class SignalTrap:
         if self.signum is None:
             self.signum = signum
 
-    def install(self) -> "SignalTrap":
+    def install(self) -> SignalTrap:
         for sig in SIGNALS:
             try:
                 self._previous[sig] = signal.signal(sig, self._handler)

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import time
 from array import array
-from typing import Any, Iterable
+from collections.abc import Iterable
+from typing import Any
 
 import numpy as np
 

@@ -20,7 +20,8 @@ import select
 import selectors
 import socket
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 ErrorSink = Callable[[str, str], None]
 RECONNECT_S = 1.0

@@ -16,19 +16,24 @@ rejections) while they go on.
 from __future__ import annotations
 
 from collections import Counter, deque
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
+from companion.live import plausibility
+from companion.live.clock import Stamp
+from companion.live.enums import (
+    EKF_CONST_POS_MODE,
+    EKF_POS_HORIZ_ABS,
+    SENSOR_PREARM_CHECK,
+    LandedState,
+    MavModeFlag,
+    MavResult,
+)
 from formation.frames import displacement_enu_m, enu_to_ned, geodetic_to_enu
 from formation.mission import Origin
 from formation.vehicle_model import VehicleLimits
-from companion.live import plausibility
-from companion.live.clock import Stamp
-from companion.live.enums import (EKF_CONST_POS_MODE, EKF_POS_HORIZ_ABS, SENSOR_PREARM_CHECK, LandedState,
-                                  MavModeFlag, MavResult)
-
 
 AUTOPILOT_COMPID = 1  # MAV_COMP_ID_AUTOPILOT1
 REJECT_LOG_S = 10.0  # mission seconds between two lines of rejection counts of one vehicle...
