@@ -27,13 +27,28 @@ def mission_of(n: int):
         vehicles = []
         for k in range(min(8, n - 8 * g)):
             i = 8 * g + k
-            vehicles.append({"name": f"u{i}", "role": "leader" if k == 0 else "follower",
-                             "position_m": [12.0 * (i % side), 12.0 * (i // side)],
-                             "offset_m": [0, 0] if k == 0 else [-12.0 * (k % 3), -12.0 * (k // 3)]})
-        groups.append({"name": f"g{g}", "goal_m": [500.0 + 40.0 * (g % lanes), 500.0 + 40.0 * (g // lanes)], "altitude_m": 10, "vehicles": vehicles})
+            vehicles.append(
+                {
+                    "name": f"u{i}",
+                    "role": "leader" if k == 0 else "follower",
+                    "position_m": [12.0 * (i % side), 12.0 * (i // side)],
+                    "offset_m": [0, 0] if k == 0 else [-12.0 * (k % 3), -12.0 * (k // 3)],
+                }
+            )
+        groups.append(
+            {
+                "name": f"g{g}",
+                "goal_m": [500.0 + 40.0 * (g % lanes), 500.0 + 40.0 * (g // lanes)],
+                "altitude_m": 10,
+                "vehicles": vehicles,
+            }
+        )
     # in the middle of a grid cell: 8.5 m from the nearest start, 6.5 m from the surface
-    obstacles = [{"center_m": [12.0 * np.floor(side * x) + 6, 12.0 * np.floor(side * y) + 6], "radius_m": 2}
-                 for x in (0.25, 0.75) for y in (0.25, 0.75)]
+    obstacles = [
+        {"center_m": [12.0 * np.floor(side * x) + 6, 12.0 * np.floor(side * y) + 6], "radius_m": 2}
+        for x in (0.25, 0.75)
+        for y in (0.25, 0.75)
+    ]
     return parse_mission({"scene": f"bench-{n}", "groups": groups, "obstacles": obstacles})
 
 

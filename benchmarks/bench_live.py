@@ -69,14 +69,34 @@ def fleet_mission(n: int, rate_hz: float, mission_s: float) -> dict:
         vehicles = []
         for k in range(min(GROUP, n - GROUP * g)):
             de, dn = slots[k]
-            vehicles.append({"name": f"u{GROUP * g + k}", "role": "leader" if k == 0 else "follower",
-                             "position_m": [east + de, north + dn], "velocity_m_s": [CRUISE_M_S, 0.0],
-                             "offset_m": [de, dn]})
-        groups.append({"name": f"g{g}", "goal_m": [east + 100_000.0, north], "altitude_m": 20.0,
-                       "topology": "complete", "vehicles": vehicles})
-    return {"scene": f"fleet-{n}", "start": "airborne", "end": "hold", "time_step_s": round(1.0 / rate_hz, 6),
-            "duration_s": float(mission_s), "hold_s": 1.0, "leader": {"cruise_speed_m_s": CRUISE_M_S},
-            "groups": groups}
+            vehicles.append(
+                {
+                    "name": f"u{GROUP * g + k}",
+                    "role": "leader" if k == 0 else "follower",
+                    "position_m": [east + de, north + dn],
+                    "velocity_m_s": [CRUISE_M_S, 0.0],
+                    "offset_m": [de, dn],
+                }
+            )
+        groups.append(
+            {
+                "name": f"g{g}",
+                "goal_m": [east + 100_000.0, north],
+                "altitude_m": 20.0,
+                "topology": "complete",
+                "vehicles": vehicles,
+            }
+        )
+    return {
+        "scene": f"fleet-{n}",
+        "start": "airborne",
+        "end": "hold",
+        "time_step_s": round(1.0 / rate_hz, 6),
+        "duration_s": float(mission_s),
+        "hold_s": 1.0,
+        "leader": {"cruise_speed_m_s": CRUISE_M_S},
+        "groups": groups,
+    }
 
 
 # --------------------------------------------------------------------------- the raw pymavlink cost
@@ -95,13 +115,14 @@ def tlog_packets(path: Path, own_sysid: int = 255) -> tuple[list[bytes], list[by
             size, src = 8 + data[j + 1], data[j + 3]
         else:
             break
-        (sent if src == own_sysid else received).append(data[j:j + size])
+        (sent if src == own_sysid else received).append(data[j : j + size])
         i = j + size
     return received, sent
 
 
-def raw_costs_us(received: list[bytes], sent: list[bytes], sample: int,
-                 paced: tuple[int, float] | None = None) -> tuple[float, float]:
+def raw_costs_us(
+    received: list[bytes], sent: list[bytes], sample: int, paced: tuple[int, float] | None = None
+) -> tuple[float, float]:
     """pymavlink alone: CPU microseconds to parse one received datagram (a parser per
     vehicle, as a plain client would keep) and to pack one of the sent messages again,
     over the last ``sample`` of each. ``paced`` = (messages per tick, tick period s): one
@@ -137,7 +158,7 @@ def raw_costs_us(received: list[bytes], sent: list[bytes], sample: int,
         cpu = 0.0
         for k in range(0, len(items), per_tick):
             t0, c0 = time.perf_counter(), time.process_time()
-            work(items[k:k + per_tick])
+            work(items[k : k + per_tick])
             cpu += time.process_time() - c0
             time.sleep(max(0.0, period - (time.perf_counter() - t0)))
         costs.append(cpu / max(len(items), 1) * 1e6)
@@ -151,8 +172,9 @@ def load_now() -> str:
     return "/".join(f"{x:.1f}" for x in os.getloadavg())
 
 
-def _in_run_costs(proc: subprocess.Popen, out: Path, mission_s: float, sample: int, n: int,
-                  rate_hz: float, speedup: float) -> tuple[float, float] | None:
+def _in_run_costs(
+    proc: subprocess.Popen, out: Path, mission_s: float, sample: int, n: int, rate_hz: float, speedup: float
+) -> tuple[float, float] | None:
     """The raw costs timed while the run goes on (the same machine, the same load), once the
     formation phase is a third through, on the datagrams of telemetry.tlog so far, paced
     one tick's worth per tick period."""
@@ -168,16 +190,32 @@ def _in_run_costs(proc: subprocess.Popen, out: Path, mission_s: float, sample: i
     return None
 
 
-def run_case(mission: Path, out: Path, rate_hz: float, speedup: float, sample: int, timeout_s: float,
-             law_stub: bool = False) -> dict:
+def run_case(
+    mission: Path, out: Path, rate_hz: float, speedup: float, sample: int, timeout_s: float, law_stub: bool = False
+) -> dict:
     """Fly ``mission`` with the companion against its bundled simulators; the figures of the run
     (``law_stub``: the control law replaced by stub_law.py's cruise hold)."""
     load_before = load_now()
     t0 = time.monotonic()
     program = [str(REPO / "benchmarks" / "stub_law.py")] if law_stub else ["-m", "companion"]
-    proc = subprocess.Popen([sys.executable, *program, "--mission", str(mission), "--out", str(out),
-                             "--no-status", "--no-figures", "--sim-speedup", f"{speedup:g}"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, cwd=REPO)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            *program,
+            "--mission",
+            str(mission),
+            "--out",
+            str(out),
+            "--no-status",
+            "--no-figures",
+            "--sim-speedup",
+            f"{speedup:g}",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=REPO,
+    )
     try:
         planned = load_mission(mission)
         in_run = _in_run_costs(proc, out, planned.duration_s / speedup, sample, len(planned.vehicles), rate_hz, speedup)
@@ -202,23 +240,37 @@ def run_case(mission: Path, out: Path, rate_hz: float, speedup: float, sample: i
     sims = report.get("networks") or ({None: report} if report else {})
     phase_s = timing.get("formation_wall_s") or 0.0
     return {
-        "vehicles": n, "rate_hz": rate_hz,
-        "exit_code": proc.returncode, "end_reason": summary.get("end_reason"), "wall_s": round(wall, 1),
-        "ticks": ticks, "skipped": timing.get("skipped_ticks"), "missed_pct": timing.get("missed_ticks_pct"),
+        "vehicles": n,
+        "rate_hz": rate_hz,
+        "exit_code": proc.returncode,
+        "end_reason": summary.get("end_reason"),
+        "wall_s": round(wall, 1),
+        "ticks": ticks,
+        "skipped": timing.get("skipped_ticks"),
+        "missed_pct": timing.get("missed_ticks_pct"),
         "latency_ms": timing.get("tick_latency_ms"),
-        "latency_without_step_ms": timing.get("tick_latency_without_step_ms"), "step_ms": timing.get("control_step_ms"),
+        "latency_without_step_ms": timing.get("tick_latency_without_step_ms"),
+        "step_ms": timing.get("control_step_ms"),
         "companion_cpu_pct": round(100 * cpu / phase_s, 1) if phase_s else None,
         "step_cpu_pct": round(100 * step_cpu / phase_s, 1) if phase_s else None,
-        "sim_processes": len(sims), "sim_cpu_pct": round(100 * (report.get("cpu_s") or 0.0) / wall, 1),
-        "sim_max_lag_s": report.get("max_lag_s"), "sim_collisions": summary.get("sim_collisions"),
-        "rss_peak_mb": timing.get("rss_peak_mb"), "messages_in": timing.get("messages_in"),
-        "messages_out": timing.get("messages_out"), "parse_us": round(parse_us, 2), "pack_us": round(pack_us, 2),
+        "sim_processes": len(sims),
+        "sim_cpu_pct": round(100 * (report.get("cpu_s") or 0.0) / wall, 1),
+        "sim_max_lag_s": report.get("max_lag_s"),
+        "sim_collisions": summary.get("sim_collisions"),
+        "rss_peak_mb": timing.get("rss_peak_mb"),
+        "messages_in": timing.get("messages_in"),
+        "messages_out": timing.get("messages_out"),
+        "parse_us": round(parse_us, 2),
+        "pack_us": round(pack_us, 2),
         "raw_timed": "in the run" if in_run else "after the run",
-        "parse_us_after": round(after[0], 2), "pack_us_after": round(after[1], 2),
-        "companion_us_per_vehicle_tick": round(companion_us, 1), "raw_us_per_vehicle_tick": round(raw_us, 1),
+        "parse_us_after": round(after[0], 2),
+        "pack_us_after": round(after[1], 2),
+        "companion_us_per_vehicle_tick": round(companion_us, 1),
+        "raw_us_per_vehicle_tick": round(raw_us, 1),
         "ratio": round(companion_us / raw_us, 2) if raw_us else None,
         "ratio_hot": round(companion_us / raw_hot_us, 2) if raw_hot_us else None,
-        "load_before": load_before, "load_after": load_now(),
+        "load_before": load_before,
+        "load_after": load_now(),
         "stderr_tail": stderr[-400:] if proc.returncode > 1 else "",
     }
 
@@ -230,15 +282,18 @@ def machine() -> str:
     cpu = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")), "?")
     import numpy
 
-    return (f"{os.cpu_count()} CPUs ({cpu}), Python {platform.python_version()}, numpy {numpy.__version__}, "
-            f"{platform.platform()}")
+    return (
+        f"{os.cpu_count()} CPUs ({cpu}), Python {platform.python_version()}, numpy {numpy.__version__}, "
+        f"{platform.platform()}"
+    )
 
 
 def others() -> str:
     """The busiest processes not of this benchmark (what else was running)."""
     try:
-        out = subprocess.run(["ps", "-eo", "pcpu,comm", "--sort=-pcpu", "--no-headers"], capture_output=True,
-                             text=True, timeout=5).stdout.splitlines()
+        out = subprocess.run(
+            ["ps", "-eo", "pcpu,comm", "--sort=-pcpu", "--no-headers"], capture_output=True, text=True, timeout=5
+        ).stdout.splitlines()
     except (OSError, subprocess.SubprocessError):
         return "?"
     return ", ".join(" ".join(line.split()[::-1]) + "%" for line in out[:5])
@@ -249,9 +304,11 @@ def _ms(d: dict | None, key: str) -> str:
 
 
 def table(rows: list[dict]) -> str:
-    head = ("| vehicles | rate | sims | missed ticks | tick latency p50 / p99 | without the step p50 / p99 "
-            "| control step p50 / p99 | companion CPU (step) | sims CPU | companion / raw per vehicle-tick "
-            "| ratio | peak RSS | load |")
+    head = (
+        "| vehicles | rate | sims | missed ticks | tick latency p50 / p99 | without the step p50 / p99 "
+        "| control step p50 / p99 | companion CPU (step) | sims CPU | companion / raw per vehicle-tick "
+        "| ratio | peak RSS | load |"
+    )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in rows:
         lines.append(
@@ -261,7 +318,8 @@ def table(rows: list[dict]) -> str:
             f"| {_ms(r['step_ms'], 'p50')} / {_ms(r['step_ms'], 'p99')} ms "
             f"| {r['companion_cpu_pct']} % ({r['step_cpu_pct']} %) | {r['sim_cpu_pct']} % "
             f"| {r['companion_us_per_vehicle_tick']} / {r['raw_us_per_vehicle_tick']} us | {r['ratio']} "
-            f"| {r['rss_peak_mb']} MiB | {r['load_before']} |")
+            f"| {r['rss_peak_mb']} MiB | {r['load_before']} |"
+        )
     return "\n".join(lines)
 
 
@@ -281,8 +339,11 @@ def main() -> None:
     ap.add_argument("--swarm-speedup", type=float, default=1.0)
     ap.add_argument("--sample", type=int, default=20000, help="messages of each direction timed with pymavlink")
     ap.add_argument("--json", metavar="PATH", help="write every figure here too")
-    ap.add_argument("--law-stub", action="store_true",
-                    help="the control law replaced by a cruise hold (benchmarks/stub_law.py): the MAVLink shell alone")
+    ap.add_argument(
+        "--law-stub",
+        action="store_true",
+        help="the control law replaced by a cruise hold (benchmarks/stub_law.py): the MAVLink shell alone",
+    )
     args = ap.parse_args()
     print(f"machine: {machine()}", flush=True)
     print(f"busiest processes at the start: {others()}", flush=True)
@@ -300,8 +361,9 @@ def main() -> None:
             else:
                 timeout, speedup = 1200.0, args.swarm_speedup
             row = run_case(path, Path(tmp) / f"run-{label}-{hz:g}", hz, speedup, args.sample, timeout, args.law_stub)
-            row["label"] = (label + ("" if speedup == 1.0 else f" ({speedup:g}x)")
-                            + (" (law stub)" if args.law_stub else ""))
+            row["label"] = (
+                label + ("" if speedup == 1.0 else f" ({speedup:g}x)") + (" (law stub)" if args.law_stub else "")
+            )
             rows.append(row)
             print(json.dumps(row), flush=True)
     print(f"busiest processes at the end: {others()}", flush=True)

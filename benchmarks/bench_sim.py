@@ -139,12 +139,26 @@ def cpu_s(pid: int) -> float:
 
 
 def start_sim(n: int, personality: str, rate_hz: float, report: Path) -> tuple[subprocess.Popen[str], dict[int, int]]:
-    cmd = [*sim_command(), "--vehicles", str(n), "--base-port", "0", "--personality", personality,
-           "--ready-after-s", "0", "--rate-hz", str(rate_hz), "--report", str(report)]
+    cmd = [
+        *sim_command(),
+        "--vehicles",
+        str(n),
+        "--base-port",
+        "0",
+        "--personality",
+        personality,
+        "--ready-after-s",
+        "0",
+        "--rate-hz",
+        str(rate_hz),
+        "--report",
+        str(report),
+    ]
     err_path = report.with_suffix(".stderr")
     with err_path.open("w") as err:
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, stdin=subprocess.DEVNULL,
-                                text=True, start_new_session=True)
+        proc = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=err, stdin=subprocess.DEVNULL, text=True, start_new_session=True
+        )
     ports: dict[int, int] = {}
     sel = selectors.DefaultSelector()
     sel.register(proc.stdout, selectors.EVENT_READ)
@@ -262,7 +276,9 @@ def run_count(n: int, personality: str, rate_hz: float, stream_hz: float, warmup
     result["stream_hz"] = stream_hz
     result["clock_rate"] = clock_rate
     want_hz = 0.9 * stream_hz * clock_rate  # the vehicle streams at stream_hz of its own clock
-    result["real_time"] = bool(result["rtf"] >= 0.98 and result["gpi_min_hz"] >= want_hz and result["lpn_min_hz"] >= want_hz)
+    result["real_time"] = bool(
+        result["rtf"] >= 0.98 and result["gpi_min_hz"] >= want_hz and result["lpn_min_hz"] >= want_hz
+    )
     return result
 
 
@@ -276,12 +292,18 @@ def machine() -> dict[str, str]:
             if line.startswith("model name"):
                 model = line.split(":", 1)[1].strip()
                 break
-    return {"nproc": str(os.cpu_count()), "cpu": model, "python": platform.python_version(),
-            "platform": platform.platform()}
+    return {
+        "nproc": str(os.cpu_count()),
+        "cpu": model,
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+    }
 
 
-HEADER = ("| vehicles | GPI Hz mean / worst | LPN Hz mean / worst | real-time factor | sim max lag | sim CPU "
-          "| client CPU | streams acked | real time |")
+HEADER = (
+    "| vehicles | GPI Hz mean / worst | LPN Hz mean / worst | real-time factor | sim max lag | sim CPU "
+    "| client CPU | streams acked | real time |"
+)
 
 
 def _lag(lag_s: float | None) -> str:
@@ -301,8 +323,11 @@ def table(results: list[dict]) -> str:
 
 
 def headroom_table(rows: list[tuple[str, dict]]) -> str:
-    out = ["| personality | vehicles | requested Hz per stream | GPI Hz mean / worst | LPN Hz mean / worst "
-           "| position msgs/s | real-time factor | sim CPU | real time |", "|" + "---|" * 9]
+    out = [
+        "| personality | vehicles | requested Hz per stream | GPI Hz mean / worst | LPN Hz mean / worst "
+        "| position msgs/s | real-time factor | sim CPU | real time |",
+        "|" + "---|" * 9,
+    ]
     for name, r in rows:
         out.append(
             f"| {name} | {r['n']} | {r['stream_hz']:g} | {r['gpi_mean_hz']:.1f} / {r['gpi_min_hz']:.1f} "
@@ -330,8 +355,12 @@ def run_headroom(runs: dict[str, tuple[list[dict], list[str]]], args: argparse.N
     return rows
 
 
-def write_docs(path: Path, runs: dict[str, tuple[list[dict], list[str]]], args: argparse.Namespace,
-               headroom: list[tuple[str, dict]] | None = None) -> None:
+def write_docs(
+    path: Path,
+    runs: dict[str, tuple[list[dict], list[str]]],
+    args: argparse.Namespace,
+    headroom: list[tuple[str, dict]] | None = None,
+) -> None:
     """Replace (or append) the '## Simulator' section of ``path`` with these runs."""
     m = machine()
     lines = [
@@ -354,14 +383,25 @@ def write_docs(path: Path, runs: dict[str, tuple[list[dict], list[str]]], args: 
     ]
     for personality, (results, failures) in runs.items():
         served = [r["n"] for r in results if r["real_time"]]
-        lines += ["", f"### {personality}", "", table(results), "",
-                  f"Largest count served in real time: {max(served) if served else 'none'}."]
+        lines += [
+            "",
+            f"### {personality}",
+            "",
+            table(results),
+            "",
+            f"Largest count served in real time: {max(served) if served else 'none'}.",
+        ]
         lines += ([""] + [f"- {f}" for f in failures]) if failures else []
     if headroom:
-        lines += ["", "### Headroom", "",
-                  "The largest real-time count again with faster position streams (`--headroom-hz "
-                  f"{args.headroom_hz}`): the position messages per second one process sustains.",
-                  "", headroom_table(headroom)]
+        lines += [
+            "",
+            "### Headroom",
+            "",
+            "The largest real-time count again with faster position streams (`--headroom-hz "
+            f"{args.headroom_hz}`): the position messages per second one process sustains.",
+            "",
+            headroom_table(headroom),
+        ]
     lines.append("")
     section = "\n".join(lines)
     text = path.read_text() if path.exists() else "# Benchmarks\n\n"
@@ -385,8 +425,11 @@ def run_personality(personality: str, args: argparse.Namespace) -> tuple[list[di
             failures.append(f"N={n}: {e}")
             continue
         results.append(r)
-        print(f"{personality} N={n}: rtf {r['rtf']:.3f}, GPI worst {r['gpi_min_hz']:.1f} Hz, "
-              f"sim CPU {100 * r['sim_cpu']:.0f} %, max lag {_lag(r['max_lag_s'])}", flush=True)
+        print(
+            f"{personality} N={n}: rtf {r['rtf']:.3f}, GPI worst {r['gpi_min_hz']:.1f} Hz, "
+            f"sim CPU {100 * r['sim_cpu']:.0f} %, max lag {_lag(r['max_lag_s'])}",
+            flush=True,
+        )
     return results, failures
 
 
@@ -398,8 +441,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--stream-hz", type=float, default=10.0, help="requested rate of each position stream")
     p.add_argument("--warmup-s", type=float, default=3.0)
     p.add_argument("--measure-s", type=float, default=6.0)
-    p.add_argument("--headroom-hz", default="25,50", help="stream rates to retry the largest real-time count at "
-                   "(comma-separated, empty: none)")
+    p.add_argument(
+        "--headroom-hz",
+        default="25,50",
+        help="stream rates to retry the largest real-time count at (comma-separated, empty: none)",
+    )
     p.add_argument("--write-docs", type=Path, default=None, help="update the 'Simulator' section of this file")
     args = p.parse_args(argv)
     personalities = args.personality.split(",")

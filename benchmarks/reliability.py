@@ -68,30 +68,59 @@ def _ms(vehicle_ms: float, speedup: float) -> str:
     return f"{vehicle_ms / speedup:g}"
 
 
-CASES = {c.name: c for c in (
-    Case("nominal", "no fault"),
-    Case("loss", "20 % of datagrams lost, each direction", ("--loss", "0.2")),
-    Case("latency", "100 +- 50 ms one-way latency (vehicle time), each direction",
-         ("--latency-ms", "{latency}", "--jitter-ms", "{jitter}")),
-    # a 10 s outage is longer than release_s (3 s): the vehicle is released (BRAKE / Hold) and the run exits 5
-    Case("follower_outage", "the first follower's link cut for 10 s",
-         ("--outage", f"{FOLLOWER}:{FAULT_T_S:g}:{FAULT_T_S + 10:g}"), exit_codes=(5,)),
-    # the followers then hold around the released leader where it stopped, if their slots there can be held
-    # (next to an obstacle they may not be: the run ends at duration_s, still exit 5)
-    Case("leader_outage", "the leader's link cut for 10 s",
-         ("--outage", f"{LEADER}:{FAULT_T_S:g}:{FAULT_T_S + 10:g}"), exit_codes=(5,), end_reasons=("hold", "duration")),
-    # 20 m east: 8 m beyond the second follower's slot (12 m east of the first follower's)
-    Case("gps_glitch", "the first follower reports itself 20 m east for 2 s",
-         ("--gps-glitch", f"{FOLLOWER}:{FAULT_T_S:g}:{FAULT_T_S + 2:g}:20,0")),
-    # across the scenes' north-east course: mean wind towards the south-east
-    Case("wind", "8 m/s crosswind (towards the south-east), 2 m/s gusts (tau 3 s)",
-         ("--wind-m-s", "5.657,-5.657", "--gust-std-m-s", "2")),
-    Case("kill", "companion SIGKILLed mid-flight, autopilot defaults", kill=True,
-         kill_end_mode={"ardupilot": "GUIDED", "px4": "AUTO.LOITER"}),
-    Case("kill_gcs_failsafe", "companion SIGKILLed mid-flight, GCS failsafe on (FS_GCS_ENABLE 5 / NAV_DLL_ACT 3: land)",
-         kill=True, params={"ardupilot": {"FS_GCS_ENABLE": 5}, "px4": {"NAV_DLL_ACT": 3}},
-         kill_end_mode={"ardupilot": "LAND", "px4": "AUTO.LAND"}),
-)}
+CASES = {
+    c.name: c
+    for c in (
+        Case("nominal", "no fault"),
+        Case("loss", "20 % of datagrams lost, each direction", ("--loss", "0.2")),
+        Case(
+            "latency",
+            "100 +- 50 ms one-way latency (vehicle time), each direction",
+            ("--latency-ms", "{latency}", "--jitter-ms", "{jitter}"),
+        ),
+        # a 10 s outage is longer than release_s (3 s): the vehicle is released (BRAKE / Hold) and the run exits 5
+        Case(
+            "follower_outage",
+            "the first follower's link cut for 10 s",
+            ("--outage", f"{FOLLOWER}:{FAULT_T_S:g}:{FAULT_T_S + 10:g}"),
+            exit_codes=(5,),
+        ),
+        # the followers then hold around the released leader where it stopped, if their slots there can be held
+        # (next to an obstacle they may not be: the run ends at duration_s, still exit 5)
+        Case(
+            "leader_outage",
+            "the leader's link cut for 10 s",
+            ("--outage", f"{LEADER}:{FAULT_T_S:g}:{FAULT_T_S + 10:g}"),
+            exit_codes=(5,),
+            end_reasons=("hold", "duration"),
+        ),
+        # 20 m east: 8 m beyond the second follower's slot (12 m east of the first follower's)
+        Case(
+            "gps_glitch",
+            "the first follower reports itself 20 m east for 2 s",
+            ("--gps-glitch", f"{FOLLOWER}:{FAULT_T_S:g}:{FAULT_T_S + 2:g}:20,0"),
+        ),
+        # across the scenes' north-east course: mean wind towards the south-east
+        Case(
+            "wind",
+            "8 m/s crosswind (towards the south-east), 2 m/s gusts (tau 3 s)",
+            ("--wind-m-s", "5.657,-5.657", "--gust-std-m-s", "2"),
+        ),
+        Case(
+            "kill",
+            "companion SIGKILLed mid-flight, autopilot defaults",
+            kill=True,
+            kill_end_mode={"ardupilot": "GUIDED", "px4": "AUTO.LOITER"},
+        ),
+        Case(
+            "kill_gcs_failsafe",
+            "companion SIGKILLed mid-flight, GCS failsafe on (FS_GCS_ENABLE 5 / NAV_DLL_ACT 3: land)",
+            kill=True,
+            params={"ardupilot": {"FS_GCS_ENABLE": 5}, "px4": {"NAV_DLL_ACT": 3}},
+            kill_end_mode={"ardupilot": "LAND", "px4": "AUTO.LAND"},
+        ),
+    )
+}
 
 
 def sim_args(case: Case, speedup: float) -> list[str]:
@@ -116,8 +145,9 @@ def set_params(ports: dict[int, int], params: dict[str, float], personality: str
                 while True:
                     if time.monotonic() > deadline:
                         raise RuntimeError(f"vehicle {sysid}: no PARAM_VALUE for {name}")
-                    wire = struct.unpack("<f", struct.pack("<i", int(value)))[0] if personality == "px4" \
-                        else float(value)
+                    wire = (
+                        struct.unpack("<f", struct.pack("<i", int(value)))[0] if personality == "px4" else float(value)
+                    )
                     conn.mav.param_set_send(sysid, 1, name.encode(), wire, mavutil.mavlink.MAV_PARAM_TYPE_INT32)
                     m = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.5)
                     if m is not None and m.get_srcSystem() == sysid and m.param_id == name:
@@ -132,8 +162,10 @@ def await_vehicle_time(ports: dict[int, int], t_s: float, timeout_s: float) -> f
     ``t_s`` (0: as soon as each has reported once); returns the smallest reading seen last."""
     from pymavlink import mavutil
 
-    conns = {sysid: mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=250,
-                                               source_component=190) for sysid, port in ports.items()}
+    conns = {
+        sysid: mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=250, source_component=190)
+        for sysid, port in ports.items()
+    }
     latest = {sysid: -1.0 for sysid in ports}
     deadline = time.monotonic() + timeout_s
     asked = 0.0
@@ -182,15 +214,39 @@ def fly(case: Case, scene: str, personality: str, out: Path, speedup: float = 5.
     mission = REPO / "missions" / f"{scene}.yaml"
     run = out / "run"
     t0 = time.monotonic()
-    sim = SimProcess(["--mission", str(mission), "--base-port", "0", "--speedup", f"{speedup:g}",
-                      "--personality", personality, "--seed", str(seed), *sim_args(case, speedup)])
+    sim = SimProcess(
+        [
+            "--mission",
+            str(mission),
+            "--base-port",
+            "0",
+            "--speedup",
+            f"{speedup:g}",
+            "--personality",
+            personality,
+            "--seed",
+            str(seed),
+            *sim_args(case, speedup),
+        ]
+    )
     try:
         if case.params.get(personality):
             set_params(sim.ports, case.params[personality], personality)
-        connects = [a for sysid, port in sim.ports.items()
-                    for a in ("--connect", f"{sim.names[sysid]}=udpout:127.0.0.1:{port}")]
-        cmd = [sys.executable, "-m", "companion", "--mission", str(mission), "--out", str(run), "--no-status",
-               "--no-figures", *connects]
+        connects = [
+            a for sysid, port in sim.ports.items() for a in ("--connect", f"{sim.names[sysid]}=udpout:127.0.0.1:{port}")
+        ]
+        cmd = [
+            sys.executable,
+            "-m",
+            "companion",
+            "--mission",
+            str(mission),
+            "--out",
+            str(run),
+            "--no-status",
+            "--no-figures",
+            *connects,
+        ]
         with open(out / "companion.stderr", "w") as err, open(out / "companion.stdout", "w") as stdout:
             proc = subprocess.Popen(cmd, stdout=stdout, stderr=err, cwd=REPO)
             try:
@@ -220,8 +276,7 @@ def fly(case: Case, scene: str, personality: str, out: Path, speedup: float = 5.
     return row(case, scene, personality, proc.returncode, s, report, stderr, time.monotonic() - t0)
 
 
-def row(case: Case, scene: str, personality: str, code: int, s: dict, report: dict, stderr: str,
-        wall_s: float) -> dict:
+def row(case: Case, scene: str, personality: str, code: int, s: dict, report: dict, stderr: str, wall_s: float) -> dict:
     """The table's row: the companion's view and the simulator's ground truth."""
     released = s.get("released") or {}
     if case.kill:
@@ -232,22 +287,34 @@ def row(case: Case, scene: str, personality: str, code: int, s: dict, report: di
         if code == 0:
             outcome = "completed: held at the goal"
         elif code == 5:
-            outcome = "completed, released " + ", ".join(f"{n} ({r['why']}; ended {r.get('end_mode')})"
-                                                         for n, r in released.items())
+            outcome = "completed, released " + ", ".join(
+                f"{n} ({r['why']}; ended {r.get('end_mode')})" for n, r in released.items()
+            )
         else:
             outcome = f"failed: exit {code}, end_reason {s.get('end_reason')}"
         ok = code in case.exit_codes and s.get("end_reason") in case.end_reasons and report["collisions"] == 0
-    chatter = [ln for ln in stderr.splitlines() if ln and not ln.startswith(("[", "companion: error:", "run directory"))]
+    chatter = [
+        ln for ln in stderr.splitlines() if ln and not ln.startswith(("[", "companion: error:", "run directory"))
+    ]
     return {
-        "case": case.name, "scene": scene, "personality": personality, "outcome": outcome, "as_expected": ok,
-        "exit_code": code, "end_reason": s.get("end_reason"), "released": sorted(released),
-        "sim_collisions": report["collisions"], "sim_min_separation_m": report["min_separation_m"],
+        "case": case.name,
+        "scene": scene,
+        "personality": personality,
+        "outcome": outcome,
+        "as_expected": ok,
+        "exit_code": code,
+        "end_reason": s.get("end_reason"),
+        "released": sorted(released),
+        "sim_collisions": report["collisions"],
+        "sim_min_separation_m": report["min_separation_m"],
         "sim_min_obstacle_clearance_m": report["min_obstacle_clearance_m"],
         "reported_min_separation_m": s.get("min_separation_m"),
         "formation_error_final_rms_m": s.get("formation_error_final_rms_m"),
-        "sim_duration_s": s.get("sim_duration_s"), "end_states": end_states(report),
+        "sim_duration_s": s.get("sim_duration_s"),
+        "end_states": end_states(report),
         "end_modes": dict(collections.Counter(v["mode"] for v in report["per_vehicle"].values())),
-        "stderr_chatter": chatter[:5], "wall_s": round(wall_s, 1),
+        "stderr_chatter": chatter[:5],
+        "wall_s": round(wall_s, 1),
     }
 
 
@@ -257,15 +324,22 @@ def _fmt(x, digits: int = 2) -> str:
 
 def markdown(rows: list[dict], speedup: float) -> str:
     """The table of docs/reliability.md."""
-    head = ("| case | scene | autopilot | outcome | exit | sim collisions | true min separation m | "
-            "min obstacle clearance m | end states (simulator) |\n|---|---|---|---|---|---|---|---|---|\n")
-    lines = [f"| {r['case']} | {r['scene']} | {r['personality']} | {r['outcome']}"
-             f"{'' if r['as_expected'] else ' **(not as expected)**'} | {r['exit_code']} | {r['sim_collisions']} | "
-             f"{_fmt(r['sim_min_separation_m'])} | {_fmt(r['sim_min_obstacle_clearance_m'])} | {r['end_states']} |"
-             for r in rows]
-    return (f"{TABLE_BEGIN}\n{head}" + "\n".join(lines)
-            + f"\n\n`python benchmarks/reliability.py --speedup {speedup:g}`: {len(rows)} flights, "
-            f"{sum(r['as_expected'] for r in rows)} as expected.\n{TABLE_END}")
+    head = (
+        "| case | scene | autopilot | outcome | exit | sim collisions | true min separation m | "
+        "min obstacle clearance m | end states (simulator) |\n|---|---|---|---|---|---|---|---|---|\n"
+    )
+    lines = [
+        f"| {r['case']} | {r['scene']} | {r['personality']} | {r['outcome']}"
+        f"{'' if r['as_expected'] else ' **(not as expected)**'} | {r['exit_code']} | {r['sim_collisions']} | "
+        f"{_fmt(r['sim_min_separation_m'])} | {_fmt(r['sim_min_obstacle_clearance_m'])} | {r['end_states']} |"
+        for r in rows
+    ]
+    return (
+        f"{TABLE_BEGIN}\n{head}"
+        + "\n".join(lines)
+        + f"\n\n`python benchmarks/reliability.py --speedup {speedup:g}`: {len(rows)} flights, "
+        f"{sum(r['as_expected'] for r in rows)} as expected.\n{TABLE_END}"
+    )
 
 
 def write_docs(path: Path, table: str) -> None:
@@ -278,8 +352,9 @@ def _names(text: str, known, option: str) -> list[str]:
     names = [n.strip() for n in text.split(",") if n.strip()]
     bad = [n for n in names if n not in known]
     if bad or not names:
-        raise SystemExit(f"reliability.py: {option}: unknown {', '.join(bad) or 'empty list'} "
-                         f"(known: {', '.join(known)})")
+        raise SystemExit(
+            f"reliability.py: {option}: unknown {', '.join(bad) or 'empty list'} (known: {', '.join(known)})"
+        )
     return names
 
 
@@ -296,16 +371,22 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.speedup <= 0 or args.jobs < 1:
         raise SystemExit("reliability.py: --speedup must be > 0 and --jobs >= 1")
-    plan = [(CASES[c], sc, p) for c in _names(args.cases, CASES, "--cases")
-            for sc in _names(args.scenes, SCENES, "--scenes")
-            for p in _names(args.personalities, PERSONALITIES, "--personalities")]
+    plan = [
+        (CASES[c], sc, p)
+        for c in _names(args.cases, CASES, "--cases")
+        for sc in _names(args.scenes, SCENES, "--scenes")
+        for p in _names(args.personalities, PERSONALITIES, "--personalities")
+    ]
 
     def one(item):
         case, scene, personality = item
         r = fly(case, scene, personality, args.out / f"{case.name}-{scene}-{personality}", args.speedup, args.seed)
-        print(f"{r['case']:18s} {r['scene']:8s} {r['personality']:9s} exit {r['exit_code']} "
-              f"collisions {r['sim_collisions']} min sep {_fmt(r['sim_min_separation_m'])} m "
-              f"{'ok' if r['as_expected'] else 'NOT AS EXPECTED'} ({r['wall_s']:.0f} s): {r['outcome']}", flush=True)
+        print(
+            f"{r['case']:18s} {r['scene']:8s} {r['personality']:9s} exit {r['exit_code']} "
+            f"collisions {r['sim_collisions']} min sep {_fmt(r['sim_min_separation_m'])} m "
+            f"{'ok' if r['as_expected'] else 'NOT AS EXPECTED'} ({r['wall_s']:.0f} s): {r['outcome']}",
+            flush=True,
+        )
         return r
 
     with ThreadPoolExecutor(args.jobs) as pool:

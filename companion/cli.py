@@ -46,22 +46,32 @@ def run_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="companion",
         description="Fly UAV groups in formation (second-order consensus + improved APF). "
-                    "'companion report DIR' re-draws the figures of a run directory; "
-                    "'companion sweep --out DIR' flies seeded random missions offline (--help there).",
+        "'companion report DIR' re-draws the figures of a run directory; "
+        "'companion sweep --out DIR' flies seeded random missions offline (--help there).",
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {version()}")
     parser.add_argument("--mission", required=True, metavar="PATH", help="mission YAML file")
-    parser.add_argument("--offline", action="store_true",
-                        help="simulate with the core and the vehicle model only (no MAVLink)")
-    parser.add_argument("--apf", default=None, metavar="METHOD",
-                        help="override the mission's method: improved, classic or paper (the paper as written), "
-                             "optionally with +filter, -filter, -smoothing or -routes (the ablation's variants)")
-    parser.add_argument("--out", metavar="DIR", type=Path, default=None,
-                        help="run directory (default: runs/<scene>-<UTC timestamp>)")
+    parser.add_argument(
+        "--offline", action="store_true", help="simulate with the core and the vehicle model only (no MAVLink)"
+    )
+    parser.add_argument(
+        "--apf",
+        default=None,
+        metavar="METHOD",
+        help="override the mission's method: improved, classic or paper (the paper as written), "
+        "optionally with +filter, -filter, -smoothing or -routes (the ablation's variants)",
+    )
+    parser.add_argument(
+        "--out", metavar="DIR", type=Path, default=None, help="run directory (default: runs/<scene>-<UTC timestamp>)"
+    )
     parser.add_argument("--no-figures", action="store_true", help="skip drawing the PNG figures")
-    parser.add_argument("--vehicle-model", choices=("ideal", "ardupilot", "px4"), default="ideal",
-                        help="with --offline: the vehicles' response and navigation errors (default ideal: the "
-                             "core's own model, exact reports; ardupilot/px4: the bundled simulator's autopilot models)")
+    parser.add_argument(
+        "--vehicle-model",
+        choices=("ideal", "ardupilot", "px4"),
+        default="ideal",
+        help="with --offline: the vehicles' response and navigation errors (default ideal: the "
+        "core's own model, exact reports; ardupilot/px4: the bundled simulator's autopilot models)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="with --offline: seed of the vehicle model's noise")
     from companion.live.entry import add_arguments
 
@@ -70,8 +80,9 @@ def run_parser() -> argparse.ArgumentParser:
 
 
 def report_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="companion report",
-                                     description="re-draw the figures of a run directory and print its summary")
+    parser = argparse.ArgumentParser(
+        prog="companion report", description="re-draw the figures of a run directory and print its summary"
+    )
     parser.add_argument("run_dir", metavar="DIR", type=Path, help="a run directory written by companion")
     return parser
 
@@ -107,15 +118,30 @@ def _run_offline(mission: Mission, mission_path: Path, args: argparse.Namespace,
     from formation.metrics import ground_truth
 
     result = run_offline(mission, args.apf, vehicle_model=args.vehicle_model, seed=args.seed)
-    extra = {"mode": "offline", "apf_method": args.apf or result.plan.apf.method, "vehicle_model": args.vehicle_model,
-             "seed": args.seed, "end_reason": result.end_reason, "exit_code": result.exit_code,
-             "error": None if result.exit_code == EXIT_OK else
-             f"the goal was not held within duration_s = {mission.duration_s:g} s",
-             "mission_file": str(mission_path)}
+    extra = {
+        "mode": "offline",
+        "apf_method": args.apf or result.plan.apf.method,
+        "vehicle_model": args.vehicle_model,
+        "seed": args.seed,
+        "end_reason": result.end_reason,
+        "exit_code": result.exit_code,
+        "error": None
+        if result.exit_code == EXIT_OK
+        else f"the goal was not held within duration_s = {mission.duration_s:g} s",
+        "mission_file": str(mission_path),
+    }
     if result.true_pos_m is not None:
         extra["truth"] = ground_truth(result.plan, result.trajectory.t_s, result.true_pos_m)
-    summary = save_run(out_dir, plan=result.plan, trajectory=result.trajectory, scene=mission.scene,
-                       mission_path=mission_path, wall_s=result.wall_s, extra=extra, figures=not args.no_figures)
+    summary = save_run(
+        out_dir,
+        plan=result.plan,
+        trajectory=result.trajectory,
+        scene=mission.scene,
+        mission_path=mission_path,
+        wall_s=result.wall_s,
+        extra=extra,
+        figures=not args.no_figures,
+    )
     print_summary(summary, out_dir)
     return result.exit_code
 
@@ -150,8 +176,10 @@ def report(run_dir: Path) -> int:
     method = summary.get("apf_method")
     plan = plan_from_mission(mission, method if isinstance(method, str) else None)
     if tuple(plan.names) != traj.names:
-        raise CompanionError(f"{run_dir / TRAJECTORY_CSV}: vehicles {', '.join(traj.names)} do not match "
-                             f"the mission's {', '.join(plan.names)}")
+        raise CompanionError(
+            f"{run_dir / TRAJECTORY_CSV}: vehicles {', '.join(traj.names)} do not match "
+            f"the mission's {', '.join(plan.names)}"
+        )
     draw_figures(run_dir, traj, plan, title=f"{mission.scene}, {method} APF" if method else mission.scene)
     print_summary(summary, run_dir)
     return EXIT_OK

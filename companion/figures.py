@@ -79,8 +79,15 @@ def trajectories(traj: Trajectory, plan: FormationPlan, title: str, path: Path) 
         lead = plan.is_leader[i]
         style = _GROUP_STYLES[plan.group_index[i] % len(_GROUP_STYLES)]
         label = traj.names[i] if (not lead or "leader" in traj.names[i]) else f"{traj.names[i]} (leader)"
-        ax.plot(xy[:, 0], xy[:, 1], style, color=colours[i], lw=(2.2 if lead else 1.3) / (2 if many else 1),
-                label=label, zorder=3)
+        ax.plot(
+            xy[:, 0],
+            xy[:, 1],
+            style,
+            color=colours[i],
+            lw=(2.2 if lead else 1.3) / (2 if many else 1),
+            label=label,
+            zorder=3,
+        )
         ax.plot(*traj.pos_m[0, i, :2], "o", color=colours[i], ms=3 if many else 5, zorder=4)
         ax.plot(*traj.pos_m[-1, i, :2], "s", color=colours[i], ms=3 if many else 5, mec="k", zorder=4)
     followers = np.nonzero(~plan.is_leader)[0] if not many else np.zeros(0, dtype=int)
@@ -90,8 +97,15 @@ def trajectories(traj: Trajectory, plan: FormationPlan, title: str, path: Path) 
             ax.plot(xy[:, 0], xy[:, 1], "-", color="0.45", lw=0.7, alpha=0.8, zorder=2)
             ax.plot(*xy[1], ".", color=colours[i], ms=6, zorder=4)
         for lead in np.nonzero(plan.is_leader)[0] if not many else ():
-            ax.annotate(f"t={traj.t_s[k]:.0f} s", traj.pos_m[k, lead, :2], xytext=(6, -10),
-                        textcoords="offset points", fontsize=7, color="0.25", zorder=5)
+            ax.annotate(
+                f"t={traj.t_s[k]:.0f} s",
+                traj.pos_m[k, lead, :2],
+                xytext=(6, -10),
+                textcoords="offset points",
+                fontsize=7,
+                color="0.25",
+                zorder=5,
+            )
     goals = np.unique(plan.goals_m[plan.is_leader], axis=0)
     ax.plot(goals[:, 0], goals[:, 1], "*", color="gold", mec="k", ms=16, zorder=5, label="goal")
     ax.set_aspect("equal", adjustable="datalim")
@@ -99,9 +113,11 @@ def trajectories(traj: Trajectory, plan: FormationPlan, title: str, path: Path) 
     ax.set_ylabel("y north (m)")
     ax.grid(alpha=0.3)
     if traj.n <= MAX_LEGEND_VEHICLES:
-        extra = [Line2D([], [], marker="o", ls="", color="k", label="start"),
-                 Line2D([], [], marker="s", ls="", color="w", mec="k", label="end"),
-                 Line2D([], [], color="0.45", lw=0.7, label="formation snapshots (leader-follower)")]
+        extra = [
+            Line2D([], [], marker="o", ls="", color="k", label="start"),
+            Line2D([], [], marker="s", ls="", color="w", mec="k", label="end"),
+            Line2D([], [], color="0.45", lw=0.7, label="formation snapshots (leader-follower)"),
+        ]
         if len(plan.obstacle_radius_m):
             extra.append(Line2D([], [], color="0.5", ls=":", label=f"obstacle + {plan.safety_distance_m:g} m"))
         handles, _ = ax.get_legend_handles_labels()
@@ -168,8 +184,14 @@ def obstacle_distances(traj: Trajectory, plan: FormationPlan, title: str, path: 
                 ax.plot(t, clear[:, i].min(axis=1), "-", color=colours[i], lw=0.8)
                 continue
             for m in range(clear.shape[2]):
-                ax.plot(t, clear[:, i, m], _GROUP_STYLES[m % len(_GROUP_STYLES)], color=colours[i], lw=1,
-                        label=f"{traj.names[i]} - obstacle {m}")
+                ax.plot(
+                    t,
+                    clear[:, i, m],
+                    _GROUP_STYLES[m % len(_GROUP_STYLES)],
+                    color=colours[i],
+                    lw=1,
+                    label=f"{traj.names[i]} - obstacle {m}",
+                )
     _distance_axes(axes, plan.safety_distance_m, plan.uav_radius_m, 4 * plan.safety_distance_m)
     if many:
         axes[0].plot([], [], "-", color="0.3", label="each UAV: nearest obstacle")
@@ -210,14 +232,20 @@ def formation_error(traj: Trajectory, plan: FormationPlan, title: str, path: Pat
     if followers.size:
         rms = metrics.formation_rms_series(pos, plan.leader_index, plan.offsets_m, ~plan.is_leader)
         ax.plot(t, rms, "-", color="0.75", lw=4.5, label="RMS, all followers", zorder=1)
-        formed = metrics.time_to_formation(traj.t_s, metrics.formation_rms_series(
-            traj.pos_m, plan.leader_index, plan.offsets_m, ~plan.is_leader))
+        formed = metrics.time_to_formation(
+            traj.t_s, metrics.formation_rms_series(traj.pos_m, plan.leader_index, plan.offsets_m, ~plan.is_leader)
+        )
         if formed is not None:
             ax.axvline(traj.t_s[0] + formed, color="k", ls=":", lw=1, label=f"formed for good: {formed:.1f} s")
     for i in followers:
         ax.plot(t, err[:, i], "-", color=colours[i], lw=1.1, label=traj.names[i], zorder=2)
-    ax.axhline(metrics.FORMATION_THRESHOLD_M, color="red", ls="--", lw=1,
-               label=f"formed: RMS < {metrics.FORMATION_THRESHOLD_M:g} m")
+    ax.axhline(
+        metrics.FORMATION_THRESHOLD_M,
+        color="red",
+        ls="--",
+        lw=1,
+        label=f"formed: RMS < {metrics.FORMATION_THRESHOLD_M:g} m",
+    )
     ax.set_yscale("symlog", linthresh=1.0)
     top = max(2.0, float(np.nanmax(err)) * 1.2) if err.size else 2.0
     ax.set_ylim(0, top)

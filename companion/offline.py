@@ -77,9 +77,16 @@ def formation_controller(vel_m_s: np.ndarray) -> Controller:
     return control
 
 
-def run_offline(mission: Mission, apf_method: str | None = None, physics_dt_s: float = PHYSICS_DT_S, *,
-                vehicle_model: str = "ideal", seed: int = 0, controller: Controller | None = None,
-                plan: FormationPlan | None = None) -> OfflineResult:
+def run_offline(
+    mission: Mission,
+    apf_method: str | None = None,
+    physics_dt_s: float = PHYSICS_DT_S,
+    *,
+    vehicle_model: str = "ideal",
+    seed: int = 0,
+    controller: Controller | None = None,
+    plan: FormationPlan | None = None,
+) -> OfflineResult:
     """Fly ``mission`` offline (``apf_method`` overrides the mission's APF method) with
     ``controller`` (default: the core's law) on ``vehicle_model`` (seeded by ``seed``)."""
     if vehicle_model not in MODELS:
@@ -114,5 +121,4 @@ def run_offline(mission: Mission, apf_method: str | None = None, physics_dt_s: f
         for _ in range(substeps):
             fleet.step(vel_cmd, acc_cmd, sub_dt)
     wall_s = time.perf_counter() - start
-    return OfflineResult(recorder.trajectory(), plan, end_reason, wall_s,
-                         None if truth is None else np.stack(truth))
+    return OfflineResult(recorder.trajectory(), plan, end_reason, wall_s, None if truth is None else np.stack(truth))

@@ -83,8 +83,14 @@ def _simulator(plan: FormationPlan, pos2: np.ndarray, dt_s: float):
         raise OrcaUnavailable("the ORCA baseline needs pyrvo: pip install 'formation-companion[orca]'") from None
     sim = pyrvo.RVOSimulator()
     sim.set_time_step(dt_s)
-    sim.set_agent_defaults(NEIGHBOUR_DIST_M, MAX_NEIGHBOURS, TIME_HORIZON_S, TIME_HORIZON_OBSTACLE_S,
-                           plan.safety_distance_m / 2, plan.limits.max_speed_m_s)
+    sim.set_agent_defaults(
+        NEIGHBOUR_DIST_M,
+        MAX_NEIGHBOURS,
+        TIME_HORIZON_S,
+        TIME_HORIZON_OBSTACLE_S,
+        plan.safety_distance_m / 2,
+        plan.limits.max_speed_m_s,
+    )
     for p in pos2:
         sim.add_agent((float(p[0]), float(p[1])))
     for centre, radius in zip(plan.obstacle_center_m, plan.obstacle_radius_m):
@@ -108,8 +114,9 @@ def orca_velocity(sim, plan: FormationPlan, pos2: np.ndarray, vel2: np.ndarray) 
     return out
 
 
-def run_orca(mission: Mission, physics_dt_s: float = PHYSICS_DT_S, *, vehicle_model: str = "ideal",
-             seed: int = 0) -> OfflineResult:
+def run_orca(
+    mission: Mission, physics_dt_s: float = PHYSICS_DT_S, *, vehicle_model: str = "ideal", seed: int = 0
+) -> OfflineResult:
     """Fly ``mission`` offline with ORCA (the offline loop of :func:`companion.offline.run_offline`
     with this controller); the result's plan is the mission's (improved APF parameters unused)."""
     plan = plan_from_mission(mission)
@@ -127,5 +134,6 @@ def run_orca(mission: Mission, physics_dt_s: float = PHYSICS_DT_S, *, vehicle_mo
         previous = cmd_vel
         return cmd_vel, cmd_acc
 
-    return run_offline(mission, physics_dt_s=physics_dt_s, vehicle_model=vehicle_model, seed=seed,
-                       controller=control, plan=plan)
+    return run_offline(
+        mission, physics_dt_s=physics_dt_s, vehicle_model=vehicle_model, seed=seed, controller=control, plan=plan
+    )

@@ -32,8 +32,21 @@ import numpy as np
 from formation import metrics
 from formation.plan import FormationPlan
 
-CSV_COLUMNS = ("time_s", "vehicle", "group", "role", "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s",
-               "cmd_vx_m_s", "cmd_vy_m_s", "cmd_vz_m_s")
+CSV_COLUMNS = (
+    "time_s",
+    "vehicle",
+    "group",
+    "role",
+    "x_m",
+    "y_m",
+    "z_m",
+    "vx_m_s",
+    "vy_m_s",
+    "vz_m_s",
+    "cmd_vx_m_s",
+    "cmd_vy_m_s",
+    "cmd_vz_m_s",
+)
 TRAJECTORY_CSV = "trajectory.csv"
 SUMMARY_JSON = "summary.json"
 MISSION_COPY = "mission.yaml"
@@ -89,8 +102,11 @@ class TrajectoryRecorder:
             raise ValueError(f"expected (N, 3) arrays with N = {n}, got {np.shape(pos_m)}")
         row = self._buffer[self._buffered]
         row[0] = t_s
-        row[1:1 + 3 * n], row[1 + 3 * n:1 + 6 * n], row[1 + 6 * n:] = (np.ravel(pos_m), np.ravel(vel_m_s),
-                                                                       np.ravel(cmd_vel_m_s))
+        row[1 : 1 + 3 * n], row[1 + 3 * n : 1 + 6 * n], row[1 + 6 * n :] = (
+            np.ravel(pos_m),
+            np.ravel(vel_m_s),
+            np.ravel(cmd_vel_m_s),
+        )
         self._buffered += 1
         self._count += 1
         if self._buffered == len(self._buffer):
@@ -98,7 +114,7 @@ class TrajectoryRecorder:
 
     def _flush(self) -> None:
         if self._buffered:
-            self._spool.write(memoryview(self._buffer[:self._buffered]).cast("B"))
+            self._spool.write(memoryview(self._buffer[: self._buffered]).cast("B"))
             self._buffered = 0
         self._spool.flush()
 
@@ -110,9 +126,16 @@ class TrajectoryRecorder:
             empty = np.zeros((0, n, 3))
             return Trajectory(np.zeros(0), empty, empty.copy(), empty.copy(), self.names, self.groups, self.roles)
         rows = np.memmap(self._spool, dtype="<f8", mode="c", shape=(self._count, self._width))
-        block = [rows[:, 1 + 3 * n * k:1 + 3 * n * (k + 1)].reshape(self._count, n, 3) for k in range(3)]
-        return Trajectory(t_s=rows[:, 0], pos_m=block[0], vel_m_s=block[1], cmd_vel_m_s=block[2],
-                          names=self.names, groups=self.groups, roles=self.roles)
+        block = [rows[:, 1 + 3 * n * k : 1 + 3 * n * (k + 1)].reshape(self._count, n, 3) for k in range(3)]
+        return Trajectory(
+            t_s=rows[:, 0],
+            pos_m=block[0],
+            vel_m_s=block[1],
+            cmd_vel_m_s=block[2],
+            names=self.names,
+            groups=self.groups,
+            roles=self.roles,
+        )
 
 
 def recorder_for(plan: FormationPlan, group_names: tuple[str, ...]) -> TrajectoryRecorder:
@@ -174,9 +197,15 @@ def read_trajectory(path: str | Path) -> Trajectory:
     values = num.reshape(-1, n, 10)
     if not (values[:, :, 0] == values[:, :1, 0]).all():
         raise RunDirError(f"{path}: the rows of one sample must share one time_s")
-    return Trajectory(t_s=values[:, 0, 0].copy(), pos_m=values[:, :, 1:4], vel_m_s=values[:, :, 4:7],
-                      cmd_vel_m_s=values[:, :, 7:10], names=names, groups=tuple(str(g) for g in labels[:n, 1]),
-                      roles=tuple(str(r) for r in labels[:n, 2]))
+    return Trajectory(
+        t_s=values[:, 0, 0].copy(),
+        pos_m=values[:, :, 1:4],
+        vel_m_s=values[:, :, 4:7],
+        cmd_vel_m_s=values[:, :, 7:10],
+        names=names,
+        groups=tuple(str(g) for g in labels[:n, 1]),
+        roles=tuple(str(r) for r in labels[:n, 2]),
+    )
 
 
 # ---------------------------------------------------------------- summary.json and the whole directory
@@ -199,10 +228,19 @@ def read_summary(path: str | Path) -> dict[str, Any]:
     return data
 
 
-def save_run(out_dir: str | Path, *, plan: FormationPlan, trajectory: Trajectory, scene: str,
-             mission_path: str | Path | None, wall_s: float | None, extra: dict[str, Any] | None = None,
-             figures: bool = True, released: dict[str, dict[str, Any]] | None = None,
-             write_csv: bool = True) -> dict[str, Any]:
+def save_run(
+    out_dir: str | Path,
+    *,
+    plan: FormationPlan,
+    trajectory: Trajectory,
+    scene: str,
+    mission_path: str | Path | None,
+    wall_s: float | None,
+    extra: dict[str, Any] | None = None,
+    figures: bool = True,
+    released: dict[str, dict[str, Any]] | None = None,
+    write_csv: bool = True,
+) -> dict[str, Any]:
     """Write a complete run directory and return its summary.
 
     Computes the summary from the trajectory (formation.metrics.summarise; ``released``:
@@ -214,8 +252,16 @@ def save_run(out_dir: str | Path, *, plan: FormationPlan, trajectory: Trajectory
     released = released or {}
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    summary = metrics.summarise(plan, trajectory.t_s, trajectory.pos_m, trajectory.vel_m_s, trajectory.cmd_vel_m_s,
-                                scene=scene, wall_s=wall_s, released=tuple(released))
+    summary = metrics.summarise(
+        plan,
+        trajectory.t_s,
+        trajectory.pos_m,
+        trajectory.vel_m_s,
+        trajectory.cmd_vel_m_s,
+        scene=scene,
+        wall_s=wall_s,
+        released=tuple(released),
+    )
     for name, facts in released.items():
         summary["released"][name].update(facts)
     summary.update(extra or {})

@@ -27,14 +27,48 @@ from formation.mission import Mission, MissionError, parse_mission
 
 ORCA = "orca"
 EXIT_HOLD, EXIT_DURATION, EXIT_INVALID, EXIT_ERROR = 0, 1, 2, 4
-COLUMNS = ("family", "index", "seed", "method", "scene", "start", "uavs", "groups", "obstacles", "end_reason",
-           "exit_code", "error", "collisions", "min_separation_m", "min_separation_same_group_m",
-           "min_separation_other_group_m", "min_obstacle_clearance_m", "safety_breaches", "worst_breach_m",
-           "time_to_formation_s", "time_to_goal_s", "leader_goal_error_m", "formation_error_final_rms_m",
-           "final_speed_max_mps", "heading_jitter_rad_s", "sim_duration_s", "wall_s")
-_FROM_SUMMARY = ("collisions", "min_separation_m", "min_separation_same_group_m", "min_separation_other_group_m",
-                 "min_obstacle_clearance_m", "time_to_formation_s", "leader_goal_error_m",
-                 "formation_error_final_rms_m", "final_speed_max_mps", "heading_jitter_rad_s", "sim_duration_s")
+COLUMNS = (
+    "family",
+    "index",
+    "seed",
+    "method",
+    "scene",
+    "start",
+    "uavs",
+    "groups",
+    "obstacles",
+    "end_reason",
+    "exit_code",
+    "error",
+    "collisions",
+    "min_separation_m",
+    "min_separation_same_group_m",
+    "min_separation_other_group_m",
+    "min_obstacle_clearance_m",
+    "safety_breaches",
+    "worst_breach_m",
+    "time_to_formation_s",
+    "time_to_goal_s",
+    "leader_goal_error_m",
+    "formation_error_final_rms_m",
+    "final_speed_max_mps",
+    "heading_jitter_rad_s",
+    "sim_duration_s",
+    "wall_s",
+)
+_FROM_SUMMARY = (
+    "collisions",
+    "min_separation_m",
+    "min_separation_same_group_m",
+    "min_separation_other_group_m",
+    "min_obstacle_clearance_m",
+    "time_to_formation_s",
+    "leader_goal_error_m",
+    "formation_error_final_rms_m",
+    "final_speed_max_mps",
+    "heading_jitter_rad_s",
+    "sim_duration_s",
+)
 
 
 class SweepError(ValueError):
@@ -59,11 +93,21 @@ def mission_seed(sweep_seed: int, family: str, index: int) -> int:
     return int(np.random.SeedSequence(entropy).generate_state(1, dtype=np.uint32)[0])
 
 
-def plan_jobs(families: Sequence[str], count: int, sweep_seed: int, methods: Sequence[str],
-              max_duration_s: float | None = None, vehicle_model: str = "ideal") -> list[Job]:
+def plan_jobs(
+    families: Sequence[str],
+    count: int,
+    sweep_seed: int,
+    methods: Sequence[str],
+    max_duration_s: float | None = None,
+    vehicle_model: str = "ideal",
+) -> list[Job]:
     """Jobs in row order: family, then index, then method."""
-    return [Job(f, k, mission_seed(sweep_seed, f, k), m, max_duration_s, vehicle_model)
-            for f in families for k in range(count) for m in methods]
+    return [
+        Job(f, k, mission_seed(sweep_seed, f, k), m, max_duration_s, vehicle_model)
+        for f in families
+        for k in range(count)
+        for m in methods
+    ]
 
 
 def mission_data(family: str, seed: int, max_duration_s: float | None = None) -> dict[str, Any]:
@@ -114,8 +158,13 @@ def run_job(job: Job) -> dict[str, Any]:
     except (FamilyError, MissionError) as exc:
         row.update(end_reason="error", exit_code=EXIT_INVALID, error=f"invalid mission: {exc}")
     else:
-        row.update(scene=mission.scene, start=mission.start, uavs=len(mission.vehicles), groups=len(mission.groups),
-                   obstacles=len(mission.obstacles))
+        row.update(
+            scene=mission.scene,
+            start=mission.start,
+            uavs=len(mission.vehicles),
+            groups=len(mission.groups),
+            obstacles=len(mission.obstacles),
+        )
         try:
             row.update(_measure(mission, _fly(mission, job)))
         except Exception as exc:  # a failing mission is a row, never the end of the sweep
@@ -129,12 +178,17 @@ def _measure(mission: Mission, result) -> dict[str, Any]:
     summary = metrics.summarise(plan, traj.t_s, traj.pos_m, traj.vel_m_s, traj.cmd_vel_m_s, scene=mission.scene)
     breaches, worst = metrics.safety_breaches(plan, traj.pos_m)
     out = {key: _round(summary[key]) for key in _FROM_SUMMARY}
-    out.update(end_reason=result.end_reason, exit_code=EXIT_HOLD if result.end_reason == "hold" else EXIT_DURATION,
-               safety_breaches=breaches, worst_breach_m=_round(worst),
-               time_to_goal_s=metrics.time_to_goal(plan, traj.t_s, traj.pos_m))
+    out.update(
+        end_reason=result.end_reason,
+        exit_code=EXIT_HOLD if result.end_reason == "hold" else EXIT_DURATION,
+        safety_breaches=breaches,
+        worst_breach_m=_round(worst),
+        time_to_goal_s=metrics.time_to_goal(plan, traj.t_s, traj.pos_m),
+    )
     if result.true_pos_m is not None:  # safety is judged on the truth, not on what the vehicles reported
-        out.update({key: _round(value) for key, value in
-                    metrics.ground_truth(plan, traj.t_s, result.true_pos_m).items()})
+        out.update(
+            {key: _round(value) for key, value in metrics.ground_truth(plan, traj.t_s, result.true_pos_m).items()}
+        )
     return out
 
 
@@ -156,8 +210,10 @@ class Progress:
         self.errors += row["end_reason"] == "error"
         elapsed = time.monotonic() - self.start
         left = elapsed / self.done * (self.total - self.done)
-        text = (f"sweep: {self.done}/{self.total} ({100 * self.done // self.total} %), {self.errors} errors, "
-                f"{elapsed:.0f} s elapsed, about {left:.0f} s left")
+        text = (
+            f"sweep: {self.done}/{self.total} ({100 * self.done // self.total} %), {self.errors} errors, "
+            f"{elapsed:.0f} s elapsed, about {left:.0f} s left"
+        )
         if self.tty:
             self.stream.write("\r" + text + ("\n" if self.done == self.total else ""))
         elif self.done == self.total or (10 * self.done) // self.total > (10 * (self.done - 1)) // self.total:
@@ -167,13 +223,21 @@ class Progress:
 
 def _crashed_row(job: Job, exc: BaseException) -> dict[str, Any]:
     row = dict.fromkeys(COLUMNS)
-    row.update(family=job.family, index=job.index, seed=job.seed, method=job.method, end_reason="error",
-               exit_code=EXIT_ERROR, error=f"worker failed: {_one_line(exc)}")
+    row.update(
+        family=job.family,
+        index=job.index,
+        seed=job.seed,
+        method=job.method,
+        end_reason="error",
+        exit_code=EXIT_ERROR,
+        error=f"worker failed: {_one_line(exc)}",
+    )
     return row
 
 
-def run_jobs(jobs: Sequence[Job], workers: int, on_row: Callable[[dict], None] = lambda row: None,
-             ray_address: str | None = None) -> list[dict[str, Any]]:
+def run_jobs(
+    jobs: Sequence[Job], workers: int, on_row: Callable[[dict], None] = lambda row: None, ray_address: str | None = None
+) -> list[dict[str, Any]]:
     """Every job's row, in job order: in this process (workers == 1), in a pool of
     ``workers`` processes, or as Ray tasks (``ray_address``; "local" starts an instance)."""
     if ray_address is not None:

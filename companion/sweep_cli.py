@@ -39,26 +39,49 @@ def sweep_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="companion sweep",
         description="Fly seeded random missions of several families offline, in parallel, and write "
-                    "results.csv, results.json, summary.md and histograms (docs/sweep.md).")
-    parser.add_argument("--families", default=",".join(FAMILIES),
-                        help=f"comma-separated families (default: all: {','.join(FAMILIES)})")
+        "results.csv, results.json, summary.md and histograms (docs/sweep.md).",
+    )
+    parser.add_argument(
+        "--families", default=",".join(FAMILIES), help=f"comma-separated families (default: all: {','.join(FAMILIES)})"
+    )
     parser.add_argument("--count", type=int, default=10, help="missions per family (default 10)")
     parser.add_argument("--seed", type=int, default=0, help="sweep seed; mission seeds derive from it (default 0)")
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
-    parser.add_argument("--apf", default="improved",
-                        help="comma-separated methods: improved, classic, paper, their ablation variants (e.g. "
-                             "improved-filter, paper+filter) and 'orca' (default improved)")
-    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1,
-                        help="processes (default: all cores); 1 runs in this process")
-    parser.add_argument("--ray", metavar="ADDRESS", default=None,
-                        help="run the jobs on a Ray cluster at ADDRESS ('local' starts one; needs the ray extra)")
-    parser.add_argument("--keep-missions", action="store_true",
-                        help="write every mission flown as DIR/missions/<family>-<seed>.yaml")
-    parser.add_argument("--max-duration-s", type=float, default=None, metavar="S",
-                        help="cap every mission's duration_s at S (a quick look; longer missions end 'duration')")
-    parser.add_argument("--vehicle-model", choices=("ideal", "ardupilot", "px4"), default="ideal",
-                        help="the vehicles' response and estimator errors (default ideal); safety figures are "
-                             "then of the true positions")
+    parser.add_argument(
+        "--apf",
+        default="improved",
+        help="comma-separated methods: improved, classic, paper, their ablation variants (e.g. "
+        "improved-filter, paper+filter) and 'orca' (default improved)",
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="processes (default: all cores); 1 runs in this process",
+    )
+    parser.add_argument(
+        "--ray",
+        metavar="ADDRESS",
+        default=None,
+        help="run the jobs on a Ray cluster at ADDRESS ('local' starts one; needs the ray extra)",
+    )
+    parser.add_argument(
+        "--keep-missions", action="store_true", help="write every mission flown as DIR/missions/<family>-<seed>.yaml"
+    )
+    parser.add_argument(
+        "--max-duration-s",
+        type=float,
+        default=None,
+        metavar="S",
+        help="cap every mission's duration_s at S (a quick look; longer missions end 'duration')",
+    )
+    parser.add_argument(
+        "--vehicle-model",
+        choices=("ideal", "ardupilot", "px4"),
+        default="ideal",
+        help="the vehicles' response and estimator errors (default ideal); safety figures are "
+        "then of the true positions",
+    )
     parser.add_argument("--no-figures", action="store_true", help="skip the histograms")
     return parser
 
@@ -79,8 +102,10 @@ def _methods(text: str) -> list[str]:
         from companion.orca import available
 
         if not available():
-            print("companion sweep: orca skipped: pyrvo is not installed (pip install 'formation-companion[orca]')",
-                  file=sys.stderr)
+            print(
+                "companion sweep: orca skipped: pyrvo is not installed (pip install 'formation-companion[orca]')",
+                file=sys.stderr,
+            )
             methods.remove(ORCA)
             if not methods:
                 raise SweepError("--apf: nothing left to fly without orca")
@@ -106,10 +131,19 @@ def sweep(argv: Sequence[str]) -> int:
     progress = Progress(len(jobs))
     started = time.perf_counter()
     rows = run_jobs(jobs, args.workers, progress.update, args.ray)
-    meta = {"families": families, "count": args.count, "seed": args.seed, "methods": methods,
-            "workers": args.workers, "ray": args.ray, "max_duration_s": args.max_duration_s,
-            "vehicle_model": args.vehicle_model,
-            "jobs": len(jobs), "wall_s": round(time.perf_counter() - started, 3), "cpu_count": os.cpu_count()}
+    meta = {
+        "families": families,
+        "count": args.count,
+        "seed": args.seed,
+        "methods": methods,
+        "workers": args.workers,
+        "ray": args.ray,
+        "max_duration_s": args.max_duration_s,
+        "vehicle_model": args.vehicle_model,
+        "jobs": len(jobs),
+        "wall_s": round(time.perf_counter() - started, 3),
+        "cpu_count": os.cpu_count(),
+    }
     sweep_report.write_all(args.out, rows, meta, figures=not args.no_figures, keep_missions=args.keep_missions)
     print((args.out / sweep_report.SUMMARY_MD).read_text(encoding="utf-8"), end="")
     print(f"sweep directory: {args.out}", file=sys.stderr)

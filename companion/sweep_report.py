@@ -51,29 +51,55 @@ def _cells(rows: Sequence[dict]) -> list[str]:
     n = len(rows)
     held = sum(r["end_reason"] == "hold" for r in rows)
     flown = [r for r in rows if r["end_reason"] != "error"]
-    sep, clear, ttg = _values(flown, "min_separation_m"), _values(flown, "min_obstacle_clearance_m"), \
-        _values(flown, "time_to_goal_s")
+    sep, clear, ttg = (
+        _values(flown, "min_separation_m"),
+        _values(flown, "min_obstacle_clearance_m"),
+        _values(flown, "time_to_goal_s"),
+    )
     worst = _values(flown, "worst_breach_m")
     p50, p95 = np.percentile(ttg, [50, 95]) if ttg.size else (None, None)
-    return [str(n), f"{100 * held / n:.0f} %", str(n - len(flown)),
-            f"{sum(r['collisions'] for r in flown)} ({sum(r['collisions'] > 0 for r in flown)})",
-            f"{sum(r['safety_breaches'] for r in flown)} ({sum(r['safety_breaches'] > 0 for r in flown)})",
-            _fmt(worst.max() if worst.size else None), _fmt(sep.min() if sep.size else None),
-            _fmt(clear.min() if clear.size else None), f"{ttg.size}", _fmt(p50, 1), _fmt(p95, 1),
-            _fmt(float(np.mean([r["wall_s"] for r in rows])), 1)]
+    return [
+        str(n),
+        f"{100 * held / n:.0f} %",
+        str(n - len(flown)),
+        f"{sum(r['collisions'] for r in flown)} ({sum(r['collisions'] > 0 for r in flown)})",
+        f"{sum(r['safety_breaches'] for r in flown)} ({sum(r['safety_breaches'] > 0 for r in flown)})",
+        _fmt(worst.max() if worst.size else None),
+        _fmt(sep.min() if sep.size else None),
+        _fmt(clear.min() if clear.size else None),
+        f"{ttg.size}",
+        _fmt(p50, 1),
+        _fmt(p95, 1),
+        _fmt(float(np.mean([r["wall_s"] for r in rows])), 1),
+    ]
 
 
-HEADER = ("family", "method", "missions", "hold", "errors", "collisions (missions)", "breaches (missions)",
-          "worst breach m", "min sep m", "min clearance m", "arrived", "p50 time to goal s", "p95 time to goal s",
-          "wall s / mission")
+HEADER = (
+    "family",
+    "method",
+    "missions",
+    "hold",
+    "errors",
+    "collisions (missions)",
+    "breaches (missions)",
+    "worst breach m",
+    "min sep m",
+    "min clearance m",
+    "arrived",
+    "p50 time to goal s",
+    "p95 time to goal s",
+    "wall s / mission",
+)
 
 
 def _failures(rows: Sequence[dict]) -> list[str]:
     """Example seeds of every kind of failure, per family and method."""
-    kinds = (("error", lambda r: r["end_reason"] == "error"),
-             ("collision", lambda r: r["end_reason"] != "error" and r["collisions"] > 0),
-             ("breach", lambda r: r["end_reason"] != "error" and r["safety_breaches"] > 0),
-             ("no hold", lambda r: r["end_reason"] == "duration"))
+    kinds = (
+        ("error", lambda r: r["end_reason"] == "error"),
+        ("collision", lambda r: r["end_reason"] != "error" and r["collisions"] > 0),
+        ("breach", lambda r: r["end_reason"] != "error" and r["safety_breaches"] > 0),
+        ("no hold", lambda r: r["end_reason"] == "duration"),
+    )
     lines = []
     for (family, method), group in _by_cell(rows).items():
         for kind, test in kinds:
@@ -105,7 +131,8 @@ def summary_markdown(rows: Sequence[dict[str, Any]], meta: dict[str, Any]) -> st
         "",
         f"Families {', '.join(meta['families'])}; {meta['count']} missions each; seed {meta['seed']}; methods "
         f"{', '.join(meta['methods'])}; {runner}"
-        + (f"; durations capped at {meta['max_duration_s']} s" if meta.get("max_duration_s") else "") + ".",
+        + (f"; durations capped at {meta['max_duration_s']} s" if meta.get("max_duration_s") else "")
+        + ".",
         f"{meta['jobs']} runs in {meta['wall_s']:.1f} s wall time ({rate:.2f} runs/s).",
         "",
         "hold: share of missions that reached the hold; collisions and breaches: events (missions with one);"
@@ -130,10 +157,10 @@ def draw_histograms(out: Path, rows: Sequence[dict[str, Any]]) -> list[Path]:
 
     methods = list(dict.fromkeys(r["method"] for r in rows))
     paths = []
-    for key, name, label, title in (("min_separation_m", HIST_SEPARATION, "min separation (m)",
-                                     "closest UAV pair of each mission"),
-                                    ("time_to_goal_s", HIST_TIME_TO_GOAL, "time to goal (s)",
-                                     "time until the last leader reached its goal")):
+    for key, name, label, title in (
+        ("min_separation_m", HIST_SEPARATION, "min separation (m)", "closest UAV pair of each mission"),
+        ("time_to_goal_s", HIST_TIME_TO_GOAL, "time to goal (s)", "time until the last leader reached its goal"),
+    ):
         fig = Figure(figsize=(8, 4.5), dpi=100, layout="constrained")
         ax = fig.add_subplot(1, 1, 1)
         data = [_values([r for r in rows if r["method"] == m], key) for m in methods]
@@ -165,14 +192,14 @@ def write_missions(folder: Path, rows: Sequence[dict[str, Any]], max_duration_s:
         head = f"# family {family}, seed {seed} (formation.families.generate)"
         if max_duration_s is not None:
             head += f", duration_s capped at {max_duration_s}"
-        path.write_text(head + "\n" + yaml.safe_dump(data, sort_keys=False, default_flow_style=None),
-                        encoding="utf-8")
+        path.write_text(head + "\n" + yaml.safe_dump(data, sort_keys=False, default_flow_style=None), encoding="utf-8")
         paths.append(path)
     return paths
 
 
-def write_all(out: Path, rows: Sequence[dict[str, Any]], meta: dict[str, Any], figures: bool = True,
-              keep_missions: bool = False) -> None:
+def write_all(
+    out: Path, rows: Sequence[dict[str, Any]], meta: dict[str, Any], figures: bool = True, keep_missions: bool = False
+) -> None:
     out.mkdir(parents=True, exist_ok=True)
     write_csv(out / RESULTS_CSV, rows)
     write_json(out / RESULTS_JSON, rows, meta)

@@ -58,8 +58,9 @@ def consensus_accel(
     return coupling + pinned
 
 
-def without_inactive(laplacian: np.ndarray, pinning: np.ndarray, leader_index: np.ndarray,
-                     active: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def without_inactive(
+    laplacian: np.ndarray, pinning: np.ndarray, leader_index: np.ndarray, active: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """The follower Laplacian and pinning with inactive vehicles taken out of the graph.
 
     Edges to an inactive follower are dropped (its stale state must not pull on the
@@ -84,9 +85,13 @@ def without_inactive(laplacian: np.ndarray, pinning: np.ndarray, leader_index: n
     return np.diag(adj.sum(axis=1)) - adj, pin
 
 
-def step_state(pos_m: np.ndarray, vel_m_s: np.ndarray, accel_m_s2: np.ndarray, period_s: float) -> tuple[np.ndarray, np.ndarray]:
+def step_state(
+    pos_m: np.ndarray, vel_m_s: np.ndarray, accel_m_s2: np.ndarray, period_s: float
+) -> tuple[np.ndarray, np.ndarray]:
     """One step of eq 16, s((k+1)T) = Kd s(kT) + Zd a(kT), for (N, d) arrays, with the Kd
     and Zd of :func:`discretise` (the control law's consensus step)."""
     kd, zd = discretise(period_s)
-    return (kd[0, 0] * pos_m + kd[0, 1] * vel_m_s + zd[0, 0] * accel_m_s2,
-            kd[1, 0] * pos_m + kd[1, 1] * vel_m_s + zd[1, 0] * accel_m_s2)
+    return (
+        kd[0, 0] * pos_m + kd[0, 1] * vel_m_s + zd[0, 0] * accel_m_s2,
+        kd[1, 0] * pos_m + kd[1, 1] * vel_m_s + zd[1, 0] * accel_m_s2,
+    )

@@ -118,8 +118,9 @@ def _blend_weight(plan: FormationPlan, pos2: np.ndarray, pairs: Pairs) -> np.nda
     apf = plan.apf
     s = plan.safety_distance_m
     mate = pairs.kind == MATE
-    slot_gap = np.linalg.norm(plan.offsets_m[pairs.uav] - plan.offsets_m[np.where(mate, pairs.other, pairs.uav)],
-                              axis=1)
+    slot_gap = np.linalg.norm(
+        plan.offsets_m[pairs.uav] - plan.offsets_m[np.where(mate, pairs.other, pairs.uav)], axis=1
+    )
     mate_start = np.minimum(2.0 * s, s + MATE_BAND_SHARE * (slot_gap - s))
     start = np.choose(pairs.kind, [apf.blend_start_m, apf.blend_uav_start_m, mate_start])
     full = np.choose(pairs.kind, [apf.blend_full_m, apf.blend_uav_full_m, s])
@@ -149,24 +150,37 @@ def turn_limit_rad(plan: FormationPlan, pos2: np.ndarray) -> np.ndarray:
     return np.minimum(np.pi, APPROACH_TURN_RAD * d / plan.apf.goal_approach_m)
 
 
-def _apf_heading(plan: FormationPlan, pos2: np.ndarray, target: np.ndarray, nominal_heading: np.ndarray,
-                 state: ControlState, pairs: Pairs) -> tuple[np.ndarray, np.ndarray | None]:
+def _apf_heading(
+    plan: FormationPlan,
+    pos2: np.ndarray,
+    target: np.ndarray,
+    nominal_heading: np.ndarray,
+    state: ControlState,
+    pairs: Pairs,
+) -> tuple[np.ndarray, np.ndarray | None]:
     """Heading (N,) chosen by the potential field and the new smoothed potential (None for the
     classic field, which samples no headings)."""
     apf = plan.apf
     n = len(pos2)
     if apf.method == "classic":
         grad = 2.0 * apf.attraction_gain * (pos2 - target)
-        _, rep_grad = potential.classic_repulsion(pos2, pairs.uav, pairs.centre_m, pairs.radius_m,
-                                                  apf.classic_gain, apf.influence_m, n)
+        _, rep_grad = potential.classic_repulsion(
+            pos2, pairs.uav, pairs.centre_m, pairs.radius_m, apf.classic_gain, apf.influence_m, n
+        )
         force = -(grad + rep_grad)
         return np.arctan2(force[:, 1], force[:, 0]), None
     eta = potential.headings(apf.headings)
     points = potential.candidate_points(pos2, eta, apf.step_m)
     keep = pairs.kind != MATE if apf.method == "paper" else slice(None)
     total = potential.attraction(points, target, apf.attraction_gain) + potential.gaussian_repulsion(
-        points, pairs.uav[keep], pairs.centre_m[keep], pairs.radius_m[keep], pairs.sigma_m[keep], plan.uav_radius_m,
-        apf.repulsion_gain)
+        points,
+        pairs.uav[keep],
+        pairs.centre_m[keep],
+        pairs.radius_m[keep],
+        pairs.sigma_m[keep],
+        plan.uav_radius_m,
+        apf.repulsion_gain,
+    )
     # keep right: a tilt of 0.1 % of the sampled spread towards headings right of the
     # nominal one decides exact ties (two UAVs head-on on one line) the same way for both
     spread = np.ptp(total, axis=1, keepdims=True)
@@ -175,8 +189,9 @@ def _apf_heading(plan: FormationPlan, pos2: np.ndarray, target: np.ndarray, nomi
     return potential.best_heading(smoothed, eta), smoothed
 
 
-def _nominal_velocity(plan: FormationPlan, pos2: np.ndarray, vel2: np.ndarray, state: ControlState,
-                      active: np.ndarray, dt_s: float) -> np.ndarray:
+def _nominal_velocity(
+    plan: FormationPlan, pos2: np.ndarray, vel2: np.ndarray, state: ControlState, active: np.ndarray, dt_s: float
+) -> np.ndarray:
     """Step 1, (N, 2): eq 16 with the consensus acceleration for followers, goal seeking
     for steered leaders, the measured velocity for leaders that are only read.
 
@@ -193,8 +208,9 @@ def _nominal_velocity(plan: FormationPlan, pos2: np.ndarray, vel2: np.ndarray, s
     # followers hold their slots instead of flying on with a stale velocity
     vel_ref[~active] = 0.0
     lap, pinning = without_inactive(plan.laplacian, plan.pinning, plan.leader_index, active)
-    acc = consensus_accel(pos2, vel_ref, plan.offsets_m, plan.leader_index, lap, pinning,
-                          plan.consensus.omega, plan.consensus.phi)
+    acc = consensus_accel(
+        pos2, vel_ref, plan.offsets_m, plan.leader_index, lap, pinning, plan.consensus.omega, plan.consensus.phi
+    )
     _, nominal = step_state(pos2, vel_ref, acc, dt_s)  # eq 16: s((k+1)T) = Kd s(kT) + Zd a(kT), velocity row
     around = ~plan.is_leader & active
     slot = pos2[plan.leader_index[around]] + plan.offsets_m[around]
@@ -204,8 +220,9 @@ def _nominal_velocity(plan: FormationPlan, pos2: np.ndarray, vel2: np.ndarray, s
     return clip_norm(nominal, plan.limits.max_speed_m_s)
 
 
-def _avoiding_velocity(plan: FormationPlan, pos2: np.ndarray, nominal: np.ndarray, state: ControlState,
-                       pairs: Pairs) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+def _avoiding_velocity(
+    plan: FormationPlan, pos2: np.ndarray, nominal: np.ndarray, state: ControlState, pairs: Pairs
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """Steps 2-3, (N, 2): the potential field's heading blended into the nominal one.
 
     Returns the velocity, the APF weight (N,) and the new smoothed potential."""
@@ -230,8 +247,9 @@ def _avoiding_velocity(plan: FormationPlan, pos2: np.ndarray, nominal: np.ndarra
     return speed[:, None] * np.column_stack([np.cos(blended), np.sin(blended)]), w, smoothed
 
 
-def limited_step(limits: VehicleLimits, wanted: np.ndarray, previous: np.ndarray,
-                 dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+def limited_step(
+    limits: VehicleLimits, wanted: np.ndarray, previous: np.ndarray, dt_s: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Step 5: (velocity, acceleration) within every limit, stepping from the previous command.
 
     The acceleration limit holds for the 3-D change of the command; stepping from one
@@ -295,5 +313,8 @@ def control_step(
     reference = vel_cmd[:, :2] if plan.apf.method == "paper" else nominal
     ok = valid & np.isfinite(reference).all(axis=1)
     command = Command(vel_m_s=vel_cmd, acc_m_s2=acc_cmd, apf_weight=w, valid=valid)
-    return command, ControlState(smoothed=smoothed, cmd_vel_m_s=np.where(valid[:, None], vel_cmd, vel_m_s),
-                                 ref_vel_m_s=np.where(ok[:, None], reference, vel_m_s[:, :2]))
+    return command, ControlState(
+        smoothed=smoothed,
+        cmd_vel_m_s=np.where(valid[:, None], vel_cmd, vel_m_s),
+        ref_vel_m_s=np.where(ok[:, None], reference, vel_m_s[:, :2]),
+    )

@@ -94,8 +94,9 @@ def _mm(value: float) -> float:
 # ---------------------------------------------------------------- building blocks
 
 
-def _starts(rng: np.random.Generator, centre_m: np.ndarray, offsets_m: np.ndarray, style: str,
-            taken: list[np.ndarray]) -> list[np.ndarray] | None:
+def _starts(
+    rng: np.random.Generator, centre_m: np.ndarray, offsets_m: np.ndarray, style: str, taken: list[np.ndarray]
+) -> list[np.ndarray] | None:
     """Starting positions: "formed" (slots around the centre, +-1.5 m) or "scattered" (a disc
     around it), all at least the safety distance + 1 m from each other and from ``taken``."""
     need = SAFETY_M + MARGIN_M + 1.0
@@ -116,8 +117,16 @@ def _starts(rng: np.random.Generator, centre_m: np.ndarray, offsets_m: np.ndarra
     return out
 
 
-def _group(rng: np.random.Generator, gi: int, start_m: np.ndarray, goal_m: np.ndarray, offsets_m: np.ndarray,
-           start_mode: str, altitude_m: float, taken: list[np.ndarray]) -> dict | None:
+def _group(
+    rng: np.random.Generator,
+    gi: int,
+    start_m: np.ndarray,
+    goal_m: np.ndarray,
+    offsets_m: np.ndarray,
+    start_mode: str,
+    altitude_m: float,
+    taken: list[np.ndarray],
+) -> dict | None:
     """Group ``gi`` (mapping), its vehicles starting formed or scattered (drawn) about ``start_m``."""
     starts = _starts(rng, start_m, offsets_m, str(rng.choice(["formed", "scattered"])), taken)
     if starts is None:
@@ -125,15 +134,34 @@ def _group(rng: np.random.Generator, gi: int, start_m: np.ndarray, goal_m: np.nd
     vehicles = []
     for k, p in enumerate(starts):
         vel = rng.uniform(-2.0, 2.0, size=2) if start_mode == "airborne" else np.zeros(2)
-        vehicles.append({"name": f"g{gi}_{k}", "role": "leader" if k == 0 else "follower", "position_m": _r(p),
-                         "velocity_m_s": _r(vel), "offset_m": _r(offsets_m[k]) if k else [0.0, 0.0]})
-    return {"name": f"group{gi}", "goal_m": _r(goal_m), "altitude_m": _mm(altitude_m),
-            "topology": str(rng.choice(TOPOLOGIES)), "vehicles": vehicles}
+        vehicles.append(
+            {
+                "name": f"g{gi}_{k}",
+                "role": "leader" if k == 0 else "follower",
+                "position_m": _r(p),
+                "velocity_m_s": _r(vel),
+                "offset_m": _r(offsets_m[k]) if k else [0.0, 0.0],
+            }
+        )
+    return {
+        "name": f"group{gi}",
+        "goal_m": _r(goal_m),
+        "altitude_m": _mm(altitude_m),
+        "topology": str(rng.choice(TOPOLOGIES)),
+        "vehicles": vehicles,
+    }
 
 
-def _place_obstacles(rng: np.random.Generator, count: int, sample: Callable[[], np.ndarray],
-                     radius_m: tuple[float, float], keep_clear: np.ndarray, clear_m: float, gap_m: float,
-                     existing: list[dict] | None = None) -> list[dict] | None:
+def _place_obstacles(
+    rng: np.random.Generator,
+    count: int,
+    sample: Callable[[], np.ndarray],
+    radius_m: tuple[float, float],
+    keep_clear: np.ndarray,
+    clear_m: float,
+    gap_m: float,
+    existing: list[dict] | None = None,
+) -> list[dict] | None:
     """``count`` cylinders at centres drawn by ``sample``: clear of the points ``keep_clear`` by
     ``clear_m`` (surface) and of each other by a surface gap of ``gap_m``; None if they do not fit."""
     out = list(existing or [])
@@ -163,20 +191,39 @@ def _points(groups: list[dict]) -> np.ndarray:
 def _mission(groups: list[dict], obstacles: list[dict], start_mode: str) -> Mission:
     """The mission mapping; duration: a minute plus 1.8 times the longest leader's flight at cruise."""
     longest = max(np.linalg.norm(np.subtract(g["goal_m"], g["vehicles"][0]["position_m"])) for g in groups)
-    return {"scene": "", "start": start_mode, "end": "land" if start_mode == "ground" else "hold",
-            "duration_s": float(math.ceil(60.0 + 1.8 * longest / CRUISE_M_S)), "hold_s": 5.0,
-            "safety_distance_m": SAFETY_M, "groups": groups, "obstacles": obstacles}
+    return {
+        "scene": "",
+        "start": start_mode,
+        "end": "land" if start_mode == "ground" else "hold",
+        "duration_s": float(math.ceil(60.0 + 1.8 * longest / CRUISE_M_S)),
+        "hold_s": 5.0,
+        "safety_distance_m": SAFETY_M,
+        "groups": groups,
+        "obstacles": obstacles,
+    }
 
 
-def _draw_formation(rng: np.random.Generator, heading: float, sizes: tuple[int, int],
-                    spacing: tuple[float, float], shapes: tuple[str, ...] = SHAPES) -> np.ndarray:
+def _draw_formation(
+    rng: np.random.Generator,
+    heading: float,
+    sizes: tuple[int, int],
+    spacing: tuple[float, float],
+    shapes: tuple[str, ...] = SHAPES,
+) -> np.ndarray:
     size = int(rng.integers(sizes[0], sizes[1] + 1))
     return shape_offsets(str(rng.choice(shapes)), size, float(rng.uniform(*spacing)), heading)
 
 
-def _through_centre(rng: np.random.Generator, n_groups: int, radius_m: tuple[float, float], goal_jitter_m: float,
-                    sizes: tuple[int, int], spacing: tuple[float, float], start_mode: str,
-                    altitude_m: float) -> list[dict] | None:
+def _through_centre(
+    rng: np.random.Generator,
+    n_groups: int,
+    radius_m: tuple[float, float],
+    goal_jitter_m: float,
+    sizes: tuple[int, int],
+    spacing: tuple[float, float],
+    start_mode: str,
+    altitude_m: float,
+) -> list[dict] | None:
     """Groups starting on a circle (evenly spread, each moved by up to 15 % of its share of the
     circle either way) and flying across it, through its centre, to the far side (goals
     jittered by up to ``goal_jitter_m`` on each axis)."""
@@ -190,8 +237,9 @@ def _through_centre(rng: np.random.Generator, n_groups: int, radius_m: tuple[flo
         start = centre + r * _unit(angle)
         goal = centre - r * _unit(angle) + rng.uniform(-goal_jitter_m, goal_jitter_m, size=2)
         heading = math.atan2(*(goal - start)[::-1])
-        group = _group(rng, gi, start, goal, _draw_formation(rng, heading, sizes, spacing), start_mode,
-                       altitude_m, taken)
+        group = _group(
+            rng, gi, start, goal, _draw_formation(rng, heading, sizes, spacing), start_mode, altitude_m, taken
+        )
         if group is None:
             return None
         groups.append(group)
@@ -241,8 +289,13 @@ def obstacle_field(rng: np.random.Generator) -> Mission | None:
     return None if obstacles is None else _mission(groups, obstacles, mode)
 
 
-def _wall(centre: np.ndarray, across: np.ndarray, extent: tuple[float, float],
-          gaps: list[tuple[float, float]], radius_m: float) -> list[dict]:
+def _wall(
+    centre: np.ndarray,
+    across: np.ndarray,
+    extent: tuple[float, float],
+    gaps: list[tuple[float, float]],
+    radius_m: float,
+) -> list[dict]:
     """Cylinders of radius ``radius_m`` touching along a line (``across``, from -extent[0] to
     +extent[1] about ``centre``), except in the ``gaps`` (intervals along that line)."""
     edges = [-extent[0]] + [x for lo, hi in sorted(gaps) for x in (lo, hi)] + [extent[1]]
@@ -285,8 +338,9 @@ def gap(rng: np.random.Generator) -> Mission | None:
     if rng.random() < 0.3:
         lane = rng.choice([-1.0, 1.0]) * rng.uniform(30.0, 50.0) * across
         back = _draw_formation(rng, heading + math.pi, (2, 4), (12.0, 18.0))
-        groups.append(_group(rng, 1, mid + length / 2 * along + lane, mid - length / 2 * along + lane, back, mode,
-                             alt, taken))
+        groups.append(
+            _group(rng, 1, mid + length / 2 * along + lane, mid - length / 2 * along + lane, back, mode, alt, taken)
+        )
     flown = [g for g in groups if g is not None]
     return _mission(flown, obstacles, mode) if len(flown) == len(groups) else None
 
@@ -312,8 +366,7 @@ def beside(rng: np.random.Generator) -> Mission | None:
             continue
         d, r = _unit(rng.uniform(0, 2 * math.pi)), float(rng.uniform(3.0, 10.0))
         reach = r + SAFETY_M + rng.uniform(MARGIN_M + 0.05, 2.5)
-        obstacles.append({"center_m": _r(goals[gi] + approach_distance(offsets[gi], d, reach) * d),
-                          "radius_m": _mm(r)})
+        obstacles.append({"center_m": _r(goals[gi] + approach_distance(offsets[gi], d, reach) * d), "radius_m": _mm(r)})
     groups: list[dict] = []
     taken: list[np.ndarray] = []
     for gi in range(n_groups):
@@ -323,8 +376,16 @@ def beside(rng: np.random.Generator) -> Mission | None:
             return None
         groups.append(group)
     lo, hi = np.min(_points(groups), axis=0), np.max(_points(groups), axis=0)
-    placed = _place_obstacles(rng, int(rng.integers(0, 3)), lambda: rng.uniform(lo, hi), (3.0, 8.0),
-                              _points(groups), 15.0, 2 * (SAFETY_M + MARGIN_M), obstacles)
+    placed = _place_obstacles(
+        rng,
+        int(rng.integers(0, 3)),
+        lambda: rng.uniform(lo, hi),
+        (3.0, 8.0),
+        _points(groups),
+        15.0,
+        2 * (SAFETY_M + MARGIN_M),
+        obstacles,
+    )
     return None if placed is None else _mission(groups, placed, mode)
 
 
@@ -338,8 +399,15 @@ def tight(rng: np.random.Generator) -> Mission | None:
     if groups is None:
         return None
     centre = np.mean([g["goal_m"] for g in groups] + [g["vehicles"][0]["position_m"] for g in groups], axis=0)
-    obstacles = _place_obstacles(rng, int(rng.integers(0, 4)), lambda: centre + rng.uniform(-50, 50, size=2),
-                                 (3.0, 8.0), _points(groups), 15.0, 2 * (SAFETY_M + MARGIN_M))
+    obstacles = _place_obstacles(
+        rng,
+        int(rng.integers(0, 4)),
+        lambda: centre + rng.uniform(-50, 50, size=2),
+        (3.0, 8.0),
+        _points(groups),
+        15.0,
+        2 * (SAFETY_M + MARGIN_M),
+    )
     return None if obstacles is None else _mission(groups, obstacles, mode)
 
 
@@ -370,18 +438,27 @@ def large(rng: np.random.Generator) -> Mission | None:
         goal = centre - radius * _unit(angle) + rng.uniform(-20.0, 20.0, size=2)
         heading = math.atan2(*(goal - start)[::-1])
         shape = "grid" if size > 6 else str(rng.choice(SHAPES))
-        group = _group(rng, gi, start, goal, shape_offsets(shape, size, float(rng.uniform(12.0, 18.0)), heading),
-                       mode, alt, taken)
+        group = _group(
+            rng, gi, start, goal, shape_offsets(shape, size, float(rng.uniform(12.0, 18.0)), heading), mode, alt, taken
+        )
         if group is None:
             return None
         groups.append(group)
-    obstacles = _place_obstacles(rng, int(rng.integers(0, 5)), lambda: centre + rng.uniform(-60, 60, size=2),
-                                 (3.0, 10.0), _points(groups), 15.0, 2 * (SAFETY_M + MARGIN_M))
+    obstacles = _place_obstacles(
+        rng,
+        int(rng.integers(0, 5)),
+        lambda: centre + rng.uniform(-60, 60, size=2),
+        (3.0, 10.0),
+        _points(groups),
+        15.0,
+        2 * (SAFETY_M + MARGIN_M),
+    )
     return None if obstacles is None else _mission(groups, obstacles, mode)
 
 
-RANDOM_SLOTS = np.array([[0, 0], [-12, 0], [0, -12], [-12, -12], [-24, 0], [0, -24], [-24, -12], [-12, -24]],
-                        dtype=float)
+RANDOM_SLOTS = np.array(
+    [[0, 0], [-12, 0], [0, -12], [-12, -12], [-24, 0], [0, -24], [-24, -12], [-12, -24]], dtype=float
+)
 
 
 def random_crossing(rng: np.random.Generator) -> Mission | None:
@@ -412,12 +489,26 @@ def random_crossing(rng: np.random.Generator) -> Mission | None:
         taken += starts
         vehicles = []
         for k in range(int(size)):
-            vehicles.append({"name": f"g{gi}_{k}", "role": "leader" if k == 0 else "follower",
-                             "position_m": _r(starts[k]), "velocity_m_s": _r(rng.uniform(-3, 3, size=2)),
-                             "offset_m": _r(offsets[k]) if k else [0.0, 0.0], "sysid": sysid})
+            vehicles.append(
+                {
+                    "name": f"g{gi}_{k}",
+                    "role": "leader" if k == 0 else "follower",
+                    "position_m": _r(starts[k]),
+                    "velocity_m_s": _r(rng.uniform(-3, 3, size=2)),
+                    "offset_m": _r(offsets[k]) if k else [0.0, 0.0],
+                    "sysid": sysid,
+                }
+            )
             sysid += 1
-        groups.append({"name": f"group{gi}", "goal_m": _r(goal), "altitude_m": 10.0,
-                       "topology": str(rng.choice(list(TOPOLOGIES))), "vehicles": vehicles})
+        groups.append(
+            {
+                "name": f"group{gi}",
+                "goal_m": _r(goal),
+                "altitude_m": 10.0,
+                "topology": str(rng.choice(list(TOPOLOGIES))),
+                "vehicles": vehicles,
+            }
+        )
     obstacles: list[dict] = []
     for _ in range(int(rng.integers(1, 5))):
         for _attempt in range(100):
@@ -425,13 +516,20 @@ def random_crossing(rng: np.random.Generator) -> Mission | None:
             radius = float(rng.uniform(4, 12))
             clear_of_starts = all(np.linalg.norm(centre - q) > radius + 25 for q in taken)
             clear_of_goals = all(np.linalg.norm(centre - np.array(g["goal_m"])) > radius + 45 for g in groups)
-            clear_of_others = all(np.linalg.norm(centre - np.array(o["center_m"])) > radius + o["radius_m"] + 20
-                                  for o in obstacles)
+            clear_of_others = all(
+                np.linalg.norm(centre - np.array(o["center_m"])) > radius + o["radius_m"] + 20 for o in obstacles
+            )
             if clear_of_starts and clear_of_goals and clear_of_others:
                 obstacles.append({"center_m": _r(centre), "radius_m": _mm(radius)})
                 break
-    return {"scene": "", "start": "airborne", "duration_s": 400.0, "hold_s": 5.0, "groups": groups,
-            "obstacles": obstacles}
+    return {
+        "scene": "",
+        "start": "airborne",
+        "duration_s": 400.0,
+        "hold_s": 5.0,
+        "groups": groups,
+        "obstacles": obstacles,
+    }
 
 
 FAMILIES: dict[str, Callable[[np.random.Generator], Mission | None]] = {

@@ -66,13 +66,16 @@ def feasibility_problems(mission: dict[str, Any], margin_m: float) -> list[str]:
         offsets = _vec([v.get("offset_m", [0.0, 0.0]) for v in vehicles])
         d, i, j = _closest_pair(offsets)
         if d < need:
-            problems.append(f"groups[{gi}].vehicles[{i}].offset_m: slot {d:.2f} m from vehicles[{j}]'s "
-                            f"(need {need:.2f} m)")
+            problems.append(
+                f"groups[{gi}].vehicles[{i}].offset_m: slot {d:.2f} m from vehicles[{j}]'s (need {need:.2f} m)"
+            )
         final = _vec(group["goal_m"]) + offsets
         c, i, k = _worst_clearance(final, centre, radius)
         if c < need:
-            problems.append(f"groups[{gi}].goal_m: the final slot of vehicles[{i}] is {c:.2f} m from the "
-                            f"surface of obstacles[{k}] (need {need:.2f} m)")
+            problems.append(
+                f"groups[{gi}].goal_m: the final slot of vehicles[{i}] is {c:.2f} m from the "
+                f"surface of obstacles[{k}] (need {need:.2f} m)"
+            )
         finals.append(final)
         starts.append(_vec([v["position_m"] for v in vehicles]))
         labels += [f"groups[{gi}].vehicles[{k}]" for k in range(len(vehicles))]
@@ -87,6 +90,7 @@ def feasibility_problems(mission: dict[str, Any], margin_m: float) -> list[str]:
         for gb in range(ga + 1, len(finals)):
             d, _, _ = _closest_pair(finals[ga], finals[gb])
             if d < need:
-                problems.append(f"groups[{gb}].goal_m: a final slot is {d:.2f} m from one of groups[{ga}] "
-                                f"(need {need:.2f} m)")
+                problems.append(
+                    f"groups[{gb}].goal_m: a final slot is {d:.2f} m from one of groups[{ga}] (need {need:.2f} m)"
+                )
     return problems

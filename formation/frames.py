@@ -26,11 +26,14 @@ def geodetic_to_enu(lla: np.ndarray, origin: Origin) -> np.ndarray:
     return np.column_stack([e, n, u])
 
 
-def displacement_enu_m(lla_from: tuple[float, float, float],
-                       lla_to: tuple[float, float, float]) -> tuple[float, float, float]:
+def displacement_enu_m(
+    lla_from: tuple[float, float, float], lla_to: tuple[float, float, float]
+) -> tuple[float, float, float]:
     """East, north, up metres from one (lat_deg, lon_deg, alt_m) point to another (scalars: one sample's check)."""
     e, n, u = pymap3d.geodetic2enu(lla_to[0], lla_to[1], lla_to[2], lla_from[0], lla_from[1], lla_from[2])
     return float(e), float(n), float(u)
+
+
 _SWAP_AXES = np.array([1, 0, 2])
 _SWAP_SIGN = np.array([1.0, 1.0, -1.0])
 

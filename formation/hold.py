@@ -56,8 +56,14 @@ def _filtered(old: np.ndarray | None, new: np.ndarray, alpha: float) -> np.ndarr
     return out
 
 
-def settled(plan: FormationPlan, hold: HoldParams, goal_tolerance_m: float, pos_m: np.ndarray,
-            vel_m_s: np.ndarray, flown: np.ndarray) -> bool:
+def settled(
+    plan: FormationPlan,
+    hold: HoldParams,
+    goal_tolerance_m: float,
+    pos_m: np.ndarray,
+    vel_m_s: np.ndarray,
+    flown: np.ndarray,
+) -> bool:
     """The hold condition (module docstring) on (N, 3) positions and velocities."""
     flown = np.asarray(flown, dtype=bool)
     steered = plan.is_leader & plan.steer_leader & flown
@@ -67,12 +73,23 @@ def settled(plan: FormationPlan, hold: HoldParams, goal_tolerance_m: float, pos_
     slot_err = np.linalg.norm(pos_m[followers, :2] - slot, axis=1)
     speed = np.linalg.norm(vel_m_s[flown], axis=1)
     # NaN compares False: an unknown state is not settled
-    return bool(np.all(goal_err <= goal_tolerance_m) and np.all(slot_err <= hold.formation_tolerance_m)
-                and np.all(speed < hold.speed_m_s))
+    return bool(
+        np.all(goal_err <= goal_tolerance_m)
+        and np.all(slot_err <= hold.formation_tolerance_m)
+        and np.all(speed < hold.speed_m_s)
+    )
 
 
-def update(tracker: HoldTracker, plan: FormationPlan, hold: HoldParams, goal_tolerance_m: float, t_s: float,
-           pos_m: np.ndarray, vel_m_s: np.ndarray, flown: np.ndarray) -> HoldTracker:
+def update(
+    tracker: HoldTracker,
+    plan: FormationPlan,
+    hold: HoldParams,
+    goal_tolerance_m: float,
+    t_s: float,
+    pos_m: np.ndarray,
+    vel_m_s: np.ndarray,
+    flown: np.ndarray,
+) -> HoldTracker:
     """Take the sample of time ``t_s``; returns the new tracker."""
     dt = 0.0 if tracker.t_s is None else max(t_s - tracker.t_s, 0.0)
     alpha = 1.0 - np.exp(-dt / hold.filter_s) if hold.filter_s > 0 else 1.0

@@ -106,8 +106,9 @@ def _pair_sq_distances(pos_m: np.ndarray, pair_i: np.ndarray, pair_j: np.ndarray
     return d2.T
 
 
-def pair_distance_series(pos_m: np.ndarray, pair_i: np.ndarray | None = None,
-                         pair_j: np.ndarray | None = None) -> np.ndarray:
+def pair_distance_series(
+    pos_m: np.ndarray, pair_i: np.ndarray | None = None, pair_j: np.ndarray | None = None
+) -> np.ndarray:
     """3-D distances (T, P) of the given pairs (default: all pairs i < j) over time.
 
     Meant for figures with a modest number of pairs; the summary uses the chunked
@@ -165,8 +166,9 @@ def count_events(condition: np.ndarray, previous: np.ndarray | None = None) -> t
 # ---------------------------------------------------------------- separation and collisions
 
 
-def _separation_summary(t_s: np.ndarray, pos_m: np.ndarray, names: Sequence[str], group_index: np.ndarray,
-                        collide_m: float) -> dict[str, Any]:
+def _separation_summary(
+    t_s: np.ndarray, pos_m: np.ndarray, names: Sequence[str], group_index: np.ndarray, collide_m: float
+) -> dict[str, Any]:
     if pos_m.shape[1] * (pos_m.shape[1] - 1) // 2 > _TREE_PAIRS:
         return _separation_summary_tree(t_s, pos_m, names, group_index, collide_m)
     n_t, n = pos_m.shape[:2]
@@ -180,8 +182,7 @@ def _separation_summary(t_s: np.ndarray, pos_m: np.ndarray, names: Sequence[str]
         min_sq = np.fmin(min_sq, np.fmin.reduce(d2, axis=0))  # fmin skips NaN samples
         entered, prev = count_events(d2 < collide_m * collide_m, prev)
         for k, p in zip(*np.nonzero(entered)):
-            events.append({"time_s": float(t_s[sl][k]), "kind": "uav", "vehicle": names[pi[p]],
-                           "other": names[pj[p]]})
+            events.append({"time_s": float(t_s[sl][k]), "kind": "uav", "vehicle": names[pi[p]], "other": names[pj[p]]})
     min_pair = np.where(np.isfinite(min_sq), np.sqrt(min_sq), np.nan)
     return {
         "all": _nanmin(min_pair),
@@ -191,8 +192,9 @@ def _separation_summary(t_s: np.ndarray, pos_m: np.ndarray, names: Sequence[str]
     }
 
 
-def _separation_summary_tree(t_s: np.ndarray, pos_m: np.ndarray, names: Sequence[str], group_index: np.ndarray,
-                             collide_m: float) -> dict[str, Any]:
+def _separation_summary_tree(
+    t_s: np.ndarray, pos_m: np.ndarray, names: Sequence[str], group_index: np.ndarray, collide_m: float
+) -> dict[str, Any]:
     """_separation_summary for a fleet, sample by sample: the same-group pairs directly (a
     group's own pairs only), the closest pair of different groups and the pairs in contact
     from a k-d tree of the known positions (each UAV's k nearest, k one more than the
@@ -237,8 +239,14 @@ def _separation_summary_tree(t_s: np.ndarray, pos_m: np.ndarray, names: Sequence
     return {"all": min(values) if values else None, "same": same_m, "other": other_m, "events": events}
 
 
-def _obstacle_summary(t_s: np.ndarray, pos_m: np.ndarray, names: Sequence[str], center_m: np.ndarray,
-                      radius_m: np.ndarray, uav_radius_m: float) -> dict[str, Any]:
+def _obstacle_summary(
+    t_s: np.ndarray,
+    pos_m: np.ndarray,
+    names: Sequence[str],
+    center_m: np.ndarray,
+    radius_m: np.ndarray,
+    uav_radius_m: float,
+) -> dict[str, Any]:
     n_t, n = pos_m.shape[:2]
     m = len(radius_m)
     if m == 0:
@@ -253,8 +261,14 @@ def _obstacle_summary(t_s: np.ndarray, pos_m: np.ndarray, names: Sequence[str], 
             lowest = min(lowest, float(finite.min()))
         entered, prev = count_events(c < uav_radius_m, prev)
         for k, p in zip(*np.nonzero(entered)):
-            events.append({"time_s": float(t_s[sl][k]), "kind": "obstacle", "vehicle": names[p // m],
-                           "other": f"obstacle[{p % m}]"})
+            events.append(
+                {
+                    "time_s": float(t_s[sl][k]),
+                    "kind": "obstacle",
+                    "vehicle": names[p // m],
+                    "other": f"obstacle[{p % m}]",
+                }
+            )
     return {"min": lowest if np.isfinite(lowest) else None, "events": events}
 
 
@@ -268,8 +282,9 @@ def formation_error_series(pos_m: np.ndarray, leader_index: np.ndarray, offsets_
     return np.linalg.norm(pos_m[:, :, :2] - slot, axis=-1)
 
 
-def formation_rms_series(pos_m: np.ndarray, leader_index: np.ndarray, offsets_m: np.ndarray,
-                         is_follower: np.ndarray) -> np.ndarray:
+def formation_rms_series(
+    pos_m: np.ndarray, leader_index: np.ndarray, offsets_m: np.ndarray, is_follower: np.ndarray
+) -> np.ndarray:
     """RMS formation error (T,) over the followers ``is_follower`` (N,) bool; NaN without followers."""
     is_follower = np.asarray(is_follower, dtype=bool)
     if not is_follower.any():
@@ -290,8 +305,9 @@ def time_to_formation(t_s: np.ndarray, rms_m: np.ndarray, threshold_m: float = F
     return round(float(t_s[first] - t_s[0]), 6)
 
 
-def heading_rate_series(t_s: np.ndarray, cmd_vel_m_s: np.ndarray,
-                        min_speed_m_s: float = JITTER_MIN_SPEED_M_S) -> np.ndarray:
+def heading_rate_series(
+    t_s: np.ndarray, cmd_vel_m_s: np.ndarray, min_speed_m_s: float = JITTER_MIN_SPEED_M_S
+) -> np.ndarray:
     """|rate of change| (T-1, N) of the commanded horizontal heading, rad/s; NaN between
     samples where either commanded horizontal speed is at most ``min_speed_m_s`` or the
     time does not advance."""
@@ -306,7 +322,9 @@ def heading_rate_series(t_s: np.ndarray, cmd_vel_m_s: np.ndarray,
         return np.where(ok, change / np.where(dt > 0, dt, 1.0), np.nan)
 
 
-def heading_jitter(t_s: np.ndarray, cmd_vel_m_s: np.ndarray, min_speed_m_s: float = JITTER_MIN_SPEED_M_S) -> float | None:
+def heading_jitter(
+    t_s: np.ndarray, cmd_vel_m_s: np.ndarray, min_speed_m_s: float = JITTER_MIN_SPEED_M_S
+) -> float | None:
     """Mean absolute rate of change of the commanded heading (rad/s), see module docs;
     in time chunks (each sharing its first sample with the previous chunk's last), summed
     exactly (math.fsum), so the figure does not depend on the chunk size."""
@@ -316,7 +334,7 @@ def heading_jitter(t_s: np.ndarray, cmd_vel_m_s: np.ndarray, min_speed_m_s: floa
     def rates() -> Iterator[list[float]]:
         nonlocal count
         for sl in _time_chunks(max(len(t_s) - 1, 0), 4 * np.shape(cmd_vel_m_s)[1]):
-            rate = heading_rate_series(t_s[sl.start:sl.stop + 1], cmd_vel_m_s[sl.start:sl.stop + 1], min_speed_m_s)
+            rate = heading_rate_series(t_s[sl.start : sl.stop + 1], cmd_vel_m_s[sl.start : sl.stop + 1], min_speed_m_s)
             rate = rate[np.isfinite(rate)]
             count += rate.size
             yield rate.tolist()
@@ -325,8 +343,9 @@ def heading_jitter(t_s: np.ndarray, cmd_vel_m_s: np.ndarray, min_speed_m_s: floa
     return total / count if count else None
 
 
-def _formation_rms(pos_m: np.ndarray, leader_index: np.ndarray, offsets_m: np.ndarray,
-                   is_follower: np.ndarray) -> np.ndarray:
+def _formation_rms(
+    pos_m: np.ndarray, leader_index: np.ndarray, offsets_m: np.ndarray, is_follower: np.ndarray
+) -> np.ndarray:
     """formation_rms_series in time chunks: (T,), never a (T, N) array of the whole run."""
     out = np.empty(pos_m.shape[0])
     for sl in _time_chunks(pos_m.shape[0], 4 * pos_m.shape[1]):
@@ -390,9 +409,14 @@ def summarise(
         "sim_duration_s": round(float(t_s[-1] - t_s[0]), 6),
         "wall_s": None if wall_s is None else float(wall_s),
         "collision_events": events,
-        "released": {name: {"formation_error_final_m": None if plan.is_leader[i] else _float_or_none(final_err[i]),
-                            "final_speed_mps": _float_or_none(final_speed[i])}
-                     for i, name in enumerate(names) if not flown[i]},
+        "released": {
+            name: {
+                "formation_error_final_m": None if plan.is_leader[i] else _float_or_none(final_err[i]),
+                "final_speed_mps": _float_or_none(final_speed[i]),
+            }
+            for i, name in enumerate(names)
+            if not flown[i]
+        },
     }
 
 
@@ -411,8 +435,9 @@ def _max_or_none(values: np.ndarray) -> float | None:
 BREACH_TOLERANCE_M = 0.01
 
 
-def safety_breaches(plan: FormationPlan, pos_m: np.ndarray,
-                    tolerance_m: float = BREACH_TOLERANCE_M) -> tuple[int, float | None]:
+def safety_breaches(
+    plan: FormationPlan, pos_m: np.ndarray, tolerance_m: float = BREACH_TOLERANCE_M
+) -> tuple[int, float | None]:
     """Breaches of the safety distance and the deepest approach. pos_m (T, N, 3).
 
     Counted as collisions are (an entry counts once until it is left): a UAV pair whose 3-D
@@ -468,5 +493,10 @@ def ground_truth(plan: FormationPlan, t_s: np.ndarray, true_pos_m: np.ndarray) -
     sep = _separation_summary(t_s, pos_m, names, plan.group_index, 2.0 * plan.uav_radius_m)
     obs = _obstacle_summary(t_s, pos_m, names, plan.obstacle_center_m, plan.obstacle_radius_m, plan.uav_radius_m)
     breaches, worst = safety_breaches(plan, pos_m)
-    return {"collisions": len(sep["events"]) + len(obs["events"]), "min_separation_m": sep["all"],
-            "min_obstacle_clearance_m": obs["min"], "safety_breaches": breaches, "worst_breach_m": worst}
+    return {
+        "collisions": len(sep["events"]) + len(obs["events"]),
+        "min_separation_m": sep["all"],
+        "min_obstacle_clearance_m": obs["min"],
+        "safety_breaches": breaches,
+        "worst_breach_m": worst,
+    }

@@ -139,8 +139,12 @@ class ApfParams:
         return self.safety_filter if self.safety_filter is not None else self.method != "paper"
 
 
-VARIANT_MODIFIERS: dict[str, dict[str, Any]] = {"+filter": {"safety_filter": True}, "-filter": {"safety_filter": False},
-                     "-smoothing": {"smoothing": 1.0}, "-routes": {"routes": False}}
+VARIANT_MODIFIERS: dict[str, dict[str, Any]] = {
+    "+filter": {"safety_filter": True},
+    "-filter": {"safety_filter": False},
+    "-smoothing": {"smoothing": 1.0},
+    "-routes": {"routes": False},
+}
 
 
 def apf_variant(apf: ApfParams, name: str) -> ApfParams:
@@ -149,16 +153,20 @@ def apf_variant(apf: ApfParams, name: str) -> ApfParams:
     the ablation flies them. Raises MissionError naming the unknown part."""
     base = next((m for m in sorted(METHODS, key=len, reverse=True) if name.startswith(m)), None)
     if base is None:
-        raise MissionError(f"apf method {name!r}: expected one of {', '.join(METHODS)}, optionally followed by "
-                           f"{', '.join(VARIANT_MODIFIERS)}")
+        raise MissionError(
+            f"apf method {name!r}: expected one of {', '.join(METHODS)}, optionally followed by "
+            f"{', '.join(VARIANT_MODIFIERS)}"
+        )
     changes: dict[str, Any] = {"method": base}
-    rest = name[len(base):]
+    rest = name[len(base) :]
     while rest:
         mod = next((m for m in VARIANT_MODIFIERS if rest.startswith(m)), None)
         if mod is None:
-            raise MissionError(f"apf method {name!r}: unknown modifier {rest!r} (known: {', '.join(VARIANT_MODIFIERS)})")
+            raise MissionError(
+                f"apf method {name!r}: unknown modifier {rest!r} (known: {', '.join(VARIANT_MODIFIERS)})"
+            )
         changes.update(VARIANT_MODIFIERS[mod])
-        rest = rest[len(mod):]
+        rest = rest[len(mod) :]
     return replace(apf, **changes)
 
 
@@ -282,8 +290,15 @@ class Mission:
 # ---------------------------------------------------------------- parsing helpers
 
 
-def _number(value: Any, path: str, *, minimum: float | None = None, maximum: float | None = None,
-            strict_min: bool = False, integer: bool = False) -> float:
+def _number(
+    value: Any,
+    path: str,
+    *,
+    minimum: float | None = None,
+    maximum: float | None = None,
+    strict_min: bool = False,
+    integer: bool = False,
+) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise MissionError(f"{path}: expected a number, got {value!r}")
     if integer and (not float(value).is_integer()):
@@ -326,22 +341,39 @@ def _check_keys(data: dict, path: str, allowed: Collection[str], required: Colle
 
 # Range rules of the numeric fields of the simple sections: (min, strict, max, integer).
 _RULES: dict[str, tuple[float | None, bool, float | None, bool]] = {
-    "lat_deg": (-90, False, 90, False), "lon_deg": (-180, False, 180, False), "alt_m": (None, False, None, False),
-    "omega": (0, True, None, False), "phi": (0, True, None, False), "leader_weight": (0, False, 1, False),
-    "cruise_speed_m_s": (0, True, None, False), "gain_1_s": (0, True, None, False),
+    "lat_deg": (-90, False, 90, False),
+    "lon_deg": (-180, False, 180, False),
+    "alt_m": (None, False, None, False),
+    "omega": (0, True, None, False),
+    "phi": (0, True, None, False),
+    "leader_weight": (0, False, 1, False),
+    "cruise_speed_m_s": (0, True, None, False),
+    "gain_1_s": (0, True, None, False),
     "goal_tolerance_m": (0, True, None, False),
-    "formation_tolerance_m": (0, True, None, False), "speed_m_s": (0, True, None, False),
+    "formation_tolerance_m": (0, True, None, False),
+    "speed_m_s": (0, True, None, False),
     "filter_s": (0, False, 60, False),
-    "headings": (4, False, 3600, True), "step_m": (0, True, None, False), "smoothing": (0, True, 1, False),
-    "attraction_gain": (0, True, None, False), "lookahead_m": (0, True, None, False),
-    "repulsion_gain": (0, False, None, False), "sigma_obstacle_m": (0, True, None, False),
-    "sigma_uav_m": (0, True, None, False), "sigma_mate_m": (0, True, None, False), "cutoff_sigmas": (0.5, False, None, False),
-    "classic_gain": (0, False, None, False), "influence_m": (0, True, None, False),
-    "blend_start_m": (0, True, None, False), "blend_full_m": (0, False, None, False),
-    "blend_uav_start_m": (0, True, None, False), "blend_uav_full_m": (0, False, None, False),
+    "headings": (4, False, 3600, True),
+    "step_m": (0, True, None, False),
+    "smoothing": (0, True, 1, False),
+    "attraction_gain": (0, True, None, False),
+    "lookahead_m": (0, True, None, False),
+    "repulsion_gain": (0, False, None, False),
+    "sigma_obstacle_m": (0, True, None, False),
+    "sigma_uav_m": (0, True, None, False),
+    "sigma_mate_m": (0, True, None, False),
+    "cutoff_sigmas": (0.5, False, None, False),
+    "classic_gain": (0, False, None, False),
+    "influence_m": (0, True, None, False),
+    "blend_start_m": (0, True, None, False),
+    "blend_full_m": (0, False, None, False),
+    "blend_uav_start_m": (0, True, None, False),
+    "blend_uav_full_m": (0, False, None, False),
     "goal_approach_m": (0, True, None, False),
-    "max_speed_m_s": (0, True, None, False), "max_accel_m_s2": (0, True, None, False),
-    "max_climb_m_s": (0, True, None, False), "max_descent_m_s": (0, True, None, False),
+    "max_speed_m_s": (0, True, None, False),
+    "max_accel_m_s2": (0, True, None, False),
+    "max_climb_m_s": (0, True, None, False),
+    "max_descent_m_s": (0, True, None, False),
     "vel_time_constant_s": (0, True, None, False),
 }
 
@@ -374,9 +406,27 @@ def _section(cls: type[_Section], data: Any, path: str, choices: dict[str, tuple
 
 _VEHICLE_KEYS = {"name", "role", "position_m", "velocity_m_s", "offset_m", "connection", "sysid", "network"}
 _GROUP_KEYS = {"name", "goal_m", "altitude_m", "vehicles", "topology", "edges", "leader"}
-_TOP_KEYS = {"scene", "groups", "obstacles", "origin", "time_step_s", "duration_s", "hold_s",
-             "uav_radius_m", "safety_distance_m", "start", "end", "abort", "limits", "consensus",
-             "leader", "apf", "hold", "signing", "networks"}
+_TOP_KEYS = {
+    "scene",
+    "groups",
+    "obstacles",
+    "origin",
+    "time_step_s",
+    "duration_s",
+    "hold_s",
+    "uav_radius_m",
+    "safety_distance_m",
+    "start",
+    "end",
+    "abort",
+    "limits",
+    "consensus",
+    "leader",
+    "apf",
+    "hold",
+    "signing",
+    "networks",
+}
 
 
 def _signing(data: Any, path: str = "signing") -> Signing:
@@ -411,8 +461,10 @@ def _vehicle(data: Any, path: str) -> Vehicle:
     if network is not None and (not isinstance(network, str) or not network):
         raise MissionError(f"{path}.network: expected a network name, got {network!r}")
     if network is not None and connection is not None:
-        raise MissionError(f"{path}.connection: a vehicle of network {network!r} is reached over the network's "
-                           f"connections: give network or connection, not both")
+        raise MissionError(
+            f"{path}.connection: a vehicle of network {network!r} is reached over the network's "
+            f"connections: give network or connection, not both"
+        )
     offset = _vec2(data.get("offset_m", [0, 0]), f"{path}.offset_m")
     if role == "leader" and offset != (0.0, 0.0):
         raise MissionError(f"{path}.offset_m: the leader's offset must be [0, 0], got {list(offset)}")
@@ -441,8 +493,9 @@ def _group(data: Any, path: str) -> Group:
     leaders = [v for v in vehicles if v.role == "leader"]
     if len(leaders) != 1:
         raise MissionError(f"{path}.vehicles: a group needs exactly one leader, found {len(leaders)}")
-    topology = _choice(data.get("topology", "complete"), f"{path}.topology",
-                       ("complete", "ring", "chain", "star", "edges"))
+    topology = _choice(
+        data.get("topology", "complete"), f"{path}.topology", ("complete", "ring", "chain", "star", "edges")
+    )
     names = [v.name for v in vehicles]
     edges: tuple[tuple[str, str], ...] = ()
     if topology == "edges":
@@ -491,21 +544,33 @@ def parse_mission(data: Any) -> Mission:
     for i, ob in enumerate(raw_obstacles):
         ob = _mapping(ob, f"obstacles[{i}]")
         _check_keys(ob, f"obstacles[{i}]", {"center_m", "radius_m"}, {"center_m", "radius_m"})
-        obstacles.append(Obstacle(_vec2(ob["center_m"], f"obstacles[{i}].center_m"),
-                                  _number(ob["radius_m"], f"obstacles[{i}].radius_m", minimum=0, strict_min=True)))
+        obstacles.append(
+            Obstacle(
+                _vec2(ob["center_m"], f"obstacles[{i}].center_m"),
+                _number(ob["radius_m"], f"obstacles[{i}].radius_m", minimum=0, strict_min=True),
+            )
+        )
     kwargs: dict[str, Any] = {}
-    for key, lo, strict, hi in (("time_step_s", 0.005, False, 1.0), ("duration_s", 0, True, None),
-                                ("hold_s", 0, False, None), ("uav_radius_m", 0, True, None),
-                                ("safety_distance_m", 0, True, None)):
+    for key, lo, strict, hi in (
+        ("time_step_s", 0.005, False, 1.0),
+        ("duration_s", 0, True, None),
+        ("hold_s", 0, False, None),
+        ("uav_radius_m", 0, True, None),
+        ("safety_distance_m", 0, True, None),
+    ):
         if key in data:
             kwargs[key] = _number(data[key], key, minimum=lo, strict_min=strict, maximum=hi)
-    for key, options in (("start", ("ground", "airborne")), ("end", ("land", "hold")),
-                         ("abort", ("brake", "land"))):
+    for key, options in (("start", ("ground", "airborne")), ("end", ("land", "hold")), ("abort", ("brake", "land"))):
         if key in data:
             kwargs[key] = _choice(data[key], key, options)
-    sections = (("origin", Origin, None), ("limits", VehicleLimits, None), ("consensus", ConsensusGains, None),
-                ("leader", LeaderParams, None), ("apf", ApfParams, {"method": METHODS}),
-                ("hold", HoldParams, None))
+    sections = (
+        ("origin", Origin, None),
+        ("limits", VehicleLimits, None),
+        ("consensus", ConsensusGains, None),
+        ("leader", LeaderParams, None),
+        ("apf", ApfParams, {"method": METHODS}),
+        ("hold", HoldParams, None),
+    )
     for key, cls, choices in sections:
         if key in data:
             kwargs[key] = _section(cls, data[key], key, choices)
@@ -543,8 +608,9 @@ def _networks_section(data: Any) -> tuple[Network, ...]:
     return tuple(out)
 
 
-def _assign_ids(groups: tuple[Group, ...], networks: tuple[Network, ...]) -> tuple[tuple[Group, ...],
-                                                                                  tuple[Network, ...]]:
+def _assign_ids(
+    groups: tuple[Group, ...], networks: tuple[Network, ...]
+) -> tuple[tuple[Group, ...], tuple[Network, ...]]:
     """System ids (and, for a large fleet, networks) of the vehicles that name none.
 
     A vehicle without sysid gets its index + 1: in its network (file order) if it names
@@ -552,13 +618,21 @@ def _assign_ids(groups: tuple[Group, ...], networks: tuple[Network, ...]) -> tup
     vehicles that names no network, connection or sysid is split into networks
     net1, net2, ... (formation.networks)."""
     vehicles = [v for g in groups for v in g.vehicles]
-    if (not networks and len(vehicles) > _networks.MAX_SYSTEMS
-            and all(v.network is None and v.connection is None and v.sysid is None for v in vehicles)):
+    if (
+        not networks
+        and len(vehicles) > _networks.MAX_SYSTEMS
+        and all(v.network is None and v.connection is None and v.sysid is None for v in vehicles)
+    ):
         ids = _networks.assign([len(g.vehicles) for g in groups])
         names = [_networks.AUTO_NAME.format(k + 1) for k in range(ids[-1][0] + 1)]
         it = iter(ids)
-        groups = tuple(replace(g, vehicles=tuple(replace(v, network=names[net], sysid=sysid)
-                                                 for v, (net, sysid) in zip(g.vehicles, it))) for g in groups)
+        groups = tuple(
+            replace(
+                g,
+                vehicles=tuple(replace(v, network=names[net], sysid=sysid) for v, (net, sysid) in zip(g.vehicles, it)),
+            )
+            for g in groups
+        )
         return groups, tuple(Network(name) for name in names)
     declared = {n.name for n in networks}
     index: dict[str | None, int] = {}
@@ -571,14 +645,17 @@ def _assign_ids(groups: tuple[Group, ...], networks: tuple[Network, ...]) -> tup
                 known = ", ".join(sorted(declared)) or "none declared"
                 raise MissionError(f"{path}.network: unknown network {vehicle.network!r} (networks: {known})")
             if networks and vehicle.network is None and vehicle.connection is None:
-                raise MissionError(f"{path}.network: missing (the mission declares networks: give each vehicle "
-                                   f"one, or a connection)")
+                raise MissionError(
+                    f"{path}.network: missing (the mission declares networks: give each vehicle one, or a connection)"
+                )
             index[vehicle.network] = index.get(vehicle.network, 0) + 1
             if vehicle.sysid is None:
                 if index[vehicle.network] > _networks.MAX_SYSTEMS:
-                    raise MissionError(f"{path}.sysid: its default (index + 1 = {index[vehicle.network]}) is above "
-                                       f"{_networks.MAX_SYSTEMS}: give sysids, or put the vehicles on networks "
-                                       f"(docs/missions.md)")
+                    raise MissionError(
+                        f"{path}.sysid: its default (index + 1 = {index[vehicle.network]}) is above "
+                        f"{_networks.MAX_SYSTEMS}: give sysids, or put the vehicles on networks "
+                        f"(docs/missions.md)"
+                    )
                 vehicle = replace(vehicle, sysid=index[vehicle.network])
             updated.append(vehicle)
         out.append(replace(group, vehicles=tuple(updated)))
@@ -601,8 +678,10 @@ def _check_cross_fields(mission: Mission) -> None:
             key = (vehicle.network, vehicle.sysid)
             if key in seen_sysids:
                 where = f" on network {vehicle.network!r}" if vehicle.network is not None else ""
-                raise MissionError(f"{path}.sysid: {vehicle.sysid} already used by {seen_sysids[key]}{where}"
-                                   f" (a vehicle without sysid gets its index + 1{' in its network' if where else ''})")
+                raise MissionError(
+                    f"{path}.sysid: {vehicle.sysid} already used by {seen_sysids[key]}{where}"
+                    f" (a vehicle without sysid gets its index + 1{' in its network' if where else ''})"
+                )
             seen_sysids[key] = vehicle.name
     owner: dict[str, str] = {}  # a connection is one network's: ids heard on it are that network's
     for i, net in enumerate(mission.networks):
@@ -613,18 +692,24 @@ def _check_cross_fields(mission: Mission) -> None:
         for vi, vehicle in enumerate(group.vehicles):
             if vehicle.connection in owner:
                 owned_by = owner[vehicle.connection]
-                raise MissionError(f"groups[{gi}].vehicles[{vi}].connection: {vehicle.connection!r} is network "
-                                   f"{owned_by!r}'s: give network: {owned_by} instead")
+                raise MissionError(
+                    f"groups[{gi}].vehicles[{vi}].connection: {vehicle.connection!r} is network "
+                    f"{owned_by!r}'s: give network: {owned_by} instead"
+                )
     if mission.hold_s >= mission.duration_s:
         raise MissionError(f"hold_s: must be shorter than duration_s ({mission.duration_s}), got {mission.hold_s}")
     if len({g.name for g in mission.groups}) != len(mission.groups):
         raise MissionError("groups: group names must be unique")
     apf = mission.apf
     if apf.blend_full_m >= apf.blend_start_m:
-        raise MissionError(f"apf.blend_full_m: must be < apf.blend_start_m ({apf.blend_start_m}), got {apf.blend_full_m}")
+        raise MissionError(
+            f"apf.blend_full_m: must be < apf.blend_start_m ({apf.blend_start_m}), got {apf.blend_full_m}"
+        )
     if apf.blend_uav_full_m >= apf.blend_uav_start_m:
-        raise MissionError(f"apf.blend_uav_full_m: must be < apf.blend_uav_start_m ({apf.blend_uav_start_m}), "
-                           f"got {apf.blend_uav_full_m}")
+        raise MissionError(
+            f"apf.blend_uav_full_m: must be < apf.blend_uav_start_m ({apf.blend_uav_start_m}), "
+            f"got {apf.blend_uav_full_m}"
+        )
     if mission.safety_distance_m <= 2 * mission.uav_radius_m:
         raise MissionError("safety_distance_m: must exceed twice uav_radius_m")
     _check_holdable(mission)
@@ -672,30 +757,40 @@ def _check_holdable(mission: Mission) -> None:
         slots = np.array([v.offset_m for v in group.vehicles], dtype=float)
         d, i, j = _closest(slots)
         if d < s:
-            raise MissionError(f"groups[{gi}].vehicles[{i}].offset_m: its slot is {d:.2f} m from the slot of "
-                               f"vehicles[{j}], closer than safety_distance_m ({s:g}): the formation cannot be held")
+            raise MissionError(
+                f"groups[{gi}].vehicles[{i}].offset_m: its slot is {d:.2f} m from the slot of "
+                f"vehicles[{j}], closer than safety_distance_m ({s:g}): the formation cannot be held"
+            )
         final = np.asarray(group.goal_m, dtype=float) + slots
         c, i, k = _clearance(final, mission)
         if c < s:
-            raise MissionError(f"groups[{gi}].goal_m: the final slot of vehicles[{i}] (goal + offset) is {c:.2f} m "
-                               f"from the surface of obstacles[{k}], closer than safety_distance_m ({s:g})")
+            raise MissionError(
+                f"groups[{gi}].goal_m: the final slot of vehicles[{i}] (goal + offset) is {c:.2f} m "
+                f"from the surface of obstacles[{k}], closer than safety_distance_m ({s:g})"
+            )
         finals.append(final)
     d, i, j = _closest(np.concatenate(finals))
     if d < s:
         (ga, va), (gb, vb) = paths[i], paths[j]
-        raise MissionError(f"groups[{ga}].goal_m: the final slot of vehicles[{va}] is {d:.2f} m from that of "
-                           f"groups[{gb}].vehicles[{vb}], closer than safety_distance_m ({s:g})")
+        raise MissionError(
+            f"groups[{ga}].goal_m: the final slot of vehicles[{va}] is {d:.2f} m from that of "
+            f"groups[{gb}].vehicles[{vb}], closer than safety_distance_m ({s:g})"
+        )
     starts = np.array([v.position_m for v in mission.vehicles], dtype=float)
     d, i, j = _closest(starts)
     if d < s:
         (ga, va), (gb, vb) = paths[i], paths[j]
-        raise MissionError(f"groups[{ga}].vehicles[{va}].position_m: {d:.2f} m from groups[{gb}].vehicles[{vb}], "
-                           f"closer than safety_distance_m ({s:g})")
+        raise MissionError(
+            f"groups[{ga}].vehicles[{va}].position_m: {d:.2f} m from groups[{gb}].vehicles[{vb}], "
+            f"closer than safety_distance_m ({s:g})"
+        )
     c, i, k = _clearance(starts, mission)
     if c < s:
         ga, va = paths[i]
-        raise MissionError(f"groups[{ga}].vehicles[{va}].position_m: {c:.2f} m from the surface of obstacles[{k}], "
-                           f"closer than safety_distance_m ({s:g})")
+        raise MissionError(
+            f"groups[{ga}].vehicles[{va}].position_m: {c:.2f} m from the surface of obstacles[{k}], "
+            f"closer than safety_distance_m ({s:g})"
+        )
 
 
 def load_mission(path: str | Path) -> Mission:

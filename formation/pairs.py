@@ -54,14 +54,14 @@ def find_pairs(plan: FormationPlan, pos2: np.ndarray, present: np.ndarray) -> Pa
     expo = c * c
     r_ob = plan.obstacle_radius_m
     sig_ob = eq18_sigma(np.full_like(r_ob, apf.sigma_obstacle_m), r_ob)
-    reach_obs = np.maximum(np.sqrt(r_ob**2 + r_u**2 + expo * sig_ob**2),
-                           r_ob + max(apf.influence_m, apf.blend_start_m))
+    reach_obs = np.maximum(np.sqrt(r_ob**2 + r_u**2 + expo * sig_ob**2), r_ob + max(apf.influence_m, apf.blend_start_m))
     known = np.flatnonzero(present)
     oi, oj = obstacle_pairs(pos2[known], plan.obstacle_center_m, reach_obs)
     oi = known[oi]
     sig_uav = float(eq18_sigma(np.array(max(apf.sigma_uav_m, apf.sigma_mate_m)), np.array(r_u)))
-    reach_uav = max(np.sqrt(expo * sig_uav**2 + 2 * r_u**2), apf.blend_uav_start_m,
-                    2.0 * plan.safety_distance_m, apf.influence_m)
+    reach_uav = max(
+        np.sqrt(expo * sig_uav**2 + 2 * r_u**2), apf.blend_uav_start_m, 2.0 * plan.safety_distance_m, apf.influence_m
+    )
     ui, uj = uav_pairs(pos2[known], reach_uav)
     ui, uj = known[ui], known[uj]
     mate = plan.group_index[ui] == plan.group_index[uj]

@@ -72,8 +72,12 @@ def plan_from_mission(mission: Mission, apf_method: str | None = None) -> Format
     ablation variant of one (formation.mission.apf_variant)."""
     n = len(mission.vehicles)
     lap, pinning = np.zeros((n, n)), np.zeros(n)
-    group_index, leader_index, is_leader, steer = (np.zeros(n, dtype=int), np.zeros(n, dtype=int),
-                                                   np.zeros(n, dtype=bool), np.zeros(n, dtype=bool))
+    group_index, leader_index, is_leader, steer = (
+        np.zeros(n, dtype=int),
+        np.zeros(n, dtype=int),
+        np.zeros(n, dtype=bool),
+        np.zeros(n, dtype=bool),
+    )
     start = 0
     for gi, group in enumerate(mission.groups):
         block = slice(start, start + len(group.vehicles))
@@ -108,6 +112,12 @@ def plan_from_mission(mission: Mission, apf_method: str | None = None) -> Format
         leader=mission.leader,
         apf=apf,
         # only the improved method steers along routes; the others' graph is empty (straight lines)
-        routes=routes.build(*((obstacle_center, obstacle_radius) if apf.method == "improved" and apf.routes
-                              else (obstacle_center[:0], obstacle_radius[:0])), mission.safety_distance_m),
+        routes=routes.build(
+            *(
+                (obstacle_center, obstacle_radius)
+                if apf.method == "improved" and apf.routes
+                else (obstacle_center[:0], obstacle_radius[:0])
+            ),
+            mission.safety_distance_m,
+        ),
     )

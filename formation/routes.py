@@ -71,7 +71,9 @@ def build(centre_m: np.ndarray, radius_m: np.ndarray, clearance_m: float) -> Rou
         clear = np.zeros(len(i), dtype=bool)
         for start in range(0, len(i), 4096):  # chunks keep the (pairs, M) temporaries small
             sl = slice(start, start + 4096)
-            clear[sl] = ~_blocked(corners[i[sl]], corners[j[sl]], centre, np.broadcast_to(grown, (len(i[sl]), len(grown))))
+            clear[sl] = ~_blocked(
+                corners[i[sl]], corners[j[sl]], centre, np.broadcast_to(grown, (len(i[sl]), len(grown)))
+            )
         length = np.linalg.norm(corners[i] - corners[j], axis=1)
         graph = np.zeros((v, v))
         graph[i[clear], j[clear]] = length[clear]
@@ -105,10 +107,18 @@ def route(graph: RouteGraph, pos_m: np.ndarray, target_m: np.ndarray) -> tuple[n
         return direction, length
     p, q, r = pos[blocked], target[blocked], radius[blocked]
     corners = graph.corner_m
-    seen_p = ~_blocked(np.broadcast_to(p[:, None], (len(p), len(corners), 2)),
-                       np.broadcast_to(corners[None], (len(p), len(corners), 2)), graph.centre_m, r[:, None, :])
-    seen_q = ~_blocked(np.broadcast_to(q[:, None], (len(q), len(corners), 2)),
-                       np.broadcast_to(corners[None], (len(q), len(corners), 2)), graph.centre_m, r[:, None, :])
+    seen_p = ~_blocked(
+        np.broadcast_to(p[:, None], (len(p), len(corners), 2)),
+        np.broadcast_to(corners[None], (len(p), len(corners), 2)),
+        graph.centre_m,
+        r[:, None, :],
+    )
+    seen_q = ~_blocked(
+        np.broadcast_to(q[:, None], (len(q), len(corners), 2)),
+        np.broadcast_to(corners[None], (len(q), len(corners), 2)),
+        graph.centre_m,
+        r[:, None, :],
+    )
     ok = np.zeros(len(blocked), dtype=bool)
     first = np.zeros(len(blocked), dtype=int)
     best = np.full(len(blocked), np.inf)

@@ -62,8 +62,16 @@ def _obstacle_rounds(who: np.ndarray) -> list[np.ndarray]:
     return [np.flatnonzero(rank == r) for r in range(int(rank.max()) + 1)]
 
 
-def safe_velocity(plan: FormationPlan, wanted2: np.ndarray, previous2: np.ndarray, pos2: np.ndarray,
-                  pairs: Pairs, measured_vel2: np.ndarray, commanded: np.ndarray, dt_s: float) -> np.ndarray:
+def safe_velocity(
+    plan: FormationPlan,
+    wanted2: np.ndarray,
+    previous2: np.ndarray,
+    pos2: np.ndarray,
+    pairs: Pairs,
+    measured_vel2: np.ndarray,
+    commanded: np.ndarray,
+    dt_s: float,
+) -> np.ndarray:
     """(N, 2) horizontal commands: ``wanted2`` within the clearance constraints of ``pairs``
     and the limits of one tick from ``previous2`` (module docstring). Rows of vehicles not
     ``commanded`` are returned as wanted."""
@@ -107,14 +115,24 @@ def safe_velocity(plan: FormationPlan, wanted2: np.ndarray, previous2: np.ndarra
             out[i] += deficit[:, None] * h_n[sel]
         before = out[idx]
         out[idx] = clip_norm(previous2[idx] + clip_norm(out[idx] - previous2[idx], step_m_s), lim.max_speed_m_s)
-        if np.all(np.abs(out[idx] - before) < _TOL_M_S) and not _violated(out, s_who, s_partner, s_joint, s_n, s_rhs,
-                                                                        h_who, h_n, h_rhs):
+        if np.all(np.abs(out[idx] - before) < _TOL_M_S) and not _violated(
+            out, s_who, s_partner, s_joint, s_n, s_rhs, h_who, h_n, h_rhs
+        ):
             break
     return out
 
 
-def _violated(out: np.ndarray, s_who: np.ndarray, s_partner: np.ndarray, s_joint: np.ndarray, s_n: np.ndarray,
-              s_rhs: np.ndarray, h_who: np.ndarray, h_n: np.ndarray, h_rhs: np.ndarray) -> bool:
+def _violated(
+    out: np.ndarray,
+    s_who: np.ndarray,
+    s_partner: np.ndarray,
+    s_joint: np.ndarray,
+    s_n: np.ndarray,
+    s_rhs: np.ndarray,
+    h_who: np.ndarray,
+    h_n: np.ndarray,
+    h_rhs: np.ndarray,
+) -> bool:
     if s_who.size:
         along = np.einsum("pd,pd->p", out[s_who], s_n) - s_joint * np.einsum("pd,pd->p", out[s_partner], s_n)
         if np.any(s_rhs - along > _TOL_M_S):

@@ -72,8 +72,7 @@ def timestamp_10us(unix_s: float) -> int:
 
 def is_signed(frame: bytes) -> bool:
     """Does this MAVLink frame carry a signature (MAVLink 2 with the signed flag)?"""
-    return (len(frame) > _V2_HEADER_LEN + 2 + SIGNATURE_LEN and frame[0] == _V2_MAGIC
-            and bool(frame[2] & IFLAG_SIGNED))
+    return len(frame) > _V2_HEADER_LEN + 2 + SIGNATURE_LEN and frame[0] == _V2_MAGIC and bool(frame[2] & IFLAG_SIGNED)
 
 
 def signature_ok(key: bytes, frame: bytes) -> bool:

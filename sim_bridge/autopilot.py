@@ -31,8 +31,9 @@ MAV_TYPE_GCS = 6
 class Vehicle:
     """One simulated autopilot (system id ``sysid``, component 1) driving world row ``idx``."""
 
-    def __init__(self, idx: int, sysid: int, name: str, p: Personality, world: World,
-                 home_enu_m: np.ndarray, ready_at_s: float) -> None:
+    def __init__(
+        self, idx: int, sysid: int, name: str, p: Personality, world: World, home_enu_m: np.ndarray, ready_at_s: float
+    ) -> None:
         self.idx, self.sysid, self.name, self.p, self.world = idx, sysid, name, p, world
         self.params = {k: float(v.default) for k, v in p.params.items()}
         self.params[p.sysid_param] = float(sysid)
@@ -110,12 +111,18 @@ class Vehicle:
             return MAV_RESULT_DENIED
         behaviour = p.behaviour.get(mode)
         if behaviour is None:
-            self.say(SEV_WARNING, "Flight mode change failed" if self.ardupilot
-                     else f"Switching to {mode} is currently not available")
+            self.say(
+                SEV_WARNING,
+                "Flight mode change failed" if self.ardupilot else f"Switching to {mode} is currently not available",
+            )
             return p.refused_result
         if not self.ready(t_s) and mode in p.position_modes and mode != p.boot_mode:
-            self.say(SEV_WARNING, "Flight mode change failed: requires position" if self.ardupilot
-                     else "Switching to mode denied: no valid position estimate")
+            self.say(
+                SEV_WARNING,
+                "Flight mode change failed: requires position"
+                if self.ardupilot
+                else "Switching to mode denied: no valid position estimate",
+            )
             return p.refused_result
         if mode == "OFFBOARD" and not self.offboard_stream_ok(t_s):
             self.say(SEV_CRITICAL, "Switching to Offboard is currently not available")
@@ -174,12 +181,16 @@ class Vehicle:
         if self.armed:
             return MAV_RESULT_ACCEPTED
         if self.refuse_arm and not force:
-            self.say(SEV_CRITICAL, "PreArm: Throttle not neutral (injected)" if self.ardupilot
-                     else "Preflight Fail: (injected)")
+            self.say(
+                SEV_CRITICAL,
+                "PreArm: Throttle not neutral (injected)" if self.ardupilot else "Preflight Fail: (injected)",
+            )
             return self.p.refused_result
         if not force and not self.ready(t_s):
-            self.say(SEV_CRITICAL, "PreArm: Need Position Estimate" if self.ardupilot
-                     else "Preflight Fail: No valid global position")
+            self.say(
+                SEV_CRITICAL,
+                "PreArm: Need Position Estimate" if self.ardupilot else "Preflight Fail: No valid global position",
+            )
             return self.p.refused_result
         if not force and self.mode not in self.p.armable_modes:
             self.say(SEV_CRITICAL, "Arm: Mode not armable" if self.ardupilot else "Arming denied: mode not armable")

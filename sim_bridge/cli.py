@@ -18,56 +18,127 @@ from sim_bridge.spawn import grid_spawn, mission_spawn, spread_homes
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="sim-bridge", description="MAVLink point-mass simulator of many vehicles "
-                                 "(ArduCopter or PX4 personality) on UDP 127.0.0.1.")
+    ap = argparse.ArgumentParser(
+        prog="sim-bridge",
+        description="MAVLink point-mass simulator of many vehicles (ArduCopter or PX4 personality) on UDP 127.0.0.1.",
+    )
     ap.add_argument("--version", action="version", version=f"%(prog)s {version()}")
     src = ap.add_mutually_exclusive_group(required=True)
     src.add_argument("--vehicles", type=int, metavar="N", help="N vehicles on a 10 m grid, sysid k+1")
     src.add_argument("--mission", metavar="PATH", help="one vehicle per mission vehicle, at its start state")
-    ap.add_argument("--network", metavar="NAME",
-                    help="with --mission: serve only the vehicles of this mission network (one process per network)")
-    ap.add_argument("--base-port", type=int, default=14560, metavar="P",
-                    help="vehicle k listens on 127.0.0.1:P+k (0: ports chosen by the OS; default 14560)")
+    ap.add_argument(
+        "--network",
+        metavar="NAME",
+        help="with --mission: serve only the vehicles of this mission network (one process per network)",
+    )
+    ap.add_argument(
+        "--base-port",
+        type=int,
+        default=14560,
+        metavar="P",
+        help="vehicle k listens on 127.0.0.1:P+k (0: ports chosen by the OS; default 14560)",
+    )
     ap.add_argument("--shared-port", type=int, metavar="P", help="all vehicles behind one UDP port (0: OS chooses)")
     ap.add_argument("--out-base", type=int, metavar="Q", help="vehicle k also sends to 127.0.0.1:Q+k")
     ap.add_argument("--personality", choices=("ardupilot", "px4"), default="ardupilot")
     ap.add_argument("--speedup", type=float, default=1.0, metavar="K", help="sim time runs K times wall time")
     ap.add_argument("--rate-hz", type=float, default=50.0, help="physics rate in sim Hz (default 50)")
     ap.add_argument("--report", metavar="PATH", help="write the JSON report here at exit")
-    ap.add_argument("--ready-after-s", type=float, default=3.0, metavar="S",
-                    help="not ready to arm (no GPS fix, no EKF origin) for S sim seconds (default 3)")
-    ap.add_argument("--home-spread-m", type=float, default=0.0, metavar="D",
-                    help="home/EKF origin at a seeded random point D/2..D from the spawn point")
+    ap.add_argument(
+        "--ready-after-s",
+        type=float,
+        default=3.0,
+        metavar="S",
+        help="not ready to arm (no GPS fix, no EKF origin) for S sim seconds (default 3)",
+    )
+    ap.add_argument(
+        "--home-spread-m",
+        type=float,
+        default=0.0,
+        metavar="D",
+        help="home/EKF origin at a seeded random point D/2..D from the spawn point",
+    )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--loss", metavar="P|up=P,down=P", help="datagram loss probability per direction")
     ap.add_argument("--latency-ms", metavar="MS|up=MS,down=MS", help="one-way latency per direction (wall ms)")
     ap.add_argument("--jitter-ms", metavar="MS|up=MS,down=MS", help="uniform +-jitter per direction (wall ms)")
-    ap.add_argument("--outage", action="append", default=[], metavar="SYSID:T0:T1",
-                    help="cut the link of SYSID from sim time T0 to T1 (repeatable)")
-    ap.add_argument("--fail", action="append", default=[], metavar="SYSID:T",
-                    help="SYSID stops responding and descends at sim time T (repeatable)")
+    ap.add_argument(
+        "--outage",
+        action="append",
+        default=[],
+        metavar="SYSID:T0:T1",
+        help="cut the link of SYSID from sim time T0 to T1 (repeatable)",
+    )
+    ap.add_argument(
+        "--fail",
+        action="append",
+        default=[],
+        metavar="SYSID:T",
+        help="SYSID stops responding and descends at sim time T (repeatable)",
+    )
     ap.add_argument("--gps-noise-m", type=float, default=0.0, help="std dev of reported position noise, m")
-    ap.add_argument("--gps-glitch", action="append", default=[], metavar="SYSID:T0:T1:DE,DN",
-                    help="SYSID reports its position DE m east, DN m north off from sim time T0 to T1 (repeatable)")
+    ap.add_argument(
+        "--gps-glitch",
+        action="append",
+        default=[],
+        metavar="SYSID:T0:T1:DE,DN",
+        help="SYSID reports its position DE m east, DN m north off from sim time T0 to T1 (repeatable)",
+    )
     ap.add_argument("--wind-m-s", metavar="E,N", help="mean wind, m/s east and north")
-    ap.add_argument("--gust-std-m-s", type=float, default=0.0, metavar="S",
-                    help="std of each vehicle's Gauss-Markov gust per horizontal axis (half vertically), m/s")
+    ap.add_argument(
+        "--gust-std-m-s",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="std of each vehicle's Gauss-Markov gust per horizontal axis (half vertically), m/s",
+    )
     ap.add_argument("--gust-tau-s", type=float, default=3.0, metavar="T", help="gust correlation time, s (3)")
-    ap.add_argument("--vehicle-model", choices=("realistic", "ideal"), default="realistic",
-                    help="realistic: the personality's velocity loop and estimator (default); ideal: the "
-                    "controller's own model, exact telemetry")
-    ap.add_argument("--vehicle-param", action="append", default=[], metavar="NAME=VALUE",
-                    help="override a velocity-loop parameter (repeatable; names in sim_bridge/README.md)")
-    ap.add_argument("--nav-param", action="append", default=[], metavar="NAME=VALUE",
-                    help="override an estimator parameter (repeatable; names in sim_bridge/README.md)")
-    ap.add_argument("--signing-key", metavar="FILE",
-                    help="MAVLink 2 signing: every vehicle signs with this key (64 hex digits or a passphrase)")
-    ap.add_argument("--require-signing", action="store_true",
-                    help="drop (and count) unsigned messages; wrongly signed ones are always dropped")
-    ap.add_argument("--refuse-arm", action="append", type=int, default=[], metavar="SYSID",
-                    help="test fault: SYSID refuses every arming request with a PreArm reason (repeatable)")
-    ap.add_argument("--deny-mode", action="append", default=[], metavar="SYSID:MODE",
-                    help="test fault: SYSID refuses to enter MODE, e.g. 2:GUIDED or 3:OFFBOARD (repeatable)")
+    ap.add_argument(
+        "--vehicle-model",
+        choices=("realistic", "ideal"),
+        default="realistic",
+        help="realistic: the personality's velocity loop and estimator (default); ideal: the "
+        "controller's own model, exact telemetry",
+    )
+    ap.add_argument(
+        "--vehicle-param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a velocity-loop parameter (repeatable; names in sim_bridge/README.md)",
+    )
+    ap.add_argument(
+        "--nav-param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override an estimator parameter (repeatable; names in sim_bridge/README.md)",
+    )
+    ap.add_argument(
+        "--signing-key",
+        metavar="FILE",
+        help="MAVLink 2 signing: every vehicle signs with this key (64 hex digits or a passphrase)",
+    )
+    ap.add_argument(
+        "--require-signing",
+        action="store_true",
+        help="drop (and count) unsigned messages; wrongly signed ones are always dropped",
+    )
+    ap.add_argument(
+        "--refuse-arm",
+        action="append",
+        type=int,
+        default=[],
+        metavar="SYSID",
+        help="test fault: SYSID refuses every arming request with a PreArm reason (repeatable)",
+    )
+    ap.add_argument(
+        "--deny-mode",
+        action="append",
+        default=[],
+        metavar="SYSID:MODE",
+        help="test fault: SYSID refuses to enter MODE, e.g. 2:GUIDED or 3:OFFBOARD (repeatable)",
+    )
     return ap
 
 
@@ -123,16 +194,30 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         key = load_key(args.signing_key)
     elif args.require_signing:
         raise ValueError("--require-signing: needs --signing-key FILE")
-    return SimConfig(personality=args.personality, base_port=args.base_port, shared_port=args.shared_port,
-                     out_base=args.out_base, speedup=args.speedup, rate_hz=args.rate_hz,
-                     ready_after_s=args.ready_after_s, seed=args.seed, up=up, down=down,
-                     outages=[parse_outage(o) for o in args.outage], failures=[parse_failure(f) for f in args.fail],
-                     gps_noise_m=args.gps_noise_m, wind_m_s=wind, gust_std_m_s=args.gust_std_m_s,
-                     gust_tau_s=args.gust_tau_s, vehicle_model=args.vehicle_model,
-                     vehicle_params=parse_assignments(args.vehicle_param, "--vehicle-param"),
-                     nav_params=parse_assignments(args.nav_param, "--nav-param"),
-                     gps_glitches=[parse_gps_glitch(g) for g in args.gps_glitch],
-                     signing_key=key, require_signing=args.require_signing)
+    return SimConfig(
+        personality=args.personality,
+        base_port=args.base_port,
+        shared_port=args.shared_port,
+        out_base=args.out_base,
+        speedup=args.speedup,
+        rate_hz=args.rate_hz,
+        ready_after_s=args.ready_after_s,
+        seed=args.seed,
+        up=up,
+        down=down,
+        outages=[parse_outage(o) for o in args.outage],
+        failures=[parse_failure(f) for f in args.fail],
+        gps_noise_m=args.gps_noise_m,
+        wind_m_s=wind,
+        gust_std_m_s=args.gust_std_m_s,
+        gust_tau_s=args.gust_tau_s,
+        vehicle_model=args.vehicle_model,
+        vehicle_params=parse_assignments(args.vehicle_param, "--vehicle-param"),
+        nav_params=parse_assignments(args.nav_param, "--nav-param"),
+        gps_glitches=[parse_gps_glitch(g) for g in args.gps_glitch],
+        signing_key=key,
+        require_signing=args.require_signing,
+    )
 
 
 def spawn_of(args: argparse.Namespace):
@@ -146,8 +231,9 @@ def spawn_of(args: argparse.Namespace):
     if args.network is None and len(names) > 1:
         raise ValueError(f"--mission: its vehicles are on networks {', '.join(names)}: serve one with --network NAME")
     if args.network is not None and args.network not in names:
-        raise ValueError(f"--network: the mission has no network {args.network!r} "
-                         f"(networks: {', '.join(names) or 'none'})")
+        raise ValueError(
+            f"--network: the mission has no network {args.network!r} (networks: {', '.join(names) or 'none'})"
+        )
     return mission_spawn(mission, args.network if args.network is not None or not names else names[0])
 
 

@@ -27,8 +27,12 @@ Reply = Callable[[m.Msg], None]
 class CommandContext:
     """What command handlers need from the simulator: time, streams, message builders, geodesy."""
 
-    def __init__(self, streams: s.StreamTable, build_one: Callable[[Vehicle, int, float], m.Msg | None],
-                 enu_from_geodetic: Callable[[float, float, float], object]) -> None:
+    def __init__(
+        self,
+        streams: s.StreamTable,
+        build_one: Callable[[Vehicle, int, float], m.Msg | None],
+        enu_from_geodetic: Callable[[float, float, float], object],
+    ) -> None:
         self.streams = streams
         self.build_one = build_one
         self.enu_from_geodetic = enu_from_geodetic
@@ -39,8 +43,16 @@ def _int(x: float) -> int:
     return int(x) if math.isfinite(x) else -1
 
 
-def handle_command(ctx: CommandContext, v: Vehicle, command: int, p: list[float], t_s: float, reply: Reply,
-                   slot: int | None = None, relative_alt: bool = False) -> int:
+def handle_command(
+    ctx: CommandContext,
+    v: Vehicle,
+    command: int,
+    p: list[float],
+    t_s: float,
+    reply: Reply,
+    slot: int | None = None,
+    relative_alt: bool = False,
+) -> int:
     """Execute one command (params p[0..6] = param1..param7) and return its MAV_RESULT.
 
     slot: the stream slot of the link the command came on (message rates are per link; None: no link).
@@ -71,7 +83,8 @@ def handle_command(ctx: CommandContext, v: Vehicle, command: int, p: list[float]
         return MAV_RESULT_ACCEPTED
     if command in (REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION):
         msg_id = {REQUEST_AUTOPILOT_CAPABILITIES: s.AUTOPILOT_VERSION, GET_HOME_POSITION: s.HOME_POSITION}.get(
-            command, _int(p[0]))
+            command, _int(p[0])
+        )
         return _request(ctx, v, msg_id, t_s, reply)
     if command == DO_SET_HOME:
         return _set_home(ctx, v, p, t_s)
@@ -96,8 +109,12 @@ def _reposition(ctx: CommandContext, v: Vehicle, p: list[float], t_s: float, rel
         v.enter(v.p.hold_mode, t_s)
     target = v.world.est_pos[v.idx].copy()
     alt_amsl = p[6] + v.home_alt_amsl_m if relative_alt else p[6]
-    if any(math.isfinite(x) for x in p[4:6]) and not _valid_geodetic(p[4], p[5], 0.0) \
-            or math.isfinite(alt_amsl) and not _valid_geodetic(0.0, 0.0, alt_amsl):
+    if (
+        any(math.isfinite(x) for x in p[4:6])
+        and not _valid_geodetic(p[4], p[5], 0.0)
+        or math.isfinite(alt_amsl)
+        and not _valid_geodetic(0.0, 0.0, alt_amsl)
+    ):
         return MAV_RESULT_DENIED
     if math.isfinite(p[4]) and math.isfinite(p[5]):
         target = ctx.enu_from_geodetic(p[4], p[5], alt_amsl if math.isfinite(alt_amsl) else v.home_alt_amsl_m)

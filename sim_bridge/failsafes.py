@@ -26,8 +26,12 @@ def tick(v: Vehicle, t_s: float, touchdown: bool) -> None:
             v.enter("AUTO.LOITER", t_s)
     if v.rtl_phase:
         rtl_step(v)
-    if v.ardupilot and v.mode == "GUIDED" and v.last_vel_sp_s is not None \
-            and t_s - v.last_vel_sp_s > prm["GUID_TIMEOUT"]:
+    if (
+        v.ardupilot
+        and v.mode == "GUIDED"
+        and v.last_vel_sp_s is not None
+        and t_s - v.last_vel_sp_s > prm["GUID_TIMEOUT"]
+    ):
         guided_timeout(v)
     if not v.ardupilot and v.mode == "OFFBOARD" and not v.offboard_stream_ok(t_s):
         v.say(SEV_CRITICAL, "Failsafe: offboard control lost")
@@ -53,8 +57,11 @@ def rtl_step(v: Vehicle) -> None:
     if v.rtl_phase == "climb" and w.est_pos[i, 2] >= v.rtl_alt_m - 0.3:
         v.rtl_phase = "return"
         w.go_to(i, (v.home_enu_m[0], v.home_enu_m[1], v.rtl_alt_m))
-    elif v.rtl_phase == "return" and np.hypot(*(w.est_pos[i, :2] - v.home_enu_m[:2])) < 0.5 \
-            and np.linalg.norm(w.vel[i]) < 0.5:
+    elif (
+        v.rtl_phase == "return"
+        and np.hypot(*(w.est_pos[i, :2] - v.home_enu_m[:2])) < 0.5
+        and np.linalg.norm(w.vel[i]) < 0.5
+    ):
         v.rtl_phase = "land"
         w.land(i)
 

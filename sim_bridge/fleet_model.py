@@ -42,10 +42,18 @@ class FleetModel:
     naming the field); wind: mean and gusts; dt_s: the step the PX4 dead time and the report latency are sized for.
     """
 
-    def __init__(self, model: str, pos_enu_m: np.ndarray, vel_enu_m_s: np.ndarray,
-                 limits: VehicleLimits = VehicleLimits(), seed: int = 0,
-                 vehicle_params: Mapping[str, float] | None = None, nav_params: Mapping[str, float] | None = None,
-                 wind: wnd.WindParams = wnd.WindParams(), dt_s: float = 0.02) -> None:
+    def __init__(
+        self,
+        model: str,
+        pos_enu_m: np.ndarray,
+        vel_enu_m_s: np.ndarray,
+        limits: VehicleLimits = VehicleLimits(),
+        seed: int = 0,
+        vehicle_params: Mapping[str, float] | None = None,
+        nav_params: Mapping[str, float] | None = None,
+        wind: wnd.WindParams = wnd.WindParams(),
+        dt_s: float = 0.02,
+    ) -> None:
         if model not in MODELS:
             raise ValueError(f"vehicle model: expected one of {', '.join(MODELS)}, got {model!r}")
         self.model = model
@@ -54,22 +62,27 @@ class FleetModel:
         self.nav = nav.with_nav_overrides(nav.NAV_DEFAULTS[model], dict(nav_params or {}))
         self.wind = wind
         self._rng_nav, self._rng_wind, self._rng_wander = (
-            np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3))
+            np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3)
+        )
         self.state = resp.initial_state(self.params, pos_enu_m, vel_enu_m_s, dt_s)
         n = self.state.pos_enu_m.shape[0]
         self.n = n
-        self.nav_state = nav.initial_nav_state(self.nav, self.state.pos_enu_m, self.state.vel_enu_m_s, dt_s,
-                                               self._rng_nav)
+        self.nav_state = nav.initial_nav_state(
+            self.nav, self.state.pos_enu_m, self.state.vel_enu_m_s, dt_s, self._rng_nav
+        )
         self.gust_enu_m_s = wnd.initial_gust(wind, n, self._rng_wind)
         self._wander_std, self._wander_tau = self._wander_spec()
-        self.wander_enu_m_s = self._wander_std * self._rng_wander.standard_normal((n, 3)) \
-            if self._wander_std.any() else np.zeros((n, 3))
+        self.wander_enu_m_s = (
+            self._wander_std * self._rng_wander.standard_normal((n, 3)) if self._wander_std.any() else np.zeros((n, 3))
+        )
 
     def _wander_spec(self) -> tuple[np.ndarray, np.ndarray]:
         p = self.params
         if isinstance(p, resp.Px4Params):
-            return (np.array([p.wander_std_m_s, p.wander_std_m_s, p.wander_z_std_m_s]),
-                    np.array([p.wander_tau_s, p.wander_tau_s, p.wander_z_tau_s]))
+            return (
+                np.array([p.wander_std_m_s, p.wander_std_m_s, p.wander_z_std_m_s]),
+                np.array([p.wander_tau_s, p.wander_tau_s, p.wander_z_tau_s]),
+            )
         if isinstance(p, resp.ArduPilotParams):
             return np.full(3, p.wander_std_m_s), np.full(3, p.wander_tau_s)
         return np.zeros(3), np.ones(3)
@@ -122,8 +135,14 @@ class FleetModel:
         return self.nav_state.home_alt_offset_m
 
     # ------------------------------------------------------------------ time
-    def step(self, vel_cmd_enu_m_s: np.ndarray, acc_ff_enu_m_s2: np.ndarray, dt_s: float,
-             home_moving: np.ndarray | None = None, position_control: np.ndarray | None = None) -> None:
+    def step(
+        self,
+        vel_cmd_enu_m_s: np.ndarray,
+        acc_ff_enu_m_s2: np.ndarray,
+        dt_s: float,
+        home_moving: np.ndarray | None = None,
+        position_control: np.ndarray | None = None,
+    ) -> None:
         """Advance by dt_s (vehicle seconds) under (N, 3) commands.
 
         home_moving: see navigation.nav_step; position_control: (N,) vehicles in a position-controlled mode
@@ -131,14 +150,16 @@ class FleetModel:
         """
         self.gust_enu_m_s = wnd.gust_step(self.wind, self.gust_enu_m_s, dt_s, self._rng_wind)
         if self._wander_std.any():
-            self.wander_enu_m_s = nav.gauss_markov_step(self.wander_enu_m_s, self._wander_std, self._wander_tau,
-                                                        dt_s, self._rng_wander)
-        dist = resp.Disturbance(wnd.air_velocity(self.wind, self.gust_enu_m_s),
-                                self.wander_enu_m_s if self._wander_std.any() else None)
-        self.state = resp.step(self.params, self.state, vel_cmd_enu_m_s, acc_ff_enu_m_s2, dt_s, dist,
-                               position_control)
-        self.nav_state = nav.nav_step(self.nav, self.nav_state, self.state.pos_enu_m, self.state.vel_enu_m_s, dt_s,
-                                      self._rng_nav, home_moving)
+            self.wander_enu_m_s = nav.gauss_markov_step(
+                self.wander_enu_m_s, self._wander_std, self._wander_tau, dt_s, self._rng_wander
+            )
+        dist = resp.Disturbance(
+            wnd.air_velocity(self.wind, self.gust_enu_m_s), self.wander_enu_m_s if self._wander_std.any() else None
+        )
+        self.state = resp.step(self.params, self.state, vel_cmd_enu_m_s, acc_ff_enu_m_s2, dt_s, dist, position_control)
+        self.nav_state = nav.nav_step(
+            self.nav, self.nav_state, self.state.pos_enu_m, self.state.vel_enu_m_s, dt_s, self._rng_nav, home_moving
+        )
 
     def reset(self, mask: np.ndarray, keep_integrator: bool = True) -> None:
         """Re-initialise the loops of the vehicles in ``mask`` on their true state (mode switch, ground)."""
@@ -149,6 +170,13 @@ class FleetModel:
         params = {k: v for k, v in asdict(self.params).items() if isinstance(v, float)}
         if isinstance(self.params, resp.IdealParams):
             params = asdict(self.params.limits)
-        return {"vehicle_model": self.model, "vehicle_params": params, "nav_params": asdict(self.nav),
-                "wind": {"mean_enu_m_s": self.wind.mean_enu_m_s, "gust_std_m_s": self.wind.gust_std_m_s,
-                         "gust_tau_s": self.wind.gust_tau_s}}
+        return {
+            "vehicle_model": self.model,
+            "vehicle_params": params,
+            "nav_params": asdict(self.nav),
+            "wind": {
+                "mean_enu_m_s": self.wind.mean_enu_m_s,
+                "gust_std_m_s": self.wind.gust_std_m_s,
+                "gust_tau_s": self.wind.gust_tau_s,
+            },
+        }

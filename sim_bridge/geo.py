@@ -34,4 +34,3 @@ class LocalFrame:
 
     def vec_to_mission(self, vec_local: np.ndarray) -> np.ndarray:
         return np.asarray(vec_local) @ self.rot
-

@@ -47,17 +47,38 @@ class MessageHandlers:
 
     def on_local_target(self, v: Vehicle, msg, peer: Peer, t: float) -> None:
         w = self.world
-        target = local_ned_target(v.ardupilot, msg.coordinate_frame, msg.type_mask, (msg.x, msg.y, msg.z),
-                                  (msg.vx, msg.vy, msg.vz), (msg.afx, msg.afy, msg.afz), msg.yaw, msg.yaw_rate,
-                                  self.frames[v.idx], w.est_pos[v.idx], float(w.yaw_rad[v.idx]))
+        target = local_ned_target(
+            v.ardupilot,
+            msg.coordinate_frame,
+            msg.type_mask,
+            (msg.x, msg.y, msg.z),
+            (msg.vx, msg.vy, msg.vz),
+            (msg.afx, msg.afy, msg.afz),
+            msg.yaw,
+            msg.yaw_rate,
+            self.frames[v.idx],
+            w.est_pos[v.idx],
+            float(w.yaw_rad[v.idx]),
+        )
         self._apply_target(v, target, t)
 
     def on_global_target(self, v: Vehicle, msg, peer: Peer, t: float) -> None:
         self.telemetry.home_lla(v)
-        target = global_int_target(v.ardupilot, msg.coordinate_frame, msg.type_mask, msg.lat_int * 1e-7,
-                                   msg.lon_int * 1e-7, msg.alt, (msg.vx, msg.vy, msg.vz), (msg.afx, msg.afy, msg.afz),
-                                   msg.yaw, msg.yaw_rate, self.enu_from_geodetic, v.home_alt_amsl_m,
-                                   self.frames[v.idx])
+        target = global_int_target(
+            v.ardupilot,
+            msg.coordinate_frame,
+            msg.type_mask,
+            msg.lat_int * 1e-7,
+            msg.lon_int * 1e-7,
+            msg.alt,
+            (msg.vx, msg.vy, msg.vz),
+            (msg.afx, msg.afy, msg.afz),
+            msg.yaw,
+            msg.yaw_rate,
+            self.enu_from_geodetic,
+            v.home_alt_amsl_m,
+            self.frames[v.idx],
+        )
         self._apply_target(v, target, t)
 
     def _apply_target(self, v: Vehicle, target, t: float) -> None:

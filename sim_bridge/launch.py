@@ -1,8 +1,8 @@
 """Start ``python -m sim_bridge`` as a child process and read its endpoints (for tests and tools).
 
-    with SimProcess(["--vehicles", "2", "--base-port", "0"]) as sim:
-        sim.ports  # {sysid: port}
-    sim.report  # the JSON report, read after a clean SIGTERM exit
+with SimProcess(["--vehicles", "2", "--base-port", "0"]) as sim:
+    sim.ports  # {sysid: port}
+sim.report  # the JSON report, read after a clean SIGTERM exit
 """
 
 from __future__ import annotations

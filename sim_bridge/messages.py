@@ -37,11 +37,11 @@ CAPABILITIES = 0x2 | 0x4 | 0x8 | 0x80 | 0x100 | 0x2000
 
 def _i32(x: float) -> int:
     """Round and saturate to int32 (a wire field never overflows, whatever the state)."""
-    return int(min(max(round(x), -2**31), 2**31 - 1)) if math.isfinite(x) else 0
+    return int(min(max(round(x), -(2**31)), 2**31 - 1)) if math.isfinite(x) else 0
 
 
 def _i16(x: float) -> int:
-    return int(min(max(round(x), -2**15), 2**15 - 1)) if math.isfinite(x) else 0
+    return int(min(max(round(x), -(2**15)), 2**15 - 1)) if math.isfinite(x) else 0
 
 
 def _u16(x: float) -> int:
@@ -57,65 +57,159 @@ class Msg(NamedTuple):
 
 def heartbeat(p: Personality, mode: str, armed: bool, critical: bool = False) -> Msg:
     status = MAV_STATE_CRITICAL if critical else (MAV_STATE_ACTIVE if armed else MAV_STATE_STANDBY)
-    return Msg("HEARTBEAT", {"type": MAV_TYPE_QUADROTOR, "autopilot": p.autopilot,
-                             "base_mode": p.base_mode(mode, armed), "custom_mode": p.encode_mode(mode),
-                             "system_status": status, "mavlink_version": 3})
+    return Msg(
+        "HEARTBEAT",
+        {
+            "type": MAV_TYPE_QUADROTOR,
+            "autopilot": p.autopilot,
+            "base_mode": p.base_mode(mode, armed),
+            "custom_mode": p.encode_mode(mode),
+            "system_status": status,
+            "mavlink_version": 3,
+        },
+    )
 
 
 def sys_status(ready: bool, battery_remaining_pct: int = 100, drop_rate_pct: float = 0.0) -> Msg:
     present = SENSORS_BASE | SENSOR_GPS | SENSOR_PREARM
     health = SENSORS_BASE | ((SENSOR_GPS | SENSOR_PREARM) if ready else 0)
-    return Msg("SYS_STATUS", {
-        "onboard_control_sensors_present": present, "onboard_control_sensors_enabled": present,
-        "onboard_control_sensors_health": health, "load": 200, "voltage_battery": 12600,
-        "current_battery": 1000, "battery_remaining": battery_remaining_pct,
-        "drop_rate_comm": int(drop_rate_pct * 100), "errors_comm": 0, "errors_count1": 0,
-        "errors_count2": 0, "errors_count3": 0, "errors_count4": 0})
+    return Msg(
+        "SYS_STATUS",
+        {
+            "onboard_control_sensors_present": present,
+            "onboard_control_sensors_enabled": present,
+            "onboard_control_sensors_health": health,
+            "load": 200,
+            "voltage_battery": 12600,
+            "current_battery": 1000,
+            "battery_remaining": battery_remaining_pct,
+            "drop_rate_comm": int(drop_rate_pct * 100),
+            "errors_comm": 0,
+            "errors_count1": 0,
+            "errors_count2": 0,
+            "errors_count3": 0,
+            "errors_count4": 0,
+        },
+    )
 
 
-def gps_raw_int(time_usec: int, ready: bool, lat_deg: float, lon_deg: float, alt_amsl_m: float,
-                ground_speed_m_s: float, course_deg: float) -> Msg:
-    return Msg("GPS_RAW_INT", {
-        "time_usec": time_usec, "fix_type": 3 if ready else 1, "lat": _i32(lat_deg * 1e7) if ready else 0,
-        "lon": _i32(lon_deg * 1e7) if ready else 0, "alt": _i32(alt_amsl_m * 1000) if ready else 0,
-        "eph": 70 if ready else 9999, "epv": 120 if ready else 9999, "vel": _u16(ground_speed_m_s * 100),
-        "cog": _u16((course_deg % 360.0) * 100) % 36000, "satellites_visible": 14 if ready else 3})
+def gps_raw_int(
+    time_usec: int,
+    ready: bool,
+    lat_deg: float,
+    lon_deg: float,
+    alt_amsl_m: float,
+    ground_speed_m_s: float,
+    course_deg: float,
+) -> Msg:
+    return Msg(
+        "GPS_RAW_INT",
+        {
+            "time_usec": time_usec,
+            "fix_type": 3 if ready else 1,
+            "lat": _i32(lat_deg * 1e7) if ready else 0,
+            "lon": _i32(lon_deg * 1e7) if ready else 0,
+            "alt": _i32(alt_amsl_m * 1000) if ready else 0,
+            "eph": 70 if ready else 9999,
+            "epv": 120 if ready else 9999,
+            "vel": _u16(ground_speed_m_s * 100),
+            "cog": _u16((course_deg % 360.0) * 100) % 36000,
+            "satellites_visible": 14 if ready else 3,
+        },
+    )
 
 
-def global_position_int(time_boot_ms: int, lat_deg: float, lon_deg: float, alt_amsl_m: float,
-                        relative_alt_m: float, vel_ned_m_s: tuple[float, float, float], yaw_rad: float) -> Msg:
-    return Msg("GLOBAL_POSITION_INT", {
-        "time_boot_ms": time_boot_ms, "lat": _i32(lat_deg * 1e7), "lon": _i32(lon_deg * 1e7),
-        "alt": _i32(alt_amsl_m * 1000), "relative_alt": _i32(relative_alt_m * 1000),
-        "vx": _i16(vel_ned_m_s[0] * 100), "vy": _i16(vel_ned_m_s[1] * 100), "vz": _i16(vel_ned_m_s[2] * 100),
-        "hdg": _u16(math.degrees(yaw_rad) % 360.0 * 100) % 36000})
+def global_position_int(
+    time_boot_ms: int,
+    lat_deg: float,
+    lon_deg: float,
+    alt_amsl_m: float,
+    relative_alt_m: float,
+    vel_ned_m_s: tuple[float, float, float],
+    yaw_rad: float,
+) -> Msg:
+    return Msg(
+        "GLOBAL_POSITION_INT",
+        {
+            "time_boot_ms": time_boot_ms,
+            "lat": _i32(lat_deg * 1e7),
+            "lon": _i32(lon_deg * 1e7),
+            "alt": _i32(alt_amsl_m * 1000),
+            "relative_alt": _i32(relative_alt_m * 1000),
+            "vx": _i16(vel_ned_m_s[0] * 100),
+            "vy": _i16(vel_ned_m_s[1] * 100),
+            "vz": _i16(vel_ned_m_s[2] * 100),
+            "hdg": _u16(math.degrees(yaw_rad) % 360.0 * 100) % 36000,
+        },
+    )
 
 
-def local_position_ned(time_boot_ms: int, pos_ned_m: tuple[float, float, float],
-                       vel_ned_m_s: tuple[float, float, float]) -> Msg:
-    return Msg("LOCAL_POSITION_NED", {
-        "time_boot_ms": time_boot_ms, "x": pos_ned_m[0], "y": pos_ned_m[1], "z": pos_ned_m[2],
-        "vx": vel_ned_m_s[0], "vy": vel_ned_m_s[1], "vz": vel_ned_m_s[2]})
+def local_position_ned(
+    time_boot_ms: int, pos_ned_m: tuple[float, float, float], vel_ned_m_s: tuple[float, float, float]
+) -> Msg:
+    return Msg(
+        "LOCAL_POSITION_NED",
+        {
+            "time_boot_ms": time_boot_ms,
+            "x": pos_ned_m[0],
+            "y": pos_ned_m[1],
+            "z": pos_ned_m[2],
+            "vx": vel_ned_m_s[0],
+            "vy": vel_ned_m_s[1],
+            "vz": vel_ned_m_s[2],
+        },
+    )
 
 
 def attitude(time_boot_ms: int, roll_rad: float, pitch_rad: float, yaw_rad: float, yaw_rate_rad_s: float) -> Msg:
     yaw = math.atan2(math.sin(yaw_rad), math.cos(yaw_rad))
-    return Msg("ATTITUDE", {"time_boot_ms": time_boot_ms, "roll": roll_rad, "pitch": pitch_rad, "yaw": yaw,
-                            "rollspeed": 0.0, "pitchspeed": 0.0, "yawspeed": yaw_rate_rad_s})
+    return Msg(
+        "ATTITUDE",
+        {
+            "time_boot_ms": time_boot_ms,
+            "roll": roll_rad,
+            "pitch": pitch_rad,
+            "yaw": yaw,
+            "rollspeed": 0.0,
+            "pitchspeed": 0.0,
+            "yawspeed": yaw_rate_rad_s,
+        },
+    )
 
 
 def vfr_hud(ground_speed_m_s: float, yaw_rad: float, alt_amsl_m: float, climb_m_s: float, armed: bool) -> Msg:
-    return Msg("VFR_HUD", {"airspeed": ground_speed_m_s, "groundspeed": ground_speed_m_s,
-                           "heading": _i16(math.degrees(yaw_rad)) % 360, "throttle": 50 if armed else 0,
-                           "alt": alt_amsl_m, "climb": climb_m_s})
+    return Msg(
+        "VFR_HUD",
+        {
+            "airspeed": ground_speed_m_s,
+            "groundspeed": ground_speed_m_s,
+            "heading": _i16(math.degrees(yaw_rad)) % 360,
+            "throttle": 50 if armed else 0,
+            "alt": alt_amsl_m,
+            "climb": climb_m_s,
+        },
+    )
 
 
-def home_position(time_usec: int, lat_deg: float, lon_deg: float, alt_amsl_m: float,
-                  home_ned_m: tuple[float, float, float]) -> Msg:
-    return Msg("HOME_POSITION", {
-        "latitude": _i32(lat_deg * 1e7), "longitude": _i32(lon_deg * 1e7), "altitude": _i32(alt_amsl_m * 1000),
-        "x": home_ned_m[0], "y": home_ned_m[1], "z": home_ned_m[2], "q": [1.0, 0.0, 0.0, 0.0],
-        "approach_x": 0.0, "approach_y": 0.0, "approach_z": 0.0, "time_usec": time_usec})
+def home_position(
+    time_usec: int, lat_deg: float, lon_deg: float, alt_amsl_m: float, home_ned_m: tuple[float, float, float]
+) -> Msg:
+    return Msg(
+        "HOME_POSITION",
+        {
+            "latitude": _i32(lat_deg * 1e7),
+            "longitude": _i32(lon_deg * 1e7),
+            "altitude": _i32(alt_amsl_m * 1000),
+            "x": home_ned_m[0],
+            "y": home_ned_m[1],
+            "z": home_ned_m[2],
+            "q": [1.0, 0.0, 0.0, 0.0],
+            "approach_x": 0.0,
+            "approach_y": 0.0,
+            "approach_z": 0.0,
+            "time_usec": time_usec,
+        },
+    )
 
 
 def extended_sys_state(landed_state: int) -> Msg:
@@ -125,35 +219,74 @@ def extended_sys_state(landed_state: int) -> Msg:
 def ekf_status_report(ready: bool) -> Msg:
     """ArduPilot's EKF_STATUS_REPORT: 0x10 absolute horizontal position once ready, 0x80 constant position before."""
     flags = (0x1 | 0x2 | 0x4 | 0x8 | 0x10 | 0x20 | 0x100 | 0x200) if ready else (0x1 | 0x2 | 0x4 | 0x80)
-    return Msg("EKF_STATUS_REPORT", {"flags": flags, "velocity_variance": 0.05, "pos_horiz_variance": 0.03,
-                                     "pos_vert_variance": 0.02, "compass_variance": 0.02,
-                                     "terrain_alt_variance": 0.0, "airspeed_variance": 0.0})
+    return Msg(
+        "EKF_STATUS_REPORT",
+        {
+            "flags": flags,
+            "velocity_variance": 0.05,
+            "pos_horiz_variance": 0.03,
+            "pos_vert_variance": 0.02,
+            "compass_variance": 0.02,
+            "terrain_alt_variance": 0.0,
+            "airspeed_variance": 0.0,
+        },
+    )
 
 
 def command_ack(command: int, result: int, target_system: int = 0, target_component: int = 0) -> Msg:
-    return Msg("COMMAND_ACK", {"command": command, "result": result, "progress": 0, "result_param2": 0,
-                               "target_system": target_system, "target_component": target_component})
+    return Msg(
+        "COMMAND_ACK",
+        {
+            "command": command,
+            "result": result,
+            "progress": 0,
+            "result_param2": 0,
+            "target_system": target_system,
+            "target_component": target_component,
+        },
+    )
 
 
 def statustext(severity: int, text: str) -> Msg:
     """STATUSTEXT (severity 0 emergency .. 7 debug); text cut to the 50 characters the field holds."""
-    return Msg("STATUSTEXT", {"severity": severity, "text": text[:50].encode("ascii", "replace"),
-                              "id": 0, "chunk_seq": 0})
+    return Msg(
+        "STATUSTEXT", {"severity": severity, "text": text[:50].encode("ascii", "replace"), "id": 0, "chunk_seq": 0}
+    )
 
 
 def autopilot_version(p: Personality, sysid: int) -> Msg:
     major, minor, patch = p.version
     sw = (major << 24) | (minor << 16) | (patch << 8) | 0xFF  # FIRMWARE_VERSION_TYPE_OFFICIAL
-    return Msg("AUTOPILOT_VERSION", {
-        "capabilities": CAPABILITIES, "flight_sw_version": sw, "middleware_sw_version": 0, "os_sw_version": 0,
-        "board_version": 0, "flight_custom_version": [0] * 8, "middleware_custom_version": [0] * 8,
-        "os_custom_version": [0] * 8, "vendor_id": 0x1209, "product_id": 0x5740, "uid": 0x51B0000 + sysid,
-        "uid2": [0] * 18})
+    return Msg(
+        "AUTOPILOT_VERSION",
+        {
+            "capabilities": CAPABILITIES,
+            "flight_sw_version": sw,
+            "middleware_sw_version": 0,
+            "os_sw_version": 0,
+            "board_version": 0,
+            "flight_custom_version": [0] * 8,
+            "middleware_custom_version": [0] * 8,
+            "os_custom_version": [0] * 8,
+            "vendor_id": 0x1209,
+            "product_id": 0x5740,
+            "uid": 0x51B0000 + sysid,
+            "uid2": [0] * 18,
+        },
+    )
 
 
 def param_value(name: str, wire_value: float, ptype: int, count: int, index: int) -> Msg:
-    return Msg("PARAM_VALUE", {"param_id": name.encode("ascii"), "param_value": wire_value, "param_type": ptype,
-                               "param_count": count, "param_index": index})
+    return Msg(
+        "PARAM_VALUE",
+        {
+            "param_id": name.encode("ascii"),
+            "param_value": wire_value,
+            "param_type": ptype,
+            "param_count": count,
+            "param_index": index,
+        },
+    )
 
 
 def timesync_reply(now_ns: int, ts1: int) -> Msg:
@@ -185,9 +318,14 @@ def ftp_reply(request: bytes, target_system: int, target_component: int) -> Msg:
     seq = (int.from_bytes(bytes(request[0:2]), "little") + 1) & 0xFFFF
     session, req_opcode = request[2], request[3]
     ack = req_opcode in (FTP_TERMINATE_SESSION, FTP_RESET_SESSIONS)
-    header = seq.to_bytes(2, "little") + bytes([session, FTP_ACK if ack else FTP_NAK, 0 if ack else 1,
-                                                 req_opcode, 0, 0]) + bytes(4)
+    header = (
+        seq.to_bytes(2, "little")
+        + bytes([session, FTP_ACK if ack else FTP_NAK, 0 if ack else 1, req_opcode, 0, 0])
+        + bytes(4)
+    )
     data = header + (b"" if ack else bytes([FTP_ERR_FILE_NOT_FOUND]))
     payload = list(data) + [0] * (FTP_PAYLOAD_LEN - len(data))
-    return Msg("FILE_TRANSFER_PROTOCOL", {"target_network": 0, "target_system": target_system,
-                                          "target_component": target_component, "payload": payload})
+    return Msg(
+        "FILE_TRANSFER_PROTOCOL",
+        {"target_network": 0, "target_system": target_system, "target_component": target_component, "payload": payload},
+    )

@@ -64,11 +64,26 @@ class NavParams:
 
 NAV_DEFAULTS: dict[str, NavParams] = {
     "ideal": NavParams(),
-    "ardupilot": NavParams(pos_err_std_xy_m=0.005, pos_err_std_z_m=0.01, vel_noise_std_m_s=0.0001,
-                           stream_quantum_s=0.001, no_position_s=7.5),
-    "px4": NavParams(pos_err_std_xy_m=0.5, pos_err_std_z_m=0.8, pos_noise_std_m=0.01, vel_noise_std_m_s=0.012,
-                     clock_rate=0.976, stream_quantum_s=0.008, stream_lead_s=0.0024, home_alt_jump_std_m=0.46,
-                     home_alt_jump_max_m=1.87, home_alt_jump_rate_hz=0.71, home_alt_jump_window_s=120.0),
+    "ardupilot": NavParams(
+        pos_err_std_xy_m=0.005,
+        pos_err_std_z_m=0.01,
+        vel_noise_std_m_s=0.0001,
+        stream_quantum_s=0.001,
+        no_position_s=7.5,
+    ),
+    "px4": NavParams(
+        pos_err_std_xy_m=0.5,
+        pos_err_std_z_m=0.8,
+        pos_noise_std_m=0.01,
+        vel_noise_std_m_s=0.012,
+        clock_rate=0.976,
+        stream_quantum_s=0.008,
+        stream_lead_s=0.0024,
+        home_alt_jump_std_m=0.46,
+        home_alt_jump_max_m=1.87,
+        home_alt_jump_rate_hz=0.71,
+        home_alt_jump_window_s=120.0,
+    ),
 }
 POSITIVE = ("pos_err_tau_s", "clock_rate")
 
@@ -89,8 +104,9 @@ class NavState:
     truth_delay: np.ndarray
 
 
-def gauss_markov_step(x: np.ndarray, std: np.ndarray | float, tau_s: np.ndarray | float, dt_s: float,
-                      rng: np.random.Generator) -> np.ndarray:
+def gauss_markov_step(
+    x: np.ndarray, std: np.ndarray | float, tau_s: np.ndarray | float, dt_s: float, rng: np.random.Generator
+) -> np.ndarray:
     """Exact discrete first-order Gauss-Markov step: stationary std ``std``, correlation time ``tau_s``
     (scalars or per-axis arrays)."""
     phi = np.exp(-dt_s / np.asarray(tau_s, dtype=float))
@@ -101,8 +117,9 @@ def _axis_std(p: NavParams) -> np.ndarray:
     return np.array([p.pos_err_std_xy_m, p.pos_err_std_xy_m, p.pos_err_std_z_m])
 
 
-def initial_nav_state(p: NavParams, pos_enu_m: np.ndarray, vel_enu_m_s: np.ndarray, dt_s: float,
-                      rng: np.random.Generator) -> NavState:
+def initial_nav_state(
+    p: NavParams, pos_enu_m: np.ndarray, vel_enu_m_s: np.ndarray, dt_s: float, rng: np.random.Generator
+) -> NavState:
     """Errors drawn from their stationary distributions; the latency line filled with the initial state."""
     n = pos_enu_m.shape[0]
     std = _axis_std(p)
@@ -113,8 +130,15 @@ def initial_nav_state(p: NavParams, pos_enu_m: np.ndarray, vel_enu_m_s: np.ndarr
     return NavState(err, np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n), line)
 
 
-def nav_step(p: NavParams, s: NavState, true_pos_enu_m: np.ndarray, true_vel_enu_m_s: np.ndarray, dt_s: float,
-             rng: np.random.Generator, home_moving: np.ndarray | None = None) -> NavState:
+def nav_step(
+    p: NavParams,
+    s: NavState,
+    true_pos_enu_m: np.ndarray,
+    true_vel_enu_m_s: np.ndarray,
+    dt_s: float,
+    rng: np.random.Generator,
+    home_moving: np.ndarray | None = None,
+) -> NavState:
     """Advance the errors by dt_s (vehicle seconds) and take this step's truth into the latency line.
 
     home_moving: (N,) where PX4's home-altitude correction is active (on the ground and early in flight).
@@ -128,8 +152,7 @@ def nav_step(p: NavParams, s: NavState, true_pos_enu_m: np.ndarray, true_vel_enu
     if p.home_alt_jump_rate_hz > 0 and home_moving is not None and home_moving.any():
         jump = home_moving & (rng.random(n) < p.home_alt_jump_rate_hz * dt_s)
         if jump.any():
-            new = np.clip(p.home_alt_jump_std_m * rng.standard_normal(n), -p.home_alt_jump_max_m,
-                          p.home_alt_jump_max_m)
+            new = np.clip(p.home_alt_jump_std_m * rng.standard_normal(n), -p.home_alt_jump_max_m, p.home_alt_jump_max_m)
             home = np.where(jump, new, home)
     delay = s.truth_delay
     if delay.shape[1]:

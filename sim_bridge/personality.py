@@ -38,12 +38,22 @@ MAV_PARAM_TYPE_INT32 = 6
 MAV_PARAM_TYPE_REAL32 = 9
 
 ARDUCOPTER_BEHAVIOUR = {
-    "STABILIZE": "hold", "ALT_HOLD": "hold", "LOITER": "hold", "POSHOLD": "hold", "GUIDED": "guided",
-    "RTL": "rtl", "SMART_RTL": "rtl", "LAND": "land", "BRAKE": "brake",
+    "STABILIZE": "hold",
+    "ALT_HOLD": "hold",
+    "LOITER": "hold",
+    "POSHOLD": "hold",
+    "GUIDED": "guided",
+    "RTL": "rtl",
+    "SMART_RTL": "rtl",
+    "LAND": "land",
+    "BRAKE": "brake",
 }
 
 PX4_BEHAVIOUR = {
-    "AUTO.LOITER": "hold", "OFFBOARD": "guided", "AUTO.TAKEOFF": "takeoff", "AUTO.LAND": "land",
+    "AUTO.LOITER": "hold",
+    "OFFBOARD": "guided",
+    "AUTO.TAKEOFF": "takeoff",
+    "AUTO.LAND": "land",
     "AUTO.RTL": "rtl",
 }
 
@@ -121,38 +131,76 @@ class Personality:
 _I = MAV_PARAM_TYPE_INT32
 
 ARDUPILOT = Personality(
-    name="ardupilot", autopilot=MAV_AUTOPILOT_ARDUPILOTMEGA, modes=tuple(ARDUCOPTER_MODES),
-    behaviour=ARDUCOPTER_BEHAVIOUR, boot_mode="STABILIZE", hold_mode="LOITER",
-    land_mode="LAND", rtl_mode="RTL", airborne_mode="GUIDED",
+    name="ardupilot",
+    autopilot=MAV_AUTOPILOT_ARDUPILOTMEGA,
+    modes=tuple(ARDUCOPTER_MODES),
+    behaviour=ARDUCOPTER_BEHAVIOUR,
+    boot_mode="STABILIZE",
+    hold_mode="LOITER",
+    land_mode="LAND",
+    rtl_mode="RTL",
+    airborne_mode="GUIDED",
     armable_modes=frozenset({"STABILIZE", "ALT_HOLD", "LOITER", "POSHOLD", "GUIDED"}),
     position_modes=frozenset({"AUTO", "GUIDED", "LOITER", "RTL", "CIRCLE", "POSHOLD", "BRAKE", "SMART_RTL"}),
     refused_result=MAV_RESULT_FAILED,
     params={
-        "SYSID_THISMAV": Param(1, _I), "SYSID_MYGCS": Param(255, _I), "GUID_TIMEOUT": Param(3.0),
+        "SYSID_THISMAV": Param(1, _I),
+        "SYSID_MYGCS": Param(255, _I),
+        "GUID_TIMEOUT": Param(3.0),
         "ARMING_CHECK": Param(1, _I),  # all checks on; MAVProxy announces "Arming checks disabled" without it
-        "FS_GCS_ENABLE": Param(0, _I), "FS_GCS_TIMEOUT": Param(5.0), "DISARM_DELAY": Param(10, _I),
-        "RTL_ALT": Param(1500, _I), "LAND_SPEED": Param(50, _I), "LAND_ALT_LOW": Param(1000, _I),
+        "FS_GCS_ENABLE": Param(0, _I),
+        "FS_GCS_TIMEOUT": Param(5.0),
+        "DISARM_DELAY": Param(10, _I),
+        "RTL_ALT": Param(1500, _I),
+        "LAND_SPEED": Param(50, _I),
+        "LAND_ALT_LOW": Param(1000, _I),
     },
 )
 
 PX4 = Personality(
-    name="px4", autopilot=MAV_AUTOPILOT_PX4,
-    modes=("MANUAL", "ALTCTL", "POSCTL", "ACRO", "STABILIZED", "OFFBOARD", "AUTO.TAKEOFF", "AUTO.LOITER",
-           "AUTO.MISSION", "AUTO.RTL", "AUTO.LAND"),
-    behaviour=PX4_BEHAVIOUR, boot_mode="AUTO.LOITER", hold_mode="AUTO.LOITER",
-    land_mode="AUTO.LAND", rtl_mode="AUTO.RTL", airborne_mode="AUTO.LOITER",
-    armable_modes=frozenset({"AUTO.LOITER", "AUTO.TAKEOFF", "OFFBOARD", "POSCTL", "ALTCTL", "MANUAL",
-                             "STABILIZED", "ACRO"}),
-    position_modes=frozenset({"POSCTL", "OFFBOARD", "AUTO.TAKEOFF", "AUTO.LOITER", "AUTO.MISSION", "AUTO.RTL",
-                              "AUTO.LAND"}),
+    name="px4",
+    autopilot=MAV_AUTOPILOT_PX4,
+    modes=(
+        "MANUAL",
+        "ALTCTL",
+        "POSCTL",
+        "ACRO",
+        "STABILIZED",
+        "OFFBOARD",
+        "AUTO.TAKEOFF",
+        "AUTO.LOITER",
+        "AUTO.MISSION",
+        "AUTO.RTL",
+        "AUTO.LAND",
+    ),
+    behaviour=PX4_BEHAVIOUR,
+    boot_mode="AUTO.LOITER",
+    hold_mode="AUTO.LOITER",
+    land_mode="AUTO.LAND",
+    rtl_mode="AUTO.RTL",
+    airborne_mode="AUTO.LOITER",
+    armable_modes=frozenset(
+        {"AUTO.LOITER", "AUTO.TAKEOFF", "OFFBOARD", "POSCTL", "ALTCTL", "MANUAL", "STABILIZED", "ACRO"}
+    ),
+    position_modes=frozenset(
+        {"POSCTL", "OFFBOARD", "AUTO.TAKEOFF", "AUTO.LOITER", "AUTO.MISSION", "AUTO.RTL", "AUTO.LAND"}
+    ),
     refused_result=MAV_RESULT_TEMPORARILY_REJECTED,
     params={
-        "MAV_SYS_ID": Param(1, _I), "COM_OF_LOSS_T": Param(1.0), "COM_OBL_RC_ACT": Param(0, _I),
-        "COM_DISARM_PRFLT": Param(10.0), "COM_DISARM_LAND": Param(2.0), "MIS_TAKEOFF_ALT": Param(2.5),
-        "RTL_RETURN_ALT": Param(60.0), "MPC_LAND_SPEED": Param(0.7), "NAV_DLL_ACT": Param(0, _I),
+        "MAV_SYS_ID": Param(1, _I),
+        "COM_OF_LOSS_T": Param(1.0),
+        "COM_OBL_RC_ACT": Param(0, _I),
+        "COM_DISARM_PRFLT": Param(10.0),
+        "COM_DISARM_LAND": Param(2.0),
+        "MIS_TAKEOFF_ALT": Param(2.5),
+        "RTL_RETURN_ALT": Param(60.0),
+        "MPC_LAND_SPEED": Param(0.7),
+        "NAV_DLL_ACT": Param(0, _I),
         "COM_DL_LOSS_T": Param(10, _I),
     },
-    sysid_param="MAV_SYS_ID", bytewise_params=True, version=(1, 15, 0),
+    sysid_param="MAV_SYS_ID",
+    bytewise_params=True,
+    version=(1, 15, 0),
 )
 
 PERSONALITIES = {"ardupilot": ARDUPILOT, "px4": PX4}

@@ -140,8 +140,16 @@ class Px4Params:
 
 Params = IdealParams | ArduPilotParams | Px4Params
 DEFAULTS: dict[str, Params] = {"ideal": IdealParams(), "ardupilot": ArduPilotParams(), "px4": Px4Params()}
-POSITIVE = ("accel_max_xy_m_s2", "jerk_max_xy_m_s3", "accel_max_z_m_s2", "jerk_max_z_m_s3", "max_tilt_deg",
-            "max_accel_z_m_s2", "wander_tau_s", "wander_z_tau_s")
+POSITIVE = (
+    "accel_max_xy_m_s2",
+    "jerk_max_xy_m_s3",
+    "accel_max_z_m_s2",
+    "jerk_max_z_m_s3",
+    "max_tilt_deg",
+    "max_accel_z_m_s2",
+    "wander_tau_s",
+    "wander_z_tau_s",
+)
 
 
 @dataclass(frozen=True)
@@ -192,8 +200,9 @@ def initial_state(params: Params, pos_enu_m: np.ndarray, vel_enu_m_s: np.ndarray
     vel = _vec3(vel_enu_m_s, n, "vel_enu_m_s")
     k = int(round(params.dead_time_s / dt_s)) if isinstance(params, Px4Params) else 0
     zeros = np.zeros((n, 3))
-    state = ResponseState(pos, vel, zeros, pos.copy(), vel.copy(), zeros.copy(), zeros.copy(),
-                          np.repeat(vel[:, None, :], k, axis=1))
+    state = ResponseState(
+        pos, vel, zeros, pos.copy(), vel.copy(), zeros.copy(), zeros.copy(), np.repeat(vel[:, None, :], k, axis=1)
+    )
     return reset(params, state, np.ones(n, dtype=bool), keep_integrator=False)
 
 
@@ -214,10 +223,15 @@ def reset(params: Params, state: ResponseState, mask: np.ndarray, keep_integrato
         gain_i = _per_axis(params.vel_i_xy_1_s2, params.vel_i_z_1_s2)
         integ = np.where(m & (gain_i > 0), params.drag_1_s * vel / np.maximum(gain_i, 1e-9), integ)
         acc = np.where(m, params.drag_1_s * vel, acc)
-    return replace(state, acc_enu_m_s2=acc, tgt_pos_enu_m=np.where(m, pos, state.tgt_pos_enu_m),
-                   tgt_vel_enu_m_s=np.where(m, vel, state.tgt_vel_enu_m_s),
-                   tgt_acc_enu_m_s2=np.where(m, 0.0, state.tgt_acc_enu_m_s2), vel_integ_m=integ,
-                   sp_delay=np.where(mask[:, None, None], vel[:, None, :], state.sp_delay))
+    return replace(
+        state,
+        acc_enu_m_s2=acc,
+        tgt_pos_enu_m=np.where(m, pos, state.tgt_pos_enu_m),
+        tgt_vel_enu_m_s=np.where(m, vel, state.tgt_vel_enu_m_s),
+        tgt_acc_enu_m_s2=np.where(m, 0.0, state.tgt_acc_enu_m_s2),
+        vel_integ_m=integ,
+        sp_delay=np.where(mask[:, None, None], vel[:, None, :], state.sp_delay),
+    )
 
 
 def _per_axis(xy: float, z: float) -> np.ndarray:
@@ -243,8 +257,9 @@ def _zero_if_none(value: np.ndarray | None, like: np.ndarray) -> np.ndarray:
     return np.zeros_like(like) if value is None else value
 
 
-def _shape(p: ArduPilotParams | Px4Params, s: ResponseState, cmd: np.ndarray, acc_ff: np.ndarray,
-           dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _shape(
+    p: ArduPilotParams | Px4Params, s: ResponseState, cmd: np.ndarray, acc_ff: np.ndarray, dt_s: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """ArduPilot's shape_vel_accel and update_pos_vel_accel: the jerk-limited target (pos, vel, acc).
 
     Correction acceleration = velocity error x J/A, capped at A, plus the feed-forward, capped at A
@@ -253,10 +268,12 @@ def _shape(p: ArduPilotParams | Px4Params, s: ResponseState, cmd: np.ndarray, ac
     acc_max = _per_axis(p.accel_max_xy_m_s2, p.accel_max_z_m_s2)
     jerk = _per_axis(p.jerk_max_xy_m_s3, p.jerk_max_z_m_s3)
     corr = (cmd - s.tgt_vel_enu_m_s) * (jerk / acc_max)
-    want = _clip_hv(_clip_hv(corr, p.accel_max_xy_m_s2, p.accel_max_z_m_s2) + acc_ff,
-                    p.accel_max_xy_m_s2, p.accel_max_z_m_s2)
-    tgt_acc = s.tgt_acc_enu_m_s2 + _clip_hv(want - s.tgt_acc_enu_m_s2, p.jerk_max_xy_m_s3 * dt_s,
-                                            p.jerk_max_z_m_s3 * dt_s)
+    want = _clip_hv(
+        _clip_hv(corr, p.accel_max_xy_m_s2, p.accel_max_z_m_s2) + acc_ff, p.accel_max_xy_m_s2, p.accel_max_z_m_s2
+    )
+    tgt_acc = s.tgt_acc_enu_m_s2 + _clip_hv(
+        want - s.tgt_acc_enu_m_s2, p.jerk_max_xy_m_s3 * dt_s, p.jerk_max_z_m_s3 * dt_s
+    )
     tgt_pos = s.tgt_pos_enu_m + dt_s * s.tgt_vel_enu_m_s + 0.5 * dt_s * dt_s * tgt_acc
     return tgt_pos, s.tgt_vel_enu_m_s + dt_s * tgt_acc, tgt_acc
 
@@ -267,16 +284,18 @@ def _velocity_demand(p: ArduPilotParams | Px4Params, s: ResponseState) -> np.nda
     return s.tgt_vel_enu_m_s + _clip_hv(corr, p.max_speed_xy_m_s, p.max_descent_m_s, p.max_climb_m_s)
 
 
-def _integrate(p: ArduPilotParams | Px4Params, s: ResponseState, vel_err: np.ndarray, dt_s: float,
-               a_lim_xy: float, a_lim_z: float) -> tuple[np.ndarray, np.ndarray]:
+def _integrate(
+    p: ArduPilotParams | Px4Params, s: ResponseState, vel_err: np.ndarray, dt_s: float, a_lim_xy: float, a_lim_z: float
+) -> tuple[np.ndarray, np.ndarray]:
     """The velocity error's integral with anti-windup (I term within the acceleration limits), and the I gains."""
     gain_i = _per_axis(p.vel_i_xy_1_s2, p.vel_i_z_1_s2)
     integ = _clip_hv((s.vel_integ_m + dt_s * vel_err) * gain_i, a_lim_xy, a_lim_z) / np.maximum(gain_i, 1e-9)
     return integ, gain_i
 
 
-def _airframe(p: ArduPilotParams | Px4Params, s: ResponseState, acc_cmd: np.ndarray, dt_s: float,
-              air_vel: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _airframe(
+    p: ArduPilotParams | Px4Params, s: ResponseState, acc_cmd: np.ndarray, dt_s: float, air_vel: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The airframe: control acceleration (lagged) plus drag relative to the air; exact for constant acceleration."""
     acc_ctrl = _lag(s.acc_enu_m_s2, acc_cmd, p.accel_tau_s, dt_s)
     rel = s.vel_enu_m_s if air_vel is None else s.vel_enu_m_s - air_vel
@@ -286,8 +305,9 @@ def _airframe(p: ArduPilotParams | Px4Params, s: ResponseState, acc_cmd: np.ndar
     return pos, vel, acc_ctrl
 
 
-def _step_ardupilot(p: ArduPilotParams, s: ResponseState, vel_cmd: np.ndarray, acc_ff: np.ndarray, dt_s: float,
-                    d: Disturbance) -> ResponseState:
+def _step_ardupilot(
+    p: ArduPilotParams, s: ResponseState, vel_cmd: np.ndarray, acc_ff: np.ndarray, dt_s: float, d: Disturbance
+) -> ResponseState:
     cmd = _clip_hv(vel_cmd, p.max_speed_xy_m_s, p.max_descent_m_s, p.max_climb_m_s)
     tgt_pos, tgt_vel, tgt_acc = _shape(p, s, cmd, acc_ff, dt_s)
     vel_err = _velocity_demand(p, s) + _zero_if_none(d.wander_enu_m_s, cmd) - s.vel_enu_m_s
@@ -295,12 +315,27 @@ def _step_ardupilot(p: ArduPilotParams, s: ResponseState, vel_cmd: np.ndarray, a
     integ, gain_i = _integrate(p, s, vel_err, dt_s, a_lim_xy, G_M_S2)
     acc_cmd = tgt_acc + _per_axis(p.vel_p_xy_1_s, p.vel_p_z_1_s) * vel_err + gain_i * integ
     pos, vel, acc = _airframe(p, s, _clip_hv(acc_cmd, a_lim_xy, G_M_S2), dt_s, d.air_vel_enu_m_s)
-    return replace(s, pos_enu_m=pos, vel_enu_m_s=vel, acc_enu_m_s2=acc, tgt_pos_enu_m=tgt_pos,
-                   tgt_vel_enu_m_s=tgt_vel, tgt_acc_enu_m_s2=tgt_acc, vel_integ_m=integ)
+    return replace(
+        s,
+        pos_enu_m=pos,
+        vel_enu_m_s=vel,
+        acc_enu_m_s2=acc,
+        tgt_pos_enu_m=tgt_pos,
+        tgt_vel_enu_m_s=tgt_vel,
+        tgt_acc_enu_m_s2=tgt_acc,
+        vel_integ_m=integ,
+    )
 
 
-def _step_px4(p: Px4Params, s: ResponseState, vel_cmd: np.ndarray, acc_ff: np.ndarray, dt_s: float,
-              d: Disturbance, position_control: np.ndarray | None) -> ResponseState:
+def _step_px4(
+    p: Px4Params,
+    s: ResponseState,
+    vel_cmd: np.ndarray,
+    acc_ff: np.ndarray,
+    dt_s: float,
+    d: Disturbance,
+    position_control: np.ndarray | None,
+) -> ResponseState:
     sp_now = _clip_hv(vel_cmd, p.max_speed_xy_m_s, p.max_descent_m_s, p.max_climb_m_s)
     if s.sp_delay.shape[1]:
         sp = s.sp_delay[:, 0]
@@ -319,18 +354,36 @@ def _step_px4(p: Px4Params, s: ResponseState, vel_cmd: np.ndarray, acc_ff: np.nd
     integ, gain_i = _integrate(p, s, vel_err, dt_s, a_lim_xy, p.max_accel_z_m_s2)
     rel = s.vel_enu_m_s if d.air_vel_enu_m_s is None else s.vel_enu_m_s - d.air_vel_enu_m_s
     measured_acc = s.acc_enu_m_s2 - p.drag_1_s * rel  # the velocity derivative PX4 differentiates
-    acc_cmd = (ff + _per_axis(p.vel_p_xy_1_s, p.vel_p_z_1_s) * vel_err + gain_i * integ
-               - _per_axis(p.vel_d_xy, p.vel_d_z) * measured_acc)
+    acc_cmd = (
+        ff
+        + _per_axis(p.vel_p_xy_1_s, p.vel_p_z_1_s) * vel_err
+        + gain_i * integ
+        - _per_axis(p.vel_d_xy, p.vel_d_z) * measured_acc
+    )
     pos, vel, acc = _airframe(p, s, _clip_hv(acc_cmd, a_lim_xy, p.max_accel_z_m_s2), dt_s, d.air_vel_enu_m_s)
     # without position control the targets follow the vehicle, so a switch to it starts from here
-    return replace(s, pos_enu_m=pos, vel_enu_m_s=vel, acc_enu_m_s2=acc, tgt_pos_enu_m=np.where(pc, tgt_pos, pos),
-                   tgt_vel_enu_m_s=np.where(pc, tgt_vel, vel), tgt_acc_enu_m_s2=np.where(pc, tgt_acc, 0.0),
-                   vel_integ_m=integ, sp_delay=delay)
+    return replace(
+        s,
+        pos_enu_m=pos,
+        vel_enu_m_s=vel,
+        acc_enu_m_s2=acc,
+        tgt_pos_enu_m=np.where(pc, tgt_pos, pos),
+        tgt_vel_enu_m_s=np.where(pc, tgt_vel, vel),
+        tgt_acc_enu_m_s2=np.where(pc, tgt_acc, 0.0),
+        vel_integ_m=integ,
+        sp_delay=delay,
+    )
 
 
-def step(params: Params, state: ResponseState, vel_cmd_enu_m_s: np.ndarray, acc_ff_enu_m_s2: np.ndarray,
-         dt_s: float, disturbance: Disturbance = Disturbance(),
-         position_control: np.ndarray | None = None) -> ResponseState:
+def step(
+    params: Params,
+    state: ResponseState,
+    vel_cmd_enu_m_s: np.ndarray,
+    acc_ff_enu_m_s2: np.ndarray,
+    dt_s: float,
+    disturbance: Disturbance = Disturbance(),
+    position_control: np.ndarray | None = None,
+) -> ResponseState:
     """Advance every vehicle by ``dt_s`` under (N, 3) velocity commands and acceleration feed-forward.
 
     position_control: (N,) vehicles in a position-controlled mode (PX4 only; ArduPilot always is).
@@ -341,8 +394,9 @@ def step(params: Params, state: ResponseState, vel_cmd_enu_m_s: np.ndarray, acc_
     if not dt_s > 0:
         raise ValueError(f"dt_s must be > 0, got {dt_s}")
     if isinstance(params, IdealParams):
-        pos, vel = ideal_step(state.pos_enu_m, state.vel_enu_m_s, vel_cmd, acc_ff, dt_s, params.limits,
-                              disturbance.air_vel_enu_m_s)
+        pos, vel = ideal_step(
+            state.pos_enu_m, state.vel_enu_m_s, vel_cmd, acc_ff, dt_s, params.limits, disturbance.air_vel_enu_m_s
+        )
         return replace(state, pos_enu_m=pos, vel_enu_m_s=vel, acc_enu_m_s2=(vel - state.vel_enu_m_s) / dt_s)
     if isinstance(params, ArduPilotParams):
         return _step_ardupilot(params, state, vel_cmd, acc_ff, dt_s, disturbance)
@@ -355,10 +409,13 @@ def with_overrides(params: Params, overrides: dict[str, float], option: str = "-
     model = {IdealParams: "ideal", ArduPilotParams: "ardupilot", Px4Params: "px4"}[type(params)]
     for name, value in overrides.items():
         if not known:
-            raise ValueError(f"{option}: the ideal model has no parameters of its own (it flies the mission's "
-                             f"limits), got {name!r}")
+            raise ValueError(
+                f"{option}: the ideal model has no parameters of its own (it flies the mission's limits), got {name!r}"
+            )
         if name not in known:
-            raise ValueError(f"{option}: unknown name {name!r} for the {model} model (known: {', '.join(sorted(known))})")
+            raise ValueError(
+                f"{option}: unknown name {name!r} for the {model} model (known: {', '.join(sorted(known))})"
+            )
         if not (math.isfinite(value) and (value > 0 if name in POSITIVE else value >= 0)):
             need = "> 0" if name in POSITIVE else ">= 0"
             raise ValueError(f"{option}: {name} must be a finite number {need}, got {value!r}")

@@ -87,17 +87,34 @@ class Simulator(MessageHandlers):
         model = p.name if cfg.vehicle_model == "realistic" else "ideal"
         self.clock_rate = with_nav_overrides(NAV_DEFAULTS[model], cfg.nav_params).clock_rate
         self.vehicle_dt_s = self.dt_s * self.clock_rate
-        fleet = FleetModel(model, spawn.pos_enu_m, spawn.vel_enu_m_s, spawn.limits, cfg.seed, cfg.vehicle_params,
-                           cfg.nav_params, wind, self.vehicle_dt_s)
+        fleet = FleetModel(
+            model,
+            spawn.pos_enu_m,
+            spawn.vel_enu_m_s,
+            spawn.limits,
+            cfg.seed,
+            cfg.vehicle_params,
+            cfg.nav_params,
+            wind,
+            self.vehicle_dt_s,
+        )
         self.host_time_s = 0.0
         self.origin = spawn.origin
-        self.world = World(spawn.pos_enu_m, spawn.vel_enu_m_s, spawn.limits, spawn.names, spawn.obstacles,
-                           spawn.uav_radius_m, fleet=fleet)
+        self.world = World(
+            spawn.pos_enu_m,
+            spawn.vel_enu_m_s,
+            spawn.limits,
+            spawn.names,
+            spawn.obstacles,
+            spawn.uav_radius_m,
+            fleet=fleet,
+        )
         self._flying_since_s = np.where(self.world.flying, 0.0, np.nan)
         self.frames = [LocalFrame(spawn.home_enu_m[i], spawn.origin) for i in range(n)]
         ready_at = 0.0 if spawn.airborne else cfg.ready_after_s
-        self.vehicles = [Vehicle(i, spawn.sysids[i], spawn.names[i], p, self.world, spawn.home_enu_m[i], ready_at)
-                         for i in range(n)]
+        self.vehicles = [
+            Vehicle(i, spawn.sysids[i], spawn.names[i], p, self.world, spawn.home_enu_m[i], ready_at) for i in range(n)
+        ]
         self.by_sysid = {v.sysid: v for v in self.vehicles}
         if spawn.airborne:
             for v in self.vehicles:
@@ -106,8 +123,17 @@ class Simulator(MessageHandlers):
         self.streams = s.StreamTable(p.name, None if nav.stream_quantum_s <= 0 else lambda t: send_time_s(nav, t))
         self.slot_owner: list[tuple[Endpoint, Peer]] = []
         self.clock = SimClock(cfg.speedup, wall_s)
-        self.telemetry = Telemetry(self.world, self.vehicles, self.frames, spawn.origin, self.clock,
-                                   cfg.gps_noise_m, cfg.seed, nav.no_position_s, tuple(cfg.gps_glitches))
+        self.telemetry = Telemetry(
+            self.world,
+            self.vehicles,
+            self.frames,
+            spawn.origin,
+            self.clock,
+            cfg.gps_noise_m,
+            cfg.seed,
+            nav.no_position_s,
+            tuple(cfg.gps_glitches),
+        )
         for v in self.vehicles:
             self.telemetry.home_lla(v)
         self.ctx = c.CommandContext(self.streams, self.build_one, self.enu_from_geodetic)
@@ -125,11 +151,18 @@ class Simulator(MessageHandlers):
         self.max_lag_s = 0.0
         self._refusal_said_s: dict[int, float] = {}
         self.handlers = {
-            "HEARTBEAT": self.on_heartbeat, "COMMAND_LONG": self.on_command, "COMMAND_INT": self.on_command,
-            "SET_MODE": self.on_set_mode, "SET_POSITION_TARGET_LOCAL_NED": self.on_local_target,
-            "SET_POSITION_TARGET_GLOBAL_INT": self.on_global_target, "PARAM_REQUEST_LIST": self.on_param_list,
-            "PARAM_REQUEST_READ": self.on_param_read, "PARAM_SET": self.on_param_set, "TIMESYNC": self.on_timesync,
-            "REQUEST_DATA_STREAM": self.on_request_data_stream, "FILE_TRANSFER_PROTOCOL": self.on_ftp,
+            "HEARTBEAT": self.on_heartbeat,
+            "COMMAND_LONG": self.on_command,
+            "COMMAND_INT": self.on_command,
+            "SET_MODE": self.on_set_mode,
+            "SET_POSITION_TARGET_LOCAL_NED": self.on_local_target,
+            "SET_POSITION_TARGET_GLOBAL_INT": self.on_global_target,
+            "PARAM_REQUEST_LIST": self.on_param_list,
+            "PARAM_REQUEST_READ": self.on_param_read,
+            "PARAM_SET": self.on_param_set,
+            "TIMESYNC": self.on_timesync,
+            "REQUEST_DATA_STREAM": self.on_request_data_stream,
+            "FILE_TRANSFER_PROTOCOL": self.on_ftp,
             "SETUP_SIGNING": self.on_setup_signing,
         }
 
@@ -309,18 +342,27 @@ class Simulator(MessageHandlers):
         per_vehicle = {}
         for v in self.vehicles:
             per_vehicle[v.name] = {
-                "sysid": v.sysid, "mode": v.mode, "armed": v.armed, "failed": v.failed, "flying": v.flying,
+                "sysid": v.sysid,
+                "mode": v.mode,
+                "armed": v.armed,
+                "failed": v.failed,
+                "flying": v.flying,
                 "position_enu_m": [round(x, 3) for x in w.pos[v.idx].tolist()],
                 "velocity_enu_m_s": [round(x, 3) for x in w.vel[v.idx].tolist()],
             }
         return {
-            "collisions": len(logc.events), "collision_events": logc.events,
+            "collisions": len(logc.events),
+            "collision_events": logc.events,
             "min_separation_m": None if math.isinf(logc.min_separation_m) else round(logc.min_separation_m, 3),
-            "min_obstacle_clearance_m": None if logc.min_obstacle_clearance_m is None
+            "min_obstacle_clearance_m": None
+            if logc.min_obstacle_clearance_m is None
             else round(logc.min_obstacle_clearance_m, 3),
-            "per_vehicle": per_vehicle, "counters": dict(self.counters), "sim_time_s": round(self.host_time_s, 3),
-            "vehicle_time_s": round(w.time_s, 3), "personality": self.p.name, "max_lag_s": round(self.max_lag_s, 4),
+            "per_vehicle": per_vehicle,
+            "counters": dict(self.counters),
+            "sim_time_s": round(self.host_time_s, 3),
+            "vehicle_time_s": round(w.time_s, 3),
+            "personality": self.p.name,
+            "max_lag_s": round(self.max_lag_s, 4),
             "model": w.fleet.describe(),
             "signing": {v.name: self.signing.summary()[v.sysid] for v in self.vehicles},
         }
-

@@ -74,8 +74,9 @@ def _insane(ardupilot: bool, type_mask: int, *groups: np.ndarray) -> Refused | N
     with np.errstate(invalid="ignore"):
         bad = used & (np.isinf(raw) | (np.abs(raw) > limit) | (np.isnan(raw) if ardupilot else False))
     if bad.any():
-        return Refused("values out of range", stop=ardupilot,
-                       text=None if ardupilot else "SET_POSITION_TARGET_LOCAL_NED invalid")
+        return Refused(
+            "values out of range", stop=ardupilot, text=None if ardupilot else "SET_POSITION_TARGET_LOCAL_NED invalid"
+        )
     return None
 
 
@@ -85,8 +86,19 @@ def _vec_keep_nan(local: LocalFrame, vec_ned: np.ndarray) -> np.ndarray:
     return np.where(np.isnan(v), np.nan, local.vec_to_mission(np.nan_to_num(v)))
 
 
-def local_ned_target(ardupilot: bool, frame: int, type_mask: int, pos_ned, vel_ned, acc_ned, yaw: float,
-                     yaw_rate: float, local: LocalFrame, pos_enu_m: np.ndarray, yaw_now_rad: float) -> Target | Refused:
+def local_ned_target(
+    ardupilot: bool,
+    frame: int,
+    type_mask: int,
+    pos_ned,
+    vel_ned,
+    acc_ned,
+    yaw: float,
+    yaw_rate: float,
+    local: LocalFrame,
+    pos_enu_m: np.ndarray,
+    yaw_now_rad: float,
+) -> Target | Refused:
     """Convert one SET_POSITION_TARGET_LOCAL_NED (wire units: m, m/s, m/s^2, rad) for a vehicle at ``pos_enu_m``."""
     pos_ned, vel_ned, acc_ned = (np.asarray(v, dtype=float) for v in (pos_ned, vel_ned, acc_ned))
     insane = _insane(ardupilot, type_mask, pos_ned, vel_ned, acc_ned)
@@ -95,8 +107,9 @@ def local_ned_target(ardupilot: bool, frame: int, type_mask: int, pos_ned, vel_n
     yaw_t = math.nan if type_mask & YAW_BIT or not math.isfinite(yaw) else float(yaw)
     rate_t = math.nan if type_mask & YAW_RATE_BIT or not math.isfinite(yaw_rate) else float(yaw_rate)
     if ardupilot:
-        return _ardupilot_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t, local, pos_enu_m,
-                                yaw_now_rad)
+        return _ardupilot_local(
+            frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t, local, pos_enu_m, yaw_now_rad
+        )
     return _px4_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t, local, yaw_now_rad)
 
 
@@ -107,8 +120,12 @@ def _ardupilot_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t,
     if type_mask & FORCE_BIT and not acc_ignore:
         return Refused("force setpoints unsupported", stop=True)
     body = frame in (FRAME_BODY_NED, FRAME_BODY_OFFSET_NED)
-    valid = (not pos_ignore and not vel_ignore) or (pos_ignore and not vel_ignore) or \
-            (pos_ignore and vel_ignore and not acc_ignore) or (not pos_ignore and vel_ignore and acc_ignore)
+    valid = (
+        (not pos_ignore and not vel_ignore)
+        or (pos_ignore and not vel_ignore)
+        or (pos_ignore and vel_ignore and not acc_ignore)
+        or (not pos_ignore and vel_ignore and acc_ignore)
+    )
     if not valid:
         return Refused(f"type_mask 0x{type_mask:04X} invalid", stop=True)
     pos = NAN3
@@ -119,8 +136,11 @@ def _ardupilot_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t,
         else:
             pos = pos_enu_m + local.vec_to_mission(ned_to_enu(p))
     vel = NAN3 if vel_ignore else local.vec_to_mission(ned_to_enu(_rot_yaw(vel_ned, yaw_now) if body else vel_ned))
-    acc = NAN3 if acc_ignore or (not pos_ignore and vel_ignore) else \
-        local.vec_to_mission(ned_to_enu(_rot_yaw(acc_ned, yaw_now) if body else acc_ned))
+    acc = (
+        NAN3
+        if acc_ignore or (not pos_ignore and vel_ignore)
+        else local.vec_to_mission(ned_to_enu(_rot_yaw(acc_ned, yaw_now) if body else acc_ned))
+    )
     if body and math.isfinite(yaw_t):
         yaw_t = yaw_now + yaw_t
     return Target(pos, vel, acc, yaw_t, rate_t)
@@ -148,27 +168,49 @@ def _px4_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t, local
     return Target(pos_m, vel_m, acc_m, yaw_t, rate_t)
 
 
-def global_int_target(ardupilot: bool, frame: int, type_mask: int, lat_deg: float, lon_deg: float, alt_m: float,
-                      vel_ned, acc_ned, yaw: float, yaw_rate: float, pos_from_geodetic, home_alt_amsl_m: float,
-                      local: LocalFrame) -> Target | Refused:
+def global_int_target(
+    ardupilot: bool,
+    frame: int,
+    type_mask: int,
+    lat_deg: float,
+    lon_deg: float,
+    alt_m: float,
+    vel_ned,
+    acc_ned,
+    yaw: float,
+    yaw_rate: float,
+    pos_from_geodetic,
+    home_alt_amsl_m: float,
+    local: LocalFrame,
+) -> Target | Refused:
     """Convert one SET_POSITION_TARGET_GLOBAL_INT; ``pos_from_geodetic(lat, lon, alt_amsl)`` gives mission ENU."""
     absolute = (FRAME_GLOBAL, FRAME_GLOBAL_INT)
     relative = (FRAME_GLOBAL_REL, FRAME_GLOBAL_REL_INT)
     terrain = (FRAME_GLOBAL_TERRAIN, FRAME_GLOBAL_TERRAIN_INT)
-    allowed = absolute + relative + terrain if ardupilot else (FRAME_GLOBAL_INT, FRAME_GLOBAL_REL_INT,
-                                                              FRAME_GLOBAL_TERRAIN_INT)
+    allowed = (
+        absolute + relative + terrain
+        if ardupilot
+        else (FRAME_GLOBAL_INT, FRAME_GLOBAL_REL_INT, FRAME_GLOBAL_TERRAIN_INT)
+    )
     if frame not in allowed:
-        return Refused(f"frame {frame} unsupported", stop=ardupilot,
-                       text=None if ardupilot else f"SET_POSITION_TARGET_GLOBAL_INT invalid coordinate frame {frame}")
+        return Refused(
+            f"frame {frame} unsupported",
+            stop=ardupilot,
+            text=None if ardupilot else f"SET_POSITION_TARGET_GLOBAL_INT invalid coordinate frame {frame}",
+        )
     pos_ignore, vel_ignore, acc_ignore = (bool(type_mask & b) for b in (POS_BITS, VEL_BITS, ACC_BITS))
     vel_ned, acc_ned = np.asarray(vel_ned, dtype=float), np.asarray(acc_ned, dtype=float)
     insane = _insane(ardupilot, type_mask | POS_BITS, np.zeros(3), vel_ned, acc_ned)  # lat/lon: checked below
     if insane is not None:
-        return Refused(insane.reason, stop=ardupilot,
-                       text=None if ardupilot else "SET_POSITION_TARGET_GLOBAL_INT invalid")
+        return Refused(
+            insane.reason, stop=ardupilot, text=None if ardupilot else "SET_POSITION_TARGET_GLOBAL_INT invalid"
+        )
     if type_mask & FORCE_BIT and not acc_ignore:
-        return Refused("force unsupported", stop=ardupilot,
-                       text=None if ardupilot else "SET_POSITION_TARGET_GLOBAL_INT force not supported")
+        return Refused(
+            "force unsupported",
+            stop=ardupilot,
+            text=None if ardupilot else "SET_POSITION_TARGET_GLOBAL_INT force not supported",
+        )
     pos = NAN3
     if not pos_ignore:
         if not (abs(lat_deg) <= 90 and abs(lon_deg) <= 180 and math.isfinite(alt_m)):

@@ -17,8 +17,7 @@ from formation.signing import SignatureCheck, key_id, timestamp_10us
 class VehicleSigning:
     """Keys and checks of every vehicle, by sysid; ``verdict`` judges one incoming frame."""
 
-    def __init__(self, sysids: list[int], key: bytes | None = None, require: bool = False,
-                 wall_unix=time.time) -> None:
+    def __init__(self, sysids: list[int], key: bytes | None = None, require: bool = False, wall_unix=time.time) -> None:
         self._wall_unix = wall_unix
         self.require: dict[int, bool] = {s: require and key is not None for s in sysids}
         self.checks: dict[int, SignatureCheck | None] = {s: SignatureCheck(key) if key else None for s in sysids}
@@ -31,7 +30,7 @@ class VehicleSigning:
         return timestamp_10us(self._wall_unix())
 
     def verdict(self, sysid: int, frame: bytes) -> str:
-        """"signed", "unsigned", "bad_signature" or "replayed" for vehicle ``sysid``
+        """ "signed", "unsigned", "bad_signature" or "replayed" for vehicle ``sysid``
         ("unsigned" also when it has no key: then nothing is checked)."""
         check = self.checks.get(sysid)
         return "unsigned" if check is None else check.verdict(frame, self.now_10us())

@@ -60,8 +60,18 @@ def mission_spawn(mission: Mission, network: str | None = None) -> Spawn:
     pos_a = np.array(pos, dtype=float)
     home = pos_a.copy()
     home[:, 2] = 0.0
-    return Spawn(names, sysids, pos_a, np.array(vel, dtype=float), home, airborne, mission.origin,
-                 mission.limits, mission.obstacles, mission.uav_radius_m)
+    return Spawn(
+        names,
+        sysids,
+        pos_a,
+        np.array(vel, dtype=float),
+        home,
+        airborne,
+        mission.origin,
+        mission.limits,
+        mission.obstacles,
+        mission.uav_radius_m,
+    )
 
 
 def spread_homes(spawn: Spawn, spread_m: float, seed: int) -> None:
@@ -72,5 +82,6 @@ def spread_homes(spawn: Spawn, spread_m: float, seed: int) -> None:
     n = len(spawn.names)
     angle = rng.uniform(0, 2 * math.pi, n)
     radius = rng.uniform(spread_m / 2, spread_m, n)
-    spawn.home_enu_m = np.column_stack([spawn.pos_enu_m[:, 0] + radius * np.sin(angle),
-                                        spawn.pos_enu_m[:, 1] + radius * np.cos(angle), np.zeros(n)])
+    spawn.home_enu_m = np.column_stack(
+        [spawn.pos_enu_m[:, 0] + radius * np.sin(angle), spawn.pos_enu_m[:, 1] + radius * np.cos(angle), np.zeros(n)]
+    )

@@ -32,9 +32,18 @@ POSITION_IDS = (s.GLOBAL_POSITION_INT, s.LOCAL_POSITION_NED, s.GPS_RAW_INT, s.VF
 class Telemetry:
     """Builds outgoing messages for vehicles of one world."""
 
-    def __init__(self, world: World, vehicles: list[Vehicle], frames: list[LocalFrame], origin: Origin,
-                 clock: SimClock, gps_noise_m: float = 0.0, seed: int = 0, no_position_s: float = 0.0,
-                 gps_glitches: tuple[GpsGlitch, ...] = ()) -> None:
+    def __init__(
+        self,
+        world: World,
+        vehicles: list[Vehicle],
+        frames: list[LocalFrame],
+        origin: Origin,
+        clock: SimClock,
+        gps_noise_m: float = 0.0,
+        seed: int = 0,
+        no_position_s: float = 0.0,
+        gps_glitches: tuple[GpsGlitch, ...] = (),
+    ) -> None:
         self.world, self.vehicles, self.frames, self.origin, self.clock = world, vehicles, frames, origin, clock
         self.gps_glitches = list(gps_glitches)
         self.rot = np.stack([f.rot for f in frames])
@@ -110,8 +119,11 @@ class Telemetry:
 
     def _position(self, msg_id: int, idx: np.ndarray, times: np.ndarray) -> list[tuple[int, m.Msg]]:
         w, vs = self.world, self.vehicles
-        keep = [k for k, i in enumerate(idx.tolist()) if not vs[i].failed and
-                (msg_id != s.LOCAL_POSITION_NED or vs[i].ready(times[k]))]  # LPN only once the EKF origin is set
+        keep = [
+            k
+            for k, i in enumerate(idx.tolist())
+            if not vs[i].failed and (msg_id != s.LOCAL_POSITION_NED or vs[i].ready(times[k]))
+        ]  # LPN only once the EKF origin is set
         if not keep:
             return []
         idx, times = idx[keep], times[keep]
@@ -147,8 +159,20 @@ class Telemetry:
                 home_alt = self.home_lla(v)[2] + float(home_off[i])
                 out.append((i, m.global_position_int(boot[k], lat, lon, alt, alt - home_alt, (vn, ve, -vu), yaw)))
             elif msg_id == s.GPS_RAW_INT:
-                out.append((i, m.gps_raw_int(int(t_s * 1e6), v.ready(t_s), lat, lon, alt, math.hypot(ve, vn),
-                                             math.degrees(math.atan2(ve, vn)))))
+                out.append(
+                    (
+                        i,
+                        m.gps_raw_int(
+                            int(t_s * 1e6),
+                            v.ready(t_s),
+                            lat,
+                            lon,
+                            alt,
+                            math.hypot(ve, vn),
+                            math.degrees(math.atan2(ve, vn)),
+                        ),
+                    )
+                )
             else:
                 out.append((i, m.vfr_hud(math.hypot(ve, vn), yaw, alt, vu, v.armed)))
         return out

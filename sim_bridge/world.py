@@ -41,9 +41,17 @@ class CollisionLog:
 class World:
     """N point-mass vehicles; see the module docstring for the frame."""
 
-    def __init__(self, pos_enu_m: np.ndarray, vel_enu_m_s: np.ndarray, limits: VehicleLimits,
-                 names: list[str], obstacles: tuple = (), uav_radius_m: float = 0.5,
-                 wind_m_s: np.ndarray | None = None, fleet: FleetModel | None = None) -> None:
+    def __init__(
+        self,
+        pos_enu_m: np.ndarray,
+        vel_enu_m_s: np.ndarray,
+        limits: VehicleLimits,
+        names: list[str],
+        obstacles: tuple = (),
+        uav_radius_m: float = 0.5,
+        wind_m_s: np.ndarray | None = None,
+        fleet: FleetModel | None = None,
+    ) -> None:
         """``fleet`` carries the physics; without one, the ideal model with ``wind_m_s`` (3,) as the mean wind."""
         pos = np.array(pos_enu_m, dtype=float)
         if pos.ndim != 2 or pos.shape[1] != 3:
@@ -224,8 +232,15 @@ class World:
             new = contact & ~self._contact
             for k in np.flatnonzero(new):
                 i, j = self._pairs[k]
-                log.events.append({"t_s": round(self.time_s, 3), "kind": "vehicle",
-                                   "a": self.names[i], "b": self.names[j], "distance_m": round(float(dist[k]), 3)})
+                log.events.append(
+                    {
+                        "t_s": round(self.time_s, 3),
+                        "kind": "vehicle",
+                        "a": self.names[i],
+                        "b": self.names[j],
+                        "distance_m": round(float(dist[k]), 3),
+                    }
+                )
             self._contact = contact
         if len(self._obs_r):
             d = np.linalg.norm(self.pos[:, None, :2] - self._obs_c[None], axis=2) - self._obs_r[None]
@@ -235,6 +250,13 @@ class World:
             contact = d < log.uav_radius_m
             new = contact & ~self._obs_contact
             for i, k in zip(*np.nonzero(new)):
-                log.events.append({"t_s": round(self.time_s, 3), "kind": "obstacle", "a": self.names[i],
-                                   "b": f"obstacle{k}", "distance_m": round(float(d[i, k]), 3)})
+                log.events.append(
+                    {
+                        "t_s": round(self.time_s, 3),
+                        "kind": "obstacle",
+                        "a": self.names[i],
+                        "b": f"obstacle{k}",
+                        "distance_m": round(float(d[i, k]), 3),
+                    }
+                )
             self._obs_contact = contact

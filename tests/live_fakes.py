@@ -48,8 +48,17 @@ def msg(type_: str, sysid: int = 1, compid: int = 1, link: str = "udpout:127.0.0
 
 
 def heartbeat(sysid=1, autopilot=3, custom_mode=0, base_mode=1, **kw):
-    return msg("HEARTBEAT", sysid, type=2, autopilot=autopilot, base_mode=base_mode, custom_mode=custom_mode,
-               system_status=3, mavlink_version=3, **kw)
+    return msg(
+        "HEARTBEAT",
+        sysid,
+        type=2,
+        autopilot=autopilot,
+        base_mode=base_mode,
+        custom_mode=custom_mode,
+        system_status=3,
+        mavlink_version=3,
+        **kw,
+    )
 
 
 def ack(sysid, command, result=0, **kw):
@@ -70,6 +79,7 @@ def make_runtime(n=2, wait=None, urls=None):
         for hook in hooks:
             hook()
 
-    rt = Runtime({link.url: link}, vehicles, urls or {v.name: link.url for v in vehicles}, clock, events,
-                 wait=wait or fake_wait)
+    rt = Runtime(
+        {link.url: link}, vehicles, urls or {v.name: link.url for v in vehicles}, clock, events, wait=wait or fake_wait
+    )
     return rt, link, wall, hooks

@@ -60,16 +60,34 @@ def trajectory_time_s(out: Path) -> float:
 class Sim:
     """A sim_bridge process; ``ports`` maps vehicle name to its UDP port."""
 
-    def __init__(self, mission: Path, report: Path, *args: str, speedup: float = SPEEDUP,
-                 model: str = "realistic") -> None:
+    def __init__(
+        self, mission: Path, report: Path, *args: str, speedup: float = SPEEDUP, model: str = "realistic"
+    ) -> None:
         """``model``: the simulator's vehicle model; realistic (its default: the personality's
         velocity loop and estimator) unless a test's point is the protocol or a comparison
         with the controller's own model (``ideal``)."""
         self.report_path = report
-        self.proc = subprocess.Popen([sys.executable, "-m", "sim_bridge", "--mission", str(mission), "--base-port",
-                                      "0", "--speedup", str(speedup), "--report", str(report),
-                                      "--vehicle-model", model, *args],
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=REPO)
+        self.proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "sim_bridge",
+                "--mission",
+                str(mission),
+                "--base-port",
+                "0",
+                "--speedup",
+                str(speedup),
+                "--report",
+                str(report),
+                "--vehicle-model",
+                model,
+                *args,
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            cwd=REPO,
+        )
         self.ports: dict[str, int] = {}
         sel = selectors.DefaultSelector()
         sel.register(self.proc.stdout, selectors.EVENT_READ)
@@ -107,8 +125,13 @@ class Sim:
 
 
 def companion(mission: Path, out: Path, *args: str, timeout_s: float = 120) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "companion", "--mission", str(mission), "--out", str(out),
-                           "--no-status", *args], capture_output=True, text=True, timeout=timeout_s, cwd=REPO)
+    return subprocess.run(
+        [sys.executable, "-m", "companion", "--mission", str(mission), "--out", str(out), "--no-status", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+        cwd=REPO,
+    )
 
 
 def summary(out: Path) -> dict:
@@ -118,13 +141,26 @@ def summary(out: Path) -> dict:
 def small_mission(path: Path, **top) -> Path:
     """Three vehicles, ground start, a 30 m leg: a short mission for the fault tests."""
     data = {
-        "scene": "small", "time_step_s": 0.05, "duration_s": 120, "hold_s": 2, "start": "ground", "end": "land",
+        "scene": "small",
+        "time_step_s": 0.05,
+        "duration_s": 120,
+        "hold_s": 2,
+        "start": "ground",
+        "end": "land",
         "abort": "brake",
-        "groups": [{"name": "g", "goal_m": [30, 0], "altitude_m": 6, "topology": "complete", "vehicles": [
-            {"name": "lead", "role": "leader", "position_m": [0, 0], "sysid": 1},
-            {"name": "left", "role": "follower", "position_m": [-6, 8], "offset_m": [-8, 8], "sysid": 2},
-            {"name": "right", "role": "follower", "position_m": [-6, -8], "offset_m": [-8, -8], "sysid": 3},
-        ]}],
+        "groups": [
+            {
+                "name": "g",
+                "goal_m": [30, 0],
+                "altitude_m": 6,
+                "topology": "complete",
+                "vehicles": [
+                    {"name": "lead", "role": "leader", "position_m": [0, 0], "sysid": 1},
+                    {"name": "left", "role": "follower", "position_m": [-6, 8], "offset_m": [-8, 8], "sysid": 2},
+                    {"name": "right", "role": "follower", "position_m": [-6, -8], "offset_m": [-8, -8], "sysid": 3},
+                ],
+            }
+        ],
     }
     data.update(top)
     path.write_text(yaml.safe_dump(data, sort_keys=False))
@@ -176,6 +212,8 @@ def hold_bounds(mission, report: dict) -> dict[str, float]:
     drift = nav["pos_err_std_xy_m"] * math.sqrt(2.0 * tau / nav["pos_err_tau_s"]) if nav["pos_err_tau_s"] > 0 else 0.0
     lag = tau * hold.speed_m_s + 3.0 * (nav["pos_noise_std_m"] + drift)
     wander = veh.get("wander_std_m_s", 0.0)
-    return {"leader_goal_error_m": mission.leader.goal_tolerance_m + lag,
-            "formation_error_final_rms_m": hold.formation_tolerance_m + 2.0 * lag,
-            "final_speed_max_mps": hold.speed_m_s + 3.0 * math.hypot(nav["vel_noise_std_m_s"], wander)}
+    return {
+        "leader_goal_error_m": mission.leader.goal_tolerance_m + lag,
+        "formation_error_final_rms_m": hold.formation_tolerance_m + 2.0 * lag,
+        "final_speed_max_mps": hold.speed_m_s + 3.0 * math.hypot(nav["vel_noise_std_m_s"], wander),
+    }

@@ -28,8 +28,9 @@ def test_names_of_unknown_numbers_are_none_and_only_auto_has_sub_modes():
     assert all(arducopter_mode_name(number) == name for name, number in ARDUCOPTER_MODES.items())
 
 
-@pytest.mark.parametrize(("companion", "simulated"), [(autopilots.ARDUPILOT, personality.ARDUPILOT),
-                                                      (autopilots.PX4, personality.PX4)])
+@pytest.mark.parametrize(
+    ("companion", "simulated"), [(autopilots.ARDUPILOT, personality.ARDUPILOT), (autopilots.PX4, personality.PX4)]
+)
 @pytest.mark.parametrize("mode", list(Mode))
 def test_the_simulator_enters_the_mode_the_companion_asks_for_and_reports_it_back(companion, simulated, mode):
     command = companion.set_mode(1, mode).fields  # DO_SET_MODE: param2 main mode, param3 sub mode

@@ -69,8 +69,16 @@ def test_followers_converge_to_offsets_of_a_moving_leader():
 
 def test_leader_rows_get_no_consensus_acceleration():
     offsets = np.zeros((2, 2))
-    a = consensus_accel(np.array([[0, 0], [5, 5]], float), np.zeros((2, 2)), offsets, np.array([0, 0]),
-                        np.zeros((2, 2)), np.array([0.0, 1.0]), 0.3, 1.0)
+    a = consensus_accel(
+        np.array([[0, 0], [5, 5]], float),
+        np.zeros((2, 2)),
+        offsets,
+        np.array([0, 0]),
+        np.zeros((2, 2)),
+        np.array([0.0, 1.0]),
+        0.3,
+        1.0,
+    )
     np.testing.assert_array_equal(a[0], [0, 0])
     np.testing.assert_allclose(a[1], [-1.5, -1.5])
 

@@ -12,14 +12,18 @@ from formation.vehicle_model import step
 def _mission(**over):
     data = {
         "scene": "t",
-        "groups": [{
-            "name": "g", "goal_m": [100, 0], "altitude_m": 10,
-            "vehicles": [
-                {"name": "L", "role": "leader", "position_m": [0, 0]},
-                {"name": "a", "role": "follower", "position_m": [-20, 15], "offset_m": [-12, 0]},
-                {"name": "b", "role": "follower", "position_m": [-30, -15], "offset_m": [0, -12]},
-            ],
-        }],
+        "groups": [
+            {
+                "name": "g",
+                "goal_m": [100, 0],
+                "altitude_m": 10,
+                "vehicles": [
+                    {"name": "L", "role": "leader", "position_m": [0, 0]},
+                    {"name": "a", "role": "follower", "position_m": [-20, 15], "offset_m": [-12, 0]},
+                    {"name": "b", "role": "follower", "position_m": [-30, -15], "offset_m": [0, -12]},
+                ],
+            }
+        ],
     }
     data.update(over)
     return parse_mission(data)
@@ -42,8 +46,9 @@ def _fly(mission, seconds, pos=None, vel=None, method=None):
 
 
 def test_speed_and_acceleration_limits_hold_every_tick():
-    mission = _mission(limits={"max_speed_m_s": 4.0, "max_accel_m_s2": 1.5},
-                       obstacles=[{"center_m": [50, 2], "radius_m": 6}])
+    mission = _mission(
+        limits={"max_speed_m_s": 4.0, "max_accel_m_s2": 1.5}, obstacles=[{"center_m": [50, 2], "radius_m": 6}]
+    )
     _, _, _, cmds = _fly(mission, 60.0)
     vel = np.array([c.vel_m_s for c in cmds])
     acc = np.array([c.acc_m_s2 for c in cmds])
@@ -107,12 +112,23 @@ def test_inactive_vehicles_are_told_to_stop_but_still_avoided():
 
 def test_head_on_pair_keeps_the_safety_distance():
     """Two groups of one flying straight at each other along the same line (the symmetric hard case)."""
-    data = {"scene": "head-on", "groups": [
-        {"name": "g1", "goal_m": [100, 0], "altitude_m": 10,
-         "vehicles": [{"name": "a", "role": "leader", "position_m": [0, 0]}]},
-        {"name": "g2", "goal_m": [0, 0], "altitude_m": 10,
-         "vehicles": [{"name": "b", "role": "leader", "position_m": [100, 0]}]},
-    ]}
+    data = {
+        "scene": "head-on",
+        "groups": [
+            {
+                "name": "g1",
+                "goal_m": [100, 0],
+                "altitude_m": 10,
+                "vehicles": [{"name": "a", "role": "leader", "position_m": [0, 0]}],
+            },
+            {
+                "name": "g2",
+                "goal_m": [0, 0],
+                "altitude_m": 10,
+                "vehicles": [{"name": "b", "role": "leader", "position_m": [100, 0]}],
+            },
+        ],
+    }
     mission = parse_mission(data)
     plan = plan_from_mission(mission)
     pos = np.array([[0, 0, 10], [100, 0, 10]], dtype=float)
@@ -160,8 +176,9 @@ def test_obstacle_on_the_line_is_passed_with_clearance_and_the_goal_reached(meth
 def test_more_obstacles_than_uavs_next_to_a_uav_is_no_crash():
     """Regression: the safety filter indexed UAV velocities with obstacle indices
     (IndexError as soon as a UAV came near an obstacle whose index >= N)."""
-    obstacles = [{"center_m": [200 + 30 * k, 200], "radius_m": 2} for k in range(6)] + \
-                [{"center_m": [50, 0], "radius_m": 8}]  # index 6 of 3 UAVs, on the path
+    obstacles = [{"center_m": [200 + 30 * k, 200], "radius_m": 2} for k in range(6)] + [
+        {"center_m": [50, 0], "radius_m": 8}
+    ]  # index 6 of 3 UAVs, on the path
     mission = _mission(obstacles=obstacles)
     plan, track, _ = _fly_track(mission, 40.0)
     clearance = np.linalg.norm(track[:, :, :2] - [50, 0], axis=-1) - 8.0
@@ -169,15 +186,27 @@ def test_more_obstacles_than_uavs_next_to_a_uav_is_no_crash():
 
 
 def _group(name, goal, members, **extra):
-    return {"name": name, "goal_m": goal, "altitude_m": 10,
-            "vehicles": [{"name": n, "role": "leader" if k == 0 else "follower", "position_m": p,
-                          "offset_m": o} for k, (n, p, o) in enumerate(members)], **extra}
+    return {
+        "name": name,
+        "goal_m": goal,
+        "altitude_m": 10,
+        "vehicles": [
+            {"name": n, "role": "leader" if k == 0 else "follower", "position_m": p, "offset_m": o}
+            for k, (n, p, o) in enumerate(members)
+        ],
+        **extra,
+    }
 
 
 def test_a_leader_whose_goal_is_beside_an_obstacle_arrives_and_stops():
     """Goals non-reachable with obstacles nearby: the repulsion must vanish at the goal."""
-    mission = parse_mission({"scene": "t", "obstacles": [{"center_m": [100, 7], "radius_m": 1}],
-                             "groups": [_group("g", [100, 0], [("L", [0, 0], [0, 0])])]})
+    mission = parse_mission(
+        {
+            "scene": "t",
+            "obstacles": [{"center_m": [100, 7], "radius_m": 1}],
+            "groups": [_group("g", [100, 0], [("L", [0, 0], [0, 0])])],
+        }
+    )
     plan, track, vel = _fly_track(mission, 90.0)
     assert np.linalg.norm(track[-1, 0, :2] - [100, 0]) < 0.05
     assert np.linalg.norm(vel[0]) < 0.05
@@ -190,8 +219,10 @@ def test_a_formation_settles_next_to_obstacles_and_other_groups(layout):
         groups = [_group("g", [100, 0], [("L", [0, 0], [0, 0]), ("a", [-12, 0], [-12, 0])])]
         obstacles = [{"center_m": [100, 20], "radius_m": 5}]
     elif layout == "parallel lanes 20 m apart":
-        groups = [_group("g1", [100, 0], [("L1", [0, 0], [0, 0]), ("a1", [-12, 0], [-12, 0])]),
-                  _group("g2", [100, 20], [("L2", [0, 20], [0, 0]), ("a2", [-12, 20], [-12, 0])])]
+        groups = [
+            _group("g1", [100, 0], [("L1", [0, 0], [0, 0]), ("a1", [-12, 0], [-12, 0])]),
+            _group("g2", [100, 20], [("L2", [0, 20], [0, 0]), ("a2", [-12, 20], [-12, 0])]),
+        ]
         obstacles = []
     else:
         groups = [_group("g", [100, 0], [("L", [0, 0], [0, 0]), ("a", [-9, 0], [-9, 0]), ("b", [0, -9], [0, -9])])]
@@ -230,12 +261,21 @@ def test_a_vehicle_never_heard_does_not_poison_its_group():
 
 
 def test_a_stale_follower_does_not_hold_the_others_back():
-    mission = _mission(groups=[{
-        "name": "g", "goal_m": [100, 0], "altitude_m": 10, "topology": "chain",
-        "vehicles": [{"name": "L", "role": "leader", "position_m": [0, 0]},
-                     {"name": "a", "role": "follower", "position_m": [-12, 0], "offset_m": [-12, 0]},
-                     {"name": "b", "role": "follower", "position_m": [-24, 0], "offset_m": [-24, 0]}],
-    }])
+    mission = _mission(
+        groups=[
+            {
+                "name": "g",
+                "goal_m": [100, 0],
+                "altitude_m": 10,
+                "topology": "chain",
+                "vehicles": [
+                    {"name": "L", "role": "leader", "position_m": [0, 0]},
+                    {"name": "a", "role": "follower", "position_m": [-12, 0], "offset_m": [-12, 0]},
+                    {"name": "b", "role": "follower", "position_m": [-24, 0], "offset_m": [-24, 0]},
+                ],
+            }
+        ]
+    )
     plan = plan_from_mission(mission)
     pos = np.array([[0, 0, 10], [-12, 30, 10], [-24, 0, 10]], dtype=float)  # a is stuck far off
     vel = np.zeros((3, 3))

@@ -22,8 +22,22 @@ from formation.vehicle_model import VehicleLimits
 DOC = (Path(__file__).resolve().parents[1] / "docs" / "missions.md").read_text()
 
 
-@pytest.mark.parametrize("cls", [Mission, Group, Vehicle, Origin, VehicleLimits, ConsensusGains, LeaderParams, ApfParams,
-                                 HoldParams, Signing, Network])
+@pytest.mark.parametrize(
+    "cls",
+    [
+        Mission,
+        Group,
+        Vehicle,
+        Origin,
+        VehicleLimits,
+        ConsensusGains,
+        LeaderParams,
+        ApfParams,
+        HoldParams,
+        Signing,
+        Network,
+    ],
+)
 def test_every_field_is_documented_with_its_default(cls):
     for f in fields(cls):
         assert f"`{f.name}`" in DOC, f"{cls.__name__}.{f.name} is not in docs/missions.md"

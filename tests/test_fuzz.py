@@ -34,26 +34,44 @@ from formation.mission import MissionError, Origin, load_mission
 
 REPO = Path(__file__).resolve().parents[1]
 MISSIONS = REPO / "missions"
-FUZZ = settings(max_examples=150, deadline=None, derandomize=True, database=None,
-                suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
-READ_IDS = [mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
-            mavlink.MAVLINK_MSG_ID_STATUSTEXT, mavlink.MAVLINK_MSG_ID_COMMAND_ACK, mavlink.MAVLINK_MSG_ID_SYS_STATUS,
-            mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, mavlink.MAVLINK_MSG_ID_GPS_RAW_INT,
-            mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT, mavlink.MAVLINK_MSG_ID_HOME_POSITION]
+FUZZ = settings(
+    max_examples=150,
+    deadline=None,
+    derandomize=True,
+    database=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
+READ_IDS = [
+    mavlink.MAVLINK_MSG_ID_HEARTBEAT,
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+    mavlink.MAVLINK_MSG_ID_STATUSTEXT,
+    mavlink.MAVLINK_MSG_ID_COMMAND_ACK,
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS,
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT,
+    mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT,
+    mavlink.MAVLINK_MSG_ID_HOME_POSITION,
+]
 
 
 def frame_v1(msgid: int, payload: bytes, sysid: int, compid: int, seq: int = 0) -> bytes:
     """A MAVLink 1 frame with a correct checksum around any payload of the message's size."""
     cls = mavlink.mavlink_map[msgid]
-    payload = payload[:cls.unpacker.size].ljust(cls.unpacker.size, b"\0")
+    payload = payload[: cls.unpacker.size].ljust(cls.unpacker.size, b"\0")
     header = struct.pack("<BBBBBB", 0xFE, len(payload), seq, sysid, compid, msgid)
     crc = x25crc(header[1:] + payload)
     crc.accumulate(bytes([cls.crc_extra]))
     return header + payload + struct.pack("<H", crc.crc)
 
 
-frames = st.builds(frame_v1, st.sampled_from(READ_IDS), st.binary(min_size=0, max_size=60),
-                   st.sampled_from([1, 2, 3, 200]), st.sampled_from([1, 1, 1, 191]), st.integers(0, 255))
+frames = st.builds(
+    frame_v1,
+    st.sampled_from(READ_IDS),
+    st.binary(min_size=0, max_size=60),
+    st.sampled_from([1, 2, 3, 200]),
+    st.sampled_from([1, 1, 1, 191]),
+    st.integers(0, 255),
+)
 
 
 class Receiver:
@@ -102,9 +120,13 @@ def _believed_positions_are_plausible(rx: Receiver) -> None:
 
 
 @FUZZ
-@given(datagram=st.one_of(st.binary(min_size=1, max_size=300),
-                          st.lists(frames, min_size=1, max_size=4).map(b"".join),
-                          st.tuples(st.binary(max_size=40), frames, st.binary(max_size=40)).map(b"".join)))
+@given(
+    datagram=st.one_of(
+        st.binary(min_size=1, max_size=300),
+        st.lists(frames, min_size=1, max_size=4).map(b"".join),
+        st.tuples(st.binary(max_size=40), frames, st.binary(max_size=40)).map(b"".join),
+    )
+)
 def test_random_and_random_payload_datagrams_never_raise(rx, datagram):
     rx.send(datagram)
     assert rx.router.errors == 0  # no handler raised (the router would have contained it)
@@ -130,9 +152,12 @@ def test_a_corrupted_frame_is_counted_bad_and_the_next_one_still_read(rx, good, 
 
 BASE_TEXT = (MISSIONS / "static.yaml").read_text()
 BASE = yaml.safe_load(BASE_TEXT)
-scalars = st.none() | st.booleans() | st.integers(-10**6, 10**6) | st.floats() | st.text(max_size=10)
-values = st.recursive(scalars, lambda inner: st.lists(inner, max_size=3)
-                      | st.dictionaries(st.text(max_size=8), inner, max_size=3), max_leaves=6)
+scalars = st.none() | st.booleans() | st.integers(-(10**6), 10**6) | st.floats() | st.text(max_size=10)
+values = st.recursive(
+    scalars,
+    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=8), inner, max_size=3),
+    max_leaves=6,
+)
 
 
 def _paths(node, prefix=()):
@@ -178,7 +203,7 @@ def test_random_bytes_give_one_line(tmp_path, raw):
 @given(cut=st.integers(0, len(BASE_TEXT)), length=st.integers(0, 40), insert=st.text(max_size=12))
 def test_mutated_mission_text_gives_one_line(tmp_path, cut, length, insert):
     path = tmp_path / "m.yaml"
-    path.write_text(BASE_TEXT[:cut] + insert + BASE_TEXT[cut + length:], encoding="utf-8")
+    path.write_text(BASE_TEXT[:cut] + insert + BASE_TEXT[cut + length :], encoding="utf-8")
     _loads_or_one_line(path)
 
 
@@ -195,7 +220,12 @@ def test_mission_file_that_is_not_utf8_is_one_line_and_exit_2(tmp_path):
     path.write_bytes(BASE_TEXT.replace("scene: static", "scene: st\xe4tic").encode("latin-1"))
     with pytest.raises(MissionError, match=r"latin1.yaml: not UTF-8 text \(byte 0xe4 at offset \d+\)"):
         load_mission(path)
-    proc = subprocess.run([sys.executable, "-m", "companion", "--mission", str(path), "--offline",
-                           "--out", str(tmp_path / "run")], capture_output=True, text=True, cwd=REPO, timeout=60)
+    proc = subprocess.run(
+        [sys.executable, "-m", "companion", "--mission", str(path), "--offline", "--out", str(tmp_path / "run")],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=60,
+    )
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1 and "not UTF-8 text" in proc.stderr

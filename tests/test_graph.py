@@ -21,9 +21,12 @@ FIG1_EDGES = [(0, 2), (1, 2), (2, 3), (2, 4), (3, 4)]  # 1-3, 2-3, 3-4, 3-5, 4-5
 def test_figure_1_matrices():
     adj = adjacency_from_edges(5, FIG1_EDGES)
     np.testing.assert_array_equal(degree_matrix(adj), np.diag([1, 1, 4, 2, 2]))
-    np.testing.assert_array_equal(adj, [[0, 0, 1, 0, 0], [0, 0, 1, 0, 0], [1, 1, 0, 1, 1], [0, 0, 1, 0, 1], [0, 0, 1, 1, 0]])
-    np.testing.assert_array_equal(laplacian(adj), [[1, 0, -1, 0, 0], [0, 1, -1, 0, 0], [-1, -1, 4, -1, -1],
-                                                  [0, 0, -1, 2, -1], [0, 0, -1, -1, 2]])
+    np.testing.assert_array_equal(
+        adj, [[0, 0, 1, 0, 0], [0, 0, 1, 0, 0], [1, 1, 0, 1, 1], [0, 0, 1, 0, 1], [0, 0, 1, 1, 0]]
+    )
+    np.testing.assert_array_equal(
+        laplacian(adj), [[1, 0, -1, 0, 0], [0, 1, -1, 0, 0], [-1, -1, 4, -1, -1], [0, 0, -1, 2, -1], [0, 0, -1, -1, 2]]
+    )
 
 
 def test_laplacian_is_symmetric_psd_with_one_zero_eigenvalue_when_connected():
@@ -54,8 +57,9 @@ def test_bad_edges_are_refused():
 
 
 def _group(edges):
-    vehicles = tuple(Vehicle(name=n, role="leader" if n == "L" else "follower", position_m=(0.0, 0.0))
-                     for n in ("L", "a", "b", "c"))
+    vehicles = tuple(
+        Vehicle(name=n, role="leader" if n == "L" else "follower", position_m=(0.0, 0.0)) for n in ("L", "a", "b", "c")
+    )
     return Group(name="g", goal_m=(0.0, 0.0), altitude_m=10.0, vehicles=vehicles, topology="edges", edges=edges)
 
 

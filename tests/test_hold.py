@@ -9,11 +9,23 @@ from formation.plan import plan_from_mission
 
 
 def _plan():
-    mission = parse_mission({"scene": "t", "groups": [{
-        "name": "g", "goal_m": [100, 0], "altitude_m": 10,
-        "vehicles": [{"name": "L", "role": "leader", "position_m": [0, 0]},
-                     {"name": "a", "role": "follower", "position_m": [-12, 0], "offset_m": [-12, 0]},
-                     {"name": "b", "role": "follower", "position_m": [0, -12], "offset_m": [0, -12]}]}]})
+    mission = parse_mission(
+        {
+            "scene": "t",
+            "groups": [
+                {
+                    "name": "g",
+                    "goal_m": [100, 0],
+                    "altitude_m": 10,
+                    "vehicles": [
+                        {"name": "L", "role": "leader", "position_m": [0, 0]},
+                        {"name": "a", "role": "follower", "position_m": [-12, 0], "offset_m": [-12, 0]},
+                        {"name": "b", "role": "follower", "position_m": [0, -12], "offset_m": [0, -12]},
+                    ],
+                }
+            ],
+        }
+    )
     return mission, plan_from_mission(mission)
 
 
@@ -26,7 +38,9 @@ def _run(plan, mission, pos_fn, vel_fn, seconds, dt=0.05, flown=None):
     held = []
     for k in range(int(seconds / dt)):
         t = k * dt
-        tracker = hold.update(tracker, plan, mission.hold, mission.leader.goal_tolerance_m, t, pos_fn(t), vel_fn(t), flown)
+        tracker = hold.update(
+            tracker, plan, mission.hold, mission.leader.goal_tolerance_m, t, pos_fn(t), vel_fn(t), flown
+        )
         held.append(tracker.held_for_s(t))
     return np.array(held)
 
@@ -44,8 +58,9 @@ def test_gps_grade_noise_does_not_break_the_hold():
     ~ 0.11 m and 0.045 m/s) the tolerances are 10 and 6 standard deviations away."""
     mission, plan = _plan()
     rng = np.random.default_rng(1)
-    held = _run(plan, mission, lambda t: AT_GOAL + rng.normal(0, 0.5, (3, 3)),
-                lambda t: rng.normal(0, 0.2, (3, 3)), 40.0)
+    held = _run(
+        plan, mission, lambda t: AT_GOAL + rng.normal(0, 0.5, (3, 3)), lambda t: rng.normal(0, 0.2, (3, 3)), 40.0
+    )
     assert held[-1] >= 40.0 - 4 * mission.hold.filter_s  # settled once the filter has converged, then never broken
 
 
@@ -81,6 +96,7 @@ def test_the_filter_follows_a_real_move_within_its_time_constant():
 def test_filter_zero_tests_the_raw_samples():
     mission, plan = _plan()
     from dataclasses import replace
+
     mission = replace(mission, hold=HoldParams(filter_s=0.0))
     moved = AT_GOAL.copy()
     moved[1, :2] += [0, 5.0]

@@ -26,8 +26,9 @@ def test_followers_track_a_leader_that_flies_its_own_mission(tmp_path):
         other_gcs.mav.heartbeat_send(6, 8, 0, 0, 4)
         assert other_gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=10) is not None
         # 40 m east of the leader's own origin (its spawn point), at the group's height
-        other_gcs.mav.set_position_target_local_ned_send(0, 1, 1, mavutil.mavlink.MAV_FRAME_LOCAL_NED, POSITION_ONLY,
-                                                         0.0, 40.0, -6.0, 0, 0, 0, 0, 0, 0, 0, 0)
+        other_gcs.mav.set_position_target_local_ned_send(
+            0, 1, 1, mavutil.mavlink.MAV_FRAME_LOCAL_NED, POSITION_ONLY, 0.0, 40.0, -6.0, 0, 0, 0, 0, 0, 0, 0, 0
+        )
         proc = companion(path, tmp_path / "run", *sim.connects(), "--no-figures")
     finally:
         other_gcs.close()

@@ -62,9 +62,25 @@ def test_newcomers_command_flies_the_shipped_static_mission(tmp_path):
 
 def _companion_in_own_group(mission, out, *args):
     """The companion as a terminal would run it: the leader of its own process group."""
-    return subprocess.Popen([sys.executable, "-m", "companion", "--mission", str(mission), "--out", str(out),
-                             "--no-status", "--no-figures", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, cwd=REPO, start_new_session=True)
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "companion",
+            "--mission",
+            str(mission),
+            "--out",
+            str(out),
+            "--no-status",
+            "--no-figures",
+            *args,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=REPO,
+        start_new_session=True,
+    )
 
 
 def _flying(out, proc, t_s=3.0):
@@ -138,9 +154,13 @@ def test_speedup_gives_the_same_flight(tmp_path):
     arrive = [t.t_s[np.argmax(np.hypot(t.pos_m[:, lead, 0] - 30.0, t.pos_m[:, lead, 1]) < 1.0)] for t in (t2, t10)]
     assert abs(arrive[0] - arrive[1]) <= 1.0, arrive
     ts = np.arange(0, min(t2.t_s[-1], t10.t_s[-1]), 0.25)
-    dev = [np.hypot(np.interp(ts, t2.t_s, t2.pos_m[:, i, 0]) - np.interp(ts, t10.t_s, t10.pos_m[:, i, 0]),
-                    np.interp(ts, t2.t_s, t2.pos_m[:, i, 1]) - np.interp(ts, t10.t_s, t10.pos_m[:, i, 1]))
-           for i in range(t2.n)]
+    dev = [
+        np.hypot(
+            np.interp(ts, t2.t_s, t2.pos_m[:, i, 0]) - np.interp(ts, t10.t_s, t10.pos_m[:, i, 0]),
+            np.interp(ts, t2.t_s, t2.pos_m[:, i, 1]) - np.interp(ts, t10.t_s, t10.pos_m[:, i, 1]),
+        )
+        for i in range(t2.n)
+    ]
     # the companion's own processing delay (a few wall ms) is K times more vehicle time at 10x:
     # the 10x leader trails by ~0.1 s of cruise (~0.3 m) and catches up at the goal
     assert max(float(d.max()) for d in dev) <= 1.0

@@ -102,8 +102,14 @@ def test_a_vehicle_whose_stamps_all_jump_ahead_is_followed_on_a_new_offset_witho
     wall = FakeWall(0.0)
     clock = MissionClock(wall)
     step_at = 100
-    last = _fleet(wall, clock, (1.0, 1.0), (3.0, 40.0), 10.0,
-                  hook=lambda k, step, boot: boot + 3600.0 if k == 1 and step >= step_at else boot)
+    last = _fleet(
+        wall,
+        clock,
+        (1.0, 1.0),
+        (3.0, 40.0),
+        10.0,
+        hook=lambda k, step, boot: boot + 3600.0 if k == 1 and step >= step_at else boot,
+    )
     assert last[2].t_s == pytest.approx(last[1].t_s, abs=0.01)
     assert clock.now() == pytest.approx(wall(), abs=0.06)  # the run's time (started at wall 0), not an hour on
 
@@ -111,8 +117,14 @@ def test_a_vehicle_whose_stamps_all_jump_ahead_is_followed_on_a_new_offset_witho
 def test_the_reference_vehicle_stepping_an_hour_ahead_does_not_move_the_clock():
     wall = FakeWall(0.0)
     clock = MissionClock(wall)
-    last = _fleet(wall, clock, (1.0, 1.0), (3.0, 40.0), 10.0,
-                  hook=lambda k, step, boot: boot + 3600.0 if k == 0 and step >= 100 else boot)
+    last = _fleet(
+        wall,
+        clock,
+        (1.0, 1.0),
+        (3.0, 40.0),
+        10.0,
+        hook=lambda k, step, boot: boot + 3600.0 if k == 0 and step >= 100 else boot,
+    )
     assert clock.now() == pytest.approx(wall(), abs=0.06)
     assert last[1].t_s == pytest.approx(last[2].t_s, abs=0.06)
 

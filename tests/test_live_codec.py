@@ -13,31 +13,37 @@ from companion.live.codec import Link, Tlog, parse_connection
 from companion.live.errors import ConnectionStringError, LinkError
 
 
-@pytest.mark.parametrize("text,kind,device,baud", [
-    ("udpin:0.0.0.0:14540", "udpin", "udpin:0.0.0.0:14540", 115200),
-    ("udpout:127.0.0.1:14560", "udpout", "udpout:127.0.0.1:14560", 115200),
-    ("udp:127.0.0.1:14550", "udpin", "udpin:127.0.0.1:14550", 115200),
-    ("tcp:127.0.0.1:5760", "tcp", "tcp:127.0.0.1:5760", 115200),
-    ("tcpin:0.0.0.0:5760", "tcpin", "tcpin:0.0.0.0:5760", 115200),
-    ("serial:/dev/ttyUSB0:57600", "serial", "/dev/ttyUSB0", 57600),
-    ("serial:/dev/ttyACM0", "serial", "/dev/ttyACM0", 57600),
-    ("/dev/ttyAMA0,921600", "serial", "/dev/ttyAMA0", 921600),
-])
+@pytest.mark.parametrize(
+    "text,kind,device,baud",
+    [
+        ("udpin:0.0.0.0:14540", "udpin", "udpin:0.0.0.0:14540", 115200),
+        ("udpout:127.0.0.1:14560", "udpout", "udpout:127.0.0.1:14560", 115200),
+        ("udp:127.0.0.1:14550", "udpin", "udpin:127.0.0.1:14550", 115200),
+        ("tcp:127.0.0.1:5760", "tcp", "tcp:127.0.0.1:5760", 115200),
+        ("tcpin:0.0.0.0:5760", "tcpin", "tcpin:0.0.0.0:5760", 115200),
+        ("serial:/dev/ttyUSB0:57600", "serial", "/dev/ttyUSB0", 57600),
+        ("serial:/dev/ttyACM0", "serial", "/dev/ttyACM0", 57600),
+        ("/dev/ttyAMA0,921600", "serial", "/dev/ttyAMA0", 921600),
+    ],
+)
 def test_good_connection_strings(text, kind, device, baud):
     spec = parse_connection(text)
     assert (spec.kind, spec.device, spec.baud) == (kind, device, baud)
 
 
-@pytest.mark.parametrize("text,match", [
-    ("", "expected udpin"),
-    ("14550", "expected udpin"),
-    ("http://x:1", "expected udpin"),
-    ("udpout:127.0.0.1", "udpout needs HOST:PORT"),
-    ("tcp:127.0.0.1:0", "port 1-65535"),
-    ("tcp:127.0.0.1:70000", "port 1-65535"),
-    ("udpin::14550", "udpin needs HOST:PORT"),
-    ("serial:", "serial needs a device"),
-])
+@pytest.mark.parametrize(
+    "text,match",
+    [
+        ("", "expected udpin"),
+        ("14550", "expected udpin"),
+        ("http://x:1", "expected udpin"),
+        ("udpout:127.0.0.1", "udpout needs HOST:PORT"),
+        ("tcp:127.0.0.1:0", "port 1-65535"),
+        ("tcp:127.0.0.1:70000", "port 1-65535"),
+        ("udpin::14550", "udpin needs HOST:PORT"),
+        ("serial:", "serial needs a device"),
+    ],
+)
 def test_bad_connection_strings_are_one_line_errors(text, match):
     with pytest.raises(ConnectionStringError, match=match) as info:
         parse_connection(text)
@@ -55,8 +61,9 @@ def test_tcp_to_closed_port_is_a_link_error():
 def test_unresolvable_host_is_a_one_line_link_error():
     with pytest.raises(LinkError) as info:
         Link("udpout:no-such-host.invalid:14550")
-    assert str(info.value).startswith("cannot open udpout:no-such-host.invalid:14550: host 'no-such-host.invalid' "
-                                      "does not resolve")
+    assert str(info.value).startswith(
+        "cannot open udpout:no-such-host.invalid:14550: host 'no-such-host.invalid' does not resolve"
+    )
     assert "\n" not in str(info.value)
 
 
@@ -73,10 +80,13 @@ def test_udp_link_roundtrip_and_tlog_readable_by_mavutil(tmp_path):
         (hb,) = mavlink.MAVLink(None).parse_buffer(data)
         assert hb.get_type() == "HEARTBEAT" and hb.get_srcSystem() == 255 and hb.type == 6
         vehicle = mavlink.MAVLink(None, srcSystem=7, srcComponent=1)
-        two = (mavlink.MAVLink_heartbeat_message(2, 3, 129, 4, 4, 3).pack(vehicle)
-               + mavlink.MAVLink_global_position_int_message(1500, 473977420, 85455940, 498000, 10000,
-                                                             100, -200, 0, 0).pack(vehicle)
-               + b"\xfe\x00garbage")
+        two = (
+            mavlink.MAVLink_heartbeat_message(2, 3, 129, 4, 4, 3).pack(vehicle)
+            + mavlink.MAVLink_global_position_int_message(
+                1500, 473977420, 85455940, 498000, 10000, 100, -200, 0, 0
+            ).pack(vehicle)
+            + b"\xfe\x00garbage"
+        )
         peer.sendto(two, addr)
         got = _receive(link, 2)
         assert [m.type for m in got] == ["HEARTBEAT", "GLOBAL_POSITION_INT"]

@@ -36,8 +36,7 @@ def test_no_ack_retries_then_times_out_with_vehicle_name():
 def test_ack_after_two_resends_succeeds():
     rt, link, wall, hooks = make_runtime(1)
     v = rt.vehicles[0]
-    hooks.append(lambda: link.inbox.append(ack(1, 176)) if len(_commands(link, 176)) == 3 and not link.inbox
-                 else None)
+    hooks.append(lambda: link.inbox.append(ack(1, 176)) if len(_commands(link, 176)) == 3 and not link.inbox else None)
     (p,) = rt.run_commands([(v, ARDUPILOT.set_mode(1, Mode.OFFBOARD), "mode GUIDED")], timeout_s=0.2, retries=3)
     assert p.ok and p.attempts == 3
 
@@ -47,8 +46,12 @@ def test_refusal_names_vehicle_result_and_statustext_reason():
 
     def answer():
         if _commands(link, 400) and not link.inbox and not rt.vehicles[1].acks:
-            link.inbox += [ack(1, 400), msg("STATUSTEXT", 2, severity=2, text="PreArm: GPS not healthy"),
-                           ack(2, 400, result=1)]
+            link.inbox += [
+                ack(1, 400),
+                msg("STATUSTEXT", 2, severity=2, text="PreArm: GPS not healthy"),
+                ack(2, 400, result=1),
+            ]
+
     hooks.append(answer)
     with pytest.raises(CommandError) as info:
         rt.run_commands([(v, messages.arm(v.sysid), "arm") for v in rt.vehicles])
@@ -67,6 +70,7 @@ def test_in_progress_extends_the_deadline():
             link.inbox.append(ack(1, 22, result=5))
         if state["n"] == 600:  # 3 s later: far past the 0.5 s time-out
             link.inbox.append(ack(1, 22, result=0))
+
     hooks.append(answer)
     (p,) = rt.run_commands([(v, messages.takeoff(1, 1, 10), "take-off")], timeout_s=0.5, retries=0)
     assert p.ok and len(_commands(link, 22)) == 1
@@ -80,6 +84,7 @@ def test_same_command_to_same_vehicle_goes_one_at_a_time():
         if len(_commands(link, 511)) > len([m for m in link.inbox]) + answer.acked:
             answer.acked += 1
             link.inbox.append(ack(1, 511))
+
     answer.acked = 0
     hooks.append(answer)
     items = [(v, messages.set_message_interval(1, 1, mid, 0.5), f"interval {mid}") for mid in (33, 1, 24)]
@@ -104,8 +109,10 @@ def test_connect_times_out_naming_the_silent_vehicle_and_hints_at_sysid():
 
 def test_connect_learns_autopilots():
     rt, link, wall, hooks = make_runtime(2)
-    link.inbox = [heartbeat(1, autopilot=3, custom_mode=4), heartbeat(2, autopilot=12,
-                                                                       custom_mode=px4_custom_mode(4, 3))]
+    link.inbox = [
+        heartbeat(1, autopilot=3, custom_mode=4),
+        heartbeat(2, autopilot=12, custom_mode=px4_custom_mode(4, 3)),
+    ]
     aps = phases.connect(rt, rt.vehicles, 1.0)
     assert aps == {"v1": ARDUPILOT, "v2": PX4}
 
@@ -134,6 +141,7 @@ def test_arm_retries_refusals_then_reports_the_reason():
         if len(_commands(link, 400)) > answer.n:
             answer.n += 1
             link.inbox += [msg("STATUSTEXT", 1, severity=2, text="PreArm: EKF not started"), ack(1, 400, result=4)]
+
     answer.n = 0
     hooks.append(answer)
     armed = []
@@ -151,6 +159,7 @@ def test_streams_fall_back_to_request_data_stream_when_interval_is_refused():
         if n > answer.n:
             answer.n = n
             link.inbox.append(ack(1, 511, result=3))
+
     answer.n = 0
     hooks.append(answer)
     phases.request_streams(rt, crew, 0.05)
@@ -167,9 +176,10 @@ def test_streams_status_at_1_hz_and_pre_arm_status_slower_for_an_airborne_start(
     crew = Crew(rt.vehicles, rt.vehicles, {"v1": ARDUPILOT})
 
     def answer():
-        for _ in _commands(link, 511)[answer.n:]:
+        for _ in _commands(link, 511)[answer.n :]:
             link.inbox.append(ack(1, 511))
         answer.n = len(_commands(link, 511))
+
     answer.n = 0
     hooks.append(answer)
     phases.request_streams(rt, crew, 0.05, airborne=airborne)
@@ -181,8 +191,7 @@ def test_streams_status_at_1_hz_and_pre_arm_status_slower_for_an_airborne_start(
 def test_px4_refusing_the_position_interval_is_an_error():
     rt, link, wall, hooks = make_runtime(1)
     crew = Crew(rt.vehicles, rt.vehicles, {"v1": PX4})
-    hooks.append(lambda: link.inbox.append(ack(1, 511, result=2)) if _commands(link, 511) and not link.inbox
-                 else None)
+    hooks.append(lambda: link.inbox.append(ack(1, 511, result=2)) if _commands(link, 511) and not link.inbox else None)
     with pytest.raises(CommandError, match="vehicle v1 refused .DENIED. SET_MESSAGE_INTERVAL GLOBAL_POSITION_INT"):
         phases.request_streams(rt, crew, 0.05)
 
@@ -199,6 +208,7 @@ def test_refusal_waits_briefly_for_the_statustext_that_follows_the_ack():
                 link.inbox.append(ack(1, 176, result=2))
             if state["n"] == 50:  # 50 ms later
                 link.inbox.append(msg("STATUSTEXT", 1, severity=4, text="Flight mode change failed"))
+
     hooks.append(answer)
     with pytest.raises(CommandError, match=r"refused \(DENIED\) mode GUIDED: Flight mode change failed$"):
         rt.run_commands([(v, ARDUPILOT.set_mode(1, Mode.OFFBOARD), "mode GUIDED")])
@@ -243,9 +253,12 @@ def test_airborne_start_refuses_vehicles_on_the_ground():
     from companion.live.errors import NotReadyError
 
     rt, link, wall, hooks = make_runtime(2)
-    link.inbox = [heartbeat(1, custom_mode=4, base_mode=129), heartbeat(2, custom_mode=0, base_mode=1),
-                  msg("EXTENDED_SYS_STATE", 1, vtol_state=0, landed_state=2),
-                  msg("EXTENDED_SYS_STATE", 2, vtol_state=0, landed_state=1)]
+    link.inbox = [
+        heartbeat(1, custom_mode=4, base_mode=129),
+        heartbeat(2, custom_mode=0, base_mode=1),
+        msg("EXTENDED_SYS_STATE", 1, vtol_state=0, landed_state=2),
+        msg("EXTENDED_SYS_STATE", 2, vtol_state=0, landed_state=1),
+    ]
     rt.poll()
     crew = Crew(rt.vehicles, rt.vehicles, {"v1": ARDUPILOT, "v2": ARDUPILOT})
     with pytest.raises(NotReadyError, match=r"start is 'airborne' but v2 \(disarmed, 0.0 m above home\) not flying"):
@@ -255,9 +268,12 @@ def test_airborne_start_refuses_vehicles_on_the_ground():
 @pytest.mark.parametrize("policy,expect", [("brake", (176, 17.0)), ("land", (21, 0.0))])
 def test_safe_stop_brakes_or_lands_the_flying_disarms_the_grounded_skips_the_unheard(policy, expect):
     rt, link, wall, hooks = make_runtime(3)
-    link.inbox = [heartbeat(1, custom_mode=4, base_mode=129), heartbeat(2, custom_mode=4, base_mode=129),
-                  msg("EXTENDED_SYS_STATE", 1, vtol_state=0, landed_state=2),
-                  msg("EXTENDED_SYS_STATE", 2, vtol_state=0, landed_state=1)]  # v3 never heard
+    link.inbox = [
+        heartbeat(1, custom_mode=4, base_mode=129),
+        heartbeat(2, custom_mode=4, base_mode=129),
+        msg("EXTENDED_SYS_STATE", 1, vtol_state=0, landed_state=2),
+        msg("EXTENDED_SYS_STATE", 2, vtol_state=0, landed_state=1),
+    ]  # v3 never heard
     rt.poll()
 
     def answer():
@@ -266,6 +282,7 @@ def test_safe_stop_brakes_or_lands_the_flying_disarms_the_grounded_skips_the_unh
             if key not in answer.done:
                 answer.done.add(key)
                 link.inbox.append(ack(*key))
+
     answer.done = set()
     hooks.append(answer)
     logs = []
@@ -279,8 +296,19 @@ def test_safe_stop_brakes_or_lands_the_flying_disarms_the_grounded_skips_the_unh
 
 
 def _position(sysid, boot_ms):
-    return msg("GLOBAL_POSITION_INT", sysid, time_boot_ms=boot_ms, lat=473977420, lon=85455940, alt=498000,
-               relative_alt=10000, vx=0, vy=0, vz=0, hdg=0)
+    return msg(
+        "GLOBAL_POSITION_INT",
+        sysid,
+        time_boot_ms=boot_ms,
+        lat=473977420,
+        lon=85455940,
+        alt=498000,
+        relative_alt=10000,
+        vx=0,
+        vy=0,
+        vz=0,
+        hdg=0,
+    )
 
 
 def test_mission_time_wait_expires_in_wall_time_when_the_vehicle_clock_stands_still():
@@ -307,6 +335,7 @@ def test_positions_stopping_while_heartbeats_arrive_is_vehicle_lost():
         count[0] += 1
         if count[0] % 100 == 0:
             link.inbox.append(heartbeat(1))
+
     hooks.append(heartbeats_only)
     w0 = wall.t
     with pytest.raises(VehicleLostError, match="no position from any vehicle for 5 s"):
@@ -320,8 +349,10 @@ def test_safe_stop_cancels_commands_in_flight_and_brakes_at_once():
     from companion.live.errors import AbortRequested
 
     rt, link, wall, hooks = make_runtime(1)
-    link.inbox = [heartbeat(1, base_mode=129, custom_mode=5), msg("EXTENDED_SYS_STATE", 1, vtol_state=0,
-                                                                   landed_state=2)]
+    link.inbox = [
+        heartbeat(1, base_mode=129, custom_mode=5),
+        msg("EXTENDED_SYS_STATE", 1, vtol_state=0, landed_state=2),
+    ]
     rt.poll()
     hooks.append(lambda: link.inbox.append(heartbeat(1, base_mode=129, custom_mode=5)))
     crew = Crew(rt.vehicles, rt.vehicles, {"v1": ARDUPILOT})
@@ -360,6 +391,7 @@ def test_in_progress_acks_cannot_extend_a_command_forever():
         count[0] += 1
         if count[0] % 200 == 0:
             link.inbox.append(ack(1, 22, result=5))
+
     hooks.append(in_progress_every_second)
     t0 = wall.t
     with pytest.raises(CommandError, match="did not acknowledge take-off: still IN_PROGRESS after 30 s"):
@@ -369,9 +401,12 @@ def test_in_progress_acks_cannot_extend_a_command_forever():
 
 def test_safe_stop_brakes_autopilot_led_leaders_too():
     rt, link, wall, hooks = make_runtime(2)
-    link.inbox = [heartbeat(1, custom_mode=3, base_mode=129), heartbeat(2, custom_mode=4, base_mode=129),
-                  msg("EXTENDED_SYS_STATE", 1, vtol_state=0, landed_state=2),
-                  msg("EXTENDED_SYS_STATE", 2, vtol_state=0, landed_state=2)]
+    link.inbox = [
+        heartbeat(1, custom_mode=3, base_mode=129),
+        heartbeat(2, custom_mode=4, base_mode=129),
+        msg("EXTENDED_SYS_STATE", 1, vtol_state=0, landed_state=2),
+        msg("EXTENDED_SYS_STATE", 2, vtol_state=0, landed_state=2),
+    ]
     rt.poll()
     hooks.append(lambda: [link.inbox.append(ack(m.fields["target_system"], 176)) for m in _commands(link)[-1:]])
     crew = Crew(rt.vehicles, rt.vehicles[1:], {"v1": ARDUPILOT, "v2": ARDUPILOT})  # v1 flies its own mission
@@ -383,15 +418,28 @@ def test_safe_stop_brakes_autopilot_led_leaders_too():
 def test_acks_and_state_only_from_the_autopilot_component_and_for_us():
     rt, link, wall, hooks = make_runtime(1)
     v = rt.vehicles[0]
-    link.inbox = [heartbeat(1),
-                  ack(1, 400, compid=100),  # a camera's ack
-                  ack(1, 400, target_system=254),  # an answer to another ground station
-                  msg("GLOBAL_POSITION_INT", 1, compid=191, time_boot_ms=1000, lat=1, lon=1, alt=0,
-                      relative_alt=0, vx=0, vy=0, vz=0, hdg=0),
-                  msg("SYS_STATUS", 1, compid=191, onboard_control_sensors_present=0x10000000,
-                      onboard_control_sensors_health=0),
-                  msg("EKF_STATUS_REPORT", 1, compid=191, flags=0),
-                  msg("EXTENDED_SYS_STATE", 1, compid=191, vtol_state=0, landed_state=2)]
+    link.inbox = [
+        heartbeat(1),
+        ack(1, 400, compid=100),  # a camera's ack
+        ack(1, 400, target_system=254),  # an answer to another ground station
+        msg(
+            "GLOBAL_POSITION_INT",
+            1,
+            compid=191,
+            time_boot_ms=1000,
+            lat=1,
+            lon=1,
+            alt=0,
+            relative_alt=0,
+            vx=0,
+            vy=0,
+            vz=0,
+            hdg=0,
+        ),
+        msg("SYS_STATUS", 1, compid=191, onboard_control_sensors_present=0x10000000, onboard_control_sensors_health=0),
+        msg("EKF_STATUS_REPORT", 1, compid=191, flags=0),
+        msg("EXTENDED_SYS_STATE", 1, compid=191, vtol_state=0, landed_state=2),
+    ]
     rt.poll()
     assert v.acks == {} and v.positions == 0 and v.lla is None
     assert v.prearm_ok is None and v.ekf_ok is None and v.landed_state == 0

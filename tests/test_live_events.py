@@ -28,8 +28,9 @@ def test_library_records_and_warnings_go_to_events_log_not_the_terminal(tmp_path
     assert done.returncode == 0, done.stderr
     lines = path.read_text(encoding="utf-8").splitlines()
     assert len(lines) == 2, lines
-    assert re.fullmatch(r"\S+Z t=\s+12\.500s \[formation\] pymavlink\.dialects\.v20\.ardupilotmega: bad stream",
-                        lines[0])
+    assert re.fullmatch(
+        r"\S+Z t=\s+12\.500s \[formation\] pymavlink\.dialects\.v20\.ardupilotmega: bad stream", lines[0]
+    )
     assert "[formation] py.warnings: " in lines[1] and "RuntimeWarning: a library's warning" in lines[1]
     assert done.stderr == "after close\n" and done.stdout == ""
 

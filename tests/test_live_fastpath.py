@@ -14,10 +14,17 @@ from companion.live.fastpath import FrameDecoder, FrameEncoder
 
 
 def _gpi(rng: random.Random, zeros: bool = False) -> dict:
-    fields = {"time_boot_ms": rng.randrange(2**32), "lat": rng.randrange(-900_000_000, 900_000_000),
-              "lon": rng.randrange(-1_800_000_000, 1_800_000_000), "alt": rng.randrange(-10**6, 10**7),
-              "relative_alt": rng.randrange(-10**6, 10**6), "vx": rng.randrange(-3000, 3000),
-              "vy": rng.randrange(-3000, 3000), "vz": rng.randrange(-300, 300), "hdg": rng.randrange(36000)}
+    fields = {
+        "time_boot_ms": rng.randrange(2**32),
+        "lat": rng.randrange(-900_000_000, 900_000_000),
+        "lon": rng.randrange(-1_800_000_000, 1_800_000_000),
+        "alt": rng.randrange(-(10**6), 10**7),
+        "relative_alt": rng.randrange(-(10**6), 10**6),
+        "vx": rng.randrange(-3000, 3000),
+        "vy": rng.randrange(-3000, 3000),
+        "vz": rng.randrange(-300, 300),
+        "hdg": rng.randrange(36000),
+    }
     if zeros:  # MAVLink 2 drops the trailing zero bytes of the payload
         fields.update(vy=0, vz=0, hdg=0)
     return fields
@@ -56,9 +63,16 @@ def test_signed_position_frames_are_taken_too_and_the_signature_left_to_the_call
     assert frame[2] & 1 and FAST_DECODER.decode(frame)[3] == fields
 
 
-_RANGES = {"int8_t": (-2**7, 2**7 - 1), "uint8_t": (0, 2**8 - 1), "int16_t": (-2**15, 2**15 - 1),
-           "uint16_t": (0, 2**16 - 1), "int32_t": (-2**31, 2**31 - 1), "uint32_t": (0, 2**32 - 1),
-           "int64_t": (-2**63, 2**63 - 1), "uint64_t": (0, 2**64 - 1)}
+_RANGES = {
+    "int8_t": (-(2**7), 2**7 - 1),
+    "uint8_t": (0, 2**8 - 1),
+    "int16_t": (-(2**15), 2**15 - 1),
+    "uint16_t": (0, 2**16 - 1),
+    "int32_t": (-(2**31), 2**31 - 1),
+    "uint32_t": (0, 2**32 - 1),
+    "int64_t": (-(2**63), 2**63 - 1),
+    "uint64_t": (0, 2**64 - 1),
+}
 
 
 def test_every_plain_message_decodes_to_pymavlinks_fields():
@@ -86,11 +100,21 @@ def test_anything_but_one_good_plain_frame_goes_to_the_parser():
     frame = _packed(fields)
     bad_crc = frame[:-1] + bytes([frame[-1] ^ 0xFF])
     text = mavlink.MAVLink_statustext_message(6, b"PreArm: no GPS").pack(mavlink.MAVLink(None, 1, 1))
-    mavlink1 = mavlink.MAVLink_global_position_int_message(**fields).pack(mavlink.MAVLink(None, 3, 1),
-                                                                        force_mavlink1=True)
+    mavlink1 = mavlink.MAVLink_global_position_int_message(**fields).pack(
+        mavlink.MAVLink(None, 3, 1), force_mavlink1=True
+    )
     unknown_id = frame[:7] + b"\xff\xff\x00" + frame[10:]
-    for data in (bad_crc, frame + frame, frame[:-3], text, mavlink1, unknown_id, b"", b"\xfd" * 12,
-                 frame[:2] + b"\x04" + frame[3:]):  # an unknown incompatibility flag
+    for data in (
+        bad_crc,
+        frame + frame,
+        frame[:-3],
+        text,
+        mavlink1,
+        unknown_id,
+        b"",
+        b"\xfd" * 12,
+        frame[:2] + b"\x04" + frame[3:],
+    ):  # an unknown incompatibility flag
         assert FAST_DECODER.decode(data) is None, data.hex()
 
 

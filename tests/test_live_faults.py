@@ -69,8 +69,14 @@ def test_vehicle_that_never_sends_a_heartbeat(tmp_path):
     sim = Sim(path, tmp_path / "r.json")
     port = free_udp_port()
     try:
-        proc = companion(path, tmp_path / "run", *sim.connects(right=f"udpout:127.0.0.1:{port}"),
-                         "--connect-timeout", "3", "--no-figures")
+        proc = companion(
+            path,
+            tmp_path / "run",
+            *sim.connects(right=f"udpout:127.0.0.1:{port}"),
+            "--connect-timeout",
+            "3",
+            "--no-figures",
+        )
     finally:
         report = sim.stop()
     assert proc.returncode == 3
@@ -86,14 +92,34 @@ def test_two_vehicles_with_one_system_id_are_refused(tmp_path):
     path = small_mission(tmp_path / "m.yaml", start="airborne")
     port = free_udp_port()
     sim = Sim(path, tmp_path / "r.json", "--shared-port", "0", "--out-base", str(port))
-    lone = small_mission(tmp_path / "one.yaml", start="airborne", groups=[
-        {"name": "g", "goal_m": [30, 0], "altitude_m": 6, "vehicles": [
-            {"name": "other", "role": "leader", "position_m": [50, 50], "sysid": 1}]}])
+    lone = small_mission(
+        tmp_path / "one.yaml",
+        start="airborne",
+        groups=[
+            {
+                "name": "g",
+                "goal_m": [30, 0],
+                "altitude_m": 6,
+                "vehicles": [{"name": "other", "role": "leader", "position_m": [50, 50], "sysid": 1}],
+            }
+        ],
+    )
     other = Sim(lone, tmp_path / "r2.json", "--out-base", str(port))
     try:
         url = f"udpin:127.0.0.1:{port}"
-        proc = companion(path, tmp_path / "run", "--connect", f"lead={url}", "--connect", f"left={url}",
-                         "--connect", f"right={url}", "--connect-timeout", "10", "--no-figures")
+        proc = companion(
+            path,
+            tmp_path / "run",
+            "--connect",
+            f"lead={url}",
+            "--connect",
+            f"left={url}",
+            "--connect",
+            f"right={url}",
+            "--connect-timeout",
+            "10",
+            "--no-figures",
+        )
     finally:
         report = sim.stop()
         other.stop()
@@ -103,16 +129,32 @@ def test_two_vehicles_with_one_system_id_are_refused(tmp_path):
     assert report["collisions"] == 0
 
 
-@pytest.mark.parametrize("sig,abort,mode,code", [(signal.SIGINT, "brake", "BRAKE", 130),
-                                                 (signal.SIGTERM, "land", "LAND", 143)])
+@pytest.mark.parametrize(
+    "sig,abort,mode,code", [(signal.SIGINT, "brake", "BRAKE", 130), (signal.SIGTERM, "land", "LAND", 143)]
+)
 def test_signal_mid_flight_stops_every_vehicle_and_leaves_a_readable_tlog(sig, abort, mode, code, tmp_path):
     path = tmp_path / "static.yaml"
     path.write_text((MISSIONS / "static.yaml").read_text().replace("abort: brake", f"abort: {abort}"))
     sim = Sim(path, tmp_path / "r.json")
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "companion", "--mission", str(path), "--out", str(out),
-                             "--no-status", "--no-figures", *sim.connects()],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "companion",
+            "--mission",
+            str(path),
+            "--out",
+            str(out),
+            "--no-status",
+            "--no-figures",
+            *sim.connects(),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=REPO,
+    )
     try:  # events, not sleeps: the formation phase, then 3 s of it in trajectory.csv (written while flying)
         wait_for(lambda: "formation flight" in events_text(out), 30, "formation phase", proc)
         wait_for(lambda: trajectory_time_s(out) >= 3.0, 30, "3 s of formation flight", proc)
@@ -175,9 +217,24 @@ def test_ctrl_c_while_waiting_for_readiness_exits_130_with_every_vehicle_disarme
     path = small_mission(tmp_path / "m.yaml")
     sim = Sim(path, tmp_path / "r.json", "--ready-after-s", "100000")
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "companion", "--mission", str(path), "--out", str(out),
-                             "--no-status", "--no-figures", *sim.connects()],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "companion",
+            "--mission",
+            str(path),
+            "--out",
+            str(out),
+            "--no-status",
+            "--no-figures",
+            *sim.connects(),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=REPO,
+    )
     try:
         wait_for(lambda: "[preflight] waiting for lead" in events_text(out), 30, "the readiness wait", proc)
         t_signal = time.monotonic()
@@ -207,7 +264,8 @@ def test_bad_connection_string_is_a_one_line_usage_error(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [
         "companion: error: vehicle leader: bad connection string 'udpout:127.0.0.1': udpout needs HOST:PORT "
-        "with a port 1-65535"]
+        "with a port 1-65535"
+    ]
 
 
 def test_gps_glitch_of_20_m_for_2_s_is_not_believed_and_flies_no_one_into_anyone(tmp_path):

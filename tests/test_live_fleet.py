@@ -28,12 +28,30 @@ def _fleet(path, n: int):
     slots = [(-12.0 * (k % 3), -12.0 * (k // 3)) for k in range(9)]
     for g in range(math.ceil(n / 8)):
         east, north = 60.0 * (g % side), 60.0 * (g // side)
-        vehicles = [{"name": f"u{8 * g + k}", "role": "leader" if k == 0 else "follower",
-                     "position_m": [east + slots[k][0], north + slots[k][1]], "offset_m": list(slots[k])}
-                    for k in range(min(8, n - 8 * g))]
+        vehicles = [
+            {
+                "name": f"u{8 * g + k}",
+                "role": "leader" if k == 0 else "follower",
+                "position_m": [east + slots[k][0], north + slots[k][1]],
+                "offset_m": list(slots[k]),
+            }
+            for k in range(min(8, n - 8 * g))
+        ]
         groups.append({"name": f"g{g}", "goal_m": [east + 20.0, north], "altitude_m": 15, "vehicles": vehicles})
-    path.write_text(yaml.safe_dump({"scene": f"fleet-{n}", "start": "airborne", "end": "hold", "time_step_s": 0.1,
-                                    "duration_s": 120, "hold_s": 2, "groups": groups}, sort_keys=False))
+    path.write_text(
+        yaml.safe_dump(
+            {
+                "scene": f"fleet-{n}",
+                "start": "airborne",
+                "end": "hold",
+                "time_step_s": 0.1,
+                "duration_s": 120,
+                "hold_s": 2,
+                "groups": groups,
+            },
+            sort_keys=False,
+        )
+    )
     return path
 
 
@@ -59,7 +77,8 @@ def test_a_fleet_of_300_flies_over_two_networks_of_bundled_simulators(tmp_path):
     assert "; networks net1 (" in events and ", net2 (" in events and "sysid 1 on network net1" in events
     # the streamed trajectory.csv reproduces the summary (to the file's 6 decimals)
     traj = read_trajectory(out / "trajectory.csv")
-    again = metrics.summarise(plan_from_mission(mission), traj.t_s, traj.pos_m, traj.vel_m_s, traj.cmd_vel_m_s,
-                              scene=mission.scene)
+    again = metrics.summarise(
+        plan_from_mission(mission), traj.t_s, traj.pos_m, traj.vel_m_s, traj.cmd_vel_m_s, scene=mission.scene
+    )
     for key in ("min_separation_m", "leader_goal_error_m", "formation_error_final_rms_m", "sim_duration_s"):
         assert again[key] == pytest.approx(s[key], abs=1e-5), key

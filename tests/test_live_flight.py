@@ -16,16 +16,37 @@ from formation.mission import parse_mission
 from formation.plan import plan_from_mission
 from live_fakes import heartbeat, make_runtime, msg
 
-MISSION = {"scene": "t", "groups": [{"name": "g", "goal_m": [100, 0], "altitude_m": 10, "vehicles": [
-    {"name": "v1", "role": "leader", "position_m": [0, 0]},
-    {"name": "v2", "role": "follower", "position_m": [-10, 0], "offset_m": [-10, 0]}]}]}
+MISSION = {
+    "scene": "t",
+    "groups": [
+        {
+            "name": "g",
+            "goal_m": [100, 0],
+            "altitude_m": 10,
+            "vehicles": [
+                {"name": "v1", "role": "leader", "position_m": [0, 0]},
+                {"name": "v2", "role": "follower", "position_m": [-10, 0], "offset_m": [-10, 0]},
+            ],
+        }
+    ],
+}
 
 
 def _position(sysid, boot_ms, east_m=0.0, vx_north_cm_s=0, up_m=10.0):
     lat0, lon0 = 47.397742, 8.545594
-    return msg("GLOBAL_POSITION_INT", sysid, time_boot_ms=boot_ms, lat=int(lat0 * 1e7),
-               lon=int((lon0 + east_m / 75300.0) * 1e7), alt=int((488.0 + up_m) * 1000),
-               relative_alt=int(up_m * 1000), vx=vx_north_cm_s, vy=0, vz=0, hdg=0)
+    return msg(
+        "GLOBAL_POSITION_INT",
+        sysid,
+        time_boot_ms=boot_ms,
+        lat=int(lat0 * 1e7),
+        lon=int((lon0 + east_m / 75300.0) * 1e7),
+        alt=int((488.0 + up_m) * 1000),
+        relative_alt=int(up_m * 1000),
+        vx=vx_north_cm_s,
+        vy=0,
+        vz=0,
+        hdg=0,
+    )
 
 
 def _setup(silent=()):
@@ -49,6 +70,7 @@ def _setup(silent=()):
             for sysid in (1, 2):
                 if sysid not in silent or state["boot_ms"] < 2000:
                     link.inbox.append(heartbeat(sysid, custom_mode=state["mode"][sysid], base_mode=129))
+
     hooks.append(telemetry)
     _setup.state = state
     return rt, link, loop, logs
@@ -81,8 +103,11 @@ def test_stale_vehicle_is_stopped_then_released_with_brake():
     _run(rt, 7.0)
     assert any("v2: telemetry stale" in line for line in logs)
     assert "v2" in loop.released and "v1" not in loop.released
-    brakes = [m for m in link.sent if m.type == "COMMAND_LONG" and m.fields["target_system"] == 2
-              and m.fields["command"] == 176]
+    brakes = [
+        m
+        for m in link.sent
+        if m.type == "COMMAND_LONG" and m.fields["target_system"] == 2 and m.fields["command"] == 176
+    ]
     assert brakes and brakes[0].fields["param2"] == 17.0  # BRAKE
     v2 = _setpoints(link, 2)
     stale_at = [m for m in v2 if m.fields["time_boot_ms"] > 3100]
@@ -152,7 +177,7 @@ def test_climb_and_hover_setpoints_ramp_at_the_acceleration_limit():
     n = len(climb)
     loop.set_mode(HOVER)
     _run(rt, 2.0)
-    hover = _vel_ned(link, 1)[n - 1:]
+    hover = _vel_ned(link, 1)[n - 1 :]
     assert hover[1, 2] < -2.0  # no snap to zero at the switch...
     assert np.linalg.norm(np.diff(hover, axis=0), axis=1).max() <= lim.max_accel_m_s2 * 0.05 + 1e-9
     assert np.allclose(hover[-1], 0.0)  # ...but a ramp down to a hover
@@ -168,6 +193,7 @@ def test_setpoints_never_exceed_the_limits_and_are_never_nan():
         vel_cmd = vel_cmd * 100.0
         vel_cmd[1] = np.nan
         return vel_cmd, acc
+
     loop._formation = wild.__get__(loop)
     _run(rt, 2.0)
     for sysid in (1, 2):
@@ -179,6 +205,7 @@ def test_setpoints_never_exceed_the_limits_and_are_never_nan():
     assert any("non-finite setpoint for v2" in line for line in logs)
     with pytest.raises(ValueError, match="non-finite"):
         from companion.live import messages
+
         messages.velocity_setpoint(2, 1, 0, [np.nan, 0.0, 0.0])
 
 
@@ -191,6 +218,7 @@ def test_one_failing_link_marks_it_dead_and_the_others_are_served():
     class BrokenLink(FakeLink):
         def receive(self):
             raise LinkError(f"link {self.url} failed: Connection reset by peer")
+
     broken = BrokenLink("tcp:127.0.0.1:9")
     rt.links[broken.url] = broken
     rt.urls["v2"] = broken.url  # v2 is configured on it (the router still routes by sysid)

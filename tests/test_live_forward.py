@@ -23,8 +23,15 @@ def _raw(m, raw):
 
 
 def _command_from_gcs(target, raw=b"\xfdcmd"):
-    return Incoming("COMMAND_LONG", 250, 190, {"target_system": target, "target_component": 1, "command": 512},
-                    GCS, ("127.0.0.1", 14550), raw)
+    return Incoming(
+        "COMMAND_LONG",
+        250,
+        190,
+        {"target_system": target, "target_component": 1, "command": 512},
+        GCS,
+        ("127.0.0.1", 14550),
+        raw,
+    )
 
 
 def test_vehicle_packets_are_relayed_unchanged_and_strangers_are_not():

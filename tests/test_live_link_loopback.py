@@ -37,8 +37,9 @@ def _peer(port: int, sysid: int = 250, key: bytes | None = None):
 
 
 def _velocity(conn, target: int, north_m_s: float) -> None:
-    conn.mav.set_position_target_local_ned_send(0, target, 1, mavutil.mavlink.MAV_FRAME_LOCAL_NED, 0x0DC7,
-                                                0, 0, 0, north_m_s, 0, 0, 0, 0, 0, 0, 0)
+    conn.mav.set_position_target_local_ned_send(
+        0, target, 1, mavutil.mavlink.MAV_FRAME_LOCAL_NED, 0x0DC7, 0, 0, 0, north_m_s, 0, 0, 0, 0, 0, 0, 0
+    )
 
 
 def test_an_unsigned_spoofed_setpoint_does_not_move_a_vehicle_that_requires_signing(tmp_path, key_file):
@@ -49,8 +50,7 @@ def test_an_unsigned_spoofed_setpoint_does_not_move_a_vehicle_that_requires_sign
     test can fail."""
     path = small_mission(tmp_path / "m.yaml", start="airborne")
     # the ideal model: the docstring's motion is the controller's first-order model (the point is the protocol)
-    sim = Sim(path, tmp_path / "r.json", "--signing-key", str(key_file), "--require-signing", speedup=1,
-              model="ideal")
+    sim = Sim(path, tmp_path / "r.json", "--signing-key", str(key_file), "--require-signing", speedup=1, model="ideal")
     spoof = _peer(sim.ports["left"])
     genuine = _peer(sim.ports["right"], key=load_key(key_file))
     try:
@@ -93,8 +93,16 @@ def test_an_unsigned_companion_gets_nothing_from_vehicles_that_require_signing(t
     other.write_text("another passphrase\n")
     sim = Sim(path, tmp_path / "r.json", "--signing-key", str(key_file), "--require-signing")
     try:
-        proc = companion(path, tmp_path / "run", *sim.connects(), "--no-figures", "--signing-key", str(other),
-                         "--connect-timeout", "3")
+        proc = companion(
+            path,
+            tmp_path / "run",
+            *sim.connects(),
+            "--no-figures",
+            "--signing-key",
+            str(other),
+            "--connect-timeout",
+            "3",
+        )
     finally:
         report = sim.stop()
     assert proc.returncode == 3
@@ -107,14 +115,48 @@ def test_signing_setup_puts_the_key_on_every_vehicle(tmp_path, key_file):
     path = small_mission(tmp_path / "m.yaml", start="airborne")
     sim = Sim(path, tmp_path / "r.json")
     try:
-        proc = subprocess.run([sys.executable, "-m", "companion", "signing", "setup", "--mission", str(path),
-                               *sim.connects(), "--signing-key", str(key_file), "--timeout", "20"],
-                              capture_output=True, text=True, timeout=60, cwd=REPO)
+        proc = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "companion",
+                "signing",
+                "setup",
+                "--mission",
+                str(path),
+                *sim.connects(),
+                "--signing-key",
+                str(key_file),
+                "--timeout",
+                "20",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            cwd=REPO,
+        )
         assert proc.returncode == 0, proc.stderr
         assert proc.stderr.count("signs with the new key") == 3 and "correct horse" not in proc.stderr
-        again = subprocess.run([sys.executable, "-m", "companion", "signing", "setup", "--mission", str(path),
-                                *sim.connects(), "--signing-key", str(tmp_path / "m.yaml"), "--timeout", "3"],
-                               capture_output=True, text=True, timeout=60, cwd=REPO)
+        again = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "companion",
+                "signing",
+                "setup",
+                "--mission",
+                str(path),
+                *sim.connects(),
+                "--signing-key",
+                str(tmp_path / "m.yaml"),
+                "--timeout",
+                "3",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            cwd=REPO,
+        )
     finally:
         report = sim.stop()
     assert set(report["signing"].values()) == {key_id(load_key(key_file))}
@@ -154,11 +196,27 @@ def test_a_ground_station_alongside_sees_the_fleet_and_takes_over_only_when_allo
     gcs_port = free_udp_port()
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=250, source_component=190)
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "companion", "--mission", str(path), "--out", str(out),
-                             "--no-status", "--no-figures", *sim.connects(),
-                             "--forward", f"udpout:127.0.0.1:{gcs_port}",
-                             *(["--forward-commands"] if commands else [])],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "companion",
+            "--mission",
+            str(path),
+            "--out",
+            str(out),
+            "--no-status",
+            "--no-figures",
+            *sim.connects(),
+            "--forward",
+            f"udpout:127.0.0.1:{gcs_port}",
+            *(["--forward-commands"] if commands else []),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=REPO,
+    )
     try:
         heartbeats, positions = set(), set()
         deadline = time.monotonic() + 30

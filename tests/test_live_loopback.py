@@ -85,8 +85,13 @@ def offline_from_live_start(mission, live_traj):
         vs = []
         for v in g.vehicles:
             i = next(k)
-            vs.append(replace(v, position_m=(float(pos0[i, 0]), float(pos0[i, 1])),
-                              velocity_m_s=(float(vel0[i, 0]), float(vel0[i, 1]))))
+            vs.append(
+                replace(
+                    v,
+                    position_m=(float(pos0[i, 0]), float(pos0[i, 1])),
+                    velocity_m_s=(float(vel0[i, 0]), float(vel0[i, 1])),
+                )
+            )
         groups.append(replace(g, vehicles=tuple(vs)))
     # flown HOLD_MORE_S past its own end (hold_s does not enter the law), so its hold rule can be
     # judged with tightened thresholds too; the figures are those of the run up to its own end
@@ -94,8 +99,9 @@ def offline_from_live_start(mission, live_traj):
     t = result.trajectory
     end = hold_end_s(mission, result.plan, t)
     k = int(np.searchsorted(t.t_s, end, side="right")) if np.isfinite(end) else len(t.t_s)
-    s = metrics.summarise(result.plan, t.t_s[:k], t.pos_m[:k], t.vel_m_s[:k], t.cmd_vel_m_s[:k], scene=mission.scene,
-                          wall_s=0.0)
+    s = metrics.summarise(
+        result.plan, t.t_s[:k], t.pos_m[:k], t.vel_m_s[:k], t.cmd_vel_m_s[:k], scene=mission.scene, wall_s=0.0
+    )
     return {**s, "end_reason": "hold" if np.isfinite(end) else "duration"}, t
 
 
@@ -103,8 +109,11 @@ def hold_end_s(mission, plan, traj, widen_m: float = 0.0, widen_m_s: float = 0.0
     """When the hold rule (formation/hold.py) ends a run flying ``traj``, with its position
     thresholds widened by ``widen_m`` (a follower's slot by twice that) and its speed
     threshold by ``widen_m_s`` (negative: tightened); inf if it never does."""
-    h = replace(mission.hold, formation_tolerance_m=mission.hold.formation_tolerance_m + 2.0 * widen_m,
-                speed_m_s=mission.hold.speed_m_s + widen_m_s)
+    h = replace(
+        mission.hold,
+        formation_tolerance_m=mission.hold.formation_tolerance_m + 2.0 * widen_m,
+        speed_m_s=mission.hold.speed_m_s + widen_m_s,
+    )
     goal_m = mission.leader.goal_tolerance_m + widen_m
     if min(h.formation_tolerance_m, h.speed_m_s, goal_m) <= 0.0:
         return float("inf")
@@ -139,8 +148,10 @@ def check_safety(s: dict, report: dict, mission) -> None:
     assert report["collisions"] == 0 and s["collisions"] == 0, (report["collision_events"], health)
     sep_margin = separation_margin_m(report)
     assert report["min_separation_m"] >= sd - sep_margin, (report["min_separation_m"], sep_margin, health)
-    assert abs(s["min_separation_m"] - report["min_separation_m"]) <= sep_margin + SAMPLING_M, \
-        (s["min_separation_m"], report["min_separation_m"])
+    assert abs(s["min_separation_m"] - report["min_separation_m"]) <= sep_margin + SAMPLING_M, (
+        s["min_separation_m"],
+        report["min_separation_m"],
+    )
     if mission.obstacles:
         margin = clearance_margin_m(report)
         true_m, seen_m = report["min_obstacle_clearance_m"], s["min_obstacle_clearance_m"]
@@ -157,14 +168,18 @@ def check_held(s: dict, report: dict, mission) -> None:
 
 
 # homes / EKF origins 125-250 m from the spawn points, 50-500 m apart (seeds checked: 141-428 m, 175-332 m)
-@pytest.mark.parametrize("scene,personality,sim_args", [
-    ("static", "ardupilot", []),
-    ("static", "px4", ["--home-spread-m", "250", "--seed", "4"]),
-    ("dynamic", "ardupilot", []),
-    ("dynamic", "px4", ["--seed", "1"]),
-])
+@pytest.mark.parametrize(
+    "scene,personality,sim_args",
+    [
+        ("static", "ardupilot", []),
+        ("static", "px4", ["--home-spread-m", "250", "--seed", "4"]),
+        ("dynamic", "ardupilot", []),
+        ("dynamic", "px4", ["--seed", "1"]),
+    ],
+)
 def test_shipped_scene_holds_on_the_realistic_autopilot_model_within_the_safety_distance(
-        scene, personality, sim_args, tmp_path):
+    scene, personality, sim_args, tmp_path
+):
     path = MISSIONS / f"{scene}.yaml"
     mission = load_mission(path)
     sim = Sim(path, tmp_path / "report.json", "--personality", personality, *sim_args)
@@ -182,7 +197,7 @@ def test_shipped_scene_holds_on_the_realistic_autopilot_model_within_the_safety_
     assert all(v["armed"] and v["flying"] for v in report["per_vehicle"].values())  # end: hold, in the air
     if "--home-spread-m" in sim_args:  # different homes and EKF origins fly the mission as well as a common one
         homes = _homes_m(tmp_path / "run" / "telemetry.tlog", mission)
-        gaps = [np.linalg.norm(a - b) for i, a in enumerate(homes) for b in homes[i + 1:]]
+        gaps = [np.linalg.norm(a - b) for i, a in enumerate(homes) for b in homes[i + 1 :]]
         assert min(gaps) >= 50.0 and max(gaps) <= 500.0, gaps
     # a tlog of the whole flight: 20 Hz of positions from every vehicle for over a minute is > 1 MB
     assert (tmp_path / "run" / "telemetry.tlog").stat().st_size > 10000
@@ -192,8 +207,9 @@ def test_shipped_scene_holds_on_the_realistic_autopilot_model_within_the_safety_
 
 def _resample(traj, values, ts):
     """(T, N, 3) ``values`` of ``traj`` at the times ``ts``."""
-    return np.stack([np.stack([np.interp(ts, traj.t_s, values[:, i, k]) for k in range(3)], -1)
-                     for i in range(traj.n)], 1)
+    return np.stack(
+        [np.stack([np.interp(ts, traj.t_s, values[:, i, k]) for k in range(3)], -1) for i in range(traj.n)], 1
+    )
 
 
 def _first_interaction_s(plan, traj, distance_m: float) -> float:
@@ -207,10 +223,13 @@ def _first_interaction_s(plan, traj, distance_m: float) -> float:
     return float(traj.t_s[close[0]]) if close.size else float("inf")
 
 
-@pytest.mark.parametrize("scene,sim_args", [
-    ("static", ["--home-spread-m", "250", "--seed", "0"]),  # frames: every vehicle with its own home and origin
-    ("dynamic", ["--shared-port", "0"]),  # all eight vehicles behind one UDP port
-])
+@pytest.mark.parametrize(
+    "scene,sim_args",
+    [
+        ("static", ["--home-spread-m", "250", "--seed", "0"]),  # frames: every vehicle with its own home and origin
+        ("dynamic", ["--shared-port", "0"]),  # all eight vehicles behind one UDP port
+    ],
+)
 def test_live_flight_is_the_offline_law_from_its_first_sample(scene, sim_args, tmp_path):
     """Tolerances: the module docstring (tau = dt of sample age + the longest tick interval)."""
     path = MISSIONS / f"{scene}.yaml"
@@ -226,7 +245,7 @@ def test_live_flight_is_the_offline_law_from_its_first_sample(scene, sim_args, t
         assert len(set(s["connections"].values())) == 1
     if "--home-spread-m" in sim_args:
         homes = _homes_m(tmp_path / "run" / "telemetry.tlog", mission)
-        assert min(np.linalg.norm(a - b) for i, a in enumerate(homes) for b in homes[i + 1:]) >= 50.0
+        assert min(np.linalg.norm(a - b) for i, a in enumerate(homes) for b in homes[i + 1 :]) >= 50.0
     live_traj = read_trajectory(tmp_path / "run" / "trajectory.csv")
     off, off_traj = offline_from_live_start(mission, live_traj)
     check_held(s, report, mission)
@@ -243,9 +262,14 @@ def test_live_flight_is_the_offline_law_from_its_first_sample(scene, sim_args, t
     dev_t_m = np.linalg.norm(pos_l[:, :, :2] - pos_o[:, :, :2], axis=2).max(axis=1)
     dev_t_m_s = np.linalg.norm(vel_l - vel_o, axis=2).max(axis=1)
     dev_m, dev_m_s = float(dev_t_m.max()), float(dev_t_m_s.max())
-    figures = {"compared_until_s": round(float(ts[-1]), 1), "tau_s": round(tau, 3), "max_dev_m": round(dev_m, 3),
-               "max_dev_m_s": round(dev_m_s, 3), "end_live_off_s": (s["sim_duration_s"], off["sim_duration_s"]),
-               "min_sep_live_off_m": (round(s["min_separation_m"], 3), round(off["min_separation_m"], 3))}
+    figures = {
+        "compared_until_s": round(float(ts[-1]), 1),
+        "tau_s": round(tau, 3),
+        "max_dev_m": round(dev_m, 3),
+        "max_dev_m_s": round(dev_m_s, 3),
+        "end_live_off_s": (s["sim_duration_s"], off["sim_duration_s"]),
+        "min_sep_live_off_m": (round(s["min_separation_m"], 3), round(off["min_separation_m"], 3)),
+    }
     assert dev_m <= mission.limits.max_speed_m_s * tau, figures
     if np.isinf(t_interact):  # the whole flight is a continuous function of the start: path-level figures
         assert abs(s["min_separation_m"] - off["min_separation_m"]) <= 2 * dev_m + SAMPLING_M, figures

@@ -24,17 +24,38 @@ def _roundtrip(out):
 def test_heartbeat_is_a_gcs():
     out = messages.heartbeat_gcs()
     assert out.type == "HEARTBEAT"
-    assert out.fields == {"type": 6, "autopilot": 8, "base_mode": 0, "custom_mode": 0, "system_status": 4,
-                          "mavlink_version": 3}
+    assert out.fields == {
+        "type": 6,
+        "autopilot": 8,
+        "base_mode": 0,
+        "custom_mode": 0,
+        "system_status": 4,
+        "mavlink_version": 3,
+    }
     assert _roundtrip(out).type == 6
 
 
 def test_velocity_setpoint_with_feed_forward_field_exact():
     out = messages.velocity_setpoint(3, 1, 12345, (1.0, -2.0, 0.5), (0.1, 0.2, -0.3))
     assert out.type == "SET_POSITION_TARGET_LOCAL_NED"
-    assert out.fields == {"time_boot_ms": 12345, "target_system": 3, "target_component": 1, "coordinate_frame": 1,
-                          "type_mask": 0x0C07, "x": 0.0, "y": 0.0, "z": 0.0, "vx": 1.0, "vy": -2.0, "vz": 0.5,
-                          "afx": 0.1, "afy": 0.2, "afz": -0.3, "yaw": 0.0, "yaw_rate": 0.0}
+    assert out.fields == {
+        "time_boot_ms": 12345,
+        "target_system": 3,
+        "target_component": 1,
+        "coordinate_frame": 1,
+        "type_mask": 0x0C07,
+        "x": 0.0,
+        "y": 0.0,
+        "z": 0.0,
+        "vx": 1.0,
+        "vy": -2.0,
+        "vz": 0.5,
+        "afx": 0.1,
+        "afy": 0.2,
+        "afz": -0.3,
+        "yaw": 0.0,
+        "yaw_rate": 0.0,
+    }
     m = _roundtrip(out)
     assert m.type_mask == 0x0C07 and m.coordinate_frame == 1 and m.target_system == 3
     assert m.vx == pytest.approx(1.0) and m.afz == pytest.approx(-0.3)
@@ -53,9 +74,19 @@ def test_velocity_setpoint_refuses_nan():
 
 def test_command_long_params_padded_and_confirmation():
     out = messages.command_long(2, 1, 400, [1], confirmation=2)
-    assert out.fields == {"target_system": 2, "target_component": 1, "command": 400, "confirmation": 2,
-                          "param1": 1.0, "param2": 0.0, "param3": 0.0, "param4": 0.0, "param5": 0.0,
-                          "param6": 0.0, "param7": 0.0}
+    assert out.fields == {
+        "target_system": 2,
+        "target_component": 1,
+        "command": 400,
+        "confirmation": 2,
+        "param1": 1.0,
+        "param2": 0.0,
+        "param3": 0.0,
+        "param4": 0.0,
+        "param5": 0.0,
+        "param6": 0.0,
+        "param7": 0.0,
+    }
     with pytest.raises(ValueError):
         messages.command_long(1, 1, 400, [0] * 8)
 
@@ -75,15 +106,24 @@ def test_message_interval_and_request_data_stream():
     assert out.fields["command"] == 511 and out.fields["param1"] == 33.0 and out.fields["param2"] == 50000.0
     assert messages.set_message_interval(1, 1, 33, None).fields["param2"] == -1.0
     r = messages.request_data_stream(7, 1, DataStream.POSITION, 20)
-    assert r.fields == {"target_system": 7, "target_component": 1, "req_stream_id": 6, "req_message_rate": 20,
-                        "start_stop": 1}
+    assert r.fields == {
+        "target_system": 7,
+        "target_component": 1,
+        "req_stream_id": 6,
+        "req_message_rate": 20,
+        "start_stop": 1,
+    }
     assert _roundtrip(r).req_message_rate == 20
 
 
 def test_set_mode_per_autopilot():
     guided = ARDUPILOT.set_mode(3, Mode.OFFBOARD)
-    assert (guided.fields["command"], guided.fields["param1"], guided.fields["param2"], guided.fields["param3"]) \
-        == (176, 1.0, 4.0, 0.0)
+    assert (guided.fields["command"], guided.fields["param1"], guided.fields["param2"], guided.fields["param3"]) == (
+        176,
+        1.0,
+        4.0,
+        0.0,
+    )
     assert ARDUPILOT.set_mode(3, Mode.BRAKE).fields["param2"] == 17.0
     assert ARDUPILOT.set_mode(3, Mode.HOLD).fields["param2"] == 5.0
     assert ARDUPILOT.set_mode(3, Mode.LAND).fields["param2"] == 9.0

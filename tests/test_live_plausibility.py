@@ -23,9 +23,19 @@ INT32_MAX = 2**31 - 1
 def _sample(boot_ms, enu_m, vel_enu_m_s=(0.0, 0.0, 0.0), sysid=1):
     lat, lon, alt = enu_to_geodetic(np.array([enu_m], dtype=float), ORIGIN)[0]
     ve, vn, vu = vel_enu_m_s
-    return msg("GLOBAL_POSITION_INT", sysid, time_boot_ms=int(boot_ms), lat=round(lat * 1e7), lon=round(lon * 1e7),
-               alt=round(alt * 1000), relative_alt=round(enu_m[2] * 1000), vx=round(vn * 100), vy=round(ve * 100),
-               vz=round(-vu * 100), hdg=0)
+    return msg(
+        "GLOBAL_POSITION_INT",
+        sysid,
+        time_boot_ms=int(boot_ms),
+        lat=round(lat * 1e7),
+        lon=round(lon * 1e7),
+        alt=round(alt * 1000),
+        relative_alt=round(enu_m[2] * 1000),
+        vx=round(vn * 100),
+        vy=round(ve * 100),
+        vz=round(-vu * 100),
+        hdg=0,
+    )
 
 
 class Flight:
@@ -35,8 +45,7 @@ class Flight:
         self.wall = FakeWall(0.0)
         self.clock = MissionClock(self.wall)
         self.logs: list[str] = []
-        self.v = VehicleState("v1", 1, 0, ORIGIN, self.clock.now, self.clock.observe, self.logs.append,
-                              limits=LIMITS)
+        self.v = VehicleState("v1", 1, 0, ORIGIN, self.clock.now, self.clock.observe, self.logs.append, limits=LIMITS)
         self.boot_ms = 1000
 
     def feed(self, enu_m, vel=(0.0, 0.0, 0.0), dt_s=0.05, boot_ms=None, **fields):

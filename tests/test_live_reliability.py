@@ -26,12 +26,19 @@ import reliability  # noqa: E402
 pytestmark = pytest.mark.integration
 
 
-
-@pytest.mark.parametrize("case,personality,speedup", [
-    ("loss", "px4", 5), ("latency", "ardupilot", 5), ("follower_outage", "px4", 5), ("leader_outage", "ardupilot", 10),
-    ("gps_glitch", "ardupilot", 10), ("wind", "ardupilot", 10), ("kill", "ardupilot", 10),
-    ("kill_gcs_failsafe", "px4", 5),
-])
+@pytest.mark.parametrize(
+    "case,personality,speedup",
+    [
+        ("loss", "px4", 5),
+        ("latency", "ardupilot", 5),
+        ("follower_outage", "px4", 5),
+        ("leader_outage", "ardupilot", 10),
+        ("gps_glitch", "ardupilot", 10),
+        ("wind", "ardupilot", 10),
+        ("kill", "ardupilot", 10),
+        ("kill_gcs_failsafe", "px4", 5),
+    ],
+)
 def test_fault_flight_collides_with_nothing_and_ends_as_the_case_expects(case, personality, speedup, tmp_path):
     c = reliability.CASES[case]
     row = reliability.fly(c, "static", personality, tmp_path, speedup=speedup)

@@ -30,8 +30,9 @@ def hb(sysid=1, link=L, peer=A, **kw):
 def test_several_sysids_on_one_link_go_to_their_own_handler():
     a, b = Recorder("a"), Recorder("b")
     router = Router({(L, 1): a, (L, 2): b})
-    router.dispatch_all([hb(1), hb(2), msg("GLOBAL_POSITION_INT", 2, link=L, peer=A), msg("SYS_STATUS", 1, link=L,
-                                                                                            peer=A)])
+    router.dispatch_all(
+        [hb(1), hb(2), msg("GLOBAL_POSITION_INT", 2, link=L, peer=A), msg("SYS_STATUS", 1, link=L, peer=A)]
+    )
     assert a.got == ["HEARTBEAT", "SYS_STATUS"] and b.got == ["HEARTBEAT", "GLOBAL_POSITION_INT"]
     assert router.duplicate is None
 
@@ -184,8 +185,20 @@ def test_other_components_do_not_keep_a_silent_vehicle_alive():
     rt.poll()
     seen = v.t_any_s
     wall.advance(2.0)
-    link.inbox = [msg("HEARTBEAT", 1, compid=100, type=30, autopilot=8, base_mode=0, custom_mode=0, system_status=4,
-                      mavlink_version=3), msg("STATUSTEXT", 1, compid=100, text="gimbal", severity=6)]
+    link.inbox = [
+        msg(
+            "HEARTBEAT",
+            1,
+            compid=100,
+            type=30,
+            autopilot=8,
+            base_mode=0,
+            custom_mode=0,
+            system_status=4,
+            mavlink_version=3,
+        ),
+        msg("STATUSTEXT", 1, compid=100, text="gimbal", severity=6),
+    ]
     rt.poll()
     assert v.t_any_s == seen and v.autopilot == 3 and v.last_text() == "gimbal"
 
@@ -194,8 +207,21 @@ def test_vehicle_state_converts_global_position_to_mission_enu():
     rt, link, wall, _ = make_runtime(1)
     v = rt.vehicles[0]
     # origin default 47.397742, 8.545594, 488 m; ~11.1 m north, vx (north) 1 m/s, vz -0.5 (climbing)
-    link.inbox = [msg("GLOBAL_POSITION_INT", 1, time_boot_ms=2000, lat=int(473977420 + 1000),
-                      lon=85455940, alt=498000, relative_alt=10000, vx=100, vy=-200, vz=-50, hdg=0)]
+    link.inbox = [
+        msg(
+            "GLOBAL_POSITION_INT",
+            1,
+            time_boot_ms=2000,
+            lat=int(473977420 + 1000),
+            lon=85455940,
+            alt=498000,
+            relative_alt=10000,
+            vx=100,
+            vy=-200,
+            vz=-50,
+            hdg=0,
+        )
+    ]
     rt.poll()
     assert v.pos_enu_m[1] == pytest.approx(11.12, abs=0.05) and abs(v.pos_enu_m[0]) < 0.01
     assert v.pos_enu_m[2] == pytest.approx(10.0, abs=0.01)

@@ -11,10 +11,21 @@ from companion.live.runner import EXIT_INTERNAL, LiveOptions, LiveRun
 from formation.mission import parse_mission
 from live_fakes import FakeLink, ack, heartbeat, msg
 
-MISSION = {"scene": "t", "start": "airborne", "groups": [{"name": "g", "goal_m": [100, 0], "altitude_m": 10,
-                                                          "vehicles": [
-    {"name": "v1", "role": "leader", "position_m": [0, 0]},
-    {"name": "v2", "role": "follower", "position_m": [-10, 0], "offset_m": [-10, 0]}]}]}
+MISSION = {
+    "scene": "t",
+    "start": "airborne",
+    "groups": [
+        {
+            "name": "g",
+            "goal_m": [100, 0],
+            "altitude_m": 10,
+            "vehicles": [
+                {"name": "v1", "role": "leader", "position_m": [0, 0]},
+                {"name": "v2", "role": "follower", "position_m": [-10, 0], "offset_m": [-10, 0]},
+            ],
+        }
+    ],
+}
 
 
 class FlyingVehicles(FakeLink):
@@ -23,29 +34,43 @@ class FlyingVehicles(FakeLink):
     def receive(self):
         out = [heartbeat(s, custom_mode=4, base_mode=129, link=self.url) for s in (1, 2)]
         out += [msg("EXTENDED_SYS_STATE", s, link=self.url, vtol_state=0, landed_state=2) for s in (1, 2)]
-        out += [ack(m.fields["target_system"], m.fields["command"], link=self.url)
-                for m in self.sent[self._acked:] if m.type == "COMMAND_LONG"]
+        out += [
+            ack(m.fields["target_system"], m.fields["command"], link=self.url)
+            for m in self.sent[self._acked :]
+            if m.type == "COMMAND_LONG"
+        ]
         self._acked = len(self.sent)
         return out
 
     _acked = 0
 
 
-@pytest.mark.parametrize("error,code,traceback", [(ZeroDivisionError("a bug"), EXIT_INTERNAL, True),
-                                                  (runner.phases.NotReadyError("not ready"), 3, False)])
+@pytest.mark.parametrize(
+    "error,code,traceback",
+    [(ZeroDivisionError("a bug"), EXIT_INTERNAL, True), (runner.phases.NotReadyError("not ready"), 3, False)],
+)
 def test_any_exception_ends_in_the_safe_stop_and_a_nonzero_summary(error, code, traceback, tmp_path, monkeypatch):
     link = FlyingVehicles("udpout:127.0.0.1:1")
     monkeypatch.setattr(runner, "open_links", lambda urls, tlog, source_system, **kw: {link.url: link})
 
     def boom(*args, **kwargs):
         raise error
+
     monkeypatch.setattr(runner.phases, "request_streams", boom)
-    run = LiveRun(parse_mission(MISSION), None, {"v1": link.url, "v2": link.url}, tmp_path,
-                  LiveOptions(status=False, figures=False))
+    run = LiveRun(
+        parse_mission(MISSION),
+        None,
+        {"v1": link.url, "v2": link.url},
+        tmp_path,
+        LiveOptions(status=False, figures=False),
+    )
     got, summary = run.run()
     assert got == code
-    brakes = {m.fields["target_system"] for m in link.sent if m.type == "COMMAND_LONG"
-              and m.fields["command"] == 176 and m.fields["param2"] == 17.0}
+    brakes = {
+        m.fields["target_system"]
+        for m in link.sent
+        if m.type == "COMMAND_LONG" and m.fields["command"] == 176 and m.fields["param2"] == 17.0
+    }
     assert brakes == {1, 2}  # both braked before the outputs were written
     saved = json.loads((tmp_path / "summary.json").read_text())
     assert saved["exit_code"] == code and saved["end_reason"] == "error"
@@ -101,8 +126,13 @@ def test_a_run_that_released_a_vehicle_exits_5_and_says_who_why_and_how_it_ended
         self.record.end_reason = end_reason
 
     monkeypatch.setattr(LiveRun, "_fly", fly)
-    run = LiveRun(parse_mission(MISSION), None, {"v1": link.url, "v2": link.url}, tmp_path,
-                  LiveOptions(status=False, figures=False))
+    run = LiveRun(
+        parse_mission(MISSION),
+        None,
+        {"v1": link.url, "v2": link.url},
+        tmp_path,
+        LiveOptions(status=False, figures=False),
+    )
     code, summary = run.run()
     assert code == runner.EXIT_RELEASED == 5
     saved = json.loads((tmp_path / "summary.json").read_text())

@@ -84,6 +84,7 @@ def test_a_runtime_hears_a_fleet_on_1100_links_reading_only_those_with_data(flee
         def counted(limit=512, original=original):
             reads["n"] += 1
             return original(limit)
+
         link.receive = counted
     try:
         for i in range(0, LINKS, 2):  # every other vehicle speaks

@@ -22,9 +22,14 @@ def _plan(groups, obstacles=(), uav_radius_m=0.5):
         uav_radius_m=uav_radius_m,
         obstacles=tuple(Obstacle(tuple(c), r) for c, r in obstacles),
         groups=tuple(
-            Group(name=f"g{k}", goal_m=(100.0 * (k + 1), 0.0), altitude_m=10,
-                  vehicles=tuple(Vehicle(name=n, role=role, position_m=(0.0, 0.0), offset_m=tuple(off))
-                                 for n, role, off in members))
+            Group(
+                name=f"g{k}",
+                goal_m=(100.0 * (k + 1), 0.0),
+                altitude_m=10,
+                vehicles=tuple(
+                    Vehicle(name=n, role=role, position_m=(0.0, 0.0), offset_m=tuple(off)) for n, role, off in members
+                ),
+            )
             for k, members in enumerate(groups)
         ),
     )
@@ -63,8 +68,7 @@ def test_closest_approach_of_two_uavs_is_found_in_3d():
 
 def test_same_and_other_group_minima_are_kept_apart():
     plan = _plan([[("a", "leader", (0, 0)), ("b", "follower", (0, -3))], [("c", "leader", (0, 0))]])
-    pos = np.array([[[0, 0, 0], [0, 3, 0], [7, 0, 0]],
-                    [[0, 0, 0], [0, 4, 0], [6, 0, 0]]], dtype=float)
+    pos = np.array([[[0, 0, 0], [0, 3, 0], [7, 0, 0]], [[0, 0, 0], [0, 4, 0], [6, 0, 0]]], dtype=float)
     s = _summary(plan, pos)
     assert s["min_separation_same_group_m"] == pytest.approx(3.0)
     assert s["min_separation_other_group_m"] == pytest.approx(6.0)  # a-c at t = 1
@@ -114,8 +118,10 @@ def test_count_events_chains_across_chunks():
 
 def test_chunked_reductions_equal_unchunked(monkeypatch):
     rng = np.random.default_rng(3)
-    groups = [[("l0", "leader", (0, 0))] + [(f"f0_{k}", "follower", (k + 1.0, 0)) for k in range(5)],
-              [("l1", "leader", (0, 0))] + [(f"f1_{k}", "follower", (0, k + 1.0)) for k in range(4)]]
+    groups = [
+        [("l0", "leader", (0, 0))] + [(f"f0_{k}", "follower", (k + 1.0, 0)) for k in range(5)],
+        [("l1", "leader", (0, 0))] + [(f"f1_{k}", "follower", (0, k + 1.0)) for k in range(4)],
+    ]
     plan = _plan(groups, obstacles=[((5.0, 5.0), 1.0), ((-5.0, 0.0), 2.0)])
     pos = rng.normal(scale=6.0, size=(60, plan.n, 3))
     t, pos, vel, cmd = _series(pos)
@@ -143,8 +149,9 @@ def test_formation_error_final_and_time_to_formation():
 
 
 def test_formation_rms_is_over_followers_of_all_groups():
-    plan = _plan([[("l0", "leader", (0, 0)), ("a", "follower", (1, 0))],
-                  [("l1", "leader", (0, 0)), ("b", "follower", (0, 1))]])
+    plan = _plan(
+        [[("l0", "leader", (0, 0)), ("a", "follower", (1, 0))], [("l1", "leader", (0, 0)), ("b", "follower", (0, 1))]]
+    )
     pos = np.array([[[0, 0, 0], [1, 3, 0], [50, 50, 0], [50, 51 + 4, 0]]], dtype=float)  # errors 3 and 4
     assert _summary(plan, pos)["formation_error_final_rms_m"] == pytest.approx(math.sqrt((9 + 16) / 2))
 
@@ -193,10 +200,22 @@ def test_summary_keys_goal_error_speed_and_durations():
     assert s["sim_duration_s"] == pytest.approx(3.5)
     assert s["wall_s"] == 0.5 and s["scene"] == "test" and s["uavs"] == 2
     assert s["min_separation_same_group_m"] is None
-    for key in ("scene", "uavs", "collisions", "min_separation_m", "min_separation_same_group_m",
-                "min_separation_other_group_m", "min_obstacle_clearance_m", "leader_goal_error_m",
-                "final_speed_max_mps", "formation_error_final_rms_m", "time_to_formation_s",
-                "heading_jitter_rad_s", "sim_duration_s", "wall_s"):
+    for key in (
+        "scene",
+        "uavs",
+        "collisions",
+        "min_separation_m",
+        "min_separation_same_group_m",
+        "min_separation_other_group_m",
+        "min_obstacle_clearance_m",
+        "leader_goal_error_m",
+        "final_speed_max_mps",
+        "formation_error_final_rms_m",
+        "time_to_formation_s",
+        "heading_jitter_rad_s",
+        "sim_duration_s",
+        "wall_s",
+    ):
         assert key in s
 
 
@@ -225,15 +244,17 @@ def test_released_vehicles_are_reported_apart_and_leave_the_formation_metrics():
     """A lost follower 100 m from its slot, and one at its slot: the RMS is the one still
     flown; the lost one still counts in collisions (it is still there)."""
     plan = _plan([[("l", "leader", (0, 0)), ("f1", "follower", (-10, 0)), ("f2", "follower", (10, 0))]])
-    pos = np.array([[[0.0, 0, 10], [-10.0, 0, 10], [10.0, 100.0, 10]],
-                    [[0.0, 0, 10], [-10.3, 0.4, 10], [0.2, 0.0, 10]]])  # f2 drifts into the leader
+    pos = np.array(
+        [[[0.0, 0, 10], [-10.0, 0, 10], [10.0, 100.0, 10]], [[0.0, 0, 10], [-10.3, 0.4, 10], [0.2, 0.0, 10]]]
+    )  # f2 drifts into the leader
     all_in = _summary(plan, pos)
     out = _summary(plan, pos, released=("f2",))
     assert set(out) == set(all_in)  # the same keys, offline or live
     assert all_in["released"] == {}
     assert out["formation_error_final_rms_m"] == pytest.approx(0.5)
-    assert out["released"] == {"f2": {"formation_error_final_m": pytest.approx(math.hypot(9.8, 0.0)),
-                                      "final_speed_mps": 0.0}}
+    assert out["released"] == {
+        "f2": {"formation_error_final_m": pytest.approx(math.hypot(9.8, 0.0)), "final_speed_mps": 0.0}
+    }
     assert out["collisions"] == all_in["collisions"] == 1  # l and f2 0.2 m apart
     with pytest.raises(ValueError, match="released: unknown vehicle"):
         _summary(plan, pos, released=("nobody",))

@@ -49,18 +49,26 @@ def _group(name, vehicles):
 
 def _two_networks(**top):
     """Two groups on networks a and b, each with ids 1 and 2 (defaults)."""
-    return _mission([_group("ga", [_vehicle("a1", "leader", network="a"), _vehicle("a2", network="a")]),
-                     _group("gb", [_vehicle("b1", "leader", network="b"), _vehicle("b2", network="b")])],
-                    networks=[{"name": "a", "connections": "udpin:0.0.0.0:14550"},
-                              {"name": "b", "connections": ["udpin:0.0.0.0:14560", "udpin:0.0.0.0:14561"]}], **top)
+    return _mission(
+        [
+            _group("ga", [_vehicle("a1", "leader", network="a"), _vehicle("a2", network="a")]),
+            _group("gb", [_vehicle("b1", "leader", network="b"), _vehicle("b2", network="b")]),
+        ],
+        networks=[
+            {"name": "a", "connections": "udpin:0.0.0.0:14550"},
+            {"name": "b", "connections": ["udpin:0.0.0.0:14560", "udpin:0.0.0.0:14561"]},
+        ],
+        **top,
+    )
 
 
 def _fleet(n, group=8):
     groups, k = [], 0
     while k < n:
         size = min(group, n - k)
-        groups.append(_group(f"g{len(groups)}", [_vehicle(f"u{k + i}", "leader" if i == 0 else "follower")
-                                                 for i in range(size)]))
+        groups.append(
+            _group(f"g{len(groups)}", [_vehicle(f"u{k + i}", "leader" if i == 0 else "follower") for i in range(size)])
+        )
         k += size
     return _mission(groups)
 
@@ -77,10 +85,16 @@ def _error(data) -> str:
 
 def test_ids_repeat_across_networks_and_default_to_the_index_in_the_network():
     m = parse_mission(_two_networks())
-    assert [(v.name, v.network, v.sysid) for v in m.vehicles] == [("a1", "a", 1), ("a2", "a", 2),
-                                                                   ("b1", "b", 1), ("b2", "b", 2)]
-    assert [(n.name, n.connections) for n in m.networks] == [("a", ("udpin:0.0.0.0:14550",)),
-                                                             ("b", ("udpin:0.0.0.0:14560", "udpin:0.0.0.0:14561"))]
+    assert [(v.name, v.network, v.sysid) for v in m.vehicles] == [
+        ("a1", "a", 1),
+        ("a2", "a", 2),
+        ("b1", "b", 1),
+        ("b2", "b", 2),
+    ]
+    assert [(n.name, n.connections) for n in m.networks] == [
+        ("a", ("udpin:0.0.0.0:14550",)),
+        ("b", ("udpin:0.0.0.0:14560", "udpin:0.0.0.0:14561")),
+    ]
 
 
 def test_mission_sysids_are_the_assigned_ids_and_a_vehicle_without_one_is_refused():
@@ -96,25 +110,38 @@ def test_missions_without_networks_keep_their_ids():
     assert [(v.network, v.sysid) for v in m.vehicles] == [(None, 1), (None, 7), (None, 3)] and m.networks == ()
 
 
-@pytest.mark.parametrize("edit, expected", [
-    (lambda d: d["groups"][1]["vehicles"][1].update(sysid=1),
-     "groups[1].vehicles[1].sysid: 1 already used by b1 on network 'b' "
-     "(a vehicle without sysid gets its index + 1 in its network)"),
-    (lambda d: d["groups"][0]["vehicles"][1].update(network="c"),
-     "groups[0].vehicles[1].network: unknown network 'c' (networks: a, b)"),
-    (lambda d: d["groups"][0]["vehicles"][1].update(connection="udpin:0.0.0.0:9"),
-     "groups[0].vehicles[1].connection: a vehicle of network 'a' is reached over the network's connections"),
-    (lambda d: d["groups"][0]["vehicles"][1].pop("network"),
-     "groups[0].vehicles[1].network: missing (the mission declares networks"),
-    (lambda d: d["networks"].append({"name": "c"}), "networks[2]: no vehicle is on network 'c'"),
-    (lambda d: d["networks"].append({"name": "a"}), "networks[2].name: 'a' already names networks[0]"),
-    (lambda d: d["networks"][0].update(name="net 1"), "networks[0].name: expected letters, digits"),
-    (lambda d: d["networks"][0].update(connections=[""]), "networks[0].connections: expected a connection string"),
-    (lambda d: d["networks"][0].update(port=1), "networks[0].port: unknown field"),
-    (lambda d: d["networks"][1].update(connections=["udpin:0.0.0.0:14550"]),
-     "networks[1].connections: 'udpin:0.0.0.0:14550' is already network 'a''s"),
-    (lambda d: d.update(networks=[]), "networks: expected a non-empty list"),
-])
+@pytest.mark.parametrize(
+    "edit, expected",
+    [
+        (
+            lambda d: d["groups"][1]["vehicles"][1].update(sysid=1),
+            "groups[1].vehicles[1].sysid: 1 already used by b1 on network 'b' "
+            "(a vehicle without sysid gets its index + 1 in its network)",
+        ),
+        (
+            lambda d: d["groups"][0]["vehicles"][1].update(network="c"),
+            "groups[0].vehicles[1].network: unknown network 'c' (networks: a, b)",
+        ),
+        (
+            lambda d: d["groups"][0]["vehicles"][1].update(connection="udpin:0.0.0.0:9"),
+            "groups[0].vehicles[1].connection: a vehicle of network 'a' is reached over the network's connections",
+        ),
+        (
+            lambda d: d["groups"][0]["vehicles"][1].pop("network"),
+            "groups[0].vehicles[1].network: missing (the mission declares networks",
+        ),
+        (lambda d: d["networks"].append({"name": "c"}), "networks[2]: no vehicle is on network 'c'"),
+        (lambda d: d["networks"].append({"name": "a"}), "networks[2].name: 'a' already names networks[0]"),
+        (lambda d: d["networks"][0].update(name="net 1"), "networks[0].name: expected letters, digits"),
+        (lambda d: d["networks"][0].update(connections=[""]), "networks[0].connections: expected a connection string"),
+        (lambda d: d["networks"][0].update(port=1), "networks[0].port: unknown field"),
+        (
+            lambda d: d["networks"][1].update(connections=["udpin:0.0.0.0:14550"]),
+            "networks[1].connections: 'udpin:0.0.0.0:14550' is already network 'a''s",
+        ),
+        (lambda d: d.update(networks=[]), "networks: expected a non-empty list"),
+    ],
+)
 def test_network_errors_name_the_field_in_one_line(edit, expected):
     data = _two_networks()
     edit(data)
@@ -144,8 +171,9 @@ def test_a_fleet_of_254_stays_one_network_and_255_needs_networks_or_nothing_fixe
     assert len(parse_mission(_fleet(255)).networks) == 2
     data = _fleet(300)
     data["groups"][0]["vehicles"][0]["sysid"] = 1  # something fixed: no automatic networks
-    assert "sysid: its default (index + 1 = 255) is above 254: give sysids, or put the vehicles on networks" \
-        in _error(data)
+    assert "sysid: its default (index + 1 = 255) is above 254: give sysids, or put the vehicles on networks" in _error(
+        data
+    )
 
 
 def test_network_blocks_keep_groups_whole_where_they_fit():
@@ -182,12 +210,30 @@ def test_sim_bridge_serves_one_network_of_a_mission(tmp_path):
 
 
 def test_merged_simulator_reports_sum_collisions_and_keep_the_worst():
-    a = {"collisions": 1, "collision_events": [{"t_s": 2.0, "a": "u1", "b": "u2"}], "min_separation_m": 0.8,
-         "min_obstacle_clearance_m": None, "per_vehicle": {"u1": {"sysid": 1}}, "counters": {"ticks": 10},
-         "sim_time_s": 30.0, "personality": "ardupilot", "max_lag_s": 0.02, "cpu_s": 5.0}
-    b = {"collisions": 0, "collision_events": [], "min_separation_m": 4.0, "min_obstacle_clearance_m": 3.0,
-         "per_vehicle": {"u3": {"sysid": 1}}, "counters": {"ticks": 11}, "sim_time_s": 29.5,
-         "personality": "ardupilot", "max_lag_s": 0.05, "cpu_s": 6.0}
+    a = {
+        "collisions": 1,
+        "collision_events": [{"t_s": 2.0, "a": "u1", "b": "u2"}],
+        "min_separation_m": 0.8,
+        "min_obstacle_clearance_m": None,
+        "per_vehicle": {"u1": {"sysid": 1}},
+        "counters": {"ticks": 10},
+        "sim_time_s": 30.0,
+        "personality": "ardupilot",
+        "max_lag_s": 0.02,
+        "cpu_s": 5.0,
+    }
+    b = {
+        "collisions": 0,
+        "collision_events": [],
+        "min_separation_m": 4.0,
+        "min_obstacle_clearance_m": 3.0,
+        "per_vehicle": {"u3": {"sysid": 1}},
+        "counters": {"ticks": 11},
+        "sim_time_s": 29.5,
+        "personality": "ardupilot",
+        "max_lag_s": 0.05,
+        "cpu_s": 6.0,
+    }
     merged = merge_reports({"net1": a, "net2": b, "net3": {}})
     assert merged["collisions"] == 1 and merged["collision_events"][0]["network"] == "net1"
     assert merged["min_separation_m"] == 0.8 and merged["min_obstacle_clearance_m"] == 3.0
@@ -203,10 +249,18 @@ def test_merged_simulator_reports_sum_collisions_and_keep_the_worst():
 def test_connections_come_from_the_network_and_connect_keeps_a_vehicle_in_it():
     m = parse_mission(_two_networks())
     urls = connections(m, ["b2=udpout:127.0.0.1:9"])
-    assert urls == {"a1": "udpin:0.0.0.0:14550", "a2": "udpin:0.0.0.0:14550", "b1": "udpin:0.0.0.0:14560",
-                    "b2": "udpout:127.0.0.1:9"}
-    assert network_links(m, urls) == {"udpin:0.0.0.0:14550": "a", "udpin:0.0.0.0:14560": "b",
-                                      "udpin:0.0.0.0:14561": "b", "udpout:127.0.0.1:9": "b"}
+    assert urls == {
+        "a1": "udpin:0.0.0.0:14550",
+        "a2": "udpin:0.0.0.0:14550",
+        "b1": "udpin:0.0.0.0:14560",
+        "b2": "udpout:127.0.0.1:9",
+    }
+    assert network_links(m, urls) == {
+        "udpin:0.0.0.0:14550": "a",
+        "udpin:0.0.0.0:14560": "b",
+        "udpin:0.0.0.0:14561": "b",
+        "udpout:127.0.0.1:9": "b",
+    }
     with pytest.raises(ConnectionStringError, match="that connection is network a's, and b2 is on network b"):
         network_links(m, connections(m, ["b2=udpin:0.0.0.0:14550"]))
     bad = _two_networks()
@@ -232,10 +286,19 @@ def _runtime():
     logs: list[str] = []
     events = EventLog(None, clock.now, echo=logs.append)
     links = {url: FakeLink(url) for url in (LA, LB1, LB2)}
-    vehicles = [VehicleState(name, 1, i, Origin(), clock.now, clock.observe, events.log)
-                for i, name in enumerate(("a1", "b1"))]
-    rt = Runtime(links, vehicles, {"a1": LA, "b1": LB1}, clock, events, wait=lambda links_, timeout: wall.advance(0.01),
-                 networks={LA: "a", LB1: "b", LB2: "b"}, network_links={"a": [LA], "b": [LB1, LB2]})
+    vehicles = [
+        VehicleState(name, 1, i, Origin(), clock.now, clock.observe, events.log) for i, name in enumerate(("a1", "b1"))
+    ]
+    rt = Runtime(
+        links,
+        vehicles,
+        {"a1": LA, "b1": LB1},
+        clock,
+        events,
+        wait=lambda links_, timeout: wall.advance(0.01),
+        networks={LA: "a", LB1: "b", LB2: "b"},
+        network_links={"a": [LA], "b": [LB1, LB2]},
+    )
     return rt, links, vehicles, logs
 
 
@@ -262,11 +325,13 @@ def test_a_second_live_source_of_an_id_within_a_network_is_a_duplicate_naming_it
 
 def test_unknown_ids_are_logged_with_their_network():
     logs: list[str] = []
-    router = Router({("a", 1): VehicleState("a1", 1, 0, Origin(), lambda: 0.0)}, log=logs.append,
-                    networks={LA: "a", LB1: "b"})
+    router = Router(
+        {("a", 1): VehicleState("a1", 1, 0, Origin(), lambda: 0.0)}, log=logs.append, networks={LA: "a", LB1: "b"}
+    )
     router.dispatch(heartbeat(1, link=LB1, peer=PEER))
-    assert logs == [f"messages from unexpected system id 1 on network b on {LB1} (a1's id, but a1 is not "
-                    f"connected there) (ignored)"]
+    assert logs == [
+        f"messages from unexpected system id 1 on network b on {LB1} (a1's id, but a1 is not connected there) (ignored)"
+    ]
 
 
 def test_a_bundled_vehicle_not_heard_yet_is_sent_on_its_own_link_only():
@@ -275,8 +340,15 @@ def test_a_bundled_vehicle_not_heard_yet_is_sent_on_its_own_link_only():
     clock = MissionClock(wall)
     links = {url: FakeLink(url) for url in (LA, LB1)}
     vehicles = [VehicleState(name, 1 + i, i, Origin(), clock.now) for i, name in enumerate(("u1", "u2"))]
-    rt = Runtime(links, vehicles, {"u1": LA, "u2": LB1}, clock, EventLog(None), wait=lambda *a: None,
-                 networks={LA: "net1", LB1: "net1"})
+    rt = Runtime(
+        links,
+        vehicles,
+        {"u1": LA, "u2": LB1},
+        clock,
+        EventLog(None),
+        wait=lambda *a: None,
+        networks={LA: "net1", LB1: "net1"},
+    )
     rt.send_to(vehicles[1], messages.heartbeat_gcs())
     assert (len(links[LA].sent), len(links[LB1].sent)) == (0, 1)
 

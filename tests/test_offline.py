@@ -25,10 +25,22 @@ from formation.mission import load_mission, parse_mission
 from formation.plan import plan_from_mission
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
-SUMMARY_KEYS = ("scene", "uavs", "collisions", "min_separation_m", "min_separation_same_group_m",
-                "min_separation_other_group_m", "min_obstacle_clearance_m", "leader_goal_error_m",
-                "final_speed_max_mps", "formation_error_final_rms_m", "time_to_formation_s",
-                "heading_jitter_rad_s", "sim_duration_s", "wall_s")
+SUMMARY_KEYS = (
+    "scene",
+    "uavs",
+    "collisions",
+    "min_separation_m",
+    "min_separation_same_group_m",
+    "min_separation_other_group_m",
+    "min_obstacle_clearance_m",
+    "leader_goal_error_m",
+    "final_speed_max_mps",
+    "formation_error_final_rms_m",
+    "time_to_formation_s",
+    "heading_jitter_rad_s",
+    "sim_duration_s",
+    "wall_s",
+)
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
@@ -68,8 +80,13 @@ def test_run_writes_the_files_and_prints_the_summary(run):
 
 def test_figures_are_non_empty_pngs(run):
     figures = run["out"] / "figures"
-    expected = {"trajectories.png", "pairwise_distances.png", "speeds.png", "formation_error.png",
-                "commanded_heading.png"}
+    expected = {
+        "trajectories.png",
+        "pairwise_distances.png",
+        "speeds.png",
+        "formation_error.png",
+        "commanded_heading.png",
+    }
     if run["scene"] == "static":
         expected.add("obstacle_distances.png")
     assert {p.name for p in figures.glob("*.png")} == expected
@@ -114,8 +131,18 @@ def test_report_redraws_the_figures_and_prints_the_summary(run):
 
 
 def test_classic_apf_is_recorded(tmp_path):
-    code, stdout, stderr = _main(["--mission", str(MISSIONS / "static.yaml"), "--offline", "--apf", "classic",
-                                  "--out", str(tmp_path / "c"), "--no-figures"])
+    code, stdout, stderr = _main(
+        [
+            "--mission",
+            str(MISSIONS / "static.yaml"),
+            "--offline",
+            "--apf",
+            "classic",
+            "--out",
+            str(tmp_path / "c"),
+            "--no-figures",
+        ]
+    )
     assert code == 0, stderr
     assert json.loads(stdout)["apf_method"] == "classic"
     assert not (tmp_path / "c" / "figures").exists()
@@ -133,9 +160,19 @@ def test_default_out_dir_is_scene_and_utc_timestamp(tmp_path):
 
 
 def _mission(**overrides):
-    data = {"scene": "tiny", "duration_s": 30, "hold_s": 2.0,
-            "groups": [{"name": "g", "goal_m": [5, 5], "altitude_m": 10,
-                        "vehicles": [{"name": "l", "role": "leader", "position_m": [5, 5]}]}]}
+    data = {
+        "scene": "tiny",
+        "duration_s": 30,
+        "hold_s": 2.0,
+        "groups": [
+            {
+                "name": "g",
+                "goal_m": [5, 5],
+                "altitude_m": 10,
+                "vehicles": [{"name": "l", "role": "leader", "position_m": [5, 5]}],
+            }
+        ],
+    }
     data.update(overrides)
     return parse_mission(data)
 
@@ -148,9 +185,18 @@ def test_a_vehicle_resting_at_its_goal_ends_after_the_hold_time():
 
 
 def test_the_run_stops_at_the_duration():
-    mission = _mission(duration_s=1.0, hold_s=0.5, groups=[{"name": "g", "goal_m": [500, 0], "altitude_m": 10,
-                                                 "vehicles": [{"name": "l", "role": "leader", "position_m": [0, 0],
-                                                               "velocity_m_s": [2, 0]}]}])
+    mission = _mission(
+        duration_s=1.0,
+        hold_s=0.5,
+        groups=[
+            {
+                "name": "g",
+                "goal_m": [500, 0],
+                "altitude_m": 10,
+                "vehicles": [{"name": "l", "role": "leader", "position_m": [0, 0], "velocity_m_s": [2, 0]}],
+            }
+        ],
+    )
     result = run_offline(mission)
     assert result.end_reason == "duration"
     traj = result.trajectory
@@ -165,9 +211,15 @@ def test_the_run_stops_at_the_duration():
 def _tiny_trajectory(n_t=3):
     rng = np.random.default_rng(0)
     shape = (n_t, 2, 3)
-    return Trajectory(t_s=np.arange(n_t) * 0.05, pos_m=rng.normal(size=shape), vel_m_s=rng.normal(size=shape),
-                      cmd_vel_m_s=rng.normal(size=shape), names=("a", "b"), groups=("g", "g"),
-                      roles=("leader", "follower"))
+    return Trajectory(
+        t_s=np.arange(n_t) * 0.05,
+        pos_m=rng.normal(size=shape),
+        vel_m_s=rng.normal(size=shape),
+        cmd_vel_m_s=rng.normal(size=shape),
+        names=("a", "b"),
+        groups=("g", "g"),
+        roles=("leader", "follower"),
+    )
 
 
 def test_write_read_trajectory_round_trip(tmp_path):
@@ -198,8 +250,16 @@ def test_malformed_trajectory_csv_is_a_one_line_error(tmp_path):
 def test_save_run_is_the_shared_writer(tmp_path):
     mission = _mission()
     result = run_offline(mission)
-    summary = save_run(tmp_path / "r", plan=result.plan, trajectory=result.trajectory, scene="tiny",
-                       mission_path=None, wall_s=0.1, extra={"mode": "live"}, figures=False)
+    summary = save_run(
+        tmp_path / "r",
+        plan=result.plan,
+        trajectory=result.trajectory,
+        scene="tiny",
+        mission_path=None,
+        wall_s=0.1,
+        extra={"mode": "live"},
+        figures=False,
+    )
     assert summary["mode"] == "live" and summary["uavs"] == 1
     assert json.loads((tmp_path / "r" / "summary.json").read_text()) == summary
 
@@ -210,8 +270,12 @@ def test_save_run_is_the_shared_writer(tmp_path):
 def test_bad_mission_file_is_one_line_and_exit_2(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text((MISSIONS / "static.yaml").read_text().replace("radius_m: 8", "radius_m: -8"))
-    proc = subprocess.run([sys.executable, "-m", "companion", "--mission", str(bad), "--offline",
-                           "--out", str(tmp_path / "out")], capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [sys.executable, "-m", "companion", "--mission", str(bad), "--offline", "--out", str(tmp_path / "out")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
     lines = proc.stderr.strip().splitlines()
@@ -220,10 +284,13 @@ def test_bad_mission_file_is_one_line_and_exit_2(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
-@pytest.mark.parametrize("argv, needle", [
-    (["--mission", "/nonexistent/m.yaml", "--offline"], "cannot read"),
-    (["report", "/nonexistent/run"], "not a run directory"),
-])
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["--mission", "/nonexistent/m.yaml", "--offline"], "cannot read"),
+        (["report", "/nonexistent/run"], "not a run directory"),
+    ],
+)
 def test_bad_paths_are_one_line_and_exit_2(argv, needle):
     code, stdout, stderr = _main(argv)
     assert code == 2 and stdout == ""

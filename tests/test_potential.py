@@ -47,14 +47,17 @@ def test_classic_repulsion_is_eq_8_with_its_gradient():
     assert pot[0] == pytest.approx(0.5 * 2.0 * (1 / lam - 1 / 10) ** 2)
     # finite difference of the potential along x
     h = 1e-6
-    pot_h, _ = potential.classic_repulsion(pos + [h, 0], np.array([0]), np.array([[0.0, 0.0]]), np.array([1.0]), 2.0, 10.0, 1)
+    pot_h, _ = potential.classic_repulsion(
+        pos + [h, 0], np.array([0]), np.array([[0.0, 0.0]]), np.array([1.0]), 2.0, 10.0, 1
+    )
     assert grad[0, 0] == pytest.approx((pot_h[0] - pot[0]) / h, rel=1e-4)
     assert grad[0, 1] == pytest.approx(0.0)
 
 
 def test_classic_repulsion_is_zero_beyond_the_influence_distance():
-    pot, grad = potential.classic_repulsion(np.array([[20.0, 0.0]]), np.array([0]), np.zeros((1, 2)),
-                                            np.array([1.0]), 2.0, 10.0, 1)
+    pot, grad = potential.classic_repulsion(
+        np.array([[20.0, 0.0]]), np.array([0]), np.zeros((1, 2)), np.array([1.0]), 2.0, 10.0, 1
+    )
     assert pot[0] == 0 and np.all(grad == 0)
 
 
@@ -80,7 +83,8 @@ def test_sampled_field_steers_around_an_obstacle_in_the_way(gain):
     target = np.array([[5.0, 0.0]])  # the attraction point lookahead_m ahead
     centre, radius = np.array([[10.0, 0.5]]), np.array([2.0])
     total = potential.attraction(pts, target, 1.0) + potential.gaussian_repulsion(
-        pts, np.array([0]), centre, radius, eq18_sigma(np.array([4.0]), radius), 0.5, gain)
+        pts, np.array([0]), centre, radius, eq18_sigma(np.array([4.0]), radius), 0.5, gain
+    )
     heading = np.angle(np.exp(1j * potential.best_heading(total, eta)[0]))
     # the obstacle sits slightly left of the straight line: the UAV turns right, not into
     # it, and does not turn back

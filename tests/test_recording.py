@@ -19,10 +19,22 @@ def _fleet_plan(n: int):
     """n UAVs in groups of four on a 10 m grid, two obstacles: pairs of both kinds and clearances."""
     groups = []
     for g in range(n // 4):
-        groups.append({"name": f"g{g}", "goal_m": [500 + 10.0 * g, 0], "altitude_m": 10, "vehicles": [
-            {"name": f"u{4 * g + k}", "role": "leader" if k == 0 else "follower",
-             "position_m": [10.0 * g, 10.0 * k], "offset_m": [0, 0] if k == 0 else [0, 10.0 * k]}
-            for k in range(4)]})
+        groups.append(
+            {
+                "name": f"g{g}",
+                "goal_m": [500 + 10.0 * g, 0],
+                "altitude_m": 10,
+                "vehicles": [
+                    {
+                        "name": f"u{4 * g + k}",
+                        "role": "leader" if k == 0 else "follower",
+                        "position_m": [10.0 * g, 10.0 * k],
+                        "offset_m": [0, 0] if k == 0 else [0, 10.0 * k],
+                    }
+                    for k in range(4)
+                ],
+            }
+        )
     obstacles = [{"center_m": [25, -20], "radius_m": 3}, {"center_m": [5, 60], "radius_m": 2}]
     mission = parse_mission({"scene": "rec", "groups": groups, "obstacles": obstacles})
     return mission, plan_from_mission(mission)

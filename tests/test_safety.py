@@ -15,10 +15,20 @@ DT = 0.05
 def _plan(n_groups=2, obstacles=(), max_accel_m_s2=3.0):
     """Single-UAV groups; a large acceleration limit keeps one tick's disc out of the way
     where a test is about the clearance constraints alone."""
-    groups = [{"name": f"g{k}", "goal_m": [0, 40.0 * k], "altitude_m": 10,
-               "vehicles": [{"name": f"u{k}", "role": "leader", "position_m": [0, 40.0 * k]}]} for k in range(n_groups)]
-    return plan_from_mission(parse_mission({"scene": "t", "groups": groups, "obstacles": list(obstacles),
-                                            "limits": {"max_accel_m_s2": max_accel_m_s2}}))
+    groups = [
+        {
+            "name": f"g{k}",
+            "goal_m": [0, 40.0 * k],
+            "altitude_m": 10,
+            "vehicles": [{"name": f"u{k}", "role": "leader", "position_m": [0, 40.0 * k]}],
+        }
+        for k in range(n_groups)
+    ]
+    return plan_from_mission(
+        parse_mission(
+            {"scene": "t", "groups": groups, "obstacles": list(obstacles), "limits": {"max_accel_m_s2": max_accel_m_s2}}
+        )
+    )
 
 
 def _filter(plan, pos2, wanted, previous=None, commanded=None, measured=None):

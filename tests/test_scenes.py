@@ -15,7 +15,9 @@ MISSIONS = Path(__file__).resolve().parents[1] / "missions"
 def _summary(mission, method=None):
     result = run_offline(mission, method)
     t = result.trajectory
-    summary = summarise(result.plan, t.t_s, t.pos_m, t.vel_m_s, t.cmd_vel_m_s, scene=mission.scene, wall_s=result.wall_s)
+    summary = summarise(
+        result.plan, t.t_s, t.pos_m, t.vel_m_s, t.cmd_vel_m_s, scene=mission.scene, wall_s=result.wall_s
+    )
     return result, summary
 
 

@@ -192,9 +192,18 @@ def test_spoofed_telemetry_does_not_move_the_companions_picture():
 
 
 def _mission(**signing):
-    return {"scene": "s", "groups": [{"name": "g", "goal_m": [10, 0], "altitude_m": 5,
-                                      "vehicles": [{"name": "a", "role": "leader", "position_m": [0, 0]}]}],
-            "signing": signing}
+    return {
+        "scene": "s",
+        "groups": [
+            {
+                "name": "g",
+                "goal_m": [10, 0],
+                "altitude_m": 5,
+                "vehicles": [{"name": "a", "role": "leader", "position_m": [0, 0]}],
+            }
+        ],
+        "signing": signing,
+    }
 
 
 def test_signing_section_parses_with_defaults():
@@ -204,14 +213,17 @@ def test_signing_section_parses_with_defaults():
     assert parse_mission({k: v for k, v in _mission().items() if k != "signing"}).signing is None
 
 
-@pytest.mark.parametrize("section,match", [
-    ({}, "signing: give exactly one of key_file"),
-    ({"key_file": "a", "key_env": "B"}, "signing: give exactly one"),
-    ({"key": "00" * 32}, r"signing.key: unknown field"),
-    ({"key_file": ""}, "signing.key_file: expected a non-empty string"),
-    ({"key_env": "K", "require": "yes"}, "signing.require: expected true or false"),
-    ({"key_env": "K", "link_id": 256}, "signing.link_id: must be <= 255"),
-])
+@pytest.mark.parametrize(
+    "section,match",
+    [
+        ({}, "signing: give exactly one of key_file"),
+        ({"key_file": "a", "key_env": "B"}, "signing: give exactly one"),
+        ({"key": "00" * 32}, r"signing.key: unknown field"),
+        ({"key_file": ""}, "signing.key_file: expected a non-empty string"),
+        ({"key_env": "K", "require": "yes"}, "signing.require: expected true or false"),
+        ({"key_env": "K", "link_id": 256}, "signing.link_id: must be <= 255"),
+    ],
+)
 def test_bad_signing_sections_are_one_line_errors(section, match):
     with pytest.raises(MissionError, match=match) as info:
         parse_mission(_mission(**section))

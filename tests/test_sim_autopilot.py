@@ -193,8 +193,9 @@ def test_px4_data_link_loss_action():
 
 
 def test_wind_pushes_a_hovering_vehicle_downwind_but_the_hold_holds():
-    world = World(np.array([[0.0, 0.0, 10.0]]), np.zeros((1, 3)), VehicleLimits(), ["v"],
-                  wind_m_s=np.array([5.0, 0.0, 0.0]))
+    world = World(
+        np.array([[0.0, 0.0, 10.0]]), np.zeros((1, 3)), VehicleLimits(), ["v"], wind_m_s=np.array([5.0, 0.0, 0.0])
+    )
     for _ in range(1000):
         world.step(DT)
     assert 0.3 < world.pos[0, 0] < 3.0 and abs(world.pos[0, 1]) < 1e-6 and world.pos[0, 2] == pytest.approx(10.0)

@@ -27,8 +27,9 @@ class MavClient:
     """One pymavlink udpout connection to one simulator port, acting as a GCS (sysid 255)."""
 
     def __init__(self, port: int, sysid: int = 1, source_system: int = 255, heartbeat: bool = True) -> None:
-        self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=source_system,
-                                               source_component=190)
+        self.conn = mavutil.mavlink_connection(
+            f"udpout:127.0.0.1:{port}", source_system=source_system, source_component=190
+        )
         self.mav = self.conn.mav
         self.sysid = sysid
         self.heartbeat = heartbeat
@@ -44,8 +45,9 @@ class MavClient:
             self.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
             self._next_hb = now + 0.25
 
-    def wait(self, types, cond=lambda m: True, timeout_s: float = 10.0, sysid: int | None = None,
-             since: int | None = None):
+    def wait(
+        self, types, cond=lambda m: True, timeout_s: float = 10.0, sysid: int | None = None, since: int | None = None
+    ):
         """The first message of ``types`` from ``sysid`` satisfying ``cond``; fails the test on timeout.
 
         since: also look at the messages already received from this index of ``received`` on.
@@ -136,8 +138,11 @@ def test_guided_velocity_flight_brakes_lands_and_disarms(ardupilot):
     # GUID_TIMEOUT (3 s): the copter stops by itself
     still = cli.wait("LOCAL_POSITION_NED", lambda m: math.hypot(m.vx, m.vy) < 0.05, 10)
     assert still.time_boot_ms - stopped_sending > 3000
-    moving = [m for m in cli.received if m.get_type() == "LOCAL_POSITION_NED"
-              and stopped_sending < m.time_boot_ms < stopped_sending + 2800]
+    moving = [
+        m
+        for m in cli.received
+        if m.get_type() == "LOCAL_POSITION_NED" and stopped_sending < m.time_boot_ms < stopped_sending + 2800
+    ]
     assert moving and all(math.hypot(m.vx, m.vy) > 1.5 for m in moving)
     held = cli.wait("LOCAL_POSITION_NED", lambda m: m.time_boot_ms > still.time_boot_ms + 2000)
     assert math.hypot(held.x - still.x, held.y - still.y) < 0.3

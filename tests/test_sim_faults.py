@@ -145,8 +145,9 @@ def test_collisions_are_counted_in_the_report(tmp_path):
 
 
 def test_failed_vehicle_stops_responding_and_descends(tmp_path):
-    with SimProcess(["--mission", _mission(tmp_path, HEAD_ON), "--base-port", "0", "--speedup", "8",
-                     "--fail", "2:1.0"]) as sim:
+    with SimProcess(
+        ["--mission", _mission(tmp_path, HEAD_ON), "--base-port", "0", "--speedup", "8", "--fail", "2:1.0"]
+    ) as sim:
         cli = MavClient(sim.ports[2], sysid=2)
         cli.wait("HEARTBEAT")
         watch = MavClient(sim.ports[3], sysid=3)
@@ -251,18 +252,25 @@ def test_random_valid_messages_never_break_the_simulator():
                 cmd = rng.choice([20, 21, 22, 176, 179, 192, 400, 410, 510, 511, 512, 520, rng.randrange(65536)])
                 cli.mav.command_long_send(1, 1, cmd, 0, *[val() for _ in range(7)])
             elif kind == 1:
-                cli.mav.set_position_target_local_ned_send(0, 1, 1, rng.randrange(22), rng.randrange(4096),
-                                                           *[val() for _ in range(11)])
+                cli.mav.set_position_target_local_ned_send(
+                    0, 1, 1, rng.randrange(22), rng.randrange(4096), *[val() for _ in range(11)]
+                )
             elif kind == 2:
-                cli.mav.set_position_target_global_int_send(0, 1, 1, rng.randrange(22), rng.randrange(4096),
-                                                            rng.randrange(-900000000, 900000000),
-                                                            rng.randrange(-1800000000, 1800000000),
-                                                            *[val() for _ in range(9)])
+                cli.mav.set_position_target_global_int_send(
+                    0,
+                    1,
+                    1,
+                    rng.randrange(22),
+                    rng.randrange(4096),
+                    rng.randrange(-900000000, 900000000),
+                    rng.randrange(-1800000000, 1800000000),
+                    *[val() for _ in range(9)],
+                )
             elif kind == 3:
                 name = rng.choice([b"GUID_TIMEOUT", b"LAND_SPEED", b"RTL_ALT", b"FS_GCS_ENABLE", b"BOGUS"])
                 cli.mav.param_set_send(1, 1, name, val(), rng.choice([6, 9]))
             elif kind == 4:
-                cli.mav.set_mode_send(1, rng.randrange(256), rng.randrange(2 ** 32))
+                cli.mav.set_mode_send(1, rng.randrange(256), rng.randrange(2**32))
             else:
                 cli.mav.request_data_stream_send(1, 1, rng.randrange(16), rng.randrange(100), rng.randrange(2))
         cli.mav.timesync_send(0, 987654321)

@@ -150,10 +150,13 @@ class Observer:
         self._stop = threading.Event()
         self._beat = threading.Thread(target=self._heartbeats, daemon=True)  # stays a "recent peer"
         self._beat.start()
-        for msg_id, hz in ((mavutil.mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 10),
-                           (mavutil.mavlink.MAVLINK_MSG_ID_SYS_STATUS, 2)):
-            self.conn.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                                            msg_id, 1e6 / hz, 0, 0, 0, 0, 0)
+        for msg_id, hz in (
+            (mavutil.mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 10),
+            (mavutil.mavlink.MAVLINK_MSG_ID_SYS_STATUS, 2),
+        ):
+            self.conn.mav.command_long_send(
+                1, 1, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 1e6 / hz, 0, 0, 0, 0, 0
+            )
 
     def _heartbeats(self) -> None:
         while True:
@@ -186,8 +189,19 @@ def test_mavproxy_guided_arm_takeoff(tmp_path: Path) -> None:
     report_path = tmp_path / "report.json"
     mp_port = free_udp_port()
     with running_sim(
-        tmp_path, "--vehicles", "1", "--base-port", "0", "--personality", "ardupilot", "--ready-after-s", "2",
-        "--out-base", str(mp_port), "--report", str(report_path),
+        tmp_path,
+        "--vehicles",
+        "1",
+        "--base-port",
+        "0",
+        "--personality",
+        "ardupilot",
+        "--ready-after-s",
+        "2",
+        "--out-base",
+        str(mp_port),
+        "--report",
+        str(report_path),
     ) as (port, _sim_out, sim_proc):
         observer = Observer(port)
         try:
@@ -203,8 +217,9 @@ def test_mavproxy_guided_arm_takeoff(tmp_path: Path) -> None:
                 type_line(mavproxy, "arm throttle")
                 observer.wait("HEARTBEAT", lambda m: m.base_mode & ARMED, 10.0, "armed heartbeat")
                 type_line(mavproxy, "takeoff 10")
-                climbing = observer.wait("GLOBAL_POSITION_INT", lambda m: m.relative_alt > 3000 and m.vz < -50,
-                                         10.0, "climb above 3 m")
+                climbing = observer.wait(
+                    "GLOBAL_POSITION_INT", lambda m: m.relative_alt > 3000 and m.vz < -50, 10.0, "climb above 3 m"
+                )
                 top = observer.wait("GLOBAL_POSITION_INT", lambda m: m.relative_alt > 9500, 20.0, "10 m altitude")
                 assert top.time_boot_ms > climbing.time_boot_ms
                 hold = observer.wait("GLOBAL_POSITION_INT", lambda m: abs(m.vz) < 20, 10.0, "hover at 10 m")

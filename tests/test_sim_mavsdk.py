@@ -158,9 +158,7 @@ def running_sim(*args: str, timeout_s: float = STARTUP_TIMEOUT_S) -> Iterator[Si
 # --------------------------------------------------------------------------- awaiting telemetry
 
 
-async def first_match(
-    stream: AsyncIterator[T], pred: Callable[[T], bool], timeout_s: float, what: str
-) -> T:
+async def first_match(stream: AsyncIterator[T], pred: Callable[[T], bool], timeout_s: float, what: str) -> T:
     """The first item of ``stream`` for which ``pred`` holds, or AssertionError after timeout_s."""
     last: Any = "nothing received"
     try:
@@ -248,8 +246,12 @@ async def prepare(v: Vehicle, personality: str) -> None:
         await request_ardupilot_streams(v)
     tel = v.telemetry
     # ArduPilot sends lat = lon = 0 until it has a position (as the real one does): a client waits for a real one
-    pos = await first_match(tel.subscribe_position(), lambda p: math.isfinite(p.latitude_deg) and
-                            (p.latitude_deg, p.longitude_deg) != (0.0, 0.0), 10.0, "position off null island")
+    pos = await first_match(
+        tel.subscribe_position(),
+        lambda p: math.isfinite(p.latitude_deg) and (p.latitude_deg, p.longitude_deg) != (0.0, 0.0),
+        10.0,
+        "position off null island",
+    )
     assert -90.0 <= pos.latitude_deg <= 90.0 and -180.0 <= pos.longitude_deg <= 180.0
     home = await first_match(tel.subscribe_home(), lambda h: math.isfinite(h.latitude_deg), 15.0, "home")
     assert abs(home.latitude_deg - pos.latitude_deg) < 1e-3 and abs(home.longitude_deg - pos.longitude_deg) < 1e-3
@@ -310,8 +312,10 @@ async def fly_offboard(
 
         def arrived(pv: Any) -> bool:
             vel = pv.velocity
-            return math.dist((0, 0, 0), ned_distance_m(target, pv.position)) < 0.3 and \
-                math.hypot(vel.north_m_s, vel.east_m_s, vel.down_m_s) < 0.2
+            return (
+                math.dist((0, 0, 0), ned_distance_m(target, pv.position)) < 0.3
+                and math.hypot(vel.north_m_s, vel.east_m_s, vel.down_m_s) < 0.2
+            )
 
         back = await first_match(tel.subscribe_position_velocity_ned(), arrived, 20.0, "return by position setpoint")
         assert await tel.flight_mode() == FlightMode.OFFBOARD
@@ -387,8 +391,18 @@ def test_mavsdk_full_flight(personality: str) -> None:
             await land_and_disarm(v, personality)
 
     # Home and EKF origin 20..40 m from the spawn point: the local frame is the vehicle's own.
-    args = ("--vehicles", "1", "--base-port", "0", "--personality", personality, "--ready-after-s", "2",
-            "--home-spread-m", "40")
+    args = (
+        "--vehicles",
+        "1",
+        "--base-port",
+        "0",
+        "--personality",
+        personality,
+        "--ready-after-s",
+        "2",
+        "--home-spread-m",
+        "40",
+    )
     with running_sim(*args) as sim:
         assert set(sim.ports_by_sysid) == {1}
         run(flight(sim.ports_by_sysid[1]))
@@ -423,8 +437,18 @@ def test_mavsdk_arm_refused_before_ready(personality: str) -> None:
             assert not await v.telemetry.armed()
 
     api_port = free_udp_port()
-    with running_sim("--vehicles", "1", "--base-port", "0", "--personality", personality, "--ready-after-s", "60",
-                     "--out-base", str(api_port)):
+    with running_sim(
+        "--vehicles",
+        "1",
+        "--base-port",
+        "0",
+        "--personality",
+        personality,
+        "--ready-after-s",
+        "60",
+        "--out-base",
+        str(api_port),
+    ):
         run(attempt(api_port), timeout_s=40.0)
 
 
@@ -492,8 +516,18 @@ def test_mavsdk_several_systems_on_one_link(personality: str) -> None:
             await asyncio.gather(*(fly_offboard(v, commands[k], 4.0) for k, v in vehicles.items()))
             await asyncio.gather(*(land_and_disarm(v, personality) for v in vehicles.values()))
 
-    args = ("--vehicles", "3", "--base-port", "0", "--shared-port", "0", "--personality", personality,
-            "--ready-after-s", "2")
+    args = (
+        "--vehicles",
+        "3",
+        "--base-port",
+        "0",
+        "--shared-port",
+        "0",
+        "--personality",
+        personality,
+        "--ready-after-s",
+        "2",
+    )
     with running_sim(*args) as sim:
         ports = set(sim.ports_by_sysid.values())
         assert set(sim.ports_by_sysid) == sysids and len(ports) == 1, sim.lines

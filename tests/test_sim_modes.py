@@ -26,8 +26,22 @@ def _param_set(cli: MavClient, name: str, value: float, ptype: int = 6) -> float
 
 def test_px4_offboard_needs_a_setpoint_stream_and_falls_back_to_hold():
     # mode rules, not physics: the ideal model, whose takeoff stops on MIS_TAKEOFF_ALT exactly
-    with SimProcess(["--vehicles", "1", "--base-port", "0", "--personality", "px4", "--speedup", "4",
-                     "--ready-after-s", "1", "--vehicle-model", "ideal"]) as sim:
+    with SimProcess(
+        [
+            "--vehicles",
+            "1",
+            "--base-port",
+            "0",
+            "--personality",
+            "px4",
+            "--speedup",
+            "4",
+            "--ready-after-s",
+            "1",
+            "--vehicle-model",
+            "ideal",
+        ]
+    ) as sim:
         cli = MavClient(sim.ports[1])
         hb = cli.wait("HEARTBEAT")
         assert (hb.autopilot, hb.custom_mode) == (12, PX4_LOITER)

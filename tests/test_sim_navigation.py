@@ -109,7 +109,7 @@ def test_px4_clock_runs_slow_like_the_trace():
             sim.tick()
         assert sim.host_time_s == pytest.approx(10.0)
         assert sim.world.time_s == pytest.approx(10.0 * 0.976)  # everything the vehicle stamps is on its clock
-        (_, gpi), = sim.telemetry.build(s.GLOBAL_POSITION_INT, np.array([0]), sim.world.time_s)
+        ((_, gpi),) = sim.telemetry.build(s.GLOBAL_POSITION_INT, np.array([0]), sim.world.time_s)
         assert gpi.fields["time_boot_ms"] == int(sim.world.time_s * 1000)
         assert sim.report()["vehicle_time_s"] == pytest.approx(9.76)
     finally:
@@ -124,7 +124,7 @@ def test_ardupilot_sends_lat_lon_zero_before_it_has_a_position():
     sim = Simulator(grid_spawn(1), SimConfig(personality="ardupilot", base_port=0, ready_after_s=10.0))
     try:
         for t_s, has_position in ((0.0, False), (7.4, False), (7.6, True)):
-            (_, msg), = sim.telemetry.build(s.GLOBAL_POSITION_INT, np.array([0]), t_s)
+            ((_, msg),) = sim.telemetry.build(s.GLOBAL_POSITION_INT, np.array([0]), t_s)
             assert (msg.fields["lat"] != 0 and msg.fields["lon"] != 0) == has_position, t_s
         assert sim.telemetry.build(s.LOCAL_POSITION_NED, np.array([0]), 7.6) == []  # LPN only once ready
     finally:
@@ -145,8 +145,8 @@ def test_px4_relative_alt_jumps_against_the_local_z_while_alt_stays_with_it():
             if k % 25:
                 continue
             t = sim.world.time_s
-            (_, gpi), = sim.telemetry.build(s.GLOBAL_POSITION_INT, np.array([0]), t)
-            (_, lp), = sim.telemetry.build(s.LOCAL_POSITION_NED, np.array([0]), t)
+            ((_, gpi),) = sim.telemetry.build(s.GLOBAL_POSITION_INT, np.array([0]), t)
+            ((_, lp),) = sim.telemetry.build(s.LOCAL_POSITION_NED, np.array([0]), t)
             alt_m, rel_m = gpi.fields["alt"] / 1000, gpi.fields["relative_alt"] / 1000
             alt_err.append(alt_m - (frame.origin.alt_m - lp.fields["z"]))
             dev.append((t, rel_m - (alt_m - sim.telemetry.home_lla(sim.vehicles[0])[2])))
@@ -192,10 +192,15 @@ def test_runs_repeat_with_a_seed_and_differ_without_it():
 
 def test_report_latency_delays_the_reported_truth():
     dt = 0.02
-    fleet = FleetModel("ardupilot", np.zeros((1, 3)), np.zeros((1, 3)), seed=1, dt_s=dt,
-                       vehicle_params={"wander_std_m_s": 0.0},
-                       nav_params={"latency_s": 0.1, "pos_err_std_xy_m": 0.0, "pos_err_std_z_m": 0.0,
-                                   "vel_noise_std_m_s": 0.0})
+    fleet = FleetModel(
+        "ardupilot",
+        np.zeros((1, 3)),
+        np.zeros((1, 3)),
+        seed=1,
+        dt_s=dt,
+        vehicle_params={"wander_std_m_s": 0.0},
+        nav_params={"latency_s": 0.1, "pos_err_std_xy_m": 0.0, "pos_err_std_z_m": 0.0, "vel_noise_std_m_s": 0.0},
+    )
     truth = []
     for _ in range(100):
         fleet.step(np.array([[2.0, 0.0, 0.0]]), np.zeros((1, 3)), dt)
@@ -207,7 +212,9 @@ def test_ideal_navigation_reports_the_truth_exactly():
     fleet = FleetModel("ideal", np.array([[1.0, 2.0, 3.0]]), np.array([[0.5, 0.0, 0.0]]))
     fleet.step(np.array([[1.0, 0.0, 0.0]]), np.zeros((1, 3)), 0.02)
     fleet.pos_enu_m[0] = (7.0, 8.0, 9.0)  # written in place, read back at once
-    assert (fleet.reported_pos_enu_m == fleet.pos_enu_m).all() and (fleet.reported_vel_enu_m_s == fleet.vel_enu_m_s).all()
+    assert (fleet.reported_pos_enu_m == fleet.pos_enu_m).all() and (
+        fleet.reported_vel_enu_m_s == fleet.vel_enu_m_s
+    ).all()
 
 
 def test_nav_overrides_name_the_option_and_the_field():

@@ -78,8 +78,16 @@ def test_global_int_setpoint_flies_to_a_relative_altitude(sim):
     start = cli.wait("GLOBAL_POSITION_INT")
     lat, lon = start.lat + 1000, start.lon - 1500  # ~11 m north, ~11 m west
     cli.mav.set_position_target_global_int_send(0, 1, 1, 6, 0x0DF8, lat, lon, 6.0, 0, 0, 0, 0, 0, 0, 0, 0)
-    there = cli.wait("GLOBAL_POSITION_INT", lambda m: abs(m.lat - lat) < 5 and abs(m.lon - lon) < 5
-                     and abs(m.relative_alt - 6000) < 100 and abs(m.vx) + abs(m.vy) < 10, 20)
+    there = cli.wait(
+        "GLOBAL_POSITION_INT",
+        lambda m: (
+            abs(m.lat - lat) < 5
+            and abs(m.lon - lon) < 5
+            and abs(m.relative_alt - 6000) < 100
+            and abs(m.vx) + abs(m.vy) < 10
+        ),
+        20,
+    )
     assert there.alt - there.relative_alt == pytest.approx(488000, abs=2)
     assert cli.wait("EXTENDED_SYS_STATE").landed_state == 2
     assert cli.wait("HEARTBEAT").base_mode & ARMED

@@ -44,7 +44,7 @@ def run(params, schedule, v0=0.0, axis=1):
 def crossing_s(t, frac, level):
     """First time the fraction of the step reaches ``level`` (linear interpolation between physics ticks)."""
     k = int(np.argmax(frac >= level))
-    return float(np.interp(level, frac[k - 1:k + 1], t[k - 1:k + 1]))
+    return float(np.interp(level, frac[k - 1 : k + 1], t[k - 1 : k + 1]))
 
 
 def peak_accel_20hz(t, v):
@@ -60,10 +60,13 @@ def test_step_response_follows_the_autopilots_normalised_curve(name, amp):
     assert np.abs(model - CURVES[(name, amp)]).max() <= CURVE_TOL_POINTS[name], np.round(model)
 
 
-@pytest.mark.parametrize("amp,delay_s,rise_s,overshoot_pct,accel_m_s2", [
-    (3.0, 0.44, 1.16, 2.1, 2.77),  # README, mean (min-max): 0.44 (0.43-0.45), 1.16 (1.13-1.20), 2.1 (1.4-2.6), 2.77
-    (1.0, 0.28, 0.85, 2.9, 1.40),  # 0.28 (0.26-0.30), 0.85 (0.82-0.88), 2.9 (2.8-3.0), 1.40
-])
+@pytest.mark.parametrize(
+    "amp,delay_s,rise_s,overshoot_pct,accel_m_s2",
+    [
+        (3.0, 0.44, 1.16, 2.1, 2.77),  # README, mean (min-max): 0.44 (0.43-0.45), 1.16 (1.13-1.20), 2.1 (1.4-2.6), 2.77
+        (1.0, 0.28, 0.85, 2.9, 1.40),  # 0.28 (0.26-0.30), 0.85 (0.82-0.88), 2.9 (2.8-3.0), 1.40
+    ],
+)
 def test_ardupilot_s_curve_delay_rise_overshoot_and_acceleration(amp, delay_s, rise_s, overshoot_pct, accel_m_s2):
     t, v, _ = run(r.ArduPilotParams(), [(amp, 10.0)])
     frac = v / amp
@@ -144,8 +147,14 @@ def test_ideal_model_is_the_controllers_own_step():
     pos, vel = np.array([[0.0, 0.0, 5.0], [3.0, 1.0, 8.0]]), np.array([[1.0, 0.0, 0.0], [0.0, 2.0, 0.5]])
     cmd, ff = np.array([[2.0, 1.0, 0.0], [-1.0, 0.0, 0.5]]), np.array([[0.1, 0.0, 0.0], [0.0, 0.2, 0.0]])
     wind = np.array([3.0, 0.0, 0.0])
-    state = r.step(r.IdealParams(limits), r.initial_state(r.IdealParams(limits), pos, vel, DT), cmd, ff, DT,
-                   r.Disturbance(air_vel_enu_m_s=wind))
+    state = r.step(
+        r.IdealParams(limits),
+        r.initial_state(r.IdealParams(limits), pos, vel, DT),
+        cmd,
+        ff,
+        DT,
+        r.Disturbance(air_vel_enu_m_s=wind),
+    )
     want_pos, want_vel = ideal_step(pos, vel, cmd, ff, DT, limits, wind)
     assert (state.pos_enu_m == want_pos).all() and (state.vel_enu_m_s == want_vel).all()
 
@@ -162,7 +171,9 @@ def test_vehicles_are_independent_and_reset_touches_only_the_masked_one(name):
         alone = r.step(p, alone, cmd[:1], np.zeros((1, 3)), DT)
     assert np.allclose(both.pos_enu_m[0], alone.pos_enu_m[0]) and np.allclose(both.vel_enu_m_s[0], alone.vel_enu_m_s[0])
     reset = r.reset(p, both, np.array([False, True]), keep_integrator=False)
-    assert (reset.tgt_pos_enu_m[1] == both.pos_enu_m[1]).all() and (reset.tgt_vel_enu_m_s[1] == both.vel_enu_m_s[1]).all()
+    assert (reset.tgt_pos_enu_m[1] == both.pos_enu_m[1]).all() and (
+        reset.tgt_vel_enu_m_s[1] == both.vel_enu_m_s[1]
+    ).all()
     for field in ("tgt_pos_enu_m", "tgt_vel_enu_m_s", "tgt_acc_enu_m_s2", "vel_integ_m", "acc_enu_m_s2"):
         assert (getattr(reset, field)[0] == getattr(both, field)[0]).all(), field
 
@@ -203,10 +214,14 @@ def test_every_model_parameter_is_in_the_readme_table_with_its_defaults():
     from sim_bridge.navigation import NAV_DEFAULTS, NavParams
 
     doc = (Path(__file__).resolve().parents[1] / "sim_bridge" / "README.md").read_text()
-    rows = {line.split("`")[1]: [c.strip() for c in line.split("|")] for line in doc.splitlines()
-            if line.startswith("| `")}
-    for cls, defaults in ((r.ArduPilotParams, (r.ArduPilotParams(), None)), (r.Px4Params, (None, r.Px4Params())),
-                          (NavParams, (NAV_DEFAULTS["ardupilot"], NAV_DEFAULTS["px4"]))):
+    rows = {
+        line.split("`")[1]: [c.strip() for c in line.split("|")] for line in doc.splitlines() if line.startswith("| `")
+    }
+    for cls, defaults in (
+        (r.ArduPilotParams, (r.ArduPilotParams(), None)),
+        (r.Px4Params, (None, r.Px4Params())),
+        (NavParams, (NAV_DEFAULTS["ardupilot"], NAV_DEFAULTS["px4"])),
+    ):
         for f in fields(cls):
             assert f.name in rows, f"{cls.__name__}.{f.name} is not in sim_bridge/README.md"
             for column, obj in zip((3, 4), defaults):

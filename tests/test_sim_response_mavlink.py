@@ -37,12 +37,13 @@ def fly_step(cli: MavClient, seconds_wall: float) -> tuple[list, int]:
 def crossing_s(t_s: np.ndarray, frac: np.ndarray, level: float) -> float:
     k = int(np.argmax(frac >= level))
     assert k > 0, f"never reached {level:.0%} of the step"
-    return float(np.interp(level, frac[k - 1:k + 1], t_s[k - 1:k + 1]))
+    return float(np.interp(level, frac[k - 1 : k + 1], t_s[k - 1 : k + 1]))
 
 
 def test_ardupilot_velocity_step_over_mavlink_is_the_jerk_limited_s_curve():
-    with SimProcess(["--vehicles", "1", "--base-port", "0", "--speedup", "4", "--ready-after-s", "1",
-                     "--seed", "2"]) as sim:
+    with SimProcess(
+        ["--vehicles", "1", "--base-port", "0", "--speedup", "4", "--ready-after-s", "1", "--seed", "2"]
+    ) as sim:
         cli = MavClient(sim.ports[1])
         cli.request_position_streams(20.0)
         cli.wait_ready()
@@ -56,19 +57,40 @@ def test_ardupilot_velocity_step_over_mavlink_is_the_jerk_limited_s_curve():
         assert rise_s == pytest.approx(1.16, abs=0.07)
         assert frac.max() == pytest.approx(1.021, abs=0.01)  # 2.1 (1.4-2.6) % overshoot; noise 0.005 m/s << 1 %
         gpi = cli.wait("GLOBAL_POSITION_INT")
-        sample = cli.wait("LOCAL_POSITION_NED", lambda m: m.time_boot_ms == gpi.time_boot_ms, since=len(cli.received) - 3)
+        sample = cli.wait(
+            "LOCAL_POSITION_NED", lambda m: m.time_boot_ms == gpi.time_boot_ms, since=len(cli.received) - 3
+        )
         assert gpi.vx == round(sample.vx * 100)  # GPI and LPN are the same estimator sample (cm/s)
         report = sim.stop()
-    assert report["model"]["vehicle_model"] == "ardupilot" and report["model"]["vehicle_params"]["jerk_max_xy_m_s3"] == 5
+    assert (
+        report["model"]["vehicle_model"] == "ardupilot" and report["model"]["vehicle_params"]["jerk_max_xy_m_s3"] == 5
+    )
 
 
 def test_px4_offboard_velocity_step_over_mavlink_covers_two_thirds_in_a_second_then_creeps():
     # speedup 2: PX4 drops OFFBOARD after COM_OF_LOSS_T = 1 s of vehicle time without a setpoint, 0.5 s of wall time.
     # The wander (0.08 m/s, 3 points of the step, at the start and at every sample) is off: its statistics are
     # test_sim_navigation's; here the shape of the step is the point.
-    with SimProcess(["--vehicles", "1", "--base-port", "0", "--personality", "px4", "--speedup", "2",
-                     "--ready-after-s", "1", "--seed", "2", "--vehicle-param", "wander_std_m_s=0",
-                     "--vehicle-param", "wander_z_std_m_s=0"]) as sim:
+    with SimProcess(
+        [
+            "--vehicles",
+            "1",
+            "--base-port",
+            "0",
+            "--personality",
+            "px4",
+            "--speedup",
+            "2",
+            "--ready-after-s",
+            "1",
+            "--seed",
+            "2",
+            "--vehicle-param",
+            "wander_std_m_s=0",
+            "--vehicle-param",
+            "wander_z_std_m_s=0",
+        ]
+    ) as sim:
         cli = MavClient(sim.ports[1])
         cli.request_position_streams(20.0)
         cli.wait_ready()

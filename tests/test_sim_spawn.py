@@ -74,16 +74,22 @@ def _run_cli(*args: str) -> subprocess.CompletedProcess:
 
 def test_cli_errors_are_one_line(tmp_path):
     bad = tmp_path / "bad.yaml"
-    bad.write_text(textwrap.dedent("""
+    bad.write_text(
+        textwrap.dedent("""
         scene: x
         groups: [{name: g, goal_m: [1, 1], altitude_m: 10, vehicles: [{name: a, role: leader, position_m: [0]}]}]
-    """))
+    """)
+    )
     busy = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     busy.bind(("127.0.0.1", 0))
-    cases = [(("--vehicles", "0"), "--vehicles"), (("--mission", str(bad)), "position_m"),
-             (("--mission", str(tmp_path / "missing.yaml")), "cannot read"),
-             (("--vehicles", "1", "--loss", "up=2"), "--loss"), (("--vehicles", "1", "--outage", "1:2"), "--outage"),
-             (("--vehicles", "1", "--base-port", str(busy.getsockname()[1])), "UDP port")]
+    cases = [
+        (("--vehicles", "0"), "--vehicles"),
+        (("--mission", str(bad)), "position_m"),
+        (("--mission", str(tmp_path / "missing.yaml")), "cannot read"),
+        (("--vehicles", "1", "--loss", "up=2"), "--loss"),
+        (("--vehicles", "1", "--outage", "1:2"), "--outage"),
+        (("--vehicles", "1", "--base-port", str(busy.getsockname()[1])), "UDP port"),
+    ]
     try:
         for args, needle in cases:
             proc = _run_cli(*args)

@@ -22,7 +22,7 @@ def sim_px4():  # frames and units, not physics: the ideal model reports the tru
 
 
 def _one(sim, msg_id, i=0, t=1.0):
-    (idx, msg), = sim.telemetry.build(msg_id, np.array([i]), t)
+    ((idx, msg),) = sim.telemetry.build(msg_id, np.array([i]), t)
     assert idx == i
     return msg.fields
 
@@ -33,8 +33,9 @@ def test_local_position_is_about_the_vehicles_own_origin(sim_px4):
     sim.world.vel[0] = (1.0, 2.0, -0.5)
     gpi, lpn = _one(sim, s.GLOBAL_POSITION_INT), _one(sim, s.LOCAL_POSITION_NED)
     origin = sim.frames[0].origin
-    north, east, down = pymap3d.geodetic2ned(gpi["lat"] * 1e-7, gpi["lon"] * 1e-7, gpi["alt"] * 1e-3,
-                                             origin.lat_deg, origin.lon_deg, origin.alt_m)
+    north, east, down = pymap3d.geodetic2ned(
+        gpi["lat"] * 1e-7, gpi["lon"] * 1e-7, gpi["alt"] * 1e-3, origin.lat_deg, origin.lon_deg, origin.alt_m
+    )
     assert (lpn["x"], lpn["y"], lpn["z"]) == pytest.approx((north, east, down), abs=0.02)
     assert 150 < np.hypot(lpn["x"], lpn["y"]) < 350  # the origin is 150..300 m from the spawn point
     assert (lpn["vx"], lpn["vy"], lpn["vz"]) == pytest.approx((2.0, 1.0, 0.5), abs=1e-3)
@@ -92,8 +93,14 @@ def test_gps_glitch_offsets_the_reported_position_only_while_it_lasts():
         during = _one(sim, s.GLOBAL_POSITION_INT, t=5.0)
         other = _one(sim, s.GLOBAL_POSITION_INT, i=1, t=5.0)
         assert (clean[4.9]["lat"], clean[4.9]["lon"]) == (clean[7.0]["lat"], clean[7.0]["lon"])  # T1 excluded
-        e, n, _ = pymap3d.geodetic2enu(during["lat"] * 1e-7, during["lon"] * 1e-7, during["alt"] * 1e-3,
-                                       clean[7.0]["lat"] * 1e-7, clean[7.0]["lon"] * 1e-7, clean[7.0]["alt"] * 1e-3)
+        e, n, _ = pymap3d.geodetic2enu(
+            during["lat"] * 1e-7,
+            during["lon"] * 1e-7,
+            during["alt"] * 1e-3,
+            clean[7.0]["lat"] * 1e-7,
+            clean[7.0]["lon"] * 1e-7,
+            clean[7.0]["alt"] * 1e-3,
+        )
         assert (e, n) == pytest.approx((20.0, -3.5), abs=0.02)
         assert during["vx"] == clean[7.0]["vx"] and during["vy"] == clean[7.0]["vy"] == 100  # velocity untouched
         assert other["lat"] == _one(sim, s.GLOBAL_POSITION_INT, i=1, t=4.9)["lat"]  # the other vehicle: no glitch

@@ -67,8 +67,13 @@ def test_local_position_home_gps_and_text_builders():
     f = m.local_position_ned(10, (1.0, 2.0, -3.0), (0.1, 0.2, 0.3)).fields
     assert (f["x"], f["y"], f["z"], f["vz"]) == (1.0, 2.0, -3.0, 0.3)
     h = m.home_position(5, 47.0, 8.0, 488.0, (1.0, 2.0, 0.0)).fields
-    assert (h["latitude"], h["longitude"], h["altitude"], h["x"], h["q"]) == (470000000, 80000000, 488000, 1.0,
-                                                                               [1.0, 0.0, 0.0, 0.0])
+    assert (h["latitude"], h["longitude"], h["altitude"], h["x"], h["q"]) == (
+        470000000,
+        80000000,
+        488000,
+        1.0,
+        [1.0, 0.0, 0.0, 0.0],
+    )
     assert m.gps_raw_int(0, False, 47, 8, 488, 0, 0).fields["fix_type"] == 1
     g = m.gps_raw_int(0, True, 47, 8, 488, 3.0, 450.0).fields
     assert (g["fix_type"], g["lat"], g["vel"], g["cog"]) == (3, 470000000, 300, 9000)
@@ -84,9 +89,13 @@ def test_messages_encode_and_parse_round_trip():
     from sim_bridge.link import encode, encoder, new_parser, parse_datagram
 
     codec, parser, counters = encoder(7), new_parser(), Counter()
-    msgs = [m.heartbeat(ARDUPILOT, "LAND", False), m.statustext(4, "hello"),
-            m.global_position_int(1, 47.0, 8.0, 488.0, 0.0, (0, 0, 0), 0.0), m.autopilot_version(ARDUPILOT, 7),
-            m.param_value("GUID_TIMEOUT", 3.0, MAV_PARAM_TYPE_REAL32, 9, 2)]
+    msgs = [
+        m.heartbeat(ARDUPILOT, "LAND", False),
+        m.statustext(4, "hello"),
+        m.global_position_int(1, 47.0, 8.0, 488.0, 0.0, (0, 0, 0), 0.0),
+        m.autopilot_version(ARDUPILOT, 7),
+        m.param_value("GUID_TIMEOUT", 3.0, MAV_PARAM_TYPE_REAL32, 9, 2),
+    ]
     datagrams = [encode(codec, msg) for msg in msgs]
     decoded = [parse_datagram(parser, d, counters)[0] for d in datagrams]
     assert [d.get_type() for d in decoded] == [msg.name for msg in msgs]
@@ -100,11 +109,21 @@ def test_messages_encode_and_parse_round_trip():
 def test_every_builder_encodes():
     from sim_bridge.link import encode, encoder, new_parser, parse_datagram
 
-    msgs = [m.sys_status(True), m.gps_raw_int(1, True, 47, 8, 488, 1, 2), m.local_position_ned(1, (1, 2, 3), (0, 0, 0)),
-            m.attitude(1, 0.1, 0.2, 4.0, 0.0), m.vfr_hud(1.0, 0.5, 490.0, 0.1, True),
-            m.home_position(1, 47, 8, 488, (0, 0, 0)), m.extended_sys_state(1), m.ekf_status_report(False),
-            m.command_ack(22, 0, 255, 190), m.timesync_reply(5, 6), m.system_time(7, 8), m.message_interval(33, -1),
-            m.heartbeat(PX4, "AUTO.LOITER", True)]
+    msgs = [
+        m.sys_status(True),
+        m.gps_raw_int(1, True, 47, 8, 488, 1, 2),
+        m.local_position_ned(1, (1, 2, 3), (0, 0, 0)),
+        m.attitude(1, 0.1, 0.2, 4.0, 0.0),
+        m.vfr_hud(1.0, 0.5, 490.0, 0.1, True),
+        m.home_position(1, 47, 8, 488, (0, 0, 0)),
+        m.extended_sys_state(1),
+        m.ekf_status_report(False),
+        m.command_ack(22, 0, 255, 190),
+        m.timesync_reply(5, 6),
+        m.system_time(7, 8),
+        m.message_interval(33, -1),
+        m.heartbeat(PX4, "AUTO.LOITER", True),
+    ]
     codec, parser, counters = encoder(3), new_parser(), Counter()
     for msg in msgs:
         (decoded,) = parse_datagram(parser, encode(codec, msg), counters)
@@ -137,16 +156,25 @@ def test_parse_datagram_counts_garbage_corrupt_truncated_unknown():
 # ---------------------------------------------------------------- personalities
 
 
-@pytest.mark.parametrize("mode,number", [("STABILIZE", 0), ("GUIDED", 4), ("LOITER", 5), ("RTL", 6),
-                                         ("LAND", 9), ("BRAKE", 17)])
+@pytest.mark.parametrize(
+    "mode,number", [("STABILIZE", 0), ("GUIDED", 4), ("LOITER", 5), ("RTL", 6), ("LAND", 9), ("BRAKE", 17)]
+)
 def test_arducopter_mode_numbers(mode, number):
     assert ARDUPILOT.encode_mode(mode) == number
     assert ARDUPILOT.decode_mode(number) == mode
 
 
-@pytest.mark.parametrize("mode,packed", [("OFFBOARD", 6 << 16), ("AUTO.TAKEOFF", 4 << 16 | 2 << 24),
-                                         ("AUTO.LOITER", 4 << 16 | 3 << 24), ("AUTO.RTL", 4 << 16 | 5 << 24),
-                                         ("AUTO.LAND", 4 << 16 | 6 << 24), ("POSCTL", 3 << 16)])
+@pytest.mark.parametrize(
+    "mode,packed",
+    [
+        ("OFFBOARD", 6 << 16),
+        ("AUTO.TAKEOFF", 4 << 16 | 2 << 24),
+        ("AUTO.LOITER", 4 << 16 | 3 << 24),
+        ("AUTO.RTL", 4 << 16 | 5 << 24),
+        ("AUTO.LAND", 4 << 16 | 6 << 24),
+        ("POSCTL", 3 << 16),
+    ],
+)
 def test_px4_mode_encoding(mode, packed):
     assert PX4.encode_mode(mode) == packed
     assert PX4.decode_mode(packed) == mode
@@ -184,14 +212,24 @@ def test_ardupilot_velocity_only_mask():
     assert t.timed_out_by_guid_timeout
 
 
-@pytest.mark.parametrize("mask,pos,vel,acc", [(0x09F8, True, False, False), (0x09C0, True, True, False),
-                                              (0x0C3F, False, False, True), (0x0C07, False, True, True),
-                                              (0x0000, True, True, True)])
+@pytest.mark.parametrize(
+    "mask,pos,vel,acc",
+    [
+        (0x09F8, True, False, False),
+        (0x09C0, True, True, False),
+        (0x0C3F, False, False, True),
+        (0x0C07, False, True, True),
+        (0x0000, True, True, True),
+    ],
+)
 def test_ardupilot_accepted_combinations(mask, pos, vel, acc):
     t = _local(True, 1, mask, pos=(1, 2, -3), vel=(1, 0, 0), acc=(0, 1, 0))
     assert isinstance(t, Target)
-    assert (np.isfinite(t.pos_enu_m).all(), np.isfinite(t.vel_enu_m_s).all(), np.isfinite(t.acc_enu_m_s2).all()) \
-        == (pos, vel, acc)
+    assert (np.isfinite(t.pos_enu_m).all(), np.isfinite(t.vel_enu_m_s).all(), np.isfinite(t.acc_enu_m_s2).all()) == (
+        pos,
+        vel,
+        acc,
+    )
     if pos:
         assert t.pos_enu_m == pytest.approx([2.0, 1.0, 3.0], abs=1e-6)
     assert t.timed_out_by_guid_timeout == (vel or acc)
@@ -206,8 +244,10 @@ def test_ardupilot_offset_and_body_frames():
     assert t.pos_enu_m == pytest.approx(HERE + [3.0, 0.0, 0.0], abs=1e-6)
 
 
-@pytest.mark.parametrize("frame,mask,stop", [(0, 0x0DC7, True), (12, 0x0DC7, True), (1, 0x0DF8 & ~0x1C0, True),
-                                             (1, 0x0FFF, True), (1, 0x0200 | 0x0007, True)])
+@pytest.mark.parametrize(
+    "frame,mask,stop",
+    [(0, 0x0DC7, True), (12, 0x0DC7, True), (1, 0x0DF8 & ~0x1C0, True), (1, 0x0FFF, True), (1, 0x0200 | 0x0007, True)],
+)
 def test_ardupilot_refusals(frame, mask, stop):
     t = _local(True, frame, mask)
     assert isinstance(t, Refused) and t.stop == stop
@@ -226,9 +266,15 @@ def test_px4_body_ned_rotates_velocity_and_ignores_position():
     assert t.vel_enu_m_s == pytest.approx([1.0, 0.0, 0.0], abs=1e-9)
 
 
-@pytest.mark.parametrize("frame,mask,text", [(7, 0x0DC7, "coordinate frame 7 unsupported"),
-                                             (9, 0x0DC7, "coordinate frame 9 unsupported"),
-                                             (1, 0x0FFF, "invalid"), (1, 0x023F, "force not supported")])
+@pytest.mark.parametrize(
+    "frame,mask,text",
+    [
+        (7, 0x0DC7, "coordinate frame 7 unsupported"),
+        (9, 0x0DC7, "coordinate frame 9 unsupported"),
+        (1, 0x0FFF, "invalid"),
+        (1, 0x023F, "force not supported"),
+    ],
+)
 def test_px4_refusals_carry_statustext(frame, mask, text):
     t = _local(False, frame, mask)
     assert isinstance(t, Refused) and text in t.text and not t.stop
@@ -288,8 +334,14 @@ def test_fault_option_parsing():
 
 def _world(pos, vel=None, obstacles=()):
     pos = np.array(pos, dtype=float)
-    return World(pos, np.zeros_like(pos) if vel is None else np.array(vel, dtype=float), VehicleLimits(),
-                 [f"v{i}" for i in range(len(pos))], obstacles, 0.5)
+    return World(
+        pos,
+        np.zeros_like(pos) if vel is None else np.array(vel, dtype=float),
+        VehicleLimits(),
+        [f"v{i}" for i in range(len(pos))],
+        obstacles,
+        0.5,
+    )
 
 
 def test_two_vehicles_flown_into_each_other_count_one_collision():

@@ -133,8 +133,9 @@ def test_beside_puts_hold_points_just_beyond_the_safety_distance_of_obstacles_an
         data = generate("beside", seed)
         slots = [_final_slots(g) for g in data["groups"]]
         to_obstacles = _surface_clearance(np.concatenate(slots), data["obstacles"]).min()
-        to_groups = min(np.linalg.norm(a[:, None] - b[None], axis=-1).min()
-                        for i, a in enumerate(slots) for b in slots[i + 1:])
+        to_groups = min(
+            np.linalg.norm(a[:, None] - b[None], axis=-1).min() for i, a in enumerate(slots) for b in slots[i + 1 :]
+        )
         for closest in (to_obstacles, to_groups):
             assert SAFETY_M + MARGIN_M - 1e-3 <= closest <= SAFETY_M + 2.5 + 1e-3, seed
 
@@ -171,11 +172,18 @@ def test_approach_distance_touches_the_reach_of_the_nearest_point():
 
 def test_feasibility_names_every_broken_rule():
     leader = {"name": "l", "role": "leader", "position_m": [0, 0]}
-    data = {"safety_distance_m": 5.0, "obstacles": [{"center_m": [100, 0], "radius_m": 5}],
-            "groups": [{"name": "a", "goal_m": [92, 0], "vehicles": [
-                           leader, {"name": "f", "role": "follower", "position_m": [3, 0], "offset_m": [4, 0]}]},
-                       {"name": "b", "goal_m": [92, 5], "vehicles": [
-                           {"name": "m", "role": "leader", "position_m": [0, 50]}]}]}
+    data = {
+        "safety_distance_m": 5.0,
+        "obstacles": [{"center_m": [100, 0], "radius_m": 5}],
+        "groups": [
+            {
+                "name": "a",
+                "goal_m": [92, 0],
+                "vehicles": [leader, {"name": "f", "role": "follower", "position_m": [3, 0], "offset_m": [4, 0]}],
+            },
+            {"name": "b", "goal_m": [92, 5], "vehicles": [{"name": "m", "role": "leader", "position_m": [0, 50]}]},
+        ],
+    }
     problems = feasibility_problems(data, margin_m=0.5)
     assert any(p.startswith("groups[0].vehicles[1].offset_m: slot 4.00 m") for p in problems)  # (a)
     assert any(p.startswith("groups[0].goal_m:") and "obstacles[0]" in p for p in problems)  # (b)
@@ -203,8 +211,15 @@ def test_mission_seeds_depend_on_sweep_seed_family_and_index_only():
     assert len(seeds) == 2 * len(FAMILIES) * 5
     jobs = plan_jobs(["gap", "tight"], 2, 7, ["improved", "classic"])
     assert [(j.family, j.index, j.method) for j in jobs] == [
-        ("gap", 0, "improved"), ("gap", 0, "classic"), ("gap", 1, "improved"), ("gap", 1, "classic"),
-        ("tight", 0, "improved"), ("tight", 0, "classic"), ("tight", 1, "improved"), ("tight", 1, "classic")]
+        ("gap", 0, "improved"),
+        ("gap", 0, "classic"),
+        ("gap", 1, "improved"),
+        ("gap", 1, "classic"),
+        ("tight", 0, "improved"),
+        ("tight", 0, "classic"),
+        ("tight", 1, "improved"),
+        ("tight", 1, "classic"),
+    ]
     assert jobs[2].seed == mission_seed(7, "gap", 1)
 
 
@@ -246,8 +261,24 @@ def test_an_exception_while_flying_is_an_error_row_and_the_sweep_goes_on(monkeyp
 @pytest.fixture(scope="module")
 def swept(tmp_path_factory):
     out = tmp_path_factory.mktemp("sweep") / "out"
-    argv = ["sweep", "--families", "crossing,beside", "--count", "1", "--seed", "3", "--apf", "improved,classic",
-            "--workers", "2", "--max-duration-s", str(CAP_S), "--keep-missions", "--out", str(out)]
+    argv = [
+        "sweep",
+        "--families",
+        "crossing,beside",
+        "--count",
+        "1",
+        "--seed",
+        "3",
+        "--apf",
+        "improved,classic",
+        "--workers",
+        "2",
+        "--max-duration-s",
+        str(CAP_S),
+        "--keep-missions",
+        "--out",
+        str(out),
+    ]
     code, stdout, stderr = _main(argv)
     rows = json.loads((out / "results.json").read_text())["rows"]
     return {"out": out, "code": code, "stdout": stdout, "stderr": stderr, "rows": rows}
@@ -256,8 +287,12 @@ def swept(tmp_path_factory):
 def test_sweep_writes_csv_json_summary_histograms_and_missions(swept):
     out, rows = swept["out"], swept["rows"]
     assert swept["code"] == 0, swept["stderr"]
-    assert [(r["family"], r["method"]) for r in rows] == [("crossing", "improved"), ("crossing", "classic"),
-                                                         ("beside", "improved"), ("beside", "classic")]
+    assert [(r["family"], r["method"]) for r in rows] == [
+        ("crossing", "improved"),
+        ("crossing", "classic"),
+        ("beside", "improved"),
+        ("beside", "classic"),
+    ]
     with open(out / "results.csv", newline="") as fh:
         reader = csv.DictReader(fh)
         assert tuple(reader.fieldnames) == COLUMNS
@@ -282,7 +317,8 @@ def test_kept_missions_reproduce_the_rows_through_companion_offline(swept, tmp_p
     out, row = swept["out"], swept["rows"][2]
     path = out / "missions" / f"{row['family']}-{row['seed']}.yaml"
     assert sorted(p.name for p in (out / "missions").iterdir()) == sorted(
-        {f"{r['family']}-{r['seed']}.yaml" for r in swept["rows"]})
+        {f"{r['family']}-{r['seed']}.yaml" for r in swept["rows"]}
+    )
     expected = generate(row["family"], row["seed"])
     assert yaml.safe_load(path.read_text())["groups"] == expected["groups"]
     assert load_mission(path).duration_s == CAP_S
@@ -304,13 +340,16 @@ def test_ray_runs_give_the_rows_of_the_local_run(swept):
     assert _without_wall(run_jobs(jobs, workers=2, ray_address="local")) == _without_wall(swept["rows"])
 
 
-@pytest.mark.parametrize("argv, needle", [
-    (["--families", "crossing,nope"], "--families: unknown family 'nope' (known: crossing,"),
-    (["--apf", "improved,bogus"], "--apf bogus: apf method 'bogus': expected one of improved, classic, paper"),
-    (["--count", "0"], "--count: must be >= 1, got 0"),
-    (["--workers", "0"], "--workers: must be >= 1, got 0"),
-    (["--families", "gap,gap"], "--families: 'gap,gap' names one twice"),
-])
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["--families", "crossing,nope"], "--families: unknown family 'nope' (known: crossing,"),
+        (["--apf", "improved,bogus"], "--apf bogus: apf method 'bogus': expected one of improved, classic, paper"),
+        (["--count", "0"], "--count: must be >= 1, got 0"),
+        (["--workers", "0"], "--workers: must be >= 1, got 0"),
+        (["--families", "gap,gap"], "--families: 'gap,gap' names one twice"),
+    ],
+)
 def test_bad_sweep_options_are_one_line_and_exit_2(argv, needle, tmp_path):
     code, stdout, stderr = _main(["sweep", "--out", str(tmp_path / "o"), *argv])
     lines = stderr.strip().splitlines()
@@ -348,11 +387,22 @@ def test_docs_list_every_column_and_family():
 
 def _head_on_pair():
     def group(name, start, goal):
-        return {"name": name, "goal_m": goal, "altitude_m": 10,
-                "vehicles": [{"name": f"{name}_l", "role": "leader", "position_m": start}]}
+        return {
+            "name": name,
+            "goal_m": goal,
+            "altitude_m": 10,
+            "vehicles": [{"name": f"{name}_l", "role": "leader", "position_m": start}],
+        }
 
-    return parse_mission({"scene": "pair", "start": "airborne", "duration_s": 60, "hold_s": 2,
-                          "groups": [group("a", [0, 0], [60, 0]), group("b", [60, 0], [0, 0])]})
+    return parse_mission(
+        {
+            "scene": "pair",
+            "start": "airborne",
+            "duration_s": 60,
+            "hold_s": 2,
+            "groups": [group("a", [0, 0], [60, 0]), group("b", [60, 0], [0, 0])],
+        }
+    )
 
 
 def test_orca_flies_a_head_on_pair_past_each_other():
@@ -408,8 +458,24 @@ def test_missing_pyrvo_skips_orca_with_one_line(monkeypatch, tmp_path):
     import companion.orca
 
     monkeypatch.setattr(companion.orca, "available", lambda: False)
-    code, _, stderr = _main(["sweep", "--families", "crossing", "--count", "1", "--apf", "improved,orca",
-                             "--workers", "1", "--max-duration-s", "1", "--no-figures", "--out", str(tmp_path / "o")])
+    code, _, stderr = _main(
+        [
+            "sweep",
+            "--families",
+            "crossing",
+            "--count",
+            "1",
+            "--apf",
+            "improved,orca",
+            "--workers",
+            "1",
+            "--max-duration-s",
+            "1",
+            "--no-figures",
+            "--out",
+            str(tmp_path / "o"),
+        ]
+    )
     assert code == 0 and "orca skipped: pyrvo is not installed" in stderr
     rows = json.loads((tmp_path / "o" / "results.json").read_text())["rows"]
     assert [r["method"] for r in rows] == ["improved"]
@@ -420,8 +486,9 @@ def test_missing_pyrvo_skips_orca_with_one_line(monkeypatch, tmp_path):
 
 def _line_plan(n_uavs: int, obstacles=()):
     vehicles = [{"name": f"l{i}", "role": "leader", "position_m": [0, 20 * i]} for i in range(n_uavs)]
-    groups = [{"name": f"g{i}", "goal_m": [50, 20 * i], "altitude_m": 10, "vehicles": [v]}
-              for i, v in enumerate(vehicles)]
+    groups = [
+        {"name": f"g{i}", "goal_m": [50, 20 * i], "altitude_m": 10, "vehicles": [v]} for i, v in enumerate(vehicles)
+    ]
     return plan_from_mission(parse_mission({"scene": "m", "groups": groups, "obstacles": list(obstacles)}))
 
 

@@ -4,7 +4,9 @@ import numpy as np
 
 from formation.vehicle_model import VehicleLimits, clip_norm, step
 
-LIM = VehicleLimits(max_speed_m_s=5.0, max_accel_m_s2=2.0, max_climb_m_s=2.0, max_descent_m_s=1.0, vel_time_constant_s=0.3)
+LIM = VehicleLimits(
+    max_speed_m_s=5.0, max_accel_m_s2=2.0, max_climb_m_s=2.0, max_descent_m_s=1.0, vel_time_constant_s=0.3
+)
 
 
 def test_tracks_a_commanded_velocity():

@@ -21,12 +21,24 @@ HALF_M = 200.0  # start and goal distance from the centre along each lane
 STAGGER_M = 100.0
 SLOT_M = 10.0
 CRUISE_M_S = 3.0
-LANES_M = {"east": (-70.0, 0.0, 70.0), "west": (-35.0, 35.0, 105.0), "north": (-70.0, 0.0, 70.0),
-           "south": (-35.0, 35.0, 105.0)}
+LANES_M = {
+    "east": (-70.0, 0.0, 70.0),
+    "west": (-35.0, 35.0, 105.0),
+    "north": (-70.0, 0.0, 70.0),
+    "south": (-35.0, 35.0, 105.0),
+}
 HEADINGS = {"east": (1.0, 0.0), "west": (-1.0, 0.0), "north": (0.0, 1.0), "south": (0.0, -1.0)}
 # (along-track, cross-track) slots behind the leader: rows of 3, 2 and 3
-SLOTS = [(0.0, 0.0), (0.0, -SLOT_M), (0.0, SLOT_M), (-SLOT_M, -SLOT_M / 2), (-SLOT_M, SLOT_M / 2),
-         (-2 * SLOT_M, -SLOT_M), (-2 * SLOT_M, 0.0), (-2 * SLOT_M, SLOT_M)]
+SLOTS = [
+    (0.0, 0.0),
+    (0.0, -SLOT_M),
+    (0.0, SLOT_M),
+    (-SLOT_M, -SLOT_M / 2),
+    (-SLOT_M, SLOT_M / 2),
+    (-2 * SLOT_M, -SLOT_M),
+    (-2 * SLOT_M, 0.0),
+    (-2 * SLOT_M, SLOT_M),
+]
 OBSTACLES = [((-110.0, 0.0), 8.0), ((110.0, 35.0), 8.0), ((0.0, -130.0), 8.0), ((35.0, 130.0), 8.0)]
 
 
@@ -46,22 +58,43 @@ def groups() -> list[dict]:
             vehicles = []
             for i, (along, cross) in enumerate(SLOTS):
                 off = (along * he + cross * ce, along * hn + cross * cn)
-                vehicles.append({"name": f"{stream}{k + 1}_{'leader' if i == 0 else f'f{i}'}",
-                                 "role": "leader" if i == 0 else "follower",
-                                 "position_m": _round((lead_e + off[0], lead_n + off[1])),
-                                 "velocity_m_s": _round((CRUISE_M_S * he, CRUISE_M_S * hn)),
-                                 **({} if i == 0 else {"offset_m": _round(off)})})
-            out.append({"name": f"{stream}{k + 1}", "goal_m": _round((lane_e + he * HALF_M, lane_n + hn * HALF_M)),
-                        "altitude_m": 20, "topology": "complete", "vehicles": vehicles})
+                vehicles.append(
+                    {
+                        "name": f"{stream}{k + 1}_{'leader' if i == 0 else f'f{i}'}",
+                        "role": "leader" if i == 0 else "follower",
+                        "position_m": _round((lead_e + off[0], lead_n + off[1])),
+                        "velocity_m_s": _round((CRUISE_M_S * he, CRUISE_M_S * hn)),
+                        **({} if i == 0 else {"offset_m": _round(off)}),
+                    }
+                )
+            out.append(
+                {
+                    "name": f"{stream}{k + 1}",
+                    "goal_m": _round((lane_e + he * HALF_M, lane_n + hn * HALF_M)),
+                    "altitude_m": 20,
+                    "topology": "complete",
+                    "vehicles": vehicles,
+                }
+            )
     return out
 
 
 def mission() -> dict:
-    return {"scene": "swarm-100", "origin": {"lat_deg": 47.397742, "lon_deg": 8.545594, "alt_m": 488.0},
-            "time_step_s": 0.05, "duration_s": 600, "hold_s": 5, "start": "airborne", "end": "hold",
-            "abort": "brake", "uav_radius_m": 0.5, "safety_distance_m": 5.0,
-            "leader": {"cruise_speed_m_s": CRUISE_M_S},
-            "obstacles": [{"center_m": list(c), "radius_m": r} for c, r in OBSTACLES], "groups": groups()}
+    return {
+        "scene": "swarm-100",
+        "origin": {"lat_deg": 47.397742, "lon_deg": 8.545594, "alt_m": 488.0},
+        "time_step_s": 0.05,
+        "duration_s": 600,
+        "hold_s": 5,
+        "start": "airborne",
+        "end": "hold",
+        "abort": "brake",
+        "uav_radius_m": 0.5,
+        "safety_distance_m": 5.0,
+        "leader": {"cruise_speed_m_s": CRUISE_M_S},
+        "obstacles": [{"center_m": list(c), "radius_m": r} for c, r in OBSTACLES],
+        "groups": groups(),
+    }
 
 
 HEADER = """# Swarm scene: 96 UAVs in twelve groups of eight crossing a 400 m square (written by

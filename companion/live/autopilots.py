@@ -20,9 +20,9 @@ class Mode(Enum):
     """What the companion asks of a vehicle: its velocity-setpoint mode, hold, brake, land."""
 
     OFFBOARD = "offboard"  # ArduPilot GUIDED, PX4 OFFBOARD
-    HOLD = "hold"          # ArduPilot LOITER, PX4 AUTO.LOITER
-    BRAKE = "brake"        # ArduPilot BRAKE, PX4 AUTO.LOITER (it brakes to a hold)
-    LAND = "land"          # ArduPilot LAND, PX4 AUTO.LAND
+    HOLD = "hold"  # ArduPilot LOITER, PX4 AUTO.LOITER
+    BRAKE = "brake"  # ArduPilot BRAKE, PX4 AUTO.LOITER (it brakes to a hold)
+    LAND = "land"  # ArduPilot LAND, PX4 AUTO.LAND
 
 
 @dataclass(frozen=True)
@@ -64,8 +64,12 @@ _ARDUCOPTER = {name: (number, 0) for name, number in ARDUCOPTER_MODES.items()}
 
 ARDUPILOT = Autopilot(
     name="ArduPilot",
-    modes={Mode.OFFBOARD: _ARDUCOPTER["GUIDED"], Mode.HOLD: _ARDUCOPTER["LOITER"], Mode.BRAKE: _ARDUCOPTER["BRAKE"],
-           Mode.LAND: _ARDUCOPTER["LAND"]},
+    modes={
+        Mode.OFFBOARD: _ARDUCOPTER["GUIDED"],
+        Mode.HOLD: _ARDUCOPTER["LOITER"],
+        Mode.BRAKE: _ARDUCOPTER["BRAKE"],
+        Mode.LAND: _ARDUCOPTER["LAND"],
+    },
     mode_names={key: name for name, key in _ARDUCOPTER.items()},
     takeoff_by_command=True,
     setpoints_before_offboard_s=0.0,
@@ -81,8 +85,12 @@ class _Px4(Autopilot):
 
 PX4 = _Px4(
     name="PX4",
-    modes={Mode.OFFBOARD: PX4_MODES["OFFBOARD"], Mode.HOLD: PX4_MODES["AUTO.LOITER"],
-           Mode.BRAKE: PX4_MODES["AUTO.LOITER"], Mode.LAND: PX4_MODES["AUTO.LAND"]},
+    modes={
+        Mode.OFFBOARD: PX4_MODES["OFFBOARD"],
+        Mode.HOLD: PX4_MODES["AUTO.LOITER"],
+        Mode.BRAKE: PX4_MODES["AUTO.LOITER"],
+        Mode.LAND: PX4_MODES["AUTO.LAND"],
+    },
     mode_names={key: name for name, key in PX4_MODES.items()},
     takeoff_by_command=False,
     setpoints_before_offboard_s=1.0,

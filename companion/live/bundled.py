@@ -42,22 +42,50 @@ _VEHICLE_LINE = re.compile(r"^vehicle sysid=(?P<sysid>\d+) name=(?P<name>\S+) po
 class BundledSim:
     """A running sim_bridge child; ``urls`` maps vehicle name to its connection string."""
 
-    def __init__(self, mission_path: Path, report_path: Path, *, speedup: float = 1.0,
-                 personality: str = "ardupilot", extra_args: list[str] | None = None,
-                 start_timeout_s: float | None = 30.0, log_path: Path | None = None,
-                 network: str | None = None) -> None:
+    def __init__(
+        self,
+        mission_path: Path,
+        report_path: Path,
+        *,
+        speedup: float = 1.0,
+        personality: str = "ardupilot",
+        extra_args: list[str] | None = None,
+        start_timeout_s: float | None = 30.0,
+        log_path: Path | None = None,
+        network: str | None = None,
+    ) -> None:
         """Start the child; with ``start_timeout_s`` None, ``wait_ready`` must follow
         (several simulators start together)."""
         self.report_path = Path(report_path)
         self.network = network
-        cmd = [sys.executable, "-m", "sim_bridge", "--mission", str(mission_path), "--base-port", "0",
-               "--personality", personality, "--speedup", f"{speedup:g}", "--report", str(self.report_path),
-               *(["--network", network] if network is not None else []), *(extra_args or [])]
+        cmd = [
+            sys.executable,
+            "-m",
+            "sim_bridge",
+            "--mission",
+            str(mission_path),
+            "--base-port",
+            "0",
+            "--personality",
+            personality,
+            "--speedup",
+            f"{speedup:g}",
+            "--report",
+            str(self.report_path),
+            *(["--network", network] if network is not None else []),
+            *(extra_args or []),
+        ]
         self.cmd = cmd
         self._stderr = open(log_path, "wb") if log_path is not None else subprocess.DEVNULL
         try:
-            self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=self._stderr, stdin=subprocess.DEVNULL,
-                                         start_new_session=True, preexec_fn=_die_with_parent(os.getpid()))
+            self.proc = subprocess.Popen(
+                cmd,
+                stdout=subprocess.PIPE,
+                stderr=self._stderr,
+                stdin=subprocess.DEVNULL,
+                start_new_session=True,
+                preexec_fn=_die_with_parent(os.getpid()),
+            )
         except OSError as exc:
             raise LinkError(f"cannot start the bundled simulator: {exc.strerror or exc}") from None
         self.urls: dict[str, str] = {}
@@ -87,8 +115,9 @@ class BundledSim:
             chunk = os.read(self.proc.stdout.fileno(), 4096)
             if not chunk:
                 code = self.proc.wait(timeout=5)
-                raise LinkError(f"the bundled simulator exited with code {code} before 'ready' "
-                                f"(command: {' '.join(self.cmd)})")
+                raise LinkError(
+                    f"the bundled simulator exited with code {code} before 'ready' (command: {' '.join(self.cmd)})"
+                )
             buf += chunk
             *lines, buf = buf.split(b"\n")
             for raw in lines:
@@ -130,18 +159,33 @@ class BundledFleet:
     network (a mission without networks: one), started together. ``urls``: vehicle name ->
     connection string; ``networks``: connection string -> network (Runtime's mapping)."""
 
-    def __init__(self, mission: Mission, mission_path: Path, out_dir: Path, *, speedup: float = 1.0,
-                 personality: str = "ardupilot", extra_args: list[str] | None = None,
-                 start_timeout_s: float = 60.0) -> None:
+    def __init__(
+        self,
+        mission: Mission,
+        mission_path: Path,
+        out_dir: Path,
+        *,
+        speedup: float = 1.0,
+        personality: str = "ardupilot",
+        extra_args: list[str] | None = None,
+        start_timeout_s: float = 60.0,
+    ) -> None:
         out_dir = Path(out_dir)
         self.report_path = out_dir / "sim_report.json"
         self.sims: dict[str | None, BundledSim] = {}
         try:
             for net in [n.name for n in mission.networks] or [None]:
                 suffix = "" if net is None else f"_{net}"
-                self.sims[net] = BundledSim(mission_path, out_dir / f"sim_report{suffix}.json", speedup=speedup,
-                                            personality=personality, extra_args=extra_args, start_timeout_s=None,
-                                            log_path=out_dir / f"sim{suffix}.log", network=net)
+                self.sims[net] = BundledSim(
+                    mission_path,
+                    out_dir / f"sim_report{suffix}.json",
+                    speedup=speedup,
+                    personality=personality,
+                    extra_args=extra_args,
+                    start_timeout_s=None,
+                    log_path=out_dir / f"sim{suffix}.log",
+                    network=net,
+                )
             deadline = time.monotonic() + start_timeout_s
             for sim in self.sims.values():
                 sim.wait_ready(max(0.1, deadline - time.monotonic()))
@@ -187,16 +231,32 @@ def merge_reports(reports: dict[str | None, dict[str, Any]]) -> dict[str, Any]:
     return {
         "collisions": sum(r.get("collisions", 0) for r in got.values()),
         "collision_events": [{**e, "network": net} for net, r in got.items() for e in r.get("collision_events", [])],
-        "min_separation_m": least("min_separation_m"), "min_obstacle_clearance_m": least("min_obstacle_clearance_m"),
-        "per_vehicle": {name: {**v, "network": net} for net, r in got.items()
-                        for name, v in r.get("per_vehicle", {}).items()},
-        "counters": dict(counters), "sim_time_s": least("sim_time_s"), "personality": first.get("personality"),
+        "min_separation_m": least("min_separation_m"),
+        "min_obstacle_clearance_m": least("min_obstacle_clearance_m"),
+        "per_vehicle": {
+            name: {**v, "network": net} for net, r in got.items() for name, v in r.get("per_vehicle", {}).items()
+        },
+        "counters": dict(counters),
+        "sim_time_s": least("sim_time_s"),
+        "personality": first.get("personality"),
         "max_lag_s": max(r.get("max_lag_s", 0.0) for r in got.values()),
         "cpu_s": round(sum(r.get("cpu_s", 0.0) for r in got.values()), 3),
         "signing": {name: v for r in got.values() for name, v in r.get("signing", {}).items()},
-        "networks": {net: {k: r.get(k) for k in ("collisions", "min_separation_m", "min_obstacle_clearance_m",
-                                                 "sim_time_s", "max_lag_s", "cpu_s")}
-                     | {"vehicles": len(r.get("per_vehicle", {}))} for net, r in got.items()},
+        "networks": {
+            net: {
+                k: r.get(k)
+                for k in (
+                    "collisions",
+                    "min_separation_m",
+                    "min_obstacle_clearance_m",
+                    "sim_time_s",
+                    "max_lag_s",
+                    "cpu_s",
+                )
+            }
+            | {"vehicles": len(r.get("per_vehicle", {}))}
+            for net, r in got.items()
+        },
         "missing": sorted(str(net) for net in reports if net not in got),
         "ground_truth": "pairs within each network (each simulator sees its own network's vehicles)",
     }
@@ -225,6 +285,10 @@ def fold_report(report: dict[str, Any]) -> dict[str, Any]:
     """The simulator report's safety figures as summary keys (sim_*), plus the full report."""
     if not report:
         return {"sim_report": None}
-    return {"sim_collisions": report.get("collisions"), "sim_min_separation_m": report.get("min_separation_m"),
-            "sim_min_obstacle_clearance_m": report.get("min_obstacle_clearance_m"),
-            "sim_time_s": report.get("sim_time_s"), "sim_report": report}
+    return {
+        "sim_collisions": report.get("collisions"),
+        "sim_min_separation_m": report.get("min_separation_m"),
+        "sim_min_obstacle_clearance_m": report.get("min_obstacle_clearance_m"),
+        "sim_time_s": report.get("sim_time_s"),
+        "sim_report": report,
+    }

@@ -107,8 +107,9 @@ class MissionClock:
         fresh = {k: tr for k, tr in self._tracks.items() if self.rate * (wall - tr.wall_s) <= SOURCE_AGE_S}
         self._sources_cache = fresh or dict(self._tracks)
         # fresh ones age out, in order; stale ones come back only with a sample (_join)
-        self._sources_until = (min(tr.wall_s for tr in fresh.values()) + SOURCE_AGE_S / self.rate
-                               if fresh else float("inf"))
+        self._sources_until = (
+            min(tr.wall_s for tr in fresh.values()) + SOURCE_AGE_S / self.rate if fresh else float("inf")
+        )
         self._now_wall = -float("inf")
         return self._sources_cache
 
@@ -205,8 +206,11 @@ class MissionClock:
             rated = sorted((t.rate, s) for s, t in self._tracks.items() if t.rate is not None)
             self.rate_bound, median = rated[(len(rated) - 1) // 2]
             ref = self._tracks[self._reference] if self._reference is not None else None
-            if ref is None or ref.rate is None or not (self.rate_bound / (1.0 + RATE_TOL) <= ref.rate
-                                                        <= self.rate_bound * (1.0 + RATE_TOL)):
+            if (
+                ref is None
+                or ref.rate is None
+                or not (self.rate_bound / (1.0 + RATE_TOL) <= ref.rate <= self.rate_bound * (1.0 + RATE_TOL))
+            ):
                 self._reference, ref = median, self._tracks[median]  # a clock off the others' hands over
             self.rate = ref.rate if ref.rate is not None else self.rate
 

@@ -47,8 +47,24 @@ def _plain(cls: Any) -> bool:
 FAST_DECODER = FrameDecoder(_layout(cls) for cls in mavlink.mavlink_map.values() if _plain(cls))
 SETPOINT_ENCODER = FrameEncoder(_layout(mavlink.MAVLink_set_position_target_local_ned_message))
 # the wire order Link.send_setpoint builds its rows in; pymavlink's must match
-SETPOINT_WIRE_ORDER = ("time_boot_ms", "x", "y", "z", "vx", "vy", "vz", "afx", "afy", "afz", "yaw", "yaw_rate",
-                       "type_mask", "target_system", "target_component", "coordinate_frame")
+SETPOINT_WIRE_ORDER = (
+    "time_boot_ms",
+    "x",
+    "y",
+    "z",
+    "vx",
+    "vy",
+    "vz",
+    "afx",
+    "afy",
+    "afz",
+    "yaw",
+    "yaw_rate",
+    "type_mask",
+    "target_system",
+    "target_component",
+    "coordinate_frame",
+)
 SETPOINT_FAST = SETPOINT_ENCODER.layout.fieldnames == SETPOINT_WIRE_ORDER
 CONNECTION_FORMS = "udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT or serial:DEVICE[:BAUD]"
 _HOST_PORT = re.compile(r"^(?P<host>[A-Za-z0-9_.\-]+|\[[0-9a-fA-F:]+\]):(?P<port>\d{1,5})$")
@@ -83,7 +99,9 @@ def parse_connection(text: str) -> ConnectionSpec:
         if not sep and "," in body:
             device, _, baud = body.rpartition(",")
         if not device:
-            raise ConnectionStringError(f"bad connection string {text!r}: serial needs a device, e.g. serial:/dev/ttyUSB0:57600")
+            raise ConnectionStringError(
+                f"bad connection string {text!r}: serial needs a device, e.g. serial:/dev/ttyUSB0:57600"
+            )
         if baud and (not baud.isdigit() or int(baud) <= 0):
             raise ConnectionStringError(f"bad connection string {text!r}: baud must be a positive integer")
         return ConnectionSpec("serial", device, int(baud) if baud else 57600)
@@ -201,9 +219,17 @@ class Link:
     ``counters`` and goes to ``log`` (events.log). Each (own sysid, own compid) has its
     own sender, whose sequence number advances by one per packet as MAVLink specifies."""
 
-    def __init__(self, url: str, tlog: Tlog | None = None, source_system: int = 255,
-                 source_component: int = GCS_COMPONENT_ID, *, sign: LinkSigning | None = None,
-                 log: Callable[[str], None] = lambda s: None, wall_unix: Callable[[], float] = time.time) -> None:
+    def __init__(
+        self,
+        url: str,
+        tlog: Tlog | None = None,
+        source_system: int = 255,
+        source_component: int = GCS_COMPONENT_ID,
+        *,
+        sign: LinkSigning | None = None,
+        log: Callable[[str], None] = lambda s: None,
+        wall_unix: Callable[[], float] = time.time,
+    ) -> None:
         self.url = url
         self.spec = parse_connection(url)
         self.tlog = tlog
@@ -280,11 +306,13 @@ class Link:
         """The signing verdict of a decoded frame, counted and logged to the tlog; None when
         it is dropped (wrongly signed, replayed, or unsigned where signing is required)."""
         verdict = self._verdict(raw)
-        if verdict in ("bad_signature", "replayed") or (verdict == "unsigned" and self.signing is not None
-                                                        and self.signing.require):
+        if verdict in ("bad_signature", "replayed") or (
+            verdict == "unsigned" and self.signing is not None and self.signing.require
+        ):
             kind = "unsigned" if verdict == "unsigned" else verdict
-            self._error(f"{kind}_dropped",
-                        f"{kind.replace('_', ' ')} {name} from sysid {sysid} compid {compid} dropped")
+            self._error(
+                f"{kind}_dropped", f"{kind.replace('_', ' ')} {name} from sysid {sysid} compid {compid} dropped"
+            )
             return None
         self.counters["received"] += 1
         if self.tlog is not None:
@@ -344,9 +372,24 @@ class Link:
             self.send(batch.outgoing(i), peer)
             return
         mav = self.sender()
-        buf = SETPOINT_ENCODER.encode((batch.time_boot_ms, 0.0, 0.0, 0.0, *batch.vel_ned_m_s[i],
-                                       *batch.acc_ned_m_s2[i], 0.0, 0.0, batch.type_mask, batch.target_system[i],
-                                       batch.target_component, batch.coordinate_frame), mav.seq, *self.source)
+        buf = SETPOINT_ENCODER.encode(
+            (
+                batch.time_boot_ms,
+                0.0,
+                0.0,
+                0.0,
+                *batch.vel_ned_m_s[i],
+                *batch.acc_ned_m_s2[i],
+                0.0,
+                0.0,
+                batch.type_mask,
+                batch.target_system[i],
+                batch.target_component,
+                batch.coordinate_frame,
+            ),
+            mav.seq,
+            *self.source,
+        )
         mav.seq = (mav.seq + 1) & 0xFF
         if self.transport.write(buf, peer) > 0:
             self.counters["sent"] += 1
@@ -364,8 +407,14 @@ class Link:
             pass
 
 
-def open_links(urls: list[str], tlog: Tlog | None, source_system: int = 255, *,
-               sign: LinkSigning | None = None, log: Callable[[str], None] = lambda s: None) -> dict[str, Link]:
+def open_links(
+    urls: list[str],
+    tlog: Tlog | None,
+    source_system: int = 255,
+    *,
+    sign: LinkSigning | None = None,
+    log: Callable[[str], None] = lambda s: None,
+) -> dict[str, Link]:
     """One Link per distinct connection string (vehicles sharing a string share the link);
     with signing, the k-th link signs with link id ``sign.link_id + k`` (one stream each)."""
     links: dict[str, Link] = {}

@@ -75,19 +75,28 @@ class PendingCommand:
 class CommandTracker:
     """Commands in flight. ``send(vehicle, message)`` transmits; ``now()`` is wall seconds."""
 
-    def __init__(self, send: Callable[[VehicleState, Outgoing], None], now: Callable[[], float],
-                 log: Callable[[str], None] = lambda s: None) -> None:
+    def __init__(
+        self,
+        send: Callable[[VehicleState, Outgoing], None],
+        now: Callable[[], float],
+        log: Callable[[str], None] = lambda s: None,
+    ) -> None:
         self._send, self._now, self._log = send, now, log
         self._active: dict[tuple, PendingCommand] = {}  # (vehicle key, command id) -> in flight
         self._queued: dict[tuple, deque[PendingCommand]] = {}  # ... -> waiting for it, in order
 
-    def submit(self, vehicle: VehicleState, message: Outgoing, what: str | None = None,
-               timeout_s: float = DEFAULT_TIMEOUT_S, retries: int = DEFAULT_RETRIES) -> PendingCommand:
+    def submit(
+        self,
+        vehicle: VehicleState,
+        message: Outgoing,
+        what: str | None = None,
+        timeout_s: float = DEFAULT_TIMEOUT_S,
+        retries: int = DEFAULT_RETRIES,
+    ) -> PendingCommand:
         """Queue a COMMAND_LONG; it is sent now unless one with the same id is in flight."""
         if message.type != "COMMAND_LONG":
             raise ValueError(f"only COMMAND_LONG is tracked, got {message.type}")
-        pending = PendingCommand(vehicle, message, what or command_name(message.fields["command"]),
-                                 timeout_s, retries)
+        pending = PendingCommand(vehicle, message, what or command_name(message.fields["command"]), timeout_s, retries)
         key = _key(pending)
         if key in self._active:
             self._queued.setdefault(key, deque()).append(pending)
@@ -149,8 +158,13 @@ class CommandTracker:
                     reason = "; ".join(p.vehicle.texts_since(p.texts_at_start)[-2:])
                     if p.in_progress and capped:
                         reason = reason or f"still IN_PROGRESS after {IN_PROGRESS_MAX_S:g} s"
-                    self._finish(p, None, CommandError(p.vehicle.name, p.what, "TIMEOUT",
-                                                       reason or f"no COMMAND_ACK after {p.attempts} tries"))
+                    self._finish(
+                        p,
+                        None,
+                        CommandError(
+                            p.vehicle.name, p.what, "TIMEOUT", reason or f"no COMMAND_ACK after {p.attempts} tries"
+                        ),
+                    )
 
     def cancel_all(self, why: str = "cancelled") -> list[PendingCommand]:
         """Stop every command in flight or queued (no more resends); each ends with a

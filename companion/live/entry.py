@@ -24,31 +24,79 @@ from formation.mission import Mission
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("live MAVLink run (without --offline)")
-    g.add_argument("--connect", action="append", default=[], metavar="NAME=URL",
-                   help="connection of a mission vehicle (overrides the mission's), e.g. "
-                        "leader=tcp:127.0.0.1:5760; several vehicles may share one URL")
-    g.add_argument("--sim-speedup", type=float, default=1.0, metavar="K",
-                   help="bundled simulator only: run it K times faster than real time (default 1)")
-    g.add_argument("--sim-personality", choices=("ardupilot", "px4"), default="ardupilot",
-                   help="bundled simulator only: autopilot it imitates (default ardupilot)")
-    g.add_argument("--sim-arg", action="append", default=[], metavar="ARG",
-                   help="bundled simulator only: extra sim-bridge arguments, e.g. --sim-arg='--home-spread-m 200'")
-    g.add_argument("--connect-timeout", type=float, default=15.0, metavar="S",
-                   help="wall seconds to wait for every vehicle's heartbeat (default 15)")
-    g.add_argument("--ready-timeout", type=float, default=120.0, metavar="S",
-                   help="seconds (vehicle time) to wait for pre-arm readiness and arming (default 120)")
-    g.add_argument("--gcs-sysid", type=int, default=255, metavar="ID",
-                   help="the companion's own MAVLink system id (default 255, ArduPilot's SYSID_MYGCS)")
-    g.add_argument("--signing-key", metavar="FILE",
-                   help="MAVLink 2 signing: sign everything sent and check what comes in with this key (a file of "
-                        "64 hex digits or a passphrase); overrides the mission's signing section")
-    g.add_argument("--allow-unsigned", action="store_true",
-                   help="with a signing key: take unsigned messages too (wrongly signed ones are still dropped)")
-    g.add_argument("--forward", action="append", default=[], metavar="URL",
-                   help="relay every vehicle's telemetry to a ground station, e.g. udpout:127.0.0.1:14550 for "
-                        "QGroundControl (repeatable); read-only unless --forward-commands")
-    g.add_argument("--forward-commands", action="store_true",
-                   help="pass messages from the --forward links to the vehicle they target (take-over by the GCS)")
+    g.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="NAME=URL",
+        help="connection of a mission vehicle (overrides the mission's), e.g. "
+        "leader=tcp:127.0.0.1:5760; several vehicles may share one URL",
+    )
+    g.add_argument(
+        "--sim-speedup",
+        type=float,
+        default=1.0,
+        metavar="K",
+        help="bundled simulator only: run it K times faster than real time (default 1)",
+    )
+    g.add_argument(
+        "--sim-personality",
+        choices=("ardupilot", "px4"),
+        default="ardupilot",
+        help="bundled simulator only: autopilot it imitates (default ardupilot)",
+    )
+    g.add_argument(
+        "--sim-arg",
+        action="append",
+        default=[],
+        metavar="ARG",
+        help="bundled simulator only: extra sim-bridge arguments, e.g. --sim-arg='--home-spread-m 200'",
+    )
+    g.add_argument(
+        "--connect-timeout",
+        type=float,
+        default=15.0,
+        metavar="S",
+        help="wall seconds to wait for every vehicle's heartbeat (default 15)",
+    )
+    g.add_argument(
+        "--ready-timeout",
+        type=float,
+        default=120.0,
+        metavar="S",
+        help="seconds (vehicle time) to wait for pre-arm readiness and arming (default 120)",
+    )
+    g.add_argument(
+        "--gcs-sysid",
+        type=int,
+        default=255,
+        metavar="ID",
+        help="the companion's own MAVLink system id (default 255, ArduPilot's SYSID_MYGCS)",
+    )
+    g.add_argument(
+        "--signing-key",
+        metavar="FILE",
+        help="MAVLink 2 signing: sign everything sent and check what comes in with this key (a file of "
+        "64 hex digits or a passphrase); overrides the mission's signing section",
+    )
+    g.add_argument(
+        "--allow-unsigned",
+        action="store_true",
+        help="with a signing key: take unsigned messages too (wrongly signed ones are still dropped)",
+    )
+    g.add_argument(
+        "--forward",
+        action="append",
+        default=[],
+        metavar="URL",
+        help="relay every vehicle's telemetry to a ground station, e.g. udpout:127.0.0.1:14550 for "
+        "QGroundControl (repeatable); read-only unless --forward-commands",
+    )
+    g.add_argument(
+        "--forward-commands",
+        action="store_true",
+        help="pass messages from the --forward links to the vehicle they target (take-over by the GCS)",
+    )
     g.add_argument("--no-status", action="store_true", help="no live status display (events still logged)")
     g.add_argument("--no-accel-ff", action="store_true", help="send velocity setpoints without acceleration")
 
@@ -56,8 +104,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def connections(mission: Mission, overrides: list[str]) -> dict[str, str | None]:
     """Vehicle name -> connection string (mission's, or its network's first, overridden by --connect)."""
     first = {n.name: n.connections[0] if n.connections else None for n in mission.networks}
-    urls: dict[str, str | None] = {v.name: v.connection if v.network is None else first[v.network]
-                                   for v in mission.vehicles}
+    urls: dict[str, str | None] = {
+        v.name: v.connection if v.network is None else first[v.network] for v in mission.vehicles
+    }
     for net in mission.networks:
         for url in net.connections:
             try:
@@ -69,8 +118,7 @@ def connections(mission: Mission, overrides: list[str]) -> dict[str, str | None]
         if not sep or not name or not url:
             raise ConnectionStringError(f"--connect {item!r}: expected NAME=URL")
         if name not in urls:
-            raise ConnectionStringError(f"--connect {item!r}: no vehicle named {name!r} "
-                                        f"(vehicles: {', '.join(urls)})")
+            raise ConnectionStringError(f"--connect {item!r}: no vehicle named {name!r} (vehicles: {', '.join(urls)})")
         urls[name] = url
     for name, url in urls.items():
         if url is not None:
@@ -89,8 +137,10 @@ def network_links(mission: Mission, urls: dict[str, str | None]) -> dict[str, st
         url = urls[v.name]
         if v.network is not None and url is not None:
             if out.setdefault(url, v.network) != v.network:
-                raise ConnectionStringError(f"--connect {v.name}={url}: that connection is network {out[url]}'s, "
-                                            f"and {v.name} is on network {v.network}")
+                raise ConnectionStringError(
+                    f"--connect {v.name}={url}: that connection is network {out[url]}'s, "
+                    f"and {v.name} is on network {v.network}"
+                )
     return out
 
 
@@ -104,8 +154,10 @@ def run_live(mission: Mission, mission_path: Path, args: argparse.Namespace, out
     sign, key_path = signing_of(mission, mission_path, args.signing_key, args.allow_unsigned)
     missing = [n for n, u in urls.items() if u is None]
     if missing and len(missing) < len(urls):
-        raise ConnectionStringError(f"vehicle {missing[0]} has no connection: give it one in the mission or with "
-                                    f"--connect {missing[0]}=URL (or give none to fly the bundled simulator)")
+        raise ConnectionStringError(
+            f"vehicle {missing[0]} has no connection: give it one in the mission or with "
+            f"--connect {missing[0]}=URL (or give none to fly the bundled simulator)"
+        )
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     trap = SignalTrap().install()  # before the simulator starts: a Ctrl-C from here on ends in the safe stop
@@ -131,8 +183,10 @@ def check_forward(urls: list[str], commands: bool, networks: int = 0) -> None:
     if commands and not urls:
         raise ConnectionStringError("--forward-commands: needs at least one --forward URL")
     if commands and networks > 1:  # a ground station speaks one id space: its command would reach several vehicles
-        raise ConnectionStringError(f"--forward-commands: the mission's vehicles are on {networks} networks, whose "
-                                    f"system ids repeat; a ground station's command could reach several vehicles")
+        raise ConnectionStringError(
+            f"--forward-commands: the mission's vehicles are on {networks} networks, whose "
+            f"system ids repeat; a ground station's command could reach several vehicles"
+        )
 
 
 def signing_of(mission: Mission, mission_path: Path | None, key_file: str | None, allow_unsigned: bool):
@@ -169,13 +223,20 @@ def check_gcs_sysid(mission: Mission, gcs_sysid: int) -> None:
         raise ConnectionStringError(f"--gcs-sysid {gcs_sysid}: a mission vehicle has that system id")
 
 
-def _start_sim(mission: Mission, mission_path: Path, args: argparse.Namespace, out_dir: Path,
-               urls: dict[str, str | None], signed: list[str] | None = None):
+def _start_sim(
+    mission: Mission,
+    mission_path: Path,
+    args: argparse.Namespace,
+    out_dir: Path,
+    urls: dict[str, str | None],
+    signed: list[str] | None = None,
+):
     from companion.live.bundled import BundledFleet
 
     extra = [a for item in args.sim_arg for a in shlex.split(item)] + (signed or [])
-    sim = BundledFleet(mission, mission_path, out_dir, speedup=args.sim_speedup, personality=args.sim_personality,
-                       extra_args=extra)
+    sim = BundledFleet(
+        mission, mission_path, out_dir, speedup=args.sim_speedup, personality=args.sim_personality, extra_args=extra
+    )
     for name in urls:
         if name not in sim.urls:
             sim.stop()
@@ -183,16 +244,33 @@ def _start_sim(mission: Mission, mission_path: Path, args: argparse.Namespace, o
     return sim
 
 
-def _fly(mission: Mission, mission_path: Path, args: argparse.Namespace, out_dir: Path, urls: dict[str, str],
-         sim, trap, sign=None, networks: dict[str, str] | None = None) -> int:
+def _fly(
+    mission: Mission,
+    mission_path: Path,
+    args: argparse.Namespace,
+    out_dir: Path,
+    urls: dict[str, str],
+    sim,
+    trap,
+    sign=None,
+    networks: dict[str, str] | None = None,
+) -> int:
     from companion.cli import print_summary
     from companion.live.bundled import fold_report
     from companion.live.runner import LiveOptions, LiveRun
 
-    options = LiveOptions(apf_method=args.apf, connect_timeout_s=args.connect_timeout,
-                          ready_timeout_s=args.ready_timeout, status=not args.no_status,
-                          accel_ff=not args.no_accel_ff, figures=not args.no_figures, gcs_sysid=args.gcs_sysid,
-                          signing=sign, forward=tuple(args.forward), forward_commands=args.forward_commands)
+    options = LiveOptions(
+        apf_method=args.apf,
+        connect_timeout_s=args.connect_timeout,
+        ready_timeout_s=args.ready_timeout,
+        status=not args.no_status,
+        accel_ff=not args.no_accel_ff,
+        figures=not args.no_figures,
+        gcs_sysid=args.gcs_sysid,
+        signing=sign,
+        forward=tuple(args.forward),
+        forward_commands=args.forward_commands,
+    )
     finalize = (lambda: fold_report(sim.stop())) if sim is not None else None
     run = LiveRun(mission, mission_path, urls, out_dir, options, finalize, signals=trap, networks=networks)
     code, summary = run.run()

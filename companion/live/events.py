@@ -30,8 +30,13 @@ class EventLog:
     ``capture_logging``: the standard logging module's records and Python warnings become
     events until :meth:`close` (the live run's log; a process has one at a time)."""
 
-    def __init__(self, path: str | os.PathLike | None, mission_time: Callable[[], float] = lambda: 0.0,
-                 echo: Callable[[str], None] | None = None, capture_logging: bool = False) -> None:
+    def __init__(
+        self,
+        path: str | os.PathLike | None,
+        mission_time: Callable[[], float] = lambda: 0.0,
+        echo: Callable[[str], None] | None = None,
+        capture_logging: bool = False,
+    ) -> None:
         self._fh: TextIO | None = open(path, "w", encoding="utf-8") if path is not None else None
         self.mission_time = mission_time
         self.echo = echo
@@ -83,7 +88,7 @@ class _LoggingBridge(logging.Handler):
 
 
 def short_list(items: Iterable[str], limit: int = LISTED) -> str:
-    """"a, b, c" for a few items; the first ``limit`` and "and K more" for a fleet."""
+    """ "a, b, c" for a few items; the first ``limit`` and "and K more" for a fleet."""
     items = list(items)
     if len(items) <= limit:
         return ", ".join(items)

@@ -48,8 +48,9 @@ class FrameDecoder:
     ``decode(data)`` -> (name, sysid, compid, fields), or None for the general parser."""
 
     def __init__(self, layouts: Iterable[Layout]) -> None:
-        self._by_id = {lay.msg_id: (lay.name, struct.Struct(lay.fmt), bytes([lay.crc_extra]), lay.fieldnames)
-                       for lay in layouts}
+        self._by_id = {
+            lay.msg_id: (lay.name, struct.Struct(lay.fmt), bytes([lay.crc_extra]), lay.fieldnames) for lay in layouts
+        }
 
     def decode(self, data: bytes) -> tuple[str, int, int, dict[str, Any]] | None:
         n = len(data)

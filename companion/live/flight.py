@@ -80,10 +80,20 @@ class ControlLoop:
     mode: HOVER (zero velocity: the stream PX4 needs before OFFBOARD), CLIMB (vertical
     only, to the group altitude: PX4 take-off) or FORMATION (control_step)."""
 
-    def __init__(self, rt: Runtime, crew: Crew, plan: FormationPlan, dt_s: float, *, stale_s: float = 1.0,
-                 release_s: float = 3.0, accel_ff: bool = True,
-                 on_tick: Callable[[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
-                 log: Callable[[str], None] = lambda s: None, timing: PhaseTiming | None = None) -> None:
+    def __init__(
+        self,
+        rt: Runtime,
+        crew: Crew,
+        plan: FormationPlan,
+        dt_s: float,
+        *,
+        stale_s: float = 1.0,
+        release_s: float = 3.0,
+        accel_ff: bool = True,
+        on_tick: Callable[[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
+        log: Callable[[str], None] = lambda s: None,
+        timing: PhaseTiming | None = None,
+    ) -> None:
         self.rt, self.crew, self.plan, self.dt_s = rt, crew, plan, dt_s
         self.plan_origin = crew.vehicles[0].origin if crew.vehicles else None
         self.stale_s, self.release_s, self.accel_ff = stale_s, release_s, accel_ff
@@ -146,8 +156,9 @@ class ControlLoop:
             since = self._left_mode_since.setdefault(v.name, now)
             if now - since >= 1.0:
                 what = self.crew.ap(v).mode_name(v.custom_mode) + ("" if v.armed else ", disarmed")
-                self.release(v, f"left {self.crew.ap(v).wanted_name(Mode.OFFBOARD)} by itself (now {what})",
-                             command=False)
+                self.release(
+                    v, f"left {self.crew.ap(v).wanted_name(Mode.OFFBOARD)} by itself (now {what})", command=False
+                )
 
     def release(self, v: VehicleState, why: str, command: bool = True) -> None:
         """Take a vehicle out of the formation (it stays an obstacle for the others)."""
@@ -161,7 +172,8 @@ class ControlLoop:
     def _brake(self, v: VehicleState) -> None:
         ap = self.crew.ap(v)
         self._brake_wanted[v.name] = self.rt.commands.submit(
-            v, ap.set_mode(v.sysid, Mode.BRAKE), f"mode {ap.wanted_name(Mode.BRAKE)}", 0.5, 3)
+            v, ap.set_mode(v.sysid, Mode.BRAKE), f"mode {ap.wanted_name(Mode.BRAKE)}", 0.5, 3
+        )
         self._brake_tries[v.name] = self._brake_tries.get(v.name, 0) + 1
 
     def _rebrake(self, fresh: np.ndarray) -> None:
@@ -185,8 +197,7 @@ class ControlLoop:
         if self.pacer.next_t is not None and now < self.pacer.next_t - 1e-6:
             return  # the clock has not reached the samples of tick t yet: none is due (spares an O(N) look per wake-up)
         stale = self.stale_s
-        samples = [v.t_sample_s for v in self.crew.vehicles
-                   if v.t_sample_s is not None and now - v.t_sample_s <= stale]
+        samples = [v.t_sample_s for v in self.crew.vehicles if v.t_sample_s is not None and now - v.t_sample_s <= stale]
         t = self.pacer.due(now, samples)
         if t is None:
             return
@@ -223,8 +234,9 @@ class ControlLoop:
         if self.mode == CLIMB:
             lim = self.plan.limits
             z = np.nan_to_num(pos[:, 2], nan=self.plan.altitude_m.mean())
-            wanted[:, 2] = np.clip(ALTITUDE_GAIN_1_S * (self.plan.altitude_m - z), -lim.max_descent_m_s,
-                                   lim.max_climb_m_s)
+            wanted[:, 2] = np.clip(
+                ALTITUDE_GAIN_1_S * (self.plan.altitude_m - z), -lim.max_descent_m_s, lim.max_climb_m_s
+            )
             wanted[~fresh] = 0.0
         return self._ramp(wanted), np.zeros_like(wanted)
 
@@ -256,8 +268,11 @@ class ControlLoop:
 
     def _send(self, vel_cmd: np.ndarray, acc_cmd: np.ndarray, t: float) -> None:
         """One setpoint to every commanded vehicle not released or excluded, as one batch."""
-        rows = [i for i, v in enumerate(self.crew.vehicles)
-                if v.name in self.commanded and v.name not in self.released and v.name not in self.excluded]
+        rows = [
+            i
+            for i, v in enumerate(self.crew.vehicles)
+            if v.name in self.commanded and v.name not in self.released and v.name not in self.excluded
+        ]
         if not rows:
             return
         vel_ned = enu_to_ned(vel_cmd[rows])

@@ -81,5 +81,8 @@ class Forwarder:
             link.close()
 
     def report(self) -> dict:
-        return {"links": {url: dict(getattr(link, "counters", {})) for url, link in self.links.items()},
-                **dict(self.counters), "dead": dict(self.dead)}
+        return {
+            "links": {url: dict(getattr(link, "counters", {})) for url, link in self.links.items()},
+            **dict(self.counters),
+            "dead": dict(self.dead),
+        }

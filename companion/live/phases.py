@@ -25,7 +25,10 @@ from companion.live.vehicle_state import VehicleState
 # message -> interval (s); GLOBAL_POSITION_INT's comes from the control period. Status at 1 Hz,
 # as the heartbeat: readiness and the landed state need no more, and a fleet's links carry positions first
 STREAMS_S = {
-    MsgId.SYS_STATUS: 1.0, MsgId.GPS_RAW_INT: 1.0, MsgId.EXTENDED_SYS_STATE: 1.0, MsgId.HOME_POSITION: 2.0,
+    MsgId.SYS_STATUS: 1.0,
+    MsgId.GPS_RAW_INT: 1.0,
+    MsgId.EXTENDED_SYS_STATE: 1.0,
+    MsgId.HOME_POSITION: 2.0,
 }
 ARDUPILOT_ONLY_STREAMS_S = {MsgId.EKF_STATUS_REPORT: 1.0}
 PREARM_STREAMS = (MsgId.SYS_STATUS, MsgId.GPS_RAW_INT, MsgId.EKF_STATUS_REPORT, MsgId.HOME_POSITION)
@@ -54,22 +57,26 @@ def connect(rt: Runtime, vehicles: list[VehicleState], timeout_s: float) -> dict
     ok = rt.wait_until(lambda: all(v.heartbeats > 0 for v in vehicles), timeout_s, wall=True)
     if not ok:
         missing = [v for v in vehicles if v.heartbeats == 0]
-        names = short_list(f"{v.name} (sysid {v.sysid}{rt.router.on_network(v.network)}) on {rt.urls[v.name]}"
-                           for v in missing)
+        names = short_list(
+            f"{v.name} (sysid {v.sysid}{rt.router.on_network(v.network)}) on {rt.urls[v.name]}" for v in missing
+        )
         raise HeartbeatTimeout(f"no heartbeat from {names} within {timeout_s:g} s{check_unexpected(rt)}")
     out = {}
     alike: dict[str, list[str]] = {}  # a fleet: one line per kind of vehicle, not one per vehicle
     for v in vehicles:
         ap = for_heartbeat(v.autopilot)
         if ap is None:
-            raise HeartbeatTimeout(f"vehicle {v.name} (sysid {v.sysid}) reports autopilot {v.autopilot}: "
-                                   f"only ArduPilot ({int(MavAutopilot.ARDUPILOTMEGA)}) and PX4 "
-                                   f"({int(MavAutopilot.PX4)}) are supported")
+            raise HeartbeatTimeout(
+                f"vehicle {v.name} (sysid {v.sysid}) reports autopilot {v.autopilot}: "
+                f"only ArduPilot ({int(MavAutopilot.ARDUPILOTMEGA)}) and PX4 "
+                f"({int(MavAutopilot.PX4)}) are supported"
+            )
         out[v.name] = ap
         state = f"{ap.name}, mode {ap.mode_name(v.custom_mode)}, {'armed' if v.armed else 'disarmed'}"
         if len(vehicles) <= LISTED:
-            rt.events.log(f"{v.name}: sysid {v.sysid}{rt.router.on_network(v.network)}, {state}, "
-                          f"on {rt.link_of(v).url}")
+            rt.events.log(
+                f"{v.name}: sysid {v.sysid}{rt.router.on_network(v.network)}, {state}, on {rt.link_of(v).url}"
+            )
         else:
             alike.setdefault(state, []).append(f"{v.name} ({v.sysid}{rt.router.on_network(v.network)})")
     for state, names in alike.items():
@@ -88,8 +95,13 @@ def request_streams(rt: Runtime, crew: Crew, position_interval_s: float, airborn
         if airborne:
             streams.update({m: AIRBORNE_PREARM_S for m in PREARM_STREAMS if m in streams})
         for msg_id, interval in streams.items():
-            items.append((v, messages.set_message_interval(v.sysid, 1, int(msg_id), interval),
-                          f"SET_MESSAGE_INTERVAL {msg_id.name}"))
+            items.append(
+                (
+                    v,
+                    messages.set_message_interval(v.sysid, 1, int(msg_id), interval),
+                    f"SET_MESSAGE_INTERVAL {msg_id.name}",
+                )
+            )
     results = rt.run_commands(items, raise_errors=False)
     for p in results:
         if p.error is None:
@@ -137,13 +149,22 @@ def set_modes(rt: Runtime, vehicles: list[VehicleState], crew: Crew, mode: Mode,
         if not ok:
             bad = [v for v in vehicles if not crew.ap(v).is_mode(v.custom_mode, mode)]
             v = bad[0]
-            raise CommandError(v.name, f"mode {crew.ap(v).wanted_name(mode)}", "NOT APPLIED",
-                               f"heartbeat still shows {crew.ap(v).mode_name(v.custom_mode)}")
+            raise CommandError(
+                v.name,
+                f"mode {crew.ap(v).wanted_name(mode)}",
+                "NOT APPLIED",
+                f"heartbeat still shows {crew.ap(v).mode_name(v.custom_mode)}",
+            )
     return pending
 
 
-def arm_all(rt: Runtime, vehicles: list[VehicleState], timeout_s: float, retry_s: float,
-            on_armed: Callable[[VehicleState], None]) -> None:
+def arm_all(
+    rt: Runtime,
+    vehicles: list[VehicleState],
+    timeout_s: float,
+    retry_s: float,
+    on_armed: Callable[[VehicleState], None],
+) -> None:
     """Arm every vehicle, retrying refusals every ``retry_s`` mission seconds until
     ``timeout_s``; ``on_armed(v)`` runs as soon as each one is armed (take off promptly)."""
     expired = rt.expiry(timeout_s - retry_s)  # a retry must fit before the time-out
@@ -161,8 +182,9 @@ def arm_all(rt: Runtime, vehicles: list[VehicleState], timeout_s: float, retry_s
         todo = [v for v, _ in failed]
         if not todo:
             return
-        retryable = all(e is not None and e.result in ("TEMPORARILY_REJECTED", "FAILED", "DENIED", "TIMEOUT")
-                        for _, e in failed)
+        retryable = all(
+            e is not None and e.result in ("TEMPORARILY_REJECTED", "FAILED", "DENIED", "TIMEOUT") for _, e in failed
+        )
         if expired() or not retryable:
             raise failed[0][1]
         rt.events.log("arming refused, retrying: " + "; ".join(str(e) for _, e in failed))
@@ -178,8 +200,9 @@ def takeoff_altitude_m(v: VehicleState, ap: Autopilot, altitude_m: float, origin
     return max(1.0, target_amsl - home)
 
 
-def check_ground_heights(crew: Crew, altitude_m, origin_alt_m: float, log: Callable[[str], None],
-                         min_clearance_m: float = 2.0) -> None:
+def check_ground_heights(
+    crew: Crew, altitude_m, origin_alt_m: float, log: Callable[[str], None], min_clearance_m: float = 2.0
+) -> None:
     """Refuse a take-off whose group altitude (metres above the mission origin) would put a
     vehicle less than ``min_clearance_m`` above its own home: origin.alt_m is probably not
     the site's ground altitude AMSL."""
@@ -188,10 +211,12 @@ def check_ground_heights(crew: Crew, altitude_m, origin_alt_m: float, log: Calla
             continue
         ground_m = v.home_alt_amsl_m - origin_alt_m
         if altitude_m[v.index] - ground_m < min_clearance_m:
-            raise NotReadyError(f"vehicle {v.name}: its home is {ground_m:.1f} m above the mission origin, so the "
-                                f"group altitude {altitude_m[v.index]:g} m is only "
-                                f"{altitude_m[v.index] - ground_m:.1f} m above it; set origin.alt_m to the "
-                                f"site's ground altitude AMSL")
+            raise NotReadyError(
+                f"vehicle {v.name}: its home is {ground_m:.1f} m above the mission origin, so the "
+                f"group altitude {altitude_m[v.index]:g} m is only "
+                f"{altitude_m[v.index] - ground_m:.1f} m above it; set origin.alt_m to the "
+                f"site's ground altitude AMSL"
+            )
         if abs(ground_m) > 5.0:
             log(f"{v.name}: home {ground_m:+.1f} m from the mission origin's altitude")
 
@@ -199,8 +224,9 @@ def check_ground_heights(crew: Crew, altitude_m, origin_alt_m: float, log: Calla
 def check_airborne(crew: Crew) -> None:
     bad = [v for v in crew.commanded if not (v.armed and v.in_air)]
     if bad:
-        names = ", ".join(f"{v.name} ({'armed' if v.armed else 'disarmed'}, "
-                          f"{v.relative_alt_m:.1f} m above home)" for v in bad)
+        names = ", ".join(
+            f"{v.name} ({'armed' if v.armed else 'disarmed'}, {v.relative_alt_m:.1f} m above home)" for v in bad
+        )
         raise NotReadyError(f"mission start is 'airborne' but {names} not flying; use start: ground")
 
 
@@ -215,8 +241,9 @@ def finish(rt: Runtime, crew: Crew, end: str, land_timeout_s: float) -> None:
 def land(rt: Runtime, crew: Crew, vehicles: list[VehicleState], timeout_s: float) -> None:
     airborne = [v for v in vehicles if v.armed]
     rt.run_commands([(v, messages.land(v.sysid), "land") for v in airborne])
-    if not rt.wait_until(lambda: all(not v.armed or v.landed_state == LandedState.ON_GROUND for v in airborne),
-                         timeout_s):
+    if not rt.wait_until(
+        lambda: all(not v.armed or v.landed_state == LandedState.ON_GROUND for v in airborne), timeout_s
+    ):
         names = ", ".join(v.name for v in airborne if v.armed)
         raise NotReadyError(f"{names} still airborne {timeout_s:g} s after the land command")
     still = [v for v in airborne if v.armed]
@@ -224,8 +251,14 @@ def land(rt: Runtime, crew: Crew, vehicles: list[VehicleState], timeout_s: float
         rt.run_commands([(v, messages.arm(v.sysid, armed=False), "disarm") for v in still])
 
 
-def safe_stop(rt: Runtime, crew: Crew | None, vehicles: list[VehicleState], policy: str,
-              log: Callable[[str], None], timeout_s: float = 4.0) -> None:
+def safe_stop(
+    rt: Runtime,
+    crew: Crew | None,
+    vehicles: list[VehicleState],
+    policy: str,
+    log: Callable[[str], None],
+    timeout_s: float = 4.0,
+) -> None:
     """Brake-and-hold (or land, ``policy`` "land") every airborne vehicle heard (the
     autopilot-led leaders too), disarm armed ones on the ground. Commands still in flight
     (mode, arm, take-off retries) are cancelled first. Best effort, bounded, never raises."""
@@ -267,5 +300,18 @@ def safe_stop(rt: Runtime, crew: Crew | None, vehicles: list[VehicleState], poli
         log(f"safe stop interrupted: {type(exc).__name__}: {exc}")
 
 
-__all__ = ["Crew", "connect", "request_streams", "wait_positions", "wait_ready", "set_modes", "arm_all",
-           "takeoff_altitude_m", "check_airborne", "finish", "land", "safe_stop", "NotReadyError"]
+__all__ = [
+    "Crew",
+    "connect",
+    "request_streams",
+    "wait_positions",
+    "wait_ready",
+    "set_modes",
+    "arm_all",
+    "takeoff_altitude_m",
+    "check_airborne",
+    "finish",
+    "land",
+    "safe_stop",
+    "NotReadyError",
+]

@@ -60,8 +60,12 @@ class Bounds:
 
     @classmethod
     def from_limits(cls, limits: VehicleLimits) -> Bounds:
-        return cls(limits.max_speed_m_s + SPEED_MARGIN_M_S, limits.max_climb_m_s + SPEED_MARGIN_M_S,
-                   limits.max_descent_m_s + SPEED_MARGIN_M_S, limits.max_accel_m_s2 + ACCEL_MARGIN_M_S2)
+        return cls(
+            limits.max_speed_m_s + SPEED_MARGIN_M_S,
+            limits.max_climb_m_s + SPEED_MARGIN_M_S,
+            limits.max_descent_m_s + SPEED_MARGIN_M_S,
+            limits.max_accel_m_s2 + ACCEL_MARGIN_M_S2,
+        )
 
 
 @dataclass(frozen=True)
@@ -92,8 +96,13 @@ def check_velocity(vel_enu_m_s: Iterable[float], bounds: Bounds) -> Rejection | 
     return None
 
 
-def check_jump(dpos_enu_m: Iterable[float], vel0_enu_m_s: Iterable[float], vel1_enu_m_s: Iterable[float],
-               dt_s: float, bounds: Bounds) -> Rejection | None:
+def check_jump(
+    dpos_enu_m: Iterable[float],
+    vel0_enu_m_s: Iterable[float],
+    vel1_enu_m_s: Iterable[float],
+    dt_s: float,
+    bounds: Bounds,
+) -> Rejection | None:
     """A displacement ``dpos_enu_m`` (3 metres) over ``dt_s`` that a vehicle within the
     bounds could make, given the velocities reported at both ends (see the module docstring).
     Plain floats: this runs for every sample."""
@@ -104,8 +113,11 @@ def check_jump(dpos_enu_m: Iterable[float], vel0_enu_m_s: Iterable[float], vel1_
     horiz = math.hypot(de, dn)
     resid_h = math.hypot(de - 0.5 * (e0 + e1) * dt, dn - 0.5 * (n0 + n1) * dt)
     resid_u = du - 0.5 * (u0 + u1) * dt
-    if (horiz > NOISE_H_M + bounds.speed_m_s * dt or resid_h > NOISE_H_M + slack
-            or not -(NOISE_V_M + bounds.descent_m_s * dt) <= du <= NOISE_V_M + bounds.climb_m_s * dt
-            or abs(resid_u) > NOISE_V_M + slack):
+    if (
+        horiz > NOISE_H_M + bounds.speed_m_s * dt
+        or resid_h > NOISE_H_M + slack
+        or not -(NOISE_V_M + bounds.descent_m_s * dt) <= du <= NOISE_V_M + bounds.climb_m_s * dt
+        or abs(resid_u) > NOISE_V_M + slack
+    ):
         return Rejection("jump", f"moved {horiz:.1f} m horizontally, {du:+.1f} m up in {dt:.2f} s")
     return None

@@ -66,9 +66,14 @@ class Router:
     ``switches`` counts source changes; ``errors`` handler exceptions; ``duplicate`` is the
     first duplicate while ``strict``."""
 
-    def __init__(self, handlers: dict[VehicleKey, Handler], log: Callable[[str], None] = lambda s: None,
-                 own_sysid: int = 255, wall: Callable[[], float] = time.monotonic,
-                 networks: dict[str, str] | None = None) -> None:
+    def __init__(
+        self,
+        handlers: dict[VehicleKey, Handler],
+        log: Callable[[str], None] = lambda s: None,
+        own_sysid: int = 255,
+        wall: Callable[[], float] = time.monotonic,
+        networks: dict[str, str] | None = None,
+    ) -> None:
         self.handlers = dict(handlers)
         self.networks = dict(networks or {})
         self._log, self._own, self._wall = log, own_sysid, wall
@@ -91,7 +96,7 @@ class Router:
         return self.networks.get(link, link)
 
     def on_network(self, network: str) -> str:
-        """" on network NAME" for a mission network; "" for a link that is its own network."""
+        """ " on network NAME" for a mission network; "" for a link that is its own network."""
         return f" on network {network}" if network in self._declared else ""
 
     def key(self, msg) -> VehicleKey:
@@ -124,8 +129,11 @@ class Router:
                 self._check_rivals(key, msg, now)
             return True
         if msg.compid != AUTOPILOT_COMPID:
-            return self._refuse(key, _where(msg), f"component {msg.compid} is not the vehicle's autopilot "
-                                          f"(only its own source is trusted)")
+            return self._refuse(
+                key,
+                _where(msg),
+                f"component {msg.compid} is not the vehicle's autopilot (only its own source is trusted)",
+            )
         if src is None:
             self.sources[key] = Source(msg.link, msg.peer, now, msg.signed)
             return True
@@ -161,7 +169,8 @@ class Router:
                 self.duplicate = DuplicateSysidError(
                     f"two vehicles report system id {key[1]}{self.on_network(key[0])} (expected for "
                     f"{self.handlers[key].name}): "
-                    f"on {src.where()} and on {where}; give each vehicle its own id (SYSID_THISMAV / MAV_SYS_ID)")
+                    f"on {src.where()} and on {where}; give each vehicle its own id (SYSID_THISMAV / MAV_SYS_ID)"
+                )
                 self._log(str(self.duplicate))
         elif count:
             self._refuse(key, where, f"a second live source of the id (the vehicle is on {src.where()})")
@@ -171,10 +180,17 @@ class Router:
             return
         if self.unknown[msg.sysid] == 0:
             owners = self._names_by_sysid.get(msg.sysid, [])
-            tail = (f" ({owners[0]}'s id, but {owners[0]} is not connected there)" if len(owners) == 1 else
-                    f" (the id of {', '.join(owners)}, none of them connected there)" if owners else "")
-            self._log(f"messages from unexpected system id {msg.sysid}{self.on_network(self.network(msg.link))} "
-                      f"on {msg.link}{tail} (ignored)")
+            tail = (
+                f" ({owners[0]}'s id, but {owners[0]} is not connected there)"
+                if len(owners) == 1
+                else f" (the id of {', '.join(owners)}, none of them connected there)"
+                if owners
+                else ""
+            )
+            self._log(
+                f"messages from unexpected system id {msg.sysid}{self.on_network(self.network(msg.link))} "
+                f"on {msg.link}{tail} (ignored)"
+            )
         self.unknown[msg.sysid] += 1
 
     def dispatch(self, msg) -> bool:
@@ -191,8 +207,10 @@ class Router:
         except Exception as exc:  # one bad message must not stop the loop
             self.errors += 1
             if self.errors <= 5:
-                self._log(f"handler error for {msg.type} from sysid {msg.sysid}{self.on_network(key[0])}: "
-                          f"{type(exc).__name__}: {exc}")
+                self._log(
+                    f"handler error for {msg.type} from sysid {msg.sysid}{self.on_network(key[0])}: "
+                    f"{type(exc).__name__}: {exc}"
+                )
         return True
 
     def dispatch_all(self, msgs) -> list:
@@ -200,6 +218,9 @@ class Router:
         return [msg for msg in msgs if self.dispatch(msg)]
 
     def report(self) -> dict[str, Any]:
-        return {"ignored_by_vehicle": dict(self.ignored), "source_switches": self.switches,
-                "unknown_sysids": {str(k): v for k, v in sorted(self.unknown.items())},
-                "handler_errors": self.errors}
+        return {
+            "ignored_by_vehicle": dict(self.ignored),
+            "source_switches": self.switches,
+            "unknown_sysids": {str(k): v for k, v in sorted(self.unknown.items())},
+            "handler_errors": self.errors,
+        }

@@ -102,10 +102,17 @@ def _rounded(value: float) -> float | None:
 class LiveRun:
     """A live run; ``run()`` returns (exit code, summary)."""
 
-    def __init__(self, mission: Mission, mission_path: Path | None, urls: dict[str, str], out_dir: Path,
-                 options: LiveOptions = LiveOptions(),
-                 finalize: Callable[[], dict[str, Any]] | None = None, signals: SignalTrap | None = None,
-                 networks: dict[str, str] | None = None) -> None:
+    def __init__(
+        self,
+        mission: Mission,
+        mission_path: Path | None,
+        urls: dict[str, str],
+        out_dir: Path,
+        options: LiveOptions = LiveOptions(),
+        finalize: Callable[[], dict[str, Any]] | None = None,
+        signals: SignalTrap | None = None,
+        networks: dict[str, str] | None = None,
+    ) -> None:
         self.mission, self.mission_path, self.urls, self.out_dir = mission, mission_path, urls, Path(out_dir)
         self.networks = dict(networks or {})  # link url -> mission network (Runtime)
         self.opt, self._finalize = options, finalize
@@ -126,9 +133,20 @@ class LiveRun:
     # ------------------------------------------------------------ set-up
 
     def _vehicles(self, events: EventLog) -> list[VehicleState]:
-        return [VehicleState(v.name, sysid, i, self.mission.origin, self.clock.now, self.clock.observe, events.log,
-                             gcs_sysid=self.opt.gcs_sysid, limits=self.mission.limits)
-                for i, (v, sysid) in enumerate(zip(self.mission.vehicles, self.mission.sysids))]
+        return [
+            VehicleState(
+                v.name,
+                sysid,
+                i,
+                self.mission.origin,
+                self.clock.now,
+                self.clock.observe,
+                events.log,
+                gcs_sysid=self.opt.gcs_sysid,
+                limits=self.mission.limits,
+            )
+            for i, (v, sysid) in enumerate(zip(self.mission.vehicles, self.mission.sysids))
+        ]
 
     def _crew(self, vehicles, aps) -> Crew:
         autopilot_leaders = {g.leader_vehicle.name for g in self.mission.groups if g.leader == "autopilot"}
@@ -163,12 +181,22 @@ class LiveRun:
     def _open(self, vehicles: list[VehicleState], tlog: Tlog, events: EventLog, trap: SignalTrap) -> Runtime:
         sign = self.opt.signing
         if sign is not None:
-            events.log(f"signing: key {key_id(sign.key)}, " + ("unsigned messages dropped" if sign.require
-                                                               else "unsigned messages taken"))
+            events.log(
+                f"signing: key {key_id(sign.key)}, "
+                + ("unsigned messages dropped" if sign.require else "unsigned messages taken")
+            )
         urls = list(dict.fromkeys([*(self.urls[v.name] for v in vehicles), *self.networks]))
         links = open_links(urls, tlog, source_system=self.opt.gcs_sysid, sign=sign, log=events.log)
-        rt = Runtime(links, vehicles, self.urls, self.clock, events, own_sysid=self.opt.gcs_sysid,
-                     networks=self.networks, network_links={n.name: n.connections for n in self.mission.networks})
+        rt = Runtime(
+            links,
+            vehicles,
+            self.urls,
+            self.clock,
+            events,
+            own_sysid=self.opt.gcs_sysid,
+            networks=self.networks,
+            network_links={n.name: n.connections for n in self.mission.networks},
+        )
         rt.source_stale_s = self.opt.stale_s
         if self.opt.forward:
             try:
@@ -177,8 +205,11 @@ class LiveRun:
                 rt.close()
                 raise
             rt.forwarder = Forwarder(forward, self.opt.forward_commands, events.log)
-            events.log(f"forwarding to {', '.join(forward)} (" + ("commands passed" if self.opt.forward_commands
-                                                                    else "read-only") + ")")
+            events.log(
+                f"forwarding to {', '.join(forward)} ("
+                + ("commands passed" if self.opt.forward_commands else "read-only")
+                + ")"
+            )
         rt.signals = trap
         rt.jobs.append(lambda: self._show(rt))
         rt.jobs.append(tlog.flush_if_due)
@@ -214,8 +245,16 @@ class LiveRun:
         events.log(f"{error}; safe stop, then the traceback:\n{self.crash_traceback}")
         return EXIT_INTERNAL, error
 
-    def _close_and_save(self, rt: Runtime | None, tlog: Tlog, events: EventLog, code: int, error: str | None,
-                        wall0: float, vehicles: list[VehicleState]) -> dict[str, Any]:
+    def _close_and_save(
+        self,
+        rt: Runtime | None,
+        tlog: Tlog,
+        events: EventLog,
+        code: int,
+        error: str | None,
+        wall0: float,
+        vehicles: list[VehicleState],
+    ) -> dict[str, Any]:
         link_report = rt.link_report() if rt is not None else None
         if rt is not None:
             rt.close()
@@ -250,24 +289,37 @@ class LiveRun:
     def _fly(self, rt: Runtime, vehicles: list[VehicleState], events: EventLog) -> None:
         m, opt = self.mission, self.opt
         events.phase = "connect"
-        events.log("waiting for heartbeats: " + short_list(
-            f"{v.name} (sysid {v.sysid}{rt.router.on_network(v.network)}) on {self.urls[v.name]}" for v in vehicles)
-            + self._networks_text())
+        events.log(
+            "waiting for heartbeats: "
+            + short_list(
+                f"{v.name} (sysid {v.sysid}{rt.router.on_network(v.network)}) on {self.urls[v.name]}" for v in vehicles
+            )
+            + self._networks_text()
+        )
         self.crew = crew = self._crew(vehicles, phases.connect(rt, vehicles, opt.connect_timeout_s))
         rt.jobs.append(self._identity_settle(rt, vehicles))
         events.phase = "streams"
         phases.request_streams(rt, crew, min(0.1, m.time_step_s), airborne=m.start == "airborne")
         phases.wait_positions(rt, vehicles, opt.position_timeout_s)
-        loop = ControlLoop(rt, crew, self.plan, m.time_step_s, stale_s=opt.stale_s, release_s=opt.release_s,
-                           accel_ff=opt.accel_ff, on_tick=self._on_tick, log=events.log, timing=self.timing)
+        loop = ControlLoop(
+            rt,
+            crew,
+            self.plan,
+            m.time_step_s,
+            stale_s=opt.stale_s,
+            release_s=opt.release_s,
+            accel_ff=opt.accel_ff,
+            on_tick=self._on_tick,
+            log=events.log,
+            timing=self.timing,
+        )
         self.loop = loop
         if m.start == "ground":
             self._take_off(rt, crew, loop, events)
         else:
             self._join_airborne(rt, crew, loop, events)
         events.phase = "formation"
-        events.log(f"formation flight: {len(crew.commanded)} commanded vehicle(s) at "
-                   f"{1.0 / m.time_step_s:g} Hz")
+        events.log(f"formation flight: {len(crew.commanded)} commanded vehicle(s) at {1.0 / m.time_step_s:g} Hz")
         loop.set_mode(FORMATION)
         loop.guard_modes = True
         if loop not in rt.jobs:
@@ -276,8 +328,10 @@ class LiveRun:
         rt.wait_until(lambda: self.record.end_reason is not None, math.inf)
         self.timing.stop(rt.links.values(), loop.pacer.skipped)
         rt.jobs.remove(loop)
-        events.log(f"formation phase over ({self.record.end_reason}) after {self.record.last_t:.1f} s; "
-                   f"{loop.stats.ticks} ticks, {loop.pacer.skipped} skipped")
+        events.log(
+            f"formation phase over ({self.record.end_reason}) after {self.record.last_t:.1f} s; "
+            f"{loop.stats.ticks} ticks, {loop.pacer.skipped} skipped"
+        )
         if self.record.end_reason == "hold":
             events.phase = "end"
             live = [v for v in crew.commanded if v.name not in loop.released]
@@ -286,13 +340,14 @@ class LiveRun:
             phases.finish(rt, sub, m.end, self._land_timeout_s())
 
     def _networks_text(self) -> str:
-        """"; networks net1 (248 vehicles on 248 links), ..." when the vehicles are on mission networks."""
+        """ "; networks net1 (248 vehicles on 248 links), ..." when the vehicles are on mission networks."""
         if not self.networks:
             return ""
         links = Counter(self.networks.values())
         count = Counter(self.networks.get(self.urls[v.name]) for v in self.mission.vehicles)
-        return "; networks " + ", ".join(f"{net} ({count[net]} vehicles on {n} link{'s' if n > 1 else ''})"
-                                         for net, n in links.items())
+        return "; networks " + ", ".join(
+            f"{net} ({count[net]} vehicles on {n} link{'s' if n > 1 else ''})" for net, n in links.items()
+        )
 
     def _identity_settle(self, rt: Runtime, vehicles: list[VehicleState]) -> Callable[[], None]:
         """A job ending the router's strict phase: a second vehicle with one of the ids
@@ -335,8 +390,13 @@ class LiveRun:
         self._preflight(rt, crew, events)
         by_command = self._takeoff_modes(rt, crew, loop, events)
         takeoffs: list = []
-        phases.arm_all(rt, crew.commanded, self.opt.ready_timeout_s, self.opt.arm_retry_s,
-                       partial(self._launch, rt, crew, loop, events, takeoffs))
+        phases.arm_all(
+            rt,
+            crew.commanded,
+            self.opt.ready_timeout_s,
+            self.opt.arm_retry_s,
+            partial(self._launch, rt, crew, loop, events, takeoffs),
+        )
         rt.wait_until(lambda: all(p.done for p in takeoffs), 30.0, wall=True)
         for p in takeoffs:
             if p.error is not None:
@@ -367,8 +427,9 @@ class LiveRun:
         events.phase = "arm"
         return by_command
 
-    def _launch(self, rt: Runtime, crew: Crew, loop: ControlLoop, events: EventLog, takeoffs: list,
-                v: VehicleState) -> None:
+    def _launch(
+        self, rt: Runtime, crew: Crew, loop: ControlLoop, events: EventLog, takeoffs: list, v: VehicleState
+    ) -> None:
         """Take off at once once armed (ArduPilot disarms an idle armed copter after 10 s)."""
         ap = crew.ap(v)
         if ap.takeoff_by_command:
@@ -394,8 +455,9 @@ class LiveRun:
             if v.armed:
                 seen_armed.add(v.name)
             elif v.name in seen_armed:
-                raise phases.NotReadyError(f"vehicle {v.name} disarmed during take-off"
-                                           + (f": {v.last_text()}" if v.statustext else ""))
+                raise phases.NotReadyError(
+                    f"vehicle {v.name} disarmed during take-off" + (f": {v.last_text()}" if v.statustext else "")
+                )
         tol = self.opt.altitude_tolerance_m
         return all(abs(v.pos_enu_m[2] - self.plan.altitude_m[v.index]) <= tol for v in crew.commanded)
 
@@ -408,8 +470,9 @@ class LiveRun:
         rec.last_t = t_s
         released = self.loop.released if self.loop is not None else set()
         flown = np.array([name not in released for name in self.plan.names])
-        rec.tracker = hold.update(rec.tracker, self.plan, self.mission.hold, self.mission.leader.goal_tolerance_m, t_s,
-                               pos, vel, flown)
+        rec.tracker = hold.update(
+            rec.tracker, self.plan, self.mission.hold, self.mission.leader.goal_tolerance_m, t_s, pos, vel, flown
+        )
         held = rec.tracker.held_for_s(t_s)
         if held >= self.mission.hold_s - 1e-9:
             rec.end_reason = "hold"
@@ -419,29 +482,43 @@ class LiveRun:
 
     # ------------------------------------------------------------ outputs
 
-    def _save(self, code: int, error: str | None, wall_s: float, extra: dict[str, Any],
-              vehicles: list[VehicleState]) -> dict[str, Any]:
-        facts = {"mode": "live", "apf_method": self.opt.apf_method or self.plan.apf.method,
-                 "end_reason": self.record.end_reason if code in (EXIT_OK, EXIT_DURATION, EXIT_RELEASED) else
-                 ("aborted" if code >= 128 else "error"),
-                 "exit_code": code, "error": error,
-                 "mission_file": str(self.mission_path) if self.mission_path else None,
-                 "connections": dict(self.urls),
-                 "networks": self._network_report(),
-                 "autopilots": {v: ap.name for v, ap in (self.crew.autopilot_of.items() if self.crew else [])},
-                 "rejected_positions": {v.name: dict(sorted(v.rejected.items())) for v in vehicles},
-                 "skipped_ticks": self.loop.pacer.skipped if self.loop is not None else 0,
-                 "timing": self.timing.report(self.plan.n),
-                 "clock_rate": round(self.clock.rate, 3)}
+    def _save(
+        self, code: int, error: str | None, wall_s: float, extra: dict[str, Any], vehicles: list[VehicleState]
+    ) -> dict[str, Any]:
+        facts = {
+            "mode": "live",
+            "apf_method": self.opt.apf_method or self.plan.apf.method,
+            "end_reason": self.record.end_reason
+            if code in (EXIT_OK, EXIT_DURATION, EXIT_RELEASED)
+            else ("aborted" if code >= 128 else "error"),
+            "exit_code": code,
+            "error": error,
+            "mission_file": str(self.mission_path) if self.mission_path else None,
+            "connections": dict(self.urls),
+            "networks": self._network_report(),
+            "autopilots": {v: ap.name for v, ap in (self.crew.autopilot_of.items() if self.crew else [])},
+            "rejected_positions": {v.name: dict(sorted(v.rejected.items())) for v in vehicles},
+            "skipped_ticks": self.loop.pacer.skipped if self.loop is not None else 0,
+            "timing": self.timing.report(self.plan.n),
+            "clock_rate": round(self.clock.rate, 3),
+        }
         facts.update(extra)
         released = self._released_facts(vehicles)
         if len(self.recorder):
-            for figures in ((self.opt.figures, False) if self.opt.figures else (False,)):
+            for figures in (self.opt.figures, False) if self.opt.figures else (False,):
                 try:
-                    return save_run(self.out_dir, plan=self.plan, trajectory=self.recorder.trajectory(),
-                                    scene=self.mission.scene, mission_path=self.mission_path, wall_s=wall_s,
-                                    extra=facts, figures=figures, released=released,
-                                    write_csv=False)  # streamed while flying
+                    return save_run(
+                        self.out_dir,
+                        plan=self.plan,
+                        trajectory=self.recorder.trajectory(),
+                        scene=self.mission.scene,
+                        mission_path=self.mission_path,
+                        wall_s=wall_s,
+                        extra=facts,
+                        figures=figures,
+                        released=released,
+                        write_csv=False,
+                    )  # streamed while flying
                 except Exception as exc:  # never lose the record over a figure
                     facts["figures_error"] = f"{type(exc).__name__}: {exc}"
         summary = {**self._empty_summary(), "wall_s": wall_s, **facts, "released": released}
@@ -459,10 +536,14 @@ class LiveRun:
                 continue
             t_s, why = self.loop.release_why[v.name]
             ap = self.crew.ap(v) if self.crew is not None else None
-            out[v.name] = {"why": why, "released_at_s": round(t_s - t0, 3),
-                           "end_mode": ap.mode_name(v.custom_mode) if ap is not None and v.heartbeats else None,
-                           "end_armed": v.armed, "end_in_air": v.in_air,
-                           "last_heard_s_before_end": _rounded(v.link_age_s())}
+            out[v.name] = {
+                "why": why,
+                "released_at_s": round(t_s - t0, 3),
+                "end_mode": ap.mode_name(v.custom_mode) if ap is not None and v.heartbeats else None,
+                "end_armed": v.armed,
+                "end_in_air": v.in_air,
+                "last_heard_s_before_end": _rounded(v.link_age_s()),
+            }
         return out
 
     def _network_report(self) -> dict[str, Any]:
@@ -482,8 +563,9 @@ class LiveRun:
         from formation import metrics
 
         pos, vel = initial_airborne_state(self.mission)
-        keys = metrics.summarise(self.plan, np.array([0.0]), pos[None], vel[None], vel[None],
-                                 scene=self.mission.scene, wall_s=0.0)
+        keys = metrics.summarise(
+            self.plan, np.array([0.0]), pos[None], vel[None], vel[None], scene=self.mission.scene, wall_s=0.0
+        )
         out = {k: None for k in keys}
         out.update(scene=self.mission.scene, uavs=self.plan.n, collisions=None, collision_events=[])
         return out

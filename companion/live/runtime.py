@@ -129,11 +129,18 @@ class Runtime:
     ``wait(links, timeout_s)`` blocks until a link has data; it returns the links to read
     (None: read them all). Default: a :class:`LinkWaiter`."""
 
-    def __init__(self, links: dict[str, LinkLike], vehicles: list[VehicleState], urls: dict[str, str],
-                 clock: MissionClock, events: EventLog,
-                 wait: Callable[[Sequence[LinkLike], float], Iterable[LinkLike] | None] | None = None,
-                 own_sysid: int = 255, networks: dict[str, str] | None = None,
-                 network_links: dict[str, Sequence[str]] | None = None) -> None:
+    def __init__(
+        self,
+        links: dict[str, LinkLike],
+        vehicles: list[VehicleState],
+        urls: dict[str, str],
+        clock: MissionClock,
+        events: EventLog,
+        wait: Callable[[Sequence[LinkLike], float], Iterable[LinkLike] | None] | None = None,
+        own_sysid: int = 255,
+        networks: dict[str, str] | None = None,
+        network_links: dict[str, Sequence[str]] | None = None,
+    ) -> None:
         self.links, self.vehicles, self.urls = links, vehicles, urls
         self.clock, self.events = clock, events
         self._wait = wait if wait is not None else LinkWaiter()
@@ -141,8 +148,9 @@ class Runtime:
         for v in vehicles:
             v.network = networks.get(urls[v.name], urls[v.name])
         self._network_urls = {net: list(u) for net, u in (network_links or {}).items()}  # radios, routers
-        self.router = Router({v.key: v for v in vehicles}, log=events.log, own_sysid=own_sysid, wall=clock.wall,
-                             networks=networks)
+        self.router = Router(
+            {v.key: v for v in vehicles}, log=events.log, own_sysid=own_sysid, wall=clock.wall, networks=networks
+        )
         self.source_stale_s = 1.0  # mission seconds a vehicle's source is silent before another may take over
         self.forwarder: Forwarder | None = None  # --forward: ground stations alongside
         self.commands = CommandTracker(self.send_to, clock.wall, events.log)
@@ -281,10 +289,12 @@ class Runtime:
         positions = sum(v.positions for v in self.vehicles)
         if positions != self._positions_seen:
             self._positions_seen, self._last_position_wall = positions, wall
-        elif (self._last_position_wall is not None and wall - self._last_position_wall > self.position_silence_s
-              and self.abort_armed):
-            raise VehicleLostError(f"no position from any vehicle for {self.position_silence_s:g} s: "
-                                   f"telemetry lost")
+        elif (
+            self._last_position_wall is not None
+            and wall - self._last_position_wall > self.position_silence_s
+            and self.abort_armed
+        ):
+            raise VehicleLostError(f"no position from any vehicle for {self.position_silence_s:g} s: telemetry lost")
 
     def poll(self, timeout_s: float = 0.005) -> None:
         self._heartbeat()
@@ -304,8 +314,9 @@ class Runtime:
         if self.abort_signal is not None and self.abort_armed:
             raise AbortRequested(self.abort_signal)
 
-    def wait_until(self, predicate: Callable[[], bool], timeout_s: float, *, wall: bool = False,
-                   poll_s: float = 0.005) -> bool:
+    def wait_until(
+        self, predicate: Callable[[], bool], timeout_s: float, *, wall: bool = False, poll_s: float = 0.005
+    ) -> bool:
         """Poll until ``predicate()`` holds (True) or ``timeout_s`` passed (False); the
         time-out counts mission seconds, or wall seconds with ``wall=True``.
 
@@ -329,8 +340,14 @@ class Runtime:
         wall_deadline = clock.wall() + WALL_DEADLINE_SLACK * timeout_s / max(clock.rate, WALL_RATE_FLOOR)
         return lambda: clock.now() >= deadline or clock.wall() >= wall_deadline
 
-    def run_commands(self, items: list[tuple[VehicleState, Outgoing, str]], *, raise_errors: bool = True,
-                     timeout_s: float = 1.0, retries: int = 3) -> list[PendingCommand]:
+    def run_commands(
+        self,
+        items: list[tuple[VehicleState, Outgoing, str]],
+        *,
+        raise_errors: bool = True,
+        timeout_s: float = 1.0,
+        retries: int = 3,
+    ) -> list[PendingCommand]:
         """Send commands to several vehicles at once and wait for all their acks.
         Raises the first failure (CommandError) unless ``raise_errors`` is False."""
         pending = [self.commands.submit(v, msg, what, timeout_s, retries) for v, msg, what in items]
@@ -352,8 +369,10 @@ class Runtime:
 
     def link_report(self) -> dict:
         """Per-link counters, the router's identity figures and the forward relay, for summary.json."""
-        out = {"links": {url: dict(getattr(link, "counters", {})) for url, link in self.links.items()},
-               "identity": self.router.report()}
+        out = {
+            "links": {url: dict(getattr(link, "counters", {})) for url, link in self.links.items()},
+            "identity": self.router.report(),
+        }
         if self.forwarder is not None:
             out["forward"] = self.forwarder.report()
         return out
@@ -370,8 +389,10 @@ def check_unexpected(rt: Runtime) -> str:
         counters = getattr(link, "counters", {})
         unsigned, bad = counters.get("unsigned_dropped", 0), counters.get("bad_signature_dropped", 0)
         if unsigned or bad:
-            hint += (f" ({unsigned} unsigned and {bad} wrongly signed messages dropped on {url}: does the vehicle "
-                     f"sign with this key? see 'companion signing setup')")
+            hint += (
+                f" ({unsigned} unsigned and {bad} wrongly signed messages dropped on {url}: does the vehicle "
+                f"sign with this key? see 'companion signing setup')"
+            )
     return hint
 
 

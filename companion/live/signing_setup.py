@@ -40,11 +40,18 @@ class Target:
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="companion signing setup", description="send SETUP_SIGNING to the vehicles and "
-                                "check that they sign with the new key")
+    p = argparse.ArgumentParser(
+        prog="companion signing setup",
+        description="send SETUP_SIGNING to the vehicles and check that they sign with the new key",
+    )
     p.add_argument("--mission", metavar="PATH", help="the vehicles (names, sysids, connections) of this mission")
-    p.add_argument("--connect", action="append", default=[], metavar="NAME=URL",
-                   help="a vehicle's connection (overrides the mission's; without a mission: any sysid there)")
+    p.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="NAME=URL",
+        help="a vehicle's connection (overrides the mission's; without a mission: any sysid there)",
+    )
     p.add_argument("--signing-key", required=True, metavar="FILE", help="the new key: 64 hex digits or a passphrase")
     p.add_argument("--old-key", metavar="FILE", help="the key the vehicles sign with now, if any")
     p.add_argument("--timeout", type=float, default=10.0, metavar="S", help="wall seconds per step (default 10)")
@@ -80,11 +87,19 @@ def _pump(links: dict[str, Link], timeout_s: float) -> list:
     return [m for link in links.values() for m in link.receive()]
 
 
-def setup(targets: list[Target], key: bytes, old_key: bytes | None, timeout_s: float, gcs_sysid: int,
-          say=lambda s: print(s, file=sys.stderr, flush=True)) -> bool:
+def setup(
+    targets: list[Target],
+    key: bytes,
+    old_key: bytes | None,
+    timeout_s: float,
+    gcs_sysid: int,
+    say=lambda s: print(s, file=sys.stderr, flush=True),
+) -> bool:
     """Run the set-up; True when every target signs with ``key``."""
     old = LinkSigning(old_key, require=False) if old_key is not None else None
-    links = {url: Link(url, source_system=gcs_sysid, sign=old, log=say) for url in dict.fromkeys(t.url for t in targets)}
+    links = {
+        url: Link(url, source_system=gcs_sysid, sign=old, log=say) for url in dict.fromkeys(t.url for t in targets)
+    }
     try:
         deadline = time.monotonic() + timeout_s
         last_sent = -1e9

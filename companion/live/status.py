@@ -35,8 +35,14 @@ class Progress:
 class StatusDisplay:
     """Status output to ``stream`` (stderr by default: stdout carries the summary JSON)."""
 
-    def __init__(self, stream: TextIO | None = None, tty: bool | None = None, period_s: float = 0.25,
-                 line_period_s: float = 5.0, enabled: bool = True) -> None:
+    def __init__(
+        self,
+        stream: TextIO | None = None,
+        tty: bool | None = None,
+        period_s: float = 0.25,
+        line_period_s: float = 5.0,
+        enabled: bool = True,
+    ) -> None:
         self.stream = stream or sys.stderr
         self.tty = (self.stream.isatty() if tty is None else tty) and enabled
         self.enabled = enabled
@@ -84,8 +90,10 @@ class StatusDisplay:
         head = f"phase {self.phase}  t={mission_t_s:7.1f} s"
         if progress is not None:
             head += "  " + _progress_text(progress)
-        lines = [head, f"{'vehicle':<14}{'sysid':>5} {'mode':<12}{'east':>8}{'north':>8}{'up':>6}"
-                       f"{'speed':>7}{'link':>7}"]
+        lines = [
+            head,
+            f"{'vehicle':<14}{'sysid':>5} {'mode':<12}{'east':>8}{'north':>8}{'up':>6}{'speed':>7}{'link':>7}",
+        ]
         shown = list(vehicles)
         if len(shown) > BLOCK_VEHICLES:
             shown = sorted(shown, key=lambda v: -v.link_age_s(mission_t_s))[:BLOCK_VEHICLES]
@@ -96,8 +104,9 @@ class StatusDisplay:
                 e, n, u = v.pos_enu_m
             speed = float(np.linalg.norm(v.vel_enu_m_s)) if v.vel_enu_m_s is not None else float("nan")
             age = v.link_age_s(mission_t_s)
-            lines.append(f"{v.name:<14}{v.sysid:>5} {modes.get(v.name, '?'):<12}{e:8.1f}{n:8.1f}{u:6.1f}"
-                         f"{speed:7.2f}{age:6.1f}s")
+            lines.append(
+                f"{v.name:<14}{v.sysid:>5} {modes.get(v.name, '?'):<12}{e:8.1f}{n:8.1f}{u:6.1f}{speed:7.2f}{age:6.1f}s"
+            )
         if len(shown) < len(vehicles):
             lines.append(f"... and {len(vehicles) - len(shown)} more (these {len(shown)}: the oldest links)")
         return lines

@@ -45,8 +45,13 @@ class PhaseTiming:
     @staticmethod
     def _now(links: Iterable[Any], skipped: int) -> tuple[float, float, int, int, int]:
         counters = [getattr(link, "counters", {}) for link in links]
-        return (time.perf_counter(), time.process_time(), sum(c.get("received", 0) for c in counters),
-                sum(c.get("sent", 0) for c in counters), skipped)
+        return (
+            time.perf_counter(),
+            time.process_time(),
+            sum(c.get("received", 0) for c in counters),
+            sum(c.get("sent", 0) for c in counters),
+            skipped,
+        )
 
     def start(self, links: Iterable[Any], skipped: int) -> None:
         """The phase begins (``skipped``: the pacer's count of skipped ticks so far)."""
@@ -68,23 +73,42 @@ class PhaseTiming:
         """JSON-ready figures (milliseconds, seconds, MiB); None where the phase did not run."""
         ticks = len(self.latency_s)
         skipped = self._stop[4] - self._start[4] if self._start is not None and self._stop is not None else None
-        out: dict[str, Any] = {"vehicles": n_vehicles, "ticks": ticks, "skipped_ticks": skipped,
-                               "missed_ticks_pct": round(100.0 * skipped / (ticks + skipped), 3)
-                               if skipped is not None and ticks + skipped else None}
+        out: dict[str, Any] = {
+            "vehicles": n_vehicles,
+            "ticks": ticks,
+            "skipped_ticks": skipped,
+            "missed_ticks_pct": round(100.0 * skipped / (ticks + skipped), 3)
+            if skipped is not None and ticks + skipped
+            else None,
+        }
         latency, step = np.frombuffer(self.latency_s, dtype=float), np.frombuffer(self.step_wall_s, dtype=float)
         # a step and a latency per formation tick: what the tick takes besides the law
         besides = latency - step if len(latency) == len(step) else latency[:0]
-        for key, series in (("tick_latency_ms", latency), ("control_step_ms", step),
-                            ("tick_latency_without_step_ms", besides)):
+        for key, series in (
+            ("tick_latency_ms", latency),
+            ("control_step_ms", step),
+            ("tick_latency_without_step_ms", besides),
+        ):
             values = series * 1e3 if len(series) else None
-            out[key] = None if values is None else {
-                "p50": round(float(np.percentile(values, 50)), 3), "p99": round(float(np.percentile(values, 99)), 3),
-                "max": round(float(values.max()), 3), "mean": round(float(values.mean()), 3)}
+            out[key] = (
+                None
+                if values is None
+                else {
+                    "p50": round(float(np.percentile(values, 50)), 3),
+                    "p99": round(float(np.percentile(values, 99)), 3),
+                    "max": round(float(values.max()), 3),
+                    "mean": round(float(values.mean()), 3),
+                }
+            )
         if self._start is not None and self._stop is not None:
             (w0, c0, in0, out0, _), (w1, c1, in1, out1, _) = self._start, self._stop
-            out.update(formation_wall_s=round(w1 - w0, 3), formation_cpu_s=round(c1 - c0, 3),
-                       control_step_cpu_s=round(float(sum(self.step_cpu_s)), 3), messages_in=in1 - in0,
-                       messages_out=out1 - out0)
+            out.update(
+                formation_wall_s=round(w1 - w0, 3),
+                formation_cpu_s=round(c1 - c0, 3),
+                control_step_cpu_s=round(float(sum(self.step_cpu_s)), 3),
+                messages_in=in1 - in0,
+                messages_out=out1 - out0,
+            )
         peak = _status_mb("VmHWM")
         out["rss_peak_mb"] = None if peak is None else round(peak, 1)
         out["rss_end_mb"] = None if self.rss_end_mb is None else round(self.rss_end_mb, 1)

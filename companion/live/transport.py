@@ -76,8 +76,10 @@ class UdpTransport:
             addr = addr[:2]
             if dest is not None:
                 if addr != dest:
-                    self._on_error("foreign_datagrams", f"datagram from {addr[0]}:{addr[1]} ignored "
-                                                        f"(this link talks to {dest[0]}:{dest[1]} only)")
+                    self._on_error(
+                        "foreign_datagrams",
+                        f"datagram from {addr[0]}:{addr[1]} ignored (this link talks to {dest[0]}:{dest[1]} only)",
+                    )
                     continue
             else:
                 self.peers[addr] = now
@@ -393,8 +395,11 @@ def reserve_descriptors(count: int, spare: int = 64) -> None:
     if need <= soft or soft == resource.RLIM_INFINITY:
         return
     if hard != resource.RLIM_INFINITY and need > hard:
-        raise OSError(errno.EMFILE, f"{count} links need {need} open files, the hard limit is {hard} "
-                                    f"(raise it: ulimit -Hn, /etc/security/limits.conf)")
+        raise OSError(
+            errno.EMFILE,
+            f"{count} links need {need} open files, the hard limit is {hard} "
+            f"(raise it: ulimit -Hn, /etc/security/limits.conf)",
+        )
     resource.setrlimit(resource.RLIMIT_NOFILE, (need, hard))
 
 

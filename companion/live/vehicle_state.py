@@ -60,10 +60,19 @@ class VehicleState:
     ground station are not ours). State and acks count only from the autopilot (component
     1), never from a camera or companion computer sharing the system id."""
 
-    def __init__(self, name: str, sysid: int, index: int, origin: Origin, now: Callable[[], float],
-                 on_position: Callable[[tuple[str | None, int], float], Stamp] | None = None,
-                 log: Callable[[str], None] = lambda s: None, gcs_sysid: int = 255,
-                 limits: VehicleLimits = VehicleLimits(), network: str | None = None) -> None:
+    def __init__(
+        self,
+        name: str,
+        sysid: int,
+        index: int,
+        origin: Origin,
+        now: Callable[[], float],
+        on_position: Callable[[tuple[str | None, int], float], Stamp] | None = None,
+        log: Callable[[str], None] = lambda s: None,
+        gcs_sysid: int = 255,
+        limits: VehicleLimits = VehicleLimits(),
+        network: str | None = None,
+    ) -> None:
         self.name, self.sysid, self.index, self.origin = name, sysid, index, origin
         self.network = network
         self.gcs_sysid = gcs_sysid
@@ -143,8 +152,7 @@ class VehicleState:
 
     def ready_to_arm(self) -> bool:
         """GPS 3-D fix, a position, and (where reported) pre-arm checks and EKF good."""
-        return (self.gps_fix >= 3 and self.lla is not None and self.prearm_ok is not False
-                and self.ekf_ok is not False)
+        return self.gps_fix >= 3 and self.lla is not None and self.prearm_ok is not False and self.ekf_ok is not False
 
     def not_ready_reason(self) -> str:
         if self.pos_enu_m is None:
@@ -192,13 +200,15 @@ class VehicleState:
         if stamp.t_s is None:
             return self._reject(plausibility.Rejection(stamp.reject, f"time_boot_ms {f['time_boot_ms']}"))
         if self.lla is not None and self.vel_enu_m_s is not None and self.t_sample_s is not None:
-            bad = plausibility.check_jump(displacement_enu_m(self.lla, lla), self.vel_enu_m_s, vel,
-                                          stamp.t_s - self.t_sample_s, self.bounds)
+            bad = plausibility.check_jump(
+                displacement_enu_m(self.lla, lla), self.vel_enu_m_s, vel, stamp.t_s - self.t_sample_s, self.bounds
+            )
             if bad is not None:
                 return self._reject(bad)
         if stamp.resync:
-            self._log(f"{self.name}: vehicle clock restarted (reboot or clock step): time_boot_ms now "
-                      f"{f['time_boot_ms']}")
+            self._log(
+                f"{self.name}: vehicle clock restarted (reboot or clock step): time_boot_ms now {f['time_boot_ms']}"
+            )
         self.lla, self.vel_enu_m_s = lla, vel
         self._pos_enu_m = None  # converted on first use (vectorised at the control tick)
         self._relative_alt_m = f["relative_alt"] * 1e-3
@@ -221,8 +231,11 @@ class VehicleState:
             return
         new = self.rejected - self._rejected_logged
         if now - self._t_reject_log_s >= REJECT_LOG_S or sum(new.values()) >= REJECT_LOG_N:
-            self._log(f"{self.name}: {sum(new.values())} more positions rejected ("
-                      + ", ".join(f"{k} {n}" for k, n in sorted(new.items())) + ")")
+            self._log(
+                f"{self.name}: {sum(new.values())} more positions rejected ("
+                + ", ".join(f"{k} {n}" for k, n in sorted(new.items()))
+                + ")"
+            )
             self._rejected_logged = Counter(self.rejected)
             self._t_reject_log_s = now
 
