@@ -23,7 +23,7 @@ def hold_velocity(plan, pos_m, vel_m_s, state, dt_s, active=None):
     """control_step's signature: the current velocity as the command, the state unchanged."""
     n = len(pos_m)
     vel = np.nan_to_num(np.asarray(vel_m_s, dtype=float))
-    return Command(vel_m_s=vel, acc_m_s2=np.zeros((n, 3)), apf_weight=np.zeros(n), valid=np.ones(n, dtype=bool)), state
+    return Command(vel_m_s=vel, acc_m_s2=np.zeros((n, 3)), valid=np.ones(n, dtype=bool)), state
 
 
 if __name__ == "__main__":

@@ -62,13 +62,12 @@ class ControlState:
 @dataclass(frozen=True)
 class Command:
     """Setpoints of one tick, ENU: vel_m_s (N, 3), acc_m_s2 (N, 3) feed-forward,
-    apf_weight (N,) in [0, 1], and valid (N,): False where the result was not finite
+    and valid (N,): False where the result was not finite
     (its rows are then zero: stop). Inactive vehicles get a braking ramp at the
     acceleration limit, valid to send in case they still hear the companion."""
 
     vel_m_s: np.ndarray
     acc_m_s2: np.ndarray
-    apf_weight: np.ndarray
     valid: np.ndarray
 
 
@@ -222,10 +221,10 @@ def _nominal_velocity(
 
 def _avoiding_velocity(
     plan: FormationPlan, pos2: np.ndarray, nominal: np.ndarray, state: ControlState, pairs: Pairs
-) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+) -> tuple[np.ndarray, np.ndarray | None]:
     """Steps 2-3, (N, 2): the potential field's heading blended into the nominal one.
 
-    Returns the velocity, the APF weight (N,) and the new smoothed potential."""
+    Returns the velocity and the new smoothed potential."""
     nominal_heading = np.arctan2(nominal[:, 1], nominal[:, 0])
     method = plan.apf.method
     if method == "improved":
@@ -244,7 +243,7 @@ def _avoiding_velocity(
     speed = np.linalg.norm(nominal, axis=1)
     if method == "paper":  # eq 17: in the field's mode the UAV steps along eta, at the cruise speed
         speed = np.where(w > 0, plan.leader.cruise_speed_m_s, speed)
-    return speed[:, None] * np.column_stack([np.cos(blended), np.sin(blended)]), w, smoothed
+    return speed[:, None] * np.column_stack([np.cos(blended), np.sin(blended)]), smoothed
 
 
 def limited_step(
@@ -294,7 +293,7 @@ def control_step(
 
     nominal = _nominal_velocity(plan, pos2, vel_m_s[:, :2], state, active, dt_s)
     pairs = find_pairs(plan, pos2, present)
-    horiz, w, smoothed = _avoiding_velocity(plan, pos2, nominal, state, pairs)
+    horiz, smoothed = _avoiding_velocity(plan, pos2, nominal, state, pairs)
     previous = limit_velocity(np.nan_to_num(state.cmd_vel_m_s), plan.limits)
     if plan.apf.filtered:
         commanded = active & ~(plan.is_leader & ~plan.steer_leader)
@@ -312,7 +311,7 @@ def control_step(
     # the paper's state s is the UAV's own: its velocity row follows what the UAV is commanded
     reference = vel_cmd[:, :2] if plan.apf.method == "paper" else nominal
     ok = valid & np.isfinite(reference).all(axis=1)
-    command = Command(vel_m_s=vel_cmd, acc_m_s2=acc_cmd, apf_weight=w, valid=valid)
+    command = Command(vel_m_s=vel_cmd, acc_m_s2=acc_cmd, valid=valid)
     return command, ControlState(
         smoothed=smoothed,
         cmd_vel_m_s=np.where(valid[:, None], vel_cmd, vel_m_s),

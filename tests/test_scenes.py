@@ -5,6 +5,8 @@ from pathlib import Path
 import pytest
 
 from companion.offline import run_offline
+from companion.sweep import plan_jobs, run_jobs
+from formation.families import FAMILIES
 from formation.metrics import summarise
 from formation.mission import load_mission
 from random_scenes import random_mission
@@ -124,12 +126,48 @@ def test_swarm_streams_cross_and_their_lanes_pass_obstacles():
     assert blocked == set(range(len(mission.obstacles))) == {0, 1, 2, 3}  # each stands on a leader's lane
 
 
-def test_swarm_scene_completes_collision_free():
-    """96 UAVs, 12 groups crossing: the run holds at the goals without a collision (with
-    today's law the closest UAVs of crossing groups come within about 2 m, below the
-    5 m safety distance: the crossings are the hard part of this scene)."""
+def test_swarm_scene_holds_without_entering_the_safety_distance():
+    """96 UAVs, 12 groups crossing past four obstacles: the run holds at the goals, no two
+    UAVs come closer than the safety distance and none comes closer to an obstacle surface
+    (the crossings are the hard part)."""
     mission = load_mission(MISSIONS / "swarm-100.yaml")
     result, summary = _summary(mission)
     assert result.end_reason == "hold" and summary["collisions"] == 0
+    assert summary["min_separation_m"] >= mission.safety_distance_m
     assert summary["min_obstacle_clearance_m"] >= mission.safety_distance_m
     assert summary["leader_goal_error_m"] <= 1.0 and summary["formation_error_final_rms_m"] <= 0.5
+
+
+SWEEP_SEED = 2027  # not a seed the law was developed on (those were 1-4); 2026 is the documented 1,000-mission sweep
+SWEEP_COUNT = 2  # missions per family: 14 in all, about a minute on two workers
+
+
+@pytest.fixture(scope="module")
+def ci_sweep():
+    jobs = plan_jobs(FAMILIES, SWEEP_COUNT, SWEEP_SEED, ["improved"])
+    return run_jobs(jobs, workers=2)
+
+
+def test_ci_sized_sweep_of_every_family_never_collides_nor_breaches_the_safety_distance(ci_sweep):
+    """What docs/sweep.md records at 1,000 missions, asserted on 14: no collision and no
+    entry into the safety distance (minus the 1 cm resolution of the reported positions,
+    formation.metrics.safety_breaches) in any mission of any family."""
+    bad = [
+        (r["scene"], r["collisions"], r["safety_breaches"], r["worst_breach_m"])
+        for r in ci_sweep
+        if r["error"] is not None or r["collisions"] != 0 or r["safety_breaches"] != 0
+    ]
+    assert not bad, bad
+
+
+def test_ci_sized_sweep_holds_or_names_why_not(ci_sweep):
+    """Every mission holds, or ends 'duration' with exit code 1 (never an error). At most one
+    of the 14 may miss the hold: at the 94.6 % of the 1,000-mission sweep (docs/sweep.md)
+    14 missions hold all but 0.75 on average, and two or more misses happen for 1 seed in 6;
+    the seed is fixed, so the test cannot flicker, and a law that gets worse fails it."""
+    assert all(
+        r["end_reason"] in ("hold", "duration") and r["exit_code"] == (0 if r["end_reason"] == "hold" else 1)
+        for r in ci_sweep
+    ), [(r["scene"], r["end_reason"], r["exit_code"], r["error"]) for r in ci_sweep]
+    held = sum(r["end_reason"] == "hold" for r in ci_sweep)
+    assert held >= len(ci_sweep) - 1, [(r["scene"], r["end_reason"]) for r in ci_sweep]
