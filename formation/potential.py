@@ -29,9 +29,17 @@ def attraction(points_m: np.ndarray, target_m: np.ndarray, gain: float) -> np.nd
 
 
 def sum_by(index: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
-    """Rows of ``values`` summed by ``index`` into n rows (np.add.at, but sorted and reduced)."""
+    """Rows of ``values`` summed by ``index`` into n rows (np.add.at, but faster): by
+    np.bincount for scalars and short vectors, sorted and reduced for wide rows. Both add
+    in the order of ``index``."""
     out = np.zeros((n,) + values.shape[1:])
     if index.size == 0:
+        return out
+    if values.ndim == 1:
+        return np.bincount(index, weights=values, minlength=n)
+    if values.ndim == 2 and values.shape[1] <= 3:
+        for c in range(values.shape[1]):
+            out[:, c] = np.bincount(index, weights=values[:, c], minlength=n)
         return out
     order = np.argsort(index, kind="stable")
     idx = index[order]
