@@ -446,3 +446,26 @@ def test_acks_and_state_only_from_the_autopilot_component_and_for_us():
     link.inbox = [ack(1, 400, target_system=255), _position(1, 1000)]
     rt.poll()
     assert 400 in v.acks and v.positions == 1
+
+
+def _px4_hold_mode_test(heartbeat_mode):
+    rt, link, wall, hooks = make_runtime(1)
+    v = rt.vehicles[0]
+    crew = Crew(rt.vehicles, rt.vehicles, {"v1": PX4})
+    # every COMMAND_ACK is lost; the heartbeats keep coming, in heartbeat_mode
+    hooks.append(lambda: link.inbox.append(heartbeat(1, autopilot=12, custom_mode=heartbeat_mode)))
+    return rt, v, crew
+
+
+def test_a_mode_change_whose_acks_are_lost_is_done_when_the_heartbeat_shows_the_mode():
+    """20 % loss, or PX4's own offboard-loss failsafe switching to Hold while the companion
+    asks for Hold: no ack arrives, but the vehicle is in the mode asked for."""
+    rt, v, crew = _px4_hold_mode_test(px4_custom_mode(4, 3))  # AUTO.LOITER
+    phases.set_modes(rt, [v], crew, Mode.HOLD)
+    assert any("did not acknowledge mode AUTO.LOITER" in line and "taken as done" in line for line in rt.events.lines)
+
+
+def test_a_mode_change_without_ack_and_without_the_mode_in_the_heartbeat_fails():
+    rt, v, crew = _px4_hold_mode_test(px4_custom_mode(6))  # still OFFBOARD
+    with pytest.raises(CommandError, match=r"vehicle v1 did not acknowledge mode AUTO.LOITER"):
+        phases.set_modes(rt, [v], crew, Mode.HOLD)

@@ -142,19 +142,32 @@ def wait_ready(rt: Runtime, crew: Crew, timeout_s: float, report: Callable[[str]
 
 
 def set_modes(rt: Runtime, vehicles: list[VehicleState], crew: Crew, mode: Mode, *, raise_errors: bool = True):
+    """Switch every vehicle to ``mode``. A refusal raises at once; a command never
+    acknowledged (its acks lost on a lossy link, or the autopilot's own failsafe already
+    switching it) counts as done when the vehicle's heartbeat shows the mode within 3 s;
+    the heartbeat must show it in every case (``raise_errors``)."""
     items = [(v, crew.ap(v).set_mode(v.sysid, mode), f"mode {crew.ap(v).wanted_name(mode)}") for v in vehicles]
-    pending = rt.run_commands(items, raise_errors=raise_errors)
-    if raise_errors:  # the heartbeat must show it too
-        ok = rt.wait_until(lambda: all(crew.ap(v).is_mode(v.custom_mode, mode) for v in vehicles), 3.0, wall=True)
-        if not ok:
-            bad = [v for v in vehicles if not crew.ap(v).is_mode(v.custom_mode, mode)]
-            v = bad[0]
-            raise CommandError(
-                v.name,
-                f"mode {crew.ap(v).wanted_name(mode)}",
-                "NOT APPLIED",
-                f"heartbeat still shows {crew.ap(v).mode_name(v.custom_mode)}",
-            )
+    pending = rt.run_commands(items, raise_errors=False)
+    if not raise_errors:
+        return pending
+    for p in pending:
+        if p.error is not None and p.error.result != "TIMEOUT":
+            raise p.error
+    ok = rt.wait_until(lambda: all(crew.ap(v).is_mode(v.custom_mode, mode) for v in vehicles), 3.0, wall=True)
+    for p in pending:
+        if p.error is not None:
+            if not crew.ap(p.vehicle).is_mode(p.vehicle.custom_mode, mode):
+                raise p.error
+            rt.events.log(f"{p.error}; its heartbeat shows the mode: taken as done")
+    if not ok:
+        bad = [v for v in vehicles if not crew.ap(v).is_mode(v.custom_mode, mode)]
+        v = bad[0]
+        raise CommandError(
+            v.name,
+            f"mode {crew.ap(v).wanted_name(mode)}",
+            "NOT APPLIED",
+            f"heartbeat still shows {crew.ap(v).mode_name(v.custom_mode)}",
+        )
     return pending
 
 
