@@ -286,10 +286,8 @@ def test_live_flight_is_the_offline_law_from_its_first_sample(scene, sim_args, t
         early, late = hold_end_s(mission, plan, off_traj, d, dv), hold_end_s(mission, plan, off_traj, -d, -dv)
         figures["end_window_s"], figures["end_dev_m_m_s"] = (early, late), (round(d, 3), round(dv, 3))
         assert np.isfinite(late), figures  # the bound is a bound: the tightened rule is met too
-        print(scene, figures)
         assert early - tick_s <= s["sim_duration_s"] <= late + tick_s, figures
     else:  # through the crossing: safety-level checks only (module docstring)
-        print(scene, figures)
         assert ts[-1] >= 20.0, figures  # the compared stretch is a real part of the flight
 
 
