@@ -106,6 +106,15 @@ CASES = {
             "8 m/s crosswind (towards the south-east), 2 m/s gusts (tau 3 s)",
             ("--wind-m-s", "5.657,-5.657", "--gust-std-m-s", "2"),
         ),
+        # within the PX4 (SIH) airframe's authority: drag 1 /s against 45 deg of tilt holds 9.8 m/s of air
+        # speed, 5 m/s + 3 gust sigmas (4.5 m/s) stays below it; its gusts still keep a hold from settling
+        Case(
+            "wind_moderate",
+            "5 m/s crosswind (towards the south-east), 1.5 m/s gusts (tau 3 s)",
+            ("--wind-m-s", "3.536,-3.536", "--gust-std-m-s", "1.5"),
+            exit_codes=(0, 1),
+            end_reasons=("hold", "duration"),
+        ),
         Case(
             "kill",
             "companion SIGKILLed mid-flight, autopilot defaults",

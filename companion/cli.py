@@ -73,6 +73,13 @@ def run_parser() -> argparse.ArgumentParser:
         "core's own model, exact reports; ardupilot/px4: the bundled simulator's autopilot models)",
     )
     parser.add_argument("--seed", type=int, default=0, help="with --offline: seed of the vehicle model's noise")
+    parser.add_argument(
+        "--tracking",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="boost the autopilot's velocity loop from the reported velocities (formation/tracking.py); "
+        "auto (default): for PX4 vehicles (their heartbeat; offline: --vehicle-model px4)",
+    )
     from companion.live.entry import add_arguments
 
     add_arguments(parser)
@@ -117,11 +124,13 @@ def _run_offline(mission: Mission, mission_path: Path, args: argparse.Namespace,
     from companion.rundir import save_run
     from formation.metrics import ground_truth
 
-    result = run_offline(mission, args.apf, vehicle_model=args.vehicle_model, seed=args.seed)
+    tracking = args.tracking == "on" or (args.tracking == "auto" and args.vehicle_model == "px4")
+    result = run_offline(mission, args.apf, vehicle_model=args.vehicle_model, seed=args.seed, tracking=tracking)
     extra = {
         "mode": "offline",
         "apf_method": args.apf or result.plan.apf.method,
         "vehicle_model": args.vehicle_model,
+        "tracking": tracking,
         "seed": args.seed,
         "end_reason": result.end_reason,
         "exit_code": result.exit_code,

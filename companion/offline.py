@@ -32,6 +32,7 @@ from formation import hold
 from formation.control import control_step, initial_state
 from formation.mission import Mission
 from formation.plan import FormationPlan, plan_from_mission
+from formation.tracking import initial_tracking, track
 from sim_bridge.fleet_model import MODELS, FleetModel
 
 PHYSICS_DT_S = 0.02  # 50 Hz, the simulator's default physics rate
@@ -65,14 +66,19 @@ def initial_airborne_state(mission: Mission) -> tuple[np.ndarray, np.ndarray]:
     return pos.reshape(-1, 3), vel.reshape(-1, 3)
 
 
-def formation_controller(vel_m_s: np.ndarray) -> Controller:
-    """The core's control law as a controller, its state kept between calls."""
+def formation_controller(vel_m_s: np.ndarray, tracking: bool = False) -> Controller:
+    """The core's control law as a controller, its state kept between calls; with
+    ``tracking``, every vehicle's setpoint goes through formation.tracking."""
     state = initial_state(vel_m_s)
+    tracker = initial_tracking(vel_m_s)
 
     def control(plan: FormationPlan, pos_m: np.ndarray, vel_m_s: np.ndarray, dt_s: float):
-        nonlocal state
+        nonlocal state, tracker
         command, state = control_step(plan, pos_m, vel_m_s, state, dt_s)
-        return command.vel_m_s, command.acc_m_s2
+        if not tracking:
+            return command.vel_m_s, command.acc_m_s2
+        sent, tracker = track(plan.limits, tracker, command.vel_m_s, vel_m_s, dt_s, np.ones(plan.n, dtype=bool))
+        return sent, command.acc_m_s2
 
     return control
 
@@ -86,9 +92,11 @@ def run_offline(
     seed: int = 0,
     controller: Controller | None = None,
     plan: FormationPlan | None = None,
+    tracking: bool = False,
 ) -> OfflineResult:
     """Fly ``mission`` offline (``apf_method`` overrides the mission's APF method) with
-    ``controller`` (default: the core's law) on ``vehicle_model`` (seeded by ``seed``)."""
+    ``controller`` (default: the core's law, through formation.tracking if ``tracking``)
+    on ``vehicle_model`` (seeded by ``seed``)."""
     if vehicle_model not in MODELS:
         raise ValueError(f"vehicle model: expected one of {', '.join(MODELS)}, got {vehicle_model!r}")
     plan = plan if plan is not None else plan_from_mission(mission, apf_method)
@@ -99,7 +107,7 @@ def run_offline(
     recorder = recorder_for(plan, tuple(g.name for g in mission.groups))
     pos0, vel0 = initial_airborne_state(mission)
     fleet = FleetModel(vehicle_model, pos0, vel0, mission.limits, seed=seed, dt_s=sub_dt)
-    control = controller if controller is not None else formation_controller(vel0)
+    control = controller if controller is not None else formation_controller(vel0, tracking)
     truth = [] if vehicle_model != "ideal" else None
     tracker = hold.HoldTracker()
     flown = np.ones(plan.n, dtype=bool)

@@ -141,7 +141,9 @@ def _fly(mission: Mission, job: Job):
         return run_orca(mission, vehicle_model=job.vehicle_model, seed=job.seed)
     from companion.offline import run_offline
 
-    return run_offline(mission, job.method, vehicle_model=job.vehicle_model, seed=job.seed)
+    return run_offline(
+        mission, job.method, vehicle_model=job.vehicle_model, seed=job.seed, tracking=job.vehicle_model == "px4"
+    )
 
 
 def _round(value: Any) -> Any:

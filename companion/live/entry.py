@@ -265,6 +265,7 @@ def _fly(
         ready_timeout_s=args.ready_timeout,
         status=not args.no_status,
         accel_ff=not args.no_accel_ff,
+        tracking=args.tracking,
         figures=not args.no_figures,
         gcs_sysid=args.gcs_sysid,
         signing=sign,

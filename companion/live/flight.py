@@ -17,6 +17,10 @@ again, in case it missed the first). Released followers do not count in the
 hold-at-goal condition (runner.py). A vehicle never heard has an unknown (NaN) state,
 which control_step leaves out of every pair.
 A vehicle that leaves GUIDED/OFFBOARD by itself (pilot, failsafe) is released too.
+
+Tracking (formation.tracking): the formation setpoints of the vehicles it is on for
+(``tracking`` "auto": those whose heartbeat says PX4; "on": all; "off": none) go through
+its boost of the autopilot's velocity loop; what is recorded is what was sent.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ import numpy as np
 
 from companion.live import messages
 from companion.live.autopilots import Mode
+from companion.live.enums import MavAutopilot
 from companion.live.phases import Crew
 from companion.live.runtime import Runtime
 from companion.live.timing import PhaseTiming
@@ -37,6 +42,7 @@ from companion.live.vehicle_state import VehicleState, positions_enu, velocities
 from formation.control import ALTITUDE_GAIN_1_S, ControlState, control_step, initial_state, limited_step
 from formation.frames import enu_to_ned
 from formation.plan import FormationPlan
+from formation.tracking import TrackingState, initial_tracking, track
 from formation.vehicle_model import limit_velocity
 
 HOVER, CLIMB, FORMATION = "hover", "climb", "formation"
@@ -90,6 +96,7 @@ class ControlLoop:
         stale_s: float = 1.0,
         release_s: float = 3.0,
         accel_ff: bool = True,
+        tracking: str = "auto",
         on_tick: Callable[[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
         log: Callable[[str], None] = lambda s: None,
         timing: PhaseTiming | None = None,
@@ -97,6 +104,8 @@ class ControlLoop:
         self.rt, self.crew, self.plan, self.dt_s = rt, crew, plan, dt_s
         self.plan_origin = crew.vehicles[0].origin if crew.vehicles else None
         self.stale_s, self.release_s, self.accel_ff = stale_s, release_s, accel_ff
+        self.tracking = tracking
+        self.tracker: TrackingState | None = None
         self.on_tick, self.log, self.timing = on_tick, log, timing
         self.pacer = TickPacer(dt_s)
         self.mode = HOVER
@@ -119,6 +128,7 @@ class ControlLoop:
         self.mode = mode
         if mode == FORMATION:
             self.state = None
+            self.tracker = None
             self.t_start = None
 
     # ------------------------------------------------------------ state gathering
@@ -255,16 +265,26 @@ class ControlLoop:
         return vel_cmd, acc_cmd
 
     def _formation(self, t: float, pos: np.ndarray, vel: np.ndarray, fresh: np.ndarray):
-        if self.state is None:
+        if self.state is None or self.tracker is None:
             self.state = initial_state(vel)
+            self.tracker = initial_tracking(vel)
             self.t_start = t
         active = fresh & np.array([v.name not in self.released for v in self.crew.vehicles])
         wall0, cpu0 = time.perf_counter(), time.process_time()
         command, self.state = control_step(self.plan, pos, vel, self.state, self.dt_s, active)
+        sent, self.tracker = track(
+            self.plan.limits, self.tracker, command.vel_m_s, vel, self.dt_s, active & self._tracked()
+        )
         if self.timing is not None:
             self.timing.step(time.perf_counter() - wall0, time.process_time() - cpu0)
-        self._record = (t - self.t_start, pos, vel, command.vel_m_s, active)  # for on_tick, once the setpoints are out
-        return command.vel_m_s, command.acc_m_s2
+        self._record = (t - self.t_start, pos, vel, sent, active)  # for on_tick, once the setpoints are out
+        return sent, command.acc_m_s2
+
+    def _tracked(self) -> np.ndarray:
+        """(N,) vehicles whose setpoints go through formation.tracking (module docstring)."""
+        if self.tracking != "auto":
+            return np.full(self.plan.n, self.tracking == "on")
+        return np.array([v.autopilot == MavAutopilot.PX4 for v in self.crew.vehicles])
 
     def _send(self, vel_cmd: np.ndarray, acc_cmd: np.ndarray, t: float) -> None:
         """One setpoint to every commanded vehicle not released or excluded, as one batch."""

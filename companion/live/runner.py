@@ -63,7 +63,8 @@ class LiveOptions:
     ready_timeout_s: pre-arm readiness and arming retries (mission); arm_retry_s: between
     arming attempts; stale_s / release_s: telemetry-loss policy (flight.py);
     altitude_tolerance_m: take-off done within this of the group altitude;
-    accel_ff: send the acceleration feed-forward; gcs_sysid: the companion's own system id
+    accel_ff: send the acceleration feed-forward; tracking: which vehicles' setpoints go
+    through formation.tracking (flight.py: auto, on, off); gcs_sysid: the companion's own system id
     (ArduPilot's GCS failsafe counts heartbeats from SYSID_MYGCS, 255 by default);
     status: live status display; signing: MAVLink 2 signing of the vehicle links (None:
     unsigned); forward: ground-station links the vehicles' telemetry is relayed to;
@@ -78,6 +79,7 @@ class LiveOptions:
     release_s: float = 3.0
     altitude_tolerance_m: float = 1.0
     accel_ff: bool = True
+    tracking: str = "auto"
     gcs_sysid: int = 255
     status: bool = True
     figures: bool = True
@@ -309,6 +311,7 @@ class LiveRun:
             stale_s=opt.stale_s,
             release_s=opt.release_s,
             accel_ff=opt.accel_ff,
+            tracking=opt.tracking,
             on_tick=self._on_tick,
             log=events.log,
             timing=self.timing,
