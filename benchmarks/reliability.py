@@ -100,11 +100,15 @@ CASES = {
             "the first follower reports itself 20 m east for 2 s",
             ("--gps-glitch", f"{FOLLOWER}:{FAULT_T_S:g}:{FAULT_T_S + 2:g}:20,0"),
         ),
-        # across the scenes' north-east course: mean wind towards the south-east
+        # across the scenes' north-east course: mean wind towards the south-east. Beyond the PX4 (SIH)
+        # airframe's authority 12 % of the time (drag 1 /s against 45 deg of tilt holds 9.8 m/s of air speed):
+        # its vehicles are blown off for seconds and never settle, so PX4 runs end at duration_s (exit 1)
         Case(
             "wind",
             "8 m/s crosswind (towards the south-east), 2 m/s gusts (tau 3 s)",
             ("--wind-m-s", "5.657,-5.657", "--gust-std-m-s", "2"),
+            exit_codes=(0, 1),
+            end_reasons=("hold", "duration"),
         ),
         # within the PX4 (SIH) airframe's authority: drag 1 /s against 45 deg of tilt holds 9.8 m/s of air
         # speed, 5 m/s + 3 gust sigmas (4.5 m/s) stays below it; its gusts still keep a hold from settling

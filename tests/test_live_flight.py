@@ -231,3 +231,14 @@ def test_one_failing_link_marks_it_dead_and_the_others_are_served():
     with pytest.raises(LinkError, match="every link failed"):
         rt.links[link.url] = BrokenLink(link.url)
         rt.poll()
+
+
+@pytest.mark.parametrize("tracking,expected", [("auto", [False, True]), ("on", [True, True]), ("off", [False, False])])
+def test_tracking_auto_boosts_the_vehicles_whose_heartbeat_says_px4(tracking, expected):
+    rt, link, loop, logs = _setup()
+    loop.tracking = tracking
+    link.inbox.append(heartbeat(1, autopilot=3, custom_mode=4, base_mode=129))  # v1 is an ArduPilot
+    link.inbox.append(heartbeat(2, autopilot=12, custom_mode=4, base_mode=129))  # v2 is a PX4
+    _run(rt, 0.5)
+    assert [v.autopilot for v in rt.vehicles] == [3, 12]
+    assert loop.tracked().tolist() == expected

@@ -106,6 +106,7 @@ class ControlLoop:
         self.stale_s, self.release_s, self.accel_ff = stale_s, release_s, accel_ff
         self.tracking = tracking
         self.tracker: TrackingState | None = None
+        self._tracked = np.zeros(plan.n, dtype=bool)
         self.on_tick, self.log, self.timing = on_tick, log, timing
         self.pacer = TickPacer(dt_s)
         self.mode = HOVER
@@ -268,19 +269,20 @@ class ControlLoop:
         if self.state is None or self.tracker is None:
             self.state = initial_state(vel)
             self.tracker = initial_tracking(vel)
+            self._tracked = self.tracked()  # the autopilots are known from their heartbeats by now
             self.t_start = t
         active = fresh & np.array([v.name not in self.released for v in self.crew.vehicles])
         wall0, cpu0 = time.perf_counter(), time.process_time()
         command, self.state = control_step(self.plan, pos, vel, self.state, self.dt_s, active)
         sent, self.tracker = track(
-            self.plan.limits, self.tracker, command.vel_m_s, vel, self.dt_s, active & self._tracked()
+            self.plan.limits, self.tracker, command.vel_m_s, vel, self.dt_s, active & self._tracked
         )
         if self.timing is not None:
             self.timing.step(time.perf_counter() - wall0, time.process_time() - cpu0)
         self._record = (t - self.t_start, pos, vel, sent, active)  # for on_tick, once the setpoints are out
         return sent, command.acc_m_s2
 
-    def _tracked(self) -> np.ndarray:
+    def tracked(self) -> np.ndarray:
         """(N,) vehicles whose setpoints go through formation.tracking (module docstring)."""
         if self.tracking != "auto":
             return np.full(self.plan.n, self.tracking == "on")

@@ -485,12 +485,19 @@ class LiveRun:
 
     # ------------------------------------------------------------ outputs
 
+    def _tracked_names(self) -> list[str]:
+        """The vehicles whose setpoints went through formation.tracking (none before the flight)."""
+        if self.loop is None:
+            return []
+        return [n for n, on in zip(self.plan.names, self.loop.tracked()) if on]
+
     def _save(
         self, code: int, error: str | None, wall_s: float, extra: dict[str, Any], vehicles: list[VehicleState]
     ) -> dict[str, Any]:
         facts = {
             "mode": "live",
             "apf_method": self.opt.apf_method or self.plan.apf.method,
+            "tracking": self._tracked_names(),
             "end_reason": self.record.end_reason
             if code in (EXIT_OK, EXIT_DURATION, EXIT_RELEASED)
             else ("aborted" if code >= 128 else "error"),
