@@ -179,3 +179,23 @@ def test_rejections_are_logged_without_a_flood():
     # while no sample is believed, so REJECT_LOG_S never comes)
     assert 3 <= len(lines) <= 2 + 2000 / REJECT_LOG_N
     assert "more positions rejected (no_fix" in lines[-1]
+
+
+def test_sample_displacement_is_pymap3ds_within_a_centimetre_over_100_m():
+    # The jump check's tangent-plane displacement against pymap3d's exact one, at random places up to
+    # 85 deg of latitude and moves up to 100 m: the terms it leaves out grow as d^2 tan(lat) / R,
+    # 100^2 * 11.4 / 6.4e6 = 1.8e-2 m at worst in theory, under 1 cm in practice (half of that: mid-point
+    # latitude), and far below the check's own allowance for noise (NOISE_H_M).
+    import pymap3d
+
+    from companion.live.plausibility import NOISE_H_M
+    from formation.frames import displacement_enu_m
+
+    rng = np.random.default_rng(1)
+    for _ in range(2000):
+        lat, lon, alt = rng.uniform(-85, 85), rng.uniform(-180, 180), rng.uniform(-100, 5000)
+        move = rng.uniform(-1, 1, 3) * [1.0, 1.0, 0.2]
+        move *= rng.uniform(0, 100) / np.linalg.norm(move)
+        to = tuple(float(x) for x in pymap3d.enu2geodetic(*move, lat, lon, alt))
+        got = np.array(displacement_enu_m((lat, lon, alt), to))
+        assert np.max(np.abs(got - move)) < 0.01 < NOISE_H_M, (lat, lon, move, got)
