@@ -51,8 +51,9 @@ TABLE_BEGIN, TABLE_END = "<!-- reliability table: begin -->", "<!-- reliability 
 class Case:
     """One fault: the simulator's options (``{speedup}`` is filled in), the parameters set on
     the vehicles before the flight (per personality), whether the companion is killed, and
-    the outcome the case expects (``exit_codes`` and ``end_reasons``: the companion's; for a
-    kill, the end mode every vehicle should be in, per personality)."""
+    the outcome the case expects (``exit_codes`` and ``end_reasons``: the companion's, but exit 1
+    at ``duration_s`` for the personalities in ``unsettled_on``, whose vehicles the case keeps
+    from settling; for a kill, the end mode every vehicle should be in, per personality)."""
 
     name: str
     what: str
@@ -61,6 +62,7 @@ class Case:
     params: dict[str, dict[str, float]] = field(default_factory=dict)
     exit_codes: tuple[int, ...] = (0,)
     end_reasons: tuple[str, ...] = ("hold",)
+    unsettled_on: tuple[str, ...] = ()  # personalities expected not to settle (exit 1, duration), collision-free
     kill_end_mode: dict[str, str] = field(default_factory=dict)
 
 
@@ -107,17 +109,15 @@ CASES = {
             "wind",
             "8 m/s crosswind (towards the south-east), 2 m/s gusts (tau 3 s)",
             ("--wind-m-s", "5.657,-5.657", "--gust-std-m-s", "2"),
-            exit_codes=(0, 1),
-            end_reasons=("hold", "duration"),
+            unsettled_on=("px4",),
         ),
         # within the PX4 (SIH) airframe's authority: drag 1 /s against 45 deg of tilt holds 9.8 m/s of air
-        # speed, 5 m/s + 3 gust sigmas (4.5 m/s) stays below it; its gusts still keep a hold from settling
+        # speed, 5 m/s + 3 gust sigmas (4.5 m/s) stays below it; the gusts still keep PX4's vehicles from settling
         Case(
             "wind_moderate",
             "5 m/s crosswind (towards the south-east), 1.5 m/s gusts (tau 3 s)",
             ("--wind-m-s", "3.536,-3.536", "--gust-std-m-s", "1.5"),
-            exit_codes=(0, 1),
-            end_reasons=("hold", "duration"),
+            unsettled_on=("px4",),
         ),
         Case(
             "kill",
@@ -305,7 +305,10 @@ def row(case: Case, scene: str, personality: str, code: int, s: dict, report: di
             )
         else:
             outcome = f"failed: exit {code}, end_reason {s.get('end_reason')}"
-        ok = code in case.exit_codes and s.get("end_reason") in case.end_reasons and report["collisions"] == 0
+        codes, reasons = (
+            ((1,), ("duration",)) if personality in case.unsettled_on else (case.exit_codes, case.end_reasons)
+        )
+        ok = code in codes and s.get("end_reason") in reasons and report["collisions"] == 0
     chatter = [
         ln for ln in stderr.splitlines() if ln and not ln.startswith(("[", "companion: error:", "run directory"))
     ]

@@ -355,6 +355,26 @@ def _formation_rms(
 
 # ---------------------------------------------------------------- the summary
 
+SUMMARY_KEYS = (
+    "scene",
+    "uavs",
+    "collisions",
+    "min_separation_m",
+    "min_separation_same_group_m",
+    "min_separation_other_group_m",
+    "min_obstacle_clearance_m",
+    "leader_goal_error_m",
+    "final_speed_max_mps",
+    "formation_error_final_rms_m",
+    "time_to_formation_s",
+    "formation_threshold_m",
+    "heading_jitter_rad_s",
+    "sim_duration_s",
+    "wall_s",
+    "collision_events",
+    "released",
+)
+
 
 def summarise(
     plan: FormationPlan,
@@ -369,7 +389,8 @@ def summarise(
     jitter_min_speed_m_s: float = JITTER_MIN_SPEED_M_S,
     released: Sequence[str] = (),
 ) -> dict[str, Any]:
-    """Every summary key of a run, JSON-ready (floats, ints, None, lists, dicts).
+    """Every summary key of a run (SUMMARY_KEYS, offline and live alike), JSON-ready (floats,
+    ints, None, lists, dicts).
 
     The plan supplies names, groups, leaders, offsets, goals, obstacles and the UAV
     radius; wall_s is the wall-clock time of the run, passed through; released: names of

@@ -200,23 +200,7 @@ def test_summary_keys_goal_error_speed_and_durations():
     assert s["sim_duration_s"] == pytest.approx(3.5)
     assert s["wall_s"] == 0.5 and s["scene"] == "test" and s["uavs"] == 2
     assert s["min_separation_same_group_m"] is None
-    for key in (
-        "scene",
-        "uavs",
-        "collisions",
-        "min_separation_m",
-        "min_separation_same_group_m",
-        "min_separation_other_group_m",
-        "min_obstacle_clearance_m",
-        "leader_goal_error_m",
-        "final_speed_max_mps",
-        "formation_error_final_rms_m",
-        "time_to_formation_s",
-        "heading_jitter_rad_s",
-        "sim_duration_s",
-        "wall_s",
-    ):
-        assert key in s
+    assert tuple(s) == metrics.SUMMARY_KEYS
 
 
 def test_shape_errors_are_reported():

@@ -25,22 +25,6 @@ from formation.mission import load_mission, parse_mission
 from formation.plan import plan_from_mission
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
-SUMMARY_KEYS = (
-    "scene",
-    "uavs",
-    "collisions",
-    "min_separation_m",
-    "min_separation_same_group_m",
-    "min_separation_other_group_m",
-    "min_obstacle_clearance_m",
-    "leader_goal_error_m",
-    "final_speed_max_mps",
-    "formation_error_final_rms_m",
-    "time_to_formation_s",
-    "heading_jitter_rad_s",
-    "sim_duration_s",
-    "wall_s",
-)
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
@@ -66,7 +50,7 @@ def test_run_writes_the_files_and_prints_the_summary(run):
     summary = json.loads((out / "summary.json").read_text())
     assert json.loads(run["stdout"]) == summary
     assert str(out) in run["stderr"]
-    for key in SUMMARY_KEYS:
+    for key in metrics.SUMMARY_KEYS:
         assert key in summary, key
     assert summary["scene"] == run["scene"]
     assert summary["uavs"] == (4 if run["scene"] == "static" else 8)

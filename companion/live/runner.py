@@ -330,17 +330,25 @@ class LiveRun:
         self.timing.start(rt.links.values(), loop.pacer.skipped)
         rt.wait_until(lambda: self.record.end_reason is not None, math.inf)
         self.timing.stop(rt.links.values(), loop.pacer.skipped)
-        rt.jobs.remove(loop)
         events.log(
             f"formation phase over ({self.record.end_reason}) after {self.record.last_t:.1f} s; "
             f"{loop.stats.ticks} ticks, {loop.pacer.skipped} skipped"
         )
-        if self.record.end_reason == "hold":
+        if self.record.end_reason != "hold":
+            rt.jobs.remove(loop)
+            return
+        # zero-velocity setpoints go on until the end modes are confirmed: a gap in them longer than
+        # PX4's COM_OF_LOSS_T (1 s) would trip its offboard-loss failsafe first
+        loop.guard_modes = False
+        loop.set_mode(HOVER)
+        try:
             events.phase = "end"
             live = [v for v in crew.commanded if v.name not in loop.released]
             sub = Crew(crew.vehicles, live, crew.autopilot_of)
             events.log(f"mission end: {m.end}")
             phases.finish(rt, sub, m.end, self._land_timeout_s())
+        finally:
+            rt.jobs.remove(loop)
 
     def _networks_text(self) -> str:
         """ "; networks net1 (248 vehicles on 248 links), ..." when the vehicles are on mission networks."""
