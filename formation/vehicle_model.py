@@ -85,3 +85,23 @@ def step(
     acc = (new_vel - vel) / dt_s
     new_pos = pos + dt_s * vel + 0.5 * dt_s * dt_s * acc
     return new_pos, new_vel
+
+
+def dead_reckoned(
+    pos_m: np.ndarray, vel_m_s: np.ndarray, age_s: np.ndarray, run_on_s: np.ndarray, decel_m_s2: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 3) positions and velocities of vehicles last heard ``age_s`` (N,) ago at ``pos_m``
+    with ``vel_m_s``, had each flown on at that horizontal velocity for ``run_on_s`` (N,) (its
+    autopilot's setpoint time-out: nothing stops it sooner if our setpoints do not reach it)
+    and then braked to a stop at ``decel_m_s2``; the height is taken as held."""
+    pos = np.array(pos_m, dtype=float)
+    vel = np.array(vel_m_s, dtype=float)
+    age = np.maximum(np.asarray(age_s, dtype=float), 0.0)
+    v2 = vel[:, :2]
+    speed = np.linalg.norm(v2, axis=1)
+    t_brake = np.clip(age - run_on_s, 0.0, speed / decel_m_s2)
+    left = np.where(speed > 0, 1.0 - decel_m_s2 * t_brake / np.maximum(speed, 1e-9), 0.0)
+    pos[:, :2] += v2 * (np.minimum(age, run_on_s) + t_brake * (1.0 + left) / 2.0)[:, None]
+    vel[:, :2] = v2 * left[:, None]
+    vel[:, 2] = 0.0
+    return pos, vel

@@ -1,6 +1,7 @@
 """The shared point-mass model: limits, tracking, exact integration."""
 
 import numpy as np
+import pytest
 
 from formation.vehicle_model import VehicleLimits, clip_norm, step
 
@@ -53,3 +54,18 @@ def test_wind_pushes_and_the_loop_rejects_most_of_it():
 def test_clip_norm_rows():
     out = clip_norm(np.array([[3.0, 4.0], [0.3, 0.4]]), 1.0)
     np.testing.assert_allclose(np.linalg.norm(out, axis=1), [1.0, 0.5])
+
+
+def test_dead_reckoned_flies_on_for_the_time_out_then_brakes_to_a_stop():
+    from formation.vehicle_model import dead_reckoned
+
+    pos = np.array([[0.0, 0.0, 10.0]] * 4)
+    vel = np.array([[4.0, 0.0, 0.5]] * 4)
+    age = np.array([0.5, 3.0, 4.0, 60.0])
+    pos2, vel2 = dead_reckoned(pos, vel, age, np.full(4, 3.0), decel_m_s2=2.0)
+    # on at 4 m/s for min(age, 3 s); then 2 m/s^2 of braking: 1 s of it leaves 2 m/s after 3 m,
+    # a full stop takes 2 s and 4 m
+    assert pos2[:, 0].tolist() == pytest.approx([2.0, 12.0, 15.0, 16.0])
+    assert vel2[:, 0].tolist() == pytest.approx([4.0, 4.0, 2.0, 0.0])
+    assert np.all(pos2[:, 2] == 10.0) and np.all(vel2[:, 2] == 0.0)  # the height is taken as held
+    assert np.all(dead_reckoned(pos, np.zeros((4, 3)), age, np.full(4, 3.0), 2.0)[0] == pos)  # hovering stays

@@ -33,7 +33,10 @@ class Autopilot:
     takeoff_by_command: True when NAV_TAKEOFF is the way up (ArduPilot GUIDED);
     False when velocity setpoints climb from the ground (PX4 OFFBOARD);
     setpoints_before_offboard_s: how long setpoints must stream before OFFBOARD is accepted;
-    takeoff_alt_amsl: NAV_TAKEOFF param7 is AMSL (PX4) rather than above home (ArduPilot)."""
+    takeoff_alt_amsl: NAV_TAKEOFF param7 is AMSL (PX4) rather than above home (ArduPilot);
+    setpoint_timeout_s: how long a vehicle flies on at its last velocity setpoint when they
+    stop coming, by default (ArduPilot GUID_TIMEOUT 3 s, then it brakes; PX4 COM_OF_LOSS_T
+    1 s, then Hold)."""
 
     name: str
     modes: dict[Mode, tuple[int, int]]
@@ -41,6 +44,7 @@ class Autopilot:
     takeoff_by_command: bool
     setpoints_before_offboard_s: float
     takeoff_alt_amsl: bool
+    setpoint_timeout_s: float
 
     def mode_of(self, custom_mode: int) -> tuple[int, int]:
         return (custom_mode, 0)
@@ -74,6 +78,7 @@ ARDUPILOT = Autopilot(
     takeoff_by_command=True,
     setpoints_before_offboard_s=0.0,
     takeoff_alt_amsl=False,
+    setpoint_timeout_s=3.0,
 )
 
 
@@ -95,6 +100,7 @@ PX4 = _Px4(
     takeoff_by_command=False,
     setpoints_before_offboard_s=1.0,
     takeoff_alt_amsl=True,
+    setpoint_timeout_s=1.0,
 )
 
 

@@ -9,9 +9,10 @@ time-out acts (ArduPilot GUID_TIMEOUT, PX4 COM_OF_LOSS_T).
 
 Telemetry-loss policy: a vehicle whose last position sample is older than
 ``stale_s`` is inactive in control_step: its setpoints ramp down to a stop at the
-acceleration limit (in case it still hears us), the others avoid it at its last known
-position, and it leaves the consensus graph (followers cut off by it are pinned to
-their leader). After ``release_s`` of staleness it is sent BRAKE/HOLD and released: it
+acceleration limit (in case it still hears us), the others avoid it where it is if our
+setpoints do not reach it either (flown on at its last velocity for its autopilot's
+setpoint time-out, then braked), and it leaves the consensus graph (followers cut off
+by it are pinned to their leader). After ``release_s`` of staleness it is sent BRAKE/HOLD and released: it
 gets no more setpoints, even if it comes back (BRAKE is repeated when it is heard
 again, in case it missed the first). Released followers do not count in the
 hold-at-goal condition (runner.py). A vehicle never heard has an unknown (NaN) state,
@@ -43,7 +44,7 @@ from formation.control import ALTITUDE_GAIN_1_S, ControlState, control_step, ini
 from formation.frames import enu_to_ned
 from formation.plan import FormationPlan
 from formation.tracking import TrackingState, initial_tracking, track
-from formation.vehicle_model import limit_velocity
+from formation.vehicle_model import dead_reckoned, limit_velocity
 
 HOVER, CLIMB, FORMATION = "hover", "climb", "formation"
 MAX_BRAKE_TRIES = 3
@@ -273,7 +274,8 @@ class ControlLoop:
             self.t_start = t
         active = fresh & np.array([v.name not in self.released for v in self.crew.vehicles])
         wall0, cpu0 = time.perf_counter(), time.process_time()
-        command, self.state = control_step(self.plan, pos, vel, self.state, self.dt_s, active)
+        pos_now, vel_now = self._reckoned(pos, vel, fresh)
+        command, self.state = control_step(self.plan, pos_now, vel_now, self.state, self.dt_s, active)
         sent, self.tracker = track(
             self.plan.limits, self.tracker, command.vel_m_s, vel, self.dt_s, active & self._tracked
         )
@@ -281,6 +283,22 @@ class ControlLoop:
             self.timing.step(time.perf_counter() - wall0, time.process_time() - cpu0)
         self._record = (t - self.t_start, pos, vel, sent, active)  # for on_tick, once the setpoints are out
         return sent, command.acc_m_s2
+
+    def _reckoned(self, pos: np.ndarray, vel: np.ndarray, fresh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Where the commanded vehicles not heard lately are now, for the law to avoid them
+        there (formation.vehicle_model.dead_reckoned): flown on for their autopilot's setpoint
+        time-out, then braked at the mission's acceleration limit. What is recorded stays what
+        was heard."""
+        lost = [i for i, v in enumerate(self.crew.vehicles) if not fresh[i] and v.name in self.commanded]
+        if not lost:
+            return pos, vel
+        now = self.rt.clock.now()
+        vs = [self.crew.vehicles[i] for i in lost]
+        age = np.array([v.sample_age_s(now) for v in vs])
+        run_on = np.array([self.crew.ap(v).setpoint_timeout_s for v in vs])
+        pos, vel = pos.copy(), vel.copy()
+        pos[lost], vel[lost] = dead_reckoned(pos[lost], vel[lost], age, run_on, self.plan.limits.max_accel_m_s2)
+        return pos, vel
 
     def tracked(self) -> np.ndarray:
         """(N,) vehicles whose setpoints go through formation.tracking (module docstring)."""
