@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from formation import potential, routes
+from formation import kernels, potential, routes
 from formation.consensus import consensus_accel, step_state, without_inactive
 from formation.pairs import MATE, Pairs, clearance, find_pairs, unit
 from formation.plan import FormationPlan
@@ -77,21 +77,29 @@ def initial_state(vel_m_s: np.ndarray) -> ControlState:
     return ControlState(smoothed=None, cmd_vel_m_s=vel, ref_vel_m_s=vel[:, :2].copy())
 
 
-def leader_velocity(pos_m: np.ndarray, goal_m: np.ndarray, plan: FormationPlan) -> np.ndarray:
+def _route(
+    plan: FormationPlan, pos_m: np.ndarray, target_m: np.ndarray, compiled: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    return (kernels.route if compiled else routes.route)(plan.routes, pos_m, target_m)
+
+
+def leader_velocity(pos_m: np.ndarray, goal_m: np.ndarray, plan: FormationPlan, compiled: bool = False) -> np.ndarray:
     """Goal seeking of a steered leader (N, 2): along the shortest route around the static
     obstacles (formation.routes), at cruise speed far away, then the lower of a
     proportional law and the braking profile sqrt(a d) in the route's remaining length d,
     reaching zero at the goal."""
-    direction, dist = routes.route(plan.routes, pos_m, goal_m)
+    direction, dist = _route(plan, pos_m, goal_m, compiled)
     brake = np.sqrt(plan.limits.max_accel_m_s2 * dist)
     speed = np.minimum.reduce([np.full_like(dist, plan.leader.cruise_speed_m_s), plan.leader.gain_1_s * dist, brake])
     return direction * speed[:, None]
 
 
-def _around_obstacles(plan: FormationPlan, pos2: np.ndarray, target: np.ndarray, vel2: np.ndarray) -> np.ndarray:
+def _around_obstacles(
+    plan: FormationPlan, pos2: np.ndarray, target: np.ndarray, vel2: np.ndarray, compiled: bool
+) -> np.ndarray:
     """(K, 2) velocities turned by the angle between the straight line to their target and
     the first leg of the shortest route there: unchanged where the line is clear."""
-    direction, _ = routes.route(plan.routes, pos2, target)
+    direction, _ = _route(plan, pos2, target, compiled)
     straight = np.arctan2(target[:, 1] - pos2[:, 1], target[:, 0] - pos2[:, 0])
     turn = np.arctan2(direction[:, 1], direction[:, 0]) - straight
     c, s = np.cos(turn), np.sin(turn)
@@ -103,7 +111,7 @@ def _smoothstep(x: np.ndarray) -> np.ndarray:
     return x * x * (3.0 - 2.0 * x)
 
 
-def _blend_weight(plan: FormationPlan, pos2: np.ndarray, pairs: Pairs) -> np.ndarray:
+def _blend_weight(plan: FormationPlan, pos2: np.ndarray, pairs: Pairs, compiled: bool) -> np.ndarray:
     """APF weight in [0, 1] per UAV: the largest over its pairs of a smoothstep from the
     blend start (weight 0) to the full blend (weight 1) of that pair's kind.
 
@@ -116,6 +124,10 @@ def _blend_weight(plan: FormationPlan, pos2: np.ndarray, pairs: Pairs) -> np.nda
     _, gap = clearance(pos2, pairs)
     apf = plan.apf
     s = plan.safety_distance_m
+    if compiled:
+        starts, fulls = (apf.blend_start_m, apf.blend_uav_start_m), (apf.blend_full_m, apf.blend_uav_full_m)
+        args = (pairs.uav, pairs.kind, pairs.other, gap, plan.offsets_m, starts, fulls, s, MATE_BAND_SHARE)
+        return kernels.blend_weight(len(pos2), *args, apf.method, MATE)
     mate = pairs.kind == MATE
     slot_gap = np.linalg.norm(
         plan.offsets_m[pairs.uav] - plan.offsets_m[np.where(mate, pairs.other, pairs.uav)], axis=1
@@ -156,6 +168,7 @@ def _apf_heading(
     nominal_heading: np.ndarray,
     state: ControlState,
     pairs: Pairs,
+    compiled: bool,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Heading (N,) chosen by the potential field and the new smoothed potential (None for the
     classic field, which samples no headings)."""
@@ -169,8 +182,18 @@ def _apf_heading(
         force = -(grad + rep_grad)
         return np.arctan2(force[:, 1], force[:, 0]), None
     eta = potential.headings(apf.headings)
-    points = potential.candidate_points(pos2, eta, apf.step_m)
     keep = pairs.kind != MATE if apf.method == "paper" else slice(None)
+    if compiled:
+        offset = potential.candidate_points(np.zeros((1, 2)), eta, apf.step_m)[0]
+        repulsion = kernels.gaussian_repulsion(
+            pos2, offset, pairs.uav[keep], pairs.centre_m[keep], pairs.radius_m[keep], pairs.sigma_m[keep],
+            plan.uav_radius_m, apf.repulsion_gain,
+        )  # fmt: skip
+        return kernels.improved_heading(
+            pos2, eta, apf.step_m, target, apf.attraction_gain, repulsion, nominal_heading, KEEP_RIGHT,
+            state.smoothed, apf.smoothing,
+        )  # fmt: skip
+    points = potential.candidate_points(pos2, eta, apf.step_m)
     total = potential.attraction(points, target, apf.attraction_gain) + potential.gaussian_repulsion(
         points,
         pairs.uav[keep],
@@ -189,7 +212,13 @@ def _apf_heading(
 
 
 def _nominal_velocity(
-    plan: FormationPlan, pos2: np.ndarray, vel2: np.ndarray, state: ControlState, active: np.ndarray, dt_s: float
+    plan: FormationPlan,
+    pos2: np.ndarray,
+    vel2: np.ndarray,
+    state: ControlState,
+    active: np.ndarray,
+    dt_s: float,
+    compiled: bool,
 ) -> np.ndarray:
     """Step 1, (N, 2): eq 16 with the consensus acceleration for followers, goal seeking
     for steered leaders, the measured velocity for leaders that are only read.
@@ -208,19 +237,27 @@ def _nominal_velocity(
     vel_ref[~active] = 0.0
     lap, pinning = without_inactive(plan.laplacian, plan.pinning, plan.leader_index, active)
     acc = consensus_accel(
-        pos2, vel_ref, plan.offsets_m, plan.leader_index, lap, pinning, plan.consensus.omega, plan.consensus.phi
+        pos2,
+        vel_ref,
+        plan.offsets_m,
+        plan.leader_index,
+        lap,
+        pinning,
+        plan.consensus.omega,
+        plan.consensus.phi,
+        plan.group_index if compiled else None,
     )
     _, nominal = step_state(pos2, vel_ref, acc, dt_s)  # eq 16: s((k+1)T) = Kd s(kT) + Zd a(kT), velocity row
     around = ~plan.is_leader & active
     slot = pos2[plan.leader_index[around]] + plan.offsets_m[around]
-    nominal[around] = _around_obstacles(plan, pos2[around], slot, nominal[around])
-    nominal[steer] = leader_velocity(pos2[steer], plan.goals_m[steer], plan)
+    nominal[around] = _around_obstacles(plan, pos2[around], slot, nominal[around], compiled)
+    nominal[steer] = leader_velocity(pos2[steer], plan.goals_m[steer], plan, compiled)
     nominal[reads_only & plan.is_leader] = vel2[reads_only & plan.is_leader]
     return clip_norm(nominal, plan.limits.max_speed_m_s)
 
 
 def _avoiding_velocity(
-    plan: FormationPlan, pos2: np.ndarray, nominal: np.ndarray, state: ControlState, pairs: Pairs
+    plan: FormationPlan, pos2: np.ndarray, nominal: np.ndarray, state: ControlState, pairs: Pairs, compiled: bool
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Steps 2-3, (N, 2): the potential field's heading blended into the nominal one.
 
@@ -233,8 +270,8 @@ def _avoiding_velocity(
     else:  # eq 7 as written: the goal, for a follower its formation slot
         slot = pos2[plan.leader_index] + plan.offsets_m
         target = np.where(plan.is_leader[:, None], plan.goals_m, slot)
-    heading, smoothed = _apf_heading(plan, pos2, target, nominal_heading, state, pairs)
-    w = _blend_weight(plan, pos2, pairs)
+    heading, smoothed = _apf_heading(plan, pos2, target, nominal_heading, state, pairs, compiled)
+    w = _blend_weight(plan, pos2, pairs, compiled)
     turn = w * np.angle(np.exp(1j * (heading - nominal_heading)))
     if method == "improved":
         limit = turn_limit_rad(plan, pos2)
@@ -268,6 +305,7 @@ def control_step(
     state: ControlState,
     dt_s: float,
     active: np.ndarray | None = None,
+    compiled: bool | None = None,
 ) -> tuple[Command, ControlState]:
     """Setpoints for all N vehicles from their (N, 3) ENU positions and velocities.
 
@@ -277,6 +315,9 @@ def control_step(
     graph: followers cut off from their leader by them are pinned to it directly, and
     followers of an inactive leader hold their slots around its last known position.
     A vehicle with a non-finite position or velocity is inactive and left out of every pair.
+
+    compiled: run the hot loops by formation.kernels (numba) instead of the numpy
+    reference; None (the default) when numba imports.
     """
     pos_m = np.asarray(pos_m, dtype=float)
     vel_m_s = np.asarray(vel_m_s, dtype=float)
@@ -285,19 +326,22 @@ def control_step(
         raise ValueError(f"expected (N, 3) = ({n}, 3) positions and velocities, got {pos_m.shape} and {vel_m_s.shape}")
     if not dt_s > 0:
         raise ValueError(f"dt_s must be > 0, got {dt_s}")
+    compiled = kernels.AVAILABLE if compiled is None else compiled
+    if compiled and not kernels.AVAILABLE:
+        raise ValueError("compiled=True needs numba (pip install 'formation-companion[fast]')")
     present = np.isfinite(pos_m).all(axis=1) & np.isfinite(vel_m_s).all(axis=1)
     active = present if active is None else np.asarray(active, dtype=bool) & present
     pos_m = np.where(present[:, None], pos_m, 0.0)
     vel_m_s = np.where(present[:, None], vel_m_s, 0.0)
     pos2 = pos_m[:, :2]
 
-    nominal = _nominal_velocity(plan, pos2, vel_m_s[:, :2], state, active, dt_s)
+    nominal = _nominal_velocity(plan, pos2, vel_m_s[:, :2], state, active, dt_s, compiled)
     pairs = find_pairs(plan, pos2, present)
-    horiz, smoothed = _avoiding_velocity(plan, pos2, nominal, state, pairs)
+    horiz, smoothed = _avoiding_velocity(plan, pos2, nominal, state, pairs, compiled)
     previous = limit_velocity(np.nan_to_num(state.cmd_vel_m_s), plan.limits)
     if plan.apf.filtered:
         commanded = active & ~(plan.is_leader & ~plan.steer_leader)
-        horiz = safe_velocity(plan, horiz, previous[:, :2], pos2, pairs, vel_m_s[:, :2], commanded, dt_s)
+        horiz = safe_velocity(plan, horiz, previous[:, :2], pos2, pairs, vel_m_s[:, :2], commanded, dt_s, compiled)
     wanted = np.column_stack([horiz, ALTITUDE_GAIN_1_S * (plan.altitude_m - pos_m[:, 2])])
     wanted[~active] = 0.0  # an inactive vehicle is braked to a stop
     vel_cmd, acc_cmd = limited_step(plan.limits, wanted, previous, dt_s)

@@ -1,0 +1,481 @@
+"""Compiled (numba) versions of the control step's hot loops.
+
+Each kernel does the arithmetic of its numpy reference, in the same order where that is
+cheap: ``improved_heading`` that of formation.potential's candidate points, eq 7, eq 18,
+the keep-right tilt, the smoothing and ``best_heading`` (as formation.control chains
+them); ``project`` the alternating projections of formation.safety; ``route`` the queries
+of formation.routes. Only the keep-right tilt's sine is computed another way (an angle
+difference), which moves the sampled potential by about 1e-16 of its spread.
+The numpy functions stay the reference; tests/test_kernels.py compares the two.
+
+``control_step(compiled=...)`` selects them per call; the default is AVAILABLE (numba
+imports). Compiled code is cached on disk (cache=True): the first process compiles
+for a few seconds, later ones load it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import TypeVar, cast
+
+import numpy as np
+
+from formation.routes import _EPS as EPS
+from formation.routes import RouteGraph
+
+try:
+    import numba
+
+    AVAILABLE = True
+except ImportError:  # the numpy reference runs instead
+    AVAILABLE = False
+
+F = TypeVar("F", bound=Callable)
+
+
+def _jit(fn: F) -> F:
+    """numba.njit(cache=True) when numba imports (the function as it is otherwise: never
+    called then, control_step refuses compiled=True)."""
+    return cast(F, numba.njit(cache=True)(fn)) if AVAILABLE else fn
+
+
+EXP_CHUNK_PAIRS = 1024  # pairs per np.exp call: a (1024, 72) block stays in cache
+
+
+def _f64(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def _i64(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.int64)
+
+
+@_jit
+def _relu(x: float) -> float:
+    """np.maximum(x, 0.0): a NaN stays NaN."""
+    return 0.0 if x < 0.0 else x
+
+
+@_jit
+def _exponents(
+    pos2: np.ndarray,
+    offset: np.ndarray,
+    pair_i: np.ndarray,
+    centre: np.ndarray,
+    radius: np.ndarray,
+    sigma: np.ndarray,
+    r_u: float,
+    out: np.ndarray,
+) -> None:
+    """Eq 18's exponent, capped at 50, per pair and candidate point into out (P, K)."""
+    r_u2 = r_u**2
+    for p in range(pair_i.shape[0]):
+        i = pair_i[p]
+        r2 = radius[p] ** 2
+        s2 = sigma[p] ** 2
+        for k in range(offset.shape[0]):
+            dx = (pos2[i, 0] + offset[k, 0]) - centre[p, 0]
+            dy = (pos2[i, 1] + offset[k, 1]) - centre[p, 1]
+            expo = -(dx * dx + dy * dy - r_u2 - r2) / s2
+            out[p, k] = min(expo, 50.0)
+
+
+@_jit
+def _add_rows(total: np.ndarray, pair_i: np.ndarray, terms: np.ndarray, gain: float) -> None:
+    for p in range(pair_i.shape[0]):
+        i = pair_i[p]
+        for k in range(terms.shape[1]):
+            total[i, k] += gain * terms[p, k]
+
+
+def gaussian_repulsion(
+    pos2: np.ndarray,
+    offset: np.ndarray,
+    pair_i: np.ndarray,
+    centre: np.ndarray,
+    radius: np.ndarray,
+    sigma: np.ndarray,
+    uav_radius_m: float,
+    gain: float,
+) -> np.ndarray:
+    """formation.potential.gaussian_repulsion at the points pos2 + offset (N, K): numpy's
+    exp (SIMD) between two compiled loops, a chunk of pairs at a time."""
+    pos2, offset, centre, radius, sigma = _f64(pos2), _f64(offset), _f64(centre), _f64(radius), _f64(sigma)
+    pair_i = _i64(pair_i)
+    total = np.zeros((len(pos2), len(offset)))
+    block = np.empty((min(EXP_CHUNK_PAIRS, len(pair_i)), len(offset)))
+    for start in range(0, len(pair_i), EXP_CHUNK_PAIRS):
+        sl = slice(start, start + EXP_CHUNK_PAIRS)
+        expo = block[: len(pair_i[sl])]
+        _exponents(pos2, offset, pair_i[sl], centre[sl], radius[sl], sigma[sl], float(uav_radius_m), expo)
+        np.exp(expo, out=expo)
+        _add_rows(total, pair_i[sl], expo, float(gain))
+    return total
+
+
+@_jit
+def _finish_heading(
+    pos2: np.ndarray,
+    offset: np.ndarray,
+    eta: np.ndarray,
+    target: np.ndarray,
+    gain: float,
+    repulsion: np.ndarray,
+    nominal_heading: np.ndarray,
+    keep_right: float,
+    previous: np.ndarray,
+    has_previous: bool,
+    ratio: float,
+    smoothed: np.ndarray,
+    heading: np.ndarray,
+) -> None:
+    n, k_count = repulsion.shape
+    cos_eta, sin_eta = np.cos(eta), np.sin(eta)
+    row = np.empty(k_count)
+    for i in range(n):
+        lo, hi = np.inf, -np.inf
+        for k in range(k_count):
+            dx = (pos2[i, 0] + offset[k, 0]) - target[i, 0]
+            dy = (pos2[i, 1] + offset[k, 1]) - target[i, 1]
+            u = gain * (dx * dx + dy * dy) + repulsion[i, k]
+            row[k] = u
+            lo, hi = min(lo, u), max(hi, u)
+        tilt = keep_right * (hi - lo)
+        c, s = math.cos(nominal_heading[i]), math.sin(nominal_heading[i])
+        best, best_k, nan = np.inf, 0, False
+        for k in range(k_count):
+            u = row[k] + tilt * (sin_eta[k] * c - cos_eta[k] * s)
+            if has_previous:
+                u = ratio * u + (1.0 - ratio) * previous[i, k]
+            smoothed[i, k] = u
+            if not nan and (u < best or u != u):  # the first lowest or the first NaN, as np.argmin
+                best, best_k, nan = u, k, u != u
+        left = smoothed[i, (best_k - 1) % k_count]
+        mid = smoothed[i, best_k]
+        right = smoothed[i, (best_k + 1) % k_count]
+        curv = left - 2.0 * mid + right
+        shift = 0.5 * (left - right) / max(curv, 1e-12) if curv > 1e-12 else 0.0
+        heading[i] = eta[best_k] + min(max(shift, -0.5), 0.5) * (2.0 * np.pi / k_count)
+
+
+def improved_heading(
+    pos2: np.ndarray,
+    eta: np.ndarray,
+    step_m: float,
+    target: np.ndarray,
+    attraction_gain: float,
+    repulsion: np.ndarray,
+    nominal_heading: np.ndarray,
+    keep_right: float,
+    previous: np.ndarray | None,
+    ratio: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Heading (N,) and smoothed potential (N, K) of the improved APF from the summed
+    repulsion (N, K): eq 7 at the candidate points, the keep-right tilt, the smoothing
+    and formation.potential.best_heading, fused."""
+    n, k_count = repulsion.shape
+    offset = step_m * np.stack([np.cos(eta), np.sin(eta)], axis=-1)
+    smoothed = np.empty((n, k_count))
+    heading = np.empty(n)
+    prev = _f64(previous) if previous is not None else np.zeros((0, 0))
+    _finish_heading(
+        _f64(pos2), offset, _f64(eta), _f64(target), float(attraction_gain), _f64(repulsion),
+        _f64(nominal_heading), float(keep_right), prev, previous is not None, float(ratio), smoothed, heading,
+    )  # fmt: skip
+    return heading, smoothed
+
+
+@_jit
+def _clip_norm2(x: float, y: float, limit: float) -> tuple[float, float]:
+    """formation.vehicle_model.clip_norm of one 2-vector."""
+    norm = math.sqrt(x * x + y * y)
+    scale = limit / max(norm, 1e-12) if norm > limit else 1.0
+    return x * scale, y * scale
+
+
+@_jit
+def _violated(
+    out: np.ndarray,
+    s_who: np.ndarray,
+    s_partner: np.ndarray,
+    s_joint: np.ndarray,
+    s_n: np.ndarray,
+    s_rhs: np.ndarray,
+    h_who: np.ndarray,
+    h_n: np.ndarray,
+    h_rhs: np.ndarray,
+    tol: float,
+) -> bool:
+    for p in range(s_who.shape[0]):
+        w, q = s_who[p], s_partner[p]
+        a = out[w, 0] * s_n[p, 0] + out[w, 1] * s_n[p, 1]
+        b = out[q, 0] * s_n[p, 0] + out[q, 1] * s_n[p, 1]
+        if s_rhs[p] - (a - (1.0 if s_joint[p] else 0.0) * b) > tol:
+            return True
+    for p in range(h_who.shape[0]):
+        w = h_who[p]
+        if h_rhs[p] - (out[w, 0] * h_n[p, 0] + out[w, 1] * h_n[p, 1]) > tol:
+            return True
+    return False
+
+
+@_jit
+def _project(
+    out: np.ndarray,
+    previous2: np.ndarray,
+    idx: np.ndarray,
+    step_m_s: float,
+    max_speed_m_s: float,
+    s_who: np.ndarray,
+    s_partner: np.ndarray,
+    s_joint: np.ndarray,
+    s_share: np.ndarray,
+    s_n: np.ndarray,
+    s_right: np.ndarray,
+    s_rhs: np.ndarray,
+    h_who: np.ndarray,
+    h_n: np.ndarray,
+    h_rhs: np.ndarray,
+    iterations: int,
+    right_hand: float,
+    tol: float,
+) -> None:
+    n = out.shape[0]
+    count, count_j = np.zeros(n), np.zeros(n)
+    delta, delta_j = np.zeros((n, 2)), np.zeros((n, 2))
+    for _ in range(iterations):
+        if s_who.shape[0]:
+            count[:], count_j[:], delta[:], delta_j[:] = 0.0, 0.0, 0.0, 0.0
+            for p in range(s_who.shape[0]):
+                w, q = s_who[p], s_partner[p]
+                a = out[w, 0] * s_n[p, 0] + out[w, 1] * s_n[p, 1]
+                b = out[q, 0] * s_n[p, 0] + out[q, 1] * s_n[p, 1]
+                deficit = _relu(s_rhs[p] - (a - (1.0 if s_joint[p] else 0.0) * b))
+                hit = 1.0 if deficit > tol else 0.0
+                f = deficit * s_share[p]
+                o0 = f * (s_n[p, 0] + right_hand * s_right[p, 0])
+                o1 = f * (s_n[p, 1] + right_hand * s_right[p, 1])
+                count[w] += hit
+                delta[w, 0] += o0
+                delta[w, 1] += o1
+                if s_joint[p]:
+                    count_j[q] += hit
+                    delta_j[q, 0] += o0
+                    delta_j[q, 1] += o1
+            for i in range(n):
+                c = max(count[i] + count_j[i], 1.0)
+                out[i, 0] = out[i, 0] + (delta[i, 0] - delta_j[i, 0]) / c
+                out[i, 1] = out[i, 1] + (delta[i, 1] - delta_j[i, 1]) / c
+        for p in range(h_who.shape[0]):  # each UAV's obstacles in order, as the reference's rounds
+            w = h_who[p]
+            deficit = _relu(h_rhs[p] - (out[w, 0] * h_n[p, 0] + out[w, 1] * h_n[p, 1]))
+            out[w, 0] += deficit * h_n[p, 0]
+            out[w, 1] += deficit * h_n[p, 1]
+        settled = True
+        for i in idx:
+            x0, x1 = out[i, 0], out[i, 1]
+            dx, dy = _clip_norm2(x0 - previous2[i, 0], x1 - previous2[i, 1], step_m_s)
+            out[i, 0], out[i, 1] = _clip_norm2(previous2[i, 0] + dx, previous2[i, 1] + dy, max_speed_m_s)
+            settled = settled and abs(out[i, 0] - x0) < tol and abs(out[i, 1] - x1) < tol
+        if settled and not _violated(out, s_who, s_partner, s_joint, s_n, s_rhs, h_who, h_n, h_rhs, tol):
+            break
+
+
+def project(
+    out: np.ndarray,
+    previous2: np.ndarray,
+    idx: np.ndarray,
+    step_m_s: float,
+    max_speed_m_s: float,
+    soft: tuple[np.ndarray, ...],
+    hard: tuple[np.ndarray, ...],
+    iterations: int,
+    right_hand: float,
+    tol: float,
+) -> np.ndarray:
+    """formation.safety's alternating projections, compiled: ``soft`` = (who, partner,
+    joint, share, normal, right, rhs) of the UAV pairs, ``hard`` = (who, normal, rhs) of
+    the static obstacles. Returns the projected copy of ``out``."""
+    s_who, s_partner, s_joint, s_share, s_n, s_right, s_rhs = soft
+    h_who, h_n, h_rhs = hard
+    result = _f64(out).copy()
+    _project(
+        result, _f64(previous2), _i64(idx), float(step_m_s), float(max_speed_m_s),
+        _i64(s_who), _i64(s_partner), np.ascontiguousarray(s_joint, dtype=np.bool_), _f64(s_share), _f64(s_n),
+        _f64(s_right), _f64(s_rhs), _i64(h_who), _f64(h_n), _f64(h_rhs), int(iterations), float(right_hand), float(tol),
+    )  # fmt: skip
+    return result
+
+
+@_jit
+def _segment_blocked(
+    ax: float, ay: float, bx: float, by: float, centre: np.ndarray, radius: np.ndarray, eps: float
+) -> bool:
+    """formation.routes._blocked for one segment a-b."""
+    dx, dy = bx - ax, by - ay
+    length2 = max(dx * dx + dy * dy, eps)
+    for m in range(centre.shape[0]):
+        t = ((centre[m, 0] - ax) * dx + (centre[m, 1] - ay) * dy) / length2
+        t = min(max(t, 0.0), 1.0)
+        gx = (ax + t * dx) - centre[m, 0]
+        gy = (ay + t * dy) - centre[m, 1]
+        if gx * gx + gy * gy < radius[m] * radius[m] - eps:
+            return True
+    return False
+
+
+@_jit
+def _route(
+    centre: np.ndarray,
+    grown: np.ndarray,
+    corner: np.ndarray,
+    corner_dist: np.ndarray,
+    pos: np.ndarray,
+    target: np.ndarray,
+    eps: float,
+    direction: np.ndarray,
+    length: np.ndarray,
+) -> None:
+    n_obs, n_corner = centre.shape[0], corner.shape[0]
+    radius = np.empty(n_obs)
+    exit_len = np.empty(n_corner)
+    seen_q = np.zeros(n_corner, dtype=np.bool_)
+    for k in range(pos.shape[0]):
+        px, py, qx, qy = pos[k, 0], pos[k, 1], target[k, 0], target[k, 1]
+        dx, dy = qx - px, qy - py
+        length[k] = math.sqrt(dx * dx + dy * dy)
+        scale = max(length[k], eps)
+        direction[k, 0], direction[k, 1] = dx / scale, dy / scale
+        if n_obs == 0:
+            continue
+        for m in range(n_obs):  # formation.routes._local_radius
+            ex, ey = px - centre[m, 0], py - centre[m, 1]
+            fx, fy = qx - centre[m, 0], qy - centre[m, 1]
+            r = min(grown[m], math.sqrt(ex * ex + ey * ey) - 1e-3)
+            radius[m] = max(min(r, math.sqrt(fx * fx + fy * fy) - 1e-3), 0.0)
+        if n_corner == 0 or not _segment_blocked(px, py, qx, qy, centre, radius, eps):
+            continue
+        for v in range(n_corner):
+            seen_q[v] = not _segment_blocked(qx, qy, corner[v, 0], corner[v, 1], centre, radius, eps)
+            ex, ey = corner[v, 0] - qx, corner[v, 1] - qy
+            exit_len[v] = math.sqrt(ex * ex + ey * ey)
+        best, first = np.inf, -1
+        for va in range(n_corner):
+            if _segment_blocked(px, py, corner[va, 0], corner[va, 1], centre, radius, eps):
+                continue
+            onward = np.inf
+            for vb in range(n_corner):
+                if seen_q[vb]:
+                    onward = min(onward, corner_dist[va, vb] + exit_len[vb])
+            ex, ey = corner[va, 0] - px, corner[va, 1] - py
+            total = math.sqrt(ex * ex + ey * ey) + onward
+            if total < best:
+                best, first = total, va
+        if first >= 0:
+            lx, ly = corner[first, 0] - px, corner[first, 1] - py
+            leg_len = max(math.sqrt(lx * lx + ly * ly), eps)
+            direction[k, 0], direction[k, 1] = lx / leg_len, ly / leg_len
+            length[k] = best
+
+
+def route(graph: RouteGraph, pos_m: np.ndarray, target_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """formation.routes.route, compiled."""
+    pos, target = _f64(pos_m).reshape(-1, 2), _f64(target_m).reshape(-1, 2)
+    direction, length = np.empty((len(pos), 2)), np.empty(len(pos))
+    _route(
+        _f64(graph.centre_m), _f64(graph.radius_m), _f64(graph.corner_m), _f64(graph.corner_dist_m),
+        pos, target, EPS, direction, length,
+    )  # fmt: skip
+    return direction, length
+
+
+@_jit
+def _block_matvec(lap: np.ndarray, order: np.ndarray, starts: np.ndarray, y: np.ndarray, out: np.ndarray) -> None:
+    for g in range(starts.shape[0] - 1):
+        for a in range(starts[g], starts[g + 1]):
+            i = order[a]
+            s0, s1 = 0.0, 0.0
+            for b in range(starts[g], starts[g + 1]):
+                j = order[b]
+                s0 += lap[i, j] * y[j, 0]
+                s1 += lap[i, j] * y[j, 1]
+            out[i, 0], out[i, 1] = s0, s1
+
+
+def laplacian_times(laplacian: np.ndarray, group_index: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """laplacian @ y for (N, 2) y and a Laplacian with no edge between groups: the
+    products are taken within each group only (8 MB of a dense 1,000-UAV matrix are not
+    read, and no BLAS thread waits on a busy core)."""
+    order = np.argsort(group_index, kind="stable")
+    starts = np.flatnonzero(np.r_[True, group_index[order][1:] != group_index[order][:-1], True])
+    out = np.empty((len(y), 2))
+    _block_matvec(_f64(laplacian), _i64(order), _i64(starts), _f64(y), out)
+    return out
+
+
+@_jit
+def _max_nan(a: float, b: float) -> float:
+    """np.maximum: NaN wins."""
+    if a != a or b != b:
+        return np.nan
+    return a if a > b else b
+
+
+@_jit
+def _blend_weight(
+    n: int,
+    uav: np.ndarray,
+    kind: np.ndarray,
+    other: np.ndarray,
+    gap: np.ndarray,
+    offsets: np.ndarray,
+    starts: np.ndarray,
+    fulls: np.ndarray,
+    safety_m: float,
+    mate_band_share: float,
+    method: int,
+    mate_kind: int,
+) -> np.ndarray:
+    w = np.zeros(n)
+    for p in range(uav.shape[0]):
+        i, kd = uav[p], kind[p]
+        start, full = starts[kd], fulls[kd]
+        if kd == mate_kind:
+            dx = offsets[i, 0] - offsets[other[p], 0]
+            dy = offsets[i, 1] - offsets[other[p], 1]
+            slot_gap = math.sqrt(dx * dx + dy * dy)
+            start = min(2.0 * safety_m, safety_m + mate_band_share * (slot_gap - safety_m))
+        x = (start - gap[p]) / max(start - full, 1e-9)
+        if method == 0:  # improved: a smoothstep
+            x = 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
+            value = x * x * (3.0 - 2.0 * x)
+        else:  # classic, paper: a switch (the paper's not for mates)
+            value = 1.0 if x > 0.0 and not (method == 2 and kd == mate_kind) else 0.0
+        w[i] = _max_nan(w[i], value)
+    return w
+
+
+def blend_weight(
+    n: int,
+    uav: np.ndarray,
+    kind: np.ndarray,
+    other: np.ndarray,
+    gap: np.ndarray,
+    offsets: np.ndarray,
+    starts: tuple[float, float],
+    fulls: tuple[float, float],
+    safety_m: float,
+    mate_band_share: float,
+    method: str,
+    mate_kind: int,
+) -> np.ndarray:
+    """formation.control._blend_weight, compiled: ``starts`` and ``fulls`` of the obstacle and
+    other-UAV kinds (a mate's start comes from its slot gap, its full blend is safety_m)."""
+    method_code = ("improved", "classic", "paper").index(method)
+    start_by_kind = np.array([starts[0], starts[1], 0.0])
+    full_by_kind = np.array([fulls[0], fulls[1], safety_m])
+    return _blend_weight(
+        int(n), _i64(uav), _i64(kind), _i64(other), _f64(gap), _f64(offsets), start_by_kind, full_by_kind,
+        float(safety_m), float(mate_band_share), method_code, int(mate_kind),
+    )  # fmt: skip

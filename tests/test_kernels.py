@@ -1,0 +1,140 @@
+"""The compiled kernels (formation.kernels) against the numpy reference: the same commands.
+
+Both paths are fed the same inputs at every tick (the reference's trajectory), so what is
+compared is one step, not two trajectories that drift apart.
+
+Tolerance: the kernels add the same terms, mostly in the same order; where they differ
+(the repulsion's sums, the Laplacian's products, the keep-right tilt's sine taken as an
+angle difference) the sampled potentials differ by a few units in the last place of
+their magnitude (at most ~1e4: a 400 gain times a few overlapping Gaussians), about
+1e-12. The heading's parabola refinement divides potential differences by a curvature
+of order 0.1 or more (eq 7's attraction at a 2 m step alone gives 0.15), so a heading
+moves by about 1e-11 rad and an 8 m/s command by about 1e-10 m/s; the runs here show
+1e-14. TOL_M_S = 1e-9 m/s leaves a factor 10 over that bound and is still a billionth of
+a metre per second: far below anything a vehicle could act on.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from formation import kernels
+from formation.control import control_step, initial_state
+from formation.mission import load_mission, parse_mission
+from formation.plan import plan_from_mission
+from formation.vehicle_model import step
+from tests.random_scenes import random_mission
+
+pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="numba is not installed")
+
+MISSIONS = Path(__file__).resolve().parent.parent / "missions"
+TOL_M_S = 1e-9
+SMOOTHED_REL = 1e-12  # the sampled potential itself: a few ulp of its largest value, with margin
+
+
+def _compare(plan, pos, vel, ticks: int, dt_s: float, active=None) -> None:
+    """Fly ``ticks`` ticks on the numpy path, checking the compiled path's command and state
+    at every one."""
+    ref_state = new_state = initial_state(vel)
+    for tick in range(ticks):
+        ref, ref_next = control_step(plan, pos, vel, ref_state, dt_s, active, compiled=False)
+        new, new_next = control_step(plan, pos, vel, new_state, dt_s, active, compiled=True)
+        where = f"tick {tick}"
+        np.testing.assert_array_equal(new.valid, ref.valid, err_msg=where)
+        np.testing.assert_allclose(new.vel_m_s, ref.vel_m_s, rtol=0, atol=TOL_M_S, err_msg=where)
+        np.testing.assert_allclose(new.acc_m_s2, ref.acc_m_s2, rtol=0, atol=TOL_M_S / dt_s, err_msg=where)
+        np.testing.assert_allclose(new_next.ref_vel_m_s, ref_next.ref_vel_m_s, rtol=0, atol=TOL_M_S, err_msg=where)
+        if ref_next.smoothed is None:
+            assert new_next.smoothed is None, where
+        else:
+            scale = np.max(np.abs(ref_next.smoothed))
+            np.testing.assert_allclose(new_next.smoothed, ref_next.smoothed, rtol=0, atol=SMOOTHED_REL * scale)
+        # the next tick starts from the reference's state on both paths
+        ref_state = new_state = ref_next
+        pos, vel = step(pos, vel, ref.vel_m_s, ref.acc_m_s2, dt_s, plan.limits)
+
+
+def _start(mission):
+    pos = np.array([[*v.position_m, 10.0] for v in mission.vehicles])
+    vel = np.array([[*v.velocity_m_s, 0.0] for v in mission.vehicles])
+    return pos, vel
+
+
+@pytest.mark.parametrize("name", ["static", "dynamic", "swarm-100"])
+def test_compiled_matches_numpy_on_the_shipped_missions(name):
+    mission = load_mission(MISSIONS / f"{name}.yaml")
+    pos, vel = _start(mission)
+    _compare(plan_from_mission(mission), pos, vel, 60, mission.time_step_s)
+
+
+@pytest.mark.parametrize("method", ["improved", "classic", "paper", "paper+filter", "improved-routes"])
+def test_compiled_matches_numpy_for_every_apf_method(method):
+    mission = load_mission(MISSIONS / "dynamic.yaml")
+    pos, vel = _start(mission)
+    _compare(plan_from_mission(mission, method), pos, vel, 40, mission.time_step_s)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_compiled_matches_numpy_on_random_scenes(seed):
+    mission = random_mission(seed)
+    pos, vel = _start(mission)
+    _compare(plan_from_mission(mission), pos, vel, 30, mission.time_step_s)
+
+
+def test_compiled_matches_numpy_with_inactive_and_unknown_vehicles():
+    mission = load_mission(MISSIONS / "swarm-100.yaml")
+    pos, vel = _start(mission)
+    rng = np.random.default_rng(3)
+    active = rng.random(len(pos)) > 0.1
+    pos[rng.choice(len(pos), 3, replace=False)] = np.nan  # no position: left out of every pair
+    _compare(plan_from_mission(mission), pos, vel, 20, mission.time_step_s, active)
+
+
+def _crowd(n: int, seed: int):
+    """n UAVs in groups of eight scattered at random over a square with obstacles (about
+    144 m^2 a UAV: every UAV has pairs within the field's reach, some closer than the
+    safety distance or inside an obstacle), their goals on a lattice east of it. The
+    mission's own starts are a 12 m lattice (validation wants them apart); the scattered
+    positions are what the control step is given."""
+    rng = np.random.default_rng(seed)
+    cols = int(np.ceil(np.sqrt(n)))
+    side = 12.0 * cols
+    lattice = 12.0 * np.column_stack([np.arange(n) % cols, np.arange(n) // cols])
+    groups = [
+        {
+            "name": f"g{g}",
+            "goal_m": [side + 50.0 + 40.0 * (g % 8), 40.0 * (g // 8)],  # 40 m apart, beyond the obstacles
+            "altitude_m": 10,
+            "vehicles": [
+                {
+                    "name": f"u{i}",
+                    "role": "leader" if i == 8 * g else "follower",
+                    "position_m": lattice[i].tolist(),
+                    "offset_m": [0, 0] if i == 8 * g else [-8.0 * ((i - 8 * g) % 3), -8.0 * ((i - 8 * g) // 3)],
+                }
+                for i in range(8 * g, min(8 * g + 8, n))
+            ],
+        }
+        for g in range((n + 7) // 8)
+    ]
+    # radius 2 at lattice cell centres: 6.5 m from the nearest lattice start
+    cells = rng.choice(cols * cols, max(1, n // 100), replace=False)
+    obstacles = [{"center_m": [12.0 * (c % cols) + 6, 12.0 * (c // cols) + 6], "radius_m": 2} for c in cells]
+    mission = parse_mission({"scene": f"crowd-{n}", "groups": groups, "obstacles": obstacles})
+    pos = np.column_stack([rng.uniform(0, side, (n, 2)), rng.uniform(8, 12, n)])
+    return mission, pos, rng.normal(0, 2, (n, 3))
+
+
+@pytest.mark.parametrize("n, seed", [(50, 0), (300, 1), (1000, 2)])
+def test_compiled_matches_numpy_on_random_crowds(n, seed):
+    mission, pos, vel = _crowd(n, seed)
+    _compare(plan_from_mission(mission), pos, vel, 8, mission.time_step_s)
+
+
+def test_compiled_without_numba_is_an_error(monkeypatch):
+    mission = load_mission(MISSIONS / "static.yaml")
+    pos, vel = _start(mission)
+    monkeypatch.setattr(kernels, "AVAILABLE", False)
+    with pytest.raises(ValueError, match="compiled=True needs numba"):
+        control_step(plan_from_mission(mission), pos, vel, initial_state(vel), 0.05, compiled=True)
