@@ -121,13 +121,12 @@ def _blend_weight(plan: FormationPlan, pos2: np.ndarray, pairs: Pairs, compiled:
     w = np.zeros(len(pos2))
     if pairs.uav.size == 0:
         return w
-    _, gap = clearance(pos2, pairs)
     apf = plan.apf
     s = plan.safety_distance_m
     if compiled:
         starts, fulls = (apf.blend_start_m, apf.blend_uav_start_m), (apf.blend_full_m, apf.blend_uav_full_m)
-        args = (pairs.uav, pairs.kind, pairs.other, gap, plan.offsets_m, starts, fulls, s, MATE_BAND_SHARE)
-        return kernels.blend_weight(len(pos2), *args, apf.method, MATE)
+        return kernels.blend_weight(pos2, pairs, plan.offsets_m, starts, fulls, s, MATE_BAND_SHARE, apf.method)
+    _, gap = clearance(pos2, pairs)
     mate = pairs.kind == MATE
     slot_gap = np.linalg.norm(
         plan.offsets_m[pairs.uav] - plan.offsets_m[np.where(mate, pairs.other, pairs.uav)], axis=1
@@ -186,8 +185,8 @@ def _apf_heading(
     if compiled:
         offset = potential.candidate_points(np.zeros((1, 2)), eta, apf.step_m)[0]
         repulsion = kernels.gaussian_repulsion(
-            pos2, offset, pairs.uav[keep], pairs.centre_m[keep], pairs.radius_m[keep], pairs.sigma_m[keep],
-            plan.uav_radius_m, apf.repulsion_gain,
+            pos2, offset, pairs.uav[keep], np.where(pairs.is_uav, pairs.other, -1)[keep], pairs.centre_m[keep],
+            pairs.radius_m[keep], pairs.sigma_m[keep], plan.uav_radius_m, apf.repulsion_gain,
         )  # fmt: skip
         return kernels.improved_heading(
             pos2, eta, apf.step_m, target, apf.attraction_gain, repulsion, nominal_heading, KEEP_RIGHT,

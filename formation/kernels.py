@@ -21,8 +21,10 @@ from typing import TypeVar, cast
 
 import numpy as np
 
+from formation.pairs import MATE, OBSTACLE, Pairs
 from formation.routes import _EPS as EPS
 from formation.routes import RouteGraph
+from formation.vehicle_model import VehicleLimits
 
 try:
     import numba
@@ -70,29 +72,57 @@ def _exponents(
 ) -> None:
     """Eq 18's exponent, capped at 50, per pair and candidate point into out (P, K)."""
     r_u2 = r_u**2
+    off_x, off_y = offset[:, 0].copy(), offset[:, 1].copy()
     for p in range(pair_i.shape[0]):
-        i = pair_i[p]
-        r2 = radius[p] ** 2
-        s2 = sigma[p] ** 2
-        for k in range(offset.shape[0]):
-            dx = (pos2[i, 0] + offset[k, 0]) - centre[p, 0]
-            dy = (pos2[i, 1] + offset[k, 1]) - centre[p, 1]
+        px, py = pos2[pair_i[p], 0], pos2[pair_i[p], 1]
+        cx, cy = centre[p, 0], centre[p, 1]
+        r2, s2 = radius[p] ** 2, sigma[p] ** 2
+        row = out[p]
+        for k in range(off_x.shape[0]):
+            dx = (px + off_x[k]) - cx
+            dy = (py + off_y[k]) - cy
             expo = -(dx * dx + dy * dy - r_u2 - r2) / s2
-            out[p, k] = min(expo, 50.0)
+            row[k] = 50.0 if expo > 50.0 else expo  # np.minimum(expo, 50.0): a NaN stays NaN
 
 
 @_jit
-def _add_rows(total: np.ndarray, pair_i: np.ndarray, terms: np.ndarray, gain: float) -> None:
+def _add_rows(
+    total: np.ndarray, pair_i: np.ndarray, pair_j: np.ndarray, terms: np.ndarray, gain: float, mirrored: bool
+) -> None:
+    """total[i] += gain * terms of each pair; ``mirrored``: also the pair seen from j, whose
+    terms are i's turned by half a circle (|P_j + l u_k - P_i| = |P_i + l u_(k + K/2) - P_j|)."""
+    k_count = terms.shape[1]
+    half = k_count // 2
     for p in range(pair_i.shape[0]):
         i = pair_i[p]
-        for k in range(terms.shape[1]):
+        for k in range(k_count):
             total[i, k] += gain * terms[p, k]
+        if mirrored:
+            j = pair_j[p]
+            for k in range(half):
+                total[j, k] += gain * terms[p, k + half]
+            for k in range(half, k_count):
+                total[j, k] += gain * terms[p, k - half]
+
+
+def _mirrored_half(pair_i: np.ndarray, pair_j: np.ndarray, radius: np.ndarray, sigma: np.ndarray, k_count: int) -> int:
+    """Where the UAV pairs come as formation.neighbours.uav_pairs gives them, (i, j) then the
+    same pairs as (j, i) with the same radius and sigma, after the obstacles: the index of
+    their first half; -1 otherwise (or for an odd number of headings)."""
+    first_uav = int(np.count_nonzero(pair_j < 0))
+    h2 = len(pair_j) - first_uav
+    if k_count % 2 or h2 == 0 or h2 % 2 or np.any(pair_j[first_uav:] < 0):
+        return -1
+    a, b = slice(first_uav, first_uav + h2 // 2), slice(first_uav + h2 // 2, None)
+    same = (pair_i[a] == pair_j[b]) & (pair_j[a] == pair_i[b]) & (radius[a] == radius[b]) & (sigma[a] == sigma[b])
+    return first_uav if same.all() else -1
 
 
 def gaussian_repulsion(
     pos2: np.ndarray,
     offset: np.ndarray,
     pair_i: np.ndarray,
+    pair_j: np.ndarray,
     centre: np.ndarray,
     radius: np.ndarray,
     sigma: np.ndarray,
@@ -100,17 +130,21 @@ def gaussian_repulsion(
     gain: float,
 ) -> np.ndarray:
     """formation.potential.gaussian_repulsion at the points pos2 + offset (N, K): numpy's
-    exp (SIMD) between two compiled loops, a chunk of pairs at a time."""
+    exp (SIMD) between two compiled loops, a chunk of pairs at a time. pair_j: the other
+    UAV of a UAV pair, -1 for an obstacle; a UAV pair listed both ways is evaluated once."""
     pos2, offset, centre, radius, sigma = _f64(pos2), _f64(offset), _f64(centre), _f64(radius), _f64(sigma)
-    pair_i = _i64(pair_i)
+    pair_i, pair_j = _i64(pair_i), _i64(pair_j)
     total = np.zeros((len(pos2), len(offset)))
+    first = _mirrored_half(pair_i, pair_j, radius, sigma, len(offset))
+    spans = [(0, len(pair_i), False)] if first < 0 else [(0, first, False), (first, (first + len(pair_i)) // 2, True)]
     block = np.empty((min(EXP_CHUNK_PAIRS, len(pair_i)), len(offset)))
-    for start in range(0, len(pair_i), EXP_CHUNK_PAIRS):
-        sl = slice(start, start + EXP_CHUNK_PAIRS)
-        expo = block[: len(pair_i[sl])]
-        _exponents(pos2, offset, pair_i[sl], centre[sl], radius[sl], sigma[sl], float(uav_radius_m), expo)
-        np.exp(expo, out=expo)
-        _add_rows(total, pair_i[sl], expo, float(gain))
+    for lo, hi, mirrored in spans:
+        for start in range(lo, hi, EXP_CHUNK_PAIRS):
+            sl = slice(start, min(start + EXP_CHUNK_PAIRS, hi))
+            expo = block[: sl.stop - sl.start]
+            _exponents(pos2, offset, pair_i[sl], centre[sl], radius[sl], sigma[sl], float(uav_radius_m), expo)
+            np.exp(expo, out=expo)
+            _add_rows(total, pair_i[sl], pair_j[sl], expo, float(gain), mirrored)
     return total
 
 
@@ -282,30 +316,99 @@ def _project(
             break
 
 
-def project(
-    out: np.ndarray,
+@_jit
+def _clearance(pos2: np.ndarray, i: int, centre: np.ndarray, radius: float, is_uav: bool) -> tuple[float, float, float]:
+    """formation.pairs.clearance of one pair: the unit normal from the body to the UAV and the gap."""
+    dx, dy = pos2[i, 0] - centre[0], pos2[i, 1] - centre[1]
+    dist = math.sqrt(dx * dx + dy * dy)
+    scale = max(dist, 1e-9)
+    return dx / scale, dy / scale, (dist if is_uav else dist - radius)
+
+
+@_jit
+def _safe_velocity(
+    wanted2: np.ndarray,
     previous2: np.ndarray,
-    idx: np.ndarray,
-    step_m_s: float,
+    pos2: np.ndarray,
+    who: np.ndarray,
+    is_uav: np.ndarray,
+    other: np.ndarray,
+    centre: np.ndarray,
+    radius: np.ndarray,
+    commanded: np.ndarray,
+    measured_vel2: np.ndarray,
+    safety_m: float,
+    lag_s: float,
+    max_accel_m_s2: float,
+    dt_s: float,
     max_speed_m_s: float,
-    soft: tuple[np.ndarray, ...],
-    hard: tuple[np.ndarray, ...],
     iterations: int,
     right_hand: float,
     tol: float,
 ) -> np.ndarray:
-    """formation.safety's alternating projections, compiled: ``soft`` = (who, partner,
-    joint, share, normal, right, rhs) of the UAV pairs, ``hard`` = (who, normal, rhs) of
-    the static obstacles. Returns the projected copy of ``out``."""
-    s_who, s_partner, s_joint, s_share, s_n, s_right, s_rhs = soft
-    h_who, h_n, h_rhs = hard
-    result = _f64(out).copy()
+    n_pairs = who.shape[0]
+    s_who, s_partner = np.empty(n_pairs, dtype=np.int64), np.empty(n_pairs, dtype=np.int64)
+    s_joint, s_share = np.empty(n_pairs, dtype=np.bool_), np.empty(n_pairs)
+    s_n, s_right, s_rhs = np.empty((n_pairs, 2)), np.empty((n_pairs, 2)), np.empty(n_pairs)
+    h_who, h_n, h_rhs = np.empty(n_pairs, dtype=np.int64), np.empty((n_pairs, 2)), np.empty(n_pairs)
+    decel = 0.5 * max_accel_m_s2
+    reach = decel * lag_s
+    soft = hard = 0
+    for p in range(n_pairs):
+        w, o, uav = who[p], other[p], is_uav[p]
+        mine = commanded[w]
+        theirs = uav and commanded[o]
+        joint = uav and mine and theirs and w < o
+        moving = uav and mine and not theirs
+        if not (joint or moving or (not uav and mine)):
+            continue
+        n0, n1, gap = _clearance(pos2, w, centre[p], radius[p], uav)
+        h = _relu(gap - safety_m)  # formation.safety.closing_budget
+        budget = min(h / (4.0 * lag_s), math.sqrt(reach * reach + 2.0 * decel * h) - reach)
+        rhs = -budget
+        if moving:
+            rhs += measured_vel2[o, 0] * n0 + measured_vel2[o, 1] * n1
+        if not rhs > -(2.0 if joint else 1.0) * max_speed_m_s:  # no velocity within the limit crosses it
+            continue
+        if uav:
+            s_who[soft], s_partner[soft], s_joint[soft] = w, (o if joint else w), joint
+            s_share[soft], s_rhs[soft] = (0.5 if joint else 1.0), rhs
+            s_n[soft, 0], s_n[soft, 1], s_right[soft, 0], s_right[soft, 1] = n0, n1, -n1, n0
+            soft += 1
+        else:
+            h_who[hard], h_n[hard, 0], h_n[hard, 1], h_rhs[hard] = w, n0, n1, rhs
+            hard += 1
+    out = wanted2.copy()
+    idx = np.flatnonzero(commanded)
     _project(
-        result, _f64(previous2), _i64(idx), float(step_m_s), float(max_speed_m_s),
-        _i64(s_who), _i64(s_partner), np.ascontiguousarray(s_joint, dtype=np.bool_), _f64(s_share), _f64(s_n),
-        _f64(s_right), _f64(s_rhs), _i64(h_who), _f64(h_n), _f64(h_rhs), int(iterations), float(right_hand), float(tol),
+        out, previous2, idx, max_accel_m_s2 * dt_s, max_speed_m_s,
+        s_who[:soft], s_partner[:soft], s_joint[:soft], s_share[:soft], s_n[:soft], s_right[:soft], s_rhs[:soft],
+        h_who[:hard], h_n[:hard], h_rhs[:hard], iterations, right_hand, tol,
     )  # fmt: skip
-    return result
+    return out
+
+
+def safe_velocity(
+    wanted2: np.ndarray,
+    previous2: np.ndarray,
+    pos2: np.ndarray,
+    pairs: Pairs,
+    measured_vel2: np.ndarray,
+    commanded: np.ndarray,
+    safety_m: float,
+    limits: VehicleLimits,
+    dt_s: float,
+    iterations: int,
+    right_hand: float,
+    tol: float,
+) -> np.ndarray:
+    """formation.safety.safe_velocity, compiled: the constraints built and projected in one pass."""
+    return _safe_velocity(
+        _f64(wanted2), _f64(previous2), _f64(pos2), _i64(pairs.uav), np.ascontiguousarray(pairs.is_uav),
+        _i64(pairs.other), _f64(pairs.centre_m), _f64(pairs.radius_m), np.ascontiguousarray(commanded, dtype=np.bool_),
+        _f64(measured_vel2), float(safety_m), float(limits.vel_time_constant_s + dt_s), float(limits.max_accel_m_s2),
+        float(dt_s), float(limits.max_speed_m_s), int(iterations), float(right_hand), float(tol),
+    )  # fmt: skip
 
 
 @_jit
@@ -428,7 +531,9 @@ def _blend_weight(
     uav: np.ndarray,
     kind: np.ndarray,
     other: np.ndarray,
-    gap: np.ndarray,
+    pos2: np.ndarray,
+    centre: np.ndarray,
+    radius: np.ndarray,
     offsets: np.ndarray,
     starts: np.ndarray,
     fulls: np.ndarray,
@@ -436,17 +541,19 @@ def _blend_weight(
     mate_band_share: float,
     method: int,
     mate_kind: int,
+    obstacle_kind: int,
 ) -> np.ndarray:
     w = np.zeros(n)
     for p in range(uav.shape[0]):
         i, kd = uav[p], kind[p]
+        gap = _clearance(pos2, i, centre[p], radius[p], kd != obstacle_kind)[2]
         start, full = starts[kd], fulls[kd]
         if kd == mate_kind:
             dx = offsets[i, 0] - offsets[other[p], 0]
             dy = offsets[i, 1] - offsets[other[p], 1]
             slot_gap = math.sqrt(dx * dx + dy * dy)
             start = min(2.0 * safety_m, safety_m + mate_band_share * (slot_gap - safety_m))
-        x = (start - gap[p]) / max(start - full, 1e-9)
+        x = (start - gap) / max(start - full, 1e-9)
         if method == 0:  # improved: a smoothstep
             x = 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
             value = x * x * (3.0 - 2.0 * x)
@@ -457,25 +564,22 @@ def _blend_weight(
 
 
 def blend_weight(
-    n: int,
-    uav: np.ndarray,
-    kind: np.ndarray,
-    other: np.ndarray,
-    gap: np.ndarray,
+    pos2: np.ndarray,
+    pairs: Pairs,
     offsets: np.ndarray,
     starts: tuple[float, float],
     fulls: tuple[float, float],
     safety_m: float,
     mate_band_share: float,
     method: str,
-    mate_kind: int,
 ) -> np.ndarray:
     """formation.control._blend_weight, compiled: ``starts`` and ``fulls`` of the obstacle and
     other-UAV kinds (a mate's start comes from its slot gap, its full blend is safety_m)."""
     method_code = ("improved", "classic", "paper").index(method)
-    start_by_kind = np.array([starts[0], starts[1], 0.0])
+    start_by_kind = np.array([starts[0], starts[1], 0.0])  # indexed by OBSTACLE, OTHER_UAV, MATE
     full_by_kind = np.array([fulls[0], fulls[1], safety_m])
     return _blend_weight(
-        int(n), _i64(uav), _i64(kind), _i64(other), _f64(gap), _f64(offsets), start_by_kind, full_by_kind,
-        float(safety_m), float(mate_band_share), method_code, int(mate_kind),
+        len(pos2), _i64(pairs.uav), _i64(pairs.kind), _i64(pairs.other), _f64(pos2), _f64(pairs.centre_m),
+        _f64(pairs.radius_m), _f64(offsets), start_by_kind, full_by_kind, float(safety_m), float(mate_band_share),
+        method_code, MATE, OBSTACLE,
     )  # fmt: skip

@@ -76,7 +76,10 @@ def safe_velocity(
 ) -> np.ndarray:
     """(N, 2) horizontal commands: ``wanted2`` within the clearance constraints of ``pairs``
     and the limits of one tick from ``previous2`` (module docstring). Rows of vehicles not
-    ``commanded`` are returned as wanted. ``compiled``: the projections by formation.kernels."""
+    ``commanded`` are returned as wanted. ``compiled``: by formation.kernels."""
+    if compiled:
+        args = (wanted2, previous2, pos2, pairs, measured_vel2, commanded, plan.safety_distance_m, plan.limits, dt_s)
+        return kernels.safe_velocity(*args, ITERATIONS, RIGHT_HAND, _TOL_M_S)
     lim = plan.limits
     step_m_s = lim.max_accel_m_s2 * dt_s
     out = wanted2.copy()
@@ -99,13 +102,9 @@ def safe_velocity(
     s_partner = np.where(s_joint, s_other, s_who)
     s_right = np.column_stack([-s_n[:, 1], s_n[:, 0]])  # to the right of the UAV's line of sight to the other
     h_who, h_n, h_rhs = who[hard], normal[hard], rhs[hard]
-    idx = np.flatnonzero(commanded)
-    if compiled:
-        soft_set, hard_set = (s_who, s_partner, s_joint, s_share, s_n, s_right, s_rhs), (h_who, h_n, h_rhs)
-        speeds = (step_m_s, lim.max_speed_m_s)
-        return kernels.project(out, previous2, idx, *speeds, soft_set, hard_set, ITERATIONS, RIGHT_HAND, _TOL_M_S)
     rounds = _obstacle_rounds(h_who) if h_who.size else []
     n = len(out)
+    idx = np.flatnonzero(commanded)
     for _ in range(ITERATIONS):
         if s_who.size:
             along = np.einsum("pd,pd->p", out[s_who], s_n) - s_joint * np.einsum("pd,pd->p", out[s_partner], s_n)
