@@ -35,7 +35,7 @@ import numpy as np
 
 from formation import kernels, potential, routes
 from formation.consensus import consensus_accel, step_state, without_inactive
-from formation.pairs import MATE, Pairs, clearance, find_pairs, unit
+from formation.pairs import MATE, OBSTACLE, OTHER_UAV, Pairs, clearance, find_pairs, unit
 from formation.plan import FormationPlan
 from formation.safety import safe_velocity
 from formation.vehicle_model import VehicleLimits, clip_norm, limit_velocity
@@ -125,7 +125,8 @@ def _blend_weight(plan: FormationPlan, pos2: np.ndarray, pairs: Pairs, compiled:
     s = plan.safety_distance_m
     if compiled:
         starts, fulls = (apf.blend_start_m, apf.blend_uav_start_m), (apf.blend_full_m, apf.blend_uav_full_m)
-        return kernels.blend_weight(pos2, pairs, plan.offsets_m, starts, fulls, s, MATE_BAND_SHARE, apf.method)
+        kinds = (OBSTACLE, OTHER_UAV, MATE)
+        return kernels.blend_weight(pos2, pairs, plan.offsets_m, starts, fulls, s, MATE_BAND_SHARE, apf.method, kinds)
     _, gap = clearance(pos2, pairs)
     mate = pairs.kind == MATE
     slot_gap = np.linalg.norm(
@@ -335,7 +336,7 @@ def control_step(
     pos2 = pos_m[:, :2]
 
     nominal = _nominal_velocity(plan, pos2, vel_m_s[:, :2], state, active, dt_s, compiled)
-    pairs = find_pairs(plan, pos2, present)
+    pairs = find_pairs(plan, pos2, present, compiled)
     horiz, smoothed = _avoiding_velocity(plan, pos2, nominal, state, pairs, compiled)
     previous = limit_velocity(np.nan_to_num(state.cmd_vel_m_s), plan.limits)
     if plan.apf.filtered:

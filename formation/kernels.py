@@ -17,14 +17,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TypeVar, cast
+from typing import TYPE_CHECKING, TypeVar, cast
 
 import numpy as np
 
-from formation.pairs import MATE, OBSTACLE, Pairs
 from formation.routes import _EPS as EPS
 from formation.routes import RouteGraph
 from formation.vehicle_model import VehicleLimits
+
+if TYPE_CHECKING:  # formation.pairs imports this module
+    from formation.pairs import Pairs
 
 try:
     import numba
@@ -166,31 +168,33 @@ def _finish_heading(
 ) -> None:
     n, k_count = repulsion.shape
     cos_eta, sin_eta = np.cos(eta), np.sin(eta)
+    off_x, off_y = offset[:, 0].copy(), offset[:, 1].copy()
     row = np.empty(k_count)
     for i in range(n):
-        lo, hi = np.inf, -np.inf
+        px, py, tx, ty = pos2[i, 0], pos2[i, 1], target[i, 0], target[i, 1]
         for k in range(k_count):
-            dx = (pos2[i, 0] + offset[k, 0]) - target[i, 0]
-            dy = (pos2[i, 1] + offset[k, 1]) - target[i, 1]
-            u = gain * (dx * dx + dy * dy) + repulsion[i, k]
-            row[k] = u
-            lo, hi = min(lo, u), max(hi, u)
+            dx = (px + off_x[k]) - tx
+            dy = (py + off_y[k]) - ty
+            row[k] = gain * (dx * dx + dy * dy) + repulsion[i, k]
+        lo, hi = row[0], row[0]
+        for k in range(1, k_count):
+            lo, hi = min(lo, row[k]), max(hi, row[k])
         tilt = keep_right * (hi - lo)
         c, s = math.cos(nominal_heading[i]), math.sin(nominal_heading[i])
-        best, best_k, nan = np.inf, 0, False
+        out = smoothed[i]
         for k in range(k_count):
-            u = row[k] + tilt * (sin_eta[k] * c - cos_eta[k] * s)
-            if has_previous:
-                u = ratio * u + (1.0 - ratio) * previous[i, k]
-            smoothed[i, k] = u
-            if not nan and (u < best or u != u):  # the first lowest or the first NaN, as np.argmin
-                best, best_k, nan = u, k, u != u
-        left = smoothed[i, (best_k - 1) % k_count]
-        mid = smoothed[i, best_k]
-        right = smoothed[i, (best_k + 1) % k_count]
+            out[k] = row[k] + tilt * (sin_eta[k] * c - cos_eta[k] * s)
+        if has_previous:
+            for k in range(k_count):
+                out[k] = ratio * out[k] + (1.0 - ratio) * previous[i, k]
+        best = 0
+        for k in range(1, k_count):  # the first lowest or the first NaN, as np.argmin
+            if out[k] < out[best] or (out[k] != out[k] and out[best] == out[best]):
+                best = k
+        left, mid, right = out[(best - 1) % k_count], out[best], out[(best + 1) % k_count]
         curv = left - 2.0 * mid + right
         shift = 0.5 * (left - right) / max(curv, 1e-12) if curv > 1e-12 else 0.0
-        heading[i] = eta[best_k] + min(max(shift, -0.5), 0.5) * (2.0 * np.pi / k_count)
+        heading[i] = eta[best] + min(max(shift, -0.5), 0.5) * (2.0 * np.pi / k_count)
 
 
 def improved_heading(
@@ -572,14 +576,144 @@ def blend_weight(
     safety_m: float,
     mate_band_share: float,
     method: str,
+    kinds: tuple[int, int, int],
 ) -> np.ndarray:
     """formation.control._blend_weight, compiled: ``starts`` and ``fulls`` of the obstacle and
-    other-UAV kinds (a mate's start comes from its slot gap, its full blend is safety_m)."""
+    other-UAV kinds (a mate's start comes from its slot gap, its full blend is safety_m);
+    ``kinds``: the codes of OBSTACLE, OTHER_UAV, MATE (0, 1, 2)."""
     method_code = ("improved", "classic", "paper").index(method)
-    start_by_kind = np.array([starts[0], starts[1], 0.0])  # indexed by OBSTACLE, OTHER_UAV, MATE
+    start_by_kind = np.array([starts[0], starts[1], 0.0])  # indexed by kind
     full_by_kind = np.array([fulls[0], fulls[1], safety_m])
     return _blend_weight(
         len(pos2), _i64(pairs.uav), _i64(pairs.kind), _i64(pairs.other), _f64(pos2), _f64(pairs.centre_m),
         _f64(pairs.radius_m), _f64(offsets), start_by_kind, full_by_kind, float(safety_m), float(mate_band_share),
-        method_code, MATE, OBSTACLE,
+        method_code, kinds[2], kinds[0],
+    )  # fmt: skip
+
+
+@_jit
+def _uav_pairs(pos2: np.ndarray, known: np.ndarray, reach: float, fill: bool, a: np.ndarray, b: np.ndarray) -> int:
+    """Pairs (a, b), a < b, of known UAVs at most ``reach`` apart (as scipy's query_pairs):
+    a grid of reach-sized cells sorted column by column; each UAV is checked against the
+    rest of its cell, the cell above and the three of the next column (each pair once).
+    Returns their number; fill=False only counts."""
+    m = known.shape[0]
+    if m < 2:
+        return 0
+    px, py = pos2[known, 0], pos2[known, 1]
+    cell = reach * (1.0 + 1e-9)  # two UAVs within reach are never two cells apart, whatever the rounding
+    cx = np.floor((px - px.min()) / cell).astype(np.int64)
+    cy = np.floor((py - py.min()) / cell).astype(np.int64)
+    stride = cy.max() + 2  # a cell's neighbours never wrap onto an occupied cell of another column
+    key = cx * stride + cy
+    order = np.argsort(key)
+    sk, sx, sy, si = key[order], px[order], py[order], known[order]
+    r2 = reach * reach
+    count = 0
+    for u in range(m):
+        k = sk[u]
+        for column in range(2):
+            if column == 0:
+                v, last = u + 1, k + 1
+            else:  # the first UAV at or after cell k + stride - 1
+                lo, hi, want, last = u + 1, m, k + stride - 1, k + stride + 1
+                while lo < hi:
+                    mid = (lo + hi) // 2
+                    if sk[mid] < want:
+                        lo = mid + 1
+                    else:
+                        hi = mid
+                v = lo
+            while v < m and sk[v] <= last:
+                ex, ey = sx[v] - sx[u], sy[v] - sy[u]
+                if ex * ex + ey * ey <= r2:
+                    if fill:
+                        a[count], b[count] = min(si[u], si[v]), max(si[u], si[v])
+                    count += 1
+                v += 1
+    return count
+
+
+@_jit
+def _obstacle_pairs(
+    pos2: np.ndarray, known: np.ndarray, centre: np.ndarray, reach: np.ndarray, fill: bool, a: np.ndarray, b: np.ndarray
+) -> int:
+    """(UAV, obstacle) pairs closer than the obstacle's reach, by obstacle, then by UAV."""
+    count = 0
+    for j in range(centre.shape[0]):
+        for i in known:
+            ex, ey = pos2[i, 0] - centre[j, 0], pos2[i, 1] - centre[j, 1]
+            if math.sqrt(ex * ex + ey * ey) < reach[j]:
+                if fill:
+                    a[count], b[count] = i, j
+                count += 1
+    return count
+
+
+@_jit
+def _assemble_pairs(
+    pos2: np.ndarray,
+    oi: np.ndarray,
+    oj: np.ndarray,
+    ua: np.ndarray,
+    ub: np.ndarray,
+    obstacle_centre: np.ndarray,
+    obstacle_radius: np.ndarray,
+    group_index: np.ndarray,
+    r_u: float,
+    sigma_obstacle: float,
+    sigma_uav: float,
+    sigma_mate: float,
+    scale_sigma: bool,
+    kinds: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    n_obs, n_uav = oi.shape[0], ua.shape[0]
+    total = n_obs + 2 * n_uav
+    uav, kind, other = np.empty(total, np.int64), np.empty(total, np.int64), np.empty(total, np.int64)
+    centre, radius, sigma = np.empty((total, 2)), np.empty(total), np.empty(total)
+    for p in range(total):
+        if p < n_obs:
+            i, j = oi[p], oj[p]
+            kind[p], radius[p], sig = kinds[0], obstacle_radius[j], sigma_obstacle
+            centre[p, 0], centre[p, 1] = obstacle_centre[j, 0], obstacle_centre[j, 1]
+        else:
+            q = p - n_obs
+            i, j = (ua[q], ub[q]) if q < n_uav else (ub[q - n_uav], ua[q - n_uav])  # both ways, as uav_pairs
+            mate = group_index[i] == group_index[j]
+            kind[p], radius[p], sig = (kinds[2] if mate else kinds[1]), r_u, (sigma_mate if mate else sigma_uav)
+            centre[p, 0], centre[p, 1] = pos2[j, 0], pos2[j, 1]
+        uav[p], other[p] = i, j
+        sigma[p] = math.sqrt(sig**2 + 2.0 * radius[p] * sig) if scale_sigma else sig  # formation.pairs.eq18_sigma
+    return uav, kind, other, centre, radius, sigma
+
+
+def find_pairs(
+    pos2: np.ndarray,
+    known: np.ndarray,
+    obstacle_centre: np.ndarray,
+    obstacle_radius: np.ndarray,
+    reach_obstacle: np.ndarray,
+    reach_uav: float,
+    group_index: np.ndarray,
+    r_u: float,
+    sigmas: tuple[float, float, float],
+    scale_sigma: bool,
+    kinds: tuple[int, int, int],
+) -> tuple[np.ndarray, ...]:
+    """The arrays of formation.pairs.Pairs (uav, kind, other, centre, radius, sigma), compiled:
+    the same pairs, the obstacles' first, then the UAV pairs (a, b) then (b, a); within
+    those the order may differ from the k-d tree's. ``sigmas``: obstacle, other UAV, mate;
+    ``kinds``: the codes of OBSTACLE, OTHER_UAV, MATE."""
+    pos2, known, centre = _f64(pos2), _i64(known), _f64(obstacle_centre).reshape(-1, 2)
+    empty = np.empty(0, dtype=np.int64)
+    counts = (
+        _obstacle_pairs(pos2, known, centre, _f64(reach_obstacle), False, empty, empty),
+        _uav_pairs(pos2, known, float(reach_uav), False, empty, empty),
+    )
+    oi, oj, ua, ub = (np.empty(c, dtype=np.int64) for c in (counts[0], counts[0], counts[1], counts[1]))
+    _obstacle_pairs(pos2, known, centre, _f64(reach_obstacle), True, oi, oj)
+    _uav_pairs(pos2, known, float(reach_uav), True, ua, ub)
+    return _assemble_pairs(
+        pos2, oi, oj, ua, ub, centre, _f64(obstacle_radius), _i64(group_index), float(r_u), float(sigmas[0]),
+        float(sigmas[1]), float(sigmas[2]), bool(scale_sigma), np.array(kinds, dtype=np.int64),
     )  # fmt: skip

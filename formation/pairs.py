@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from formation import kernels
 from formation.neighbours import obstacle_pairs, uav_pairs
 from formation.plan import FormationPlan
 
@@ -43,10 +44,11 @@ class Pairs:
         return self.kind != OBSTACLE
 
 
-def find_pairs(plan: FormationPlan, pos2: np.ndarray, present: np.ndarray) -> Pairs:
+def find_pairs(plan: FormationPlan, pos2: np.ndarray, present: np.ndarray, compiled: bool = False) -> Pairs:
     """Static obstacles and other UAVs close enough to repel or to be blended in.
 
-    present (N,) bool: UAVs whose position is known (finite); the others take no part."""
+    present (N,) bool: UAVs whose position is known (finite); the others take no part.
+    compiled: found by formation.kernels (a grid instead of the k-d tree; the same pairs)."""
     apf = plan.apf
     r_u = plan.uav_radius_m
     c = apf.cutoff_sigmas
@@ -56,12 +58,19 @@ def find_pairs(plan: FormationPlan, pos2: np.ndarray, present: np.ndarray) -> Pa
     sig_ob = eq18_sigma(np.full_like(r_ob, apf.sigma_obstacle_m), r_ob)
     reach_obs = np.maximum(np.sqrt(r_ob**2 + r_u**2 + expo * sig_ob**2), r_ob + max(apf.influence_m, apf.blend_start_m))
     known = np.flatnonzero(present)
-    oi, oj = obstacle_pairs(pos2[known], plan.obstacle_center_m, reach_obs)
-    oi = known[oi]
     sig_uav = float(eq18_sigma(np.array(max(apf.sigma_uav_m, apf.sigma_mate_m)), np.array(r_u)))
     reach_uav = max(
         np.sqrt(expo * sig_uav**2 + 2 * r_u**2), apf.blend_uav_start_m, 2.0 * plan.safety_distance_m, apf.influence_m
     )
+    if compiled:
+        sigmas = (apf.sigma_obstacle_m, apf.sigma_uav_m, apf.sigma_mate_m)
+        found = kernels.find_pairs(
+            pos2, known, plan.obstacle_center_m, plan.obstacle_radius_m, reach_obs, reach_uav, plan.group_index,
+            r_u, sigmas, apf.method != "paper", (OBSTACLE, OTHER_UAV, MATE),
+        )  # fmt: skip
+        return Pairs(*found)
+    oi, oj = obstacle_pairs(pos2[known], plan.obstacle_center_m, reach_obs)
+    oi = known[oi]
     ui, uj = uav_pairs(pos2[known], reach_uav)
     ui, uj = known[ui], known[uj]
     mate = plan.group_index[ui] == plan.group_index[uj]
