@@ -1,7 +1,7 @@
 """The compiled kernels (formation.kernels) against the numpy reference: the same commands.
 
-Both paths are fed the same inputs at every tick (the reference's trajectory), so what is
-compared is one step, not two trajectories that drift apart.
+Both paths are fed the same inputs (the compiled path's trajectory), so what is compared
+is one step, not two trajectories that drift apart.
 
 Tolerance: the kernels add the same terms, mostly in the same order; where they differ
 (the repulsion's sums, the Laplacian's products, the keep-right tilt's sine taken as an
@@ -30,29 +30,28 @@ pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="numba is not inst
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
 TOL_M_S = 1e-9
-SMOOTHED_REL = 1e-12  # the sampled potential itself: a few ulp of its largest value, with margin
+SMOOTHED_REL = 1e-12  # each sampled potential: its sums differ by a few ulp of their terms, with margin
 
 
-def _compare(plan, pos, vel, ticks: int, dt_s: float, active=None) -> None:
-    """Fly ``ticks`` ticks on the numpy path, checking the compiled path's command and state
-    at every one."""
-    ref_state = new_state = initial_state(vel)
+def _compare(plan, pos, vel, ticks: int, dt_s: float, active=None, every: int = 1) -> None:
+    """Fly ``ticks`` ticks on the compiled path and, every ``every``-th tick, check that
+    the numpy reference gives the same command and next state from the same inputs."""
+    state = initial_state(vel)
     for tick in range(ticks):
-        ref, ref_next = control_step(plan, pos, vel, ref_state, dt_s, active, compiled=False)
-        new, new_next = control_step(plan, pos, vel, new_state, dt_s, active, compiled=True)
-        where = f"tick {tick}"
-        np.testing.assert_array_equal(new.valid, ref.valid, err_msg=where)
-        np.testing.assert_allclose(new.vel_m_s, ref.vel_m_s, rtol=0, atol=TOL_M_S, err_msg=where)
-        np.testing.assert_allclose(new.acc_m_s2, ref.acc_m_s2, rtol=0, atol=TOL_M_S / dt_s, err_msg=where)
-        np.testing.assert_allclose(new_next.ref_vel_m_s, ref_next.ref_vel_m_s, rtol=0, atol=TOL_M_S, err_msg=where)
-        if ref_next.smoothed is None:
-            assert new_next.smoothed is None, where
-        else:
-            scale = np.max(np.abs(ref_next.smoothed))
-            np.testing.assert_allclose(new_next.smoothed, ref_next.smoothed, rtol=0, atol=SMOOTHED_REL * scale)
-        # the next tick starts from the reference's state on both paths
-        ref_state = new_state = ref_next
-        pos, vel = step(pos, vel, ref.vel_m_s, ref.acc_m_s2, dt_s, plan.limits)
+        new, new_next = control_step(plan, pos, vel, state, dt_s, active, compiled=True)
+        if tick % every == 0:
+            ref, ref_next = control_step(plan, pos, vel, state, dt_s, active, compiled=False)
+            where = f"tick {tick}"
+            np.testing.assert_array_equal(new.valid, ref.valid, err_msg=where)
+            np.testing.assert_allclose(new.vel_m_s, ref.vel_m_s, rtol=0, atol=TOL_M_S, err_msg=where)
+            np.testing.assert_allclose(new.acc_m_s2, ref.acc_m_s2, rtol=0, atol=TOL_M_S / dt_s, err_msg=where)
+            np.testing.assert_allclose(new_next.ref_vel_m_s, ref_next.ref_vel_m_s, rtol=0, atol=TOL_M_S, err_msg=where)
+            if ref_next.smoothed is None:
+                assert new_next.smoothed is None, where
+            else:
+                np.testing.assert_allclose(new_next.smoothed, ref_next.smoothed, rtol=SMOOTHED_REL, err_msg=where)
+        state = new_next
+        pos, vel = step(pos, vel, new.vel_m_s, new.acc_m_s2, dt_s, plan.limits)
 
 
 def _start(mission):
@@ -61,11 +60,14 @@ def _start(mission):
     return pos, vel
 
 
-@pytest.mark.parametrize("name", ["static", "dynamic", "swarm-100"])
-def test_compiled_matches_numpy_on_the_shipped_missions(name):
+@pytest.mark.parametrize("name, seconds", [("static", 45), ("dynamic", 45), ("swarm-100", 40)])
+def test_compiled_matches_numpy_on_the_shipped_missions(name, seconds):
+    """Through the obstacles (static), the head-on crossing (dynamic), the groups' first
+    crossings (swarm-100): where the field, the blend and the safety filter act."""
     mission = load_mission(MISSIONS / f"{name}.yaml")
     pos, vel = _start(mission)
-    _compare(plan_from_mission(mission), pos, vel, 60, mission.time_step_s)
+    ticks = round(seconds / mission.time_step_s)
+    _compare(plan_from_mission(mission), pos, vel, ticks, mission.time_step_s, every=10)
 
 
 @pytest.mark.parametrize("method", ["improved", "classic", "paper", "paper+filter", "improved-routes"])
