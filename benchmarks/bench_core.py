@@ -11,6 +11,7 @@ time this process waited for a core that others were using).
 from __future__ import annotations
 
 import argparse
+import importlib.metadata
 import platform
 import time
 import tracemalloc
@@ -92,7 +93,7 @@ def main() -> None:
     cpu = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")), "?")
     versions = f"python {platform.python_version()}, numpy {np.__version__}"
     if kernels.AVAILABLE:
-        versions += f", numba {kernels.numba.__version__}"
+        versions += f", numba {importlib.metadata.version('numba')}"
     print(f"machine: {cpu}, {versions}")
     print(f"{'N':>6} {'path':>9} {'ms/tick':>9} {'CPU ms':>8} {'max Hz':>8} {'peak MiB':>9}")
     for n in (int(s) for s in args.sizes.split(",")):

@@ -1,0 +1,282 @@
+"""What each (UAV, body) pair asks for, compiled: the blend weight of formation.control
+and the half-planes of formation.safety's filter, built and projected."""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from formation.kernels.base import f64, i64, jit
+from formation.vehicle_model import VehicleLimits
+
+if TYPE_CHECKING:  # formation.pairs imports formation.kernels
+    from formation.pairs import Pairs
+
+
+@jit
+def _relu(x: float) -> float:
+    """np.maximum(x, 0.0): a NaN stays NaN."""
+    return 0.0 if x < 0.0 else x
+
+
+@jit
+def _max_nan(a: float, b: float) -> float:
+    """np.maximum: NaN wins."""
+    if a != a or b != b:
+        return np.nan
+    return a if a > b else b
+
+
+@jit
+def _clearance(pos2: np.ndarray, i: int, centre: np.ndarray, radius: float, is_uav: bool) -> tuple[float, float, float]:
+    """formation.pairs.clearance of one pair: the unit normal from the body to the UAV and the gap."""
+    dx, dy = pos2[i, 0] - centre[0], pos2[i, 1] - centre[1]
+    dist = math.sqrt(dx * dx + dy * dy)
+    scale = max(dist, 1e-9)
+    return dx / scale, dy / scale, (dist if is_uav else dist - radius)
+
+
+@jit
+def _blend_weight(
+    n: int,
+    uav: np.ndarray,
+    kind: np.ndarray,
+    other: np.ndarray,
+    pos2: np.ndarray,
+    centre: np.ndarray,
+    radius: np.ndarray,
+    offsets: np.ndarray,
+    starts: np.ndarray,
+    fulls: np.ndarray,
+    safety_m: float,
+    mate_band_share: float,
+    method: int,
+    mate_kind: int,
+    obstacle_kind: int,
+) -> np.ndarray:
+    w = np.zeros(n)
+    for p in range(uav.shape[0]):
+        i, kd = uav[p], kind[p]
+        gap = _clearance(pos2, i, centre[p], radius[p], kd != obstacle_kind)[2]
+        start, full = starts[kd], fulls[kd]
+        if kd == mate_kind:
+            dx = offsets[i, 0] - offsets[other[p], 0]
+            dy = offsets[i, 1] - offsets[other[p], 1]
+            slot_gap = math.sqrt(dx * dx + dy * dy)
+            start = min(2.0 * safety_m, safety_m + mate_band_share * (slot_gap - safety_m))
+        x = (start - gap) / max(start - full, 1e-9)
+        if method == 0:  # improved: a smoothstep
+            x = 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
+            value = x * x * (3.0 - 2.0 * x)
+        else:  # classic, paper: a switch (the paper's not for mates)
+            value = 1.0 if x > 0.0 and not (method == 2 and kd == mate_kind) else 0.0
+        w[i] = _max_nan(w[i], value)
+    return w
+
+
+def blend_weight(
+    pos2: np.ndarray,
+    pairs: Pairs,
+    offsets: np.ndarray,
+    starts: tuple[float, float],
+    fulls: tuple[float, float],
+    safety_m: float,
+    mate_band_share: float,
+    method: str,
+    kinds: tuple[int, int, int],
+) -> np.ndarray:
+    """formation.control._blend_weight, compiled: ``starts`` and ``fulls`` of the obstacle and
+    other-UAV kinds (a mate's start comes from its slot gap, its full blend is safety_m);
+    ``kinds``: the codes of OBSTACLE, OTHER_UAV, MATE (0, 1, 2)."""
+    method_code = ("improved", "classic", "paper").index(method)
+    start_by_kind = np.array([starts[0], starts[1], 0.0])  # indexed by kind
+    full_by_kind = np.array([fulls[0], fulls[1], safety_m])
+    return _blend_weight(
+        len(pos2), i64(pairs.uav), i64(pairs.kind), i64(pairs.other), f64(pos2), f64(pairs.centre_m),
+        f64(pairs.radius_m), f64(offsets), start_by_kind, full_by_kind, float(safety_m), float(mate_band_share),
+        method_code, kinds[2], kinds[0],
+    )  # fmt: skip
+
+
+@jit
+def _clip_norm2(x: float, y: float, limit: float) -> tuple[float, float]:
+    """formation.vehicle_model.clip_norm of one 2-vector."""
+    norm = math.sqrt(x * x + y * y)
+    scale = limit / max(norm, 1e-12) if norm > limit else 1.0
+    return x * scale, y * scale
+
+
+@jit
+def _violated(
+    out: np.ndarray,
+    s_who: np.ndarray,
+    s_partner: np.ndarray,
+    s_joint: np.ndarray,
+    s_n: np.ndarray,
+    s_rhs: np.ndarray,
+    h_who: np.ndarray,
+    h_n: np.ndarray,
+    h_rhs: np.ndarray,
+    tol: float,
+) -> bool:
+    for p in range(s_who.shape[0]):
+        w, q = s_who[p], s_partner[p]
+        a = out[w, 0] * s_n[p, 0] + out[w, 1] * s_n[p, 1]
+        b = out[q, 0] * s_n[p, 0] + out[q, 1] * s_n[p, 1]
+        if s_rhs[p] - (a - (1.0 if s_joint[p] else 0.0) * b) > tol:
+            return True
+    for p in range(h_who.shape[0]):
+        w = h_who[p]
+        if h_rhs[p] - (out[w, 0] * h_n[p, 0] + out[w, 1] * h_n[p, 1]) > tol:
+            return True
+    return False
+
+
+@jit
+def _project(
+    out: np.ndarray,
+    previous2: np.ndarray,
+    idx: np.ndarray,
+    step_m_s: float,
+    max_speed_m_s: float,
+    s_who: np.ndarray,
+    s_partner: np.ndarray,
+    s_joint: np.ndarray,
+    s_share: np.ndarray,
+    s_n: np.ndarray,
+    s_right: np.ndarray,
+    s_rhs: np.ndarray,
+    h_who: np.ndarray,
+    h_n: np.ndarray,
+    h_rhs: np.ndarray,
+    iterations: int,
+    right_hand: float,
+    tol: float,
+) -> None:
+    n = out.shape[0]
+    count, count_j = np.zeros(n), np.zeros(n)
+    delta, delta_j = np.zeros((n, 2)), np.zeros((n, 2))
+    for _ in range(iterations):
+        if s_who.shape[0]:
+            count[:], count_j[:], delta[:], delta_j[:] = 0.0, 0.0, 0.0, 0.0
+            for p in range(s_who.shape[0]):
+                w, q = s_who[p], s_partner[p]
+                a = out[w, 0] * s_n[p, 0] + out[w, 1] * s_n[p, 1]
+                b = out[q, 0] * s_n[p, 0] + out[q, 1] * s_n[p, 1]
+                deficit = _relu(s_rhs[p] - (a - (1.0 if s_joint[p] else 0.0) * b))
+                hit = 1.0 if deficit > tol else 0.0
+                f = deficit * s_share[p]
+                o0 = f * (s_n[p, 0] + right_hand * s_right[p, 0])
+                o1 = f * (s_n[p, 1] + right_hand * s_right[p, 1])
+                count[w] += hit
+                delta[w, 0] += o0
+                delta[w, 1] += o1
+                if s_joint[p]:
+                    count_j[q] += hit
+                    delta_j[q, 0] += o0
+                    delta_j[q, 1] += o1
+            for i in range(n):
+                c = max(count[i] + count_j[i], 1.0)
+                out[i, 0] = out[i, 0] + (delta[i, 0] - delta_j[i, 0]) / c
+                out[i, 1] = out[i, 1] + (delta[i, 1] - delta_j[i, 1]) / c
+        for p in range(h_who.shape[0]):  # each UAV's obstacles in order, as the reference's rounds
+            w = h_who[p]
+            deficit = _relu(h_rhs[p] - (out[w, 0] * h_n[p, 0] + out[w, 1] * h_n[p, 1]))
+            out[w, 0] += deficit * h_n[p, 0]
+            out[w, 1] += deficit * h_n[p, 1]
+        settled = True
+        for i in idx:
+            x0, x1 = out[i, 0], out[i, 1]
+            dx, dy = _clip_norm2(x0 - previous2[i, 0], x1 - previous2[i, 1], step_m_s)
+            out[i, 0], out[i, 1] = _clip_norm2(previous2[i, 0] + dx, previous2[i, 1] + dy, max_speed_m_s)
+            settled = settled and abs(out[i, 0] - x0) < tol and abs(out[i, 1] - x1) < tol
+        if settled and not _violated(out, s_who, s_partner, s_joint, s_n, s_rhs, h_who, h_n, h_rhs, tol):
+            break
+
+
+@jit
+def _safe_velocity(
+    wanted2: np.ndarray,
+    previous2: np.ndarray,
+    pos2: np.ndarray,
+    who: np.ndarray,
+    is_uav: np.ndarray,
+    other: np.ndarray,
+    centre: np.ndarray,
+    radius: np.ndarray,
+    commanded: np.ndarray,
+    measured_vel2: np.ndarray,
+    safety_m: float,
+    lag_s: float,
+    max_accel_m_s2: float,
+    dt_s: float,
+    max_speed_m_s: float,
+    iterations: int,
+    right_hand: float,
+    tol: float,
+) -> np.ndarray:
+    n_pairs = who.shape[0]
+    s_who, s_partner = np.empty(n_pairs, dtype=np.int64), np.empty(n_pairs, dtype=np.int64)
+    s_joint, s_share = np.empty(n_pairs, dtype=np.bool_), np.empty(n_pairs)
+    s_n, s_right, s_rhs = np.empty((n_pairs, 2)), np.empty((n_pairs, 2)), np.empty(n_pairs)
+    h_who, h_n, h_rhs = np.empty(n_pairs, dtype=np.int64), np.empty((n_pairs, 2)), np.empty(n_pairs)
+    decel = 0.5 * max_accel_m_s2
+    reach = decel * lag_s
+    soft = hard = 0
+    for p in range(n_pairs):
+        w, o, uav = who[p], other[p], is_uav[p]
+        mine = commanded[w]
+        theirs = uav and commanded[o]
+        joint = uav and mine and theirs and w < o
+        moving = uav and mine and not theirs
+        if not (joint or moving or (not uav and mine)):
+            continue
+        n0, n1, gap = _clearance(pos2, w, centre[p], radius[p], uav)
+        h = _relu(gap - safety_m)  # formation.safety.closing_budget
+        budget = min(h / (4.0 * lag_s), math.sqrt(reach * reach + 2.0 * decel * h) - reach)
+        rhs = -budget
+        if moving:
+            rhs += measured_vel2[o, 0] * n0 + measured_vel2[o, 1] * n1
+        if not rhs > -(2.0 if joint else 1.0) * max_speed_m_s:  # no velocity within the limit crosses it
+            continue
+        if uav:
+            s_who[soft], s_partner[soft], s_joint[soft] = w, (o if joint else w), joint
+            s_share[soft], s_rhs[soft] = (0.5 if joint else 1.0), rhs
+            s_n[soft, 0], s_n[soft, 1], s_right[soft, 0], s_right[soft, 1] = n0, n1, -n1, n0
+            soft += 1
+        else:
+            h_who[hard], h_n[hard, 0], h_n[hard, 1], h_rhs[hard] = w, n0, n1, rhs
+            hard += 1
+    out = wanted2.copy()
+    idx = np.flatnonzero(commanded)
+    _project(
+        out, previous2, idx, max_accel_m_s2 * dt_s, max_speed_m_s,
+        s_who[:soft], s_partner[:soft], s_joint[:soft], s_share[:soft], s_n[:soft], s_right[:soft], s_rhs[:soft],
+        h_who[:hard], h_n[:hard], h_rhs[:hard], iterations, right_hand, tol,
+    )  # fmt: skip
+    return out
+
+
+def safe_velocity(
+    wanted2: np.ndarray,
+    previous2: np.ndarray,
+    pos2: np.ndarray,
+    pairs: Pairs,
+    measured_vel2: np.ndarray,
+    commanded: np.ndarray,
+    safety_m: float,
+    limits: VehicleLimits,
+    dt_s: float,
+    iterations: int,
+    right_hand: float,
+    tol: float,
+) -> np.ndarray:
+    """formation.safety.safe_velocity, compiled: the constraints built and projected in one pass."""
+    return _safe_velocity(
+        f64(wanted2), f64(previous2), f64(pos2), i64(pairs.uav), np.ascontiguousarray(pairs.is_uav),
+        i64(pairs.other), f64(pairs.centre_m), f64(pairs.radius_m), np.ascontiguousarray(commanded, dtype=np.bool_),
+        f64(measured_vel2), float(safety_m), float(limits.vel_time_constant_s + dt_s), float(limits.max_accel_m_s2),
+        float(dt_s), float(limits.max_speed_m_s), int(iterations), float(right_hand), float(tol),
+    )  # fmt: skip
