@@ -14,6 +14,7 @@ moves by about 1e-11 rad and an 8 m/s command by about 1e-10 m/s; the runs here 
 a metre per second: far below anything a vehicle could act on.
 """
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +23,7 @@ import pytest
 from formation import kernels
 from formation.control import control_step, initial_state
 from formation.mission import load_mission, parse_mission
+from formation.pairs import find_pairs
 from formation.plan import plan_from_mission
 from formation.vehicle_model import step
 from tests.random_scenes import random_mission
@@ -132,6 +134,44 @@ def _crowd(n: int, seed: int):
 def test_compiled_matches_numpy_on_random_crowds(n, seed):
     mission, pos, vel = _crowd(n, seed)
     _compare(plan_from_mission(mission), pos, vel, 8, mission.time_step_s)
+
+
+def test_compiled_matches_numpy_with_an_odd_number_of_headings():
+    """No half-circle symmetry to use: every pair is evaluated on its own."""
+    mission = load_mission(MISSIONS / "dynamic.yaml")
+    mission = replace(mission, apf=replace(mission.apf, headings=71))
+    pos, vel = _start(mission)
+    _compare(plan_from_mission(mission), pos, vel, 900, mission.time_step_s, every=20)  # through the crossing
+
+
+def _pair_set(pairs):
+    return sorted(
+        zip(
+            pairs.uav.tolist(),
+            pairs.other.tolist(),
+            pairs.kind.tolist(),
+            pairs.radius_m.tolist(),
+            pairs.sigma_m.tolist(),
+        )
+    )
+
+
+@pytest.mark.parametrize("layout", ["crowd", "clusters and outliers"])
+def test_compiled_pairs_are_the_k_d_trees(layout):
+    """The grid finds the k-d tree's pairs, with the same kind, radius and sigma, also for
+    UAVs stacked on one point and UAVs kilometres apart (a grid of many empty cells)."""
+    mission, pos, _ = _crowd(1000, 4)
+    pos2 = pos[:, :2].copy()
+    if layout != "crowd":
+        pos2[:100] = pos2[0]  # a hundred UAVs on one point
+        pos2[100:110] += np.array([5000.0, -3000.0])
+        pos2[110:200] = pos2[110:200] * 1e-3  # crammed into a square of 0.4 m
+    present = np.ones(len(pos2), dtype=bool)
+    present[::97] = False  # unknown positions take no part
+    plan = plan_from_mission(mission)
+    ref, new = find_pairs(plan, pos2, present), find_pairs(plan, pos2, present, compiled=True)
+    assert len(ref.uav) > 10_000
+    assert _pair_set(new) == _pair_set(ref)
 
 
 def test_compiled_without_numba_is_an_error(monkeypatch):
