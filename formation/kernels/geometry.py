@@ -4,6 +4,7 @@ and the consensus's product with the Laplacian."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -11,13 +12,15 @@ from formation.kernels.base import f64, i64, jit
 from formation.routes import _EPS as EPS
 from formation.routes import RouteGraph
 
+PAIRS_PER_UAV = 16  # room first made for the pairs (one search; a denser crowd searches twice)
+
 
 @jit
-def _uav_pairs(pos2: np.ndarray, known: np.ndarray, reach: float, fill: bool, a: np.ndarray, b: np.ndarray) -> int:
+def _uav_pairs(pos2: np.ndarray, known: np.ndarray, reach: float, a: np.ndarray, b: np.ndarray) -> int:
     """Pairs (a, b), a < b, of known UAVs at most ``reach`` apart (as scipy's query_pairs):
     a grid of reach-sized cells sorted column by column; each UAV is checked against the
     rest of its cell, the cell above and the three of the next column (each pair once).
-    Returns their number; fill=False only counts."""
+    Returns their number, filling a and b as far as they reach."""
     m = known.shape[0]
     if m < 2:
         return 0
@@ -48,7 +51,7 @@ def _uav_pairs(pos2: np.ndarray, known: np.ndarray, reach: float, fill: bool, a:
             while v < m and sk[v] <= last:
                 ex, ey = sx[v] - sx[u], sy[v] - sy[u]
                 if ex * ex + ey * ey <= r2:
-                    if fill:
+                    if count < a.shape[0]:
                         a[count], b[count] = min(si[u], si[v]), max(si[u], si[v])
                     count += 1
                 v += 1
@@ -57,7 +60,7 @@ def _uav_pairs(pos2: np.ndarray, known: np.ndarray, reach: float, fill: bool, a:
 
 @jit
 def _obstacle_pairs(
-    pos2: np.ndarray, known: np.ndarray, centre: np.ndarray, reach: np.ndarray, fill: bool, a: np.ndarray, b: np.ndarray
+    pos2: np.ndarray, known: np.ndarray, centre: np.ndarray, reach: np.ndarray, a: np.ndarray, b: np.ndarray
 ) -> int:
     """(UAV, obstacle) pairs closer than the obstacle's reach, by obstacle, then by UAV."""
     count = 0
@@ -65,7 +68,7 @@ def _obstacle_pairs(
         for i in known:
             ex, ey = pos2[i, 0] - centre[j, 0], pos2[i, 1] - centre[j, 1]
             if math.sqrt(ex * ex + ey * ey) < reach[j]:
-                if fill:
+                if count < a.shape[0]:
                     a[count], b[count] = i, j
                 count += 1
     return count
@@ -108,6 +111,16 @@ def _assemble_pairs(
     return uav, kind, other, centre, radius, sigma
 
 
+def _found(search: Callable, capacity: int, *args: object) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs a search fills in, searched again with room for all where ``capacity`` fell short."""
+    a, b = np.empty(capacity, dtype=np.int64), np.empty(capacity, dtype=np.int64)
+    count = search(*args, a, b)
+    if count > capacity:
+        a, b = np.empty(count, dtype=np.int64), np.empty(count, dtype=np.int64)
+        search(*args, a, b)
+    return a[:count], b[:count]
+
+
 def find_pairs(
     pos2: np.ndarray,
     known: np.ndarray,
@@ -126,14 +139,9 @@ def find_pairs(
     those the order may differ from the k-d tree's. ``sigmas``: obstacle, other UAV, mate;
     ``kinds``: the codes of OBSTACLE, OTHER_UAV, MATE."""
     pos2, known, centre = f64(pos2), i64(known), f64(obstacle_centre).reshape(-1, 2)
-    empty = np.empty(0, dtype=np.int64)
-    counts = (
-        _obstacle_pairs(pos2, known, centre, f64(reach_obstacle), False, empty, empty),
-        _uav_pairs(pos2, known, float(reach_uav), False, empty, empty),
-    )
-    oi, oj, ua, ub = (np.empty(c, dtype=np.int64) for c in (counts[0], counts[0], counts[1], counts[1]))
-    _obstacle_pairs(pos2, known, centre, f64(reach_obstacle), True, oi, oj)
-    _uav_pairs(pos2, known, float(reach_uav), True, ua, ub)
+    reach_obstacle = f64(reach_obstacle)
+    oi, oj = _found(_obstacle_pairs, PAIRS_PER_UAV * len(known), pos2, known, centre, reach_obstacle)
+    ua, ub = _found(_uav_pairs, PAIRS_PER_UAV * len(known), pos2, known, float(reach_uav))
     return _assemble_pairs(
         pos2, oi, oj, ua, ub, centre, f64(obstacle_radius), i64(group_index), float(r_u), float(sigmas[0]),
         float(sigmas[1]), float(sigmas[2]), bool(scale_sigma), np.array(kinds, dtype=np.int64),
