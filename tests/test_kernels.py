@@ -26,7 +26,7 @@ from formation.mission import load_mission, parse_mission
 from formation.pairs import find_pairs
 from formation.plan import plan_from_mission
 from formation.vehicle_model import step
-from tests.random_scenes import random_mission
+from random_scenes import random_mission
 
 pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="numba is not installed")
 
