@@ -328,7 +328,7 @@ def control_step(
         raise ValueError(f"dt_s must be > 0, got {dt_s}")
     compiled = kernels.AVAILABLE if compiled is None else compiled
     if compiled and not kernels.AVAILABLE:
-        raise ValueError("compiled=True needs numba (pip install 'formation-companion[fast]')")
+        raise ValueError("compiled=True: numba did not import (it is a dependency: pip install numba)")
     present = np.isfinite(pos_m).all(axis=1) & np.isfinite(vel_m_s).all(axis=1)
     active = present if active is None else np.asarray(active, dtype=bool) & present
     pos_m = np.where(present[:, None], pos_m, 0.0)

@@ -178,5 +178,5 @@ def test_compiled_without_numba_is_an_error(monkeypatch):
     mission = load_mission(MISSIONS / "static.yaml")
     pos, vel = _start(mission)
     monkeypatch.setattr(kernels, "AVAILABLE", False)
-    with pytest.raises(ValueError, match="compiled=True needs numba"):
+    with pytest.raises(ValueError, match="compiled=True: numba did not import"):
         control_step(plan_from_mission(mission), pos, vel, initial_state(vel), 0.05, compiled=True)
