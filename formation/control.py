@@ -51,8 +51,8 @@ class ControlState:
     """What a tick passes to the next: the smoothed sampled potential (N, n) of the
     improved APF (None before the first tick), the last commanded velocity (N, 3), from
     which the limits step, and the consensus's velocity reference (N, 2): the velocity
-    state of eq 16, i.e. the last tick's nominal velocity, before the field, the safety
-    filter and the limits bend it."""
+    state of eq 16, i.e. the last tick's nominal velocity, before the turn onto a route,
+    the field, the safety filter and the limits bend it."""
 
     smoothed: np.ndarray | None
     cmd_vel_m_s: np.ndarray
@@ -190,16 +190,22 @@ def _apf_heading(
 
 def _nominal_velocity(
     plan: FormationPlan, pos2: np.ndarray, vel2: np.ndarray, state: ControlState, active: np.ndarray, dt_s: float
-) -> np.ndarray:
-    """Step 1, (N, 2): eq 16 with the consensus acceleration for followers, goal seeking
-    for steered leaders, the measured velocity for leaders that are only read.
+) -> tuple[np.ndarray, np.ndarray]:
+    """Step 1, (N, 2) twice: the nominal velocity (eq 16 with the consensus acceleration for
+    followers, turned onto their routes; goal seeking for steered leaders; the measured
+    velocity for leaders that are only read) and the consensus's next velocity state.
 
     The velocity state of eq 16 is the controller's own reference, the previous tick's
     nominal velocity; positions are measured. Feeding measured velocities back through
     the acceleration feed-forward would close a positive loop around the autopilot's lag;
     feeding back the command that the field and the safety filter bent would make the
     blend a rate rather than a share (a lasting weight w turns the reference all the way
-    to the field's heading, and a follower boxed in by its mates stalls)."""
+    to the field's heading, and a follower boxed in by its mates stalls).
+
+    The state is the velocity before the turn onto the route: fed back, the turn would
+    compound tick after tick (a turn of 90 degrees beside a wall, against the consensus's
+    restoring share of about phi b T per tick, leaves a few per cent of the speed), and a
+    follower on the far side of a wall crept along it at 0.3 m/s (the gap family)."""
     steer = plan.is_leader & plan.steer_leader
     reads_only = (plan.is_leader & ~plan.steer_leader) | ~active | ~np.isfinite(state.ref_vel_m_s).all(axis=1)
     vel_ref = np.where(reads_only[:, None], vel2, state.ref_vel_m_s)
@@ -211,12 +217,14 @@ def _nominal_velocity(
         pos2, vel_ref, plan.offsets_m, plan.leader_index, lap, pinning, plan.consensus.omega, plan.consensus.phi
     )
     _, nominal = step_state(pos2, vel_ref, acc, dt_s)  # eq 16: s((k+1)T) = Kd s(kT) + Zd a(kT), velocity row
-    around = ~plan.is_leader & active
-    slot = pos2[plan.leader_index[around]] + plan.offsets_m[around]
-    nominal[around] = _around_obstacles(plan, pos2[around], slot, nominal[around])
     nominal[steer] = leader_velocity(pos2[steer], plan.goals_m[steer], plan)
     nominal[reads_only & plan.is_leader] = vel2[reads_only & plan.is_leader]
-    return clip_norm(nominal, plan.limits.max_speed_m_s)
+    reference = clip_norm(nominal, plan.limits.max_speed_m_s)
+    around = ~plan.is_leader & active
+    slot = pos2[plan.leader_index[around]] + plan.offsets_m[around]
+    nominal = reference.copy()
+    nominal[around] = _around_obstacles(plan, pos2[around], slot, reference[around])
+    return nominal, reference
 
 
 def _avoiding_velocity(
@@ -291,7 +299,7 @@ def control_step(
     vel_m_s = np.where(present[:, None], vel_m_s, 0.0)
     pos2 = pos_m[:, :2]
 
-    nominal = _nominal_velocity(plan, pos2, vel_m_s[:, :2], state, active, dt_s)
+    nominal, consensus_vel = _nominal_velocity(plan, pos2, vel_m_s[:, :2], state, active, dt_s)
     pairs = find_pairs(plan, pos2, present)
     horiz, smoothed = _avoiding_velocity(plan, pos2, nominal, state, pairs)
     previous = limit_velocity(np.nan_to_num(state.cmd_vel_m_s), plan.limits)
@@ -309,7 +317,7 @@ def control_step(
         smoothed = None
     # a vehicle whose command could not be computed restarts from what it does
     # the paper's state s is the UAV's own: its velocity row follows what the UAV is commanded
-    reference = vel_cmd[:, :2] if plan.apf.method == "paper" else nominal
+    reference = vel_cmd[:, :2] if plan.apf.method == "paper" else consensus_vel
     ok = valid & np.isfinite(reference).all(axis=1)
     command = Command(vel_m_s=vel_cmd, acc_m_s2=acc_cmd, valid=valid)
     return command, ControlState(

@@ -305,3 +305,38 @@ def test_a_non_positive_period_is_refused(dt):
     plan = plan_from_mission(_mission())
     with pytest.raises(ValueError, match="dt_s must be > 0"):
         control_step(plan, np.zeros((3, 3)), np.zeros((3, 3)), initial_state(np.zeros((3, 3))), dt)
+
+
+def test_a_follower_turned_round_a_wall_keeps_its_consensus_speed():
+    """A follower beside an obstacle whose slot is behind it is turned onto its route by about
+    75 degrees. The consensus state must keep the unturned velocity: fed back, the turn
+    compounded every tick and the follower was commanded 0.21 m/s instead of 3.2 m/s (it
+    crept along walls until duration_s in the gap family)."""
+    mission = parse_mission(
+        {
+            "scene": "t",
+            "obstacles": [{"center_m": [0, 0], "radius_m": 8}],
+            "groups": [
+                {
+                    "name": "g",
+                    "goal_m": [0, 30],
+                    "altitude_m": 10,
+                    "vehicles": [
+                        {"name": "L", "role": "leader", "position_m": [0, 30]},
+                        {"name": "a", "role": "follower", "position_m": [0, -14], "offset_m": [0, -12]},
+                    ],
+                }
+            ],
+        }
+    )
+    plan = plan_from_mission(mission)
+    pos = np.array([[0, 30, 10.0], [0, -14, 10.0]])  # held where they are
+    vel = np.zeros((2, 3))
+    state = initial_state(vel)
+    for _ in range(400):  # 20 s: 30 time constants 1 / (b phi) of the velocity state
+        cmd, state = control_step(plan, pos, vel, state, mission.time_step_s)
+    error_m = np.linalg.norm(pos[1, :2] - (pos[0, :2] + plan.offsets_m[1]))
+    steady = mission.consensus.omega / mission.consensus.phi * error_m  # v' = -(omega e + phi v) at rest
+    # the route's first leg is tangent to the grown obstacle, so nothing but the turn acts on the speed
+    assert np.linalg.norm(cmd.vel_m_s[1, :2]) == pytest.approx(steady, rel=0.02)
+    assert np.linalg.norm(state.ref_vel_m_s[1]) == pytest.approx(steady, rel=0.02)
