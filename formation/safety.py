@@ -45,11 +45,18 @@ def closing_budget(plan: FormationPlan, clearance_m: np.ndarray, dt_s: float) ->
 
     The linear part k h makes the clearance approach the safety distance like
     h' = -k h, through the vehicle's velocity loop (time constant tau, plus the tick):
-    tau h'' + h' + k h = 0 has no overshoot (no breach) for k <= 1 / (4 tau)."""
-    h = np.maximum(clearance_m - plan.safety_distance_m, 0.0)
+    tau h'' + h' + k h = 0 has no overshoot (no breach) for k <= 1 / (4 tau).
+
+    Inside the safety distance (h < 0) the budget is k h < 0: the pair must open again at
+    that rate. With a budget of 0 there, what the velocity loop's lag lets in on a
+    command change is kept, and a jammed pair crept 7 cm inside over 15 s (the beside
+    family, seed 1110109511)."""
+    h = clearance_m - plan.safety_distance_m
     lim = plan.limits
     lag_s = lim.vel_time_constant_s + dt_s
-    return np.minimum(h / (4.0 * lag_s), stopping_speed(h, 0.5 * lim.max_accel_m_s2, lag_s))
+    outside = np.maximum(h, 0.0)
+    budget = np.minimum(outside / (4.0 * lag_s), stopping_speed(outside, 0.5 * lim.max_accel_m_s2, lag_s))
+    return np.where(h < 0.0, h / (4.0 * lag_s), budget)
 
 
 def _obstacle_rounds(who: np.ndarray) -> list[np.ndarray]:

@@ -92,3 +92,17 @@ def test_uavs_far_apart_are_left_alone():
     pos2 = np.array([[0.0, 0.0], [40.0, 0.0]])
     wanted = np.array([[3.0, 0.0], [-3.0, 0.0]])
     np.testing.assert_array_equal(_filter(plan, pos2, wanted), wanted)
+
+
+def test_inside_the_safety_distance_a_pair_must_open_again():
+    """A pair 2 cm inside (what the velocity loop's lag lets in when a command turns) is made
+    to separate at h / (4 (tau + T)), not merely to stop closing: with a budget of zero a
+    jammed pair of the beside family crept 7 cm inside over 15 s."""
+    plan = _plan(max_accel_m_s2=1000.0)
+    gap = plan.safety_distance_m - 0.02
+    lag_s = plan.limits.vel_time_constant_s + DT
+    assert float(closing_budget(plan, np.array([gap]), DT)[0]) == pytest.approx(-0.02 / (4.0 * lag_s))
+    pos2 = np.array([[0.0, 0.0], [gap, 0.0]])
+    out = _filter(plan, pos2, np.zeros((2, 2)))
+    assert out[1, 0] - out[0, 0] == pytest.approx(0.02 / (4.0 * lag_s), abs=1e-6)  # opening, half each
+    assert out[0, 0] == pytest.approx(-out[1, 0])
