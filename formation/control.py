@@ -109,7 +109,9 @@ def _blend_weight(plan: FormationPlan, pos2: np.ndarray, pairs: Pairs) -> np.nda
 
     Group mates blend from min(2 s, s + 0.8 (|F_i - F_j| - s)) to s (s the safety distance),
     so two mates whose slots are closer than twice the safety distance are outside the
-    band when they hold their slots (validation keeps slots at least s apart)."""
+    band when they hold their slots (validation keeps slots at least s apart). A UAV of
+    another group moves from the other groups' band towards the mates' default, 2 s to s,
+    by the pair's short-range share (formation.pairs.short_range)."""
     w = np.zeros(len(pos2))
     if pairs.uav.size == 0:
         return w
@@ -121,8 +123,11 @@ def _blend_weight(plan: FormationPlan, pos2: np.ndarray, pairs: Pairs) -> np.nda
         plan.offsets_m[pairs.uav] - plan.offsets_m[np.where(mate, pairs.other, pairs.uav)], axis=1
     )
     mate_start = np.minimum(2.0 * s, s + MATE_BAND_SHARE * (slot_gap - s))
-    start = np.choose(pairs.kind, [apf.blend_start_m, apf.blend_uav_start_m, mate_start])
-    full = np.choose(pairs.kind, [apf.blend_full_m, apf.blend_uav_full_m, s])
+    short = pairs.short
+    uav_start = apf.blend_uav_start_m + short * (2.0 * s - apf.blend_uav_start_m)
+    uav_full = apf.blend_uav_full_m + short * (s - apf.blend_uav_full_m)
+    start = np.choose(pairs.kind, [apf.blend_start_m, uav_start, mate_start])
+    full = np.choose(pairs.kind, [apf.blend_full_m, uav_full, s])
     x = (start - gap) / np.maximum(start - full, 1e-9)
     if apf.method == "improved":
         np.maximum.at(w, pairs.uav, _smoothstep(x))
@@ -300,7 +305,7 @@ def control_step(
     pos2 = pos_m[:, :2]
 
     nominal, consensus_vel = _nominal_velocity(plan, pos2, vel_m_s[:, :2], state, active, dt_s)
-    pairs = find_pairs(plan, pos2, present)
+    pairs = find_pairs(plan, pos2, present, vel_m_s[:, :2])
     horiz, smoothed = _avoiding_velocity(plan, pos2, nominal, state, pairs)
     previous = limit_velocity(np.nan_to_num(state.cmd_vel_m_s), plan.limits)
     if plan.apf.filtered:

@@ -23,13 +23,16 @@ def unit(vec: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 OBSTACLE, OTHER_UAV, MATE = 0, 1, 2
+PARKED_SPEED_M_S = (0.5, 1.5)  # parked_share: full at or below the first, none from the second
 
 
 @dataclass(frozen=True)
 class Pairs:
     """(UAV, body) pairs within reach, one entry each: ``uav`` index, ``kind`` (OBSTACLE,
     OTHER_UAV of another group, MATE of the same group), ``other`` index into the
-    obstacles or the UAVs, ``centre_m`` (P, 2), ``radius_m`` (P,), ``sigma_m`` (P,) of eq 18."""
+    obstacles or the UAVs, ``centre_m`` (P, 2), ``radius_m`` (P,), ``sigma_m`` (P,) of eq 18,
+    ``short`` (P,): how far the range of a UAV of another group is cut to the mates' one
+    (:func:`short_range`; 0 for the other kinds)."""
 
     uav: np.ndarray
     kind: np.ndarray
@@ -37,16 +40,73 @@ class Pairs:
     centre_m: np.ndarray
     radius_m: np.ndarray
     sigma_m: np.ndarray
+    short: np.ndarray
 
     @property
     def is_uav(self) -> np.ndarray:
         return self.kind != OBSTACLE
 
 
-def find_pairs(plan: FormationPlan, pos2: np.ndarray, present: np.ndarray) -> Pairs:
+def _smoothstep(x: np.ndarray) -> np.ndarray:
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def parked_share(plan: FormationPlan, pos2: np.ndarray, vel2: np.ndarray) -> np.ndarray:
+    """How far (N,) in [0, 1] each UAV is parked at its final slot (goal + offset): 1 within
+    the safety distance s of it and slower than PARKED_SPEED_M_S[0], 0 beyond 2 s or faster
+    than PARKED_SPEED_M_S[1], a smoothstep in each between. 0 in groups whose leader flies
+    its own mission (their final slots are not known)."""
+    s = plan.safety_distance_m
+    d = np.linalg.norm(pos2 - (plan.goals_m + plan.offsets_m), axis=1)
+    slow_lo, slow_hi = PARKED_SPEED_M_S
+    speed = np.linalg.norm(vel2, axis=1)
+    share = _smoothstep((2.0 * s - d) / s) * _smoothstep((slow_hi - speed) / (slow_hi - slow_lo))
+    return np.where(plan.steer_leader[plan.leader_index], np.nan_to_num(share), 0.0)
+
+
+def short_range(
+    plan: FormationPlan,
+    pos2: np.ndarray,
+    vel2: np.ndarray,
+    oi: np.ndarray,
+    oj: np.ndarray,
+    ui: np.ndarray,
+    uj: np.ndarray,
+) -> np.ndarray:
+    """Share (K,) in [0, 1] by which UAV ui sees UAV uj of another group with the mates'
+    short range instead of the other groups' long one (which is there to meet groups in
+    flight early): the larger of
+
+    - uj's :func:`parked_share`: a group holding at its slots with the long range walls off
+      the slots of a neighbouring group still arriving (the beside family: a follower
+      stopped 14 m from the holding group, its slot on the far side of it);
+    - where ui's group comes first (lower index), how far either UAV is among static
+      obstacles (the obstacles' blend weight, smoothstep from ``blend_start_m`` to
+      ``blend_full_m`` of surface clearance, of the nearer one): in a passage one UAV
+      wide, two groups that see each other far off stand off in front of it for good (the
+      gap family); the group that comes first goes on, the other, which still sees it far
+      off, makes way. The same rule on both sides, so it is never a stand-off.
+
+    Obstacle pairs (oi, oj) give the clearances; the safety filter keeps the distance."""
+    apf = plan.apf
+    among = np.zeros(len(pos2))
+    if oi.size:
+        gap = np.linalg.norm(pos2[oi] - plan.obstacle_center_m[oj], axis=1) - plan.obstacle_radius_m[oj]
+        x = (apf.blend_start_m - gap) / max(apf.blend_start_m - apf.blend_full_m, 1e-9)
+        np.maximum.at(among, oi, _smoothstep(x))
+    first = plan.group_index[ui] < plan.group_index[uj]
+    way = np.where(first, np.maximum(among[ui], among[uj]), 0.0)
+    return np.maximum(parked_share(plan, pos2, vel2)[uj], way)
+
+
+def find_pairs(plan: FormationPlan, pos2: np.ndarray, present: np.ndarray, vel2: np.ndarray | None = None) -> Pairs:
     """Static obstacles and other UAVs close enough to repel or to be blended in.
 
-    present (N,) bool: UAVs whose position is known (finite); the others take no part."""
+    present (N,) bool: UAVs whose position is known (finite); the others take no part.
+    vel2 (N, 2): measured velocities; given (and for the improved method), a UAV of another
+    group repels with a clearance scale that moves from ``sigma_uav_m`` to the mates'
+    ``sigma_mate_m`` by the pair's ``short`` share (:func:`short_range`); None: never."""
     apf = plan.apf
     r_u = plan.uav_radius_m
     c = apf.cutoff_sigmas
@@ -66,7 +126,10 @@ def find_pairs(plan: FormationPlan, pos2: np.ndarray, present: np.ndarray) -> Pa
     ui, uj = known[ui], known[uj]
     mate = plan.group_index[ui] == plan.group_index[uj]
     kind = np.concatenate([np.full(len(oi), OBSTACLE), np.where(mate, MATE, OTHER_UAV)])
-    sigma_uav = np.where(mate, apf.sigma_mate_m, apf.sigma_uav_m)
+    short = np.zeros(len(uj))
+    if vel2 is not None and apf.method == "improved":
+        short = np.where(mate, 0.0, short_range(plan, pos2, vel2, oi, oj, ui, uj))
+    sigma_uav = np.where(mate, apf.sigma_mate_m, apf.sigma_uav_m + short * (apf.sigma_mate_m - apf.sigma_uav_m))
     radius = np.concatenate([plan.obstacle_radius_m[oj], np.full(len(ui), r_u)])
     sigma_c = np.concatenate([np.full(len(oi), apf.sigma_obstacle_m), sigma_uav])
     return Pairs(
@@ -77,6 +140,7 @@ def find_pairs(plan: FormationPlan, pos2: np.ndarray, present: np.ndarray) -> Pa
         radius_m=radius,
         # the paper's eq 18 takes sigma as it is; ours makes it a clearance scale (eq18_sigma)
         sigma_m=sigma_c if apf.method == "paper" else eq18_sigma(sigma_c, radius),
+        short=np.concatenate([np.zeros(len(oi)), short]),
     )
 
 
