@@ -35,7 +35,7 @@ import numpy as np
 
 from formation import potential, routes
 from formation.consensus import consensus_accel, step_state, without_inactive
-from formation.pairs import MATE, Pairs, clearance, find_pairs, unit
+from formation.pairs import MATE, Pairs, clearance, find_pairs, smoothstep, unit
 from formation.plan import FormationPlan
 from formation.safety import safe_velocity
 from formation.vehicle_model import VehicleLimits, clip_norm, limit_velocity
@@ -98,11 +98,6 @@ def _around_obstacles(plan: FormationPlan, pos2: np.ndarray, target: np.ndarray,
     return np.column_stack([c * vel2[:, 0] - s * vel2[:, 1], s * vel2[:, 0] + c * vel2[:, 1]])
 
 
-def _smoothstep(x: np.ndarray) -> np.ndarray:
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
-
-
 def _blend_weight(plan: FormationPlan, pos2: np.ndarray, pairs: Pairs) -> np.ndarray:
     """APF weight in [0, 1] per UAV: the largest over its pairs of a smoothstep from the
     blend start (weight 0) to the full blend (weight 1) of that pair's kind.
@@ -130,7 +125,7 @@ def _blend_weight(plan: FormationPlan, pos2: np.ndarray, pairs: Pairs) -> np.nda
     full = np.choose(pairs.kind, [apf.blend_full_m, uav_full, s])
     x = (start - gap) / np.maximum(start - full, 1e-9)
     if apf.method == "improved":
-        np.maximum.at(w, pairs.uav, _smoothstep(x))
+        np.maximum.at(w, pairs.uav, smoothstep(x))
     else:  # the paper switches to the field on meeting an obstacle (the classic baseline too)
         inside = x > 0
         if apf.method == "paper":

@@ -47,7 +47,8 @@ class Pairs:
         return self.kind != OBSTACLE
 
 
-def _smoothstep(x: np.ndarray) -> np.ndarray:
+def smoothstep(x: np.ndarray) -> np.ndarray:
+    """3 x^2 - 2 x^3 of x clipped to [0, 1]: 0 at 0, 1 at 1, flat at both ends."""
     x = np.clip(x, 0.0, 1.0)
     return x * x * (3.0 - 2.0 * x)
 
@@ -61,7 +62,7 @@ def parked_share(plan: FormationPlan, pos2: np.ndarray, vel2: np.ndarray) -> np.
     d = np.linalg.norm(pos2 - (plan.goals_m + plan.offsets_m), axis=1)
     slow_lo, slow_hi = PARKED_SPEED_M_S
     speed = np.linalg.norm(vel2, axis=1)
-    share = _smoothstep((2.0 * s - d) / s) * _smoothstep((slow_hi - speed) / (slow_hi - slow_lo))
+    share = smoothstep((2.0 * s - d) / s) * smoothstep((slow_hi - speed) / (slow_hi - slow_lo))
     return np.where(plan.steer_leader[plan.leader_index], np.nan_to_num(share), 0.0)
 
 
@@ -94,7 +95,7 @@ def short_range(
     if oi.size:
         gap = np.linalg.norm(pos2[oi] - plan.obstacle_center_m[oj], axis=1) - plan.obstacle_radius_m[oj]
         x = (apf.blend_start_m - gap) / max(apf.blend_start_m - apf.blend_full_m, 1e-9)
-        np.maximum.at(among, oi, _smoothstep(x))
+        np.maximum.at(among, oi, smoothstep(x))
     first = plan.group_index[ui] < plan.group_index[uj]
     way = np.where(first, np.maximum(among[ui], among[uj]), 0.0)
     return np.maximum(parked_share(plan, pos2, vel2)[uj], way)
