@@ -35,7 +35,7 @@ import numpy as np
 
 from formation import kernels, potential, routes
 from formation.consensus import consensus_accel, step_state, without_inactive
-from formation.pairs import MATE, OBSTACLE, OTHER_UAV, Pairs, clearance, find_pairs, unit
+from formation.pairs import MATE, OBSTACLE, OTHER_UAV, Pairs, clearance, find_pairs, smoothstep, unit
 from formation.plan import FormationPlan
 from formation.safety import safe_velocity
 from formation.vehicle_model import VehicleLimits, clip_norm, limit_velocity
@@ -51,8 +51,8 @@ class ControlState:
     """What a tick passes to the next: the smoothed sampled potential (N, n) of the
     improved APF (None before the first tick), the last commanded velocity (N, 3), from
     which the limits step, and the consensus's velocity reference (N, 2): the velocity
-    state of eq 16, i.e. the last tick's nominal velocity, before the field, the safety
-    filter and the limits bend it."""
+    state of eq 16, i.e. the last tick's nominal velocity, before the turn onto a route,
+    the field, the safety filter and the limits bend it."""
 
     smoothed: np.ndarray | None
     cmd_vel_m_s: np.ndarray
@@ -106,18 +106,15 @@ def _around_obstacles(
     return np.column_stack([c * vel2[:, 0] - s * vel2[:, 1], s * vel2[:, 0] + c * vel2[:, 1]])
 
 
-def _smoothstep(x: np.ndarray) -> np.ndarray:
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
-
-
 def _blend_weight(plan: FormationPlan, pos2: np.ndarray, pairs: Pairs, compiled: bool) -> np.ndarray:
     """APF weight in [0, 1] per UAV: the largest over its pairs of a smoothstep from the
     blend start (weight 0) to the full blend (weight 1) of that pair's kind.
 
     Group mates blend from min(2 s, s + 0.8 (|F_i - F_j| - s)) to s (s the safety distance),
     so two mates whose slots are closer than twice the safety distance are outside the
-    band when they hold their slots (validation keeps slots at least s apart)."""
+    band when they hold their slots (validation keeps slots at least s apart). A UAV of
+    another group moves from the other groups' band towards the mates' default, 2 s to s,
+    by the pair's short-range share (formation.pairs.short_range)."""
     w = np.zeros(len(pos2))
     if pairs.uav.size == 0:
         return w
@@ -133,11 +130,14 @@ def _blend_weight(plan: FormationPlan, pos2: np.ndarray, pairs: Pairs, compiled:
         plan.offsets_m[pairs.uav] - plan.offsets_m[np.where(mate, pairs.other, pairs.uav)], axis=1
     )
     mate_start = np.minimum(2.0 * s, s + MATE_BAND_SHARE * (slot_gap - s))
-    start = np.choose(pairs.kind, [apf.blend_start_m, apf.blend_uav_start_m, mate_start])
-    full = np.choose(pairs.kind, [apf.blend_full_m, apf.blend_uav_full_m, s])
+    short = pairs.short
+    uav_start = apf.blend_uav_start_m + short * (2.0 * s - apf.blend_uav_start_m)
+    uav_full = apf.blend_uav_full_m + short * (s - apf.blend_uav_full_m)
+    start = np.choose(pairs.kind, [apf.blend_start_m, uav_start, mate_start])
+    full = np.choose(pairs.kind, [apf.blend_full_m, uav_full, s])
     x = (start - gap) / np.maximum(start - full, 1e-9)
     if apf.method == "improved":
-        np.maximum.at(w, pairs.uav, _smoothstep(x))
+        np.maximum.at(w, pairs.uav, smoothstep(x))
     else:  # the paper switches to the field on meeting an obstacle (the classic baseline too)
         inside = x > 0
         if apf.method == "paper":
@@ -219,16 +219,22 @@ def _nominal_velocity(
     active: np.ndarray,
     dt_s: float,
     compiled: bool,
-) -> np.ndarray:
-    """Step 1, (N, 2): eq 16 with the consensus acceleration for followers, goal seeking
-    for steered leaders, the measured velocity for leaders that are only read.
+) -> tuple[np.ndarray, np.ndarray]:
+    """Step 1, (N, 2) twice: the nominal velocity (eq 16 with the consensus acceleration for
+    followers, turned onto their routes; goal seeking for steered leaders; the measured
+    velocity for leaders that are only read) and the consensus's next velocity state.
 
     The velocity state of eq 16 is the controller's own reference, the previous tick's
     nominal velocity; positions are measured. Feeding measured velocities back through
     the acceleration feed-forward would close a positive loop around the autopilot's lag;
     feeding back the command that the field and the safety filter bent would make the
     blend a rate rather than a share (a lasting weight w turns the reference all the way
-    to the field's heading, and a follower boxed in by its mates stalls)."""
+    to the field's heading, and a follower boxed in by its mates stalls).
+
+    The state is the velocity before the turn onto the route: fed back, the turn would
+    compound tick after tick (a turn of 90 degrees beside a wall, against the consensus's
+    restoring share of about phi b T per tick, leaves a few per cent of the speed), and a
+    follower on the far side of a wall crept along it at 0.3 m/s (the gap family)."""
     steer = plan.is_leader & plan.steer_leader
     reads_only = (plan.is_leader & ~plan.steer_leader) | ~active | ~np.isfinite(state.ref_vel_m_s).all(axis=1)
     vel_ref = np.where(reads_only[:, None], vel2, state.ref_vel_m_s)
@@ -248,12 +254,14 @@ def _nominal_velocity(
         plan.group_index if compiled else None,
     )
     _, nominal = step_state(pos2, vel_ref, acc, dt_s)  # eq 16: s((k+1)T) = Kd s(kT) + Zd a(kT), velocity row
-    around = ~plan.is_leader & active
-    slot = pos2[plan.leader_index[around]] + plan.offsets_m[around]
-    nominal[around] = _around_obstacles(plan, pos2[around], slot, nominal[around], compiled)
     nominal[steer] = leader_velocity(pos2[steer], plan.goals_m[steer], plan, compiled)
     nominal[reads_only & plan.is_leader] = vel2[reads_only & plan.is_leader]
-    return clip_norm(nominal, plan.limits.max_speed_m_s)
+    reference = clip_norm(nominal, plan.limits.max_speed_m_s)
+    around = ~plan.is_leader & active
+    slot = pos2[plan.leader_index[around]] + plan.offsets_m[around]
+    nominal = reference.copy()
+    nominal[around] = _around_obstacles(plan, pos2[around], slot, reference[around], compiled)
+    return nominal, reference
 
 
 def _avoiding_velocity(
@@ -335,8 +343,8 @@ def control_step(
     vel_m_s = np.where(present[:, None], vel_m_s, 0.0)
     pos2 = pos_m[:, :2]
 
-    nominal = _nominal_velocity(plan, pos2, vel_m_s[:, :2], state, active, dt_s, compiled)
-    pairs = find_pairs(plan, pos2, present, compiled)
+    nominal, consensus_vel = _nominal_velocity(plan, pos2, vel_m_s[:, :2], state, active, dt_s, compiled)
+    pairs = find_pairs(plan, pos2, present, vel_m_s[:, :2], compiled)
     horiz, smoothed = _avoiding_velocity(plan, pos2, nominal, state, pairs, compiled)
     previous = limit_velocity(np.nan_to_num(state.cmd_vel_m_s), plan.limits)
     if plan.apf.filtered:
@@ -353,7 +361,7 @@ def control_step(
         smoothed = None
     # a vehicle whose command could not be computed restarts from what it does
     # the paper's state s is the UAV's own: its velocity row follows what the UAV is commanded
-    reference = vel_cmd[:, :2] if plan.apf.method == "paper" else nominal
+    reference = vel_cmd[:, :2] if plan.apf.method == "paper" else consensus_vel
     ok = valid & np.isfinite(reference).all(axis=1)
     command = Command(vel_m_s=vel_cmd, acc_m_s2=acc_cmd, valid=valid)
     return command, ControlState(

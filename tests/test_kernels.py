@@ -180,3 +180,29 @@ def test_compiled_without_numba_is_an_error(monkeypatch):
     monkeypatch.setattr(kernels, "AVAILABLE", False)
     with pytest.raises(ValueError, match="compiled=True: numba did not import"):
         control_step(plan_from_mission(mission), pos, vel, initial_state(vel), 0.05, compiled=True)
+
+
+@pytest.mark.parametrize(
+    "family, seed",
+    [("beside", 815061437), ("gap", 457365256)],  # a group parked beside another; a head-on gap
+)
+def test_compiled_matches_numpy_where_other_groups_are_seen_at_short_range(family, seed):
+    """The short-range share (formation.pairs.short_range) on both paths: flown from the start
+    of two of the sweep's hard cases through the stretch where it acts (groups parked at their
+    slots, groups meeting among obstacles), every 10th tick compared."""
+    from formation.families import generate
+    from formation.pairs import OTHER_UAV
+
+    mission = parse_mission(generate(family, seed))
+    plan = plan_from_mission(mission)
+    pos, vel = _start(mission)
+    _compare(plan, pos, vel, int(80 / mission.time_step_s), mission.time_step_s, every=10)
+    # it did act: some pair of UAVs of two groups was seen at short range on the way
+    state = initial_state(vel)
+    seen = 0.0
+    for _ in range(int(80 / mission.time_step_s)):
+        cmd, state = control_step(plan, pos, vel, state, mission.time_step_s, compiled=True)
+        pairs = find_pairs(plan, pos[:, :2], np.ones(plan.n, dtype=bool), vel[:, :2], compiled=True)
+        seen = max(seen, float(pairs.short[pairs.kind == OTHER_UAV].max(initial=0.0)))
+        pos, vel = step(pos, vel, cmd.vel_m_s, cmd.acc_m_s2, mission.time_step_s, plan.limits)
+    assert seen > 0.5, seen

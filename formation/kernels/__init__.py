@@ -52,7 +52,7 @@ def _load() -> None:
                        (2.0, 8.0, 3.0), True, (0, 1, 2))  # fmt: skip
     fields = dict(zip(("uav", "kind", "other", "centre_m", "radius_m", "sigma_m"), found))
     # formation.pairs.Pairs's fields (that module imports this one, so it is not there yet)
-    pairs = cast("Pairs", SimpleNamespace(**fields, is_uav=fields["kind"] != 0))
+    pairs = cast("Pairs", SimpleNamespace(**fields, is_uav=fields["kind"] != 0, short=np.zeros(len(fields["uav"]))))
     eta = np.linspace(0.0, 2.0 * np.pi, 4, endpoint=False)
     offset = 2.0 * np.stack([np.cos(eta), np.sin(eta)], axis=-1)
     other_uav = np.where(pairs.is_uav, pairs.other, -1)

@@ -47,6 +47,7 @@ def _blend_weight(
     pos2: np.ndarray,
     centre: np.ndarray,
     radius: np.ndarray,
+    short: np.ndarray,
     offsets: np.ndarray,
     starts: np.ndarray,
     fulls: np.ndarray,
@@ -61,6 +62,9 @@ def _blend_weight(
         i, kd = uav[p], kind[p]
         gap = _clearance(pos2, i, centre[p], radius[p], kd != obstacle_kind)[2]
         start, full = starts[kd], fulls[kd]
+        if kd != mate_kind and kd != obstacle_kind:  # another group's UAV, by its short-range share
+            start += short[p] * (2.0 * safety_m - start)
+            full += short[p] * (safety_m - full)
         if kd == mate_kind:
             dx = offsets[i, 0] - offsets[other[p], 0]
             dy = offsets[i, 1] - offsets[other[p], 1]
@@ -88,14 +92,16 @@ def blend_weight(
     kinds: tuple[int, int, int],
 ) -> np.ndarray:
     """formation.control._blend_weight, compiled: ``starts`` and ``fulls`` of the obstacle and
-    other-UAV kinds (a mate's start comes from its slot gap, its full blend is safety_m);
+    other-UAV kinds (the latter moved towards 2 safety_m and safety_m by the pair's short
+    share; a mate's start comes from its slot gap, its full blend is safety_m);
     ``kinds``: the codes of OBSTACLE, OTHER_UAV, MATE (0, 1, 2)."""
     method_code = ("improved", "classic", "paper").index(method)
     start_by_kind = np.array([starts[0], starts[1], 0.0])  # indexed by kind
     full_by_kind = np.array([fulls[0], fulls[1], safety_m])
     return _blend_weight(
         len(pos2), i64(pairs.uav), i64(pairs.kind), i64(pairs.other), f64(pos2), f64(pairs.centre_m),
-        f64(pairs.radius_m), f64(offsets), start_by_kind, full_by_kind, float(safety_m), float(mate_band_share),
+        f64(pairs.radius_m), f64(pairs.short), f64(offsets), start_by_kind, full_by_kind, float(safety_m),
+        float(mate_band_share),
         method_code, kinds[2], kinds[0],
     )  # fmt: skip
 
@@ -234,8 +240,12 @@ def _safe_velocity(
         if not (joint or moving or (not uav and mine)):
             continue
         n0, n1, gap = _clearance(pos2, w, centre[p], radius[p], uav)
-        h = _relu(gap - safety_m)  # formation.safety.closing_budget
-        budget = min(h / (4.0 * lag_s), math.sqrt(reach * reach + 2.0 * decel * h) - reach)
+        h = gap - safety_m  # formation.safety.closing_budget: inside the distance, k h < 0
+        if h < 0.0:
+            budget = h / (4.0 * lag_s)
+        else:
+            h = _relu(h)
+            budget = min(h / (4.0 * lag_s), math.sqrt(reach * reach + 2.0 * decel * h) - reach)
         rhs = -budget
         if moving:
             rhs += measured_vel2[o, 0] * n0 + measured_vel2[o, 1] * n1
