@@ -69,9 +69,15 @@ from live_procs import (
 pytestmark = pytest.mark.integration
 
 HOLD_MORE_S = 40.0  # the offline run's extension past its own hold (the tightened rule ends later)
-SAMPLING_M = 0.1  # the companion's 20 Hz samples vs the simulator's 50 Hz physics: at a closest approach the
-# distance is stationary (relative velocity normal to the line), so the sampled minimum exceeds the
-# true one by v_rel^2 dt^2 / (8 d) <= 16^2 0.05^2 / (8 x 2.9) = 0.03 m; 0.1 m covers it
+# The companion's figures come from its ticks' samples, the simulator's from its 50 Hz physics. Two terms:
+# - the minimum sampled at 20 Hz: at a closest approach the distance is stationary (relative velocity
+#   normal to the line), so the sampled minimum exceeds the true one by v_rel^2 dt^2 / (8 d)
+#   <= 16^2 0.05^2 / (8 x 2.9) = 0.03 m;
+# - skew: a tick takes each vehicle's newest sample, and two vehicles' samples are up to one report period
+#   (0.05 s at 20 Hz) apart, so two mates flying in formation at the 3 m/s cruise speed, one behind the
+#   other, are seen up to 3 x 0.05 = 0.15 m closer or farther apart than they are at any one instant.
+# 0.2 m covers their sum (0.18 m).
+SAMPLING_M = 0.2
 
 
 def offline_from_live_start(mission, live_traj):
