@@ -5,13 +5,17 @@ An :class:`Endpoint` is one bound UDP socket serving one vehicle (or, with
 (wall) receives its vehicles' messages; each (peer, sysid) pair has its own encoder
 and sequence numbers (one step per packet), each peer its own parser. A vehicle with a
 signing key (sim_bridge.signing) signs what it sends. Datagrams are parsed whole; garbage,
-corrupt, truncated and unknown packets are counted and dropped. Faults (loss,
+corrupt, truncated and unknown packets are counted and dropped. A datagram that is one
+unsigned frame of a message without arrays or text is decoded, and such a message sent
+unsigned is packed, by sim_bridge.wire with pymavlink's layouts; everything else goes
+through pymavlink. Faults (loss,
 latency, jitter per direction) are applied per datagram from seeded channels.
 """
 
 from __future__ import annotations
 
 import heapq
+import inspect
 import selectors
 import socket
 import struct
@@ -23,10 +27,30 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim_bridge.faults import FaultChannel, LinkFaults, channel_seed
 from sim_bridge.messages import Msg
+from sim_bridge.wire import FrameDecoder, FrameEncoder, Layout
 
 PEER_TIMEOUT_S = 10.0
 MAX_DATAGRAMS_PER_WAKE = 256
 _CLASSES = {cls.msgname: cls for cls in mavlink.mavlink_map.values()}
+PLAIN_LAYOUTS = tuple(
+    Layout(
+        cls.msgname,
+        cls.id,
+        cls.crc_extra,
+        cls.unpacker.format,
+        tuple(cls.ordered_fieldnames),
+        tuple(
+            (p.name, p.default)
+            for p in inspect.signature(cls.__init__).parameters.values()
+            if p.default is not inspect.Parameter.empty
+        ),
+    )
+    for cls in mavlink.mavlink_map.values()
+    if not any(cls.array_lengths) and "char" not in cls.fieldtypes
+)  # the messages sim_bridge.wire decodes and encodes
+DECODER = FrameDecoder(PLAIN_LAYOUTS)
+ENCODERS = {lay.name: FrameEncoder(lay) for lay in PLAIN_LAYOUTS}
+ENCODE_ERRORS = (struct.error, ValueError, TypeError, OverflowError, KeyError)
 
 
 def encoder(sysid: int, compid: int = 1):
@@ -35,8 +59,12 @@ def encoder(sysid: int, compid: int = 1):
 
 
 def encode(codec, msg: Msg) -> bytes:
-    """Pack one Msg as a MAVLink 2 frame with the codec's ids and sequence number."""
-    data = _CLASSES[msg.name](**msg.fields).pack(codec)
+    """Pack one Msg as a MAVLink 2 frame with the codec's ids and sequence number (and its signing)."""
+    fast = None if codec.signing.sign_outgoing else ENCODERS.get(msg.name)
+    if fast is not None:
+        data = fast.encode(msg.fields, codec.seq, codec.srcSystem, codec.srcComponent)
+    else:
+        data = _CLASSES[msg.name](**msg.fields).pack(codec)
     codec.seq = (codec.seq + 1) & 0xFF
     return data
 
@@ -153,7 +181,7 @@ class Link:
         for p in peers:
             try:
                 data = encode(self._signed(p.codec(sysid), sysid), msg)
-            except (struct.error, ValueError, TypeError, OverflowError):  # a bug costs this message only
+            except ENCODE_ERRORS:  # a bug costs this message only
                 self.counters["encode_errors"] += 1
                 continue
             if channel is not None:
@@ -229,7 +257,8 @@ class Link:
         if peer is None:
             peer = ep.peers[addr] = Peer(addr, self.wall_s())
         peer.last_heard_s = self.wall_s()
-        for msg in parse_datagram(peer.parser, data, self.counters):
+        fast = DECODER.decode(data)
+        for msg in [fast] if fast is not None else parse_datagram(peer.parser, data, self.counters):
             self.counters["messages_in"] += 1
             out.append((ep, peer, msg))
 
