@@ -10,6 +10,8 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import numpy as np
+
 from sim_bridge.personality import MAV_TYPE_QUADROTOR, Personality
 
 # SYS_STATUS sensor bits
@@ -46,6 +48,12 @@ def _i16(x: float) -> int:
 
 def _u16(x: float) -> int:
     return int(min(max(round(x), 0), 2**16 - 1)) if math.isfinite(x) else 0
+
+
+def _saturated(x: np.ndarray, lo: int, hi: int) -> list[int]:
+    """_i32 / _i16 / _u16 over an array: round half to even, saturate, non-finite to 0."""
+    with np.errstate(invalid="ignore"):
+        return np.where(np.isfinite(x), np.clip(np.rint(x), lo, hi), 0.0).astype(np.int64).tolist()
 
 
 class Msg(NamedTuple):
@@ -142,6 +150,35 @@ def global_position_int(
             "hdg": _u16(math.degrees(yaw_rad) % 360.0 * 100) % 36000,
         },
     )
+
+
+GLOBAL_POSITION_INT_FIELDS = ("time_boot_ms", "lat", "lon", "alt", "relative_alt", "vx", "vy", "vz", "hdg")
+
+
+def global_position_ints(
+    time_boot_ms: list[int],
+    lat_deg: np.ndarray,
+    lon_deg: np.ndarray,
+    alt_amsl_m: np.ndarray,
+    relative_alt_m: np.ndarray,
+    vel_ned_m_s: np.ndarray,
+    yaw_rad: np.ndarray,
+) -> list[Msg]:
+    """:func:`global_position_int` for N vehicles at once (arrays of N, ``vel_ned_m_s`` (N, 3)):
+    the same fields (tests/test_sim_wire.py compares the two)."""
+    i32, i16 = (-(2**31), 2**31 - 1), (-(2**15), 2**15 - 1)
+    with np.errstate(invalid="ignore"):
+        hdg = np.degrees(yaw_rad) % 360.0 * 100
+    columns = (
+        time_boot_ms,
+        _saturated(lat_deg * 1e7, *i32),
+        _saturated(lon_deg * 1e7, *i32),
+        _saturated(alt_amsl_m * 1000, *i32),
+        _saturated(relative_alt_m * 1000, *i32),
+        *(_saturated(vel_ned_m_s[:, k] * 100, *i16) for k in range(3)),
+        [h % 36000 for h in _saturated(hdg, 0, 2**16 - 1)],
+    )
+    return [Msg("GLOBAL_POSITION_INT", dict(zip(GLOBAL_POSITION_INT_FIELDS, row))) for row in zip(*columns)]
 
 
 def local_position_ned(

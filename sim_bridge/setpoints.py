@@ -64,16 +64,19 @@ def _rot_yaw(vec_ned, yaw_rad: float) -> np.ndarray:
 
 
 MAX_POS_M, MAX_VEL_M_S = 1e7, 1e3
+_LIMITS = (MAX_POS_M,) * 3 + (MAX_VEL_M_S,) * 6
 
 
 def _insane(ardupilot: bool, type_mask: int, *groups: np.ndarray) -> Refused | None:
-    """Refuse infinite or absurd values in the fields the mask uses (ArduPilot also NaN; PX4 reads NaN as unset)."""
-    raw = np.concatenate(groups)
-    used = np.array([not type_mask >> b & 1 for b in range(9)])
-    limit = np.array([MAX_POS_M] * 3 + [MAX_VEL_M_S] * 6)
-    with np.errstate(invalid="ignore"):
-        bad = used & (np.isinf(raw) | (np.abs(raw) > limit) | (np.isnan(raw) if ardupilot else False))
-    if bad.any():
+    """Refuse infinite or absurd values in the fields the mask uses (ArduPilot also NaN; PX4 reads NaN as unset).
+
+    Nine scalars: a plain loop (numpy's per-call overhead was most of a setpoint's handling)."""
+    raw = [x for g in groups for x in g.tolist()]
+    bad = any(
+        not type_mask >> b & 1 and (abs(x) > limit or (ardupilot and math.isnan(x)))
+        for b, (x, limit) in enumerate(zip(raw, _LIMITS))
+    )
+    if bad:
         return Refused(
             "values out of range", stop=ardupilot, text=None if ardupilot else "SET_POSITION_TARGET_LOCAL_NED invalid"
         )

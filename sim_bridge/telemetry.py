@@ -109,6 +109,19 @@ class Telemetry:
         alt = lla[2] + float(self.world.fleet.home_alt_offset_m[v.idx])
         return m.home_position(int(t_s * 1e6), lla[0], lla[1], alt, (local[1], local[0], -local[2]))
 
+    def _global_position_ints(self, idx, times, boot, lla, vel) -> list[tuple[int, m.Msg]]:
+        """GLOBAL_POSITION_INT of rows ``idx``, all zeros but time and heading before a vehicle has a position."""
+        vs, home_off = self.vehicles, self.world.fleet.home_alt_offset_m
+        rows = idx.tolist()
+        home_alt = np.array([self.home_lla(vs[i])[2] for i in rows]) + home_off[idx]
+        ready_at = np.array([min(self.no_position_s, vs[i].ready_at_s) for i in rows])
+        blind = times < ready_at  # ArduPilot before it has a position
+        lla = np.where(blind[:, None], 0.0, lla)
+        rel = np.where(blind, 0.0, lla[:, 2] - home_alt)
+        vel_ned = np.where(blind[:, None], 0.0, vel[:, [1, 0, 2]] * [1.0, 1.0, -1.0])
+        msgs = m.global_position_ints(boot, lla[:, 0], lla[:, 1], lla[:, 2], rel, vel_ned, self.world.yaw_rad[idx])
+        return list(zip(rows, msgs))
+
     def _attitude(self, i: int, boot_ms: int) -> m.Msg:
         w = self.world
         yaw = float(w.yaw_rad[i])
@@ -145,20 +158,15 @@ class Telemetry:
                 out.append((i, m.local_position_ned(boot[k], (n, e, -u), (vn, ve, -vu))))
             return out
         lla = enu_to_geodetic(pos, self.origin)
-        home_off = w.fleet.home_alt_offset_m
+        if msg_id == s.GLOBAL_POSITION_INT:
+            return self._global_position_ints(idx, times, boot, lla, vel)
         for k, i in enumerate(idx.tolist()):
             v = vs[i]
             t_s = float(times[k])
             lat, lon, alt = lla[k].tolist()
             ve, vn, vu = vel[k].tolist()
             yaw = float(w.yaw_rad[i])
-            if msg_id == s.GLOBAL_POSITION_INT:
-                if t_s < min(self.no_position_s, v.ready_at_s):  # ArduPilot before it has a position
-                    out.append((i, m.global_position_int(boot[k], 0.0, 0.0, 0.0, 0.0, (0.0, 0.0, 0.0), yaw)))
-                    continue
-                home_alt = self.home_lla(v)[2] + float(home_off[i])
-                out.append((i, m.global_position_int(boot[k], lat, lon, alt, alt - home_alt, (vn, ve, -vu), yaw)))
-            elif msg_id == s.GPS_RAW_INT:
+            if msg_id == s.GPS_RAW_INT:
                 out.append(
                     (
                         i,

@@ -280,6 +280,22 @@ def test_px4_refusals_carry_statustext(frame, mask, text):
     assert isinstance(t, Refused) and text in t.text and not t.stop
 
 
+@pytest.mark.parametrize(
+    "ardupilot,mask,pos,vel,refused",
+    [
+        (True, 0x0DC7, (0, 0, 0), (999.0, 0, 0), False),  # at the limit of 1,000 m/s
+        (True, 0x0DC7, (0, 0, 0), (0, -1001.0, 0), True),
+        (True, 0x0DC7, (math.inf, 0, 0), (1, 0, 0), False),  # absurd position, but ignored by the mask
+        (True, 0x0DF8, (2e7, 0, 0), (0, 0, 0), True),  # 20,000 km
+        (True, 0x0DC7, (0, 0, 0), (0, 0, math.nan), True),  # ArduPilot refuses NaN
+        (False, 0x0DC7, (0, 0, 0), (0, 0, math.nan), False),  # PX4 reads NaN as unset
+        (False, 0x0DC7, (0, 0, 0), (0, 0, -math.inf), True),
+    ],
+)
+def test_out_of_range_values_in_used_fields_are_refused(ardupilot, mask, pos, vel, refused):
+    assert isinstance(_local(ardupilot, 1, mask, pos=pos, vel=vel), Refused) == refused
+
+
 def test_global_int_relative_alt_and_refusal():
     def geo(lat, lon, alt):
         return np.array([1.0, 2.0, alt - 488.0])

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import random
 
+import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -191,3 +192,25 @@ def test_the_link_delivers_fast_and_general_frames_alike():
         assert link.counters["truncated"] + link.counters["bad_data"] >= 1  # the garbage, counted by pymavlink
     finally:
         link.close()
+
+
+def test_global_position_ints_are_the_scalar_builders_fields():
+    rng = np.random.default_rng(3)
+    n = 64
+    lat, lon = rng.uniform(-90, 90, n), rng.uniform(-180, 180, n)
+    alt, rel = rng.uniform(-500, 9000, n), rng.uniform(-100, 400, n)
+    vel, yaw = rng.uniform(-40, 40, (n, 3)), rng.uniform(-10, 10, n)
+    edges = {  # saturation, NaN and infinities to 0, halves rounded to even, headings at 0 / 360
+        0: (1e9, -1e9, 3e6, -3e6, (400.0, -400.0, NAN), NAN),
+        1: (NAN, float("inf"), -float("inf"), NAN, (float("inf"), 0.0, -0.0), float("inf")),
+        2: (2.5e-7, -2.5e-7, 0.0005, -0.0015, (0.005, -0.015, 0.025), -1e-12),
+        3: (0.0, 0.0, 0.0, 0.0, (0.0, 0.0, 0.0), 2 * math.pi),
+    }
+    for k, (la, lo, al, re, v, y) in edges.items():
+        lat[k], lon[k], alt[k], rel[k], vel[k], yaw[k] = la, lo, al, re, v, y
+    boot = rng.integers(0, 2**32, n).tolist()
+    many = m.global_position_ints(boot, lat, lon, alt, rel, vel, yaw)
+    for k, msg in enumerate(many):
+        one = m.global_position_int(boot[k], lat[k], lon[k], alt[k], rel[k], tuple(vel[k]), yaw[k])
+        assert msg == one, k
+        assert all(type(x) is int for x in msg.fields.values())  # struct packs them as pymavlink does
