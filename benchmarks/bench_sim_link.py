@@ -95,7 +95,7 @@ def main() -> None:
 
     sim_turn()  # the stream requests
     prof = cProfile.Profile() if args.profile else None
-    cpu_s = 0.0
+    cpu_s = in_s = 0.0
     received = sent = 0
     for k in range(ticks):
         for sysid, sock, _ in clients:
@@ -109,10 +109,12 @@ def main() -> None:
         if prof:
             prof.enable()
         sim_turn()
+        t1 = time.process_time()
         sim.tick()
         if prof:
             prof.disable()
         cpu_s += time.process_time() - t0
+        in_s += t1 - t0
         received += drain()
     vehicle_ticks = args.vehicles * args.seconds * args.rate_hz
     c = sim.counters
@@ -120,6 +122,8 @@ def main() -> None:
         f"vehicles {args.vehicles}, {args.rate_hz:g} Hz, {args.seconds:g} s simulated: "
         f"simulator CPU {cpu_s:.3f} s = {1e6 * cpu_s / vehicle_ticks:.1f} us per vehicle-tick "
         f"({100 * cpu_s / args.seconds:.0f} % of a core in real time); "
+        f"receive + dispatch {1e6 * in_s / c['messages_in']:.1f} us per message in, "
+        f"physics + telemetry {1e6 * (cpu_s - in_s) / c['datagrams_out']:.1f} us per message out; "
         f"messages in {c['messages_in']} (client sent {sent}), datagrams out {c['datagrams_out']} "
         f"(client got {received}), errors {c['errors'] + c['handler_errors'] + c['encode_errors']}"
     )
