@@ -2,8 +2,8 @@
 
 Mixed into :class:`sim_bridge.server.Simulator`, whose state (world, frames, streams,
 telemetry, counters, send) they use. Each handler gets the vehicle the message is for,
-the message (a pymavlink object, read by attribute only), the peer it came from and
-the sim time.
+the message (a pymavlink object or a sim_bridge.wire.Frame, read by attribute only),
+the peer it came from and the sim time.
 """
 
 from __future__ import annotations
