@@ -8,8 +8,8 @@ signing key (sim_bridge.signing) signs what it sends. Datagrams are parsed whole
 corrupt, truncated and unknown packets are counted and dropped. A datagram that is one
 unsigned frame of a message without arrays or text is decoded, and such a message sent
 unsigned is packed, by sim_bridge.wire with pymavlink's layouts; everything else goes
-through pymavlink. Faults (loss,
-latency, jitter per direction) are applied per datagram from seeded channels.
+through pymavlink. Faults (loss, latency, jitter per direction) are applied per datagram
+from seeded channels.
 """
 
 from __future__ import annotations
