@@ -161,13 +161,13 @@ def test_ci_sized_sweep_of_every_family_never_collides_nor_breaches_the_safety_d
 
 
 def test_ci_sized_sweep_holds_or_names_why_not(ci_sweep):
-    """Every mission holds, or ends 'duration' with exit code 1 (never an error). At most one
-    of the 14 may miss the hold: at the 94.6 % of the 1,000-mission sweep (docs/sweep.md)
-    14 missions hold all but 0.75 on average, and two or more misses happen for 1 seed in 6;
-    the seed is fixed, so the test cannot flicker, and a law that gets worse fails it."""
+    """Every mission holds, or ends 'duration' with exit code 1 (never an error), and all 14
+    hold: at the 99.7 % of the 1,000-mission sweep (docs/sweep.md) 14 missions miss 0.04 on
+    average, one miss happens for 1 seed in 25 (and two for 1 in 1,250); the seed is fixed,
+    so the test cannot flicker, and a law that loses the hold rate fails it."""
     assert all(
         r["end_reason"] in ("hold", "duration") and r["exit_code"] == (0 if r["end_reason"] == "hold" else 1)
         for r in ci_sweep
     ), [(r["scene"], r["end_reason"], r["exit_code"], r["error"]) for r in ci_sweep]
     held = sum(r["end_reason"] == "hold" for r in ci_sweep)
-    assert held >= len(ci_sweep) - 1, [(r["scene"], r["end_reason"]) for r in ci_sweep]
+    assert held == len(ci_sweep), [(r["scene"], r["end_reason"]) for r in ci_sweep]

@@ -125,6 +125,7 @@ class ControlLoop:
         self.t_start: float | None = None
         self._last_cmd: np.ndarray | None = None  # ENU velocity sent at the previous tick (N, 3)
         self._record: tuple | None = None  # the formation tick's state and command, for on_tick
+        self._heard_cmd = np.full((plan.n, 3), np.nan)  # ENU setpoint of the last tick each vehicle was heard at
 
     def set_mode(self, mode: str) -> None:
         self.mode = mode
@@ -279,6 +280,9 @@ class ControlLoop:
         sent, self.tracker = track(
             self.plan.limits, self.tracker, command.vel_m_s, vel, self.dt_s, active & self._tracked
         )
+        now = self.rt.clock.now()
+        heard = np.array([v.sample_age_s(now) <= 1.5 * self.dt_s for v in self.crew.vehicles])
+        self._heard_cmd[heard] = sent[heard]  # what each vehicle heard last, as far as we know
         if self.timing is not None:
             self.timing.step(time.perf_counter() - wall0, time.process_time() - cpu0)
         self._record = (t - self.t_start, pos, vel, sent, active)  # for on_tick, once the setpoints are out
@@ -286,9 +290,10 @@ class ControlLoop:
 
     def _reckoned(self, pos: np.ndarray, vel: np.ndarray, fresh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Where the commanded vehicles not heard lately are now, for the law to avoid them
-        there (formation.vehicle_model.dead_reckoned): flown on for their autopilot's setpoint
-        time-out, then braked at the mission's acceleration limit. What is recorded stays what
-        was heard."""
+        there (formation.vehicle_model.dead_reckoned): flown on at the setpoint they were sent
+        when last heard (what the autopilot tracks when nothing newer reaches it; their
+        measured velocity if none) for their autopilot's setpoint time-out, then braked at
+        the mission's acceleration limit. What is recorded stays what was heard."""
         lost = [i for i, v in enumerate(self.crew.vehicles) if not fresh[i] and v.name in self.commanded]
         if not lost:
             return pos, vel
@@ -297,7 +302,8 @@ class ControlLoop:
         age = np.array([v.sample_age_s(now) for v in vs])
         run_on = np.array([self.crew.ap(v).setpoint_timeout_s for v in vs])
         pos, vel = pos.copy(), vel.copy()
-        pos[lost], vel[lost] = dead_reckoned(pos[lost], vel[lost], age, run_on, self.plan.limits.max_accel_m_s2)
+        flying = np.where(np.isfinite(self._heard_cmd[lost]), self._heard_cmd[lost], vel[lost])
+        pos[lost], vel[lost] = dead_reckoned(pos[lost], flying, age, run_on, self.plan.limits.max_accel_m_s2)
         return pos, vel
 
     def tracked(self) -> np.ndarray:
