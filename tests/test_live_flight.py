@@ -14,6 +14,7 @@ from companion.live.phases import Crew
 from companion.live.status import StatusDisplay
 from formation.mission import parse_mission
 from formation.plan import plan_from_mission
+from formation.vehicle_model import dead_reckoned
 from live_fakes import heartbeat, make_runtime, msg
 
 MISSION = {
@@ -242,3 +243,27 @@ def test_tracking_auto_boosts_the_vehicles_whose_heartbeat_says_px4(tracking, ex
     _run(rt, 0.5)
     assert [v.autopilot for v in rt.vehicles] == [3, 12]
     assert loop.tracked().tolist() == expected
+
+
+def test_a_silent_vehicle_is_avoided_where_its_last_setpoint_has_taken_it():
+    """v2 falls silent; the law is handed where the setpoint it was last sent would have
+    taken it (ArduPilot: flown on for GUID_TIMEOUT, 3 s, then braked), not where it was last heard."""
+    rt, link, loop, logs = _setup(silent=(2,))
+    _run(rt, 1.5)
+    heard_cmd = loop._heard_cmd[1].copy()
+    assert np.linalg.norm(heard_cmd[:2]) > 0.1  # it was being told to move
+    _run(rt, 4.0)
+    now = rt.clock.now()
+    pos, vel, fresh = loop._arrays(now)
+    assert not fresh[1] and fresh[0]
+    pos_now, vel_now = loop._reckoned(pos, vel, fresh)
+    age = rt.vehicles[1].sample_age_s(now)
+    assert age > 3.0  # past GUID_TIMEOUT: flown on, then braking
+    want_pos, want_vel = dead_reckoned(
+        pos[1:2], heard_cmd[None], np.array([age]), np.array([3.0]), loop.plan.limits.max_accel_m_s2
+    )
+    np.testing.assert_allclose(pos_now[1], want_pos[0])  # from the setpoint heard last, not the velocity measured
+    np.testing.assert_allclose(vel_now[1], want_vel[0])
+    moved = pos_now[1, :2] - pos[1, :2]
+    assert float(moved @ heard_cmd[:2]) >= 3.0 * float(heard_cmd[:2] @ heard_cmd[:2])  # 3 s along it, at least
+    assert np.array_equal(pos_now[0], pos[0])  # a vehicle heard is where it says it is

@@ -10,10 +10,10 @@ time-out acts (ArduPilot GUID_TIMEOUT, PX4 COM_OF_LOSS_T).
 Telemetry-loss policy: a vehicle whose last position sample is older than
 ``stale_s`` is inactive in control_step: its setpoints ramp down to a stop at the
 acceleration limit (in case it still hears us), the others avoid it where it is if our
-setpoints do not reach it either (flown on at its last velocity for its autopilot's
-setpoint time-out, then braked), and it leaves the consensus graph (followers cut off
-by it are pinned to their leader). After ``release_s`` of staleness it is sent BRAKE/HOLD and released: it
-gets no more setpoints, even if it comes back (BRAKE is repeated when it is heard
+setpoints do not reach it either (flown on at the setpoint it was sent when last heard,
+for its autopilot's setpoint time-out, then braked), and it leaves the consensus graph
+(followers cut off by it are pinned to their leader). After ``release_s`` of staleness
+it is sent BRAKE/HOLD and released: it gets no more setpoints, even if it comes back (BRAKE is repeated when it is heard
 again, in case it missed the first). Released followers do not count in the
 hold-at-goal condition (runner.py). A vehicle never heard has an unknown (NaN) state,
 which control_step leaves out of every pair.
