@@ -62,7 +62,7 @@ def encode(codec, msg: Msg) -> bytes:
     """Pack one Msg as a MAVLink 2 frame with the codec's ids and sequence number (and its signing)."""
     fast = None if codec.signing.sign_outgoing else ENCODERS.get(msg.name)
     if fast is not None:
-        data = fast.encode(msg.fields, codec.seq, codec.srcSystem, codec.srcComponent)
+        data = fast.encode_fields(msg.fields, codec.seq, codec.srcSystem, codec.srcComponent)
     else:
         data = _CLASSES[msg.name](**msg.fields).pack(codec)
     codec.seq = (codec.seq + 1) & 0xFF

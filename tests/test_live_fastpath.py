@@ -10,7 +10,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.live import messages
 from companion.live.codec import FAST_DECODER, SETPOINT_ENCODER, SETPOINT_FAST, Link, LinkSigning, _layout, _plain
-from companion.live.fastpath import FrameDecoder, FrameEncoder
+from formation.mavframe import FrameDecoder, FrameEncoder
 
 
 def _gpi(rng: random.Random, zeros: bool = False) -> dict:

@@ -72,9 +72,7 @@ def test_encode_gives_pymavlinks_bytes_and_steps_the_sequence(msg):
 def test_plain_messages_take_the_fast_path_and_arrays_and_text_do_not():
     fast = {"GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "SYS_STATUS", "HEARTBEAT", "GPS_RAW_INT", "ATTITUDE"}
     assert fast <= ENCODERS.keys()
-    assert {"SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT", "HEARTBEAT"} <= {
-        name for name, *_ in DECODER._by_id.values()
-    }
+    assert {"SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT", "HEARTBEAT"} <= DECODER.names
     assert not {"HOME_POSITION", "STATUSTEXT", "AUTOPILOT_VERSION", "PARAM_VALUE"} & ENCODERS.keys()
 
 

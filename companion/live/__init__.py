@@ -1,7 +1,7 @@
 """The live mode: fly a mission over MAVLink (real autopilots or the bundled simulator).
 
-Module map: ``codec`` (the only pymavlink importer: links, encode/decode, signing, tlog),
-``fastpath`` (whole frames in and out with structs, from pymavlink's layouts),
+Module map: ``codec`` (the only pymavlink importer: links, encode/decode, signing, tlog;
+whole frames in and out with structs by formation.mavframe, from pymavlink's layouts),
 ``transport`` (the links' own UDP, TCP and serial byte transports),
 ``messages`` (outgoing messages as plain data), ``enums`` (MAVLink constants),
 ``router`` (dispatch by identity, (network, sysid), to the source each vehicle is bound to),

@@ -7,7 +7,7 @@ sequence number per (own sysid, own compid), signs when asked (MAVLink 2 signing
 formation.signing checks what comes in), decodes incoming data into :class:`Incoming`
 records and writes every message in and out to a shared :class:`Tlog` (the 8-byte
 big-endian microsecond stamp + raw packet format that mavlogdump and MAVExplorer read).
-The traffic of every tick takes a fast path (fastpath.py, with pymavlink's own layouts):
+The traffic of every tick takes a fast path (formation.mavframe, with pymavlink's own layouts):
 a datagram that is one frame of a message without arrays or text (GLOBAL_POSITION_INT,
 HEARTBEAT, SYS_STATUS, COMMAND_ACK, ...) is unpacked with a struct, and a tick's setpoints
 (messages.SetpointBatch) are packed with one, unless the link signs.
@@ -27,10 +27,10 @@ from typing import Any, BinaryIO
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.live.errors import ConnectionStringError, LinkError
-from companion.live.fastpath import FrameDecoder, FrameEncoder, Layout
 from companion.live.messages import Outgoing, SetpointBatch
 from companion.live.transport import open_transport, reserve_descriptors
 from formation import signing
+from formation.mavframe import FrameDecoder, FrameEncoder, Layout
 
 GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER
 

@@ -1,0 +1,106 @@
+"""Whole MAVLink 2 frames in and out with precompiled structs, for the companion and the simulator.
+
+Every tick brings one position per vehicle and sends one setpoint per vehicle (the
+simulator: the other way round); pymavlink builds a message object for each. A
+:class:`FrameDecoder` checks and unpacks a datagram that is exactly one MAVLink 2 frame,
+a :class:`FrameEncoder` packs one, both with fastcrc's X.25 (MCRF4XX) CRC and the
+message's CRC extra, as pymavlink does. The layouts (name, id, CRC extra, wire-order
+struct format, field names, extension defaults) are pymavlink's own, handed over by
+each side's codec module (companion/live/codec.py, sim_bridge/link.py: the only pymavlink
+importers) for every message without array or text fields, so the bytes are pymavlink's
+(tests/test_live_fastpath.py, tests/test_sim_wire.py). Shared here because the simulator
+never imports the companion; like formation.signing it needs no pymavlink.
+
+Only the plain case is taken: a datagram that is exactly one MAVLink 2 frame of a known
+layout, unsigned (or signed, where the caller checks signatures itself). Anything else
+(MAVLink 1, several frames in a datagram, a bad CRC or length, other incompatibility
+flags, unknown ids) returns None and goes to pymavlink's parser, which counts what is wrong.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import Any
+
+from fastcrc.crc16 import mcrf4xx
+
+MAGIC_V2 = 0xFD
+HEADER_LEN = 10  # magic, len, incompat, compat, seq, sysid, compid, msgid (3 bytes)
+SIGNATURE_LEN = 13
+IFLAG_SIGNED = 0x01
+_HEADER = struct.Struct("<BBBBBBBHB")
+
+
+@dataclass(frozen=True)
+class Layout:
+    """A message's wire layout: name, id, CRC extra, struct format, field names in wire order
+    and the values of the extension fields a sender may leave out."""
+
+    name: str
+    msg_id: int
+    crc_extra: int
+    fmt: str
+    fieldnames: tuple[str, ...]
+    defaults: tuple[tuple[str, Any], ...] = ()
+
+
+class FrameDecoder:
+    """``decode(data)`` -> (name, sysid, compid, fields) of a datagram that is one MAVLink 2
+    frame of a known layout (a signed one only if ``signed``), else None."""
+
+    def __init__(self, layouts: Iterable[Layout], signed: bool = True) -> None:
+        self._by_id = {
+            lay.msg_id: (lay.name, struct.Struct(lay.fmt), bytes([lay.crc_extra]), lay.fieldnames) for lay in layouts
+        }
+        self._flags_ok = IFLAG_SIGNED if signed else 0
+        self.names = frozenset(lay[0] for lay in self._by_id.values())  # the messages it decodes
+
+    def decode(self, data: bytes) -> tuple[str, int, int, dict[str, Any]] | None:
+        n = len(data)
+        if n < HEADER_LEN + 3 or data[0] != MAGIC_V2:
+            return None
+        plen, flags = data[1], data[2]
+        end = HEADER_LEN + plen
+        if flags & ~self._flags_ok or n != end + 2 + (SIGNATURE_LEN if flags else 0):
+            return None
+        known = self._by_id.get(data[7] | data[8] << 8 | data[9] << 16)
+        if known is None:
+            return None
+        name, unpacker, extra, names = known
+        size = unpacker.size
+        if plen > size or mcrf4xx(data[1:end] + extra) != data[end] | data[end + 1] << 8:
+            return None
+        payload = data[HEADER_LEN:end]
+        if plen < size:  # MAVLink 2 drops trailing zero bytes of the payload
+            payload += bytes(size - plen)
+        return name, data[5], data[6], dict(zip(names, unpacker.unpack(payload)))
+
+
+class FrameEncoder:
+    """One message type into unsigned MAVLink 2 frames: ``encode(values, seq, sysid, compid)``
+    with the values in wire order, or ``encode_fields(fields, ...)`` by name."""
+
+    def __init__(self, layout: Layout) -> None:
+        self.layout = layout
+        self._struct = struct.Struct(layout.fmt)
+        self._extra = bytes([layout.crc_extra])
+        self._id_lo, self._id_hi = layout.msg_id & 0xFFFF, layout.msg_id >> 16
+        self._defaults = dict(layout.defaults)
+
+    def encode(self, values: tuple, seq: int, sysid: int, compid: int) -> bytes:
+        payload = self._struct.pack(*values)
+        payload = payload.rstrip(b"\0") or payload[:1]  # as MAVLink 2 sends it (at least one byte)
+        body = _HEADER.pack(MAGIC_V2, len(payload), 0, 0, seq, sysid, compid, self._id_lo, self._id_hi) + payload
+        return body + mcrf4xx(body[1:] + self._extra).to_bytes(2, "little")
+
+    def encode_fields(self, fields: dict[str, Any], seq: int, sysid: int, compid: int) -> bytes:
+        """A frame of ``fields`` (the layout's names, extensions optional: KeyError if one is
+        missing, ValueError if one is unknown)."""
+        if self._defaults:
+            fields = {**self._defaults, **fields}
+        names = self.layout.fieldnames
+        if len(fields) > len(names):
+            raise ValueError(f"{self.layout.name}: unknown fields {sorted(set(fields) - set(names))}")
+        return self.encode(tuple(fields[name] for name in names), seq, sysid, compid)
