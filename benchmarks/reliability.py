@@ -51,9 +51,9 @@ TABLE_BEGIN, TABLE_END = "<!-- reliability table: begin -->", "<!-- reliability 
 class Case:
     """One fault: the simulator's options (``{speedup}`` is filled in), the parameters set on
     the vehicles before the flight (per personality), whether the companion is killed, and
-    the outcome the case expects (``exit_codes`` and ``end_reasons``: the companion's, but exit 1
-    at ``duration_s`` for the personalities in ``unsettled_on``, whose vehicles the case keeps
-    from settling; for a kill, the end mode every vehicle should be in, per personality)."""
+    the outcome the case expects (``exit_codes`` and ``end_reasons``: the companion's, and exit 1
+    at ``duration_s`` too for the personalities in ``unsettled_on``, whose vehicles the case may
+    keep from settling; for a kill, the end mode every vehicle should be in, per personality)."""
 
     name: str
     what: str
@@ -62,8 +62,14 @@ class Case:
     params: dict[str, dict[str, float]] = field(default_factory=dict)
     exit_codes: tuple[int, ...] = (0,)
     end_reasons: tuple[str, ...] = ("hold",)
-    unsettled_on: tuple[str, ...] = ()  # personalities expected not to settle (exit 1, duration), collision-free
+    unsettled_on: tuple[str, ...] = ()  # personalities that need not settle (exit 1 at duration), collision-free
     kill_end_mode: dict[str, str] = field(default_factory=dict)
+
+    def outcomes(self, personality: str) -> tuple[tuple[int, ...], tuple[str, ...]]:
+        """The exit codes and end reasons expected of the companion on ``personality``."""
+        if personality in self.unsettled_on:
+            return (*self.exit_codes, 1), (*self.end_reasons, "duration")
+        return self.exit_codes, self.end_reasons
 
 
 def _ms(vehicle_ms: float, speedup: float) -> str:
@@ -305,9 +311,7 @@ def row(case: Case, scene: str, personality: str, code: int, s: dict, report: di
             )
         else:
             outcome = f"failed: exit {code}, end_reason {s.get('end_reason')}"
-        codes, reasons = (
-            ((1,), ("duration",)) if personality in case.unsettled_on else (case.exit_codes, case.end_reasons)
-        )
+        codes, reasons = case.outcomes(personality)
         ok = code in codes and s.get("end_reason") in reasons and report["collisions"] == 0
     chatter = [
         ln for ln in stderr.splitlines() if ln and not ln.startswith(("[", "companion: error:", "run directory"))

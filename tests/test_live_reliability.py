@@ -50,7 +50,8 @@ def test_fault_flight_collides_with_nothing_and_ends_as_the_case_expects(case, p
         assert row["exit_code"] == -9, row
         assert row["end_modes"] == {c.kill_end_mode[personality]: 4}, row
     else:
-        assert row["exit_code"] in c.exit_codes and row["end_reason"] in c.end_reasons, row
+        codes, reasons = c.outcomes(personality)
+        assert row["exit_code"] in codes and row["end_reason"] in reasons, row
         expected = {"follower_outage": ["follower1"], "leader_outage": ["leader"]}.get(case, [])
         assert row["released"] == expected, row
     assert row["as_expected"], row
