@@ -120,17 +120,17 @@ def print_summary(summary: dict[str, Any], run_dir: Path | None = None) -> None:
 
 
 def _run_offline(mission: Mission, mission_path: Path, args: argparse.Namespace, out_dir: Path) -> int:
-    from companion.offline import run_offline
+    from companion.offline import run_offline, tracks
     from companion.rundir import save_run
     from formation.metrics import ground_truth
 
-    tracking = args.tracking == "on" or (args.tracking == "auto" and args.vehicle_model == "px4")
+    tracking = None if args.tracking == "auto" else args.tracking == "on"
     result = run_offline(mission, args.apf, vehicle_model=args.vehicle_model, seed=args.seed, tracking=tracking)
     extra = {
         "mode": "offline",
         "apf_method": args.apf or result.plan.apf.method,
         "vehicle_model": args.vehicle_model,
-        "tracking": tracking,
+        "tracking": tracks(args.vehicle_model, tracking),
         "seed": args.seed,
         "end_reason": result.end_reason,
         "exit_code": result.exit_code,

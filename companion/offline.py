@@ -83,6 +83,12 @@ def formation_controller(vel_m_s: np.ndarray, tracking: bool = False) -> Control
     return control
 
 
+def tracks(vehicle_model: str, tracking: bool | None) -> bool:
+    """Whether the setpoints go through formation.tracking: as asked, or (None) for the px4
+    model, as the live run does for vehicles whose heartbeat says PX4."""
+    return vehicle_model == "px4" if tracking is None else tracking
+
+
 def run_offline(
     mission: Mission,
     apf_method: str | None = None,
@@ -92,11 +98,11 @@ def run_offline(
     seed: int = 0,
     controller: Controller | None = None,
     plan: FormationPlan | None = None,
-    tracking: bool = False,
+    tracking: bool | None = None,
 ) -> OfflineResult:
     """Fly ``mission`` offline (``apf_method`` overrides the mission's APF method) with
-    ``controller`` (default: the core's law, through formation.tracking if ``tracking``)
-    on ``vehicle_model`` (seeded by ``seed``)."""
+    ``controller`` (default: the core's law, through formation.tracking as :func:`tracks`
+    says) on ``vehicle_model`` (seeded by ``seed``)."""
     if vehicle_model not in MODELS:
         raise ValueError(f"vehicle model: expected one of {', '.join(MODELS)}, got {vehicle_model!r}")
     plan = plan if plan is not None else plan_from_mission(mission, apf_method)
@@ -107,7 +113,7 @@ def run_offline(
     recorder = recorder_for(plan, tuple(g.name for g in mission.groups))
     pos0, vel0 = initial_airborne_state(mission)
     fleet = FleetModel(vehicle_model, pos0, vel0, mission.limits, seed=seed, dt_s=sub_dt)
-    control = controller if controller is not None else formation_controller(vel0, tracking)
+    control = controller if controller is not None else formation_controller(vel0, tracks(vehicle_model, tracking))
     truth = [] if vehicle_model != "ideal" else None
     tracker = hold.HoldTracker()
     flown = np.ones(plan.n, dtype=bool)

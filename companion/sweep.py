@@ -141,9 +141,7 @@ def _fly(mission: Mission, job: Job):
         return run_orca(mission, vehicle_model=job.vehicle_model, seed=job.seed)
     from companion.offline import run_offline
 
-    return run_offline(
-        mission, job.method, vehicle_model=job.vehicle_model, seed=job.seed, tracking=job.vehicle_model == "px4"
-    )
+    return run_offline(mission, job.method, vehicle_model=job.vehicle_model, seed=job.seed)
 
 
 def _round(value: Any) -> Any:
