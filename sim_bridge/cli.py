@@ -15,6 +15,7 @@ from formation.version import version
 from sim_bridge.faults import FaultSpecError, link_faults, parse_failure, parse_gps_glitch, parse_outage
 from sim_bridge.server import SimConfig, Simulator
 from sim_bridge.spawn import grid_spawn, mission_spawn, spread_homes
+from sim_bridge.wind import GUST_LENGTH_M
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -90,9 +91,17 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=0.0,
         metavar="S",
-        help="std of each vehicle's Gauss-Markov gust per horizontal axis (half vertically), m/s",
+        help="std of the Gauss-Markov gust per horizontal axis (half vertically), m/s",
     )
     ap.add_argument("--gust-tau-s", type=float, default=3.0, metavar="T", help="gust correlation time, s (3)")
+    ap.add_argument(
+        "--gust-length-m",
+        type=float,
+        default=GUST_LENGTH_M,
+        metavar="L",
+        help=f"gust correlation length, m: exp(-r/L) between points r apart; 0: independent per vehicle "
+        f"({GUST_LENGTH_M:g})",
+    )
     ap.add_argument(
         "--vehicle-model",
         choices=("realistic", "ideal"),
@@ -211,6 +220,7 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         wind_m_s=wind,
         gust_std_m_s=args.gust_std_m_s,
         gust_tau_s=args.gust_tau_s,
+        gust_length_m=args.gust_length_m,
         vehicle_model=args.vehicle_model,
         vehicle_params=parse_assignments(args.vehicle_param, "--vehicle-param"),
         nav_params=parse_assignments(args.nav_param, "--nav-param"),

@@ -70,7 +70,7 @@ class FleetModel:
         self.nav_state = nav.initial_nav_state(
             self.nav, self.state.pos_enu_m, self.state.vel_enu_m_s, dt_s, self._rng_nav
         )
-        self.gust_enu_m_s = wnd.initial_gust(wind, n, self._rng_wind)
+        self.gusts = wnd.initial_gusts(wind, n, self._rng_wind)
         self._wander_std, self._wander_tau = self._wander_spec()
         self.wander_enu_m_s = (
             self._wander_std * self._rng_wander.standard_normal((n, 3)) if self._wander_std.any() else np.zeros((n, 3))
@@ -148,14 +148,13 @@ class FleetModel:
         home_moving: see navigation.nav_step; position_control: (N,) vehicles in a position-controlled mode
         (PX4 then holds position; ArduPilot always does; None: none, as under offboard velocity control).
         """
-        self.gust_enu_m_s = wnd.gust_step(self.wind, self.gust_enu_m_s, dt_s, self._rng_wind)
+        self.gusts = wnd.gusts_step(self.wind, self.gusts, dt_s, self._rng_wind)
         if self._wander_std.any():
             self.wander_enu_m_s = nav.gauss_markov_step(
                 self.wander_enu_m_s, self._wander_std, self._wander_tau, dt_s, self._rng_wander
             )
-        dist = resp.Disturbance(
-            wnd.air_velocity(self.wind, self.gust_enu_m_s), self.wander_enu_m_s if self._wander_std.any() else None
-        )
+        air = wnd.air_velocity(self.wind, self.gusts, self.state.pos_enu_m)
+        dist = resp.Disturbance(air, self.wander_enu_m_s if self._wander_std.any() else None)
         self.state = resp.step(self.params, self.state, vel_cmd_enu_m_s, acc_ff_enu_m_s2, dt_s, dist, position_control)
         self.nav_state = nav.nav_step(
             self.nav, self.nav_state, self.state.pos_enu_m, self.state.vel_enu_m_s, dt_s, self._rng_nav, home_moving
@@ -178,5 +177,6 @@ class FleetModel:
                 "mean_enu_m_s": self.wind.mean_enu_m_s,
                 "gust_std_m_s": self.wind.gust_std_m_s,
                 "gust_tau_s": self.wind.gust_tau_s,
+                "gust_length_m": self.wind.gust_length_m,
             },
         }

@@ -34,7 +34,7 @@ from sim_bridge.personality import PERSONALITIES
 from sim_bridge.signing import VehicleSigning
 from sim_bridge.spawn import Spawn
 from sim_bridge.telemetry import Telemetry
-from sim_bridge.wind import WindParams
+from sim_bridge.wind import GUST_LENGTH_M, WindParams
 from sim_bridge.world import World
 
 log = logging.getLogger("sim_bridge")
@@ -64,6 +64,7 @@ class SimConfig:
     wind_m_s: tuple[float, float] | None = None
     gust_std_m_s: float = 0.0
     gust_tau_s: float = 3.0
+    gust_length_m: float = GUST_LENGTH_M
     vehicle_model: str = "realistic"  # realistic: the personality's response and navigation; ideal: exact
     vehicle_params: dict[str, float] = field(default_factory=dict)
     nav_params: dict[str, float] = field(default_factory=dict)
@@ -82,7 +83,7 @@ class Simulator(MessageHandlers):
         if cfg.vehicle_model not in ("realistic", "ideal"):
             raise ValueError(f"--vehicle-model: expected realistic or ideal, got {cfg.vehicle_model!r}")
         mean = None if cfg.wind_m_s is None else (cfg.wind_m_s[0], cfg.wind_m_s[1], 0.0)
-        wind = WindParams(mean, cfg.gust_std_m_s, cfg.gust_tau_s)
+        wind = WindParams(mean, cfg.gust_std_m_s, cfg.gust_tau_s, cfg.gust_length_m)
         self.dt_s = 1.0 / cfg.rate_hz  # simulator (host) seconds per tick
         model = p.name if cfg.vehicle_model == "realistic" else "ideal"
         self.clock_rate = with_nav_overrides(NAV_DEFAULTS[model], cfg.nav_params).clock_rate
