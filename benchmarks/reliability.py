@@ -110,7 +110,8 @@ CASES = {
         ),
         # across the scenes' north-east course: mean wind towards the south-east. Beyond the PX4 (SIH)
         # airframe's authority 12 % of the time (drag 1 /s against 45 deg of tilt holds 9.8 m/s of air speed):
-        # its vehicles are blown off for seconds and never settle, so PX4 runs end at duration_s (exit 1)
+        # its vehicles are blown off for seconds and never settle, so PX4 runs end at duration_s (exit 1); the
+        # gusts are the simulator's field, correlated over 30 m, so neighbours are blown off together
         Case(
             "wind",
             "8 m/s crosswind (towards the south-east), 2 m/s gusts (tau 3 s)",

@@ -9,8 +9,8 @@ ArduPilot cases run at 10x where the fault allows (its shortest time-out, GUID_T
 (COM_OF_LOSS_T 1 s = 0.2 s wall, the project's loopback speed-up). Latency runs at 5x: the
 companion's own processing delay is K times more vehicle time at K x, and adds to the
 injected 100 +- 50 ms (passed in vehicle time: the script scales the simulator's wall ms).
-Not here (docs/reliability.md): PX4 in 8 m/s wind, beyond its airframe's authority (whether
-a flight there stays collision-free is the gusts' draw); PX4 in 5 m/s wind is."""
+PX4 flies the 8 m/s wind (beyond its airframe's authority for part of the time, in a gust
+field correlated over the formation: docs/reliability.md); the 5 m/s wind is in the table only."""
 
 from __future__ import annotations
 
@@ -35,7 +35,7 @@ pytestmark = pytest.mark.integration
         ("leader_outage", "ardupilot", 10),
         ("gps_glitch", "ardupilot", 10),
         ("wind", "ardupilot", 10),
-        ("wind_moderate", "px4", 5),
+        ("wind", "px4", 5),
         ("kill", "ardupilot", 10),
         ("kill_gcs_failsafe", "px4", 5),
     ],
