@@ -92,6 +92,7 @@ class MissionClock:
         self._reference: int | None = None
         self.rate = 1.0
         self.rate_bound: float | None = None
+        self._rate_hi = RATE_MAX  # how fast a stamp may advance: rate_bound + RATE_TOL once known
         self._floor = 0.0
         self._sources_cache: dict[int, _Track] = {}
         self._sources_until = -float("inf")  # wall time until which _sources_cache holds
@@ -149,9 +150,10 @@ class MissionClock:
         """Judge one timestamped sample; its mission time if accepted."""
         wall = self.wall()
         tr = self._tracks.get(sysid)
-        if self._reference is not None and self._reference not in self._sources(wall):
-            self._reference = None  # silent: the next vehicle heard takes over
-        t_rx = self._reference_time(wall) if sysid != self._reference else self.now()
+        ref = self._reference
+        if ref is not None and ref not in self._sources(wall):
+            ref = self._reference = None  # silent: the next vehicle heard takes over
+        t_rx = self._reference_time(wall) if sysid != ref else self.now()
         if tr is None:
             tr = self._tracks[sysid] = _Track(t_rx - boot_s, boot_s, wall, t_rx)
             tr.window.append((wall, boot_s))
@@ -183,8 +185,7 @@ class MissionClock:
         """Why ``boot_s`` (received at ``wall_s``) cannot follow ``boot0_s`` (at ``wall0_s``), or None."""
         if boot_s < boot0_s:
             return "out_of_order" if boot_s >= boot0_s - REORDER_S else "time_back"
-        rate_hi = self.rate_bound * (1.0 + RATE_TOL) if self.rate_bound is not None else RATE_MAX
-        if boot_s - boot0_s > rate_hi * (wall_s - wall0_s + DELAY_ALLOWANCE_S):
+        if boot_s - boot0_s > self._rate_hi * (wall_s - wall0_s + DELAY_ALLOWANCE_S):
             return "time_jump"
         return None
 
@@ -205,6 +206,7 @@ class MissionClock:
             self._rated_wall = wall
             rated = sorted((t.rate, s) for s, t in self._tracks.items() if t.rate is not None)
             self.rate_bound, median = rated[(len(rated) - 1) // 2]
+            self._rate_hi = self.rate_bound * (1.0 + RATE_TOL)
             ref = self._tracks[self._reference] if self._reference is not None else None
             if (
                 ref is None

@@ -136,8 +136,7 @@ class Tlog:
         if self._fh is None:
             return
         usec = int((time.time() if t_unix_s is None else t_unix_s) * 1e6) & ~3
-        self._fh.write(usec.to_bytes(8, "big"))
-        self._fh.write(packet)
+        self._fh.write(usec.to_bytes(8, "big") + packet)
         self.count += 1
 
     def flush_if_due(self) -> None:

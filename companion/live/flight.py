@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,12 +58,13 @@ class TickPacer:
         self.next_t: float | None = None
         self.skipped = 0
 
-    def due(self, now_s: float, sample_times_s: list[float]) -> float | None:
-        """The tick time if a tick is due now, else None."""
+    def due(self, now_s: float, sample_times_s: Sequence[float] | np.ndarray) -> float | None:
+        """The tick time if a tick is due now (``sample_times_s``: of the fresh vehicles), else None."""
         if self.next_t is None:
             self.next_t = now_s
         t = self.next_t
-        fresh = bool(sample_times_s) and all(s >= t - 1e-6 for s in sample_times_s)  # none fresh: by the clock
+        samples = np.asarray(sample_times_s, dtype=float)
+        fresh = samples.size > 0 and bool(samples.min() >= t - 1e-6)  # none fresh: by the clock
         if not (fresh or now_s >= t + 0.5 * self.dt_s):
             return None
         self.next_t = t + self.dt_s
@@ -126,6 +127,12 @@ class ControlLoop:
         self._last_cmd: np.ndarray | None = None  # ENU velocity sent at the previous tick (N, 3)
         self._record: tuple | None = None  # the formation tick's state and command, for on_tick
         self._heard_cmd = np.full((plan.n, 3), np.nan)  # ENU setpoint of the last tick each vehicle was heard at
+        self._index = {v.name: i for i, v in enumerate(crew.vehicles)}
+        self._commanded = np.array([v.name in self.commanded for v in crew.vehicles], dtype=bool)
+        self._sample_s = np.full(plan.n, -math.inf)  # the tick's sample times (_arrays)
+        self._masks_of: tuple | None = None  # the released and excluded sets the masks were built from
+        self._released_mask = np.zeros(plan.n, dtype=bool)
+        self._send_mask = self._commanded.copy()
 
     def set_mode(self, mode: str) -> None:
         self.mode = mode
@@ -136,17 +143,35 @@ class ControlLoop:
 
     # ------------------------------------------------------------ state gathering
 
-    def _arrays(self, now: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _sample_times(self) -> np.ndarray:
+        """(N,) mission time of each vehicle's latest position sample (-inf: none yet): the
+        tick's ages are taken from it (fresh, heard, dead reckoning)."""
+        return np.array([-math.inf if v.t_sample_s is None else v.t_sample_s for v in self.crew.vehicles])
+
+    def _arrays(self, now: float, sample_s: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Positions, velocities and the fresh mask at ``now`` (``sample_s``: the sample times, if taken)."""
         vs = self.crew.vehicles
         pos = positions_enu(vs, self.plan_origin)
         vel = np.nan_to_num(velocities_enu(vs))  # never heard: at rest (it is out of every pair anyway)
-        return pos, vel, self._fresh(now)
+        self._sample_s = self._sample_times() if sample_s is None else sample_s
+        return pos, vel, now - self._sample_s <= self.stale_s
 
-    def _fresh(self, now: float) -> np.ndarray:
-        return np.array([v.t_sample_s is not None and now - v.t_sample_s <= self.stale_s for v in self.crew.vehicles])
+    def _masks(self) -> None:
+        """The released and setpoint masks, rebuilt when the released or excluded vehicles change."""
+        of = (frozenset(self.released), frozenset(self.excluded))
+        if of == self._masks_of:
+            return
+        self._masks_of = of
+        vs = self.crew.vehicles
+        self._released_mask = np.array([v.name in self.released for v in vs], dtype=bool)
+        excluded = np.array([v.name in self.excluded for v in vs], dtype=bool)
+        self._send_mask = self._commanded & ~self._released_mask & ~excluded
 
     def _update_liveness(self, fresh: np.ndarray, now: float) -> None:
-        for v, ok in zip(self.crew.vehicles, fresh):
+        vs = self.crew.vehicles
+        todo = set(np.flatnonzero(~fresh).tolist()).union(self._index[name] for name in self._stale_since)
+        for i in sorted(todo):  # the stale ones and those that were: in vehicle order
+            v, ok = vs[i], fresh[i]
             if v.name not in self.commanded or v.name in self.released:
                 continue
             if ok:
@@ -192,9 +217,8 @@ class ControlLoop:
     def _rebrake(self, fresh: np.ndarray) -> None:
         """A vehicle released for lost telemetry may not have heard BRAKE: say it again
         once it is heard from (at most MAX_BRAKE_TRIES times)."""
-        for v, ok in zip(self.crew.vehicles, fresh):
-            if v.name not in self._brake_wanted:
-                continue
+        for i in sorted(self._index[name] for name in self._brake_wanted):
+            v, ok = self.crew.vehicles[i], fresh[i]
             pending = self._brake_wanted[v.name]
             if not ok or self.crew.ap(v).is_mode(v.custom_mode, Mode.BRAKE):
                 continue
@@ -209,12 +233,11 @@ class ControlLoop:
         now = self.rt.clock.now()
         if self.pacer.next_t is not None and now < self.pacer.next_t - 1e-6:
             return  # the clock has not reached the samples of tick t yet: none is due (spares an O(N) look per wake-up)
-        stale = self.stale_s
-        samples = [v.t_sample_s for v in self.crew.vehicles if v.t_sample_s is not None and now - v.t_sample_s <= stale]
-        t = self.pacer.due(now, samples)
+        sample_s = self._sample_times()
+        t = self.pacer.due(now, sample_s[now - sample_s <= self.stale_s])
         if t is None:
             return
-        pos, vel, fresh = self._arrays(now)
+        pos, vel, fresh = self._arrays(now, sample_s)
         self._update_liveness(fresh, now)
         self._rebrake(fresh)
         if self._last_cmd is None:  # ramp from what the vehicles do now
@@ -273,15 +296,15 @@ class ControlLoop:
             self.tracker = initial_tracking(vel)
             self._tracked = self.tracked()  # the autopilots are known from their heartbeats by now
             self.t_start = t
-        active = fresh & np.array([v.name not in self.released for v in self.crew.vehicles])
+        self._masks()  # after the liveness update: releases of this tick count
+        active = fresh & ~self._released_mask
         wall0, cpu0 = time.perf_counter(), time.process_time()
         pos_now, vel_now = self._reckoned(pos, vel, fresh)
         command, self.state = control_step(self.plan, pos_now, vel_now, self.state, self.dt_s, active)
         sent, self.tracker = track(
             self.plan.limits, self.tracker, command.vel_m_s, vel, self.dt_s, active & self._tracked
         )
-        now = self.rt.clock.now()
-        heard = np.array([v.sample_age_s(now) <= 1.5 * self.dt_s for v in self.crew.vehicles])
+        heard = self.rt.clock.now() - self._sample_s <= 1.5 * self.dt_s
         self._heard_cmd[heard] = sent[heard]  # what each vehicle heard last, as far as we know
         if self.timing is not None:
             self.timing.step(time.perf_counter() - wall0, time.process_time() - cpu0)
@@ -294,13 +317,11 @@ class ControlLoop:
         when last heard (what the autopilot tracks when nothing newer reaches it; their
         measured velocity if none) for their autopilot's setpoint time-out, then braked at
         the mission's acceleration limit. What is recorded stays what was heard."""
-        lost = [i for i, v in enumerate(self.crew.vehicles) if not fresh[i] and v.name in self.commanded]
-        if not lost:
+        lost = np.flatnonzero(~fresh & self._commanded)
+        if not lost.size:
             return pos, vel
-        now = self.rt.clock.now()
-        vs = [self.crew.vehicles[i] for i in lost]
-        age = np.array([v.sample_age_s(now) for v in vs])
-        run_on = np.array([self.crew.ap(v).setpoint_timeout_s for v in vs])
+        age = self.rt.clock.now() - self._sample_s[lost]
+        run_on = np.array([self.crew.ap(self.crew.vehicles[i]).setpoint_timeout_s for i in lost])
         pos, vel = pos.copy(), vel.copy()
         flying = np.where(np.isfinite(self._heard_cmd[lost]), self._heard_cmd[lost], vel[lost])
         pos[lost], vel[lost] = dead_reckoned(pos[lost], flying, age, run_on, self.plan.limits.max_accel_m_s2)
@@ -314,12 +335,9 @@ class ControlLoop:
 
     def _send(self, vel_cmd: np.ndarray, acc_cmd: np.ndarray, t: float) -> None:
         """One setpoint to every commanded vehicle not released or excluded, as one batch."""
-        rows = [
-            i
-            for i, v in enumerate(self.crew.vehicles)
-            if v.name in self.commanded and v.name not in self.released and v.name not in self.excluded
-        ]
-        if not rows:
+        self._masks()
+        rows = np.flatnonzero(self._send_mask)
+        if not rows.size:
             return
         vel_ned = enu_to_ned(vel_cmd[rows])
         acc_ned = enu_to_ned(acc_cmd[rows]) if (self.accel_ff and self.mode == FORMATION) else None

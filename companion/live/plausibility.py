@@ -89,7 +89,7 @@ def check_fix(lat_deg: float, lon_deg: float, alt_m: float) -> Rejection | None:
 
 def check_velocity(vel_enu_m_s: Iterable[float], bounds: Bounds) -> Rejection | None:
     """Horizontal speed and climb/descent rate within the bounds."""
-    ve, vn, vu = (float(x) for x in vel_enu_m_s)
+    ve, vn, vu = vel_enu_m_s
     speed = math.hypot(ve, vn)
     if speed > bounds.speed_m_s or not -bounds.descent_m_s <= vu <= bounds.climb_m_s:
         return Rejection("velocity", f"velocity {speed:.1f} m/s horizontal, {vu:+.1f} m/s up beyond the limits")
@@ -105,10 +105,11 @@ def check_jump(
 ) -> Rejection | None:
     """A displacement ``dpos_enu_m`` (3 metres) over ``dt_s`` that a vehicle within the
     bounds could make, given the velocities reported at both ends (see the module docstring).
-    Plain floats: this runs for every sample."""
+    Plain floats (tuples) in: this runs for every sample."""
     dt = max(dt_s, 0.0)
-    de, dn, du = (float(x) for x in dpos_enu_m)
-    (e0, n0, u0), (e1, n1, u1) = ((float(x) for x in vel0_enu_m_s), (float(x) for x in vel1_enu_m_s))
+    de, dn, du = dpos_enu_m
+    e0, n0, u0 = vel0_enu_m_s
+    e1, n1, u1 = vel1_enu_m_s
     slack = VEL_NOISE_M_S * dt + bounds.accel_m_s2 * dt * dt / 4.0
     horiz = math.hypot(de, dn)
     resid_h = math.hypot(de - 0.5 * (e0 + e1) * dt, dn - 0.5 * (n0 + n1) * dt)

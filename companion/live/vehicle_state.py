@@ -15,6 +15,7 @@ rejections) while they go on.
 
 from __future__ import annotations
 
+import math
 from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -31,7 +32,7 @@ from companion.live.enums import (
     MavModeFlag,
     MavResult,
 )
-from formation.frames import displacement_enu_m, enu_to_ned, geodetic_to_enu
+from formation.frames import displacement_enu_m, geodetic_to_enu
 from formation.mission import Origin
 from formation.vehicle_model import VehicleLimits
 
@@ -89,7 +90,7 @@ class VehicleState:
         # position
         self.lla: tuple[float, float, float] | None = None  # lat_deg, lon_deg, alt_m AMSL
         self._pos_enu_m: np.ndarray | None = None
-        self.vel_enu_m_s: np.ndarray | None = None
+        self.vel_enu_m_s: tuple[float, float, float] | None = None
         self.home_alt_amsl_m: float | None = None
         self.t_sample_s: float | None = None  # mission time of the position sample (its own stamp)
         self._relative_alt_m = 0.0
@@ -180,9 +181,9 @@ class VehicleState:
         self.t_any_s = self._now()
         if self.link is None:
             self.link = msg.link
-        method = getattr(self, f"handle_message_{msg.type.lower()}", None)
+        method = _HANDLERS.get(msg.type)
         if method is not None:
-            method(msg)
+            method(self, msg)
 
     def handle_message_heartbeat(self, msg) -> None:
         self.autopilot, self.mav_type = msg.autopilot, msg.fields["type"]  # msg.type is the message's name
@@ -190,9 +191,9 @@ class VehicleState:
         self.heartbeats += 1
 
     def handle_message_global_position_int(self, msg) -> None:
-        f = msg.fields  # the hot message: plain dict look-ups
+        f = msg.fields  # the hot message: plain dict look-ups and floats, no arrays
         lla = (f["lat"] * 1e-7, f["lon"] * 1e-7, f["alt"] * 1e-3)
-        vel = enu_to_ned(np.array([f["vx"], f["vy"], f["vz"]]) * 0.01)  # NED -> ENU (its own inverse)
+        vel = (f["vy"] * 0.01, f["vx"] * 0.01, -(f["vz"] * 0.01))  # NED cm/s -> ENU m/s
         bad = plausibility.check_fix(*lla) or plausibility.check_velocity(vel, self.bounds)
         if bad is not None:
             return self._reject(bad)
@@ -274,24 +275,25 @@ class VehicleState:
             self._log(f"{self.name}: command {msg.command} result {result}")
 
 
+_HANDLERS = {  # message type -> its handler ("GLOBAL_POSITION_INT" -> handle_message_global_position_int)
+    name.removeprefix("handle_message_").upper(): fn
+    for name, fn in vars(VehicleState).items()
+    if name.startswith("handle_message_")
+}
+
+
 def velocities_enu(vehicles: list[VehicleState]) -> np.ndarray:
     """(N, 3) mission-frame velocities of all vehicles (NaN where none yet)."""
-    out = np.full((len(vehicles), 3), np.nan)
-    for i, v in enumerate(vehicles):
-        if v.vel_enu_m_s is not None:
-            out[i] = v.vel_enu_m_s
-    return out
+    none = (math.nan, math.nan, math.nan)
+    return np.array([none if v.vel_enu_m_s is None else v.vel_enu_m_s for v in vehicles], dtype=float).reshape(-1, 3)
 
 
 def positions_enu(vehicles: list[VehicleState], origin: Origin) -> np.ndarray:
     """(N, 3) mission-frame positions of all vehicles in one geodesy call (NaN where none yet)."""
-    out = np.full((len(vehicles), 3), np.nan)
     todo = [i for i, v in enumerate(vehicles) if v.lla is not None and v._pos_enu_m is None]
     if todo:
         enu = geodetic_to_enu(np.array([vehicles[i].lla for i in todo]), origin)
         for k, i in enumerate(todo):
             vehicles[i]._pos_enu_m = enu[k]
-    for i, v in enumerate(vehicles):
-        if v._pos_enu_m is not None:
-            out[i] = v._pos_enu_m
-    return out
+    none = np.full(3, np.nan)
+    return np.array([none if v._pos_enu_m is None else v._pos_enu_m for v in vehicles]).reshape(-1, 3)
