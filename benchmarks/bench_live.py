@@ -198,6 +198,8 @@ def run_case(
     load_before = load_now()
     t0 = time.monotonic()
     program = [str(REPO / "benchmarks" / "stub_law.py")] if law_stub else ["-m", "companion"]
+    err_path = out.with_name(out.name + ".stderr")  # a file, not a pipe: a run that logs much never blocks on it
+    err = open(err_path, "w")
     proc = subprocess.Popen(
         [
             sys.executable,
@@ -212,17 +214,18 @@ def run_case(
             f"{speedup:g}",
         ],
         stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
+        stderr=err,
         cwd=REPO,
     )
     try:
         planned = load_mission(mission)
         in_run = _in_run_costs(proc, out, planned.duration_s / speedup, sample, len(planned.vehicles), rate_hz, speedup)
-        _, stderr = proc.communicate(timeout=timeout_s)
+        proc.wait(timeout=timeout_s)
     finally:
         if proc.poll() is None:
             proc.kill()
+        err.close()
+    stderr = err_path.read_text(errors="replace")
     wall = time.monotonic() - t0
     summary = json.loads((out / "summary.json").read_text())
     timing = summary.get("timing") or {}

@@ -43,6 +43,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
+import numpy as np
+
 RATE_WINDOW_S = 2.0  # wall seconds of samples for a vehicle's rate
 RATE_MIN_SPAN_S = 0.2  # wall seconds of samples before a vehicle's rate counts
 RATE_MIN, RATE_MAX = 0.05, 200.0
@@ -77,6 +79,7 @@ class _Track:
     window: deque[tuple[float, float]] = field(default_factory=deque)  # (wall, boot)
     rate: float | None = None
     chain: list[tuple[float, float]] = field(default_factory=list)  # (wall, boot)
+    slot: int = 0  # its row in the clock's arrays (MissionClock._stamps)
 
 
 class MissionClock:
@@ -98,6 +101,9 @@ class MissionClock:
         self._sources_until = -float("inf")  # wall time until which _sources_cache holds
         self._now_wall, self._now_t = -float("inf"), 0.0  # the last full pass of now()
         self._rated_wall = -float("inf")  # the last recomputation of rate_bound
+        # t_s and wall_s of every track by slot, and which are sources: now()'s full pass in one numpy expression
+        self._stamps = np.zeros((2, 16))
+        self._is_source = np.zeros(16, dtype=bool)
 
     def _sources(self, wall: float) -> dict[int, _Track]:
         """The vehicles heard within SOURCE_AGE_S (all when none is), by key. Recomputed only
@@ -107,6 +113,8 @@ class MissionClock:
             return self._sources_cache
         fresh = {k: tr for k, tr in self._tracks.items() if self.rate * (wall - tr.wall_s) <= SOURCE_AGE_S}
         self._sources_cache = fresh or dict(self._tracks)
+        self._is_source[:] = False
+        self._is_source[[tr.slot for tr in self._sources_cache.values()]] = True
         # fresh ones age out, in order; stale ones come back only with a sample (_join)
         self._sources_until = (
             min(tr.wall_s for tr in fresh.values()) + SOURCE_AGE_S / self.rate if fresh else float("inf")
@@ -120,6 +128,7 @@ class MissionClock:
             self._sources_until = -float("inf")
         elif key not in self._sources_cache:
             self._sources_cache[key] = tr
+            self._is_source[tr.slot] = True
         if self._now_wall > -float("inf"):
             self._now_t = max(self._now_t, tr.t_s - self.rate * (wall - self._now_wall))
 
@@ -131,7 +140,10 @@ class MissionClock:
         elif wall - self._now_wall <= NOW_REFRESH_S and wall >= self._now_wall:
             t = self._now_t + min(self.rate * (wall - self._now_wall), MAX_EXTRAPOLATION_S)
         else:
-            t = max(tr.t_s + min(self.rate * (wall - tr.wall_s), MAX_EXTRAPOLATION_S) for tr in sources.values())
+            n = len(self._tracks)
+            (t_s, wall_s), on = self._stamps[:, :n], self._is_source[:n]
+            # each source's latest time run on at the rate, at most MAX_EXTRAPOLATION_S: the latest of them
+            t = float(np.max(t_s[on] + np.minimum(self.rate * (wall - wall_s[on]), MAX_EXTRAPOLATION_S)))
             self._now_wall, self._now_t = wall, t
         self._floor = max(self._floor, t)  # never runs backwards
         return self._floor
@@ -155,7 +167,11 @@ class MissionClock:
             ref = self._reference = None  # silent: the next vehicle heard takes over
         t_rx = self._reference_time(wall) if sysid != ref else self.now()
         if tr is None:
-            tr = self._tracks[sysid] = _Track(t_rx - boot_s, boot_s, wall, t_rx)
+            tr = self._tracks[sysid] = _Track(t_rx - boot_s, boot_s, wall, t_rx, slot=len(self._tracks))
+            if tr.slot == self._is_source.size:  # room for twice as many
+                self._stamps = np.concatenate([self._stamps, np.zeros_like(self._stamps)], axis=1)
+                self._is_source = np.concatenate([self._is_source, np.zeros_like(self._is_source)])
+            self._stamps[:, tr.slot] = t_rx, wall
             tr.window.append((wall, boot_s))
             self._reference = sysid if self._reference is None else self._reference
             self._join(sysid, tr, wall)
@@ -191,6 +207,7 @@ class MissionClock:
 
     def _accept(self, sysid: int, tr: _Track, wall: float, boot_s: float) -> None:
         tr.boot_s, tr.wall_s, tr.t_s = boot_s, wall, boot_s + tr.offset_s
+        self._stamps[0, tr.slot], self._stamps[1, tr.slot] = tr.t_s, wall
         self._join(sysid, tr, wall)
         tr.window.append((wall, boot_s))
         while len(tr.window) > 2 and wall - tr.window[0][0] > RATE_WINDOW_S:
