@@ -131,12 +131,15 @@ class Tlog:
         self._flush_s = flush_s
         self._last_flush = time.monotonic()
         self.count = 0
+        self._stamp_of, self._stamp = None, b""  # the last time written and its 8 bytes (a read shares one)
 
     def write(self, packet: bytes, t_unix_s: float | None = None) -> None:
         if self._fh is None:
             return
-        usec = int((time.time() if t_unix_s is None else t_unix_s) * 1e6) & ~3
-        self._fh.write(usec.to_bytes(8, "big") + packet)
+        t = time.time() if t_unix_s is None else t_unix_s
+        if t != self._stamp_of:
+            self._stamp_of, self._stamp = t, (int(t * 1e6) & ~3).to_bytes(8, "big")
+        self._fh.write(self._stamp + packet)
         self.count += 1
 
     def flush_if_due(self) -> None:
