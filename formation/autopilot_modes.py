@@ -1,4 +1,5 @@
-"""Flight-mode numbers of ArduCopter and PX4 and how a HEARTBEAT's custom_mode packs them.
+"""Flight-mode numbers of ArduCopter and PX4, how a HEARTBEAT's custom_mode packs them,
+and the default time-outs of their velocity setpoints.
 
 The one home of these tables: the companion (companion/live/autopilots.py) asks for
 modes and reads them back with them, the simulator (sim_bridge/personality.py) imitates
@@ -33,6 +34,11 @@ PX4_MODES: dict[str, tuple[int, int]] = {
     **{f"AUTO.{name}": (PX4_MAIN["AUTO"], sub) for name, sub in PX4_AUTO_SUB.items()},
 }
 """Every PX4 mode by name ("POSCTL", "AUTO.LOITER"): (main mode, sub mode)."""
+
+# How long a vehicle flies on at its last velocity setpoint when they stop coming, by default:
+# ArduCopter's GUID_TIMEOUT (then it brakes), PX4's COM_OF_LOSS_T (then it holds)
+ARDUCOPTER_GUID_TIMEOUT_S = 3.0
+PX4_COM_OF_LOSS_T_S = 1.0
 
 _ARDUCOPTER_NAMES = {number: name for name, number in ARDUCOPTER_MODES.items()}
 _PX4_NAMES = {key: name for name, key in PX4_MODES.items()}

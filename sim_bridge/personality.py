@@ -11,7 +11,9 @@ import struct
 from dataclasses import dataclass, field
 
 from formation.autopilot_modes import (
+    ARDUCOPTER_GUID_TIMEOUT_S,
     ARDUCOPTER_MODES,
+    PX4_COM_OF_LOSS_T_S,
     PX4_MODES,
     arducopter_mode_name,
     px4_custom_mode,
@@ -146,7 +148,7 @@ ARDUPILOT = Personality(
     params={
         "SYSID_THISMAV": Param(1, _I),
         "SYSID_MYGCS": Param(255, _I),
-        "GUID_TIMEOUT": Param(3.0),
+        "GUID_TIMEOUT": Param(ARDUCOPTER_GUID_TIMEOUT_S),
         "ARMING_CHECK": Param(1, _I),  # all checks on; MAVProxy announces "Arming checks disabled" without it
         "FS_GCS_ENABLE": Param(0, _I),
         "FS_GCS_TIMEOUT": Param(5.0),
@@ -188,7 +190,7 @@ PX4 = Personality(
     refused_result=MAV_RESULT_TEMPORARILY_REJECTED,
     params={
         "MAV_SYS_ID": Param(1, _I),
-        "COM_OF_LOSS_T": Param(1.0),
+        "COM_OF_LOSS_T": Param(PX4_COM_OF_LOSS_T_S),
         "COM_OBL_RC_ACT": Param(0, _I),
         "COM_DISARM_PRFLT": Param(10.0),
         "COM_DISARM_LAND": Param(2.0),

@@ -37,3 +37,11 @@ def test_the_simulator_enters_the_mode_the_companion_asks_for_and_reports_it_bac
     entered = simulated.decode_mode(int(command["param2"]), int(command["param3"]))
     assert entered == companion.wanted_name(mode) and entered in simulated.modes
     assert companion.is_mode(simulated.encode_mode(entered), mode)  # the simulator's heartbeat, read back
+
+
+@pytest.mark.parametrize(
+    ("companion", "simulated", "param"),
+    [(autopilots.ARDUPILOT, personality.ARDUPILOT, "GUID_TIMEOUT"), (autopilots.PX4, personality.PX4, "COM_OF_LOSS_T")],
+)
+def test_the_companion_reckons_with_the_setpoint_time_out_the_simulator_defaults_to(companion, simulated, param):
+    assert companion.setpoint_timeout_s == simulated.params[param].default

@@ -13,7 +13,13 @@ from enum import Enum
 from companion.live import messages
 from companion.live.enums import MavAutopilot
 from companion.live.messages import Outgoing
-from formation.autopilot_modes import ARDUCOPTER_MODES, PX4_MODES, px4_main_sub
+from formation.autopilot_modes import (
+    ARDUCOPTER_GUID_TIMEOUT_S,
+    ARDUCOPTER_MODES,
+    PX4_COM_OF_LOSS_T_S,
+    PX4_MODES,
+    px4_main_sub,
+)
 
 
 class Mode(Enum):
@@ -35,8 +41,8 @@ class Autopilot:
     setpoints_before_offboard_s: how long setpoints must stream before OFFBOARD is accepted;
     takeoff_alt_amsl: NAV_TAKEOFF param7 is AMSL (PX4) rather than above home (ArduPilot);
     setpoint_timeout_s: how long a vehicle flies on at its last velocity setpoint when they
-    stop coming, by default (ArduPilot GUID_TIMEOUT 3 s, then it brakes; PX4 COM_OF_LOSS_T
-    1 s, then Hold)."""
+    stop coming, by default (formation.autopilot_modes: ArduPilot GUID_TIMEOUT, then it
+    brakes; PX4 COM_OF_LOSS_T, then Hold)."""
 
     name: str
     modes: dict[Mode, tuple[int, int]]
@@ -78,7 +84,7 @@ ARDUPILOT = Autopilot(
     takeoff_by_command=True,
     setpoints_before_offboard_s=0.0,
     takeoff_alt_amsl=False,
-    setpoint_timeout_s=3.0,
+    setpoint_timeout_s=ARDUCOPTER_GUID_TIMEOUT_S,
 )
 
 
@@ -100,7 +106,7 @@ PX4 = _Px4(
     takeoff_by_command=False,
     setpoints_before_offboard_s=1.0,
     takeoff_alt_amsl=True,
-    setpoint_timeout_s=1.0,
+    setpoint_timeout_s=PX4_COM_OF_LOSS_T_S,
 )
 
 
