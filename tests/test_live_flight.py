@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from companion.live.autopilots import ARDUPILOT
+from companion.live.autopilots import ARDUPILOT, PX4
 from companion.live.entry import connections
 from companion.live.errors import ConnectionStringError
 from companion.live.flight import FORMATION, ControlLoop
@@ -235,13 +235,11 @@ def test_one_failing_link_marks_it_dead_and_the_others_are_served():
 
 
 @pytest.mark.parametrize("tracking,expected", [("auto", [False, True]), ("on", [True, True]), ("off", [False, False])])
-def test_tracking_auto_boosts_the_vehicles_whose_heartbeat_says_px4(tracking, expected):
+def test_tracking_auto_boosts_the_vehicles_whose_autopilot_strategy_asks_for_it(tracking, expected):
     rt, link, loop, logs = _setup()
     loop.tracking = tracking
-    link.inbox.append(heartbeat(1, autopilot=3, custom_mode=4, base_mode=129))  # v1 is an ArduPilot
-    link.inbox.append(heartbeat(2, autopilot=12, custom_mode=4, base_mode=129))  # v2 is a PX4
-    _run(rt, 0.5)
-    assert [v.autopilot for v in rt.vehicles] == [3, 12]
+    loop.crew.autopilot_of["v2"] = PX4  # v1 is an ArduPilot, v2 a PX4 (as connect learns from their heartbeats)
+    assert not ARDUPILOT.boost_velocity_loop and PX4.boost_velocity_loop
     assert loop.tracked().tolist() == expected
 
 

@@ -42,7 +42,11 @@ class Autopilot:
     takeoff_alt_amsl: NAV_TAKEOFF param7 is AMSL (PX4) rather than above home (ArduPilot);
     setpoint_timeout_s: how long a vehicle flies on at its last velocity setpoint when they
     stop coming, by default (formation.autopilot_modes: ArduPilot GUID_TIMEOUT, then it
-    brakes; PX4 COM_OF_LOSS_T, then Hold)."""
+    brakes; PX4 COM_OF_LOSS_T, then Hold);
+    boost_velocity_loop: its velocity setpoints go through formation.tracking's outer loop
+    (``tracking: auto``): PX4 OFFBOARD's velocity control is a velocity PID alone that lags
+    steps and gusts for seconds, where the law assumes a first-order lag; ArduPilot GUIDED
+    integrates the setpoints into a position target and holds it, which flies that lag."""
 
     name: str
     modes: dict[Mode, tuple[int, int]]
@@ -51,6 +55,7 @@ class Autopilot:
     setpoints_before_offboard_s: float
     takeoff_alt_amsl: bool
     setpoint_timeout_s: float
+    boost_velocity_loop: bool
 
     def mode_of(self, custom_mode: int) -> tuple[int, int]:
         return (custom_mode, 0)
@@ -85,6 +90,7 @@ ARDUPILOT = Autopilot(
     setpoints_before_offboard_s=0.0,
     takeoff_alt_amsl=False,
     setpoint_timeout_s=ARDUCOPTER_GUID_TIMEOUT_S,
+    boost_velocity_loop=False,
 )
 
 
@@ -107,6 +113,7 @@ PX4 = _Px4(
     setpoints_before_offboard_s=1.0,
     takeoff_alt_amsl=True,
     setpoint_timeout_s=PX4_COM_OF_LOSS_T_S,
+    boost_velocity_loop=True,
 )
 
 

@@ -20,8 +20,9 @@ which control_step leaves out of every pair.
 A vehicle that leaves GUIDED/OFFBOARD by itself (pilot, failsafe) is released too.
 
 Tracking (formation.tracking): the formation setpoints of the vehicles it is on for
-(``tracking`` "auto": those whose heartbeat says PX4; "on": all; "off": none) go through
-its boost of the autopilot's velocity loop; what is recorded is what was sent.
+(``tracking`` "auto": those whose autopilot strategy says its velocity loop needs it,
+Autopilot.boost_velocity_loop: PX4; "on": all; "off": none) go through its boost of the
+autopilot's velocity loop; what is recorded is what was sent.
 """
 
 from __future__ import annotations
@@ -35,7 +36,6 @@ import numpy as np
 
 from companion.live import messages
 from companion.live.autopilots import Mode
-from companion.live.enums import MavAutopilot
 from companion.live.phases import Crew
 from companion.live.runtime import Runtime
 from companion.live.timing import PhaseTiming
@@ -310,7 +310,7 @@ class ControlLoop:
         """(N,) vehicles whose setpoints go through formation.tracking (module docstring)."""
         if self.tracking != "auto":
             return np.full(self.plan.n, self.tracking == "on")
-        return np.array([v.autopilot == MavAutopilot.PX4 for v in self.crew.vehicles])
+        return np.array([self.crew.ap(v).boost_velocity_loop for v in self.crew.vehicles])
 
     def _send(self, vel_cmd: np.ndarray, acc_cmd: np.ndarray, t: float) -> None:
         """One setpoint to every commanded vehicle not released or excluded, as one batch."""
