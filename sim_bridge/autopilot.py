@@ -13,19 +13,13 @@ import math
 
 import numpy as np
 
+from formation.mavlink_enums import LandedState, MavAutopilot, MavResult, MavType
 from sim_bridge import messages as m
-from sim_bridge.personality import (
-    MAV_AUTOPILOT_ARDUPILOTMEGA,
-    MAV_RESULT_ACCEPTED,
-    MAV_RESULT_DENIED,
-    MAV_RESULT_FAILED,
-    Personality,
-)
+from sim_bridge.personality import Personality
 from sim_bridge.world import LAND, World
 
 SEV_CRITICAL, SEV_WARNING, SEV_INFO = 2, 4, 6
 FORCE_MAGIC = 21196
-MAV_TYPE_GCS = 6
 
 
 class Vehicle:
@@ -63,7 +57,7 @@ class Vehicle:
     # ------------------------------------------------------------------ helpers
     @property
     def ardupilot(self) -> bool:
-        return self.p.autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA
+        return self.p.autopilot == MavAutopilot.ARDUPILOTMEGA
 
     @property
     def behaviour(self) -> str:
@@ -91,24 +85,24 @@ class Vehicle:
 
     def landed_state(self) -> int:
         if not self.flying:
-            return m.MAV_LANDED_STATE_ON_GROUND
+            return LandedState.ON_GROUND
         if self.world.guide[self.idx] == LAND:
-            return m.MAV_LANDED_STATE_LANDING
+            return LandedState.LANDING
         if self.takeoff_alt_m is not None:
-            return m.MAV_LANDED_STATE_TAKEOFF
-        return m.MAV_LANDED_STATE_IN_AIR
+            return LandedState.TAKEOFF
+        return LandedState.IN_AIR
 
     # ------------------------------------------------------------------ modes
     def set_mode(self, mode: str | None, t_s: float) -> int:
         """Switch to ``mode`` if the rules allow; returns a MAV_RESULT."""
         p = self.p
         if mode is None or mode not in p.modes:
-            return MAV_RESULT_FAILED if self.ardupilot else MAV_RESULT_DENIED
+            return MavResult.FAILED if self.ardupilot else MavResult.DENIED
         if mode == self.mode:
-            return MAV_RESULT_ACCEPTED
+            return MavResult.ACCEPTED
         if mode in self.denied_modes:
             self.say(SEV_WARNING, f"Flight mode change failed (injected: {mode})")
-            return MAV_RESULT_DENIED
+            return MavResult.DENIED
         behaviour = p.behaviour.get(mode)
         if behaviour is None:
             self.say(
@@ -130,7 +124,7 @@ class Vehicle:
         if behaviour == "takeoff" and not (self.armed and not self.flying):
             return p.refused_result
         self.enter(mode, t_s)
-        return MAV_RESULT_ACCEPTED
+        return MavResult.ACCEPTED
 
     def enter(self, mode: str, t_s: float) -> None:
         """Enter ``mode`` unconditionally and set up its guidance."""
@@ -179,7 +173,7 @@ class Vehicle:
     # ------------------------------------------------------------------ arming
     def arm(self, t_s: float, force: bool = False) -> int:
         if self.armed:
-            return MAV_RESULT_ACCEPTED
+            return MavResult.ACCEPTED
         if self.refuse_arm and not force:
             self.say(
                 SEV_CRITICAL,
@@ -205,11 +199,11 @@ class Vehicle:
         self.home_enu_m[2] = 0.0
         self.home_version += 1
         self.say(SEV_INFO, "Arming motors" if self.ardupilot else "Armed by external command")
-        return MAV_RESULT_ACCEPTED
+        return MavResult.ACCEPTED
 
     def disarm(self, t_s: float, force: bool = False) -> int:
         if not self.armed:
-            return MAV_RESULT_ACCEPTED
+            return MavResult.ACCEPTED
         if self.flying and not force:
             self.say(SEV_CRITICAL, "Disarm: vehicle is flying" if self.ardupilot else "Disarming denied: not landed")
             return self.p.refused_result
@@ -219,7 +213,7 @@ class Vehicle:
         if self.flying:
             self.world.fall(self.idx)
         self.say(SEV_INFO, "Disarming motors" if self.ardupilot else "Disarmed by external command")
-        return MAV_RESULT_ACCEPTED
+        return MavResult.ACCEPTED
 
     # ------------------------------------------------------------------ takeoff / setpoints
     def takeoff(self, alt_param_m: float, t_s: float) -> int:
@@ -228,15 +222,15 @@ class Vehicle:
             return self.p.refused_result
         if self.ardupilot:
             if self.mode != "GUIDED" or not math.isfinite(alt_param_m):
-                return MAV_RESULT_FAILED
+                return MavResult.FAILED
             self.start_takeoff(max(alt_param_m, 0.5))
-            return MAV_RESULT_ACCEPTED
+            return MavResult.ACCEPTED
         alt = self.param_takeoff_alt_m()
         if math.isfinite(alt_param_m) and alt_param_m - self.home_alt_amsl_m > 0.5:
             alt = alt_param_m - self.home_alt_amsl_m
         self.mode = "AUTO.TAKEOFF"
         self.start_takeoff(alt)
-        return MAV_RESULT_ACCEPTED
+        return MavResult.ACCEPTED
 
     def start_takeoff(self, alt_m: float) -> None:
         i, w = self.idx, self.world
@@ -273,7 +267,7 @@ class Vehicle:
         """Heartbeats from the GCS: ArduPilot counts SYSID_MYGCS only, PX4 any GCS-type sender."""
         if self.ardupilot and src_sysid != int(self.params["SYSID_MYGCS"]):
             return
-        if not self.ardupilot and mav_type != MAV_TYPE_GCS:
+        if not self.ardupilot and mav_type != MavType.GCS:
             return
         self.last_gcs_hb_s = t_s
         if self.gcs_failsafe:

@@ -10,16 +10,10 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
+from formation.mavlink_enums import MavCmd, MavResult
 from sim_bridge import messages as m
 from sim_bridge import streams as s
 from sim_bridge.autopilot import FORCE_MAGIC, Vehicle
-from sim_bridge.personality import MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_FAILED, MAV_RESULT_UNSUPPORTED
-
-NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF = 20, 21, 22
-DO_SET_MODE, DO_SET_HOME, DO_REPOSITION = 176, 179, 192
-GET_HOME_POSITION, COMPONENT_ARM_DISARM = 410, 400
-GET_MESSAGE_INTERVAL, SET_MESSAGE_INTERVAL, REQUEST_MESSAGE = 510, 511, 512
-REQUEST_AUTOPILOT_CAPABILITIES = 520
 
 Reply = Callable[[m.Msg], None]
 
@@ -58,39 +52,40 @@ def handle_command(
     slot: the stream slot of the link the command came on (message rates are per link; None: no link).
     relative_alt: param7 is above home (COMMAND_INT in a relative-altitude frame), else AMSL.
     """
-    if command == COMPONENT_ARM_DISARM:
+    if command == MavCmd.COMPONENT_ARM_DISARM:
         force = abs(p[1] - FORCE_MAGIC) < 0.5
         return v.arm(t_s, force) if p[0] > 0.5 else v.disarm(t_s, force)
-    if command == DO_SET_MODE:
+    if command == MavCmd.DO_SET_MODE:
         if v.ardupilot:
             return v.set_mode(v.p.decode_mode(_int(p[1])) if _int(p[0]) & 1 else None, t_s)
         return v.set_mode(v.p.decode_mode(_int(p[1]), max(_int(p[2]), 0)), t_s)
-    if command == NAV_TAKEOFF:
+    if command == MavCmd.NAV_TAKEOFF:
         return v.takeoff(p[6], t_s)
-    if command == NAV_LAND:
+    if command == MavCmd.NAV_LAND:
         return v.set_mode(v.p.land_mode, t_s)
-    if command == NAV_RETURN_TO_LAUNCH:
+    if command == MavCmd.NAV_RETURN_TO_LAUNCH:
         return v.set_mode(v.p.rtl_mode, t_s)
-    if command in (SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL) and slot is None:
-        return MAV_RESULT_DENIED
-    if command == SET_MESSAGE_INTERVAL:
+    if command in (MavCmd.SET_MESSAGE_INTERVAL, MavCmd.GET_MESSAGE_INTERVAL) and slot is None:
+        return MavResult.DENIED
+    if command == MavCmd.SET_MESSAGE_INTERVAL:
         return _set_interval(ctx, slot, _int(p[0]), p[1], t_s)
-    if command == GET_MESSAGE_INTERVAL:
+    if command == MavCmd.GET_MESSAGE_INTERVAL:
         msg_id = _int(p[0])
         if not 0 <= msg_id <= 0xFFFF:
-            return MAV_RESULT_DENIED
+            return MavResult.DENIED
         reply(m.message_interval(msg_id, ctx.streams.interval_us(slot, msg_id)))
-        return MAV_RESULT_ACCEPTED
-    if command in (REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION):
-        msg_id = {REQUEST_AUTOPILOT_CAPABILITIES: s.AUTOPILOT_VERSION, GET_HOME_POSITION: s.HOME_POSITION}.get(
-            command, _int(p[0])
-        )
+        return MavResult.ACCEPTED
+    if command in (MavCmd.REQUEST_MESSAGE, MavCmd.REQUEST_AUTOPILOT_CAPABILITIES, MavCmd.GET_HOME_POSITION):
+        msg_id = {
+            MavCmd.REQUEST_AUTOPILOT_CAPABILITIES: s.AUTOPILOT_VERSION,
+            MavCmd.GET_HOME_POSITION: s.HOME_POSITION,
+        }.get(command, _int(p[0]))
         return _request(ctx, v, msg_id, t_s, reply)
-    if command == DO_SET_HOME:
+    if command == MavCmd.DO_SET_HOME:
         return _set_home(ctx, v, p, t_s)
-    if command == DO_REPOSITION:
+    if command == MavCmd.DO_REPOSITION:
         return _reposition(ctx, v, p, t_s, relative_alt)
-    return MAV_RESULT_UNSUPPORTED
+    return MavResult.UNSUPPORTED
 
 
 def _valid_geodetic(lat_deg: float, lon_deg: float, alt_m: float) -> bool:
@@ -103,8 +98,8 @@ def _reposition(ctx: CommandContext, v: Vehicle, p: list[float], t_s: float, rel
     if not v.armed or not v.flying:
         return v.p.refused_result
     if v.ardupilot and v.mode != "GUIDED":
-        if not _int(p[1]) & 1 or v.set_mode("GUIDED", t_s) != MAV_RESULT_ACCEPTED:
-            return MAV_RESULT_FAILED
+        if not _int(p[1]) & 1 or v.set_mode("GUIDED", t_s) != MavResult.ACCEPTED:
+            return MavResult.FAILED
     elif not v.ardupilot and v.mode != v.p.hold_mode:
         v.enter(v.p.hold_mode, t_s)
     target = v.world.est_pos[v.idx].copy()
@@ -115,7 +110,7 @@ def _reposition(ctx: CommandContext, v: Vehicle, p: list[float], t_s: float, rel
         or math.isfinite(alt_amsl)
         and not _valid_geodetic(0.0, 0.0, alt_amsl)
     ):
-        return MAV_RESULT_DENIED
+        return MavResult.DENIED
     if math.isfinite(p[4]) and math.isfinite(p[5]):
         target = ctx.enu_from_geodetic(p[4], p[5], alt_amsl if math.isfinite(alt_amsl) else v.home_alt_amsl_m)
         if not math.isfinite(alt_amsl):
@@ -124,12 +119,12 @@ def _reposition(ctx: CommandContext, v: Vehicle, p: list[float], t_s: float, rel
         target[2] = alt_amsl - v.home_alt_amsl_m  # the ground is flat: height above home
     v.world.go_to(v.idx, target)
     v.last_vel_sp_s = None
-    return MAV_RESULT_ACCEPTED
+    return MavResult.ACCEPTED
 
 
 def _set_interval(ctx: CommandContext, slot: int, msg_id: int, interval_us: float, t_s: float) -> int:
     if not math.isfinite(interval_us):
-        return MAV_RESULT_DENIED
+        return MavResult.DENIED
     if interval_us < -0.5:
         interval = math.inf
     elif interval_us < 0.5:
@@ -137,31 +132,31 @@ def _set_interval(ctx: CommandContext, slot: int, msg_id: int, interval_us: floa
     else:
         interval = interval_us * 1e-6
     if not ctx.streams.set_interval(slot, msg_id, interval, t_s):
-        return MAV_RESULT_DENIED
-    return MAV_RESULT_ACCEPTED
+        return MavResult.DENIED
+    return MavResult.ACCEPTED
 
 
 def _request(ctx: CommandContext, v: Vehicle, msg_id: int, t_s: float, reply: Reply) -> int:
     msg = ctx.build_one(v, msg_id, t_s)
     if msg is None:
-        return MAV_RESULT_FAILED if msg_id == s.HOME_POSITION else MAV_RESULT_DENIED
+        return MavResult.FAILED if msg_id == s.HOME_POSITION else MavResult.DENIED
     reply(msg)
-    return MAV_RESULT_ACCEPTED
+    return MavResult.ACCEPTED
 
 
 def _set_home(ctx: CommandContext, v: Vehicle, p: list[float], t_s: float) -> int:
     if not v.ready(t_s):
-        return MAV_RESULT_FAILED
+        return MavResult.FAILED
     if p[0] > 0.5:
         home = v.world.est_pos[v.idx].copy()
         home[2] = 0.0
     else:
         if not _valid_geodetic(p[4], p[5], p[6]):  # also false for NaN
-            return MAV_RESULT_FAILED
+            return MavResult.FAILED
         home = ctx.enu_from_geodetic(p[4], p[5], p[6])
     v.home_enu_m = home
     v.home_version += 1
-    return MAV_RESULT_ACCEPTED
+    return MavResult.ACCEPTED
 
 
 # ---------------------------------------------------------------- parameters

@@ -10,14 +10,13 @@ from __future__ import annotations
 
 import math
 
+from formation.mavlink_enums import MavResult, MsgId
 from sim_bridge import commands as c
 from sim_bridge import messages as m
 from sim_bridge import streams as s
 from sim_bridge.autopilot import SEV_CRITICAL, Vehicle
 from sim_bridge.link import Peer
 from sim_bridge.setpoints import Refused, global_int_target, local_ned_target
-
-SET_MODE_MSG_ID = 11
 
 
 class MessageHandlers:
@@ -36,14 +35,14 @@ class MessageHandlers:
             p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
         reply = lambda out: self.send(v, out, peer)  # noqa: E731
         result = c.handle_command(self.ctx, v, msg.command, p, t, reply, peer.slots[v.idx], relative)
-        if result == c.MAV_RESULT_UNSUPPORTED:
+        if result == MavResult.UNSUPPORTED:
             self.counters["unsupported_commands"] += 1
         self.send(v, m.command_ack(msg.command, result, msg.get_srcSystem(), msg.get_srcComponent()), peer)
 
     def on_set_mode(self, v: Vehicle, msg, peer: Peer, t: float) -> None:
         mode = v.p.decode_mode(msg.custom_mode) if msg.base_mode & 1 else None
         result = v.set_mode(mode, t)
-        self.send(v, m.command_ack(SET_MODE_MSG_ID, result, msg.get_srcSystem(), msg.get_srcComponent()), peer)
+        self.send(v, m.command_ack(MsgId.SET_MODE, result, msg.get_srcSystem(), msg.get_srcComponent()), peer)
 
     def on_local_target(self, v: Vehicle, msg, peer: Peer, t: float) -> None:
         w = self.world

@@ -12,7 +12,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from sim_bridge.personality import MAV_TYPE_QUADROTOR, Personality
+from formation.mavlink_enums import SENSOR_PREARM_CHECK, MavState, MavType
+from sim_bridge.personality import Personality
 
 # SYS_STATUS sensor bits
 SENSOR_GYRO = 0x1
@@ -21,16 +22,7 @@ SENSOR_MAG = 0x4
 SENSOR_BARO = 0x8
 SENSOR_GPS = 0x20
 SENSOR_AHRS = 0x200000
-SENSOR_PREARM = 0x10000000
 SENSORS_BASE = SENSOR_GYRO | SENSOR_ACCEL | SENSOR_MAG | SENSOR_BARO | SENSOR_AHRS
-
-MAV_STATE_STANDBY = 3
-MAV_STATE_ACTIVE = 4
-MAV_STATE_CRITICAL = 5
-MAV_LANDED_STATE_ON_GROUND = 1
-MAV_LANDED_STATE_IN_AIR = 2
-MAV_LANDED_STATE_TAKEOFF = 3
-MAV_LANDED_STATE_LANDING = 4
 
 # MAV_PROTOCOL_CAPABILITY: PARAM_FLOAT, MISSION_INT, COMMAND_INT, SET_POSITION_TARGET_LOCAL_NED,
 # SET_POSITION_TARGET_GLOBAL_INT, MAVLINK2
@@ -64,11 +56,11 @@ class Msg(NamedTuple):
 
 
 def heartbeat(p: Personality, mode: str, armed: bool, critical: bool = False) -> Msg:
-    status = MAV_STATE_CRITICAL if critical else (MAV_STATE_ACTIVE if armed else MAV_STATE_STANDBY)
+    status = MavState.CRITICAL if critical else (MavState.ACTIVE if armed else MavState.STANDBY)
     return Msg(
         "HEARTBEAT",
         {
-            "type": MAV_TYPE_QUADROTOR,
+            "type": MavType.QUADROTOR,
             "autopilot": p.autopilot,
             "base_mode": p.base_mode(mode, armed),
             "custom_mode": p.encode_mode(mode),
@@ -79,8 +71,8 @@ def heartbeat(p: Personality, mode: str, armed: bool, critical: bool = False) ->
 
 
 def sys_status(ready: bool, battery_remaining_pct: int = 100, drop_rate_pct: float = 0.0) -> Msg:
-    present = SENSORS_BASE | SENSOR_GPS | SENSOR_PREARM
-    health = SENSORS_BASE | ((SENSOR_GPS | SENSOR_PREARM) if ready else 0)
+    present = SENSORS_BASE | SENSOR_GPS | SENSOR_PREARM_CHECK
+    health = SENSORS_BASE | ((SENSOR_GPS | SENSOR_PREARM_CHECK) if ready else 0)
     return Msg(
         "SYS_STATUS",
         {

@@ -20,24 +20,7 @@ from formation.autopilot_modes import (
     px4_main_sub,
     px4_mode_name,
 )
-
-# MAVLink enum values used here (copies, so this module stays free of pymavlink)
-MAV_TYPE_QUADROTOR = 2
-MAV_AUTOPILOT_ARDUPILOTMEGA = 3
-MAV_AUTOPILOT_PX4 = 12
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-MAV_MODE_FLAG_AUTO_ENABLED = 4
-MAV_MODE_FLAG_GUIDED_ENABLED = 8
-MAV_MODE_FLAG_STABILIZE_ENABLED = 16
-MAV_MODE_FLAG_MANUAL_INPUT_ENABLED = 64
-MAV_MODE_FLAG_SAFETY_ARMED = 128
-MAV_RESULT_ACCEPTED = 0
-MAV_RESULT_TEMPORARILY_REJECTED = 1
-MAV_RESULT_DENIED = 2
-MAV_RESULT_UNSUPPORTED = 3
-MAV_RESULT_FAILED = 4
-MAV_PARAM_TYPE_INT32 = 6
-MAV_PARAM_TYPE_REAL32 = 9
+from formation.mavlink_enums import MavAutopilot, MavModeFlag, MavParamType, MavResult
 
 ARDUCOPTER_BEHAVIOUR = {
     "STABILIZE": "hold",
@@ -62,10 +45,10 @@ PX4_BEHAVIOUR = {
 
 @dataclass(frozen=True)
 class Param:
-    """A parameter's default value and MAVLink type (MAV_PARAM_TYPE_INT32 or _REAL32)."""
+    """A parameter's default value and MAVLink type (MavParamType.INT32 or REAL32)."""
 
     default: float
-    type: int = MAV_PARAM_TYPE_REAL32
+    type: int = MavParamType.REAL32
 
 
 @dataclass(frozen=True)
@@ -91,13 +74,13 @@ class Personality:
 
     def encode_mode(self, mode: str) -> int:
         """The HEARTBEAT custom_mode of ``mode``."""
-        if self.autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:
+        if self.autopilot == MavAutopilot.ARDUPILOTMEGA:
             return ARDUCOPTER_MODES[mode]
         return px4_custom_mode(*PX4_MODES[mode])
 
     def decode_mode(self, custom_mode: int, custom_sub: int | None = None) -> str | None:
         """Mode name of a custom mode (ArduPilot number; PX4 main in param2, sub in param3 or packed)."""
-        if self.autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:
+        if self.autopilot == MavAutopilot.ARDUPILOTMEGA:
             return arducopter_mode_name(custom_mode)
         if custom_sub is None:  # packed, as in HEARTBEAT and SET_MODE
             return px4_mode_name(*px4_main_sub(custom_mode))
@@ -105,36 +88,36 @@ class Personality:
 
     def base_mode(self, mode: str, armed: bool) -> int:
         """HEARTBEAT base_mode flags."""
-        flags = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MAV_MODE_FLAG_STABILIZE_ENABLED
+        flags = MavModeFlag.CUSTOM_MODE_ENABLED | MavModeFlag.STABILIZE_ENABLED
         behaviour = self.behaviour.get(mode, "hold")
         if behaviour in ("guided", "takeoff", "land", "rtl") or mode.startswith("AUTO"):
-            flags |= MAV_MODE_FLAG_GUIDED_ENABLED
+            flags |= MavModeFlag.GUIDED_ENABLED
         if mode.startswith("AUTO"):
-            flags |= MAV_MODE_FLAG_AUTO_ENABLED
-        if self.autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:
-            flags |= MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+            flags |= MavModeFlag.AUTO_ENABLED
+        if self.autopilot == MavAutopilot.ARDUPILOTMEGA:
+            flags |= MavModeFlag.MANUAL_INPUT_ENABLED
         if armed:
-            flags |= MAV_MODE_FLAG_SAFETY_ARMED
+            flags |= MavModeFlag.SAFETY_ARMED
         return flags
 
     def param_to_wire(self, value: float, ptype: int) -> float:
         """Value field of PARAM_VALUE: PX4 sends int32 bytewise inside the float."""
-        if self.bytewise_params and ptype == MAV_PARAM_TYPE_INT32:
+        if self.bytewise_params and ptype == MavParamType.INT32:
             return struct.unpack("<f", struct.pack("<i", int(value)))[0]
         return float(value)
 
     def param_from_wire(self, value: float, ptype: int) -> float:
         """Inverse of :meth:`param_to_wire` for PARAM_SET."""
-        if self.bytewise_params and ptype == MAV_PARAM_TYPE_INT32:
+        if self.bytewise_params and ptype == MavParamType.INT32:
             return float(struct.unpack("<i", struct.pack("<f", value))[0])
-        return float(int(round(value))) if ptype == MAV_PARAM_TYPE_INT32 else float(value)
+        return float(int(round(value))) if ptype == MavParamType.INT32 else float(value)
 
 
-_I = MAV_PARAM_TYPE_INT32
+_I = MavParamType.INT32
 
 ARDUPILOT = Personality(
     name="ardupilot",
-    autopilot=MAV_AUTOPILOT_ARDUPILOTMEGA,
+    autopilot=MavAutopilot.ARDUPILOTMEGA,
     modes=tuple(ARDUCOPTER_MODES),
     behaviour=ARDUCOPTER_BEHAVIOUR,
     boot_mode="STABILIZE",
@@ -144,7 +127,7 @@ ARDUPILOT = Personality(
     airborne_mode="GUIDED",
     armable_modes=frozenset({"STABILIZE", "ALT_HOLD", "LOITER", "POSHOLD", "GUIDED"}),
     position_modes=frozenset({"AUTO", "GUIDED", "LOITER", "RTL", "CIRCLE", "POSHOLD", "BRAKE", "SMART_RTL"}),
-    refused_result=MAV_RESULT_FAILED,
+    refused_result=MavResult.FAILED,
     params={
         "SYSID_THISMAV": Param(1, _I),
         "SYSID_MYGCS": Param(255, _I),
@@ -161,7 +144,7 @@ ARDUPILOT = Personality(
 
 PX4 = Personality(
     name="px4",
-    autopilot=MAV_AUTOPILOT_PX4,
+    autopilot=MavAutopilot.PX4,
     modes=(
         "MANUAL",
         "ALTCTL",
@@ -187,7 +170,7 @@ PX4 = Personality(
     position_modes=frozenset(
         {"POSCTL", "OFFBOARD", "AUTO.TAKEOFF", "AUTO.LOITER", "AUTO.MISSION", "AUTO.RTL", "AUTO.LAND"}
     ),
-    refused_result=MAV_RESULT_TEMPORARILY_REJECTED,
+    refused_result=MavResult.TEMPORARILY_REJECTED,
     params={
         "MAV_SYS_ID": Param(1, _I),
         "COM_OF_LOSS_T": Param(PX4_COM_OF_LOSS_T_S),

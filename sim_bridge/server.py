@@ -40,7 +40,6 @@ from sim_bridge.world import World
 log = logging.getLogger("sim_bridge")
 MAX_CATCHUP_TICKS = 25
 MAX_LOGGED_ERRORS = 10
-SET_MODE_MSG_ID = 11
 
 
 @dataclass

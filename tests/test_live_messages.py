@@ -8,8 +8,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from companion.live import messages
 from companion.live.autopilots import ARDUPILOT, PX4, Mode, for_heartbeat
 from companion.live.codec import encode
-from companion.live.enums import DataStream, MsgId
 from formation.autopilot_modes import px4_custom_mode
+from formation.mavlink_enums import DataStream, MsgId
 
 
 def _roundtrip(out):

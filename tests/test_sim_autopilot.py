@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
+from formation.mavlink_enums import MavResult
 from formation.vehicle_model import VehicleLimits
 from sim_bridge import failsafes
 from sim_bridge.autopilot import Vehicle
-from sim_bridge.personality import ARDUPILOT, MAV_RESULT_FAILED, MAV_RESULT_TEMPORARILY_REJECTED, PX4
-from sim_bridge.personality import MAV_RESULT_ACCEPTED as OK
+from sim_bridge.personality import ARDUPILOT, PX4
 from sim_bridge.setpoints import Target
 from sim_bridge.world import World
 
@@ -50,25 +50,25 @@ def velocity(vn: float, ve: float, vu: float = 0.0) -> Target:
 
 def test_ardupilot_arming_rules():
     r = Rig(ARDUPILOT)
-    assert r.v.arm(r.t) == MAV_RESULT_FAILED and "PreArm: Need Position Estimate" in r.texts()
+    assert r.v.arm(r.t) == MavResult.FAILED and "PreArm: Need Position Estimate" in r.texts()
     r.run(1.0)
-    assert r.v.set_mode("LAND", r.t) == OK
-    assert r.v.arm(r.t) == MAV_RESULT_FAILED and "Arm: Mode not armable" in r.texts()
-    assert r.v.set_mode("GUIDED", r.t) == OK and r.v.arm(r.t) == OK and r.v.armed
+    assert r.v.set_mode("LAND", r.t) == MavResult.ACCEPTED
+    assert r.v.arm(r.t) == MavResult.FAILED and "Arm: Mode not armable" in r.texts()
+    assert r.v.set_mode("GUIDED", r.t) == MavResult.ACCEPTED and r.v.arm(r.t) == MavResult.ACCEPTED and r.v.armed
     assert (r.v.home_enu_m == 0).all() and r.v.home_version == 1
 
 
 def test_ardupilot_takeoff_only_armed_in_guided():
     r = Rig(ARDUPILOT, ready_at_s=0.0)
-    assert r.v.takeoff(5.0, r.t) == MAV_RESULT_FAILED  # disarmed
+    assert r.v.takeoff(5.0, r.t) == MavResult.FAILED  # disarmed
     r.v.arm(r.t)
-    assert r.v.takeoff(5.0, r.t) == MAV_RESULT_FAILED  # STABILIZE
+    assert r.v.takeoff(5.0, r.t) == MavResult.FAILED  # STABILIZE
     r.v.set_mode("GUIDED", r.t)
-    assert r.v.takeoff(5.0, r.t) == OK
+    assert r.v.takeoff(5.0, r.t) == MavResult.ACCEPTED
     r.run(10, until=lambda: r.z > 4.95)
     assert r.z == pytest.approx(5.0, abs=0.06) and r.t == pytest.approx(5 / 2.5 + 1.5, abs=1.5)
-    assert r.v.takeoff(8.0, r.t) == MAV_RESULT_FAILED  # already flying
-    assert r.v.disarm(r.t) == MAV_RESULT_FAILED  # not in flight without force
+    assert r.v.takeoff(8.0, r.t) == MavResult.FAILED  # already flying
+    assert r.v.disarm(r.t) == MavResult.FAILED  # not in flight without force
 
 
 def test_guid_timeout_stops_velocity_but_keeps_position_targets():
@@ -105,7 +105,7 @@ def test_disarm_delay_and_force_disarm_in_flight():
     assert not r.v.armed
     r.v.arm(r.t), r.v.takeoff(5.0, r.t)
     r.run(10, until=lambda: r.z > 4.95)
-    assert r.v.disarm(r.t, force=True) == OK
+    assert r.v.disarm(r.t, force=True) == MavResult.ACCEPTED
     r.run(10, until=lambda: r.z == 0.0)
     assert r.z == 0.0 and not r.world.flying[0]
 
@@ -129,7 +129,7 @@ def test_land_disarms_on_touchdown():
     r = Rig(ARDUPILOT, ready_at_s=0.0)
     r.v.set_mode("GUIDED", r.t), r.v.arm(r.t), r.v.takeoff(12.0, r.t)
     r.run(20, until=lambda: r.z > 11.95)
-    assert r.v.set_mode("LAND", r.t) == OK
+    assert r.v.set_mode("LAND", r.t) == MavResult.ACCEPTED
     start = r.t
     r.run(60, until=lambda: not r.v.armed)
     assert not r.v.armed and r.z == 0.0
@@ -138,13 +138,13 @@ def test_land_disarms_on_touchdown():
 
 def test_px4_takeoff_offboard_and_loss():
     r = Rig(PX4, ready_at_s=0.0)
-    assert r.v.mode == "AUTO.LOITER" and r.v.arm(r.t) == OK
-    assert r.v.takeoff(math.nan, r.t) == OK and r.v.mode == "AUTO.TAKEOFF"
+    assert r.v.mode == "AUTO.LOITER" and r.v.arm(r.t) == MavResult.ACCEPTED
+    assert r.v.takeoff(math.nan, r.t) == MavResult.ACCEPTED and r.v.mode == "AUTO.TAKEOFF"
     r.run(10, until=lambda: r.v.mode == "AUTO.LOITER")
     assert r.z == pytest.approx(2.5, abs=0.16)
-    assert r.v.set_mode("OFFBOARD", r.t) == MAV_RESULT_TEMPORARILY_REJECTED
+    assert r.v.set_mode("OFFBOARD", r.t) == MavResult.TEMPORARILY_REJECTED
     assert not r.v.setpoint(velocity(1.0, 0.0), r.t)  # remembered, not flown outside OFFBOARD
-    assert r.v.set_mode("OFFBOARD", r.t) == OK
+    assert r.v.set_mode("OFFBOARD", r.t) == MavResult.ACCEPTED
     for _ in range(50):
         r.v.setpoint(velocity(1.0, 0.0), r.t)
         r.run(DT)
@@ -204,12 +204,12 @@ def test_wind_pushes_a_hovering_vehicle_downwind_but_the_hold_holds():
 
 def test_only_position_modes_wait_for_a_position():
     r = Rig(ARDUPILOT, ready_at_s=5.0)
-    assert r.v.set_mode("ALT_HOLD", r.t) == OK and r.v.set_mode("STABILIZE", r.t) == OK
-    assert r.v.set_mode("LOITER", r.t) == MAV_RESULT_FAILED and r.v.set_mode("GUIDED", r.t) == MAV_RESULT_FAILED
-    assert r.v.set_mode("LAND", r.t) == OK
+    assert r.v.set_mode("ALT_HOLD", r.t) == MavResult.ACCEPTED and r.v.set_mode("STABILIZE", r.t) == MavResult.ACCEPTED
+    assert r.v.set_mode("LOITER", r.t) == MavResult.FAILED and r.v.set_mode("GUIDED", r.t) == MavResult.FAILED
+    assert r.v.set_mode("LAND", r.t) == MavResult.ACCEPTED
     p = Rig(PX4, ready_at_s=5.0)
-    assert p.v.set_mode("AUTO.RTL", p.t) == MAV_RESULT_TEMPORARILY_REJECTED
-    assert p.v.set_mode("MANUAL", p.t) == MAV_RESULT_TEMPORARILY_REJECTED  # no RC in the simulator
+    assert p.v.set_mode("AUTO.RTL", p.t) == MavResult.TEMPORARILY_REJECTED
+    assert p.v.set_mode("MANUAL", p.t) == MavResult.TEMPORARILY_REJECTED  # no RC in the simulator
 
 
 def test_landing_by_setpoints_is_detected_and_disarm_delay_follows():

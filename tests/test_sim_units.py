@@ -8,6 +8,7 @@ from collections import Counter
 import numpy as np
 import pytest
 
+from formation.mavlink_enums import MavParamType
 from formation.mission import Obstacle, Origin
 from formation.vehicle_model import VehicleLimits
 from sim_bridge import messages as m
@@ -23,7 +24,7 @@ from sim_bridge.faults import (
     parse_outage,
 )
 from sim_bridge.geo import LocalFrame
-from sim_bridge.personality import ARDUPILOT, MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, PX4
+from sim_bridge.personality import ARDUPILOT, PX4
 from sim_bridge.setpoints import Refused, Target, global_int_target, local_ned_target
 from sim_bridge.world import World
 
@@ -94,7 +95,7 @@ def test_messages_encode_and_parse_round_trip():
         m.statustext(4, "hello"),
         m.global_position_int(1, 47.0, 8.0, 488.0, 0.0, (0, 0, 0), 0.0),
         m.autopilot_version(ARDUPILOT, 7),
-        m.param_value("GUID_TIMEOUT", 3.0, MAV_PARAM_TYPE_REAL32, 9, 2),
+        m.param_value("GUID_TIMEOUT", 3.0, MavParamType.REAL32, 9, 2),
     ]
     datagrams = [encode(codec, msg) for msg in msgs]
     decoded = [parse_datagram(parser, d, counters)[0] for d in datagrams]
@@ -188,10 +189,10 @@ def test_unknown_modes_decode_to_none():
 
 
 def test_px4_int_params_travel_bytewise_ardupilot_cast():
-    wire = PX4.param_to_wire(255, MAV_PARAM_TYPE_INT32)
-    assert wire != 255.0 and PX4.param_from_wire(wire, MAV_PARAM_TYPE_INT32) == 255
-    assert ARDUPILOT.param_to_wire(255, MAV_PARAM_TYPE_INT32) == 255.0
-    assert PX4.param_to_wire(1.5, MAV_PARAM_TYPE_REAL32) == 1.5
+    wire = PX4.param_to_wire(255, MavParamType.INT32)
+    assert wire != 255.0 and PX4.param_from_wire(wire, MavParamType.INT32) == 255
+    assert ARDUPILOT.param_to_wire(255, MavParamType.INT32) == 255.0
+    assert PX4.param_to_wire(1.5, MavParamType.REAL32) == 1.5
 
 
 # ---------------------------------------------------------------- setpoints

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from formation.mavlink_enums import LandedState
 from sim_bridge import messages as m
 from sim_bridge.faults import LinkFaults
 from sim_bridge.link import DECODER, ENCODERS, Link, encode, encoder
@@ -47,7 +48,7 @@ def _outgoing() -> list[m.Msg]:
         m.attitude(1, 0.1, -0.2, 7.0, 0.3),
         m.attitude(2, NAN, NAN, 0.0, NAN),
         m.vfr_hud(4.0, -0.5, 490.0, -1.0, True),
-        m.extended_sys_state(m.MAV_LANDED_STATE_IN_AIR),
+        m.extended_sys_state(LandedState.IN_AIR),
         m.ekf_status_report(True),
         m.command_ack(400, 4, 255, 190),
         m.timesync_reply(2**63 - 1, -(2**63)),

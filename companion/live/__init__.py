@@ -3,7 +3,7 @@
 Module map: ``codec`` (the only pymavlink importer: links, encode/decode, signing, tlog;
 whole frames in and out with structs by formation.mavframe, from pymavlink's layouts),
 ``transport`` (the links' own UDP, TCP and serial byte transports),
-``messages`` (outgoing messages as plain data), ``enums`` (MAVLink constants),
+``messages`` (outgoing messages as plain data; the MAVLink constants are formation.mavlink_enums),
 ``router`` (dispatch by identity, (network, sysid), to the source each vehicle is bound to),
 ``vehicle_state`` (per-vehicle telemetry),
 ``clock`` (mission time from the vehicles' own timestamps), ``autopilots`` (ArduPilot /

@@ -11,7 +11,6 @@ from dataclasses import dataclass
 from enum import Enum
 
 from companion.live import messages
-from companion.live.enums import MavAutopilot
 from companion.live.messages import Outgoing
 from formation.autopilot_modes import (
     ARDUCOPTER_GUID_TIMEOUT_S,
@@ -20,6 +19,7 @@ from formation.autopilot_modes import (
     PX4_MODES,
     px4_main_sub,
 )
+from formation.mavlink_enums import MavAutopilot
 
 
 class Mode(Enum):

@@ -15,11 +15,11 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
-from companion.live.enums import MavCmd, MavResult
 from companion.live.errors import CommandError
 from companion.live.events import short_list
 from companion.live.messages import Outgoing
 from companion.live.vehicle_state import VehicleState
+from formation.mavlink_enums import MavCmd, MavResult
 
 DEFAULT_TIMEOUT_S = 1.0
 DEFAULT_RETRIES = 3

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from companion.live.enums import DataStream, MavAutopilot, MavCmd, MavFrame, MavModeFlag, MavState, MavType
+from formation.mavlink_enums import DataStream, MavAutopilot, MavCmd, MavFrame, MavModeFlag, MavState, MavType
 
 # type_mask bits of SET_POSITION_TARGET_LOCAL_NED (POSITION_TARGET_TYPEMASK)
 IGNORE_POSITION = 0x0007

@@ -16,11 +16,11 @@ from dataclasses import dataclass
 
 from companion.live import messages
 from companion.live.autopilots import Autopilot, Mode, for_heartbeat
-from companion.live.enums import DataStream, LandedState, MavAutopilot, MsgId
 from companion.live.errors import CommandError, HeartbeatTimeout, NotReadyError
 from companion.live.events import LISTED, short_list
 from companion.live.runtime import Runtime, check_unexpected
 from companion.live.vehicle_state import VehicleState
+from formation.mavlink_enums import DataStream, LandedState, MavAutopilot, MsgId
 
 # message -> interval (s); GLOBAL_POSITION_INT's comes from the control period. Status at 1 Hz,
 # as the heartbeat: readiness and the landed state need no more, and a fleet's links carry positions first

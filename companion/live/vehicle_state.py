@@ -23,7 +23,8 @@ import numpy as np
 
 from companion.live import plausibility
 from companion.live.clock import Stamp
-from companion.live.enums import (
+from formation.frames import displacement_enu_m, enu_to_ned, geodetic_to_enu
+from formation.mavlink_enums import (
     EKF_CONST_POS_MODE,
     EKF_POS_HORIZ_ABS,
     SENSOR_PREARM_CHECK,
@@ -31,7 +32,6 @@ from companion.live.enums import (
     MavModeFlag,
     MavResult,
 )
-from formation.frames import displacement_enu_m, enu_to_ned, geodetic_to_enu
 from formation.mission import Origin
 from formation.vehicle_model import VehicleLimits
 

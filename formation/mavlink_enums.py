@@ -1,4 +1,9 @@
-"""IntEnum copies of the MAVLink constants the live mode uses (common.xml values)."""
+"""IntEnum copies of the MAVLink constants (common.xml values) the companion and the simulator use.
+
+The one home of these numbers: the companion (companion/live) speaks them, the simulator
+(sim_bridge) answers in them. Plain integers, so neither side needs pymavlink outside its
+one codec module (companion/live/codec.py, sim_bridge/link.py).
+"""
 
 from __future__ import annotations
 
@@ -6,11 +11,18 @@ from enum import IntEnum
 
 
 class MavCmd(IntEnum):
+    NAV_RETURN_TO_LAUNCH = 20
     NAV_LAND = 21
     NAV_TAKEOFF = 22
     DO_SET_MODE = 176
+    DO_SET_HOME = 179
+    DO_REPOSITION = 192
     COMPONENT_ARM_DISARM = 400
+    GET_HOME_POSITION = 410
+    GET_MESSAGE_INTERVAL = 510
     SET_MESSAGE_INTERVAL = 511
+    REQUEST_MESSAGE = 512
+    REQUEST_AUTOPILOT_CAPABILITIES = 520
 
 
 class MavResult(IntEnum):
@@ -30,16 +42,28 @@ class MavAutopilot(IntEnum):
 
 
 class MavType(IntEnum):
+    QUADROTOR = 2
     GCS = 6
 
 
 class MavState(IntEnum):
+    STANDBY = 3
     ACTIVE = 4
+    CRITICAL = 5
 
 
 class MavModeFlag(IntEnum):
     CUSTOM_MODE_ENABLED = 1
+    AUTO_ENABLED = 4
+    GUIDED_ENABLED = 8
+    STABILIZE_ENABLED = 16
+    MANUAL_INPUT_ENABLED = 64
     SAFETY_ARMED = 128
+
+
+class MavParamType(IntEnum):
+    INT32 = 6
+    REAL32 = 9
 
 
 class MavFrame(IntEnum):
@@ -57,6 +81,7 @@ class LandedState(IntEnum):
 class MsgId(IntEnum):
     HEARTBEAT = 0
     SYS_STATUS = 1
+    SET_MODE = 11
     GPS_RAW_INT = 24
     ATTITUDE = 30
     LOCAL_POSITION_NED = 32
