@@ -124,14 +124,39 @@ class Sim:
         return json.loads(self.report_path.read_text())
 
 
+def _companion_argv(mission: Path, out: Path, *args: str) -> list[str]:
+    return [sys.executable, "-m", "companion", "--mission", str(mission), "--out", str(out), "--no-status", *args]
+
+
 def companion(mission: Path, out: Path, *args: str, timeout_s: float = 120) -> subprocess.CompletedProcess:
+    """Run the companion to its end."""
     return subprocess.run(
-        [sys.executable, "-m", "companion", "--mission", str(mission), "--out", str(out), "--no-status", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout_s,
-        cwd=REPO,
+        _companion_argv(mission, out, *args), capture_output=True, text=True, timeout=timeout_s, cwd=REPO
     )
+
+
+def start_companion(mission: Path, out: Path, *args: str, **popen) -> subprocess.Popen:
+    """Start the companion (no figures) to watch and signal it while it flies; text pipes."""
+    return subprocess.Popen(
+        _companion_argv(mission, out, "--no-figures", *args),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=REPO,
+        **popen,
+    )
+
+
+def wait_flying(out: Path, proc, t_s: float = 3.0, timeout_s: float = 30.0) -> None:
+    """Until the companion's formation phase has begun and ``t_s`` of it is in trajectory.csv
+    (written while flying): events, not sleeps."""
+    wait_for(lambda: "formation flight" in events_text(out), timeout_s, "formation phase", proc)
+    wait_for(lambda: trajectory_time_s(out) >= t_s, timeout_s, f"{t_s:g} s of formation flight", proc)
+
+
+def end_states(report: dict) -> dict[str, tuple[str, bool, bool]]:
+    """Each vehicle's (mode, armed, flying) at the end of the simulator's run."""
+    return {n: (v["mode"], v["armed"], v["flying"]) for n, v in report["per_vehicle"].items()}
 
 
 def summary(out: Path) -> dict:

@@ -5,8 +5,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -15,15 +13,15 @@ from companion.rundir import read_trajectory
 from formation.mission import load_mission
 from live_procs import (
     MISSIONS,
-    REPO,
     Sim,
     companion,
-    events_text,
+    end_states,
     hold_bounds,
     separation_margin_m,
     small_mission,
+    start_companion,
     summary,
-    trajectory_time_s,
+    wait_flying,
     wait_for,
 )
 
@@ -62,30 +60,7 @@ def test_newcomers_command_flies_the_shipped_static_mission(tmp_path):
 
 def _companion_in_own_group(mission, out, *args):
     """The companion as a terminal would run it: the leader of its own process group."""
-    return subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "companion",
-            "--mission",
-            str(mission),
-            "--out",
-            str(out),
-            "--no-status",
-            "--no-figures",
-            *args,
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=REPO,
-        start_new_session=True,
-    )
-
-
-def _flying(out, proc, t_s=3.0):
-    wait_for(lambda: "formation flight" in events_text(out), 60, "formation phase", proc)
-    wait_for(lambda: trajectory_time_s(out) >= t_s, 60, f"{t_s:g} s of formation flight", proc)
+    return start_companion(mission, out, *args, start_new_session=True)
 
 
 def test_ctrl_c_at_the_terminal_brakes_the_bundled_simulators_vehicles(tmp_path):
@@ -94,7 +69,7 @@ def test_ctrl_c_at_the_terminal_brakes_the_bundled_simulators_vehicles(tmp_path)
     out = tmp_path / "run"
     proc = _companion_in_own_group(MISSIONS / "static.yaml", out, "--sim-speedup", "5")
     try:
-        _flying(out, proc)
+        wait_flying(out, proc, timeout_s=60)
         os.killpg(proc.pid, signal.SIGINT)
         _, err = proc.communicate(timeout=60)
     finally:
@@ -102,7 +77,7 @@ def test_ctrl_c_at_the_terminal_brakes_the_bundled_simulators_vehicles(tmp_path)
             os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 130, err[-2000:]
     report = json.loads((out / "sim_report.json").read_text())
-    modes = {n: (v["mode"], v["armed"], v["flying"]) for n, v in report["per_vehicle"].items()}
+    modes = end_states(report)
     assert all(m == ("BRAKE", True, True) for m in modes.values()), modes
     assert summary(out)["sim_collisions"] == 0
 
@@ -115,7 +90,7 @@ def test_a_killed_companion_leaves_readable_partial_logs_and_no_simulator(tmp_pa
     out = tmp_path / "run"
     proc = _companion_in_own_group(MISSIONS / "static.yaml", out, "--sim-speedup", "5")
     try:
-        _flying(out, proc, 4.0)
+        wait_flying(out, proc, 4.0, timeout_s=60)
         proc.kill()
         proc.wait(timeout=10)
         wait_for(lambda: (out / "sim_report.json").exists(), 20, "simulator report after the kill")

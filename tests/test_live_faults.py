@@ -5,8 +5,6 @@ The simulator's own report is the judge of what the vehicles did."""
 from __future__ import annotations
 
 import signal
-import subprocess
-import sys
 import time
 
 import pytest
@@ -15,23 +13,20 @@ from pymavlink import mavutil
 from formation.mission import load_mission
 from live_procs import (
     MISSIONS,
-    REPO,
     Sim,
     companion,
+    end_states,
     events_text,
     free_udp_port,
     hold_bounds,
     small_mission,
+    start_companion,
     summary,
-    trajectory_time_s,
+    wait_flying,
     wait_for,
 )
 
 pytestmark = pytest.mark.integration
-
-
-def _modes(report):
-    return {n: (v["mode"], v["armed"], v["flying"]) for n, v in report["per_vehicle"].items()}
 
 
 def test_vehicle_that_will_not_arm(tmp_path):
@@ -43,7 +38,7 @@ def test_vehicle_that_will_not_arm(tmp_path):
         report = sim.stop()
     assert proc.returncode == 3
     assert "companion: error: vehicle left refused (FAILED) arm: PreArm: Throttle not neutral (injected)" in proc.stderr
-    modes = _modes(report)
+    modes = end_states(report)
     assert modes["left"][1] is False
     for name in ("lead", "right"):  # armed at once and took off: now braked in the air
         assert modes[name] == ("BRAKE", True, True), modes
@@ -60,7 +55,7 @@ def test_denied_mode_change(tmp_path):
         report = sim.stop()
     assert proc.returncode == 3
     assert "vehicle right refused (DENIED) mode OFFBOARD: Flight mode change failed (injected: OFFBOARD)" in proc.stderr
-    modes = _modes(report)
+    modes = end_states(report)
     assert all(m == ("AUTO.LOITER", True, True) for m in modes.values()), modes  # every one holding in the air
 
 
@@ -81,7 +76,7 @@ def test_vehicle_that_never_sends_a_heartbeat(tmp_path):
         report = sim.stop()
     assert proc.returncode == 3
     assert f"no heartbeat from right (sysid 3) on udpout:127.0.0.1:{port} within 3 s" in proc.stderr
-    modes = _modes(report)
+    modes = end_states(report)
     assert modes["lead"] == ("BRAKE", True, True) and modes["left"] == ("BRAKE", True, True), modes
     assert "safe stop" in (tmp_path / "run" / "events.log").read_text()
 
@@ -137,27 +132,9 @@ def test_signal_mid_flight_stops_every_vehicle_and_leaves_a_readable_tlog(sig, a
     path.write_text((MISSIONS / "static.yaml").read_text().replace("abort: brake", f"abort: {abort}"))
     sim = Sim(path, tmp_path / "r.json")
     out = tmp_path / "run"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "companion",
-            "--mission",
-            str(path),
-            "--out",
-            str(out),
-            "--no-status",
-            "--no-figures",
-            *sim.connects(),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=REPO,
-    )
-    try:  # events, not sleeps: the formation phase, then 3 s of it in trajectory.csv (written while flying)
-        wait_for(lambda: "formation flight" in events_text(out), 30, "formation phase", proc)
-        wait_for(lambda: trajectory_time_s(out) >= 3.0, 30, "3 s of formation flight", proc)
+    proc = start_companion(path, out, *sim.connects())
+    try:
+        wait_flying(out, proc)
         proc.send_signal(sig)
         _, err = proc.communicate(timeout=30)
     finally:
@@ -165,7 +142,7 @@ def test_signal_mid_flight_stops_every_vehicle_and_leaves_a_readable_tlog(sig, a
             proc.kill()
         report = sim.stop()
     assert proc.returncode == code, err
-    modes = _modes(report)
+    modes = end_states(report)
     assert all(m[0] == mode and m[1] for m in modes.values()), modes
     s = summary(out)
     assert s["end_reason"] == "aborted" and s["exit_code"] == code
@@ -198,7 +175,7 @@ def test_telemetry_outage_policy(window, released, tmp_path):
         assert "companion: error: vehicles lost or released: left (no telemetry for" in proc.stderr
         assert list(s["released"]) == ["left"] and "left: released from the formation: no telemetry" in events
         assert s["released"]["left"]["why"].startswith("no telemetry for") and s["end_reason"] in ("hold", "duration")
-        modes = _modes(report)  # BRAKE got through (a retry, or the repeat once it is heard again)
+        modes = end_states(report)  # BRAKE got through (a retry, or the repeat once it is heard again)
         assert modes["left"][0] == "BRAKE"
         assert s["released"]["left"]["end_mode"] == "BRAKE" and s["released"]["left"]["end_armed"]  # as we saw it
         if s["end_reason"] == "hold":  # held at the goal: the others were told to hold (end: hold)
@@ -217,24 +194,7 @@ def test_ctrl_c_while_waiting_for_readiness_exits_130_with_every_vehicle_disarme
     path = small_mission(tmp_path / "m.yaml")
     sim = Sim(path, tmp_path / "r.json", "--ready-after-s", "100000")
     out = tmp_path / "run"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "companion",
-            "--mission",
-            str(path),
-            "--out",
-            str(out),
-            "--no-status",
-            "--no-figures",
-            *sim.connects(),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=REPO,
-    )
+    proc = start_companion(path, out, *sim.connects())
     try:
         wait_for(lambda: "[preflight] waiting for lead" in events_text(out), 30, "the readiness wait", proc)
         t_signal = time.monotonic()

@@ -14,7 +14,17 @@ import pytest
 from pymavlink import mavutil
 
 from formation.signing import key_id, load_key
-from live_procs import REPO, Sim, companion, events_text, free_udp_port, small_mission, summary, wait_for
+from live_procs import (
+    REPO,
+    Sim,
+    companion,
+    events_text,
+    free_udp_port,
+    small_mission,
+    start_companion,
+    summary,
+    wait_for,
+)
 
 pytestmark = pytest.mark.integration
 
@@ -111,52 +121,26 @@ def test_an_unsigned_companion_gets_nothing_from_vehicles_that_require_signing(t
     assert all(not v["failed"] for v in report["per_vehicle"].values())
 
 
+def _signing_setup(mission, sim, key, timeout_s):
+    """``companion signing setup`` with ``key`` on every vehicle of ``sim``."""
+    argv = ["signing", "setup", "--mission", str(mission), *sim.connects(), "--signing-key", str(key)]
+    return subprocess.run(
+        [sys.executable, "-m", "companion", *argv, "--timeout", f"{timeout_s:g}"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=REPO,
+    )
+
+
 def test_signing_setup_puts_the_key_on_every_vehicle(tmp_path, key_file):
     path = small_mission(tmp_path / "m.yaml", start="airborne")
     sim = Sim(path, tmp_path / "r.json")
     try:
-        proc = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "companion",
-                "signing",
-                "setup",
-                "--mission",
-                str(path),
-                *sim.connects(),
-                "--signing-key",
-                str(key_file),
-                "--timeout",
-                "20",
-            ],
-            capture_output=True,
-            text=True,
-            timeout=60,
-            cwd=REPO,
-        )
+        proc = _signing_setup(path, sim, key_file, timeout_s=20)
         assert proc.returncode == 0, proc.stderr
         assert proc.stderr.count("signs with the new key") == 3 and "correct horse" not in proc.stderr
-        again = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "companion",
-                "signing",
-                "setup",
-                "--mission",
-                str(path),
-                *sim.connects(),
-                "--signing-key",
-                str(tmp_path / "m.yaml"),
-                "--timeout",
-                "3",
-            ],
-            capture_output=True,
-            text=True,
-            timeout=60,
-            cwd=REPO,
-        )
+        again = _signing_setup(path, sim, tmp_path / "m.yaml", timeout_s=3)
     finally:
         report = sim.stop()
     assert set(report["signing"].values()) == {key_id(load_key(key_file))}
@@ -196,26 +180,13 @@ def test_a_ground_station_alongside_sees_the_fleet_and_takes_over_only_when_allo
     gcs_port = free_udp_port()
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=250, source_component=190)
     out = tmp_path / "run"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "companion",
-            "--mission",
-            str(path),
-            "--out",
-            str(out),
-            "--no-status",
-            "--no-figures",
-            *sim.connects(),
-            "--forward",
-            f"udpout:127.0.0.1:{gcs_port}",
-            *(["--forward-commands"] if commands else []),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=REPO,
+    proc = start_companion(
+        path,
+        out,
+        *sim.connects(),
+        "--forward",
+        f"udpout:127.0.0.1:{gcs_port}",
+        *(["--forward-commands"] if commands else []),
     )
     try:
         heartbeats, positions = set(), set()
