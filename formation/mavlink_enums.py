@@ -67,7 +67,16 @@ class MavParamType(IntEnum):
 
 
 class MavFrame(IntEnum):
+    GLOBAL = 0
     LOCAL_NED = 1
+    GLOBAL_RELATIVE_ALT = 3
+    GLOBAL_INT = 5
+    GLOBAL_RELATIVE_ALT_INT = 6
+    LOCAL_OFFSET_NED = 7
+    BODY_NED = 8
+    BODY_OFFSET_NED = 9
+    GLOBAL_TERRAIN_ALT = 10
+    GLOBAL_TERRAIN_ALT_INT = 11
 
 
 class LandedState(IntEnum):
@@ -81,12 +90,14 @@ class LandedState(IntEnum):
 class MsgId(IntEnum):
     HEARTBEAT = 0
     SYS_STATUS = 1
+    SYSTEM_TIME = 2
     SET_MODE = 11
     GPS_RAW_INT = 24
     ATTITUDE = 30
     LOCAL_POSITION_NED = 32
     GLOBAL_POSITION_INT = 33
     VFR_HUD = 74
+    AUTOPILOT_VERSION = 148
     EKF_STATUS_REPORT = 193
     HOME_POSITION = 242
     EXTENDED_SYS_STATE = 245
@@ -95,11 +106,21 @@ class MsgId(IntEnum):
 class DataStream(IntEnum):
     """MAV_DATA_STREAM ids of the deprecated REQUEST_DATA_STREAM (old ArduPilot)."""
 
+    ALL = 0
     EXTENDED_STATUS = 2
     POSITION = 6
+    EXTRA1 = 10
+    EXTRA2 = 11
     EXTRA3 = 12
 
 
+# type_mask bits of SET_POSITION_TARGET_* (POSITION_TARGET_TYPEMASK), by field group: set = ignored
+IGNORE_POSITION = 0x0007
+IGNORE_VELOCITY = 0x0038
+IGNORE_ACCEL = 0x01C0
+FORCE_SET = 0x0200  # the acceleration is a force
+IGNORE_YAW = 0x0400
+IGNORE_YAW_RATE = 0x0800
 # SYS_STATUS onboard_control_sensors_* bit of "pre-arm checks passed" (MAV_SYS_STATUS_PREARM_CHECK)
 SENSOR_PREARM_CHECK = 0x10000000
 # EKF_STATUS_REPORT flags: absolute horizontal position good, constant position mode

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
-from formation.mavlink_enums import MavCmd, MavResult
+from formation.mavlink_enums import MavCmd, MavResult, MsgId
 from sim_bridge import messages as m
 from sim_bridge import streams as s
 from sim_bridge.autopilot import FORCE_MAGIC, Vehicle
@@ -77,8 +77,8 @@ def handle_command(
         return MavResult.ACCEPTED
     if command in (MavCmd.REQUEST_MESSAGE, MavCmd.REQUEST_AUTOPILOT_CAPABILITIES, MavCmd.GET_HOME_POSITION):
         msg_id = {
-            MavCmd.REQUEST_AUTOPILOT_CAPABILITIES: s.AUTOPILOT_VERSION,
-            MavCmd.GET_HOME_POSITION: s.HOME_POSITION,
+            MavCmd.REQUEST_AUTOPILOT_CAPABILITIES: MsgId.AUTOPILOT_VERSION,
+            MavCmd.GET_HOME_POSITION: MsgId.HOME_POSITION,
         }.get(command, _int(p[0]))
         return _request(ctx, v, msg_id, t_s, reply)
     if command == MavCmd.DO_SET_HOME:
@@ -139,7 +139,7 @@ def _set_interval(ctx: CommandContext, slot: int, msg_id: int, interval_us: floa
 def _request(ctx: CommandContext, v: Vehicle, msg_id: int, t_s: float, reply: Reply) -> int:
     msg = ctx.build_one(v, msg_id, t_s)
     if msg is None:
-        return MavResult.FAILED if msg_id == s.HOME_POSITION else MavResult.DENIED
+        return MavResult.FAILED if msg_id == MsgId.HOME_POSITION else MavResult.DENIED
     reply(msg)
     return MavResult.ACCEPTED
 

@@ -16,7 +16,7 @@ from sim_bridge import messages as m
 from sim_bridge import streams as s
 from sim_bridge.autopilot import SEV_CRITICAL, Vehicle
 from sim_bridge.link import Peer
-from sim_bridge.setpoints import Refused, global_int_target, local_ned_target
+from sim_bridge.setpoints import GLOBAL_FRAMES, RELATIVE_FRAMES, Refused, global_int_target, local_ned_target
 
 
 class MessageHandlers:
@@ -28,9 +28,9 @@ class MessageHandlers:
     def on_command(self, v: Vehicle, msg, peer: Peer, t: float) -> None:
         relative = False
         if msg.get_type() == "COMMAND_INT":
-            scale = 1e-7 if msg.frame in (0, 3, 5, 6, 10, 11) else 1.0
+            scale = 1e-7 if msg.frame in GLOBAL_FRAMES else 1.0
             p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.x * scale, msg.y * scale, msg.z]
-            relative = msg.frame in (3, 6)
+            relative = msg.frame in RELATIVE_FRAMES
         else:
             p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
         reply = lambda out: self.send(v, out, peer)  # noqa: E731

@@ -12,7 +12,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from formation.mavlink_enums import SENSOR_PREARM_CHECK, MavState, MavType
+from formation.mavlink_enums import EKF_CONST_POS_MODE, EKF_POS_HORIZ_ABS, SENSOR_PREARM_CHECK, MavState, MavType
 from sim_bridge.personality import Personality
 
 # SYS_STATUS sensor bits
@@ -246,8 +246,11 @@ def extended_sys_state(landed_state: int) -> Msg:
 
 
 def ekf_status_report(ready: bool) -> Msg:
-    """ArduPilot's EKF_STATUS_REPORT: 0x10 absolute horizontal position once ready, 0x80 constant position before."""
-    flags = (0x1 | 0x2 | 0x4 | 0x8 | 0x10 | 0x20 | 0x100 | 0x200) if ready else (0x1 | 0x2 | 0x4 | 0x80)
+    """ArduPilot's EKF_STATUS_REPORT: absolute horizontal position once ready, constant position before."""
+    attitude_velocity = 0x1 | 0x2 | 0x4  # attitude, horizontal and vertical velocity
+    # horizontal position relative and absolute, vertical absolute, predicted horizontal relative and absolute
+    position = 0x8 | EKF_POS_HORIZ_ABS | 0x20 | 0x100 | 0x200
+    flags = attitude_velocity | (position if ready else EKF_CONST_POS_MODE)
     return Msg(
         "EKF_STATUS_REPORT",
         {

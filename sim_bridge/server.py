@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from formation.frames import geodetic_to_enu
+from formation.mavlink_enums import MsgId
 from sim_bridge import commands as c
 from sim_bridge import failsafes
 from sim_bridge import messages as m
@@ -323,9 +324,9 @@ class Simulator(MessageHandlers):
     # ------------------------------------------------------------------ helpers
     def build_one(self, v: Vehicle, msg_id: int, t: float) -> m.Msg | None:
         """One message on request (REQUEST_MESSAGE); None if this vehicle cannot send it now."""
-        if msg_id == s.HOME_POSITION:
+        if msg_id == MsgId.HOME_POSITION:
             return self.telemetry.home_position(v, t)
-        if msg_id == s.AUTOPILOT_VERSION:
+        if msg_id == MsgId.AUTOPILOT_VERSION:
             return m.autopilot_version(v.p, v.sysid)
         if msg_id not in s.STREAMABLE:
             return None

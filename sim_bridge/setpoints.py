@@ -17,13 +17,23 @@ from dataclasses import dataclass
 import numpy as np
 
 from formation.frames import ned_to_enu
+from formation.mavlink_enums import (
+    FORCE_SET,
+    IGNORE_ACCEL,
+    IGNORE_POSITION,
+    IGNORE_VELOCITY,
+    IGNORE_YAW,
+    IGNORE_YAW_RATE,
+    MavFrame,
+)
 from sim_bridge.geo import LocalFrame
 
-FRAME_GLOBAL, FRAME_LOCAL_NED, FRAME_GLOBAL_REL, FRAME_GLOBAL_INT, FRAME_GLOBAL_REL_INT = 0, 1, 3, 5, 6
-FRAME_LOCAL_OFFSET_NED, FRAME_BODY_NED, FRAME_BODY_OFFSET_NED = 7, 8, 9
-FRAME_GLOBAL_TERRAIN, FRAME_GLOBAL_TERRAIN_INT = 10, 11
-POS_BITS, VEL_BITS, ACC_BITS = 0x7, 0x38, 0x1C0
-FORCE_BIT, YAW_BIT, YAW_RATE_BIT = 0x200, 0x400, 0x800
+LOCAL_FRAMES = (MavFrame.LOCAL_NED, MavFrame.LOCAL_OFFSET_NED, MavFrame.BODY_NED, MavFrame.BODY_OFFSET_NED)
+BODY_FRAMES = (MavFrame.BODY_NED, MavFrame.BODY_OFFSET_NED)
+ABSOLUTE_FRAMES = (MavFrame.GLOBAL, MavFrame.GLOBAL_INT)  # altitude AMSL
+RELATIVE_FRAMES = (MavFrame.GLOBAL_RELATIVE_ALT, MavFrame.GLOBAL_RELATIVE_ALT_INT)  # altitude above home
+TERRAIN_FRAMES = (MavFrame.GLOBAL_TERRAIN_ALT, MavFrame.GLOBAL_TERRAIN_ALT_INT)
+GLOBAL_FRAMES = ABSOLUTE_FRAMES + RELATIVE_FRAMES + TERRAIN_FRAMES  # x, y are degE7 (lat, lon)
 NAN3 = np.full(3, np.nan)
 
 
@@ -107,8 +117,8 @@ def local_ned_target(
     insane = _insane(ardupilot, type_mask, pos_ned, vel_ned, acc_ned)
     if insane is not None:
         return insane
-    yaw_t = math.nan if type_mask & YAW_BIT or not math.isfinite(yaw) else float(yaw)
-    rate_t = math.nan if type_mask & YAW_RATE_BIT or not math.isfinite(yaw_rate) else float(yaw_rate)
+    yaw_t = math.nan if type_mask & IGNORE_YAW or not math.isfinite(yaw) else float(yaw)
+    rate_t = math.nan if type_mask & IGNORE_YAW_RATE or not math.isfinite(yaw_rate) else float(yaw_rate)
     if ardupilot:
         return _ardupilot_local(
             frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t, local, pos_enu_m, yaw_now_rad
@@ -117,12 +127,12 @@ def local_ned_target(
 
 
 def _ardupilot_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t, local, pos_enu_m, yaw_now):
-    if frame not in (FRAME_LOCAL_NED, FRAME_LOCAL_OFFSET_NED, FRAME_BODY_NED, FRAME_BODY_OFFSET_NED):
+    if frame not in LOCAL_FRAMES:
         return Refused(f"frame {frame} unsupported", stop=True)
-    pos_ignore, vel_ignore, acc_ignore = (bool(type_mask & b) for b in (POS_BITS, VEL_BITS, ACC_BITS))
-    if type_mask & FORCE_BIT and not acc_ignore:
+    pos_ignore, vel_ignore, acc_ignore = (bool(type_mask & b) for b in (IGNORE_POSITION, IGNORE_VELOCITY, IGNORE_ACCEL))
+    if type_mask & FORCE_SET and not acc_ignore:
         return Refused("force setpoints unsupported", stop=True)
-    body = frame in (FRAME_BODY_NED, FRAME_BODY_OFFSET_NED)
+    body = frame in BODY_FRAMES
     valid = (
         (not pos_ignore and not vel_ignore)
         or (pos_ignore and not vel_ignore)
@@ -134,7 +144,7 @@ def _ardupilot_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t,
     pos = NAN3
     if not pos_ignore:
         p = _rot_yaw(pos_ned, yaw_now) if body else pos_ned
-        if frame == FRAME_LOCAL_NED:
+        if frame == MavFrame.LOCAL_NED:
             pos = local.to_mission_enu(ned_to_enu(p))
         else:
             pos = pos_enu_m + local.vec_to_mission(ned_to_enu(p))
@@ -150,21 +160,21 @@ def _ardupilot_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t,
 
 
 def _px4_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t, local, yaw_now):
-    if frame == FRAME_LOCAL_NED:
+    if frame == MavFrame.LOCAL_NED:
         pos = np.where([type_mask & 1, type_mask & 2, type_mask & 4], np.nan, pos_ned)
         vel = np.where([type_mask & 8, type_mask & 16, type_mask & 32], np.nan, vel_ned)
         acc = np.where([type_mask & 64, type_mask & 128, type_mask & 256], np.nan, acc_ned)
         pos_enu = ned_to_enu(pos)
         pos_m = np.where(np.isnan(pos_enu), np.nan, local.to_mission_enu(np.nan_to_num(pos_enu)))
-    elif frame == FRAME_BODY_NED:
+    elif frame == MavFrame.BODY_NED:
         pos_m = NAN3
-        vel = NAN3 if type_mask & VEL_BITS else _rot_yaw(vel_ned, yaw_now)
-        acc = NAN3 if type_mask & ACC_BITS else _rot_yaw(acc_ned, yaw_now)
+        vel = NAN3 if type_mask & IGNORE_VELOCITY else _rot_yaw(vel_ned, yaw_now)
+        acc = NAN3 if type_mask & IGNORE_ACCEL else _rot_yaw(acc_ned, yaw_now)
     else:
         text = f"SET_POSITION_TARGET_LOCAL_NED coordinate frame {frame} unsupported"
         return Refused(f"frame {frame} unsupported", text=text)
     vel_m, acc_m = _vec_keep_nan(local, vel), _vec_keep_nan(local, acc)
-    if np.isfinite(acc).any() and type_mask & FORCE_BIT:
+    if np.isfinite(acc).any() and type_mask & FORCE_SET:
         return Refused("force unsupported", text="SET_POSITION_TARGET_LOCAL_NED force not supported")
     if np.isnan(pos_m).all() and np.isnan(vel).all() and np.isnan(acc).all():
         return Refused("nothing to control", text="SET_POSITION_TARGET_LOCAL_NED invalid")
@@ -187,13 +197,10 @@ def global_int_target(
     local: LocalFrame,
 ) -> Target | Refused:
     """Convert one SET_POSITION_TARGET_GLOBAL_INT; ``pos_from_geodetic(lat, lon, alt_amsl)`` gives mission ENU."""
-    absolute = (FRAME_GLOBAL, FRAME_GLOBAL_INT)
-    relative = (FRAME_GLOBAL_REL, FRAME_GLOBAL_REL_INT)
-    terrain = (FRAME_GLOBAL_TERRAIN, FRAME_GLOBAL_TERRAIN_INT)
     allowed = (
-        absolute + relative + terrain
+        GLOBAL_FRAMES
         if ardupilot
-        else (FRAME_GLOBAL_INT, FRAME_GLOBAL_REL_INT, FRAME_GLOBAL_TERRAIN_INT)
+        else (MavFrame.GLOBAL_INT, MavFrame.GLOBAL_RELATIVE_ALT_INT, MavFrame.GLOBAL_TERRAIN_ALT_INT)
     )
     if frame not in allowed:
         return Refused(
@@ -201,14 +208,14 @@ def global_int_target(
             stop=ardupilot,
             text=None if ardupilot else f"SET_POSITION_TARGET_GLOBAL_INT invalid coordinate frame {frame}",
         )
-    pos_ignore, vel_ignore, acc_ignore = (bool(type_mask & b) for b in (POS_BITS, VEL_BITS, ACC_BITS))
+    pos_ignore, vel_ignore, acc_ignore = (bool(type_mask & b) for b in (IGNORE_POSITION, IGNORE_VELOCITY, IGNORE_ACCEL))
     vel_ned, acc_ned = np.asarray(vel_ned, dtype=float), np.asarray(acc_ned, dtype=float)
-    insane = _insane(ardupilot, type_mask | POS_BITS, np.zeros(3), vel_ned, acc_ned)  # lat/lon: checked below
+    insane = _insane(ardupilot, type_mask | IGNORE_POSITION, np.zeros(3), vel_ned, acc_ned)  # lat/lon: checked below
     if insane is not None:
         return Refused(
             insane.reason, stop=ardupilot, text=None if ardupilot else "SET_POSITION_TARGET_GLOBAL_INT invalid"
         )
-    if type_mask & FORCE_BIT and not acc_ignore:
+    if type_mask & FORCE_SET and not acc_ignore:
         return Refused(
             "force unsupported",
             stop=ardupilot,
@@ -218,9 +225,9 @@ def global_int_target(
     if not pos_ignore:
         if not (abs(lat_deg) <= 90 and abs(lon_deg) <= 180 and math.isfinite(alt_m)):
             return Refused("latitude/longitude out of range", stop=ardupilot)
-        if frame in absolute:
+        if frame in ABSOLUTE_FRAMES:
             alt_amsl = alt_m
-        elif frame in relative:
+        elif frame in RELATIVE_FRAMES:
             alt_amsl = home_alt_amsl_m + alt_m
         else:
             alt_amsl = None
@@ -229,8 +236,8 @@ def global_int_target(
             pos = np.array([pos[0], pos[1], alt_m])
     vel = NAN3 if vel_ignore else local.vec_to_mission(ned_to_enu(vel_ned))
     acc = NAN3 if acc_ignore else local.vec_to_mission(ned_to_enu(acc_ned))
-    yaw_t = math.nan if type_mask & YAW_BIT else float(yaw)
-    rate_t = math.nan if type_mask & YAW_RATE_BIT else float(yaw_rate)
+    yaw_t = math.nan if type_mask & IGNORE_YAW else float(yaw)
+    rate_t = math.nan if type_mask & IGNORE_YAW_RATE else float(yaw_rate)
     if np.isnan(pos).all() and np.isnan(vel).all() and np.isnan(acc).all():
         return Refused("nothing to control", stop=ardupilot)
     return Target(pos, vel, acc, yaw_t, rate_t)

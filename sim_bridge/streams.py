@@ -16,49 +16,47 @@ from collections.abc import Callable
 
 import numpy as np
 
-HEARTBEAT, SYS_STATUS, SYSTEM_TIME, GPS_RAW_INT, ATTITUDE = 0, 1, 2, 24, 30
-LOCAL_POSITION_NED, GLOBAL_POSITION_INT, VFR_HUD = 32, 33, 74
-AUTOPILOT_VERSION, EKF_STATUS_REPORT, HOME_POSITION, EXTENDED_SYS_STATE = 148, 193, 242, 245
+from formation.mavlink_enums import DataStream, MsgId
 
 STREAMABLE = (
-    HEARTBEAT,
-    SYS_STATUS,
-    SYSTEM_TIME,
-    GPS_RAW_INT,
-    ATTITUDE,
-    LOCAL_POSITION_NED,
-    GLOBAL_POSITION_INT,
-    VFR_HUD,
-    EKF_STATUS_REPORT,
-    HOME_POSITION,
-    EXTENDED_SYS_STATE,
+    MsgId.HEARTBEAT,
+    MsgId.SYS_STATUS,
+    MsgId.SYSTEM_TIME,
+    MsgId.GPS_RAW_INT,
+    MsgId.ATTITUDE,
+    MsgId.LOCAL_POSITION_NED,
+    MsgId.GLOBAL_POSITION_INT,
+    MsgId.VFR_HUD,
+    MsgId.EKF_STATUS_REPORT,
+    MsgId.HOME_POSITION,
+    MsgId.EXTENDED_SYS_STATE,
 )
 
 DEFAULT_HZ = {
-    "ardupilot": {HEARTBEAT: 1.0, HOME_POSITION: 0.2},
+    "ardupilot": {MsgId.HEARTBEAT: 1.0, MsgId.HOME_POSITION: 0.2},
     "px4": {
-        HEARTBEAT: 1.0,
-        SYS_STATUS: 1.0,
-        SYSTEM_TIME: 1.0,
-        GPS_RAW_INT: 1.0,
-        ATTITUDE: 10.0,
-        LOCAL_POSITION_NED: 10.0,
-        GLOBAL_POSITION_INT: 10.0,
-        VFR_HUD: 4.0,
-        HOME_POSITION: 0.5,
-        EXTENDED_SYS_STATE: 1.0,
+        MsgId.HEARTBEAT: 1.0,
+        MsgId.SYS_STATUS: 1.0,
+        MsgId.SYSTEM_TIME: 1.0,
+        MsgId.GPS_RAW_INT: 1.0,
+        MsgId.ATTITUDE: 10.0,
+        MsgId.LOCAL_POSITION_NED: 10.0,
+        MsgId.GLOBAL_POSITION_INT: 10.0,
+        MsgId.VFR_HUD: 4.0,
+        MsgId.HOME_POSITION: 0.5,
+        MsgId.EXTENDED_SYS_STATE: 1.0,
     },
 }
 
-# ArduPilot's REQUEST_DATA_STREAM groups (MAV_DATA_STREAM ids) restricted to what is simulated
+# ArduPilot's REQUEST_DATA_STREAM groups restricted to what is simulated
 DATA_STREAMS = {
-    2: (SYS_STATUS, GPS_RAW_INT, EXTENDED_SYS_STATE),  # EXTENDED_STATUS
-    6: (GLOBAL_POSITION_INT, LOCAL_POSITION_NED),  # POSITION
-    10: (ATTITUDE,),  # EXTRA1
-    11: (VFR_HUD,),  # EXTRA2
-    12: (SYSTEM_TIME, EKF_STATUS_REPORT),  # EXTRA3
+    DataStream.EXTENDED_STATUS: (MsgId.SYS_STATUS, MsgId.GPS_RAW_INT, MsgId.EXTENDED_SYS_STATE),
+    DataStream.POSITION: (MsgId.GLOBAL_POSITION_INT, MsgId.LOCAL_POSITION_NED),
+    DataStream.EXTRA1: (MsgId.ATTITUDE,),
+    DataStream.EXTRA2: (MsgId.VFR_HUD,),
+    DataStream.EXTRA3: (MsgId.SYSTEM_TIME, MsgId.EKF_STATUS_REPORT),
 }
-DATA_STREAMS[0] = tuple(sorted({mid for ids in DATA_STREAMS.values() for mid in ids}))  # ALL
+DATA_STREAMS[DataStream.ALL] = tuple(sorted({mid for ids in DATA_STREAMS.values() for mid in ids}))
 
 
 class StreamTable:

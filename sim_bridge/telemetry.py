@@ -16,9 +16,9 @@ import math
 import numpy as np
 
 from formation.frames import enu_to_geodetic
+from formation.mavlink_enums import MsgId
 from formation.mission import Origin
 from sim_bridge import messages as m
-from sim_bridge import streams as s
 from sim_bridge.autopilot import Vehicle
 from sim_bridge.clock import SimClock
 from sim_bridge.faults import GpsGlitch, glitch_offsets_m
@@ -26,7 +26,7 @@ from sim_bridge.geo import LocalFrame
 from sim_bridge.world import World
 
 G_M_S2 = 9.81
-POSITION_IDS = (s.GLOBAL_POSITION_INT, s.LOCAL_POSITION_NED, s.GPS_RAW_INT, s.VFR_HUD)
+POSITION_IDS = (MsgId.GLOBAL_POSITION_INT, MsgId.LOCAL_POSITION_NED, MsgId.GPS_RAW_INT, MsgId.VFR_HUD)
 
 
 class Telemetry:
@@ -78,21 +78,21 @@ class Telemetry:
             v = vs[i]
             if v.failed:
                 continue
-            if msg_id == s.HEARTBEAT:
+            if msg_id == MsgId.HEARTBEAT:
                 msg = m.heartbeat(v.p, v.mode, v.armed, critical=v.gcs_failsafe)
-            elif msg_id == s.SYS_STATUS:
+            elif msg_id == MsgId.SYS_STATUS:
                 msg = m.sys_status(v.ready(t_s))
-            elif msg_id == s.EXTENDED_SYS_STATE:
+            elif msg_id == MsgId.EXTENDED_SYS_STATE:
                 msg = m.extended_sys_state(v.landed_state())
-            elif msg_id == s.ATTITUDE:
+            elif msg_id == MsgId.ATTITUDE:
                 msg = self._attitude(i, boot_ms)
-            elif msg_id == s.SYSTEM_TIME:
+            elif msg_id == MsgId.SYSTEM_TIME:
                 msg = m.system_time(self.clock.unix_usec(t_s), boot_ms)
-            elif msg_id == s.EKF_STATUS_REPORT:
+            elif msg_id == MsgId.EKF_STATUS_REPORT:
                 msg = m.ekf_status_report(v.ready(t_s))
-            elif msg_id == s.HOME_POSITION:
+            elif msg_id == MsgId.HOME_POSITION:
                 msg = self.home_position(v, t_s)
-            elif msg_id == s.AUTOPILOT_VERSION:
+            elif msg_id == MsgId.AUTOPILOT_VERSION:
                 msg = m.autopilot_version(v.p, v.sysid)
             else:
                 continue
@@ -135,7 +135,7 @@ class Telemetry:
         keep = [
             k
             for k, i in enumerate(idx.tolist())
-            if not vs[i].failed and (msg_id != s.LOCAL_POSITION_NED or vs[i].ready(times[k]))
+            if not vs[i].failed and (msg_id != MsgId.LOCAL_POSITION_NED or vs[i].ready(times[k]))
         ]  # LPN only once the EKF origin is set
         if not keep:
             return []
@@ -149,7 +149,7 @@ class Telemetry:
         vel = rep_vel[idx]
         boot = [int(t * 1000) for t in times.tolist()]
         out = []
-        if msg_id == s.LOCAL_POSITION_NED:
+        if msg_id == MsgId.LOCAL_POSITION_NED:
             loc = np.einsum("nij,nj->ni", self.rot[idx], pos - self.off[idx])
             lvel = np.einsum("nij,nj->ni", self.rot[idx], vel)
             for k, i in enumerate(idx.tolist()):
@@ -158,7 +158,7 @@ class Telemetry:
                 out.append((i, m.local_position_ned(boot[k], (n, e, -u), (vn, ve, -vu))))
             return out
         lla = enu_to_geodetic(pos, self.origin)
-        if msg_id == s.GLOBAL_POSITION_INT:
+        if msg_id == MsgId.GLOBAL_POSITION_INT:
             return self._global_position_ints(idx, times, boot, lla, vel)
         for k, i in enumerate(idx.tolist()):
             v = vs[i]
@@ -166,7 +166,7 @@ class Telemetry:
             lat, lon, alt = lla[k].tolist()
             ve, vn, vu = vel[k].tolist()
             yaw = float(w.yaw_rad[i])
-            if msg_id == s.GPS_RAW_INT:
+            if msg_id == MsgId.GPS_RAW_INT:
                 out.append(
                     (
                         i,

@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from formation.mavlink_enums import MsgId
 from formation.mission import load_mission
 from sim_bridge import navigation as nav
 from sim_bridge import streams as s
@@ -81,11 +82,11 @@ def test_stream_intervals_are_the_traces(name):
     p = nav.NAV_DEFAULTS[name]
     table = s.StreamTable(name, lambda t: nav.send_time_s(p, t))
     table.add_slots([0], 0.0)
-    table.set_rate_hz(0, s.LOCAL_POSITION_NED, 20.0, 0.0)
+    table.set_rate_hz(0, MsgId.LOCAL_POSITION_NED, 20.0, 0.0)
     stamps, t = [], 0.0
     while t < 60.0:
         t += 0.02 * p.clock_rate  # 50 Hz physics on the vehicle's clock
-        due = table.due_stamped(t).get(s.LOCAL_POSITION_NED)
+        due = table.due_stamped(t).get(MsgId.LOCAL_POSITION_NED)
         if due is not None:
             stamps.extend(due[1].tolist())
     intervals_ms = np.round(np.diff(stamps) * 1000).astype(int)
@@ -109,7 +110,7 @@ def test_px4_clock_runs_slow_like_the_trace():
             sim.tick()
         assert sim.host_time_s == pytest.approx(10.0)
         assert sim.world.time_s == pytest.approx(10.0 * 0.976)  # everything the vehicle stamps is on its clock
-        ((_, gpi),) = sim.telemetry.build(s.GLOBAL_POSITION_INT, np.array([0]), sim.world.time_s)
+        ((_, gpi),) = sim.telemetry.build(MsgId.GLOBAL_POSITION_INT, np.array([0]), sim.world.time_s)
         assert gpi.fields["time_boot_ms"] == int(sim.world.time_s * 1000)
         assert sim.report()["vehicle_time_s"] == pytest.approx(9.76)
     finally:
@@ -124,9 +125,9 @@ def test_ardupilot_sends_lat_lon_zero_before_it_has_a_position():
     sim = Simulator(grid_spawn(1), SimConfig(personality="ardupilot", base_port=0, ready_after_s=10.0))
     try:
         for t_s, has_position in ((0.0, False), (7.4, False), (7.6, True)):
-            ((_, msg),) = sim.telemetry.build(s.GLOBAL_POSITION_INT, np.array([0]), t_s)
+            ((_, msg),) = sim.telemetry.build(MsgId.GLOBAL_POSITION_INT, np.array([0]), t_s)
             assert (msg.fields["lat"] != 0 and msg.fields["lon"] != 0) == has_position, t_s
-        assert sim.telemetry.build(s.LOCAL_POSITION_NED, np.array([0]), 7.6) == []  # LPN only once ready
+        assert sim.telemetry.build(MsgId.LOCAL_POSITION_NED, np.array([0]), 7.6) == []  # LPN only once ready
     finally:
         sim.link.close()
 
@@ -145,8 +146,8 @@ def test_px4_relative_alt_jumps_against_the_local_z_while_alt_stays_with_it():
             if k % 25:
                 continue
             t = sim.world.time_s
-            ((_, gpi),) = sim.telemetry.build(s.GLOBAL_POSITION_INT, np.array([0]), t)
-            ((_, lp),) = sim.telemetry.build(s.LOCAL_POSITION_NED, np.array([0]), t)
+            ((_, gpi),) = sim.telemetry.build(MsgId.GLOBAL_POSITION_INT, np.array([0]), t)
+            ((_, lp),) = sim.telemetry.build(MsgId.LOCAL_POSITION_NED, np.array([0]), t)
             alt_m, rel_m = gpi.fields["alt"] / 1000, gpi.fields["relative_alt"] / 1000
             alt_err.append(alt_m - (frame.origin.alt_m - lp.fields["z"]))
             dev.append((t, rel_m - (alt_m - sim.telemetry.home_lla(sim.vehicles[0])[2])))

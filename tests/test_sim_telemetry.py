@@ -6,8 +6,8 @@ import numpy as np
 import pymap3d
 import pytest
 
+from formation.mavlink_enums import MsgId
 from sim_bridge import commands as c
-from sim_bridge import streams as s
 from sim_bridge.server import SimConfig, Simulator
 from sim_bridge.spawn import grid_spawn, spread_homes
 
@@ -31,7 +31,7 @@ def test_local_position_is_about_the_vehicles_own_origin(sim_px4):
     sim = sim_px4
     sim.world.pos[0] = (30.0, 40.0, 12.0)
     sim.world.vel[0] = (1.0, 2.0, -0.5)
-    gpi, lpn = _one(sim, s.GLOBAL_POSITION_INT), _one(sim, s.LOCAL_POSITION_NED)
+    gpi, lpn = _one(sim, MsgId.GLOBAL_POSITION_INT), _one(sim, MsgId.LOCAL_POSITION_NED)
     origin = sim.frames[0].origin
     north, east, down = pymap3d.geodetic2ned(
         gpi["lat"] * 1e-7, gpi["lon"] * 1e-7, gpi["alt"] * 1e-3, origin.lat_deg, origin.lon_deg, origin.alt_m
@@ -41,20 +41,20 @@ def test_local_position_is_about_the_vehicles_own_origin(sim_px4):
     assert (lpn["vx"], lpn["vy"], lpn["vz"]) == pytest.approx((2.0, 1.0, 0.5), abs=1e-3)
     assert (gpi["vx"], gpi["vy"], gpi["vz"]) == (200, 100, 50)
     assert gpi["relative_alt"] == pytest.approx(12000, abs=20)
-    other = _one(sim, s.LOCAL_POSITION_NED, i=1)
+    other = _one(sim, MsgId.LOCAL_POSITION_NED, i=1)
     assert np.hypot(other["x"] - lpn["x"], other["y"] - lpn["y"]) > 1.0  # two vehicles, two frames
 
 
 def test_home_moves_to_the_arming_point_and_the_origin_stays(sim_px4):
     sim = sim_px4
-    home = _one(sim, s.HOME_POSITION)
+    home = _one(sim, MsgId.HOME_POSITION)
     assert (home["x"], home["y"], home["z"]) == pytest.approx((0, 0, 0), abs=1e-6)  # home = origin at start
     v = sim.vehicles[0]
     assert v.arm(1.0) == 0
-    lpn = _one(sim, s.LOCAL_POSITION_NED)
-    home = _one(sim, s.HOME_POSITION)
+    lpn = _one(sim, MsgId.LOCAL_POSITION_NED)
+    home = _one(sim, MsgId.HOME_POSITION)
     assert (home["x"], home["y"]) == pytest.approx((lpn["x"], lpn["y"]), abs=0.01)
-    gpi = _one(sim, s.GLOBAL_POSITION_INT)
+    gpi = _one(sim, MsgId.GLOBAL_POSITION_INT)
     assert (home["latitude"], home["longitude"]) == (gpi["lat"], gpi["lon"]) and gpi["relative_alt"] == 0
 
 
@@ -72,7 +72,7 @@ def test_reposition_flies_a_px4_vehicle_in_hold(sim_px4):
     assert c.handle_command(sim.ctx, v, 192, [-1, 0, 0, 0, lat, lon, 495.0], 9.0, replies.append) == 0
     for _ in range(2000):
         sim.tick()
-    gpi = _one(sim, s.GLOBAL_POSITION_INT, t=sim.world.time_s)
+    gpi = _one(sim, MsgId.GLOBAL_POSITION_INT, t=sim.world.time_s)
     assert gpi["lat"] == pytest.approx(lat * 1e7, abs=3) and gpi["lon"] == pytest.approx(lon * 1e7, abs=3)
     assert gpi["alt"] == pytest.approx(495000, abs=50) and v.mode == "AUTO.LOITER"
 
@@ -89,9 +89,9 @@ def test_gps_glitch_offsets_the_reported_position_only_while_it_lasts():
     sim = Simulator(spawn, SimConfig(base_port=0, ready_after_s=0.0, gps_glitches=[glitch]))
     try:
         sim.world.vel[0] = (1.0, 0.0, 0.0)
-        clean = {t: _one(sim, s.GLOBAL_POSITION_INT, t=t) for t in (4.9, 7.0)}
-        during = _one(sim, s.GLOBAL_POSITION_INT, t=5.0)
-        other = _one(sim, s.GLOBAL_POSITION_INT, i=1, t=5.0)
+        clean = {t: _one(sim, MsgId.GLOBAL_POSITION_INT, t=t) for t in (4.9, 7.0)}
+        during = _one(sim, MsgId.GLOBAL_POSITION_INT, t=5.0)
+        other = _one(sim, MsgId.GLOBAL_POSITION_INT, i=1, t=5.0)
         assert (clean[4.9]["lat"], clean[4.9]["lon"]) == (clean[7.0]["lat"], clean[7.0]["lon"])  # T1 excluded
         e, n, _ = pymap3d.geodetic2enu(
             during["lat"] * 1e-7,
@@ -103,7 +103,7 @@ def test_gps_glitch_offsets_the_reported_position_only_while_it_lasts():
         )
         assert (e, n) == pytest.approx((20.0, -3.5), abs=0.02)
         assert during["vx"] == clean[7.0]["vx"] and during["vy"] == clean[7.0]["vy"] == 100  # velocity untouched
-        assert other["lat"] == _one(sim, s.GLOBAL_POSITION_INT, i=1, t=4.9)["lat"]  # the other vehicle: no glitch
+        assert other["lat"] == _one(sim, MsgId.GLOBAL_POSITION_INT, i=1, t=4.9)["lat"]  # the other vehicle: no glitch
         assert sim.world.pos[0].tolist() == spawn.pos_enu_m[0].tolist()  # the truth is untouched
     finally:
         sim.link.close()

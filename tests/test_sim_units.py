@@ -8,7 +8,7 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from formation.mavlink_enums import MavParamType
+from formation.mavlink_enums import MavParamType, MsgId
 from formation.mission import Obstacle, Origin
 from formation.vehicle_model import VehicleLimits
 from sim_bridge import messages as m
@@ -418,9 +418,11 @@ def test_stream_slots_defaults_and_intervals():
     ap, px = s.StreamTable("ardupilot"), s.StreamTable("px4")
     assert ap.add_slots([0, 1, 2], 0.0) == 0 and px.add_slots([0, 1, 2], 0.0) == 0
     assert ap.add_slots([1], 0.0) == 3 and list(ap.vehicle) == [0, 1, 2, 1]  # a second link to vehicle 1
-    assert math.isinf(ap.interval_s[s.GLOBAL_POSITION_INT][0]) and px.interval_s[s.GLOBAL_POSITION_INT][0] == 0.1
-    assert ap.interval_us(0, s.HEARTBEAT) == 1_000_000 and ap.interval_us(0, s.LOCAL_POSITION_NED) == -1
-    assert ap.set_interval(1, s.GLOBAL_POSITION_INT, 0.05, 0.0)
+    assert (
+        math.isinf(ap.interval_s[MsgId.GLOBAL_POSITION_INT][0]) and px.interval_s[MsgId.GLOBAL_POSITION_INT][0] == 0.1
+    )
+    assert ap.interval_us(0, MsgId.HEARTBEAT) == 1_000_000 and ap.interval_us(0, MsgId.LOCAL_POSITION_NED) == -1
+    assert ap.set_interval(1, MsgId.GLOBAL_POSITION_INT, 0.05, 0.0)
     assert not ap.set_interval(1, 9999, 0.05, 0.0)
     counts = Counter()
     t = 0.0
@@ -428,14 +430,14 @@ def test_stream_slots_defaults_and_intervals():
         t += 0.02
         for mid, slots in ap.due(t).items():
             counts.update((mid, int(k)) for k in slots)
-    assert counts[(s.GLOBAL_POSITION_INT, 1)] == pytest.approx(40, abs=1)
-    assert counts[(s.GLOBAL_POSITION_INT, 3)] == 0  # the other link to the same vehicle did not ask
-    assert counts[(s.GLOBAL_POSITION_INT, 0)] == 0 and counts[(s.HEARTBEAT, 0)] == 2
-    ap.set_interval(1, s.GLOBAL_POSITION_INT, None, t)  # default: off again for ArduPilot
-    assert ap.interval_us(1, s.GLOBAL_POSITION_INT) == -1
+    assert counts[(MsgId.GLOBAL_POSITION_INT, 1)] == pytest.approx(40, abs=1)
+    assert counts[(MsgId.GLOBAL_POSITION_INT, 3)] == 0  # the other link to the same vehicle did not ask
+    assert counts[(MsgId.GLOBAL_POSITION_INT, 0)] == 0 and counts[(MsgId.HEARTBEAT, 0)] == 2
+    ap.set_interval(1, MsgId.GLOBAL_POSITION_INT, None, t)  # default: off again for ArduPilot
+    assert ap.interval_us(1, MsgId.GLOBAL_POSITION_INT) == -1
     ap.free(3)
-    assert ap.interval_us(3, s.HEARTBEAT) == -1
-    assert set(s.DATA_STREAMS[6]) == {s.GLOBAL_POSITION_INT, s.LOCAL_POSITION_NED}
+    assert ap.interval_us(3, MsgId.HEARTBEAT) == -1
+    assert set(s.DATA_STREAMS[6]) == {MsgId.GLOBAL_POSITION_INT, MsgId.LOCAL_POSITION_NED}
 
 
 def test_local_frame_about_a_distant_origin():

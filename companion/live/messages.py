@@ -14,14 +14,20 @@ from typing import Any
 
 import numpy as np
 
-from formation.mavlink_enums import DataStream, MavAutopilot, MavCmd, MavFrame, MavModeFlag, MavState, MavType
+from formation.mavlink_enums import (
+    IGNORE_ACCEL,
+    IGNORE_POSITION,
+    IGNORE_YAW,
+    IGNORE_YAW_RATE,
+    DataStream,
+    MavAutopilot,
+    MavCmd,
+    MavFrame,
+    MavModeFlag,
+    MavState,
+    MavType,
+)
 
-# type_mask bits of SET_POSITION_TARGET_LOCAL_NED (POSITION_TARGET_TYPEMASK)
-IGNORE_POSITION = 0x0007
-IGNORE_VELOCITY = 0x0038
-IGNORE_ACCEL = 0x01C0
-IGNORE_YAW = 0x0400
-IGNORE_YAW_RATE = 0x0800
 TYPE_MASK_VELOCITY = IGNORE_POSITION | IGNORE_ACCEL | IGNORE_YAW | IGNORE_YAW_RATE  # 0x0DC7
 TYPE_MASK_VELOCITY_ACCEL = IGNORE_POSITION | IGNORE_YAW | IGNORE_YAW_RATE  # 0x0C07
 
