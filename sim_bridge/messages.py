@@ -24,6 +24,11 @@ SENSOR_GPS = 0x20
 SENSOR_AHRS = 0x200000
 SENSORS_BASE = SENSOR_GYRO | SENSOR_ACCEL | SENSOR_MAG | SENSOR_BARO | SENSOR_AHRS
 
+# EKF_STATUS_REPORT flags: attitude, horizontal and vertical velocity, and once ready the horizontal
+# position relative and absolute, the vertical absolute and the predicted horizontal relative and absolute
+EKF_NOT_READY = 0x1 | 0x2 | 0x4 | EKF_CONST_POS_MODE
+EKF_READY = 0x1 | 0x2 | 0x4 | 0x8 | EKF_POS_HORIZ_ABS | 0x20 | 0x100 | 0x200
+
 # MAV_PROTOCOL_CAPABILITY: PARAM_FLOAT, MISSION_INT, COMMAND_INT, SET_POSITION_TARGET_LOCAL_NED,
 # SET_POSITION_TARGET_GLOBAL_INT, MAVLINK2
 CAPABILITIES = 0x2 | 0x4 | 0x8 | 0x80 | 0x100 | 0x2000
@@ -247,14 +252,10 @@ def extended_sys_state(landed_state: int) -> Msg:
 
 def ekf_status_report(ready: bool) -> Msg:
     """ArduPilot's EKF_STATUS_REPORT: absolute horizontal position once ready, constant position before."""
-    attitude_velocity = 0x1 | 0x2 | 0x4  # attitude, horizontal and vertical velocity
-    # horizontal position relative and absolute, vertical absolute, predicted horizontal relative and absolute
-    position = 0x8 | EKF_POS_HORIZ_ABS | 0x20 | 0x100 | 0x200
-    flags = attitude_velocity | (position if ready else EKF_CONST_POS_MODE)
     return Msg(
         "EKF_STATUS_REPORT",
         {
-            "flags": flags,
+            "flags": EKF_READY if ready else EKF_NOT_READY,
             "velocity_variance": 0.05,
             "pos_horiz_variance": 0.03,
             "pos_vert_variance": 0.02,

@@ -12,6 +12,7 @@ from the autopilot's HOME altitude, which PX4 keeps moving (``alt`` AMSL does no
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -52,6 +53,17 @@ class Telemetry:
         self.no_position_s = no_position_s  # GLOBAL_POSITION_INT lat = lon = 0 before min(this, ready)
         self.rng = np.random.default_rng(seed + 4242)
         self._home_cache: dict[int, tuple[int, np.ndarray]] = {}
+        # the other streamable messages: one vehicle's (vehicle, world row, vehicle time, boot ms); None: none now
+        self._one: dict[int, Callable[[Vehicle, int, float, int], m.Msg | None]] = {
+            MsgId.HEARTBEAT: lambda v, i, t_s, boot_ms: m.heartbeat(v.p, v.mode, v.armed, critical=v.gcs_failsafe),
+            MsgId.SYS_STATUS: lambda v, i, t_s, boot_ms: m.sys_status(v.ready(t_s)),
+            MsgId.EXTENDED_SYS_STATE: lambda v, i, t_s, boot_ms: m.extended_sys_state(v.landed_state()),
+            MsgId.ATTITUDE: lambda v, i, t_s, boot_ms: self._attitude(i, boot_ms),
+            MsgId.SYSTEM_TIME: lambda v, i, t_s, boot_ms: m.system_time(self.clock.unix_usec(t_s), boot_ms),
+            MsgId.EKF_STATUS_REPORT: lambda v, i, t_s, boot_ms: m.ekf_status_report(v.ready(t_s)),
+            MsgId.HOME_POSITION: lambda v, i, t_s, boot_ms: self.home_position(v, t_s),
+            MsgId.AUTOPILOT_VERSION: lambda v, i, t_s, boot_ms: m.autopilot_version(v.p, v.sysid),
+        }
 
     def home_lla(self, v: Vehicle) -> np.ndarray:
         """Geodetic (lat_deg, lon_deg, alt_m AMSL) of the vehicle's home, cached per home version."""
@@ -73,29 +85,14 @@ class Telemetry:
         out: list[tuple[int, m.Msg]] = []
         if msg_id in POSITION_IDS:
             return self._position(msg_id, idx, times)
+        one = self._one.get(msg_id)
+        if one is None:
+            return out
         for i, t_s in zip(idx.tolist(), times.tolist()):
-            boot_ms = int(t_s * 1000)
             v = vs[i]
             if v.failed:
                 continue
-            if msg_id == MsgId.HEARTBEAT:
-                msg = m.heartbeat(v.p, v.mode, v.armed, critical=v.gcs_failsafe)
-            elif msg_id == MsgId.SYS_STATUS:
-                msg = m.sys_status(v.ready(t_s))
-            elif msg_id == MsgId.EXTENDED_SYS_STATE:
-                msg = m.extended_sys_state(v.landed_state())
-            elif msg_id == MsgId.ATTITUDE:
-                msg = self._attitude(i, boot_ms)
-            elif msg_id == MsgId.SYSTEM_TIME:
-                msg = m.system_time(self.clock.unix_usec(t_s), boot_ms)
-            elif msg_id == MsgId.EKF_STATUS_REPORT:
-                msg = m.ekf_status_report(v.ready(t_s))
-            elif msg_id == MsgId.HOME_POSITION:
-                msg = self.home_position(v, t_s)
-            elif msg_id == MsgId.AUTOPILOT_VERSION:
-                msg = m.autopilot_version(v.p, v.sysid)
-            else:
-                continue
+            msg = one(v, i, t_s, int(t_s * 1000))
             if msg is not None:
                 out.append((i, msg))
         return out
@@ -132,11 +129,8 @@ class Telemetry:
 
     def _position(self, msg_id: int, idx: np.ndarray, times: np.ndarray) -> list[tuple[int, m.Msg]]:
         w, vs = self.world, self.vehicles
-        keep = [
-            k
-            for k, i in enumerate(idx.tolist())
-            if not vs[i].failed and (msg_id != MsgId.LOCAL_POSITION_NED or vs[i].ready(times[k]))
-        ]  # LPN only once the EKF origin is set
+        local = msg_id == MsgId.LOCAL_POSITION_NED  # LPN only once the EKF origin is set
+        keep = [k for k, i in enumerate(idx.tolist()) if not vs[i].failed and (not local or vs[i].ready(times[k]))]
         if not keep:
             return []
         idx, times = idx[keep], times[keep]
@@ -149,7 +143,7 @@ class Telemetry:
         vel = rep_vel[idx]
         boot = [int(t * 1000) for t in times.tolist()]
         out = []
-        if msg_id == MsgId.LOCAL_POSITION_NED:
+        if local:
             loc = np.einsum("nij,nj->ni", self.rot[idx], pos - self.off[idx])
             lvel = np.einsum("nij,nj->ni", self.rot[idx], vel)
             for k, i in enumerate(idx.tolist()):
