@@ -10,14 +10,13 @@ from __future__ import annotations
 
 import math
 
+from formation.mavlink_enums import MavResult, MsgId
 from sim_bridge import commands as c
 from sim_bridge import messages as m
 from sim_bridge import streams as s
 from sim_bridge.autopilot import SEV_CRITICAL, Vehicle
 from sim_bridge.link import Peer
-from sim_bridge.setpoints import Refused, global_int_target, local_ned_target
-
-SET_MODE_MSG_ID = 11
+from sim_bridge.setpoints import GLOBAL_FRAMES, RELATIVE_FRAMES, Refused, global_int_target, local_ned_target
 
 
 class MessageHandlers:
@@ -29,21 +28,21 @@ class MessageHandlers:
     def on_command(self, v: Vehicle, msg, peer: Peer, t: float) -> None:
         relative = False
         if msg.get_type() == "COMMAND_INT":
-            scale = 1e-7 if msg.frame in (0, 3, 5, 6, 10, 11) else 1.0
+            scale = 1e-7 if msg.frame in GLOBAL_FRAMES else 1.0
             p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.x * scale, msg.y * scale, msg.z]
-            relative = msg.frame in (3, 6)
+            relative = msg.frame in RELATIVE_FRAMES
         else:
             p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
         reply = lambda out: self.send(v, out, peer)  # noqa: E731
         result = c.handle_command(self.ctx, v, msg.command, p, t, reply, peer.slots[v.idx], relative)
-        if result == c.MAV_RESULT_UNSUPPORTED:
+        if result == MavResult.UNSUPPORTED:
             self.counters["unsupported_commands"] += 1
         self.send(v, m.command_ack(msg.command, result, msg.get_srcSystem(), msg.get_srcComponent()), peer)
 
     def on_set_mode(self, v: Vehicle, msg, peer: Peer, t: float) -> None:
         mode = v.p.decode_mode(msg.custom_mode) if msg.base_mode & 1 else None
         result = v.set_mode(mode, t)
-        self.send(v, m.command_ack(SET_MODE_MSG_ID, result, msg.get_srcSystem(), msg.get_srcComponent()), peer)
+        self.send(v, m.command_ack(MsgId.SET_MODE, result, msg.get_srcSystem(), msg.get_srcComponent()), peer)
 
     def on_local_target(self, v: Vehicle, msg, peer: Peer, t: float) -> None:
         w = self.world
