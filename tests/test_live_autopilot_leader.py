@@ -10,7 +10,15 @@ from pymavlink import mavutil
 
 from companion.rundir import read_trajectory
 from formation.mission import load_mission
-from live_procs import Sim, companion, hold_bounds, separation_margin_m, small_mission, summary
+from live_procs import (
+    Sim,
+    hold_bounds,
+    separation_margin_m,
+    small_mission,
+    start_companion,
+    summary,
+    wait_flying,
+)
 
 pytestmark = pytest.mark.integration
 
@@ -18,22 +26,30 @@ POSITION_ONLY = 0x0DF8  # ignore velocity, acceleration, yaw and yaw rate
 
 
 def test_followers_track_a_leader_that_flies_its_own_mission(tmp_path):
+    """Another ground station sends the leader a position target once the companion is in
+    formation flight (awaited: the leader must fly while the companion reads it, whatever
+    the companion's start costs on a loaded machine); the followers keep their slots."""
     path = small_mission(tmp_path / "m.yaml", start="airborne", end="hold", hold_s=3)
     path.write_text(path.read_text().replace("topology: complete", "topology: complete\n  leader: autopilot"))
     sim = Sim(path, tmp_path / "r.json")
     other_gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{sim.ports['lead']}", source_system=250)
+    out = tmp_path / "run"
+    proc = start_companion(path, out, *sim.connects())
     try:
         other_gcs.mav.heartbeat_send(6, 8, 0, 0, 4)
         assert other_gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=10) is not None
+        wait_flying(out, proc, t_s=0.5)
         # 40 m east of the leader's own origin (its spawn point), at the group's height
         other_gcs.mav.set_position_target_local_ned_send(
             0, 1, 1, mavutil.mavlink.MAV_FRAME_LOCAL_NED, POSITION_ONLY, 0.0, 40.0, -6.0, 0, 0, 0, 0, 0, 0, 0, 0
         )
-        proc = companion(path, tmp_path / "run", *sim.connects(), "--no-figures")
+        _, err = proc.communicate(timeout=120)
     finally:
+        if proc.poll() is None:
+            proc.kill()
         other_gcs.close()
         report = sim.stop()
-    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.returncode == 0, err[-2000:]
     s = summary(tmp_path / "run")
     assert s["end_reason"] == "hold" and report["collisions"] == 0
     traj = read_trajectory(tmp_path / "run" / "trajectory.csv")

@@ -154,13 +154,22 @@ def test_signal_mid_flight_stops_every_vehicle_and_leaves_a_readable_tlog(sig, a
     assert (out / "trajectory.csv").stat().st_size > 1000
 
 
-@pytest.mark.parametrize("window,released", [("10:11.5", False), ("10:16", True)])
+@pytest.mark.parametrize("window,released", [("25:26.5", False), ("25:31", True)])
 def test_telemetry_outage_policy(window, released, tmp_path):
     """A short outage: the vehicle is stopped while stale and rejoins. A long one: it is
     released (BRAKE, repeated once it is heard again) and the others stay safe; the run
     ends (held at the goal, or at duration_s) with exit code 5, the summary naming the
-    released vehicle, why, and how it ended."""
-    path = small_mission(tmp_path / "m.yaml", start="airborne", end="hold", duration_s=40)
+    released vehicle, why, and how it ended.
+
+    The outage is in simulator time, which runs from the simulator's start: at 25 s (5 s of
+    wall time at 5x) the companion, whose start takes 1-3 s of wall time on a loaded machine,
+    is in formation flight on the 120 m leg (asserted: the stale line comes after it)."""
+    import yaml
+
+    path = small_mission(tmp_path / "m.yaml", start="airborne", end="hold", duration_s=80)
+    data = yaml.safe_load(path.read_text())
+    data["groups"][0]["goal_m"] = [120, 0]
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
     sim = Sim(path, tmp_path / "r.json", "--outage", f"2:{window}")
     try:
         proc = companion(path, tmp_path / "run", *sim.connects(), "--no-figures")
@@ -168,6 +177,7 @@ def test_telemetry_outage_policy(window, released, tmp_path):
         report = sim.stop()
     events = (tmp_path / "run" / "events.log").read_text()
     assert "left: telemetry stale" in events
+    assert events.index("formation flight") < events.index("left: telemetry stale")
     s = summary(tmp_path / "run")
     assert report["collisions"] == 0 and report["min_separation_m"] >= 5
     if released:
