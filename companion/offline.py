@@ -27,9 +27,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.rundir import Trajectory, recorder_for
-from formation import hold
-from formation.control import control_step, initial_state
+from companion.rundir import SPOOL_BUFFER_BYTES, Trajectory, TrajectoryRecorder, recorder_for
+from formation import hold, kernels
+from formation.control import control_step, initial_state, kernel_plan
 from formation.mission import Mission
 from formation.plan import FormationPlan, plan_from_mission
 from formation.tracking import initial_tracking, track
@@ -112,6 +112,9 @@ def run_offline(
     n_ticks = math.ceil(mission.duration_s / dt - 1e-9)
     recorder = recorder_for(plan, tuple(g.name for g in mission.groups))
     pos0, vel0 = initial_airborne_state(mission)
+    if vehicle_model == "ideal" and controller is None and not tracks(vehicle_model, tracking) and kernels.AVAILABLE:
+        end_reason, wall_s = _fly_compiled(mission, plan, recorder, pos0, vel0, n_ticks, substeps)
+        return OfflineResult(recorder.trajectory(), plan, end_reason, wall_s)
     fleet = FleetModel(vehicle_model, pos0, vel0, mission.limits, seed=seed, dt_s=sub_dt)
     control = controller if controller is not None else formation_controller(vel0, tracks(vehicle_model, tracking))
     truth = [] if vehicle_model != "ideal" else None
@@ -136,3 +139,36 @@ def run_offline(
             fleet.step(vel_cmd, acc_cmd, sub_dt)
     wall_s = time.perf_counter() - start
     return OfflineResult(recorder.trajectory(), plan, end_reason, wall_s, None if truth is None else np.stack(truth))
+
+
+def tick_times(mission: Mission, n_ticks: int) -> np.ndarray:
+    """The times (n_ticks + 1,) of the ticks, as the loop of :func:`run_offline` takes them."""
+    return np.array([round(k * mission.time_step_s, 9) for k in range(n_ticks + 1)])
+
+
+def _fly_compiled(
+    mission: Mission,
+    plan: FormationPlan,
+    recorder: TrajectoryRecorder,
+    pos0: np.ndarray,
+    vel0: np.ndarray,
+    n_ticks: int,
+    substeps: int,
+) -> tuple[str, float]:
+    """The loop of :func:`run_offline` for the ideal model and the core's law, compiled
+    (formation.kernels.IdealFlight): a spool buffer's worth of ticks a call. Returns the
+    end reason and the wall-clock time."""
+    start = time.perf_counter()
+    t = tick_times(mission, n_ticks)
+    alpha = hold.filter_gain(np.r_[0.0, np.maximum(np.diff(t), 0.0)], mission.hold)  # as hold.update takes them
+    flight = kernels.IdealFlight(
+        kernel_plan(plan), pos0, vel0, t, alpha, mission.hold, mission.leader.goal_tolerance_m, mission.hold_s,
+        mission.time_step_s, substeps,
+    )  # fmt: skip
+    chunk = max(1, SPOOL_BUFFER_BYTES // (8 * (1 + 9 * plan.n)))
+    held = False
+    while not held and flight.next_tick < len(t):
+        first = flight.next_tick
+        pos, vel, cmd, held = flight.fly(chunk)
+        recorder.extend(t[first : flight.next_tick], pos, vel, cmd)
+    return ("hold" if held else "duration"), time.perf_counter() - start

@@ -112,6 +112,21 @@ class TrajectoryRecorder:
         if self._buffered == len(self._buffer):
             self._flush()
 
+    def extend(self, t_s: np.ndarray, pos_m: np.ndarray, vel_m_s: np.ndarray, cmd_vel_m_s: np.ndarray) -> None:
+        """Append T samples at once, as T calls of :meth:`add`: times (T,), states and the
+        commands computed from them (T, N, 3) (written straight to the spool file)."""
+        count, n = len(t_s), len(self.names)
+        for name, a in (("pos_m", pos_m), ("vel_m_s", vel_m_s), ("cmd_vel_m_s", cmd_vel_m_s)):
+            if np.shape(a) != (count, n, 3):
+                raise ValueError(f"{name}: expected ({count}, {n}, 3), got {np.shape(a)}")
+        rows = np.empty((count, self._width), dtype="<f8")
+        rows[:, 0] = t_s
+        for k, a in enumerate((pos_m, vel_m_s, cmd_vel_m_s)):
+            rows[:, 1 + 3 * n * k : 1 + 3 * n * (k + 1)] = np.reshape(a, (count, 3 * n))
+        self._flush()
+        self._spool.write(memoryview(rows).cast("B"))
+        self._count += count
+
     def _flush(self) -> None:
         if self._buffered:
             self._spool.write(memoryview(self._buffer[: self._buffered]).cast("B"))

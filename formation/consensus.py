@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from formation import kernels
-
 
 def double_integrator() -> tuple[np.ndarray, np.ndarray]:
     """K and Z of eq 9 (the printed K = [[0, 1], [0, 1]] is a typo: with it the velocity
@@ -45,18 +43,16 @@ def consensus_accel(
     pinning: np.ndarray,
     omega: float,
     phi: float,
-    group_index: np.ndarray | None = None,
 ) -> np.ndarray:
     """Consensus acceleration (N, d) of every vehicle (zero rows for leaders).
 
     pos_m, vel_m_s, offsets_m: (N, d); leader_index (N,): each vehicle's leader;
     laplacian (N, N): follower-follower Laplacian (zero rows/columns for leaders);
-    pinning (N,): b_i. group_index (N,), for d = 2 only: the graph has no edge between
-    groups, and the product with L is taken group by group (formation.kernels).
+    pinning (N,): b_i.
     """
     err = pos_m - offsets_m  # x_i - F_i
     y = omega * err + phi * vel_m_s
-    coupling = -(laplacian @ y if group_index is None else kernels.laplacian_times(laplacian, group_index, y))
+    coupling = -(laplacian @ y)
     lead_pos = pos_m[leader_index]
     lead_vel = vel_m_s[leader_index]
     pinned = -pinning[:, None] * (omega * (err - lead_pos) + phi * (vel_m_s - lead_vel))

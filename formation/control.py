@@ -35,7 +35,7 @@ import numpy as np
 
 from formation import kernels, potential, routes
 from formation.consensus import consensus_accel, step_state, without_inactive
-from formation.pairs import MATE, OBSTACLE, OTHER_UAV, Pairs, clearance, find_pairs, smoothstep, unit
+from formation.pairs import MATE, Pairs, clearance, find_pairs, smoothstep, unit
 from formation.plan import FormationPlan
 from formation.safety import safe_velocity
 from formation.vehicle_model import VehicleLimits, clip_norm, limit_velocity
@@ -77,36 +77,28 @@ def initial_state(vel_m_s: np.ndarray) -> ControlState:
     return ControlState(smoothed=None, cmd_vel_m_s=vel, ref_vel_m_s=vel[:, :2].copy())
 
 
-def _route(
-    plan: FormationPlan, pos_m: np.ndarray, target_m: np.ndarray, compiled: bool
-) -> tuple[np.ndarray, np.ndarray]:
-    return (kernels.route if compiled else routes.route)(plan.routes, pos_m, target_m)
-
-
-def leader_velocity(pos_m: np.ndarray, goal_m: np.ndarray, plan: FormationPlan, compiled: bool = False) -> np.ndarray:
+def leader_velocity(pos_m: np.ndarray, goal_m: np.ndarray, plan: FormationPlan) -> np.ndarray:
     """Goal seeking of a steered leader (N, 2): along the shortest route around the static
     obstacles (formation.routes), at cruise speed far away, then the lower of a
     proportional law and the braking profile sqrt(a d) in the route's remaining length d,
     reaching zero at the goal."""
-    direction, dist = _route(plan, pos_m, goal_m, compiled)
+    direction, dist = routes.route(plan.routes, pos_m, goal_m)
     brake = np.sqrt(plan.limits.max_accel_m_s2 * dist)
     speed = np.minimum.reduce([np.full_like(dist, plan.leader.cruise_speed_m_s), plan.leader.gain_1_s * dist, brake])
     return direction * speed[:, None]
 
 
-def _around_obstacles(
-    plan: FormationPlan, pos2: np.ndarray, target: np.ndarray, vel2: np.ndarray, compiled: bool
-) -> np.ndarray:
+def _around_obstacles(plan: FormationPlan, pos2: np.ndarray, target: np.ndarray, vel2: np.ndarray) -> np.ndarray:
     """(K, 2) velocities turned by the angle between the straight line to their target and
     the first leg of the shortest route there: unchanged where the line is clear."""
-    direction, _ = _route(plan, pos2, target, compiled)
+    direction, _ = routes.route(plan.routes, pos2, target)
     straight = np.arctan2(target[:, 1] - pos2[:, 1], target[:, 0] - pos2[:, 0])
     turn = np.arctan2(direction[:, 1], direction[:, 0]) - straight
     c, s = np.cos(turn), np.sin(turn)
     return np.column_stack([c * vel2[:, 0] - s * vel2[:, 1], s * vel2[:, 0] + c * vel2[:, 1]])
 
 
-def _blend_weight(plan: FormationPlan, pos2: np.ndarray, pairs: Pairs, compiled: bool) -> np.ndarray:
+def _blend_weight(plan: FormationPlan, pos2: np.ndarray, pairs: Pairs) -> np.ndarray:
     """APF weight in [0, 1] per UAV: the largest over its pairs of a smoothstep from the
     blend start (weight 0) to the full blend (weight 1) of that pair's kind.
 
@@ -120,10 +112,6 @@ def _blend_weight(plan: FormationPlan, pos2: np.ndarray, pairs: Pairs, compiled:
         return w
     apf = plan.apf
     s = plan.safety_distance_m
-    if compiled:
-        starts, fulls = (apf.blend_start_m, apf.blend_uav_start_m), (apf.blend_full_m, apf.blend_uav_full_m)
-        kinds = (OBSTACLE, OTHER_UAV, MATE)
-        return kernels.blend_weight(pos2, pairs, plan.offsets_m, starts, fulls, s, MATE_BAND_SHARE, apf.method, kinds)
     _, gap = clearance(pos2, pairs)
     mate = pairs.kind == MATE
     slot_gap = np.linalg.norm(
@@ -168,7 +156,6 @@ def _apf_heading(
     nominal_heading: np.ndarray,
     state: ControlState,
     pairs: Pairs,
-    compiled: bool,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Heading (N,) chosen by the potential field and the new smoothed potential (None for the
     classic field, which samples no headings)."""
@@ -183,16 +170,6 @@ def _apf_heading(
         return np.arctan2(force[:, 1], force[:, 0]), None
     eta = potential.headings(apf.headings)
     keep = pairs.kind != MATE if apf.method == "paper" else slice(None)
-    if compiled:
-        offset = potential.candidate_points(np.zeros((1, 2)), eta, apf.step_m)[0]
-        repulsion = kernels.gaussian_repulsion(
-            pos2, offset, pairs.uav[keep], np.where(pairs.is_uav, pairs.other, -1)[keep], pairs.centre_m[keep],
-            pairs.radius_m[keep], pairs.sigma_m[keep], plan.uav_radius_m, apf.repulsion_gain,
-        )  # fmt: skip
-        return kernels.improved_heading(
-            pos2, eta, apf.step_m, target, apf.attraction_gain, repulsion, nominal_heading, KEEP_RIGHT,
-            state.smoothed, apf.smoothing,
-        )  # fmt: skip
     points = potential.candidate_points(pos2, eta, apf.step_m)
     total = potential.attraction(points, target, apf.attraction_gain) + potential.gaussian_repulsion(
         points,
@@ -218,7 +195,6 @@ def _nominal_velocity(
     state: ControlState,
     active: np.ndarray,
     dt_s: float,
-    compiled: bool,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Step 1, (N, 2) twice: the nominal velocity (eq 16 with the consensus acceleration for
     followers, turned onto their routes; goal seeking for steered leaders; the measured
@@ -251,21 +227,20 @@ def _nominal_velocity(
         pinning,
         plan.consensus.omega,
         plan.consensus.phi,
-        plan.group_index if compiled else None,
     )
     _, nominal = step_state(pos2, vel_ref, acc, dt_s)  # eq 16: s((k+1)T) = Kd s(kT) + Zd a(kT), velocity row
-    nominal[steer] = leader_velocity(pos2[steer], plan.goals_m[steer], plan, compiled)
+    nominal[steer] = leader_velocity(pos2[steer], plan.goals_m[steer], plan)
     nominal[reads_only & plan.is_leader] = vel2[reads_only & plan.is_leader]
     reference = clip_norm(nominal, plan.limits.max_speed_m_s)
     around = ~plan.is_leader & active
     slot = pos2[plan.leader_index[around]] + plan.offsets_m[around]
     nominal = reference.copy()
-    nominal[around] = _around_obstacles(plan, pos2[around], slot, reference[around], compiled)
+    nominal[around] = _around_obstacles(plan, pos2[around], slot, reference[around])
     return nominal, reference
 
 
 def _avoiding_velocity(
-    plan: FormationPlan, pos2: np.ndarray, nominal: np.ndarray, state: ControlState, pairs: Pairs, compiled: bool
+    plan: FormationPlan, pos2: np.ndarray, nominal: np.ndarray, state: ControlState, pairs: Pairs
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Steps 2-3, (N, 2): the potential field's heading blended into the nominal one.
 
@@ -278,8 +253,8 @@ def _avoiding_velocity(
     else:  # eq 7 as written: the goal, for a follower its formation slot
         slot = pos2[plan.leader_index] + plan.offsets_m
         target = np.where(plan.is_leader[:, None], plan.goals_m, slot)
-    heading, smoothed = _apf_heading(plan, pos2, target, nominal_heading, state, pairs, compiled)
-    w = _blend_weight(plan, pos2, pairs, compiled)
+    heading, smoothed = _apf_heading(plan, pos2, target, nominal_heading, state, pairs)
+    w = _blend_weight(plan, pos2, pairs)
     turn = w * np.angle(np.exp(1j * (heading - nominal_heading)))
     if method == "improved":
         limit = turn_limit_rad(plan, pos2)
@@ -324,7 +299,7 @@ def control_step(
     followers of an inactive leader hold their slots around its last known position.
     A vehicle with a non-finite position or velocity is inactive and left out of every pair.
 
-    compiled: run the hot loops by formation.kernels (numba) instead of the numpy
+    compiled: the whole step in one call of formation.kernels (numba) instead of the numpy
     reference; None (the default) when numba imports.
     """
     pos_m = np.asarray(pos_m, dtype=float)
@@ -337,19 +312,24 @@ def control_step(
     compiled = kernels.AVAILABLE if compiled is None else compiled
     if compiled and not kernels.AVAILABLE:
         raise ValueError("compiled=True: numba did not import (it is a dependency: pip install numba)")
+    given = np.ones(n, dtype=bool) if active is None else np.asarray(active, dtype=bool)
+    if given.shape != (n,):
+        raise ValueError(f"active: expected ({n},), got {given.shape}")
+    if compiled:
+        return _compiled_step(plan, pos_m, vel_m_s, state, dt_s, given)
     present = np.isfinite(pos_m).all(axis=1) & np.isfinite(vel_m_s).all(axis=1)
-    active = present if active is None else np.asarray(active, dtype=bool) & present
+    active = given & present
     pos_m = np.where(present[:, None], pos_m, 0.0)
     vel_m_s = np.where(present[:, None], vel_m_s, 0.0)
     pos2 = pos_m[:, :2]
 
-    nominal, consensus_vel = _nominal_velocity(plan, pos2, vel_m_s[:, :2], state, active, dt_s, compiled)
-    pairs = find_pairs(plan, pos2, present, vel_m_s[:, :2], compiled)
-    horiz, smoothed = _avoiding_velocity(plan, pos2, nominal, state, pairs, compiled)
+    nominal, consensus_vel = _nominal_velocity(plan, pos2, vel_m_s[:, :2], state, active, dt_s)
+    pairs = find_pairs(plan, pos2, present, vel_m_s[:, :2])
+    horiz, smoothed = _avoiding_velocity(plan, pos2, nominal, state, pairs)
     previous = limit_velocity(np.nan_to_num(state.cmd_vel_m_s), plan.limits)
     if plan.apf.filtered:
         commanded = active & ~(plan.is_leader & ~plan.steer_leader)
-        horiz = safe_velocity(plan, horiz, previous[:, :2], pos2, pairs, vel_m_s[:, :2], commanded, dt_s, compiled)
+        horiz = safe_velocity(plan, horiz, previous[:, :2], pos2, pairs, vel_m_s[:, :2], commanded, dt_s)
     wanted = np.column_stack([horiz, ALTITUDE_GAIN_1_S * (plan.altitude_m - pos_m[:, 2])])
     wanted[~active] = 0.0  # an inactive vehicle is braked to a stop
     vel_cmd, acc_cmd = limited_step(plan.limits, wanted, previous, dt_s)
@@ -368,4 +348,27 @@ def control_step(
         smoothed=smoothed,
         cmd_vel_m_s=np.where(valid[:, None], vel_cmd, vel_m_s),
         ref_vel_m_s=np.where(ok[:, None], reference, vel_m_s[:, :2]),
+    )
+
+
+def kernel_plan(plan: FormationPlan) -> kernels.Tick:
+    """The plan and this module's constants as formation.kernels take them."""
+    return kernels.tick_plan(plan, ALTITUDE_GAIN_1_S, KEEP_RIGHT, MATE_BAND_SHARE, APPROACH_TURN_RAD)
+
+
+def _compiled_step(
+    plan: FormationPlan, pos_m: np.ndarray, vel_m_s: np.ndarray, state: ControlState, dt_s: float, active: np.ndarray
+) -> tuple[Command, ControlState]:
+    """control_step by formation.kernels.control_tick."""
+    smoothed = state.smoothed
+    if smoothed is not None and smoothed.shape != (plan.n, plan.apf.headings):
+        raise ValueError(f"state.smoothed: expected ({plan.n}, {plan.apf.headings}), got {smoothed.shape}")
+    f64 = np.ascontiguousarray
+    vel, acc, valid, cmd, ref, smoothed_next = kernels.control_tick(
+        kernel_plan(plan), f64(pos_m), f64(vel_m_s), f64(active), f64(state.ref_vel_m_s, dtype=float),
+        f64(state.cmd_vel_m_s, dtype=float), np.zeros((0, 0)) if smoothed is None else f64(smoothed, dtype=float),
+        smoothed is not None, float(dt_s),
+    )  # fmt: skip
+    return Command(vel_m_s=vel, acc_m_s2=acc, valid=valid), ControlState(
+        smoothed=smoothed_next if smoothed_next.size else None, cmd_vel_m_s=cmd, ref_vel_m_s=ref
     )

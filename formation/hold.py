@@ -80,6 +80,11 @@ def settled(
     )
 
 
+def filter_gain(dt_s: float | np.ndarray, hold: HoldParams) -> float | np.ndarray:
+    """The low-pass filter's gain for a sample ``dt_s`` after the last (sample-time exact)."""
+    return 1.0 - np.exp(-np.asarray(dt_s) / hold.filter_s) if hold.filter_s > 0 else np.ones_like(dt_s, dtype=float)
+
+
 def update(
     tracker: HoldTracker,
     plan: FormationPlan,
@@ -92,7 +97,7 @@ def update(
 ) -> HoldTracker:
     """Take the sample of time ``t_s``; returns the new tracker."""
     dt = 0.0 if tracker.t_s is None else max(t_s - tracker.t_s, 0.0)
-    alpha = 1.0 - np.exp(-dt / hold.filter_s) if hold.filter_s > 0 else 1.0
+    alpha = float(filter_gain(dt, hold))
     pos_f = _filtered(tracker.pos_m, pos_m, alpha)
     vel_f = _filtered(tracker.vel_m_s, vel_m_s, alpha)
     ok = settled(plan, hold, goal_tolerance_m, pos_f, vel_f, flown)

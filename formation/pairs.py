@@ -12,7 +12,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from formation import kernels
 from formation.neighbours import obstacle_pairs, uav_pairs
 from formation.plan import FormationPlan
 
@@ -102,57 +101,53 @@ def short_range(
     return np.maximum(parked_share(plan, pos2, vel2)[uj], way)
 
 
-def find_pairs(
-    plan: FormationPlan, pos2: np.ndarray, present: np.ndarray, vel2: np.ndarray | None = None, compiled: bool = False
-) -> Pairs:
-    """Static obstacles and other UAVs close enough to repel or to be blended in.
-
-    present (N,) bool: UAVs whose position is known (finite); the others take no part.
-    vel2 (N, 2): measured velocities; given (and for the improved method), a UAV of another
-    group repels with a clearance scale that moves from ``sigma_uav_m`` to the mates'
-    ``sigma_mate_m`` by the pair's ``short`` share (:func:`short_range`); None: never.
-    compiled: found by formation.kernels (a grid instead of the k-d tree; the same pairs)."""
+def reach(plan: FormationPlan) -> tuple[np.ndarray, float]:
+    """How far (M,) from each static obstacle's centre and from another UAV a pair is
+    found: beyond, eq 18's exponent exceeds cutoff_sigmas^2 (e^-9 by default) and the
+    body is outside the blend's and the classic field's bands."""
     apf = plan.apf
     r_u = plan.uav_radius_m
-    c = apf.cutoff_sigmas
-    # beyond these distances the exponent of eq 18 exceeds cutoff_sigmas^2 (e^-9 by default)
-    expo = c * c
+    expo = apf.cutoff_sigmas * apf.cutoff_sigmas
     r_ob = plan.obstacle_radius_m
     sig_ob = eq18_sigma(np.full_like(r_ob, apf.sigma_obstacle_m), r_ob)
     reach_obs = np.maximum(np.sqrt(r_ob**2 + r_u**2 + expo * sig_ob**2), r_ob + max(apf.influence_m, apf.blend_start_m))
-    known = np.flatnonzero(present)
     sig_uav = float(eq18_sigma(np.array(max(apf.sigma_uav_m, apf.sigma_mate_m)), np.array(r_u)))
     reach_uav = max(
         np.sqrt(expo * sig_uav**2 + 2 * r_u**2), apf.blend_uav_start_m, 2.0 * plan.safety_distance_m, apf.influence_m
     )
-    if compiled:
-        sigmas = (apf.sigma_obstacle_m, apf.sigma_uav_m, apf.sigma_mate_m)
-        found = kernels.find_pairs(
-            pos2, known, plan.obstacle_center_m, plan.obstacle_radius_m, reach_obs, reach_uav, plan.group_index,
-            r_u, sigmas, apf.method != "paper", (OBSTACLE, OTHER_UAV, MATE),
-        )  # fmt: skip
-        uav, kind, other, centre, radius, sigma_m = found
-        pairs = Pairs(uav, kind, other, centre, radius, sigma_m, short=np.zeros(len(uav)))
-    else:
-        oi, oj = obstacle_pairs(pos2[known], plan.obstacle_center_m, reach_obs)
-        oi = known[oi]
-        ui, uj = uav_pairs(pos2[known], reach_uav)
-        ui, uj = known[ui], known[uj]
-        mate = plan.group_index[ui] == plan.group_index[uj]
-        radius = np.concatenate([plan.obstacle_radius_m[oj], np.full(len(ui), r_u)])
-        sigma_c = np.concatenate(
-            [np.full(len(oi), apf.sigma_obstacle_m), np.where(mate, apf.sigma_mate_m, apf.sigma_uav_m)]
-        )
-        pairs = Pairs(
-            uav=np.concatenate([oi, ui]),
-            kind=np.concatenate([np.full(len(oi), OBSTACLE), np.where(mate, MATE, OTHER_UAV)]),
-            other=np.concatenate([oj, uj]),
-            centre_m=np.concatenate([plan.obstacle_center_m[oj], pos2[uj]]),
-            radius_m=radius,
-            # the paper's eq 18 takes sigma as it is; ours makes it a clearance scale (eq18_sigma)
-            sigma_m=sigma_c if apf.method == "paper" else eq18_sigma(sigma_c, radius),
-            short=np.zeros(len(oi) + len(ui)),
-        )
+    return reach_obs, float(reach_uav)
+
+
+def find_pairs(plan: FormationPlan, pos2: np.ndarray, present: np.ndarray, vel2: np.ndarray | None = None) -> Pairs:
+    """Static obstacles and other UAVs close enough to repel or to be blended in (:func:`reach`).
+
+    present (N,) bool: UAVs whose position is known (finite); the others take no part.
+    vel2 (N, 2): measured velocities; given (and for the improved method), a UAV of another
+    group repels with a clearance scale that moves from ``sigma_uav_m`` to the mates'
+    ``sigma_mate_m`` by the pair's ``short`` share (:func:`short_range`); None: never."""
+    apf = plan.apf
+    r_u = plan.uav_radius_m
+    reach_obs, reach_uav = reach(plan)
+    known = np.flatnonzero(present)
+    oi, oj = obstacle_pairs(pos2[known], plan.obstacle_center_m, reach_obs)
+    oi = known[oi]
+    ui, uj = uav_pairs(pos2[known], reach_uav)
+    ui, uj = known[ui], known[uj]
+    mate = plan.group_index[ui] == plan.group_index[uj]
+    radius = np.concatenate([plan.obstacle_radius_m[oj], np.full(len(ui), r_u)])
+    sigma_c = np.concatenate(
+        [np.full(len(oi), apf.sigma_obstacle_m), np.where(mate, apf.sigma_mate_m, apf.sigma_uav_m)]
+    )
+    pairs = Pairs(
+        uav=np.concatenate([oi, ui]),
+        kind=np.concatenate([np.full(len(oi), OBSTACLE), np.where(mate, MATE, OTHER_UAV)]),
+        other=np.concatenate([oj, uj]),
+        centre_m=np.concatenate([plan.obstacle_center_m[oj], pos2[uj]]),
+        radius_m=radius,
+        # the paper's eq 18 takes sigma as it is; ours makes it a clearance scale (eq18_sigma)
+        sigma_m=sigma_c if apf.method == "paper" else eq18_sigma(sigma_c, radius),
+        short=np.zeros(len(oi) + len(ui)),
+    )
     if vel2 is None or apf.method != "improved":
         return pairs
     obs, other_uav = pairs.kind == OBSTACLE, pairs.kind == OTHER_UAV

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from formation import kernels
 from formation.pairs import Pairs, clearance
 from formation.plan import FormationPlan
 from formation.potential import sum_by
@@ -79,14 +78,10 @@ def safe_velocity(
     measured_vel2: np.ndarray,
     commanded: np.ndarray,
     dt_s: float,
-    compiled: bool = False,
 ) -> np.ndarray:
     """(N, 2) horizontal commands: ``wanted2`` within the clearance constraints of ``pairs``
     and the limits of one tick from ``previous2`` (module docstring). Rows of vehicles not
-    ``commanded`` are returned as wanted. ``compiled``: by formation.kernels."""
-    if compiled:
-        args = (wanted2, previous2, pos2, pairs, measured_vel2, commanded, plan.safety_distance_m, plan.limits, dt_s)
-        return kernels.safe_velocity(*args, ITERATIONS, RIGHT_HAND, _TOL_M_S)
+    ``commanded`` are returned as wanted."""
     lim = plan.limits
     step_m_s = lim.max_accel_m_s2 * dt_s
     out = wanted2.copy()

@@ -20,8 +20,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from companion.offline import formation_controller, initial_airborne_state, run_offline
 from formation import kernels
-from formation.control import control_step, initial_state
+from formation.control import control_step, initial_state, kernel_plan
 from formation.mission import load_mission, parse_mission
 from formation.pairs import find_pairs
 from formation.plan import plan_from_mission
@@ -144,23 +145,20 @@ def test_compiled_matches_numpy_with_an_odd_number_of_headings():
     _compare(plan_from_mission(mission), pos, vel, 900, mission.time_step_s, every=20)  # through the crossing
 
 
-def _pair_set(pairs):
-    return sorted(
-        zip(
-            pairs.uav.tolist(),
-            pairs.other.tolist(),
-            pairs.kind.tolist(),
-            pairs.radius_m.tolist(),
-            pairs.sigma_m.tolist(),
-        )
-    )
+def _pair_rows(pairs):
+    """The pairs as rows sorted by (uav, other, kind): those, the radius, sigma and short share."""
+    order = np.lexsort((pairs.kind, pairs.other, pairs.uav))
+    ints = np.column_stack([pairs.uav, pairs.other, pairs.kind])[order]
+    return ints, np.column_stack([pairs.radius_m, pairs.sigma_m, pairs.short])[order]
 
 
 @pytest.mark.parametrize("layout", ["crowd", "clusters and outliers"])
 def test_compiled_pairs_are_the_k_d_trees(layout):
-    """The grid finds the k-d tree's pairs, with the same kind, radius and sigma, also for
-    UAVs stacked on one point and UAVs kilometres apart (a grid of many empty cells)."""
-    mission, pos, _ = _crowd(1000, 4)
+    """The grid finds the k-d tree's pairs, with the same kind, radius, sigma and short-range
+    share, also for UAVs stacked on one point and UAVs kilometres apart (a grid of many empty
+    cells). The values are the same arithmetic on the same inputs; 1e-12 allows a last-bit
+    difference of the square roots and smoothsteps compiled apart from numpy's."""
+    mission, pos, vel = _crowd(1000, 4)
     pos2 = pos[:, :2].copy()
     if layout != "crowd":
         pos2[:100] = pos2[0]  # a hundred UAVs on one point
@@ -169,9 +167,13 @@ def test_compiled_pairs_are_the_k_d_trees(layout):
     present = np.ones(len(pos2), dtype=bool)
     present[::97] = False  # unknown positions take no part
     plan = plan_from_mission(mission)
-    ref, new = find_pairs(plan, pos2, present), find_pairs(plan, pos2, present, compiled=True)
+    vel2 = vel[:, :2] * 0.2  # some slow enough to count as parked
+    ref = find_pairs(plan, pos2, present, vel2)
+    new = kernels.find_pairs(kernel_plan(plan), pos2, present, vel2)
     assert len(ref.uav) > 10_000
-    assert _pair_set(new) == _pair_set(ref)
+    (ref_ints, ref_values), (new_ints, new_values) = _pair_rows(ref), _pair_rows(new)
+    np.testing.assert_array_equal(new_ints, ref_ints)
+    np.testing.assert_allclose(new_values, ref_values, rtol=1e-12, atol=0)
 
 
 def test_compiled_without_numba_is_an_error(monkeypatch):
@@ -202,7 +204,39 @@ def test_compiled_matches_numpy_where_other_groups_are_seen_at_short_range(famil
     seen = 0.0
     for _ in range(int(80 / mission.time_step_s)):
         cmd, state = control_step(plan, pos, vel, state, mission.time_step_s, compiled=True)
-        pairs = find_pairs(plan, pos[:, :2], np.ones(plan.n, dtype=bool), vel[:, :2], compiled=True)
+        pairs = find_pairs(plan, pos[:, :2], np.ones(plan.n, dtype=bool), vel[:, :2])
         seen = max(seen, float(pairs.short[pairs.kind == OTHER_UAV].max(initial=0.0)))
         pos, vel = step(pos, vel, cmd.vel_m_s, cmd.acc_m_s2, mission.time_step_s, plan.limits)
     assert seen > 0.5, seen
+
+
+@pytest.mark.parametrize("name", ["static", "dynamic"])
+def test_compiled_offline_flight_is_the_python_loops(name):
+    """The ideal model's compiled flight (formation.kernels.IdealFlight, run_offline's default)
+    against the Python loop (a controller given: the same compiled control step a tick, the
+    model of sim_bridge, formation.hold): the same end, at the same tick, on the same
+    trajectory. Both do the same arithmetic on the same inputs in the same order, so the
+    trajectories agree to the bit; 1e-9 m leaves room for a last-bit difference (a fused
+    multiply-add) without hiding a wrong step (a substep of 8 m/s moves 0.13 m)."""
+    mission = load_mission(MISSIONS / f"{name}.yaml")
+    compiled = run_offline(mission)
+    python = run_offline(mission, controller=formation_controller(initial_airborne_state(mission)[1]))
+    assert compiled.end_reason == python.end_reason == "hold"
+    a, b = compiled.trajectory, python.trajectory
+    np.testing.assert_array_equal(a.t_s, b.t_s)
+    for got, want in ((a.pos_m, b.pos_m), (a.vel_m_s, b.vel_m_s), (a.cmd_vel_m_s, b.cmd_vel_m_s)):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+
+
+def test_compiled_offline_flight_ends_at_the_duration_in_chunks(monkeypatch):
+    """A flight that does not hold ends at duration_s on both loops, also when the compiled one
+    runs in many calls (a spool buffer of a few ticks)."""
+    import companion.offline as offline
+
+    mission = replace(load_mission(MISSIONS / "static.yaml"), duration_s=20.0)
+    monkeypatch.setattr(offline, "SPOOL_BUFFER_BYTES", 8 * 37 * 7)  # 7 ticks a call
+    compiled = run_offline(mission)
+    python = run_offline(mission, controller=formation_controller(initial_airborne_state(mission)[1]))
+    assert compiled.end_reason == python.end_reason == "duration"
+    assert len(compiled.trajectory.t_s) == len(python.trajectory.t_s) == 401
+    np.testing.assert_allclose(compiled.trajectory.pos_m, python.trajectory.pos_m, rtol=0, atol=1e-9)

@@ -20,9 +20,8 @@ F = TypeVar("F", bound=Callable)
 
 def jit(fn: F) -> F:
     """numba.njit(cache=True) when numba imports (the function as it is otherwise: never
-    called then, control_step refuses compiled=True). A kernel calls compiled helpers of
-    its own module only: numba's cache notices a change of the kernel's own file, not of
-    another's."""
+    called then, control_step refuses compiled=True). A kernel may call those of other
+    modules of this package: formation.kernels drops the caches when any of them changes."""
     return cast(F, numba.njit(cache=True)(fn)) if AVAILABLE else fn
 
 

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from formation.kernels.base import f64, i64, jit
+from formation.kernels.base import jit
 
 EXP_CHUNK_PAIRS = 1024  # pairs per np.exp call: a (1024, 72) block stays in cache
 
@@ -58,19 +58,64 @@ def _add_rows(
                 total[j, k] += gain * terms[p, k - half]
 
 
+# exp(x) = 2^k e^r, k = round(x / ln 2), |r| <= ln 2 / 2: e^r by its Taylor series to r^13
+# (the remainder, 0.35^14 / 14! = 4e-18, is below half an ulp), 2^k by the float's bits
+_LOG2E, _LN2_HI, _LN2_LO = 1.4426950408889634, 6.93147180369123816490e-01, 1.90821492927058770002e-10
+_T3, _T4, _T5, _T6, _T7, _T8 = 1 / 6, 1 / 24, 1 / 120, 1 / 720, 1 / 5040, 1 / 40320  # 1 / k!
+_T9, _T10, _T11, _T12, _T13 = 1 / 362880, 1 / 3628800, 1 / 39916800, 1 / 479001600, 1 / 6227020800
+_SHIFT = 6755399441055744.0  # 1.5 * 2^52: x + _SHIFT - _SHIFT rounds x to an integer, kept in the low bits
+_EXP_MIN = -708.0  # below this, exp(x) is subnormal (taken as 0: it is < 1e-307 of one Gaussian)
+
+
+@jit
+def _exp(block: np.ndarray, rows: int, bits: np.ndarray) -> None:
+    """np.exp of the first ``rows`` rows of a (P, K) block in place, in loops that LLVM
+    vectorises (numba's math.exp is scalar, 6x slower than numpy's SIMD exp); within 1 ulp
+    of it. A NaN stays NaN. ``bits``: (P K,) scratch."""
+    k_count = block.shape[1]
+    for p in range(rows):
+        for k in range(k_count):
+            x0 = block[p, k]
+            x = x0 if x0 > _EXP_MIN else _EXP_MIN
+            shifted = x * _LOG2E + _SHIFT
+            n = shifted - _SHIFT
+            r = (x - n * _LN2_HI) - n * _LN2_LO
+            e = (((((_T13 * r + _T12) * r + _T11) * r + _T10) * r + _T9) * r + _T8) * r + _T7
+            e = (((((((e * r + _T6) * r + _T5) * r + _T4) * r + _T3) * r + 0.5) * r + 1.0) * r) + 1.0
+            bits[p * k_count + k] = shifted
+            block[p, k] = e if x0 >= _EXP_MIN else (0.0 if x0 < _EXP_MIN else x0)
+    scale = bits.view(np.int64)
+    for q in range(rows * k_count):
+        scale[q] = (scale[q] + 1023) << 52  # 2^n: the low bits of shifted hold 2^51 + n
+    two_n = bits.view(np.float64)
+    for p in range(rows):
+        for k in range(k_count):
+            block[p, k] *= two_n[p * k_count + k]
+
+
+@jit
 def _mirrored_half(pair_i: np.ndarray, pair_j: np.ndarray, radius: np.ndarray, sigma: np.ndarray, k_count: int) -> int:
     """Where the UAV pairs come as formation.neighbours.uav_pairs gives them, (i, j) then the
     same pairs as (j, i) with the same radius and sigma, after the obstacles: the index of
     their first half; -1 otherwise (or for an odd number of headings)."""
-    first_uav = int(np.count_nonzero(pair_j < 0))
-    h2 = len(pair_j) - first_uav
-    if k_count % 2 or h2 == 0 or h2 % 2 or np.any(pair_j[first_uav:] < 0):
+    first_uav = 0
+    for p in range(pair_j.shape[0]):
+        if pair_j[p] < 0:
+            first_uav += 1
+    h2 = pair_j.shape[0] - first_uav
+    if k_count % 2 or h2 == 0 or h2 % 2:
         return -1
-    a, b = slice(first_uav, first_uav + h2 // 2), slice(first_uav + h2 // 2, None)
-    same = (pair_i[a] == pair_j[b]) & (pair_j[a] == pair_i[b]) & (radius[a] == radius[b]) & (sigma[a] == sigma[b])
-    return first_uav if same.all() else -1
+    half = h2 // 2
+    for p in range(first_uav, first_uav + half):
+        q = p + half
+        if pair_j[p] < 0 or pair_j[q] < 0 or pair_i[p] != pair_j[q] or pair_j[p] != pair_i[q]:
+            return -1
+        if radius[p] != radius[q] or sigma[p] != sigma[q]:
+            return -1
+    return first_uav
 
 
+@jit
 def gaussian_repulsion(
     pos2: np.ndarray,
     offset: np.ndarray,
@@ -83,27 +128,31 @@ def gaussian_repulsion(
     gain: float,
 ) -> np.ndarray:
     """formation.potential.gaussian_repulsion at the points pos2 + offset (N, K), offset the
-    steps of eq 17 along evenly spaced headings: numpy's exp (SIMD) between two compiled
-    loops, a chunk of pairs at a time. pair_j: the other UAV of a UAV pair, -1 for an
-    obstacle; a UAV pair listed both ways is evaluated once."""
-    pos2, offset, centre, radius, sigma = f64(pos2), f64(offset), f64(centre), f64(radius), f64(sigma)
-    pair_i, pair_j = i64(pair_i), i64(pair_j)
-    total = np.zeros((len(pos2), len(offset)))
-    first = _mirrored_half(pair_i, pair_j, radius, sigma, len(offset))
-    spans = [(0, len(pair_i), False)] if first < 0 else [(0, first, False), (first, (first + len(pair_i)) // 2, True)]
-    block = np.empty((min(EXP_CHUNK_PAIRS, len(pair_i)), len(offset)))
-    for lo, hi, mirrored in spans:
+    steps of eq 17 along evenly spaced headings, a chunk of pairs at a time. pair_j: the
+    other UAV of a UAV pair, -1 for an obstacle; a UAV pair listed both ways is evaluated once."""
+    k_count = offset.shape[0]
+    total = np.zeros((pos2.shape[0], k_count))
+    first = _mirrored_half(pair_i, pair_j, radius, sigma, k_count)
+    n_pairs = pair_i.shape[0]
+    rows = min(EXP_CHUNK_PAIRS, n_pairs)
+    block, bits = np.empty((rows, k_count)), np.empty(rows * k_count)
+    for span in range(2):
+        if first < 0:
+            lo, hi, mirrored = (0, n_pairs, False) if span == 0 else (0, 0, False)
+        else:
+            lo, hi, mirrored = (0, first, False) if span == 0 else (first, (first + n_pairs) // 2, True)
         for start in range(lo, hi, EXP_CHUNK_PAIRS):
-            sl = slice(start, min(start + EXP_CHUNK_PAIRS, hi))
-            expo = block[: sl.stop - sl.start]
-            _exponents(pos2, offset, pair_i[sl], centre[sl], radius[sl], sigma[sl], float(uav_radius_m), expo)
-            np.exp(expo, out=expo)
-            _add_rows(total, pair_i[sl], pair_j[sl], expo, float(gain), mirrored)
+            stop = min(start + EXP_CHUNK_PAIRS, hi)
+            expo = block[: stop - start]
+            _exponents(pos2, offset, pair_i[start:stop], centre[start:stop], radius[start:stop], sigma[start:stop],
+                       uav_radius_m, expo)  # fmt: skip
+            _exp(block, stop - start, bits)
+            _add_rows(total, pair_i[start:stop], pair_j[start:stop], expo, gain, mirrored)
     return total
 
 
 @jit
-def _finish_heading(
+def improved_heading(
     pos2: np.ndarray,
     offset: np.ndarray,
     eta: np.ndarray,
@@ -147,30 +196,3 @@ def _finish_heading(
         curv = left - 2.0 * mid + right
         shift = 0.5 * (left - right) / max(curv, 1e-12) if curv > 1e-12 else 0.0
         heading[i] = eta[best] + min(max(shift, -0.5), 0.5) * (2.0 * np.pi / k_count)
-
-
-def improved_heading(
-    pos2: np.ndarray,
-    eta: np.ndarray,
-    step_m: float,
-    target: np.ndarray,
-    attraction_gain: float,
-    repulsion: np.ndarray,
-    nominal_heading: np.ndarray,
-    keep_right: float,
-    previous: np.ndarray | None,
-    ratio: float,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Heading (N,) and smoothed potential (N, K) of the improved APF from the summed
-    repulsion (N, K): eq 7 at the candidate points, the keep-right tilt, the smoothing
-    and formation.potential.best_heading, fused."""
-    n, k_count = repulsion.shape
-    offset = step_m * np.stack([np.cos(eta), np.sin(eta)], axis=-1)
-    smoothed = np.empty((n, k_count))
-    heading = np.empty(n)
-    prev = f64(previous) if previous is not None else np.zeros((0, 0))
-    _finish_heading(
-        f64(pos2), offset, f64(eta), f64(target), float(attraction_gain), f64(repulsion),
-        f64(nominal_heading), float(keep_right), prev, previous is not None, float(ratio), smoothed, heading,
-    )  # fmt: skip
-    return heading, smoothed

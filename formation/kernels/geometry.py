@@ -1,16 +1,12 @@
-"""Geometry and graph compiled: the pairs of formation.pairs, the routes of formation.routes
-and the consensus's product with the Laplacian."""
+"""Geometry compiled: the pairs of formation.pairs and the routes of formation.routes."""
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 
 import numpy as np
 
-from formation.kernels.base import f64, i64, jit
-from formation.routes import _EPS as EPS
-from formation.routes import RouteGraph
+from formation.kernels.base import jit
 
 PAIRS_PER_UAV = 16  # room first made for the pairs (one search; a denser crowd searches twice)
 
@@ -111,17 +107,8 @@ def _assemble_pairs(
     return uav, kind, other, centre, radius, sigma
 
 
-def _found(search: Callable, capacity: int, *args: object) -> tuple[np.ndarray, np.ndarray]:
-    """The pairs a search fills in, searched again with room for all where ``capacity`` fell short."""
-    a, b = np.empty(capacity, dtype=np.int64), np.empty(capacity, dtype=np.int64)
-    count = search(*args, a, b)
-    if count > capacity:
-        a, b = np.empty(count, dtype=np.int64), np.empty(count, dtype=np.int64)
-        search(*args, a, b)
-    return a[:count], b[:count]
-
-
-def find_pairs(
+@jit
+def grid_pairs(
     pos2: np.ndarray,
     known: np.ndarray,
     obstacle_centre: np.ndarray,
@@ -132,19 +119,27 @@ def find_pairs(
     r_u: float,
     sigmas: tuple[float, float, float],
     scale_sigma: bool,
-    kinds: tuple[int, int, int],
-) -> tuple[np.ndarray, ...]:
-    """The arrays of formation.pairs.Pairs (uav, kind, other, centre, radius, sigma), compiled:
-    the same pairs, the obstacles' first, then the UAV pairs (a, b) then (b, a); within
-    those the order may differ from the k-d tree's. ``sigmas``: obstacle, other UAV, mate;
-    ``kinds``: the codes of OBSTACLE, OTHER_UAV, MATE."""
-    pos2, known, centre = f64(pos2), i64(known), f64(obstacle_centre).reshape(-1, 2)
-    reach_obstacle = f64(reach_obstacle)
-    oi, oj = _found(_obstacle_pairs, PAIRS_PER_UAV * len(known), pos2, known, centre, reach_obstacle)
-    ua, ub = _found(_uav_pairs, PAIRS_PER_UAV * len(known), pos2, known, float(reach_uav))
+    kinds: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The arrays of formation.pairs.Pairs (uav, kind, other, centre, radius, sigma): the
+    same pairs as its k-d tree, the obstacles' first, then the UAV pairs (a, b) then (b, a);
+    within those the order may differ. ``sigmas``: obstacle, other UAV, mate; ``kinds``: the
+    codes of OBSTACLE, OTHER_UAV, MATE. Each search runs again with room for all where the
+    first guess of PAIRS_PER_UAV a UAV fell short."""
+    capacity = PAIRS_PER_UAV * known.shape[0]
+    oi, oj = np.empty(capacity, dtype=np.int64), np.empty(capacity, dtype=np.int64)
+    n_obs = _obstacle_pairs(pos2, known, obstacle_centre, reach_obstacle, oi, oj)
+    if n_obs > capacity:
+        oi, oj = np.empty(n_obs, dtype=np.int64), np.empty(n_obs, dtype=np.int64)
+        _obstacle_pairs(pos2, known, obstacle_centre, reach_obstacle, oi, oj)
+    ua, ub = np.empty(capacity, dtype=np.int64), np.empty(capacity, dtype=np.int64)
+    n_uav = _uav_pairs(pos2, known, reach_uav, ua, ub)
+    if n_uav > capacity:
+        ua, ub = np.empty(n_uav, dtype=np.int64), np.empty(n_uav, dtype=np.int64)
+        _uav_pairs(pos2, known, reach_uav, ua, ub)
     return _assemble_pairs(
-        pos2, oi, oj, ua, ub, centre, f64(obstacle_radius), i64(group_index), float(r_u), float(sigmas[0]),
-        float(sigmas[1]), float(sigmas[2]), bool(scale_sigma), np.array(kinds, dtype=np.int64),
+        pos2, oi[:n_obs], oj[:n_obs], ua[:n_uav], ub[:n_uav], obstacle_centre, obstacle_radius, group_index, r_u,
+        sigmas[0], sigmas[1], sigmas[2], scale_sigma, kinds,
     )  # fmt: skip
 
 
@@ -166,7 +161,7 @@ def _segment_blocked(
 
 
 @jit
-def _route(
+def route(
     centre: np.ndarray,
     grown: np.ndarray,
     corner: np.ndarray,
@@ -217,38 +212,3 @@ def _route(
             leg_len = max(math.sqrt(lx * lx + ly * ly), eps)
             direction[k, 0], direction[k, 1] = lx / leg_len, ly / leg_len
             length[k] = best
-
-
-def route(graph: RouteGraph, pos_m: np.ndarray, target_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """formation.routes.route, compiled."""
-    pos, target = f64(pos_m).reshape(-1, 2), f64(target_m).reshape(-1, 2)
-    direction, length = np.empty((len(pos), 2)), np.empty(len(pos))
-    _route(
-        f64(graph.centre_m), f64(graph.radius_m), f64(graph.corner_m), f64(graph.corner_dist_m),
-        pos, target, EPS, direction, length,
-    )  # fmt: skip
-    return direction, length
-
-
-@jit
-def _block_matvec(lap: np.ndarray, order: np.ndarray, starts: np.ndarray, y: np.ndarray, out: np.ndarray) -> None:
-    for g in range(starts.shape[0] - 1):
-        for a in range(starts[g], starts[g + 1]):
-            i = order[a]
-            s0, s1 = 0.0, 0.0
-            for b in range(starts[g], starts[g + 1]):
-                j = order[b]
-                s0 += lap[i, j] * y[j, 0]
-                s1 += lap[i, j] * y[j, 1]
-            out[i, 0], out[i, 1] = s0, s1
-
-
-def laplacian_times(laplacian: np.ndarray, group_index: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """laplacian @ y for (N, 2) y and a Laplacian with no edge between groups: the
-    products are taken within each group only (8 MB of a dense 1,000-UAV matrix are not
-    read, and no BLAS thread waits on a busy core)."""
-    order = np.argsort(group_index, kind="stable")
-    starts = np.flatnonzero(np.r_[True, group_index[order][1:] != group_index[order][:-1], True])
-    out = np.empty((len(y), 2))
-    _block_matvec(f64(laplacian), i64(order), i64(starts), f64(y), out)
-    return out

@@ -4,15 +4,10 @@ and the half-planes of formation.safety's filter, built and projected."""
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from formation.kernels.base import f64, i64, jit
-from formation.vehicle_model import VehicleLimits
-
-if TYPE_CHECKING:  # formation.pairs imports formation.kernels
-    from formation.pairs import Pairs
+from formation.kernels.base import jit
 
 
 @jit
@@ -39,7 +34,7 @@ def _clearance(pos2: np.ndarray, i: int, centre: np.ndarray, radius: float, is_u
 
 
 @jit
-def _blend_weight(
+def blend_weight(
     n: int,
     uav: np.ndarray,
     kind: np.ndarray,
@@ -78,32 +73,6 @@ def _blend_weight(
             value = 1.0 if x > 0.0 and not (method == 2 and kd == mate_kind) else 0.0
         w[i] = _max_nan(w[i], value)
     return w
-
-
-def blend_weight(
-    pos2: np.ndarray,
-    pairs: Pairs,
-    offsets: np.ndarray,
-    starts: tuple[float, float],
-    fulls: tuple[float, float],
-    safety_m: float,
-    mate_band_share: float,
-    method: str,
-    kinds: tuple[int, int, int],
-) -> np.ndarray:
-    """formation.control._blend_weight, compiled: ``starts`` and ``fulls`` of the obstacle and
-    other-UAV kinds (the latter moved towards 2 safety_m and safety_m by the pair's short
-    share; a mate's start comes from its slot gap, its full blend is safety_m);
-    ``kinds``: the codes of OBSTACLE, OTHER_UAV, MATE (0, 1, 2)."""
-    method_code = ("improved", "classic", "paper").index(method)
-    start_by_kind = np.array([starts[0], starts[1], 0.0])  # indexed by kind
-    full_by_kind = np.array([fulls[0], fulls[1], safety_m])
-    return _blend_weight(
-        len(pos2), i64(pairs.uav), i64(pairs.kind), i64(pairs.other), f64(pos2), f64(pairs.centre_m),
-        f64(pairs.radius_m), f64(pairs.short), f64(offsets), start_by_kind, full_by_kind, float(safety_m),
-        float(mate_band_share),
-        method_code, kinds[2], kinds[0],
-    )  # fmt: skip
 
 
 @jit
@@ -203,7 +172,7 @@ def _project(
 
 
 @jit
-def _safe_velocity(
+def safe_velocity(
     wanted2: np.ndarray,
     previous2: np.ndarray,
     pos2: np.ndarray,
@@ -267,26 +236,3 @@ def _safe_velocity(
         h_who[:hard], h_n[:hard], h_rhs[:hard], iterations, right_hand, tol,
     )  # fmt: skip
     return out
-
-
-def safe_velocity(
-    wanted2: np.ndarray,
-    previous2: np.ndarray,
-    pos2: np.ndarray,
-    pairs: Pairs,
-    measured_vel2: np.ndarray,
-    commanded: np.ndarray,
-    safety_m: float,
-    limits: VehicleLimits,
-    dt_s: float,
-    iterations: int,
-    right_hand: float,
-    tol: float,
-) -> np.ndarray:
-    """formation.safety.safe_velocity, compiled: the constraints built and projected in one pass."""
-    return _safe_velocity(
-        f64(wanted2), f64(previous2), f64(pos2), i64(pairs.uav), np.ascontiguousarray(pairs.is_uav),
-        i64(pairs.other), f64(pairs.centre_m), f64(pairs.radius_m), np.ascontiguousarray(commanded, dtype=np.bool_),
-        f64(measured_vel2), float(safety_m), float(limits.vel_time_constant_s + dt_s), float(limits.max_accel_m_s2),
-        float(dt_s), float(limits.max_speed_m_s), int(iterations), float(right_hand), float(tol),
-    )  # fmt: skip

@@ -1,0 +1,621 @@
+"""The whole control step compiled: formation.control.control_step (steps 1-5 of its
+docstring) in one call, and the offline flight of the ideal vehicle model, many ticks a
+call, with formation.hold's hold condition.
+
+The plan goes in as a :class:`Tick`, its arrays and parameters as the kernels take them
+(:func:`tick_plan`). Every part follows its numpy reference line by line (named in each
+helper's docstring); the references stay in formation.control, .consensus, .pairs,
+.potential, .safety, .vehicle_model and .hold, and tests/test_kernels.py compares the two.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from formation.kernels.base import f64, i64, jit
+from formation.kernels.field import gaussian_repulsion, improved_heading
+from formation.kernels.geometry import grid_pairs, route
+from formation.kernels.pairwise import _max_nan, blend_weight, safe_velocity
+from formation.mission import HoldParams
+from formation.pairs import MATE, OBSTACLE, OTHER_UAV, PARKED_SPEED_M_S, Pairs, reach
+from formation.plan import FormationPlan
+from formation.potential import headings
+from formation.routes import _EPS as ROUTE_EPS
+from formation.safety import _TOL_M_S, ITERATIONS, RIGHT_HAND
+
+METHODS = ("improved", "classic", "paper")
+_FMAX = float(np.finfo(np.float64).max)
+IMPROVED, CLASSIC, PAPER = 0, 1, 2
+
+
+class Tick(NamedTuple):
+    """A plan for the kernels (formation.plan.FormationPlan's fields, the control law's
+    constants, the pairs' reach and the groups' order)."""
+
+    group_index: np.ndarray
+    group_order: np.ndarray  # the vehicles by group, and where each group starts in it
+    group_starts: np.ndarray
+    leader_index: np.ndarray
+    is_leader: np.ndarray
+    steer_leader: np.ndarray
+    offsets: np.ndarray
+    goals: np.ndarray
+    altitude: np.ndarray
+    laplacian: np.ndarray
+    pinning: np.ndarray
+    obstacle_centre: np.ndarray
+    obstacle_radius: np.ndarray
+    reach_obstacle: np.ndarray
+    reach_uav: float
+    route_centre: np.ndarray
+    route_radius: np.ndarray
+    route_corner: np.ndarray
+    route_corner_dist: np.ndarray
+    uav_radius: float
+    safety: float
+    max_speed: float
+    max_accel: float
+    max_climb: float
+    max_descent: float
+    tau: float
+    omega: float
+    phi: float
+    cruise: float
+    leader_gain: float
+    method: int
+    filtered: bool
+    eta: np.ndarray
+    offset: np.ndarray  # eq 17's steps along eta
+    lookahead: float
+    attraction_gain: float
+    repulsion_gain: float
+    smoothing: float
+    sigma_obstacle: float
+    sigma_uav: float
+    sigma_mate: float
+    blend_starts: np.ndarray  # by kind (the mates' from their slots)
+    blend_fulls: np.ndarray
+    blend_start: float
+    blend_full: float
+    classic_gain: float
+    influence: float
+    goal_approach: float
+    altitude_gain: float
+    keep_right: float
+    mate_band_share: float
+    approach_turn: float
+
+
+def tick_plan(
+    plan: FormationPlan, altitude_gain: float, keep_right: float, mate_band_share: float, approach_turn: float
+) -> Tick:
+    """The plan as the kernels take it, with formation.control's constants."""
+    apf, lim = plan.apf, plan.limits
+    order = np.argsort(plan.group_index, kind="stable")
+    sorted_groups = plan.group_index[order]
+    starts = np.flatnonzero(np.r_[True, sorted_groups[1:] != sorted_groups[:-1], True])
+    reach_obstacle, reach_uav = reach(plan)
+    eta = headings(apf.headings)
+    return Tick(
+        i64(plan.group_index), i64(order), i64(starts), i64(plan.leader_index),
+        np.ascontiguousarray(plan.is_leader, dtype=np.bool_), np.ascontiguousarray(plan.steer_leader, dtype=np.bool_),
+        f64(plan.offsets_m), f64(plan.goals_m), f64(plan.altitude_m), f64(plan.laplacian), f64(plan.pinning),
+        f64(plan.obstacle_center_m).reshape(-1, 2), f64(plan.obstacle_radius_m), f64(reach_obstacle), float(reach_uav),
+        f64(plan.routes.centre_m).reshape(-1, 2), f64(plan.routes.radius_m), f64(plan.routes.corner_m).reshape(-1, 2),
+        f64(plan.routes.corner_dist_m).reshape(len(plan.routes.corner_m), len(plan.routes.corner_m)),
+        float(plan.uav_radius_m), float(plan.safety_distance_m), float(lim.max_speed_m_s), float(lim.max_accel_m_s2),
+        float(lim.max_climb_m_s), float(lim.max_descent_m_s), float(lim.vel_time_constant_s),
+        float(plan.consensus.omega), float(plan.consensus.phi), float(plan.leader.cruise_speed_m_s),
+        float(plan.leader.gain_1_s), METHODS.index(apf.method), bool(apf.filtered), eta,
+        apf.step_m * np.stack([np.cos(eta), np.sin(eta)], axis=-1), float(apf.lookahead_m),
+        float(apf.attraction_gain), float(apf.repulsion_gain), float(apf.smoothing), float(apf.sigma_obstacle_m),
+        float(apf.sigma_uav_m), float(apf.sigma_mate_m),
+        np.array([apf.blend_start_m, apf.blend_uav_start_m, 0.0]),
+        np.array([apf.blend_full_m, apf.blend_uav_full_m, plan.safety_distance_m]),
+        float(apf.blend_start_m), float(apf.blend_full_m), float(apf.classic_gain), float(apf.influence_m),
+        float(apf.goal_approach_m), float(altitude_gain), float(keep_right), float(mate_band_share),
+        float(approach_turn),
+    )  # fmt: skip
+
+
+@jit
+def _smoothstep(x: float) -> float:
+    """formation.pairs.smoothstep of one value (a NaN stays NaN)."""
+    x = 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
+    return x * x * (3.0 - 2.0 * x)
+
+
+@jit
+def _clip_norm(v: np.ndarray, limit: float) -> None:
+    """formation.vehicle_model.clip_norm of one row, in place."""
+    s = 0.0
+    for c in range(v.shape[0]):
+        s += v[c] * v[c]
+    norm = math.sqrt(s)
+    if norm > limit:
+        scale = limit / max(norm, 1e-12)
+        for c in range(v.shape[0]):
+            v[c] *= scale
+
+
+@jit
+def _limit_velocity(v: np.ndarray, max_speed: float, max_climb: float, max_descent: float) -> None:
+    """formation.vehicle_model.limit_velocity of one (3,) row, in place."""
+    _clip_norm(v[:2], max_speed)
+    z = v[2]
+    v[2] = -max_descent if z < -max_descent else (max_climb if z > max_climb else z)
+
+
+@jit
+def _finite(v: np.ndarray) -> bool:
+    for c in range(v.shape[0]):
+        if not math.isfinite(v[c]):
+            return False
+    return True
+
+
+@jit
+def _pinning(p: Tick, active: np.ndarray) -> np.ndarray:
+    """formation.consensus.without_inactive's pinning; its Laplacian is :func:`_lap_entry`'s."""
+    n = active.shape[0]
+    pin = p.pinning.copy()
+    if active.all():
+        return pin
+    reached = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        pin[i] = pin[i] if active[i] and active[p.leader_index[i]] else 0.0
+        reached[i] = pin[i] > 0.0
+    for g in range(p.group_starts.shape[0] - 1):  # followers reachable through active edges
+        members = p.group_order[p.group_starts[g] : p.group_starts[g + 1]]
+        grown = True
+        while grown:
+            grown = False
+            for i in members:
+                if not reached[i]:
+                    continue
+                for j in members:
+                    if not reached[j] and _lap_entry(p.laplacian, active, i, j) < 0.0:
+                        reached[j] = grown = True
+    for i in range(n):
+        if i != p.leader_index[i] and active[i] and not reached[i]:
+            pin[i] = 1.0
+    return pin
+
+
+@jit
+def _lap_entry(lap: np.ndarray, active: np.ndarray, i: int, j: int) -> float:
+    """L_ij of formation.consensus.without_inactive's Laplacian: edges to inactive vehicles dropped."""
+    if not active[i]:
+        return 0.0
+    if i != j:
+        return lap[i, j] if active[j] else 0.0
+    degree = 0.0
+    for k in range(lap.shape[0]):
+        if k != i and active[k]:
+            degree -= lap[i, k]
+    return degree
+
+
+@jit
+def _consensus_accel(p: Tick, pos2: np.ndarray, vel2: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """formation.consensus.consensus_accel on without_inactive's graph, the product with L
+    taken within each group only (the graph has no edge between groups)."""
+    n = pos2.shape[0]
+    pin = _pinning(p, active)
+    every = active.all()
+    y = np.empty((n, 2))
+    for i in range(n):
+        for c in range(2):
+            y[i, c] = p.omega * (pos2[i, c] - p.offsets[i, c]) + p.phi * vel2[i, c]
+    acc = np.empty((n, 2))
+    for g in range(p.group_starts.shape[0] - 1):
+        members = p.group_order[p.group_starts[g] : p.group_starts[g + 1]]
+        for i in members:
+            s0, s1 = 0.0, 0.0
+            for j in members:
+                lij = p.laplacian[i, j] if every else _lap_entry(p.laplacian, active, i, j)
+                s0 += lij * y[j, 0]
+                s1 += lij * y[j, 1]
+            lead = p.leader_index[i]
+            for c in range(2):
+                err = pos2[i, c] - p.offsets[i, c]
+                pinned = -pin[i] * (p.omega * (err - pos2[lead, c]) + p.phi * (vel2[i, c] - vel2[lead, c]))
+                acc[i, c] = -(s0 if c == 0 else s1) + pinned
+    return acc
+
+
+@jit
+def _routes(p: Tick, pos2: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """formation.routes.route: the first leg's direction (K, 2) and the route's length (K,)."""
+    direction, length = np.empty((pos2.shape[0], 2)), np.empty(pos2.shape[0])
+    route(p.route_centre, p.route_radius, p.route_corner, p.route_corner_dist, pos2, target, ROUTE_EPS, direction,
+          length)  # fmt: skip
+    return direction, length
+
+
+@jit
+def _nominal_velocity(
+    p: Tick, pos2: np.ndarray, vel2: np.ndarray, ref_in: np.ndarray, active: np.ndarray, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """formation.control._nominal_velocity: the nominal velocity and the consensus's next state."""
+    n = pos2.shape[0]
+    reads_only = np.empty(n, dtype=np.bool_)
+    vel_ref = np.empty((n, 2))
+    for i in range(n):
+        reads_only[i] = (p.is_leader[i] and not p.steer_leader[i]) or not active[i] or not _finite(ref_in[i])
+        for c in range(2):
+            vel_ref[i, c] = 0.0 if not active[i] else (vel2[i, c] if reads_only[i] else ref_in[i, c])
+    acc = _consensus_accel(p, pos2, vel_ref, active)
+    nominal = vel_ref + dt * acc  # eq 16's velocity row
+    steer = np.flatnonzero(p.is_leader & p.steer_leader)
+    direction, dist = _routes(p, pos2[steer], p.goals[steer])
+    for k in range(steer.shape[0]):  # formation.control.leader_velocity
+        speed = min(p.cruise, p.leader_gain * dist[k], math.sqrt(p.max_accel * dist[k]))
+        nominal[steer[k], 0], nominal[steer[k], 1] = direction[k, 0] * speed, direction[k, 1] * speed
+    for i in range(n):
+        if reads_only[i] and p.is_leader[i]:
+            nominal[i, 0], nominal[i, 1] = vel2[i, 0], vel2[i, 1]
+        _clip_norm(nominal[i], p.max_speed)
+    reference = nominal.copy()
+    around = np.flatnonzero(~p.is_leader & active)
+    slot = pos2[p.leader_index[around]] + p.offsets[around]
+    direction, _ = _routes(p, pos2[around], slot)
+    for k in range(around.shape[0]):  # formation.control._around_obstacles
+        i = around[k]
+        straight = math.atan2(slot[k, 1] - pos2[i, 1], slot[k, 0] - pos2[i, 0])
+        turn = math.atan2(direction[k, 1], direction[k, 0]) - straight
+        cos_t, sin_t = math.cos(turn), math.sin(turn)
+        vx, vy = reference[i, 0], reference[i, 1]
+        nominal[i, 0], nominal[i, 1] = cos_t * vx - sin_t * vy, sin_t * vx + cos_t * vy
+    return nominal, reference
+
+
+@jit
+def _pairs(
+    p: Tick, pos2: np.ndarray, present: np.ndarray, vel2: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """formation.pairs.find_pairs with the measured velocities: (uav, kind, other, centre,
+    radius, sigma, short)."""
+    n = pos2.shape[0]
+    kinds = np.array([OBSTACLE, OTHER_UAV, MATE], dtype=np.int64)
+    sigmas = (p.sigma_obstacle, p.sigma_uav, p.sigma_mate)
+    uav, kind, other, centre, radius, sigma = grid_pairs(
+        pos2, np.flatnonzero(present), p.obstacle_centre, p.obstacle_radius, p.reach_obstacle, p.reach_uav,
+        p.group_index, p.uav_radius, sigmas, p.method != PAPER, kinds,
+    )  # fmt: skip
+    short = np.zeros(uav.shape[0])
+    if p.method != IMPROVED:
+        return uav, kind, other, centre, radius, sigma, short
+    among = np.zeros(n)  # formation.pairs.short_range
+    for q in range(uav.shape[0]):
+        if kind[q] == OBSTACLE:
+            i, j = uav[q], other[q]
+            dx, dy = pos2[i, 0] - p.obstacle_centre[j, 0], pos2[i, 1] - p.obstacle_centre[j, 1]
+            gap = math.sqrt(dx * dx + dy * dy) - p.obstacle_radius[j]
+            x = (p.blend_start - gap) / max(p.blend_start - p.blend_full, 1e-9)
+            among[i] = _max_nan(among[i], _smoothstep(x))
+    parked = np.zeros(n)  # formation.pairs.parked_share
+    slow_lo, slow_hi = PARKED_SPEED_M_S
+    for i in range(n):
+        if p.steer_leader[p.leader_index[i]]:
+            dx, dy = pos2[i, 0] - (p.goals[i, 0] + p.offsets[i, 0]), pos2[i, 1] - (p.goals[i, 1] + p.offsets[i, 1])
+            d = math.sqrt(dx * dx + dy * dy)
+            speed = math.sqrt(vel2[i, 0] * vel2[i, 0] + vel2[i, 1] * vel2[i, 1])
+            share = _smoothstep((2.0 * p.safety - d) / p.safety) * _smoothstep((slow_hi - speed) / (slow_hi - slow_lo))
+            parked[i] = share if math.isfinite(share) else 0.0  # np.nan_to_num (a share is never infinite)
+    for q in range(uav.shape[0]):
+        if kind[q] == OTHER_UAV:
+            i, j = uav[q], other[q]
+            way = _max_nan(among[i], among[j]) if p.group_index[i] < p.group_index[j] else 0.0
+            short[q] = _max_nan(parked[j], way)
+            scale = p.sigma_uav + short[q] * (p.sigma_mate - p.sigma_uav)
+            sigma[q] = math.sqrt(scale**2 + 2.0 * p.uav_radius * scale)  # formation.pairs.eq18_sigma
+    return uav, kind, other, centre, radius, sigma, short
+
+
+def find_pairs(p: Tick, pos2: np.ndarray, present: np.ndarray, vel2: np.ndarray) -> Pairs:
+    """formation.pairs.find_pairs with the measured velocities, compiled (the control step
+    finds its own; this is for comparing the two): the same pairs, in another order."""
+    found = _pairs(p, f64(pos2), np.ascontiguousarray(present, dtype=np.bool_), f64(vel2))
+    return Pairs(*found)
+
+
+@jit
+def _apf_heading(
+    p: Tick,
+    pos2: np.ndarray,
+    target: np.ndarray,
+    nominal_heading: np.ndarray,
+    previous: np.ndarray,
+    has_previous: bool,
+    uav: np.ndarray,
+    kind: np.ndarray,
+    other: np.ndarray,
+    centre: np.ndarray,
+    radius: np.ndarray,
+    sigma: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """formation.control._apf_heading: the field's heading (N,) and the smoothed potential
+    (N, K) (empty for the classic field)."""
+    n = pos2.shape[0]
+    heading = np.empty(n)
+    if p.method == CLASSIC:  # formation.potential.classic_repulsion's gradient
+        force = np.empty((n, 2))
+        for i in range(n):
+            for c in range(2):
+                force[i, c] = 2.0 * p.attraction_gain * (pos2[i, c] - target[i, c])
+        rep = np.zeros((n, 2))
+        for q in range(uav.shape[0]):
+            i = uav[q]
+            dx, dy = pos2[i, 0] - centre[q, 0], pos2[i, 1] - centre[q, 1]
+            dist = math.sqrt(dx * dx + dy * dy)
+            lam = max(dist - radius[q], 0.05)
+            inv = 1.0 / lam - 1.0 / p.influence if lam < p.influence else 0.0
+            scale = max(dist, 1e-9)
+            g = -p.classic_gain * inv / lam**2
+            rep[i, 0] += g * (dx / scale)
+            rep[i, 1] += g * (dy / scale)
+        for i in range(n):
+            heading[i] = math.atan2(-(force[i, 1] + rep[i, 1]), -(force[i, 0] + rep[i, 0]))
+        return heading, np.zeros((0, 0))
+    keep = np.flatnonzero(kind != MATE) if p.method == PAPER else np.arange(uav.shape[0])
+    pair_j = np.where(kind != OBSTACLE, other, -1)
+    repulsion = gaussian_repulsion(
+        pos2, p.offset, uav[keep], pair_j[keep], centre[keep], radius[keep], sigma[keep], p.uav_radius,
+        p.repulsion_gain,
+    )  # fmt: skip
+    smoothed = np.empty(repulsion.shape)
+    improved_heading(pos2, p.offset, p.eta, target, p.attraction_gain, repulsion, nominal_heading, p.keep_right,
+                     previous, has_previous, p.smoothing, smoothed, heading)  # fmt: skip
+    return heading, smoothed
+
+
+@jit
+def control_tick(
+    p: Tick,
+    pos_in: np.ndarray,
+    vel_in: np.ndarray,
+    active_in: np.ndarray,
+    ref_in: np.ndarray,
+    cmd_in: np.ndarray,
+    previous_smoothed: np.ndarray,
+    has_smoothed: bool,
+    dt: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """formation.control.control_step's arithmetic on (N, 3) positions and velocities, the
+    activity (N,) and the state (reference (N, 2), last command (N, 3), smoothed potential
+    (N, K) when ``has_smoothed``). Returns the velocity and acceleration setpoints (N, 3),
+    valid (N,), and the next state: command (N, 3), reference (N, 2), smoothed potential
+    (N, K; (0, 0) where there is none or it was not finite)."""
+    n = pos_in.shape[0]
+    present, active = np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_)
+    pos, vel = np.zeros((n, 3)), np.zeros((n, 3))
+    for i in range(n):
+        present[i] = _finite(pos_in[i]) and _finite(vel_in[i])
+        active[i] = active_in[i] and present[i]
+        if present[i]:
+            pos[i], vel[i] = pos_in[i], vel_in[i]
+    pos2, vel2 = pos[:, :2].copy(), vel[:, :2].copy()
+
+    nominal, consensus_vel = _nominal_velocity(p, pos2, vel2, ref_in, active, dt)
+    uav, kind, other, centre, radius, sigma, short = _pairs(p, pos2, present, vel2)
+
+    # steps 2-3: formation.control._avoiding_velocity
+    nominal_heading = np.empty(n)
+    speed = np.empty(n)
+    target = np.empty((n, 2))
+    for i in range(n):
+        nominal_heading[i] = math.atan2(nominal[i, 1], nominal[i, 0])
+        speed[i] = math.sqrt(nominal[i, 0] * nominal[i, 0] + nominal[i, 1] * nominal[i, 1])
+        for c in range(2):
+            if p.method == IMPROVED:
+                ahead = p.lookahead if speed[i] > 0 else 0.0
+                target[i, c] = pos2[i, c] + nominal[i, c] / max(speed[i], 1e-9) * ahead
+            else:  # eq 7 as written: the goal, for a follower its formation slot
+                slot = pos2[p.leader_index[i], c] + p.offsets[i, c]
+                target[i, c] = p.goals[i, c] if p.is_leader[i] else slot
+    heading, smoothed = _apf_heading(p, pos2, target, nominal_heading, previous_smoothed, has_smoothed, uav, kind,
+                                     other, centre, radius, sigma)  # fmt: skip
+    w = blend_weight(n, uav, kind, other, pos2, centre, radius, short, p.offsets, p.blend_starts, p.blend_fulls,
+                     p.safety, p.mate_band_share, p.method, MATE, OBSTACLE)  # fmt: skip
+    horiz = np.empty((n, 2))
+    for i in range(n):
+        d = heading[i] - nominal_heading[i]
+        turn = w[i] * math.atan2(math.sin(d), math.cos(d))
+        if p.method == IMPROVED:  # formation.control.turn_limit_rad
+            dx = p.goals[i, 0] + p.offsets[i, 0] - pos2[i, 0]
+            dy = p.goals[i, 1] + p.offsets[i, 1] - pos2[i, 1]
+            far = math.sqrt(dx * dx + dy * dy) if p.steer_leader[p.leader_index[i]] else np.inf
+            limit = min(np.pi, p.approach_turn * far / p.goal_approach)
+            turn = -limit if turn < -limit else (limit if turn > limit else turn)
+        blended = nominal_heading[i] + turn
+        v = p.cruise if p.method == PAPER and w[i] > 0 else speed[i]
+        horiz[i, 0], horiz[i, 1] = v * math.cos(blended), v * math.sin(blended)
+
+    # steps 4-5: the safety filter, formation.control.limited_step
+    previous = np.empty((n, 3))
+    for i in range(n):
+        for c in range(3):
+            x = cmd_in[i, c]
+            previous[i, c] = 0.0 if x != x else min(max(x, -_FMAX), _FMAX)  # np.nan_to_num
+        _limit_velocity(previous[i], p.max_speed, p.max_climb, p.max_descent)
+    if p.filtered:
+        commanded = active & ~(p.is_leader & ~p.steer_leader)
+        horiz = safe_velocity(horiz, previous[:, :2].copy(), pos2, uav, kind != OBSTACLE, other, centre, radius,
+                              commanded, vel2, p.safety, p.tau + dt, p.max_accel, dt, p.max_speed, ITERATIONS,
+                              RIGHT_HAND, _TOL_M_S)  # fmt: skip
+    vel_cmd, acc_cmd = np.empty((n, 3)), np.empty((n, 3))
+    valid = np.empty(n, dtype=np.bool_)
+    next_cmd, next_ref = np.empty((n, 3)), np.empty((n, 2))
+    wanted, step = np.empty(3), np.empty(3)
+    for i in range(n):
+        if active[i]:
+            wanted[0], wanted[1] = horiz[i, 0], horiz[i, 1]
+            wanted[2] = p.altitude_gain * (p.altitude[i] - pos[i, 2])
+        else:  # an inactive vehicle is braked to a stop
+            wanted[:] = 0.0
+        _limit_velocity(previous[i], p.max_speed, p.max_climb, p.max_descent)
+        _limit_velocity(wanted, p.max_speed, p.max_climb, p.max_descent)
+        step[:] = wanted - previous[i]
+        _clip_norm(step, p.max_accel * dt)
+        vel_cmd[i] = previous[i] + step
+        acc_cmd[i] = (vel_cmd[i] - previous[i]) / dt
+        valid[i] = _finite(vel_cmd[i]) and _finite(acc_cmd[i])
+        if not valid[i]:
+            vel_cmd[i], acc_cmd[i] = 0.0, 0.0
+        # the paper's state s is the UAV's own: its velocity row follows what the UAV is commanded
+        reference = vel_cmd[i, :2] if p.method == PAPER else consensus_vel[i]
+        next_cmd[i] = vel_cmd[i] if valid[i] else vel[i]
+        next_ref[i] = reference if valid[i] and _finite(reference) else vel2[i]
+    for i in range(smoothed.shape[0]):
+        if not _finite(smoothed[i]):
+            smoothed = np.zeros((0, 0))
+            break
+    return vel_cmd, acc_cmd, valid, next_cmd, next_ref, smoothed
+
+
+@jit
+def _ideal_step(p: Tick, pos: np.ndarray, vel: np.ndarray, vel_cmd: np.ndarray, acc_ff: np.ndarray, dt: float) -> None:
+    """formation.vehicle_model.step in still air, in place."""
+    tau = max(p.tau, dt)
+    target, acc, new_vel = np.empty(3), np.empty(3), np.empty(3)
+    for i in range(pos.shape[0]):
+        target[:] = vel_cmd[i]
+        _limit_velocity(target, p.max_speed, p.max_climb, p.max_descent)
+        for c in range(3):
+            acc[c] = acc_ff[i, c] + (target[c] - vel[i, c]) / tau
+        _clip_norm(acc, p.max_accel)
+        for c in range(3):
+            new_vel[c] = vel[i, c] + dt * acc[c]
+        _limit_velocity(new_vel, p.max_speed, p.max_climb, p.max_descent)
+        for c in range(3):
+            a = (new_vel[c] - vel[i, c]) / dt
+            pos[i, c] = pos[i, c] + dt * vel[i, c] + 0.5 * dt * dt * a
+            vel[i, c] = new_vel[c]
+
+
+@jit
+def _filtered(old: np.ndarray, new: np.ndarray, alpha: float, first: bool) -> None:
+    """formation.hold._filtered, in place."""
+    for i in range(old.shape[0]):
+        for c in range(3):
+            x, o = new[i, c], old[i, c]
+            if first or (not math.isfinite(o) and math.isfinite(x)):
+                old[i, c] = x
+            elif math.isfinite(x):
+                old[i, c] = o + alpha * (x - o)
+
+
+@jit
+def _settled(p: Tick, pos: np.ndarray, vel: np.ndarray, goal_tol: float, formation_tol: float, speed: float) -> bool:
+    """formation.hold.settled with every vehicle flown (NaN compares False)."""
+    for i in range(pos.shape[0]):
+        if p.is_leader[i] and p.steer_leader[i]:
+            dx, dy = pos[i, 0] - p.goals[i, 0], pos[i, 1] - p.goals[i, 1]
+            if not math.sqrt(dx * dx + dy * dy) <= goal_tol:
+                return False
+        elif not p.is_leader[i]:
+            lead = p.leader_index[i]
+            dx = pos[i, 0] - (pos[lead, 0] + p.offsets[i, 0])
+            dy = pos[i, 1] - (pos[lead, 1] + p.offsets[i, 1])
+            if not math.sqrt(dx * dx + dy * dy) <= formation_tol:
+                return False
+        v = vel[i]
+        if not math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) < speed:
+            return False
+    return True
+
+
+@jit
+def _fly(
+    p: Tick,
+    pos: np.ndarray,
+    vel: np.ndarray,
+    ref: np.ndarray,
+    cmd: np.ndarray,
+    smoothed: np.ndarray,
+    hold_pos: np.ndarray,
+    hold_vel: np.ndarray,
+    since: np.ndarray,
+    t: np.ndarray,
+    alpha: np.ndarray,
+    hold: tuple[float, float, float, float],
+    first_tick: int,
+    ticks: int,
+    substeps: int,
+    dt: float,
+    out_pos: np.ndarray,
+    out_vel: np.ndarray,
+    out_cmd: np.ndarray,
+) -> tuple[int, bool, np.ndarray]:
+    active = np.ones(pos.shape[0], dtype=np.bool_)
+    goal_tol, formation_tol, speed, hold_s = hold
+    sub_dt = dt / substeps
+    for r in range(ticks):
+        k = first_tick + r
+        out_pos[r], out_vel[r] = pos, vel
+        vel_cmd, acc_cmd, _, next_cmd, next_ref, smoothed = control_tick(
+            p, pos, vel, active, ref, cmd, smoothed, smoothed.shape[0] > 0, dt
+        )
+        cmd[:], ref[:] = next_cmd, next_ref
+        out_cmd[r] = vel_cmd
+        # formation.hold.update; since[0]: since when settled (NaN: not settled)
+        _filtered(hold_pos, pos, alpha[k], k == 0)
+        _filtered(hold_vel, vel, alpha[k], k == 0)
+        if not _settled(p, hold_pos, hold_vel, goal_tol, formation_tol, speed):
+            since[0] = np.nan
+        elif since[0] != since[0]:
+            since[0] = t[k]
+        if since[0] == since[0] and t[k] - since[0] >= hold_s - 1e-9:
+            return r + 1, True, smoothed
+        if k == t.shape[0] - 1:
+            return r + 1, False, smoothed
+        for _ in range(substeps):
+            _ideal_step(p, pos, vel, vel_cmd, acc_cmd, sub_dt)
+    return ticks, False, smoothed
+
+
+class IdealFlight:
+    """The offline flight of the ideal vehicle model under the compiled control step, from
+    (N, 3) positions and velocities at the tick times ``t_s`` (T,), a control period of
+    ``dt_s`` in ``substeps`` physics steps; the hold of formation.hold with ``hold`` and the
+    filter gains ``alpha`` (T,) of each sample (formation.hold.filter_gain). :meth:`fly`
+    advances by up to a number of ticks."""
+
+    def __init__(
+        self,
+        tick: Tick,
+        pos_m: np.ndarray,
+        vel_m_s: np.ndarray,
+        t_s: np.ndarray,
+        alpha: np.ndarray,
+        hold: HoldParams,
+        goal_tolerance_m: float,
+        hold_s: float,
+        dt_s: float,
+        substeps: int,
+    ) -> None:
+        vel = np.nan_to_num(f64(vel_m_s), nan=0.0, posinf=0.0, neginf=0.0)  # formation.control.initial_state
+        self.tick, self.pos, self.vel = tick, f64(pos_m).copy(), f64(vel_m_s).copy()
+        self.cmd, self.ref = vel, vel[:, :2].copy()
+        self.smoothed = np.zeros((0, 0))
+        self.hold_pos, self.hold_vel = np.zeros_like(self.pos), np.zeros_like(self.pos)
+        self.since = np.full(1, np.nan)
+        self.t, self.alpha = f64(t_s), f64(alpha)
+        self.hold = (float(goal_tolerance_m), float(hold.formation_tolerance_m), float(hold.speed_m_s), float(hold_s))
+        self.dt, self.substeps, self.next_tick = float(dt_s), int(substeps), 0
+
+    def fly(self, ticks: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+        """Up to ``ticks`` more ticks (fewer at the hold or the last tick): the reported
+        positions, velocities and commanded velocities (T', N, 3) and whether it held."""
+        n = self.pos.shape[0]
+        out = [np.empty((ticks, n, 3)) for _ in range(3)]
+        flown, held, self.smoothed = _fly(
+            self.tick, self.pos, self.vel, self.ref, self.cmd, self.smoothed, self.hold_pos, self.hold_vel,
+            self.since, self.t, self.alpha, self.hold, self.next_tick, ticks, self.substeps, self.dt, *out,
+        )  # fmt: skip
+        self.next_tick += flown
+        return out[0][:flown], out[1][:flown], out[2][:flown], held
