@@ -36,10 +36,11 @@ TOL_M_S = 1e-9
 SMOOTHED_REL = 1e-12  # each sampled potential: its sums differ by a few ulp of their terms, with margin
 
 
-def _compare(plan, pos, vel, ticks: int, dt_s: float, active=None, every: int = 1) -> None:
-    """Fly ``ticks`` ticks on the compiled path and, every ``every``-th tick, check that
-    the numpy reference gives the same command and next state from the same inputs."""
-    state = initial_state(vel)
+def _compare(plan, pos, vel, ticks: int, dt_s: float, active=None, every: int = 1, initial=None) -> None:
+    """Fly ``ticks`` ticks on the compiled path (from ``initial``, by default the vehicles'
+    own velocities) and, every ``every``-th tick, check that the numpy reference gives the
+    same command and next state from the same inputs."""
+    state = initial_state(vel) if initial is None else initial
     for tick in range(ticks):
         new, new_next = control_step(plan, pos, vel, state, dt_s, active, compiled=True)
         if tick % every == 0:
@@ -49,6 +50,7 @@ def _compare(plan, pos, vel, ticks: int, dt_s: float, active=None, every: int = 
             np.testing.assert_allclose(new.vel_m_s, ref.vel_m_s, rtol=0, atol=TOL_M_S, err_msg=where)
             np.testing.assert_allclose(new.acc_m_s2, ref.acc_m_s2, rtol=0, atol=TOL_M_S / dt_s, err_msg=where)
             np.testing.assert_allclose(new_next.ref_vel_m_s, ref_next.ref_vel_m_s, rtol=0, atol=TOL_M_S, err_msg=where)
+            np.testing.assert_allclose(new_next.cmd_vel_m_s, ref_next.cmd_vel_m_s, rtol=0, atol=TOL_M_S, err_msg=where)
             if ref_next.smoothed is None:
                 assert new_next.smoothed is None, where
             else:
@@ -94,6 +96,35 @@ def test_compiled_matches_numpy_with_inactive_and_unknown_vehicles():
     active = rng.random(len(pos)) > 0.1
     pos[rng.choice(len(pos), 3, replace=False)] = np.nan  # no position: left out of every pair
     _compare(plan_from_mission(mission), pos, vel, 20, mission.time_step_s, active)
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # numpy's, on the infinite inputs
+@pytest.mark.parametrize("method", ["improved", "classic", "paper"])
+def test_compiled_matches_numpy_on_non_finite_inputs_and_leaders_flying_their_own_mission(method):
+    """Leaders that fly their own mission (read, not steered), vehicles reported inactive,
+    with a NaN or infinite velocity, and a state with NaN references, infinite commands and
+    a NaN in the smoothed potential: every row the same on both paths (the command of a
+    vehicle left unknown is a valid braking ramp from its last command)."""
+    mission = load_mission(MISSIONS / "dynamic.yaml")
+    own = replace(mission.groups[0], leader="autopilot")
+    mission = replace(mission, groups=(own, *mission.groups[1:]))
+    plan = plan_from_mission(mission, method)
+    pos, vel = _start(mission)
+    rng = np.random.default_rng(5)
+    state = initial_state(vel)
+    for _ in range(30):  # into the flight, so the state is not the initial one
+        cmd, state = control_step(plan, pos, vel, state, mission.time_step_s, compiled=False)
+        pos, vel = step(pos, vel, cmd.vel_m_s, cmd.acc_m_s2, mission.time_step_s, plan.limits)
+    vel[1] = [np.nan, 0.0, 0.0]
+    vel[2] = [np.inf, 0.0, 0.0]
+    ref, last = state.ref_vel_m_s.copy(), state.cmd_vel_m_s.copy()
+    ref[3], last[4] = np.nan, [np.inf, -np.inf, np.nan]
+    smoothed = None if state.smoothed is None else state.smoothed.copy()
+    if smoothed is not None:
+        smoothed[5, 7] = np.nan  # not finite: the next smoothed potential starts afresh
+    state = replace(state, ref_vel_m_s=ref, cmd_vel_m_s=last, smoothed=smoothed)
+    active = rng.random(plan.n) > 0.25
+    _compare(plan, pos, vel, 10, mission.time_step_s, active, initial=state)
 
 
 def _crowd(n: int, seed: int):

@@ -9,7 +9,7 @@ import numpy as np
 
 from formation.kernels.base import jit
 
-EXP_CHUNK_PAIRS = 1024  # pairs per np.exp call: a (1024, 72) block stays in cache
+EXP_CHUNK_PAIRS = 1024  # pairs per block of exponentials: a (1024, 72) block stays in cache
 
 
 @jit
@@ -68,29 +68,26 @@ _EXP_MIN = -708.0  # below this, exp(x) is subnormal (taken as 0: it is < 1e-307
 
 
 @jit
-def _exp(block: np.ndarray, rows: int, bits: np.ndarray) -> None:
-    """np.exp of the first ``rows`` rows of a (P, K) block in place, in loops that LLVM
-    vectorises (numba's math.exp is scalar, 6x slower than numpy's SIMD exp); within 1 ulp
-    of it. A NaN stays NaN. ``bits``: (P K,) scratch."""
-    k_count = block.shape[1]
-    for p in range(rows):
-        for k in range(k_count):
-            x0 = block[p, k]
-            x = x0 if x0 > _EXP_MIN else _EXP_MIN
-            shifted = x * _LOG2E + _SHIFT
-            n = shifted - _SHIFT
-            r = (x - n * _LN2_HI) - n * _LN2_LO
-            e = (((((_T13 * r + _T12) * r + _T11) * r + _T10) * r + _T9) * r + _T8) * r + _T7
-            e = (((((((e * r + _T6) * r + _T5) * r + _T4) * r + _T3) * r + 0.5) * r + 1.0) * r) + 1.0
-            bits[p * k_count + k] = shifted
-            block[p, k] = e if x0 >= _EXP_MIN else (0.0 if x0 < _EXP_MIN else x0)
+def _exp(values: np.ndarray, count: int, bits: np.ndarray) -> None:
+    """np.exp of the first ``count`` of ``values`` (1-D) in place, in flat loops that LLVM
+    vectorises (numba's math.exp is scalar, 6x slower than numpy's SIMD exp; so is this on
+    2-D indexing); within 1 ulp of it. A NaN stays NaN. ``bits``: scratch as long."""
+    for q in range(count):
+        x0 = values[q]
+        x = x0 if x0 > _EXP_MIN else _EXP_MIN
+        shifted = x * _LOG2E + _SHIFT
+        n = shifted - _SHIFT
+        r = (x - n * _LN2_HI) - n * _LN2_LO
+        e = (((((_T13 * r + _T12) * r + _T11) * r + _T10) * r + _T9) * r + _T8) * r + _T7
+        e = (((((((e * r + _T6) * r + _T5) * r + _T4) * r + _T3) * r + 0.5) * r + 1.0) * r) + 1.0
+        bits[q] = shifted
+        values[q] = e if x0 >= _EXP_MIN else (0.0 if x0 < _EXP_MIN else x0)
     scale = bits.view(np.int64)
-    for q in range(rows * k_count):
+    for q in range(count):
         scale[q] = (scale[q] + 1023) << 52  # 2^n: the low bits of shifted hold 2^51 + n
     two_n = bits.view(np.float64)
-    for p in range(rows):
-        for k in range(k_count):
-            block[p, k] *= two_n[p * k_count + k]
+    for q in range(count):
+        values[q] *= two_n[q]
 
 
 @jit
@@ -135,7 +132,8 @@ def gaussian_repulsion(
     first = _mirrored_half(pair_i, pair_j, radius, sigma, k_count)
     n_pairs = pair_i.shape[0]
     rows = min(EXP_CHUNK_PAIRS, n_pairs)
-    block, bits = np.empty((rows, k_count)), np.empty(rows * k_count)
+    flat, bits = np.empty(rows * k_count), np.empty(rows * k_count)
+    block = flat.reshape((rows, k_count))
     for span in range(2):
         if first < 0:
             lo, hi, mirrored = (0, n_pairs, False) if span == 0 else (0, 0, False)
@@ -146,7 +144,7 @@ def gaussian_repulsion(
             expo = block[: stop - start]
             _exponents(pos2, offset, pair_i[start:stop], centre[start:stop], radius[start:stop], sigma[start:stop],
                        uav_radius_m, expo)  # fmt: skip
-            _exp(block, stop - start, bits)
+            _exp(flat, (stop - start) * k_count, bits)
             _add_rows(total, pair_i[start:stop], pair_j[start:stop], expo, gain, mirrored)
     return total
 
