@@ -271,3 +271,20 @@ def test_compiled_offline_flight_ends_at_the_duration_in_chunks(monkeypatch):
     assert compiled.end_reason == python.end_reason == "duration"
     assert len(compiled.trajectory.t_s) == len(python.trajectory.t_s) == 401
     np.testing.assert_allclose(compiled.trajectory.pos_m, python.trajectory.pos_m, rtol=0, atol=1e-9)
+
+
+def test_a_flight_compiles_nothing_after_the_import():
+    """Importing formation.kernels compiled (or loaded) every kernel with the argument types
+    of a flight: neither the control step of a live tick nor an offline flight adds one."""
+    from formation.kernels import step as compiled
+
+    kernels_used = (compiled.control_tick, compiled._fly, compiled._pairs)
+    before = [len(k.signatures) for k in kernels_used]
+    mission = load_mission(MISSIONS / "static.yaml")
+    plan = plan_from_mission(mission)
+    pos, vel = _start(mission)
+    command, state = control_step(plan, pos, vel, initial_state(vel), mission.time_step_s)
+    control_step(plan, pos, vel, state, mission.time_step_s, np.ones(plan.n, dtype=bool))
+    kernels.find_pairs(kernel_plan(plan), pos[:, :2], np.ones(plan.n, dtype=bool), vel[:, :2])
+    run_offline(replace(mission, duration_s=1.0))
+    assert [len(k.signatures) for k in kernels_used] == before
