@@ -13,6 +13,10 @@ trajectory holds the reported state, as a live run's does; with a model other th
 ``ideal`` the true positions are kept beside it for the ground truth (collisions,
 separations).
 
+With the ``ideal`` model and the core's own law (no controller given, no tracking) the
+loop runs compiled (formation.kernels.IdealFlight: the same control tick, model and hold,
+many ticks a call), the same trajectory as the Python loop, which flies the others.
+
 The run ends once the hold condition of :mod:`formation.hold` has held for
 ``mission.hold_s`` (end_reason "hold"), or at ``mission.duration_s`` (end_reason
 "duration", exit code 1 as in a live run).

@@ -363,10 +363,10 @@ def _compiled_step(
     smoothed = state.smoothed
     if smoothed is not None and smoothed.shape != (plan.n, plan.apf.headings):
         raise ValueError(f"state.smoothed: expected ({plan.n}, {plan.apf.headings}), got {smoothed.shape}")
-    f64 = np.ascontiguousarray
+    c = np.ascontiguousarray  # the kernel's argument types: C-contiguous float64 (and bool)
     vel, acc, valid, cmd, ref, smoothed_next = kernels.control_tick(
-        kernel_plan(plan), f64(pos_m), f64(vel_m_s), f64(active), f64(state.ref_vel_m_s, dtype=float),
-        f64(state.cmd_vel_m_s, dtype=float), np.zeros((0, 0)) if smoothed is None else f64(smoothed, dtype=float),
+        kernel_plan(plan), c(pos_m), c(vel_m_s), c(active), c(state.ref_vel_m_s, dtype=float),
+        c(state.cmd_vel_m_s, dtype=float), np.zeros((0, 0)) if smoothed is None else c(smoothed, dtype=float),
         smoothed is not None, float(dt_s),
     )  # fmt: skip
     return Command(vel_m_s=vel, acc_m_s2=acc, valid=valid), ControlState(

@@ -165,6 +165,10 @@ def improved_heading(
     smoothed: np.ndarray,
     heading: np.ndarray,
 ) -> None:
+    """Heading (N,) and smoothed potential (N, K) of the improved APF into ``heading`` and
+    ``smoothed``, from the summed repulsion (N, K): eq 7 at the candidate points pos2 +
+    offset, the keep-right tilt, the smoothing with ``previous`` and
+    formation.potential.best_heading, fused."""
     n, k_count = repulsion.shape
     cos_eta, sin_eta = np.cos(eta), np.sin(eta)
     off_x, off_y = offset[:, 0].copy(), offset[:, 1].copy()

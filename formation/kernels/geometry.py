@@ -172,6 +172,8 @@ def route(
     direction: np.ndarray,
     length: np.ndarray,
 ) -> None:
+    """formation.routes.route into ``direction`` (K, 2) and ``length`` (K,): the first leg of
+    the shortest route from each pos to its target around the grown obstacles."""
     n_obs, n_corner = centre.shape[0], corner.shape[0]
     radius = np.empty(n_obs)
     exit_len = np.empty(n_corner)

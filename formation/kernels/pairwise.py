@@ -52,6 +52,10 @@ def blend_weight(
     mate_kind: int,
     obstacle_kind: int,
 ) -> np.ndarray:
+    """formation.control._blend_weight: the APF weight (n,) of each UAV, the largest over its
+    pairs. ``starts`` and ``fulls`` by kind (a mate's start comes from its slot gap; another
+    group's UAV moves towards 2 safety_m and safety_m by the pair's short share); method 0
+    improved (a smoothstep), 1 classic, 2 paper (a switch, the paper's not for mates)."""
     w = np.zeros(n)
     for p in range(uav.shape[0]):
         i, kd = uav[p], kind[p]
@@ -192,6 +196,8 @@ def safe_velocity(
     right_hand: float,
     tol: float,
 ) -> np.ndarray:
+    """formation.safety.safe_velocity: the constraints of the pairs built and projected in
+    one pass (``lag_s``: the velocity loop's time constant plus the tick)."""
     n_pairs = who.shape[0]
     s_who, s_partner = np.empty(n_pairs, dtype=np.int64), np.empty(n_pairs, dtype=np.int64)
     s_joint, s_share = np.empty(n_pairs, dtype=np.bool_), np.empty(n_pairs)

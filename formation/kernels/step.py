@@ -551,6 +551,10 @@ def _fly(
     out_vel: np.ndarray,
     out_cmd: np.ndarray,
 ) -> tuple[int, bool, np.ndarray]:
+    """Up to ``ticks`` ticks of companion.offline.run_offline's loop from tick ``first_tick``:
+    the report (the ideal model's is the truth) recorded, the control tick, the hold
+    (formation.hold.update), then ``substeps`` steps of the model. The state arrays are
+    advanced in place. Returns the ticks flown, whether it held, the smoothed potential."""
     active = np.ones(pos.shape[0], dtype=np.bool_)
     goal_tol, formation_tol, speed, hold_s = hold
     sub_dt = dt / substeps
