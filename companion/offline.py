@@ -167,7 +167,7 @@ def _fly_compiled(
     alpha = hold.filter_gain(np.r_[0.0, np.maximum(np.diff(t), 0.0)], mission.hold)  # as hold.update takes them
     flight = kernels.IdealFlight(
         kernel_plan(plan), pos0, vel0, t, alpha, mission.hold, mission.leader.goal_tolerance_m, mission.hold_s,
-        mission.time_step_s, substeps,
+        mission.time_step_s, substeps, mission.limits,
     )  # fmt: skip
     chunk = max(1, SPOOL_BUFFER_BYTES // (8 * (1 + 9 * plan.n)))
     held = False

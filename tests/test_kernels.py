@@ -261,13 +261,15 @@ def test_compiled_offline_flight_is_the_python_loops(name):
 
 def test_compiled_offline_flight_ends_at_the_duration_in_chunks(monkeypatch):
     """A flight that does not hold ends at duration_s on both loops, also when the compiled one
-    runs in many calls (a spool buffer of a few ticks)."""
+    runs in many calls (a spool buffer of a few ticks); a plan given with other limits than the
+    mission's steers, the vehicles fly the mission's on both."""
     import companion.offline as offline
 
     mission = replace(load_mission(MISSIONS / "static.yaml"), duration_s=20.0)
+    plan = replace(plan_from_mission(mission), limits=replace(mission.limits, max_speed_m_s=9.0, max_accel_m_s2=4.0))
     monkeypatch.setattr(offline, "SPOOL_BUFFER_BYTES", 8 * 37 * 7)  # 7 ticks a call
-    compiled = run_offline(mission)
-    python = run_offline(mission, controller=formation_controller(initial_airborne_state(mission)[1]))
+    compiled = run_offline(mission, plan=plan)
+    python = run_offline(mission, plan=plan, controller=formation_controller(initial_airborne_state(mission)[1]))
     assert compiled.end_reason == python.end_reason == "duration"
     assert len(compiled.trajectory.t_s) == len(python.trajectory.t_s) == 401
     np.testing.assert_allclose(compiled.trajectory.pos_m, python.trajectory.pos_m, rtol=0, atol=1e-9)

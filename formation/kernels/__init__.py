@@ -78,7 +78,7 @@ def _load() -> None:
     pos = np.array([[0.0, 0.0, 10.0], [6.0, 0.0, 10.0]])
     zero = np.zeros((2, 3))
     t = np.array([0.0, 0.05, 0.1])
-    flight = IdealFlight(tick, pos, zero, t, np.full(3, 0.1), mission.hold, 1.0, 15.0, 0.05, 3)
+    flight = IdealFlight(tick, pos, zero, t, np.full(3, 0.1), mission.hold, 1.0, 15.0, 0.05, 3, mission.limits)
     flight.fly(3)
     control_tick(tick, pos, zero, np.ones(2, dtype=bool), np.zeros((2, 2)), zero, np.zeros((0, 0)), False, 0.05)
     find_pairs(tick, pos[:, :2], np.ones(2, dtype=bool), zero[:, :2])

@@ -25,6 +25,7 @@ from formation.plan import FormationPlan
 from formation.potential import headings
 from formation.routes import _EPS as ROUTE_EPS
 from formation.safety import _TOL_M_S, ITERATIONS, RIGHT_HAND
+from formation.vehicle_model import VehicleLimits
 
 METHODS = ("improved", "classic", "paper")
 _FMAX = float(np.finfo(np.float64).max)
@@ -478,19 +479,28 @@ def control_tick(
 
 
 @jit
-def _ideal_step(p: Tick, pos: np.ndarray, vel: np.ndarray, vel_cmd: np.ndarray, acc_ff: np.ndarray, dt: float) -> None:
-    """formation.vehicle_model.step in still air, in place."""
-    tau = max(p.tau, dt)
+def _ideal_step(
+    limits: tuple[float, float, float, float, float],
+    pos: np.ndarray,
+    vel: np.ndarray,
+    vel_cmd: np.ndarray,
+    acc_ff: np.ndarray,
+    dt: float,
+) -> None:
+    """formation.vehicle_model.step in still air, in place; ``limits``: the vehicles' max
+    speed, acceleration, climb and descent and their velocity time constant."""
+    max_speed, max_accel, max_climb, max_descent, time_constant = limits
+    tau = max(time_constant, dt)
     target, acc, new_vel = np.empty(3), np.empty(3), np.empty(3)
     for i in range(pos.shape[0]):
         target[:] = vel_cmd[i]
-        _limit_velocity(target, p.max_speed, p.max_climb, p.max_descent)
+        _limit_velocity(target, max_speed, max_climb, max_descent)
         for c in range(3):
             acc[c] = acc_ff[i, c] + (target[c] - vel[i, c]) / tau
-        _clip_norm(acc, p.max_accel)
+        _clip_norm(acc, max_accel)
         for c in range(3):
             new_vel[c] = vel[i, c] + dt * acc[c]
-        _limit_velocity(new_vel, p.max_speed, p.max_climb, p.max_descent)
+        _limit_velocity(new_vel, max_speed, max_climb, max_descent)
         for c in range(3):
             a = (new_vel[c] - vel[i, c]) / dt
             pos[i, c] = pos[i, c] + dt * vel[i, c] + 0.5 * dt * dt * a
@@ -543,6 +553,7 @@ def _fly(
     t: np.ndarray,
     alpha: np.ndarray,
     hold: tuple[float, float, float, float],
+    limits: tuple[float, float, float, float, float],
     first_tick: int,
     ticks: int,
     substeps: int,
@@ -578,16 +589,17 @@ def _fly(
         if k == t.shape[0] - 1:
             return r + 1, False, smoothed
         for _ in range(substeps):
-            _ideal_step(p, pos, vel, vel_cmd, acc_cmd, sub_dt)
+            _ideal_step(limits, pos, vel, vel_cmd, acc_cmd, sub_dt)
     return ticks, False, smoothed
 
 
 class IdealFlight:
     """The offline flight of the ideal vehicle model under the compiled control step, from
     (N, 3) positions and velocities at the tick times ``t_s`` (T,), a control period of
-    ``dt_s`` in ``substeps`` physics steps; the hold of formation.hold with ``hold`` and the
-    filter gains ``alpha`` (T,) of each sample (formation.hold.filter_gain). :meth:`fly`
-    advances by up to a number of ticks."""
+    ``dt_s`` in ``substeps`` physics steps of vehicles with ``limits`` (the mission's: the
+    plan's may differ); the hold of formation.hold with ``hold`` and the filter gains
+    ``alpha`` (T,) of each sample (formation.hold.filter_gain). :meth:`fly` advances by up
+    to a number of ticks."""
 
     def __init__(
         self,
@@ -601,6 +613,7 @@ class IdealFlight:
         hold_s: float,
         dt_s: float,
         substeps: int,
+        limits: VehicleLimits,
     ) -> None:
         vel = np.nan_to_num(f64(vel_m_s), nan=0.0, posinf=0.0, neginf=0.0)  # formation.control.initial_state
         self.tick, self.pos, self.vel = tick, f64(pos_m).copy(), f64(vel_m_s).copy()
@@ -611,6 +624,10 @@ class IdealFlight:
         self.t, self.alpha = f64(t_s), f64(alpha)
         self.hold = (float(goal_tolerance_m), float(hold.formation_tolerance_m), float(hold.speed_m_s), float(hold_s))
         self.dt, self.substeps, self.next_tick = float(dt_s), int(substeps), 0
+        self.limits = (
+            float(limits.max_speed_m_s), float(limits.max_accel_m_s2), float(limits.max_climb_m_s),
+            float(limits.max_descent_m_s), float(limits.vel_time_constant_s),
+        )  # fmt: skip
 
     def fly(self, ticks: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
         """Up to ``ticks`` more ticks (fewer at the hold or the last tick): the reported
@@ -619,7 +636,7 @@ class IdealFlight:
         out = [np.empty((ticks, n, 3)) for _ in range(3)]
         flown, held, self.smoothed = _fly(
             self.tick, self.pos, self.vel, self.ref, self.cmd, self.smoothed, self.hold_pos, self.hold_vel,
-            self.since, self.t, self.alpha, self.hold, self.next_tick, ticks, self.substeps, self.dt, *out,
+            self.since, self.t, self.alpha, self.hold, self.limits, self.next_tick, ticks, self.substeps, self.dt, *out,
         )  # fmt: skip
         self.next_tick += flown
         return out[0][:flown], out[1][:flown], out[2][:flown], held
