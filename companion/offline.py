@@ -126,8 +126,7 @@ def run_offline(
     flown = np.ones(plan.n, dtype=bool)
     end_reason = "duration"
     start = time.perf_counter()
-    for k in range(n_ticks + 1):
-        t = round(k * dt, 9)
+    for k, t in enumerate(tick_times(mission, n_ticks).tolist()):
         pos, vel = fleet.reported()
         vel_cmd, acc_cmd = control(plan, pos, vel, dt)
         recorder.add(t, pos, vel, vel_cmd)
@@ -146,7 +145,7 @@ def run_offline(
 
 
 def tick_times(mission: Mission, n_ticks: int) -> np.ndarray:
-    """The times (n_ticks + 1,) of the ticks, as the loop of :func:`run_offline` takes them."""
+    """The times (n_ticks + 1,) of the ticks of :func:`run_offline` (k dt rounded to the ns)."""
     return np.array([round(k * mission.time_step_s, 9) for k in range(n_ticks + 1)])
 
 

@@ -363,11 +363,14 @@ def _compiled_step(
     smoothed = state.smoothed
     if smoothed is not None and smoothed.shape != (plan.n, plan.apf.headings):
         raise ValueError(f"state.smoothed: expected ({plan.n}, {plan.apf.headings}), got {smoothed.shape}")
-    c = np.ascontiguousarray  # the kernel's argument types: C-contiguous float64 (and bool)
+
+    def c(a: np.ndarray, dtype: type = float) -> np.ndarray:
+        """The types the kernel was compiled for (C-contiguous, writable): another would compile anew."""
+        return np.require(a, dtype=dtype, requirements=("C", "W"))
+
     vel, acc, valid, cmd, ref, smoothed_next = kernels.control_tick(
-        kernel_plan(plan), c(pos_m), c(vel_m_s), c(active), c(state.ref_vel_m_s, dtype=float),
-        c(state.cmd_vel_m_s, dtype=float), np.zeros((0, 0)) if smoothed is None else c(smoothed, dtype=float),
-        smoothed is not None, float(dt_s),
+        kernel_plan(plan), c(pos_m), c(vel_m_s), c(active, bool), c(state.ref_vel_m_s), c(state.cmd_vel_m_s),
+        np.zeros((0, 0)) if smoothed is None else c(smoothed), smoothed is not None, float(dt_s),
     )  # fmt: skip
     return Command(vel_m_s=vel, acc_m_s2=acc, valid=valid), ControlState(
         smoothed=smoothed_next if smoothed_next.size else None, cmd_vel_m_s=cmd, ref_vel_m_s=ref

@@ -287,6 +287,9 @@ def test_a_flight_compiles_nothing_after_the_import():
     pos, vel = _start(mission)
     command, state = control_step(plan, pos, vel, initial_state(vel), mission.time_step_s)
     control_step(plan, pos, vel, state, mission.time_step_s, np.ones(plan.n, dtype=bool))
+    frozen = pos.copy()
+    frozen.flags.writeable = False  # a read-only view (a mapped trajectory) is another numba type
+    control_step(plan, frozen, np.asfortranarray(vel), state, mission.time_step_s)
     kernels.find_pairs(kernel_plan(plan), pos[:, :2], np.ones(plan.n, dtype=bool), vel[:, :2])
     run_offline(replace(mission, duration_s=1.0))
     assert [len(k.signatures) for k in kernels_used] == before
