@@ -91,10 +91,10 @@ def _exp(values: np.ndarray, count: int, bits: np.ndarray) -> None:
 
 
 @jit
-def _mirrored_half(pair_i: np.ndarray, pair_j: np.ndarray, radius: np.ndarray, sigma: np.ndarray, k_count: int) -> int:
-    """Where the UAV pairs come as formation.neighbours.uav_pairs gives them, (i, j) then the
-    same pairs as (j, i) with the same radius and sigma, after the obstacles: the index of
-    their first half; -1 otherwise (or for an odd number of headings)."""
+def _mirrored_half(pair_i: np.ndarray, pair_j: np.ndarray, k_count: int) -> int:
+    """Where the UAV pairs come as formation.kernels.geometry.grid_pairs gives them, (i, j)
+    then the same pairs as (j, i), after the obstacles: the index of their first half; -1
+    otherwise (or for an odd number of headings)."""
     first_uav = 0
     for p in range(pair_j.shape[0]):
         if pair_j[p] < 0:
@@ -106,8 +106,6 @@ def _mirrored_half(pair_i: np.ndarray, pair_j: np.ndarray, radius: np.ndarray, s
     for p in range(first_uav, first_uav + half):
         q = p + half
         if pair_j[p] < 0 or pair_j[q] < 0 or pair_i[p] != pair_j[q] or pair_j[p] != pair_i[q]:
-            return -1
-        if radius[p] != radius[q] or sigma[p] != sigma[q]:
             return -1
     return first_uav
 
@@ -126,26 +124,31 @@ def gaussian_repulsion(
 ) -> np.ndarray:
     """formation.potential.gaussian_repulsion at the points pos2 + offset (N, K), offset the
     steps of eq 17 along evenly spaced headings, a chunk of pairs at a time. pair_j: the
-    other UAV of a UAV pair, -1 for an obstacle; a UAV pair listed both ways is evaluated once."""
+    other UAV of a UAV pair, -1 for an obstacle; a UAV pair listed both ways with the same
+    radius and sigma is evaluated once (one seen from a group that makes way has its own)."""
     k_count = offset.shape[0]
-    total = np.zeros((pos2.shape[0], k_count))
-    first = _mirrored_half(pair_i, pair_j, radius, sigma, k_count)
     n_pairs = pair_i.shape[0]
+    total = np.zeros((pos2.shape[0], k_count))
+    first = _mirrored_half(pair_i, pair_j, k_count)
+    if first < 0:
+        singles, mirrors = np.arange(n_pairs), np.arange(0)
+    else:
+        half = (n_pairs - first) // 2
+        a, b = np.arange(first, first + half), np.arange(first + half, n_pairs)
+        same = (radius[a] == radius[b]) & (sigma[a] == sigma[b])
+        mirrors = a[same]
+        singles = np.concatenate((np.arange(first), a[~same], b[~same]))
     rows = min(EXP_CHUNK_PAIRS, n_pairs)
     flat, bits = np.empty(rows * k_count), np.empty(rows * k_count)
     block = flat.reshape((rows, k_count))
-    for span in range(2):
-        if first < 0:
-            lo, hi, mirrored = (0, n_pairs, False) if span == 0 else (0, 0, False)
-        else:
-            lo, hi, mirrored = (0, first, False) if span == 0 else (first, (first + n_pairs) // 2, True)
-        for start in range(lo, hi, EXP_CHUNK_PAIRS):
-            stop = min(start + EXP_CHUNK_PAIRS, hi)
-            expo = block[: stop - start]
-            _exponents(pos2, offset, pair_i[start:stop], centre[start:stop], radius[start:stop], sigma[start:stop],
-                       uav_radius_m, expo)  # fmt: skip
-            _exp(flat, (stop - start) * k_count, bits)
-            _add_rows(total, pair_i[start:stop], pair_j[start:stop], expo, gain, mirrored)
+    for mirrored in (False, True):
+        idx = mirrors if mirrored else singles
+        for start in range(0, idx.shape[0], EXP_CHUNK_PAIRS):
+            sel = idx[start : min(start + EXP_CHUNK_PAIRS, idx.shape[0])]
+            expo = block[: sel.shape[0]]
+            _exponents(pos2, offset, pair_i[sel], centre[sel], radius[sel], sigma[sel], uav_radius_m, expo)
+            _exp(flat, sel.shape[0] * k_count, bits)
+            _add_rows(total, pair_i[sel], pair_j[sel], expo, gain, mirrored)
     return total
 
 
