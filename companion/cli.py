@@ -29,6 +29,7 @@ from typing import Any
 
 from companion.rundir import MISSION_COPY, SUMMARY_JSON, TRAJECTORY_CSV, RunDirError
 from companion.sweep import SweepError
+from formation import kernel_cache
 from formation.mission import Mission, MissionError, apf_variant, load_mission
 from formation.version import version
 
@@ -164,6 +165,9 @@ def _run(argv: list[str]) -> int:
     out_dir = args.out if args.out is not None else default_out_dir(mission.scene)
     if out_dir.exists() and not out_dir.is_dir():
         raise CompanionError(f"--out {out_dir}: exists and is not a directory")
+    if not kernel_cache.ready():  # the import below compiles them: say so before a minute of silence
+        print("companion: compiling the control step (once after an install or an update, about a minute)",
+              file=sys.stderr, flush=True)  # fmt: skip
     if args.offline:
         return _run_offline(mission, mission_path, args, out_dir)
     from companion.live.entry import run_live

@@ -285,3 +285,15 @@ def test_report_of_a_directory_without_a_trajectory_fails_cleanly(tmp_path):
     (tmp_path / "summary.json").write_text("{}")
     code, _, stderr = _main(["report", str(tmp_path)])
     assert code == 2 and "trajectory.csv" in stderr and len(stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("ready", [True, False])
+def test_a_run_says_it_compiles_the_kernels_only_when_their_cache_is_not_ready(ready, monkeypatch, tmp_path):
+    from formation import kernel_cache
+
+    assert kernel_cache.ready()  # formation.kernels is imported (this module's run_offline): its cache is written
+    monkeypatch.setattr(kernel_cache, "ready", lambda: ready)
+    argv = ["--mission", str(MISSIONS / "static.yaml"), "--offline", "--no-figures", "--out", str(tmp_path / "run")]
+    code, _, stderr = _main(argv)
+    assert code == 0
+    assert ("companion: compiling the control step" in stderr) is not ready

@@ -13,45 +13,20 @@ tilt's sine (taken as an angle difference) results differ in the last bits only.
 numpy functions stay the reference; tests/test_kernels.py compares the two.
 
 ``control_step(compiled=...)`` selects the path per call; the default is AVAILABLE
-(numba imports). Compiled code is cached on disk (cache=True). numba's cache notices a
-change of a kernel's own file only, not of another module's kernel it calls
-(numba/numba#1833), nor a change of the constants it compiles in, so the caches are
-dropped here whenever a file of this package or one of _CONSTANTS_FROM changed.
+(numba imports). Compiled code is cached on disk (cache=True). Stale caches are dropped
+first (formation.kernel_cache: numba does not notice a change in another module).
 Importing this package runs every kernel once on two UAVs, so that the cache is loaded
 (about 0.3 s) or, the first time, the kernels compiled (about a minute of CPU) then and
 not in a flight's first control step.
 """
 
-import hashlib
-from pathlib import Path
-
 import numpy as np
 
+from formation import kernel_cache
 from formation.kernels.base import AVAILABLE
 
-_CONSTANTS_FROM = ("pairs.py", "routes.py", "safety.py")  # modules whose constants the kernels compile in
-
-
-def _drop_stale_cache() -> None:
-    """Remove numba's cache files of this package when its sources changed since they were written."""
-    here = Path(__file__).resolve().parent
-    cache = here / "__pycache__"
-    sources = [*sorted(here.glob("*.py")), *(here.parent / name for name in _CONSTANTS_FROM)]
-    digest = hashlib.sha256(b"".join(f.read_bytes() for f in sources)).hexdigest()
-    stamp = cache / "kernels-sources.sha256"
-    try:
-        if stamp.exists() and stamp.read_text() == digest:
-            return
-        for f in [*cache.glob("*.nbi"), *cache.glob("*.nbc")]:
-            f.unlink()
-        cache.mkdir(exist_ok=True)
-        stamp.write_text(digest)
-    except OSError:  # a read-only install: its sources do not change either
-        pass
-
-
 if AVAILABLE:
-    _drop_stale_cache()
+    kernel_cache.drop_stale()
 
 from formation.kernels.step import IdealFlight, Tick, control_tick, find_pairs, tick_plan  # noqa: E402
 
