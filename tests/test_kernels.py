@@ -293,3 +293,25 @@ def test_a_flight_compiles_nothing_after_the_import():
     kernels.find_pairs(kernel_plan(plan), pos[:, :2], np.ones(plan.n, dtype=bool), vel[:, :2])
     run_offline(replace(mission, duration_s=1.0))
     assert [len(k.signatures) for k in kernels_used] == before
+
+
+def test_the_kernels_cache_is_dropped_when_and_only_when_a_source_changed(monkeypatch, tmp_path):
+    from formation import kernel_cache
+
+    src, cache = tmp_path / "kernels", tmp_path / "kernels" / "__pycache__"
+    cache.mkdir(parents=True)
+    (src / "step.py").write_text("x = 1\n")
+    monkeypatch.setattr(kernel_cache, "KERNELS", src)
+    monkeypatch.setattr(kernel_cache, "CACHE", cache)
+    monkeypatch.setattr(kernel_cache, "STAMP", cache / "kernels-sources.sha256")
+    monkeypatch.setattr(kernel_cache, "CONSTANTS_FROM", ())
+    (cache / "step.old-1.py311.nbi").write_text("")
+    kernel_cache.drop_stale()  # no stamp yet: whatever is there was built from unknown sources
+    assert not any(cache.glob("*.nbi")) and not kernel_cache.ready()
+    (cache / "step.tick-1.py311.nbi").write_text("")  # what the import then compiles
+    kernel_cache.drop_stale()
+    assert kernel_cache.ready()
+    (src / "step.py").write_text("x = 2\n")
+    assert not kernel_cache.ready()
+    kernel_cache.drop_stale()
+    assert not any(cache.glob("*.nbi"))
