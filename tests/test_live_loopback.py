@@ -66,6 +66,12 @@ from live_procs import (
     summary,
 )
 
+# The shipped scenes (4 and 8 vehicles, 100-110 s) at 3x, not the loopback tests' 5x: at 5x
+# with the other core busy, the dynamic scene's simulator fell 22 s behind its clock (4.2x)
+# and the companion skipped 308 of its ticks, so the law's promise (a tick every dt) no longer
+# held. 3x asks 40 % less CPU per wall second; PX4's COM_OF_LOSS_T (1 s) is then 0.33 s of wall.
+SCENE_SPEEDUP = 3
+
 pytestmark = pytest.mark.integration
 
 HOLD_MORE_S = 40.0  # the offline run's extension past its own hold (the tightened rule ends later)
@@ -188,7 +194,7 @@ def test_shipped_scene_holds_on_the_realistic_autopilot_model_within_the_safety_
 ):
     path = MISSIONS / f"{scene}.yaml"
     mission = load_mission(path)
-    sim = Sim(path, tmp_path / "report.json", "--personality", personality, *sim_args)
+    sim = Sim(path, tmp_path / "report.json", "--personality", personality, *sim_args, speedup=SCENE_SPEEDUP)
     try:
         figures = [] if (scene, personality) == ("static", "ardupilot") else ["--no-figures"]
         proc = companion(path, tmp_path / "run", *sim.connects(), *figures)
@@ -240,7 +246,7 @@ def test_live_flight_is_the_offline_law_from_its_first_sample(scene, sim_args, t
     """Tolerances: the module docstring (tau = dt of sample age + the longest tick interval)."""
     path = MISSIONS / f"{scene}.yaml"
     mission = load_mission(path)
-    sim = Sim(path, tmp_path / "report.json", *sim_args, model="ideal")
+    sim = Sim(path, tmp_path / "report.json", *sim_args, model="ideal", speedup=SCENE_SPEEDUP)
     try:
         proc = companion(path, tmp_path / "run", *sim.connects(), "--no-figures")
     finally:
