@@ -384,7 +384,14 @@ def test_mavsdk_full_flight(personality: str) -> None:
             assert (await system.autopilot_type()).name.upper() == expected
             v = Vehicle.of(1, system)
             await prepare(v, personality)
-            local = (await v.telemetry.position_velocity_ned()).position
+            # the first finite sample: the getter's value is NaN until LOCAL_POSITION_NED has come
+            sample = await first_match(
+                v.telemetry.subscribe_position_velocity_ned(),
+                lambda p: math.isfinite(p.position.north_m),
+                10.0,
+                "a local position",
+            )
+            local = sample.position
             assert 20.0 - 0.5 <= math.hypot(local.north_m, local.east_m) <= 40.0 + 0.5, "not relative to the origin"
             await arm_and_take_off(v)
             await fly_offboard(v, (2.0, -1.0, 0.0), distance_m=5.0, fly_back=True)
