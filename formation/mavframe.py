@@ -19,11 +19,13 @@ flags, unknown ids) returns None and goes to pymavlink's parser, which counts wh
 
 from __future__ import annotations
 
+import re
 import struct
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 from fastcrc.crc16 import mcrf4xx
 
 MAGIC_V2 = 0xFD
@@ -31,6 +33,8 @@ HEADER_LEN = 10  # magic, len, incompat, compat, seq, sysid, compid, msgid (3 by
 SIGNATURE_LEN = 13
 IFLAG_SIGNED = 0x01
 _HEADER = struct.Struct("<BBBBBBBHB")
+_NUMPY_TYPES = {"B": "u1", "b": "i1", "H": "<u2", "h": "<i2", "I": "<u4", "i": "<i4", "Q": "<u8", "q": "<i8"}
+_NUMPY_TYPES.update(f="<f4", d="<f8")
 
 
 @dataclass(frozen=True)
@@ -80,7 +84,8 @@ class FrameDecoder:
 
 class FrameEncoder:
     """One message type into unsigned MAVLink 2 frames: ``encode(values, seq, sysid, compid)``
-    with the values in wire order, or ``encode_fields(fields, ...)`` by name."""
+    with the values in wire order, ``encode_fields(fields, ...)`` by name, or many
+    messages' payloads at once (``payloads``) framed one by one (``frame``)."""
 
     def __init__(self, layout: Layout) -> None:
         self.layout = layout
@@ -88,12 +93,29 @@ class FrameEncoder:
         self._extra = bytes([layout.crc_extra])
         self._id_lo, self._id_hi = layout.msg_id & 0xFFFF, layout.msg_id >> 16
         self._defaults = dict(layout.defaults)
+        self._rows: np.dtype | None = None  # the payload as a numpy record (payloads), made at first use
 
     def encode(self, values: tuple, seq: int, sysid: int, compid: int) -> bytes:
-        payload = self._struct.pack(*values)
-        payload = payload.rstrip(b"\0") or payload[:1]  # as MAVLink 2 sends it (at least one byte)
+        return self.frame(_trimmed(self._struct.pack(*values)), seq, sysid, compid)
+
+    def frame(self, payload: bytes, seq: int, sysid: int, compid: int) -> bytes:
+        """The frame of a payload as MAVLink 2 sends it (trailing zero bytes dropped, as
+        ``payloads`` gives them)."""
         body = _HEADER.pack(MAGIC_V2, len(payload), 0, 0, seq, sysid, compid, self._id_lo, self._id_hi) + payload
         return body + mcrf4xx(body[1:] + self._extra).to_bytes(2, "little")
+
+    def payloads(self, columns: Mapping[str, Any], count: int) -> list[bytes]:
+        """The payloads of ``count`` messages packed at once, in the form MAVLink 2 sends
+        them: ``columns`` by field name, each ``count`` values or one for all (a field not
+        given is 0); what struct.pack would give per message (floats rounded to float32
+        alike), for a layout without array or text fields (ValueError otherwise)."""
+        if self._rows is None:
+            self._rows = _record(self.layout)
+        rows = np.zeros(count, self._rows)
+        for name, values in columns.items():
+            rows[name] = values
+        whole, size = rows.tobytes(), self._struct.size
+        return [_trimmed(whole[k : k + size]) for k in range(0, count * size, size)]
 
     def encode_fields(self, fields: dict[str, Any], seq: int, sysid: int, compid: int) -> bytes:
         """A frame of ``fields`` (the layout's names, extensions optional: KeyError if one is
@@ -104,3 +126,18 @@ class FrameEncoder:
         if len(fields) > len(names):
             raise ValueError(f"{self.layout.name}: unknown fields {sorted(set(fields) - set(names))}")
         return self.encode(tuple(fields[name] for name in names), seq, sysid, compid)
+
+
+def _trimmed(payload: bytes) -> bytes:
+    """A payload as MAVLink 2 sends it: trailing zero bytes dropped, at least one byte kept."""
+    return payload.rstrip(b"\0") or payload[:1]
+
+
+def _record(layout: Layout) -> np.dtype:
+    """The packed numpy record of a layout's struct format (one scalar per field, in wire order)."""
+    codes = re.findall(r"(\d*)([a-zA-Z?])", layout.fmt)
+    if any(count or code not in _NUMPY_TYPES for count, code in codes) or len(codes) != len(layout.fieldnames):
+        raise ValueError(f"{layout.name}: format {layout.fmt} has array or text fields")
+    types = [_NUMPY_TYPES[code] for _, code in codes]
+    offsets = np.cumsum([0] + [np.dtype(t).itemsize for t in types[:-1]]).tolist()
+    return np.dtype({"names": list(layout.fieldnames), "formats": types, "offsets": offsets})

@@ -9,7 +9,8 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.live import messages
-from companion.live.codec import FAST_DECODER, SETPOINT_ENCODER, SETPOINT_FAST, Link, LinkSigning, _layout, _plain
+from companion.live.codec import FAST_DECODER, SETPOINT_ENCODER, Link, LinkSigning, _layout, _plain
+from companion.live.codec import _packed as packed_setpoints
 from formation.mavframe import FrameDecoder, FrameEncoder
 
 
@@ -119,20 +120,36 @@ def test_anything_but_one_good_plain_frame_goes_to_the_parser():
 
 
 def test_setpoint_frames_are_pymavlinks_bytes():
-    assert SETPOINT_FAST  # the wire order the rows are built in is pymavlink's
     rng = random.Random(3)
     mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
-    for k in range(200):
-        vel = [rng.uniform(-8, 8) for _ in range(3)]
-        acc = None if k % 3 == 0 else [rng.uniform(-3, 3) for _ in range(3)]
-        if k % 7 == 0:
-            vel = [0.0, 0.0, 0.0]
-        batch = messages.velocity_setpoints([1 + k % 254], 1, rng.randrange(2**32), [vel], acc and [acc])
-        out = batch.outgoing(0)
-        mav.seq = k % 256
-        expected = mavlink.MAVLink_set_position_target_local_ned_message(**out.fields).pack(mav)
-        row = tuple(out.fields[name] for name in SETPOINT_ENCODER.layout.fieldnames)
-        assert SETPOINT_ENCODER.encode(row, k % 256, 255, 190) == expected
+    for with_acc in (False, True):
+        rows = 200
+        vel = [[rng.uniform(-8, 8) for _ in range(3)] if k % 7 else [0.0, 0.0, 0.0] for k in range(rows)]
+        acc = [[rng.uniform(-3, 3) for _ in range(3)] if k % 5 else [0.0, -0.0, 1e-30] for k in range(rows)]
+        sysids = [1 + k % 254 for k in range(rows)]
+        batch = messages.velocity_setpoints(sysids, 1, rng.randrange(2**32), vel, acc if with_acc else None)
+        payloads = packed_setpoints(batch).payloads  # every row at once, as Link.send_setpoint sends them
+        for k in range(rows):
+            out = batch.outgoing(k)
+            mav.seq = k % 256
+            expected = mavlink.MAVLink_set_position_target_local_ned_message(**out.fields).pack(mav)
+            row = tuple(out.fields[name] for name in SETPOINT_ENCODER.layout.fieldnames)
+            assert SETPOINT_ENCODER.encode(row, k % 256, 255, 190) == expected
+            assert SETPOINT_ENCODER.frame(payloads[k], k % 256, 255, 190) == expected
+
+
+def test_payloads_at_once_drop_trailing_zero_bytes_as_pymavlink_does():
+    encoder = FrameEncoder(_layout(mavlink.MAVLink_global_position_int_message))
+    rng = random.Random(8)
+    fields = [_gpi(rng, zeros=k % 2 == 0) for k in range(20)]
+    columns = {name: [f[name] for f in fields] for name in encoder.layout.fieldnames}
+    frames = [encoder.frame(p, 7, 3, 1) for p in encoder.payloads(columns, len(fields))]
+    assert frames == [_packed(f) for f in fields] and min(f[1] for f in frames) < 28
+
+
+def test_payloads_at_once_refuse_a_layout_with_arrays():
+    with pytest.raises(ValueError, match="HOME_POSITION: format"):
+        FrameEncoder(_layout(mavlink.MAVLink_home_position_message)).payloads({}, 1)
 
 
 def test_the_encoder_drops_trailing_zero_bytes_as_pymavlink_does():

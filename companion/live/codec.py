@@ -10,7 +10,7 @@ big-endian microsecond stamp + raw packet format that mavlogdump and MAVExplorer
 The traffic of every tick takes a fast path (formation.mavframe, with pymavlink's own layouts):
 a datagram that is one frame of a message without arrays or text (GLOBAL_POSITION_INT,
 HEARTBEAT, SYS_STATUS, COMMAND_ACK, ...) is unpacked with a struct, and a tick's setpoints
-(messages.SetpointBatch) are packed with one, unless the link signs.
+(messages.SetpointBatch) are packed all at once (numpy, the same layout), unless the link signs.
 """
 
 from __future__ import annotations
@@ -46,26 +46,6 @@ def _plain(cls: Any) -> bool:
 
 FAST_DECODER = FrameDecoder(_layout(cls) for cls in mavlink.mavlink_map.values() if _plain(cls))
 SETPOINT_ENCODER = FrameEncoder(_layout(mavlink.MAVLink_set_position_target_local_ned_message))
-# the wire order Link.send_setpoint builds its rows in; pymavlink's must match
-SETPOINT_WIRE_ORDER = (
-    "time_boot_ms",
-    "x",
-    "y",
-    "z",
-    "vx",
-    "vy",
-    "vz",
-    "afx",
-    "afy",
-    "afz",
-    "yaw",
-    "yaw_rate",
-    "type_mask",
-    "target_system",
-    "target_component",
-    "coordinate_frame",
-)
-SETPOINT_FAST = SETPOINT_ENCODER.layout.fieldnames == SETPOINT_WIRE_ORDER
 CONNECTION_FORMS = "udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT or serial:DEVICE[:BAUD]"
 _HOST_PORT = re.compile(r"^(?P<host>[A-Za-z0-9_.\-]+|\[[0-9a-fA-F:]+\]):(?P<port>\d{1,5})$")
 
@@ -119,6 +99,35 @@ def _resolve(spec: ConnectionSpec, url: str) -> None:
     except (socket.gaierror, UnicodeError) as exc:
         reason = exc.strerror if isinstance(exc, socket.gaierror) and exc.strerror else str(exc)
         raise LinkError(f"cannot open {url}: host {host!r} does not resolve ({reason})") from None
+
+
+@dataclass(frozen=True)
+class _Packed:
+    """A SetpointBatch's payloads (row by row) and the tlog stamp of its frames."""
+
+    payloads: list[bytes]
+    t_unix_s: float
+
+
+def _packed(batch: SetpointBatch) -> _Packed:
+    """Every row's SET_POSITION_TARGET_LOCAL_NED payload in one pass, kept on the batch."""
+    vel, acc = batch.vel_ned_m_s, batch.acc_ned_m_s2
+    columns = {
+        "time_boot_ms": batch.time_boot_ms,
+        "vx": vel[:, 0],
+        "vy": vel[:, 1],
+        "vz": vel[:, 2],
+        "afx": acc[:, 0],
+        "afy": acc[:, 1],
+        "afz": acc[:, 2],
+        "type_mask": batch.type_mask,
+        "target_system": batch.target_system,
+        "target_component": batch.target_component,
+        "coordinate_frame": batch.coordinate_frame,
+    }  # x, y, z, yaw and yaw_rate: 0
+    packed = _Packed(SETPOINT_ENCODER.payloads(columns, len(batch)), time.time())
+    batch.wire.append(packed)
+    return packed
 
 
 class Tlog:
@@ -368,35 +377,20 @@ class Link:
                 self.tlog.write(buf)
 
     def send_setpoint(self, batch: SetpointBatch, i: int, peer: Any = None) -> None:
-        """Row ``i`` of one tick's setpoints, packed with a struct (a signing link: through
-        pymavlink, whose signing state the link keeps), sent and logged as ``send`` does."""
-        if self.signing is not None or not SETPOINT_FAST:
+        """Row ``i`` of one tick's setpoints (a signing link: through pymavlink, whose
+        signing state the link keeps), sent and logged as ``send`` does. The first row sent
+        packs every row's payload at once (_packed); its tlog stamp is the batch's."""
+        if self.signing is not None:
             self.send(batch.outgoing(i), peer)
             return
+        packed = batch.wire[0] if batch.wire else _packed(batch)
         mav = self.sender()
-        buf = SETPOINT_ENCODER.encode(
-            (
-                batch.time_boot_ms,
-                0.0,
-                0.0,
-                0.0,
-                *batch.vel_ned_m_s[i],
-                *batch.acc_ned_m_s2[i],
-                0.0,
-                0.0,
-                batch.type_mask,
-                batch.target_system[i],
-                batch.target_component,
-                batch.coordinate_frame,
-            ),
-            mav.seq,
-            *self.source,
-        )
+        buf = SETPOINT_ENCODER.frame(packed.payloads[i], mav.seq, *self.source)
         mav.seq = (mav.seq + 1) & 0xFF
         if self.transport.write(buf, peer) > 0:
             self.counters["sent"] += 1
             if self.tlog is not None:
-                self.tlog.write(buf)
+                self.tlog.write(buf, packed.t_unix_s)
 
     def write_raw(self, packet: bytes, peer: Any = None) -> bool:
         """Relay a packet unchanged (its own ids, sequence and signature); True if it went out."""

@@ -55,25 +55,27 @@ def heartbeat_gcs() -> Outgoing:
     )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SetpointBatch:
     """One tick's velocity setpoints: row i (``outgoing(i)``) is the
-    SET_POSITION_TARGET_LOCAL_NED of vehicle ``target_system[i]``, kept as rows of plain
-    floats so that the codec packs them without a message object each."""
+    SET_POSITION_TARGET_LOCAL_NED of vehicle ``target_system[i]``; the velocities and
+    accelerations are (K, 3) arrays (read-only), so that the codec packs every row at once
+    (``wire``: what it made of them, kept for the batch's other rows)."""
 
     time_boot_ms: int
     target_system: tuple[int, ...]
     target_component: int
     type_mask: int
-    vel_ned_m_s: tuple[tuple[float, float, float], ...]
-    acc_ned_m_s2: tuple[tuple[float, float, float], ...]
+    vel_ned_m_s: np.ndarray
+    acc_ned_m_s2: np.ndarray
     coordinate_frame: int = int(MavFrame.LOCAL_NED)
+    wire: list[Any] = field(default_factory=list, repr=False)
 
     def __len__(self) -> int:
         return len(self.target_system)
 
     def outgoing(self, i: int) -> Outgoing:
-        vel, acc = self.vel_ned_m_s[i], self.acc_ned_m_s2[i]
+        vel, acc = self.vel_ned_m_s[i].tolist(), self.acc_ned_m_s2[i].tolist()
         return Outgoing(
             "SET_POSITION_TARGET_LOCAL_NED",
             {
@@ -115,14 +117,10 @@ def velocity_setpoints(
         bad = ~(np.isfinite(vel).all(axis=1) & np.isfinite(acc).all(axis=1))
         raise ValueError(f"non-finite setpoint {vel[bad][0].tolist()} {acc[bad][0].tolist()}")
     mask = TYPE_MASK_VELOCITY if acc_ned_m_s2 is None else TYPE_MASK_VELOCITY_ACCEL
-    return SetpointBatch(
-        int(time_boot_ms) & 0xFFFFFFFF,
-        tuple(int(s) for s in target_systems),
-        target_component,
-        mask,
-        tuple(map(tuple, vel.tolist())),
-        tuple(map(tuple, acc.tolist())),
-    )
+    vel, acc = vel.copy(), acc.copy()  # the batch's own, read-only
+    vel.flags.writeable = acc.flags.writeable = False
+    systems = tuple(map(int, target_systems))
+    return SetpointBatch(int(time_boot_ms) & 0xFFFFFFFF, systems, target_component, mask, vel, acc)
 
 
 def velocity_setpoint(
