@@ -128,6 +128,22 @@ def test_vehicle_leaving_guided_is_released_without_a_fight():
     assert not [m for m in link.sent if m.type == "COMMAND_LONG" and m.fields["target_system"] == 2]
 
 
+def test_vehicle_back_in_guided_within_a_second_is_kept_and_a_second_departure_counts_anew():
+    rt, link, loop, logs = _setup()
+    loop.guard_modes = True
+    _run(rt, 2.0)
+    _setup.state["mode"][2] = 5
+    _run(rt, 0.6)
+    _setup.state["mode"][2] = 4  # back within the second: kept
+    _run(rt, 2.0)
+    assert "v2" not in loop.released
+    _setup.state["mode"][2] = 5  # away again: a second from now, not from the first departure
+    _run(rt, 0.6)
+    assert "v2" not in loop.released
+    _run(rt, 1.5)
+    assert "v2" in loop.released and any("left GUIDED by itself (now LOITER)" in line for line in logs)
+
+
 def test_connect_overrides_and_errors():
     mission = parse_mission(MISSION)
     assert connections(mission, ["v1=tcp:127.0.0.1:5760"]) == {"v1": "tcp:127.0.0.1:5760", "v2": None}

@@ -122,6 +122,7 @@ class ControlLoop:
         self._brake_wanted: dict[str, object] = {}
         self._brake_tries: dict[str, int] = {}
         self._left_mode_since: dict[str, float] = {}
+        self._mode_ok: list[tuple[int, int] | None] = [None] * len(crew.commanded)  # the modes each last passed with
         self.stats = FlightStats()
         self.t_start: float | None = None
         self._last_cmd: np.ndarray | None = None  # ENU velocity sent at the previous tick (N, 3)
@@ -183,14 +184,27 @@ class ControlLoop:
                 self.log(f"{v.name}: telemetry stale ({v.sample_age_s(now):.1f} s): excluded, commanded to stop")
             if now - since >= self.release_s:
                 self.release(v, f"no telemetry for {now - since:.1f} s")
-        if not self.guard_modes:
+        if self.guard_modes:
+            self._guard_modes(now)
+
+    def _guard_modes(self, now: float) -> None:
+        """Release a commanded vehicle out of the offboard mode (or disarmed) for 1 s. The
+        check is a function of (custom_mode, base_mode): a vehicle whose pair is the one it
+        last passed with is not looked at again (the same verdict), so a tick visits only
+        the vehicles whose mode changed and those out of it."""
+        vs, ok = self.crew.commanded, self._mode_ok
+        modes = [(v.custom_mode, v.base_mode) for v in vs]
+        if modes == ok:  # every vehicle as it last passed: the common case
             return
-        for v in self.crew.commanded:
+        for k in [k for k, (m, o) in enumerate(zip(modes, ok)) if m != o]:
+            v = vs[k]
             if v.name in self.released or v.name in self._stale_since:
                 continue
             if self.crew.ap(v).is_mode(v.custom_mode, Mode.OFFBOARD) and v.armed:
                 self._left_mode_since.pop(v.name, None)
+                ok[k] = modes[k]
                 continue
+            ok[k] = None
             since = self._left_mode_since.setdefault(v.name, now)
             if now - since >= 1.0:
                 what = self.crew.ap(v).mode_name(v.custom_mode) + ("" if v.armed else ", disarmed")
