@@ -131,16 +131,23 @@ def _packed(batch: SetpointBatch) -> _Packed:
 
 
 class Tlog:
-    """Telemetry log of every message in and out, in the .tlog format; flushed when
-    ``flush_if_due`` finds ``flush_s`` seconds passed (the loop calls it on every wake-up)
-    and on close (so a crash loses at most that much)."""
+    """Telemetry log of every message in and out, in the .tlog format. Records are
+    gathered in memory and written at each ``flush_if_due`` (the loop calls it on every
+    wake-up: one file write per wake-up, not one per message), which also flushes the
+    file when ``flush_s`` seconds passed; and on close (so a crash loses at most that much)."""
 
     def __init__(self, path: str | os.PathLike, flush_s: float = 0.5) -> None:
         self._fh: BinaryIO | None = open(path, "wb")
         self._flush_s = flush_s
         self._last_flush = time.monotonic()
-        self.count = 0
+        self._records: list[bytes] = []  # stamp + packet, not yet written
+        self._written = 0
         self._stamp_of, self._stamp = None, b""  # the last time written and its 8 bytes (a read shares one)
+
+    @property
+    def count(self) -> int:
+        """Messages logged so far."""
+        return self._written + len(self._records)
 
     def write(self, packet: bytes, t_unix_s: float | None = None) -> None:
         if self._fh is None:
@@ -148,11 +155,17 @@ class Tlog:
         t = time.time() if t_unix_s is None else t_unix_s
         if t != self._stamp_of:
             self._stamp_of, self._stamp = t, (int(t * 1e6) & ~3).to_bytes(8, "big")
-        self._fh.write(self._stamp + packet)
-        self.count += 1
+        self._records.append(self._stamp + packet)
+
+    def _write_records(self) -> None:
+        if self._records and self._fh is not None:
+            self._fh.write(b"".join(self._records))
+            self._written += len(self._records)
+            self._records.clear()
 
     def flush_if_due(self) -> None:
-        """Flush when ``flush_s`` has passed since the last flush."""
+        """Write what was logged since the last call; flush when ``flush_s`` has passed since the last flush."""
+        self._write_records()
         now = time.monotonic()
         if self._fh is not None and now - self._last_flush >= self._flush_s:
             self._fh.flush()
@@ -160,6 +173,7 @@ class Tlog:
 
     def close(self) -> None:
         if self._fh is not None:
+            self._write_records()
             self._fh.flush()
             self._fh.close()
             self._fh = None
