@@ -163,25 +163,27 @@ def recorder_for(plan: FormationPlan, group_names: tuple[str, ...]) -> Trajector
 # ---------------------------------------------------------------- trajectory.csv
 
 
-def csv_labels(names, groups, roles) -> list[str]:
-    """The "vehicle,group,role" column text of each vehicle."""
-    return [f"{name},{group},{role}" for name, group, role in zip(names, groups, roles)]
+def csv_formats(names, groups, roles) -> list[str]:
+    """Each vehicle's row after the time: its "vehicle,group,role" text (a % in a name
+    escaped) and the %-format of its nine values, newline-terminated."""
+    labels = (f"{name},{group},{role}".replace("%", "%%") for name, group, role in zip(names, groups, roles))
+    return [f"{label},{_CSV_VALUES}\n" for label in labels]
 
 
-def csv_rows(t_s: float, labels: list[str], pos_m: np.ndarray, vel_m_s: np.ndarray, cmd_vel_m_s: np.ndarray) -> str:
-    """The trajectory.csv rows of one sample (every vehicle in order), newline-terminated."""
+def csv_rows(t_s: float, formats: list[str], pos_m: np.ndarray, vel_m_s: np.ndarray, cmd_vel_m_s: np.ndarray) -> str:
+    """The trajectory.csv rows of one sample (every vehicle in order; ``formats``: csv_formats)."""
     prefix = f"{t_s:.6f},"
     values = np.concatenate([pos_m, vel_m_s, cmd_vel_m_s], axis=1).tolist()  # plain floats format fastest
-    return "".join([prefix + label + "," + _CSV_VALUES % tuple(row) + "\n" for label, row in zip(labels, values)])
+    return prefix + prefix.join([fmt % tuple(row) for fmt, row in zip(formats, values)])
 
 
 def write_trajectory(path: str | Path, traj: Trajectory) -> None:
     """Write ``traj`` as trajectory.csv (one row per sample and vehicle, in vehicle order)."""
-    labels = csv_labels(traj.names, traj.groups, traj.roles)
+    formats = csv_formats(traj.names, traj.groups, traj.roles)
     with open(path, "w", encoding="utf-8", newline="") as fh:
         fh.write(",".join(CSV_COLUMNS) + "\n")
         for k in range(len(traj.t_s)):
-            fh.write(csv_rows(float(traj.t_s[k]), labels, traj.pos_m[k], traj.vel_m_s[k], traj.cmd_vel_m_s[k]))
+            fh.write(csv_rows(float(traj.t_s[k]), formats, traj.pos_m[k], traj.vel_m_s[k], traj.cmd_vel_m_s[k]))
 
 
 def read_trajectory(path: str | Path) -> Trajectory:

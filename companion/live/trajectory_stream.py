@@ -11,7 +11,7 @@ from typing import TextIO
 
 import numpy as np
 
-from companion.rundir import CSV_COLUMNS, TrajectoryRecorder, csv_labels, csv_rows
+from companion.rundir import CSV_COLUMNS, TrajectoryRecorder, csv_formats, csv_rows
 
 
 class TrajectoryStream:
@@ -19,7 +19,7 @@ class TrajectoryStream:
 
     def __init__(self, path: str | os.PathLike, recorder: TrajectoryRecorder, flush_s: float = 1.0) -> None:
         self.path, self.flush_s = path, flush_s
-        self._labels = csv_labels(recorder.names, recorder.groups, recorder.roles)
+        self._formats = csv_formats(recorder.names, recorder.groups, recorder.roles)
         self._fh: TextIO | None = None
         self._last_flush = time.monotonic()
         self._closed = False
@@ -30,7 +30,7 @@ class TrajectoryStream:
         if self._fh is None:
             self._fh = open(self.path, "w", encoding="utf-8", newline="")
             self._fh.write(",".join(CSV_COLUMNS) + "\n")
-        self._fh.write(csv_rows(t_s, self._labels, pos_m, vel_m_s, cmd_vel_m_s))
+        self._fh.write(csv_rows(t_s, self._formats, pos_m, vel_m_s, cmd_vel_m_s))
         self.flush_if_due()
 
     def flush_if_due(self) -> None:
