@@ -99,9 +99,6 @@ class Router:
         """ " on network NAME" for a mission network; "" for a link that is its own network."""
         return f" on network {network}" if network in self._declared else ""
 
-    def key(self, msg) -> VehicleKey:
-        return (self.network(msg.link), msg.sysid)
-
     def _refuse(self, key: VehicleKey, where: str, why: str) -> bool:
         name = self.handlers[key].name
         self.ignored[name] += 1
@@ -126,7 +123,8 @@ class Router:
             if msg.compid == AUTOPILOT_COMPID:
                 src.last_wall_s = now
                 src.signed = src.signed or msg.signed
-                self._check_rivals(key, msg, now)
+                if self._rivals:
+                    self._check_rivals(key, now)
             return True
         if msg.compid != AUTOPILOT_COMPID:
             return self._refuse(
@@ -155,7 +153,7 @@ class Router:
     def _silence_s(self) -> float:
         return max(self.silence_s, STRICT_SILENCE_S) if self.strict else self.silence_s
 
-    def _check_rivals(self, key: VehicleKey, msg, now: float) -> None:
+    def _check_rivals(self, key: VehicleKey, now: float) -> None:
         """The bound source spoke: a rival heard within silence_s is a second live vehicle."""
         for (link, peer), (first, last) in self._rivals.get(key, {}).items():
             if first < now and now - last <= self._silence_s():
@@ -195,7 +193,7 @@ class Router:
 
     def dispatch(self, msg) -> bool:
         """Hand one message to its vehicle's handler; True if it was the vehicle's."""
-        key = self.key(msg)
+        key = (self.network(msg.link), msg.sysid)
         handler = self.handlers.get(key)
         if handler is None:
             self._unknown(msg)

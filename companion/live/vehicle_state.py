@@ -111,9 +111,13 @@ class VehicleState:
     # ------------------------------------------------------------ derived state
 
     @property
-    def key(self) -> tuple[str | None, int]:
-        """Identity of the vehicle: (network, sysid); system ids repeat across networks."""
-        return (self.network, self.sysid)
+    def network(self) -> str | None:
+        return self._network
+
+    @network.setter
+    def network(self, value: str | None) -> None:
+        self._network = value
+        self.key = (value, self.sysid)  # the vehicle's identity: system ids repeat across networks
 
     @property
     def pos_enu_m(self) -> np.ndarray | None:
