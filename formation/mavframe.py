@@ -65,21 +65,22 @@ class FrameDecoder:
         n = len(data)
         if n < HEADER_LEN + 3 or data[0] != MAGIC_V2:
             return None
-        plen, flags = data[1], data[2]
+        _, plen, flags, _, _, sysid, compid, id_lo, id_hi = _HEADER.unpack_from(data)
         end = HEADER_LEN + plen
         if flags & ~self._flags_ok or n != end + 2 + (SIGNATURE_LEN if flags else 0):
             return None
-        known = self._by_id.get(data[7] | data[8] << 8 | data[9] << 16)
+        known = self._by_id.get(id_lo | id_hi << 16)
         if known is None:
             return None
         name, unpacker, extra, names = known
         size = unpacker.size
         if plen > size or mcrf4xx(data[1:end] + extra) != data[end] | data[end + 1] << 8:
             return None
-        payload = data[HEADER_LEN:end]
-        if plen < size:  # MAVLink 2 drops trailing zero bytes of the payload
-            payload += bytes(size - plen)
-        return name, data[5], data[6], dict(zip(names, unpacker.unpack(payload)))
+        if plen == size:
+            values = unpacker.unpack_from(data, HEADER_LEN)
+        else:  # MAVLink 2 drops trailing zero bytes of the payload
+            values = unpacker.unpack(data[HEADER_LEN:end] + bytes(size - plen))
+        return name, sysid, compid, dict(zip(names, values))
 
 
 class FrameEncoder:
