@@ -133,7 +133,9 @@ class ControlLoop:
         self._sample_s = np.full(plan.n, -math.inf)  # the tick's sample times (_arrays)
         self._masks_of: tuple | None = None  # the released and excluded sets the masks were built from
         self._released_mask = np.zeros(plan.n, dtype=bool)
-        self._send_mask = self._commanded.copy()
+        self._send_rows = np.zeros(0, dtype=int)  # the rows sent, their vehicles and ids (built by _masks)
+        self._targets: list[VehicleState] = []
+        self._target_sysids: list[int] = []
 
     def set_mode(self, mode: str) -> None:
         self.mode = mode
@@ -158,7 +160,8 @@ class ControlLoop:
         return pos, vel, now - self._sample_s <= self.stale_s
 
     def _masks(self) -> None:
-        """The released and setpoint masks, rebuilt when the released or excluded vehicles change."""
+        """The released mask and the rows sent (their vehicles, their ids), rebuilt when the released or
+        excluded vehicles change."""
         of = (frozenset(self.released), frozenset(self.excluded))
         if of == self._masks_of:
             return
@@ -166,7 +169,9 @@ class ControlLoop:
         vs = self.crew.vehicles
         self._released_mask = np.array([v.name in self.released for v in vs], dtype=bool)
         excluded = np.array([v.name in self.excluded for v in vs], dtype=bool)
-        self._send_mask = self._commanded & ~self._released_mask & ~excluded
+        self._send_rows = np.flatnonzero(self._commanded & ~self._released_mask & ~excluded)
+        self._targets = [vs[i] for i in self._send_rows]
+        self._target_sysids = [v.sysid for v in self._targets]
 
     def _update_liveness(self, fresh: np.ndarray, now: float) -> None:
         vs = self.crew.vehicles
@@ -350,11 +355,10 @@ class ControlLoop:
     def _send(self, vel_cmd: np.ndarray, acc_cmd: np.ndarray, t: float) -> None:
         """One setpoint to every commanded vehicle not released or excluded, as one batch."""
         self._masks()
-        rows = np.flatnonzero(self._send_mask)
+        rows = self._send_rows
         if not rows.size:
             return
         vel_ned = enu_to_ned(vel_cmd[rows])
         acc_ned = enu_to_ned(acc_cmd[rows]) if (self.accel_ff and self.mode == FORMATION) else None
-        targets = [self.crew.vehicles[i] for i in rows]
-        batch = messages.velocity_setpoints([v.sysid for v in targets], 1, int(max(t, 0.0) * 1000), vel_ned, acc_ned)
-        self.rt.send_setpoints(targets, batch)
+        batch = messages.velocity_setpoints(self._target_sysids, 1, int(max(t, 0.0) * 1000), vel_ned, acc_ned)
+        self.rt.send_setpoints(self._targets, batch)

@@ -19,6 +19,7 @@ import math
 from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
 
@@ -289,7 +290,8 @@ _HANDLERS = {  # message type -> its handler ("GLOBAL_POSITION_INT" -> handle_me
 def velocities_enu(vehicles: list[VehicleState]) -> np.ndarray:
     """(N, 3) mission-frame velocities of all vehicles (NaN where none yet)."""
     none = (math.nan, math.nan, math.nan)
-    return np.array([none if v.vel_enu_m_s is None else v.vel_enu_m_s for v in vehicles], dtype=float).reshape(-1, 3)
+    rows = [none if v.vel_enu_m_s is None else v.vel_enu_m_s for v in vehicles]
+    return np.fromiter(chain.from_iterable(rows), float, 3 * len(rows)).reshape(-1, 3)  # floats, not tuples, to numpy
 
 
 def positions_enu(vehicles: list[VehicleState], origin: Origin) -> np.ndarray:
