@@ -29,6 +29,7 @@ Per vehicle i (docs/method.md explains each choice):
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -351,9 +352,19 @@ def control_step(
     )
 
 
+_KERNEL_PLANS: weakref.WeakKeyDictionary[FormationPlan, kernels.Tick] = weakref.WeakKeyDictionary()
+
+
 def kernel_plan(plan: FormationPlan) -> kernels.Tick:
-    """The plan and this module's constants as formation.kernels take them."""
-    return kernels.tick_plan(plan, ALTITUDE_GAIN_1_S, KEEP_RIGHT, MATE_BAND_SHARE, APPROACH_TURN_RAD)
+    """The plan and this module's constants as formation.kernels take them: built once per
+    plan (a plan never changes; converting one costs 70-150 µs, as much as a small fleet's
+    whole compiled step) and kept while the plan lives."""
+    tick = _KERNEL_PLANS.get(plan)
+    if tick is None:
+        tick = _KERNEL_PLANS[plan] = kernels.tick_plan(
+            plan, ALTITUDE_GAIN_1_S, KEEP_RIGHT, MATE_BAND_SHARE, APPROACH_TURN_RAD
+        )
+    return tick
 
 
 def _compiled_step(

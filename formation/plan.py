@@ -16,9 +16,10 @@ from formation.mission import ApfParams, ConsensusGains, Group, LeaderParams, Mi
 from formation.vehicle_model import VehicleLimits
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class FormationPlan:
-    """Per-vehicle arrays and parameters of a mission.
+    """Per-vehicle arrays and parameters of a mission (immutable; equal only to itself, so
+    that what is derived from it can be cached by identity).
 
     group_index (N,): group of each vehicle; leader_index (N,): index of its group's
     leader; is_leader (N,) bool; steer_leader (N,) bool: True where the companion

@@ -295,6 +295,29 @@ def test_a_flight_compiles_nothing_after_the_import():
     assert [len(k.signatures) for k in kernels_used] == before
 
 
+def test_the_kernel_plan_is_built_once_per_plan_and_the_step_leaves_it_unchanged():
+    """A plan is converted for the kernels once (the live loop and the offline flight call
+    the step every tick with the same plan); a plan made anew with other limits gets its
+    own conversion; the step never writes into the cached arrays (a later tick would fly
+    another plan)."""
+    mission = load_mission(MISSIONS / "static.yaml")
+    plan = plan_from_mission(mission)
+    tick = kernel_plan(plan)
+    before = [np.copy(f) if isinstance(f, np.ndarray) else f for f in tick]
+    pos, vel = _start(mission)
+    state = initial_state(vel)
+    for _ in range(40):
+        command, state = control_step(plan, pos, vel, state, mission.time_step_s)
+        pos = pos + command.vel_m_s * mission.time_step_s
+        vel = command.vel_m_s
+    assert kernel_plan(plan) is tick
+    for got, want in zip(tick, before):
+        np.testing.assert_array_equal(got, want)
+    faster = replace(plan, limits=replace(plan.limits, max_speed_m_s=plan.limits.max_speed_m_s + 1.0))
+    assert kernel_plan(faster) is not tick
+    assert kernel_plan(faster).max_speed == plan.limits.max_speed_m_s + 1.0
+
+
 def test_the_kernels_cache_is_dropped_when_and_only_when_a_source_changed(monkeypatch, tmp_path):
     from formation import kernel_cache
 
