@@ -325,8 +325,7 @@ def test_the_kernels_cache_is_dropped_when_and_only_when_a_source_changed(monkey
     cache.mkdir(parents=True)
     (src / "step.py").write_text("x = 1\n")
     monkeypatch.setattr(kernel_cache, "KERNELS", src)
-    monkeypatch.setattr(kernel_cache, "CACHE", cache)
-    monkeypatch.setattr(kernel_cache, "STAMP", cache / "kernels-sources.sha256")
+    monkeypatch.setattr(kernel_cache, "cache_dir", lambda: cache)
     monkeypatch.setattr(kernel_cache, "CONSTANTS_FROM", ())
     (cache / "step.old-1.py311.nbi").write_text("")
     kernel_cache.drop_stale()  # no stamp yet: whatever is there was built from unknown sources
@@ -338,3 +337,21 @@ def test_the_kernels_cache_is_dropped_when_and_only_when_a_source_changed(monkey
     assert not kernel_cache.ready()
     kernel_cache.drop_stale()
     assert not any(cache.glob("*.nbi"))
+
+
+@pytest.mark.parametrize("numba_cache_dir", [None, "numba-cache"])
+def test_the_kernels_cache_is_looked_for_where_numba_puts_it(monkeypatch, tmp_path, numba_cache_dir):
+    """The stale-cache guard and the compile notice look where numba caches a kernel: the
+    package's __pycache__, or under NUMBA_CACHE_DIR when it is set (else a changed source
+    would leave a stale cache there, unseen)."""
+    from numba.core import caching, config
+
+    from formation import kernel_cache
+    from formation.kernels import step as compiled
+
+    if numba_cache_dir is not None:
+        monkeypatch.setattr(config, "CACHE_DIR", str(tmp_path / numba_cache_dir))
+    where = Path(caching.FunctionCache(compiled.control_tick.py_func)._cache_path)
+    assert kernel_cache.cache_dir() == where
+    if numba_cache_dir is not None:
+        assert tmp_path in where.parents
