@@ -1,8 +1,10 @@
 """Mission time from vehicle timestamps, and the control tick pacing on it."""
 
+from collections import Counter
+
 import pytest
 
-from companion.live.clock import RESYNC_SAMPLES, FakeWall, MissionClock, Stamp
+from companion.live.clock import MAX_EXTRAPOLATION_S, RATE_TOL, RESYNC_SAMPLES, FakeWall, MissionClock, Stamp
 from companion.live.flight import TickPacer
 
 
@@ -233,3 +235,94 @@ def test_all_links_silent_stops_the_run():
     with pytest.raises(VehicleLostError, match="no message from any vehicle for 5 s"):
         while True:
             rt.poll(0.1)
+
+
+def _backlog(order, with_walls, n=10, period=0.05, stall_s=3.0):
+    """n vehicles at 20 Hz: heard as they send for 3 s, then a stalled companion reads the
+    next ``stall_s`` of their samples in one wake-up, link by link (``order`` of the
+    vehicles: the reference, heard first, read first or last), given their receive walls
+    or not, then hears them as they send for 2 s again. Returns the clock, the rejections
+    by phase, the mission time the burst moved and the (rate, rate_bound) after each read
+    from the backlog on."""
+    wall = FakeWall(0.0)
+    clock = MissionClock(wall)
+    boots = [5.0 + 7.0 * k for k in range(n)]
+    rejects = {"before": Counter(), "burst": Counter(), "after": Counter()}
+    rates = []
+
+    def live(steps, first, phase):
+        for step in range(first, first + steps):
+            wall.advance(period)
+            for k in range(n):
+                rejects[phase][clock.observe(k + 1, boots[k] + step * period).reject] += 1
+            if phase == "after":
+                rates.append((clock.rate, clock.rate_bound))
+
+    live(60, 1, "before")
+    t0, w0 = clock.now(), wall()
+    steps = round(stall_s / period)
+    wall.advance(stall_s)  # sent meanwhile, received by the kernel at w0 + i * period, read now
+    vehicles = range(n) if order == "reference_first" else reversed(range(n))
+    for k in vehicles:
+        for i in range(1, steps + 1):
+            stamp = clock.observe(k + 1, boots[k] + (60 + i) * period, w0 + i * period if with_walls else None)
+            rejects["burst"][stamp.reject] += 1
+    rates.append((clock.rate, clock.rate_bound))
+    moved = clock.now() - t0
+    live(40, 61 + steps, "after")
+    return clock, wall, rejects, moved, rates
+
+
+@pytest.mark.parametrize("order", ["reference_first", "reference_last"])
+def test_a_backlog_read_in_one_wake_up_is_judged_on_its_receive_times(order):
+    """3 s of samples of 10 vehicles read at once, each with the wall time the kernel received
+    it: every sample is believed, during the backlog and after it, the rates stay within
+    RATE_TOL of 1 and the backlog moves mission time by its 3 s."""
+    clock, wall, rejects, moved, rates = _backlog(order, with_walls=True)
+    assert rejects == {"before": Counter({None: 600}), "burst": Counter({None: 600}), "after": Counter({None: 400})}
+    assert all(abs(rate - 1.0) <= RATE_TOL and abs(bound - 1.0) <= RATE_TOL for rate, bound in rates)
+    assert moved == pytest.approx(3.0, abs=1e-6)  # the last sample was received at the read: no lag to take off
+    assert clock.now() == pytest.approx(wall(), abs=1e-6)  # the run's time: started at wall 0, rate 1
+    boot = 20.0  # one instant in every vehicle's time: the same mission time (offsets from the receive walls)
+    assert max(clock.vehicle_time(k + 1, boot + 7.0 * k) for k in range(10)) == pytest.approx(
+        min(clock.vehicle_time(k + 1, boot + 7.0 * k) for k in range(10)), abs=1e-6
+    )
+
+
+def test_a_backlog_judged_on_the_time_it_is_read_collapses_the_rates():
+    """The same backlog without its receive walls (as before the kernel stamps): each
+    vehicle's 3 s of samples share one wall time, its rate window (RATE_WINDOW_S) holds
+    nothing older, the rates collapse and the samples after it are time jumps: the test
+    above would fail so."""
+    _, _, rejects, moved, rates = _backlog("reference_first", with_walls=False)
+    assert rejects["after"]["time_jump"] > 300  # of 400: the vehicles are lost after the backlog
+    assert min(rate for rate, _ in rates) < 0.5
+
+
+def test_a_receive_wall_before_the_vehicles_last_one_neither_rejects_nor_skews_the_rate():
+    """A sample stamped 1 s before the vehicle's last accepted one (read from another link
+    in the same wake-up): taken at that last wall, no negative span, the rate unchanged."""
+    wall = FakeWall(0.0)
+    clock = MissionClock(wall)
+    _fleet(wall, clock, (1.0,), (3.0,), 3.0)
+    rate = clock.rate
+    assert clock.observe(1, 6.05, wall() - 1.0).reject is None
+    wall.advance(0.05)
+    assert clock.observe(1, 6.10).reject is None
+    assert clock.rate == pytest.approx(rate, rel=0.05)  # at most one sample's 0.05 s over the 2 s window off
+
+
+def test_a_sample_received_well_before_it_is_read_runs_the_clock_at_most_max_extrapolation_ahead_of_it():
+    """Both vehicles silent for 0.4 s (mission time waits at MAX_EXTRAPOLATION_S past their
+    last samples), then one sample of vehicle 2 comes out of a backlog, received 0.35 s
+    before it is read: mission time goes at most MAX_EXTRAPOLATION_S past it, as past any
+    sample, not on by the 0.35 s since."""
+    wall = FakeWall(0.0)
+    clock = MissionClock(wall)
+    last = _fleet(wall, clock, (1.0, 1.0), (3.0, 40.0), 3.0)
+    w_last = wall()
+    wall.advance(0.4)  # less than SOURCE_AGE_S: both still steer the clock
+    assert clock.now() == pytest.approx(last[1].t_s + MAX_EXTRAPOLATION_S)
+    stamp = clock.observe(2, 43.05, w_last + 0.05)
+    assert stamp.t_s == pytest.approx(last[1].t_s + 0.05)
+    assert clock.now() == pytest.approx(stamp.t_s + MAX_EXTRAPOLATION_S)

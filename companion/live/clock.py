@@ -24,15 +24,24 @@ reference's time, and no vehicle but the reference moves mission time.
 (A median of the vehicles' times, each offset estimated against it, was measured to
 lose time: every estimate least affected by delay lowers the median it is taken against.)
 
+The wall time of a sample is when its datagram was received (the kernel's stamp, carried
+from the transport: ``observe(key, boot_s, wall_s)``; the time of ``observe`` where a
+link has no such stamp), not when the companion read it: a companion seconds behind reads
+a backlog in one wake-up, and judged at the read every sample of it would share one wall
+time, the rates would collapse and every stamp after it would be a jump. A receive time
+is taken as at least the vehicle's last one (a vehicle heard on two links, one link's
+backlog read after the other's), so no span between two samples of a vehicle is negative.
+
 A stamp is judged against the vehicle's last accepted one: earlier is ``out_of_order``
 (within REORDER_S) or ``time_back``; further ahead than the lower median of the
-vehicles' rates (raw time_boot_ms over wall time over RATE_WINDOW_S) plus RATE_TOL allows
-over the wall time between them (+ DELAY_ALLOWANCE_S for link delay) is ``time_jump``.
+vehicles' rates (raw time_boot_ms over receive wall time over RATE_WINDOW_S) plus RATE_TOL
+allows over the wall time between them (+ DELAY_ALLOWANCE_S for link delay) is ``time_jump``.
 So no stamp, the reference's included, jumps mission time: a rejected stamp costs that
 sample only. Rejected stamps that agree with each other, RESYNC_SAMPLES in a row with
 nothing accepted meanwhile (a reboot: time_boot_ms back to 0; a clock step), start the
 vehicle on a new offset that continues the time it had (``Stamp.resync``).
-The wall clock is injectable (``wall``) so tests run on simulated time.
+The wall clock is injectable (``wall``) so tests run on simulated time; the links' receive
+times must be on it (codec.Link's ``wall``; time.monotonic for both in a run).
 """
 
 from __future__ import annotations
@@ -83,8 +92,9 @@ class _Track:
 
 
 class MissionClock:
-    """``now()`` is mission time in seconds; ``observe(key, boot_s)`` judges and feeds a sample of
-    the vehicle ``key``, (network, sysid) in a live run: system ids repeat across networks.
+    """``now()`` is mission time in seconds; ``observe(key, boot_s, wall_s)`` judges and feeds a
+    sample of the vehicle ``key`` received at ``wall_s``, (network, sysid) in a live run: system
+    ids repeat across networks.
     ``rate``: mission seconds per wall second (the reference vehicle's); ``rate_bound``: the
     lower median of the vehicles' rates, which bounds how far a stamp may advance."""
 
@@ -129,8 +139,8 @@ class MissionClock:
         elif key not in self._sources_cache:
             self._sources_cache[key] = tr
             self._is_source[tr.slot] = True
-        if self._now_wall > -float("inf"):
-            self._now_t = max(self._now_t, tr.t_s - self.rate * (wall - self._now_wall))
+        if self._now_wall > -float("inf"):  # its time at now()'s last pass, as that pass runs a source on
+            self._now_t = max(self._now_t, tr.t_s + min(self.rate * (self._now_wall - wall), MAX_EXTRAPOLATION_S))
 
     def now(self) -> float:
         wall = self.wall()
@@ -153,19 +163,27 @@ class MissionClock:
         tr = self._tracks.get(sysid)
         return boot_s + (tr.offset_s if tr is not None else 0.0)
 
-    def _reference_time(self, wall: float) -> float:
-        """The reference vehicle's time now (its latest sample run on at its rate), else mission time."""
+    def _reference_time(self, wall: float, now_wall: float) -> float:
+        """The reference vehicle's time at ``wall`` (its latest sample run on, or back, at its
+        rate), else mission time then (now, less the wall time since at the rate)."""
         ref = self._tracks.get(self._reference) if self._reference is not None else None
-        return ref.t_s + self.rate * (wall - ref.wall_s) if ref is not None else self.now()
+        if ref is not None:
+            return ref.t_s + self.rate * (wall - ref.wall_s)
+        return self.now() - self.rate * (now_wall - wall)
 
-    def observe(self, sysid: int, boot_s: float) -> Stamp:
-        """Judge one timestamped sample; its mission time if accepted."""
-        wall = self.wall()
+    def observe(self, sysid: int, boot_s: float, wall_s: float | None = None) -> Stamp:
+        """Judge one timestamped sample received at ``wall_s`` (None: now); its mission time if accepted."""
+        now_wall = self.wall()
         tr = self._tracks.get(sysid)
+        # never after now; never before the vehicle's last sample (on two links, one link's backlog read
+        # after the other's): no span between two samples of it is negative
+        wall = now_wall if wall_s is None or wall_s > now_wall else wall_s
+        if tr is not None:
+            wall = max(wall, tr.chain[-1][0] if tr.chain else tr.wall_s)
         ref = self._reference
-        if ref is not None and ref not in self._sources(wall):
+        if ref is not None and ref not in self._sources(now_wall):
             ref = self._reference = None  # silent: the next vehicle heard takes over
-        t_rx = self._reference_time(wall) if sysid != ref else self.now()
+        t_rx = self._reference_time(wall, now_wall) if sysid != ref else self.now()
         if tr is None:
             tr = self._tracks[sysid] = _Track(t_rx - boot_s, boot_s, wall, t_rx, slot=len(self._tracks))
             if tr.slot == self._is_source.size:  # room for twice as many
