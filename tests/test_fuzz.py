@@ -82,10 +82,10 @@ class Receiver:
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
         probe.close()
-        self.link = Link(f"udpin:127.0.0.1:{port}")
+        self.wall = FakeWall(0.0)
+        self.link = Link(f"udpin:127.0.0.1:{port}", wall=self.wall)  # receive times on the clock's wall
         self.addr = ("127.0.0.1", port)
         self.tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.wall = FakeWall(0.0)
         clock = MissionClock(self.wall)
         self.vehicles = [VehicleState(f"v{s}", s, s - 1, Origin(), clock.now, clock.observe) for s in (1, 2)]
         self.router = Router({(self.link.url, v.sysid): v for v in self.vehicles})

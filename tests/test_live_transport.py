@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import select
 import socket
+import sys
 import time
 
 import pytest
@@ -14,6 +15,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.live import messages
+from companion.live.clock import FakeWall
 from companion.live.codec import Link
 from companion.live.transport import RECONNECT_S
 from live_procs import free_udp_port
@@ -104,6 +106,63 @@ def test_udpout_link_reads_only_its_own_peer():
         stranger.close()
 
 
+# the kernel's stamp turned into wall time: both clocks read once, back to back (microseconds);
+# CLOCK_REALTIME slewed by NTP drifts at most 500 ppm from CLOCK_MONOTONIC (0.25 ms over the
+# test); a loopback datagram is stamped inside sendto, which the send times bracket
+RX_TOL_S = 0.002
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="kernel receive stamps (SO_TIMESTAMPNS) are Linux's")
+@pytest.mark.parametrize("frames", [1, 2], ids=["fast-path", "parsed"])
+def test_udp_datagrams_read_late_carry_the_time_the_kernel_received_them(frames):
+    """Two datagrams 0.25 s apart, read together 0.25 s after the second: each message's
+    rx_wall_s is its own send time, not the read's (one frame: the fast decoder; two
+    frames in a datagram: pymavlink's parser)."""
+    port = free_udp_port()
+    link = Link(f"udpin:127.0.0.1:{port}")
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sent = []
+        for sysid in (1, 2):
+            before = time.monotonic()
+            tx.sendto(b"".join(_vehicle_hb(sysid + 10 * k) for k in range(frames)), ("127.0.0.1", port))
+            sent.append((before, time.monotonic()))
+            time.sleep(0.25)  # the companion busy elsewhere: this sleep is the backlog under test, no synchronisation
+        assert select.select([link.fileno()], [], [], 2.0)[0]  # both arrived long ago
+        read_at = time.monotonic()
+        got = link.receive()
+        assert sorted(m.sysid for m in got) == sorted(s + 10 * k for s in (1, 2) for k in range(frames))
+        for m in got:
+            before, after = sent[(m.sysid % 10) - 1]
+            assert before - RX_TOL_S <= m.rx_wall_s <= after + RX_TOL_S
+        assert read_at - min(m.rx_wall_s for m in got) >= 0.5 - RX_TOL_S
+    finally:
+        link.close()
+        tx.close()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="kernel receive stamps (SO_TIMESTAMPNS) are Linux's")
+def test_udp_receive_times_are_on_the_links_own_wall_clock():
+    """A fake wall clock (a test's, standing still at 1000): a datagram received 0.3 s
+    before the read is stamped 0.3 s before 1000, its age, whatever the clocks' epochs."""
+    port = free_udp_port()
+    link = Link(f"udpin:127.0.0.1:{port}", wall=FakeWall(1000.0))
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        before = time.monotonic()
+        tx.sendto(_vehicle_hb(1), ("127.0.0.1", port))
+        after = time.monotonic()
+        time.sleep(0.3)  # the backlog under test, no synchronisation
+        assert select.select([link.fileno()], [], [], 2.0)[0]
+        read_before = time.monotonic()
+        (m,) = link.receive()
+        read_after = time.monotonic()
+        assert 1000.0 - (read_after - before) - RX_TOL_S <= m.rx_wall_s <= 1000.0 - (read_before - after) + RX_TOL_S
+    finally:
+        link.close()
+        tx.close()
+
+
 def test_tcp_client_reconnects_after_the_autopilot_restarts(capfd):
     """EOF is logged (not printed), the link reconnects within RECONNECT_S of the new listener
     and traffic flows both ways again."""
@@ -158,6 +217,7 @@ def test_tcp_server_link_serves_several_clients():
         b.sendall(_vehicle_hb(2))
         got = _receive(link, 2)
         assert sorted(m.sysid for m in got) == [1, 2]
+        assert all(m.rx_wall_s is None for m in got)  # a stream has no datagram stamps: handled at the read
         by_sysid = {m.sysid: m.peer for m in got}
         assert by_sysid[2] == b.getsockname()
         link.send(messages.arm(2), peer=by_sysid[2])  # to one client

@@ -28,7 +28,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.live.errors import ConnectionStringError, LinkError
 from companion.live.messages import Outgoing, SetpointBatch
-from companion.live.transport import open_transport, reserve_descriptors
+from companion.live.transport import Chunk, open_transport, reserve_descriptors
 from formation import signing
 from formation.mavframe import FrameDecoder, FrameEncoder, Layout
 
@@ -160,7 +160,9 @@ class Tlog:
 class Incoming:
     """A received message: type name, source ids, fields by wire name, the link it came
     on, the peer address (UDP, a TCP server's client), the packet as received (``raw``,
-    for forwarding) and whether its signature was checked good (``signed``). Fields read
+    for forwarding), whether its signature was checked good (``signed``) and when its
+    datagram was received (``rx_wall_s``, on the link's wall clock, the mission clock's;
+    None from a stream or a fake link: the time it is handled stands for it). Fields read
     as attributes too (``msg.lat``; ``msg.fields["lat"]`` is quicker). Read-only by
     convention: slots without the frozen check, which costs more than the rest of a
     position's decoding (one is made per message)."""
@@ -173,6 +175,7 @@ class Incoming:
     peer: Any = None
     raw: bytes = b""
     signed: bool = False
+    rx_wall_s: float | None = None
 
     def __getattr__(self, name: str) -> Any:
         if name == "fields":  # not set yet (copy, pickle): no look-up through itself
@@ -183,10 +186,14 @@ class Incoming:
             raise AttributeError(name) from None
 
 
-def decode(msg: Any, link: str = "", peer: Any = None, raw: bytes = b"", signed: bool = False) -> Incoming:
+def decode(
+    msg: Any, link: str = "", peer: Any = None, raw: bytes = b"", signed: bool = False, rx_wall_s: float | None = None
+) -> Incoming:
     """A pymavlink message into an :class:`Incoming` record."""
     fields = {name: getattr(msg, name) for name in msg.get_fieldnames()}
-    return Incoming(msg.get_type(), msg.get_srcSystem(), msg.get_srcComponent(), fields, link, peer, raw, signed)
+    return Incoming(
+        msg.get_type(), msg.get_srcSystem(), msg.get_srcComponent(), fields, link, peer, raw, signed, rx_wall_s
+    )
 
 
 def encode(out: Outgoing, mav: Any) -> bytes:
@@ -219,7 +226,8 @@ class Link:
 
     ``receive()`` never blocks and ``send()`` never raises: every error is counted in
     ``counters`` and goes to ``log`` (events.log). Each (own sysid, own compid) has its
-    own sender, whose sequence number advances by one per packet as MAVLink specifies."""
+    own sender, whose sequence number advances by one per packet as MAVLink specifies.
+    ``wall``: the clock the receive times are on, the mission clock's (time.monotonic)."""
 
     def __init__(
         self,
@@ -231,6 +239,7 @@ class Link:
         sign: LinkSigning | None = None,
         log: Callable[[str], None] = lambda s: None,
         wall_unix: Callable[[], float] = time.time,
+        wall: Callable[[], float] = time.monotonic,
     ) -> None:
         self.url = url
         self.spec = parse_connection(url)
@@ -243,7 +252,7 @@ class Link:
         self._senders: dict[tuple[int, int], Any] = {}
         _resolve(self.spec, url)
         try:
-            self.transport = open_transport(self.spec.kind, self.spec.device, self.spec.baud, self._error)
+            self.transport = open_transport(self.spec.kind, self.spec.device, self.spec.baud, self._error, wall)
         except OSError as exc:
             raise LinkError(f"cannot open {url}: {exc.strerror or exc}") from None
         except Exception as exc:  # pyserial raises its own SerialException
@@ -289,7 +298,7 @@ class Link:
                 mav.signing.sign_outgoing = True
         return mav
 
-    def _chunks(self, limit: int) -> list[tuple[bytes, Any]]:
+    def _chunks(self, limit: int) -> list[Chunk]:
         try:
             chunks = self.transport.read(limit)
         except OSError as exc:
@@ -328,13 +337,13 @@ class Link:
         datagrams = self.transport.datagrams
         chunks = self._chunks(limit)
         now = time.time() if chunks else 0.0  # one tlog stamp per read
-        for data, peer in chunks:
+        for data, peer, rx in chunks:
             fast = FAST_DECODER.decode(data) if datagrams else None
             if fast is not None:
                 name, sysid, compid, fields = fast
                 verdict = self._taken(data, name, sysid, compid, now)
                 if verdict is not None:
-                    msgs.append(Incoming(name, sysid, compid, fields, self.url, peer, data, verdict == "signed"))
+                    msgs.append(Incoming(name, sysid, compid, fields, self.url, peer, data, verdict == "signed", rx))
                 continue
             try:
                 parsed = self._parser.parse_buffer(data) or []
@@ -352,7 +361,7 @@ class Link:
                 raw = bytes(m.get_msgbuf())
                 verdict = self._taken(raw, m.get_type(), m.get_srcSystem(), m.get_srcComponent(), now)
                 if verdict is not None:
-                    msgs.append(decode(m, self.url, peer, raw, verdict == "signed"))
+                    msgs.append(decode(m, self.url, peer, raw, verdict == "signed", rx))
         return msgs
 
     def send(self, out: Outgoing, peer: Any = None, source: tuple[int, int] | None = None) -> None:
@@ -416,9 +425,11 @@ def open_links(
     *,
     sign: LinkSigning | None = None,
     log: Callable[[str], None] = lambda s: None,
+    wall: Callable[[], float] = time.monotonic,
 ) -> dict[str, Link]:
     """One Link per distinct connection string (vehicles sharing a string share the link);
-    with signing, the k-th link signs with link id ``sign.link_id + k`` (one stream each)."""
+    with signing, the k-th link signs with link id ``sign.link_id + k`` (one stream each);
+    ``wall``: the mission clock's, which the receive times are on."""
     links: dict[str, Link] = {}
     try:
         reserve_descriptors(len(set(urls)))
@@ -428,7 +439,7 @@ def open_links(
         for url in urls:
             if url not in links:
                 own = None if sign is None else replace(sign, link_id=(sign.link_id + len(links)) & 0xFF)
-                links[url] = Link(url, tlog, source_system, sign=own, log=log)
+                links[url] = Link(url, tlog, source_system, sign=own, log=log, wall=wall)
     except Exception:
         for link in links.values():
             link.close()

@@ -188,7 +188,9 @@ class LiveRun:
                 + ("unsigned messages dropped" if sign.require else "unsigned messages taken")
             )
         urls = list(dict.fromkeys([*(self.urls[v.name] for v in vehicles), *self.networks]))
-        links = open_links(urls, tlog, source_system=self.opt.gcs_sysid, sign=sign, log=events.log)
+        links = open_links(
+            urls, tlog, source_system=self.opt.gcs_sysid, sign=sign, log=events.log, wall=self.clock.wall
+        )
         rt = Runtime(
             links,
             vehicles,

@@ -6,8 +6,11 @@ link counts it and writes it to events.log) and never printed. A TCP client or a
 port that drops is reopened every RECONNECT_S (wall) while the loop goes on; its
 ``generation`` counts the reopenings, so the codec can drop a half-parsed frame.
 
-``read()`` returns ``(data, peer)`` pairs: peer is the sender's address for UDP and a
-TCP server's client, None for a TCP client and serial. ``write(data, peer)`` sends to
+``read()`` returns ``(data, peer, rx_wall_s)``: peer is the sender's address for UDP and a
+TCP server's client, None for a TCP client and serial; rx_wall_s is when the kernel
+received the datagram (UDP on Linux: SO_TIMESTAMPNS), on the transport's wall clock, so
+a backlog read in one wake-up keeps each datagram's own time; None where no such stamp
+comes (TCP, serial: the time of the read stands for it). ``write(data, peer)`` sends to
 that peer, or with peer None to every peer (udpin: each address heard within
 PEER_TIMEOUT_S; tcpin: each connected client).
 """
@@ -19,16 +22,21 @@ import os
 import select
 import selectors
 import socket
+import struct
+import sys
 import time
 from collections.abc import Callable
 from typing import Any
 
 ErrorSink = Callable[[str, str], None]
+Chunk = tuple[bytes, Any, float | None]  # what read() returns: data, peer, receive wall time
 RECONNECT_S = 1.0
 PEER_TIMEOUT_S = 10.0  # udpin: a peer silent this long gets no more broadcasts
 MAX_OUT_BUFFER = 1 << 16  # stream transports: bytes queued behind a slow peer before frames are dropped
 _TRANSIENT = (errno.EAGAIN, errno.EWOULDBLOCK, errno.EINTR)
 _REFUSED = (errno.ECONNREFUSED, errno.EHOSTUNREACH, errno.ENETUNREACH, errno.EMSGSIZE)
+SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)  # Linux: each datagram's CLOCK_REALTIME arrival
+_TIMESPEC = struct.Struct("@ll")  # struct timespec: tv_sec, tv_nsec
 
 
 def _address(host: str, port: int, kind: int) -> tuple[int, tuple]:
@@ -37,7 +45,9 @@ def _address(host: str, port: int, kind: int) -> tuple[int, tuple]:
 
 
 class UdpTransport:
-    """udpin (bind and answer whoever sends) or udpout (send to HOST:PORT; only its answers are read)."""
+    """udpin (bind and answer whoever sends) or udpout (send to HOST:PORT; only its answers are read).
+
+    ``wall`` must be the mission clock's (time.monotonic in a run): the receive times are on it."""
 
     datagrams = True
     fixed_fd = True  # one socket for the transport's life
@@ -52,6 +62,13 @@ class UdpTransport:
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
             self.sock.bind(addr)
         self.sock.setblocking(False)
+        self._ancbuf = 0  # room for the kernel's receive stamp, 0 where there is none
+        if sys.platform.startswith("linux"):
+            try:
+                self.sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+                self._ancbuf = socket.CMSG_SPACE(_TIMESPEC.size)
+            except OSError:
+                pass
         self.peers: dict[Any, float] = {}  # address -> wall time last heard
         self._on_error, self._wall = on_error, wall
         self.generation = 0
@@ -59,13 +76,18 @@ class UdpTransport:
     def fileno(self) -> int | None:
         return self.sock.fileno()
 
-    def read(self, limit: int) -> list[tuple[bytes, Any]]:
-        out = []
-        recvfrom, dest = self.sock.recvfrom, self.dest[:2] if self.dest is not None else None
-        now = self._wall() if dest is None else 0.0  # udpin: when each peer was last heard
+    def read(self, limit: int) -> list[Chunk]:
+        """Up to ``limit`` datagrams. A kernel stamp (CLOCK_REALTIME) becomes a wall time by
+        its age: both clocks are read once per call, so any wall clock (a test's fake one)
+        and the epoch do not matter; a datagram that came after they were read is stamped now."""
+        out: list[Chunk] = []
+        recvmsg, ancbuf, dest = self.sock.recvmsg, self._ancbuf, self.dest[:2] if self.dest is not None else None
+        now = self._wall()
+        unix_now = time.time() if ancbuf else 0.0
+        unpack = _TIMESPEC.unpack_from
         for _ in range(limit):
             try:
-                data, addr = recvfrom(65535)
+                data, anc, _flags, addr = recvmsg(65535, ancbuf)
             except (BlockingIOError, InterruptedError):
                 break
             except OSError as exc:
@@ -83,7 +105,13 @@ class UdpTransport:
                     continue
             else:
                 self.peers[addr] = now
-            out.append((data, addr))
+            rx = now
+            if anc:
+                sec, nsec = unpack(anc[0][2])
+                age = unix_now - sec - nsec * 1e-9
+                if age > 0.0:
+                    rx = now - age
+            out.append((data, addr, rx))
         return out
 
     def targets(self, peer: Any) -> list:
@@ -195,11 +223,11 @@ class TcpClient:
         self.generation += 1
         self._on_error("reconnects", f"reconnected to {self.where}")
 
-    def read(self, limit: int) -> list[tuple[bytes, Any]]:
+    def read(self, limit: int) -> list[Chunk]:
         if self.stream is None:
             self._reconnect()
             return []
-        out = []
+        out: list[Chunk] = []
         for _ in range(limit):
             try:
                 data = self.stream.sock.recv(65536)
@@ -211,7 +239,7 @@ class TcpClient:
             if not data:
                 self._drop(f"EOF on tcp {self.where}")
                 break
-            out.append((data, None))
+            out.append((data, None, None))
         return out
 
     def write(self, data: bytes, peer: Any = None) -> int:
@@ -274,9 +302,9 @@ class TcpServer:
         stream.sock.close()
         self._on_error("disconnects", f"client {addr[0]}:{addr[1]}: {why}")
 
-    def read(self, limit: int) -> list[tuple[bytes, Any]]:
+    def read(self, limit: int) -> list[Chunk]:
         self._accept()
-        out = []
+        out: list[Chunk] = []
         for addr, stream in list(self.clients.items()):
             try:
                 data = stream.sock.recv(65536)
@@ -288,7 +316,7 @@ class TcpServer:
             if not data:
                 self._remove(addr, "EOF")
                 continue
-            out.append((data, addr))
+            out.append((data, addr, None))
         return out
 
     def write(self, data: bytes, peer: Any = None) -> int:
@@ -346,7 +374,7 @@ class SerialPort:
         self.port = None
         self._next_try = self._wall() + RECONNECT_S
 
-    def read(self, limit: int) -> list[tuple[bytes, Any]]:
+    def read(self, limit: int) -> list[Chunk]:
         if self.port is None:
             if self._wall() >= self._next_try:
                 self._next_try = self._wall() + RECONNECT_S
@@ -362,7 +390,7 @@ class SerialPort:
         except (OSError, self._serial.SerialException) as exc:
             self._drop(exc)
             return []
-        return [(data, None)] if data else []
+        return [(data, None, None)] if data else []
 
     def write(self, data: bytes, peer: Any = None) -> int:
         if self.port is None:
@@ -403,13 +431,13 @@ def reserve_descriptors(count: int, spare: int = 64) -> None:
     resource.setrlimit(resource.RLIMIT_NOFILE, (need, hard))
 
 
-def open_transport(kind: str, device: str, baud: int, on_error: ErrorSink):
+def open_transport(kind: str, device: str, baud: int, on_error: ErrorSink, wall: Callable[[], float] = time.monotonic):
     """The transport of a parsed connection (kind and device as codec.ConnectionSpec has them)."""
     if kind == "serial":
-        return SerialPort(device, baud, on_error)
+        return SerialPort(device, baud, on_error, wall)
     host, _, port = device.split(":", 1)[1].rpartition(":")
     if kind in ("udpin", "udpout"):
-        return UdpTransport(kind, host, int(port), on_error)
+        return UdpTransport(kind, host, int(port), on_error, wall)
     if kind == "tcp":
-        return TcpClient(host, int(port), on_error)
+        return TcpClient(host, int(port), on_error, wall)
     return TcpServer(host, int(port), on_error)

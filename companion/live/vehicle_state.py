@@ -55,11 +55,12 @@ class VehicleState:
 
     index: position in the mission's vehicle order; sysid: expected system id;
     network: the MAVLink network it is on (set by the runtime; ``key`` = (network, sysid)
-    is its identity); on_position(key, boot_s) -> Stamp judges the timestamp of every
-    plausible position sample (the mission clock's observe); limits: the mission's, for the
-    plausibility bounds; gcs_sysid: the companion's own system id (acks addressed to another
-    ground station are not ours). State and acks count only from the autopilot (component
-    1), never from a camera or companion computer sharing the system id."""
+    is its identity); on_position(key, boot_s, rx_wall_s) -> Stamp judges the timestamp of
+    every plausible position sample, received at rx_wall_s (the mission clock's observe;
+    None: now); limits: the mission's, for the plausibility bounds; gcs_sysid: the
+    companion's own system id (acks addressed to another ground station are not ours).
+    State and acks count only from the autopilot (component 1), never from a camera or
+    companion computer sharing the system id."""
 
     def __init__(
         self,
@@ -68,7 +69,7 @@ class VehicleState:
         index: int,
         origin: Origin,
         now: Callable[[], float],
-        on_position: Callable[[tuple[str | None, int], float], Stamp] | None = None,
+        on_position: Callable[[tuple[str | None, int], float, float | None], Stamp] | None = None,
         log: Callable[[str], None] = lambda s: None,
         gcs_sysid: int = 255,
         limits: VehicleLimits = VehicleLimits(),
@@ -197,7 +198,11 @@ class VehicleState:
         bad = plausibility.check_fix(*lla) or plausibility.check_velocity(vel, self.bounds)
         if bad is not None:
             return self._reject(bad)
-        stamp = self._on_position(self.key, f["time_boot_ms"] * 1e-3) if self._on_position else Stamp(self.t_any_s)
+        stamp = (
+            self._on_position(self.key, f["time_boot_ms"] * 1e-3, msg.rx_wall_s)
+            if self._on_position
+            else Stamp(self.t_any_s)
+        )
         if stamp.t_s is None:
             return self._reject(plausibility.Rejection(stamp.reject, f"time_boot_ms {f['time_boot_ms']}"))
         if self.lla is not None and self.vel_enu_m_s is not None and self.t_sample_s is not None:
