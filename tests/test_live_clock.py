@@ -326,3 +326,16 @@ def test_a_sample_received_well_before_it_is_read_runs_the_clock_at_most_max_ext
     stamp = clock.observe(2, 43.05, w_last + 0.05)
     assert stamp.t_s == pytest.approx(last[1].t_s + 0.05)
     assert clock.now() == pytest.approx(stamp.t_s + MAX_EXTRAPOLATION_S)
+
+
+def test_the_first_vehicle_heard_from_a_backlog_starts_at_the_mission_time_of_its_receive():
+    """Before any vehicle mission time is the wall clock's; the first samples come out of a
+    backlog received 3 s before the read: the first is mission time at its receive, so
+    once the backlog is in, mission time is the wall clock's still (not 3 s ahead)."""
+    wall = FakeWall(0.0)
+    clock = MissionClock(wall)
+    wall.advance(5.0)
+    assert clock.now() == 5.0
+    stamps = [clock.observe(1, 100.0 + 0.05 * i, 2.0 + 0.05 * i) for i in range(61)]  # received at 2.0 ... 5.0
+    assert stamps[0].t_s == pytest.approx(2.0) and stamps[-1].t_s == pytest.approx(5.0)
+    assert clock.now() == pytest.approx(5.0)

@@ -8,9 +8,10 @@ port that drops is reopened every RECONNECT_S (wall) while the loop goes on; its
 
 ``read()`` returns ``(data, peer, rx_wall_s)``: peer is the sender's address for UDP and a
 TCP server's client, None for a TCP client and serial; rx_wall_s is when the kernel
-received the datagram (UDP on Linux: SO_TIMESTAMPNS), on the transport's wall clock, so
-a backlog read in one wake-up keeps each datagram's own time; None where no such stamp
-comes (TCP, serial: the time of the read stands for it). ``write(data, peer)`` sends to
+received the datagram (UDP on Linux: SO_TIMESTAMPNS; elsewhere the read's time), on the
+transport's wall clock, so a backlog read in one wake-up keeps each datagram's own time;
+None from TCP and serial (no datagrams: the time they are handled stands for it).
+``write(data, peer)`` sends to
 that peer, or with peer None to every peer (udpin: each address heard within
 PEER_TIMEOUT_S; tcpin: each connected client).
 """
