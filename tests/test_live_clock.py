@@ -339,3 +339,32 @@ def test_the_first_vehicle_heard_from_a_backlog_starts_at_the_mission_time_of_it
     stamps = [clock.observe(1, 100.0 + 0.05 * i, 2.0 + 0.05 * i) for i in range(61)]  # received at 2.0 ... 5.0
     assert stamps[0].t_s == pytest.approx(2.0) and stamps[-1].t_s == pytest.approx(5.0)
     assert clock.now() == pytest.approx(5.0)
+
+
+class _CountedTracks(dict):
+    """A clock's tracks that count the full passes over them (``items()``)."""
+
+    passes = 0
+
+    def items(self):
+        self.passes += 1
+        return super().items()
+
+
+def test_a_backlog_older_than_source_age_costs_no_pass_over_the_fleet_per_sample():
+    """Every vehicle silent for 4 s, then a backlog of the 3 s before the last second, read
+    at once: each sample is stale when read, so none alone steers; the sources are not
+    recomputed per sample (O(N) each: 50 us per sample at 500 vehicles, measured), only the
+    median rate per RATE_REFRESH_S of the first vehicle's receive walls (30) and the
+    sources a few times."""
+    wall = FakeWall(0.0)
+    clock = MissionClock(wall)
+    clock._tracks = _CountedTracks()
+    n, period = 20, 0.05
+    _fleet(wall, clock, (1.0,) * n, tuple(5.0 + k for k in range(n)), 2.0)
+    w0 = wall()
+    wall.advance(4.0)
+    clock._tracks.passes = 0
+    stamps = [clock.observe(k + 1, 5.0 + k + 2.0 + i * period, w0 + i * period) for k in range(n) for i in range(1, 61)]
+    assert all(st.reject is None for st in stamps)
+    assert clock._tracks.passes <= 40  # per sample it would be 1200

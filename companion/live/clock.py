@@ -132,9 +132,10 @@ class MissionClock:
         self._now_wall = -float("inf")
         return self._sources_cache
 
-    def _join(self, key: int, tr: _Track, wall: float) -> None:
-        """A sample of ``key`` was accepted at ``wall``: it is a source, and now() sees it."""
-        if self._sources_until == float("inf"):  # every source was stale: the fresh one alone steers
+    def _join(self, key: int, tr: _Track, wall: float, now_wall: float) -> None:
+        """A sample of ``key`` received at ``wall`` was accepted: it is a source, and now() sees it.
+        Every source stale: a fresh sample alone steers (a stale one, out of a backlog, joins them)."""
+        if self._sources_until == float("inf") and self.rate * (now_wall - wall) <= SOURCE_AGE_S:
             self._sources_until = -float("inf")
         elif key not in self._sources_cache:
             self._sources_cache[key] = tr
@@ -192,7 +193,7 @@ class MissionClock:
             self._stamps[:, tr.slot] = t_rx, wall
             tr.window.append((wall, boot_s))
             self._reference = sysid if self._reference is None else self._reference
-            self._join(sysid, tr, wall)
+            self._join(sysid, tr, wall, now_wall)
             return Stamp(t_rx)
         reason = self._judge(tr.boot_s, tr.wall_s, boot_s, wall)
         if reason is None:
@@ -201,7 +202,7 @@ class MissionClock:
                 self._reference = sysid
             elif sysid != self._reference:
                 tr.offset_s = min(tr.offset_s + MAX_DRIFT * (boot_s - tr.boot_s), t_rx - boot_s)
-            self._accept(sysid, tr, wall, boot_s)
+            self._accept(sysid, tr, wall, now_wall, boot_s)
             return Stamp(tr.t_s)
         if tr.chain and self._judge(tr.chain[-1][1], tr.chain[-1][0], boot_s, wall) is not None:
             tr.chain.clear()
@@ -212,7 +213,7 @@ class MissionClock:
         tr.offset_s = t_new - boot_s
         tr.window = deque(tr.chain[:-1])
         tr.chain.clear()
-        self._accept(sysid, tr, wall, boot_s)
+        self._accept(sysid, tr, wall, now_wall, boot_s)
         return Stamp(tr.t_s, None, True)
 
     def _judge(self, boot0_s: float, wall0_s: float, boot_s: float, wall_s: float) -> str | None:
@@ -223,10 +224,10 @@ class MissionClock:
             return "time_jump"
         return None
 
-    def _accept(self, sysid: int, tr: _Track, wall: float, boot_s: float) -> None:
+    def _accept(self, sysid: int, tr: _Track, wall: float, now_wall: float, boot_s: float) -> None:
         tr.boot_s, tr.wall_s, tr.t_s = boot_s, wall, boot_s + tr.offset_s
         self._stamps[0, tr.slot], self._stamps[1, tr.slot] = tr.t_s, wall
-        self._join(sysid, tr, wall)
+        self._join(sysid, tr, wall, now_wall)
         tr.window.append((wall, boot_s))
         while len(tr.window) > 2 and wall - tr.window[0][0] > RATE_WINDOW_S:
             tr.window.popleft()
