@@ -16,7 +16,7 @@ import numpy as np
 from formation.mavlink_enums import LandedState, MavAutopilot, MavResult, MavType
 from sim_bridge import messages as m
 from sim_bridge.personality import Personality
-from sim_bridge.world import LAND, World
+from sim_bridge.world import LAND, TARGET, World
 
 SEV_CRITICAL, SEV_WARNING, SEV_INFO = 2, 4, 6
 FORCE_MAGIC = 21196
@@ -29,6 +29,7 @@ class Vehicle:
         self, idx: int, sysid: int, name: str, p: Personality, world: World, home_enu_m: np.ndarray, ready_at_s: float
     ) -> None:
         self.idx, self.sysid, self.name, self.p, self.world = idx, sysid, name, p, world
+        self.ardupilot = p.autopilot == MavAutopilot.ARDUPILOTMEGA
         self.params = {k: float(v.default) for k, v in p.params.items()}
         self.params[p.sysid_param] = float(sysid)
         self.mode = p.boot_mode
@@ -55,10 +56,6 @@ class Vehicle:
         self.apply_params()
 
     # ------------------------------------------------------------------ helpers
-    @property
-    def ardupilot(self) -> bool:
-        return self.p.autopilot == MavAutopilot.ARDUPILOTMEGA
-
     @property
     def behaviour(self) -> str:
         return self.p.behaviour.get(self.mode, "hold")
@@ -257,10 +254,11 @@ class Vehicle:
         return True
 
     def apply_target(self, target) -> None:
+        """Replace every target of this vehicle (World.clear_targets' fields) by the setpoint's."""
         i, w = self.idx, self.world
-        w.clear_targets(i)
         w.tgt_pos[i], w.tgt_vel[i], w.tgt_acc[i] = target.pos_enu_m, target.vel_enu_m_s, target.acc_enu_m_s2
         w.tgt_yaw[i], w.tgt_yaw_rate[i] = target.yaw_rad, target.yaw_rate_rad_s
+        w.guide[i] = TARGET
 
     # ------------------------------------------------------------------ link and failure
     def gcs_heartbeat(self, src_sysid: int, mav_type: int, t_s: float) -> None:

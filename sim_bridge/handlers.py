@@ -45,7 +45,7 @@ class MessageHandlers:
         self.send(v, m.command_ack(MsgId.SET_MODE, result, msg.get_srcSystem(), msg.get_srcComponent()), peer)
 
     def on_local_target(self, v: Vehicle, msg, peer: Peer, t: float) -> None:
-        w = self.world
+        w, i = self.world, v.idx
         target = local_ned_target(
             v.ardupilot,
             msg.coordinate_frame,
@@ -55,9 +55,9 @@ class MessageHandlers:
             (msg.afx, msg.afy, msg.afz),
             msg.yaw,
             msg.yaw_rate,
-            self.frames[v.idx],
-            w.est_pos[v.idx],
-            float(w.yaw_rad[v.idx]),
+            self.frames[i],
+            lambda: w.est_pos[i],
+            float(w.yaw_rad[i]),
         )
         self._apply_target(v, target, t)
 

@@ -12,11 +12,9 @@ A refused setpoint is never applied: :class:`Refused` says why.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
-import numpy as np
-
-from formation.frames import ned_to_enu
 from formation.mavlink_enums import (
     FORCE_SET,
     IGNORE_ACCEL,
@@ -26,7 +24,7 @@ from formation.mavlink_enums import (
     IGNORE_YAW_RATE,
     MavFrame,
 )
-from sim_bridge.geo import LocalFrame
+from sim_bridge.geo import LocalFrame, Vec3
 
 LOCAL_FRAMES = (MavFrame.LOCAL_NED, MavFrame.LOCAL_OFFSET_NED, MavFrame.BODY_NED, MavFrame.BODY_OFFSET_NED)
 BODY_FRAMES = (MavFrame.BODY_NED, MavFrame.BODY_OFFSET_NED)
@@ -34,24 +32,24 @@ ABSOLUTE_FRAMES = (MavFrame.GLOBAL, MavFrame.GLOBAL_INT)  # altitude AMSL
 RELATIVE_FRAMES = (MavFrame.GLOBAL_RELATIVE_ALT, MavFrame.GLOBAL_RELATIVE_ALT_INT)  # altitude above home
 TERRAIN_FRAMES = (MavFrame.GLOBAL_TERRAIN_ALT, MavFrame.GLOBAL_TERRAIN_ALT_INT)
 GLOBAL_FRAMES = ABSOLUTE_FRAMES + RELATIVE_FRAMES + TERRAIN_FRAMES  # x, y are degE7 (lat, lon)
-NAN3 = np.full(3, np.nan)
+NAN3: Vec3 = (math.nan, math.nan, math.nan)
 
 
 @dataclass(frozen=True)
 class Target:
     """A setpoint in mission ENU; NaN components are not controlled. yaw_rad is the NED heading."""
 
-    pos_enu_m: np.ndarray
-    vel_enu_m_s: np.ndarray
-    acc_enu_m_s2: np.ndarray
+    pos_enu_m: Vec3
+    vel_enu_m_s: Vec3
+    acc_enu_m_s2: Vec3
     yaw_rad: float = math.nan
     yaw_rate_rad_s: float = math.nan
 
     @property
     def timed_out_by_guid_timeout(self) -> bool:
-        return bool(np.isfinite(self.vel_enu_m_s).any() or np.isfinite(self.acc_enu_m_s2).any())
+        return any(math.isfinite(x) for x in (*self.vel_enu_m_s, *self.acc_enu_m_s2))
 
-    def climbs(self, pos_enu_m: np.ndarray) -> bool:
+    def climbs(self, pos_enu_m) -> bool:
         """Would this setpoint lift a vehicle off the ground at ``pos_enu_m``?"""
         if math.isfinite(self.pos_enu_m[2]) and self.pos_enu_m[2] > pos_enu_m[2] + 0.3:
             return True
@@ -67,69 +65,87 @@ class Refused:
     text: str | None = None
 
 
-def _rot_yaw(vec_ned, yaw_rad: float) -> np.ndarray:
+# One setpoint's three vectors are handled in plain floats: numpy's per-call overhead on
+# 3-element arrays was most of a setpoint's cost.
+
+
+def _enu(vec_ned: Vec3) -> Vec3:
+    """NED to ENU (the swap is its own inverse), as formation.frames.ned_to_enu."""
+    n, e, d = vec_ned
+    return (e, n, -d)
+
+
+def _rot_yaw(vec_ned: Vec3, yaw_rad: float) -> Vec3:
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)
     x, y, z = vec_ned
-    return np.array([c * x - s * y, s * x + c * y, z])
+    return (c * x - s * y, s * x + c * y, z)
+
+
+def _all_nan(vec) -> bool:
+    return all(math.isnan(x) for x in vec)
+
+
+def _masked(vec: Vec3, type_mask: int, first_bit: int) -> Vec3:
+    """NaN on the axes whose ignore bit (first_bit + axis) is set."""
+    return tuple(math.nan if type_mask >> (first_bit + k) & 1 else x for k, x in enumerate(vec))  # type: ignore[return-value]
 
 
 MAX_POS_M, MAX_VEL_M_S = 1e7, 1e3
 _LIMITS = (MAX_POS_M,) * 3 + (MAX_VEL_M_S,) * 6
 
 
-def _insane(ardupilot: bool, type_mask: int, *groups: np.ndarray) -> Refused | None:
+def _insane(ardupilot: bool, type_mask: int, values: tuple[float, ...]) -> Refused | None:
     """Refuse infinite or absurd values in the fields the mask uses (ArduPilot also NaN; PX4 reads NaN as unset).
 
-    Nine scalars: a plain loop (numpy's per-call overhead was most of a setpoint's handling)."""
-    raw = [x for g in groups for x in g.tolist()]
-    bad = any(
-        not type_mask >> b & 1 and (abs(x) > limit or (ardupilot and math.isnan(x)))
-        for b, (x, limit) in enumerate(zip(raw, _LIMITS))
-    )
-    if bad:
-        return Refused(
-            "values out of range", stop=ardupilot, text=None if ardupilot else "SET_POSITION_TARGET_LOCAL_NED invalid"
-        )
+    values: the nine of position, velocity, acceleration, in the order of the mask's bits."""
+    for b, (x, limit) in enumerate(zip(values, _LIMITS)):
+        if not type_mask >> b & 1 and (abs(x) > limit or (ardupilot and math.isnan(x))):
+            return Refused(
+                "values out of range",
+                stop=ardupilot,
+                text=None if ardupilot else "SET_POSITION_TARGET_LOCAL_NED invalid",
+            )
     return None
 
 
-def _vec_keep_nan(local: LocalFrame, vec_ned: np.ndarray) -> np.ndarray:
-    """NED vector in the local frame to mission ENU, NaN axes staying NaN (the frames differ by micro-radians)."""
-    v = ned_to_enu(vec_ned)
-    return np.where(np.isnan(v), np.nan, local.vec_to_mission(np.nan_to_num(v)))
+def _keep_nan(convert, vec_enu: Vec3) -> Vec3:
+    """``convert`` a local ENU point or vector to mission ENU, NaN axes staying NaN (the frames differ by
+    micro-radians)."""
+    out = convert(tuple(0.0 if math.isnan(x) else x for x in vec_enu))
+    return tuple(math.nan if math.isnan(x) else y for x, y in zip(vec_enu, out))  # type: ignore[return-value]
 
 
 def local_ned_target(
     ardupilot: bool,
     frame: int,
     type_mask: int,
-    pos_ned,
-    vel_ned,
-    acc_ned,
+    pos_ned: Vec3,
+    vel_ned: Vec3,
+    acc_ned: Vec3,
     yaw: float,
     yaw_rate: float,
     local: LocalFrame,
-    pos_enu_m: np.ndarray,
+    pos_now: Callable[[], Vec3],
     yaw_now_rad: float,
 ) -> Target | Refused:
-    """Convert one SET_POSITION_TARGET_LOCAL_NED (wire units: m, m/s, m/s^2, rad) for a vehicle at ``pos_enu_m``."""
-    pos_ned, vel_ned, acc_ned = (np.asarray(v, dtype=float) for v in (pos_ned, vel_ned, acc_ned))
-    insane = _insane(ardupilot, type_mask, pos_ned, vel_ned, acc_ned)
+    """Convert one SET_POSITION_TARGET_LOCAL_NED (wire units: m, m/s, m/s^2, rad) for a vehicle at ``pos_now()``
+    (mission ENU; asked only by the offset frames)."""
+    insane = _insane(ardupilot, type_mask, (*pos_ned, *vel_ned, *acc_ned))
     if insane is not None:
         return insane
     yaw_t = math.nan if type_mask & IGNORE_YAW or not math.isfinite(yaw) else float(yaw)
     rate_t = math.nan if type_mask & IGNORE_YAW_RATE or not math.isfinite(yaw_rate) else float(yaw_rate)
     if ardupilot:
-        return _ardupilot_local(
-            frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t, local, pos_enu_m, yaw_now_rad
-        )
+        return _ardupilot_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t, local, pos_now, yaw_now_rad)
     return _px4_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t, local, yaw_now_rad)
 
 
-def _ardupilot_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t, local, pos_enu_m, yaw_now):
+def _ardupilot_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t, local, pos_now, yaw_now):
     if frame not in LOCAL_FRAMES:
         return Refused(f"frame {frame} unsupported", stop=True)
-    pos_ignore, vel_ignore, acc_ignore = (bool(type_mask & b) for b in (IGNORE_POSITION, IGNORE_VELOCITY, IGNORE_ACCEL))
+    pos_ignore = bool(type_mask & IGNORE_POSITION)
+    vel_ignore = bool(type_mask & IGNORE_VELOCITY)
+    acc_ignore = bool(type_mask & IGNORE_ACCEL)
     if type_mask & FORCE_SET and not acc_ignore:
         return Refused("force setpoints unsupported", stop=True)
     body = frame in BODY_FRAMES
@@ -143,16 +159,17 @@ def _ardupilot_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t,
         return Refused(f"type_mask 0x{type_mask:04X} invalid", stop=True)
     pos = NAN3
     if not pos_ignore:
-        p = _rot_yaw(pos_ned, yaw_now) if body else pos_ned
+        p = _enu(_rot_yaw(pos_ned, yaw_now) if body else pos_ned)
         if frame == MavFrame.LOCAL_NED:
-            pos = local.to_mission_enu(ned_to_enu(p))
+            pos = local.to_mission_enu(p)
         else:
-            pos = pos_enu_m + local.vec_to_mission(ned_to_enu(p))
-    vel = NAN3 if vel_ignore else local.vec_to_mission(ned_to_enu(_rot_yaw(vel_ned, yaw_now) if body else vel_ned))
+            (x, y, z), (dx, dy, dz) = pos_now(), local.vec_to_mission(p)
+            pos = (x + dx, y + dy, z + dz)
+    vel = NAN3 if vel_ignore else local.vec_to_mission(_enu(_rot_yaw(vel_ned, yaw_now) if body else vel_ned))
     acc = (
         NAN3
         if acc_ignore or (not pos_ignore and vel_ignore)
-        else local.vec_to_mission(ned_to_enu(_rot_yaw(acc_ned, yaw_now) if body else acc_ned))
+        else local.vec_to_mission(_enu(_rot_yaw(acc_ned, yaw_now) if body else acc_ned))
     )
     if body and math.isfinite(yaw_t):
         yaw_t = yaw_now + yaw_t
@@ -161,11 +178,10 @@ def _ardupilot_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t,
 
 def _px4_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t, local, yaw_now):
     if frame == MavFrame.LOCAL_NED:
-        pos = np.where([type_mask & 1, type_mask & 2, type_mask & 4], np.nan, pos_ned)
-        vel = np.where([type_mask & 8, type_mask & 16, type_mask & 32], np.nan, vel_ned)
-        acc = np.where([type_mask & 64, type_mask & 128, type_mask & 256], np.nan, acc_ned)
-        pos_enu = ned_to_enu(pos)
-        pos_m = np.where(np.isnan(pos_enu), np.nan, local.to_mission_enu(np.nan_to_num(pos_enu)))
+        pos = _masked(pos_ned, type_mask, 0)
+        vel = _masked(vel_ned, type_mask, 3)
+        acc = _masked(acc_ned, type_mask, 6)
+        pos_m = _keep_nan(local.to_mission_enu, _enu(pos))
     elif frame == MavFrame.BODY_NED:
         pos_m = NAN3
         vel = NAN3 if type_mask & IGNORE_VELOCITY else _rot_yaw(vel_ned, yaw_now)
@@ -173,10 +189,10 @@ def _px4_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t, local
     else:
         text = f"SET_POSITION_TARGET_LOCAL_NED coordinate frame {frame} unsupported"
         return Refused(f"frame {frame} unsupported", text=text)
-    vel_m, acc_m = _vec_keep_nan(local, vel), _vec_keep_nan(local, acc)
-    if np.isfinite(acc).any() and type_mask & FORCE_SET:
+    vel_m, acc_m = _keep_nan(local.vec_to_mission, _enu(vel)), _keep_nan(local.vec_to_mission, _enu(acc))
+    if not _all_nan(acc) and type_mask & FORCE_SET:
         return Refused("force unsupported", text="SET_POSITION_TARGET_LOCAL_NED force not supported")
-    if np.isnan(pos_m).all() and np.isnan(vel).all() and np.isnan(acc).all():
+    if _all_nan(pos_m) and _all_nan(vel) and _all_nan(acc):
         return Refused("nothing to control", text="SET_POSITION_TARGET_LOCAL_NED invalid")
     return Target(pos_m, vel_m, acc_m, yaw_t, rate_t)
 
@@ -208,9 +224,10 @@ def global_int_target(
             stop=ardupilot,
             text=None if ardupilot else f"SET_POSITION_TARGET_GLOBAL_INT invalid coordinate frame {frame}",
         )
-    pos_ignore, vel_ignore, acc_ignore = (bool(type_mask & b) for b in (IGNORE_POSITION, IGNORE_VELOCITY, IGNORE_ACCEL))
-    vel_ned, acc_ned = np.asarray(vel_ned, dtype=float), np.asarray(acc_ned, dtype=float)
-    insane = _insane(ardupilot, type_mask | IGNORE_POSITION, np.zeros(3), vel_ned, acc_ned)  # lat/lon: checked below
+    pos_ignore = bool(type_mask & IGNORE_POSITION)
+    vel_ignore = bool(type_mask & IGNORE_VELOCITY)
+    acc_ignore = bool(type_mask & IGNORE_ACCEL)
+    insane = _insane(ardupilot, type_mask | IGNORE_POSITION, (0.0, 0.0, 0.0, *vel_ned, *acc_ned))  # lat/lon: below
     if insane is not None:
         return Refused(
             insane.reason, stop=ardupilot, text=None if ardupilot else "SET_POSITION_TARGET_GLOBAL_INT invalid"
@@ -233,11 +250,11 @@ def global_int_target(
             alt_amsl = None
         pos = pos_from_geodetic(lat_deg, lon_deg, alt_amsl if alt_amsl is not None else 0.0)
         if alt_amsl is None:  # terrain frames: height above the (flat) ground
-            pos = np.array([pos[0], pos[1], alt_m])
-    vel = NAN3 if vel_ignore else local.vec_to_mission(ned_to_enu(vel_ned))
-    acc = NAN3 if acc_ignore else local.vec_to_mission(ned_to_enu(acc_ned))
+            pos = (pos[0], pos[1], alt_m)
+    vel = NAN3 if vel_ignore else local.vec_to_mission(_enu(vel_ned))
+    acc = NAN3 if acc_ignore else local.vec_to_mission(_enu(acc_ned))
     yaw_t = math.nan if type_mask & IGNORE_YAW else float(yaw)
     rate_t = math.nan if type_mask & IGNORE_YAW_RATE else float(yaw_rate)
-    if np.isnan(pos).all() and np.isnan(vel).all() and np.isnan(acc).all():
+    if _all_nan(pos) and _all_nan(vel) and _all_nan(acc):
         return Refused("nothing to control", stop=ardupilot)
     return Target(pos, vel, acc, yaw_t, rate_t)

@@ -202,7 +202,7 @@ HERE = np.array([10.0, 20.0, 5.0])
 
 
 def _local(ardupilot, frame, mask, pos=(0, 0, 0), vel=(0, 0, 0), acc=(0, 0, 0), yaw_now=0.0):
-    return local_ned_target(ardupilot, frame, mask, pos, vel, acc, 0.0, 0.0, FLAT, HERE, yaw_now)
+    return local_ned_target(ardupilot, frame, mask, pos, vel, acc, 0.0, 0.0, FLAT, lambda: HERE, yaw_now)
 
 
 def test_ardupilot_velocity_only_mask():
