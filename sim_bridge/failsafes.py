@@ -4,9 +4,13 @@ GUID_TIMEOUT (ArduPilot GUIDED velocity/acceleration targets), COM_OF_LOSS_T (PX
 OFFBOARD), the GCS failsafe (ArduPilot FS_GCS_ENABLE/FS_GCS_TIMEOUT with SYSID_MYGCS,
 PX4 NAV_DLL_ACT/COM_DL_LOSS_T), automatic disarming on the ground (DISARM_DELAY,
 COM_DISARM_PRFLT, COM_DISARM_LAND), RTL phases, takeoff completion and touchdown.
+:func:`next_due_s` says when :func:`tick` can next act on a vehicle that nothing reaches,
+so that the simulator visits only the vehicles whose timers are due.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -41,6 +45,34 @@ def tick(v: Vehicle, t_s: float, touchdown: bool) -> None:
     check_auto_disarm(v, t_s)
 
 
+EARLY_S = 1e-6  # a deadline is due this much before its strict ">" test could pass (float rounding); early is harmless
+
+
+def next_due_s(v: Vehicle) -> float:
+    """The vehicle time from which :func:`tick` may act on ``v`` if no message, command or touchdown reaches it
+    first: -inf for the states it checks every tick (takeoff, RTL, armed on the ground), inf for none; its
+    time-outs (GUID_TIMEOUT, COM_OF_LOSS_T, the GCS failsafe) EARLY_S before they expire."""
+    if v.failed:
+        return math.inf
+    flying = v.flying
+    if v.takeoff_alt_m is not None or v.rtl_phase or (v.armed and not flying):
+        return -math.inf
+    if flying and v.ground_since_s is not None:  # check_auto_disarm clears it
+        return -math.inf
+    prm = v.params
+    due = math.inf
+    if v.ardupilot and v.mode == "GUIDED" and v.last_vel_sp_s is not None:
+        due = v.last_vel_sp_s + prm["GUID_TIMEOUT"]
+    if not v.ardupilot and v.mode == "OFFBOARD":
+        if v.last_sp_s is None:
+            return -math.inf
+        due = v.last_sp_s + prm["COM_OF_LOSS_T"]
+    action, timeout = _gcs_failsafe_params(v)
+    if action != 0 and v.armed and not v.gcs_failsafe and v.last_gcs_hb_s is not None:
+        due = min(due, v.last_gcs_hb_s + timeout)
+    return due - EARLY_S
+
+
 def guided_timeout(v: Vehicle) -> None:
     """GUID_TIMEOUT: velocity and acceleration targets are zeroed; position targets hold."""
     i, w = v.idx, v.world
@@ -66,12 +98,17 @@ def rtl_step(v: Vehicle) -> None:
         w.land(i)
 
 
-def check_gcs_failsafe(v: Vehicle, t_s: float) -> None:
+def _gcs_failsafe_params(v: Vehicle) -> tuple[int, float]:
+    """(action, time-out s) of the GCS failsafe: ArduPilot FS_GCS_ENABLE / FS_GCS_TIMEOUT, PX4 NAV_DLL_ACT /
+    COM_DL_LOSS_T."""
     prm = v.params
     if v.ardupilot:
-        action, timeout = int(prm["FS_GCS_ENABLE"]), prm["FS_GCS_TIMEOUT"]
-    else:
-        action, timeout = int(prm["NAV_DLL_ACT"]), prm["COM_DL_LOSS_T"]
+        return int(prm["FS_GCS_ENABLE"]), prm["FS_GCS_TIMEOUT"]
+    return int(prm["NAV_DLL_ACT"]), prm["COM_DL_LOSS_T"]
+
+
+def check_gcs_failsafe(v: Vehicle, t_s: float) -> None:
+    action, timeout = _gcs_failsafe_params(v)
     if action == 0 or not v.armed or v.gcs_failsafe or v.last_gcs_hb_s is None:
         return
     if t_s - v.last_gcs_hb_s <= timeout:

@@ -111,6 +111,7 @@ class Simulator(MessageHandlers):
             fleet=fleet,
         )
         self._flying_since_s = np.where(self.world.flying, 0.0, np.nan)
+        self._timers_due_s = np.full(n, -math.inf)  # vehicle time from which each one's timers are due
         self.frames = [LocalFrame(spawn.home_enu_m[i], spawn.origin) for i in range(n)]
         ready_at = 0.0 if spawn.airborne else cfg.ready_after_s
         self.vehicles = [
@@ -224,7 +225,7 @@ class Simulator(MessageHandlers):
                 self.max_lag_s = max(self.max_lag_s, self.clock.now_s() - self.host_time_s)
 
     def tick(self) -> None:
-        """One physics step, the vehicles' timers, failures and due telemetry."""
+        """One physics step, the timers of the vehicles whose timers are due, failures and due telemetry."""
         w = self.world
         window = self.world.fleet.nav.home_alt_jump_window_s
         since = np.where(w.flying, np.where(np.isnan(self._flying_since_s), w.time_s, self._flying_since_s), np.nan)
@@ -237,12 +238,17 @@ class Simulator(MessageHandlers):
             sysid, _ = self.pending_failures.pop(0)
             if sysid in self.by_sysid:
                 self.by_sysid[sysid].fail()
-        touchdown = events["touchdown"].tolist()
-        for v in self.vehicles:
+                self._reschedule(self.by_sysid[sysid])
+        touchdown = events["touchdown"]
+        for i in np.flatnonzero(touchdown | (self._timers_due_s <= t)).tolist():
+            v = self.vehicles[i]
             try:
-                failsafes.tick(v, t, touchdown[v.idx])
+                failsafes.tick(v, t, bool(touchdown[i]))
             except Exception:  # noqa: BLE001 - a bug in one vehicle's timers must not stop the others
                 self._error("timers of %s", v.name)
+                self._timers_due_s[i] = -math.inf  # visited again next tick, as every vehicle was
+                continue
+            self._reschedule(v)
         now = self.wall_s()
         for msg_id, (slots, stamps) in self.streams.due_stamped(t).items():
             owners = self.streams.vehicle[slots]
@@ -262,6 +268,13 @@ class Simulator(MessageHandlers):
                 else:
                     self.detach(peer)
         self.flush_outboxes()
+
+    def _reschedule(self, v: Vehicle) -> None:
+        """Note when ``v``'s timers are next due: after every change to it (a tick's visit, a message, a failure)."""
+        try:
+            self._timers_due_s[v.idx] = failsafes.next_due_s(v)
+        except Exception:  # noqa: BLE001 - then every tick visits it, and counts what fails there
+            self._timers_due_s[v.idx] = -math.inf
 
     def _error(self, what: str, *args) -> None:
         """Log an unexpected exception (the first few only) and count it."""
@@ -321,6 +334,7 @@ class Simulator(MessageHandlers):
             except Exception:  # noqa: BLE001 - one bad message must not stop the simulator
                 self.counters["handler_errors"] += 1
                 self._error("handler for %s", name)
+            self._reschedule(v)
 
     # ------------------------------------------------------------------ helpers
     def build_one(self, v: Vehicle, msg_id: int, t: float) -> m.Msg | None:
