@@ -19,6 +19,7 @@ flags, unknown ids) returns None and goes to pymavlink's parser, which counts wh
 
 from __future__ import annotations
 
+import operator
 import struct
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -88,6 +89,8 @@ class FrameEncoder:
         self._extra = bytes([layout.crc_extra])
         self._id_lo, self._id_hi = layout.msg_id & 0xFFFF, layout.msg_id >> 16
         self._defaults = dict(layout.defaults)
+        names = layout.fieldnames
+        self._values = operator.itemgetter(*names) if len(names) > 1 else lambda f: (f[names[0]],)
 
     def encode(self, values: tuple, seq: int, sysid: int, compid: int) -> bytes:
         payload = self._struct.pack(*values)
@@ -103,4 +106,4 @@ class FrameEncoder:
         names = self.layout.fieldnames
         if len(fields) > len(names):
             raise ValueError(f"{self.layout.name}: unknown fields {sorted(set(fields) - set(names))}")
-        return self.encode(tuple(fields[name] for name in names), seq, sysid, compid)
+        return self.encode(self._values(fields), seq, sysid, compid)

@@ -47,7 +47,7 @@ class Target:
 
     @property
     def timed_out_by_guid_timeout(self) -> bool:
-        return any(math.isfinite(x) for x in (*self.vel_enu_m_s, *self.acc_enu_m_s2))
+        return any(map(math.isfinite, (*self.vel_enu_m_s, *self.acc_enu_m_s2)))
 
     def climbs(self, pos_enu_m) -> bool:
         """Would this setpoint lift a vehicle off the ground at ``pos_enu_m``?"""
@@ -94,12 +94,19 @@ MAX_POS_M, MAX_VEL_M_S = 1e7, 1e3
 _LIMITS = (MAX_POS_M,) * 3 + (MAX_VEL_M_S,) * 6
 
 
+_USED: dict[int, tuple[tuple[int, float], ...]] = {}  # type_mask -> (bit, limit) of the fields it uses
+
+
 def _insane(ardupilot: bool, type_mask: int, values: tuple[float, ...]) -> Refused | None:
     """Refuse infinite or absurd values in the fields the mask uses (ArduPilot also NaN; PX4 reads NaN as unset).
 
     values: the nine of position, velocity, acceleration, in the order of the mask's bits."""
-    for b, (x, limit) in enumerate(zip(values, _LIMITS)):
-        if not type_mask >> b & 1 and (abs(x) > limit or (ardupilot and math.isnan(x))):
+    used = _USED.get(type_mask)
+    if used is None:
+        used = _USED[type_mask] = tuple((b, limit) for b, limit in enumerate(_LIMITS) if not type_mask >> b & 1)
+    for b, limit in used:
+        x = values[b]
+        if abs(x) > limit or (ardupilot and math.isnan(x)):
             return Refused(
                 "values out of range",
                 stop=ardupilot,
