@@ -149,6 +149,7 @@ class Link:
 
     def __init__(self, up: LinkFaults, down: LinkFaults, seed: int, wall_s=time.monotonic) -> None:
         self.up, self.down, self.seed, self.wall_s = up, down, seed, wall_s
+        self._up_faulty, self._down_faulty = up.active, down.active  # (frozen) asked per datagram
         self.selector = selectors.DefaultSelector()
         self.endpoints: list[Endpoint] = []
         self.counters: Counter = Counter()
@@ -177,7 +178,7 @@ class Link:
         peers = [peer] if peer is not None else ep.live_peers(now)
         if not peers:
             return
-        channel = self.up_channel(sysid) if self.up.active else None
+        channel = self.up_channel(sysid) if self._up_faulty else None
         for p in peers:
             try:
                 data = encode(self._signed(p.codec(sysid), sysid), msg)
@@ -196,7 +197,7 @@ class Link:
 
     def _signed(self, codec, sysid: int):
         """Set the codec's signing to the vehicle's key (timestamps: now, growing per stream)."""
-        key = self.signing.key(sysid) if self.signing is not None else None
+        key = self.signing.key(sysid) if self.signing is not None and self.signing.active else None
         codec.signing.sign_outgoing = key is not None
         if key is not None:
             codec.signing.secret_key = key
@@ -218,19 +219,18 @@ class Link:
         return self._queue[0][0] if self._queue else None
 
     def poll(self, timeout_s: float) -> list:
-        """Wait up to ``timeout_s`` and return [(endpoint, peer, message)] received or released from delay."""
+        """Wait up to ``timeout_s`` and return [(endpoint, peer, message)] received or released from delay.
+
+        One datagram from each ready socket, then the rest (up to MAX_DATAGRAMS_PER_WAKE) from those still
+        ready: a vehicle's socket mostly holds one, and a receive that finds none costs as much as one that
+        finds one. Each socket's datagrams keep their order."""
         out: list = []
-        for key, _ in self.selector.select(max(0.0, timeout_s)):
-            ep: Endpoint = key.data
-            for _ in range(MAX_DATAGRAMS_PER_WAKE):
-                try:
-                    data, addr = ep.sock.recvfrom(65536)
-                except (BlockingIOError, InterruptedError):
-                    break
-                except OSError:  # e.g. ICMP port unreachable reported on a UDP socket
-                    self.counters["recv_errors"] += 1
-                    continue
-                self._incoming(ep, addr, data, out)
+        ready = self.selector.select(max(0.0, timeout_s))
+        for key, _ in ready:
+            self._receive(key.data, 1, out)
+        if ready:
+            for key, _ in self.selector.select(0.0):
+                self._receive(key.data, MAX_DATAGRAMS_PER_WAKE - 1, out)
         now = self.wall_s()
         while self._queue and self._queue[0][0] <= now:
             _, _, (kind, ep, addr, data) = heapq.heappop(self._queue)
@@ -240,9 +240,20 @@ class Link:
                 self._deliver(ep, addr, data, out)
         return out
 
+    def _receive(self, ep: Endpoint, limit: int, out: list) -> None:
+        for _ in range(limit):
+            try:
+                data, addr = ep.sock.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:  # e.g. ICMP port unreachable reported on a UDP socket
+                self.counters["recv_errors"] += 1
+                continue
+            self._incoming(ep, addr, data, out)
+
     def _incoming(self, ep: Endpoint, addr, data: bytes, out: list) -> None:
         self.counters["datagrams_in"] += 1
-        if self.down.active:
+        if self._down_faulty:
             delay = self.down_channels[id(ep)].delay_s()
             if delay is None:
                 self.counters["dropped_down"] += 1

@@ -324,11 +324,13 @@ class Simulator(MessageHandlers):
             if v.sysid in self.outage_sysids and in_outage(self.cfg.outages, v.sysid, t):
                 self.counters["outage_dropped_down"] += 1
                 continue
-            verdict = self.signing.verdict(v.sysid, bytes(msg.get_msgbuf()))
-            if not self.signing.accepts(v.sysid, verdict):
-                self.counters[f"{verdict}_dropped"] += 1
-                continue
-            self.signed_now = verdict == "signed"  # read by handlers that care (SETUP_SIGNING)
+            self.signed_now = False  # read by handlers that care (SETUP_SIGNING)
+            if self.signing.active:
+                verdict = self.signing.verdict(v.sysid, bytes(msg.get_msgbuf()))
+                if not self.signing.accepts(v.sysid, verdict):
+                    self.counters[f"{verdict}_dropped"] += 1
+                    continue
+                self.signed_now = verdict == "signed"
             try:
                 handler(v, msg, peer, t)
             except Exception:  # noqa: BLE001 - one bad message must not stop the simulator

@@ -15,12 +15,14 @@ from formation.signing import SignatureCheck, key_id, timestamp_10us
 
 
 class VehicleSigning:
-    """Keys and checks of every vehicle, by sysid; ``verdict`` judges one incoming frame."""
+    """Keys and checks of every vehicle, by sysid; ``verdict`` judges one incoming frame. While no vehicle has a
+    key (``active`` false) every message is unsigned and accepted, and nothing is signed."""
 
     def __init__(self, sysids: list[int], key: bytes | None = None, require: bool = False, wall_unix=time.time) -> None:
         self._wall_unix = wall_unix
         self.require: dict[int, bool] = {s: require and key is not None for s in sysids}
         self.checks: dict[int, SignatureCheck | None] = {s: SignatureCheck(key) if key else None for s in sysids}
+        self.active = any(c is not None for c in self.checks.values())  # does any vehicle sign (and check)?
 
     def key(self, sysid: int) -> bytes | None:
         check = self.checks.get(sysid)
@@ -44,8 +46,9 @@ class VehicleSigning:
         """SETUP_SIGNING: a new key (signing required from now on); all zeros: signing off."""
         if not any(key) and initial_10us == 0:
             self.checks[sysid], self.require[sysid] = None, False
-            return
-        self.checks[sysid], self.require[sysid] = SignatureCheck(bytes(key)), True
+        else:
+            self.checks[sysid], self.require[sysid] = SignatureCheck(bytes(key)), True
+        self.active = any(c is not None for c in self.checks.values())
 
     def summary(self) -> dict[int, str | None]:
         """Per sysid the key's fingerprint (None: not signing), for the report."""
