@@ -254,10 +254,10 @@ class Vehicle:
         return True
 
     def apply_target(self, target) -> None:
-        """Replace every target of this vehicle (World.clear_targets' fields) by the setpoint's."""
+        """Replace every target of this vehicle (its row of World.targets) by the setpoint's."""
         i, w = self.idx, self.world
-        w.tgt_pos[i], w.tgt_vel[i], w.tgt_acc[i] = target.pos_enu_m, target.vel_enu_m_s, target.acc_enu_m_s2
-        w.tgt_yaw[i], w.tgt_yaw_rate[i] = target.yaw_rad, target.yaw_rate_rad_s
+        t = target
+        w.targets[i] = (*t.pos_enu_m, *t.vel_enu_m_s, *t.acc_enu_m_s2, t.yaw_rad, t.yaw_rate_rad_s)
         w.guide[i] = TARGET
 
     # ------------------------------------------------------------------ link and failure

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from formation.mavlink_enums import (
     FORCE_SET,
@@ -35,9 +36,10 @@ GLOBAL_FRAMES = ABSOLUTE_FRAMES + RELATIVE_FRAMES + TERRAIN_FRAMES  # x, y are d
 NAN3: Vec3 = (math.nan, math.nan, math.nan)
 
 
-@dataclass(frozen=True)
-class Target:
-    """A setpoint in mission ENU; NaN components are not controlled. yaw_rad is the NED heading."""
+class Target(NamedTuple):
+    """A setpoint in mission ENU; NaN components are not controlled. yaw_rad is the NED heading.
+
+    A NamedTuple: one per setpoint, built in a third of a frozen dataclass's time."""
 
     pos_enu_m: Vec3
     vel_enu_m_s: Vec3

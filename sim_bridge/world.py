@@ -69,11 +69,11 @@ class World:
         self.yaw_rad = np.where(np.hypot(vh[:, 0], vh[:, 1]) > 0.1, np.arctan2(vh[:, 0], vh[:, 1]), 0.0)
         self.yaw_rate = np.zeros(n)
         self.guide = np.full(n, TARGET)
-        self.tgt_pos = np.full((n, 3), np.nan)
-        self.tgt_vel = np.full((n, 3), np.nan)
-        self.tgt_acc = np.full((n, 3), np.nan)
-        self.tgt_yaw = np.full(n, np.nan)
-        self.tgt_yaw_rate = np.full(n, np.nan)
+        # every target of a vehicle in one row (a setpoint writes it at once), named by views: position,
+        # velocity, acceleration (ENU), yaw (NED heading), yaw rate
+        self.targets = np.full((n, 11), np.nan)
+        self.tgt_pos, self.tgt_vel, self.tgt_acc = self.targets[:, 0:3], self.targets[:, 3:6], self.targets[:, 6:9]
+        self.tgt_yaw, self.tgt_yaw_rate = self.targets[:, 9], self.targets[:, 10]
         self.land_speed_m_s = np.full(n, 0.5)
         self.land_alt_low_m = np.full(n, 10.0)
         self.flying = pos[:, 2] > TOUCHDOWN_M
@@ -120,11 +120,7 @@ class World:
         self.fleet.reset(mask)
 
     def clear_targets(self, i) -> None:
-        self.tgt_pos[i] = np.nan
-        self.tgt_vel[i] = np.nan
-        self.tgt_acc[i] = np.nan
-        self.tgt_yaw[i] = np.nan
-        self.tgt_yaw_rate[i] = np.nan
+        self.targets[i] = np.nan
         self.guide[i] = TARGET
 
     def hold_here(self, i) -> None:
