@@ -83,7 +83,7 @@ class World:
         self._obs_r = np.array([o.radius_m for o in obstacles], dtype=float)
         self.log = CollisionLog(uav_radius_m)
         self._pairs = np.array(np.triu_indices(n, 1)).T
-        self._contact = np.zeros(len(self._pairs), dtype=bool)
+        self._contact: np.ndarray | None = None  # the pairs in contact at the last check, None if none was
         self._obs_contact = np.zeros((n, len(obstacles)), dtype=bool)
         self.hold_here(np.ones(n, dtype=bool))
         self.check_safety()
@@ -223,21 +223,33 @@ class World:
         log = self.log
         if self.n > 1:
             dist = pdist(self.pos)
-            log.min_separation_m = min(log.min_separation_m, float(dist.min()))
-            contact = dist < 2 * log.uav_radius_m
-            new = contact & ~self._contact
-            for k in np.flatnonzero(new):
-                i, j = self._pairs[k]
-                log.events.append(
-                    {
-                        "t_s": round(self.time_s, 3),
-                        "kind": "vehicle",
-                        "a": self.names[i],
-                        "b": self.names[j],
-                        "distance_m": round(float(dist[k]), 3),
-                    }
-                )
-            self._contact = contact
+            closest = float(dist.min())
+            log.min_separation_m = min(log.min_separation_m, closest)
+            if closest < 2 * log.uav_radius_m or self._contact is not None:  # else none in contact, now or before
+                self._vehicle_contacts(dist)
+        self._check_obstacles()
+
+    def _vehicle_contacts(self, dist: np.ndarray) -> None:
+        """Log the pairs (of pdist's ``dist``) that came into contact since the last check."""
+        log = self.log
+        contact = dist < 2 * log.uav_radius_m
+        new = contact if self._contact is None else contact & ~self._contact
+        for k in np.flatnonzero(new):
+            i, j = self._pairs[k]
+            log.events.append(
+                {
+                    "t_s": round(self.time_s, 3),
+                    "kind": "vehicle",
+                    "a": self.names[i],
+                    "b": self.names[j],
+                    "distance_m": round(float(dist[k]), 3),
+                }
+            )
+        self._contact = contact if contact.any() else None
+
+    def _check_obstacles(self) -> None:
+        """Update the minimum obstacle clearance and log the vehicles that came into contact with an obstacle."""
+        log = self.log
         if len(self._obs_r):
             d = np.linalg.norm(self.pos[:, None, :2] - self._obs_c[None], axis=2) - self._obs_r[None]
             m = float(d.min())
