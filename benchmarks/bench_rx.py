@@ -78,13 +78,13 @@ class FeedTransport:
 
     def __init__(self, peer: tuple[str, int]) -> None:
         self.peer = peer
-        self.inbox: list[tuple[bytes, tuple[str, int]]] = []
+        self.inbox: list[tuple[bytes, tuple[str, int], float]] = []  # data, peer, receive wall time
         self.written = 0
 
     def fileno(self) -> None:
         return None
 
-    def read(self, limit: int) -> list[tuple[bytes, tuple[str, int]]]:
+    def read(self, limit: int) -> list[tuple[bytes, tuple[str, int], float]]:
         out, self.inbox = self.inbox, []
         return out
 
@@ -96,7 +96,7 @@ class FeedTransport:
         pass
 
 
-def _transport(kind: str, device: str, baud: int, on_error) -> FeedTransport:
+def _transport(kind: str, device: str, baud: int, on_error, wall=None) -> FeedTransport:
     host, _, port = device.split(":", 1)[1].rpartition(":")
     return FeedTransport((host, int(port)))
 
@@ -201,7 +201,7 @@ def run(n: int, rate_hz: float, ticks: int, repeats: int, warmup: int, wakeups: 
             tr = transports[i]
             if not tr.inbox:
                 ready.append(rt.links[urls[vehicles[i].name]])
-            tr.inbox.append((data, tr.peer))
+            tr.inbox.append((data, tr.peer, wall.t))
         return ready
 
     rt._wait = wait

@@ -19,6 +19,7 @@ flags, unknown ids) returns None and goes to pymavlink's parser, which counts wh
 
 from __future__ import annotations
 
+import operator
 import re
 import struct
 from collections.abc import Iterable, Mapping
@@ -94,6 +95,8 @@ class FrameEncoder:
         self._extra = bytes([layout.crc_extra])
         self._id_lo, self._id_hi = layout.msg_id & 0xFFFF, layout.msg_id >> 16
         self._defaults = dict(layout.defaults)
+        names = layout.fieldnames
+        self._values = operator.itemgetter(*names) if len(names) > 1 else lambda f: (f[names[0]],)
         self._rows: np.dtype | None = None  # the payload as a numpy record (payloads), made at first use
 
     def encode(self, values: tuple, seq: int, sysid: int, compid: int) -> bytes:
@@ -126,7 +129,7 @@ class FrameEncoder:
         names = self.layout.fieldnames
         if len(fields) > len(names):
             raise ValueError(f"{self.layout.name}: unknown fields {sorted(set(fields) - set(names))}")
-        return self.encode(tuple(fields[name] for name in names), seq, sysid, compid)
+        return self.encode(self._values(fields), seq, sysid, compid)
 
 
 def _trimmed(payload: bytes) -> bytes:

@@ -295,6 +295,29 @@ def test_a_flight_compiles_nothing_after_the_import():
     assert [len(k.signatures) for k in kernels_used] == before
 
 
+def test_the_kernel_plan_is_built_once_per_plan_and_the_step_leaves_it_unchanged():
+    """A plan is converted for the kernels once (the live loop and the offline flight call
+    the step every tick with the same plan); a plan made anew with other limits gets its
+    own conversion; the step never writes into the cached arrays (a later tick would fly
+    another plan)."""
+    mission = load_mission(MISSIONS / "static.yaml")
+    plan = plan_from_mission(mission)
+    tick = kernel_plan(plan)
+    before = [np.copy(f) if isinstance(f, np.ndarray) else f for f in tick]
+    pos, vel = _start(mission)
+    state = initial_state(vel)
+    for _ in range(40):
+        command, state = control_step(plan, pos, vel, state, mission.time_step_s)
+        pos = pos + command.vel_m_s * mission.time_step_s
+        vel = command.vel_m_s
+    assert kernel_plan(plan) is tick
+    for got, want in zip(tick, before):
+        np.testing.assert_array_equal(got, want)
+    faster = replace(plan, limits=replace(plan.limits, max_speed_m_s=plan.limits.max_speed_m_s + 1.0))
+    assert kernel_plan(faster) is not tick
+    assert kernel_plan(faster).max_speed == plan.limits.max_speed_m_s + 1.0
+
+
 def test_the_kernels_cache_is_dropped_when_and_only_when_a_source_changed(monkeypatch, tmp_path):
     from formation import kernel_cache
 
@@ -302,8 +325,7 @@ def test_the_kernels_cache_is_dropped_when_and_only_when_a_source_changed(monkey
     cache.mkdir(parents=True)
     (src / "step.py").write_text("x = 1\n")
     monkeypatch.setattr(kernel_cache, "KERNELS", src)
-    monkeypatch.setattr(kernel_cache, "CACHE", cache)
-    monkeypatch.setattr(kernel_cache, "STAMP", cache / "kernels-sources.sha256")
+    monkeypatch.setattr(kernel_cache, "cache_dir", lambda: cache)
     monkeypatch.setattr(kernel_cache, "CONSTANTS_FROM", ())
     (cache / "step.old-1.py311.nbi").write_text("")
     kernel_cache.drop_stale()  # no stamp yet: whatever is there was built from unknown sources
@@ -315,3 +337,21 @@ def test_the_kernels_cache_is_dropped_when_and_only_when_a_source_changed(monkey
     assert not kernel_cache.ready()
     kernel_cache.drop_stale()
     assert not any(cache.glob("*.nbi"))
+
+
+@pytest.mark.parametrize("numba_cache_dir", [None, "numba-cache"])
+def test_the_kernels_cache_is_looked_for_where_numba_puts_it(monkeypatch, tmp_path, numba_cache_dir):
+    """The stale-cache guard and the compile notice look where numba caches a kernel: the
+    package's __pycache__, or under NUMBA_CACHE_DIR when it is set (else a changed source
+    would leave a stale cache there, unseen)."""
+    from numba.core import caching, config
+
+    from formation import kernel_cache
+    from formation.kernels import step as compiled
+
+    if numba_cache_dir is not None:
+        monkeypatch.setattr(config, "CACHE_DIR", str(tmp_path / numba_cache_dir))
+    where = Path(caching.FunctionCache(compiled.control_tick.py_func)._cache_path)
+    assert kernel_cache.cache_dir() == where
+    if numba_cache_dir is not None:
+        assert tmp_path in where.parents
