@@ -134,3 +134,40 @@ def test_descriptors_are_reserved_up_to_the_hard_limit():
                 reserve_descriptors(hard + 1)
     finally:
         resource.setrlimit(resource.RLIMIT_NOFILE, (soft, hard))
+
+
+def test_a_wake_up_behind_a_backlog_stops_reading_at_its_budget_and_reads_the_rest_first_next():
+    """Ten links with data, each taking 0.04 s of wall time to drain (a companion seconds
+    behind): one wake-up reads links until RECEIVE_BUDGET_S (0.1 s) has passed, so the
+    heartbeat and the tick (the jobs) run after 0.12 s, not 0.4 s; the links left are read
+    first at the next wake-up, so no link starves."""
+    from companion.live.runtime import RECEIVE_BUDGET_S
+
+    wall = FakeWall(100.0)
+    clock = MissionClock(wall)
+    read: list[str] = []
+
+    class SlowLink(FakeLink):
+        def receive(self):
+            read.append(self.url)
+            wall.advance(0.04)
+            return []
+
+    links = {f"udpout:127.0.0.1:{i + 1}": SlowLink(f"udpout:127.0.0.1:{i + 1}") for i in range(10)}
+    vehicles = [VehicleState(f"v{i + 1}", i + 1, i, Origin(), clock.now, clock.observe) for i in range(10)]
+    urls = {v.name: url for v, url in zip(vehicles, links)}
+    ticks: list[float] = []
+    events = EventLog(None)
+    rt = Runtime(links, vehicles, urls, clock, events, wait=lambda links, timeout_s: None)
+    rt.jobs.append(lambda: ticks.append(wall.t))
+    start = wall.t
+    rt.poll()
+    cut = int(RECEIVE_BUDGET_S // 0.04) + 1  # links read before the budget is seen spent: 0, 0.04, 0.08 s in
+    assert read == list(links)[:cut] and rt.receive_cut == 1
+    assert ticks == [pytest.approx(start + 0.04 * cut)]
+    for _ in range(3):
+        rt.poll()
+    names = list(links)
+    assert read == (names * 2)[: 4 * cut]  # in turn, each wake-up going on where the last stopped: none starves
+    assert rt.link_report()["receive_budget_cut"] == 4
+    assert sum("companion behind its links" in line for line in events.lines) == 1  # said once, counted after

@@ -17,7 +17,9 @@ network). The links are fixed for the life of a Runtime (they are only marked de
 The wait is one epoll selector over every link (:class:`LinkWaiter`; select.select
 cannot watch more than 1,024 descriptors): each wake-up reads only the links that have
 data, each of them drained, so the cost of a wake-up follows the traffic, not the
-number of links.
+number of links. A wake-up reads for at most RECEIVE_BUDGET_S of mission time: a
+companion that fell behind (a backlog on every link) still sends its heartbeat and runs
+its tick, and reads the links left first at the next wake-up.
 A link whose socket fails is marked dead (its vehicles go stale, the others are served
 on); every link dead, no message for SILENCE_TIMEOUT_S or no position for
 POSITION_SILENCE_S (wall) stops the run.
@@ -46,6 +48,10 @@ POSITION_SILENCE_S = 5.0  # wall seconds without a position from any vehicle (he
 WALL_DEADLINE_SLACK = 1.25  # a mission-time wait also ends after this x its length in (rate-scaled) wall time
 WALL_RATE_FLOOR = 0.5  # ...with the clock rate taken as at least this (a stuck vehicle clock reads ~0)
 SILENCE_CHECK_S = 0.1  # wall seconds between two checks of the position silence (an O(N) count)
+# mission seconds one wake-up may spend reading links before the heartbeat and the tick run (the links
+# left are read first at the next wake-up): two 20 Hz ticks, well inside the tightest setpoint time-out
+# (PX4's COM_OF_LOSS_T, 1 s) and the GCS failsafes, however far behind the companion fell
+RECEIVE_BUDGET_S = 0.1
 
 
 class LinkLike(Protocol):
@@ -170,6 +176,8 @@ class Runtime:
         self.woke_s = time.perf_counter()
         self._waitable: list[LinkLike] = []
         self._waitable_of: tuple | None = None  # what the waitable list was built from
+        self._unread: list[LinkLike] = []  # links a wake-up's receive budget left, read first at the next
+        self.receive_cut = 0  # wake-ups whose receive budget ran out
 
     # ------------------------------------------------------------ sending
 
@@ -251,10 +259,28 @@ class Runtime:
     def _receive_all(self, ready: Iterable[LinkLike] | None = None) -> bool:
         """Receive and route from the ``ready`` links (None: every live link); a link that
         fails is marked dead (its vehicles go stale) and the others are served on. True if
-        anything arrived."""
+        anything arrived. After RECEIVE_BUDGET_S (mission time, in wall time at the clock's
+        rate) the links not yet read are left for the next wake-up, where they come first:
+        a backlog delays neither the heartbeat nor the tick, and starves no link."""
         got = False
-        vehicle_links = self.links.values() if ready is None else ready
-        for link in vehicle_links:
+        vehicle_links = list(self.links.values() if ready is None else ready)
+        if self._unread:
+            first = set(map(id, self._unread))
+            vehicle_links = self._unread + [link for link in vehicle_links if id(link) not in first]
+            self._unread = []
+        wall = self.clock.wall
+        deadline = wall() + RECEIVE_BUDGET_S / max(self.clock.rate, 1.0)
+        for k, link in enumerate(vehicle_links):
+            if wall() > deadline:
+                self._unread = vehicle_links[k:]
+                self.receive_cut += 1
+                if self.receive_cut == 1:
+                    self.events.log(
+                        f"companion behind its links: reading stopped after {RECEIVE_BUDGET_S:g} s with "
+                        f"{len(self._unread)} links left for the next wake-up, so the heartbeat and the tick "
+                        f"run (counted as receive_budget_cut in summary.json)"
+                    )
+                break
             url = link.url
             if url in self.dead_links or self.links.get(url) is not link:  # a forward link is read below
                 continue
@@ -372,6 +398,7 @@ class Runtime:
         out = {
             "links": {url: dict(getattr(link, "counters", {})) for url, link in self.links.items()},
             "identity": self.router.report(),
+            "receive_budget_cut": self.receive_cut,
         }
         if self.forwarder is not None:
             out["forward"] = self.forwarder.report()
