@@ -163,6 +163,33 @@ def test_udp_receive_times_are_on_the_links_own_wall_clock():
         tx.close()
 
 
+def test_a_control_message_that_is_not_the_receive_stamp_gives_the_reads_time():
+    """Ancillary data other than a whole SO_TIMESTAMPNS timespec (another option, a
+    truncated one) is no stamp: the datagram gets the read's time, never an error."""
+    from companion.live.transport import SO_TIMESTAMPNS, UdpTransport
+
+    class FakeSock:
+        def __init__(self, anc) -> None:
+            self.queue = [(_vehicle_hb(1), anc, 0, ("127.0.0.1", 5))]
+
+        def recvmsg(self, size, ancbufsize):
+            if not self.queue:
+                raise BlockingIOError
+            return self.queue.pop()
+
+    transport = UdpTransport("udpin", "127.0.0.1", free_udp_port(), lambda what, text: None, wall=FakeWall(1000.0))
+    real = transport.sock
+    try:
+        other = (socket.SOL_SOCKET, SO_TIMESTAMPNS + 1, bytes(16))
+        truncated = (socket.SOL_SOCKET, SO_TIMESTAMPNS, bytes(3))
+        for anc in ([other], [truncated]):
+            transport.sock = FakeSock(anc)
+            ((_, _, rx),) = transport.read(8)
+            assert rx == 1000.0
+    finally:
+        real.close()
+
+
 def test_tcp_client_reconnects_after_the_autopilot_restarts(capfd):
     """EOF is logged (not printed), the link reconnects within RECONNECT_S of the new listener
     and traffic flows both ways again."""

@@ -173,10 +173,12 @@ class Tlog:
 
     def close(self) -> None:
         if self._fh is not None:
-            self._write_records()
-            self._fh.flush()
-            self._fh.close()
-            self._fh = None
+            try:
+                self._write_records()
+                self._fh.flush()
+            finally:
+                self._fh.close()
+                self._fh = None
 
 
 @dataclass(slots=True)

@@ -260,10 +260,12 @@ class LiveRun:
         vehicles: list[VehicleState],
     ) -> dict[str, Any]:
         link_report = rt.link_report() if rt is not None else None
-        if rt is not None:
-            rt.close()
-        tlog.close()
-        self.stream.close()
+        try:
+            tlog.close()  # first: what the run logged is on disk whatever closing the links does
+            self.stream.close()
+        finally:
+            if rt is not None:
+                rt.close()
         events.log(f"telemetry.tlog: {tlog.count} messages")
         try:
             extra = self._finalize() if self._finalize is not None else {}

@@ -17,9 +17,10 @@ network). The links are fixed for the life of a Runtime (they are only marked de
 The wait is one epoll selector over every link (:class:`LinkWaiter`; select.select
 cannot watch more than 1,024 descriptors): each wake-up reads only the links that have
 data, each of them drained, so the cost of a wake-up follows the traffic, not the
-number of links. A wake-up reads for at most RECEIVE_BUDGET_S of mission time: a
+number of links. A wake-up starts no new link after RECEIVE_BUDGET_S of mission time: a
 companion that fell behind (a backlog on every link) still sends its heartbeat and runs
-its tick, and reads the links left first at the next wake-up.
+its tick, and reads the links left first at the next wake-up (one link's own drain is
+not cut).
 A link whose socket fails is marked dead (its vehicles go stale, the others are served
 on); every link dead, no message for SILENCE_TIMEOUT_S or no position for
 POSITION_SILENCE_S (wall) stops the run.
@@ -50,7 +51,8 @@ WALL_RATE_FLOOR = 0.5  # ...with the clock rate taken as at least this (a stuck 
 SILENCE_CHECK_S = 0.1  # wall seconds between two checks of the position silence (an O(N) count)
 # mission seconds one wake-up may spend reading links before the heartbeat and the tick run (the links
 # left are read first at the next wake-up): two 20 Hz ticks, well inside the tightest setpoint time-out
-# (PX4's COM_OF_LOSS_T, 1 s) and the GCS failsafes, however far behind the companion fell
+# (PX4's COM_OF_LOSS_T, 1 s) and the GCS failsafes, however far behind the companion fell. Checked between
+# links: one link's drain (Link.receive's limit of datagrams, or one TCP read) is not cut
 RECEIVE_BUDGET_S = 0.1
 
 
@@ -276,7 +278,7 @@ class Runtime:
                 self.receive_cut += 1
                 if self.receive_cut == 1:
                     self.events.log(
-                        f"companion behind its links: reading stopped after {RECEIVE_BUDGET_S:g} s with "
+                        f"companion behind its links: reading stopped after {RECEIVE_BUDGET_S:g} mission s with "
                         f"{len(self._unread)} links left for the next wake-up, so the heartbeat and the tick "
                         f"run (counted as receive_budget_cut in summary.json)"
                     )

@@ -107,7 +107,7 @@ class UdpTransport:
             else:
                 self.peers[addr] = now
             rx = now
-            if anc:
+            if anc and anc[0][1] == SO_TIMESTAMPNS and len(anc[0][2]) == _TIMESPEC.size:  # else the read's time
                 sec, nsec = unpack(anc[0][2])
                 age = unix_now - sec - nsec * 1e-9
                 if age > 0.0:
