@@ -268,7 +268,7 @@ def test_a_silent_vehicle_is_avoided_where_its_last_setpoint_has_taken_it():
     assert np.linalg.norm(heard_cmd[:2]) > 0.1  # it was being told to move
     _run(rt, 4.0)
     now = rt.clock.now()
-    pos, vel, fresh = loop._arrays(now)
+    pos, vel, fresh = loop._arrays(now, loop._sample_times())
     assert not fresh[1] and fresh[0]
     pos_now, vel_now = loop._reckoned(pos, vel, fresh)
     age = rt.vehicles[1].sample_age_s(now)

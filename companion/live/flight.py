@@ -151,12 +151,12 @@ class ControlLoop:
         tick's ages are taken from it (fresh, heard, dead reckoning)."""
         return np.array([-math.inf if v.t_sample_s is None else v.t_sample_s for v in self.crew.vehicles])
 
-    def _arrays(self, now: float, sample_s: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Positions, velocities and the fresh mask at ``now`` (``sample_s``: the sample times, if taken)."""
+    def _arrays(self, now: float, sample_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Positions, velocities and the fresh mask at ``now`` (``sample_s``: the tick's sample times)."""
         vs = self.crew.vehicles
         pos = positions_enu(vs, self.plan_origin)
         vel = np.nan_to_num(velocities_enu(vs))  # never heard: at rest (it is out of every pair anyway)
-        self._sample_s = self._sample_times() if sample_s is None else sample_s
+        self._sample_s = sample_s
         return pos, vel, now - self._sample_s <= self.stale_s
 
     def _masks(self) -> None:
