@@ -237,6 +237,7 @@ def run_case(
     per_tick = max(ticks, 1) * max(n, 1)
     cpu, step_cpu = timing.get("formation_cpu_s") or 0.0, timing.get("control_step_cpu_s") or 0.0
     companion_us = (cpu - step_cpu) / per_tick * 1e6
+    kernel_us = (timing.get("formation_kernel_cpu_s") or 0.0) / per_tick * 1e6
     counts = (timing.get("messages_in") or 0, timing.get("messages_out") or 0)
     raw_us = (parse_us * counts[0] + pack_us * counts[1]) / per_tick
     raw_hot_us = (after[0] * counts[0] + after[1] * counts[1]) / per_tick
@@ -269,9 +270,11 @@ def run_case(
         "parse_us_after": round(after[0], 2),
         "pack_us_after": round(after[1], 2),
         "companion_us_per_vehicle_tick": round(companion_us, 1),
+        "kernel_us_per_vehicle_tick": round(kernel_us, 1),
         "raw_us_per_vehicle_tick": round(raw_us, 1),
         "ratio": round(companion_us / raw_us, 2) if raw_us else None,
         "ratio_hot": round(companion_us / raw_hot_us, 2) if raw_hot_us else None,
+        "ratio_user": round((companion_us - kernel_us) / raw_us, 2) if raw_us else None,
         "load_before": load_before,
         "load_after": load_now(),
         "stderr_tail": stderr[-400:] if proc.returncode > 1 else "",
@@ -309,8 +312,8 @@ def _ms(d: dict | None, key: str) -> str:
 def table(rows: list[dict]) -> str:
     head = (
         "| vehicles | rate | sims | missed ticks | tick latency p50 / p99 | without the step p50 / p99 "
-        "| control step p50 / p99 | companion CPU (step) | sims CPU | companion / raw per vehicle-tick "
-        "| ratio | peak RSS | load |"
+        "| control step p50 / p99 | companion CPU (step) | sims CPU | companion (kernel) / raw per vehicle-tick "
+        "| ratio (without the kernel) | peak RSS | load |"
     )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in rows:
@@ -320,7 +323,9 @@ def table(rows: list[dict]) -> str:
             f"| {_ms(r['latency_without_step_ms'], 'p50')} / {_ms(r['latency_without_step_ms'], 'p99')} ms "
             f"| {_ms(r['step_ms'], 'p50')} / {_ms(r['step_ms'], 'p99')} ms "
             f"| {r['companion_cpu_pct']} % ({r['step_cpu_pct']} %) | {r['sim_cpu_pct']} % "
-            f"| {r['companion_us_per_vehicle_tick']} / {r['raw_us_per_vehicle_tick']} us | {r['ratio']} "
+            f"| {r['companion_us_per_vehicle_tick']} ({r['kernel_us_per_vehicle_tick']}) "
+            f"/ {r['raw_us_per_vehicle_tick']} us "
+            f"| {r['ratio']} ({r['ratio_user']}) "
             f"| {r['rss_peak_mb']} MiB | {r['load_before']} |"
         )
     return "\n".join(lines)

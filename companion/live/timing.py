@@ -2,14 +2,17 @@
 
 Per formation tick: the tick latency, from the wake-up of the loop that brought the
 tick's newest telemetry in (Runtime.woke_s) to the last setpoint of the tick written to
-its socket, and the control step's wall and CPU time (and the latency without the step). Over the phase: the companion
-process's CPU time and wall time, the messages in and out, the peak resident memory
-(VmHWM, so far in the run) and the resident memory at its end. Times come from
-time.perf_counter and time.process_time: they measure, they never decide.
+its socket, and the control step's wall and CPU time (and the latency without the step).
+Over the phase: the companion process's CPU time (and the part of it spent in the
+kernel: system calls, the UDP stack, which any MAVLink program pays per datagram) and
+wall time, the messages in and out, the peak resident memory (VmHWM, so far in the run)
+and the resident memory at its end. Times come from time.perf_counter, time.process_time
+and os.times: they measure, they never decide.
 """
 
 from __future__ import annotations
 
+import os
 import time
 from array import array
 from collections.abc import Iterable
@@ -38,16 +41,17 @@ class PhaseTiming:
         self.latency_s = array("d")
         self.step_wall_s = array("d")
         self.step_cpu_s = array("d")
-        self._start: tuple[float, float, int, int, int] | None = None
-        self._stop: tuple[float, float, int, int, int] | None = None
+        self._start: tuple[float, float, float, int, int, int] | None = None
+        self._stop: tuple[float, float, float, int, int, int] | None = None
         self.rss_end_mb: float | None = None
 
     @staticmethod
-    def _now(links: Iterable[Any], skipped: int) -> tuple[float, float, int, int, int]:
+    def _now(links: Iterable[Any], skipped: int) -> tuple[float, float, float, int, int, int]:
         counters = [getattr(link, "counters", {}) for link in links]
         return (
             time.perf_counter(),
             time.process_time(),
+            os.times().system,
             sum(c.get("received", 0) for c in counters),
             sum(c.get("sent", 0) for c in counters),
             skipped,
@@ -72,7 +76,7 @@ class PhaseTiming:
     def report(self, n_vehicles: int) -> dict[str, Any]:
         """JSON-ready figures (milliseconds, seconds, MiB); None where the phase did not run."""
         ticks = len(self.latency_s)
-        skipped = self._stop[4] - self._start[4] if self._start is not None and self._stop is not None else None
+        skipped = self._stop[5] - self._start[5] if self._start is not None and self._stop is not None else None
         out: dict[str, Any] = {
             "vehicles": n_vehicles,
             "ticks": ticks,
@@ -101,10 +105,11 @@ class PhaseTiming:
                 }
             )
         if self._start is not None and self._stop is not None:
-            (w0, c0, in0, out0, _), (w1, c1, in1, out1, _) = self._start, self._stop
+            (w0, c0, k0, in0, out0, _), (w1, c1, k1, in1, out1, _) = self._start, self._stop
             out.update(
                 formation_wall_s=round(w1 - w0, 3),
                 formation_cpu_s=round(c1 - c0, 3),
+                formation_kernel_cpu_s=round(k1 - k0, 3),
                 control_step_cpu_s=round(float(sum(self.step_cpu_s)), 3),
                 messages_in=in1 - in0,
                 messages_out=out1 - out0,
