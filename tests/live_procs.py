@@ -5,10 +5,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import re
-import selectors
-import signal
 import socket
 import subprocess
 import sys
@@ -17,10 +13,11 @@ from pathlib import Path
 
 import yaml
 
+from sim_bridge.launch import SimProcess
+
 REPO = Path(__file__).resolve().parents[1]
 MISSIONS = REPO / "missions"
 SPEEDUP = 5  # 1 s of vehicle time = 0.2 s wall: PX4 offboard loss (1 s) survives a loaded 2-core machine
-_LINE = re.compile(r"^vehicle sysid=(\d+) name=(\S+) port=(\d+)$")
 
 
 def free_udp_port() -> int:
@@ -57,8 +54,8 @@ def trajectory_time_s(out: Path) -> float:
     return float(lines[-1].split(",")[0]) if lines else 0.0
 
 
-class Sim:
-    """A sim_bridge process; ``ports`` maps vehicle name to its UDP port."""
+class Sim(SimProcess):
+    """A sim_bridge process serving ``mission`` (sim_bridge.launch; ``ports_by_name``: each vehicle's UDP port)."""
 
     def __init__(
         self, mission: Path, report: Path, *args: str, speedup: float = SPEEDUP, model: str = "realistic"
@@ -66,62 +63,19 @@ class Sim:
         """``model``: the simulator's vehicle model; realistic (its default: the personality's
         velocity loop and estimator) unless a test's point is the protocol or a comparison
         with the controller's own model (``ideal``)."""
-        self.report_path = report
-        self.proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "sim_bridge",
-                "--mission",
-                str(mission),
-                "--base-port",
-                "0",
-                "--speedup",
-                str(speedup),
-                "--report",
-                str(report),
-                "--vehicle-model",
-                model,
-                *args,
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            cwd=REPO,
-        )
-        self.ports: dict[str, int] = {}
-        sel = selectors.DefaultSelector()
-        sel.register(self.proc.stdout, selectors.EVENT_READ)
-        deadline = time.monotonic() + 30
-        buf = b""
-        while b"ready\n" not in buf:
-            assert time.monotonic() < deadline, "simulator did not print ready"
-            if sel.select(1.0):
-                chunk = os.read(self.proc.stdout.fileno(), 4096)
-                assert chunk, f"simulator exited: {self.proc.stderr.read().decode()}"
-                buf += chunk
-        sel.close()
-        for line in buf.decode().splitlines():
-            m = _LINE.match(line.strip())
-            if m:
-                self.ports[m.group(2)] = int(m.group(3))
+        argv = ["--mission", str(mission), "--base-port", "0", "--speedup", str(speedup), "--vehicle-model", model]
+        super().__init__([*argv, *args], report_path=report, cwd=REPO, ready_timeout_s=30.0)
 
     def connects(self, **override: str) -> list[str]:
         out = []
-        for name, port in self.ports.items():
+        for name, port in self.ports_by_name.items():
             out += ["--connect", f"{name}={override.get(name, f'udpout:127.0.0.1:{port}')}"]
         return out
 
-    def stop(self) -> dict:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        self.proc.stdout.close()
-        self.proc.stderr.close()
-        return json.loads(self.report_path.read_text())
+    def stop(self, timeout_s: float = 15.0) -> dict:
+        report = super().stop(timeout_s)
+        assert report is not None, f"the simulator wrote no report: {self.stderr_text()[-2000:]}"
+        return report
 
 
 def _companion_argv(mission: Path, out: Path, *args: str) -> list[str]:

@@ -32,7 +32,7 @@ def test_followers_track_a_leader_that_flies_its_own_mission(tmp_path):
     path = small_mission(tmp_path / "m.yaml", start="airborne", end="hold", hold_s=3)
     path.write_text(path.read_text().replace("topology: complete", "topology: complete\n  leader: autopilot"))
     sim = Sim(path, tmp_path / "r.json")
-    other_gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{sim.ports['lead']}", source_system=250)
+    other_gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{sim.ports_by_name['lead']}", source_system=250)
     out = tmp_path / "run"
     proc = start_companion(path, out, *sim.connects())
     try:

@@ -61,8 +61,8 @@ def test_an_unsigned_spoofed_setpoint_does_not_move_a_vehicle_that_requires_sign
     path = small_mission(tmp_path / "m.yaml", start="airborne")
     # the ideal model: the docstring's motion is the controller's first-order model (the point is the protocol)
     sim = Sim(path, tmp_path / "r.json", "--signing-key", str(key_file), "--require-signing", speedup=1, model="ideal")
-    spoof = _peer(sim.ports["left"])
-    genuine = _peer(sim.ports["right"], key=load_key(key_file))
+    spoof = _peer(sim.ports_by_name["left"])
+    genuine = _peer(sim.ports_by_name["right"], key=load_key(key_file))
     try:
         for _ in range(40):
             _velocity(spoof, 2, 4.0)
@@ -152,7 +152,7 @@ def test_simulator_sequence_numbers_have_no_gaps_per_peer(tmp_path):
     """One vehicle, 200 messages to one pymavlink peer without loss: consecutive seq (mod 256)."""
     path = small_mission(tmp_path / "m.yaml", start="airborne")
     sim = Sim(path, tmp_path / "r.json", speedup=1)
-    conn = _peer(sim.ports["lead"])
+    conn = _peer(sim.ports_by_name["lead"])
     try:
         conn.mav.heartbeat_send(6, 8, 0, 0, 4)
         conn.mav.command_long_send(1, 1, 511, 0, 33, 20_000, 0, 0, 0, 0, 0)  # GLOBAL_POSITION_INT at 50 Hz

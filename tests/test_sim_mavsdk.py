@@ -40,18 +40,10 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import os
-import queue
-import shutil
-import signal
 import socket
-import subprocess
-import sys
-import tempfile
-import threading
 import time
 from collections.abc import AsyncIterator, Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, TypeVar
 
 import pytest
@@ -65,6 +57,8 @@ from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw, Veloc
 from mavsdk.asyncio.plugins.param import ParamAsync, ParamError, ParamResult  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa: E402
 
+from sim_bridge.launch import SimProcess, SimStartError  # noqa: E402
+
 pytestmark = pytest.mark.integration
 
 T = TypeVar("T")
@@ -76,83 +70,15 @@ FLIGHT_TIMEOUT_S = 120.0
 # --------------------------------------------------------------------------- simulator process
 
 
-@dataclass
-class SimProcess:
-    """A running sim-bridge child: its process and the UDP port of each vehicle by sysid."""
-
-    proc: subprocess.Popen[str]
-    ports_by_sysid: dict[int, int]
-    lines: list[str] = field(default_factory=list)
-
-
-def _sim_command() -> list[str]:
-    exe = shutil.which("sim-bridge")
-    return [exe] if exe else [sys.executable, "-m", "sim_bridge"]
-
-
-def _parse_vehicle_line(line: str) -> tuple[int, int] | None:
-    """``vehicle sysid=1 name=leader port=14560`` -> (1, 14560)."""
-    if not line.startswith("vehicle "):
-        return None
-    fields = dict(tok.split("=", 1) for tok in line.split()[1:] if "=" in tok)
-    return int(fields["sysid"]), int(fields["port"])
-
-
-def _stop(proc: subprocess.Popen[str], timeout_s: float = 5.0) -> None:
-    """SIGINT (the simulator writes its report and exits 0), then kill the process group."""
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            pass
-    if proc.poll() is None:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait(timeout_s)
-
-
 @contextlib.contextmanager
 def running_sim(*args: str, timeout_s: float = STARTUP_TIMEOUT_S) -> Iterator[SimProcess]:
-    """Start ``sim-bridge ARGS`` on 127.0.0.1, wait for its ``ready`` line, stop it at exit."""
-    with tempfile.TemporaryFile(mode="w+") as err:
-        proc = subprocess.Popen(
-            [*_sim_command(), *args],
-            stdout=subprocess.PIPE,
-            stderr=err,
-            stdin=subprocess.DEVNULL,
-            text=True,
-            start_new_session=True,
-        )
-        lines: queue.Queue[str | None] = queue.Queue()
-
-        def drain() -> None:  # keeps reading so the pipe never fills
-            assert proc.stdout is not None
-            for line in proc.stdout:
-                lines.put(line.rstrip("\n"))
-            lines.put(None)
-
-        threading.Thread(target=drain, daemon=True).start()
-        sim = SimProcess(proc, {})
-        try:
-            deadline = time.monotonic() + timeout_s
-            while True:
-                try:
-                    line = lines.get(timeout=max(0.0, deadline - time.monotonic()))
-                except queue.Empty:
-                    raise AssertionError(f"sim-bridge printed no 'ready' within {timeout_s} s") from None
-                if line is None:
-                    err.seek(0)
-                    raise AssertionError(f"sim-bridge exited early ({proc.wait()}): {err.read()[-2000:]}")
-                sim.lines.append(line)
-                parsed = _parse_vehicle_line(line)
-                if parsed:
-                    sim.ports_by_sysid[parsed[0]] = parsed[1]
-                if line.strip() == "ready":
-                    break
-            yield sim
-        finally:
-            _stop(proc)
+    """Start ``sim-bridge ARGS`` on 127.0.0.1 (sim_bridge.launch; ``ports``: by sysid), stop it at exit."""
+    try:
+        sim = SimProcess(list(args), report=False, new_session=True, ready_timeout_s=timeout_s)
+    except SimStartError as exc:
+        raise AssertionError(f"sim-bridge: {exc}") from None
+    with sim:
+        yield sim
 
 
 # --------------------------------------------------------------------------- awaiting telemetry
@@ -411,8 +337,8 @@ def test_mavsdk_full_flight(personality: str) -> None:
         "40",
     )
     with running_sim(*args) as sim:
-        assert set(sim.ports_by_sysid) == {1}
-        run(flight(sim.ports_by_sysid[1]))
+        assert set(sim.ports) == {1}
+        run(flight(sim.ports[1]))
         assert sim.proc.poll() is None, "simulator died during the flight"
 
 
@@ -481,7 +407,7 @@ def test_mavsdk_parameters(personality: str, sysid_param: str, float_param: str,
 
     args = ("--vehicles", "3", "--base-port", "0", "--personality", personality, "--ready-after-s", "0")
     with running_sim(*args) as sim:
-        run(params(sim.ports_by_sysid[3]), timeout_s=40.0)
+        run(params(sim.ports[3]), timeout_s=40.0)
 
 
 def test_mavsdk_ardupilot_streams_nothing_until_asked() -> None:
@@ -497,7 +423,7 @@ def test_mavsdk_ardupilot_streams_nothing_until_asked() -> None:
 
     args = ("--vehicles", "1", "--base-port", "0", "--personality", "ardupilot", "--ready-after-s", "0")
     with running_sim(*args) as sim:
-        run(attempt(sim.ports_by_sysid[1]), timeout_s=30.0)
+        run(attempt(sim.ports[1]), timeout_s=30.0)
 
 
 @pytest.mark.parametrize("personality", ["px4", "ardupilot"])
@@ -536,6 +462,6 @@ def test_mavsdk_several_systems_on_one_link(personality: str) -> None:
         "2",
     )
     with running_sim(*args) as sim:
-        ports = set(sim.ports_by_sysid.values())
-        assert set(sim.ports_by_sysid) == sysids and len(ports) == 1, sim.lines
+        ports = set(sim.ports.values())
+        assert set(sim.ports) == sysids and len(ports) == 1, sim.ports
         run(fleet(ports.pop()), timeout_s=150.0)

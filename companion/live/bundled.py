@@ -2,7 +2,7 @@
 
 When no mission vehicle names a connection, the companion starts
 ``python -m sim_bridge --mission PATH --base-port 0 --report REPORT`` (plus the
-options given), reads its ``vehicle sysid=.. name=.. port=..`` lines up to ``ready``,
+options given; sim_bridge.launch), reads its ``vehicle sysid=.. name=.. port=..`` lines up to ``ready``,
 connects to each vehicle with ``udpout:127.0.0.1:PORT``, and at the end stops it with
 SIGINT and folds its report (the simulator is the ground truth for collisions and
 separations) into the summary under ``sim_*`` keys.
@@ -23,10 +23,7 @@ from __future__ import annotations
 
 import json
 import os
-import re
-import selectors
 import signal
-import subprocess
 import sys
 import time
 from collections import Counter
@@ -35,12 +32,11 @@ from typing import Any
 
 from companion.live.errors import LinkError
 from formation.mission import Mission
-
-_VEHICLE_LINE = re.compile(r"^vehicle sysid=(?P<sysid>\d+) name=(?P<name>\S+) port=(?P<port>\d+)\s*$")
+from sim_bridge.launch import SimProcess, SimStartError
 
 
 class BundledSim:
-    """A running sim_bridge child; ``urls`` maps vehicle name to its connection string."""
+    """A running sim_bridge child (sim_bridge.launch); ``urls`` maps vehicle name to its connection string."""
 
     def __init__(
         self,
@@ -56,12 +52,8 @@ class BundledSim:
     ) -> None:
         """Start the child; with ``start_timeout_s`` None, ``wait_ready`` must follow
         (several simulators start together)."""
-        self.report_path = Path(report_path)
         self.network = network
-        cmd = [
-            sys.executable,
-            "-m",
-            "sim_bridge",
+        args = [
             "--mission",
             str(mission_path),
             "--base-port",
@@ -70,88 +62,42 @@ class BundledSim:
             personality,
             "--speedup",
             f"{speedup:g}",
-            "--report",
-            str(self.report_path),
             *(["--network", network] if network is not None else []),
             *(extra_args or []),
         ]
-        self.cmd = cmd
-        self._stderr = open(log_path, "wb") if log_path is not None else subprocess.DEVNULL
         try:
-            self.proc = subprocess.Popen(
-                cmd,
-                stdout=subprocess.PIPE,
-                stderr=self._stderr,
-                stdin=subprocess.DEVNULL,
-                start_new_session=True,
+            self.sim = SimProcess(
+                args,
+                report_path=Path(report_path),
+                stderr_path=log_path,
+                new_session=True,
                 preexec_fn=_die_with_parent(os.getpid()),
+                ready_timeout_s=None,
             )
         except OSError as exc:
             raise LinkError(f"cannot start the bundled simulator: {exc.strerror or exc}") from None
+        self.proc = self.sim.proc
         self.urls: dict[str, str] = {}
-        self.sysids: dict[str, int] = {}
         if start_timeout_s is not None:
             self.wait_ready(start_timeout_s)
 
     def wait_ready(self, timeout_s: float) -> None:
         """Read the vehicles' ports up to ``ready`` (the child is stopped if that fails)."""
         try:
-            self._read_ports(timeout_s)
-        except BaseException:
-            self.stop()
-            raise
-
-    def _read_ports(self, timeout_s: float) -> None:
-        sel = selectors.DefaultSelector()
-        sel.register(self.proc.stdout, selectors.EVENT_READ)
-        deadline = time.monotonic() + timeout_s
-        buf = b""
-        while True:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                raise LinkError(f"the bundled simulator printed no 'ready' within {timeout_s:g} s")
-            if not sel.select(left):
-                continue
-            chunk = os.read(self.proc.stdout.fileno(), 4096)
-            if not chunk:
-                code = self.proc.wait(timeout=5)
-                raise LinkError(
-                    f"the bundled simulator exited with code {code} before 'ready' (command: {' '.join(self.cmd)})"
-                )
-            buf += chunk
-            *lines, buf = buf.split(b"\n")
-            for raw in lines:
-                line = raw.decode("utf-8", "replace").strip()
-                match = _VEHICLE_LINE.match(line)
-                if match:
-                    self.urls[match["name"]] = f"udpout:127.0.0.1:{match['port']}"
-                    self.sysids[match["name"]] = int(match["sysid"])
-                elif line == "ready":
-                    sel.close()
-                    return
+            self.sim.wait_ready(timeout_s)
+        except SimStartError as exc:
+            raise LinkError(f"bundled simulator: {exc}") from None
+        self.urls = {name: f"udpout:127.0.0.1:{port}" for name, port in self.sim.ports_by_name.items()}
 
     def interrupt(self) -> None:
         """SIGINT the simulator (it writes its report and exits)."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
+        self.sim.interrupt()
 
     def stop(self, timeout_s: float = 10.0) -> dict[str, Any]:
         """SIGINT the simulator, wait for it, and return its report (empty if none)."""
-        if self.proc.poll() is None:
-            self.interrupt()
-            try:
-                self.proc.wait(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        if self.proc.stdout:
-            self.proc.stdout.close()
-        if hasattr(self._stderr, "close"):
-            self._stderr.close()
-        try:
-            return json.loads(self.report_path.read_text(encoding="utf-8"))
-        except (OSError, ValueError):
-            return {}
+        report = self.sim.stop(timeout_s)
+        self.sim.close()
+        return report or {}
 
 
 class BundledFleet:
