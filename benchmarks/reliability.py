@@ -36,6 +36,8 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from companion.rundir import TRAJECTORY_CSV, latest_sample_time_s
+
 REPO = Path(__file__).resolve().parents[1]
 SCENES = ("static", "dynamic")
 PERSONALITIES = ("ardupilot", "px4")
@@ -210,13 +212,6 @@ def await_vehicle_time(ports: dict[int, int], t_s: float, timeout_s: float) -> f
     return min(latest.values())
 
 
-def _trajectory_time_s(path: Path) -> float:
-    if not path.exists():
-        return 0.0
-    lines = [ln for ln in path.read_text().splitlines()[1:] if ln.count(",") == 12]
-    return float(lines[-1].split(",")[0]) if lines else 0.0
-
-
 def end_states(report: dict) -> str:
     """Every vehicle's end state, grouped: '3 LOITER (air), 1 BRAKE (air)'."""
     counts = collections.Counter()
@@ -272,7 +267,7 @@ def fly(case: Case, scene: str, personality: str, out: Path, speedup: float = 5.
             try:
                 if case.kill:
                     deadline = time.monotonic() + 600
-                    while _trajectory_time_s(run / "trajectory.csv") < KILL_T_S:
+                    while latest_sample_time_s(run / TRAJECTORY_CSV) < KILL_T_S:
                         if proc.poll() is not None or time.monotonic() > deadline:
                             raise RuntimeError(f"the companion ended (code {proc.returncode}) before the kill")
                         time.sleep(0.05)  # polling the file the companion writes while flying

@@ -228,6 +228,18 @@ def read_trajectory(path: str | Path) -> Trajectory:
 # ---------------------------------------------------------------- summary.json and the whole directory
 
 
+def latest_sample_time_s(path: str | Path) -> float:
+    """The newest sample time of a trajectory.csv being written (0.0 while there is none yet):
+    what a watcher of a run (the tests, benchmarks/reliability.py) waits on. A row still
+    being written is not counted."""
+    try:
+        lines = Path(path).read_text(encoding="utf-8").splitlines()[1:]
+    except FileNotFoundError:
+        return 0.0
+    whole = [ln for ln in lines if ln.count(",") == len(CSV_COLUMNS) - 1]
+    return float(whole[-1].split(",", 1)[0]) if whole else 0.0
+
+
 def write_summary(path: str | Path, summary: dict[str, Any]) -> None:
     Path(path).write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
 

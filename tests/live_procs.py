@@ -13,6 +13,7 @@ from pathlib import Path
 
 import yaml
 
+from companion.rundir import TRAJECTORY_CSV, latest_sample_time_s
 from sim_bridge.launch import SimProcess
 
 REPO = Path(__file__).resolve().parents[1]
@@ -43,15 +44,6 @@ def wait_for(predicate, timeout_s: float = 30.0, what: str = "the condition", pr
 def events_text(out: Path) -> str:
     path = out / "events.log"
     return path.read_text() if path.exists() else ""
-
-
-def trajectory_time_s(out: Path) -> float:
-    """The latest time_s in a trajectory.csv being written (0 while there is none)."""
-    path = out / "trajectory.csv"
-    if not path.exists():
-        return 0.0
-    lines = [ln for ln in path.read_text().splitlines()[1:] if ln.count(",") == 12]
-    return float(lines[-1].split(",")[0]) if lines else 0.0
 
 
 class Sim(SimProcess):
@@ -105,7 +97,9 @@ def wait_flying(out: Path, proc, t_s: float = 3.0, timeout_s: float = 30.0) -> N
     """Until the companion's formation phase has begun and ``t_s`` of it is in trajectory.csv
     (written while flying): events, not sleeps."""
     wait_for(lambda: "formation flight" in events_text(out), timeout_s, "formation phase", proc)
-    wait_for(lambda: trajectory_time_s(out) >= t_s, timeout_s, f"{t_s:g} s of formation flight", proc)
+    wait_for(
+        lambda: latest_sample_time_s(out / TRAJECTORY_CSV) >= t_s, timeout_s, f"{t_s:g} s of formation flight", proc
+    )
 
 
 def end_states(report: dict) -> dict[str, tuple[str, bool, bool]]:

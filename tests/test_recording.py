@@ -128,3 +128,13 @@ def test_a_fleets_separations_from_the_tree_are_those_of_all_pairs(monkeypatch):
     monkeypatch.setattr(metrics, "_TREE_PAIRS", 0)
     tree = metrics.summarise(plan, t, pos, vel, cmd, scene="rec")
     assert tree == pairs and pairs["collisions"] > 3
+
+
+def test_the_latest_sample_time_of_a_trajectory_being_written_skips_a_half_written_row(tmp_path):
+    path = tmp_path / rundir.TRAJECTORY_CSV
+    assert rundir.latest_sample_time_s(path) == 0.0  # no file yet
+    path.write_text(",".join(rundir.CSV_COLUMNS) + "\n")
+    assert rundir.latest_sample_time_s(path) == 0.0  # the header only
+    row = "2.500000,u1,g1,leader," + ",".join(["0.000000"] * 9) + "\n"
+    path.write_text(",".join(rundir.CSV_COLUMNS) + "\n" + row + row.replace("2.5", "2.55")[:20])
+    assert rundir.latest_sample_time_s(path) == 2.5  # the row being written is not counted
