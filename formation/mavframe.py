@@ -53,7 +53,8 @@ class Layout:
 
 class FrameDecoder:
     """``decode(data)`` -> (name, sysid, compid, fields) of a datagram that is one MAVLink 2
-    frame of a known layout (a signed one only if ``signed``), else None."""
+    frame of a known layout (a signed one only if ``signed``), else None; ``decode_values``
+    gives the values in wire order instead of the fields."""
 
     def __init__(self, layouts: Iterable[Layout], signed: bool = True) -> None:
         self._by_id = {
@@ -63,6 +64,15 @@ class FrameDecoder:
         self.names = frozenset(lay[0] for lay in self._by_id.values())  # the messages it decodes
 
     def decode(self, data: bytes) -> tuple[str, int, int, dict[str, Any]] | None:
+        got = self.decode_values(data)
+        if got is None:
+            return None
+        msg_id, sysid, compid, values = got
+        name, _, _, names = self._by_id[msg_id]
+        return name, sysid, compid, dict(zip(names, values))
+
+    def decode_values(self, data: bytes) -> tuple[int, int, int, tuple] | None:
+        """(message id, sysid, compid, values in the layout's wire order) of such a datagram, else None."""
         n = len(data)
         if n < HEADER_LEN + 3 or data[0] != MAGIC_V2:
             return None
@@ -70,18 +80,18 @@ class FrameDecoder:
         end = HEADER_LEN + plen
         if flags & ~self._flags_ok or n != end + 2 + (SIGNATURE_LEN if flags else 0):
             return None
-        known = self._by_id.get(id_lo | id_hi << 16)
+        msg_id = id_lo | id_hi << 16
+        known = self._by_id.get(msg_id)
         if known is None:
             return None
-        name, unpacker, extra, names = known
+        _, unpacker, extra, _ = known
         size = unpacker.size
         if plen > size or mcrf4xx(data[1:end] + extra) != data[end] | data[end + 1] << 8:
             return None
         if plen == size:
-            values = unpacker.unpack_from(data, HEADER_LEN)
-        else:  # MAVLink 2 drops trailing zero bytes of the payload
-            values = unpacker.unpack(data[HEADER_LEN:end] + bytes(size - plen))
-        return name, sysid, compid, dict(zip(names, values))
+            return msg_id, sysid, compid, unpacker.unpack_from(data, HEADER_LEN)
+        # MAVLink 2 drops trailing zero bytes of the payload
+        return msg_id, sysid, compid, unpacker.unpack(data[HEADER_LEN:end] + bytes(size - plen))
 
 
 class FrameEncoder:

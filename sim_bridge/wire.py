@@ -13,6 +13,8 @@ which counts what is wrong.
 
 from __future__ import annotations
 
+import functools
+import operator
 from collections.abc import Iterable
 from typing import Any
 
@@ -22,25 +24,37 @@ from formation.mavframe import FrameEncoder, Layout
 __all__ = ["Frame", "FrameDecoder", "FrameEncoder", "Layout"]
 
 
-class Frame:
+class Frame(tuple):
     """One decoded message, read like a pymavlink message: fields as attributes, plus the
-    ``get_type`` / ``get_srcSystem`` / ``get_srcComponent`` / ``get_msgbuf`` the simulator calls."""
+    ``get_type`` / ``get_srcSystem`` / ``get_srcComponent`` / ``get_msgbuf`` the simulator calls.
 
-    def __init__(self, name: str, sysid: int, compid: int, fields: dict[str, Any], buf: bytes) -> None:
-        self.__dict__.update(fields)
-        self._name, self._sysid, self._compid, self._buf = name, sysid, compid, buf
+    A tuple (the values, then sysid, compid and the datagram) of a class made once per message
+    name and field names, whose fields are properties: a tenth of a dict-backed object's build."""
+
+    __slots__ = ()
+    _name = ""
+
+    def __new__(cls, name: str, sysid: int, compid: int, fields: dict[str, Any], buf: bytes) -> Frame:
+        return tuple.__new__(frame_class(name, tuple(fields)), (*fields.values(), sysid, compid, buf))
 
     def get_type(self) -> str:
         return self._name
 
     def get_srcSystem(self) -> int:  # noqa: N802 - pymavlink's name
-        return self._sysid
+        return self[-3]
 
     def get_srcComponent(self) -> int:  # noqa: N802 - pymavlink's name
-        return self._compid
+        return self[-2]
 
     def get_msgbuf(self) -> bytes:
-        return self._buf
+        return self[-1]
+
+
+@functools.cache
+def frame_class(name: str, fieldnames: tuple[str, ...]) -> type[Frame]:
+    """The Frame class (named Frame too) of message ``name`` with these fields (in this order)."""
+    props = {f: property(operator.itemgetter(k)) for k, f in enumerate(fieldnames)}
+    return type("Frame", (Frame,), {"__slots__": (), "_name": name, **props})
 
 
 class FrameDecoder:
@@ -48,9 +62,14 @@ class FrameDecoder:
     layout, else None (for pymavlink's parser)."""
 
     def __init__(self, layouts: Iterable[Layout]) -> None:
+        layouts = tuple(layouts)
         self._decoder = mavframe.FrameDecoder(layouts, signed=False)
+        self._classes = {lay.msg_id: frame_class(lay.name, lay.fieldnames) for lay in layouts}
         self.names = self._decoder.names
 
     def decode(self, data: bytes) -> Frame | None:
-        got = self._decoder.decode(data)
-        return None if got is None else Frame(*got, data)
+        got = self._decoder.decode_values(data)
+        if got is None:
+            return None
+        msg_id, sysid, compid, values = got
+        return tuple.__new__(self._classes[msg_id], (*values, sysid, compid, data))
