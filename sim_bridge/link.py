@@ -58,10 +58,21 @@ def encoder(sysid: int, compid: int = 1):
     return mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
 
 
+def pack_payloads(name: str, columns, count: int) -> list[bytes]:
+    """The payloads of ``count`` messages ``name`` packed at once from their wire columns (see
+    formation.mavframe.FrameEncoder.payloads): messages.PackPayloads, for Msg.payload."""
+    return ENCODERS[name].payloads(columns, count)
+
+
 def encode(codec, msg: Msg) -> bytes:
-    """Pack one Msg as a MAVLink 2 frame with the codec's ids and sequence number (and its signing)."""
+    """Pack one Msg as a MAVLink 2 frame with the codec's ids and sequence number (and its signing); one
+    with a payload packed already is only framed (ValueError if it should be signed)."""
     fast = None if codec.signing.sign_outgoing else ENCODERS.get(msg.name)
-    if fast is not None:
+    if msg.payload is not None:
+        if fast is None:
+            raise ValueError(f"{msg.name}: a packed payload is sent unsigned only")
+        data = fast.frame(msg.payload, codec.seq, codec.srcSystem, codec.srcComponent)
+    elif fast is not None:
         data = fast.encode_fields(msg.fields, codec.seq, codec.srcSystem, codec.srcComponent)
     else:
         data = _CLASSES[msg.name](**msg.fields).pack(codec)
@@ -174,14 +185,15 @@ class Link:
 
     def send(self, ep: Endpoint, sysid: int, msg: Msg, peer: Peer | None = None) -> None:
         """Send ``msg`` from vehicle ``sysid`` to one peer or to all live peers of ``ep``."""
-        now = self.wall_s()
-        peers = [peer] if peer is not None else ep.live_peers(now)
-        if not peers:
-            return
+        peers = (peer,) if peer is not None else ep.live_peers(self.wall_s())
         channel = self.up_channel(sysid) if self._up_faulty else None
+        signing = self.signing if self.signing is not None and self.signing.active else None
         for p in peers:
+            codec = p.codec(sysid)
+            if signing is not None or codec.signing.sign_outgoing:
+                self._signed(codec, signing, sysid)
             try:
-                data = encode(self._signed(p.codec(sysid), sysid), msg)
+                data = encode(codec, msg)
             except ENCODE_ERRORS:  # a bug costs this message only
                 self.counters["encode_errors"] += 1
                 continue
@@ -191,18 +203,18 @@ class Link:
                     self.counters["dropped_up"] += 1
                     continue
                 if delay > 0:
-                    self._push(now + delay, ("out", ep, p.addr, data))
+                    self._push(self.wall_s() + delay, ("out", ep, p.addr, data))
                     continue
             self._sendto(ep, data, p.addr)
 
-    def _signed(self, codec, sysid: int):
-        """Set the codec's signing to the vehicle's key (timestamps: now, growing per stream)."""
-        key = self.signing.key(sysid) if self.signing is not None and self.signing.active else None
+    @staticmethod
+    def _signed(codec, signing, sysid: int) -> None:
+        """Set the codec's signing to the vehicle's key, if it has one (timestamps: now, growing per stream)."""
+        key = signing.key(sysid) if signing is not None else None
         codec.signing.sign_outgoing = key is not None
         if key is not None:
             codec.signing.secret_key = key
-            codec.signing.timestamp = max(codec.signing.timestamp, self.signing.now_10us())
-        return codec
+            codec.signing.timestamp = max(codec.signing.timestamp, signing.now_10us())
 
     def _sendto(self, ep: Endpoint, data: bytes, addr) -> None:
         try:

@@ -8,6 +8,7 @@ the per-peer codec; tests check the fields without a socket.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping
 from typing import NamedTuple
 
 import numpy as np
@@ -47,17 +48,18 @@ def _u16(x: float) -> int:
     return int(min(max(round(x), 0), 2**16 - 1)) if math.isfinite(x) else 0
 
 
-def _saturated(x: np.ndarray, lo: int, hi: int) -> list[int]:
-    """_i32 / _i16 / _u16 over an array: round half to even, saturate, non-finite to 0."""
-    with np.errstate(invalid="ignore"):
-        return np.where(np.isfinite(x), np.clip(np.rint(x), lo, hi), 0.0).astype(np.int64).tolist()
-
-
 class Msg(NamedTuple):
-    """One outgoing message: its MAVLink name and its wire fields."""
+    """One outgoing message: its MAVLink name and its wire fields, or, when a tick's messages of its kind
+    were packed at once for unsigned links, its payload as MAVLink 2 sends it (fields None; the link
+    frames it)."""
 
     name: str
-    fields: dict
+    fields: dict | None
+    payload: bytes | None = None
+
+
+# packs N messages' payloads at once: (message name, wire columns by field name, N) -> N payloads
+PackPayloads = Callable[[str, Mapping[str, np.ndarray], int], list[bytes]]
 
 
 def heartbeat(p: Personality, mode: str, armed: bool, critical: bool = False) -> Msg:
@@ -149,6 +151,8 @@ def global_position_int(
     )
 
 
+_GPI_LO = np.array([-(2**31)] * 4 + [-(2**15)] * 3 + [0])
+_GPI_HI = np.array([2**31 - 1] * 4 + [2**15 - 1] * 3 + [2**16 - 1])
 GLOBAL_POSITION_INT_FIELDS = ("time_boot_ms", "lat", "lon", "alt", "relative_alt", "vx", "vy", "vz", "hdg")
 
 
@@ -160,22 +164,24 @@ def global_position_ints(
     relative_alt_m: np.ndarray,
     vel_ned_m_s: np.ndarray,
     yaw_rad: np.ndarray,
+    pack: PackPayloads | None = None,
 ) -> list[Msg]:
     """:func:`global_position_int` for N vehicles at once (arrays of N, ``vel_ned_m_s`` (N, 3)):
-    the same fields (tests/test_sim_wire.py compares the two)."""
-    i32, i16 = (-(2**31), 2**31 - 1), (-(2**15), 2**15 - 1)
+    the same fields (tests/test_sim_wire.py compares the two), or with ``pack`` their payloads
+    packed at once instead (the same bytes)."""
     with np.errstate(invalid="ignore"):
-        hdg = np.degrees(yaw_rad) % 360.0 * 100
-    columns = (
-        time_boot_ms,
-        _saturated(lat_deg * 1e7, *i32),
-        _saturated(lon_deg * 1e7, *i32),
-        _saturated(alt_amsl_m * 1000, *i32),
-        _saturated(relative_alt_m * 1000, *i32),
-        *(_saturated(vel_ned_m_s[:, k] * 100, *i16) for k in range(3)),
-        [h % 36000 for h in _saturated(hdg, 0, 2**16 - 1)],
-    )
-    return [Msg("GLOBAL_POSITION_INT", dict(zip(GLOBAL_POSITION_INT_FIELDS, row))) for row in zip(*columns)]
+        scaled = np.column_stack(
+            (lat_deg * 1e7, lon_deg * 1e7, alt_amsl_m * 1000, relative_alt_m * 1000, vel_ned_m_s * 100, yaw_rad)
+        )
+        scaled[:, -1] = np.degrees(scaled[:, -1]) % 360.0 * 100
+        # _i32 x 4, _i16 x 3, _u16 over the columns: round half to even, saturate, non-finite to 0
+        wire = np.where(np.isfinite(scaled), np.clip(np.rint(scaled), _GPI_LO, _GPI_HI), 0.0).astype(np.int64)
+    wire[:, -1] %= 36000
+    table = np.column_stack((np.asarray(time_boot_ms, dtype=np.int64), wire))
+    if pack is None:
+        return [Msg("GLOBAL_POSITION_INT", dict(zip(GLOBAL_POSITION_INT_FIELDS, row))) for row in table.tolist()]
+    payloads = pack("GLOBAL_POSITION_INT", dict(zip(GLOBAL_POSITION_INT_FIELDS, table.T)), len(table))
+    return [Msg("GLOBAL_POSITION_INT", None, payload) for payload in payloads]
 
 
 def local_position_ned(

@@ -29,7 +29,7 @@ from sim_bridge.faults import GpsGlitch, LinkFaults, Outage, in_outage
 from sim_bridge.fleet_model import FleetModel
 from sim_bridge.geo import LocalFrame
 from sim_bridge.handlers import MessageHandlers
-from sim_bridge.link import Endpoint, Link, Peer
+from sim_bridge.link import Endpoint, Link, Peer, pack_payloads
 from sim_bridge.navigation import NAV_DEFAULTS, send_time_s, with_nav_overrides
 from sim_bridge.personality import PERSONALITIES
 from sim_bridge.signing import VehicleSigning
@@ -250,11 +250,12 @@ class Simulator(MessageHandlers):
                 continue
             self._reschedule(v)
         now = self.wall_s()
+        pack = None if self.signing.active else pack_payloads  # a signed message is packed by pymavlink
         for msg_id, (slots, stamps) in self.streams.due_stamped(t).items():
             owners = self.streams.vehicle[slots]
             try:
                 unique, first = np.unique(owners, return_index=True)  # a vehicle's links share its sample
-                built = dict(self.telemetry.build(msg_id, unique, stamps[first]))
+                built = dict(self.telemetry.build(msg_id, unique, stamps[first], pack))
             except Exception:  # noqa: BLE001 - costs this tick's messages of this type only
                 self._error("telemetry %d", msg_id)
                 continue

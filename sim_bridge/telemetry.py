@@ -75,16 +75,19 @@ class Telemetry:
             v.home_alt_amsl_m = float(lla[2])
         return cached[1]
 
-    def build(self, msg_id: int, idx: np.ndarray, t_s: float | np.ndarray) -> list[tuple[int, m.Msg]]:
+    def build(
+        self, msg_id: int, idx: np.ndarray, t_s: float | np.ndarray, pack: m.PackPayloads | None = None
+    ) -> list[tuple[int, m.Msg]]:
         """Messages of type ``msg_id`` for world rows ``idx`` (none where the autopilot would send none).
 
-        t_s: the vehicle time stamping them, one for all or one per row of ``idx``.
+        t_s: the vehicle time stamping them, one for all or one per row of ``idx``; pack: GLOBAL_POSITION_INTs
+        as payloads packed at once by it (the link's ``pack_payloads``; for unsigned links: no fields).
         """
         vs = self.vehicles
         times = np.broadcast_to(np.asarray(t_s, dtype=float), idx.shape)
         out: list[tuple[int, m.Msg]] = []
         if msg_id in POSITION_IDS:
-            return self._position(msg_id, idx, times)
+            return self._position(msg_id, idx, times, pack)
         one = self._one.get(msg_id)
         if one is None:
             return out
@@ -106,7 +109,7 @@ class Telemetry:
         alt = lla[2] + float(self.world.fleet.home_alt_offset_m[v.idx])
         return m.home_position(int(t_s * 1e6), lla[0], lla[1], alt, (local[1], local[0], -local[2]))
 
-    def _global_position_ints(self, idx, times, boot, lla, vel) -> list[tuple[int, m.Msg]]:
+    def _global_position_ints(self, idx, times, boot, lla, vel, pack) -> list[tuple[int, m.Msg]]:
         """GLOBAL_POSITION_INT of rows ``idx``, all zeros but time and heading before a vehicle has a position."""
         vs, home_off = self.vehicles, self.world.fleet.home_alt_offset_m
         rows = idx.tolist()
@@ -116,7 +119,8 @@ class Telemetry:
         lla = np.where(blind[:, None], 0.0, lla)
         rel = np.where(blind, 0.0, lla[:, 2] - home_alt)
         vel_ned = np.where(blind[:, None], 0.0, vel[:, [1, 0, 2]] * [1.0, 1.0, -1.0])
-        msgs = m.global_position_ints(boot, lla[:, 0], lla[:, 1], lla[:, 2], rel, vel_ned, self.world.yaw_rad[idx])
+        yaw = self.world.yaw_rad[idx]
+        msgs = m.global_position_ints(boot, lla[:, 0], lla[:, 1], lla[:, 2], rel, vel_ned, yaw, pack)
         return list(zip(rows, msgs))
 
     def _attitude(self, i: int, boot_ms: int) -> m.Msg:
@@ -127,7 +131,7 @@ class Telemetry:
         right = -a_n * math.sin(yaw) + a_e * math.cos(yaw)
         return m.attitude(boot_ms, math.atan2(right, G_M_S2), -math.atan2(fwd, G_M_S2), yaw, float(w.yaw_rate[i]))
 
-    def _position(self, msg_id: int, idx: np.ndarray, times: np.ndarray) -> list[tuple[int, m.Msg]]:
+    def _position(self, msg_id: int, idx: np.ndarray, times: np.ndarray, pack) -> list[tuple[int, m.Msg]]:
         w, vs = self.world, self.vehicles
         local = msg_id == MsgId.LOCAL_POSITION_NED  # LPN only once the EKF origin is set
         keep = [k for k, i in enumerate(idx.tolist()) if not vs[i].failed and (not local or vs[i].ready(times[k]))]
@@ -153,7 +157,7 @@ class Telemetry:
             return out
         lla = enu_to_geodetic(pos, self.origin)
         if msg_id == MsgId.GLOBAL_POSITION_INT:
-            return self._global_position_ints(idx, times, boot, lla, vel)
+            return self._global_position_ints(idx, times, boot, lla, vel, pack)
         for k, i in enumerate(idx.tolist()):
             v = vs[i]
             t_s = float(times[k])

@@ -12,7 +12,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from formation.mavlink_enums import LandedState
 from sim_bridge import messages as m
 from sim_bridge.faults import LinkFaults
-from sim_bridge.link import DECODER, ENCODERS, Link, encode, encoder
+from sim_bridge.link import DECODER, ENCODERS, Link, encode, encoder, pack_payloads
 from sim_bridge.personality import PERSONALITIES
 from sim_bridge.wire import Frame
 
@@ -213,3 +213,18 @@ def test_global_position_ints_are_the_scalar_builders_fields():
         one = m.global_position_int(boot[k], lat[k], lon[k], alt[k], rel[k], tuple(vel[k]), yaw[k])
         assert msg == one, k
         assert all(type(x) is int for x in msg.fields.values())  # struct packs them as pymavlink does
+    packed = m.global_position_ints(boot, lat, lon, alt, rel, vel, yaw, pack_payloads)
+    for k, (msg, fast) in enumerate(zip(many, packed)):  # all at once: pymavlink's frame of the same fields
+        assert fast.fields is None and fast.payload is not None
+        for seq, sysid in ((0, 1), (255, 254)):
+            codec = encoder(sysid)
+            codec.seq = seq
+            assert encode(codec, fast) == _pymavlink_pack(msg, seq, sysid), k
+
+
+def test_a_packed_payload_is_never_signed():
+    (fast,) = m.global_position_ints([1], *np.zeros((4, 1)), np.zeros((1, 3)), np.zeros(1), pack_payloads)
+    codec = encoder(3)
+    codec.signing.secret_key, codec.signing.sign_outgoing = bytes(range(32)), True
+    with pytest.raises(ValueError, match="unsigned only"):  # the link counts it as an encode error
+        encode(codec, fast)
