@@ -68,6 +68,9 @@ class StreamTable:
         self.interval_s = {mid: np.zeros(0) for mid in STREAMABLE}
         self.next_s = {mid: np.zeros(0) for mid in STREAMABLE}
         self.send_time = send_time
+        # per message id a lower bound of its slots' next send instants (-inf: not known), so that a stream no
+        # slot has due (one that is off everywhere) costs nothing per tick; lowered wherever next_s can fall
+        self._earliest_s = dict.fromkeys(STREAMABLE, -math.inf)
 
     def __len__(self) -> int:
         return len(self.vehicle)
@@ -82,6 +85,7 @@ class StreamTable:
             nxt = t_s + phase * default if math.isfinite(default) else np.full(k, math.inf)
             self.interval_s[mid] = np.concatenate([self.interval_s[mid], iv])
             self.next_s[mid] = np.concatenate([self.next_s[mid], nxt])
+            self._earliest_s[mid] = -math.inf
         return first
 
     def free(self, slot: int) -> None:
@@ -97,6 +101,7 @@ class StreamTable:
         iv = self.defaults[msg_id] if interval_s is None else interval_s
         self.interval_s[msg_id][slot] = iv
         self.next_s[msg_id][slot] = t_s if math.isfinite(iv) else math.inf
+        self._earliest_s[msg_id] = -math.inf
         return True
 
     def set_rate_hz(self, slot: int, msg_id: int, hz: float, t_s: float) -> None:
@@ -117,9 +122,13 @@ class StreamTable:
         """Like :meth:`due`, with each slot's send instant (``t_s`` itself without a send grid)."""
         out = {}
         for mid, nxt in self.next_s.items():
+            if self._earliest_s[mid] > t_s:
+                continue
             send = nxt if self.send_time is None else self.send_time(nxt)
             slots = np.flatnonzero(send <= t_s)
-            if slots.size:
+            if not slots.size:
+                self._earliest_s[mid] = float(send.min()) if send.size else math.inf
+            else:
                 stamps = np.full(slots.size, t_s) if self.send_time is None else send[slots]
                 iv = self.interval_s[mid][slots]
                 nxt[slots] = np.maximum(nxt[slots] + iv, t_s + 0.5 * iv)
