@@ -35,7 +35,7 @@ class VehicleLimits:
 
 def clip_norm(vec: np.ndarray, limit: float | np.ndarray) -> np.ndarray:
     """Scale each row of ``vec`` down so that its Euclidean norm is at most ``limit``."""
-    norm = np.linalg.norm(vec, axis=-1, keepdims=True)
+    norm = np.sqrt(np.add.reduce(vec * vec, axis=-1, keepdims=True))  # np.linalg.norm's sum, without its overhead
     limit = np.asarray(limit, dtype=float)
     if limit.ndim == 1:
         limit = limit[:, None]

@@ -253,6 +253,7 @@ class Link:
         return out
 
     def _receive(self, ep: Endpoint, limit: int, out: list) -> None:
+        """Up to ``limit`` datagrams of ``ep``: counted, then delivered, delayed or dropped by the down faults."""
         for _ in range(limit):
             try:
                 data, addr = ep.sock.recvfrom(65536)
@@ -261,27 +262,29 @@ class Link:
             except OSError:  # e.g. ICMP port unreachable reported on a UDP socket
                 self.counters["recv_errors"] += 1
                 continue
-            self._incoming(ep, addr, data, out)
-
-    def _incoming(self, ep: Endpoint, addr, data: bytes, out: list) -> None:
-        self.counters["datagrams_in"] += 1
-        if self._down_faulty:
-            delay = self.down_channels[id(ep)].delay_s()
-            if delay is None:
-                self.counters["dropped_down"] += 1
-                return
-            if delay > 0:
-                self._push(self.wall_s() + delay, ("in", ep, addr, data))
-                return
-        self._deliver(ep, addr, data, out)
+            self.counters["datagrams_in"] += 1
+            if self._down_faulty:
+                delay = self.down_channels[id(ep)].delay_s()
+                if delay is None:
+                    self.counters["dropped_down"] += 1
+                    continue
+                if delay > 0:
+                    self._push(self.wall_s() + delay, ("in", ep, addr, data))
+                    continue
+            self._deliver(ep, addr, data, out)
 
     def _deliver(self, ep: Endpoint, addr, data: bytes, out: list) -> None:
+        now = self.wall_s()
         peer = ep.peers.get(addr)
         if peer is None:
-            peer = ep.peers[addr] = Peer(addr, self.wall_s())
-        peer.last_heard_s = self.wall_s()
+            peer = ep.peers[addr] = Peer(addr, now)
+        peer.last_heard_s = now
         fast = DECODER.decode(data)
-        for msg in [fast] if fast is not None else parse_datagram(peer.parser, data, self.counters):
+        if fast is not None:
+            self.counters["messages_in"] += 1
+            out.append((ep, peer, fast))
+            return
+        for msg in parse_datagram(peer.parser, data, self.counters):
             self.counters["messages_in"] += 1
             out.append((ep, peer, msg))
 

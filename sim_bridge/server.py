@@ -254,7 +254,7 @@ class Simulator(MessageHandlers):
         for msg_id, (slots, stamps) in self.streams.due_stamped(t).items():
             owners = self.streams.vehicle[slots]
             try:
-                unique, first = np.unique(owners, return_index=True)  # a vehicle's links share its sample
+                unique, first = _first_of_each(owners)  # a vehicle's links share its sample
                 built = dict(self.telemetry.build(msg_id, unique, stamps[first], pack))
             except Exception:  # noqa: BLE001 - costs this tick's messages of this type only
                 self._error("telemetry %d", msg_id)
@@ -384,3 +384,10 @@ class Simulator(MessageHandlers):
             "model": w.fleet.describe(),
             "signing": {v.name: self.signing.summary()[v.sysid] for v in self.vehicles},
         }
+
+
+def _first_of_each(owners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """np.unique(owners, return_index=True), without its sort when each owner has one slot (in order)."""
+    if (owners[1:] > owners[:-1]).all():
+        return owners, np.arange(owners.size)
+    return np.unique(owners, return_index=True)
