@@ -16,7 +16,7 @@ import numpy as np
 from formation.mavlink_enums import LandedState, MavAutopilot, MavResult, MavType
 from sim_bridge import messages as m
 from sim_bridge.personality import Personality
-from sim_bridge.world import LAND, TARGET, World
+from sim_bridge.world import LAND, World
 
 SEV_CRITICAL, SEV_WARNING, SEV_INFO = 2, 4, 6
 FORCE_MAGIC = 21196
@@ -255,10 +255,8 @@ class Vehicle:
 
     def apply_target(self, target) -> None:
         """Replace every target of this vehicle (its row of World.targets) by the setpoint's."""
-        i, w = self.idx, self.world
         t = target
-        w.targets[i] = (*t.pos_enu_m, *t.vel_enu_m_s, *t.acc_enu_m_s2, t.yaw_rad, t.yaw_rate_rad_s)
-        w.guide[i] = TARGET
+        self.world.set_targets(self.idx, (*t.pos_enu_m, *t.vel_enu_m_s, *t.acc_enu_m_s2, t.yaw_rad, t.yaw_rate_rad_s))
 
     # ------------------------------------------------------------------ link and failure
     def gcs_heartbeat(self, src_sysid: int, mav_type: int, t_s: float) -> None:

@@ -49,7 +49,9 @@ class Target(NamedTuple):
 
     @property
     def timed_out_by_guid_timeout(self) -> bool:
-        return any(map(math.isfinite, (*self.vel_enu_m_s, *self.acc_enu_m_s2)))
+        (v0, v1, v2), (a0, a1, a2) = self.vel_enu_m_s, self.acc_enu_m_s2
+        finite = math.isfinite
+        return finite(v0) or finite(v1) or finite(v2) or finite(a0) or finite(a1) or finite(a2)
 
     def climbs(self, pos_enu_m) -> bool:
         """Would this setpoint lift a vehicle off the ground at ``pos_enu_m``?"""
