@@ -35,7 +35,11 @@ class VehicleLimits:
 
 def clip_norm(vec: np.ndarray, limit: float | np.ndarray) -> np.ndarray:
     """Scale each row of ``vec`` down so that its Euclidean norm is at most ``limit``."""
-    norm = np.sqrt(np.add.reduce(vec * vec, axis=-1, keepdims=True))  # np.linalg.norm's sum, without its overhead
+    sq = vec * vec
+    total = sq[..., 0]
+    for k in range(1, vec.shape[-1]):  # in order: np.linalg.norm's own sum below 8 columns, bit for bit, faster
+        total = total + sq[..., k]
+    norm = np.sqrt(total)[..., None]
     limit = np.asarray(limit, dtype=float)
     if limit.ndim == 1:
         limit = limit[:, None]

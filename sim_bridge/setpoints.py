@@ -11,6 +11,7 @@ A refused setpoint is never applied: :class:`Refused` says why.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -151,7 +152,10 @@ def local_ned_target(
     return _px4_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t, local, yaw_now_rad)
 
 
-def _ardupilot_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t, local, pos_now, yaw_now):
+@functools.lru_cache(maxsize=1024)
+def _ardupilot_rule(frame: int, type_mask: int) -> Refused | tuple[bool, bool, bool, bool]:
+    """What ArduCopter makes of a frame and type mask: why it stops, or which of position, velocity and
+    acceleration it takes and whether the frame is a body frame (once per frame and mask)."""
     if frame not in LOCAL_FRAMES:
         return Refused(f"frame {frame} unsupported", stop=True)
     pos_ignore = bool(type_mask & IGNORE_POSITION)
@@ -159,7 +163,6 @@ def _ardupilot_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t,
     acc_ignore = bool(type_mask & IGNORE_ACCEL)
     if type_mask & FORCE_SET and not acc_ignore:
         return Refused("force setpoints unsupported", stop=True)
-    body = frame in BODY_FRAMES
     valid = (
         (not pos_ignore and not vel_ignore)
         or (pos_ignore and not vel_ignore)
@@ -168,20 +171,25 @@ def _ardupilot_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t,
     )
     if not valid:
         return Refused(f"type_mask 0x{type_mask:04X} invalid", stop=True)
+    use_acc = not (acc_ignore or (not pos_ignore and vel_ignore))
+    return not pos_ignore, not vel_ignore, use_acc, frame in BODY_FRAMES
+
+
+def _ardupilot_local(frame, type_mask, pos_ned, vel_ned, acc_ned, yaw_t, rate_t, local, pos_now, yaw_now):
+    rule = _ardupilot_rule(frame, type_mask)
+    if isinstance(rule, Refused):
+        return rule
+    use_pos, use_vel, use_acc, body = rule
     pos = NAN3
-    if not pos_ignore:
+    if use_pos:
         p = _enu(_rot_yaw(pos_ned, yaw_now) if body else pos_ned)
         if frame == MavFrame.LOCAL_NED:
             pos = local.to_mission_enu(p)
         else:
             (x, y, z), (dx, dy, dz) = pos_now(), local.vec_to_mission(p)
             pos = (x + dx, y + dy, z + dz)
-    vel = NAN3 if vel_ignore else local.vec_to_mission(_enu(_rot_yaw(vel_ned, yaw_now) if body else vel_ned))
-    acc = (
-        NAN3
-        if acc_ignore or (not pos_ignore and vel_ignore)
-        else local.vec_to_mission(_enu(_rot_yaw(acc_ned, yaw_now) if body else acc_ned))
-    )
+    vel = local.vec_to_mission(_enu(_rot_yaw(vel_ned, yaw_now) if body else vel_ned)) if use_vel else NAN3
+    acc = local.vec_to_mission(_enu(_rot_yaw(acc_ned, yaw_now) if body else acc_ned)) if use_acc else NAN3
     if body and math.isfinite(yaw_t):
         yaw_t = yaw_now + yaw_t
     return Target(pos, vel, acc, yaw_t, rate_t)
