@@ -33,13 +33,19 @@ class VehicleLimits:
     vel_time_constant_s: float = 0.3
 
 
-def clip_norm(vec: np.ndarray, limit: float | np.ndarray) -> np.ndarray:
-    """Scale each row of ``vec`` down so that its Euclidean norm is at most ``limit``."""
+def row_norm(vec: np.ndarray) -> np.ndarray:
+    """The Euclidean norm of each row of ``vec`` (over its last axis): np.linalg.norm's, bit for bit below
+    8 columns (its squares summed in order), without its overhead."""
     sq = vec * vec
     total = sq[..., 0]
-    for k in range(1, vec.shape[-1]):  # in order: np.linalg.norm's own sum below 8 columns, bit for bit, faster
+    for k in range(1, vec.shape[-1]):
         total = total + sq[..., k]
-    norm = np.sqrt(total)[..., None]
+    return np.sqrt(total)
+
+
+def clip_norm(vec: np.ndarray, limit: float | np.ndarray) -> np.ndarray:
+    """Scale each row of ``vec`` down so that its Euclidean norm is at most ``limit``."""
+    norm = row_norm(vec)[..., None]
     limit = np.asarray(limit, dtype=float)
     if limit.ndim == 1:
         limit = limit[:, None]

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.distance import pdist
 
-from formation.vehicle_model import VehicleLimits
+from formation.vehicle_model import VehicleLimits, row_norm
 from sim_bridge.fleet_model import FleetModel
 from sim_bridge.wind import WindParams
 
@@ -190,26 +190,33 @@ class World:
         """
         vel_cmd, acc_ff = self.guidance()
         grounded = ~self.flying
-        vel_cmd[grounded] = 0.0
-        acc_ff[grounded] = 0.0
+        on_ground = grounded.any()  # the masked writes below are skipped where they would write nothing
+        if on_ground:
+            vel_cmd[grounded] = 0.0
+            acc_ff[grounded] = 0.0
         old_vel = self.vel
         position_control = np.isfinite(self.tgt_pos).any(axis=1) | (self.guide == BRAKE) | (self.guide == LAND)
         self.fleet.step(vel_cmd, acc_ff, dt_s, home_moving, position_control)
         self.acc = (self.vel - old_vel) / dt_s
         below = self.pos[:, 2] <= 0.0
-        rest = grounded | below
-        self.pos[rest, 2] = 0.0
-        self.vel[below, 2] = np.maximum(self.vel[below, 2], 0.0)
-        self.vel[grounded] = 0.0
+        any_below = below.any()
+        if on_ground or any_below:
+            self.pos[grounded | below, 2] = 0.0
+        if any_below:
+            self.vel[below, 2] = np.maximum(self.vel[below, 2], 0.0)
+        if on_ground:
+            self.vel[grounded] = 0.0
         self._step_yaw(dt_s)
         descending = (self.guide == LAND) | (self.guide == FALL)
-        settled = (vel_cmd[:, 2] <= 0.0) & (np.linalg.norm(self.vel, axis=1) < SETTLED_M_S)  # a land detector
+        settled = (vel_cmd[:, 2] <= 0.0) & (row_norm(self.vel) < SETTLED_M_S)  # a land detector
         touchdown = self.flying & (descending | settled) & (self.pos[:, 2] <= TOUCHDOWN_M)
-        self.flying &= ~touchdown
-        self.pos[touchdown, 2] = 0.0
-        self.vel[touchdown] = 0.0
+        if touchdown.any():
+            self.flying &= ~touchdown
+            self.pos[touchdown, 2] = 0.0
+            self.vel[touchdown] = 0.0
         self.fleet.reset(grounded | touchdown, keep_integrator=False)
-        brake_done = (self.guide == BRAKE) & (np.linalg.norm(self.vel, axis=1) < BRAKE_DONE_M_S)
+        braking = self.guide == BRAKE
+        brake_done = braking & (row_norm(self.vel) < BRAKE_DONE_M_S) if braking.any() else braking
         if brake_done.any():
             self.hold_here(brake_done)
         self.time_s += dt_s
