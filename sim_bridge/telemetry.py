@@ -28,6 +28,7 @@ from sim_bridge.world import World
 
 G_M_S2 = 9.81
 POSITION_IDS = (MsgId.GLOBAL_POSITION_INT, MsgId.LOCAL_POSITION_NED, MsgId.GPS_RAW_INT, MsgId.VFR_HUD)
+_NED_SIGNS = np.array([1.0, 1.0, -1.0])  # ENU velocity with its east and north swapped, to NED
 
 
 class Telemetry:
@@ -111,14 +112,17 @@ class Telemetry:
 
     def _global_position_ints(self, idx, times, boot, lla, vel, pack) -> list[tuple[int, m.Msg]]:
         """GLOBAL_POSITION_INT of rows ``idx``, all zeros but time and heading before a vehicle has a position."""
-        vs, home_off = self.vehicles, self.world.fleet.home_alt_offset_m
+        vs, home_off, no_position_s = self.vehicles, self.world.fleet.home_alt_offset_m, self.no_position_s
         rows = idx.tolist()
-        home_alt = np.array([self.home_lla(vs[i])[2] for i in rows]) + home_off[idx]
-        ready_at = np.array([min(self.no_position_s, vs[i].ready_at_s) for i in rows])
-        blind = times < ready_at  # ArduPilot before it has a position
-        lla = np.where(blind[:, None], 0.0, lla)
-        rel = np.where(blind, 0.0, lla[:, 2] - home_alt)
-        vel_ned = np.where(blind[:, None], 0.0, vel[:, [1, 0, 2]] * [1.0, 1.0, -1.0])
+        home_ready = np.array([(self.home_lla(vs[i])[2], min(no_position_s, vs[i].ready_at_s)) for i in rows])
+        home_alt = home_ready[:, 0] + home_off[idx]
+        blind = times < home_ready[:, 1]  # ArduPilot before it has a position
+        rel = lla[:, 2] - home_alt
+        vel_ned = vel[:, [1, 0, 2]] * _NED_SIGNS
+        if blind.any():  # (else each np.where would copy its last argument)
+            lla = np.where(blind[:, None], 0.0, lla)
+            rel = np.where(blind, 0.0, rel)
+            vel_ned = np.where(blind[:, None], 0.0, vel_ned)
         yaw = self.world.yaw_rad[idx]
         msgs = m.global_position_ints(boot, lla[:, 0], lla[:, 1], lla[:, 2], rel, vel_ned, yaw, pack)
         return list(zip(rows, msgs))
@@ -137,7 +141,8 @@ class Telemetry:
         keep = [k for k, i in enumerate(idx.tolist()) if not vs[i].failed and (not local or vs[i].ready(times[k]))]
         if not keep:
             return []
-        idx, times = idx[keep], times[keep]
+        if len(keep) < len(idx):
+            idx, times = idx[keep], times[keep]
         rep_pos, rep_vel = w.fleet.reported()
         pos = rep_pos[idx]
         if self.gps_noise_m > 0:
