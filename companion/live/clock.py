@@ -46,7 +46,9 @@ times must be on it (codec.Link's ``wall``; time.monotonic for both in a run).
 
 from __future__ import annotations
 
+import math
 import time
+from array import array
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -88,7 +90,7 @@ class _Track:
     window: deque[tuple[float, float]] = field(default_factory=deque)  # (wall, boot)
     rate: float | None = None
     chain: list[tuple[float, float]] = field(default_factory=list)  # (wall, boot)
-    slot: int = 0  # its row in the clock's arrays (MissionClock._stamps)
+    slot: int = 0  # its place in the clock's arrays (MissionClock._t_s, _wall_s, _is_source)
 
 
 class MissionClock:
@@ -108,12 +110,19 @@ class MissionClock:
         self._rate_hi = RATE_MAX  # how fast a stamp may advance: rate_bound + RATE_TOL once known
         self._floor = 0.0
         self._sources_cache: dict[int, _Track] = {}
-        self._sources_until = -float("inf")  # wall time until which _sources_cache holds
-        self._now_wall, self._now_t = -float("inf"), 0.0  # the last full pass of now()
-        self._rated_wall = -float("inf")  # the last recomputation of rate_bound
-        # t_s and wall_s of every track by slot, and which are sources: now()'s full pass in one numpy expression
-        self._stamps = np.zeros((2, 16))
+        self._sources_until = -math.inf  # wall time until which _sources_cache holds
+        self._now_wall, self._now_t = -math.inf, 0.0  # the last full pass of now()
+        self._rated_wall = -math.inf  # the last recomputation of rate_bound
+        # t_s and wall_s of every track by slot, and which are sources: now()'s full pass in one numpy
+        # expression. The stamps are array.arrays, written once per sample (a float stored at about a
+        # quarter of a numpy item assignment's cost), which numpy reads in place (_views)
+        self._t_s, self._wall_s = array("d", bytes(8 * 16)), array("d", bytes(8 * 16))
         self._is_source = np.zeros(16, dtype=bool)
+        self._views()
+
+    def _views(self) -> None:
+        """numpy's views of the stamps (remade when they grow: an array.array cannot resize while viewed)."""
+        self._t_view, self._wall_view = np.frombuffer(self._t_s), np.frombuffer(self._wall_s)
 
     def _sources(self, wall: float) -> dict[int, _Track]:
         """The vehicles heard within SOURCE_AGE_S (all when none is), by key. Recomputed only
@@ -127,20 +136,20 @@ class MissionClock:
         self._is_source[[tr.slot for tr in self._sources_cache.values()]] = True
         # fresh ones age out, in order; stale ones come back only with a sample (_join)
         self._sources_until = (
-            min(tr.wall_s for tr in fresh.values()) + SOURCE_AGE_S / self.rate if fresh else float("inf")
+            min(tr.wall_s for tr in fresh.values()) + SOURCE_AGE_S / self.rate if fresh else math.inf
         )
-        self._now_wall = -float("inf")
+        self._now_wall = -math.inf
         return self._sources_cache
 
     def _join(self, key: int, tr: _Track, wall: float, now_wall: float) -> None:
         """A sample of ``key`` received at ``wall`` was accepted: it is a source, and now() sees it.
         Every source stale: a fresh sample alone steers (a stale one, out of a backlog, joins them)."""
-        if self._sources_until == float("inf") and self.rate * (now_wall - wall) <= SOURCE_AGE_S:
-            self._sources_until = -float("inf")
+        if self._sources_until == math.inf and self.rate * (now_wall - wall) <= SOURCE_AGE_S:
+            self._sources_until = -math.inf
         elif key not in self._sources_cache:
             self._sources_cache[key] = tr
             self._is_source[tr.slot] = True
-        if self._now_wall > -float("inf"):  # its time at now()'s last pass, as that pass runs a source on
+        if self._now_wall > -math.inf:  # its time at now()'s last pass, as that pass runs a source on
             self._now_t = max(self._now_t, tr.t_s + min(self.rate * (self._now_wall - wall), MAX_EXTRAPOLATION_S))
 
     def now(self) -> float:
@@ -152,7 +161,7 @@ class MissionClock:
             t = self._now_t + min(self.rate * (wall - self._now_wall), MAX_EXTRAPOLATION_S)
         else:
             n = len(self._tracks)
-            (t_s, wall_s), on = self._stamps[:, :n], self._is_source[:n]
+            t_s, wall_s, on = self._t_view[:n], self._wall_view[:n], self._is_source[:n]
             # each source's latest time run on at the rate, at most MAX_EXTRAPOLATION_S: the latest of them
             t = float(np.max(t_s[on] + np.minimum(self.rate * (wall - wall_s[on]), MAX_EXTRAPOLATION_S)))
             self._now_wall, self._now_t = wall, t
@@ -188,9 +197,12 @@ class MissionClock:
         if tr is None:
             tr = self._tracks[sysid] = _Track(t_rx - boot_s, boot_s, wall, t_rx, slot=len(self._tracks))
             if tr.slot == self._is_source.size:  # room for twice as many
-                self._stamps = np.concatenate([self._stamps, np.zeros_like(self._stamps)], axis=1)
+                del self._t_view, self._wall_view  # their buffers released, so the arrays may grow
+                self._t_s.extend(array("d", bytes(8 * tr.slot)))
+                self._wall_s.extend(array("d", bytes(8 * tr.slot)))
                 self._is_source = np.concatenate([self._is_source, np.zeros_like(self._is_source)])
-            self._stamps[:, tr.slot] = t_rx, wall
+                self._views()
+            self._t_s[tr.slot], self._wall_s[tr.slot] = t_rx, wall
             tr.window.append((wall, boot_s))
             self._reference = sysid if self._reference is None else self._reference
             self._join(sysid, tr, wall, now_wall)
@@ -226,7 +238,7 @@ class MissionClock:
 
     def _accept(self, sysid: int, tr: _Track, wall: float, now_wall: float, boot_s: float) -> None:
         tr.boot_s, tr.wall_s, tr.t_s = boot_s, wall, boot_s + tr.offset_s
-        self._stamps[0, tr.slot], self._stamps[1, tr.slot] = tr.t_s, wall
+        self._t_s[tr.slot], self._wall_s[tr.slot] = tr.t_s, wall
         self._join(sysid, tr, wall, now_wall)
         tr.window.append((wall, boot_s))
         while len(tr.window) > 2 and wall - tr.window[0][0] > RATE_WINDOW_S:
