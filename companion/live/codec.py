@@ -150,12 +150,19 @@ class Tlog:
         return self._written + len(self._records)
 
     def write(self, packet: bytes, t_unix_s: float | None = None) -> None:
-        if self._fh is None:
-            return
-        t = time.time() if t_unix_s is None else t_unix_s
+        if self._fh is not None:
+            self._records.append(self._stamp_at(time.time() if t_unix_s is None else t_unix_s) + packet)
+
+    def write_all(self, packets: list[bytes], t_unix_s: float) -> None:
+        """``write`` each of ``packets`` (in order) with one stamp: what one read received."""
+        if self._fh is not None:
+            stamp = self._stamp_at(t_unix_s)
+            self._records.extend([stamp + packet for packet in packets])
+
+    def _stamp_at(self, t: float) -> bytes:
         if t != self._stamp_of:
             self._stamp_of, self._stamp = t, (int(t * 1e6) & ~3).to_bytes(8, "big")
-        self._records.append(self._stamp + packet)
+        return self._stamp
 
     def _write_records(self) -> None:
         if self._records and self._fh is not None:
@@ -338,9 +345,9 @@ class Link:
             return "unsigned"
         return self._check.verdict(raw, signing.timestamp_10us(self._wall_unix()))
 
-    def _taken(self, raw: bytes, name: str, sysid: int, compid: int, t_unix_s: float) -> str | None:
-        """The signing verdict of a decoded frame, counted and logged to the tlog; None when
-        it is dropped (wrongly signed, replayed, or unsigned where signing is required)."""
+    def _taken(self, raw: bytes, name: str, sysid: int, compid: int) -> str | None:
+        """The signing verdict of a decoded frame; None when it is dropped (wrongly signed,
+        replayed, or unsigned where signing is required: counted and logged)."""
         verdict = self._verdict(raw)
         if verdict in ("bad_signature", "replayed") or (
             verdict == "unsigned" and self.signing is not None and self.signing.require
@@ -350,24 +357,26 @@ class Link:
                 f"{kind}_dropped", f"{kind.replace('_', ' ')} {name} from sysid {sysid} compid {compid} dropped"
             )
             return None
-        self.counters["received"] += 1
-        if self.tlog is not None:
-            self.tlog.write(raw, t_unix_s)
         return verdict
 
     def receive(self, limit: int = 512) -> list[Incoming]:
         """Everything that has arrived (up to ``limit`` reads), checked, decoded and logged.
-        A datagram that is one frame of a plain message is decoded by the fast path."""
+        A datagram that is one frame of a plain message is decoded by the fast path. What
+        is taken is counted and logged to the tlog once per read (one stamp for all of it),
+        and a link that does not sign skips the signing verdict ("unsigned", always taken)."""
         msgs: list[Incoming] = []
+        taken: list[bytes] = []  # the packets taken, in order, for the tlog
         datagrams = self.transport.datagrams
+        checked = self._check is not None
         chunks = self._chunks(limit)
         now = time.time() if chunks else 0.0  # one tlog stamp per read
         for data, peer, rx in chunks:
             fast = FAST_DECODER.decode(data) if datagrams else None
             if fast is not None:
                 name, sysid, compid, fields = fast
-                verdict = self._taken(data, name, sysid, compid, now)
+                verdict = self._taken(data, name, sysid, compid) if checked else "unsigned"
                 if verdict is not None:
+                    taken.append(data)
                     msgs.append(Incoming(name, sysid, compid, fields, self.url, peer, data, verdict == "signed", rx))
                 continue
             try:
@@ -384,9 +393,14 @@ class Link:
                     self._error("bad", f"undecodable {m.get_type()} from {peer or self.url}")
                     continue
                 raw = bytes(m.get_msgbuf())
-                verdict = self._taken(raw, m.get_type(), m.get_srcSystem(), m.get_srcComponent(), now)
+                verdict = self._taken(raw, m.get_type(), m.get_srcSystem(), m.get_srcComponent())
                 if verdict is not None:
+                    taken.append(raw)
                     msgs.append(decode(m, self.url, peer, raw, verdict == "signed", rx))
+        if taken:
+            self.counters["received"] += len(taken)
+            if self.tlog is not None:
+                self.tlog.write_all(taken, now)
         return msgs
 
     def send(self, out: Outgoing, peer: Any = None, source: tuple[int, int] | None = None) -> None:
