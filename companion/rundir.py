@@ -171,10 +171,12 @@ def csv_formats(names, groups, roles) -> list[str]:
 
 
 def csv_rows(t_s: float, formats: list[str], pos_m: np.ndarray, vel_m_s: np.ndarray, cmd_vel_m_s: np.ndarray) -> str:
-    """The trajectory.csv rows of one sample (every vehicle in order; ``formats``: csv_formats)."""
+    """The trajectory.csv rows of one sample (every vehicle in order; ``formats``: csv_formats),
+    formatted at once: the rows' formats joined by the time (which holds no %) take every
+    vehicle's nine values in one %-operation (plain floats, which format fastest)."""
     prefix = f"{t_s:.6f},"
-    values = np.concatenate([pos_m, vel_m_s, cmd_vel_m_s], axis=1).tolist()  # plain floats format fastest
-    return prefix + prefix.join([fmt % tuple(row) for fmt, row in zip(formats, values)])
+    values = np.concatenate([pos_m, vel_m_s, cmd_vel_m_s], axis=1).ravel().tolist()
+    return (prefix + prefix.join(formats)) % tuple(values)
 
 
 def write_trajectory(path: str | Path, traj: Trajectory) -> None:
