@@ -300,11 +300,17 @@ def velocities_enu(vehicles: list[VehicleState]) -> np.ndarray:
 
 
 def positions_enu(vehicles: list[VehicleState], origin: Origin) -> np.ndarray:
-    """(N, 3) mission-frame positions of all vehicles in one geodesy call (NaN where none yet)."""
+    """(N, 3) mission-frame positions of all vehicles in one geodesy call (NaN where none yet).
+    The rows converted now go to the result as one block (at a control tick: nearly all of
+    them), and each vehicle keeps its own for ``pos_enu_m``."""
+    out = np.full((len(vehicles), 3), np.nan)
+    known = [i for i, v in enumerate(vehicles) if v._pos_enu_m is not None]
     todo = [i for i, v in enumerate(vehicles) if v.lla is not None and v._pos_enu_m is None]
+    if known:
+        out[known] = [vehicles[i]._pos_enu_m for i in known]
     if todo:
         enu = geodetic_to_enu(np.array([vehicles[i].lla for i in todo]), origin)
-        for k, i in enumerate(todo):
-            vehicles[i]._pos_enu_m = enu[k]
-    none = np.full(3, np.nan)
-    return np.array([none if v._pos_enu_m is None else v._pos_enu_m for v in vehicles]).reshape(-1, 3)
+        out[todo] = enu
+        for i, row in zip(todo, enu):
+            vehicles[i]._pos_enu_m = row
+    return out
