@@ -173,14 +173,6 @@ class MissionClock:
         tr = self._tracks.get(sysid)
         return boot_s + (tr.offset_s if tr is not None else 0.0)
 
-    def _reference_time(self, wall: float, now_wall: float) -> float:
-        """The reference vehicle's time at ``wall`` (its latest sample run on, or back, at its
-        rate), else mission time then (now, less the wall time since at the rate)."""
-        ref = self._tracks.get(self._reference) if self._reference is not None else None
-        if ref is not None:
-            return ref.t_s + self.rate * (wall - ref.wall_s)
-        return self.now() - self.rate * (now_wall - wall)
-
     def observe(self, sysid: int, boot_s: float, wall_s: float | None = None) -> Stamp:
         """Judge one timestamped sample received at ``wall_s`` (None: now); its mission time if accepted."""
         now_wall = self.wall()
@@ -193,7 +185,16 @@ class MissionClock:
         ref = self._reference
         if ref is not None and ref not in self._sources(now_wall):
             ref = self._reference = None  # silent: the next vehicle heard takes over
-        t_rx = self._reference_time(wall, now_wall) if sysid != ref else self.now()
+        # the time of reception: the reference's now; another vehicle's, the reference's time at ``wall``
+        # (its latest sample run on, or back, at its rate), else mission time then (now, less the wall
+        # time since at the rate). Written out here: this runs for every sample
+        if sysid == ref:
+            t_rx = self.now()
+        elif ref is not None:
+            ref_tr = self._tracks[ref]
+            t_rx = ref_tr.t_s + self.rate * (wall - ref_tr.wall_s)
+        else:
+            t_rx = self.now() - self.rate * (now_wall - wall)
         if tr is None:
             tr = self._tracks[sysid] = _Track(t_rx - boot_s, boot_s, wall, t_rx, slot=len(self._tracks))
             if tr.slot == self._is_source.size:  # room for twice as many
