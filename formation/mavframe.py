@@ -53,7 +53,8 @@ class Layout:
 
 class FrameDecoder:
     """``decode(data)`` -> (name, sysid, compid, fields) of a datagram that is one MAVLink 2
-    frame of a known layout (a signed one only if ``signed``), else None."""
+    frame of a known layout (a signed one only if ``signed``), else None; ``unpack(data)``
+    the same with the field names and values as two tuples in wire order (no dict made)."""
 
     def __init__(self, layouts: Iterable[Layout], signed: bool = True) -> None:
         self._by_id = {
@@ -63,6 +64,13 @@ class FrameDecoder:
         self.names = frozenset(lay[0] for lay in self._by_id.values())  # the messages it decodes
 
     def decode(self, data: bytes) -> tuple[str, int, int, dict[str, Any]] | None:
+        got = self.unpack(data)
+        if got is None:
+            return None
+        name, sysid, compid, names, values = got
+        return name, sysid, compid, dict(zip(names, values))
+
+    def unpack(self, data: bytes) -> tuple[str, int, int, tuple[str, ...], tuple] | None:
         n = len(data)
         if n < HEADER_LEN + 3 or data[0] != MAGIC_V2:
             return None
@@ -81,7 +89,7 @@ class FrameDecoder:
             values = unpacker.unpack_from(data, HEADER_LEN)
         else:  # MAVLink 2 drops trailing zero bytes of the payload
             values = unpacker.unpack(data[HEADER_LEN:end] + bytes(size - plen))
-        return name, sysid, compid, dict(zip(names, values))
+        return name, sysid, compid, names, values
 
 
 class FrameEncoder:

@@ -188,34 +188,62 @@ class Tlog:
                 self._fh = None
 
 
-@dataclass(slots=True)
 class Incoming:
     """A received message: type name, source ids, fields by wire name, the link it came
     on, the peer address (UDP, a TCP server's client), the packet as received (``raw``,
     for forwarding), whether its signature was checked good (``signed``) and when its
     datagram was received (``rx_wall_s``, on the link's wall clock, the mission clock's;
     None from a stream or a fake link: the time it is handled stands for it). Fields read
-    as attributes too (``msg.lat``; ``msg.fields["lat"]`` is quicker). Read-only by
-    convention: slots without the frozen check, which costs more than the rest of a
-    position's decoding (one is made per message)."""
+    as attributes too (``msg.lat``; ``msg.fields["lat"]`` is quicker), or several at once
+    (``take``). Of a message the fast path decoded, the frame's values are kept as they
+    are (``names`` and ``values`` in wire order) and the ``fields`` dict is made at first
+    use: the position, the message of every tick, is taken without one. Read-only by
+    convention (one is made per message: no frozen check)."""
 
-    type: str
-    sysid: int
-    compid: int
-    fields: dict[str, Any]
-    link: str = ""
-    peer: Any = None
-    raw: bytes = b""
-    signed: bool = False
-    rx_wall_s: float | None = None
+    __slots__ = ("type", "sysid", "compid", "link", "peer", "raw", "signed", "rx_wall_s", "_fields", "names", "values")
+
+    def __init__(
+        self,
+        type: str,
+        sysid: int,
+        compid: int,
+        fields: dict[str, Any] | None,
+        link: str = "",
+        peer: Any = None,
+        raw: bytes = b"",
+        signed: bool = False,
+        rx_wall_s: float | None = None,
+        names: tuple[str, ...] = (),
+        values: tuple = (),
+    ) -> None:
+        self.type, self.sysid, self.compid, self._fields = type, sysid, compid, fields
+        self.link, self.peer, self.raw, self.signed, self.rx_wall_s = link, peer, raw, signed, rx_wall_s
+        self.names, self.values = names, values  # fields None: the frame's, which make them
+
+    @property
+    def fields(self) -> dict[str, Any]:
+        if self._fields is None:
+            self._fields = dict(zip(self.names, self.values))
+        return self._fields
+
+    def take(self, names: tuple[str, ...]) -> tuple:
+        """The values of ``names``, in that order (KeyError for one it lacks): straight from
+        the frame when they are the first fields of its wire order, else by name."""
+        if self._fields is None and self.names[: len(names)] == names:
+            return self.values[: len(names)]
+        fields = self.fields
+        return tuple([fields[name] for name in names])
 
     def __getattr__(self, name: str) -> Any:
-        if name == "fields":  # not set yet (copy, pickle): no look-up through itself
+        if name.startswith("_"):  # a slot not set yet (copy, pickle): no look-up through itself
             raise AttributeError(name)
         try:
             return self.fields[name]
         except KeyError:
             raise AttributeError(name) from None
+
+    def __repr__(self) -> str:
+        return f"Incoming({self.type}, sysid={self.sysid}, compid={self.compid}, {self.fields}, link={self.link!r})"
 
 
 def decode(
@@ -371,13 +399,14 @@ class Link:
         chunks = self._chunks(limit)
         now = time.time() if chunks else 0.0  # one tlog stamp per read
         for data, peer, rx in chunks:
-            fast = FAST_DECODER.decode(data) if datagrams else None
+            fast = FAST_DECODER.unpack(data) if datagrams else None
             if fast is not None:
-                name, sysid, compid, fields = fast
+                name, sysid, compid, names, values = fast
                 verdict = self._taken(data, name, sysid, compid) if checked else "unsigned"
                 if verdict is not None:
                     taken.append(data)
-                    msgs.append(Incoming(name, sysid, compid, fields, self.url, peer, data, verdict == "signed", rx))
+                    signed = verdict == "signed"
+                    msgs.append(Incoming(name, sysid, compid, None, self.url, peer, data, signed, rx, names, values))
                 continue
             try:
                 parsed = self._parser.parse_buffer(data) or []

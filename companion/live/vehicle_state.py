@@ -40,6 +40,8 @@ from formation.vehicle_model import VehicleLimits
 AUTOPILOT_COMPID = 1  # MAV_COMP_ID_AUTOPILOT1
 REJECT_LOG_S = 10.0  # mission seconds between two lines of rejection counts of one vehicle...
 REJECT_LOG_N = 200  # ...or this many rejections (mission time waits while no sample is believed)
+# the GLOBAL_POSITION_INT fields read, in its wire order (its first eight: the fast path gives them as they are)
+POSITION_FIELDS = ("time_boot_ms", "lat", "lon", "alt", "relative_alt", "vx", "vy", "vz")
 
 
 @dataclass(frozen=True)
@@ -197,19 +199,16 @@ class VehicleState:
         self.heartbeats += 1
 
     def handle_message_global_position_int(self, msg) -> None:
-        f = msg.fields  # the hot message: plain dict look-ups and floats, no arrays
-        lla = (f["lat"] * 1e-7, f["lon"] * 1e-7, f["alt"] * 1e-3)
-        vel = (f["vy"] * 0.01, f["vx"] * 0.01, -(f["vz"] * 0.01))  # NED cm/s -> ENU m/s
+        # the hot message: its values as the frame has them (Incoming.take, no dict), plain floats, no arrays
+        boot_ms, lat, lon, alt, relative_alt, vx, vy, vz = msg.take(POSITION_FIELDS)
+        lla = (lat * 1e-7, lon * 1e-7, alt * 1e-3)
+        vel = (vy * 0.01, vx * 0.01, -(vz * 0.01))  # NED cm/s -> ENU m/s
         bad = plausibility.check_fix(*lla) or plausibility.check_velocity(vel, self.bounds)
         if bad is not None:
             return self._reject(bad)
-        stamp = (
-            self._on_position(self.key, f["time_boot_ms"] * 1e-3, msg.rx_wall_s)
-            if self._on_position
-            else Stamp(self.t_any_s)
-        )
+        stamp = self._on_position(self.key, boot_ms * 1e-3, msg.rx_wall_s) if self._on_position else Stamp(self.t_any_s)
         if stamp.t_s is None:
-            return self._reject(plausibility.Rejection(stamp.reject, f"time_boot_ms {f['time_boot_ms']}"))
+            return self._reject(plausibility.Rejection(stamp.reject, f"time_boot_ms {boot_ms}"))
         if self.lla is not None and self.vel_enu_m_s is not None and self.t_sample_s is not None:
             bad = plausibility.check_jump(
                 displacement_enu_m(self.lla, lla), self.vel_enu_m_s, vel, stamp.t_s - self.t_sample_s, self.bounds
@@ -217,14 +216,12 @@ class VehicleState:
             if bad is not None:
                 return self._reject(bad)
         if stamp.resync:
-            self._log(
-                f"{self.name}: vehicle clock restarted (reboot or clock step): time_boot_ms now {f['time_boot_ms']}"
-            )
+            self._log(f"{self.name}: vehicle clock restarted (reboot or clock step): time_boot_ms now {boot_ms}")
         self.lla, self.vel_enu_m_s = lla, vel
         self._pos_enu_m = None  # converted on first use (vectorised at the control tick)
-        self._relative_alt_m = f["relative_alt"] * 1e-3
+        self._relative_alt_m = relative_alt * 1e-3
         if self.home_alt_amsl_m is None:
-            self.home_alt_amsl_m = (f["alt"] - f["relative_alt"]) * 1e-3
+            self.home_alt_amsl_m = (alt - relative_alt) * 1e-3
         self.positions += 1
         self.t_sample_s = stamp.t_s
 
