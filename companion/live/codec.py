@@ -157,7 +157,8 @@ class Tlog:
         """``write`` each of ``packets`` (in order) with one stamp: what one read received."""
         if self._fh is not None:
             stamp = self._stamp_at(t_unix_s)
-            self._records.extend([stamp + packet for packet in packets])
+            for packet in packets:  # mostly one (a datagram per read)
+                self._records.append(stamp + packet)
 
     def _stamp_at(self, t: float) -> bytes:
         if t != self._stamp_of:
@@ -318,6 +319,7 @@ class Link:
         except Exception as exc:  # pyserial raises its own SerialException
             raise LinkError(f"cannot open {url}: {exc}") from None
         self._parser = self._new_parser()
+        self._own = self.sender()  # the codec of the link's own ids (every setpoint's)
         self._generation = self.transport.generation
         self.fixed_fd = self.transport.fixed_fd  # the waiter registers it once
 
@@ -452,7 +454,7 @@ class Link:
             self.send(batch.outgoing(i), peer)
             return
         packed = batch.wire[0] if batch.wire else _packed(batch)
-        mav = self.sender()
+        mav = self._own
         buf = SETPOINT_ENCODER.frame(packed.payloads[i], mav.seq, *self.source)
         mav.seq = (mav.seq + 1) & 0xFF
         if self.transport.write(buf, peer) > 0:
