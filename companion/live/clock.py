@@ -124,22 +124,18 @@ class MissionClock:
         """numpy's views of the stamps (remade when they grow: an array.array cannot resize while viewed)."""
         self._t_view, self._wall_view = np.frombuffer(self._t_s), np.frombuffer(self._wall_s)
 
-    def _sources(self, wall: float) -> dict[int, _Track]:
-        """The vehicles heard within SOURCE_AGE_S (all when none is), by key. Recomputed only
-        when the oldest of them may have aged out; an accepted sample joins at once
-        (``_join``), so the cost per sample does not grow with the fleet."""
-        if wall <= self._sources_until:
-            return self._sources_cache
+    def _refresh_sources(self, wall: float) -> None:
+        """The vehicles heard within SOURCE_AGE_S (all when none is), by key, in _sources_cache:
+        its users call this once ``wall`` is past _sources_until, when the oldest of them may
+        have aged out; an accepted sample joins at once (``_join``), so the cost per sample
+        does not grow with the fleet."""
         fresh = {k: tr for k, tr in self._tracks.items() if self.rate * (wall - tr.wall_s) <= SOURCE_AGE_S}
         self._sources_cache = fresh or dict(self._tracks)
         self._is_source[:] = False
         self._is_source[[tr.slot for tr in self._sources_cache.values()]] = True
         # fresh ones age out, in order; stale ones come back only with a sample (_join)
-        self._sources_until = (
-            min(tr.wall_s for tr in fresh.values()) + SOURCE_AGE_S / self.rate if fresh else math.inf
-        )
+        self._sources_until = min(tr.wall_s for tr in fresh.values()) + SOURCE_AGE_S / self.rate if fresh else math.inf
         self._now_wall = -math.inf
-        return self._sources_cache
 
     def _join(self, key: int, tr: _Track, wall: float, now_wall: float) -> None:
         """A sample of ``key`` received at ``wall`` was accepted: it is a source, and now() sees it.
@@ -154,8 +150,9 @@ class MissionClock:
 
     def now(self) -> float:
         wall = self.wall()
-        sources = self._sources(wall)
-        if not sources:
+        if wall > self._sources_until:
+            self._refresh_sources(wall)
+        if not self._sources_cache:
             t = wall - self._wall0
         elif wall - self._now_wall <= NOW_REFRESH_S and wall >= self._now_wall:
             t = self._now_t + min(self.rate * (wall - self._now_wall), MAX_EXTRAPOLATION_S)
@@ -183,8 +180,11 @@ class MissionClock:
         if tr is not None:
             wall = max(wall, tr.chain[-1][0] if tr.chain else tr.wall_s)
         ref = self._reference
-        if ref is not None and ref not in self._sources(now_wall):
-            ref = self._reference = None  # silent: the next vehicle heard takes over
+        if ref is not None:
+            if now_wall > self._sources_until:
+                self._refresh_sources(now_wall)
+            if ref not in self._sources_cache:
+                ref = self._reference = None  # silent: the next vehicle heard takes over
         # the time of reception: the reference's now; another vehicle's, the reference's time at ``wall``
         # (its latest sample run on, or back, at its rate), else mission time then (now, less the wall
         # time since at the rate). Written out here: this runs for every sample
