@@ -64,12 +64,12 @@ class FrameDecoder:
     def __init__(self, layouts: Iterable[Layout]) -> None:
         layouts = tuple(layouts)
         self._decoder = mavframe.FrameDecoder(layouts, signed=False)
-        self._classes = {lay.msg_id: frame_class(lay.name, lay.fieldnames) for lay in layouts}
+        self._classes = {lay.name: frame_class(lay.name, lay.fieldnames) for lay in layouts}
         self.names = self._decoder.names
 
     def decode(self, data: bytes) -> Frame | None:
-        got = self._decoder.decode_values(data)
+        got = self._decoder.unpack(data)
         if got is None:
             return None
-        msg_id, sysid, compid, values = got
-        return tuple.__new__(self._classes[msg_id], (*values, sysid, compid, data))
+        name, sysid, compid, _, values = got
+        return tuple.__new__(self._classes[name], (*values, sysid, compid, data))

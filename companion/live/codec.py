@@ -150,12 +150,20 @@ class Tlog:
         return self._written + len(self._records)
 
     def write(self, packet: bytes, t_unix_s: float | None = None) -> None:
-        if self._fh is None:
-            return
-        t = time.time() if t_unix_s is None else t_unix_s
+        if self._fh is not None:
+            self._records.append(self._stamp_at(time.time() if t_unix_s is None else t_unix_s) + packet)
+
+    def write_all(self, packets: list[bytes], t_unix_s: float) -> None:
+        """``write`` each of ``packets`` (in order) with one stamp: what one read received."""
+        if self._fh is not None:
+            stamp = self._stamp_at(t_unix_s)
+            for packet in packets:  # mostly one (a datagram per read)
+                self._records.append(stamp + packet)
+
+    def _stamp_at(self, t: float) -> bytes:
         if t != self._stamp_of:
             self._stamp_of, self._stamp = t, (int(t * 1e6) & ~3).to_bytes(8, "big")
-        self._records.append(self._stamp + packet)
+        return self._stamp
 
     def _write_records(self) -> None:
         if self._records and self._fh is not None:
@@ -181,34 +189,62 @@ class Tlog:
                 self._fh = None
 
 
-@dataclass(slots=True)
 class Incoming:
     """A received message: type name, source ids, fields by wire name, the link it came
     on, the peer address (UDP, a TCP server's client), the packet as received (``raw``,
     for forwarding), whether its signature was checked good (``signed``) and when its
     datagram was received (``rx_wall_s``, on the link's wall clock, the mission clock's;
     None from a stream or a fake link: the time it is handled stands for it). Fields read
-    as attributes too (``msg.lat``; ``msg.fields["lat"]`` is quicker). Read-only by
-    convention: slots without the frozen check, which costs more than the rest of a
-    position's decoding (one is made per message)."""
+    as attributes too (``msg.lat``; ``msg.fields["lat"]`` is quicker), or several at once
+    (``take``). Of a message the fast path decoded, the frame's values are kept as they
+    are (``names`` and ``values`` in wire order) and the ``fields`` dict is made at first
+    use: the position, the message of every tick, is taken without one. Read-only by
+    convention (one is made per message: no frozen check)."""
 
-    type: str
-    sysid: int
-    compid: int
-    fields: dict[str, Any]
-    link: str = ""
-    peer: Any = None
-    raw: bytes = b""
-    signed: bool = False
-    rx_wall_s: float | None = None
+    __slots__ = ("type", "sysid", "compid", "link", "peer", "raw", "signed", "rx_wall_s", "_fields", "names", "values")
+
+    def __init__(
+        self,
+        type: str,
+        sysid: int,
+        compid: int,
+        fields: dict[str, Any] | None,
+        link: str = "",
+        peer: Any = None,
+        raw: bytes = b"",
+        signed: bool = False,
+        rx_wall_s: float | None = None,
+        names: tuple[str, ...] = (),
+        values: tuple = (),
+    ) -> None:
+        self.type, self.sysid, self.compid, self._fields = type, sysid, compid, fields
+        self.link, self.peer, self.raw, self.signed, self.rx_wall_s = link, peer, raw, signed, rx_wall_s
+        self.names, self.values = names, values  # fields None: the frame's, which make them
+
+    @property
+    def fields(self) -> dict[str, Any]:
+        if self._fields is None:
+            self._fields = dict(zip(self.names, self.values))
+        return self._fields
+
+    def take(self, names: tuple[str, ...]) -> tuple:
+        """The values of ``names``, in that order (KeyError for one it lacks): straight from
+        the frame when they are the first fields of its wire order, else by name."""
+        if self._fields is None and self.names[: len(names)] == names:
+            return self.values[: len(names)]
+        fields = self.fields
+        return tuple([fields[name] for name in names])
 
     def __getattr__(self, name: str) -> Any:
-        if name == "fields":  # not set yet (copy, pickle): no look-up through itself
+        if name.startswith("_"):  # a slot not set yet (copy, pickle): no look-up through itself
             raise AttributeError(name)
         try:
             return self.fields[name]
         except KeyError:
             raise AttributeError(name) from None
+
+    def __repr__(self) -> str:
+        return f"Incoming({self.type}, sysid={self.sysid}, compid={self.compid}, {self.fields}, link={self.link!r})"
 
 
 def decode(
@@ -283,6 +319,7 @@ class Link:
         except Exception as exc:  # pyserial raises its own SerialException
             raise LinkError(f"cannot open {url}: {exc}") from None
         self._parser = self._new_parser()
+        self._own = self.sender()  # the codec of the link's own ids (every setpoint's)
         self._generation = self.transport.generation
         self.fixed_fd = self.transport.fixed_fd  # the waiter registers it once
 
@@ -338,9 +375,9 @@ class Link:
             return "unsigned"
         return self._check.verdict(raw, signing.timestamp_10us(self._wall_unix()))
 
-    def _taken(self, raw: bytes, name: str, sysid: int, compid: int, t_unix_s: float) -> str | None:
-        """The signing verdict of a decoded frame, counted and logged to the tlog; None when
-        it is dropped (wrongly signed, replayed, or unsigned where signing is required)."""
+    def _taken(self, raw: bytes, name: str, sysid: int, compid: int) -> str | None:
+        """The signing verdict of a decoded frame; None when it is dropped (wrongly signed,
+        replayed, or unsigned where signing is required: counted and logged)."""
         verdict = self._verdict(raw)
         if verdict in ("bad_signature", "replayed") or (
             verdict == "unsigned" and self.signing is not None and self.signing.require
@@ -350,25 +387,28 @@ class Link:
                 f"{kind}_dropped", f"{kind.replace('_', ' ')} {name} from sysid {sysid} compid {compid} dropped"
             )
             return None
-        self.counters["received"] += 1
-        if self.tlog is not None:
-            self.tlog.write(raw, t_unix_s)
         return verdict
 
     def receive(self, limit: int = 512) -> list[Incoming]:
         """Everything that has arrived (up to ``limit`` reads), checked, decoded and logged.
-        A datagram that is one frame of a plain message is decoded by the fast path."""
+        A datagram that is one frame of a plain message is decoded by the fast path. What
+        is taken is counted and logged to the tlog once per read (one stamp for all of it),
+        and a link that does not sign skips the signing verdict ("unsigned", always taken)."""
         msgs: list[Incoming] = []
+        taken: list[bytes] = []  # the packets taken, in order, for the tlog
         datagrams = self.transport.datagrams
+        checked = self._check is not None
         chunks = self._chunks(limit)
         now = time.time() if chunks else 0.0  # one tlog stamp per read
         for data, peer, rx in chunks:
-            fast = FAST_DECODER.decode(data) if datagrams else None
+            fast = FAST_DECODER.unpack(data) if datagrams else None
             if fast is not None:
-                name, sysid, compid, fields = fast
-                verdict = self._taken(data, name, sysid, compid, now)
+                name, sysid, compid, names, values = fast
+                verdict = self._taken(data, name, sysid, compid) if checked else "unsigned"
                 if verdict is not None:
-                    msgs.append(Incoming(name, sysid, compid, fields, self.url, peer, data, verdict == "signed", rx))
+                    taken.append(data)
+                    signed = verdict == "signed"
+                    msgs.append(Incoming(name, sysid, compid, None, self.url, peer, data, signed, rx, names, values))
                 continue
             try:
                 parsed = self._parser.parse_buffer(data) or []
@@ -384,9 +424,14 @@ class Link:
                     self._error("bad", f"undecodable {m.get_type()} from {peer or self.url}")
                     continue
                 raw = bytes(m.get_msgbuf())
-                verdict = self._taken(raw, m.get_type(), m.get_srcSystem(), m.get_srcComponent(), now)
+                verdict = self._taken(raw, m.get_type(), m.get_srcSystem(), m.get_srcComponent())
                 if verdict is not None:
+                    taken.append(raw)
                     msgs.append(decode(m, self.url, peer, raw, verdict == "signed", rx))
+        if taken:
+            self.counters["received"] += len(taken)
+            if self.tlog is not None:
+                self.tlog.write_all(taken, now)
         return msgs
 
     def send(self, out: Outgoing, peer: Any = None, source: tuple[int, int] | None = None) -> None:
@@ -409,7 +454,7 @@ class Link:
             self.send(batch.outgoing(i), peer)
             return
         packed = batch.wire[0] if batch.wire else _packed(batch)
-        mav = self.sender()
+        mav = self._own
         buf = SETPOINT_ENCODER.frame(packed.payloads[i], mav.seq, *self.source)
         mav.seq = (mav.seq + 1) & 0xFF
         if self.transport.write(buf, peer) > 0:

@@ -40,6 +40,8 @@ from formation.vehicle_model import VehicleLimits
 AUTOPILOT_COMPID = 1  # MAV_COMP_ID_AUTOPILOT1
 REJECT_LOG_S = 10.0  # mission seconds between two lines of rejection counts of one vehicle...
 REJECT_LOG_N = 200  # ...or this many rejections (mission time waits while no sample is believed)
+# the GLOBAL_POSITION_INT fields read, in its wire order (its first eight: the fast path gives them as they are)
+POSITION_FIELDS = ("time_boot_ms", "lat", "lon", "alt", "relative_alt", "vx", "vy", "vz")
 
 
 @dataclass(frozen=True)
@@ -197,19 +199,16 @@ class VehicleState:
         self.heartbeats += 1
 
     def handle_message_global_position_int(self, msg) -> None:
-        f = msg.fields  # the hot message: plain dict look-ups and floats, no arrays
-        lla = (f["lat"] * 1e-7, f["lon"] * 1e-7, f["alt"] * 1e-3)
-        vel = (f["vy"] * 0.01, f["vx"] * 0.01, -(f["vz"] * 0.01))  # NED cm/s -> ENU m/s
+        # the hot message: its values as the frame has them (Incoming.take, no dict), plain floats, no arrays
+        boot_ms, lat, lon, alt, relative_alt, vx, vy, vz = msg.take(POSITION_FIELDS)
+        lla = (lat * 1e-7, lon * 1e-7, alt * 1e-3)
+        vel = (vy * 0.01, vx * 0.01, -(vz * 0.01))  # NED cm/s -> ENU m/s
         bad = plausibility.check_fix(*lla) or plausibility.check_velocity(vel, self.bounds)
         if bad is not None:
             return self._reject(bad)
-        stamp = (
-            self._on_position(self.key, f["time_boot_ms"] * 1e-3, msg.rx_wall_s)
-            if self._on_position
-            else Stamp(self.t_any_s)
-        )
+        stamp = self._on_position(self.key, boot_ms * 1e-3, msg.rx_wall_s) if self._on_position else Stamp(self.t_any_s)
         if stamp.t_s is None:
-            return self._reject(plausibility.Rejection(stamp.reject, f"time_boot_ms {f['time_boot_ms']}"))
+            return self._reject(plausibility.Rejection(stamp.reject, f"time_boot_ms {boot_ms}"))
         if self.lla is not None and self.vel_enu_m_s is not None and self.t_sample_s is not None:
             bad = plausibility.check_jump(
                 displacement_enu_m(self.lla, lla), self.vel_enu_m_s, vel, stamp.t_s - self.t_sample_s, self.bounds
@@ -217,14 +216,12 @@ class VehicleState:
             if bad is not None:
                 return self._reject(bad)
         if stamp.resync:
-            self._log(
-                f"{self.name}: vehicle clock restarted (reboot or clock step): time_boot_ms now {f['time_boot_ms']}"
-            )
+            self._log(f"{self.name}: vehicle clock restarted (reboot or clock step): time_boot_ms now {boot_ms}")
         self.lla, self.vel_enu_m_s = lla, vel
         self._pos_enu_m = None  # converted on first use (vectorised at the control tick)
-        self._relative_alt_m = f["relative_alt"] * 1e-3
+        self._relative_alt_m = relative_alt * 1e-3
         if self.home_alt_amsl_m is None:
-            self.home_alt_amsl_m = (f["alt"] - f["relative_alt"]) * 1e-3
+            self.home_alt_amsl_m = (alt - relative_alt) * 1e-3
         self.positions += 1
         self.t_sample_s = stamp.t_s
 
@@ -300,11 +297,17 @@ def velocities_enu(vehicles: list[VehicleState]) -> np.ndarray:
 
 
 def positions_enu(vehicles: list[VehicleState], origin: Origin) -> np.ndarray:
-    """(N, 3) mission-frame positions of all vehicles in one geodesy call (NaN where none yet)."""
+    """(N, 3) mission-frame positions of all vehicles in one geodesy call (NaN where none yet).
+    The rows converted now go to the result as one block (at a control tick: nearly all of
+    them), and each vehicle keeps its own for ``pos_enu_m``."""
+    out = np.full((len(vehicles), 3), np.nan)
+    known = [i for i, v in enumerate(vehicles) if v._pos_enu_m is not None]
     todo = [i for i, v in enumerate(vehicles) if v.lla is not None and v._pos_enu_m is None]
+    if known:
+        out[known] = [vehicles[i]._pos_enu_m for i in known]
     if todo:
         enu = geodetic_to_enu(np.array([vehicles[i].lla for i in todo]), origin)
-        for k, i in enumerate(todo):
-            vehicles[i]._pos_enu_m = enu[k]
-    none = np.full(3, np.nan)
-    return np.array([none if v._pos_enu_m is None else v._pos_enu_m for v in vehicles]).reshape(-1, 3)
+        out[todo] = enu
+        for i, row in zip(todo, enu):
+            vehicles[i]._pos_enu_m = row
+    return out
