@@ -9,6 +9,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.live import messages
+from companion.live.clock import FakeWall
 from companion.live.codec import Link, Tlog, parse_connection
 from companion.live.errors import ConnectionStringError, LinkError
 
@@ -101,6 +102,38 @@ def test_udp_link_roundtrip_and_tlog_readable_by_mavutil(tmp_path):
     while (m := log.recv_match()) is not None:
         types.append(m.get_type())
     assert types == ["HEARTBEAT", "HEARTBEAT", "GLOBAL_POSITION_INT"]
+
+
+def test_a_backlog_read_at_once_keeps_its_receive_times_in_the_tlog(tmp_path):
+    """Datagrams received 0.5 s apart and read in one go (a companion that fell behind) are
+    stamped at their receive times, not all at the read's."""
+    path = tmp_path / "t.tlog"
+    tlog, wall = Tlog(path), FakeWall(5000.0)
+    peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    peer.bind(("127.0.0.1", 0))
+    link = Link(f"udpout:127.0.0.1:{peer.getsockname()[1]}", tlog, wall=wall)
+    vehicle = mavlink.MAVLink(None, srcSystem=7, srcComponent=1)
+    packets = [
+        mavlink.MAVLink_global_position_int_message(1000 * k, 1, 2, 3, 4, 5, 6, 7, 8).pack(vehicle) for k in range(5)
+    ]
+    backlog = [(p, ("127.0.0.1", 1), wall.t - 2.0 + 0.5 * k) for k, p in enumerate(packets)]  # the last: now
+    link.transport.read = lambda limit: backlog  # type: ignore[method-assign]
+    try:
+        before = time.time()
+        assert len(link.receive()) == 5
+        after = time.time()
+    finally:
+        link.close()
+        tlog.close()
+        peer.close()
+    log = mavutil.mavlink_connection(str(path))
+    stamps = []
+    while (m := log.recv_match()) is not None:
+        stamps.append(m._timestamp)
+    # the tlog's stamps are whole microseconds rounded down to 4: 10 us covers them; the last
+    # was received at the read (the fake wall's now), so it lies between the times around it
+    assert [b - a for a, b in zip(stamps, stamps[1:])] == pytest.approx([0.5] * 4, abs=1e-5)
+    assert before - 1e-5 <= stamps[-1] <= after
 
 
 def _vehicle_packet(sysid=3):

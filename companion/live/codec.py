@@ -153,12 +153,11 @@ class Tlog:
         if self._fh is not None:
             self._records.append(self._stamp_at(time.time() if t_unix_s is None else t_unix_s) + packet)
 
-    def write_all(self, packets: list[bytes], t_unix_s: float) -> None:
-        """``write`` each of ``packets`` (in order) with one stamp: what one read received."""
+    def write_all(self, packets: list[bytes], t_unix_s: list[float]) -> None:
+        """``write`` each of ``packets`` (in order) at its time: what one read received."""
         if self._fh is not None:
-            stamp = self._stamp_at(t_unix_s)
-            for packet in packets:  # mostly one (a datagram per read)
-                self._records.append(stamp + packet)
+            for packet, t in zip(packets, t_unix_s):  # mostly one (a datagram per read)
+                self._records.append(self._stamp_at(t) + packet)
 
     def _stamp_at(self, t: float) -> bytes:
         if t != self._stamp_of:
@@ -309,7 +308,7 @@ class Link:
         self.source = (source_system, source_component)
         self.signing = sign
         self._check = signing.SignatureCheck(sign.key) if sign is not None else None
-        self._log, self._wall_unix = log, wall_unix
+        self._log, self._wall_unix, self._wall = log, wall_unix, wall
         self._senders: dict[tuple[int, int], Any] = {}
         _resolve(self.spec, url)
         try:
@@ -392,21 +391,27 @@ class Link:
     def receive(self, limit: int = 512) -> list[Incoming]:
         """Everything that has arrived (up to ``limit`` reads), checked, decoded and logged.
         A datagram that is one frame of a plain message is decoded by the fast path. What
-        is taken is counted and logged to the tlog once per read (one stamp for all of it),
-        and a link that does not sign skips the signing verdict ("unsigned", always taken)."""
+        is taken is counted and logged to the tlog once per read, each packet stamped with
+        its datagram's receive time where the transport has one (a backlog read at once keeps
+        its real times), else the read's; a link that does not sign skips the signing
+        verdict ("unsigned", always taken)."""
         msgs: list[Incoming] = []
         taken: list[bytes] = []  # the packets taken, in order, for the tlog
+        stamps: list[float] = []  # ...and when they were received (unix time)
         datagrams = self.transport.datagrams
         checked = self._check is not None
         chunks = self._chunks(limit)
-        now = time.time() if chunks else 0.0  # one tlog stamp per read
+        now = time.time() if chunks else 0.0
+        to_unix = now - self._wall() if chunks else 0.0  # a receive time (the wall clock's) in unix time
         for data, peer, rx in chunks:
+            at = now if rx is None else min(rx + to_unix, now)
             fast = FAST_DECODER.unpack(data) if datagrams else None
             if fast is not None:
                 name, sysid, compid, names, values = fast
                 verdict = self._taken(data, name, sysid, compid) if checked else "unsigned"
                 if verdict is not None:
                     taken.append(data)
+                    stamps.append(at)
                     signed = verdict == "signed"
                     msgs.append(Incoming(name, sysid, compid, None, self.url, peer, data, signed, rx, names, values))
                 continue
@@ -427,11 +432,12 @@ class Link:
                 verdict = self._taken(raw, m.get_type(), m.get_srcSystem(), m.get_srcComponent())
                 if verdict is not None:
                     taken.append(raw)
+                    stamps.append(at)
                     msgs.append(decode(m, self.url, peer, raw, verdict == "signed", rx))
         if taken:
             self.counters["received"] += len(taken)
             if self.tlog is not None:
-                self.tlog.write_all(taken, now)
+                self.tlog.write_all(taken, stamps)
         return msgs
 
     def send(self, out: Outgoing, peer: Any = None, source: tuple[int, int] | None = None) -> None:
