@@ -235,7 +235,7 @@ def latest_sample_time_s(path: str | Path) -> float:
     what a watcher of a run (the tests, benchmarks/reliability.py) waits on. A row still
     being written is not counted."""
     try:
-        lines = Path(path).read_text(encoding="utf-8").splitlines()[1:]
+        lines = Path(path).read_text(encoding="utf-8", errors="replace").splitlines()[1:]  # may end mid-character
     except FileNotFoundError:
         return 0.0
     whole = [ln for ln in lines if ln.count(",") == len(CSV_COLUMNS) - 1]

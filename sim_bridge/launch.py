@@ -3,9 +3,11 @@ launcher of the simulator (the companion's bundled simulator, the tests, the ben
 
 The child prints a ``vehicle sysid=S name=N port=P`` line per vehicle, then ``ready``, and
 nothing more on stdout (cli.main). ``wait_ready`` reads those lines with a selector and a
-deadline, so a child that hangs never blocks the caller. Its stderr goes to a file, so a
-chatty child never blocks on a full pipe. ``stop`` sends SIGINT: the simulator writes its
-report and exits. A child that does not exit in time is killed, and its report is read.
+deadline, so a child that hangs never blocks the caller. Its stderr goes to a file opened
+for appending (a chatty child never blocks on a full pipe, and reading the file never
+moves where the child writes). ``stop`` sends SIGINT: the simulator writes its report and
+exits. A child that does not exit in time is killed; its report is read and its stderr
+file closed (``stderr_text`` still gives what it wrote).
 
     with SimProcess(["--vehicles", "2", "--base-port", "0"]) as sim:
         sim.ports  # {sysid: port}
@@ -25,7 +27,7 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import IO, Any
+from typing import IO
 
 _LINE = re.compile(r"^vehicle sysid=(?P<sysid>\d+) name=(?P<name>\S+) port=(?P<port>\d+)$")
 
@@ -67,7 +69,11 @@ class SimProcess:
                 report_path, self._temporary_report = Path(path), True
             self.report_path = Path(report_path)
             self.argv += ["--report", str(self.report_path)]
-        self._stderr: IO[Any] = open(stderr_path, "w+") if stderr_path is not None else tempfile.TemporaryFile("w+")
+        self._stderr_path = stderr_path
+        if stderr_path is not None:
+            Path(stderr_path).write_bytes(b"")  # a fresh log, appended to from here
+        self._stderr: IO[bytes] = open(stderr_path, "ab+") if stderr_path is not None else tempfile.TemporaryFile("ab+")
+        self._stderr_kept = ""  # a temporary stderr's text once the file is closed
         try:
             self.proc = subprocess.Popen(
                 self.argv,
@@ -97,7 +103,8 @@ class SimProcess:
         try:
             self._read_endpoints(timeout_s)
         except BaseException:
-            self.stop()
+            self._halt(timeout_s=10.0)
+            self._close_stderr()
             raise
 
     def _read_endpoints(self, timeout_s: float) -> None:
@@ -114,7 +121,10 @@ class SimProcess:
                     continue
                 chunk = os.read(self.proc.stdout.fileno(), 4096)
                 if not chunk:
-                    code = self.proc.wait(timeout=5)
+                    try:
+                        code = self.proc.wait(timeout=5)
+                    except subprocess.TimeoutExpired:
+                        raise SimStartError("the simulator closed its stdout before 'ready' but did not exit") from None
                     tail = self.stderr_text().strip().splitlines()[-1:] or [f"command: {' '.join(self.argv)}"]
                     raise SimStartError(f"the simulator exited with code {code} before 'ready': {tail[0]}")
                 buf += chunk
@@ -129,20 +139,28 @@ class SimProcess:
                         self.names[sysid], self.ports[sysid] = match["name"], int(match["port"])
 
     def stderr_text(self) -> str:
-        """What the child wrote to stderr so far."""
-        if self._stderr.closed:
-            return ""
-        self._stderr.flush()
-        self._stderr.seek(0)
-        return self._stderr.read()
+        """What the child wrote to stderr so far (all of it, once it was stopped)."""
+        if not self._stderr.closed:
+            self._stderr.flush()
+            self._stderr.seek(0)
+            return self._stderr.read().decode("utf-8", "replace")
+        if self._stderr_path is not None:
+            return Path(self._stderr_path).read_text(encoding="utf-8", errors="replace")
+        return self._stderr_kept
+
+    def _close_stderr(self) -> None:
+        if not self._stderr.closed:
+            if self._stderr_path is None:
+                self._stderr_kept = self.stderr_text()
+            self._stderr.close()
 
     def interrupt(self) -> None:
         """SIGINT the simulator (it writes its report and exits)."""
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGINT)
 
-    def stop(self, timeout_s: float = 10.0) -> dict | None:
-        """SIGINT, wait (kill after ``timeout_s``), and return the report (None without one)."""
+    def _halt(self, timeout_s: float) -> None:
+        """SIGINT, wait, kill after ``timeout_s``."""
         self.interrupt()
         try:
             self.proc.wait(timeout_s)
@@ -151,6 +169,12 @@ class SimProcess:
             self.proc.wait()
         if self.proc.stdout is not None:
             self.proc.stdout.close()
+
+    def stop(self, timeout_s: float = 10.0) -> dict | None:
+        """SIGINT, wait (kill after ``timeout_s``), close the stderr file and return the
+        report (None without one)."""
+        self._halt(timeout_s)
+        self._close_stderr()
         path = self.report_path
         if self.report is None and path is not None and path.exists() and path.stat().st_size:
             try:
@@ -162,9 +186,9 @@ class SimProcess:
         return self.report
 
     def close(self) -> None:
-        """Stop the child (if it runs) and close its stderr file."""
-        self.stop()
-        self._stderr.close()
+        """Stop the child if it runs (its report read, its stderr file closed), whatever a
+        subclass's ``stop`` checks besides."""
+        SimProcess.stop(self)
 
     def __enter__(self) -> SimProcess:
         return self

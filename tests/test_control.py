@@ -340,3 +340,13 @@ def test_a_follower_turned_round_a_wall_keeps_its_consensus_speed():
     # the route's first leg is tangent to the grown obstacle, so nothing but the turn acts on the speed
     assert np.linalg.norm(cmd.vel_m_s[1, :2]) == pytest.approx(steady, rel=0.02)
     assert np.linalg.norm(state.ref_vel_m_s[1]) == pytest.approx(steady, rel=0.02)
+
+
+@pytest.mark.parametrize("cols", [2, 3, 7])
+def test_row_norm_gives_the_bits_of_numpys_norm(cols):
+    from formation.vehicle_model import row_norm
+
+    rng = np.random.default_rng(cols)
+    vec = rng.normal(size=(50, cols)) * 10.0 ** rng.integers(-8, 8, size=(50, 1))
+    for v in (vec, np.asfortranarray(vec), vec[::-2, ::-1]):  # C, Fortran and strided, reversed
+        assert np.array_equal(row_norm(v), np.linalg.norm(v, axis=-1))

@@ -21,3 +21,18 @@ def test_endpoints_are_read_by_sysid_and_the_report_at_stop(tmp_path):
         got = sim.stop()
     assert got is not None and sim.proc.returncode == 0  # SIGINT: a clean exit that writes the report
     assert sorted(got["per_vehicle"]) == sorted(sim.names.values()) and report.exists()
+
+
+def test_a_loopback_tests_sim_that_fails_to_start_raises_the_one_line_reason(tmp_path):
+    """tests/live_procs.Sim checks its report at stop(); a start that fails is not a stop."""
+    from live_procs import Sim
+
+    with pytest.raises(SimStartError, match="before 'ready'"):
+        Sim(tmp_path / "no-such-mission.yaml", tmp_path / "r.json")
+
+
+def test_stop_closes_the_stderr_file_and_keeps_its_text():
+    sim = SimProcess(["--vehicles", "1", "--base-port", "0"], report=False)
+    sim.stop()
+    assert sim._stderr.closed and sim.proc.stdout.closed
+    assert isinstance(sim.stderr_text(), str)  # still readable after the file is closed

@@ -72,7 +72,7 @@ FLIGHT_TIMEOUT_S = 120.0
 
 @contextlib.contextmanager
 def running_sim(*args: str, timeout_s: float = STARTUP_TIMEOUT_S) -> Iterator[SimProcess]:
-    """Start ``sim-bridge ARGS`` on 127.0.0.1 (sim_bridge.launch; ``ports``: by sysid), stop it at exit."""
+    """Start ``python -m sim_bridge ARGS`` on 127.0.0.1 (sim_bridge.launch; ``ports``: by sysid), stop it at exit."""
     try:
         sim = SimProcess(list(args), report=False, new_session=True, ready_timeout_s=timeout_s)
     except SimStartError as exc:

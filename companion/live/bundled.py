@@ -95,9 +95,7 @@ class BundledSim:
 
     def stop(self, timeout_s: float = 10.0) -> dict[str, Any]:
         """SIGINT the simulator, wait for it, and return its report (empty if none)."""
-        report = self.sim.stop(timeout_s)
-        self.sim.close()
-        return report or {}
+        return self.sim.stop(timeout_s) or {}
 
 
 class BundledFleet:
