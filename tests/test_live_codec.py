@@ -97,11 +97,16 @@ def test_udp_link_roundtrip_and_tlog_readable_by_mavutil(tmp_path):
         link.close()
         tlog.close()
         peer.close()
+    assert [m.get_type() for m in _tlog_messages(path)] == ["HEARTBEAT", "HEARTBEAT", "GLOBAL_POSITION_INT"]
+
+
+def _tlog_messages(path):
+    """The messages of a tlog as mavutil reads it back (each with its ``_timestamp``)."""
     log = mavutil.mavlink_connection(str(path))
-    types = []
+    out = []
     while (m := log.recv_match()) is not None:
-        types.append(m.get_type())
-    assert types == ["HEARTBEAT", "HEARTBEAT", "GLOBAL_POSITION_INT"]
+        out.append(m)
+    return out
 
 
 def test_a_backlog_read_at_once_keeps_its_receive_times_in_the_tlog(tmp_path):
@@ -126,10 +131,7 @@ def test_a_backlog_read_at_once_keeps_its_receive_times_in_the_tlog(tmp_path):
         link.close()
         tlog.close()
         peer.close()
-    log = mavutil.mavlink_connection(str(path))
-    stamps = []
-    while (m := log.recv_match()) is not None:
-        stamps.append(m._timestamp)
+    stamps = [m._timestamp for m in _tlog_messages(path)]
     # the tlog's stamps are whole microseconds rounded down to 4: 10 us covers them; the last
     # was received at the read (the fake wall's now), so it lies between the times around it
     assert [b - a for a, b in zip(stamps, stamps[1:])] == pytest.approx([0.5] * 4, abs=1e-5)
