@@ -7,7 +7,9 @@ so every run lasts ``--mission-s`` of mission time and ends by ``duration_s``), 
     companion --mission M --no-status --no-figures
 
 (the companion starts one sim-bridge per network of at most 254 vehicles, in other
-processes) and reads what the run reports in summary.json (``timing``: ticks, missed
+processes; ``--sim-ports`` auto: a port per vehicle up to 254 vehicles, above that each
+network's vehicles behind one port with packed datagrams, as a radio or router; ``vehicle``
+or ``network`` for every case) and reads what the run reports in summary.json (``timing``: ticks, missed
 ticks, tick latency, control step, CPU and peak memory of the companion during the
 formation phase; the simulators' own CPU from their reports). In the same run, a third
 of the way through the formation phase and so under the same load, it measures the raw
@@ -23,6 +25,7 @@ pack_us_after (ratio_hot): the lower bound of what pymavlink costs.
     python benchmarks/bench_live.py --cases 250@20,1000@10 --mission-s 30
     python benchmarks/bench_live.py --swarm missions/swarm-100.yaml   # the shipped swarm, too
     python benchmarks/bench_live.py --cases 500@20,1000@10 --law-stub    # the MAVLink shell alone
+    python benchmarks/bench_live.py --cases 500@20 --sim-ports vehicle   # a UDP port per vehicle
 
 Definitions (docs/benchmarks.md repeats them): missed ticks = ticks the control loop
 skipped because it fell more than a period behind, over the ticks due; tick latency =
@@ -191,7 +194,14 @@ def _in_run_costs(
 
 
 def run_case(
-    mission: Path, out: Path, rate_hz: float, speedup: float, sample: int, timeout_s: float, law_stub: bool = False
+    mission: Path,
+    out: Path,
+    rate_hz: float,
+    speedup: float,
+    sample: int,
+    timeout_s: float,
+    law_stub: bool = False,
+    sim_ports: str = "auto",
 ) -> dict:
     """Fly ``mission`` with the companion against its bundled simulators; the figures of the run
     (``law_stub``: the control law replaced by stub_law.py's cruise hold)."""
@@ -212,6 +222,8 @@ def run_case(
             "--no-figures",
             "--sim-speedup",
             f"{speedup:g}",
+            "--sim-ports",
+            sim_ports,
         ],
         stdout=subprocess.DEVNULL,
         stderr=err,
@@ -258,6 +270,7 @@ def run_case(
         "companion_cpu_pct": round(100 * cpu / phase_s, 1) if phase_s else None,
         "step_cpu_pct": round(100 * step_cpu / phase_s, 1) if phase_s else None,
         "sim_processes": len(sims),
+        "sim_ports": sim_ports,
         "sim_cpu_pct": round(100 * (report.get("cpu_s") or 0.0) / wall, 1),
         "sim_max_lag_s": report.get("max_lag_s"),
         "sim_collisions": summary.get("sim_collisions"),
@@ -346,6 +359,13 @@ def main() -> None:
     ap.add_argument("--swarm", metavar="PATH", help="also fly this shipped mission (e.g. missions/swarm-100.yaml)")
     ap.add_argument("--swarm-speedup", type=float, default=1.0)
     ap.add_argument("--sample", type=int, default=20000, help="messages of each direction timed with pymavlink")
+    ap.add_argument(
+        "--sim-ports",
+        choices=("auto", "vehicle", "network"),
+        default="auto",
+        help="the companion's --sim-ports: a port per vehicle, or per network (packed datagrams); auto: "
+        "per network from 255 vehicles on (the runs with networks)",
+    )
     ap.add_argument("--json", metavar="PATH", help="write every figure here too")
     ap.add_argument(
         "--law-stub",
@@ -368,7 +388,16 @@ def main() -> None:
                 timeout, speedup = args.mission_s * 4 + 180, 1.0
             else:
                 timeout, speedup = 1200.0, args.swarm_speedup
-            row = run_case(path, Path(tmp) / f"run-{label}-{hz:g}", hz, speedup, args.sample, timeout, args.law_stub)
+            row = run_case(
+                path,
+                Path(tmp) / f"run-{label}-{hz:g}",
+                hz,
+                speedup,
+                args.sample,
+                timeout,
+                args.law_stub,
+                args.sim_ports,
+            )
             row["label"] = (
                 label + ("" if speedup == 1.0 else f" ({speedup:g}x)") + (" (law stub)" if args.law_stub else "")
             )

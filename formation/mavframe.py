@@ -12,9 +12,11 @@ importers) for every message without array or text fields, so the bytes are pyma
 never imports the companion; like formation.signing it needs no pymavlink.
 
 Only the plain case is taken: a datagram that is exactly one MAVLink 2 frame of a known
-layout, unsigned (or signed, where the caller checks signatures itself). Anything else
-(MAVLink 1, several frames in a datagram, a bad CRC or length, other incompatibility
-flags, unknown ids) returns None and goes to pymavlink's parser, which counts what is wrong.
+layout, unsigned (or signed, where the caller checks signatures itself), or (``frames``) a
+run of such frames back to back, as ArduPilot SITL sends its serial port's buffer over UDP
+and a network's simulator packs a tick's messages. Anything else (MAVLink 1, a bad CRC or
+length, other incompatibility flags, unknown ids, a partial frame) returns None and the
+whole datagram goes to pymavlink's parser, which counts what is wrong.
 """
 
 from __future__ import annotations
@@ -54,7 +56,8 @@ class Layout:
 class FrameDecoder:
     """``decode(data)`` -> (name, sysid, compid, fields) of a datagram that is one MAVLink 2
     frame of a known layout (a signed one only if ``signed``), else None; ``unpack(data)``
-    the same with the field names and values as two tuples in wire order (no dict made)."""
+    the same with the field names and values as two tuples in wire order (no dict made);
+    ``frames(data)`` every frame of a datagram of such frames, with its bytes."""
 
     def __init__(self, layouts: Iterable[Layout], signed: bool = True) -> None:
         self._by_id = {
@@ -90,6 +93,26 @@ class FrameDecoder:
         else:  # MAVLink 2 drops trailing zero bytes of the payload
             values = unpacker.unpack(data[HEADER_LEN:end] + bytes(size - plen))
         return name, sysid, compid, names, values
+
+    def frames(self, data: bytes) -> list[tuple[bytes, tuple[str, int, int, tuple[str, ...], tuple]]] | None:
+        """[(frame bytes, unpack(frame))] of a datagram of whole frames back to back, each
+        one ``unpack`` takes; None if any is not (the datagram then goes to pymavlink whole)."""
+        got = self.unpack(data)
+        if got is not None:  # the common case: one frame
+            return [(data, got)]
+        out = []
+        start, n = 0, len(data)
+        while start < n:
+            if n - start < HEADER_LEN + 2 or data[start] != MAGIC_V2:
+                return None
+            end = start + HEADER_LEN + data[start + 1] + 2 + (SIGNATURE_LEN if data[start + 2] & IFLAG_SIGNED else 0)
+            frame = data[start:end]
+            got = self.unpack(frame)
+            if got is None:
+                return None
+            out.append((frame, got))
+            start = end
+        return out or None
 
 
 class FrameEncoder:

@@ -17,6 +17,9 @@ from sim_bridge.server import SimConfig, Simulator
 from sim_bridge.spawn import grid_spawn, mission_spawn, spread_homes
 from sim_bridge.wind import GUST_LENGTH_M
 
+MIN_PACK_BYTES = 280  # the longest MAVLink 2 frame: header 10, payload 255, CRC 2, signature 13
+MAX_PACK_BYTES = 65507  # the largest UDP payload over IPv4
+
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
@@ -40,6 +43,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="vehicle k listens on 127.0.0.1:P+k (0: ports chosen by the OS; default 14560)",
     )
     ap.add_argument("--shared-port", type=int, metavar="P", help="all vehicles behind one UDP port (0: OS chooses)")
+    ap.add_argument(
+        "--pack-bytes",
+        type=int,
+        default=0,
+        metavar="B",
+        help="send what goes to one peer in a wake-up or tick as datagrams of whole frames of up to B "
+        "bytes (as ArduPilot SITL and radios do; with --shared-port, a network's telemetry in a few "
+        "datagrams); 0: one message per datagram (default)",
+    )
     ap.add_argument("--out-base", type=int, metavar="Q", help="vehicle k also sends to 127.0.0.1:Q+k")
     ap.add_argument("--personality", choices=("ardupilot", "px4"), default="ardupilot")
     ap.add_argument("--speedup", type=float, default=1.0, metavar="K", help="sim time runs K times wall time")
@@ -190,6 +202,11 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         port = getattr(args, name)
         if port is not None and not 0 <= port <= 65535:
             raise ValueError(f"--{name.replace('_', '-')}: not a port number: {port}")
+    if args.pack_bytes and not MIN_PACK_BYTES <= args.pack_bytes <= MAX_PACK_BYTES:
+        raise ValueError(
+            f"--pack-bytes: must be 0 or {MIN_PACK_BYTES}..{MAX_PACK_BYTES} (a MAVLink 2 frame is up to "
+            f"{MIN_PACK_BYTES} bytes, a UDP datagram up to {MAX_PACK_BYTES}), got {args.pack_bytes}"
+        )
     up, down = link_faults(args.loss, args.latency_ms, args.jitter_ms)
     wind = None
     if args.wind_m_s:
@@ -207,6 +224,7 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         personality=args.personality,
         base_port=args.base_port,
         shared_port=args.shared_port,
+        pack_bytes=args.pack_bytes,
         out_base=args.out_base,
         speedup=args.speedup,
         rate_hz=args.rate_hz,

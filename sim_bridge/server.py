@@ -50,6 +50,7 @@ class SimConfig:
     personality: str = "ardupilot"
     base_port: int = 14560
     shared_port: int | None = None
+    pack_bytes: int = 0
     out_base: int | None = None
     speedup: float = 1.0
     rate_hz: float = 50.0
@@ -140,6 +141,7 @@ class Simulator(MessageHandlers):
             self.telemetry.home_lla(v)
         self.ctx = c.CommandContext(self.streams, self.build_one, self.enu_from_geodetic)
         self.link = Link(cfg.up, cfg.down, cfg.seed, wall_s)
+        self.link.pack_bytes = cfg.pack_bytes
         self.signing = self.link.signing = VehicleSigning(spawn.sysids, cfg.signing_key, cfg.require_signing)
         self.signed_now = False  # was the message being handled signed with the vehicle's key?
         self.counters = self.link.counters
@@ -284,11 +286,13 @@ class Simulator(MessageHandlers):
             log.exception("failed: " + what, *args)
 
     def flush_outboxes(self) -> None:
+        """Send the vehicles' queued messages, then what the link packed (--pack-bytes)."""
         for v in self.vehicles:
             if v.outbox:
                 for msg in v.outbox:
                     self.send(v, msg)
                 v.outbox.clear()
+        self.link.flush()
 
     def send(self, v: Vehicle, msg: m.Msg, peer: Peer | None = None) -> None:
         if v.failed:

@@ -5,10 +5,10 @@ Every control tick brings one setpoint per vehicle and every position tick sends
 GLOBAL_POSITION_INT per vehicle; pymavlink's parser and message classes spend most of the
 simulator's codec time on them. sim_bridge.link (the only pymavlink importer) hands over
 pymavlink's layouts; a datagram that is exactly one unsigned MAVLink 2 frame of one of them
-is unpacked by a struct into a :class:`Frame`, and unsigned messages are packed the same
-way (tests/test_sim_wire.py: pymavlink's bytes). Anything else (MAVLink 1, signed frames,
-several frames in one datagram, a bad CRC or length, unknown ids) is left to pymavlink,
-which counts what is wrong.
+(or several such frames back to back) is unpacked by a struct into :class:`Frame`s, and
+unsigned messages are packed the same way (tests/test_sim_wire.py: pymavlink's bytes).
+Anything else (MAVLink 1, signed frames, a bad CRC or length, a partial frame, unknown
+ids) is left to pymavlink, which counts what is wrong.
 """
 
 from __future__ import annotations
@@ -73,3 +73,12 @@ class FrameDecoder:
             return None
         name, sysid, compid, _, values = got
         return tuple.__new__(self._classes[name], (*values, sysid, compid, data))
+
+    def decode_all(self, data: bytes) -> list[Frame] | None:
+        """The Frames of a datagram of such frames back to back (one or several, as a client
+        packs a tick's setpoints to a shared port), else None."""
+        got = self._decoder.frames(data)
+        if got is None:
+            return None
+        classes, new = self._classes, tuple.__new__
+        return [new(classes[name], (*values, sysid, compid, raw)) for raw, (name, sysid, compid, _, values) in got]

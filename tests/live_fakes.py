@@ -32,8 +32,9 @@ class FakeLink:
         self.sent.append(out)
         self.peers.append(peer)
 
-    def send_setpoint(self, batch, i, peer=None) -> None:
-        self.send(batch.outgoing(i), peer)
+    def send_setpoints(self, batch, rows, peers) -> None:
+        for i, peer in zip(rows, peers):
+            self.send(batch.outgoing(i), peer)
 
     def write_raw(self, packet, peer=None) -> bool:
         self.raw.append((packet, peer))

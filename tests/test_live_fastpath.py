@@ -128,7 +128,7 @@ def test_setpoint_frames_are_pymavlinks_bytes():
         acc = [[rng.uniform(-3, 3) for _ in range(3)] if k % 5 else [0.0, -0.0, 1e-30] for k in range(rows)]
         sysids = [1 + k % 254 for k in range(rows)]
         batch = messages.velocity_setpoints(sysids, 1, rng.randrange(2**32), vel, acc if with_acc else None)
-        payloads = packed_setpoints(batch).payloads  # every row at once, as Link.send_setpoint sends them
+        payloads = packed_setpoints(batch).payloads  # every row at once, as Link.send_setpoints sends them
         for k in range(rows):
             out = batch.outgoing(k)
             mav.seq = k % 256
@@ -176,13 +176,14 @@ def test_a_links_setpoints_share_the_sequence_of_its_other_messages():
     try:
         link.send(messages.heartbeat_gcs())
         batch = messages.velocity_setpoints([1, 2, 3], 1, 1000, [[1, 2, 3], [4, 5, 6], [0, 0, 0]])
-        for i in range(3):
-            link.send_setpoint(batch, i)
+        link.send_setpoints(batch, [0, 1, 2], [None] * 3)
         link.send(messages.heartbeat_gcs())
-        parsed = [_parsed(f)[0] for f in _frames(peer, 5)]
+        datagrams = _frames(peer, 3)  # the three setpoints to the one peer in one datagram
+        parsed = [m for f in datagrams for m in _parsed(f)]
     finally:
         link.close()
         peer.close()
+    assert [len(_parsed(f)) for f in datagrams] == [1, 3, 1]
     assert [m.get_seq() for m in parsed] == [0, 1, 2, 3, 4] and link.counters["sent"] == 5
     sp = parsed[1:4]
     assert [m.target_system for m in sp] == [1, 2, 3] and (sp[1].vx, sp[1].vy, sp[1].vz) == (4.0, 5.0, 6.0)
@@ -194,7 +195,7 @@ def test_a_signing_link_signs_its_setpoints():
     link, peer = _udp_pair(sign=LinkSigning(key))
     try:
         batch = messages.velocity_setpoints([4], 1, 5, [[1, 0, 0]], [[0.5, 0, 0]])
-        link.send_setpoint(batch, 0)
+        link.send_setpoints(batch, [0], [None])
         (frame,) = _frames(peer, 1)
     finally:
         link.close()
@@ -221,3 +222,76 @@ def test_a_link_decodes_a_position_datagram_as_the_parser_would():
     (msg,) = msgs
     assert (msg.type, msg.sysid, msg.compid, msg.raw, msg.signed) == ("GLOBAL_POSITION_INT", 9, 1, frame, False)
     assert msg.fields == fields and msg.lat == fields["lat"] and link.counters["received"] == 1
+
+
+def test_a_datagram_of_several_frames_splits_into_pymavlinks_messages():
+    """Frames back to back (ArduPilot SITL's serial buffer over UDP, a shared port's packed
+    tick): each plain one decoded as the parser decodes it, with its own bytes, signed ones
+    included; any frame the fast path cannot take sends the whole datagram to the parser."""
+    rng = random.Random(8)
+    key = bytes(range(32))
+    hb = mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(mavlink.MAVLink(None, 4, 1))
+    frames = [_packed(_gpi(rng, zeros=k % 3 == 0), seq=k, sysid=1 + k) for k in range(30)]
+    frames[5] = _packed(_gpi(rng), sysid=6, key=key)  # signed (the link checks it)
+    frames[9] = hb
+    data = b"".join(frames)
+    got = FAST_DECODER.frames(data)
+    assert [raw for raw, _ in got] == frames
+    for (_, (name, sysid, compid, names, values)), msg in zip(got, _parsed(data)):
+        assert (name, sysid, compid) == (msg.get_type(), msg.get_srcSystem(), msg.get_srcComponent())
+        assert dict(zip(names, values)) == {n: getattr(msg, n) for n in msg.get_fieldnames()}
+    text = mavlink.MAVLink_statustext_message(6, b"PreArm: no GPS").pack(mavlink.MAVLink(None, 1, 1))
+    bad_crc = frames[1][:-1] + bytes([frames[1][-1] ^ 0xFF])
+    for bad in (
+        data[:-1],  # the last frame cut
+        data + b"\x00",  # a byte after the last frame
+        frames[0] + text,  # a frame the fast path does not take
+        frames[0] + bad_crc,
+        frames[0] + frames[0][:5],  # a header cut
+        b"",
+    ):
+        assert FAST_DECODER.frames(bad) is None, bad[-16:].hex()
+
+
+def test_a_link_takes_a_packed_datagram_as_its_frames_each_logged():
+    link, peer = _udp_pair()
+    rng = random.Random(9)
+    frames = [_packed(_gpi(rng), sysid=1 + k) for k in range(20)]
+    try:
+        link.send(messages.heartbeat_gcs())  # so the link has a peer to hear
+        _frames(peer, 1)
+        peer.sendto(b"".join(frames), ("127.0.0.1", link.transport.sock.getsockname()[1]))
+        msgs = []
+        while not msgs:
+            msgs = link.receive()
+    finally:
+        link.close()
+        peer.close()
+    assert [(m.sysid, m.raw) for m in msgs] == [(1 + k, f) for k, f in enumerate(frames)]
+    assert len({m.rx_wall_s for m in msgs}) == 1 and link.counters["received"] == 20
+
+
+def test_setpoints_to_one_peer_go_in_datagrams_of_whole_frames_under_the_limit():
+    """A network's shared port: 40 vehicles behind one peer get their tick in a few datagrams,
+    each whole frames of at most SETPOINT_WRITE_BYTES, in row order; the frames are the ones
+    sent one by one would be (ids, sequence), and the tlog has each frame."""
+    from companion.live.codec import SETPOINT_WRITE_BYTES
+
+    link, peer = _udp_pair()
+    try:
+        n = 40
+        batch = messages.velocity_setpoints(list(range(1, n + 1)), 1, 1000, [[k, -k, 0.5] for k in range(n)])
+        link.send_setpoints(batch, list(range(n)), [None] * n)
+        datagrams = []
+        while sum(len(_parsed(d)) for d in datagrams) < n:
+            datagrams += _frames(peer, 1)
+    finally:
+        link.close()
+        peer.close()
+    frame_len = len(SETPOINT_ENCODER.frame(packed_setpoints(batch).payloads[1], 0, 255, 190))
+    assert all(len(d) <= SETPOINT_WRITE_BYTES for d in datagrams)
+    assert len(datagrams) == -(-n // (SETPOINT_WRITE_BYTES // frame_len))  # as full as the limit allows
+    parsed = [m for d in datagrams for m in _parsed(d)]
+    assert [m.target_system for m in parsed] == list(range(1, n + 1))
+    assert [m.get_seq() for m in parsed] == list(range(n)) and [m.vx for m in parsed] == [float(k) for k in range(n)]
+    assert link.counters["sent"] == n

@@ -64,12 +64,20 @@ def test_a_fleet_of_300_flies_over_two_networks_of_bundled_simulators(tmp_path):
     assert s["end_reason"] == "hold" and s["uavs"] == FLEET
     nets = s["networks"]
     assert sorted(nets) == ["net1", "net2"] and sum(len(n["vehicles"]) for n in nets.values()) == FLEET
-    assert all(len(n["vehicles"]) <= 254 and len(n["connections"]) == len(n["vehicles"]) for n in nets.values())
+    # each network's simulator behind one port (--sim-ports auto: a network's), like a radio or router
+    assert all(len(n["vehicles"]) <= 254 and len(n["connections"]) == 1 for n in nets.values())
     mission = load_mission(path)
     assert {(v.network, v.sysid) for v in mission.vehicles if v.sysid == 1} == {("net1", 1), ("net2", 1)}
     report = s["sim_report"]  # merged from the two simulators
     assert sorted(report["networks"]) == ["net1", "net2"] and report["missing"] == []
     assert sum(n["vehicles"] for n in report["networks"].values()) == FLEET
+    # ...which packs a tick's telemetry into datagrams of whole frames (1,400 bytes: 35 positions of 40
+    # bytes), and the companion its setpoints to the port (512 bytes: 8 of 63): both ways, a datagram per
+    # message would be as many datagrams as messages; at least 4 frames a datagram is asked for, as a
+    # flush after a wake-up of one message (an ack) sends a datagram of one
+    counters = report["counters"]
+    assert counters["datagrams_out"] * 4 <= counters["messages_out"], counters
+    assert counters["datagrams_in"] * 4 <= counters["messages_in"], counters
     assert s["sim_collisions"] == 0 and s["collisions"] == 0 and s["min_separation_m"] >= 5.0
     assert all(v["armed"] and v["flying"] for v in report["per_vehicle"].values())  # holding in the air
     assert s["timing"]["ticks"] > 0 and s["timing"]["messages_out"] >= s["timing"]["ticks"] * FLEET

@@ -239,7 +239,7 @@ def _first_interaction_s(plan, traj, distance_m: float) -> float:
     "scene,sim_args",
     [
         ("static", ["--home-spread-m", "250", "--seed", "0"]),  # frames: every vehicle with its own home and origin
-        ("dynamic", ["--shared-port", "0"]),  # all eight vehicles behind one UDP port
+        ("dynamic", ["--shared-port", "0", "--pack-bytes", "1400"]),  # all eight behind one port, packed
     ],
 )
 def test_live_flight_is_the_offline_law_from_its_first_sample(scene, sim_args, tmp_path):
@@ -255,6 +255,11 @@ def test_live_flight_is_the_offline_law_from_its_first_sample(scene, sim_args, t
     s = summary(tmp_path / "run")
     if "--shared-port" in sim_args:
         assert len(set(s["connections"].values())) == 1
+        # both ways a tick's eight messages share datagrams (the simulator's telemetry, the companion's
+        # setpoints to the one port); a wake-up's lone reply (an ack) is a datagram of one, hence 2, not 8
+        counters = report["counters"]
+        assert counters["datagrams_out"] * 2 <= counters["messages_out"], counters
+        assert counters["datagrams_in"] * 2 <= counters["messages_in"], counters
     if "--home-spread-m" in sim_args:
         homes = _homes_m(tmp_path / "run" / "telemetry.tlog", mission)
         assert min(np.linalg.norm(a - b) for i, a in enumerate(homes) for b in homes[i + 1 :]) >= 50.0

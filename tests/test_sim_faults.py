@@ -177,6 +177,51 @@ def test_shared_port_serves_several_sysids():
         assert not any(h.base_mode & ARMED for h in others)
 
 
+def test_a_packed_shared_port_sends_whole_frames_and_splits_what_it_gets():
+    """--pack-bytes: a tick's telemetry of three vehicles to one peer in datagrams of whole
+    frames under the limit (a fresh pymavlink parser per datagram ends each empty), several
+    frames in most; and three requests packed in one datagram are each answered."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    args = ["--vehicles", "3", "--shared-port", "0", "--pack-bytes", "300", "--ready-after-s", "0.5"]
+    with SimProcess(args) as sim:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.settimeout(5.0)
+        gcs = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+        requests = b"".join(
+            mavlink.MAVLink_command_long_message(s, 1, 511, 0, 33, 50_000, 0, 0, 0, 0, 0).pack(gcs) for s in (1, 2, 3)
+        )  # SET_MESSAGE_INTERVAL GLOBAL_POSITION_INT 20 Hz, to each vehicle, in one datagram
+        sock.sendto(requests, ("127.0.0.1", sim.ports[1]))
+        acks, positions, sizes, frames_per = set(), set(), [], []
+        while not (acks == {1, 2, 3} and positions == {1, 2, 3} and len(sizes) >= 40):
+            data = sock.recv(65536)
+            parser = mavlink.MAVLink(None)
+            msgs = parser.parse_buffer(data) or []
+            assert parser.buf_len() == 0 and all(m.get_type() != "BAD_DATA" for m in msgs)
+            sizes.append(len(data))
+            frames_per.append(len(msgs))
+            acks |= {m.get_srcSystem() for m in msgs if m.get_type() == "COMMAND_ACK" and m.command == 511}
+            positions |= {m.get_srcSystem() for m in msgs if m.get_type() == "GLOBAL_POSITION_INT"}
+        sock.close()
+        report = sim.stop()
+    assert max(sizes) <= 300 and statistics.median(frames_per) >= 2, (sizes, frames_per)
+    assert report["counters"]["messages_in"] == 3 and report["counters"]["datagrams_in"] == 1
+
+
+def test_pack_bytes_below_a_frame_is_a_one_line_error():
+    import subprocess
+    import sys
+
+    proc = subprocess.run(
+        [sys.executable, "-m", "sim_bridge", "--vehicles", "1", "--pack-bytes", "100"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2 and proc.stderr.strip().count("\n") == 0, proc.stderr
+    assert "--pack-bytes: must be 0 or 280..65507" in proc.stderr
+
+
 def test_speedup_scales_timestamps():
     with _sim("--vehicles", "1", "--speedup", "5") as sim:
         cli = MavClient(sim.ports[1])

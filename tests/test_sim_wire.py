@@ -161,7 +161,7 @@ def test_what_is_not_one_plain_frame_is_left_to_pymavlink():
     bad_crc = hb[:-1] + bytes([hb[-1] ^ 0xFF])
     text = _frame(mavlink.MAVLink_statustext_message(4, b"hi"))
     for data in (
-        hb + hb,  # two frames
+        hb + hb,  # two frames (decode_all takes them)
         hb[:-1],  # truncated
         bad_crc,
         _frame(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3), key=bytes(32)),  # signed
@@ -180,14 +180,16 @@ def test_the_link_delivers_fast_and_general_frames_alike():
         sp = mavlink.MAVLink_set_position_target_local_ned_message(5, 1, 1, 1, 0xDC7, *[0.0] * 3, 3.0, *[0.0] * 7)
         out: list = []
         link._deliver(ep, ("127.0.0.1", 9), _frame(sp), out)
-        link._deliver(ep, ("127.0.0.1", 9), _frame(sp) * 2, out)  # two frames: pymavlink's parser
+        link._deliver(ep, ("127.0.0.1", 9), _frame(sp) * 2, out)  # two frames back to back: split, fast
+        link._deliver(ep, ("127.0.0.1", 9), _frame(sp) + _frame(sp)[:-1], out)  # a cut one: pymavlink's parser
         link._deliver(ep, ("127.0.0.1", 9), b"\xfd\x00garbage", out)
         assert [type(msg).__name__ for _, _, msg in out] == [
-            "Frame",
-            *["MAVLink_set_position_target_local_ned_message"] * 2,
+            *["Frame"] * 3,
+            "MAVLink_set_position_target_local_ned_message",
         ]
         assert all(msg.vx == 3.0 and msg.type_mask == 0xDC7 for _, _, msg in out)
-        assert link.counters["messages_in"] == 3
+        assert [msg.get_msgbuf() for _, _, msg in out[1:3]] == [_frame(sp)] * 2  # each frame its own bytes
+        assert link.counters["messages_in"] == 4
         assert link.counters["truncated"] + link.counters["bad_data"] >= 1  # the garbage, counted by pymavlink
     finally:
         link.close()

@@ -8,10 +8,17 @@ SIGINT and folds its report (the simulator is the ground truth for collisions an
 separations) into the summary under ``sim_*`` keys.
 
 A mission on several MAVLink networks (more than 254 vehicles) gets one simulator per
-network (``--network NAME``, at most 254 vehicles each, each on its own ports), started
-together (:class:`BundledFleet`); their reports are merged (:func:`merge_reports`). Each
+network (``--network NAME``, at most 254 vehicles each), started together
+(:class:`BundledFleet`); their reports are merged (:func:`merge_reports`). Each
 simulator sees its own network's vehicles only, so the merged ground truth covers pairs
 within a network; the companion's own figures cover every pair.
+
+Ports (``ports``): "vehicle" gives every vehicle its own UDP port, as one SITL instance
+per vehicle has; "network" puts a simulator's vehicles behind one port and has it pack
+what it sends in a wake-up or tick into datagrams of up to NETWORK_PACK_BYTES
+(``--shared-port 0 --pack-bytes``), as a network's radio or router does (the companion
+packs its setpoints to that port likewise: codec.Link.send_setpoints). "auto", the
+default: "network" for a mission with networks, "vehicle" otherwise.
 
 The child runs in its own session (``start_new_session``): a Ctrl-C at the terminal
 reaches the companion only, which brakes the vehicles before it stops the simulator.
@@ -34,6 +41,9 @@ from companion.live.errors import LinkError
 from formation.mission import Mission
 from sim_bridge.launch import SimProcess, SimStartError
 
+PORT_LAYOUTS = ("auto", "vehicle", "network")
+NETWORK_PACK_BYTES = 1400  # a network's datagrams to the companion: under Ethernet's 1,500-byte MTU
+
 
 class BundledSim:
     """A running sim_bridge child (sim_bridge.launch); ``urls`` maps vehicle name to its connection string."""
@@ -49,15 +59,17 @@ class BundledSim:
         start_timeout_s: float | None = 30.0,
         log_path: Path | None = None,
         network: str | None = None,
+        shared_port: bool = False,
     ) -> None:
-        """Start the child; with ``start_timeout_s`` None, ``wait_ready`` must follow
-        (several simulators start together)."""
+        """Start the child (``shared_port``: its vehicles behind one port, packed datagrams);
+        with ``start_timeout_s`` None, ``wait_ready`` must follow (several simulators start
+        together)."""
         self.network = network
+        ports = ["--shared-port", "0", "--pack-bytes", str(NETWORK_PACK_BYTES)] if shared_port else ["--base-port", "0"]
         args = [
             "--mission",
             str(mission_path),
-            "--base-port",
-            "0",
+            *ports,
             "--personality",
             personality,
             "--speedup",
@@ -113,7 +125,11 @@ class BundledFleet:
         personality: str = "ardupilot",
         extra_args: list[str] | None = None,
         start_timeout_s: float = 60.0,
+        ports: str = "auto",
     ) -> None:
+        if ports not in PORT_LAYOUTS:
+            raise ValueError(f"ports: one of {', '.join(PORT_LAYOUTS)}, got {ports!r}")
+        shared = ports == "network" or (ports == "auto" and bool(mission.networks))
         out_dir = Path(out_dir)
         self.report_path = out_dir / "sim_report.json"
         self.sims: dict[str | None, BundledSim] = {}
@@ -129,6 +145,7 @@ class BundledFleet:
                     start_timeout_s=None,
                     log_path=out_dir / f"sim{suffix}.log",
                     network=net,
+                    shared_port=shared,
                 )
             deadline = time.monotonic() + start_timeout_s
             for sim in self.sims.values():

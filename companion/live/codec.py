@@ -8,8 +8,9 @@ formation.signing checks what comes in), decodes incoming data into :class:`Inco
 records and writes every message in and out to a shared :class:`Tlog` (the 8-byte
 big-endian microsecond stamp + raw packet format that mavlogdump and MAVExplorer read).
 The traffic of every tick takes a fast path (formation.mavframe, with pymavlink's own layouts):
-a datagram that is one frame of a message without arrays or text (GLOBAL_POSITION_INT,
-HEARTBEAT, SYS_STATUS, COMMAND_ACK, ...) is unpacked with a struct, and a tick's setpoints
+a datagram of whole frames of messages without arrays or text (GLOBAL_POSITION_INT,
+HEARTBEAT, SYS_STATUS, COMMAND_ACK, ...; one, or several as ArduPilot SITL and a network's
+simulator send them) is unpacked with a struct per frame, and a tick's setpoints
 (messages.SetpointBatch) are packed all at once (numpy, the same layout), unless the link signs.
 """
 
@@ -33,6 +34,10 @@ from formation import signing
 from formation.mavframe import FrameDecoder, FrameEncoder, Layout
 
 GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER
+# the most bytes of setpoints written to one peer at once: 7 or 8 frames, under the 576 bytes every
+# IPv4 host must accept whole and the smallest receive buffer of an autopilot's serial port that a
+# UDP datagram is read into (ArduPilot SITL reads a datagram into what is free of it; the rest is lost)
+SETPOINT_WRITE_BYTES = 512
 
 
 def _layout(cls: Any) -> Layout:
@@ -390,7 +395,7 @@ class Link:
 
     def receive(self, limit: int = 512) -> list[Incoming]:
         """Everything that has arrived (up to ``limit`` reads), checked, decoded and logged.
-        A datagram that is one frame of a plain message is decoded by the fast path. What
+        A datagram of whole frames of plain messages is decoded by the fast path. What
         is taken is counted and logged to the tlog once per read, each packet stamped with
         its datagram's receive time where the transport has one (a backlog read at once keeps
         its real times), else the read's; a link that does not sign skips the signing
@@ -405,15 +410,15 @@ class Link:
         to_unix = now - self._wall() if chunks else 0.0  # a receive time (the wall clock's) in unix time
         for data, peer, rx in chunks:
             at = now if rx is None else min(rx + to_unix, now)
-            fast = FAST_DECODER.unpack(data) if datagrams else None
+            fast = FAST_DECODER.frames(data) if datagrams else None
             if fast is not None:
-                name, sysid, compid, names, values = fast
-                verdict = self._taken(data, name, sysid, compid) if checked else "unsigned"
-                if verdict is not None:
-                    taken.append(data)
-                    stamps.append(at)
-                    signed = verdict == "signed"
-                    msgs.append(Incoming(name, sysid, compid, None, self.url, peer, data, signed, rx, names, values))
+                for raw, (name, sysid, compid, names, values) in fast:
+                    verdict = self._taken(raw, name, sysid, compid) if checked else "unsigned"
+                    if verdict is not None:
+                        taken.append(raw)
+                        stamps.append(at)
+                        signed = verdict == "signed"
+                        msgs.append(Incoming(name, sysid, compid, None, self.url, peer, raw, signed, rx, names, values))
                 continue
             try:
                 parsed = self._parser.parse_buffer(data) or []
@@ -440,33 +445,59 @@ class Link:
                 self.tlog.write_all(taken, stamps)
         return msgs
 
-    def send(self, out: Outgoing, peer: Any = None, source: tuple[int, int] | None = None) -> None:
-        """Encode (signed when the link signs), send and log one message; ``peer`` None: every peer."""
+    def _encoded(self, out: Outgoing, source: tuple[int, int] | None = None) -> bytes:
+        """One message's frame from the sender of ``source`` (signed when the link signs)."""
         mav = self.sender(source)
         if self.signing is not None:  # the spec's timestamp: now, and strictly growing per stream
             mav.signing.timestamp = max(mav.signing.timestamp, signing.timestamp_10us(self._wall_unix()))
         buf = encode(out, mav)
         mav.seq = (mav.seq + 1) & 0xFF
+        return buf
+
+    def send(self, out: Outgoing, peer: Any = None, source: tuple[int, int] | None = None) -> None:
+        """Encode (signed when the link signs), send and log one message; ``peer`` None: every peer."""
+        buf = self._encoded(out, source)
         if self.transport.write(buf, peer) > 0:
             self.counters["sent"] += 1
             if self.tlog is not None:
                 self.tlog.write(buf)
 
-    def send_setpoint(self, batch: SetpointBatch, i: int, peer: Any = None) -> None:
-        """Row ``i`` of one tick's setpoints (a signing link: through pymavlink, whose
-        signing state the link keeps), sent and logged as ``send`` does. The first row sent
-        packs every row's payload at once (_packed); its tlog stamp is the batch's."""
+    def send_setpoints(self, batch: SetpointBatch, rows: list[int], peers: list[Any]) -> None:
+        """Rows ``rows`` of one tick's setpoints, ``rows[k]`` to ``peers[k]`` (None: every
+        peer), sent and logged as ``send`` does, numbered in row order. The frames to one peer
+        go out together, as datagrams (or stream writes) of whole frames of up to
+        SETPOINT_WRITE_BYTES: one frame to a peer that serves one vehicle (an autopilot's
+        own port), a few datagrams to a network's shared port, radio or router. The payloads
+        of every row are packed at once (_packed; a signing link: each through pymavlink,
+        whose signing state the link keeps); their tlog stamp is the batch's."""
+        by_peer: dict[Any, list[bytes]] = {}
         if self.signing is not None:
-            self.send(batch.outgoing(i), peer)
-            return
-        packed = batch.wire[0] if batch.wire else _packed(batch)
-        mav = self._own
-        buf = SETPOINT_ENCODER.frame(packed.payloads[i], mav.seq, *self.source)
-        mav.seq = (mav.seq + 1) & 0xFF
-        if self.transport.write(buf, peer) > 0:
-            self.counters["sent"] += 1
+            for i, peer in zip(rows, peers):
+                by_peer.setdefault(peer, []).append(self._encoded(batch.outgoing(i)))
+            stamp = time.time()
+        else:
+            packed = batch.wire[0] if batch.wire else _packed(batch)
+            mav, frame, payloads, (sysid, compid) = self._own, SETPOINT_ENCODER.frame, packed.payloads, self.source
+            seq = mav.seq
+            for i, peer in zip(rows, peers):
+                by_peer.setdefault(peer, []).append(frame(payloads[i], seq, sysid, compid))
+                seq = (seq + 1) & 0xFF
+            mav.seq = seq
+            stamp = packed.t_unix_s
+        for peer, frames in by_peer.items():
+            first, size = 0, 0
+            for k, buf in enumerate(frames):
+                if size + len(buf) > SETPOINT_WRITE_BYTES and k > first:
+                    self._write_frames(frames[first:k], peer, stamp)
+                    first, size = k, 0
+                size += len(buf)
+            self._write_frames(frames[first:], peer, stamp)
+
+    def _write_frames(self, frames: list[bytes], peer: Any, stamp: float) -> None:
+        if self.transport.write(frames[0] if len(frames) == 1 else b"".join(frames), peer) > 0:
+            self.counters["sent"] += len(frames)
             if self.tlog is not None:
-                self.tlog.write(buf, packed.t_unix_s)
+                self.tlog.write_all(frames, [stamp] * len(frames))
 
     def write_raw(self, packet: bytes, peer: Any = None) -> bool:
         """Relay a packet unchanged (its own ids, sequence and signature); True if it went out."""

@@ -46,6 +46,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="bundled simulator only: autopilot it imitates (default ardupilot)",
     )
     g.add_argument(
+        "--sim-ports",
+        choices=("auto", "vehicle", "network"),
+        default="auto",
+        help="bundled simulator only: a UDP port per vehicle (as SITL instances have), or one per "
+        "network with its traffic packed into few datagrams (as a radio or router); auto (default): "
+        "per network when the mission has networks",
+    )
+    g.add_argument(
         "--sim-arg",
         action="append",
         default=[],
@@ -235,7 +243,13 @@ def _start_sim(
 
     extra = [a for item in args.sim_arg for a in shlex.split(item)] + (signed or [])
     sim = BundledFleet(
-        mission, mission_path, out_dir, speedup=args.sim_speedup, personality=args.sim_personality, extra_args=extra
+        mission,
+        mission_path,
+        out_dir,
+        speedup=args.sim_speedup,
+        personality=args.sim_personality,
+        extra_args=extra,
+        ports=args.sim_ports,
     )
     for name in urls:
         if name not in sim.urls:

@@ -65,7 +65,7 @@ class LinkLike(Protocol):
 
     def send(self, out: Outgoing, peer: object = None) -> None: ...
 
-    def send_setpoint(self, batch: SetpointBatch, i: int, peer: object = None) -> None: ...
+    def send_setpoints(self, batch: SetpointBatch, rows: list[int], peers: list) -> None: ...
 
     def write_raw(self, packet: bytes, peer: object = None) -> bool: ...
 
@@ -212,15 +212,25 @@ class Runtime:
 
     def send_setpoints(self, vehicles: Sequence[VehicleState], batch: SetpointBatch) -> None:
         """Row i of ``batch`` to ``vehicles[i]``, routed as send_to routes (the bound source
-        first: one dict look-up per vehicle)."""
+        first: one dict look-up per vehicle); each link gets its rows in one call, which
+        writes the frames to one peer together (Link.send_setpoints)."""
         sources, links, dead = self.router.sources, self.links, self.dead_links
+        per_link: dict[str, tuple[LinkLike, list[int], list]] = {}  # url -> (link, rows, peers)
         for i, v in enumerate(vehicles):
             src = sources.get(v.key)
             if src is not None and src.link in links and src.link not in dead:
-                links[src.link].send_setpoint(batch, i, src.peer)
+                entry = per_link.get(src.link)
+                if entry is None:
+                    entry = per_link[src.link] = (links[src.link], [], [])
+                entry[1].append(i)
+                entry[2].append(src.peer)
             else:
                 for link, peer in self.routes(v):
-                    link.send_setpoint(batch, i, peer)
+                    entry = per_link.setdefault(link.url, (link, [], []))
+                    entry[1].append(i)
+                    entry[2].append(peer)
+        for link, rows, peers in per_link.values():
+            link.send_setpoints(batch, rows, peers)
 
     def deliver_raw(self, sysid: int, packet: bytes) -> bool:
         """Pass a ground station's packet unchanged to the mission vehicle(s) of ``sysid``."""
