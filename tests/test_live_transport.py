@@ -113,11 +113,11 @@ RX_TOL_S = 0.002
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="kernel receive stamps (SO_TIMESTAMPNS) are Linux's")
-@pytest.mark.parametrize("frames", [1, 2], ids=["fast-path", "parsed"])
+@pytest.mark.parametrize("frames", [1, 2], ids=["one-frame", "two-frames"])
 def test_udp_datagrams_read_late_carry_the_time_the_kernel_received_them(frames):
     """Two datagrams 0.25 s apart, read together 0.25 s after the second: each message's
-    rx_wall_s is its own send time, not the read's (one frame: the fast decoder; two
-    frames in a datagram: pymavlink's parser)."""
+    rx_wall_s is its own send time, not the read's (two frames in a datagram: both the
+    datagram's)."""
     port = free_udp_port()
     link = Link(f"udpin:127.0.0.1:{port}")
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -306,3 +306,27 @@ def test_a_truncated_datagram_costs_itself_only():
     finally:
         link.close()
         vehicle.close()
+
+
+def test_a_udp_read_stops_after_read_bytes_of_packed_datagrams():
+    """Packed datagrams (35 frames each) bound a read by bytes, not only by count: a link's
+    drain under a backlog stays as short as 512 one-frame datagrams made it."""
+    from companion.live.transport import READ_BYTES, UdpTransport
+
+    port = free_udp_port()
+    errors: list = []
+    rx = UdpTransport("udpin", "127.0.0.1", port, lambda kind, text: errors.append(kind))
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        datagram = bytes(1400)
+        for _ in range(40):
+            tx.sendto(datagram, ("127.0.0.1", port))
+        assert select.select([rx.fileno()], [], [], 2.0)[0]
+        first = rx.read(512)
+        rest = []
+        while len(first) + len(rest) < 40 and select.select([rx.fileno()], [], [], 2.0)[0]:
+            rest += rx.read(512)
+    finally:
+        rx.close()
+        tx.close()
+    assert len(first) == -(-READ_BYTES // 1400) and len(first) + len(rest) == 40 and not errors

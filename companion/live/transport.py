@@ -36,6 +36,9 @@ PEER_TIMEOUT_S = 10.0  # udpin: a peer silent this long gets no more broadcasts
 MAX_OUT_BUFFER = 1 << 16  # stream transports: bytes queued behind a slow peer before frames are dropped
 _TRANSIENT = (errno.EAGAIN, errno.EWOULDBLOCK, errno.EINTR)
 _REFUSED = (errno.ECONNREFUSED, errno.EHOSTUNREACH, errno.ENETUNREACH, errno.EMSGSIZE)
+# a UDP read stops after this many bytes too (Link.receive's limit counts datagrams): about 800 positions,
+# as many as 512 datagrams of one frame each held before datagrams of several frames (a packed port)
+READ_BYTES = 1 << 15
 SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)  # Linux: each datagram's CLOCK_REALTIME arrival
 _TIMESPEC = struct.Struct("@ll")  # struct timespec: tv_sec, tv_nsec
 
@@ -78,10 +81,12 @@ class UdpTransport:
         return self.sock.fileno()
 
     def read(self, limit: int) -> list[Chunk]:
-        """Up to ``limit`` datagrams. A kernel stamp (CLOCK_REALTIME) becomes a wall time by
-        its age: both clocks are read once per call, so any wall clock (a test's fake one)
-        and the epoch do not matter; a datagram that came after they were read is stamped now."""
+        """Up to ``limit`` datagrams, and no more once READ_BYTES are read. A kernel stamp
+        (CLOCK_REALTIME) becomes a wall time by its age: both clocks are read once per call,
+        so any wall clock (a test's fake one) and the epoch do not matter; a datagram that
+        came after they were read is stamped now."""
         out: list[Chunk] = []
+        size = 0
         recvmsg, ancbuf, dest = self.sock.recvmsg, self._ancbuf, self.dest[:2] if self.dest is not None else None
         now = self._wall()
         unix_now = time.time() if ancbuf else 0.0
@@ -113,6 +118,9 @@ class UdpTransport:
                 if age > 0.0:
                     rx = now - age
             out.append((data, addr, rx))
+            size += len(data)
+            if size >= READ_BYTES:
+                break
         return out
 
     def targets(self, peer: Any) -> list:
