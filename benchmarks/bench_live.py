@@ -7,19 +7,21 @@ so every run lasts ``--mission-s`` of mission time and ends by ``duration_s``), 
     companion --mission M --no-status --no-figures
 
 (the companion starts one sim-bridge per network of at most 254 vehicles, in other
-processes; ``--sim-ports`` auto: a port per vehicle up to 254 vehicles, above that each
-network's vehicles behind one port with packed datagrams, as a radio or router; ``vehicle``
-or ``network`` for every case) and reads what the run reports in summary.json (``timing``: ticks, missed
-ticks, tick latency, control step, CPU and peak memory of the companion during the
-formation phase; the simulators' own CPU from their reports). In the same run, a third
-of the way through the formation phase and so under the same load, it measures the raw
-pymavlink cost of the same messages: the datagrams the companion received (read back
-from telemetry.tlog) parsed with pymavlink alone, one parser per vehicle as a plain
-client would, and the messages it sent packed with pymavlink alone, N of each per tick
-period as a client's loop would (the companion works in bursts too, with its caches
-cold between them), so the companion's cost per vehicle per tick is given as a ratio.
-The same figures timed in one tight loop after the run are kept as parse_us_after /
-pack_us_after (ratio_hot): the lower bound of what pymavlink costs.
+processes; ``--sim-ports`` auto: a port per vehicle for a mission without networks, each
+network's vehicles behind one port with packed datagrams (as a radio or router) for one
+with networks, which these fleet missions have from 255 vehicles on, split by the
+companion; ``vehicle`` or ``network`` for every case) and reads what the run reports in
+summary.json (``timing``: ticks, missed ticks, tick latency, control step, CPU and peak
+memory of the companion during the formation phase; the simulators' own CPU from their
+reports). In the same run, a third of the way through the formation phase and so under
+the same load, it measures the raw pymavlink cost of the same messages: the datagrams
+the companion received (read back from telemetry.tlog) parsed with pymavlink alone, one
+parser per vehicle as a plain client would, and the messages it sent packed with
+pymavlink alone, N of each per tick period as a client's loop would (the companion works
+in bursts too, with its caches cold between them), so the companion's cost per vehicle
+per tick is given as a ratio. The same figures timed in one tight loop after the run are
+kept as parse_us_after / pack_us_after (ratio_hot): the lower bound of what pymavlink
+costs.
 
     python benchmarks/bench_live.py                              # N = 10 ... 1000 at 20 Hz, 1000 at 10 Hz
     python benchmarks/bench_live.py --cases 250@20,1000@10 --mission-s 30

@@ -2,8 +2,8 @@
 
 Every tick brings one position per vehicle and sends one setpoint per vehicle (the
 simulator: the other way round); pymavlink builds a message object for each. A
-:class:`FrameDecoder` checks and unpacks a datagram that is exactly one MAVLink 2 frame,
-a :class:`FrameEncoder` packs one, both with fastcrc's X.25 (MCRF4XX) CRC and the
+:class:`FrameDecoder` checks and unpacks MAVLink 2 frames (one a datagram, or several),
+a :class:`FrameEncoder` packs them, both with fastcrc's X.25 (MCRF4XX) CRC and the
 message's CRC extra, as pymavlink does. The layouts (name, id, CRC extra, wire-order
 struct format, field names, extension defaults) are pymavlink's own, handed over by
 each side's codec module (companion/live/codec.py, sim_bridge/link.py: the only pymavlink
@@ -11,12 +11,12 @@ importers) for every message without array or text fields, so the bytes are pyma
 (tests/test_live_fastpath.py, tests/test_sim_wire.py). Shared here because the simulator
 never imports the companion; like formation.signing it needs no pymavlink.
 
-Only the plain case is taken: a datagram that is exactly one MAVLink 2 frame of a known
-layout, unsigned (or signed, where the caller checks signatures itself), or (``frames``) a
-run of such frames back to back, as ArduPilot SITL sends its serial port's buffer over UDP
-and a network's simulator packs a tick's messages. Anything else (MAVLink 1, a bad CRC or
-length, other incompatibility flags, unknown ids, a partial frame) returns None and the
-whole datagram goes to pymavlink's parser, which counts what is wrong.
+Only the plain case is taken: a MAVLink 2 frame of a known layout, unsigned (or signed,
+where the caller checks signatures itself); ``frames`` splits a datagram of several frames
+back to back (ArduPilot SITL sends its serial port's buffer over UDP so, a network's
+simulator packs a tick's messages so) and leaves the frames it does not take to
+pymavlink's parser one by one. Anything that is not whole MAVLink 2 frames (MAVLink 1,
+garbage, a frame cut short) goes to pymavlink's parser whole, which counts what is wrong.
 """
 
 from __future__ import annotations
@@ -38,6 +38,7 @@ IFLAG_SIGNED = 0x01
 _HEADER = struct.Struct("<BBBBBBBHB")
 _NUMPY_TYPES = {"B": "u1", "b": "i1", "H": "<u2", "h": "<i2", "I": "<u4", "i": "<i4", "Q": "<u8", "q": "<i8"}
 _NUMPY_TYPES.update(f="<f4", d="<f8")
+Unpacked = tuple[str, int, int, tuple[str, ...], tuple]  # name, sysid, compid, field names, values (wire order)
 
 
 @dataclass(frozen=True)
@@ -73,7 +74,7 @@ class FrameDecoder:
         name, sysid, compid, names, values = got
         return name, sysid, compid, dict(zip(names, values))
 
-    def unpack(self, data: bytes) -> tuple[str, int, int, tuple[str, ...], tuple] | None:
+    def unpack(self, data: bytes) -> Unpacked | None:
         n = len(data)
         if n < HEADER_LEN + 3 or data[0] != MAGIC_V2:
             return None
@@ -94,25 +95,42 @@ class FrameDecoder:
             values = unpacker.unpack(data[HEADER_LEN:end] + bytes(size - plen))
         return name, sysid, compid, names, values
 
-    def frames(self, data: bytes) -> list[tuple[bytes, tuple[str, int, int, tuple[str, ...], tuple]]] | None:
-        """[(frame bytes, unpack(frame))] of a datagram of whole frames back to back, each
-        one ``unpack`` takes; None if any is not (the datagram then goes to pymavlink whole)."""
+    def frames(self, data: bytes) -> list[tuple[bytes, Unpacked | None]] | None:
+        """The frames of a datagram of whole MAVLink 2 frames back to back: [(frame bytes,
+        ``unpack(frame)``)], with None for a frame ``unpack`` does not take (text or array
+        fields, a bad CRC, an unknown id: for pymavlink's parser, that frame alone); None if
+        the datagram is not whole MAVLink 2 frames (MAVLink 1, garbage, a frame cut short:
+        it goes to pymavlink whole)."""
         got = self.unpack(data)
         if got is not None:  # the common case: one frame
             return [(data, got)]
-        out = []
+        out: list[tuple[bytes, Unpacked | None]] = []
         start, n = 0, len(data)
         while start < n:
             if n - start < HEADER_LEN + 2 or data[start] != MAGIC_V2:
                 return None
             end = start + HEADER_LEN + data[start + 1] + 2 + (SIGNATURE_LEN if data[start + 2] & IFLAG_SIGNED else 0)
-            frame = data[start:end]
-            got = self.unpack(frame)
-            if got is None:
+            if end > n:
                 return None
-            out.append((frame, got))
+            frame = data[start:end] if start or end < n else data
+            out.append((frame, self.unpack(frame)))
             start = end
         return out or None
+
+
+def pack_frames(frames: list[bytes], limit: int) -> list[list[bytes]]:
+    """``frames`` in order, grouped into runs of at most ``limit`` bytes (a frame longer than
+    that alone): the datagrams (or stream writes) of whole frames a sender packs them into."""
+    groups: list[list[bytes]] = []
+    size = limit + 1
+    for frame in frames:
+        if size + len(frame) > limit:
+            groups.append([frame])
+            size = len(frame)
+        else:
+            groups[-1].append(frame)
+            size += len(frame)
+    return groups
 
 
 class FrameEncoder:

@@ -8,8 +8,8 @@ signing key (sim_bridge.signing) signs what it sends. Datagrams are parsed whole
 corrupt, truncated and unknown packets are counted and dropped. A datagram that is one
 unsigned frame of a message without arrays or text is decoded, and such a message sent
 unsigned is packed, by sim_bridge.wire with pymavlink's layouts; everything else goes
-through pymavlink; a datagram of several such frames (a client's tick of setpoints to a
-shared port) is split and decoded the same way. Faults (loss, latency, jitter per
+through pymavlink; a datagram of several frames (a client's tick of setpoints to a shared
+port) is split, each frame decoded the same way. Faults (loss, latency, jitter per
 direction) are applied per datagram from seeded channels (on the way out: per message).
 
 With ``pack_bytes`` set (``--pack-bytes``), what goes to one peer between two flushes (the
@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from formation.mavframe import pack_frames
 from sim_bridge.faults import FaultChannel, LinkFaults, channel_seed
 from sim_bridge.messages import Msg
 from sim_bridge.wire import FrameDecoder, FrameEncoder, Layout
@@ -176,7 +177,7 @@ class Link:
         self._queue: list = []
         self._seq = 0
         self.pack_bytes = 0  # > 0: messages to one peer are packed into datagrams of up to this size
-        self._packs: dict[tuple[int, tuple[str, int]], tuple[Endpoint, bytearray]] = {}
+        self._packs: dict[tuple[int, tuple[str, int]], tuple[Endpoint, list[bytes]]] = {}
         self.signing = None  # a sim_bridge.signing.VehicleSigning: keys of the vehicles that sign
 
     def open(self, port: int, indices: list[int], sysid: int, out_addr=None) -> Endpoint:
@@ -226,33 +227,31 @@ class Link:
             codec.signing.timestamp = max(codec.signing.timestamp, signing.now_10us())
 
     def _sendto(self, ep: Endpoint, data: bytes, addr) -> None:
-        self.counters["messages_out"] += 1
         if self.pack_bytes:
             key = (id(ep), addr)
             pack = self._packs.get(key)
             if pack is None:
-                self._packs[key] = (ep, bytearray(data))
-                return
-            if len(pack[1]) + len(data) <= self.pack_bytes:
-                pack[1].extend(data)
-                return
-            self._send_now(ep, bytes(pack[1]), addr)
-            pack[1][:] = data
+                self._packs[key] = (ep, [data])
+            else:
+                pack[1].append(data)
             return
         self._send_now(ep, data, addr)
 
-    def _send_now(self, ep: Endpoint, data: bytes, addr) -> None:
+    def _send_now(self, ep: Endpoint, data: bytes, addr, messages: int = 1) -> None:
         try:
             ep.sock.sendto(data, addr)
             self.counters["datagrams_out"] += 1
+            self.counters["messages_out"] += messages
         except OSError:
             self.counters["send_errors"] += 1
 
     def flush(self) -> None:
-        """Send what is packed (pack_bytes): the server's loop calls it after each wake-up and tick."""
+        """Send what is packed (pack_bytes), as datagrams of whole frames of at most pack_bytes:
+        the server's loop calls it after each wake-up and tick."""
         if self._packs:
-            for (_, addr), (ep, data) in self._packs.items():
-                self._send_now(ep, bytes(data), addr)
+            for (_, addr), (ep, frames) in self._packs.items():
+                for group in pack_frames(frames, self.pack_bytes):
+                    self._send_now(ep, b"".join(group), addr, len(group))
             self._packs.clear()
 
     def _push(self, due_s: float, item) -> None:
@@ -311,14 +310,17 @@ class Link:
         if peer is None:
             peer = ep.peers[addr] = Peer(addr, now)
         peer.last_heard_s = now
-        fast = DECODER.decode_all(data)
-        if fast is not None:
-            self.counters["messages_in"] += len(fast)
-            out.extend([(ep, peer, frame) for frame in fast])
-            return
-        for msg in parse_datagram(peer.parser, data, self.counters):
-            self.counters["messages_in"] += 1
-            out.append((ep, peer, msg))
+        frames = DECODER.decode_all(data)
+        if frames is None:  # not whole MAVLink 2 frames: pymavlink's parser, the datagram whole
+            frames = [(data, None)]
+        for raw, fast in frames:
+            if fast is not None:
+                self.counters["messages_in"] += 1
+                out.append((ep, peer, fast))
+                continue
+            for msg in parse_datagram(peer.parser, raw, self.counters):  # signed, text, arrays, bad
+                self.counters["messages_in"] += 1
+                out.append((ep, peer, msg))
 
     def close(self) -> None:
         self.flush()

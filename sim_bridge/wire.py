@@ -4,11 +4,11 @@ decoded frame read like a pymavlink message.
 Every control tick brings one setpoint per vehicle and every position tick sends one
 GLOBAL_POSITION_INT per vehicle; pymavlink's parser and message classes spend most of the
 simulator's codec time on them. sim_bridge.link (the only pymavlink importer) hands over
-pymavlink's layouts; a datagram that is exactly one unsigned MAVLink 2 frame of one of them
-(or several such frames back to back) is unpacked by a struct into :class:`Frame`s, and
-unsigned messages are packed the same way (tests/test_sim_wire.py: pymavlink's bytes).
-Anything else (MAVLink 1, signed frames, a bad CRC or length, a partial frame, unknown
-ids) is left to pymavlink, which counts what is wrong.
+pymavlink's layouts; an unsigned MAVLink 2 frame of one of them (one a datagram, or several
+back to back) is unpacked by a struct into a :class:`Frame`, and unsigned messages are
+packed the same way (tests/test_sim_wire.py: pymavlink's bytes). Any other frame (signed,
+a bad CRC, an unknown id, text or arrays) is left to pymavlink, and so is a datagram that
+is not whole MAVLink 2 frames (MAVLink 1, a partial frame); pymavlink counts what is wrong.
 """
 
 from __future__ import annotations
@@ -59,7 +59,8 @@ def frame_class(name: str, fieldnames: tuple[str, ...]) -> type[Frame]:
 
 class FrameDecoder:
     """``decode(data)``: the Frame of a datagram that is one unsigned MAVLink 2 frame of a known
-    layout, else None (for pymavlink's parser)."""
+    layout, else None (for pymavlink's parser); ``decode_all(data)``: each frame of a datagram
+    of several."""
 
     def __init__(self, layouts: Iterable[Layout]) -> None:
         layouts = tuple(layouts)
@@ -74,11 +75,15 @@ class FrameDecoder:
         name, sysid, compid, _, values = got
         return tuple.__new__(self._classes[name], (*values, sysid, compid, data))
 
-    def decode_all(self, data: bytes) -> list[Frame] | None:
-        """The Frames of a datagram of such frames back to back (one or several, as a client
-        packs a tick's setpoints to a shared port), else None."""
+    def decode_all(self, data: bytes) -> list[tuple[bytes, Frame | None]] | None:
+        """The frames of a datagram of whole MAVLink 2 frames back to back (one or several, as a
+        client packs a tick's setpoints to a shared port): [(frame bytes, its Frame)], None
+        in place of a frame ``decode`` does not take (for pymavlink, that frame alone); None
+        if the datagram is not whole MAVLink 2 frames (for pymavlink, whole)."""
         got = self._decoder.frames(data)
         if got is None:
             return None
         classes, new = self._classes, tuple.__new__
-        return [new(classes[name], (*values, sysid, compid, raw)) for raw, (name, sysid, compid, _, values) in got]
+        return [
+            (raw, None if one is None else new(classes[one[0]], (*one[4], one[1], one[2], raw))) for raw, one in got
+        ]

@@ -227,7 +227,8 @@ def test_a_link_decodes_a_position_datagram_as_the_parser_would():
 def test_a_datagram_of_several_frames_splits_into_pymavlinks_messages():
     """Frames back to back (ArduPilot SITL's serial buffer over UDP, a shared port's packed
     tick): each plain one decoded as the parser decodes it, with its own bytes, signed ones
-    included; any frame the fast path cannot take sends the whole datagram to the parser."""
+    included; a frame the fast path does not take (text, a bad CRC) is left alone for the
+    parser; what is not whole MAVLink 2 frames goes to the parser whole."""
     rng = random.Random(8)
     key = bytes(range(32))
     hb = mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(mavlink.MAVLink(None, 4, 1))
@@ -242,21 +243,42 @@ def test_a_datagram_of_several_frames_splits_into_pymavlinks_messages():
         assert dict(zip(names, values)) == {n: getattr(msg, n) for n in msg.get_fieldnames()}
     text = mavlink.MAVLink_statustext_message(6, b"PreArm: no GPS").pack(mavlink.MAVLink(None, 1, 1))
     bad_crc = frames[1][:-1] + bytes([frames[1][-1] ^ 0xFF])
+    for mixed in (frames[0] + text + frames[2], frames[0] + bad_crc):
+        got = FAST_DECODER.frames(mixed)
+        assert b"".join(raw for raw, _ in got) == mixed and [one is None for _, one in got][:2] == [False, True]
+    mavlink1 = mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(
+        mavlink.MAVLink(None, 4, 1), force_mavlink1=True
+    )
     for bad in (
         data[:-1],  # the last frame cut
         data + b"\x00",  # a byte after the last frame
-        frames[0] + text,  # a frame the fast path does not take
-        frames[0] + bad_crc,
+        frames[0] + mavlink1,
         frames[0] + frames[0][:5],  # a header cut
         b"",
     ):
         assert FAST_DECODER.frames(bad) is None, bad[-16:].hex()
 
 
-def test_a_link_takes_a_packed_datagram_as_its_frames_each_logged():
-    link, peer = _udp_pair()
+def _tlog_frames(path) -> list[bytes]:
+    """The packets of a tlog (8-byte stamp + one MAVLink 2 frame each, unsigned)."""
+    data, out, i = path.read_bytes(), [], 0
+    while i < len(data):
+        size = 12 + data[i + 9]
+        out.append(data[i + 8 : i + 8 + size])
+        i += 8 + size
+    return out
+
+
+def test_a_link_takes_a_packed_datagram_as_its_frames_each_logged(tmp_path):
+    """20 positions and a STATUSTEXT (which the fast path leaves to pymavlink) in one
+    datagram: 21 messages in order, each with its own bytes, each a record of the tlog."""
+    from companion.live.codec import Tlog
+
+    tlog = Tlog(tmp_path / "t.tlog")
+    link, peer = _udp_pair(tlog=tlog)
     rng = random.Random(9)
     frames = [_packed(_gpi(rng), sysid=1 + k) for k in range(20)]
+    frames.insert(7, mavlink.MAVLink_statustext_message(6, b"PreArm: no GPS").pack(mavlink.MAVLink(None, 30, 1)))
     try:
         link.send(messages.heartbeat_gcs())  # so the link has a peer to hear
         _frames(peer, 1)
@@ -267,17 +289,21 @@ def test_a_link_takes_a_packed_datagram_as_its_frames_each_logged():
     finally:
         link.close()
         peer.close()
-    assert [(m.sysid, m.raw) for m in msgs] == [(1 + k, f) for k, f in enumerate(frames)]
-    assert len({m.rx_wall_s for m in msgs}) == 1 and link.counters["received"] == 20
+        tlog.close()
+    assert [m.raw for m in msgs] == frames and msgs[7].type == "STATUSTEXT" and msgs[7].text == "PreArm: no GPS"
+    assert [m.sysid for m in msgs] == [1 + k for k in range(7)] + [30] + [1 + k for k in range(7, 20)]
+    assert len({m.rx_wall_s for m in msgs}) == 1 and link.counters["received"] == 21
+    assert _tlog_frames(tmp_path / "t.tlog")[1:] == frames  # after the heartbeat sent
 
 
-def test_setpoints_to_one_peer_go_in_datagrams_of_whole_frames_under_the_limit():
+def test_setpoints_to_one_peer_go_in_datagrams_of_whole_frames_under_the_limit(tmp_path):
     """A network's shared port: 40 vehicles behind one peer get their tick in a few datagrams,
     each whole frames of at most SETPOINT_WRITE_BYTES, in row order; the frames are the ones
     sent one by one would be (ids, sequence), and the tlog has each frame."""
-    from companion.live.codec import SETPOINT_WRITE_BYTES
+    from companion.live.codec import SETPOINT_WRITE_BYTES, Tlog
 
-    link, peer = _udp_pair()
+    tlog = Tlog(tmp_path / "t.tlog")
+    link, peer = _udp_pair(tlog=tlog)
     try:
         n = 40
         batch = messages.velocity_setpoints(list(range(1, n + 1)), 1, 1000, [[k, -k, 0.5] for k in range(n)])
@@ -288,6 +314,8 @@ def test_setpoints_to_one_peer_go_in_datagrams_of_whole_frames_under_the_limit()
     finally:
         link.close()
         peer.close()
+        tlog.close()
+    assert _tlog_frames(tmp_path / "t.tlog") == [bytes(m.get_msgbuf()) for d in datagrams for m in _parsed(d)]
     frame_len = len(SETPOINT_ENCODER.frame(packed_setpoints(batch).payloads[1], 0, 255, 190))
     assert all(len(d) <= SETPOINT_WRITE_BYTES for d in datagrams)
     assert len(datagrams) == -(-n // (SETPOINT_WRITE_BYTES // frame_len))  # as full as the limit allows
@@ -295,3 +323,52 @@ def test_setpoints_to_one_peer_go_in_datagrams_of_whole_frames_under_the_limit()
     assert [m.target_system for m in parsed] == list(range(1, n + 1))
     assert [m.get_seq() for m in parsed] == list(range(n)) and [m.vx for m in parsed] == [float(k) for k in range(n)]
     assert link.counters["sent"] == n
+
+
+def test_a_failed_write_of_packed_setpoints_counts_and_logs_none_of_them(tmp_path):
+    """A datagram that does not go out (the peer's port unreachable is reported on a later
+    send; here a transport that refuses) leaves `sent` and the tlog without its frames."""
+    from companion.live.codec import Tlog
+
+    tlog = Tlog(tmp_path / "t.tlog")
+    link, peer = _udp_pair(tlog=tlog)
+    try:
+        link.transport.write = lambda data, peer=None: 0
+        batch = messages.velocity_setpoints([1, 2, 3], 1, 1000, [[1, 0, 0]] * 3)
+        link.send_setpoints(batch, [0, 1, 2], [None] * 3)
+    finally:
+        link.close()
+        peer.close()
+        tlog.close()
+    assert link.counters["sent"] == 0 and _tlog_frames(tmp_path / "t.tlog") == []
+
+
+def test_signed_setpoints_to_one_peer_are_packed_each_signed():
+    key = bytes(range(32))
+    link, peer = _udp_pair(sign=LinkSigning(key))
+    try:
+        n = 12
+        batch = messages.velocity_setpoints(list(range(1, n + 1)), 1, 5, [[1, 0, 0]] * n, [[0.5, 0, 0]] * n)
+        link.send_setpoints(batch, list(range(n)), [None] * n)
+        datagrams = []
+        while sum(len(_parsed(d)) for d in datagrams) < n:
+            datagrams += _frames(peer, 1)
+    finally:
+        link.close()
+        peer.close()
+    from companion.live.codec import SETPOINT_WRITE_BYTES
+    from formation.signing import signature_ok
+
+    parsed = [m for d in datagrams for m in _parsed(d)]
+    assert len(datagrams) > 1 and all(len(d) <= SETPOINT_WRITE_BYTES for d in datagrams)
+    assert [m.target_system for m in parsed] == list(range(1, n + 1))
+    assert all(signature_ok(key, bytes(m.get_msgbuf())) for m in parsed)
+
+
+def test_pack_frames_keeps_order_and_fills_each_run_to_the_limit():
+    from formation.mavframe import pack_frames
+
+    frames = [bytes([k]) * size for k, size in enumerate([40, 40, 20, 100, 10, 10, 10])]
+    assert pack_frames(frames, 100) == [frames[0:3], frames[3:4], frames[4:7]]
+    assert pack_frames([b"x" * 150, b"y"], 100) == [[b"x" * 150], [b"y"]]  # a frame over the limit: alone
+    assert pack_frames([], 100) == []

@@ -35,6 +35,13 @@ def _vehicle_hb(sysid=1):
     return mavlink.MAVLink_heartbeat_message(2, 3, 129, 4, 4, 3).pack(mavlink.MAVLink(None, sysid, 1))
 
 
+def _vehicle_frame(sysid: int, k: int) -> bytes:
+    """Frame k of a datagram: heartbeats, the third a STATUSTEXT (not the fast path's)."""
+    if k < 2:
+        return _vehicle_hb(sysid)
+    return mavlink.MAVLink_statustext_message(6, b"hello").pack(mavlink.MAVLink(None, sysid, 1))
+
+
 def test_sequence_numbers_advance_by_one_per_packet_on_the_wire():
     """An independent pymavlink peer (mavutil udpin) sees 600 packets (more than two wraps
     of the 8-bit sequence) with no gap: loopback UDP loses nothing at this rate and size."""
@@ -113,11 +120,11 @@ RX_TOL_S = 0.002
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="kernel receive stamps (SO_TIMESTAMPNS) are Linux's")
-@pytest.mark.parametrize("frames", [1, 2], ids=["one-frame", "two-frames"])
+@pytest.mark.parametrize("frames", [1, 2, 3], ids=["one-frame", "two-frames", "with-text"])
 def test_udp_datagrams_read_late_carry_the_time_the_kernel_received_them(frames):
     """Two datagrams 0.25 s apart, read together 0.25 s after the second: each message's
-    rx_wall_s is its own send time, not the read's (two frames in a datagram: both the
-    datagram's)."""
+    rx_wall_s is its own send time, not the read's (several frames in a datagram: each the
+    datagram's; the third frame a STATUSTEXT, which pymavlink's parser decodes)."""
     port = free_udp_port()
     link = Link(f"udpin:127.0.0.1:{port}")
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -125,7 +132,7 @@ def test_udp_datagrams_read_late_carry_the_time_the_kernel_received_them(frames)
         sent = []
         for sysid in (1, 2):
             before = time.monotonic()
-            tx.sendto(b"".join(_vehicle_hb(sysid + 10 * k) for k in range(frames)), ("127.0.0.1", port))
+            tx.sendto(b"".join(_vehicle_frame(sysid + 10 * k, k) for k in range(frames)), ("127.0.0.1", port))
             sent.append((before, time.monotonic()))
             time.sleep(0.25)  # the companion busy elsewhere: this sleep is the backlog under test, no synchronisation
         assert select.select([link.fileno()], [], [], 2.0)[0]  # both arrived long ago

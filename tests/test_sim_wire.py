@@ -182,14 +182,19 @@ def test_the_link_delivers_fast_and_general_frames_alike():
         link._deliver(ep, ("127.0.0.1", 9), _frame(sp), out)
         link._deliver(ep, ("127.0.0.1", 9), _frame(sp) * 2, out)  # two frames back to back: split, fast
         link._deliver(ep, ("127.0.0.1", 9), _frame(sp) + _frame(sp)[:-1], out)  # a cut one: pymavlink's parser
+        signed = _frame(sp, key=bytes(32))
+        link._deliver(ep, ("127.0.0.1", 9), _frame(sp) + signed, out)  # a signed one: that frame to pymavlink
         link._deliver(ep, ("127.0.0.1", 9), b"\xfd\x00garbage", out)
         assert [type(msg).__name__ for _, _, msg in out] == [
             *["Frame"] * 3,
             "MAVLink_set_position_target_local_ned_message",
+            "Frame",
+            "MAVLink_set_position_target_local_ned_message",
         ]
         assert all(msg.vx == 3.0 and msg.type_mask == 0xDC7 for _, _, msg in out)
         assert [msg.get_msgbuf() for _, _, msg in out[1:3]] == [_frame(sp)] * 2  # each frame its own bytes
-        assert link.counters["messages_in"] == 4
+        assert bytes(out[5][2].get_msgbuf()) == signed
+        assert link.counters["messages_in"] == 6
         assert link.counters["truncated"] + link.counters["bad_data"] >= 1  # the garbage, counted by pymavlink
     finally:
         link.close()

@@ -31,7 +31,7 @@ from companion.live.errors import ConnectionStringError, LinkError
 from companion.live.messages import Outgoing, SetpointBatch
 from companion.live.transport import Chunk, open_transport, reserve_descriptors
 from formation import signing
-from formation.mavframe import FrameDecoder, FrameEncoder, Layout
+from formation.mavframe import FrameDecoder, FrameEncoder, Layout, pack_frames
 
 GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER
 # the most bytes of setpoints written to one peer at once: 7 or 8 frames, under the 576 bytes every
@@ -161,7 +161,7 @@ class Tlog:
     def write_all(self, packets: list[bytes], t_unix_s: list[float]) -> None:
         """``write`` each of ``packets`` (in order) at its time: what one read received."""
         if self._fh is not None:
-            for packet, t in zip(packets, t_unix_s):  # mostly one (a datagram per read)
+            for packet, t in zip(packets, t_unix_s):
                 self._records.append(self._stamp_at(t) + packet)
 
     def _stamp_at(self, t: float) -> bytes:
@@ -393,9 +393,42 @@ class Link:
             return None
         return verdict
 
+    def _parse(
+        self,
+        data: bytes,
+        peer: Any,
+        at: float,
+        rx: float | None,
+        msgs: list[Incoming],
+        taken: list[bytes],
+        stamps: list[float],
+    ) -> None:
+        """Decode ``data`` with pymavlink's parser (what the fast path does not take), append
+        what is taken; a datagram must end on a frame's end (a partial frame is dropped)."""
+        try:
+            parsed = self._parser.parse_buffer(data) or []
+        except Exception as exc:  # noqa: BLE001 - a malformed datagram costs itself only
+            self._error("bad", f"undecodable data: {type(exc).__name__}: {exc}")
+            self._parser = self._new_parser()
+            return
+        if self.transport.datagrams and self._parser.buf_len() > 0:  # a datagram holds whole frames
+            self._error("truncated", f"a datagram from {peer} ends in a partial frame (dropped)")
+            self._parser = self._new_parser()
+        for m in parsed:
+            if m.get_type() == "BAD_DATA" or m.get_type().startswith("UNKNOWN_"):
+                self._error("bad", f"undecodable {m.get_type()} from {peer or self.url}")
+                continue
+            raw = bytes(m.get_msgbuf())
+            verdict = self._taken(raw, m.get_type(), m.get_srcSystem(), m.get_srcComponent())
+            if verdict is not None:
+                taken.append(raw)
+                stamps.append(at)
+                msgs.append(decode(m, self.url, peer, raw, verdict == "signed", rx))
+
     def receive(self, limit: int = 512) -> list[Incoming]:
         """Everything that has arrived (up to ``limit`` reads), checked, decoded and logged.
-        A datagram of whole frames of plain messages is decoded by the fast path. What
+        The frames of plain messages are decoded by the fast path (one or several a datagram),
+        the others by pymavlink's parser. What
         is taken is counted and logged to the tlog once per read, each packet stamped with
         its datagram's receive time where the transport has one (a backlog read at once keeps
         its real times), else the read's; a link that does not sign skips the signing
@@ -411,34 +444,20 @@ class Link:
         for data, peer, rx in chunks:
             at = now if rx is None else min(rx + to_unix, now)
             fast = FAST_DECODER.frames(data) if datagrams else None
-            if fast is not None:
-                for raw, (name, sysid, compid, names, values) in fast:
-                    verdict = self._taken(raw, name, sysid, compid) if checked else "unsigned"
-                    if verdict is not None:
-                        taken.append(raw)
-                        stamps.append(at)
-                        signed = verdict == "signed"
-                        msgs.append(Incoming(name, sysid, compid, None, self.url, peer, raw, signed, rx, names, values))
+            if fast is None:  # not whole MAVLink 2 frames (or a stream's bytes): pymavlink's parser
+                self._parse(data, peer, at, rx, msgs, taken, stamps)
                 continue
-            try:
-                parsed = self._parser.parse_buffer(data) or []
-            except Exception as exc:  # noqa: BLE001 - a malformed datagram costs itself only
-                self._error("bad", f"undecodable data: {type(exc).__name__}: {exc}")
-                self._parser = self._new_parser()
-                continue
-            if self.transport.datagrams and self._parser.buf_len() > 0:  # a datagram holds whole frames
-                self._error("truncated", f"a datagram from {peer} ends in a partial frame (dropped)")
-                self._parser = self._new_parser()
-            for m in parsed:
-                if m.get_type() == "BAD_DATA" or m.get_type().startswith("UNKNOWN_"):
-                    self._error("bad", f"undecodable {m.get_type()} from {peer or self.url}")
+            for raw, got in fast:
+                if got is None:  # a frame the fast path does not take (text, arrays, a bad CRC)
+                    self._parse(raw, peer, at, rx, msgs, taken, stamps)
                     continue
-                raw = bytes(m.get_msgbuf())
-                verdict = self._taken(raw, m.get_type(), m.get_srcSystem(), m.get_srcComponent())
+                name, sysid, compid, names, values = got
+                verdict = self._taken(raw, name, sysid, compid) if checked else "unsigned"
                 if verdict is not None:
                     taken.append(raw)
                     stamps.append(at)
-                    msgs.append(decode(m, self.url, peer, raw, verdict == "signed", rx))
+                    signed = verdict == "signed"
+                    msgs.append(Incoming(name, sysid, compid, None, self.url, peer, raw, signed, rx, names, values))
         if taken:
             self.counters["received"] += len(taken)
             if self.tlog is not None:
@@ -485,19 +504,11 @@ class Link:
             mav.seq = seq
             stamp = packed.t_unix_s
         for peer, frames in by_peer.items():
-            first, size = 0, 0
-            for k, buf in enumerate(frames):
-                if size + len(buf) > SETPOINT_WRITE_BYTES and k > first:
-                    self._write_frames(frames[first:k], peer, stamp)
-                    first, size = k, 0
-                size += len(buf)
-            self._write_frames(frames[first:], peer, stamp)
-
-    def _write_frames(self, frames: list[bytes], peer: Any, stamp: float) -> None:
-        if self.transport.write(frames[0] if len(frames) == 1 else b"".join(frames), peer) > 0:
-            self.counters["sent"] += len(frames)
-            if self.tlog is not None:
-                self.tlog.write_all(frames, [stamp] * len(frames))
+            for group in pack_frames(frames, SETPOINT_WRITE_BYTES):
+                if self.transport.write(group[0] if len(group) == 1 else b"".join(group), peer) > 0:
+                    self.counters["sent"] += len(group)
+                    if self.tlog is not None:
+                        self.tlog.write_all(group, [stamp] * len(group))
 
     def write_raw(self, packet: bytes, peer: Any = None) -> bool:
         """Relay a packet unchanged (its own ids, sequence and signature); True if it went out."""

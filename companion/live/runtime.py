@@ -218,17 +218,13 @@ class Runtime:
         per_link: dict[str, tuple[LinkLike, list[int], list]] = {}  # url -> (link, rows, peers)
         for i, v in enumerate(vehicles):
             src = sources.get(v.key)
-            if src is not None and src.link in links and src.link not in dead:
-                entry = per_link.get(src.link)
+            bound = src is not None and src.link in links and src.link not in dead
+            for link, peer in ((links[src.link], src.peer),) if bound else self.routes(v):
+                entry = per_link.get(link.url)
                 if entry is None:
-                    entry = per_link[src.link] = (links[src.link], [], [])
+                    entry = per_link[link.url] = (link, [], [])
                 entry[1].append(i)
-                entry[2].append(src.peer)
-            else:
-                for link, peer in self.routes(v):
-                    entry = per_link.setdefault(link.url, (link, [], []))
-                    entry[1].append(i)
-                    entry[2].append(peer)
+                entry[2].append(peer)
         for link, rows, peers in per_link.values():
             link.send_setpoints(batch, rows, peers)
 
