@@ -52,6 +52,7 @@ from pathlib import Path
 
 import yaml
 
+from companion.live.bundled import PORT_LAYOUTS
 from formation.mission import load_mission
 
 REPO = Path(__file__).resolve().parents[1]
@@ -363,7 +364,7 @@ def main() -> None:
     ap.add_argument("--sample", type=int, default=20000, help="messages of each direction timed with pymavlink")
     ap.add_argument(
         "--sim-ports",
-        choices=("auto", "vehicle", "network"),
+        choices=PORT_LAYOUTS,
         default="auto",
         help="the companion's --sim-ports: a port per vehicle, or per network (packed datagrams); auto: "
         "per network from 255 vehicles on (the runs with networks)",

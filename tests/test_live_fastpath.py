@@ -296,6 +296,17 @@ def test_a_link_takes_a_packed_datagram_as_its_frames_each_logged(tmp_path):
     assert _tlog_frames(tmp_path / "t.tlog")[1:] == frames  # after the heartbeat sent
 
 
+def _sent_to_one_peer(link: Link, peer: socket.socket, batch) -> list[bytes]:
+    """Every row of ``batch`` sent to the link's one peer; the datagrams that peer received,
+    read until they hold as many frames as the batch has rows."""
+    n = len(batch)
+    link.send_setpoints(batch, list(range(n)), [None] * n)
+    datagrams: list[bytes] = []
+    while sum(len(_parsed(d)) for d in datagrams) < n:
+        datagrams += _frames(peer, 1)
+    return datagrams
+
+
 def test_setpoints_to_one_peer_go_in_datagrams_of_whole_frames_under_the_limit(tmp_path):
     """A network's shared port: 40 vehicles behind one peer get their tick in a few datagrams,
     each whole frames of at most SETPOINT_WRITE_BYTES, in row order; the frames are the ones
@@ -307,10 +318,7 @@ def test_setpoints_to_one_peer_go_in_datagrams_of_whole_frames_under_the_limit(t
     try:
         n = 40
         batch = messages.velocity_setpoints(list(range(1, n + 1)), 1, 1000, [[k, -k, 0.5] for k in range(n)])
-        link.send_setpoints(batch, list(range(n)), [None] * n)
-        datagrams = []
-        while sum(len(_parsed(d)) for d in datagrams) < n:
-            datagrams += _frames(peer, 1)
+        datagrams = _sent_to_one_peer(link, peer, batch)
     finally:
         link.close()
         peer.close()
@@ -349,10 +357,7 @@ def test_signed_setpoints_to_one_peer_are_packed_each_signed():
     try:
         n = 12
         batch = messages.velocity_setpoints(list(range(1, n + 1)), 1, 5, [[1, 0, 0]] * n, [[0.5, 0, 0]] * n)
-        link.send_setpoints(batch, list(range(n)), [None] * n)
-        datagrams = []
-        while sum(len(_parsed(d)) for d in datagrams) < n:
-            datagrams += _frames(peer, 1)
+        datagrams = _sent_to_one_peer(link, peer, batch)
     finally:
         link.close()
         peer.close()

@@ -505,7 +505,7 @@ class Link:
             stamp = packed.t_unix_s
         for peer, frames in by_peer.items():
             for group in pack_frames(frames, SETPOINT_WRITE_BYTES):
-                if self.transport.write(group[0] if len(group) == 1 else b"".join(group), peer) > 0:
+                if self.transport.write(b"".join(group), peer) > 0:
                     self.counters["sent"] += len(group)
                     if self.tlog is not None:
                         self.tlog.write_all(group, [stamp] * len(group))

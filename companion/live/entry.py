@@ -17,6 +17,7 @@ import shlex
 import sys
 from pathlib import Path
 
+from companion.live.bundled import PORT_LAYOUTS, BundledFleet, fold_report
 from companion.live.codec import parse_connection
 from companion.live.errors import ConnectionStringError, SigningError
 from formation.mission import Mission
@@ -47,7 +48,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     g.add_argument(
         "--sim-ports",
-        choices=("auto", "vehicle", "network"),
+        choices=PORT_LAYOUTS,
         default="auto",
         help="bundled simulator only: a UDP port per vehicle (as SITL instances have), or one per "
         "network with its traffic packed into few datagrams (as a radio or router); auto (default): "
@@ -239,8 +240,6 @@ def _start_sim(
     urls: dict[str, str | None],
     signed: list[str] | None = None,
 ):
-    from companion.live.bundled import BundledFleet
-
     extra = [a for item in args.sim_arg for a in shlex.split(item)] + (signed or [])
     sim = BundledFleet(
         mission,
@@ -270,7 +269,6 @@ def _fly(
     networks: dict[str, str] | None = None,
 ) -> int:
     from companion.cli import print_summary
-    from companion.live.bundled import fold_report
     from companion.live.runner import LiveOptions, LiveRun
 
     options = LiveOptions(
