@@ -87,8 +87,27 @@ class MavClient:
         assert self.command(511, msg_id, 1e6 / hz, sysid=sysid) == 0
 
     def request_position_streams(self, hz: float = 20.0, sysid: int | None = None) -> None:
-        for msg_id in (33, 32, 1, 0):
-            self.set_interval(msg_id, hz if msg_id != 0 else 4.0, sysid)
+        """GLOBAL_POSITION_INT, LOCAL_POSITION_NED and SYS_STATUS at ``hz``, HEARTBEAT at 4 Hz,
+        asked in one datagram (four frames), then each ack awaited. The simulator starts a
+        stream at the time it handles the request; one datagram is handled in one wake-up, so
+        the position streams share their phase (each LOCAL_POSITION_NED has the time_boot_ms
+        of a GLOBAL_POSITION_INT) however loaded the machine. Asked one by one, a round trip
+        apart, they could start a physics tick apart."""
+        sysid = self.sysid if sysid is None else sysid
+        frames = [
+            self.mav.command_long_encode(sysid, 1, 511, 0, msg_id, 1e6 / (hz if msg_id != 0 else 4.0), 0, 0, 0, 0, 0)
+            for msg_id in (33, 32, 1, 0)
+        ]
+        start = len(self.received)
+        self.conn.write(b"".join(f.pack(self.mav) for f in frames))
+        acks: list = []
+
+        def new_ack(m) -> bool:
+            return m.command == 511 and all(m is not a for a in acks)
+
+        for _ in frames:
+            acks.append(self.wait("COMMAND_ACK", new_ack, 5.0, sysid, since=start))
+        assert [a.result for a in acks] == [0, 0, 0, 0]
 
     def wait_ready(self, timeout_s: float = 15.0, sysid: int | None = None) -> None:
         self.wait("SYS_STATUS", lambda m: m.onboard_control_sensors_health & 0x10000000, timeout_s, sysid)
