@@ -27,13 +27,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from companion.rundir import MISSION_COPY, SUMMARY_JSON, TRAJECTORY_CSV, RunDirError
+from companion.rundir import EXIT_OK, MISSION_COPY, SUMMARY_JSON, TRAJECTORY_CSV, RunDirError
 from companion.sweep import SweepError
 from formation import kernel_cache
 from formation.mission import Mission, MissionError, apf_variant, load_mission
 from formation.version import version
 
-EXIT_OK = 0
 EXIT_USAGE = 2
 
 
@@ -106,8 +105,10 @@ def default_out_dir(scene: str, now: _dt.datetime | None = None, base: Path = Pa
 
 
 def print_summary(summary: dict[str, Any], run_dir: Path | None = None) -> None:
-    """The summary as JSON on stdout, the directory on stderr. Long lists and nested
-    records (the simulator's per-vehicle report) are shortened; summary.json has them whole."""
+    """The summary as JSON on stdout, the directory on stderr, and last, for a run that did not
+    exit 0, its error (an unsafe run's says how: formation.metrics.safety_verdict). Long lists
+    and nested records (the simulator's per-vehicle report) are shortened; summary.json has
+    them whole."""
     shown = dict(summary)
     events = shown.get("collision_events")
     if isinstance(events, list) and len(events) > 10:
@@ -118,6 +119,8 @@ def print_summary(summary: dict[str, Any], run_dir: Path | None = None) -> None:
     print(json.dumps(shown, indent=2), flush=True)
     if run_dir is not None:
         print(f"run directory: {run_dir}", file=sys.stderr, flush=True)
+    if summary.get("exit_code") and summary.get("error"):  # the last line says why, whatever scrolled past
+        print(f"companion: error: {summary['error']}", file=sys.stderr, flush=True)
 
 
 def _run_offline(mission: Mission, mission_path: Path, args: argparse.Namespace, out_dir: Path) -> int:
@@ -126,7 +129,15 @@ def _run_offline(mission: Mission, mission_path: Path, args: argparse.Namespace,
     from formation.metrics import ground_truth
 
     tracking = None if args.tracking == "auto" else args.tracking == "on"
-    result = run_offline(mission, args.apf, vehicle_model=args.vehicle_model, seed=args.seed, tracking=tracking)
+    result = run_offline(
+        mission,
+        args.apf,
+        vehicle_model=args.vehicle_model,
+        seed=args.seed,
+        tracking=tracking,
+        accel_ff=args.accel_ff,
+        velocity_lag_s=args.velocity_lag,
+    )
     extra = {
         "mode": "offline",
         "apf_method": args.apf or result.plan.apf.method,
@@ -153,7 +164,7 @@ def _run_offline(mission: Mission, mission_path: Path, args: argparse.Namespace,
         figures=not args.no_figures,
     )
     print_summary(summary, out_dir)
-    return result.exit_code
+    return summary["exit_code"]
 
 
 def _run(argv: list[str]) -> int:

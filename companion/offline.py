@@ -4,7 +4,9 @@ Vehicles start as "airborne" whatever the mission's ``start`` says: at their mis
 positions, at their group's altitude, with their initial velocities. Each control
 period the controller computes setpoints from what the vehicles report (recorded with
 that state), then the vehicle model advances by the period in ``physics_dt_s`` substeps
-with the setpoint held, as an autopilot holds the last setpoint between ticks.
+with the setpoint held, as an autopilot holds the last setpoint between ticks, and its
+acceleration feed-forward where the live run sends it (FEED_FORWARD: not to ArduPilot); the law plans
+with each model's velocity lag as the live run does for its autopilot (VELOCITY_LAG_S: ArduPilot 0.9 s).
 
 The vehicle model is the simulator's (``sim_bridge.fleet_model``): ``ideal`` (the
 core's own first-order model, exact reports) or ``ardupilot`` / ``px4`` (each
@@ -13,8 +15,8 @@ trajectory holds the reported state, as a live run's does; with a model other th
 ``ideal`` the true positions are kept beside it for the ground truth (collisions,
 separations).
 
-With the ``ideal`` model and the core's own law (no controller given, no tracking) the
-loop runs compiled (formation.kernels.IdealFlight: the same control tick, model and hold,
+With the ``ideal`` model and the core's own law (no controller given, no tracking, the
+feed-forward sent) the loop runs compiled (formation.kernels.IdealFlight: the same control tick, model and hold,
 many ticks a call), the same trajectory as the Python loop, which flies the others.
 
 The run ends once the hold condition of :mod:`formation.hold` has held for
@@ -31,16 +33,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.rundir import SPOOL_BUFFER_BYTES, Trajectory, TrajectoryRecorder, recorder_for
+from companion.rundir import EXIT_DURATION, EXIT_OK, SPOOL_BUFFER_BYTES, Trajectory, TrajectoryRecorder, recorder_for
 from formation import hold, kernels
+from formation.autopilot_modes import (
+    ARDUCOPTER_ACCEL_FEED_FORWARD,
+    ARDUCOPTER_VELOCITY_LAG_S,
+    PX4_ACCEL_FEED_FORWARD,
+    PX4_VELOCITY_LAG_S,
+)
 from formation.control import control_step, initial_state, kernel_plan
 from formation.mission import Mission
-from formation.plan import FormationPlan, plan_from_mission
+from formation.plan import FormationPlan, plan_from_mission, with_velocity_lag
 from formation.tracking import initial_tracking, track
 from sim_bridge.fleet_model import MODELS, FleetModel
 
 PHYSICS_DT_S = 0.02  # 50 Hz, the simulator's default physics rate
-EXIT_CODES = {"hold": 0, "duration": 1}
+EXIT_CODES = {"hold": EXIT_OK, "duration": EXIT_DURATION}
+FEED_FORWARD = {"ardupilot": ARDUCOPTER_ACCEL_FEED_FORWARD, "px4": PX4_ACCEL_FEED_FORWARD}
+VELOCITY_LAG_S = {"ardupilot": ARDUCOPTER_VELOCITY_LAG_S, "px4": PX4_VELOCITY_LAG_S}
 
 # (plan, reported pos (N, 3), reported vel (N, 3), dt_s) -> (velocity, acceleration) setpoints (N, 3)
 Controller = Callable[[FormationPlan, np.ndarray, np.ndarray, float], tuple[np.ndarray, np.ndarray]]
@@ -103,20 +113,29 @@ def run_offline(
     controller: Controller | None = None,
     plan: FormationPlan | None = None,
     tracking: bool | None = None,
+    accel_ff: str = "auto",
+    velocity_lag_s: float | None = None,
 ) -> OfflineResult:
     """Fly ``mission`` offline (``apf_method`` overrides the mission's APF method) with
     ``controller`` (default: the core's law, through formation.tracking as :func:`tracks`
-    says) on ``vehicle_model`` (seeded by ``seed``)."""
+    says) on ``vehicle_model`` (seeded by ``seed``); ``accel_ff``: the acceleration
+    feed-forward reaches the model as the live run sends it (auto: FEED_FORWARD), always (on)
+    or never (off); ``velocity_lag_s``: the law's velocity lag where longer than the mission's
+    (None: as the live run plans for the model's autopilot, VELOCITY_LAG_S)."""
     if vehicle_model not in MODELS:
         raise ValueError(f"vehicle model: expected one of {', '.join(MODELS)}, got {vehicle_model!r}")
     plan = plan if plan is not None else plan_from_mission(mission, apf_method)
+    lag_s = VELOCITY_LAG_S.get(vehicle_model, 0.0) if velocity_lag_s is None else velocity_lag_s
+    plan = with_velocity_lag(plan, lag_s)  # as the live run plans for the model's autopilot
     dt = mission.time_step_s
     substeps = max(1, math.ceil(dt / physics_dt_s - 1e-9))
     sub_dt = dt / substeps
     n_ticks = math.ceil(mission.duration_s / dt - 1e-9)
     recorder = recorder_for(plan, tuple(g.name for g in mission.groups))
     pos0, vel0 = initial_airborne_state(mission)
-    if vehicle_model == "ideal" and controller is None and not tracks(vehicle_model, tracking) and kernels.AVAILABLE:
+    feed_forward = FEED_FORWARD.get(vehicle_model, True) if accel_ff == "auto" else accel_ff == "on"
+    compiled = vehicle_model == "ideal" and controller is None and not tracks(vehicle_model, tracking)
+    if compiled and feed_forward and kernels.AVAILABLE:  # the compiled flight's model takes the feed-forward
         end_reason, wall_s = _fly_compiled(mission, plan, recorder, pos0, vel0, n_ticks, substeps)
         return OfflineResult(recorder.trajectory(), plan, end_reason, wall_s)
     fleet = FleetModel(vehicle_model, pos0, vel0, mission.limits, seed=seed, dt_s=sub_dt)
@@ -138,6 +157,8 @@ def run_offline(
             break
         if k == n_ticks:
             break
+        if not feed_forward:
+            acc_cmd = np.zeros_like(acc_cmd)
         for _ in range(substeps):
             fleet.step(vel_cmd, acc_cmd, sub_dt)
     wall_s = time.perf_counter() - start

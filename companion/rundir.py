@@ -32,6 +32,11 @@ import numpy as np
 from formation import metrics
 from formation.plan import FormationPlan
 
+# the exit codes of a run that flew to its end: held, not held within duration_s, vehicles lost or released
+EXIT_OK, EXIT_DURATION, EXIT_RELEASED = 0, 1, 5
+FLOWN_EXIT_CODES = (EXIT_OK, EXIT_DURATION, EXIT_RELEASED)
+EXIT_UNSAFE = 6  # flown, but a collision or a breach of the safety distance (summary.json's error says which)
+
 CSV_COLUMNS = (
     "time_s",
     "vehicle",
@@ -277,9 +282,11 @@ def save_run(
     Computes the summary from the trajectory (formation.metrics.summarise; ``released``:
     the vehicles no longer flown, each with facts (why, when, end state) added to its
     entry of the summary's ``released`` block), adds ``extra`` (mode, apf_method,
-    end_reason, ...), writes trajectory.csv (unless ``write_csv`` is False: a live run
-    streamed it while flying), summary.json, the mission copy and (unless ``figures`` is
-    False) the figures."""
+    end_reason, exit_code, error, ...), judges the run's safety (formation.metrics.safety_verdict:
+    a flown run, exit code 0, 1 or 5, that collided or came closer than the safety distance
+    exits EXIT_UNSAFE, its error saying how; one with vehicles lost, 5, by the ground truth
+    alone), writes trajectory.csv (unless ``write_csv`` is False: a live run streamed it while
+    flying), summary.json, the mission copy and (unless ``figures`` is False) the figures."""
     released = released or {}
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -296,6 +303,11 @@ def save_run(
     for name, facts in released.items():
         summary["released"][name].update(facts)
     summary.update(extra or {})
+    code = summary.get("exit_code")
+    unsafe = metrics.safety_verdict(summary, plan.safety_distance_m, reported=code != EXIT_RELEASED)
+    if unsafe is not None and code in FLOWN_EXIT_CODES:
+        error = summary.get("error")
+        summary.update(exit_code=EXIT_UNSAFE, error=unsafe + (f"; {error}" if error else ""))
     if mission_path is not None:
         src = Path(mission_path)
         if src.resolve() != (out / MISSION_COPY).resolve():

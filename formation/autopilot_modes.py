@@ -1,5 +1,6 @@
 """Flight-mode numbers of ArduCopter and PX4, how a HEARTBEAT's custom_mode packs them,
-and the default time-outs of their velocity setpoints.
+the default time-outs of their velocity setpoints, and whether their setpoints carry the
+acceleration feed-forward.
 
 The one home of these tables: the companion (companion/live/autopilots.py) asks for
 modes and reads them back with them, the simulator (sim_bridge/personality.py) imitates
@@ -39,6 +40,25 @@ PX4_MODES: dict[str, tuple[int, int]] = {
 # ArduCopter's GUID_TIMEOUT (then it brakes), PX4's COM_OF_LOSS_T (then it holds)
 ARDUCOPTER_GUID_TIMEOUT_S = 3.0
 PX4_COM_OF_LOSS_T_S = 1.0
+
+# ArduCopter GUIDED adds a setpoint's acceleration to its own S-curve's saturated correction (AC_PosControl
+# input_vel_accel_xy with limit_output false) and integrates the velocity target with it between setpoints:
+# the law's feed-forward, the change of its own command, is then counted twice, and the vehicle overshoots
+# a changing command by about half its swing (shared/traces/ardupilot-sitl-dynamic-2026-12-24; docs/method.md,
+# interpretation 19). Velocity alone is the response the step traces measure. PX4 OFFBOARD adds the
+# feed-forward once, to its velocity PID's output.
+ARDUCOPTER_ACCEL_FEED_FORWARD = False
+PX4_ACCEL_FEED_FORWARD = True
+
+# The velocity lag the law's safety filter plans with (formation.plan.with_velocity_lag), where it is longer
+# than the mission's vel_time_constant_s. ArduCopter GUIDED shapes a velocity change into a jerk-limited
+# S-curve (10 % of a 3 m/s step after 0.44 s, 58 % after 1 s): a first-order lag of the same mean delay
+# (the area above the step-response curve of shared/traces/step-response, 3 m/s: 0.93 s) is 0.9 s. With
+# the mission's 0.3 s, the filter let pairs close three times as fast as ArduCopter can stop them
+# (docs/method.md, interpretation 19). PX4's velocity setpoints go through formation.tracking, which makes
+# the vehicle follow the mission's lag: none of its own (0).
+ARDUCOPTER_VELOCITY_LAG_S = 0.9
+PX4_VELOCITY_LAG_S = 0.0
 
 _ARDUCOPTER_NAMES = {number: name for name, number in ARDUCOPTER_MODES.items()}
 _PX4_NAMES = {key: name for name, key in PX4_MODES.items()}

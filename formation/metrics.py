@@ -521,3 +521,49 @@ def ground_truth(plan: FormationPlan, t_s: np.ndarray, true_pos_m: np.ndarray) -
         "safety_breaches": breaches,
         "worst_breach_m": worst,
     }
+
+
+# ---------------------------------------------------------------- the run's safety verdict
+
+# (label, collisions key, separation key, clearance key) of each set of safety figures a summary may hold:
+# the reported positions, the bundled simulator's ground truth, an offline vehicle model's truth
+SAFETY_FIGURES = (
+    ("reported", "collisions", "min_separation_m", "min_obstacle_clearance_m"),
+    ("simulator truth", "sim_collisions", "sim_min_separation_m", "sim_min_obstacle_clearance_m"),
+    ("truth", "truth.collisions", "truth.min_separation_m", "truth.min_obstacle_clearance_m"),
+)
+
+
+def _figure(summary: dict[str, Any], key: str) -> Any:
+    head, _, tail = key.partition(".")
+    value = summary.get(head)
+    return value.get(tail) if tail and isinstance(value, dict) else (None if tail else value)
+
+
+def safety_verdict(
+    summary: dict[str, Any],
+    safety_distance_m: float,
+    tolerance_m: float = BREACH_TOLERANCE_M,
+    reported: bool = True,
+) -> str | None:
+    """One line naming every way the run was unsafe, or None: a collision, or a pair or an obstacle
+    closer than the safety distance (less ``tolerance_m``, see :func:`safety_breaches`), in any set of
+    safety figures the summary holds (SAFETY_FIGURES: reported, simulator truth, offline truth).
+    ``reported`` False leaves the reported figures out: those of a run that lost a vehicle hold its
+    last heard position, which it has left, while the others may fly there."""
+    found = []
+    inside = safety_distance_m - tolerance_m
+    for label, collisions, separation, clearance in SAFETY_FIGURES[0 if reported else 1 :]:
+        parts = []
+        count = _figure(summary, collisions)
+        if count:
+            parts.append(f"{count} collision{'s' if count != 1 else ''}")
+        for key, what in ((separation, "closest pair"), (clearance, "closest obstacle")):
+            value = _figure(summary, key)
+            if value is not None and value < inside:
+                parts.append(f"{what} {value:.2f} m")
+        if parts:
+            found.append(f"{label}: {', '.join(parts)}")
+    if not found:
+        return None
+    return f"unsafe (safety distance {safety_distance_m:g} m): " + "; ".join(found)

@@ -11,7 +11,11 @@ Three models share one state (:class:`ResponseState`, (N, ...) arrays) and one p
   integrated into a position target; a position P loop and a velocity PI loop track that
   target, and the airframe follows the demanded acceleration with a first-order lag.
   Velocity commands therefore hold position: v = 0 stays put, +3 then -3 m/s returns.
-  Acceleration feed-forward is added to the shaping's acceleration before the jerk limit.
+  As GUIDED's input_vel_accel_xy (limit_output false): the setpoint's velocity is moved by
+  its acceleration until the next setpoint; the shaping's correction is limited along and
+  across the target velocity (limit_accel_corner_xy) and the feed-forward added uncapped;
+  the demanded acceleration is cut to the lean limit keeping its cross-track part
+  (limit_accel_xy), and while it is cut the targets stop running on along the cut.
 - :class:`Px4Params`: PX4 offboard velocity control on SIH: the velocity PID
   (MPC_XY_VEL_P/I/D_ACC, D on the measured acceleration) on SIH's linear drag, after a dead
   time. Closed loop (P s + I) / ((1 + D) s^2 + (P + k_d) s + I): two thirds of a step within
@@ -172,6 +176,10 @@ class ResponseState:
     tgt_pos_enu_m, tgt_vel_enu_m_s, tgt_acc_enu_m_s2: the shaped target of the position-controlled path.
     vel_integ_m: the velocity loop's integral of velocity error (m).
     sp_delay: PX4's last K velocity setpoints (the dead time), oldest first.
+    cmd_vel_enu_m_s, cmd_seen_enu_m_s: ArduPilot's velocity command as GUIDED moves it by its acceleration
+    between setpoints, and the last setpoint it was given (NaN before the first: a new one restarts it).
+    limit_xy: ArduPilot's limit vector (N, 2): the horizontal acceleration demand that the lean-angle limit
+    cut at the last step, zero where none was cut.
     """
 
     pos_enu_m: np.ndarray
@@ -182,6 +190,9 @@ class ResponseState:
     tgt_acc_enu_m_s2: np.ndarray
     vel_integ_m: np.ndarray
     sp_delay: np.ndarray
+    cmd_vel_enu_m_s: np.ndarray
+    cmd_seen_enu_m_s: np.ndarray
+    limit_xy: np.ndarray
 
 
 def _vec3(value: np.ndarray, n: int, name: str) -> np.ndarray:
@@ -201,7 +212,17 @@ def initial_state(params: Params, pos_enu_m: np.ndarray, vel_enu_m_s: np.ndarray
     k = int(round(params.dead_time_s / dt_s)) if isinstance(params, Px4Params) else 0
     zeros = np.zeros((n, 3))
     state = ResponseState(
-        pos, vel, zeros, pos.copy(), vel.copy(), zeros.copy(), zeros.copy(), np.repeat(vel[:, None, :], k, axis=1)
+        pos,
+        vel,
+        zeros,
+        pos.copy(),
+        vel.copy(),
+        zeros.copy(),
+        zeros.copy(),
+        np.repeat(vel[:, None, :], k, axis=1),
+        vel.copy(),
+        np.full((n, 3), np.nan),
+        np.zeros((n, 2)),
     )
     return reset(params, state, np.ones(n, dtype=bool), keep_integrator=False)
 
@@ -231,6 +252,8 @@ def reset(params: Params, state: ResponseState, mask: np.ndarray, keep_integrato
         tgt_acc_enu_m_s2=np.where(m, 0.0, state.tgt_acc_enu_m_s2),
         vel_integ_m=integ,
         sp_delay=np.where(mask[:, None, None], vel[:, None, :], state.sp_delay),
+        cmd_seen_enu_m_s=np.where(m, np.nan, state.cmd_seen_enu_m_s),
+        limit_xy=np.where(m[:, :1], 0.0, state.limit_xy),
     )
 
 
@@ -257,20 +280,52 @@ def _zero_if_none(value: np.ndarray | None, like: np.ndarray) -> np.ndarray:
     return np.zeros_like(like) if value is None else value
 
 
+def _corner_limit(vel_xy: np.ndarray, acc_xy: np.ndarray, acc_max: float) -> np.ndarray:
+    """ArduPilot's limit_accel_corner_xy: (N, 2) accelerations (within 2 ``acc_max``) brought within
+    ``acc_max``, split along and across the velocity ``vel_xy``. Speeding up, the cross-track part is kept
+    (up to the limit) and the along-track part gets what is left; braking, the along-track part is kept and
+    the cross-track part gets the rest. Without a velocity, the plain norm limit."""
+    speed = np.hypot(vel_xy[:, 0], vel_xy[:, 1])
+    moving = speed > 1e-6
+    u = np.where(moving[:, None], vel_xy / np.maximum(speed, 1e-6)[:, None], 0.0)
+    along = np.sum(acc_xy * u, axis=1)
+    cross_vec = acc_xy - along[:, None] * u
+    cross = np.hypot(cross_vec[:, 0], cross_vec[:, 1])
+    speeding = along > 0
+    cross_kept = np.where(speeding, np.minimum(cross, acc_max), 0.0)
+    along_l = np.where(speeding, np.minimum(along, np.sqrt(np.maximum(acc_max**2 - cross_kept**2, 0.0))), 0.0)
+    along_l = np.where(speeding, along_l, np.maximum(along, -acc_max))
+    cross_l = np.where(speeding, cross_kept, np.minimum(cross, np.sqrt(np.maximum(acc_max**2 - along_l**2, 0.0))))
+    split = along_l[:, None] * u + cross_vec * (cross_l / np.maximum(cross, 1e-12))[:, None]
+    return np.where(moving[:, None], split, clip_norm(acc_xy, acc_max))
+
+
 def _shape(
-    p: ArduPilotParams | Px4Params, s: ResponseState, cmd: np.ndarray, acc_ff: np.ndarray, dt_s: float
+    p: ArduPilotParams | Px4Params,
+    s: ResponseState,
+    cmd: np.ndarray,
+    acc_ff: np.ndarray,
+    dt_s: float,
+    guided: bool,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """ArduPilot's shape_vel_accel and update_pos_vel_accel: the jerk-limited target (pos, vel, acc).
 
-    Correction acceleration = velocity error x J/A, capped at A, plus the feed-forward, capped at A
-    in total, then slewed at J; the target velocity is integrated into the position target.
+    Correction acceleration = velocity error x J/A, limited to A, plus the feed-forward, then slewed at J;
+    the target velocity is integrated into the position target. ``guided``: ArduCopter GUIDED's velocity
+    input (input_vel_accel_xy with limit_output false): the correction is limited along and across the
+    target velocity (:func:`_corner_limit`) and the sum is not limited, so a feed-forward adds to a saturated
+    correction. Otherwise (PX4's position-mode trajectory) the correction and the sum are each limited to A.
     """
     acc_max = _per_axis(p.accel_max_xy_m_s2, p.accel_max_z_m_s2)
     jerk = _per_axis(p.jerk_max_xy_m_s3, p.jerk_max_z_m_s3)
     corr = (cmd - s.tgt_vel_enu_m_s) * (jerk / acc_max)
-    want = _clip_hv(
-        _clip_hv(corr, p.accel_max_xy_m_s2, p.accel_max_z_m_s2) + acc_ff, p.accel_max_xy_m_s2, p.accel_max_z_m_s2
-    )
+    if guided:
+        corr = _clip_hv(corr, 2.0 * p.accel_max_xy_m_s2, p.accel_max_z_m_s2)
+        corr[:, :2] = _corner_limit(s.tgt_vel_enu_m_s[:, :2], corr[:, :2], p.accel_max_xy_m_s2)
+        want = corr + acc_ff
+    else:
+        corr = _clip_hv(corr, p.accel_max_xy_m_s2, p.accel_max_z_m_s2)
+        want = _clip_hv(corr + acc_ff, p.accel_max_xy_m_s2, p.accel_max_z_m_s2)
     tgt_acc = s.tgt_acc_enu_m_s2 + _clip_hv(
         want - s.tgt_acc_enu_m_s2, p.jerk_max_xy_m_s3 * dt_s, p.jerk_max_z_m_s3 * dt_s
     )
@@ -305,16 +360,52 @@ def _airframe(
     return pos, vel, acc_ctrl
 
 
+def _lean_limit(vel_xy: np.ndarray, acc_xy: np.ndarray, acc_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """ArduPilot's limit_accel_xy: (N, 2) accelerations within the lean-angle limit ``acc_max``, the part across
+    the velocity ``vel_xy`` kept first (the along-track part gets what is left), and the limit vector: the
+    demand where it was cut, zero elsewhere. Without a velocity, the plain norm limit."""
+    over = np.hypot(acc_xy[:, 0], acc_xy[:, 1]) > acc_max
+    if not over.any():
+        return acc_xy, np.zeros_like(acc_xy)
+    speed = np.hypot(vel_xy[:, 0], vel_xy[:, 1])
+    moving = speed > 1e-6
+    u = np.where(moving[:, None], vel_xy / np.maximum(speed, 1e-6)[:, None], 0.0)
+    along = np.sum(acc_xy * u, axis=1)
+    cross = clip_norm(acc_xy - along[:, None] * u, acc_max)
+    room = np.sqrt(np.maximum(acc_max**2 - np.sum(cross * cross, axis=1), 0.0))
+    split = cross + np.clip(along, -room, room)[:, None] * u
+    limited = np.where(moving[:, None], split, clip_norm(acc_xy, acc_max))
+    return np.where(over[:, None], limited, acc_xy), np.where(over[:, None], acc_xy, 0.0)
+
+
+def _frozen(step_xy: np.ndarray, error_xy: np.ndarray, limit_xy: np.ndarray) -> np.ndarray:
+    """(N,) where ArduPilot skips a target's step: it and the error it would grow both point along the limit."""
+    return (np.sum(step_xy * limit_xy, axis=1) > 0) & (np.sum(error_xy * limit_xy, axis=1) > 0)
+
+
 def _step_ardupilot(
     p: ArduPilotParams, s: ResponseState, vel_cmd: np.ndarray, acc_ff: np.ndarray, dt_s: float, d: Disturbance
 ) -> ResponseState:
-    cmd = _clip_hv(vel_cmd, p.max_speed_xy_m_s, p.max_descent_m_s, p.max_climb_m_s)
-    tgt_pos, tgt_vel, tgt_acc = _shape(p, s, cmd, acc_ff, dt_s)
-    vel_err = _velocity_demand(p, s) + _zero_if_none(d.wander_enu_m_s, cmd) - s.vel_enu_m_s
+    # GUIDED moves the setpoint's velocity by its acceleration every loop until a new setpoint replaces it
+    new = ~(vel_cmd == s.cmd_seen_enu_m_s).all(axis=1)
+    given = np.where(new[:, None], vel_cmd, s.cmd_vel_enu_m_s + dt_s * acc_ff)
+    cmd = _clip_hv(given, p.max_speed_xy_m_s, p.max_descent_m_s, p.max_climb_m_s)
+    tgt_pos, tgt_vel, tgt_acc = _shape(p, s, cmd, acc_ff, dt_s, guided=True)
+    demand = _velocity_demand(p, s)
+    vel_err = demand + _zero_if_none(d.wander_enu_m_s, cmd) - s.vel_enu_m_s
+    if s.limit_xy.any():  # the lean limit cut the last demand: the targets do not run on along it
+        pos_err = (s.tgt_pos_enu_m - s.pos_enu_m)[:, :2]
+        hold_pos = _frozen((tgt_pos - s.tgt_pos_enu_m)[:, :2], pos_err, s.limit_xy)
+        step_v = (tgt_vel - s.tgt_vel_enu_m_s)[:, :2]
+        hold_vel = _frozen(step_v, vel_err[:, :2], s.limit_xy) & ~(np.sum(s.tgt_vel_enu_m_s[:, :2] * s.limit_xy, 1) < 0)
+        tgt_pos[hold_pos, :2] = s.tgt_pos_enu_m[hold_pos, :2]
+        tgt_vel[hold_vel, :2] = s.tgt_vel_enu_m_s[hold_vel, :2]
     a_lim_xy = G_M_S2 * math.tan(math.radians(p.max_tilt_deg))
     integ, gain_i = _integrate(p, s, vel_err, dt_s, a_lim_xy, G_M_S2)
     acc_cmd = tgt_acc + _per_axis(p.vel_p_xy_1_s, p.vel_p_z_1_s) * vel_err + gain_i * integ
-    pos, vel, acc = _airframe(p, s, _clip_hv(acc_cmd, a_lim_xy, G_M_S2), dt_s, d.air_vel_enu_m_s)
+    acc_cmd[:, :2], limit_xy = _lean_limit(tgt_vel[:, :2], acc_cmd[:, :2], a_lim_xy)
+    acc_cmd[:, 2] = np.clip(acc_cmd[:, 2], -G_M_S2, G_M_S2)
+    pos, vel, acc = _airframe(p, s, acc_cmd, dt_s, d.air_vel_enu_m_s)
     return replace(
         s,
         pos_enu_m=pos,
@@ -324,6 +415,9 @@ def _step_ardupilot(
         tgt_vel_enu_m_s=tgt_vel,
         tgt_acc_enu_m_s2=tgt_acc,
         vel_integ_m=integ,
+        cmd_vel_enu_m_s=given,
+        cmd_seen_enu_m_s=vel_cmd.copy(),
+        limit_xy=limit_xy,
     )
 
 
@@ -346,7 +440,7 @@ def _step_px4(
     pc = np.zeros((len(sp), 1), dtype=bool) if position_control is None else position_control[:, None]
     tgt_pos, tgt_vel, tgt_acc = s.tgt_pos_enu_m, s.tgt_vel_enu_m_s, s.tgt_acc_enu_m_s2
     if pc.any():
-        tgt_pos, tgt_vel, tgt_acc = _shape(p, s, sp, acc_ff, dt_s)
+        tgt_pos, tgt_vel, tgt_acc = _shape(p, s, sp, acc_ff, dt_s, guided=False)
         sp = np.where(pc, _velocity_demand(p, s), sp)
         ff = np.where(pc, tgt_acc, acc_ff)
     vel_err = sp + _zero_if_none(d.wander_enu_m_s, sp) - s.vel_enu_m_s

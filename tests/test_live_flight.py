@@ -96,7 +96,8 @@ def test_one_fresh_setpoint_per_vehicle_per_tick():
     stamps = [m.fields["time_boot_ms"] for m in _setpoints(link, 1)]
     assert np.all(np.diff(stamps) == 50)  # paced on vehicle time, one per period
     last = _setpoints(link, 1)[-1].fields
-    assert last["vy"] > 0 and last["type_mask"] == 0x0C07  # the leader heads east (NED y) to its goal
+    assert last["vy"] > 0 and last["type_mask"] == 0x0DC7  # the leader heads east (NED y) to its goal
+    # ArduPilot: velocity alone (formation.autopilot_modes.ARDUCOPTER_ACCEL_FEED_FORWARD)
 
 
 def test_stale_vehicle_is_stopped_then_released_with_brake():
@@ -257,6 +258,39 @@ def test_tracking_auto_boosts_the_vehicles_whose_autopilot_strategy_asks_for_it(
     loop.crew.autopilot_of["v2"] = PX4  # v1 is an ArduPilot, v2 a PX4 (as connect learns from their heartbeats)
     assert not ARDUPILOT.boost_velocity_loop and PX4.boost_velocity_loop
     assert loop.tracked().tolist() == expected
+
+
+@pytest.mark.parametrize(
+    "accel_ff,masks,px4_accelerates",
+    [("auto", {0x0C07}, True), ("on", {0x0C07}, True), ("off", {0x0DC7}, False)],
+)
+def test_the_acceleration_feed_forward_goes_to_the_autopilots_that_add_it_once(accel_ff, masks, px4_accelerates):
+    """auto: a mixed fleet's batch carries the acceleration, zero for ArduPilot (velocity alone to it: nothing
+    added, nothing integrated) and the law's for PX4; on: both; off: the velocity-only mask for all."""
+    rt, link, loop, logs = _setup()
+    loop.accel_ff = accel_ff
+    loop.crew.autopilot_of["v2"] = PX4
+    _run(rt, 3.0)
+    ardupilot, px4 = _setpoints(link, 1), _setpoints(link, 2)
+    assert {m.fields["type_mask"] for m in ardupilot + px4} == masks
+    accel = {
+        k: max(abs(m.fields[a]) for m in sp for a in ("afx", "afy", "afz"))
+        for k, sp in (("ap", ardupilot), ("px4", px4))
+    }
+    assert (accel["px4"] > 0) == px4_accelerates  # the follower accelerates to its slot's speed
+    assert (accel["ap"] > 0) == (accel_ff == "on")
+
+
+def test_the_law_plans_with_the_slowest_autopilots_velocity_lag_and_says_so():
+    rt, link, loop, logs = _setup()
+    _run(rt, 1.0)
+    assert loop.plan.limits.vel_time_constant_s == 0.3  # the mission's (the default)
+    assert loop.law_plan.limits.vel_time_constant_s == ARDUPILOT.velocity_lag_s == 0.9
+    assert any("safety filter: velocity lag 0.9 s (the mission says 0.3 s)" in line for line in logs)
+    rt, link, loop, logs = _setup()
+    loop.velocity_lag_s = 0.0  # --velocity-lag 0: the mission's
+    _run(rt, 1.0)
+    assert loop.law_plan is loop.plan and not any("velocity lag" in line for line in logs)
 
 
 def test_a_silent_vehicle_is_avoided_where_its_last_setpoint_has_taken_it():

@@ -50,6 +50,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from companion.live.autopilots import ARDUPILOT
 from companion.offline import run_offline
 from companion.rundir import read_trajectory
 from formation import hold, metrics
@@ -107,7 +108,12 @@ def offline_from_live_start(mission, live_traj):
         groups.append(replace(g, vehicles=tuple(vs)))
     # flown HOLD_MORE_S past its own end (hold_s does not enter the law), so its hold rule can be
     # judged with tightened thresholds too; the figures are those of the run up to its own end
-    result = run_offline(replace(mission, groups=tuple(groups), hold_s=mission.hold_s + HOLD_MORE_S))
+    # as the companion flies the simulator's personality, ArduPilot: velocity alone, planned for with its lag
+    result = run_offline(
+        replace(mission, groups=tuple(groups), hold_s=mission.hold_s + HOLD_MORE_S),
+        accel_ff="off",
+        velocity_lag_s=ARDUPILOT.velocity_lag_s,
+    )
     t = result.trajectory
     end = hold_end_s(mission, result.plan, t)
     k = int(np.searchsorted(t.t_s, end, side="right")) if np.isfinite(end) else len(t.t_s)

@@ -242,3 +242,34 @@ def test_released_vehicles_are_reported_apart_and_leave_the_formation_metrics():
     assert out["collisions"] == all_in["collisions"] == 1  # l and f2 0.2 m apart
     with pytest.raises(ValueError, match="released: unknown vehicle"):
         _summary(plan, pos, released=("nobody",))
+
+
+# ---------------------------------------------------------------- the safety verdict
+
+
+def test_safety_verdict_names_each_breach_in_each_set_of_figures():
+    safe = {"collisions": 0, "min_separation_m": 5.0, "min_obstacle_clearance_m": 5.2}
+    assert metrics.safety_verdict(safe, 5.0) is None  # at the safety distance: no breach
+    assert metrics.safety_verdict({**safe, "min_separation_m": 4.995}, 5.0) is None  # within GPI's 1 cm
+    line = metrics.safety_verdict(
+        {**safe, "min_separation_m": 4.98, "sim_collisions": 1, "sim_min_separation_m": 0.59, "truth": None}, 5.0
+    )
+    assert line == (
+        "unsafe (safety distance 5 m): reported: closest pair 4.98 m; simulator truth: 1 collision, closest pair 0.59 m"
+    )
+    truth = {"collisions": 0, "min_separation_m": 6.0, "min_obstacle_clearance_m": 4.2}
+    assert metrics.safety_verdict({**safe, "truth": truth}, 5.0) == (
+        "unsafe (safety distance 5 m): truth: closest obstacle 4.20 m"
+    )
+    assert metrics.safety_verdict({"collisions": 2, "min_separation_m": None}, 5.0) == (
+        "unsafe (safety distance 5 m): reported: 2 collisions"
+    )
+
+
+def test_safety_verdict_without_the_reported_figures_judges_the_truth_alone():
+    """A run that lost a vehicle: its reported figures hold the last position heard, which it has left."""
+    summary = {"collisions": 0, "min_separation_m": 3.37, "sim_collisions": 0, "sim_min_separation_m": 7.1}
+    assert metrics.safety_verdict(summary, 5.0, reported=False) is None
+    assert metrics.safety_verdict({**summary, "sim_min_separation_m": 4.0}, 5.0, reported=False) == (
+        "unsafe (safety distance 5 m): simulator truth: closest pair 4.00 m"
+    )

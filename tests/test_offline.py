@@ -132,6 +132,40 @@ def test_classic_apf_is_recorded(tmp_path):
     assert not (tmp_path / "c" / "figures").exists()
 
 
+def test_a_run_that_collides_exits_6_and_says_so_in_its_last_line(tmp_path):
+    """The paper's method as written flies the static scene into an obstacle (README's table): flown to
+    its hold, but never a success."""
+    code, stdout, stderr = _main(
+        [
+            "--mission",
+            str(MISSIONS / "static.yaml"),
+            "--offline",
+            "--apf",
+            "paper",
+            "--out",
+            str(tmp_path / "p"),
+            "--no-figures",
+        ]
+    )
+    summary = json.loads(stdout)
+    assert summary["collisions"] > 0 and summary["end_reason"] == "hold"
+    assert code == summary["exit_code"] == 6 == json.loads((tmp_path / "p" / "summary.json").read_text())["exit_code"]
+    last = stderr.strip().splitlines()[-1]
+    assert last == f"companion: error: {summary['error']}", stderr
+    assert summary["error"].startswith("unsafe (safety distance 5 m): reported: ")
+    assert f"{summary['collisions']} collision" in summary["error"] and "closest obstacle" in summary["error"]
+
+
+def test_a_safe_run_that_does_not_hold_keeps_exit_1(tmp_path):
+    mission = MISSIONS / "static.yaml"
+    short = tmp_path / "short.yaml"
+    short.write_text(mission.read_text().replace("duration_s: 240", "duration_s: 20"))
+    assert "duration_s: 20" in short.read_text()
+    code, stdout, stderr = _main(["--mission", str(short), "--offline", "--out", str(tmp_path / "s"), "--no-figures"])
+    assert code == 1 and json.loads(stdout)["error"].startswith("the goal was not held"), stderr
+    assert stderr.strip().splitlines()[-1].startswith("companion: error: the goal was not held")
+
+
 def test_default_out_dir_is_scene_and_utc_timestamp(tmp_path):
     now = dt.datetime(2026, 12, 13, 2, 30, 5, tzinfo=dt.timezone.utc)
     first = cli.default_out_dir("static", now, base=tmp_path)

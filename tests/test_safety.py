@@ -106,3 +106,18 @@ def test_inside_the_safety_distance_a_pair_must_open_again():
     out = _filter(plan, pos2, np.zeros((2, 2)))
     assert out[1, 0] - out[0, 0] == pytest.approx(0.02 / (4.0 * lag_s), abs=1e-6)  # opening, half each
     assert out[0, 0] == pytest.approx(-out[1, 0])
+
+
+def test_a_longer_velocity_lag_lowers_every_closing_budget_and_a_shorter_one_changes_nothing():
+    from formation.plan import with_velocity_lag
+
+    plan = _plan()
+    assert plan.limits.vel_time_constant_s == 0.3
+    slow = with_velocity_lag(plan, 0.9)
+    assert slow.limits.vel_time_constant_s == 0.9 and slow.limits.max_accel_m_s2 == plan.limits.max_accel_m_s2
+    assert with_velocity_lag(plan, 0.2) is plan and with_velocity_lag(plan, 0.0) is plan
+    clearance = np.array([5.5, 7.0, 10.0, 20.0])
+    fast_budget, slow_budget = closing_budget(plan, clearance, 0.05), closing_budget(slow, clearance, 0.05)
+    assert np.all(slow_budget < fast_budget)
+    # the linear part k h with k = 1 / (4 (tau + dt)): 0.5 m outside at 0.9 s lag closes at 0.13 m/s, not 0.36
+    assert slow_budget[0] == pytest.approx(0.5 / (4 * 0.95)) and fast_budget[0] == pytest.approx(0.5 / (4 * 0.35))

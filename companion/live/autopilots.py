@@ -13,10 +13,14 @@ from enum import Enum
 from companion.live import messages
 from companion.live.messages import Outgoing
 from formation.autopilot_modes import (
+    ARDUCOPTER_ACCEL_FEED_FORWARD,
     ARDUCOPTER_GUID_TIMEOUT_S,
     ARDUCOPTER_MODES,
+    ARDUCOPTER_VELOCITY_LAG_S,
+    PX4_ACCEL_FEED_FORWARD,
     PX4_COM_OF_LOSS_T_S,
     PX4_MODES,
+    PX4_VELOCITY_LAG_S,
     px4_main_sub,
 )
 from formation.mavlink_enums import MavAutopilot
@@ -46,7 +50,11 @@ class Autopilot:
     boost_velocity_loop: its velocity setpoints go through formation.tracking's outer loop
     (``tracking: auto``): PX4 OFFBOARD's velocity control is a velocity PID alone that lags
     steps and gusts for seconds, where the law assumes a first-order lag; ArduPilot GUIDED
-    integrates the setpoints into a position target and holds it, which flies that lag."""
+    integrates the setpoints into a position target and holds it, which flies that lag;
+    accel_feed_forward: its setpoints carry the law's acceleration feed-forward
+    (formation.autopilot_modes: PX4 yes, ArduPilot no, where it would be counted twice);
+    velocity_lag_s: the lag of its velocity response that the law's safety filter plans with
+    where it is longer than the mission's (formation.autopilot_modes: ArduPilot 0.9 s)."""
 
     name: str
     modes: dict[Mode, tuple[int, int]]
@@ -56,6 +64,8 @@ class Autopilot:
     takeoff_alt_amsl: bool
     setpoint_timeout_s: float
     boost_velocity_loop: bool
+    accel_feed_forward: bool
+    velocity_lag_s: float
 
     def mode_of(self, custom_mode: int) -> tuple[int, int]:
         return (custom_mode, 0)
@@ -91,6 +101,8 @@ ARDUPILOT = Autopilot(
     takeoff_alt_amsl=False,
     setpoint_timeout_s=ARDUCOPTER_GUID_TIMEOUT_S,
     boost_velocity_loop=False,
+    accel_feed_forward=ARDUCOPTER_ACCEL_FEED_FORWARD,
+    velocity_lag_s=ARDUCOPTER_VELOCITY_LAG_S,
 )
 
 
@@ -114,6 +126,8 @@ PX4 = _Px4(
     takeoff_alt_amsl=True,
     setpoint_timeout_s=PX4_COM_OF_LOSS_T_S,
     boost_velocity_loop=True,
+    accel_feed_forward=PX4_ACCEL_FEED_FORWARD,
+    velocity_lag_s=PX4_VELOCITY_LAG_S,
 )
 
 

@@ -2,7 +2,8 @@
 
     companion --mission PATH [--connect NAME=URL ...] [--out DIR] [--sim-speedup K]
               [--sim-personality ardupilot|px4] [--sim-arg ARG ...] [--connect-timeout S]
-              [--ready-timeout S] [--gcs-sysid ID] [--no-status] [--no-accel-ff]
+              [--ready-timeout S] [--gcs-sysid ID] [--no-status] [--accel-ff auto|on|off]
+              [--velocity-lag auto|S]
               [--signing-key FILE [--allow-unsigned]] [--forward URL ... [--forward-commands]]
     companion signing setup (--mission PATH | --connect NAME=URL ...) --signing-key FILE
 
@@ -13,6 +14,7 @@ started as a child process, one per mission network; see bundled.py. Exit codes:
 from __future__ import annotations
 
 import argparse
+import math
 import shlex
 import sys
 from pathlib import Path
@@ -20,6 +22,7 @@ from pathlib import Path
 from companion.live.bundled import PORT_LAYOUTS, BundledFleet, fold_report
 from companion.live.codec import parse_connection
 from companion.live.errors import ConnectionStringError, SigningError
+from companion.live.flight import ACCEL_FF_CHOICES
 from formation.mission import Mission
 
 
@@ -107,7 +110,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="pass messages from the --forward links to the vehicle they target (take-over by the GCS)",
     )
     g.add_argument("--no-status", action="store_true", help="no live status display (events still logged)")
-    g.add_argument("--no-accel-ff", action="store_true", help="send velocity setpoints without acceleration")
+    g.add_argument(
+        "--accel-ff",
+        choices=ACCEL_FF_CHOICES,
+        default="auto",
+        help="send the acceleration feed-forward with the velocity setpoints: auto (default) to the autopilots "
+        "that add it once (PX4; not ArduPilot, which counts it twice: formation/autopilot_modes.py), on, off",
+    )
+    g.add_argument(
+        "--velocity-lag",
+        type=velocity_lag,
+        default=None,
+        metavar="auto|S",
+        help="the vehicles' velocity lag the safety filter plans with where longer than the mission's "
+        "vel_time_constant_s: auto (default) the autopilots' (ArduPilot 0.9 s; with --offline the vehicle "
+        "model's), or S seconds (0: the mission's)",
+    )
+
+
+def velocity_lag(text: str) -> float | None:
+    """--velocity-lag: None for auto, else seconds >= 0 (argparse's one-line error otherwise)."""
+    if text == "auto":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"expected auto or seconds >= 0, got {text!r}")
+    return value
 
 
 def connections(mission: Mission, overrides: list[str]) -> dict[str, str | None]:
@@ -276,7 +307,8 @@ def _fly(
         connect_timeout_s=args.connect_timeout,
         ready_timeout_s=args.ready_timeout,
         status=not args.no_status,
-        accel_ff=not args.no_accel_ff,
+        accel_ff=args.accel_ff,
+        velocity_lag_s=args.velocity_lag,
         tracking=args.tracking,
         figures=not args.no_figures,
         gcs_sysid=args.gcs_sysid,
@@ -287,9 +319,7 @@ def _fly(
     finalize = (lambda: fold_report(sim.stop())) if sim is not None else None
     run = LiveRun(mission, mission_path, urls, out_dir, options, finalize, signals=trap, networks=networks)
     code, summary = run.run()
-    print_summary(summary, out_dir)
     if run.crash_traceback:  # a bug: the vehicles are stopped and the outputs saved; show where
         print(run.crash_traceback, file=sys.stderr, end="", flush=True)
-    if code != 0 and summary.get("error"):
-        print(f"companion: error: {summary['error']}", file=sys.stderr, flush=True)
+    print_summary(summary, out_dir)  # its last line: the error of a run that did not exit 0
     return code

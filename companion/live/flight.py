@@ -42,12 +42,15 @@ from companion.live.timing import PhaseTiming
 from companion.live.vehicle_state import VehicleState, positions_enu, velocities_enu
 from formation.control import ALTITUDE_GAIN_1_S, ControlState, control_step, initial_state, limited_step
 from formation.frames import enu_to_ned
-from formation.plan import FormationPlan
+from formation.plan import FormationPlan, with_velocity_lag
 from formation.tracking import TrackingState, initial_tracking, track
 from formation.vehicle_model import dead_reckoned, limit_velocity
 
 HOVER, CLIMB, FORMATION = "hover", "climb", "formation"
 MAX_BRAKE_TRIES = 3
+
+
+ACCEL_FF_CHOICES = ("auto", "on", "off")  # --accel-ff: per autopilot (Autopilot.accel_feed_forward), all, none
 
 
 class TickPacer:
@@ -97,18 +100,22 @@ class ControlLoop:
         *,
         stale_s: float = 1.0,
         release_s: float = 3.0,
-        accel_ff: bool = True,
+        accel_ff: str = "auto",
+        velocity_lag_s: float | None = None,
         tracking: str = "auto",
         on_tick: Callable[[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
         log: Callable[[str], None] = lambda s: None,
         timing: PhaseTiming | None = None,
     ) -> None:
         self.rt, self.crew, self.plan, self.dt_s = rt, crew, plan, dt_s
+        self.law_plan = plan  # what control_step flies: the plan with the autopilots' velocity lag (_law_plan)
         self.plan_origin = crew.vehicles[0].origin if crew.vehicles else None
         self.stale_s, self.release_s, self.accel_ff = stale_s, release_s, accel_ff
+        self.velocity_lag_s = velocity_lag_s
         self.tracking = tracking
         self.tracker: TrackingState | None = None
         self._tracked = np.zeros(plan.n, dtype=bool)
+        self._feed_forward = np.zeros(plan.n, dtype=bool)  # whose setpoints carry the acceleration (Autopilot)
         self.on_tick, self.log, self.timing = on_tick, log, timing
         self.pacer = TickPacer(dt_s)
         self.mode = HOVER
@@ -314,12 +321,14 @@ class ControlLoop:
             self.state = initial_state(vel)
             self.tracker = initial_tracking(vel)
             self._tracked = self.tracked()  # the autopilots are known from their heartbeats by now
+            self._feed_forward = self.feeds_forward()
+            self.law_plan = self._law_plan()
             self.t_start = t
         self._masks()  # after the liveness update: releases of this tick count
         active = fresh & ~self._released_mask
         wall0, cpu0 = time.perf_counter(), time.process_time()
         pos_now, vel_now = self._reckoned(pos, vel, fresh)
-        command, self.state = control_step(self.plan, pos_now, vel_now, self.state, self.dt_s, active)
+        command, self.state = control_step(self.law_plan, pos_now, vel_now, self.state, self.dt_s, active)
         sent, self.tracker = track(
             self.plan.limits, self.tracker, command.vel_m_s, vel, self.dt_s, active & self._tracked
         )
@@ -346,6 +355,25 @@ class ControlLoop:
         pos[lost], vel[lost] = dead_reckoned(pos[lost], flying, age, run_on, self.plan.limits.max_accel_m_s2)
         return pos, vel
 
+    def _law_plan(self) -> FormationPlan:
+        """The plan with the slowest autopilot's velocity lag (Autopilot.velocity_lag_s; or the one
+        given) where it is longer than the mission's (formation.plan.with_velocity_lag), logged when it is."""
+        lag_s = self.velocity_lag_s
+        if lag_s is None:
+            lag_s = max((self.crew.ap(v).velocity_lag_s for v in self.crew.vehicles), default=0.0)
+        plan = with_velocity_lag(self.plan, lag_s)
+        if plan is not self.plan:
+            self.log(
+                f"safety filter: velocity lag {lag_s:g} s (the mission says {self.plan.limits.vel_time_constant_s:g} s)"
+            )
+        return plan
+
+    def feeds_forward(self) -> np.ndarray:
+        """(N,) vehicles whose setpoints carry the acceleration feed-forward (``accel_ff``: auto, on, off)."""
+        if self.accel_ff != "auto":
+            return np.full(self.plan.n, self.accel_ff == "on")
+        return np.array([self.crew.ap(v).accel_feed_forward for v in self.crew.vehicles])
+
     def tracked(self) -> np.ndarray:
         """(N,) vehicles whose setpoints go through formation.tracking (module docstring)."""
         if self.tracking != "auto":
@@ -359,6 +387,8 @@ class ControlLoop:
         if not rows.size:
             return
         vel_ned = enu_to_ned(vel_cmd[rows])
-        acc_ned = enu_to_ned(acc_cmd[rows]) if (self.accel_ff and self.mode == FORMATION) else None
+        ff = self._feed_forward[rows]
+        # a zero acceleration is velocity alone to ArduPilot (nothing added, nothing integrated)
+        acc_ned = enu_to_ned(acc_cmd[rows] * ff[:, None]) if (ff.any() and self.mode == FORMATION) else None
         batch = messages.velocity_setpoints(self._target_sysids, 1, int(max(t, 0.0) * 1000), vel_ned, acc_ned)
         self.rt.send_setpoints(self._targets, batch)

@@ -40,18 +40,30 @@ from companion.live.forward import Forwarder
 from companion.live.phases import Crew
 from companion.live.router import IDENTITY_SETTLE_S
 from companion.live.runtime import Runtime
+from companion.live.separation import SeparationWatch
 from companion.live.signals import SignalTrap
 from companion.live.status import StatusDisplay, progress_of
 from companion.live.timing import PhaseTiming
 from companion.live.trajectory_stream import TrajectoryStream
 from companion.live.vehicle_state import VehicleState
-from companion.rundir import SUMMARY_JSON, TRAJECTORY_CSV, recorder_for, save_run, write_summary
+from companion.rundir import (
+    EXIT_DURATION,
+    EXIT_OK,
+    EXIT_RELEASED,
+    EXIT_UNSAFE,
+    FLOWN_EXIT_CODES,
+    SUMMARY_JSON,
+    TRAJECTORY_CSV,
+    recorder_for,
+    save_run,
+    write_summary,
+)
 from formation import hold
 from formation.mission import Mission
 from formation.plan import FormationPlan, plan_from_mission
 from formation.signing import key_id
 
-EXIT_OK, EXIT_DURATION, EXIT_INTERNAL, EXIT_RELEASED = 0, 1, 4, 5
+EXIT_INTERNAL = 4
 TLOG, EVENTS = "telemetry.tlog", "events.log"
 
 
@@ -63,9 +75,11 @@ class LiveOptions:
     ready_timeout_s: pre-arm readiness and arming retries (mission); arm_retry_s: between
     arming attempts; stale_s / release_s: telemetry-loss policy (flight.py);
     altitude_tolerance_m: take-off done within this of the group altitude;
-    accel_ff: send the acceleration feed-forward; tracking: which vehicles' setpoints go
-    through formation.tracking (flight.py: auto, on, off); gcs_sysid: the companion's own system id
-    (ArduPilot's GCS failsafe counts heartbeats from SYSID_MYGCS, 255 by default);
+    accel_ff: send the acceleration feed-forward (auto: to the autopilots that take it, on, off);
+    velocity_lag_s: the velocity lag the law plans with (flight.py; None: the autopilots');
+    tracking: which vehicles' setpoints go through formation.tracking (flight.py: auto, on, off);
+    gcs_sysid: the companion's own system id (ArduPilot's GCS failsafe counts heartbeats from
+    SYSID_MYGCS, 255 by default);
     status: live status display; signing: MAVLink 2 signing of the vehicle links (None:
     unsigned); forward: ground-station links the vehicles' telemetry is relayed to;
     forward_commands: pass what those send to the vehicle it targets."""
@@ -78,7 +92,8 @@ class LiveOptions:
     stale_s: float = 1.0
     release_s: float = 3.0
     altitude_tolerance_m: float = 1.0
-    accel_ff: bool = True
+    accel_ff: str = "auto"
+    velocity_lag_s: float | None = None
     tracking: str = "auto"
     gcs_sysid: int = 255
     status: bool = True
@@ -129,6 +144,7 @@ class LiveRun:
         self.crew: Crew | None = None
         self.loop: ControlLoop | None = None
         self._progress = None
+        self.separation = SeparationWatch(self.plan)
         self._latest: tuple[float, np.ndarray, float] | None = None
         self.timing = PhaseTiming()
 
@@ -160,7 +176,9 @@ class LiveRun:
         """Fly the mission; whatever happens, stop the vehicles safely and write the outputs."""
         self.out_dir.mkdir(parents=True, exist_ok=True)
         wall0 = time.monotonic()
-        events = EventLog(self.out_dir / EVENTS, self.clock.now, echo=self.status.event, capture_logging=True)
+        events = self.events = EventLog(
+            self.out_dir / EVENTS, self.clock.now, echo=self.status.event, capture_logging=True
+        )
         tlog = Tlog(self.out_dir / TLOG)
         vehicles = self._vehicles(events)
         own_trap = self.signals is None
@@ -178,7 +196,7 @@ class LiveRun:
             summary = self._close_and_save(rt, tlog, events, code, error, wall0, vehicles)
             if own_trap:
                 trap.restore()
-        return code, summary
+        return summary["exit_code"], summary
 
     def _open(self, vehicles: list[VehicleState], tlog: Tlog, events: EventLog, trap: SignalTrap) -> Runtime:
         sign = self.opt.signing
@@ -275,6 +293,8 @@ class LiveRun:
         if link_report is not None:
             extra["link"] = link_report
         summary = self._save(code, error, time.monotonic() - wall0, extra, vehicles)
+        if summary["exit_code"] == EXIT_UNSAFE:
+            events.log(summary["error"])
         events.close()
         self.status.close()
         return summary
@@ -284,7 +304,7 @@ class LiveRun:
             return
         if self._latest is not None:
             t_s, pos, held = self._latest
-            self._progress = progress_of(self.plan, t_s, pos, held)
+            self._progress = progress_of(self.plan, t_s, pos, held, *self.separation.take())
         if self.crew is None:
             modes = {}
         else:
@@ -315,6 +335,7 @@ class LiveRun:
             stale_s=opt.stale_s,
             release_s=opt.release_s,
             accel_ff=opt.accel_ff,
+            velocity_lag_s=opt.velocity_lag_s,
             tracking=opt.tracking,
             on_tick=self._on_tick,
             log=events.log,
@@ -494,6 +515,8 @@ class LiveRun:
         if rec.end_reason is None and t_s >= self.mission.duration_s:
             rec.end_reason = "duration"
         self._latest = (t_s, pos, held)  # the status figures are computed when it draws (_show)
+        for line in self.separation.observe(t_s, np.where(active[:, None], pos, np.nan)):  # not heard: not known
+            self.events.log(line)  # events.log and, echoed, the terminal
 
     # ------------------------------------------------------------ outputs
 
@@ -511,7 +534,7 @@ class LiveRun:
             "apf_method": self.opt.apf_method or self.plan.apf.method,
             "tracking": self._tracked_names(),
             "end_reason": self.record.end_reason
-            if code in (EXIT_OK, EXIT_DURATION, EXIT_RELEASED)
+            if code in FLOWN_EXIT_CODES
             else ("aborted" if code >= 128 else "error"),
             "exit_code": code,
             "error": error,

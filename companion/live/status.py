@@ -1,7 +1,8 @@
 """Live terminal status: a redrawn block on a TTY, plain log lines otherwise.
 
 On a terminal the block (phase, per-vehicle position, speed, link age, mode, plus the
-minimum separation, formation error and progress) is redrawn at most every
+minimum separation and obstacle clearance over the interval since the last status, formation
+error and progress) is redrawn at most every
 ``period_s`` wall seconds and events scroll above it; when stdout/stderr is not a
 terminal a one-line summary is printed every ``line_period_s`` mission seconds. The
 caller asks ``due()`` first and computes the figures only then; the block lists at most
@@ -16,17 +17,18 @@ from dataclasses import dataclass
 from typing import TextIO
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 BLOCK_VEHICLES = 20
 
 
 @dataclass
 class Progress:
-    """Formation-wide figures of the latest tick."""
+    """Formation-wide figures: of the latest tick, but the separation and obstacle clearance,
+    which are the smallest since the last status (companion.live.separation)."""
 
     t_s: float = 0.0
     min_separation_m: float | None = None
+    min_clearance_m: float | None = None
     formation_rms_m: float | None = None
     goal_distance_m: float | None = None
     hold_s: float = 0.0
@@ -124,6 +126,8 @@ def _progress_text(p: Progress) -> str:
     parts = [f"flight {p.t_s:.1f} s"]
     if p.min_separation_m is not None:
         parts.append(f"min sep {p.min_separation_m:.1f} m")
+    if p.min_clearance_m is not None:
+        parts.append(f"min clearance {p.min_clearance_m:.1f} m")
     if p.formation_rms_m is not None:
         parts.append(f"formation err {p.formation_rms_m:.2f} m")
     if p.goal_distance_m is not None:
@@ -133,12 +137,12 @@ def _progress_text(p: Progress) -> str:
     return ", ".join(parts)
 
 
-def progress_of(plan, t_s: float, pos_m: np.ndarray, hold_s: float) -> Progress:
-    """Minimum separation (nearest neighbours of a k-d tree: O(N log N), not all pairs),
-    formation RMS error and worst leader goal distance of one sample."""
+def progress_of(
+    plan, t_s: float, pos_m: np.ndarray, hold_s: float, min_separation_m: float | None, min_clearance_m: float | None
+) -> Progress:
+    """Formation RMS error and worst leader goal distance of one sample, with the smallest
+    separation and clearance of the interval (companion.live.separation.SeparationWatch.take)."""
     pos = np.asarray(pos_m, dtype=float)
-    known = pos[np.isfinite(pos).all(axis=1)]
-    min_sep = float(cKDTree(known).query(known, k=2)[0][:, 1].min()) if len(known) > 1 else None
     followers = ~plan.is_leader
     rms = None
     if followers.any():
@@ -146,4 +150,4 @@ def progress_of(plan, t_s: float, pos_m: np.ndarray, hold_s: float) -> Progress:
         rms = float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
     steer = plan.is_leader & plan.steer_leader
     goal = float(np.linalg.norm(pos[steer, :2] - plan.goals_m[steer], axis=1).max()) if steer.any() else None
-    return Progress(t_s, min_sep, rms, goal, hold_s)
+    return Progress(t_s, min_separation_m, min_clearance_m, rms, goal, hold_s)
