@@ -182,7 +182,7 @@ def run(n: int, rate_hz: float, ticks: int, repeats: int, warmup: int, wakeups: 
     wall = FakeWall(WALL0_S)
     live.clock = MissionClock(wall)
     out.mkdir(parents=True, exist_ok=True)
-    events = EventLog(out / EVENTS, live.clock.now)
+    events = live.events = EventLog(out / EVENTS, live.clock.now)
     tlog = Tlog(out / TLOG)
     vehicles = live._vehicles(events)
     codec.open_transport = _transport
@@ -215,6 +215,7 @@ def run(n: int, rate_hz: float, ticks: int, repeats: int, warmup: int, wakeups: 
         stale_s=live.opt.stale_s,
         release_s=live.opt.release_s,
         accel_ff=live.opt.accel_ff,
+        velocity_lag_s=live.opt.velocity_lag_s,
         tracking=live.opt.tracking,
         on_tick=live._on_tick,
         log=events.log,

@@ -21,7 +21,9 @@ many ticks a call), the same trajectory as the Python loop, which flies the othe
 
 The run ends once the hold condition of :mod:`formation.hold` has held for
 ``mission.hold_s`` (end_reason "hold"), or at ``mission.duration_s`` (end_reason
-"duration", exit code 1 as in a live run).
+"duration", exit code 1 as in a live run); the run directory's summary then judges its
+safety (companion.rundir.save_run: exit 6 for a collision or a breach of the safety
+distance, reported or true).
 """
 
 from __future__ import annotations
@@ -45,6 +47,7 @@ from formation.control import control_step, initial_state, kernel_plan
 from formation.mission import Mission
 from formation.plan import FormationPlan, plan_from_mission, with_velocity_lag
 from formation.tracking import initial_tracking, track
+from formation.vehicle_model import VehicleLimits
 from sim_bridge.fleet_model import MODELS, FleetModel
 
 PHYSICS_DT_S = 0.02  # 50 Hz, the simulator's default physics rate
@@ -80,9 +83,13 @@ def initial_airborne_state(mission: Mission) -> tuple[np.ndarray, np.ndarray]:
     return pos.reshape(-1, 3), vel.reshape(-1, 3)
 
 
-def formation_controller(vel_m_s: np.ndarray, tracking: bool = False) -> Controller:
+def formation_controller(
+    vel_m_s: np.ndarray, tracking: bool = False, track_limits: VehicleLimits | None = None
+) -> Controller:
     """The core's control law as a controller, its state kept between calls; with
-    ``tracking``, every vehicle's setpoint goes through formation.tracking."""
+    ``tracking``, every vehicle's setpoint goes through formation.tracking, towards the lag of
+    ``track_limits`` (default: the plan's; the live run tracks the mission's lag while the law
+    may plan with a longer one)."""
     state = initial_state(vel_m_s)
     tracker = initial_tracking(vel_m_s)
 
@@ -91,7 +98,8 @@ def formation_controller(vel_m_s: np.ndarray, tracking: bool = False) -> Control
         command, state = control_step(plan, pos_m, vel_m_s, state, dt_s)
         if not tracking:
             return command.vel_m_s, command.acc_m_s2
-        sent, tracker = track(plan.limits, tracker, command.vel_m_s, vel_m_s, dt_s, np.ones(plan.n, dtype=bool))
+        limits = plan.limits if track_limits is None else track_limits
+        sent, tracker = track(limits, tracker, command.vel_m_s, vel_m_s, dt_s, np.ones(plan.n, dtype=bool))
         return sent, command.acc_m_s2
 
     return control
@@ -124,9 +132,9 @@ def run_offline(
     (None: as the live run plans for the model's autopilot, VELOCITY_LAG_S)."""
     if vehicle_model not in MODELS:
         raise ValueError(f"vehicle model: expected one of {', '.join(MODELS)}, got {vehicle_model!r}")
-    plan = plan if plan is not None else plan_from_mission(mission, apf_method)
+    given = plan if plan is not None else plan_from_mission(mission, apf_method)
     lag_s = VELOCITY_LAG_S.get(vehicle_model, 0.0) if velocity_lag_s is None else velocity_lag_s
-    plan = with_velocity_lag(plan, lag_s)  # as the live run plans for the model's autopilot
+    plan = with_velocity_lag(given, lag_s)  # as the live run plans for the model's autopilot
     dt = mission.time_step_s
     substeps = max(1, math.ceil(dt / physics_dt_s - 1e-9))
     sub_dt = dt / substeps
@@ -134,12 +142,13 @@ def run_offline(
     recorder = recorder_for(plan, tuple(g.name for g in mission.groups))
     pos0, vel0 = initial_airborne_state(mission)
     feed_forward = FEED_FORWARD.get(vehicle_model, True) if accel_ff == "auto" else accel_ff == "on"
-    compiled = vehicle_model == "ideal" and controller is None and not tracks(vehicle_model, tracking)
+    tracked = tracks(vehicle_model, tracking)
+    compiled = vehicle_model == "ideal" and controller is None and not tracked
     if compiled and feed_forward and kernels.AVAILABLE:  # the compiled flight's model takes the feed-forward
         end_reason, wall_s = _fly_compiled(mission, plan, recorder, pos0, vel0, n_ticks, substeps)
         return OfflineResult(recorder.trajectory(), plan, end_reason, wall_s)
     fleet = FleetModel(vehicle_model, pos0, vel0, mission.limits, seed=seed, dt_s=sub_dt)
-    control = controller if controller is not None else formation_controller(vel0, tracks(vehicle_model, tracking))
+    control = controller if controller is not None else formation_controller(vel0, tracked, given.limits)
     truth = [] if vehicle_model != "ideal" else None
     tracker = hold.HoldTracker()
     flown = np.ones(plan.n, dtype=bool)

@@ -284,9 +284,9 @@ def save_run(
     entry of the summary's ``released`` block), adds ``extra`` (mode, apf_method,
     end_reason, exit_code, error, ...), judges the run's safety (formation.metrics.safety_verdict:
     a flown run, exit code 0, 1 or 5, that collided or came closer than the safety distance
-    exits EXIT_UNSAFE, its error saying how; one with vehicles lost, 5, by the ground truth
-    alone), writes trajectory.csv (unless ``write_csv`` is False: a live run streamed it while
-    flying), summary.json, the mission copy and (unless ``figures`` is False) the figures."""
+    exits EXIT_UNSAFE, its error saying how), writes trajectory.csv (unless ``write_csv`` is
+    False: a live run streamed it while flying), summary.json, the mission copy and (unless
+    ``figures`` is False) the figures."""
     released = released or {}
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -303,9 +303,8 @@ def save_run(
     for name, facts in released.items():
         summary["released"][name].update(facts)
     summary.update(extra or {})
-    code = summary.get("exit_code")
-    unsafe = metrics.safety_verdict(summary, plan.safety_distance_m, reported=code != EXIT_RELEASED)
-    if unsafe is not None and code in FLOWN_EXIT_CODES:
+    unsafe = metrics.safety_verdict(summary, plan.safety_distance_m)
+    if unsafe is not None and summary.get("exit_code") in FLOWN_EXIT_CODES:
         error = summary.get("error")
         summary.update(exit_code=EXIT_UNSAFE, error=unsafe + (f"; {error}" if error else ""))
     if mission_path is not None:

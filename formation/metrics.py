@@ -526,9 +526,11 @@ def ground_truth(plan: FormationPlan, t_s: np.ndarray, true_pos_m: np.ndarray) -
 # ---------------------------------------------------------------- the run's safety verdict
 
 # (label, collisions key, separation key, clearance key) of each set of safety figures a summary may hold:
-# the reported positions, the bundled simulator's ground truth, an offline vehicle model's truth
+# the reported positions, a live run's vehicles as heard (its "heard" block: the samples of vehicles
+# whose telemetry was fresh), the bundled simulator's ground truth, an offline vehicle model's truth
 SAFETY_FIGURES = (
     ("reported", "collisions", "min_separation_m", "min_obstacle_clearance_m"),
+    ("heard", None, "heard.min_separation_m", "heard.min_obstacle_clearance_m"),
     ("simulator truth", "sim_collisions", "sim_min_separation_m", "sim_min_obstacle_clearance_m"),
     ("truth", "truth.collisions", "truth.min_separation_m", "truth.min_obstacle_clearance_m"),
 )
@@ -541,21 +543,19 @@ def _figure(summary: dict[str, Any], key: str) -> Any:
 
 
 def safety_verdict(
-    summary: dict[str, Any],
-    safety_distance_m: float,
-    tolerance_m: float = BREACH_TOLERANCE_M,
-    reported: bool = True,
+    summary: dict[str, Any], safety_distance_m: float, tolerance_m: float = BREACH_TOLERANCE_M
 ) -> str | None:
     """One line naming every way the run was unsafe, or None: a collision, or a pair or an obstacle
     closer than the safety distance (less ``tolerance_m``, see :func:`safety_breaches`), in any set of
-    safety figures the summary holds (SAFETY_FIGURES: reported, simulator truth, offline truth).
-    ``reported`` False leaves the reported figures out: those of a run that lost a vehicle hold its
-    last heard position, which it has left, while the others may fly there."""
+    safety figures the summary holds (SAFETY_FIGURES). A live run's "heard" figures stand in for its
+    reported ones: those hold a vehicle's last heard position while it is not heard, which it has
+    left while the others may fly there (its collisions are within its separation: 2 r < s)."""
     found = []
     inside = safety_distance_m - tolerance_m
-    for label, collisions, separation, clearance in SAFETY_FIGURES[0 if reported else 1 :]:
+    judged = SAFETY_FIGURES[1:] if isinstance(summary.get("heard"), dict) else SAFETY_FIGURES
+    for label, collisions, separation, clearance in judged:
         parts = []
-        count = _figure(summary, collisions)
+        count = _figure(summary, collisions) if collisions else None
         if count:
             parts.append(f"{count} collision{'s' if count != 1 else ''}")
         for key, what in ((separation, "closest pair"), (clearance, "closest obstacle")):

@@ -386,7 +386,9 @@ def _frozen(step_xy: np.ndarray, error_xy: np.ndarray, limit_xy: np.ndarray) -> 
 def _step_ardupilot(
     p: ArduPilotParams, s: ResponseState, vel_cmd: np.ndarray, acc_ff: np.ndarray, dt_s: float, d: Disturbance
 ) -> ResponseState:
-    # GUIDED moves the setpoint's velocity by its acceleration every loop until a new setpoint replaces it
+    # GUIDED moves the setpoint's velocity by its acceleration every loop until a new setpoint replaces it;
+    # a new one is told by its value (a setpoint re-sent unchanged with an acceleration is taken as the old
+    # one, which a law whose acceleration is its command's change never sends)
     new = ~(vel_cmd == s.cmd_seen_enu_m_s).all(axis=1)
     given = np.where(new[:, None], vel_cmd, s.cmd_vel_enu_m_s + dt_s * acc_ff)
     cmd = _clip_hv(given, p.max_speed_xy_m_s, p.max_descent_m_s, p.max_climb_m_s)

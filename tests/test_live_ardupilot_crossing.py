@@ -15,8 +15,9 @@ What is asserted and why:
   vehicle's RMS difference between commanded and measured velocity. The failing real flight:
   2.5 m/s; the real flight of an earlier law that kept 7.0 m: 1.3 m/s. Above 1.5 m/s the commands
   chase the vehicles' overshoot; the fixed law stays below it.
-- the closest approach in the simulator's ground truth: under the old law below the safety
-  distance, and the run then exits 6 with the breach logged while flying; under the fixed law at
+- the closest approach in the simulator's ground truth: under the old law well inside the safety
+  distance (below 4.5 m in one of two seeds), and the run then exits 6 with the breach logged
+  while flying; under the fixed law at
   least the safety distance less the estimator's margin (live_procs.separation_margin_m: 2 cm on
   ArduPilot's estimator), in two noise seeds.
 """
@@ -57,6 +58,7 @@ def swing_m_s(run_dir) -> float:
 
 
 def fly(tmp_path, seed: int, *args: str):
+    tmp_path.mkdir(parents=True, exist_ok=True)
     path = ground_dynamic(tmp_path / "dynamic-ground.yaml")
     sim = Sim(path, tmp_path / "report.json", "--personality", "ardupilot", "--seed", str(seed), speedup=SPEEDUP)
     try:
@@ -67,14 +69,21 @@ def fly(tmp_path, seed: int, *args: str):
 
 
 def test_the_law_of_the_failing_sitl_flight_swings_and_breaches_the_safety_distance_on_the_personality(tmp_path):
-    proc, s, report = fly(tmp_path, 2, "--accel-ff", "on", "--velocity-lag", "0")
-    assert swing_m_s(tmp_path / "run") > SWING_M_S
-    assert report["min_separation_m"] < 5.0, report["min_separation_m"]
-    # never called a success: its own exit code, the last line says so, the breach was logged as it happened
+    """Two noise seeds (the closest approach varies with the companion's timing: 3.4-5.0 m measured over
+    five such flights, 3.4-4.0 m with these two seeds): both swing, and at least one comes well inside
+    the safety distance, which is then never called a success."""
+    flights = [fly(tmp_path / f"seed{seed}", seed, "--accel-ff", "on", "--velocity-lag", "0") for seed in (0, 2)]
+    assert all(swing_m_s(tmp_path / f"seed{seed}" / "run") > SWING_M_S for seed in (0, 2))
+    closest = [report["min_separation_m"] for _, _, report in flights]
+    # well inside (the issue's real flights: 2.36 and 0.59 m), so the companion, whose ArduPilot estimates are
+    # millimetres from the truth, saw the breach too
+    assert min(closest) < 4.5, closest
+    proc, s, report = flights[int(np.argmin(closest))]
+    # its own exit code, the last line says so, the breach was logged as it happened
     assert proc.returncode == EXIT_UNSAFE and s["exit_code"] == EXIT_UNSAFE, (proc.returncode, s["error"])
     assert proc.stderr.strip().splitlines()[-1].startswith("companion: error: unsafe"), proc.stderr[-500:]
-    events = (tmp_path / "run" / "events.log").read_text()
-    assert "[formation] separation breach at t=" in events
+    run_dir = tmp_path / f"seed{(0, 2)[int(np.argmin(closest))]}" / "run"
+    assert "[formation] separation breach at t=" in (run_dir / "events.log").read_text()
 
 
 @pytest.mark.parametrize("seed", [0, 2])

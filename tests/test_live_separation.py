@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from companion.live.separation import SeparationWatch
+from companion.live.separation import MAX_LINES, SeparationWatch
 from formation.mission import Group, Mission, Obstacle, Vehicle
 from formation.plan import plan_from_mission
 
@@ -43,17 +43,19 @@ def test_pairs_are_3d_and_vehicles_not_heard_are_skipped():
     assert watch.take() == (np.hypot(3.0, 4.5), None)
 
 
-def test_the_kd_tree_finds_every_pair_inside_that_all_pairs_find():
+def test_the_kd_tree_finds_every_pair_inside_that_all_pairs_find_and_a_tick_logs_at_most_ten_lines():
     rng = np.random.default_rng(7)
     watch = _watch(40)
     pos = np.column_stack([rng.uniform(0, 40, (40, 2)), np.full(40, 10.0)])
     lines = watch.observe(2.0, pos)
     d = np.linalg.norm(pos[:, None] - pos[None], axis=2)
     i, j = np.nonzero(np.triu(d < 5.0 - 0.01, 1))
-    assert len(lines) == len(i) > 0
-    assert {(f"v{a}", f"v{b}") for a, b in zip(i, j)} == {
-        tuple(line.split(": ")[1].split(" ")[0:3:2]) for line in lines
-    }
+    assert watch.breaches == len(i) > MAX_LINES  # every pair counted
+    assert len(lines) == MAX_LINES and lines[-1] == f"... and {len(i) - MAX_LINES + 1} more breaches at t=2.00 s"
+    inside = {(f"v{a}", f"v{b}"): d[a, b] for a, b in zip(i, j)}
+    logged = [tuple(line.split(": ")[1].split(" ")[0:3:2]) for line in lines[:-1]]
+    assert all(pair in inside for pair in logged)
+    assert [inside[p] for p in logged] == sorted(inside.values())[: MAX_LINES - 1]  # the closest first
 
 
 def test_obstacle_breaches_and_the_interval_minimum_over_every_tick_not_one_sample():

@@ -266,10 +266,9 @@ def test_safety_verdict_names_each_breach_in_each_set_of_figures():
     )
 
 
-def test_safety_verdict_without_the_reported_figures_judges_the_truth_alone():
+def test_a_live_runs_heard_figures_stand_in_for_its_reported_ones():
     """A run that lost a vehicle: its reported figures hold the last position heard, which it has left."""
-    summary = {"collisions": 0, "min_separation_m": 3.37, "sim_collisions": 0, "sim_min_separation_m": 7.1}
-    assert metrics.safety_verdict(summary, 5.0, reported=False) is None
-    assert metrics.safety_verdict({**summary, "sim_min_separation_m": 4.0}, 5.0, reported=False) == (
-        "unsafe (safety distance 5 m): simulator truth: closest pair 4.00 m"
-    )
+    summary = {"collisions": 0, "min_separation_m": 3.37, "heard": {"min_separation_m": 7.1}}
+    assert metrics.safety_verdict(summary, 5.0) is None
+    summary["heard"]["min_obstacle_clearance_m"] = 4.0
+    assert metrics.safety_verdict(summary, 5.0) == "unsafe (safety distance 5 m): heard: closest obstacle 4.00 m"

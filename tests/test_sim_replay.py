@@ -5,7 +5,9 @@ tests/data/sitl-flights/ holds the trajectories of shared/traces/ (ArduCopter 4.
 SIH, the paper's two scenes from the ground; columns trimmed, values rounded to 1 mm, 1 mm/s and
 0.1 mm/s, below GLOBAL_POSITION_INT's resolution): per 20 Hz tick each vehicle's measured position
 and velocity beside the velocity it was commanded. The companion sent each command with its
-acceleration feed-forward, the command's change over the tick, so both are replayed: every
+acceleration feed-forward, the command's change over the tick, so both are replayed (for PX4 the
+command recorded is the tracked setpoint, and the feed-forward sent was the law's own change, which
+the trajectory does not hold: the replay takes the setpoint's change, an approximation): every
 vehicle's velocity-loop model (sim_bridge.response, the flight's autopilot's parameters) starts from
 the measured state and then flies the commands alone, open loop, at the simulator's 50 Hz physics
 step, as the autopilot did.

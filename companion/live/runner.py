@@ -8,7 +8,9 @@ internal error (any other exception: a bug; its traceback is kept in
 ``LiveRun.crash_traceback`` and events.log); 5 the formation flight ended (held at
 the goal, or at ``duration_s``: ``end_reason`` says which) with vehicles lost or
 released (telemetry lost, or out of the offboard mode by themselves): summary.json's
-``released`` says which, why, when and in what state they ended; 128 + signal number
+``released`` says which, why, when and in what state they ended; 6 flown (0, 1 or 5
+otherwise) but unsafe: a collision or a breach of the safety distance among the vehicles
+heard, or in the bundled simulator's truth (companion.rundir.save_run); 128 + signal number
 when interrupted (130 Ctrl-C, 143 SIGTERM). Whatever happens, the vehicles heard are
 brought to a safe state (``mission.abort``: brake-and-hold or land) and telemetry.tlog,
 events.log, trajectory.csv and summary.json are closed and written (trajectory.csv and
@@ -145,6 +147,7 @@ class LiveRun:
         self.loop: ControlLoop | None = None
         self._progress = None
         self.separation = SeparationWatch(self.plan)
+        self.events: EventLog | None = None  # the run's (run() opens it)
         self._latest: tuple[float, np.ndarray, float] | None = None
         self.timing = PhaseTiming()
 
@@ -515,7 +518,8 @@ class LiveRun:
         if rec.end_reason is None and t_s >= self.mission.duration_s:
             rec.end_reason = "duration"
         self._latest = (t_s, pos, held)  # the status figures are computed when it draws (_show)
-        for line in self.separation.observe(t_s, np.where(active[:, None], pos, np.nan)):  # not heard: not known
+        breaches = self.separation.observe(t_s, np.where(active[:, None], pos, np.nan))  # not heard: not known
+        for line in breaches if self.events is not None else ():
             self.events.log(line)  # events.log and, echoed, the terminal
 
     # ------------------------------------------------------------ outputs
@@ -546,6 +550,7 @@ class LiveRun:
             "skipped_ticks": self.loop.pacer.skipped if self.loop is not None else 0,
             "timing": self.timing.report(self.plan.n),
             "clock_rate": round(self.clock.rate, 3),
+            "heard": self.separation.flight(),  # the vehicles whose telemetry was fresh (live/separation.py)
         }
         facts.update(extra)
         released = self._released_facts(vehicles)
