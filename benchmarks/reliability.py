@@ -260,6 +260,8 @@ def fly(case: Case, scene: str, personality: str, out: Path, speedup: float = 5.
             str(run),
             "--no-status",
             "--no-figures",
+            "--clock-rate",
+            f"{speedup:g}",
             *connects,
         ]
         with open(out / "companion.stderr", "w") as err, open(out / "companion.stdout", "w") as stdout:

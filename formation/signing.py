@@ -14,6 +14,7 @@ is the key (what MAVProxy's ``signing setup PASSPHRASE`` and Mission Planner der
 from __future__ import annotations
 
 import hashlib
+import hmac
 import os
 from pathlib import Path
 
@@ -76,8 +77,9 @@ def is_signed(frame: bytes) -> bool:
 
 
 def signature_ok(key: bytes, frame: bytes) -> bool:
-    """Is the 6-byte signature the one ``key`` gives this frame?"""
-    return hashlib.sha256(key + bytes(frame[:-6])).digest()[:6] == bytes(frame[-6:])
+    """Is the 6-byte signature the one ``key`` gives this frame? (compared in constant time: how
+    long a refusal takes tells a forger nothing of how many leading bytes it got right)"""
+    return hmac.compare_digest(hashlib.sha256(key + bytes(frame[:-6])).digest()[:6], bytes(frame[-6:]))
 
 
 class SignatureCheck:

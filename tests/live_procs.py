@@ -56,6 +56,7 @@ class Sim(SimProcess):
         velocity loop and estimator) unless a test's point is the protocol or a comparison
         with the controller's own model (``ideal``)."""
         argv = ["--mission", str(mission), "--base-port", "0", "--speedup", str(speedup), "--vehicle-model", model]
+        self.speedup = speedup
         super().__init__([*argv, *args], report_path=report, cwd=REPO, ready_timeout_s=30.0)
 
     def connects(self, **override: str) -> list[str]:
@@ -63,6 +64,10 @@ class Sim(SimProcess):
         for name, port in self.ports_by_name.items():
             out += ["--connect", f"{name}={override.get(name, f'udpout:127.0.0.1:{port}')}"]
         return out
+
+    def companion_args(self, **override: str) -> list[str]:
+        """What a companion flying this simulator is given: its connections and its clock rate."""
+        return [*self.connects(**override), "--clock-rate", f"{self.speedup:g}"]
 
     def stop(self, timeout_s: float = 15.0) -> dict:
         report = super().stop(timeout_s)

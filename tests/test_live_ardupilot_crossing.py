@@ -62,7 +62,7 @@ def fly(tmp_path, seed: int, *args: str):
     path = ground_dynamic(tmp_path / "dynamic-ground.yaml")
     sim = Sim(path, tmp_path / "report.json", "--personality", "ardupilot", "--seed", str(seed), speedup=SPEEDUP)
     try:
-        proc = companion(path, tmp_path / "run", *sim.connects(), "--no-figures", *args, timeout_s=300)
+        proc = companion(path, tmp_path / "run", *sim.companion_args(), "--no-figures", *args, timeout_s=300)
     finally:
         report = sim.stop()
     return proc, summary(tmp_path / "run"), report

@@ -34,7 +34,7 @@ def test_followers_track_a_leader_that_flies_its_own_mission(tmp_path):
     sim = Sim(path, tmp_path / "r.json")
     other_gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{sim.ports_by_name['lead']}", source_system=250)
     out = tmp_path / "run"
-    proc = start_companion(path, out, *sim.connects())
+    proc = start_companion(path, out, *sim.companion_args())
     try:
         other_gcs.mav.heartbeat_send(6, 8, 0, 0, 4)
         assert other_gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=10) is not None

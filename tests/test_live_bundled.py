@@ -117,7 +117,7 @@ def test_speedup_gives_the_same_flight(tmp_path):
     for k in (2, 5):
         sim = Sim(path, tmp_path / f"r{k}.json", speedup=k, model="ideal")  # a comparison: no model noise
         try:
-            proc = companion(path, tmp_path / f"run{k}", *sim.connects(), "--no-figures")
+            proc = companion(path, tmp_path / f"run{k}", *sim.companion_args(), "--no-figures")
         finally:
             sim.stop()
         assert proc.returncode == 0, proc.stderr[-2000:]
@@ -156,7 +156,7 @@ def test_autopilot_led_leader_is_only_read(tmp_path):
     path.write_text(text)
     sim = Sim(path, tmp_path / "r.json")
     try:
-        proc = companion(path, tmp_path / "run", *sim.connects(), "--no-figures")
+        proc = companion(path, tmp_path / "run", *sim.companion_args(), "--no-figures")
     finally:
         report = sim.stop()
     assert proc.returncode == 0, proc.stderr[-2000:]

@@ -4,13 +4,21 @@ from collections import Counter
 
 import pytest
 
-from companion.live.clock import MAX_EXTRAPOLATION_S, RATE_TOL, RESYNC_SAMPLES, FakeWall, MissionClock, Stamp
+from companion.live.clock import (
+    DELAY_ALLOWANCE_S,
+    MAX_EXTRAPOLATION_S,
+    RATE_TOL,
+    RESYNC_SAMPLES,
+    FakeWall,
+    MissionClock,
+    Stamp,
+)
 from companion.live.flight import TickPacer
 
 
 def _run(speedup, seconds=4.0, boots=(5.0, 50.0), period=0.05):
     wall = FakeWall(10.0)
-    clock = MissionClock(wall)
+    clock = MissionClock(wall, rate=speedup)
     sim_t = 0.0
     while sim_t < seconds:
         wall.advance(period / speedup)
@@ -77,7 +85,7 @@ def test_one_vehicle_alone_at_any_speedup_cannot_jump_the_clock(speedup):
     """With one vehicle there is no median to out-vote it: the wall clock times the
     measured rate bounds how far one stamp may advance."""
     wall = FakeWall(0.0)
-    clock = MissionClock(wall)
+    clock = MissionClock(wall, rate=speedup)
     last = _fleet(wall, clock, (speedup,), (30.0,), 2.0)  # 2 s wall, 20 Hz wall
     assert clock.rate == pytest.approx(speedup, rel=1e-6)
     before = clock.now()
@@ -368,3 +376,100 @@ def test_a_backlog_older_than_source_age_costs_no_pass_over_the_fleet_per_sample
     stamps = [clock.observe(k + 1, 5.0 + k + 2.0 + i * period, w0 + i * period) for k in range(n) for i in range(1, 61)]
     assert all(st.reject is None for st in stamps)
     assert clock._tracks.passes <= 40  # per sample it would be 1200
+
+
+# The bound (clock.py's docstring): over any w1 < w2, t(w2) - t(w1) <= max_rate (w2 - w1) + lead_s,
+# max_rate = (1 + RATE_TOL) x the expected rate, lead_s = max_rate DELAY_ALLOWANCE_S + MAX_EXTRAPOLATION_S.
+
+
+def _assert_bounded(times, clock):
+    """Every pair of (wall, mission time) samples within the bound (a forger's best is on it)."""
+    for i, (w1, t1) in enumerate(times):
+        for w2, t2 in times[i + 1 :]:
+            assert t2 - t1 <= clock.max_rate * (w2 - w1) + clock.lead_s + 1e-9, (w1, w2, t2 - t1)
+
+
+def test_the_bound_is_stated_in_seconds():
+    clock = MissionClock(FakeWall(0.0))
+    assert clock.max_rate == pytest.approx(1.0 + RATE_TOL)
+    assert clock.lead_s == pytest.approx((1.0 + RATE_TOL) * DELAY_ALLOWANCE_S + MAX_EXTRAPOLATION_S)  # 0.8 s
+    with pytest.raises(ValueError, match="clock rate"):
+        MissionClock(FakeWall(0.0), rate=0.0)
+
+
+@pytest.mark.parametrize("sample", [1, 2, 3])
+@pytest.mark.parametrize("forger", [0, 1], ids=["reference", "other"])
+def test_a_stamp_100_s_ahead_in_the_first_samples_is_a_jump_before_any_rate_is_known(forger, sample):
+    """The reproduced attack: the second to fourth GLOBAL_POSITION_INT of one vehicle of four
+    100 s ahead, before any rate is measured (RATE_MIN_SPAN_S of samples). It was accepted:
+    as the reference's, mission time became 100 s and the genuine stamps after it were
+    time_back. Now it is rejected, mission time keeps the wall clock's pace and the genuine
+    stamps after it are believed."""
+    wall = FakeWall(0.0)
+    clock = MissionClock(wall)
+    boots = (3.0, 40.0, 7.0, 12.0)
+    hook = lambda k, step, boot: boot + 100.0 if (k, step) == (forger, sample) else boot  # noqa: E731
+    times, rejects = [], Counter()
+    for step in range(40):  # 2 s at 20 Hz
+        wall.advance(0.05)
+        for k, b in enumerate(boots):
+            rejects[clock.observe(k + 1, hook(k, step, b + (step + 1) * 0.05)).reject] += 1
+        times.append((wall(), clock.now()))
+    assert rejects == Counter({None: 159, "time_jump": 1})
+    assert clock.now() == pytest.approx(wall(), abs=MAX_EXTRAPOLATION_S)
+    _assert_bounded(times, clock)
+
+
+@pytest.mark.parametrize("fleet", [1, 4])
+def test_a_forger_leading_every_stamp_by_the_allowance_runs_mission_time_at_most_at_max_rate(fleet):
+    """Vehicle 1 (the reference) stamps every sample as far ahead as the per-sample rule allows
+    (DELAY_ALLOWANCE_S of wall time at the rate bound past its last one). Before the line this
+    drove a lone vehicle's rate to its cap: 2,350 s of mission time after 2 s of wall time.
+    Now mission time runs at most at max_rate, plus lead_s once, alone or among honest vehicles."""
+    wall = FakeWall(0.0)
+    clock = MissionClock(wall)
+    forged = 10.0
+    times = []
+    for step in range(400):  # 20 s at 20 Hz
+        wall.advance(0.05)
+        forged += clock.max_rate * (0.05 + DELAY_ALLOWANCE_S) - 1e-6
+        clock.observe(1, forged)
+        for k in range(1, fleet):
+            clock.observe(k + 1, 50.0 * k + (step + 1) * 0.05)
+        times.append((wall(), clock.now()))
+    _assert_bounded([(0.0, 0.0), *times], clock)
+    assert clock.now() <= clock.max_rate * wall() + clock.lead_s + 1e-9
+    assert clock.rate <= clock.max_rate
+
+
+def test_a_lone_vehicle_whose_clock_runs_ten_times_fast_is_named_and_cannot_speed_the_clock():
+    """A sped-up SITL flown without its --clock-rate (or a forger): mission time stays on the
+    line, and fast_vehicles names the vehicle with its raw rate, so the run refuses it."""
+    wall = FakeWall(0.0)
+    clock = MissionClock(wall)
+    times = []
+    for step in range(60):  # 3 s at 20 Hz of wall time, each 0.5 s of vehicle time
+        wall.advance(0.05)
+        clock.observe(1, 5.0 + 0.5 * (step + 1))
+        times.append((wall(), clock.now()))
+    _assert_bounded([(0.0, 0.0), *times], clock)
+    assert clock.fast_vehicles() == {1: pytest.approx(10.0)}
+    honest = MissionClock(wall, rate=10.0)  # given its rate, the same clock is followed and not named
+    for step in range(60):
+        wall.advance(0.05)
+        honest.observe(1, 5.0 + 0.5 * (step + 1))
+    assert honest.fast_vehicles() == {} and honest.rate == pytest.approx(10.0)
+
+
+def test_honest_clocks_a_little_slow_or_at_the_rate_are_never_named_fast():
+    """PX4 SIH runs 2.4 % slow against the host; a simulator that lagged 0.3 s sends its backlog
+    at once (its catch-up ticks): none is fast, since its first sample."""
+    wall = FakeWall(0.0)
+    clock = MissionClock(wall)
+    _fleet(wall, clock, (1.0, 0.976, 1.0), (3.0, 40.0, 7.0), 5.0)
+    assert clock.fast_vehicles() == {}
+    wall.advance(0.3)  # all lag, then six samples each in one burst
+    for i in range(1, 7):
+        for k, boot in enumerate((8.0, 40.0 + 0.976 * 5.0, 12.0)):
+            clock.observe(k + 1, boot + 0.05 * i)
+    assert clock.fast_vehicles() == {}

@@ -33,7 +33,7 @@ def test_vehicle_that_will_not_arm(tmp_path):
     path = small_mission(tmp_path / "m.yaml")
     sim = Sim(path, tmp_path / "r.json", "--refuse-arm", "2")
     try:
-        proc = companion(path, tmp_path / "run", *sim.connects(), "--ready-timeout", "6", "--no-figures")
+        proc = companion(path, tmp_path / "run", *sim.companion_args(), "--ready-timeout", "6", "--no-figures")
     finally:
         report = sim.stop()
     assert proc.returncode == 3
@@ -50,7 +50,7 @@ def test_denied_mode_change(tmp_path):
     path = small_mission(tmp_path / "m.yaml", start="airborne")
     sim = Sim(path, tmp_path / "r.json", "--personality", "px4", "--deny-mode", "3:OFFBOARD")
     try:
-        proc = companion(path, tmp_path / "run", *sim.connects(), "--no-figures")
+        proc = companion(path, tmp_path / "run", *sim.companion_args(), "--no-figures")
     finally:
         report = sim.stop()
     assert proc.returncode == 3
@@ -67,7 +67,7 @@ def test_vehicle_that_never_sends_a_heartbeat(tmp_path):
         proc = companion(
             path,
             tmp_path / "run",
-            *sim.connects(right=f"udpout:127.0.0.1:{port}"),
+            *sim.companion_args(right=f"udpout:127.0.0.1:{port}"),
             "--connect-timeout",
             "3",
             "--no-figures",
@@ -132,7 +132,7 @@ def test_signal_mid_flight_stops_every_vehicle_and_leaves_a_readable_tlog(sig, a
     path.write_text((MISSIONS / "static.yaml").read_text().replace("abort: brake", f"abort: {abort}"))
     sim = Sim(path, tmp_path / "r.json")
     out = tmp_path / "run"
-    proc = start_companion(path, out, *sim.connects())
+    proc = start_companion(path, out, *sim.companion_args())
     try:
         wait_flying(out, proc)
         proc.send_signal(sig)
@@ -172,7 +172,7 @@ def test_telemetry_outage_policy(window, released, tmp_path):
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     sim = Sim(path, tmp_path / "r.json", "--outage", f"2:{window}")
     try:
-        proc = companion(path, tmp_path / "run", *sim.connects(), "--no-figures")
+        proc = companion(path, tmp_path / "run", *sim.companion_args(), "--no-figures")
     finally:
         report = sim.stop()
     events = (tmp_path / "run" / "events.log").read_text()
@@ -204,7 +204,7 @@ def test_ctrl_c_while_waiting_for_readiness_exits_130_with_every_vehicle_disarme
     path = small_mission(tmp_path / "m.yaml")
     sim = Sim(path, tmp_path / "r.json", "--ready-after-s", "100000")
     out = tmp_path / "run"
-    proc = start_companion(path, out, *sim.connects())
+    proc = start_companion(path, out, *sim.companion_args())
     try:
         wait_for(lambda: "[preflight] waiting for lead" in events_text(out), 30, "the readiness wait", proc)
         t_signal = time.monotonic()
@@ -258,7 +258,7 @@ def test_gps_glitch_of_20_m_for_2_s_is_not_believed_and_flies_no_one_into_anyone
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     sim = Sim(path, tmp_path / "r.json", "--gps-glitch", "2:15:17:0,-20", speedup=2)
     try:
-        proc = companion(path, tmp_path / "run", *sim.connects(), "--no-figures")
+        proc = companion(path, tmp_path / "run", *sim.companion_args(), "--no-figures")
     finally:
         report = sim.stop()
     events = (tmp_path / "run" / "events.log").read_text()

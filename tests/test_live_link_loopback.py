@@ -83,7 +83,7 @@ def test_a_signed_loopback_flight_completes(tmp_path, key_file):
     path = small_mission(tmp_path / "m.yaml", start="airborne", end="hold")
     sim = Sim(path, tmp_path / "r.json", "--signing-key", str(key_file), "--require-signing")
     try:
-        proc = companion(path, tmp_path / "run", *sim.connects(), "--no-figures", "--signing-key", str(key_file))
+        proc = companion(path, tmp_path / "run", *sim.companion_args(), "--no-figures", "--signing-key", str(key_file))
     finally:
         report = sim.stop()
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -106,7 +106,7 @@ def test_an_unsigned_companion_gets_nothing_from_vehicles_that_require_signing(t
         proc = companion(
             path,
             tmp_path / "run",
-            *sim.connects(),
+            *sim.companion_args(),
             "--no-figures",
             "--signing-key",
             str(other),
@@ -183,7 +183,7 @@ def test_a_ground_station_alongside_sees_the_fleet_and_takes_over_only_when_allo
     proc = start_companion(
         path,
         out,
-        *sim.connects(),
+        *sim.companion_args(),
         "--forward",
         f"udpout:127.0.0.1:{gcs_port}",
         *(["--forward-commands"] if commands else []),

@@ -203,7 +203,7 @@ def test_shipped_scene_holds_on_the_realistic_autopilot_model_within_the_safety_
     sim = Sim(path, tmp_path / "report.json", "--personality", personality, *sim_args, speedup=SCENE_SPEEDUP)
     try:
         figures = [] if (scene, personality) == ("static", "ardupilot") else ["--no-figures"]
-        proc = companion(path, tmp_path / "run", *sim.connects(), *figures)
+        proc = companion(path, tmp_path / "run", *sim.companion_args(), *figures)
     finally:
         report = sim.stop()
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -254,7 +254,7 @@ def test_live_flight_is_the_offline_law_from_its_first_sample(scene, sim_args, t
     mission = load_mission(path)
     sim = Sim(path, tmp_path / "report.json", *sim_args, model="ideal", speedup=SCENE_SPEEDUP)
     try:
-        proc = companion(path, tmp_path / "run", *sim.connects(), "--no-figures")
+        proc = companion(path, tmp_path / "run", *sim.companion_args(), "--no-figures")
     finally:
         report = sim.stop()
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -320,7 +320,7 @@ def test_ground_start_arms_takes_off_flies_and_lands(personality, tmp_path):
     mission = load_mission(path)
     sim = Sim(path, tmp_path / "report.json", "--personality", personality)
     try:
-        proc = companion(path, tmp_path / "run", *sim.connects(), "--no-figures")
+        proc = companion(path, tmp_path / "run", *sim.companion_args(), "--no-figures")
     finally:
         report = sim.stop()
     assert proc.returncode == 0, proc.stderr[-2000:]

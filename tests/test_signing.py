@@ -26,6 +26,7 @@ from formation.signing import (
     key_from_text,
     key_id,
     load_key,
+    signature_ok,
     timestamp_10us,
 )
 from live_procs import free_udp_port
@@ -102,6 +103,19 @@ def test_signature_check_verdicts():
     tampered = bytearray(hb(signer(KEY, sysid=3)))
     tampered[12] ^= 1
     assert check.verdict(bytes(tampered), now) == "bad_signature"
+
+
+def test_signatures_are_compared_in_constant_time(monkeypatch):
+    """The MAC goes through hmac.compare_digest (an == stops at the first differing byte, and
+    how long a refusal takes would tell a forger how many it got right)."""
+    import hmac
+
+    calls = []
+    real = hmac.compare_digest
+    monkeypatch.setattr(hmac, "compare_digest", lambda a, b: calls.append((a, b)) or real(a, b))
+    frame = hb(signer(KEY))
+    assert signature_ok(KEY, frame) and not signature_ok(OTHER, frame)
+    assert len(calls) == 2 and all(len(a) == len(b) == 6 for a, b in calls)
 
 
 def test_a_forged_future_timestamp_does_not_lock_the_genuine_stream_out():

@@ -40,6 +40,21 @@ So no stamp, the reference's included, jumps mission time: a rejected stamp cost
 sample only. Rejected stamps that agree with each other, RESYNC_SAMPLES in a row with
 nothing accepted meanwhile (a reboot: time_boot_ms back to 0; a clock step), start the
 vehicle on a new offset that continues the time it had (``Stamp.resync``).
+The bound, from the first sample on: the vehicles' clocks are expected to run ``rate`` times
+the wall clock (1 for real autopilots; a SITL's or the bundled simulator's speed-up:
+``--clock-rate``), and no vehicle's stamps run faster than ``max_rate`` = (1 + RATE_TOL) x
+``rate`` against the wall times they were received: over any two of its accepted samples,
+received at w1 < w2, t2 - t1 <= max_rate x (w2 - w1 + DELAY_ALLOWANCE_S) (its ``line``, through
+its slowest sample). A stamp past the line is a ``time_jump``: a vehicle's first ones too
+(before any rate is measured), a lone vehicle's (no median to out-vote it), one that leads by
+the per-sample allowance every time. Mission time, its freshest sources run on by at most
+MAX_EXTRAPOLATION_S, so never passes max_rate x the receive walls by more than ``lead_s`` =
+max_rate x DELAY_ALLOWANCE_S + MAX_EXTRAPOLATION_S (0.8 s at rate 1), whatever a vehicle, forged
+or fast, sends. The receive walls are the kernel's, which a sender cannot advance: a backlog
+read at once, a clock that fell behind, a link whose delay drains catch up under the line
+(mission time waited meanwhile), and a resync continues a vehicle's time under it. A vehicle
+whose clock runs faster than max_rate is named by ``fast_vehicles`` (its raw rate), so a run
+refuses it.
 The wall clock is injectable (``wall``) so tests run on simulated time; the links' receive
 times must be on it (codec.Link's ``wall``; time.monotonic for both in a run).
 """
@@ -66,6 +81,8 @@ MAX_DRIFT = 0.2  # mission seconds an offset may rise per vehicle second (drift,
 DELAY_ALLOWANCE_S = 0.5  # wall seconds by which the previous sample may have been delayed more than this one
 REORDER_S = 1.0  # a stamp this little before the last one is a reordered datagram
 RESYNC_SAMPLES = 5
+FAST_SPAN_S = 1.0  # wall seconds of a vehicle's samples before its clock is judged too fast
+FAST_FACTOR = 1.5  # ... faster than this times max_rate since its first sample
 NOW_REFRESH_S = 0.005  # wall seconds between full passes over the sources in now() (samples fold in at once)
 RATE_REFRESH_S = 0.1  # wall seconds between recomputations of the vehicles' median rate
 
@@ -90,6 +107,9 @@ class _Track:
     window: deque[tuple[float, float]] = field(default_factory=deque)  # (wall, boot)
     rate: float | None = None
     chain: list[tuple[float, float]] = field(default_factory=list)  # (wall, boot)
+    first: tuple[float, float] = (0.0, 0.0)  # (wall, boot) of its first sample, or its first after a reboot
+    last: tuple[float, float] = (0.0, 0.0)  # (wall, boot) of its latest sample, accepted or not
+    line: float = math.inf  # min over its accepted samples of (mission time - max_rate x receive wall)
     slot: int = 0  # its place in the clock's arrays (MissionClock._t_s, _wall_s, _is_source)
 
 
@@ -97,17 +117,24 @@ class MissionClock:
     """``now()`` is mission time in seconds; ``observe(key, boot_s, wall_s)`` judges and feeds a
     sample of the vehicle ``key`` received at ``wall_s``, (network, sysid) in a live run: system
     ids repeat across networks.
-    ``rate``: mission seconds per wall second (the reference vehicle's); ``rate_bound``: the
-    lower median of the vehicles' rates, which bounds how far a stamp may advance."""
+    ``rate`` (argument): how many times the wall clock the vehicles' clocks are expected to run;
+    ``rate`` (attribute): mission seconds per wall second (the reference vehicle's, at most
+    ``max_rate``); ``rate_bound``: the lower median of the vehicles' raw rates, which bounds how
+    far a stamp may advance."""
 
-    def __init__(self, wall: Callable[[], float] = time.monotonic) -> None:
+    def __init__(self, wall: Callable[[], float] = time.monotonic, rate: float = 1.0) -> None:
+        if not RATE_MIN <= rate <= RATE_MAX:
+            raise ValueError(f"clock rate: must be within {RATE_MIN:g}..{RATE_MAX:g}, got {rate:g}")
         self.wall = wall
         self._wall0 = wall()
         self._tracks: dict[int, _Track] = {}
         self._reference: int | None = None
-        self.rate = 1.0
+        self.expected_rate = rate
+        self.max_rate = rate * (1.0 + RATE_TOL)
+        self.lead_s = self.max_rate * DELAY_ALLOWANCE_S + MAX_EXTRAPOLATION_S
+        self.rate = rate
         self.rate_bound: float | None = None
-        self._rate_hi = RATE_MAX  # how fast a stamp may advance: rate_bound + RATE_TOL once known
+        self._rate_hi = self.max_rate  # how fast a stamp may advance: rate_bound + RATE_TOL once known
         self._floor = 0.0
         self._sources_cache: dict[int, _Track] = {}
         self._sources_until = -math.inf  # wall time until which _sources_cache holds
@@ -165,6 +192,28 @@ class MissionClock:
         self._floor = max(self._floor, t)  # never runs backwards
         return self._floor
 
+    def _cap(self, tr: _Track, wall: float) -> float:
+        """The latest mission time a sample of ``tr`` received at ``wall`` may have: its line
+        (max_rate x wall through its slowest accepted sample) plus the delay allowance."""
+        return tr.line + self.max_rate * (wall + DELAY_ALLOWANCE_S)
+
+    def clock_spans(self) -> dict[int, float]:
+        """Wall seconds over which each vehicle's clock has been heard (since its first sample or reboot)."""
+        return {k: tr.last[0] - tr.first[0] for k, tr in self._tracks.items()}
+
+    def fast_vehicles(self, min_span_s: float = FAST_SPAN_S) -> dict[int, float]:
+        """The vehicles whose clocks ran more than FAST_FACTOR x max_rate since their first sample
+        (raw time_boot_ms over receive wall time, every sample counted, accepted or not; over at
+        least ``min_span_s``): their rates. A sped-up SITL flown without its --clock-rate, or a
+        forger. (A clock that lagged and caught up never passes its own rate over such a span;
+        the factor covers a first sample sent late by a busy simulator.)"""
+        fast = {}
+        for key, tr in self._tracks.items():
+            (w0, b0), (w1, b1) = tr.first, tr.last
+            if w1 - w0 >= min_span_s and (b1 - b0) / (w1 - w0) > FAST_FACTOR * self.max_rate:
+                fast[key] = (b1 - b0) / (w1 - w0)
+        return fast
+
     def vehicle_time(self, sysid: int, boot_s: float) -> float:
         """Mission time of a vehicle timestamp (its boot time plus its offset)."""
         tr = self._tracks.get(sysid)
@@ -179,6 +228,9 @@ class MissionClock:
         wall = now_wall if wall_s is None or wall_s > now_wall else wall_s
         if tr is not None:
             wall = max(wall, tr.chain[-1][0] if tr.chain else tr.wall_s)
+            tr.last = (wall, boot_s)
+            if boot_s < tr.first[1]:  # a reboot: its time_boot_ms starts again
+                tr.first = tr.last
         ref = self._reference
         if ref is not None:
             if now_wall > self._sources_until:
@@ -197,6 +249,7 @@ class MissionClock:
             t_rx = self.now() - self.rate * (now_wall - wall)
         if tr is None:
             tr = self._tracks[sysid] = _Track(t_rx - boot_s, boot_s, wall, t_rx, slot=len(self._tracks))
+            tr.line = t_rx - self.max_rate * wall
             if tr.slot == self._is_source.size:  # room for twice as many
                 del self._t_view, self._wall_view  # their buffers released, so the arrays may grow
                 self._t_s.extend(array("d", bytes(8 * tr.slot)))
@@ -205,16 +258,20 @@ class MissionClock:
                 self._views()
             self._t_s[tr.slot], self._wall_s[tr.slot] = t_rx, wall
             tr.window.append((wall, boot_s))
+            tr.first = tr.last = (wall, boot_s)
             self._reference = sysid if self._reference is None else self._reference
             self._join(sysid, tr, wall, now_wall)
             return Stamp(t_rx)
         reason = self._judge(tr.boot_s, tr.wall_s, boot_s, wall)
+        offset = tr.offset_s
+        if self._reference is not None and sysid != self._reference:
+            offset = min(offset + MAX_DRIFT * (boot_s - tr.boot_s), t_rx - boot_s)
+        if reason is None and boot_s + offset > self._cap(tr, wall):
+            reason = "time_jump"  # ahead of the vehicle's line, however small the step
         if reason is None:
             tr.chain.clear()
-            if self._reference is None:
-                self._reference = sysid
-            elif sysid != self._reference:
-                tr.offset_s = min(tr.offset_s + MAX_DRIFT * (boot_s - tr.boot_s), t_rx - boot_s)
+            self._reference = sysid if self._reference is None else self._reference
+            tr.offset_s = offset
             self._accept(sysid, tr, wall, now_wall, boot_s)
             return Stamp(tr.t_s)
         if tr.chain and self._judge(tr.chain[-1][1], tr.chain[-1][0], boot_s, wall) is not None:
@@ -223,7 +280,7 @@ class MissionClock:
         if len(tr.chain) < RESYNC_SAMPLES:
             return Stamp(None, reason)
         t_new = t_rx if sysid != self._reference else tr.t_s + self.rate * (wall - tr.wall_s)  # its time went on
-        tr.offset_s = t_new - boot_s
+        tr.offset_s = min(t_new, self._cap(tr, wall)) - boot_s
         tr.window = deque(tr.chain[:-1])
         tr.chain.clear()
         self._accept(sysid, tr, wall, now_wall, boot_s)
@@ -239,6 +296,7 @@ class MissionClock:
 
     def _accept(self, sysid: int, tr: _Track, wall: float, now_wall: float, boot_s: float) -> None:
         tr.boot_s, tr.wall_s, tr.t_s = boot_s, wall, boot_s + tr.offset_s
+        tr.line = min(tr.line, tr.t_s - self.max_rate * wall)
         self._t_s[tr.slot], self._wall_s[tr.slot] = tr.t_s, wall
         self._join(sysid, tr, wall, now_wall)
         tr.window.append((wall, boot_s))
@@ -249,13 +307,13 @@ class MissionClock:
             first = tr.rate is None
             tr.rate = min(max((boot_s - b0) / (wall - w0), RATE_MIN), RATE_MAX)
             if sysid == self._reference:
-                self.rate = tr.rate
+                self.rate = min(tr.rate, self.max_rate)
             if not first and wall - self._rated_wall < RATE_REFRESH_S:
                 return  # the median moves slowly: a full pass per RATE_REFRESH_S, not per sample
             self._rated_wall = wall
             rated = sorted((t.rate, s) for s, t in self._tracks.items() if t.rate is not None)
             self.rate_bound, median = rated[(len(rated) - 1) // 2]
-            self._rate_hi = self.rate_bound * (1.0 + RATE_TOL)
+            self._rate_hi = min(self.rate_bound * (1.0 + RATE_TOL), self.max_rate)
             ref = self._tracks[self._reference] if self._reference is not None else None
             if (
                 ref is None
@@ -263,7 +321,7 @@ class MissionClock:
                 or not (self.rate_bound / (1.0 + RATE_TOL) <= ref.rate <= self.rate_bound * (1.0 + RATE_TOL))
             ):
                 self._reference, ref = median, self._tracks[median]  # a clock off the others' hands over
-            self.rate = ref.rate if ref.rate is not None else self.rate
+            self.rate = min(ref.rate, self.max_rate) if ref.rate is not None else self.rate
 
 
 class FakeWall:

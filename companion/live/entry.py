@@ -20,6 +20,7 @@ import sys
 from pathlib import Path
 
 from companion.live.bundled import PORT_LAYOUTS, BundledFleet, fold_report
+from companion.live.clock import RATE_MAX, RATE_MIN
 from companion.live.codec import parse_connection
 from companion.live.errors import ConnectionStringError, SigningError
 from companion.live.flight import ACCEL_FF_CHOICES
@@ -38,10 +39,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     g.add_argument(
         "--sim-speedup",
-        type=float,
+        type=clock_rate,
         default=1.0,
         metavar="K",
         help="bundled simulator only: run it K times faster than real time (default 1)",
+    )
+    g.add_argument(
+        "--clock-rate",
+        type=clock_rate,
+        default=None,
+        metavar="K",
+        help="the vehicles' clocks run K times the wall clock (a SITL's --speedup; default: --sim-speedup "
+        "with the bundled simulator, else 1); mission time never runs more than 10 %% faster, and a vehicle "
+        "whose clock does is refused",
     )
     g.add_argument(
         "--sim-personality",
@@ -126,6 +136,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "vel_time_constant_s: auto (default) the autopilots' (ArduPilot 0.9 s; with --offline the vehicle "
         "model's), or S seconds (0: the mission's)",
     )
+
+
+def clock_rate(text: str) -> float:
+    """--clock-rate: a speed-up within the clock's bounds (argparse's one-line error otherwise)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not RATE_MIN <= value <= RATE_MAX:
+        raise argparse.ArgumentTypeError(f"expected a speed-up within {RATE_MIN:g}..{RATE_MAX:g}, got {text!r}")
+    return value
 
 
 def velocity_lag(text: str) -> float | None:
@@ -310,6 +331,7 @@ def _fly(
         accel_ff=args.accel_ff,
         velocity_lag_s=args.velocity_lag,
         tracking=args.tracking,
+        clock_rate=args.clock_rate if args.clock_rate is not None else args.sim_speedup if sim is not None else 1.0,
         figures=not args.no_figures,
         gcs_sysid=args.gcs_sysid,
         signing=sign,

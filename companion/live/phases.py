@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 from companion.live import messages
 from companion.live.autopilots import Autopilot, Mode, for_heartbeat
+from companion.live.clock import FAST_SPAN_S
 from companion.live.errors import CommandError, HeartbeatTimeout, NotReadyError
 from companion.live.events import LISTED, short_list
 from companion.live.runtime import Runtime, check_unexpected
@@ -123,6 +124,21 @@ def wait_positions(rt: Runtime, vehicles: list[VehicleState], timeout_s: float) 
     if not rt.wait_until(lambda: all(v.positions > 0 for v in vehicles), timeout_s, wall=True):
         missing = ", ".join(v.name for v in vehicles if v.positions == 0)
         raise NotReadyError(f"no position (GLOBAL_POSITION_INT) from {missing} within {timeout_s:g} s")
+
+
+def check_clocks(rt: Runtime, vehicles: list[VehicleState], timeout_s: float) -> None:
+    """Refuse, before flight, a vehicle whose clock runs too fast for the clock rate the run was
+    given (clock.fast_vehicles: a sped-up SITL without its --clock-rate, or a forger); waits
+    (wall) until each has been heard over FAST_SPAN_S, as long as it sends positions."""
+    clock = rt.clock
+    rt.wait_until(lambda: min(clock.clock_spans().values(), default=0.0) >= FAST_SPAN_S, timeout_s, wall=True)
+    fast = clock.fast_vehicles()
+    if fast:
+        v = next(v for v in vehicles if v.key in fast)
+        raise NotReadyError(
+            f"vehicle {v.name}'s clock runs {fast[v.key]:.1f}x the wall clock; --clock-rate "
+            f"{clock.expected_rate:g} allows at most {clock.max_rate:g}x (give a sped-up SITL's speed-up)"
+        )
 
 
 def wait_ready(rt: Runtime, crew: Crew, timeout_s: float, report: Callable[[str], None]) -> bool:

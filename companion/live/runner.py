@@ -80,6 +80,8 @@ class LiveOptions:
     accel_ff: send the acceleration feed-forward (auto: to the autopilots that take it, on, off);
     velocity_lag_s: the velocity lag the law plans with (flight.py; None: the autopilots');
     tracking: which vehicles' setpoints go through formation.tracking (flight.py: auto, on, off);
+    clock_rate: how many times the wall clock the vehicles' clocks run (a SITL's or the bundled
+    simulator's speed-up; mission time never runs more than 10 % faster: clock.py);
     gcs_sysid: the companion's own system id (ArduPilot's GCS failsafe counts heartbeats from
     SYSID_MYGCS, 255 by default);
     status: live status display; signing: MAVLink 2 signing of the vehicle links (None:
@@ -97,6 +99,7 @@ class LiveOptions:
     accel_ff: str = "auto"
     velocity_lag_s: float | None = None
     tracking: str = "auto"
+    clock_rate: float = 1.0
     gcs_sysid: int = 255
     status: bool = True
     figures: bool = True
@@ -142,7 +145,7 @@ class LiveRun:
         self.stream = TrajectoryStream(self.out_dir / TRAJECTORY_CSV, self.recorder)
         self.record = FlightRecord()
         self.status = StatusDisplay(enabled=options.status)
-        self.clock = MissionClock()
+        self.clock = MissionClock(rate=options.clock_rate)
         self.crew: Crew | None = None
         self.loop: ControlLoop | None = None
         self._progress = None
@@ -330,6 +333,7 @@ class LiveRun:
         events.phase = "streams"
         phases.request_streams(rt, crew, min(0.1, m.time_step_s), airborne=m.start == "airborne")
         phases.wait_positions(rt, vehicles, opt.position_timeout_s)
+        phases.check_clocks(rt, vehicles, opt.position_timeout_s)
         loop = ControlLoop(
             rt,
             crew,
