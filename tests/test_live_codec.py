@@ -193,3 +193,37 @@ def test_tcp_link_to_a_listening_autopilot():
         link.close()
         conn.close()
         server.close()
+
+
+def _frame_of_unknown_id(msgid: int, sysid: int = 3) -> bytes:
+    """A MAVLink 2 frame of a message id the dialect lacks (as PX4 v1.17 sends: 8, 380, 436,
+    441), its CRC computed as the sender would (over a made-up CRC_EXTRA: nobody here knows it)."""
+    payload = bytes(range(1, 13))
+    header = bytes([0xFD, len(payload), 0, 0, 7, sysid, 1, msgid & 0xFF, (msgid >> 8) & 0xFF, msgid >> 16])
+    crc = mavutil.x25crc(header[1:] + payload)
+    crc.accumulate(bytes([42]))
+    return header + payload + crc.crc.to_bytes(2, "little")
+
+
+def test_message_ids_the_dialect_lacks_are_counted_apart_from_bad_frames():
+    """PX4's ids 8, 380, 436 and 441 (436 and 441 are in pymavlink's development dialect, not in
+    ardupilotmega): a healthy link counts no bad frame, each unknown id is counted by id and
+    logged once, and the heartbeat beside them in the same datagram is read."""
+    from live_procs import free_udp_port
+
+    port = free_udp_port()
+    lines = []
+    link = Link(f"udpin:127.0.0.1:{port}", log=lines.append)
+    vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    vehicle.bind(("127.0.0.1", 0))
+    try:
+        unknown = b"".join(_frame_of_unknown_id(i) for i in (8, 380, 436, 441, 380))
+        vehicle.sendto(unknown + _vehicle_packet(), ("127.0.0.1", port))
+        (hb,) = _receive(link)
+    finally:
+        link.close()
+        vehicle.close()
+    assert hb.type == "HEARTBEAT"
+    assert link.counters["bad"] == 0 and link.counters["unknown_id"] == 5
+    assert dict(link.unknown_ids) == {"8": 1, "380": 2, "436": 1, "441": 1}
+    assert sum("is not in the dialect" in line for line in lines) == 4

@@ -310,6 +310,7 @@ class Link:
         self.spec = parse_connection(url)
         self.tlog = tlog
         self.counters: Counter[str] = Counter()
+        self.unknown_ids: Counter[str] = Counter()  # frames of message ids the dialect lacks, by id
         self.source = (source_system, source_component)
         self.signing = sign
         self._check = signing.SignatureCheck(sign.key) if sign is not None else None
@@ -348,6 +349,15 @@ class Link:
         n = self.counters[kind]
         if n <= LOGGED_PER_KIND or n % LOG_EVERY == 0:
             self._log(f"link {self.url}: {text}" + (f" ({n} {kind.replace('_', ' ')} so far)" if n > 1 else ""))
+
+    def _unknown(self, msgid: str, peer: Any) -> None:
+        """Count a frame of a message id the dialect does not hold (PX4 sends several: 8, 380, 436,
+        441 from v1.17) apart from bad frames, in ``unknown_ids`` by id; log each id once. Its CRC
+        cannot be checked (the id's CRC_EXTRA is unknown), so it is dropped, never trusted."""
+        self.counters["unknown_id"] += 1
+        self.unknown_ids[msgid] += 1
+        if self.unknown_ids[msgid] == 1:
+            self._log(f"link {self.url}: message id {msgid} from {peer or self.url} is not in the dialect (ignored)")
 
     def fileno(self) -> int | None:
         return self.transport.fileno()
@@ -415,7 +425,10 @@ class Link:
             self._error("truncated", f"a datagram from {peer} ends in a partial frame (dropped)")
             self._parser = self._new_parser()
         for m in parsed:
-            if m.get_type() == "BAD_DATA" or m.get_type().startswith("UNKNOWN_"):
+            if m.get_type().startswith("UNKNOWN_"):  # a message id the dialect lacks: not a bad frame
+                self._unknown(m.get_type()[len("UNKNOWN_") :], peer)
+                continue
+            if m.get_type() == "BAD_DATA":
                 self._error("bad", f"undecodable {m.get_type()} from {peer or self.url}")
                 continue
             raw = bytes(m.get_msgbuf())

@@ -31,7 +31,7 @@ from __future__ import annotations
 import selectors
 import time
 from collections.abc import Callable, Iterable, Sequence
-from typing import Protocol
+from typing import Any, Protocol
 
 from companion.live import messages
 from companion.live.clock import MissionClock
@@ -129,6 +129,15 @@ class LinkWaiter:
 
     def close(self) -> None:
         self._sel.close()
+
+
+def _link_counters(link: Any) -> dict[str, Any]:
+    """A link's counters for summary.json, with the message ids its dialect lacks (by id) if any."""
+    out: dict[str, Any] = dict(getattr(link, "counters", {}))
+    unknown = getattr(link, "unknown_ids", None)
+    if unknown:
+        out["unknown_ids"] = dict(sorted(unknown.items()))
+    return out
 
 
 class Runtime:
@@ -404,7 +413,7 @@ class Runtime:
     def link_report(self) -> dict:
         """Per-link counters, the router's identity figures and the forward relay, for summary.json."""
         out = {
-            "links": {url: dict(getattr(link, "counters", {})) for url, link in self.links.items()},
+            "links": {url: _link_counters(link) for url, link in self.links.items()},
             "identity": self.router.report(),
             "receive_budget_cut": self.receive_cut,
         }
