@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.live import messages
 from companion.live.clock import MissionClock
-from companion.live.codec import Link, LinkSigning
+from companion.live.codec import Link, LinkSigning, open_links
 from companion.live.events import EventLog
 from companion.live.runtime import Runtime
 from companion.live.vehicle_state import VehicleState
@@ -169,6 +169,33 @@ def test_a_signing_link_signs_with_growing_timestamps_and_drops_what_is_not_sign
     finally:
         link.close()
         vehicle.close()
+
+
+def test_a_signed_frame_taken_on_one_link_is_a_replay_on_another():
+    """One key, two links (open_links: link ids 0 and 1 for what the companion sends, one replay
+    table for what it receives): a vehicle's signed heartbeat, captured on the first link and
+    injected on the second within the new-stream window, is dropped there as replayed. With a
+    table per link it was accepted, and filed as that sysid on the other network."""
+    ports = [free_udp_port(), free_udp_port()]
+    urls = [f"udpin:127.0.0.1:{p}" for p in ports]
+    links = open_links(urls, None, sign=LinkSigning(KEY, require=True))
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    try:
+        assert links[urls[0]].signing.check is links[urls[1]].signing.check
+        assert [link.signing.link_id for link in links.values()] == [0, 1]
+        frame = hb(signer(KEY, sysid=3))
+        sock.sendto(frame, ("127.0.0.1", ports[0]))
+        (got,) = _receive(links[urls[0]])
+        assert got.signed and got.sysid == 3
+        sock.sendto(frame, ("127.0.0.1", ports[1]))  # the capture, on the other link
+        sock.sendto(hb(signer(KEY, sysid=4)), ("127.0.0.1", ports[1]))  # the gate: a genuine one after it
+        assert [m.sysid for m in _receive(links[urls[1]])] == [4]
+        assert links[urls[1]].counters["replayed_dropped"] == 1
+    finally:
+        for link in links.values():
+            link.close()
+        sock.close()
 
 
 def test_spoofed_telemetry_does_not_move_the_companions_picture():

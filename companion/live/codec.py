@@ -22,7 +22,7 @@ import socket
 import time
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any, BinaryIO
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -271,12 +271,25 @@ def encode(out: Outgoing, mav: Any) -> bytes:
 
 @dataclass(frozen=True)
 class LinkSigning:
-    """MAVLink 2 signing of one link: the 32-byte key, its link id, and whether unsigned
-    messages are dropped (``require``). Wrongly signed and replayed messages are always dropped."""
+    """MAVLink 2 signing of the links that use one key: the 32-byte key, the link id, whether
+    unsigned messages are dropped (``require``), and the key's one replay table (``check``,
+    by (link id, sysid, compid) stream), shared by every link given this object, as the
+    specification means it: a signed frame taken on one link is a replay on any other.
+    Wrongly signed and replayed messages are always dropped."""
 
     key: bytes
     link_id: int = 0
     require: bool = True
+    check: signing.SignatureCheck = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "check", signing.SignatureCheck(self.key))
+
+    def on_link(self, link_id: int) -> LinkSigning:
+        """The same key, require and replay table, signing as ``link_id``."""
+        other = replace(self, link_id=link_id)
+        object.__setattr__(other, "check", self.check)
+        return other
 
     def __repr__(self) -> str:  # never show the key
         return f"LinkSigning(key={signing.key_id(self.key)}, link_id={self.link_id}, require={self.require})"
@@ -313,7 +326,7 @@ class Link:
         self.unknown_ids: Counter[str] = Counter()  # frames of message ids the dialect lacks, by id
         self.source = (source_system, source_component)
         self.signing = sign
-        self._check = signing.SignatureCheck(sign.key) if sign is not None else None
+        self._check = sign.check if sign is not None else None
         self._log, self._wall_unix, self._wall = log, wall_unix, wall
         self._senders: dict[tuple[int, int], Any] = {}
         _resolve(self.spec, url)
@@ -331,7 +344,7 @@ class Link:
     def use_signing(self, sign: LinkSigning | None) -> None:
         """Sign (and check) from now on with another key, or not at all (``None``)."""
         self.signing = sign
-        self._check = signing.SignatureCheck(sign.key) if sign is not None else None
+        self._check = sign.check if sign is not None else None
         for mav in self._senders.values():
             mav.signing.sign_outgoing = sign is not None
             mav.signing.secret_key = sign.key if sign is not None else None
@@ -554,7 +567,7 @@ def open_links(
     try:
         for url in urls:
             if url not in links:
-                own = None if sign is None else replace(sign, link_id=(sign.link_id + len(links)) & 0xFF)
+                own = None if sign is None else sign.on_link((sign.link_id + len(links)) & 0xFF)
                 links[url] = Link(url, tlog, source_system, sign=own, log=log, wall=wall)
     except Exception:
         for link in links.values():
