@@ -95,6 +95,7 @@ class SignatureCheck:
             raise SigningKeyError(f"a signing key has 32 bytes, got {len(key)}")
         self.key = key
         self.streams: dict[tuple[int, int, int], int] = {}
+        self.signers: set[int] = set()  # the system ids heard signing right, on any link with this key
 
     def verdict(self, frame: bytes, now_10us: int) -> str:
         if not is_signed(frame):
@@ -107,4 +108,5 @@ class SignatureCheck:
         if (stamp <= last) if last is not None else (stamp + NEW_STREAM_WINDOW < now_10us):
             return "replayed"
         self.streams[stream] = stamp
+        self.signers.add(frame[5])
         return "signed"

@@ -229,6 +229,37 @@ def test_spoofed_telemetry_does_not_move_the_companions_picture():
         sock.close()
 
 
+def test_allow_unsigned_takes_an_unsigned_vehicle_but_never_speaks_for_one_that_signs():
+    """--allow-unsigned (require false) admits unsigned messages only from a system id never heard
+    signing right with the key, on any of its links. Vehicle 2 never signs: its unsigned
+    position is believed. Vehicle 1 signs: an unsigned position claiming it 1 km north, even
+    from its own address, is dropped and counted, and its picture does not move."""
+    port = free_udp_port()
+    url = f"udpin:127.0.0.1:{port}"
+    clock = MissionClock()
+    events = EventLog(None, clock.now)
+    link = Link(url, sign=LinkSigning(KEY, require=False), log=events.log)
+    lead = VehicleState("lead", 1, 0, Origin(), clock.now, clock.observe, events.log)
+    other = VehicleState("other", 2, 1, Origin(), clock.now, clock.observe, events.log)
+    rt = Runtime({url: link}, [lead, other], {"lead": url, "other": url}, clock, events)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    try:
+        genuine, unsigned2 = signer(KEY), mavlink.MAVLink(None, 2, 1)
+        sock.sendto(hb(genuine) + position(genuine) + hb(unsigned2) + position(unsigned2), ("127.0.0.1", port))
+        assert rt.wait_until(lambda: lead.positions == 1 and other.positions == 1, 5.0, wall=True)
+        before = lead.pos_enu_m.copy()
+        north_1km = 473977420 + 90_000
+        sock.sendto(position(mavlink.MAVLink(None, 1, 1), lat=north_1km, boot_ms=1100), ("127.0.0.1", port))
+        sock.sendto(position(genuine, boot_ms=1300), ("127.0.0.1", port))  # the gate: the next genuine one
+        assert rt.wait_until(lambda: lead.positions == 2, 5.0, wall=True)
+        assert list(lead.pos_enu_m) == pytest.approx(list(before), abs=1e-6)
+        assert link.counters["unsigned_dropped"] == 1
+    finally:
+        rt.close()
+        sock.close()
+
+
 # ------------------------------------------------------------------ the mission's section
 
 

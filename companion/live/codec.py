@@ -272,7 +272,9 @@ def encode(out: Outgoing, mav: Any) -> bytes:
 @dataclass(frozen=True)
 class LinkSigning:
     """MAVLink 2 signing of the links that use one key: the 32-byte key, the link id, whether
-    unsigned messages are dropped (``require``), and the key's one replay table (``check``,
+    unsigned messages are dropped (``require``; without it, --allow-unsigned, an unsigned
+    message is taken only from a system id never heard signing right with this key, on any
+    link: a vehicle that signs cannot be spoken for unsigned), and the key's one replay table (``check``,
     by (link id, sysid, compid) stream), shared by every link given this object, as the
     specification means it: a signed frame taken on one link is a replay on any other.
     Wrongly signed and replayed messages are always dropped."""
@@ -406,14 +408,19 @@ class Link:
         """The signing verdict of a decoded frame; None when it is dropped (wrongly signed,
         replayed, or unsigned where signing is required: counted and logged)."""
         verdict = self._verdict(raw)
-        if verdict in ("bad_signature", "replayed") or (
-            verdict == "unsigned" and self.signing is not None and self.signing.require
-        ):
-            kind = "unsigned" if verdict == "unsigned" else verdict
-            self._error(
-                f"{kind}_dropped", f"{kind.replace('_', ' ')} {name} from sysid {sysid} compid {compid} dropped"
-            )
+        if verdict in ("bad_signature", "replayed"):
+            kind = verdict.replace("_", " ")
+            self._error(f"{verdict}_dropped", f"{kind} {name} from sysid {sysid} compid {compid} dropped")
             return None
+        if verdict == "unsigned" and self.signing is not None:
+            if self.signing.require:
+                self._error("unsigned_dropped", f"unsigned {name} from sysid {sysid} compid {compid} dropped")
+                return None
+            if sysid in self.signing.check.signers:  # --allow-unsigned: not in the name of one that signs
+                self._error(
+                    "unsigned_dropped", f"unsigned {name} from sysid {sysid} compid {compid}, which signs, dropped"
+                )
+                return None
         return verdict
 
     def _parse(

@@ -104,7 +104,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--allow-unsigned",
         action="store_true",
-        help="with a signing key: take unsigned messages too (wrongly signed ones are still dropped)",
+        help="with a signing key: take unsigned messages too, from system ids never heard signing with the key "
+        "(wrongly signed and replayed ones are still dropped)",
     )
     g.add_argument(
         "--forward",
