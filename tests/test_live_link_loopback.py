@@ -6,6 +6,7 @@ The simulator's report is the judge of what the vehicles did."""
 
 from __future__ import annotations
 
+import stat
 import subprocess
 import sys
 import time
@@ -13,7 +14,8 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from formation.signing import key_id, load_key
+from companion.live.signing_stamp import stamp_path
+from formation.signing import key_id, load_key, timestamp_10us
 from live_procs import (
     REPO,
     Sim,
@@ -95,6 +97,32 @@ def test_a_signed_loopback_flight_completes(tmp_path, key_file):
     assert not {k for k in report["counters"] if k.endswith("_dropped") and "outage" not in k}, report["counters"]
     assert key_id(load_key(key_file)) in events_text(tmp_path / "run")
     assert "correct horse" not in events_text(tmp_path / "run")
+
+
+def test_signing_timestamps_never_go_back_across_runs_to_the_same_vehicles(tmp_path, key_file):
+    """An earlier run signed with a clock an hour ahead of this host's (saved beside the key);
+    the simulator, like an autopilot, keeps the newest timestamp it took from each stream.
+    Two runs against that one simulator: each starts above the saved timestamp and saves a
+    higher one, so the simulator drops nothing as replayed. (Started from the host clock, the
+    first run's every message would be a replay, an hour behind.)"""
+    path = small_mission(tmp_path / "m.yaml", start="airborne", end="hold")
+    stamp_file = stamp_path(key_file)
+    ahead = timestamp_10us(time.time()) + 3600 * 100_000
+    stamp_file.write_text(f"{ahead}\n")
+    sim = Sim(path, tmp_path / "r.json", "--signing-key", str(key_file), "--require-signing")
+    saved = [ahead]
+    try:
+        for k in range(2):
+            proc = companion(
+                path, tmp_path / f"run{k}", *sim.companion_args(), "--no-figures", "--signing-key", str(key_file)
+            )
+            assert proc.returncode == 0, proc.stderr[-2000:]
+            saved.append(int(stamp_file.read_text()))
+    finally:
+        report = sim.stop()
+    assert saved[0] < saved[1] < saved[2]
+    assert stat.S_IMODE(stamp_file.stat().st_mode) == 0o600
+    assert not {k for k in report["counters"] if k.endswith("_dropped") and "outage" not in k}, report["counters"]
 
 
 def test_an_unsigned_companion_gets_nothing_from_vehicles_that_require_signing(tmp_path, key_file):

@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.live import messages
 from companion.live.clock import MissionClock
-from companion.live.codec import Link, LinkSigning, open_links
+from companion.live.codec import Link, LinkSigning, SentStamps, open_links
 from companion.live.events import EventLog
 from companion.live.runtime import Runtime
 from companion.live.vehicle_state import VehicleState
@@ -315,3 +315,41 @@ def test_key_file_is_relative_to_the_mission_and_never_in_the_error(tmp_path):
     assert not sign.require
     with pytest.raises(SigningError, match="cannot read"):
         signing_of(parse_mission(_mission(key_file="gone.key")), tmp_path / "m.yaml", None, False)
+
+
+# ------------------------------------------------------------------ the saved timestamp
+
+
+def test_the_saved_timestamp_is_read_back_and_a_bad_one_is_a_one_line_error(tmp_path):
+    from companion.live.errors import SigningError
+    from companion.live.signing_stamp import load_stamp, save_stamp, stamp_path
+
+    path = stamp_path(tmp_path / "fleet.key")
+    assert path.name == "fleet.key.timestamp" and load_stamp(path) == 0  # none yet
+    save_stamp(path, 123456789)
+    assert load_stamp(path) == 123456789 and (path.stat().st_mode & 0o777) == 0o600
+    assert not list(tmp_path.glob("*.tmp"))
+    for text in ("", "12a\n", "-5\n", f"{1 << 48}\n"):
+        path.write_text(text)
+        with pytest.raises(SigningError, match=r"signing timestamp file .*fleet.key.timestamp: expected one integer"):
+            load_stamp(path)
+
+
+def test_a_link_never_signs_below_the_saved_timestamp():
+    """A host clock an hour behind the last run's: the first frame sent carries saved + 1,
+    and the key's latest timestamp (what the run saves) is at least that."""
+    port = free_udp_port()
+    floor = timestamp_10us(time.time()) + 3600 * 100_000
+    sign = LinkSigning(KEY, sent=SentStamps(floor))
+    link = Link(f"udpout:127.0.0.1:{port}", sign=sign)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", port))
+    sock.settimeout(2.0)
+    try:
+        link.send(messages.heartbeat_gcs())
+        data, _ = sock.recvfrom(1024)
+    finally:
+        link.close()
+        sock.close()
+    assert int.from_bytes(data[-12:-6], "little") >= floor
+    assert sign.sent.latest_10us >= floor

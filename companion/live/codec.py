@@ -269,6 +269,15 @@ def encode(out: Outgoing, mav: Any) -> bytes:
     return cls(**out.fields).pack(mav)
 
 
+class SentStamps:
+    """The newest signing timestamp sent with one key, on any of its links (``latest_10us``),
+    and the one no timestamp sent may be below (``floor_10us``: the saved one + 1,
+    signing_stamp.py), so that what is sent never goes back across runs."""
+
+    def __init__(self, floor_10us: int = 0) -> None:
+        self.floor_10us, self.latest_10us = floor_10us, 0
+
+
 @dataclass(frozen=True)
 class LinkSigning:
     """MAVLink 2 signing of the links that use one key: the 32-byte key, the link id, whether
@@ -277,18 +286,20 @@ class LinkSigning:
     link: a vehicle that signs cannot be spoken for unsigned), and the key's one replay table (``check``,
     by (link id, sysid, compid) stream), shared by every link given this object, as the
     specification means it: a signed frame taken on one link is a replay on any other.
-    Wrongly signed and replayed messages are always dropped."""
+    Wrongly signed and replayed messages are always dropped. ``sent``: the key's outgoing
+    timestamps (SentStamps), shared the same way."""
 
     key: bytes
     link_id: int = 0
     require: bool = True
+    sent: SentStamps = field(default_factory=SentStamps, repr=False, compare=False)
     check: signing.SignatureCheck = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "check", signing.SignatureCheck(self.key))
 
     def on_link(self, link_id: int) -> LinkSigning:
-        """The same key, require and replay table, signing as ``link_id``."""
+        """The same key, require, replay table and outgoing timestamps, signing as ``link_id``."""
         other = replace(self, link_id=link_id)
         object.__setattr__(other, "check", self.check)
         return other
@@ -500,9 +511,13 @@ class Link:
     def _encoded(self, out: Outgoing, source: tuple[int, int] | None = None) -> bytes:
         """One message's frame from the sender of ``source`` (signed when the link signs)."""
         mav = self.sender(source)
-        if self.signing is not None:  # the spec's timestamp: now, and strictly growing per stream
-            mav.signing.timestamp = max(mav.signing.timestamp, signing.timestamp_10us(self._wall_unix()))
+        sent = self.signing.sent if self.signing is not None else None
+        if sent is not None:  # the spec's timestamp: now, strictly growing per stream, and across runs
+            now = signing.timestamp_10us(self._wall_unix())
+            mav.signing.timestamp = max(mav.signing.timestamp, now, sent.floor_10us)
         buf = encode(out, mav)
+        if sent is not None:
+            sent.latest_10us = max(sent.latest_10us, mav.signing.timestamp)
         mav.seq = (mav.seq + 1) & 0xFF
         return buf
 

@@ -24,6 +24,7 @@ from companion.live.clock import RATE_MAX, RATE_MIN
 from companion.live.codec import parse_connection
 from companion.live.errors import ConnectionStringError, SigningError
 from companion.live.flight import ACCEL_FF_CHOICES
+from companion.live.signing_stamp import load_stamp, save_stamp, stamp_path
 from formation.mission import Mission
 
 
@@ -229,7 +230,7 @@ def run_live(mission: Mission, mission_path: Path, args: argparse.Namespace, out
             signed = ["--signing-key", str(key_path), "--require-signing"] if key_path is not None else []
             sim = _start_sim(mission, mission_path, args, out_dir, urls, signed)
             urls, networks = dict(sim.urls), dict(sim.networks)
-        return _fly(mission, mission_path, args, out_dir, urls, sim, trap, sign, networks)
+        return _fly(mission, mission_path, args, out_dir, urls, sim, trap, sign, networks, key_path)
     finally:
         if sim is not None and sim.running():
             sim.stop()
@@ -253,8 +254,9 @@ def check_forward(urls: list[str], commands: bool, networks: int = 0) -> None:
 
 def signing_of(mission: Mission, mission_path: Path | None, key_file: str | None, allow_unsigned: bool):
     """The links' signing (None: unsigned) from --signing-key or the mission's signing section,
-    and the key file it came from (None for a variable): the bundled simulator signs with it too."""
-    from companion.live.codec import LinkSigning
+    and the key file it came from (None for a variable): the bundled simulator signs with it too.
+    Timestamps sent start above the one saved beside the key file (signing_stamp.py)."""
+    from companion.live.codec import LinkSigning, SentStamps
     from formation.signing import SigningKeyError, key_from_env, load_key
 
     section = mission.signing
@@ -275,7 +277,8 @@ def signing_of(mission: Mission, mission_path: Path | None, key_file: str | None
     except SigningKeyError as exc:
         raise SigningError(str(exc)) from None
     require = not allow_unsigned and (section.require if section is not None else True)
-    return LinkSigning(key, section.link_id if section is not None else 0, require), key_file
+    floor = load_stamp(stamp_path(key_file)) + 1 if key_file is not None else 0
+    return LinkSigning(key, section.link_id if section is not None else 0, require, SentStamps(floor)), key_file
 
 
 def check_gcs_sysid(mission: Mission, gcs_sysid: int) -> None:
@@ -320,6 +323,7 @@ def _fly(
     trap,
     sign=None,
     networks: dict[str, str] | None = None,
+    key_path: Path | None = None,
 ) -> int:
     from companion.cli import print_summary
     from companion.live.runner import LiveOptions, LiveRun
@@ -342,6 +346,11 @@ def _fly(
     finalize = (lambda: fold_report(sim.stop())) if sim is not None else None
     run = LiveRun(mission, mission_path, urls, out_dir, options, finalize, signals=trap, networks=networks)
     code, summary = run.run()
+    if key_path is not None and sign is not None and sign.sent.latest_10us:
+        try:
+            save_stamp(stamp_path(key_path), sign.sent.latest_10us)
+        except OSError as exc:
+            print(f"companion: warning: signing timestamp not saved to {stamp_path(key_path)}: {exc}", file=sys.stderr)
     if run.crash_traceback:  # a bug: the vehicles are stopped and the outputs saved; show where
         print(run.crash_traceback, file=sys.stderr, end="", flush=True)
     print_summary(summary, out_dir)  # its last line: the error of a run that did not exit 0
