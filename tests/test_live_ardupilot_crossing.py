@@ -14,7 +14,7 @@ What is asserted and why:
 - the swing: over the crossing (the 20 s around the leaders' closest approach), the largest
   vehicle's RMS difference between commanded and measured velocity. The failing real flight:
   2.5 m/s; the real flight of an earlier law that kept 7.0 m: 1.3 m/s. Above 1.5 m/s the commands
-  chase the vehicles' overshoot; the fixed law stays below it.
+  chase the vehicles' overshoot (the old law's closer flight of two); the fixed law stays below it.
 - the closest approach in the simulator's ground truth: under the old law well inside the safety
   distance (below 4.5 m in one of two seeds), and the run then exits 6 with the breach logged
   while flying; under the fixed law at
@@ -69,20 +69,21 @@ def fly(tmp_path, seed: int, *args: str):
 
 
 def test_the_law_of_the_failing_sitl_flight_swings_and_breaches_the_safety_distance_on_the_personality(tmp_path):
-    """Two noise seeds (the closest approach varies with the companion's timing: 3.4-5.0 m measured over
-    five such flights, 3.4-4.0 m with these two seeds): both swing, and at least one comes well inside
-    the safety distance, which is then never called a success."""
+    """Two noise seeds (the closest approach and the swing vary with the companion's timing: 3.3-5.0 m
+    and 1.2-1.9 m/s measured over seven such flights, some beside a busy core): the closer of the two
+    swings and comes well inside the safety distance, which is then never called a success."""
     flights = [fly(tmp_path / f"seed{seed}", seed, "--accel-ff", "on", "--velocity-lag", "0") for seed in (0, 2)]
-    assert all(swing_m_s(tmp_path / f"seed{seed}" / "run") > SWING_M_S for seed in (0, 2))
     closest = [report["min_separation_m"] for _, _, report in flights]
+    worst = int(np.argmin(closest))
+    run_dir = tmp_path / f"seed{(0, 2)[worst]}" / "run"
+    assert swing_m_s(run_dir) > SWING_M_S
     # well inside (the issue's real flights: 2.36 and 0.59 m), so the companion, whose ArduPilot estimates are
     # millimetres from the truth, saw the breach too
     assert min(closest) < 4.5, closest
-    proc, s, report = flights[int(np.argmin(closest))]
+    proc, s, report = flights[worst]
     # its own exit code, the last line says so, the breach was logged as it happened
     assert proc.returncode == EXIT_UNSAFE and s["exit_code"] == EXIT_UNSAFE, (proc.returncode, s["error"])
     assert proc.stderr.strip().splitlines()[-1].startswith("companion: error: unsafe"), proc.stderr[-500:]
-    run_dir = tmp_path / f"seed{(0, 2)[int(np.argmin(closest))]}" / "run"
     assert "[formation] separation breach at t=" in (run_dir / "events.log").read_text()
 
 
