@@ -232,6 +232,7 @@ def test_a_ground_station_alongside_sees_the_fleet_and_takes_over_only_when_allo
             elif m.get_type() == "GLOBAL_POSITION_INT":
                 positions.add(m.get_srcSystem())
         wait_for(lambda: "formation flight" in events_text(out), 30, "formation phase", proc)
+        gcs.mav.param_set_send(2, 1, b"WPNAV_SPEED", 2000.0, mavutil.mavlink.MAV_PARAM_TYPE_REAL32)  # never passed
         for _ in range(3):  # the operator's command (COMMAND_LONG has its own resend habit)
             gcs.mav.command_long_send(2, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0, 1, LOITER, 0, 0, 0, 0, 0)
             time.sleep(0.1)
@@ -251,8 +252,9 @@ def test_a_ground_station_alongside_sees_the_fleet_and_takes_over_only_when_allo
     took_over = "left GUIDED by itself (now LOITER)" in events_text(out)
     if commands:
         assert took_over and fwd["commands_passed"] == 3 and list(s["released"]) == ["left"]
+        assert fwd["refused"] == {"PARAM_SET": 1} and fwd["refused_dropped"] == 1
         assert s["released"]["left"]["why"] == "left GUIDED by itself (now LOITER)", s["released"]
         assert "companion: error: vehicles lost or released: left" in err
     else:
-        assert not took_over and fwd["commands_dropped"] == 3 and s["released"] == {}
+        assert not took_over and fwd["commands_dropped"] == 4 and s["released"] == {}
         assert fwd.get("commands_passed", 0) == 0

@@ -119,7 +119,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--forward-commands",
         action="store_true",
-        help="pass messages from the --forward links to the vehicle they target (take-over by the GCS)",
+        help="pass messages from the --forward links to the vehicle they target (take-over by the GCS): "
+        "mode changes, arm and disarm, land, RTL, loiter, pause, take-off, go-to, speed, manual control "
+        "(companion/live/forward.py); the rest is refused and counted",
+    )
+    g.add_argument(
+        "--forward-allow",
+        action="append",
+        default=[],
+        metavar="NAME,...",
+        help="with --forward-commands: pass these too, message types (PARAM_SET, MISSION_ITEM_INT, ...) or "
+        "MAV_CMD names (MAV_CMD_DO_SET_HOME, ...)",
     )
     g.add_argument("--no-status", action="store_true", help="no live status display (events still logged)")
     g.add_argument(
@@ -214,6 +224,7 @@ def run_live(mission: Mission, mission_path: Path, args: argparse.Namespace, out
     urls = connections(mission, args.connect)
     networks = network_links(mission, urls)
     check_forward(args.forward, args.forward_commands, len(mission.networks))
+    policy = forward_policy(args.forward_commands, args.forward_allow)
     sign, key_path = signing_of(mission, mission_path, args.signing_key, args.allow_unsigned)
     missing = [n for n, u in urls.items() if u is None]
     if missing and len(missing) < len(urls):
@@ -230,7 +241,7 @@ def run_live(mission: Mission, mission_path: Path, args: argparse.Namespace, out
             signed = ["--signing-key", str(key_path), "--require-signing"] if key_path is not None else []
             sim = _start_sim(mission, mission_path, args, out_dir, urls, signed)
             urls, networks = dict(sim.urls), dict(sim.networks)
-        return _fly(mission, mission_path, args, out_dir, urls, sim, trap, sign, networks, key_path)
+        return _fly(mission, mission_path, args, out_dir, urls, sim, trap, sign, networks, key_path, policy)
     finally:
         if sim is not None and sim.running():
             sim.stop()
@@ -250,6 +261,21 @@ def check_forward(urls: list[str], commands: bool, networks: int = 0) -> None:
             f"--forward-commands: the mission's vehicles are on {networks} networks, whose "
             f"system ids repeat; a ground station's command could reach several vehicles"
         )
+
+
+def forward_policy(commands: bool, allow: list[str]):
+    """--forward-commands and --forward-allow as a forward.ForwardPolicy (None: read-only)."""
+    from companion.live.forward import ForwardPolicy
+
+    names = [n.strip() for item in allow for n in item.split(",") if n.strip()]
+    if names and not commands:
+        raise ConnectionStringError("--forward-allow: needs --forward-commands")
+    if not commands:
+        return None
+    try:
+        return ForwardPolicy.with_allowed(names)
+    except ValueError as exc:
+        raise ConnectionStringError(f"--forward-allow: {exc}") from None
 
 
 def signing_of(mission: Mission, mission_path: Path | None, key_file: str | None, allow_unsigned: bool):
@@ -324,6 +350,7 @@ def _fly(
     sign=None,
     networks: dict[str, str] | None = None,
     key_path: Path | None = None,
+    policy=None,
 ) -> int:
     from companion.cli import print_summary
     from companion.live.runner import LiveOptions, LiveRun
@@ -341,7 +368,7 @@ def _fly(
         gcs_sysid=args.gcs_sysid,
         signing=sign,
         forward=tuple(args.forward),
-        forward_commands=args.forward_commands,
+        forward_commands=policy,
     )
     finalize = (lambda: fold_report(sim.stop())) if sim is not None else None
     run = LiveRun(mission, mission_path, urls, out_dir, options, finalize, signals=trap, networks=networks)

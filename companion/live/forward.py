@@ -6,27 +6,89 @@ compid, sequence and signature) to every forward link; the companion's heartbeat
 there too (encoded per forward link, so with that link's own sequence). Read-only by
 default: what comes back from a forward link is dropped and counted. With
 ``--forward-commands`` a message that names a mission vehicle's system id as
-``target_system`` is passed, unchanged, to that vehicle (so an operator can switch modes
-and take over with the autopilot's own modes); anything else is still dropped. A vehicle
-that requires signing takes such a command only if the ground station signs it itself.
+``target_system`` is passed, unchanged, to that vehicle if the policy allows it: by default
+mode changes, arming and disarming, the land/RTL/hold family and what a ground station
+flies a vehicle by hand with (PASSED_MESSAGES, PASSED_COMMANDS), so an operator can take
+over with the autopilot's own modes; ``--forward-allow NAME,...`` adds message types or
+MAV_CMD names (parameters, mission or fence upload, FTP, signing set-up are refused unless
+named). Every refusal is counted by name and logged. A vehicle that requires signing takes
+such a command only if the ground station signs it itself.
 """
 
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.live.errors import LinkError
 
 LOGGED = 5  # passed or dropped ground-station messages logged one by one
 
+# What a ground station may send through by default: mode, arming, the land/RTL/hold family,
+# and flying by hand (QGroundControl's joystick, its Fly view's take-off, go-to, pause, speed)
+PASSED_MESSAGES = ("SET_MODE", "MANUAL_CONTROL", "RC_CHANNELS_OVERRIDE")
+PASSED_COMMANDS = (
+    "MAV_CMD_DO_SET_MODE",
+    "MAV_CMD_COMPONENT_ARM_DISARM",
+    "MAV_CMD_NAV_LAND",
+    "MAV_CMD_NAV_RETURN_TO_LAUNCH",
+    "MAV_CMD_NAV_LOITER_UNLIM",
+    "MAV_CMD_DO_PAUSE_CONTINUE",
+    "MAV_CMD_NAV_TAKEOFF",
+    "MAV_CMD_DO_REPOSITION",
+    "MAV_CMD_DO_CHANGE_SPEED",
+)
+COMMAND_MESSAGES = ("COMMAND_LONG", "COMMAND_INT")
+_COMMAND_IDS = {entry.name: value for value, entry in mavlink.enums["MAV_CMD"].items()}
+_MESSAGE_NAMES = frozenset(cls.msgname for cls in mavlink.mavlink_map.values())
+
+
+@dataclass(frozen=True)
+class ForwardPolicy:
+    """Which ground-station messages pass: message types, and for COMMAND_LONG / COMMAND_INT
+    the MAV_CMD numbers (a command message passes only for a command listed here)."""
+
+    messages: frozenset[str]
+    commands: frozenset[int]
+
+    @classmethod
+    def with_allowed(cls, names: Iterable[str] = ()) -> ForwardPolicy:
+        """The default policy plus ``names`` (message types or MAV_CMD names); ValueError names
+        one that is neither."""
+        messages, commands = set(PASSED_MESSAGES), {_COMMAND_IDS[n] for n in PASSED_COMMANDS}
+        for name in names:
+            if name in _COMMAND_IDS:
+                commands.add(_COMMAND_IDS[name])
+            elif name in _MESSAGE_NAMES and name not in COMMAND_MESSAGES:
+                messages.add(name)
+            else:
+                raise ValueError(f"{name!r} is neither a MAVLink message type nor a MAV_CMD name")
+        return cls(frozenset(messages), frozenset(commands))
+
+    def refused(self, msg_type: str, fields: dict) -> str | None:
+        """None if the message passes, else the name it is refused by (its type, or its MAV_CMD)."""
+        if msg_type in COMMAND_MESSAGES:
+            command = int(fields.get("command", -1))
+            if command in self.commands:
+                return None
+            entry = mavlink.enums["MAV_CMD"].get(command)
+            return entry.name if entry is not None else f"{msg_type} command {command}"
+        return None if msg_type in self.messages else msg_type
+
 
 class Forwarder:
     """The forward links, the relay and the policy for what comes back from them."""
 
-    def __init__(self, links: dict, commands: bool = False, log: Callable[[str], None] = lambda s: None) -> None:
+    def __init__(
+        self, links: dict, commands: ForwardPolicy | None = None, log: Callable[[str], None] = lambda s: None
+    ) -> None:
+        """``commands``: what passes to the vehicles (None: read-only)."""
         self.links, self.commands, self._log = dict(links), commands, log
         self.counters: Counter[str] = Counter()
+        self.refused: Counter[str] = Counter()  # refused messages by type or MAV_CMD name
         self.dead: dict[str, str] = {}
 
     def live(self) -> list:
@@ -59,11 +121,20 @@ class Forwarder:
 
     def take(self, msg, deliver: Callable[[int, bytes], bool]) -> None:
         """Pass a ground station's message to the vehicle it targets, or drop it (counted)."""
-        target = msg.fields.get("target_system") if self.commands else None
-        if not self.commands:
+        target = msg.fields.get("target_system") if self.commands is not None else None
+        refused = self.commands.refused(msg.type, msg.fields) if self.commands is not None else None
+        if self.commands is None:
             self._drop(msg, "commands_dropped", "read-only forward link (--forward-commands passes them)")
         elif not target or not msg.raw:
             self._drop(msg, "untargeted_dropped", "it names no target system")
+        elif refused is not None:
+            self.counters["refused_dropped"] += 1
+            self.refused[refused] += 1
+            if self.refused[refused] == 1:  # each name once; the counts are in the summary
+                self._log(
+                    f"forward {msg.link}: {msg.type} from sysid {msg.sysid} refused: {refused} is not allowed "
+                    f"(--forward-allow {refused} passes it)"
+                )
         elif deliver(int(target), msg.raw):
             self.counters["commands_passed"] += 1
             if self.counters["commands_passed"] <= LOGGED:
@@ -84,5 +155,6 @@ class Forwarder:
         return {
             "links": {url: dict(getattr(link, "counters", {})) for url, link in self.links.items()},
             **dict(self.counters),
+            "refused": dict(sorted(self.refused.items())),
             "dead": dict(self.dead),
         }

@@ -38,7 +38,7 @@ from companion.live.codec import LinkSigning, Tlog, open_links
 from companion.live.errors import AbortRequested, LiveError
 from companion.live.events import EventLog, short_list
 from companion.live.flight import CLIMB, FORMATION, HOVER, ControlLoop
-from companion.live.forward import Forwarder
+from companion.live.forward import Forwarder, ForwardPolicy
 from companion.live.phases import Crew
 from companion.live.router import IDENTITY_SETTLE_S
 from companion.live.runtime import Runtime
@@ -86,7 +86,8 @@ class LiveOptions:
     SYSID_MYGCS, 255 by default);
     status: live status display; signing: MAVLink 2 signing of the vehicle links (None:
     unsigned); forward: ground-station links the vehicles' telemetry is relayed to;
-    forward_commands: pass what those send to the vehicle it targets."""
+    forward_commands: what those may send to the vehicle it targets (forward.ForwardPolicy;
+    None: read-only)."""
 
     apf_method: str | None = None
     connect_timeout_s: float = 15.0
@@ -105,7 +106,7 @@ class LiveOptions:
     figures: bool = True
     signing: LinkSigning | None = None
     forward: tuple[str, ...] = ()
-    forward_commands: bool = False
+    forward_commands: ForwardPolicy | None = None
 
 
 @dataclass
@@ -235,7 +236,7 @@ class LiveRun:
             rt.forwarder = Forwarder(forward, self.opt.forward_commands, events.log)
             events.log(
                 f"forwarding to {', '.join(forward)} ("
-                + ("commands passed" if self.opt.forward_commands else "read-only")
+                + ("commands passed" if self.opt.forward_commands is not None else "read-only")
                 + ")"
             )
         rt.signals = trap
