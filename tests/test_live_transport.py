@@ -17,7 +17,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from companion.live import messages
 from companion.live.clock import FakeWall
 from companion.live.codec import Link
-from companion.live.transport import RECONNECT_S
+from companion.live.transport import PEER_TIMEOUT_S, RECONNECT_S
 from live_procs import free_udp_port
 
 
@@ -337,3 +337,42 @@ def test_a_udp_read_stops_after_read_bytes_of_packed_datagrams():
         rx.close()
         tx.close()
     assert len(first) == -(-READ_BYTES // 1400) and len(first) + len(rest) == 40 and not errors
+
+
+def test_a_udpin_peer_silent_for_the_peer_timeout_gets_no_broadcast_and_is_forgotten():
+    """Two sources send once; one keeps sending. After PEER_TIMEOUT_S (on the link's clock) the
+    silent one (a ground station that went away, or a spoofed source address) gets nothing
+    more and is dropped from the peers, so spoofed addresses cannot pile up."""
+    port = free_udp_port()
+    wall = FakeWall(0.0)
+    link = Link(f"udpin:127.0.0.1:{port}", wall=wall)
+    a, b = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
+    try:
+        for s in (a, b):
+            s.bind(("127.0.0.1", 0))
+            s.settimeout(2.0)
+            s.sendto(_vehicle_hb(1), ("127.0.0.1", port))
+        _receive_n(link, 2)
+        wall.advance(PEER_TIMEOUT_S - 1.0)
+        a.sendto(_vehicle_hb(1), ("127.0.0.1", port))
+        _receive_n(link, 1)
+        wall.advance(2.0)  # b silent for PEER_TIMEOUT_S + 1 s, a for 2 s
+        link.send(messages.heartbeat_gcs())
+        assert a.recvfrom(1024)[0]
+        b.settimeout(0.2)
+        with pytest.raises(TimeoutError):
+            b.recvfrom(1024)
+        assert list(link.transport.peers) == [a.getsockname()]
+    finally:
+        link.close()
+        a.close()
+        b.close()
+
+
+def _receive_n(link, n, timeout_s=2.0):
+    got = []
+    deadline = time.monotonic() + timeout_s
+    while len(got) < n and time.monotonic() < deadline:
+        select.select([link.fileno()], [], [], deadline - time.monotonic())
+        got += link.receive()
+    assert len(got) == n

@@ -129,7 +129,10 @@ class UdpTransport:
         if self.dest is not None:
             return [self.dest]
         now = self._wall()
-        return [a for a, t in self.peers.items() if now - t <= PEER_TIMEOUT_S]
+        live = [a for a, t in self.peers.items() if now - t <= PEER_TIMEOUT_S]
+        if len(live) < len(self.peers):  # pruned: a source that fell silent (or was spoofed once) is forgotten
+            self.peers = {a: self.peers[a] for a in live}
+        return live
 
     def write(self, data: bytes, peer: Any = None) -> int:
         """Send to ``peer`` or every peer; returns how many datagrams went out."""
