@@ -136,3 +136,20 @@ def test_forward_allow_names_are_checked():
 
     with pytest.raises(ValueError, match="'PARAM_SETT' is neither a MAVLink message type nor a MAV_CMD name"):
         ForwardPolicy.with_allowed(["PARAM_SETT"])
+
+
+def test_a_ground_station_speaking_as_the_companions_own_id_is_dropped_with_one_warning():
+    """MAVProxy's default system id is 255, the companion's own: the vehicles could not tell its
+    commands from the companion's, so even an allowed DO_SET_MODE from it is dropped, and the
+    warning names the way out."""
+    rt, link, gcs = _with_forward(commands=True)
+    link.inbox = [heartbeat(2, peer=("127.0.0.1", 5002))]
+    rt.poll()
+    as_companion = [
+        Incoming(m.type, 255, m.compid, m.fields, m.link, m.peer, m.raw) for m in [_command_from_gcs(2)] * 3
+    ]
+    gcs.inbox = as_companion
+    rt.poll()
+    assert link.raw == [] and rt.forwarder.counters["own_sysid_dropped"] == 3
+    warnings = [line for line in rt.events.lines if "speaks as system 255, the companion's own id" in line]
+    assert len(warnings) == 1 and "--source-system 254" in warnings[0]

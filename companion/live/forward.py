@@ -83,10 +83,15 @@ class Forwarder:
     """The forward links, the relay and the policy for what comes back from them."""
 
     def __init__(
-        self, links: dict, commands: ForwardPolicy | None = None, log: Callable[[str], None] = lambda s: None
+        self,
+        links: dict,
+        commands: ForwardPolicy | None = None,
+        log: Callable[[str], None] = lambda s: None,
+        own_sysid: int = 255,
     ) -> None:
-        """``commands``: what passes to the vehicles (None: read-only)."""
-        self.links, self.commands, self._log = dict(links), commands, log
+        """``commands``: what passes to the vehicles (None: read-only); ``own_sysid``: the
+        companion's system id, which a ground station must not share (``take``)."""
+        self.links, self.commands, self._log, self.own_sysid = dict(links), commands, log, own_sysid
         self.counters: Counter[str] = Counter()
         self.refused: Counter[str] = Counter()  # refused messages by type or MAV_CMD name
         self.dead: dict[str, str] = {}
@@ -120,7 +125,21 @@ class Forwarder:
         return got
 
     def take(self, msg, deliver: Callable[[int, bytes], bool]) -> None:
-        """Pass a ground station's message to the vehicle it targets, or drop it (counted)."""
+        """Pass a ground station's message to the vehicle it targets, or drop it (counted).
+
+        A ground station speaking as the companion's own system id (MAVProxy and QGroundControl
+        default to 255, as the companion does) is indistinguishable from it to the vehicles: its
+        commands would seem the companion's. With --forward-commands everything it sends is
+        dropped, with a warning naming both ways out (read-only, all is dropped anyway)."""
+        if self.commands is not None and msg.sysid == self.own_sysid:
+            self.counters["own_sysid_dropped"] += 1
+            if self.counters["own_sysid_dropped"] == 1:
+                self._log(
+                    f"warning: forward {msg.link}: a ground station speaks as system {msg.sysid}, the companion's own "
+                    f"id, which the vehicles cannot tell apart: all it sends is dropped (give it another id, "
+                    f"e.g. MAVProxy --source-system 254, or the companion another --gcs-sysid)"
+                )
+            return
         target = msg.fields.get("target_system") if self.commands is not None else None
         refused = self.commands.refused(msg.type, msg.fields) if self.commands is not None else None
         if self.commands is None:

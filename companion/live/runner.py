@@ -233,7 +233,7 @@ class LiveRun:
             except LiveError:
                 rt.close()
                 raise
-            rt.forwarder = Forwarder(forward, self.opt.forward_commands, events.log)
+            rt.forwarder = Forwarder(forward, self.opt.forward_commands, events.log, own_sysid=self.opt.gcs_sysid)
             events.log(
                 f"forwarding to {', '.join(forward)} ("
                 + ("commands passed" if self.opt.forward_commands is not None else "read-only")
