@@ -27,7 +27,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from companion.rundir import EXIT_OK, MISSION_COPY, SUMMARY_JSON, TRAJECTORY_CSV, RunDirError
+from companion.rundir import EXIT_OK, MISSION_COPY, SUMMARY_JSON, TRAJECTORY_CSV, RunDirError, fence_error
 from companion.sweep import SweepError
 from formation import kernel_cache
 from formation.mission import Mission, MissionError, apf_variant, load_mission
@@ -148,9 +148,13 @@ def _run_offline(mission: Mission, mission_path: Path, args: argparse.Namespace,
         "exit_code": result.exit_code,
         "error": None
         if result.exit_code == EXIT_OK
+        else fence_error(list(result.fence_breaches))
+        if result.fence_breaches
         else f"the goal was not held within duration_s = {mission.duration_s:g} s",
         "mission_file": str(mission_path),
     }
+    if mission.geofence is not None:
+        extra["geofence"] = {"breaches": list(result.fence_breaches)}
     if result.true_pos_m is not None:
         extra["truth"] = ground_truth(result.plan, result.trajectory.t_s, result.true_pos_m)
     summary = save_run(

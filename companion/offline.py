@@ -35,8 +35,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.rundir import EXIT_DURATION, EXIT_OK, SPOOL_BUFFER_BYTES, Trajectory, TrajectoryRecorder, recorder_for
-from formation import hold, kernels
+from companion.rundir import (
+    EXIT_DURATION,
+    EXIT_FENCE,
+    EXIT_OK,
+    SPOOL_BUFFER_BYTES,
+    Trajectory,
+    TrajectoryRecorder,
+    recorder_for,
+)
+from formation import geofence, hold, kernels
 from formation.autopilot_modes import (
     ARDUCOPTER_ACCEL_FEED_FORWARD,
     ARDUCOPTER_VELOCITY_LAG_S,
@@ -70,10 +78,11 @@ class OfflineResult:
     end_reason: str
     wall_s: float
     true_pos_m: np.ndarray | None = None
+    fence_breaches: tuple[dict, ...] = ()  # vehicles found outside the geofence (then braked and held)
 
     @property
     def exit_code(self) -> int:
-        return EXIT_CODES[self.end_reason]
+        return EXIT_FENCE if self.fence_breaches else EXIT_CODES[self.end_reason]
 
 
 def initial_airborne_state(mission: Mission) -> tuple[np.ndarray, np.ndarray]:
@@ -143,7 +152,8 @@ def run_offline(
     pos0, vel0 = initial_airborne_state(mission)
     feed_forward = FEED_FORWARD.get(vehicle_model, True) if accel_ff == "auto" else accel_ff == "on"
     tracked = tracks(vehicle_model, tracking)
-    compiled = vehicle_model == "ideal" and controller is None and not tracked
+    fence = mission.geofence
+    compiled = vehicle_model == "ideal" and controller is None and not tracked and fence is None
     if compiled and feed_forward and kernels.AVAILABLE:  # the compiled flight's model takes the feed-forward
         end_reason, wall_s = _fly_compiled(mission, plan, recorder, pos0, vel0, n_ticks, substeps)
         return OfflineResult(recorder.trajectory(), plan, end_reason, wall_s)
@@ -152,11 +162,20 @@ def run_offline(
     truth = [] if vehicle_model != "ideal" else None
     tracker = hold.HoldTracker()
     flown = np.ones(plan.n, dtype=bool)
+    breaches: list[dict] = []
     end_reason = "duration"
     start = time.perf_counter()
     for k, t in enumerate(tick_times(mission, n_ticks).tolist()):
         pos, vel = fleet.reported()
         vel_cmd, acc_cmd = control(plan, pos, vel, dt)
+        if fence is not None:  # as the live loop: no setpoint leads out; one found outside brakes and holds
+            out = flown & (geofence.clearance_m(fence, pos) < 0.0)
+            for i in np.flatnonzero(out):
+                where = [round(float(x), 2) for x in pos[i]]
+                breaches.append({"vehicle": plan.names[i], "t_s": round(t, 3), "position_m": where, "action": "brake"})
+            flown &= ~out
+            vel_cmd, acc_cmd = geofence.limit_to_fence(fence, pos, vel_cmd, acc_cmd, plan.limits)
+            vel_cmd[~flown], acc_cmd[~flown] = 0.0, 0.0
         recorder.add(t, pos, vel, vel_cmd)
         if truth is not None:
             truth.append(fleet.pos_enu_m.copy())
@@ -171,7 +190,8 @@ def run_offline(
         for _ in range(substeps):
             fleet.step(vel_cmd, acc_cmd, sub_dt)
     wall_s = time.perf_counter() - start
-    return OfflineResult(recorder.trajectory(), plan, end_reason, wall_s, None if truth is None else np.stack(truth))
+    true_pos = None if truth is None else np.stack(truth)
+    return OfflineResult(recorder.trajectory(), plan, end_reason, wall_s, true_pos, tuple(breaches))
 
 
 def tick_times(mission: Mission, n_ticks: int) -> np.ndarray:

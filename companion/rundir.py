@@ -34,8 +34,17 @@ from formation.plan import FormationPlan
 
 # the exit codes of a run that flew to its end: held, not held within duration_s, vehicles lost or released
 EXIT_OK, EXIT_DURATION, EXIT_RELEASED = 0, 1, 5
-FLOWN_EXIT_CODES = (EXIT_OK, EXIT_DURATION, EXIT_RELEASED)
 EXIT_UNSAFE = 6  # flown, but a collision or a breach of the safety distance (summary.json's error says which)
+EXIT_FENCE = 7  # flown, but a vehicle was found outside the geofence (summary.json's geofence.breaches)
+FLOWN_EXIT_CODES = (EXIT_OK, EXIT_DURATION, EXIT_RELEASED, EXIT_FENCE)
+
+
+def fence_error(breaches: list[dict]) -> str:
+    """The one-line error of a run whose vehicles were found outside the geofence."""
+    return "geofence breach: " + "; ".join(
+        f"{b['vehicle']} outside at t={b['t_s']:.1f} s (sent to {b['action']})" for b in breaches
+    )
+
 
 CSV_COLUMNS = (
     "time_s",

@@ -17,10 +17,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
+import pymap3d
 import yaml
 from scipy.spatial import cKDTree
 
 from formation import networks as _networks
+from formation.geofence import ACTIONS as FENCE_ACTIONS
+from formation.geofence import Geofence, clearance_m
 from formation.vehicle_model import VehicleLimits
 
 if TYPE_CHECKING:
@@ -271,6 +274,7 @@ class Mission:
     hold: HoldParams = field(default_factory=HoldParams)
     signing: Signing | None = None
     networks: tuple[Network, ...] = ()
+    geofence: Geofence | None = None
 
     @property
     def vehicles(self) -> tuple[Vehicle, ...]:
@@ -426,6 +430,7 @@ _TOP_KEYS = {
     "hold",
     "signing",
     "networks",
+    "geofence",
 }
 
 
@@ -442,6 +447,144 @@ def _signing(data: Any, path: str = "signing") -> Signing:
         raise MissionError(f"{path}.require: expected true or false, got {require!r}")
     link_id = int(_number(data.get("link_id", 0), f"{path}.link_id", minimum=0, maximum=255, integer=True))
     return Signing(key_file=data.get("key_file"), key_env=data.get("key_env"), require=require, link_id=link_id)
+
+
+_AREA_KEYS = {"polygon_m", "polygon_latlon", "center_m", "center_latlon", "radius_m"}
+
+
+def _latlon_to_m(lat_deg: Any, lon_deg: Any, path: str, origin: Origin) -> tuple[float, float]:
+    lat = _number(lat_deg, f"{path}[0]", minimum=-90, maximum=90)
+    lon = _number(lon_deg, f"{path}[1]", minimum=-180, maximum=180)
+    e, n, _ = pymap3d.geodetic2enu(lat, lon, origin.alt_m, origin.lat_deg, origin.lon_deg, origin.alt_m)
+    return float(e), float(n)
+
+
+def _area(data: Any, path: str, origin: Origin) -> tuple[str, Any]:
+    """One fence area: ("polygon", vertices) or ("circle", (east, north, radius)), in metres."""
+    data = _mapping(data, path)
+    _check_keys(data, path, _AREA_KEYS)
+    given = [k for k in ("polygon_m", "polygon_latlon", "center_m", "center_latlon") if k in data]
+    if len(given) != 1:
+        raise MissionError(f"{path}: give exactly one of polygon_m, polygon_latlon, center_m or center_latlon")
+    key = given[0]
+    if key.startswith("polygon"):
+        if "radius_m" in data:
+            raise MissionError(f"{path}.radius_m: a polygon has no radius")
+        raw = data[key]
+        if not isinstance(raw, list) or len(raw) < 3:
+            raise MissionError(f"{path}.{key}: expected a list of at least 3 vertices")
+        points = []
+        for i, vertex in enumerate(raw):
+            if key == "polygon_m":
+                points.append(_vec2(vertex, f"{path}.{key}[{i}]"))
+            elif not isinstance(vertex, (list, tuple)) or len(vertex) != 2:
+                raise MissionError(f"{path}.{key}[{i}]: expected [lat, lon], got {vertex!r}")
+            else:
+                points.append(_latlon_to_m(vertex[0], vertex[1], f"{path}.{key}[{i}]", origin))
+        if len(set(points)) < 3:
+            raise MissionError(f"{path}.{key}: needs 3 distinct vertices")
+        return "polygon", tuple(points)
+    if "radius_m" not in data:
+        raise MissionError(f"{path}.radius_m: missing")
+    radius = _number(data["radius_m"], f"{path}.radius_m", minimum=0, strict_min=True)
+    if key == "center_m":
+        centre = _vec2(data[key], f"{path}.center_m")
+    else:
+        raw = data[key]
+        if not isinstance(raw, (list, tuple)) or len(raw) != 2:
+            raise MissionError(f"{path}.center_latlon: expected [lat, lon], got {raw!r}")
+        centre = _latlon_to_m(raw[0], raw[1], f"{path}.center_latlon", origin)
+    return "circle", (*centre, radius)
+
+
+def _geofence(data: Any, origin: Origin, path: str = "geofence") -> Geofence:
+    data = _mapping(data, path)
+    _check_keys(
+        data, path, {"inclusion", "exclusion", "min_alt_m", "max_alt_m", "margin_m", "action", "first_fix_margin_m"}
+    )
+    areas: dict[str, tuple[list, list]] = {"inclusion": ([], []), "exclusion": ([], [])}
+    for kind, (polygons, circles) in areas.items():
+        raw = data.get(kind, []) or []
+        if not isinstance(raw, list):
+            raise MissionError(f"{path}.{kind}: expected a list of areas")
+        for i, item in enumerate(raw):
+            shape, value = _area(item, f"{path}.{kind}[{i}]", origin)
+            (polygons if shape == "polygon" else circles).append(value)
+    kwargs: dict[str, Any] = {}
+    for key in ("min_alt_m", "max_alt_m"):
+        if key in data:
+            kwargs[key] = _number(data[key], f"{path}.{key}")
+    for key in ("margin_m", "first_fix_margin_m"):
+        if key in data:
+            kwargs[key] = _number(data[key], f"{path}.{key}", minimum=0)
+    if "action" in data:
+        kwargs["action"] = _choice(data["action"], f"{path}.action", FENCE_ACTIONS)
+    fence = Geofence(
+        inclusion=tuple(areas["inclusion"][0]),
+        inclusion_circles=tuple(areas["inclusion"][1]),
+        exclusion=tuple(areas["exclusion"][0]),
+        exclusion_circles=tuple(areas["exclusion"][1]),
+        **kwargs,
+    )
+    if not (fence.inclusion or fence.inclusion_circles or fence.exclusion or fence.exclusion_circles) and (
+        fence.min_alt_m is None and fence.max_alt_m is None
+    ):
+        raise MissionError(f"{path}: an empty fence (give inclusion or exclusion areas, or an altitude band)")
+    if (
+        fence.min_alt_m is not None
+        and fence.max_alt_m is not None
+        and fence.max_alt_m - fence.min_alt_m <= 2 * fence.margin_m
+    ):
+        raise MissionError(f"{path}.max_alt_m: must exceed min_alt_m ({fence.min_alt_m:g}) by more than twice margin_m")
+    return fence
+
+
+def _check_fence(mission: Mission) -> None:
+    """Refuse a mission whose starts, goals, final slots or leaders' straight legs to their goals
+    leave the geofence, or come within its margin; the message names the field and the point."""
+    fence = mission.geofence
+    if fence is None:
+        return
+    m = fence.margin_m
+    for gi, group in enumerate(mission.groups):
+        alt = group.altitude_m
+        for key, room in (
+            ("min_alt_m", None if fence.min_alt_m is None else alt - fence.min_alt_m),
+            ("max_alt_m", None if fence.max_alt_m is None else fence.max_alt_m - alt),
+        ):
+            if room is not None and room < m:
+                raise MissionError(
+                    f"groups[{gi}].altitude_m: {alt:g} m is not inside geofence.{key} "
+                    f"({getattr(fence, key):g} m) by its margin ({m:g} m)"
+                )
+        checks = [
+            (f"groups[{gi}].vehicles[{vi}].position_m", "start", v.position_m) for vi, v in enumerate(group.vehicles)
+        ]
+        checks.append((f"groups[{gi}].goal_m", "goal", group.goal_m))
+        checks += [
+            (
+                f"groups[{gi}].goal_m",
+                f"final slot of vehicles[{vi}] (goal + offset)",
+                (group.goal_m[0] + v.offset_m[0], group.goal_m[1] + v.offset_m[1]),
+            )
+            for vi, v in enumerate(group.vehicles)
+        ]
+        if group.leader == "companion":
+            start, goal = np.array(group.leader_vehicle.position_m), np.array(group.goal_m)
+            steps = max(2, int(np.ceil(np.linalg.norm(goal - start))) + 1)  # every metre of the straight leg
+            for s in np.linspace(0.0, 1.0, steps):
+                p = start + s * (goal - start)
+                checks.append((f"groups[{gi}].goal_m", "leader's straight leg to its goal", (float(p[0]), float(p[1]))))
+        points = np.array([c[2] for c in checks], dtype=float)
+        clear = clearance_m(fence, points)
+        bad = np.flatnonzero(clear < m)
+        if bad.size:
+            field_path, what, p = checks[int(bad[0])]
+            c = float(clear[bad[0]])
+            where = (
+                "outside the geofence" if c < 0 else f"{c:.2f} m from the geofence's edge, within its margin ({m:g} m)"
+            )
+            raise MissionError(f"{field_path}: the {what} at ({p[0]:.1f}, {p[1]:.1f}) is {where}")
 
 
 def _vehicle(data: Any, path: str) -> Vehicle:
@@ -576,6 +719,8 @@ def parse_mission(data: Any) -> Mission:
             kwargs[key] = _section(cls, data[key], key, choices)
     if "signing" in data:
         kwargs["signing"] = _signing(data["signing"])
+    if "geofence" in data:
+        kwargs["geofence"] = _geofence(data["geofence"], kwargs.get("origin", Origin()))
     groups, kwargs["networks"] = _assign_ids(groups, _networks_section(data.get("networks")))
     mission = Mission(scene=scene, groups=groups, obstacles=tuple(obstacles), **kwargs)
     _check_cross_fields(mission)
@@ -713,6 +858,7 @@ def _check_cross_fields(mission: Mission) -> None:
     if mission.safety_distance_m <= 2 * mission.uav_radius_m:
         raise MissionError("safety_distance_m: must exceed twice uav_radius_m")
     _check_holdable(mission)
+    _check_fence(mission)
     # imported here: the graph module is the authority on reachability
     from formation.graph import GraphError, group_laplacian
 

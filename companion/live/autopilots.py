@@ -33,6 +33,7 @@ class Mode(Enum):
     HOLD = "hold"  # ArduPilot LOITER, PX4 AUTO.LOITER
     BRAKE = "brake"  # ArduPilot BRAKE, PX4 AUTO.LOITER (it brakes to a hold)
     LAND = "land"  # ArduPilot LAND, PX4 AUTO.LAND
+    RTL = "rtl"  # ArduPilot RTL, PX4 AUTO.RTL (a vehicle found outside the geofence, if the mission says so)
 
 
 @dataclass(frozen=True)
@@ -94,6 +95,7 @@ ARDUPILOT = Autopilot(
         Mode.HOLD: _ARDUCOPTER["LOITER"],
         Mode.BRAKE: _ARDUCOPTER["BRAKE"],
         Mode.LAND: _ARDUCOPTER["LAND"],
+        Mode.RTL: _ARDUCOPTER["RTL"],
     },
     mode_names={key: name for name, key in _ARDUCOPTER.items()},
     takeoff_by_command=True,
@@ -119,6 +121,7 @@ PX4 = _Px4(
         Mode.HOLD: PX4_MODES["AUTO.LOITER"],
         Mode.BRAKE: PX4_MODES["AUTO.LOITER"],
         Mode.LAND: PX4_MODES["AUTO.LAND"],
+        Mode.RTL: PX4_MODES["AUTO.RTL"],
     },
     mode_names={key: name for name, key in PX4_MODES.items()},
     takeoff_by_command=False,

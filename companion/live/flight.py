@@ -42,6 +42,7 @@ from companion.live.timing import PhaseTiming
 from companion.live.vehicle_state import VehicleState, positions_enu, velocities_enu
 from formation.control import ALTITUDE_GAIN_1_S, ControlState, control_step, initial_state, limited_step
 from formation.frames import enu_to_ned
+from formation.geofence import Geofence, clearance_m, limit_to_fence
 from formation.plan import FormationPlan, with_velocity_lag
 from formation.tracking import TrackingState, initial_tracking, track
 from formation.vehicle_model import dead_reckoned, limit_velocity
@@ -106,8 +107,12 @@ class ControlLoop:
         on_tick: Callable[[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
         log: Callable[[str], None] = lambda s: None,
         timing: PhaseTiming | None = None,
+        fence: Geofence | None = None,
     ) -> None:
         self.rt, self.crew, self.plan, self.dt_s = rt, crew, plan, dt_s
+        self.fence = fence
+        self.fence_breaches: list[dict] = []  # each vehicle found outside the fence: when, where, what it was sent to
+        self._fenced_out: set[str] = set()
         self.law_plan = plan  # what control_step flies: the plan with the autopilots' velocity lag (_law_plan)
         self.plan_origin = crew.vehicles[0].origin if crew.vehicles else None
         self.stale_s, self.release_s, self.accel_ff = stale_s, release_s, accel_ff
@@ -127,6 +132,7 @@ class ControlLoop:
         self.guard_modes = False  # release vehicles that leave the offboard mode (set once it is confirmed)
         self._stale_since: dict[str, float] = {}
         self._brake_wanted: dict[str, object] = {}
+        self._brake_mode: dict[str, Mode] = {}  # what each released vehicle is sent to (BRAKE; the fence's action)
         self._brake_tries: dict[str, int] = {}
         self._left_mode_since: dict[str, float] = {}
         self._mode_ok: list[tuple[int, int] | None] = [None] * len(crew.commanded)  # the modes each last passed with
@@ -224,19 +230,21 @@ class ControlLoop:
                     v, f"left {self.crew.ap(v).wanted_name(Mode.OFFBOARD)} by itself (now {what})", command=False
                 )
 
-    def release(self, v: VehicleState, why: str, command: bool = True) -> None:
-        """Take a vehicle out of the formation (it stays an obstacle for the others)."""
+    def release(self, v: VehicleState, why: str, command: bool = True, mode: Mode = Mode.BRAKE) -> None:
+        """Take a vehicle out of the formation (it stays an obstacle for the others), sending it
+        to ``mode`` (BRAKE, or the geofence's action) unless not ``command``."""
         self.released.add(v.name)
         self.release_why[v.name] = (self.rt.clock.now(), why)
         self.log(f"{v.name}: released from the formation: {why}")
         if command:
             self._brake_wanted[v.name] = None
+            self._brake_mode[v.name] = mode
             self._brake(v)
 
     def _brake(self, v: VehicleState) -> None:
-        ap = self.crew.ap(v)
+        ap, mode = self.crew.ap(v), self._brake_mode.get(v.name, Mode.BRAKE)
         self._brake_wanted[v.name] = self.rt.commands.submit(
-            v, ap.set_mode(v.sysid, Mode.BRAKE), f"mode {ap.wanted_name(Mode.BRAKE)}", 0.5, 3
+            v, ap.set_mode(v.sysid, mode), f"mode {ap.wanted_name(mode)}", 0.5, 3
         )
         self._brake_tries[v.name] = self._brake_tries.get(v.name, 0) + 1
 
@@ -246,11 +254,12 @@ class ControlLoop:
         for i in sorted(self._index[name] for name in self._brake_wanted):
             v, ok = self.crew.vehicles[i], fresh[i]
             pending = self._brake_wanted[v.name]
-            if not ok or self.crew.ap(v).is_mode(v.custom_mode, Mode.BRAKE):
+            if not ok or self.crew.ap(v).is_mode(v.custom_mode, self._brake_mode.get(v.name, Mode.BRAKE)):
                 continue
             missed = pending is None or (pending.done and not pending.ok)
             if missed and self._brake_tries.get(v.name, 0) < MAX_BRAKE_TRIES:
-                self.log(f"{v.name}: heard again after its release, commanding BRAKE again")
+                mode = self._brake_mode.get(v.name, Mode.BRAKE)
+                self.log(f"{v.name}: heard again after its release, commanding {mode.name} again")
                 self._brake(v)
 
     # ------------------------------------------------------------ the tick
@@ -273,6 +282,8 @@ class ControlLoop:
         else:
             vel_cmd, acc_cmd = self._simple(pos, fresh)
         vel_cmd, acc_cmd = self._finite(vel_cmd, acc_cmd)
+        if self.fence is not None:
+            vel_cmd, acc_cmd = self._fenced(t, pos, vel_cmd, acc_cmd, fresh)
         vel_cmd = limit_velocity(vel_cmd, self.plan.limits)  # a guard: the core keeps the limits itself
         self._last_cmd = vel_cmd
         self._send(vel_cmd, acc_cmd, t)
@@ -283,6 +294,31 @@ class ControlLoop:
                 self.timing.tick(time.perf_counter() - self.rt.woke_s)
             if self.on_tick is not None:
                 self.on_tick(*record)
+
+    def _fenced(
+        self, t: float, pos: np.ndarray, vel_cmd: np.ndarray, acc_cmd: np.ndarray, fresh: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The setpoints cut so that none leads out of the geofence (formation.geofence, with the
+        lag the law plans with); a commanded vehicle found outside it is released to the fence's
+        action (BRAKE, RTL or LAND) once, and the breach kept for the summary."""
+        fence = self.fence
+        assert fence is not None
+        inside = clearance_m(fence, pos) >= 0.0
+        for i in np.flatnonzero(fresh & ~inside & self._commanded):
+            v = self.crew.vehicles[i]
+            if v.name in self._fenced_out:
+                continue
+            self._fenced_out.add(v.name)
+            mode = {"brake": Mode.BRAKE, "rtl": Mode.RTL, "land": Mode.LAND}[fence.action]
+            where = [round(float(x), 2) for x in pos[i]]
+            self.fence_breaches.append(
+                {"vehicle": v.name, "t_s": round(t, 3), "position_m": where, "action": fence.action}
+            )
+            self.log(
+                f"geofence breach: {v.name} at ({where[0]:.1f}, {where[1]:.1f}, {where[2]:.1f}) m, outside the fence"
+            )
+            self.release(v, f"outside the geofence (sent to {fence.action})", mode=mode)
+        return limit_to_fence(fence, pos, vel_cmd, acc_cmd, self.law_plan.limits, fresh)
 
     def _ramp(self, wanted: np.ndarray) -> np.ndarray:
         """One tick from the previous command towards ``wanted`` at the acceleration limit,

@@ -14,6 +14,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
+
 from companion.live import messages
 from companion.live.autopilots import Autopilot, Mode, for_heartbeat
 from companion.live.clock import FAST_SPAN_S
@@ -21,6 +23,7 @@ from companion.live.errors import CommandError, HeartbeatTimeout, NotReadyError
 from companion.live.events import LISTED, short_list
 from companion.live.runtime import Runtime, check_unexpected
 from companion.live.vehicle_state import VehicleState
+from formation.geofence import Geofence, clearance_m
 from formation.mavlink_enums import DataStream, LandedState, MavAutopilot, MsgId
 
 # message -> interval (s); GLOBAL_POSITION_INT's comes from the control period. Status at 1 Hz,
@@ -124,6 +127,22 @@ def wait_positions(rt: Runtime, vehicles: list[VehicleState], timeout_s: float) 
     if not rt.wait_until(lambda: all(v.positions > 0 for v in vehicles), timeout_s, wall=True):
         missing = ", ".join(v.name for v in vehicles if v.positions == 0)
         raise NotReadyError(f"no position (GLOBAL_POSITION_INT) from {missing} within {timeout_s:g} s")
+
+
+def check_first_fixes(vehicles: list[VehicleState], fence: Geofence | None) -> None:
+    """Refuse, before flight, a vehicle whose first fix lies outside the geofence by more than its
+    ``first_fix_margin_m`` (horizontally: on the ground a vehicle is below any altitude band): the
+    absolute plausibility bound of a position, which relative checks alone cannot give."""
+    if fence is None:
+        return
+    pos = np.array([v.pos_enu_m[:2] for v in vehicles], dtype=float)
+    clear = clearance_m(fence, pos)
+    for v, c, p in zip(vehicles, clear, pos):
+        if c < -fence.first_fix_margin_m:
+            raise NotReadyError(
+                f"vehicle {v.name}'s first fix ({p[0]:.0f}, {p[1]:.0f}) m is {-c:.0f} m outside the geofence, "
+                f"beyond geofence.first_fix_margin_m ({fence.first_fix_margin_m:g} m): refused"
+            )
 
 
 def check_clocks(rt: Runtime, vehicles: list[VehicleState], timeout_s: float) -> None:

@@ -50,12 +50,14 @@ from companion.live.trajectory_stream import TrajectoryStream
 from companion.live.vehicle_state import VehicleState
 from companion.rundir import (
     EXIT_DURATION,
+    EXIT_FENCE,
     EXIT_OK,
     EXIT_RELEASED,
     EXIT_UNSAFE,
     FLOWN_EXIT_CODES,
     SUMMARY_JSON,
     TRAJECTORY_CSV,
+    fence_error,
     recorder_for,
     save_run,
     write_summary,
@@ -256,6 +258,8 @@ class LiveRun:
             lost = "; ".join(f"{name} ({why})" for name, (_, why) in sorted(self.loop.release_why.items()))
             code, error = EXIT_RELEASED, f"vehicles lost or released: {lost}" + (f"; {error}" if error else "")
             events.log(error)
+        if self.loop is not None and self.loop.fence_breaches:
+            code, error = EXIT_FENCE, fence_error(self.loop.fence_breaches) + (f"; {error}" if error else "")
         return code, error
 
     def _failed(self, exc: Exception, events: EventLog) -> tuple[int, str]:
@@ -335,6 +339,7 @@ class LiveRun:
         phases.request_streams(rt, crew, min(0.1, m.time_step_s), airborne=m.start == "airborne")
         phases.wait_positions(rt, vehicles, opt.position_timeout_s)
         phases.check_clocks(rt, vehicles, opt.position_timeout_s)
+        phases.check_first_fixes(vehicles, m.geofence)
         loop = ControlLoop(
             rt,
             crew,
@@ -348,6 +353,7 @@ class LiveRun:
             on_tick=self._on_tick,
             log=events.log,
             timing=self.timing,
+            fence=m.geofence,
         )
         self.loop = loop
         if m.start == "ground":
@@ -557,6 +563,8 @@ class LiveRun:
             "clock_rate": round(self.clock.rate, 3),
             "heard": self.separation.flight(),  # the vehicles whose telemetry was fresh (live/separation.py)
         }
+        if self.mission.geofence is not None:
+            facts["geofence"] = {"breaches": list(self.loop.fence_breaches) if self.loop is not None else []}
         facts.update(extra)
         released = self._released_facts(vehicles)
         if len(self.recorder):
