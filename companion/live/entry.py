@@ -24,6 +24,7 @@ from companion.live.clock import RATE_MAX, RATE_MIN
 from companion.live.codec import parse_connection
 from companion.live.errors import ConnectionStringError, SigningError
 from companion.live.flight import ACCEL_FF_CHOICES
+from companion.live.link_delay import DEFAULT_BOUND_S
 from companion.live.signing_stamp import load_stamp, save_stamp, stamp_path
 from formation.mission import Mission
 
@@ -53,6 +54,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="the vehicles' clocks run K times the wall clock (a SITL's --speedup; default: --sim-speedup "
         "with the bundled simulator, else 1); mission time never runs more than 10 %% faster, and a vehicle "
         "whose clock does is refused",
+    )
+    g.add_argument(
+        "--max-link-delay",
+        type=positive_seconds,
+        default=DEFAULT_BOUND_S,
+        metavar="S",
+        help=f"a vehicle whose TIMESYNC round trip exceeds S seconds of its own time is treated as stale: "
+        f"no setpoint goes to it, it is braked and released (default {DEFAULT_BOUND_S:g})",
     )
     g.add_argument(
         "--sim-personality",
@@ -148,6 +157,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "vel_time_constant_s: auto (default) the autopilots' (ArduPilot 0.9 s; with --offline the vehicle "
         "model's), or S seconds (0: the mission's)",
     )
+
+
+def positive_seconds(text: str) -> float:
+    """A number of seconds > 0 (argparse's one-line error otherwise)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected seconds > 0, got {text!r}")
+    return value
 
 
 def clock_rate(text: str) -> float:
@@ -363,6 +383,7 @@ def _fly(
         accel_ff=args.accel_ff,
         velocity_lag_s=args.velocity_lag,
         tracking=args.tracking,
+        max_link_delay_s=args.max_link_delay,
         clock_rate=args.clock_rate if args.clock_rate is not None else args.sim_speedup if sim is not None else 1.0,
         figures=not args.no_figures,
         gcs_sysid=args.gcs_sysid,

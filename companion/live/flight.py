@@ -113,6 +113,7 @@ class ControlLoop:
         self.fence = fence
         self.fence_breaches: list[dict] = []  # each vehicle found outside the fence: when, where, what it was sent to
         self._fenced_out: set[str] = set()
+        self._late_names: set[str] = set()  # vehicles whose link delay is over the bound (_late)
         self.law_plan = plan  # what control_step flies: the plan with the autopilots' velocity lag (_law_plan)
         self.plan_origin = crew.vehicles[0].origin if crew.vehicles else None
         self.stale_s, self.release_s, self.accel_ff = stale_s, release_s, accel_ff
@@ -170,7 +171,23 @@ class ControlLoop:
         pos = positions_enu(vs, self.plan_origin)
         vel = np.nan_to_num(velocities_enu(vs))  # never heard: at rest (it is out of every pair anyway)
         self._sample_s = sample_s
-        return pos, vel, now - self._sample_s <= self.stale_s
+        return pos, vel, (now - self._sample_s <= self.stale_s) & ~self._late()
+
+    def _late(self) -> np.ndarray:
+        """The vehicles whose link delay is over the bound (link_delay.py): stale, however fresh their
+        samples look (a backed-up link delivers old samples in order, and takes setpoints as late)."""
+        late = self.rt.late()
+        names = {self.crew.vehicles[i].name for i in np.flatnonzero(late)}
+        for name in sorted(names ^ self._late_names):
+            v = self.crew.vehicles[self._index[name]]
+            delay = self.rt.delays.delay_s(v.key, self.rt.clock.wall(), self.rt.clock.rate)
+            bound = self.rt.delays.bound_s
+            if name in names:
+                self.log(f"{name}: link delay {delay:.1f} s, over the {bound:g} s bound: treated as stale")
+            else:
+                self.log(f"{name}: link delay {delay:.2f} s, back under the {bound:g} s bound")
+        self._late_names = names
+        return late
 
     def _masks(self) -> None:
         """The released mask and the rows sent (their vehicles, their ids), rebuilt when the released or

@@ -55,6 +55,11 @@ def heartbeat_gcs() -> Outgoing:
     )
 
 
+def timesync_request(ts1_ns: int) -> Outgoing:
+    """A TIMESYNC request (tc1 = 0): the vehicle answers with its time in tc1 and ``ts1_ns`` echoed."""
+    return Outgoing("TIMESYNC", {"tc1": 0, "ts1": ts1_ns})
+
+
 @dataclass(frozen=True, eq=False)
 class SetpointBatch:
     """One tick's velocity setpoints: row i (``outgoing(i)``) is the

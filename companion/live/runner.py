@@ -24,7 +24,7 @@ import time
 import traceback
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -39,6 +39,7 @@ from companion.live.errors import AbortRequested, LiveError
 from companion.live.events import EventLog, short_list
 from companion.live.flight import CLIMB, FORMATION, HOVER, ControlLoop
 from companion.live.forward import Forwarder, ForwardPolicy
+from companion.live.link_delay import DEFAULT_BOUND_S
 from companion.live.phases import Crew
 from companion.live.router import IDENTITY_SETTLE_S
 from companion.live.runtime import Runtime
@@ -82,6 +83,8 @@ class LiveOptions:
     accel_ff: send the acceleration feed-forward (auto: to the autopilots that take it, on, off);
     velocity_lag_s: the velocity lag the law plans with (flight.py; None: the autopilots');
     tracking: which vehicles' setpoints go through formation.tracking (flight.py: auto, on, off);
+    max_link_delay_s: the TIMESYNC round trip (mission s) over which a vehicle is treated as stale
+    (link_delay.py);
     clock_rate: how many times the wall clock the vehicles' clocks run (a SITL's or the bundled
     simulator's speed-up; mission time never runs more than 10 % faster: clock.py);
     gcs_sysid: the companion's own system id (ArduPilot's GCS failsafe counts heartbeats from
@@ -103,6 +106,7 @@ class LiveOptions:
     velocity_lag_s: float | None = None
     tracking: str = "auto"
     clock_rate: float = 1.0
+    max_link_delay_s: float = DEFAULT_BOUND_S
     gcs_sysid: int = 255
     status: bool = True
     figures: bool = True
@@ -227,6 +231,7 @@ class LiveRun:
             own_sysid=self.opt.gcs_sysid,
             networks=self.networks,
             network_links={n.name: n.connections for n in self.mission.networks},
+            delay_bound_s=self.opt.max_link_delay_s,
         )
         rt.source_stale_s = self.opt.stale_s
         if self.opt.forward:
@@ -315,7 +320,10 @@ class LiveRun:
             return
         if self._latest is not None:
             t_s, pos, held = self._latest
-            self._progress = progress_of(self.plan, t_s, pos, held, *self.separation.take())
+            progress = progress_of(self.plan, t_s, pos, held, *self.separation.take())
+            wall, rate = self.clock.wall(), self.clock.rate
+            delay = max((rt.delays.delay_s(v.key, wall, rate) for v in rt.vehicles), default=0.0)
+            self._progress = replace(progress, link_delay_s=delay)
         if self.crew is None:
             modes = {}
         else:

@@ -33,12 +33,15 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any, Protocol
 
+import numpy as np
+
 from companion.live import messages
 from companion.live.clock import MissionClock
 from companion.live.commands import CommandTracker, PendingCommand
 from companion.live.errors import AbortRequested, LinkError, VehicleLostError
 from companion.live.events import EventLog
 from companion.live.forward import Forwarder
+from companion.live.link_delay import DEFAULT_BOUND_S, LinkDelays
 from companion.live.messages import Outgoing, SetpointBatch
 from companion.live.router import Router
 from companion.live.vehicle_state import VehicleState
@@ -157,8 +160,13 @@ class Runtime:
         own_sysid: int = 255,
         networks: dict[str, str] | None = None,
         network_links: dict[str, Sequence[str]] | None = None,
+        delay_bound_s: float = DEFAULT_BOUND_S,
     ) -> None:
+        """``delay_bound_s``: the link delay (mission seconds) over which a vehicle is late (link_delay.py)."""
         self.links, self.vehicles, self.urls = links, vehicles, urls
+        self.delays = LinkDelays(delay_bound_s)
+        for v in vehicles:
+            v.on_timesync = self._timesync_reply
         self.clock, self.events = clock, events
         self._wait = wait if wait is not None else LinkWaiter()
         networks = dict(networks or {})
@@ -339,8 +347,28 @@ class Runtime:
         ):
             raise VehicleLostError(f"no position from any vehicle for {self.position_silence_s:g} s: telemetry lost")
 
+    def _timesync(self) -> None:
+        """A TIMESYNC request on every vehicle link when one is due (link_delay.py); not to ground stations."""
+        ts1 = self.delays.due(self.clock.now(), self.clock.wall())
+        if ts1 is None:
+            return
+        out = messages.timesync_request(ts1)
+        for url, link in self.links.items():
+            if url not in self.dead_links:
+                link.send(out)
+
+    def _timesync_reply(self, key: object, ts1_ns: int, rx_wall_s: float | None) -> None:
+        rx = rx_wall_s if rx_wall_s is not None else self.clock.wall()
+        self.delays.reply(key, ts1_ns, rx, self.clock.rate)
+
+    def late(self) -> np.ndarray:
+        """(N,) whether each vehicle's link delay exceeds the bound (link_delay.py), vehicle order."""
+        wall, rate = self.clock.wall(), self.clock.rate
+        return np.array(self.delays.late([v.key for v in self.vehicles], wall, rate), dtype=bool)
+
     def poll(self, timeout_s: float = 0.005) -> None:
         self._heartbeat()
+        self._timesync()
         self.router.silence_s = self.source_stale_s / max(self.clock.rate, 1.0)  # wall, as the router counts
         ready = self._wait(self._waiting(), timeout_s)
         self.woke_s = time.perf_counter()  # measured, never decides: the tick latency counts from here
@@ -415,6 +443,7 @@ class Runtime:
         out = {
             "links": {url: _link_counters(link) for url, link in self.links.items()},
             "identity": self.router.report(),
+            "delay": {"bound_s": self.delays.bound_s, **self.delays.report({v.key: v.name for v in self.vehicles})},
             "receive_budget_cut": self.receive_cut,
         }
         if self.forwarder is not None:

@@ -32,6 +32,7 @@ class Progress:
     formation_rms_m: float | None = None
     goal_distance_m: float | None = None
     hold_s: float = 0.0
+    link_delay_s: float | None = None  # the worst vehicle's link delay now (link_delay.py)
 
 
 class StatusDisplay:
@@ -134,6 +135,8 @@ def _progress_text(p: Progress) -> str:
         parts.append(f"to goal {p.goal_distance_m:.1f} m")
     if p.hold_s > 0:
         parts.append(f"holding {p.hold_s:.1f} s")
+    if p.link_delay_s is not None:
+        parts.append(f"link delay {p.link_delay_s:.2f} s")
     return ", ".join(parts)
 
 

@@ -83,6 +83,7 @@ class VehicleState:
         self.gcs_sysid = gcs_sysid
         self.bounds = plausibility.Bounds.from_limits(limits)
         self._now, self._on_position, self._log = now, on_position, log
+        self.on_timesync: Callable[[tuple, int, float | None], None] | None = None  # TIMESYNC replies (Runtime)
         self.link: str | None = None
         # heartbeat
         self.autopilot: int | None = None
@@ -192,6 +193,12 @@ class VehicleState:
         method = _HANDLERS.get(msg.type)
         if method is not None:
             method(self, msg)
+
+    def handle_message_timesync(self, msg) -> None:
+        """A reply to the companion's TIMESYNC request (tc1 set): to the runtime's link delays;
+        a request (tc1 = 0, PX4 sends them) is not answered."""
+        if msg.fields.get("tc1") and self.on_timesync is not None:
+            self.on_timesync(self.key, int(msg.fields["ts1"]), msg.rx_wall_s)
 
     def handle_message_heartbeat(self, msg) -> None:
         self.autopilot, self.mav_type = msg.autopilot, msg.fields["type"]  # msg.type is the message's name
