@@ -27,10 +27,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from companion.rundir import EXIT_OK, MISSION_COPY, SUMMARY_JSON, TRAJECTORY_CSV, RunDirError, fence_error
 from companion.sweep import SweepError
 from formation import kernel_cache
-from formation.mission import Mission, MissionError, apf_variant, load_mission
+from formation.mission import Mission, MissionError, apf_variant, load_mission, mission_data
 from formation.version import version
 
 EXIT_USAGE = 2
@@ -50,7 +52,15 @@ def run_parser() -> argparse.ArgumentParser:
         "'companion sweep --out DIR' flies seeded random missions offline (--help there).",
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {version()}")
-    parser.add_argument("--mission", required=True, metavar="PATH", help="mission YAML file")
+    parser.add_argument(
+        "--mission", required=True, metavar="PATH", help="mission YAML file, or a QGroundControl plan (FILE.plan)"
+    )
+    parser.add_argument(
+        "--formation",
+        metavar="F.yaml",
+        help="with a .plan mission: the formation that flies it (a mission YAML without origin, geofence, goal and "
+        "waypoints; default: a leader and three followers in the static scene's shape)",
+    )
     parser.add_argument(
         "--offline", action="store_true", help="simulate with the core and the vehicle model only (no MAVLink)"
     )
@@ -174,7 +184,7 @@ def _run_offline(mission: Mission, mission_path: Path, args: argparse.Namespace,
 def _run(argv: list[str]) -> int:
     args = run_parser().parse_args(argv)
     mission_path = Path(args.mission)
-    mission = load_mission(mission_path)
+    mission = load_mission(mission_path, args.formation)
     if args.apf is not None:
         apf_variant(mission.apf, args.apf)  # a wrong name is one line (MissionError), before anything runs
     out_dir = args.out if args.out is not None else default_out_dir(mission.scene)
@@ -183,6 +193,13 @@ def _run(argv: list[str]) -> int:
     if not kernel_cache.ready():  # the import below compiles them: say so before a minute of silence
         print("companion: compiling the control step (once after an install or an update, about a minute)",
               file=sys.stderr, flush=True)  # fmt: skip
+    data, ignored = mission_data(mission_path, args.formation)
+    if ignored is not None:  # from a plan: the mission flown is written out (the run's copy), its omissions said
+        out_dir.mkdir(parents=True, exist_ok=True)
+        mission_path = out_dir / MISSION_COPY
+        mission_path.write_text(yaml.safe_dump(data, sort_keys=False))
+        if ignored:
+            print(f"companion: plan: not flown: {', '.join(ignored)}", file=sys.stderr, flush=True)
     if args.offline:
         return _run_offline(mission, mission_path, args, out_dir)
     from companion.live.entry import run_live

@@ -44,7 +44,7 @@ from companion.rundir import (
     TrajectoryRecorder,
     recorder_for,
 )
-from formation import geofence, hold, kernels
+from formation import geofence, hold, kernels, waypoints
 from formation.autopilot_modes import (
     ARDUCOPTER_ACCEL_FEED_FORWARD,
     ARDUCOPTER_VELOCITY_LAG_S,
@@ -153,7 +153,9 @@ def run_offline(
     feed_forward = FEED_FORWARD.get(vehicle_model, True) if accel_ff == "auto" else accel_ff == "on"
     tracked = tracks(vehicle_model, tracking)
     fence = mission.geofence
-    compiled = vehicle_model == "ideal" and controller is None and not tracked and fence is None
+    route_wps = tuple(g.waypoints_m for g in mission.groups)
+    routes = waypoints.route_points(plan, route_wps) if any(route_wps) else []
+    compiled = vehicle_model == "ideal" and controller is None and not tracked and fence is None and not routes
     if compiled and feed_forward and kernels.AVAILABLE:  # the compiled flight's model takes the feed-forward
         end_reason, wall_s = _fly_compiled(mission, plan, recorder, pos0, vel0, n_ticks, substeps)
         return OfflineResult(recorder.trajectory(), plan, end_reason, wall_s)
@@ -163,11 +165,18 @@ def run_offline(
     tracker = hold.HoldTracker()
     flown = np.ones(plan.n, dtype=bool)
     breaches: list[dict] = []
+    route_index = np.zeros(len(routes), dtype=int)
+    route_leaders = waypoints.leader_rows(plan)
+    steered = waypoints.steered_plan(plan, routes, route_index) if routes else plan
     end_reason = "duration"
     start = time.perf_counter()
     for k, t in enumerate(tick_times(mission, n_ticks).tolist()):
         pos, vel = fleet.reported()
-        vel_cmd, acc_cmd = control(plan, pos, vel, dt)
+        if routes:  # as the live loop: each leader on to its next waypoint (the hold is judged at the goal)
+            index = waypoints.advance(routes, route_index, pos[route_leaders, :2], plan.leader.waypoint_radius_m)
+            if (index != route_index).any():
+                route_index, steered = index, waypoints.steered_plan(plan, routes, index)
+        vel_cmd, acc_cmd = control(steered, pos, vel, dt)
         if fence is not None:  # as the live loop: no setpoint leads out; one found outside brakes and holds
             out = flown & (geofence.clearance_m(fence, pos) < 0.0)
             for i in np.flatnonzero(out):

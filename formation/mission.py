@@ -9,6 +9,7 @@ the origin's altitude.
 
 from __future__ import annotations
 
+import json
 import math
 import re
 from collections.abc import Collection
@@ -24,6 +25,7 @@ from scipy.spatial import cKDTree
 from formation import networks as _networks
 from formation.geofence import ACTIONS as FENCE_ACTIONS
 from formation.geofence import Geofence, clearance_m
+from formation.qgc_plan import PlanError, mission_from_plan
 from formation.vehicle_model import VehicleLimits
 
 if TYPE_CHECKING:
@@ -73,6 +75,7 @@ class LeaderParams:
     cruise_speed_m_s: float = 3.0
     gain_1_s: float = 0.4
     goal_tolerance_m: float = 1.0
+    waypoint_radius_m: float = 2.0  # a waypoint before the goal counts as passed this close (formation.waypoints)
 
 
 @dataclass(frozen=True)
@@ -220,13 +223,15 @@ class Group:
 
     topology: "complete", "ring", "chain", "star" (around the leader) or "edges"
     with ``edges`` a list of vehicle-name pairs. leader: "companion" (steered to
-    goal_m) or "autopilot" (flies its own mission; only read).
+    goal_m, through ``waypoints_m`` first: formation.waypoints) or "autopilot" (flies its
+    own mission; only read).
     """
 
     name: str
     goal_m: tuple[float, float]
     altitude_m: float
     vehicles: tuple[Vehicle, ...]
+    waypoints_m: tuple[tuple[float, float], ...] = ()
     topology: str = "complete"
     edges: tuple[tuple[str, str], ...] = ()
     leader: str = "companion"
@@ -354,6 +359,7 @@ _RULES: dict[str, tuple[float | None, bool, float | None, bool]] = {
     "cruise_speed_m_s": (0, True, None, False),
     "gain_1_s": (0, True, None, False),
     "goal_tolerance_m": (0, True, None, False),
+    "waypoint_radius_m": (0, True, None, False),
     "formation_tolerance_m": (0, True, None, False),
     "speed_m_s": (0, True, None, False),
     "filter_s": (0, False, 60, False),
@@ -409,7 +415,7 @@ def _section(cls: type[_Section], data: Any, path: str, choices: dict[str, tuple
 
 
 _VEHICLE_KEYS = {"name", "role", "position_m", "velocity_m_s", "offset_m", "connection", "sysid", "network"}
-_GROUP_KEYS = {"name", "goal_m", "altitude_m", "vehicles", "topology", "edges", "leader"}
+_GROUP_KEYS = {"name", "goal_m", "waypoints_m", "altitude_m", "vehicles", "topology", "edges", "leader"}
 _TOP_KEYS = {
     "scene",
     "groups",
@@ -569,12 +575,17 @@ def _check_fence(mission: Mission) -> None:
             )
             for vi, v in enumerate(group.vehicles)
         ]
+        checks += [(f"groups[{gi}].waypoints_m[{k}]", "waypoint", p) for k, p in enumerate(group.waypoints_m)]
         if group.leader == "companion":
-            start, goal = np.array(group.leader_vehicle.position_m), np.array(group.goal_m)
-            steps = max(2, int(np.ceil(np.linalg.norm(goal - start))) + 1)  # every metre of the straight leg
-            for s in np.linspace(0.0, 1.0, steps):
-                p = start + s * (goal - start)
-                checks.append((f"groups[{gi}].goal_m", "leader's straight leg to its goal", (float(p[0]), float(p[1]))))
+            route = [group.leader_vehicle.position_m, *group.waypoints_m, group.goal_m]
+            for k, (a, b) in enumerate(zip(route[:-1], route[1:])):
+                start, end = np.array(a), np.array(b)
+                steps = max(2, int(np.ceil(np.linalg.norm(end - start))) + 1)  # every metre of the straight leg
+                leg = "leader's straight leg to its goal" if len(route) == 2 else f"leader's straight leg {k + 1}"
+                where = f"groups[{gi}].goal_m" if k == len(route) - 2 else f"groups[{gi}].waypoints_m[{k}]"
+                for s in np.linspace(0.0, 1.0, steps):
+                    p = start + s * (end - start)
+                    checks.append((where, leg, (float(p[0]), float(p[1]))))
         points = np.array([c[2] for c in checks], dtype=float)
         clear = clearance_m(fence, points)
         bad = np.flatnonzero(clear < m)
@@ -658,14 +669,22 @@ def _group(data: Any, path: str) -> Group:
         edges = tuple(parsed)
     elif "edges" in data:
         raise MissionError(f"{path}.edges: only allowed with topology 'edges'")
+    raw_wps = data.get("waypoints_m", []) or []
+    if not isinstance(raw_wps, list):
+        raise MissionError(f"{path}.waypoints_m: expected a list of [east, north] points")
+    waypoints = tuple(_vec2(p, f"{path}.waypoints_m[{k}]") for k, p in enumerate(raw_wps))
+    leader = _choice(data.get("leader", "companion"), f"{path}.leader", ("companion", "autopilot"))
+    if waypoints and leader != "companion":
+        raise MissionError(f"{path}.waypoints_m: only for a companion-steered leader (the autopilot flies its own)")
     return Group(
         name=name,
         goal_m=_vec2(data["goal_m"], f"{path}.goal_m"),
+        waypoints_m=waypoints,
         altitude_m=_number(data["altitude_m"], f"{path}.altitude_m", minimum=0, strict_min=True),
         vehicles=vehicles,
         topology=topology,
         edges=edges,
-        leader=_choice(data.get("leader", "companion"), f"{path}.leader", ("companion", "autopilot")),
+        leader=leader,
     )
 
 
@@ -922,6 +941,14 @@ def _check_holdable(mission: Mission) -> None:
             f"groups[{ga}].goal_m: the final slot of vehicles[{va}] is {d:.2f} m from that of "
             f"groups[{gb}].vehicles[{vb}], closer than safety_distance_m ({s:g})"
         )
+    for gi, group in enumerate(mission.groups):
+        if group.waypoints_m:
+            c, k, o = _clearance(np.array(group.waypoints_m, dtype=float), mission)
+            if c < s:
+                raise MissionError(
+                    f"groups[{gi}].waypoints_m[{k}]: {c:.2f} m from the surface of obstacles[{o}], "
+                    f"closer than safety_distance_m ({s:g})"
+                )
     starts = np.array([v.position_m for v in mission.vehicles], dtype=float)
     d, i, j = _closest(starts)
     if d < s:
@@ -939,24 +966,74 @@ def _check_holdable(mission: Mission) -> None:
         )
 
 
-def load_mission(path: str | Path) -> Mission:
-    """Read and validate a mission file; errors name the file and the field."""
-    path = Path(path)
+def _read_text(path: Path) -> str:
     try:
         raw = path.read_bytes()
     except OSError as exc:
         raise MissionError(f"{path}: cannot read ({exc.strerror or exc})") from None
     try:
-        text = raw.decode("utf-8")
+        return raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise MissionError(f"{path}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start})") from None
+
+
+def _read_yaml(path: Path) -> Any:
     try:
-        data = yaml.safe_load(text)
+        return yaml.safe_load(_read_text(path))
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise MissionError(f"{path}:{where}: invalid YAML: {problem}") from None
+
+
+def _read_plan(path: Path) -> Any:
+    try:
+        return json.loads(_read_text(path))
+    except json.JSONDecodeError as exc:
+        raise MissionError(f"{path}: line {exc.lineno}, column {exc.colno}: invalid JSON: {exc.msg}") from None
+
+
+def mission_data(path: str | Path, formation: str | Path | None = None) -> tuple[Any, tuple[str, ...] | None]:
+    """The mission mapping of a mission file, and what a plan in it had that is not flown (None:
+    no plan).
+
+    A ``.plan`` file (QGroundControl) is flown by ``formation`` (a mission YAML without what the
+    plan supplies; None: formation.qgc_plan.DEFAULT_SHAPE); a mission YAML with a ``plan:`` key
+    (a path relative to it) is the formation of that plan. Errors name the file and the field."""
+    path = Path(path)
+    if formation is not None and path.suffix != ".plan":
+        raise MissionError(f"--formation: only with a QGroundControl plan (--mission FILE.plan), not {path.name}")
+    try:
+        if path.suffix == ".plan":
+            form = _read_yaml(Path(formation)) if formation is not None else None
+            if form is not None and not isinstance(form, dict):
+                raise MissionError(f"{formation}: expected a mapping (a mission without what the plan supplies)")
+            return _from_plan(_read_plan(path), form, path.stem)
+        data = _read_yaml(path)
+        if isinstance(data, dict) and "plan" in data:
+            plan_path = data.pop("plan")
+            if not isinstance(plan_path, str) or not plan_path:
+                raise MissionError(f"{path}: plan: expected the path of a .plan file, got {plan_path!r}")
+            plan_file = Path(plan_path) if Path(plan_path).is_absolute() else path.parent / plan_path
+            return _from_plan(_read_plan(plan_file), data, path.stem)
+        return data, None
+    except MissionError as exc:
+        raise MissionError(f"{path}: {exc}" if not str(exc).startswith(str(path)) else str(exc)) from None
+
+
+def _from_plan(plan: Any, formation: dict | None, scene: str) -> tuple[dict, tuple[str, ...]]:
+    try:
+        data, ignored = mission_from_plan(plan, formation, scene)
+    except PlanError as exc:
+        raise MissionError(str(exc)) from None
+    return data, tuple(ignored)
+
+
+def load_mission(path: str | Path, formation: str | Path | None = None) -> Mission:
+    """Read and validate a mission file (YAML, or a QGroundControl plan: mission_data); errors
+    name the file and the field."""
+    data, _ = mission_data(path, formation)
     try:
         return parse_mission(data)
     except MissionError as exc:

@@ -40,6 +40,7 @@ from companion.live.phases import Crew
 from companion.live.runtime import Runtime
 from companion.live.timing import PhaseTiming
 from companion.live.vehicle_state import VehicleState, positions_enu, velocities_enu
+from formation import waypoints
 from formation.control import ALTITUDE_GAIN_1_S, ControlState, control_step, initial_state, limited_step
 from formation.frames import enu_to_ned
 from formation.geofence import Geofence, clearance_m, limit_to_fence
@@ -108,9 +109,14 @@ class ControlLoop:
         log: Callable[[str], None] = lambda s: None,
         timing: PhaseTiming | None = None,
         fence: Geofence | None = None,
+        waypoints_m: tuple[tuple[tuple[float, float], ...], ...] = (),
     ) -> None:
         self.rt, self.crew, self.plan, self.dt_s = rt, crew, plan, dt_s
         self.fence = fence
+        self.waypoints_m = waypoints_m if any(waypoints_m) else ()  # per group, before its goal (formation.waypoints)
+        self._routes: list[np.ndarray] = []
+        self._route_index = np.zeros(0, dtype=int)
+        self._base_law_plan = plan
         self.fence_breaches: list[dict] = []  # each vehicle found outside the fence: when, where, what it was sent to
         self._fenced_out: set[str] = set()
         self._late_names: set[str] = set()  # vehicles whose link delay is over the bound (_late)
@@ -375,10 +381,17 @@ class ControlLoop:
             self.tracker = initial_tracking(vel)
             self._tracked = self.tracked()  # the autopilots are known from their heartbeats by now
             self._feed_forward = self.feeds_forward()
-            self.law_plan = self._law_plan()
+            self.law_plan = self._base_law_plan = self._law_plan()
+            if self.waypoints_m:
+                self._routes = waypoints.route_points(self.law_plan, self.waypoints_m)
+                self._route_index = np.zeros(len(self._routes), dtype=int)
+                self._leader_rows = waypoints.leader_rows(self.law_plan)
+                self.law_plan = waypoints.steered_plan(self._base_law_plan, self._routes, self._route_index)
             self.t_start = t
         self._masks()  # after the liveness update: releases of this tick count
         active = fresh & ~self._released_mask
+        if self._routes:
+            self._next_waypoints(pos)
         wall0, cpu0 = time.perf_counter(), time.process_time()
         pos_now, vel_now = self._reckoned(pos, vel, fresh)
         command, self.state = control_step(self.law_plan, pos_now, vel_now, self.state, self.dt_s, active)
@@ -391,6 +404,22 @@ class ControlLoop:
             self.timing.step(time.perf_counter() - wall0, time.process_time() - cpu0)
         self._record = (t - self.t_start, pos, vel, sent, active)  # for on_tick, once the setpoints are out
         return sent, command.acc_m_s2
+
+    def _next_waypoints(self, pos: np.ndarray) -> None:
+        """Each group's leader on to its next waypoint once within the radius (formation.waypoints)."""
+        index = waypoints.advance(
+            self._routes, self._route_index, pos[self._leader_rows, :2], self.plan.leader.waypoint_radius_m
+        )
+        for g in np.flatnonzero(index != self._route_index):
+            name = self.plan.names[self._leader_rows[g]]
+            last = index[g] == len(self._routes[g]) - 1
+            self.log(
+                f"{name}: waypoint {index[g]} of {len(self._routes[g]) - 1} passed, on to "
+                + ("the goal" if last else f"waypoint {index[g] + 1}")
+            )
+        if (index != self._route_index).any():
+            self._route_index = index
+            self.law_plan = waypoints.steered_plan(self._base_law_plan, self._routes, index)
 
     def _reckoned(self, pos: np.ndarray, vel: np.ndarray, fresh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Where the commanded vehicles not heard lately are now, for the law to avoid them

@@ -362,6 +362,7 @@ class LiveRun:
             log=events.log,
             timing=self.timing,
             fence=m.geofence,
+            waypoints_m=tuple(g.waypoints_m for g in m.groups),
         )
         self.loop = loop
         if m.start == "ground":
