@@ -469,3 +469,33 @@ def test_a_mode_change_without_ack_and_without_the_mode_in_the_heartbeat_fails()
     rt, v, crew = _px4_hold_mode_test(px4_custom_mode(6))  # still OFFBOARD
     with pytest.raises(CommandError, match=r"vehicle v1 did not acknowledge mode AUTO.LOITER"):
         phases.set_modes(rt, [v], crew, Mode.HOLD)
+
+
+def test_a_command_over_a_slow_link_waits_its_measured_round_trip_before_a_resend():
+    """The vehicle's TIMESYNC round trip measured at 3 s (a relay's backlog): a 0.5 s command
+    time-out becomes 3.5 s a try, so the ack in the backlog is waited for, not answered with a
+    resend that would arrive after it."""
+    rt, link, wall, hooks = make_runtime(1)
+    v = rt.vehicles[0]
+    ts1 = rt.delays.due(rt.clock.now(), wall.t)
+    rt.delays.reply(v.key, ts1, wall.t + 3.0, 1.0)
+    t0 = wall.t
+    hooks.append(lambda: link.inbox.append(ack(1, 21)) if wall.t - t0 >= 3.2 and not link.inbox else None)
+    (p,) = rt.run_commands([(v, messages.land(1), "land")], timeout_s=0.5, retries=3)
+    assert p.ok and len(_commands(link, 21)) == 1
+
+
+def test_a_safe_stop_after_the_land_command_lands_never_brakes():
+    """The mission's end sent LAND, its acks were late, the run failed: the safe stop (abort:
+    brake) sends LAND again, not BRAKE, which would arrive after the LAND and leave the vehicle
+    braking in the air (a real ArduPilot flight behind MAVProxy did so)."""
+    rt, link, wall, hooks = make_runtime(2)
+    link.inbox = [heartbeat(s, custom_mode=4, base_mode=129) for s in (1, 2)] + [
+        msg("EXTENDED_SYS_STATE", s, vtol_state=0, landed_state=2) for s in (1, 2)
+    ]
+    rt.poll()
+    rt.vehicles[0].landing = True  # as phases.land marks it
+    phases.safe_stop(rt, None, rt.vehicles, "brake", lambda s: None, timeout_s=0.5)
+    sent = {(m.fields["target_system"], m.fields["command"]) for m in _commands(link)}
+    assert (1, 21) in sent and (1, 176) not in sent  # v1: LAND again
+    assert (2, 176) in sent  # v2, never sent LAND: BRAKE, as the abort policy says

@@ -73,15 +73,19 @@ class PendingCommand:
 
 
 class CommandTracker:
-    """Commands in flight. ``send(vehicle, message)`` transmits; ``now()`` is wall seconds."""
+    """Commands in flight. ``send(vehicle, message)`` transmits; ``now()`` is wall seconds;
+    ``delay_of(vehicle)``: wall seconds its link is measured to take there and back (link_delay.py),
+    added to every try's time-out, so that an ack in a slow link's backlog is waited for, not
+    taken for silence and answered with a resend (or a fallback) that arrives after it."""
 
     def __init__(
         self,
         send: Callable[[VehicleState, Outgoing], None],
         now: Callable[[], float],
         log: Callable[[str], None] = lambda s: None,
+        delay_of: Callable[[VehicleState], float] = lambda v: 0.0,
     ) -> None:
-        self._send, self._now, self._log = send, now, log
+        self._send, self._now, self._log, self._delay_of = send, now, log, delay_of
         self._active: dict[tuple, PendingCommand] = {}  # (vehicle key, command id) -> in flight
         self._queued: dict[tuple, deque[PendingCommand]] = {}  # ... -> waiting for it, in order
 
@@ -113,7 +117,7 @@ class CommandTracker:
     def _transmit(self, p: PendingCommand) -> None:
         fields = dict(p.message.fields, confirmation=p.attempts & 0xFF)
         p.attempts += 1
-        p.deadline = self._now() + p.timeout_s
+        p.deadline = self._now() + p.timeout_s + self._delay_of(p.vehicle)
         if p.started is None:
             p.started = self._now()
         self._send(p.vehicle, replace(p.message, fields=fields))

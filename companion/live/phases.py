@@ -288,6 +288,8 @@ def finish(rt: Runtime, crew: Crew, end: str, land_timeout_s: float) -> None:
 
 def land(rt: Runtime, crew: Crew, vehicles: list[VehicleState], timeout_s: float) -> None:
     airborne = [v for v in vehicles if v.armed]
+    for v in airborne:
+        v.landing = True  # from now on no safe stop sends it anything but LAND (safe_stop)
     rt.run_commands([(v, messages.land(v.sysid), "land") for v in airborne])
     if not rt.wait_until(
         lambda: all(not v.armed or v.landed_state == LandedState.ON_GROUND for v in airborne), timeout_s
@@ -308,8 +310,10 @@ def safe_stop(
     timeout_s: float = 4.0,
 ) -> None:
     """Brake-and-hold (or land, ``policy`` "land") every airborne vehicle heard (the
-    autopilot-led leaders too), disarm armed ones on the ground. Commands still in flight
-    (mode, arm, take-off retries) are cancelled first. Best effort, bounded, never raises."""
+    autopilot-led leaders too), disarm armed ones on the ground. A vehicle already sent LAND
+    is sent LAND again, never BRAKE: over a slow link the two would arrive in that order and
+    leave it braking in the air. Commands still in flight (mode, arm, take-off retries) are
+    cancelled first. Best effort, bounded, never raises."""
     rt.jobs.clear()
     rt.abort_armed = False
     rt.commands.cancel_all("safe stop")
@@ -323,7 +327,7 @@ def safe_stop(
         if ap is None:  # never heard, or not a supported autopilot: nothing to command
             continue
         if v.armed and (v.in_air or v.landed_state != LandedState.ON_GROUND):
-            if policy == "land":
+            if policy == "land" or v.landing:
                 items.append((v, messages.land(v.sysid), "land"))
             else:
                 items.append((v, ap.set_mode(v.sysid, Mode.BRAKE), f"mode {ap.wanted_name(Mode.BRAKE)}"))

@@ -143,6 +143,8 @@ def _link_counters(link: Any) -> dict[str, Any]:
     return out
 
 
+COMMAND_DELAY_CAP_S = 30.0  # wall seconds a command's time-out is stretched by its link's round trip, at most
+
 class Runtime:
     """Links, vehicles (by (network, sysid)), the mission clock, the command tracker, the jobs.
 
@@ -178,7 +180,7 @@ class Runtime:
         )
         self.source_stale_s = 1.0  # mission seconds a vehicle's source is silent before another may take over
         self.forwarder: Forwarder | None = None  # --forward: ground stations alongside
-        self.commands = CommandTracker(self.send_to, clock.wall, events.log)
+        self.commands = CommandTracker(self.send_to, clock.wall, events.log, delay_of=self._command_delay_s)
         self.jobs: list[Callable[[], None]] = []
         self.abort_signal: int | None = None
         self.abort_armed = True
@@ -360,6 +362,14 @@ class Runtime:
     def _timesync_reply(self, key: object, ts1_ns: int, rx_wall_s: float | None) -> None:
         rx = rx_wall_s if rx_wall_s is not None else self.clock.wall()
         self.delays.reply(key, ts1_ns, rx, self.clock.rate)
+
+    def _command_delay_s(self, v: VehicleState) -> float:
+        """Wall seconds a command to ``v`` and its ack take there and back: its last measured round
+        trip (not the age of unanswered requests, which a dead link grows without end), at most
+        COMMAND_DELAY_CAP_S."""
+        d = self.delays.vehicles.get(v.key)
+        rtt = d.last_s if d is not None and d.last_s is not None else 0.0
+        return min(rtt / max(self.clock.rate, 1.0), COMMAND_DELAY_CAP_S)
 
     def late(self) -> np.ndarray:
         """(N,) whether each vehicle's link delay exceeds the bound (link_delay.py), vehicle order."""
