@@ -145,6 +145,7 @@ def _link_counters(link: Any) -> dict[str, Any]:
 
 COMMAND_DELAY_CAP_S = 30.0  # wall seconds a command's time-out is stretched by its link's round trip, at most
 
+
 class Runtime:
     """Links, vehicles (by (network, sysid)), the mission clock, the command tracker, the jobs.
 
