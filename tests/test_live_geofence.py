@@ -86,3 +86,17 @@ def test_a_first_fix_far_outside_the_fence_is_refused_before_take_off(tmp_path):
     last = proc.stderr.strip().splitlines()[-1]
     assert "first fix" in last and "outside the geofence, beyond geofence.first_fix_margin_m (50 m): refused" in last
     assert not any(v["armed"] for v in report["per_vehicle"].values())
+
+
+def test_a_ground_start_climbs_through_the_fences_altitude_band_and_lands_without_a_breach(tmp_path):
+    """min_alt_m 3 m, max_alt_m 12 m, the group at 6 m: on the ground and climbing a vehicle is
+    below the band, and landing at the end too; the band is judged in formation flight only
+    (as ArduPilot's FENCE_ALT_MIN), so the run takes off, holds and lands: exit 0, no breach."""
+    path = small_mission(tmp_path / "m.yaml", hold_s=2, duration_s=90)
+    data = yaml.safe_load(path.read_text())
+    data["geofence"] = {**FENCE, "min_alt_m": 3, "max_alt_m": 12}
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    proc, s, report = _fly(tmp_path, path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert s["geofence"] == {"breaches": []}
+    assert all(not v["flying"] for v in report["per_vehicle"].values())  # landed

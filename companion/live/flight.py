@@ -322,11 +322,14 @@ class ControlLoop:
         self, t: float, pos: np.ndarray, vel_cmd: np.ndarray, acc_cmd: np.ndarray, fresh: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
         """The setpoints cut so that none leads out of the geofence (formation.geofence, with the
-        lag the law plans with); a commanded vehicle found outside it is released to the fence's
-        action (BRAKE, RTL or LAND) once, and the breach kept for the summary."""
+        lag the law plans with); a commanded vehicle found outside it (its altitude band: in
+        formation flight) is released to the fence's action (BRAKE, RTL or LAND) once, and the
+        breach kept for the summary."""
         fence = self.fence
         assert fence is not None
-        inside = clearance_m(fence, pos) >= 0.0
+        # the altitude band is judged in formation flight only: climbing from the ground (and landing
+        # once the formation is over) a vehicle is below it, as ArduPilot's FENCE_ALT_MIN allows
+        inside = clearance_m(fence, pos if self.mode == FORMATION else pos[:, :2]) >= 0.0
         for i in np.flatnonzero(fresh & ~inside & self._commanded):
             v = self.crew.vehicles[i]
             if v.name in self._fenced_out:
