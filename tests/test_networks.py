@@ -13,10 +13,12 @@ import pytest
 from companion.live import messages
 from companion.live.bundled import merge_reports
 from companion.live.clock import FakeWall, MissionClock
+from companion.live.codec import Incoming
 from companion.live.commands import CommandTracker
-from companion.live.entry import check_forward, connections, network_links
+from companion.live.entry import connections, forward_links, network_links
 from companion.live.errors import ConnectionStringError
 from companion.live.events import EventLog, short_list
+from companion.live.forward import Forwarder, ForwardPolicy
 from companion.live.router import Router
 from companion.live.runtime import Runtime
 from companion.live.vehicle_state import VehicleState
@@ -269,10 +271,36 @@ def test_connections_come_from_the_network_and_connect_keeps_a_vehicle_in_it():
         connections(parse_mission(bad), [])
 
 
-def test_ground_station_commands_are_refused_when_ids_repeat_across_networks():
-    check_forward(["udpout:127.0.0.1:14550"], True, 1)
-    with pytest.raises(ConnectionStringError, match="on 2 networks, whose system ids repeat"):
-        check_forward(["udpout:127.0.0.1:14550"], True, 2)
+def test_ground_station_commands_need_a_ground_station_bound_to_a_network_when_ids_repeat():
+    assert forward_links(["udpout:127.0.0.1:14550"], True, ("a",)) == {"udpout:127.0.0.1:14550": None}
+    with pytest.raises(ConnectionStringError, match="on 2 networks, whose system ids repeat; bind each ground station"):
+        forward_links(["udpout:127.0.0.1:14550"], True, ("a", "b"))
+    bound = forward_links(["a=udpout:127.0.0.1:14550", "b=udpout:127.0.0.1:14551"], True, ("a", "b"))
+    assert bound == {"udpout:127.0.0.1:14550": "a", "udpout:127.0.0.1:14551": "b"}
+    assert forward_links(["udpout:127.0.0.1:14552"], False, ("a", "b")) == {"udpout:127.0.0.1:14552": None}  # read-only
+
+
+def test_a_ground_station_bound_to_a_network_sees_its_vehicles_and_commands_its_own_id_only():
+    """a1 and b1 both report system id 1. The ground station bound to network b sees b1's
+    packets only, and its command to system 1 reaches b1, not a1 (routed by (network, sysid))."""
+    rt, links, (a1, b1), logs = _runtime()
+    gcs = FakeLink("udpout:127.0.0.1:14551")
+    policy = ForwardPolicy.with_allowed()
+    rt.forwarder = Forwarder(
+        {gcs.url: gcs}, policy, rt.events.log, networks={gcs.url: "b"}, network_of=rt.router.network
+    )
+    links[LA].inbox = [_raw(heartbeat(1, link=LA, peer=PEER), b"\xfda1")]
+    links[LB1].inbox = [_raw(heartbeat(1, link=LB1, peer=PEER), b"\xfdb1")]
+    rt.poll()
+    assert [p for p, _ in gcs.raw] == [b"\xfdb1"]
+    fields = {"target_system": 1, "target_component": 1, "command": 176}
+    gcs.inbox = [Incoming("COMMAND_LONG", 250, 190, fields, gcs.url, ("127.0.0.1", 14551), b"\xfdcmd")]
+    rt.poll()
+    assert links[LA].raw == [] and [p for p, _ in links[LB1].raw] == [b"\xfdcmd"]
+
+
+def _raw(m, raw):
+    return Incoming(m.type, m.sysid, m.compid, m.fields, m.link, m.peer, raw, m.signed)
 
 
 LA, LB1, LB2 = "udpin:0.0.0.0:14550", "udpin:0.0.0.0:14560", "udpin:0.0.0.0:14561"

@@ -243,7 +243,7 @@ def run_live(mission: Mission, mission_path: Path, args: argparse.Namespace, out
     check_gcs_sysid(mission, args.gcs_sysid)
     urls = connections(mission, args.connect)
     networks = network_links(mission, urls)
-    check_forward(args.forward, args.forward_commands, len(mission.networks))
+    forward = forward_links(args.forward, args.forward_commands, tuple(n.name for n in mission.networks))
     policy = forward_policy(args.forward_commands, args.forward_allow)
     sign, key_path = signing_of(mission, mission_path, args.signing_key, args.allow_unsigned)
     missing = [n for n, u in urls.items() if u is None]
@@ -261,26 +261,35 @@ def run_live(mission: Mission, mission_path: Path, args: argparse.Namespace, out
             signed = ["--signing-key", str(key_path), "--require-signing"] if key_path is not None else []
             sim = _start_sim(mission, mission_path, args, out_dir, urls, signed)
             urls, networks = dict(sim.urls), dict(sim.networks)
-        return _fly(mission, mission_path, args, out_dir, urls, sim, trap, sign, networks, key_path, policy)
+        return _fly(mission, mission_path, args, out_dir, urls, sim, trap, sign, networks, key_path, policy, forward)
     finally:
         if sim is not None and sim.running():
             sim.stop()
         trap.restore()
 
 
-def check_forward(urls: list[str], commands: bool, networks: int = 0) -> None:
-    for url in urls:
+def forward_links(items: list[str], commands: bool, networks: tuple[str, ...] = ()) -> dict[str, str | None]:
+    """--forward URL or NET=URL (a ground station of one mission network) as url -> network (None:
+    every network's). With --forward-commands and several networks, whose system ids repeat,
+    every ground station must be bound to one: its commands route by (network, sysid)."""
+    out: dict[str, str | None] = {}
+    for item in items:
+        net, _, rest = item.partition("=")
+        url, network = (rest, net) if rest and net in networks else (item, None)
         try:
             parse_connection(url)
         except ConnectionStringError as exc:
             raise ConnectionStringError(f"--forward: {exc}") from None
-    if commands and not urls:
+        out[url] = network
+    if commands and not out:
         raise ConnectionStringError("--forward-commands: needs at least one --forward URL")
-    if commands and networks > 1:  # a ground station speaks one id space: its command would reach several vehicles
+    unbound = [url for url, net in out.items() if net is None]
+    if commands and len(networks) > 1 and unbound:
         raise ConnectionStringError(
-            f"--forward-commands: the mission's vehicles are on {networks} networks, whose "
-            f"system ids repeat; a ground station's command could reach several vehicles"
+            f"--forward-commands: the mission's vehicles are on {len(networks)} networks, whose system ids "
+            f"repeat; bind each ground station to one, --forward NET=URL ({', '.join(networks)}), not {unbound[0]}"
         )
+    return out
 
 
 def forward_policy(commands: bool, allow: list[str]):
@@ -371,7 +380,9 @@ def _fly(
     networks: dict[str, str] | None = None,
     key_path: Path | None = None,
     policy=None,
+    forward: dict[str, str | None] | None = None,
 ) -> int:
+    forward = forward if forward is not None else dict.fromkeys(args.forward)
     from companion.cli import print_summary
     from companion.live.runner import LiveOptions, LiveRun
 
@@ -388,7 +399,8 @@ def _fly(
         figures=not args.no_figures,
         gcs_sysid=args.gcs_sysid,
         signing=sign,
-        forward=tuple(args.forward),
+        forward=tuple(forward),
+        forward_networks={url: net for url, net in forward.items() if net is not None},
         forward_commands=policy,
     )
     finalize = (lambda: fold_report(sim.stop())) if sim is not None else None

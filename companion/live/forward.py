@@ -88,10 +88,16 @@ class Forwarder:
         commands: ForwardPolicy | None = None,
         log: Callable[[str], None] = lambda s: None,
         own_sysid: int = 255,
+        networks: dict[str, str] | None = None,
+        network_of: Callable[[str], str] = lambda link: link,
     ) -> None:
         """``commands``: what passes to the vehicles (None: read-only); ``own_sysid``: the
-        companion's system id, which a ground station must not share (``take``)."""
+        companion's system id, which a ground station must not share (``take``); ``networks``:
+        forward url -> the mission network it is bound to (it sees that network's vehicles only,
+        and its commands reach that network's system id only; unbound: every network's);
+        ``network_of``: a vehicle link's network."""
         self.links, self.commands, self._log, self.own_sysid = dict(links), commands, log, own_sysid
+        self.networks, self._network_of = dict(networks or {}), network_of
         self.counters: Counter[str] = Counter()
         self.refused: Counter[str] = Counter()  # refused messages by type or MAV_CMD name
         self.dead: dict[str, str] = {}
@@ -105,8 +111,10 @@ class Forwarder:
         for msg in msgs:
             if not msg.raw:
                 continue
+            network = self._network_of(msg.link) if self.networks else None
             for link in links:
-                if link.write_raw(msg.raw):
+                bound = self.networks.get(link.url)
+                if (bound is None or bound == network) and link.write_raw(msg.raw):
                     self.counters["relayed"] += 1
 
     def broadcast(self, out) -> None:
@@ -124,7 +132,7 @@ class Forwarder:
                 self._log(f"forward {link.url}: {exc}: no longer relayed")
         return got
 
-    def take(self, msg, deliver: Callable[[int, bytes], bool]) -> None:
+    def take(self, msg, deliver: Callable[[int, bytes, str | None], bool]) -> None:
         """Pass a ground station's message to the vehicle it targets, or drop it (counted).
 
         A ground station speaking as the companion's own system id (MAVProxy and QGroundControl
@@ -154,7 +162,7 @@ class Forwarder:
                     f"forward {msg.link}: {msg.type} from sysid {msg.sysid} refused: {refused} is not allowed "
                     f"(--forward-allow {refused} passes it)"
                 )
-        elif deliver(int(target), msg.raw):
+        elif deliver(int(target), msg.raw, self.networks.get(msg.link)):
             self.counters["commands_passed"] += 1
             if self.counters["commands_passed"] <= LOGGED:
                 self._log(f"forward {msg.link}: {msg.type} from sysid {msg.sysid} passed to system {target}")

@@ -24,7 +24,7 @@ import time
 import traceback
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -90,7 +90,8 @@ class LiveOptions:
     gcs_sysid: the companion's own system id (ArduPilot's GCS failsafe counts heartbeats from
     SYSID_MYGCS, 255 by default);
     status: live status display; signing: MAVLink 2 signing of the vehicle links (None:
-    unsigned); forward: ground-station links the vehicles' telemetry is relayed to;
+    unsigned); forward: ground-station links the vehicles' telemetry is relayed to (forward_networks:
+    those bound to one mission network, url -> name: only its vehicles, commands routed in it);
     forward_commands: what those may send to the vehicle it targets (forward.ForwardPolicy;
     None: read-only)."""
 
@@ -112,6 +113,7 @@ class LiveOptions:
     figures: bool = True
     signing: LinkSigning | None = None
     forward: tuple[str, ...] = ()
+    forward_networks: dict[str, str] = field(default_factory=dict)
     forward_commands: ForwardPolicy | None = None
 
 
@@ -240,7 +242,14 @@ class LiveRun:
             except LiveError:
                 rt.close()
                 raise
-            rt.forwarder = Forwarder(forward, self.opt.forward_commands, events.log, own_sysid=self.opt.gcs_sysid)
+            rt.forwarder = Forwarder(
+                forward,
+                self.opt.forward_commands,
+                events.log,
+                own_sysid=self.opt.gcs_sysid,
+                networks=self.opt.forward_networks,
+                network_of=rt.router.network,
+            )
             events.log(
                 f"forwarding to {', '.join(forward)} ("
                 + ("commands passed" if self.opt.forward_commands is not None else "read-only")

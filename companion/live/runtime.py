@@ -248,11 +248,12 @@ class Runtime:
         for link, rows, peers in per_link.values():
             link.send_setpoints(batch, rows, peers)
 
-    def deliver_raw(self, sysid: int, packet: bytes) -> bool:
-        """Pass a ground station's packet unchanged to the mission vehicle(s) of ``sysid``."""
+    def deliver_raw(self, sysid: int, packet: bytes, network: str | None = None) -> bool:
+        """Pass a ground station's packet unchanged to the mission vehicle of ``sysid`` (on
+        ``network``, where the ground station is bound to one: system ids repeat across networks)."""
         done = False
         for v in self.vehicles:
-            if v.sysid == sysid:
+            if v.sysid == sysid and (network is None or v.network == network):
                 for link, peer in self.routes(v):
                     done = link.write_raw(packet, peer) or done
         return done
