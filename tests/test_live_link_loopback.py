@@ -258,3 +258,48 @@ def test_a_ground_station_alongside_sees_the_fleet_and_takes_over_only_when_allo
     else:
         assert not took_over and fwd["commands_dropped"] == 4 and s["released"] == {}
         assert fwd.get("commands_passed", 0) == 0
+
+
+def test_a_signed_forward_link_takes_a_signing_ground_stations_command_and_drops_an_unsigned_one(tmp_path, key_file):
+    """Vehicles that require signing; the companion signs its forward link too (--forward-signing).
+    A ground station holding the key takes 'left' over (DO_SET_MODE LOITER, signed, passed
+    unchanged and accepted by the vehicle); the same command unsigned, first, is dropped on the
+    forward link (a stranger on the ground-station network cannot command through it)."""
+    path = small_mission(tmp_path / "m.yaml", start="airborne", end="hold", hold_s=20, duration_s=40)
+    sim = Sim(path, tmp_path / "r.json", "--signing-key", str(key_file), "--require-signing")
+    gcs_port = free_udp_port()
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=250, source_component=190)
+    out = tmp_path / "run"
+    proc = start_companion(
+        path,
+        out,
+        *sim.companion_args(),
+        "--signing-key",
+        str(key_file),
+        "--forward",
+        f"udpout:127.0.0.1:{gcs_port}",
+        "--forward-commands",
+        "--forward-signing",
+    )
+    try:
+        deadline = time.monotonic() + 30
+        while gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5) is None:  # the companion found us
+            assert time.monotonic() < deadline and proc.poll() is None, "no heartbeat on the forward link"
+        wait_for(lambda: "formation flight" in events_text(out), 30, "formation phase", proc)
+        gcs.mav.command_long_send(2, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0, 1, LOITER, 0, 0, 0, 0, 0)  # unsigned
+        gcs.setup_signing(load_key(key_file), sign_outgoing=True)
+        for _ in range(3):
+            gcs.mav.command_long_send(2, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0, 1, LOITER, 0, 0, 0, 0, 0)
+            time.sleep(0.1)  # the operator's resend habit, not a synchronisation
+        _, err = proc.communicate(timeout=90)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        gcs.close()
+        sim.stop()
+    assert proc.returncode == 5, err[-2000:]
+    s = summary(out)
+    fwd = s["link"]["forward"]
+    assert list(s["released"]) == ["left"] and fwd["commands_passed"] == 3
+    (counters,) = fwd["links"].values()
+    assert counters["unsigned_dropped"] >= 1  # the unsigned command (and nothing else got through unsigned)

@@ -133,6 +133,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "(companion/live/forward.py); the rest is refused and counted",
     )
     g.add_argument(
+        "--forward-signing",
+        action="store_true",
+        help="sign the --forward links with the vehicles' key, and take only signed messages from them",
+    )
+    g.add_argument(
         "--forward-allow",
         action="append",
         default=[],
@@ -246,6 +251,10 @@ def run_live(mission: Mission, mission_path: Path, args: argparse.Namespace, out
     forward = forward_links(args.forward, args.forward_commands, tuple(n.name for n in mission.networks))
     policy = forward_policy(args.forward_commands, args.forward_allow)
     sign, key_path = signing_of(mission, mission_path, args.signing_key, args.allow_unsigned)
+    if args.forward_signing and (sign is None or not forward):
+        raise SigningError(
+            "--forward-signing: needs --forward links and a signing key (--signing-key or the mission's)"
+        )
     missing = [n for n, u in urls.items() if u is None]
     if missing and len(missing) < len(urls):
         raise ConnectionStringError(
@@ -401,6 +410,7 @@ def _fly(
         signing=sign,
         forward=tuple(forward),
         forward_networks={url: net for url, net in forward.items() if net is not None},
+        forward_signing=args.forward_signing,
         forward_commands=policy,
     )
     finalize = (lambda: fold_report(sim.stop())) if sim is not None else None

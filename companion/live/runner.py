@@ -91,7 +91,8 @@ class LiveOptions:
     SYSID_MYGCS, 255 by default);
     status: live status display; signing: MAVLink 2 signing of the vehicle links (None:
     unsigned); forward: ground-station links the vehicles' telemetry is relayed to (forward_networks:
-    those bound to one mission network, url -> name: only its vehicles, commands routed in it);
+    those bound to one mission network, url -> name: only its vehicles, commands routed in it;
+    forward_signing: those links sign with ``signing`` and take only what is signed with it);
     forward_commands: what those may send to the vehicle it targets (forward.ForwardPolicy;
     None: read-only)."""
 
@@ -114,6 +115,7 @@ class LiveOptions:
     signing: LinkSigning | None = None
     forward: tuple[str, ...] = ()
     forward_networks: dict[str, str] = field(default_factory=dict)
+    forward_signing: bool = False
     forward_commands: ForwardPolicy | None = None
 
 
@@ -238,7 +240,13 @@ class LiveRun:
         rt.source_stale_s = self.opt.stale_s
         if self.opt.forward:
             try:
-                forward = open_links(list(self.opt.forward), tlog, source_system=self.opt.gcs_sysid, log=events.log)
+                forward = open_links(
+                    list(self.opt.forward),
+                    tlog,
+                    source_system=self.opt.gcs_sysid,
+                    sign=sign if self.opt.forward_signing else None,
+                    log=events.log,
+                )
             except LiveError:
                 rt.close()
                 raise
