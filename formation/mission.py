@@ -215,6 +215,7 @@ class Network:
 
     name: str
     connections: tuple[str, ...] = ()
+    signing: Signing | None = None  # its own key (else the mission's signing section)
 
 
 @dataclass(frozen=True)
@@ -758,7 +759,7 @@ def _networks_section(data: Any) -> tuple[Network, ...]:
     for i, item in enumerate(data):
         path = f"networks[{i}]"
         item = _mapping(item, path)
-        _check_keys(item, path, {"name", "connections"}, {"name"})
+        _check_keys(item, path, {"name", "connections", "signing"}, {"name"})
         name = item["name"]
         if not isinstance(name, str) or not _NETWORK_NAME.match(name):
             raise MissionError(f"{path}.name: expected letters, digits, '_', '.' or '-', got {name!r}")
@@ -768,7 +769,8 @@ def _networks_section(data: Any) -> tuple[Network, ...]:
         raw = [raw] if isinstance(raw, str) else raw
         if not isinstance(raw, list) or not all(isinstance(c, str) and c for c in raw):
             raise MissionError(f"{path}.connections: expected a connection string or a list of them, got {raw!r}")
-        out.append(Network(name, tuple(raw)))
+        signing = _signing(item["signing"], f"{path}.signing") if "signing" in item else None
+        out.append(Network(name, tuple(raw), signing))
     return tuple(out)
 
 

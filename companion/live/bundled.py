@@ -126,7 +126,9 @@ class BundledFleet:
         extra_args: list[str] | None = None,
         start_timeout_s: float = 60.0,
         ports: str = "auto",
+        network_args: dict[str, list[str]] | None = None,
     ) -> None:
+        """``network_args``: a network's simulator arguments in place of ``extra_args`` (its own key)."""
         if ports not in PORT_LAYOUTS:
             raise ValueError(f"ports: one of {', '.join(PORT_LAYOUTS)}, got {ports!r}")
         shared = ports == "network" or (ports == "auto" and bool(mission.networks))
@@ -141,7 +143,7 @@ class BundledFleet:
                     out_dir / f"sim_report{suffix}.json",
                     speedup=speedup,
                     personality=personality,
-                    extra_args=extra_args,
+                    extra_args=(network_args or {}).get(net, extra_args) if net is not None else extra_args,
                     start_timeout_s=None,
                     log_path=out_dir / f"sim{suffix}.log",
                     network=net,

@@ -575,11 +575,13 @@ def open_links(
     source_system: int = 255,
     *,
     sign: LinkSigning | None = None,
+    signs: dict[str, LinkSigning] | None = None,
     log: Callable[[str], None] = lambda s: None,
     wall: Callable[[], float] = time.monotonic,
 ) -> dict[str, Link]:
     """One Link per distinct connection string (vehicles sharing a string share the link);
-    with signing, the k-th link signs with link id ``sign.link_id + k`` (one stream each);
+    with signing (``signs``: a link's own, a network's key; else ``sign``), the k-th link signs
+    with link id ``link_id + k`` (one stream each);
     ``wall``: the mission clock's, which the receive times are on."""
     links: dict[str, Link] = {}
     try:
@@ -589,7 +591,8 @@ def open_links(
     try:
         for url in urls:
             if url not in links:
-                own = None if sign is None else sign.on_link((sign.link_id + len(links)) & 0xFF)
+                key = (signs or {}).get(url, sign)
+                own = None if key is None else key.on_link((key.link_id + len(links)) & 0xFF)
                 links[url] = Link(url, tlog, source_system, sign=own, log=log, wall=wall)
     except Exception:
         for link in links.values():

@@ -251,6 +251,7 @@ def run_live(mission: Mission, mission_path: Path, args: argparse.Namespace, out
     forward = forward_links(args.forward, args.forward_commands, tuple(n.name for n in mission.networks))
     policy = forward_policy(args.forward_commands, args.forward_allow)
     sign, key_path = signing_of(mission, mission_path, args.signing_key, args.allow_unsigned)
+    nets = network_signing(mission, mission_path, args.allow_unsigned)
     if args.forward_signing and (sign is None or not forward):
         raise SigningError(
             "--forward-signing: needs --forward links and a signing key (--signing-key or the mission's)"
@@ -268,9 +269,14 @@ def run_live(mission: Mission, mission_path: Path, args: argparse.Namespace, out
     try:
         if missing:
             signed = ["--signing-key", str(key_path), "--require-signing"] if key_path is not None else []
-            sim = _start_sim(mission, mission_path, args, out_dir, urls, signed)
+            own = {net: ["--signing-key", str(p), "--require-signing"] for net, (_, p) in nets.items() if p is not None}
+            sim = _start_sim(mission, mission_path, args, out_dir, urls, signed, own)
             urls, networks = dict(sim.urls), dict(sim.networks)
-        return _fly(mission, mission_path, args, out_dir, urls, sim, trap, sign, networks, key_path, policy, forward)
+        keys = [(sign, key_path), *nets.values()]
+        return _fly(
+            mission, mission_path, args, out_dir, urls, sim, trap, sign, networks, keys, policy, forward,
+            {net: ls for net, (ls, _) in nets.items()},
+        )  # fmt: skip
     finally:
         if sim is not None and sim.running():
             sim.stop()
@@ -320,18 +326,39 @@ def signing_of(mission: Mission, mission_path: Path | None, key_file: str | None
     """The links' signing (None: unsigned) from --signing-key or the mission's signing section,
     and the key file it came from (None for a variable): the bundled simulator signs with it too.
     Timestamps sent start above the one saved beside the key file (signing_stamp.py)."""
-    from companion.live.codec import LinkSigning, SentStamps
-    from formation.signing import SigningKeyError, key_from_env, load_key
+    from formation.signing import SigningKeyError, load_key
 
     section = mission.signing
+    if key_file is None and section is None:
+        if allow_unsigned and not any(n.signing for n in mission.networks):
+            raise SigningError("--allow-unsigned: needs a signing key (--signing-key or the mission's signing)")
+        return None, None
+    if key_file is None:
+        return _section_signing(section, mission_path, allow_unsigned)
     try:
-        if key_file is not None:
-            key = load_key(key_file)
-        elif section is None:
-            if allow_unsigned:
-                raise SigningError("--allow-unsigned: needs a signing key (--signing-key or the mission's signing)")
-            return None, None
-        elif section.key_env is not None:
+        key = load_key(key_file)
+    except SigningKeyError as exc:
+        raise SigningError(str(exc)) from None
+    require = not allow_unsigned and (section.require if section is not None else True)
+    return _signing(key, section.link_id if section is not None else 0, require, Path(key_file))
+
+
+def network_signing(mission: Mission, mission_path: Path | None, allow_unsigned: bool) -> dict[str, tuple]:
+    """Each mission network with a signing section of its own: its (LinkSigning, key file)."""
+    return {
+        n.name: _section_signing(n.signing, mission_path, allow_unsigned)
+        for n in mission.networks
+        if n.signing is not None
+    }
+
+
+def _section_signing(section, mission_path: Path | None, allow_unsigned: bool):
+    """A mission signing section's (LinkSigning, key file or None for a variable)."""
+    from formation.signing import SigningKeyError, key_from_env, load_key
+
+    key_file = None
+    try:
+        if section.key_env is not None:
             key = key_from_env(section.key_env)
         else:
             key_file = Path(section.key_file)
@@ -340,9 +367,14 @@ def signing_of(mission: Mission, mission_path: Path | None, key_file: str | None
             key = load_key(key_file)
     except SigningKeyError as exc:
         raise SigningError(str(exc)) from None
-    require = not allow_unsigned and (section.require if section is not None else True)
+    return _signing(key, section.link_id, not allow_unsigned and section.require, key_file)
+
+
+def _signing(key: bytes, link_id: int, require: bool, key_file: Path | None):
+    from companion.live.codec import LinkSigning, SentStamps
+
     floor = load_stamp(stamp_path(key_file)) + 1 if key_file is not None else 0
-    return LinkSigning(key, section.link_id if section is not None else 0, require, SentStamps(floor)), key_file
+    return LinkSigning(key, link_id, require, SentStamps(floor)), key_file
 
 
 def check_gcs_sysid(mission: Mission, gcs_sysid: int) -> None:
@@ -359,15 +391,18 @@ def _start_sim(
     out_dir: Path,
     urls: dict[str, str | None],
     signed: list[str] | None = None,
+    network_signed: dict[str, list[str]] | None = None,
 ):
-    extra = [a for item in args.sim_arg for a in shlex.split(item)] + (signed or [])
+    """``signed``: the simulators' signing arguments; ``network_signed``: a network's own instead."""
+    extra = [a for item in args.sim_arg for a in shlex.split(item)]
     sim = BundledFleet(
         mission,
         mission_path,
         out_dir,
         speedup=args.sim_speedup,
         personality=args.sim_personality,
-        extra_args=extra,
+        extra_args=extra + (signed or []),
+        network_args={net: extra + a for net, a in (network_signed or {}).items()},
         ports=args.sim_ports,
     )
     for name in urls:
@@ -387,10 +422,13 @@ def _fly(
     trap,
     sign=None,
     networks: dict[str, str] | None = None,
-    key_path: Path | None = None,
+    keys: list[tuple] | None = None,
     policy=None,
     forward: dict[str, str | None] | None = None,
+    network_signs: dict | None = None,
 ) -> int:
+    """``keys``: each signing key's (LinkSigning, key file) whose last timestamp is saved after the run;
+    ``network_signs``: the networks' own signing (network name -> LinkSigning)."""
     forward = forward if forward is not None else dict.fromkeys(args.forward)
     from companion.cli import print_summary
     from companion.live.runner import LiveOptions, LiveRun
@@ -411,14 +449,17 @@ def _fly(
         forward=tuple(forward),
         forward_networks={url: net for url, net in forward.items() if net is not None},
         forward_signing=args.forward_signing,
+        network_signing=dict(network_signs or {}),
         forward_commands=policy,
     )
     finalize = (lambda: fold_report(sim.stop())) if sim is not None else None
     run = LiveRun(mission, mission_path, urls, out_dir, options, finalize, signals=trap, networks=networks)
     code, summary = run.run()
-    if key_path is not None and sign is not None and sign.sent.latest_10us:
+    for ls, key_path in keys or []:
+        if key_path is None or ls is None or not ls.sent.latest_10us:
+            continue
         try:
-            save_stamp(stamp_path(key_path), sign.sent.latest_10us)
+            save_stamp(stamp_path(key_path), ls.sent.latest_10us)
         except OSError as exc:
             print(f"companion: warning: signing timestamp not saved to {stamp_path(key_path)}: {exc}", file=sys.stderr)
     if run.crash_traceback:  # a bug: the vehicles are stopped and the outputs saved; show where

@@ -93,6 +93,7 @@ class LiveOptions:
     unsigned); forward: ground-station links the vehicles' telemetry is relayed to (forward_networks:
     those bound to one mission network, url -> name: only its vehicles, commands routed in it;
     forward_signing: those links sign with ``signing`` and take only what is signed with it);
+    network_signing: a mission network's own signing (its links use it instead of ``signing``);
     forward_commands: what those may send to the vehicle it targets (forward.ForwardPolicy;
     None: read-only)."""
 
@@ -116,6 +117,7 @@ class LiveOptions:
     forward: tuple[str, ...] = ()
     forward_networks: dict[str, str] = field(default_factory=dict)
     forward_signing: bool = False
+    network_signing: dict[str, LinkSigning] = field(default_factory=dict)
     forward_commands: ForwardPolicy | None = None
 
 
@@ -223,8 +225,13 @@ class LiveRun:
                 + ("unsigned messages dropped" if sign.require else "unsigned messages taken")
             )
         urls = list(dict.fromkeys([*(self.urls[v.name] for v in vehicles), *self.networks]))
+        own = {
+            url: self.opt.network_signing[net] for url, net in self.networks.items() if net in self.opt.network_signing
+        }
+        for net, ls in self.opt.network_signing.items():
+            events.log(f"signing: network {net} with its own key {key_id(ls.key)}")
         links = open_links(
-            urls, tlog, source_system=self.opt.gcs_sysid, sign=sign, log=events.log, wall=self.clock.wall
+            urls, tlog, source_system=self.opt.gcs_sysid, sign=sign, signs=own, log=events.log, wall=self.clock.wall
         )
         rt = Runtime(
             links,
