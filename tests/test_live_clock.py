@@ -297,14 +297,35 @@ def test_a_backlog_read_in_one_wake_up_is_judged_on_its_receive_times(order):
     )
 
 
-def test_a_backlog_judged_on_the_time_it_is_read_collapses_the_rates():
-    """The same backlog without its receive walls (as before the kernel stamps): each
-    vehicle's 3 s of samples share one wall time, its rate window (RATE_WINDOW_S) holds
-    nothing older, the rates collapse and the samples after it are time jumps: the test
-    above would fail so."""
+def test_a_backlog_judged_on_the_time_it_is_read_collapses_the_rates_but_loses_no_vehicle():
+    """The same backlog without its receive walls (a radio that buffers, then bursts): each
+    vehicle's 3 s of samples share one wall time, which would collapse its measured rate.
+    Stamps are judged by the expected rate (+ RATE_TOL), never by the measured one, so the
+    samples after it are believed: judged by the collapsed rate, 300 of these 400 were time
+    jumps and the vehicles were lost for good."""
     _, _, rejects, moved, rates = _backlog("reference_first", with_walls=False)
-    assert rejects["after"]["time_jump"] > 300  # of 400: the vehicles are lost after the backlog
-    assert min(rate for rate, _ in rates) < 0.5
+    assert rejects["after"]["time_jump"] <= 10  # of 400: at most each vehicle's first one after the burst
+
+
+def test_a_lone_vehicle_whose_radio_bursts_a_3_s_backlog_is_followed_again():
+    """One vehicle, its link stalled 3 s, then the 60 samples delivered in one burst (one receive
+    wall). A burst at one receive time is what a forger sends too, so mission time does not jump
+    the 3 s (it resynchronises, a few seconds behind the vehicle's own), but it runs on at the
+    wall's pace and the stamps after the burst are believed: judged by the burst's collapsed
+    rate, every later stamp was a jump and mission time stood still for good."""
+    wall = FakeWall(0.0)
+    clock = MissionClock(wall)
+    _fleet(wall, clock, (1.0,), (5.0,), 3.0)
+    wall.advance(3.0)
+    for i in range(1, 61):
+        clock.observe(1, 8.0 + 0.05 * i)
+    after = Counter()
+    t0 = clock.now()
+    for i in range(1, 41):
+        wall.advance(0.05)
+        after[clock.observe(1, 11.0 + 0.05 * i).reject] += 1
+    assert after[None] >= 35, after
+    assert clock.now() - t0 == pytest.approx(2.0, abs=MAX_EXTRAPOLATION_S + 0.05)  # 2 s of wall: 2 s on
 
 
 def test_a_receive_wall_before_the_vehicles_last_one_neither_rejects_nor_skews_the_rate():

@@ -33,9 +33,11 @@ is taken as at least the vehicle's last one (a vehicle heard on two links, one l
 backlog read after the other's), so no span between two samples of a vehicle is negative.
 
 A stamp is judged against the vehicle's last accepted one: earlier is ``out_of_order``
-(within REORDER_S) or ``time_back``; further ahead than the lower median of the
-vehicles' rates (raw time_boot_ms over receive wall time over RATE_WINDOW_S) plus RATE_TOL
-allows over the wall time between them (+ DELAY_ALLOWANCE_S for link delay) is ``time_jump``.
+(within REORDER_S) or ``time_back``; further ahead than ``max_rate`` (the expected rate plus
+RATE_TOL) allows over the wall time between them (+ DELAY_ALLOWANCE_S for link delay) is
+``time_jump`` (the measured rates, raw time_boot_ms over receive wall time over RATE_WINDOW_S,
+choose the reference and pace the clock, but never judge a stamp: a burst read at one receive
+time collapses them, and judged by them every later stamp of a lone vehicle was a jump).
 So no stamp, the reference's included, jumps mission time: a rejected stamp costs that
 sample only. Rejected stamps that agree with each other, RESYNC_SAMPLES in a row with
 nothing accepted meanwhile (a reboot: time_boot_ms back to 0; a clock step), start the
@@ -119,8 +121,8 @@ class MissionClock:
     ids repeat across networks.
     ``rate`` (argument): how many times the wall clock the vehicles' clocks are expected to run;
     ``rate`` (attribute): mission seconds per wall second (the reference vehicle's, at most
-    ``max_rate``); ``rate_bound``: the lower median of the vehicles' raw rates, which bounds how
-    far a stamp may advance."""
+    ``max_rate``); ``rate_bound``: the lower median of the vehicles' raw rates, which the
+    reference's rate must stay within RATE_TOL of."""
 
     def __init__(self, wall: Callable[[], float] = time.monotonic, rate: float = 1.0) -> None:
         if not RATE_MIN <= rate <= RATE_MAX:
@@ -134,7 +136,10 @@ class MissionClock:
         self.lead_s = self.max_rate * DELAY_ALLOWANCE_S + MAX_EXTRAPOLATION_S
         self.rate = rate
         self.rate_bound: float | None = None
-        self._rate_hi = self.max_rate  # how fast a stamp may advance: rate_bound + RATE_TOL once known
+        # how fast a stamp may advance: the expected rate + RATE_TOL, never less (the measured rates only
+        # lower it for the reference's choice; judged by them, a burst that collapsed a lone vehicle's rate
+        # made every later stamp a jump, for good)
+        self._rate_hi = self.max_rate
         self._floor = 0.0
         self._sources_cache: dict[int, _Track] = {}
         self._sources_until = -math.inf  # wall time until which _sources_cache holds
@@ -313,7 +318,6 @@ class MissionClock:
             self._rated_wall = wall
             rated = sorted((t.rate, s) for s, t in self._tracks.items() if t.rate is not None)
             self.rate_bound, median = rated[(len(rated) - 1) // 2]
-            self._rate_hi = min(self.rate_bound * (1.0 + RATE_TOL), self.max_rate)
             ref = self._tracks[self._reference] if self._reference is not None else None
             if (
                 ref is None
