@@ -499,3 +499,16 @@ def test_a_safe_stop_after_the_land_command_lands_never_brakes():
     sent = {(m.fields["target_system"], m.fields["command"]) for m in _commands(link)}
     assert (1, 21) in sent and (1, 176) not in sent  # v1: LAND again
     assert (2, 176) in sent  # v2, never sent LAND: BRAKE, as the abort policy says
+
+
+def test_a_safe_stop_after_the_fence_sent_a_vehicle_to_rtl_sends_rtl_again_not_brake():
+    rt, link, wall, hooks = make_runtime(1)
+    link.inbox = [
+        heartbeat(1, custom_mode=4, base_mode=129),
+        msg("EXTENDED_SYS_STATE", 1, vtol_state=0, landed_state=2),
+    ]
+    rt.poll()
+    rt.vehicles[0].returning = True  # as flight.ControlLoop._fenced marks it
+    phases.safe_stop(rt, None, rt.vehicles, "brake", lambda s: None, timeout_s=0.5)
+    modes = [m.fields["param2"] for m in _commands(link, 176)]
+    assert modes and set(modes) == {6.0}  # ArduCopter RTL, never BRAKE (17)

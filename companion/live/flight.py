@@ -343,6 +343,7 @@ class ControlLoop:
             self.log(
                 f"geofence breach: {v.name} at ({where[0]:.1f}, {where[1]:.1f}, {where[2]:.1f}) m, outside the fence"
             )
+            v.landing, v.returning = v.landing or mode == Mode.LAND, v.returning or mode == Mode.RTL
             self.release(v, f"outside the geofence (sent to {fence.action})", mode=mode)
         return limit_to_fence(fence, pos, vel_cmd, acc_cmd, self.law_plan.limits, fresh)
 

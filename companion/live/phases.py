@@ -311,9 +311,10 @@ def safe_stop(
 ) -> None:
     """Brake-and-hold (or land, ``policy`` "land") every airborne vehicle heard (the
     autopilot-led leaders too), disarm armed ones on the ground. A vehicle already sent LAND
-    is sent LAND again, never BRAKE: over a slow link the two would arrive in that order and
-    leave it braking in the air. Commands still in flight (mode, arm, take-off retries) are
-    cancelled first. Best effort, bounded, never raises."""
+    (or RTL: the fence's action) is sent that again, never BRAKE: over a slow link the two
+    would arrive in that order and leave it braking in the air (outside the fence). Commands
+    still in flight (mode, arm, take-off retries) are cancelled first. Best effort, bounded,
+    never raises."""
     rt.jobs.clear()
     rt.abort_armed = False
     rt.commands.cancel_all("safe stop")
@@ -329,6 +330,8 @@ def safe_stop(
         if v.armed and (v.in_air or v.landed_state != LandedState.ON_GROUND):
             if policy == "land" or v.landing:
                 items.append((v, messages.land(v.sysid), "land"))
+            elif v.returning:
+                items.append((v, ap.set_mode(v.sysid, Mode.RTL), f"mode {ap.wanted_name(Mode.RTL)}"))
             else:
                 items.append((v, ap.set_mode(v.sysid, Mode.BRAKE), f"mode {ap.wanted_name(Mode.BRAKE)}"))
         elif v.armed:

@@ -84,7 +84,8 @@ class VehicleState:
         self.bounds = plausibility.Bounds.from_limits(limits)
         self._now, self._on_position, self._log = now, on_position, log
         self.on_timesync: Callable[[tuple, int, float | None], None] | None = None  # TIMESYNC replies (Runtime)
-        self.landing = False  # sent LAND at the mission's end (phases.land): a safe stop lands it too
+        self.landing = False  # sent LAND (the mission's end, the fence's action): a safe stop lands it too
+        self.returning = False  # sent RTL (the fence's action): a safe stop sends it RTL again, never BRAKE
         self.link: str | None = None
         # heartbeat
         self.autopilot: int | None = None
