@@ -1011,17 +1011,32 @@ def mission_data(path: str | Path, formation: str | Path | None = None) -> tuple
             form = _read_yaml(Path(formation)) if formation is not None else None
             if form is not None and not isinstance(form, dict):
                 raise MissionError(f"{formation}: expected a mapping (a mission without what the plan supplies)")
-            return _from_plan(_read_plan(path), form, path.stem)
+            data, ignored = _from_plan(_read_plan(path), form, path.stem)
+            return _keys_from(data, Path(formation).parent if formation is not None else path.parent), ignored
         data = _read_yaml(path)
         if isinstance(data, dict) and "plan" in data:
             plan_path = data.pop("plan")
             if not isinstance(plan_path, str) or not plan_path:
                 raise MissionError(f"{path}: plan: expected the path of a .plan file, got {plan_path!r}")
             plan_file = Path(plan_path) if Path(plan_path).is_absolute() else path.parent / plan_path
-            return _from_plan(_read_plan(plan_file), data, path.stem)
+            data, ignored = _from_plan(_read_plan(plan_file), data, path.stem)
+            return _keys_from(data, path.parent), ignored
         return data, None
     except MissionError as exc:
         raise MissionError(f"{path}: {exc}" if not str(exc).startswith(str(path)) else str(exc)) from None
+
+
+def _keys_from(data: dict, base: Path) -> dict:
+    """``data`` with its signing key files relative to ``base`` made absolute: the mission flown
+    from a plan is written elsewhere (the run's mission.yaml) and read from there."""
+    sections = [data.get("signing")] + [n.get("signing") for n in data.get("networks") or [] if isinstance(n, dict)]
+    for section in sections:
+        if not isinstance(section, dict):
+            continue
+        key_file = section.get("key_file")
+        if isinstance(key_file, str) and key_file and not Path(key_file).is_absolute():
+            section["key_file"] = str(base / key_file)
+    return data
 
 
 def _from_plan(plan: Any, formation: dict | None, scene: str) -> tuple[dict, tuple[str, ...]]:

@@ -199,6 +199,11 @@ def mission_from_plan(plan: Any, formation: dict | None = None, scene: str = "pl
         if command not in ROUTE_COMMANDS | {NAV_TAKEOFF, NAV_LAND, NAV_RETURN_TO_LAUNCH}:
             ignored.append(f"{path} (command {command})")
             continue
+        if command == NAV_TAKEOFF and altitude is None:  # its altitude counts wherever it is ("here": 0, 0)
+            source = item.get("coordinate") if "coordinate" in item else item.get("params")
+            raw = source[-1] if isinstance(source, list) and len(source) in (3, 7) else None
+            if isinstance(raw, (int, float)) and not isinstance(raw, bool) and math.isfinite(raw) and raw > 0:
+                altitude = float(raw) - (alt0 if frame_id in AMSL_FRAMES else 0.0)
         if command == NAV_RETURN_TO_LAUNCH:
             route.append([0.0, 0.0])  # home
             continue

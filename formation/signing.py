@@ -85,28 +85,29 @@ def signature_ok(key: bytes, frame: bytes) -> bool:
 class SignatureCheck:
     """Verdict on each incoming frame: "signed", "unsigned", "bad_signature" or "replayed".
 
-    Per stream (link id, sysid, compid) the newest accepted timestamp is kept and only
-    raised by a frame whose signature is right, so a forged frame with a far-future
-    timestamp cannot lock the genuine stream out (pymavlink's own check stores the
-    timestamp before it checks the signature)."""
+    Per stream (link id, sysid, compid), within a ``scope`` (a system-id space: the mission
+    network a link is on; None: one space for all, where system ids are unique), the newest
+    accepted timestamp is kept and only raised by a frame whose signature is right, so a
+    forged frame with a far-future timestamp cannot lock the genuine stream out (pymavlink's
+    own check stores the timestamp before it checks the signature)."""
 
     def __init__(self, key: bytes) -> None:
         if len(key) != 32:
             raise SigningKeyError(f"a signing key has 32 bytes, got {len(key)}")
         self.key = key
-        self.streams: dict[tuple[int, int, int], int] = {}
-        self.signers: set[int] = set()  # the system ids heard signing right, on any link with this key
+        self.streams: dict[tuple[str | None, int, int, int], int] = {}
+        self.signers: set[tuple[str | None, int]] = set()  # (scope, sysid) heard signing right, on any link
 
-    def verdict(self, frame: bytes, now_10us: int) -> str:
+    def verdict(self, frame: bytes, now_10us: int, scope: str | None = None) -> str:
         if not is_signed(frame):
             return "unsigned"
         if not signature_ok(self.key, frame):
             return "bad_signature"
         stamp = int.from_bytes(frame[-12:-6], "little")
-        stream = (frame[-13], frame[5], frame[6])
+        stream = (scope, frame[-13], frame[5], frame[6])
         last = self.streams.get(stream)
         if (stamp <= last) if last is not None else (stamp + NEW_STREAM_WINDOW < now_10us):
             return "replayed"
         self.streams[stream] = stamp
-        self.signers.add(frame[5])
+        self.signers.add((scope, frame[5]))
         return "signed"

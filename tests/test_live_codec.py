@@ -227,3 +227,25 @@ def test_message_ids_the_dialect_lacks_are_counted_apart_from_bad_frames():
     assert link.counters["bad"] == 0 and link.counters["unknown_id"] == 5
     assert dict(link.unknown_ids) == {"8": 1, "380": 2, "436": 1, "441": 1}
     assert sum("is not in the dialect" in line for line in lines) == 4
+
+
+def test_a_flood_of_unknown_ids_keeps_the_table_and_the_log_bounded():
+    """Noise, or a forger, can make a frame of any 24-bit id (their CRC cannot be checked): past
+    UNKNOWN_IDS_KEPT distinct ids the rest count as "other", and no more lines are logged."""
+    from companion.live.codec import UNKNOWN_IDS_KEPT
+    from live_procs import free_udp_port
+
+    port = free_udp_port()
+    lines = []
+    link = Link(f"udpin:127.0.0.1:{port}", log=lines.append)
+    vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    vehicle.bind(("127.0.0.1", 0))
+    try:
+        flood = b"".join(_frame_of_unknown_id(100_000 + i) for i in range(300))
+        vehicle.sendto(flood + _vehicle_packet(), ("127.0.0.1", port))
+        (hb,) = _receive(link)
+    finally:
+        link.close()
+        vehicle.close()
+    assert len(link.unknown_ids) == UNKNOWN_IDS_KEPT + 1 and link.unknown_ids["other"] == 300 - UNKNOWN_IDS_KEPT
+    assert sum("is not in the dialect" in line for line in lines) == UNKNOWN_IDS_KEPT

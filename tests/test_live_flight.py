@@ -50,13 +50,13 @@ def _position(sysid, boot_ms, east_m=0.0, vx_north_cm_s=0, up_m=10.0):
     )
 
 
-def _setup(silent=()):
+def _setup(silent=(), fence=None):
     mission = parse_mission(MISSION)
     plan = plan_from_mission(mission)
     rt, link, wall, hooks = make_runtime(2)
     crew = Crew(rt.vehicles, rt.vehicles, {"v1": ARDUPILOT, "v2": ARDUPILOT})
     logs = []
-    loop = ControlLoop(rt, crew, plan, 0.05, stale_s=1.0, release_s=3.0, log=logs.append)
+    loop = ControlLoop(rt, crew, plan, 0.05, stale_s=1.0, release_s=3.0, log=logs.append, fence=fence)
     loop.set_mode(FORMATION)
     rt.jobs.append(loop)
     state = {"boot_ms": 1000, "mode": {1: 4, 2: 4}, "up_m": 10.0}
@@ -315,3 +315,20 @@ def test_a_silent_vehicle_is_avoided_where_its_last_setpoint_has_taken_it():
     moved = pos_now[1, :2] - pos[1, :2]
     assert float(moved @ heard_cmd[:2]) >= 3.0 * float(heard_cmd[:2] @ heard_cmd[:2])  # 3 s along it, at least
     assert np.array_equal(pos_now[0], pos[0])  # a vehicle heard is where it says it is
+
+
+def test_a_stale_vehicles_braking_ramp_does_not_lead_out_of_the_fence_either():
+    """The fence's east edge 3 m east of the leader, which heads east for its goal: every setpoint
+    it gets is cut to the stopping speed of the 1 m left before the margin, while it is heard and
+    after it falls silent (its braking ramp started from the law's command, which the cut is
+    written back into: before, the ramp started from the law's uncut 3 m/s)."""
+    from formation.geofence import Geofence, stopping_speed_m_s
+
+    fence = Geofence(inclusion=(((-50.0, -50.0), (3.0, -50.0), (3.0, 50.0), (-50.0, 50.0)),), margin_m=2.0)
+    rt, link, loop, logs = _setup(silent=(1,), fence=fence)
+    _run(rt, 4.0)
+    lim = loop.law_plan.limits
+    cap = stopping_speed_m_s(np.array([1.0]), lim.max_accel_m_s2, lim.vel_time_constant_s)[0]
+    east = [m.fields["vy"] for m in _setpoints(link, 1)]  # NED y: east
+    assert east and max(east) <= cap + 1e-6, (max(east), cap)
+    assert any(m.fields["time_boot_ms"] > 3100 for m in _setpoints(link, 1))  # it got setpoints while stale

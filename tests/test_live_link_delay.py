@@ -27,6 +27,10 @@ def test_a_reply_gives_the_round_trip_and_a_forged_one_is_ignored():
     assert d.reply("a", ts1 + 7, 10.06, 1.0) is None  # not a ts1 the companion sent
     assert d.reply("b", d.due(1.0, 11.0), 11.02, 5.0) == pytest.approx(0.1)  # 20 ms wall at 5x: 0.1 s of its time
     assert d.delay_s("c", 100.0, 1.0) == 0.0  # never answered: not judged
+    old = d.due(2.0, 12.0)
+    d.reply("a", d.due(3.0, 13.0), 13.01, 1.0)
+    assert d.reply("a", old, 112.0, 1.0) is None  # a captured reply to an older request, replayed: ignored
+    assert d.reply("a", ts1, 112.0, 1.0) is None and not d.late(["a"], 13.1, 1.0)[0]
 
 
 def test_requests_unanswered_for_the_bound_make_a_vehicle_late_before_any_late_reply():

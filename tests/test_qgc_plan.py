@@ -55,6 +55,15 @@ def test_qgroundcontrols_px4_plan_and_its_older_format_name_what_is_not_flown():
     assert len(parse_mission(data).groups[0].waypoints_m) == 2 and ignored == ("plan.mission.items[3] (command 205)",)
 
 
+def test_a_take_off_at_here_still_gives_the_altitude():
+    """ArduPilot-style plans put NAV_TAKEOFF at (0, 0), "here": its altitude (5 m) is the group's,
+    not the first waypoint's (20 m)."""
+    plan = json.loads((PLANS / "simple_square.plan").read_text())
+    plan["mission"]["items"][0]["params"][4:7] = [0, 0, 5]
+    data, _ = mission_from_plan(plan)
+    assert data["groups"][0]["altitude_m"] == 5
+
+
 def test_a_circle_fence_plan_gives_the_fence_an_obstacle_and_names_the_survey_and_rally_points():
     data, ignored = mission_data(PLANS / "circle_fence.plan")
     m = parse_mission(data)
@@ -165,7 +174,9 @@ def test_invalid_json_and_a_formation_that_gives_what_the_plan_gives_are_one_lin
         load_mission(REPO / "missions" / "static.yaml", formation)
 
 
-def test_a_mission_yaml_may_name_its_plan(tmp_path):
+def test_a_mission_yaml_may_name_its_plan_and_its_key_file_stays_its_own(tmp_path):
+    """Its relative key file is the YAML's neighbour, not the run directory's (where the mission
+    flown is written)."""
     (tmp_path / "site.plan").write_text((PLANS / "simple_square.plan").read_text())
     mission = tmp_path / "m.yaml"
     formation = yaml.safe_load((REPO / "missions" / "static.yaml").read_text())
@@ -173,9 +184,10 @@ def test_a_mission_yaml_may_name_its_plan(tmp_path):
         formation.pop(key)
     group = formation["groups"][0]
     group.pop("goal_m")
-    mission.write_text(yaml.safe_dump({**formation, "plan": "site.plan"}))
+    mission.write_text(yaml.safe_dump({**formation, "plan": "site.plan", "signing": {"key_file": "fleet.key"}}))
     m = load_mission(mission)
     assert len(m.groups[0].waypoints_m) == 3 and m.groups[0].altitude_m == 10  # the formation's altitude kept
+    assert m.signing.key_file == str(tmp_path / "fleet.key")
 
 
 _json = st.recursive(

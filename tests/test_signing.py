@@ -198,6 +198,28 @@ def test_a_signed_frame_taken_on_one_link_is_a_replay_on_another():
         sock.close()
 
 
+def test_the_same_id_on_two_networks_with_one_key_is_two_streams():
+    """Networks a and b share the mission's key; each has a vehicle of system id 1 signing as
+    link 0, b's clock 1 ms behind a's. Judged in one table both would be one stream and b's
+    frames replays; scoped by network (open_links' scopes) both are taken."""
+    ports = [free_udp_port(), free_udp_port()]
+    urls = [f"udpin:127.0.0.1:{p}" for p in ports]
+    links = open_links(urls, None, sign=LinkSigning(KEY, require=True), scopes={urls[0]: "a", urls[1]: "b"})
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    now = timestamp_10us(time.time())
+    try:
+        sock.sendto(hb(signer(KEY, sysid=1, stamp=now)), ("127.0.0.1", ports[0]))
+        assert [m.sysid for m in _receive(links[urls[0]])] == [1]
+        sock.sendto(hb(signer(KEY, sysid=1, stamp=now - 100)), ("127.0.0.1", ports[1]))
+        assert [m.sysid for m in _receive(links[urls[1]])] == [1]
+        assert links[urls[1]].counters["replayed_dropped"] == 0
+    finally:
+        for link in links.values():
+            link.close()
+        sock.close()
+
+
 def test_spoofed_telemetry_does_not_move_the_companions_picture():
     """A genuine signed position, then an unsigned and a wrongly signed one from the same
     address claiming 1 km north: the vehicle state keeps the genuine one."""

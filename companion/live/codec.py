@@ -308,6 +308,7 @@ class LinkSigning:
         return f"LinkSigning(key={signing.key_id(self.key)}, link_id={self.link_id}, require={self.require})"
 
 
+UNKNOWN_IDS_KEPT = 64  # distinct unknown message ids counted (and logged once) per link; the rest as "other"
 LOGGED_PER_KIND = 5  # errors of one kind logged one by one; after that every LOG_EVERY-th
 LOG_EVERY = 100
 
@@ -337,6 +338,7 @@ class Link:
         self.tlog = tlog
         self.counters: Counter[str] = Counter()
         self.unknown_ids: Counter[str] = Counter()  # frames of message ids the dialect lacks, by id
+        self.scope: str | None = None  # the mission network it is on (its system-id space; open_links)
         self.source = (source_system, source_component)
         self.signing = sign
         self._check = sign.check if sign is not None else None
@@ -379,10 +381,13 @@ class Link:
     def _unknown(self, msgid: str, peer: Any) -> None:
         """Count a frame of a message id the dialect does not hold (PX4 sends several: 8, 380, 436,
         441 from v1.17) apart from bad frames, in ``unknown_ids`` by id; log each id once. Its CRC
-        cannot be checked (the id's CRC_EXTRA is unknown), so it is dropped, never trusted."""
+        cannot be checked (the id's CRC_EXTRA is unknown), so it is dropped, never trusted; past
+        UNKNOWN_IDS_KEPT distinct ids (noise can forge any), the rest count as "other"."""
         self.counters["unknown_id"] += 1
+        if msgid not in self.unknown_ids and len(self.unknown_ids) >= UNKNOWN_IDS_KEPT:
+            msgid = "other"  # a noisy link (its ids are not CRC-checked) cannot grow the table or the log
         self.unknown_ids[msgid] += 1
-        if self.unknown_ids[msgid] == 1:
+        if self.unknown_ids[msgid] == 1 and msgid != "other":
             self._log(f"link {self.url}: message id {msgid} from {peer or self.url} is not in the dialect (ignored)")
 
     def fileno(self) -> int | None:
@@ -413,7 +418,7 @@ class Link:
     def _verdict(self, raw: bytes) -> str:
         if self._check is None:
             return "unsigned"
-        return self._check.verdict(raw, signing.timestamp_10us(self._wall_unix()))
+        return self._check.verdict(raw, signing.timestamp_10us(self._wall_unix()), self.scope)
 
     def _taken(self, raw: bytes, name: str, sysid: int, compid: int) -> str | None:
         """The signing verdict of a decoded frame; None when it is dropped (wrongly signed,
@@ -427,7 +432,7 @@ class Link:
             if self.signing.require:
                 self._error("unsigned_dropped", f"unsigned {name} from sysid {sysid} compid {compid} dropped")
                 return None
-            if sysid in self.signing.check.signers:  # --allow-unsigned: not in the name of one that signs
+            if (self.scope, sysid) in self.signing.check.signers:  # --allow-unsigned: not one that signs
                 self._error(
                     "unsigned_dropped", f"unsigned {name} from sysid {sysid} compid {compid}, which signs, dropped"
                 )
@@ -576,12 +581,14 @@ def open_links(
     *,
     sign: LinkSigning | None = None,
     signs: dict[str, LinkSigning] | None = None,
+    scopes: dict[str, str] | None = None,
     log: Callable[[str], None] = lambda s: None,
     wall: Callable[[], float] = time.monotonic,
 ) -> dict[str, Link]:
     """One Link per distinct connection string (vehicles sharing a string share the link);
     with signing (``signs``: a link's own, a network's key; else ``sign``), the k-th link signs
-    with link id ``link_id + k`` (one stream each);
+    with link id ``link_id + k`` (one stream each); ``scopes``: a link's mission network, the
+    system-id space its replay streams are judged in (system ids repeat across networks);
     ``wall``: the mission clock's, which the receive times are on."""
     links: dict[str, Link] = {}
     try:
@@ -594,6 +601,7 @@ def open_links(
                 key = (signs or {}).get(url, sign)
                 own = None if key is None else key.on_link((key.link_id + len(links)) & 0xFF)
                 links[url] = Link(url, tlog, source_system, sign=own, log=log, wall=wall)
+                links[url].scope = (scopes or {}).get(url)
     except Exception:
         for link in links.values():
             link.close()

@@ -61,7 +61,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=DEFAULT_BOUND_S,
         metavar="S",
         help=f"a vehicle whose TIMESYNC round trip exceeds S seconds of its own time is treated as stale: "
-        f"no setpoint goes to it, it is braked and released (default {DEFAULT_BOUND_S:g})",
+        f"its setpoints ramp it to a stop, it is released and braked (default {DEFAULT_BOUND_S:g})",
     )
     g.add_argument(
         "--sim-personality",

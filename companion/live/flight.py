@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -306,7 +306,13 @@ class ControlLoop:
             vel_cmd, acc_cmd = self._simple(pos, fresh)
         vel_cmd, acc_cmd = self._finite(vel_cmd, acc_cmd)
         if self.fence is not None:
-            vel_cmd, acc_cmd = self._fenced(t, pos, vel_cmd, acc_cmd, fresh)
+            fenced, acc_cmd = self._fenced(t, now, pos, vel, vel_cmd, acc_cmd, fresh)
+            cut = (fenced != vel_cmd).any(axis=1)
+            if cut.any() and self.mode == FORMATION and self.state is not None:  # the law ramps on from what was sent
+                law_cmd = self.state.cmd_vel_m_s.copy()
+                law_cmd[cut] = fenced[cut]
+                self.state = replace(self.state, cmd_vel_m_s=law_cmd)
+            vel_cmd = fenced
         vel_cmd = limit_velocity(vel_cmd, self.plan.limits)  # a guard: the core keeps the limits itself
         self._last_cmd = vel_cmd
         self._send(vel_cmd, acc_cmd, t)
@@ -319,7 +325,14 @@ class ControlLoop:
                 self.on_tick(*record)
 
     def _fenced(
-        self, t: float, pos: np.ndarray, vel_cmd: np.ndarray, acc_cmd: np.ndarray, fresh: np.ndarray
+        self,
+        t: float,
+        now: float,
+        pos: np.ndarray,
+        vel: np.ndarray,
+        vel_cmd: np.ndarray,
+        acc_cmd: np.ndarray,
+        fresh: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray]:
         """The setpoints cut so that none leads out of the geofence (formation.geofence, with the
         lag the law plans with); a commanded vehicle found outside it (its altitude band: in
@@ -345,7 +358,13 @@ class ControlLoop:
             )
             v.landing, v.returning = v.landing or mode == Mode.LAND, v.returning or mode == Mode.RTL
             self.release(v, f"outside the geofence (sent to {fence.action})", mode=mode)
-        return limit_to_fence(fence, pos, vel_cmd, acc_cmd, self.law_plan.limits, fresh)
+        # every row with a known position is cut (a stale or late one gets its braking ramp, which must
+        # not lead out either), each where it is by now: its sample run on at its velocity over the
+        # sample's age and half its link's round trip (what the vehicle flies before this setpoint acts)
+        ages = np.clip(now - self._sample_s, 0.0, None)
+        rtt = np.array([self.rt.delays.last_rtt_s(v.key) for v in self.crew.vehicles])
+        ahead = pos + vel * np.where(np.isfinite(ages), ages + 0.5 * rtt, 0.0)[:, None]
+        return limit_to_fence(fence, ahead, vel_cmd, acc_cmd, self.law_plan.limits)
 
     def _ramp(self, wanted: np.ndarray) -> np.ndarray:
         """One tick from the previous command towards ``wanted`` at the acceleration limit,

@@ -231,7 +231,14 @@ class LiveRun:
         for net, ls in self.opt.network_signing.items():
             events.log(f"signing: network {net} with its own key {key_id(ls.key)}")
         links = open_links(
-            urls, tlog, source_system=self.opt.gcs_sysid, sign=sign, signs=own, log=events.log, wall=self.clock.wall
+            urls,
+            tlog,
+            source_system=self.opt.gcs_sysid,
+            sign=sign,
+            signs=own,
+            scopes=self.networks,
+            log=events.log,
+            wall=self.clock.wall,
         )
         rt = Runtime(
             links,

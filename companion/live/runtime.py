@@ -369,9 +369,7 @@ class Runtime:
         """Wall seconds a command to ``v`` and its ack take there and back: its last measured round
         trip (not the age of unanswered requests, which a dead link grows without end), at most
         COMMAND_DELAY_CAP_S."""
-        d = self.delays.vehicles.get(v.key)
-        rtt = d.last_s if d is not None and d.last_s is not None else 0.0
-        return min(rtt / max(self.clock.rate, 1.0), COMMAND_DELAY_CAP_S)
+        return min(self.delays.last_rtt_s(v.key) / max(self.clock.rate, 1.0), COMMAND_DELAY_CAP_S)
 
     def late(self) -> np.ndarray:
         """(N,) whether each vehicle's link delay exceeds the bound (link_delay.py), vehicle order."""
