@@ -13,6 +13,7 @@ import selectors
 import socket
 import threading
 
+import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from live_procs import Sim, companion, small_mission, summary
@@ -97,11 +98,13 @@ def test_a_stamp_100_s_ahead_over_the_wire_costs_its_sample_and_the_run_flies_on
     assert s["rejected_positions"] == {name: {"time_jump": 1} for name in relays}
 
 
-def test_a_sped_up_simulator_flown_without_its_clock_rate_is_refused_before_flight(tmp_path):
+@pytest.mark.parametrize("start", ["ground", "airborne"])
+def test_a_sped_up_simulator_flown_without_its_clock_rate_is_refused(tmp_path, start):
     """The simulator at 5x, the companion told nothing (--clock-rate 1): every vehicle's clock
-    runs 5x the wall clock, past FAST_FACTOR x max_rate (1.65x); the run stops before arming
-    with a line naming a vehicle and the option, exit 3, every vehicle still on the ground."""
-    path = small_mission(tmp_path / "m.yaml")
+    runs 5x the wall clock, past FAST_FACTOR x max_rate (1.65x); the run stops with a line naming
+    a vehicle and the option, exit 3: from the ground before arming (every vehicle still on the
+    ground), airborne as soon as the clocks have been heard for FAST_SPAN_S."""
+    path = small_mission(tmp_path / "m.yaml", start=start)
     sim = Sim(path, tmp_path / "r.json", speedup=5, model="ideal")
     try:
         proc = companion(path, tmp_path / "run", *sim.connects(), "--no-figures")
@@ -111,4 +114,5 @@ def test_a_sped_up_simulator_flown_without_its_clock_rate_is_refused_before_flig
     last = proc.stderr.strip().splitlines()[-1]
     refusal = r"vehicle \w+'s clock runs [4-5]\.\dx the wall clock; --clock-rate 1 allows at most 1\.1x"
     assert re.search(refusal, last), last
-    assert not any(v["armed"] for v in report["per_vehicle"].values())
+    if start == "ground":
+        assert not any(v["armed"] for v in report["per_vehicle"].values())

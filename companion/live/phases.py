@@ -145,12 +145,21 @@ def check_first_fixes(vehicles: list[VehicleState], fence: Geofence | None) -> N
             )
 
 
-def check_clocks(rt: Runtime, vehicles: list[VehicleState], timeout_s: float) -> None:
-    """Refuse, before flight, a vehicle whose clock runs too fast for the clock rate the run was
-    given (clock.fast_vehicles: a sped-up SITL without its --clock-rate, or a forger); waits
-    (wall) until each has been heard over FAST_SPAN_S, as long as it sends positions."""
+def check_clocks(rt: Runtime, vehicles: list[VehicleState], timeout_s: float = 0.0) -> bool:
+    """Refuse a vehicle whose clock runs too fast for the clock rate the run was given
+    (clock.fast_vehicles: a sped-up SITL without its --clock-rate, or a forger), once every
+    vehicle has been heard over FAST_SPAN_S: True when judged. ``timeout_s``: wait (wall) that
+    long at most for it (before arming); 0: judge only if it can be now (a job of an airborne
+    start, which must not wait: its flight is under way)."""
     clock = rt.clock
-    rt.wait_until(lambda: min(clock.clock_spans().values(), default=0.0) >= FAST_SPAN_S, timeout_s, wall=True)
+
+    def heard_long_enough() -> bool:
+        return min(clock.clock_spans().values(), default=0.0) >= FAST_SPAN_S
+
+    if timeout_s > 0:
+        rt.wait_until(heard_long_enough, timeout_s, wall=True)
+    if not heard_long_enough():
+        return False
     fast = clock.fast_vehicles()
     if fast:
         v = next(v for v in vehicles if v.key in fast)
@@ -158,6 +167,7 @@ def check_clocks(rt: Runtime, vehicles: list[VehicleState], timeout_s: float) ->
             f"vehicle {v.name}'s clock runs {fast[v.key]:.1f}x the wall clock; --clock-rate "
             f"{clock.expected_rate:g} allows at most {clock.max_rate:g}x (give a sped-up SITL's speed-up)"
         )
+    return True
 
 
 def wait_ready(rt: Runtime, crew: Crew, timeout_s: float, report: Callable[[str], None]) -> bool:

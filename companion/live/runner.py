@@ -377,7 +377,6 @@ class LiveRun:
         events.phase = "streams"
         phases.request_streams(rt, crew, min(0.1, m.time_step_s), airborne=m.start == "airborne")
         phases.wait_positions(rt, vehicles, opt.position_timeout_s)
-        phases.check_clocks(rt, vehicles, opt.position_timeout_s)
         phases.check_first_fixes(vehicles, m.geofence)
         loop = ControlLoop(
             rt,
@@ -399,6 +398,7 @@ class LiveRun:
         if m.start == "ground":
             self._take_off(rt, crew, loop, events)
         else:
+            self._clock_guard(rt, crew.vehicles)
             self._join_airborne(rt, crew, loop, events)
         events.phase = "formation"
         events.log(f"formation flight: {len(crew.commanded)} commanded vehicle(s) at {1.0 / m.time_step_s:g} Hz")
@@ -497,12 +497,23 @@ class LiveRun:
         self._climb(rt, crew)
         loop.excluded = set()
 
+    def _clock_guard(self, rt: Runtime, vehicles: list[VehicleState]) -> None:
+        """Airborne: the clocks are judged as soon as they have been heard long enough, without
+        waiting (phases.check_clocks); a fast one then ends the run (exit 3, a safe stop)."""
+
+        def guard() -> None:
+            if phases.check_clocks(rt, vehicles):
+                rt.jobs.remove(guard)
+
+        rt.jobs.append(guard)
+
     def _preflight(self, rt: Runtime, crew: Crew, events: EventLog) -> None:
         events.phase = "preflight"
         phases.check_ground_heights(crew, self.plan.altitude_m, self.mission.origin.alt_m, events.log)
         if not phases.wait_ready(rt, crew, self.opt.ready_timeout_s, events.log):
             events.log("readiness not reported in time; trying to arm anyway")
         rt.wait_until(lambda: not rt.router.strict, IDENTITY_SETTLE_S + 1.0, wall=True)  # ids settled before arming
+        phases.check_clocks(rt, crew.vehicles, self.opt.position_timeout_s)  # before arming: a fast clock is refused
 
     def _takeoff_modes(self, rt: Runtime, crew: Crew, loop: ControlLoop, events: EventLog) -> list[VehicleState]:
         """GUIDED / OFFBOARD before arming; returns the vehicles that take off by NAV_TAKEOFF."""
