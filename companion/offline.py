@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -93,23 +93,35 @@ def initial_airborne_state(mission: Mission) -> tuple[np.ndarray, np.ndarray]:
 
 
 def formation_controller(
-    vel_m_s: np.ndarray, tracking: bool = False, track_limits: VehicleLimits | None = None
+    vel_m_s: np.ndarray,
+    tracking: bool = False,
+    track_limits: VehicleLimits | None = None,
+    fence: geofence.Geofence | None = None,
 ) -> Controller:
     """The core's control law as a controller, its state kept between calls; with
     ``tracking``, every vehicle's setpoint goes through formation.tracking, towards the lag of
     ``track_limits`` (default: the plan's; the live run tracks the mission's lag while the law
-    may plan with a longer one)."""
+    may plan with a longer one); with ``fence``, the setpoints are cut to it as the live loop
+    cuts them (formation.geofence.limit_to_fence), the cut written back into the law's command."""
     state = initial_state(vel_m_s)
     tracker = initial_tracking(vel_m_s)
 
     def control(plan: FormationPlan, pos_m: np.ndarray, vel_m_s: np.ndarray, dt_s: float):
         nonlocal state, tracker
         command, state = control_step(plan, pos_m, vel_m_s, state, dt_s)
-        if not tracking:
-            return command.vel_m_s, command.acc_m_s2
-        limits = plan.limits if track_limits is None else track_limits
-        sent, tracker = track(limits, tracker, command.vel_m_s, vel_m_s, dt_s, np.ones(plan.n, dtype=bool))
-        return sent, command.acc_m_s2
+        sent, acc = command.vel_m_s, command.acc_m_s2
+        if tracking:
+            limits = plan.limits if track_limits is None else track_limits
+            sent, tracker = track(limits, tracker, sent, vel_m_s, dt_s, np.ones(plan.n, dtype=bool))
+        if fence is not None:
+            fenced, acc = geofence.limit_to_fence(fence, pos_m, sent, acc, plan.limits)
+            cut = (fenced != sent).any(axis=1)
+            if cut.any():  # the law ramps on from what was sent
+                law_cmd = state.cmd_vel_m_s.copy()
+                law_cmd[cut] = fenced[cut]
+                state = replace(state, cmd_vel_m_s=law_cmd)
+            sent = fenced
+        return sent, acc
 
     return control
 
@@ -160,7 +172,7 @@ def run_offline(
         end_reason, wall_s = _fly_compiled(mission, plan, recorder, pos0, vel0, n_ticks, substeps)
         return OfflineResult(recorder.trajectory(), plan, end_reason, wall_s)
     fleet = FleetModel(vehicle_model, pos0, vel0, mission.limits, seed=seed, dt_s=sub_dt)
-    control = controller if controller is not None else formation_controller(vel0, tracked, given.limits)
+    control = controller if controller is not None else formation_controller(vel0, tracked, given.limits, fence)
     truth = [] if vehicle_model != "ideal" else None
     tracker = hold.HoldTracker()
     flown = np.ones(plan.n, dtype=bool)
@@ -183,7 +195,8 @@ def run_offline(
                 where = [round(float(x), 2) for x in pos[i]]
                 breaches.append({"vehicle": plan.names[i], "t_s": round(t, 3), "position_m": where, "action": "brake"})
             flown &= ~out
-            vel_cmd, acc_cmd = geofence.limit_to_fence(fence, pos, vel_cmd, acc_cmd, plan.limits)
+            if controller is not None:  # the core's law is fenced inside formation_controller
+                vel_cmd, acc_cmd = geofence.limit_to_fence(fence, pos, vel_cmd, acc_cmd, plan.limits)
             vel_cmd[~flown], acc_cmd[~flown] = 0.0, 0.0
         recorder.add(t, pos, vel, vel_cmd)
         if truth is not None:
