@@ -16,8 +16,8 @@ Reported per vehicle-tick (CPU time, ``time.process_time``, minimum over ``--rep
 runs of ``--ticks`` ticks each): the companion's cost without the control step (as
 bench_live.py counts it: summary.json's ``timing``), and pymavlink's parse of the same
 received datagrams plus its pack of the same sent messages (bench_live.raw_costs_us, in
-one tight loop, on this run's telemetry.tlog, the least of RAW_REPEATS passes), so the ratio is the one of issue 10
-without the sockets' system calls. The control law is the stub of stub_law.py (a cruise
+one tight loop, on this run's telemetry.tlog, the least of RAW_REPEATS passes), so the ratio is
+bench_live.py's without the sockets' system calls. The control law is the stub of stub_law.py (a cruise
 hold; its step is subtracted either way) unless ``--law``.
 
     python benchmarks/bench_rx.py --vehicles 250,500

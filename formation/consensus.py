@@ -1,13 +1,14 @@
 """Second-order leader-following consensus with formation offsets.
 
-Paper eqs 5 and 10-12 in the corrected form of the method notes (item 2):
+Paper eqs 5 and 10-12 in the corrected form of docs/method.md, interpretation 3:
 
     a_i = -sum_j L_ij [w (x_j - F_j) + p v_j] - b_i [w ((x_i - F_i) - x_L) + p (v_i - v_L)]
 
 where L is the Laplacian among followers, b_i = 1 for followers that hear the
 leader, and F_i the offset of follower i from its leader. The compact form (eq 6
-corrected, item 3) is m' = ([[0, I], [-wL, -pL]] (x) I_d) m. The discretisation
-of the double integrator (eqs 14-16, item 5) is exact: Kd = I + T K, Zd = [T^2/2, T]^T.
+corrected, interpretation 1) is m' = ([[0, I], [-wL, -pL]] (x) I_d) m. The discretisation
+of the double integrator (eqs 14-16, with eq 9's K corrected, interpretation 2) is exact:
+Kd = I + T K, Zd = [T^2/2, T]^T.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 Nodes are a group's vehicles in mission order; the graph is undirected with 0/1
 weights. ``L = D - A``. A follower with no path to the leader never converges
-(notes, item 2), so such a graph is rejected.
+(docs/method.md, interpretation 3: nothing pins it), so such a graph is rejected.
 """
 
 from __future__ import annotations

@@ -205,24 +205,29 @@ def _frame_of_unknown_id(msgid: int, sysid: int = 3) -> bytes:
     return header + payload + crc.crc.to_bytes(2, "little")
 
 
-def test_message_ids_the_dialect_lacks_are_counted_apart_from_bad_frames():
-    """PX4's ids 8, 380, 436 and 441 (436 and 441 are in pymavlink's development dialect, not in
-    ardupilotmega): a healthy link counts no bad frame, each unknown id is counted by id and
-    logged once, and the heartbeat beside them in the same datagram is read."""
+def _through_udpin(data: bytes):
+    """``data`` sent in one datagram to a udpin Link: the link, its log lines and what it read."""
     from live_procs import free_udp_port
 
     port = free_udp_port()
-    lines = []
+    lines: list[str] = []
     link = Link(f"udpin:127.0.0.1:{port}", log=lines.append)
     vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     vehicle.bind(("127.0.0.1", 0))
     try:
-        unknown = b"".join(_frame_of_unknown_id(i) for i in (8, 380, 436, 441, 380))
-        vehicle.sendto(unknown + _vehicle_packet(), ("127.0.0.1", port))
-        (hb,) = _receive(link)
+        vehicle.sendto(data, ("127.0.0.1", port))
+        return link, lines, _receive(link)
     finally:
         link.close()
         vehicle.close()
+
+
+def test_message_ids_the_dialect_lacks_are_counted_apart_from_bad_frames():
+    """PX4's ids 8, 380, 436 and 441 (436 and 441 are in pymavlink's development dialect, not in
+    ardupilotmega): a healthy link counts no bad frame, each unknown id is counted by id and
+    logged once, and the heartbeat beside them in the same datagram is read."""
+    unknown = b"".join(_frame_of_unknown_id(i) for i in (8, 380, 436, 441, 380))
+    link, lines, (hb,) = _through_udpin(unknown + _vehicle_packet())
     assert hb.type == "HEARTBEAT"
     assert link.counters["bad"] == 0 and link.counters["unknown_id"] == 5
     assert dict(link.unknown_ids) == {"8": 1, "380": 2, "436": 1, "441": 1}
@@ -233,19 +238,9 @@ def test_a_flood_of_unknown_ids_keeps_the_table_and_the_log_bounded():
     """Noise, or a forger, can make a frame of any 24-bit id (their CRC cannot be checked): past
     UNKNOWN_IDS_KEPT distinct ids the rest count as "other", and no more lines are logged."""
     from companion.live.codec import UNKNOWN_IDS_KEPT
-    from live_procs import free_udp_port
 
-    port = free_udp_port()
-    lines = []
-    link = Link(f"udpin:127.0.0.1:{port}", log=lines.append)
-    vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    vehicle.bind(("127.0.0.1", 0))
-    try:
-        flood = b"".join(_frame_of_unknown_id(100_000 + i) for i in range(300))
-        vehicle.sendto(flood + _vehicle_packet(), ("127.0.0.1", port))
-        (hb,) = _receive(link)
-    finally:
-        link.close()
-        vehicle.close()
+    flood = b"".join(_frame_of_unknown_id(100_000 + i) for i in range(300))
+    link, lines, (hb,) = _through_udpin(flood + _vehicle_packet())
+    assert hb.type == "HEARTBEAT"
     assert len(link.unknown_ids) == UNKNOWN_IDS_KEPT + 1 and link.unknown_ids["other"] == 300 - UNKNOWN_IDS_KEPT
     assert sum("is not in the dialect" in line for line in lines) == UNKNOWN_IDS_KEPT

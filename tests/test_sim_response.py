@@ -1,8 +1,8 @@
 """The velocity-loop models against the real autopilots' step responses (sim_bridge.response, pure numpy).
 
-The reference numbers are copied from the calibration traces' README (real ArduCopter
-4.7.0-dev and PX4 v1.17.0 SIH SITL flights recorded 2026-12-15; the data is in tests/data/):
-its normalised curve table and its per-step figures. Each tolerance says why it is what it is.
+The reference numbers were measured on real ArduCopter 4.7.0-dev and PX4 v1.17.0 SIH SITL
+step responses recorded 2026-12-15, whose data is in tests/data/step-response-*.csv.gz: a
+normalised curve table and per-step figures, written out below. Each tolerance says why it is what it is.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 Times are the vehicle's own (LOCAL_POSITION_NED time_boot_ms), so a busy machine that delays the
 client's setpoints or the simulator's ticks does not change what is measured: the shape of the
-response after it began. Reference figures: the calibration traces' README (see test_sim_response.py).
+response after it began. Reference figures: the real SITL step responses of tests/data (see test_sim_response.py).
 """
 
 from __future__ import annotations

@@ -420,16 +420,15 @@ def _fly(
     urls: dict[str, str],
     sim,
     trap,
-    sign=None,
-    networks: dict[str, str] | None = None,
-    keys: list[tuple] | None = None,
-    policy=None,
-    forward: dict[str, str | None] | None = None,
-    network_signs: dict | None = None,
+    sign,
+    networks: dict[str, str],
+    keys: list[tuple],
+    policy,
+    forward: dict[str, str | None],
+    network_signs: dict,
 ) -> int:
     """``keys``: each signing key's (LinkSigning, key file) whose last timestamp is saved after the run;
     ``network_signs``: the networks' own signing (network name -> LinkSigning)."""
-    forward = forward if forward is not None else dict.fromkeys(args.forward)
     from companion.cli import print_summary
     from companion.live.runner import LiveOptions, LiveRun
 
@@ -449,13 +448,13 @@ def _fly(
         forward=tuple(forward),
         forward_networks={url: net for url, net in forward.items() if net is not None},
         forward_signing=args.forward_signing,
-        network_signing=dict(network_signs or {}),
+        network_signing=dict(network_signs),
         forward_commands=policy,
     )
     finalize = (lambda: fold_report(sim.stop())) if sim is not None else None
     run = LiveRun(mission, mission_path, urls, out_dir, options, finalize, signals=trap, networks=networks)
     code, summary = run.run()
-    for ls, key_path in keys or []:
+    for ls, key_path in keys:
         if key_path is None or ls is None or not ls.sent.latest_10us:
             continue
         try:
