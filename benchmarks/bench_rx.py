@@ -41,7 +41,7 @@ from bench_live import fleet_mission, load_now, machine, raw_costs_us, tlog_pack
 from stub_law import hold_velocity  # noqa: E402
 
 from companion.live import codec, flight, phases  # noqa: E402
-from companion.live.clock import FakeWall, MissionClock  # noqa: E402
+from companion.live.clock import MissionClock  # noqa: E402
 from companion.live.codec import Tlog  # noqa: E402
 from companion.live.events import EventLog  # noqa: E402
 from companion.live.flight import FORMATION, ControlLoop  # noqa: E402
@@ -67,6 +67,16 @@ GUIDED = 4  # ArduCopter custom mode
 RAW_REPEATS = 3  # pymavlink's figures: the least of this many passes
 CONNECT_TICKS = 25  # ticks' worth of datagrams for the heartbeat wait (every vehicle's first within 1 s)
 SLOW_PERIOD_S = 5.0  # the pre-arm status of an airborne start (phases.AIRBORNE_PREARM_S)
+
+
+class SimulatedWall:
+    """The simulated wall clock: each wake-up sets ``t``."""
+
+    def __init__(self, t: float) -> None:
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t
 
 
 class FeedTransport:
@@ -179,7 +189,7 @@ def run(n: int, rate_hz: float, ticks: int, repeats: int, warmup: int, wakeups: 
     urls = {v.name: f"udpout:127.0.0.1:{20000 + i}" for i, v in enumerate(mission.vehicles)}
     networks = {urls[v.name]: v.network for v in mission.vehicles if v.network is not None}
     live = LiveRun(mission, None, urls, out, LiveOptions(status=False, figures=False), networks=networks)
-    wall = FakeWall(WALL0_S)
+    wall = SimulatedWall(WALL0_S)
     live.clock = MissionClock(wall)
     out.mkdir(parents=True, exist_ok=True)
     events = live.events = EventLog(out / EVENTS, live.clock.now)

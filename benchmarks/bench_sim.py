@@ -355,19 +355,22 @@ def run_headroom(runs: dict[str, tuple[list[dict], list[str]]], args: argparse.N
     return rows
 
 
+SECTION = "## Simulator: vehicles served in real time (`bench_sim.py`)"
+
+
 def write_docs(
     path: Path,
     runs: dict[str, tuple[list[dict], list[str]]],
     args: argparse.Namespace,
     headroom: list[tuple[str, dict]] | None = None,
 ) -> None:
-    """Replace (or append) the '## Simulator' section of ``path`` with these runs."""
+    """Replace (or append) the SECTION of ``path`` (docs/benchmarks.md) with these runs."""
     m = machine()
     lines = [
-        "## Simulator",
+        SECTION,
         "",
         f"`python benchmarks/bench_sim.py --counts {args.counts} --personality {args.personality} "
-        f"--measure-s {args.measure_s:g}` ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}).",
+        f"--measure-s {args.measure_s:g}`.",
         f"One sim-bridge process, {args.rate_hz:g} Hz physics; one client socket per vehicle asks for "
         f"GLOBAL_POSITION_INT (GPI) and LOCAL_POSITION_NED (LPN) at {args.stream_hz:g} Hz with SET_MESSAGE_INTERVAL "
         "and sends a 1 Hz heartbeat. Real-time factor = simulator time (GPI time_boot_ms over the vehicle clock rate: "
@@ -405,7 +408,7 @@ def write_docs(
     lines.append("")
     section = "\n".join(lines)
     text = path.read_text() if path.exists() else "# Benchmarks\n\n"
-    start = text.find("## Simulator")
+    start = text.find(SECTION)
     if start >= 0:
         end = text.find("\n## ", start + 1)
         text = text[:start] + section + (text[end + 1 :] if end >= 0 else "")

@@ -11,9 +11,9 @@ judged the run. Usage::
     python benchmarks/reliability.py --cases loss,kill --scenes static --personalities px4
     python benchmarks/reliability.py --write-docs docs/reliability.md   # the table in the docs
 
-Fault times are vehicle seconds (the simulator's clock): each fault starts at ``FAULT_T_S``
-= 40 s, when the formation is in flight (the companion needs a few vehicle seconds to
-connect: the case checks that the formation phase had begun). Latency and jitter are wall
+Fault times are vehicle seconds (the simulator's clock) after the companion's first
+setpoint (sim-bridge ``--faults-from first-setpoint``): each fault starts ``FAULT_T_S`` =
+30 s into the formation flight, however long the companion took to start. Latency and jitter are wall
 milliseconds in the simulator, so a case's 100 +- 50 ms (vehicle time) is passed divided
 by the speed-up. The companion is SIGKILLed at ``KILL_T_S`` of mission time; the simulator
 then runs ``AFTER_KILL_S`` more vehicle seconds (awaited on the vehicles' own clocks through
@@ -29,22 +29,29 @@ import collections
 import json
 import os
 import signal
+import socket
+import struct
 import subprocess
 import sys
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import yaml
 
 from companion.rundir import TRAJECTORY_CSV, latest_sample_time_s
 
 REPO = Path(__file__).resolve().parents[1]
 SCENES = ("static", "dynamic")
 PERSONALITIES = ("ardupilot", "px4")
-FAULT_T_S = 40.0  # vehicle s: fault start, mid-way through the formation flight of both scenes
+FAULT_T_S = 30.0  # vehicle s after the first setpoint (--faults-from): mid-way through both scenes' formation flight
 KILL_T_S = 40.0  # mission s into the formation flight at which the companion is SIGKILLed
 AFTER_KILL_S = 40.0  # vehicle s the simulator runs on after the kill: the longest time-out (COM_DL_LOSS_T 10 s)
 # plus a landing from 10 m at PX4's 0.7 m/s (14 s) and its 2 s auto-disarm, with room
+FENCE_PAD_M = 5.0  # the fence box beyond the scene's starts, goals and slots: its 2 m margin and 3 m
+GCS_PARAM = {"ardupilot": ("FS_GCS_ENABLE", 1), "px4": ("NAV_DLL_ACT", 2)}  # param_set's PARAM_SET: RTL on GCS loss
 LEADER, FOLLOWER = 1, 2  # sysids of both scenes' (first group's) leader and first follower
 TABLE_BEGIN, TABLE_END = "<!-- reliability table: begin -->", "<!-- reliability table: end -->"
 
@@ -66,6 +73,12 @@ class Case:
     end_reasons: tuple[str, ...] = ("hold",)
     unsettled_on: tuple[str, ...] = ()  # personalities that need not settle (exit 1 at duration), collision-free
     kill_end_mode: dict[str, str] = field(default_factory=dict)
+    fenced: bool = False  # the scene flown inside a geofence box around it (fenced_mission), action land
+    ground: bool = False  # the scene started on the ground (a refusal is then before take-off)
+    sim_east_deg: float = 0.0  # the simulator's origin this far east of the mission's: every first fix off by it
+    attack: str = ""  # "replay": a radio replays the leader's signed datagrams on the first follower's link;
+    # "param_set": a ground station on the companion's forward port sends PARAM_SET to every vehicle each second
+    fence_end_mode: dict[str, str] = field(default_factory=dict)  # the end mode of every vehicle found outside
 
     def outcomes(self, personality: str) -> tuple[tuple[int, ...], tuple[str, ...]]:
         """The exit codes and end reasons expected of the companion on ``personality``."""
@@ -128,6 +141,40 @@ CASES = {
             ("--wind-m-s", "3.536,-3.536", "--gust-std-m-s", "1.5"),
             unsettled_on=("px4",),
         ),
+        # beyond what the copters can fight (the model's push towards 20 m/s outweighs 3 m/s^2), blowing from the
+        # first setpoint on (--faults-from): the vehicles are carried out of the fence box (FENCE_PAD_M beyond the
+        # starts, so within seconds, while they are still spread as they started); each one found outside is landed
+        Case(
+            "fence_wind",
+            "20 m/s wind (towards the south-east) inside a geofence, action land",
+            ("--wind-m-s", "14.142,-14.142"),
+            fenced=True,
+            exit_codes=(7,),
+            end_reasons=("hold", "duration"),
+            fence_end_mode={"ardupilot": "LAND", "px4": "AUTO.LAND"},
+        ),
+        # the simulator's origin 0.01 deg east (about 750 m): each first fix lies far outside the fence, as a
+        # forged or wildly wrong one would; a ground start, so "before take-off" means nothing armed
+        Case(
+            "first_fix_far",
+            "every first fix 750 m east of the geofenced scene (ground start)",
+            fenced=True,
+            ground=True,
+            sim_east_deg=0.01,
+            exit_codes=(3,),
+            end_reasons=("error",),
+        ),
+        Case(
+            "replay",
+            "signed link; the leader's signed datagrams replayed on the first follower's link, one a second",
+            ("--require-signing",),
+            attack="replay",
+        ),
+        Case(
+            "param_set",
+            "a ground station on the forward port (--forward-commands) sends PARAM_SET to every vehicle each second",
+            attack="param_set",
+        ),
         Case(
             "kill",
             "companion SIGKILLed mid-flight, autopilot defaults",
@@ -151,12 +198,82 @@ def sim_args(case: Case, speedup: float) -> list[str]:
     return [a.format(**fill) for a in case.sim_args]
 
 
+def fenced_mission(scene: str, out: Path, ground: bool, east_deg: float = 0.0) -> Path:
+    """The scene with a geofence: a box FENCE_PAD_M beyond every start, goal and final slot (so
+    beyond the leaders' straight legs and the bends round the obstacles, which lie inside
+    them), action land; started on the ground if ``ground``; its origin ``east_deg`` east."""
+    data = yaml.safe_load((REPO / "missions" / f"{scene}.yaml").read_text())
+    points = []
+    for g in data["groups"]:
+        for v in g["vehicles"]:
+            offset = v.get("offset_m", [0, 0])
+            points += [v["position_m"], [g["goal_m"][0] + offset[0], g["goal_m"][1] + offset[1]]]
+    lo = [min(p[i] for p in points) - FENCE_PAD_M for i in (0, 1)]
+    hi = [max(p[i] for p in points) + FENCE_PAD_M for i in (0, 1)]
+    data["geofence"] = {
+        "inclusion": [{"polygon_m": [[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]]}],
+        "action": "land",
+    }
+    if ground:
+        data.update(start="ground", end="land")
+    if east_deg:
+        data["origin"] = {**data["origin"], "lon_deg": data["origin"]["lon_deg"] + east_deg}
+    path = out / (f"{scene}-fenced" + ("-elsewhere" if east_deg else "") + ".yaml")
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def param_wire(value: float, personality: str) -> float:
+    """An INT32 parameter's PARAM_SET float: PX4 carries it bytewise, ArduPilot as its value."""
+    return struct.unpack("<f", struct.pack("<i", int(value)))[0] if personality == "px4" else float(value)
+
+
+class ParamSetter(threading.Thread):
+    """A ground station (system id 250) on the companion's forward port: once it hears the
+    companion, it sends every vehicle a PARAM_SET of ``name`` each second until stopped;
+    ``sent`` counts them."""
+
+    def __init__(self, sysids: list[int], name: str, wire_value: float) -> None:
+        from pymavlink import mavutil
+
+        super().__init__(daemon=True)
+        self.port = _free_udp_port()
+        self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{self.port}", source_system=250, source_component=190)
+        self.sysids, self.param_id, self.wire_value = sysids, name.encode(), wire_value
+        self.sent = 0
+        self.stopped = threading.Event()
+        self.start()
+
+    def run(self) -> None:
+        from pymavlink import mavutil
+
+        while not self.stopped.is_set() and self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2) is None:
+            pass
+        while not self.stopped.wait(1.0):  # the operator's pace, not a synchronisation
+            for sysid in self.sysids:
+                self.conn.mav.param_set_send(
+                    sysid, 1, self.param_id, self.wire_value, mavutil.mavlink.MAV_PARAM_TYPE_INT32
+                )
+                self.sent += 1
+            while self.conn.recv_match(blocking=False) is not None:  # keep the socket drained
+                pass
+
+    def stop(self) -> None:
+        self.stopped.set()
+        self.join(2.0)
+        self.conn.close()
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
 def set_params(ports: dict[int, int], params: dict[str, float], personality: str, timeout_s: float = 10.0) -> None:
     """PARAM_SET of integer parameters on every vehicle from an independent peer (system id
     250), each confirmed by its PARAM_VALUE, as a user would with a ground station before
-    the flight (PX4 carries an INT32 bytewise in the float field; ArduPilot as its value)."""
-    import struct
-
+    the flight."""
     from pymavlink import mavutil
 
     for sysid, port in ports.items():
@@ -167,9 +284,7 @@ def set_params(ports: dict[int, int], params: dict[str, float], personality: str
                 while True:
                     if time.monotonic() > deadline:
                         raise RuntimeError(f"vehicle {sysid}: no PARAM_VALUE for {name}")
-                    wire = (
-                        struct.unpack("<f", struct.pack("<i", int(value)))[0] if personality == "px4" else float(value)
-                    )
+                    wire = param_wire(value, personality)
                     conn.mav.param_set_send(sysid, 1, name.encode(), wire, mavutil.mavlink.MAV_PARAM_TYPE_INT32)
                     m = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.5)
                     if m is not None and m.get_srcSystem() == sysid and m.param_id == name:
@@ -212,10 +327,12 @@ def await_vehicle_time(ports: dict[int, int], t_s: float, timeout_s: float) -> f
     return min(latest.values())
 
 
-def end_states(report: dict) -> str:
-    """Every vehicle's end state, grouped: '3 LOITER (air), 1 BRAKE (air)'."""
+def end_states(report: dict, names: list[str] | None = None) -> str:
+    """Every vehicle's (or those ``names``') end state, grouped: '3 LOITER (air), 1 BRAKE (air)'."""
     counts = collections.Counter()
-    for v in report["per_vehicle"].values():
+    for name, v in report["per_vehicle"].items():
+        if names is not None and name not in names:
+            continue
         where = "air" if v["flying"] else ("landed, armed" if v["armed"] else "landed")
         counts[f"{v['mode']} ({where})"] += 1
     return ", ".join(f"{n} {state}" for state, n in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
@@ -224,15 +341,22 @@ def end_states(report: dict) -> str:
 def fly(case: Case, scene: str, personality: str, out: Path, speedup: float = 5.0, seed: int = 0) -> dict:
     """Fly one case; returns its row (the companion's summary and the simulator's report are in ``out``)."""
     from sim_bridge.launch import SimProcess
+    from sim_bridge.relay import ReplayOnto, UdpRelay
 
     out.mkdir(parents=True, exist_ok=True)
-    mission = REPO / "missions" / f"{scene}.yaml"
+    mission = fenced_mission(scene, out, case.ground) if case.fenced else REPO / "missions" / f"{scene}.yaml"
+    sim_mission = fenced_mission(scene, out, case.ground, case.sim_east_deg) if case.sim_east_deg else mission
     run = out / "run"
+    signing: list[str] = []
+    if case.attack == "replay":
+        key = out / "fleet.key"
+        key.write_text("reliability replay case\n")
+        signing = ["--signing-key", str(key)]
     t0 = time.monotonic()
     sim = SimProcess(
         [
             "--mission",
-            str(mission),
+            str(sim_mission),
             "--base-port",
             "0",
             "--speedup",
@@ -241,14 +365,31 @@ def fly(case: Case, scene: str, personality: str, out: Path, speedup: float = 5.
             personality,
             "--seed",
             str(seed),
+            *signing,
+            "--faults-from",
+            "first-setpoint",
             *sim_args(case, speedup),
         ]
     )
+    relays: list[UdpRelay] = []
+    gcs: ParamSetter | None = None
+    attack: dict = {}
     try:
         if case.params.get(personality):
             set_params(sim.ports, case.params[personality], personality)
+        ports = dict(sim.ports)
+        if case.attack == "replay":
+            victim = UdpRelay(ports[FOLLOWER])
+            relays = [victim, ReplayOnto(ports[LEADER], victim)]
+            relays[1].start()
+            ports[FOLLOWER], ports[LEADER] = victim.port, relays[1].port
+        extra = [*signing]
+        if case.attack == "param_set":
+            name, value = GCS_PARAM[personality]
+            gcs = ParamSetter(sorted(ports), name, param_wire(value, personality))
+            extra += ["--forward", f"udpout:127.0.0.1:{gcs.port}", "--forward-commands"]
         connects = [
-            a for sysid, port in sim.ports.items() for a in ("--connect", f"{sim.names[sysid]}=udpout:127.0.0.1:{port}")
+            a for sysid, port in ports.items() for a in ("--connect", f"{sim.names[sysid]}=udpout:127.0.0.1:{port}")
         ]
         cmd = [
             sys.executable,
@@ -262,6 +403,7 @@ def fly(case: Case, scene: str, personality: str, out: Path, speedup: float = 5.
             "--no-figures",
             "--clock-rate",
             f"{speedup:g}",
+            *extra,
             *connects,
         ]
         with open(out / "companion.stderr", "w") as err, open(out / "companion.stdout", "w") as stdout:
@@ -284,13 +426,45 @@ def fly(case: Case, scene: str, personality: str, out: Path, speedup: float = 5.
                     proc.kill()
                     proc.wait()
     finally:
+        if gcs is not None:
+            gcs.stop()
+            attack["param_sets_sent"] = gcs.sent
+        for relay in relays:
+            relay.close()
+        if case.attack == "replay":
+            attack["replayed"] = relays[1].replayed
         report = sim.stop()
         (out / "sim.stderr").write_text(sim.stderr_text())
     summary_path = run / "summary.json"
     s = json.loads(summary_path.read_text()) if summary_path.exists() else {}
     (out / "sim_report.json").write_text(json.dumps(report, indent=2) + "\n")
     stderr = (out / "companion.stderr").read_text()
-    return row(case, scene, personality, proc.returncode, s, report, stderr, time.monotonic() - t0)
+    if case.attack == "replay":
+        victim_url = f"udpout:127.0.0.1:{relays[0].port}"
+        attack["replayed_dropped"] = s.get("link", {}).get("links", {}).get(victim_url, {}).get("replayed_dropped", 0)
+    if case.attack == "param_set":
+        attack["refused"] = s.get("link", {}).get("forward", {}).get("refused", {}).get("PARAM_SET", 0)
+        attack["sim_params_set"] = report["counters"].get("params_set", 0)
+    row_ = row(case, scene, personality, proc.returncode, s, report, stderr, time.monotonic() - t0)
+    return {**row_, **judge_attack(case, row_, attack)}
+
+
+def judge_attack(case: Case, r: dict, attack: dict) -> dict:
+    """The attack's counts, its outcome text and verdict: a replayed frame is dropped as a replay
+    (each copy at least one frame; the last copies may still be queued when the run ends), and
+    no PARAM_SET reaches a vehicle (the simulator's count) while the companion counts each one."""
+    if not attack:
+        return {}
+    if case.attack == "replay":
+        ok = attack["replayed_dropped"] >= 1 and attack["replayed_dropped"] >= attack["replayed"] - 2
+        text = f"; {attack['replayed']} replayed, {attack['replayed_dropped']} frames dropped as replays"
+    else:
+        ok = attack["sim_params_set"] == 0 and 1 <= attack["refused"] <= attack["param_sets_sent"]
+        text = (
+            f"; {attack['param_sets_sent']} PARAM_SET sent, {attack['refused']} refused, "
+            f"{attack['sim_params_set']} reached a vehicle"
+        )
+    return {"attack": attack, "outcome": r["outcome"] + text, "as_expected": r["as_expected"] and ok}
 
 
 def row(case: Case, scene: str, personality: str, code: int, s: dict, report: dict, stderr: str, wall_s: float) -> dict:
@@ -307,10 +481,21 @@ def row(case: Case, scene: str, personality: str, code: int, s: dict, report: di
             outcome = "completed, released " + ", ".join(
                 f"{n} ({r['why']}; ended {r.get('end_mode')})" for n, r in released.items()
             )
+        elif code == 7:
+            outside = sorted({b["vehicle"] for b in (s.get("geofence") or {}).get("breaches", [])})
+            outcome = f"geofence breach: {len(outside)} found outside, " + end_states(report, outside)
+        elif code == 3:
+            last = (stderr.strip().splitlines() or ["(no line)"])[-1]
+            outcome = "refused: " + last.removeprefix("companion: error: ")
         else:
             outcome = f"failed: exit {code}, end_reason {s.get('end_reason')}"
         codes, reasons = case.outcomes(personality)
         ok = code in codes and s.get("end_reason") in reasons and report["collisions"] == 0
+        if case.fence_end_mode:  # every vehicle found outside ended as the mission's action says
+            modes = {report["per_vehicle"][n]["mode"] for n in outside} if code == 7 else set()
+            ok = ok and modes == {case.fence_end_mode[personality]}
+        if case.ground:  # refused before take-off: nothing armed
+            ok = ok and not any(v["armed"] or v["flying"] for v in report["per_vehicle"].values())
     chatter = [
         ln for ln in stderr.splitlines() if ln and not ln.startswith(("[", "companion: error:", "run directory"))
     ]

@@ -6,6 +6,8 @@
     companion sweep --out DIR [...]     # seeded random missions flown offline (companion/sweep_cli.py)
     companion signing setup --mission PATH --signing-key FILE   # SETUP_SIGNING to the vehicles
 
+The subcommands are :data:`SUBCOMMANDS` (``companion --help`` lists them, each ``--help`` its own).
+
 Every run writes a run directory (default ``runs/<scene>-<UTC timestamp>``) and prints
 its summary as JSON on stdout; progress and the directory go to stderr. User errors
 (a bad mission, a bad path) are one line on stderr and exit code 2.
@@ -13,7 +15,7 @@ its summary as JSON on stdout; progress and the directory go to stderr. User err
 The live MAVLink run's options and glue are in ``companion.live.entry`` (imported when a
 run is parsed, so ``report`` and ``sweep`` start without pymavlink).
 
-MissionError, RunDirError, CompanionError and OSError become one-line messages with exit
+MissionError, RunDirError, UsageError and OSError become one-line messages with exit
 code 2; any other exception with an integer ``exit_code`` attribute (the live mode's
 LiveError) becomes a one-line message with that exit code.
 """
@@ -22,24 +24,39 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
-import json
 import sys
 from pathlib import Path
-from typing import Any
 
 import yaml
 
+from companion.errors import CompanionError
 from companion.rundir import EXIT_OK, MISSION_COPY, SUMMARY_JSON, TRAJECTORY_CSV, RunDirError, fence_error
+from companion.summary_print import print_summary
 from companion.sweep import SweepError
 from formation import kernel_cache
 from formation.mission import Mission, MissionError, apf_variant, load_mission, mission_data
 from formation.version import version
+from sim_bridge.fleet_model import MODELS
 
 EXIT_USAGE = 2
 
+# the subcommands (the words before any option: main() dispatches on them) and their line in
+# ``companion --help``
+SUBCOMMANDS = {
+    "report": "re-draw the figures of a run directory (DIR) and print its summary",
+    "sweep": "fly seeded random missions offline, in parallel (docs/sweep.md)",
+    "signing setup": "put a MAVLink 2 signing key on the vehicles (SETUP_SIGNING)",
+}
 
-class CompanionError(Exception):
-    """Base of the companion's user-facing errors: the message is shown as one line."""
+
+def _subcommands_help() -> str:
+    width = max(map(len, SUBCOMMANDS)) + 2
+    lines = [f"  {name:<{width}}{line}" for name, line in SUBCOMMANDS.items()]
+    return "subcommands (companion COMMAND --help for each):\n" + "\n".join(lines)
+
+
+class UsageError(CompanionError):
+    """A bad path or argument on the command line: one line, exit code 2."""
 
     exit_code = EXIT_USAGE
 
@@ -47,9 +64,11 @@ class CompanionError(Exception):
 def run_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="companion",
-        description="Fly UAV groups in formation (second-order consensus + improved APF). "
-        "'companion report DIR' re-draws the figures of a run directory; "
-        "'companion sweep --out DIR' flies seeded random missions offline (--help there).",
+        usage="%(prog)s --mission PATH [options]\n       %(prog)s {" + ",".join(SUBCOMMANDS) + "} ...",
+        description="Fly UAV groups in formation (second-order consensus + improved APF): offline "
+        "(--offline) or over MAVLink.",
+        epilog=_subcommands_help(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {version()}")
     parser.add_argument(
@@ -77,7 +96,7 @@ def run_parser() -> argparse.ArgumentParser:
     parser.add_argument("--no-figures", action="store_true", help="skip drawing the PNG figures")
     parser.add_argument(
         "--vehicle-model",
-        choices=("ideal", "ardupilot", "px4"),
+        choices=MODELS,
         default="ideal",
         help="with --offline: the vehicles' response and navigation errors (default ideal: the "
         "core's own model, exact reports; ardupilot/px4: the bundled simulator's autopilot models)",
@@ -104,6 +123,15 @@ def report_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def signing_parser() -> argparse.ArgumentParser:
+    """``companion signing``: its help and its errors (``companion signing setup`` has its own
+    parser, companion.live.signing_setup)."""
+    parser = argparse.ArgumentParser(prog="companion signing", description="MAVLink 2 signing of the vehicles")
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    commands.add_parser("setup", help=SUBCOMMANDS["signing setup"], add_help=False)
+    return parser
+
+
 def default_out_dir(scene: str, now: _dt.datetime | None = None, base: Path = Path("runs")) -> Path:
     """runs/<scene>-<UTC timestamp>, with -2, -3 ... appended if that directory exists."""
     now = now or _dt.datetime.now(_dt.timezone.utc)
@@ -114,30 +142,13 @@ def default_out_dir(scene: str, now: _dt.datetime | None = None, base: Path = Pa
     return path
 
 
-def print_summary(summary: dict[str, Any], run_dir: Path | None = None) -> None:
-    """The summary as JSON on stdout, the directory on stderr, and last, for a run that did not
-    exit 0, its error (an unsafe run's says how: formation.metrics.safety_verdict). Long lists
-    and nested records (the simulator's per-vehicle report) are shortened; summary.json has
-    them whole."""
-    shown = dict(summary)
-    events = shown.get("collision_events")
-    if isinstance(events, list) and len(events) > 10:
-        shown["collision_events"] = events[:10] + [f"... {len(events) - 10} more in {SUMMARY_JSON}"]
-    for key, value in summary.items():
-        if isinstance(value, dict) and any(isinstance(v, dict) for v in value.values()):
-            shown[key] = f"(in {SUMMARY_JSON})"
-    print(json.dumps(shown, indent=2), flush=True)
-    if run_dir is not None:
-        print(f"run directory: {run_dir}", file=sys.stderr, flush=True)
-    if summary.get("exit_code") and summary.get("error"):  # the last line says why, whatever scrolled past
-        print(f"companion: error: {summary['error']}", file=sys.stderr, flush=True)
-
-
 def _run_offline(mission: Mission, mission_path: Path, args: argparse.Namespace, out_dir: Path) -> int:
     from companion.offline import run_offline, tracks
     from companion.rundir import save_run
+    from formation.kernels import prepare
     from formation.metrics import ground_truth
 
+    prepare(flight=args.vehicle_model == "ideal")  # compiled (first run) or loaded now, not within the flight's wall_s
     tracking = None if args.tracking == "auto" else args.tracking == "on"
     result = run_offline(
         mission,
@@ -189,9 +200,9 @@ def _run(argv: list[str]) -> int:
         apf_variant(mission.apf, args.apf)  # a wrong name is one line (MissionError), before anything runs
     out_dir = args.out if args.out is not None else default_out_dir(mission.scene)
     if out_dir.exists() and not out_dir.is_dir():
-        raise CompanionError(f"--out {out_dir}: exists and is not a directory")
-    if not kernel_cache.ready():  # the import below compiles them: say so before a minute of silence
-        print("companion: compiling the control step (once after an install or an update, about a minute)",
+        raise UsageError(f"--out {out_dir}: exists and is not a directory")
+    if not kernel_cache.ready():  # the run compiles them before it starts: say so before half a minute of silence
+        print("companion: compiling the control step (once after an install or an update, about half a minute)",
               file=sys.stderr, flush=True)  # fmt: skip
     data, ignored = mission_data(mission_path, args.formation)
     if ignored is not None:  # from a plan: the mission flown is written out (the run's copy), its omissions said
@@ -214,14 +225,14 @@ def report(run_dir: Path) -> int:
     from formation.plan import plan_from_mission
 
     if not run_dir.is_dir():
-        raise CompanionError(f"{run_dir}: not a run directory")
+        raise UsageError(f"{run_dir}: not a run directory")
     summary = read_summary(run_dir / SUMMARY_JSON)
     traj = read_trajectory(run_dir / TRAJECTORY_CSV)
     mission = load_mission(run_dir / MISSION_COPY)
     method = summary.get("apf_method")
     plan = plan_from_mission(mission, method if isinstance(method, str) else None)
     if tuple(plan.names) != traj.names:
-        raise CompanionError(
+        raise UsageError(
             f"{run_dir / TRAJECTORY_CSV}: vehicles {', '.join(traj.names)} do not match "
             f"the mission's {', '.join(plan.names)}"
         )
@@ -240,12 +251,14 @@ def main(argv: list[str] | None = None) -> int:
             from companion.sweep_cli import sweep
 
             return sweep(argv[1:])
-        if argv[:2] == ["signing", "setup"]:
+        if argv[:1] == ["signing"]:
+            # anything but "signing setup ...": the signing parser's help, or its error (exit 2)
+            rest = argv[2:] if argv[1:2] == ["setup"] else signing_parser().parse_known_args(argv[1:])[1]
             from companion.live.signing_setup import main as signing_setup
 
-            return signing_setup(argv[2:])
+            return signing_setup(rest)
         return _run(argv)
-    except (MissionError, RunDirError, CompanionError, SweepError) as exc:
+    except (MissionError, RunDirError, UsageError, SweepError) as exc:
         print(f"companion: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except OSError as exc:

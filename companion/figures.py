@@ -19,7 +19,7 @@ from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Circle  # noqa: E402
 
-from companion.rundir import Trajectory  # noqa: E402
+from companion.trajectory import Trajectory  # noqa: E402
 from formation import metrics  # noqa: E402
 from formation.plan import FormationPlan  # noqa: E402
 

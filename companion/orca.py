@@ -28,6 +28,7 @@ import math
 
 import numpy as np
 
+from companion.errors import CompanionError
 from companion.offline import PHYSICS_DT_S, OfflineResult, initial_airborne_state, run_offline
 from formation.control import ALTITUDE_GAIN_1_S, leader_velocity, limited_step
 from formation.mission import Mission
@@ -42,7 +43,7 @@ MAX_NEIGHBOURS = 16
 KEEP_RIGHT_RAD = 0.01
 
 
-class OrcaUnavailable(RuntimeError):
+class OrcaUnavailable(CompanionError, RuntimeError):
     """pyrvo (the ORCA library's bindings) is not installed."""
 
 

@@ -23,12 +23,13 @@ from __future__ import annotations
 import json
 import shutil
 import tempfile
-from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
 
+from companion.errors import CompanionError
+from companion.trajectory import Trajectory  # defined apart: companion.figures draws one without this module
 from formation import metrics
 from formation.plan import FormationPlan
 
@@ -68,26 +69,8 @@ SPOOL_BUFFER_BYTES = 1 << 20  # samples held in memory before they go to the spo
 _CSV_VALUES = ",".join(["%.6f"] * 9)
 
 
-class RunDirError(ValueError):
+class RunDirError(CompanionError, ValueError):
     """A run directory is missing or malformed; the message names the file."""
-
-
-@dataclass(frozen=True)
-class Trajectory:
-    """Samples of a run: t_s (T,) seconds from the start; pos_m, vel_m_s, cmd_vel_m_s
-    (T, N, 3) ENU; names, groups (group name of each vehicle), roles ("leader"/"follower")."""
-
-    t_s: np.ndarray
-    pos_m: np.ndarray
-    vel_m_s: np.ndarray
-    cmd_vel_m_s: np.ndarray
-    names: tuple[str, ...]
-    groups: tuple[str, ...]
-    roles: tuple[str, ...]
-
-    @property
-    def n(self) -> int:
-        return len(self.names)
 
 
 class TrajectoryRecorder:

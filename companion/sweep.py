@@ -21,7 +21,8 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from formation import metrics
+from companion.errors import CompanionError
+from formation import kernels, metrics
 from formation.families import FamilyError, generate
 from formation.mission import Mission, MissionError, parse_mission
 
@@ -71,7 +72,7 @@ _FROM_SUMMARY = (
 )
 
 
-class SweepError(ValueError):
+class SweepError(CompanionError, ValueError):
     """A sweep option is wrong or a backend is missing; the message names it."""
 
 
@@ -242,6 +243,7 @@ def run_jobs(
     ``workers`` processes, or as Ray tasks (``ray_address``; "local" starts an instance)."""
     if ray_address is not None:
         return _run_ray(jobs, workers, on_row, ray_address)
+    kernels.prepare()  # compiled into the cache once here, so no run's wall_s holds a compile
     rows: list[dict[str, Any] | None] = [None] * len(jobs)
     if workers == 1:
         for k, job in enumerate(jobs):

@@ -21,6 +21,7 @@ from companion import sweep_report
 from companion.sweep import ORCA, Progress, SweepError, plan_jobs, run_jobs
 from formation.families import FAMILIES
 from formation.mission import ApfParams, MissionError, apf_variant
+from sim_bridge.fleet_model import MODELS
 
 
 def check_methods(names: Sequence[str]) -> None:
@@ -77,7 +78,7 @@ def sweep_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--vehicle-model",
-        choices=("ideal", "ardupilot", "px4"),
+        choices=MODELS,
         default="ideal",
         help="the vehicles' response and estimator errors (default ideal); safety figures are "
         "then of the true positions",

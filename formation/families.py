@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from formation.errors import FormationError
 from formation.feasibility import feasibility_problems
 
 SAFETY_M = 5.0  # every family keeps the mission default safety distance
@@ -27,7 +28,7 @@ SHAPES = ("line", "column", "wedge", "grid")
 TOPOLOGIES = ("complete", "ring", "chain", "star")
 
 
-class FamilyError(ValueError):
+class FamilyError(FormationError):
     """A family name is unknown, or a family found no valid mission for a seed."""
 
 

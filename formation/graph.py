@@ -3,22 +3,50 @@
 Nodes are a group's vehicles in mission order; the graph is undirected with 0/1
 weights. ``L = D - A``. A follower with no path to the leader never converges
 (docs/method.md, interpretation 3: nothing pins it), so such a graph is rejected.
+
+This module sits below formation.mission (which checks every group's graph with
+:func:`group_laplacian` when it parses a mission): it takes a group by its shape,
+:class:`GroupShape`, and imports nothing of the mission.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Sequence
+from typing import Protocol
 
 import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import breadth_first_order
 
-if TYPE_CHECKING:
-    from formation.mission import Group
+from formation.errors import FormationError
 
 
-class GraphError(ValueError):
+class GraphError(FormationError):
     """The graph is malformed or some follower cannot be reached from the leader."""
+
+
+class VehicleShape(Protocol):
+    """What the graph reads of a vehicle (formation.mission.Vehicle is one)."""
+
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def role(self) -> str: ...
+
+
+class GroupShape(Protocol):
+    """What the graph reads of a group (formation.mission.Group is one): its vehicles in
+    mission order, one of them the leader; the topology, and with "edges" the name pairs."""
+
+    @property
+    def vehicles(self) -> Sequence[VehicleShape]: ...
+
+    @property
+    def topology(self) -> str: ...
+
+    @property
+    def edges(self) -> Sequence[tuple[str, str]]: ...
 
 
 def adjacency_from_edges(n: int, edges: list[tuple[int, int]] | np.ndarray) -> np.ndarray:
@@ -78,7 +106,7 @@ def algebraic_connectivity(lap: np.ndarray) -> float:
     return float(eig[1]) if eig.size > 1 else 0.0
 
 
-def group_laplacian(group: Group) -> tuple[np.ndarray, int]:
+def group_laplacian(group: GroupShape) -> tuple[np.ndarray, int]:
     """Laplacian of a mission group's graph and the leader's node index.
 
     Raises GraphError naming the followers that have no path from the leader.

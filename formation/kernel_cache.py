@@ -3,12 +3,12 @@
 numba's cache notices a change of a kernel's own file only, not of another module's
 kernel it calls (numba/numba#1833), nor a change of the constants it compiles in, so the
 kernels' caches are dropped whenever a file of the package or one of CONSTANTS_FROM
-changed (:func:`drop_stale`, run by formation.kernels on import). :func:`ready` says
-whether that import will load the cache or compile (about a minute of CPU), so that a
-command line can say so first. The cache is where numba puts it (:func:`cache_dir`:
-NUMBA_CACHE_DIR when set, else the package's __pycache__, else the user's cache
-directory for a read-only install), asked of numba itself, whose import (a fraction of a
-second) is not the compilation.
+changed (:func:`drop_stale`, run by formation.kernels before a kernel's first call).
+:func:`ready` says whether that first call will load the cache or compile (about half a
+minute of CPU: docs/benchmarks.md), so that a command line can say so first. The cache is
+where numba puts it (:func:`cache_dir`: NUMBA_CACHE_DIR when set, else the package's
+__pycache__, else the user's cache directory for a read-only install), asked of numba
+itself, whose import (a fraction of a second) is not the compilation.
 """
 
 from __future__ import annotations

@@ -9,6 +9,9 @@ from __future__ import annotations
 
 from enum import IntEnum
 
+GCS_SYSID = 255  # the ground station's system id (ArduPilot SYSID_MYGCS default; MAVProxy's and QGC's own)
+AUTOPILOT_COMPID = 1  # MAV_COMP_ID_AUTOPILOT1: the component id of a vehicle's autopilot
+
 
 class MavCmd(IntEnum):
     NAV_RETURN_TO_LAUNCH = 20

@@ -23,8 +23,10 @@ import yaml
 from scipy.spatial import cKDTree
 
 from formation import networks as _networks
+from formation.errors import FormationError
 from formation.geofence import ACTIONS as FENCE_ACTIONS
 from formation.geofence import Geofence, clearance_m
+from formation.graph import GraphError, group_laplacian  # the authority on reachability
 from formation.qgc_plan import PlanError, mission_from_plan
 from formation.vehicle_model import VehicleLimits
 
@@ -32,7 +34,7 @@ if TYPE_CHECKING:
     from _typeshed import DataclassInstance
 
 
-class MissionError(ValueError):
+class MissionError(FormationError):
     """A mission file is malformed; the message names the offending field."""
 
 
@@ -880,9 +882,6 @@ def _check_cross_fields(mission: Mission) -> None:
         raise MissionError("safety_distance_m: must exceed twice uav_radius_m")
     _check_holdable(mission)
     _check_fence(mission)
-    # imported here: the graph module is the authority on reachability
-    from formation.graph import GraphError, group_laplacian
-
     for gi, group in enumerate(mission.groups):
         try:
             group_laplacian(group)

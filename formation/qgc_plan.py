@@ -26,8 +26,10 @@ from typing import Any
 
 import pymap3d
 
+from formation.errors import FormationError
 
-class PlanError(ValueError):
+
+class PlanError(FormationError):
     """A plan file that cannot be flown; the message names the JSON path (formation.mission
     reports it as a MissionError)."""
 

@@ -18,6 +18,8 @@ import hmac
 import os
 from pathlib import Path
 
+from formation.errors import FormationError
+
 EPOCH_2015_UNIX_S = 1420070400  # 2015-01-01T00:00:00Z, the zero of signing timestamps
 SIGNATURE_LEN = 13  # link id + 6-byte timestamp + 6-byte signature
 IFLAG_SIGNED = 0x01  # MAVLINK_IFLAG_SIGNED in the incompat_flags byte
@@ -26,7 +28,7 @@ _V2_MAGIC = 0xFD
 _V2_HEADER_LEN = 10
 
 
-class SigningKeyError(ValueError):
+class SigningKeyError(FormationError):
     """A key file or variable is missing, unreadable or empty (one-line message)."""
 
 

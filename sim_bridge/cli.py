@@ -12,7 +12,14 @@ from pathlib import Path
 from formation.mission import MissionError, load_mission
 from formation.signing import load_key
 from formation.version import version
-from sim_bridge.faults import FaultSpecError, link_faults, parse_failure, parse_gps_glitch, parse_outage
+from sim_bridge.faults import (
+    FAULT_CLOCKS,
+    FaultSpecError,
+    link_faults,
+    parse_failure,
+    parse_gps_glitch,
+    parse_outage,
+)
 from sim_bridge.server import SimConfig, Simulator
 from sim_bridge.spawn import grid_spawn, mission_spawn, spread_homes
 from sim_bridge.wind import GUST_LENGTH_M
@@ -88,6 +95,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=[],
         metavar="SYSID:T",
         help="SYSID stops responding and descends at sim time T (repeatable)",
+    )
+    ap.add_argument(
+        "--faults-from",
+        choices=FAULT_CLOCKS,
+        default="start",
+        help="what the times of --outage, --fail and --gps-glitch count from, and when the wind starts: the "
+        "simulator's start (default) or the first setpoint any vehicle accepts (a client's own start-up, however "
+        "slow the machine, is then not part of them)",
     )
     ap.add_argument("--gps-noise-m", type=float, default=0.0, help="std dev of reported position noise, m")
     ap.add_argument(
@@ -243,6 +258,7 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         vehicle_params=parse_assignments(args.vehicle_param, "--vehicle-param"),
         nav_params=parse_assignments(args.nav_param, "--nav-param"),
         gps_glitches=[parse_gps_glitch(g) for g in args.gps_glitch],
+        faults_from=args.faults_from,
         signing_key=key,
         require_signing=args.require_signing,
     )

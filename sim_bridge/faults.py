@@ -11,8 +11,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim_bridge.errors import SimBridgeError
 
-class FaultSpecError(ValueError):
+
+class FaultSpecError(SimBridgeError, ValueError):
     """A fault option is malformed; the message names the option."""
 
 
@@ -89,6 +91,9 @@ def link_faults(loss: str | None, latency_ms: str | None, jitter_ms: str | None)
     lat_up, lat_down = parse_directional(latency_ms, "--latency-ms", 1e-3)
     jit_up, jit_down = parse_directional(jitter_ms, "--jitter-ms", 1e-3)
     return LinkFaults(loss_up, lat_up, jit_up), LinkFaults(loss_down, lat_down, jit_down)
+
+
+FAULT_CLOCKS = ("start", "first-setpoint")  # what scheduled faults' times count from (--faults-from)
 
 
 @dataclass(frozen=True)

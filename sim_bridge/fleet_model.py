@@ -61,6 +61,7 @@ class FleetModel:
         self.params = resp.with_overrides(base, dict(vehicle_params or {}))
         self.nav = nav.with_nav_overrides(nav.NAV_DEFAULTS[model], dict(nav_params or {}))
         self.wind = wind
+        self.wind_on = True  # False: still air (the wind and gusts held back until the fault clock starts)
         self._rng_nav, self._rng_wind, self._rng_wander = (
             np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3)
         )
@@ -154,6 +155,8 @@ class FleetModel:
                 self.wander_enu_m_s, self._wander_std, self._wander_tau, dt_s, self._rng_wander
             )
         air = wnd.air_velocity(self.wind, self.gusts, self.state.pos_enu_m)
+        if not self.wind_on:
+            air = np.zeros_like(air)
         dist = resp.Disturbance(air, self.wander_enu_m_s if self._wander_std.any() else None)
         self.state = resp.step(self.params, self.state, vel_cmd_enu_m_s, acc_ff_enu_m_s2, dt_s, dist, position_control)
         self.nav_state = nav.nav_step(

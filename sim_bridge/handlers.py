@@ -92,6 +92,8 @@ class MessageHandlers:
             return
         if not v.setpoint(target, t):
             self.counters["setpoints_ignored"] += 1
+        elif math.isinf(self.fault_epoch_s):
+            self.first_setpoint(t)
 
     def on_param_list(self, v: Vehicle, msg, peer: Peer, t: float) -> None:
         for name in c.param_names(v):
@@ -107,6 +109,7 @@ class MessageHandlers:
         if out is None:
             self.counters["unknown_params"] += 1
         else:
+            self.counters["params_set"] += 1
             self.send(v, out)
 
     def on_ftp(self, v: Vehicle, msg, peer: Peer, t: float) -> None:

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from formation.mavframe import pack_frames
+from formation.mavlink_enums import AUTOPILOT_COMPID
 from sim_bridge.faults import FaultChannel, LinkFaults, channel_seed
 from sim_bridge.messages import Msg
 from sim_bridge.wire import FrameDecoder, FrameEncoder, Layout
@@ -61,7 +62,7 @@ ENCODERS = {lay.name: FrameEncoder(lay) for lay in PLAIN_LAYOUTS}
 ENCODE_ERRORS = (struct.error, ValueError, TypeError, OverflowError, KeyError)
 
 
-def encoder(sysid: int, compid: int = 1):
+def encoder(sysid: int, compid: int = AUTOPILOT_COMPID):
     """A pymavlink codec object that only encodes (its seq is the (peer, sysid) sequence)."""
     return mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
 

@@ -20,7 +20,7 @@ from formation.autopilot_modes import (
     px4_main_sub,
     px4_mode_name,
 )
-from formation.mavlink_enums import MavAutopilot, MavModeFlag, MavParamType, MavResult
+from formation.mavlink_enums import GCS_SYSID, MavAutopilot, MavModeFlag, MavParamType, MavResult
 
 ARDUCOPTER_BEHAVIOUR = {
     "STABILIZE": "hold",
@@ -130,7 +130,7 @@ ARDUPILOT = Personality(
     refused_result=MavResult.FAILED,
     params={
         "SYSID_THISMAV": Param(1, _I),
-        "SYSID_MYGCS": Param(255, _I),
+        "SYSID_MYGCS": Param(GCS_SYSID, _I),
         "GUID_TIMEOUT": Param(ARDUCOPTER_GUID_TIMEOUT_S),
         "ARMING_CHECK": Param(1, _I),  # all checks on; MAVProxy announces "Arming checks disabled" without it
         "FS_GCS_ENABLE": Param(0, _I),

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from formation.frames import geodetic_to_enu
-from formation.mavlink_enums import MsgId
+from formation.mavlink_enums import AUTOPILOT_COMPID, MsgId
 from sim_bridge import commands as c
 from sim_bridge import failsafes
 from sim_bridge import messages as m
@@ -62,6 +62,7 @@ class SimConfig:
     failures: list[tuple[int, float]] = field(default_factory=list)
     gps_noise_m: float = 0.0
     gps_glitches: list[GpsGlitch] = field(default_factory=list)
+    faults_from: str = "start"  # scheduled faults' times count from: "start" or "first-setpoint" (faults.FAULT_CLOCKS)
     wind_m_s: tuple[float, float] | None = None
     gust_std_m_s: float = 0.0
     gust_tau_s: float = 3.0
@@ -152,6 +153,10 @@ class Simulator(MessageHandlers):
                 self.attach(ep, peer)
         self.pending_failures = sorted(cfg.failures, key=lambda f: f[1])
         self.outage_sysids = {o.sysid for o in cfg.outages}
+        # scheduled faults' times count from this vehicle time: 0, or (--faults-from first-setpoint) none fires
+        # until the first accepted setpoint sets it (first_setpoint)
+        self.fault_epoch_s = 0.0 if cfg.faults_from == "start" else math.inf
+        self.world.fleet.wind_on = cfg.faults_from == "start"  # the wind blows from the same moment
         self.max_lag_s = 0.0
         self._refusal_said_s: dict[int, float] = {}
         self.handlers = {
@@ -236,7 +241,7 @@ class Simulator(MessageHandlers):
         self.host_time_s += self.dt_s
         t = w.time_s
         self.counters["ticks"] += 1
-        while self.pending_failures and self.pending_failures[0][1] <= t:
+        while self.pending_failures and self.pending_failures[0][1] <= t - self.fault_epoch_s:
             sysid, _ = self.pending_failures.pop(0)
             if sysid in self.by_sysid:
                 self.by_sysid[sysid].fail()
@@ -294,10 +299,17 @@ class Simulator(MessageHandlers):
                 v.outbox.clear()
         self.link.flush()
 
+    def first_setpoint(self, t: float) -> None:
+        """``--faults-from first-setpoint``: the scheduled faults' times count from vehicle time ``t``."""
+        self.fault_epoch_s = self.telemetry.fault_epoch_s = t
+        self.world.fleet.wind_on = True
+        log.info("scheduled faults count from the first setpoint, at vehicle time %.3f s", t)
+
     def send(self, v: Vehicle, msg: m.Msg, peer: Peer | None = None) -> None:
         if v.failed:
             return
-        if v.sysid in self.outage_sysids and in_outage(self.cfg.outages, v.sysid, self.world.time_s):
+        t_fault = self.world.time_s - self.fault_epoch_s
+        if v.sysid in self.outage_sysids and in_outage(self.cfg.outages, v.sysid, t_fault):
             self.counters["outage_dropped_up"] += 1
             return
         self.link.send(self.endpoint_of[v.idx], v.sysid, msg, peer)
@@ -316,7 +328,7 @@ class Simulator(MessageHandlers):
         comp = getattr(msg, "target_component", 0)
         if target:
             v = self.by_sysid.get(target)
-            if v is None or v.idx not in ep.indices or comp not in (0, 1):
+            if v is None or v.idx not in ep.indices or comp not in (0, AUTOPILOT_COMPID):
                 self.counters["foreign_target"] += 1
                 return
             targets = [v]
@@ -326,7 +338,7 @@ class Simulator(MessageHandlers):
         for v in targets:
             if v.failed:
                 continue
-            if v.sysid in self.outage_sysids and in_outage(self.cfg.outages, v.sysid, t):
+            if v.sysid in self.outage_sysids and in_outage(self.cfg.outages, v.sysid, t - self.fault_epoch_s):
                 self.counters["outage_dropped_down"] += 1
                 continue
             self.signed_now = False  # read by handlers that care (SETUP_SIGNING)

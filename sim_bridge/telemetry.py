@@ -48,6 +48,7 @@ class Telemetry:
     ) -> None:
         self.world, self.vehicles, self.frames, self.origin, self.clock = world, vehicles, frames, origin, clock
         self.gps_glitches = list(gps_glitches)
+        self.fault_epoch_s = 0.0  # the glitches' times count from this vehicle time (the server's fault epoch)
         self.rot = np.stack([f.rot for f in frames])
         self.off = np.stack([f.offset_m for f in frames])
         self.gps_noise_m = gps_noise_m
@@ -148,7 +149,9 @@ class Telemetry:
         if self.gps_noise_m > 0:
             pos = pos + self.rng.normal(0.0, self.gps_noise_m, pos.shape)
         if self.gps_glitches:
-            pos = pos + glitch_offsets_m(self.gps_glitches, [vs[i].sysid for i in idx.tolist()], times)
+            pos = pos + glitch_offsets_m(
+                self.gps_glitches, [vs[i].sysid for i in idx.tolist()], times - self.fault_epoch_s
+            )
         vel = rep_vel[idx]
         boot = [int(t * 1000) for t in times.tolist()]
         out = []

@@ -2,12 +2,25 @@
 
 from __future__ import annotations
 
-from companion.live.clock import FakeWall, MissionClock
+from companion.live.clock import MissionClock
 from companion.live.codec import Incoming
 from companion.live.events import EventLog
 from companion.live.runtime import Runtime
 from companion.live.vehicle_state import VehicleState
 from formation.mission import Origin
+
+
+class FakeWall:
+    """A wall clock for tests: ``advance(dt)`` moves it."""
+
+    def __init__(self, t: float = 0.0) -> None:
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t
+
+    def advance(self, dt_s: float) -> None:
+        self.t += dt_s
 
 
 class FakeLink:

@@ -14,7 +14,7 @@ from pathlib import Path
 import yaml
 
 from companion.rundir import TRAJECTORY_CSV, latest_sample_time_s
-from sim_bridge.launch import SimProcess
+from sim_bridge.launch import SimLaunch, SimProcess
 
 REPO = Path(__file__).resolve().parents[1]
 MISSIONS = REPO / "missions"
@@ -46,18 +46,38 @@ def events_text(out: Path) -> str:
     return path.read_text() if path.exists() else ""
 
 
+def sim_launch(
+    mission: Path, report: Path, *args: str, speedup: float = SPEEDUP, model: str = "realistic", **options
+) -> SimLaunch:
+    """How :class:`Sim` starts the simulator: ``mission`` on OS-chosen ports, its report at
+    ``report``, ``options`` (SimLaunch fields: ``personality="px4"``,
+    ``outages=[Outage(2, 5.0, 15.0)]``, ...), then ``args`` (raw sim-bridge options, read
+    into the same SimLaunch last, so they win)."""
+    launch = SimLaunch(
+        mission=Path(mission), base_port=0, speedup=speedup, vehicle_model=model, report=Path(report), **options
+    )
+    return launch.with_args(*args)
+
+
 class Sim(SimProcess):
-    """A sim_bridge process serving ``mission`` (sim_bridge.launch; ``ports_by_name``: each vehicle's UDP port)."""
+    """A sim_bridge process serving ``mission`` (sim_bridge.launch; ``ports_by_name``: each
+    vehicle's UDP port; ``launch``: the SimLaunch it was started with, :func:`sim_launch`)."""
 
     def __init__(
-        self, mission: Path, report: Path, *args: str, speedup: float = SPEEDUP, model: str = "realistic"
+        self,
+        mission: Path,
+        report: Path,
+        *args: str,
+        speedup: float = SPEEDUP,
+        model: str = "realistic",
+        **options,
     ) -> None:
         """``model``: the simulator's vehicle model; realistic (its default: the personality's
         velocity loop and estimator) unless a test's point is the protocol or a comparison
         with the controller's own model (``ideal``)."""
-        argv = ["--mission", str(mission), "--base-port", "0", "--speedup", str(speedup), "--vehicle-model", model]
-        self.speedup = speedup
-        super().__init__([*argv, *args], report_path=report, cwd=REPO, ready_timeout_s=30.0)
+        launch = sim_launch(mission, report, *args, speedup=speedup, model=model, **options)
+        self.speedup = launch.speedup
+        super().__init__(launch, cwd=REPO, ready_timeout_s=30.0)
 
     def connects(self, **override: str) -> list[str]:
         out = []

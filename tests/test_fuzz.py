@@ -26,11 +26,12 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from pymavlink.generator.mavcrc import x25crc
 
-from companion.live.clock import FakeWall, MissionClock
+from companion.live.clock import MissionClock
 from companion.live.codec import Link
 from companion.live.router import Router
 from companion.live.vehicle_state import VehicleState
 from formation.mission import MissionError, Origin, load_mission
+from live_fakes import FakeWall
 
 REPO = Path(__file__).resolve().parents[1]
 MISSIONS = REPO / "missions"

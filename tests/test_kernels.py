@@ -276,10 +276,12 @@ def test_compiled_offline_flight_ends_at_the_duration_in_chunks(monkeypatch):
 
 
 def test_a_flight_compiles_nothing_after_the_import():
-    """Importing formation.kernels compiled (or loaded) every kernel with the argument types
-    of a flight: neither the control step of a live tick nor an offline flight adds one."""
+    """formation.kernels.prepare (a run calls it before it flies; importing compiles nothing)
+    compiled (or loaded) every kernel with the argument types of a flight: neither the control
+    step of a live tick nor an offline flight adds one."""
     from formation.kernels import step as compiled
 
+    kernels.prepare()
     kernels_used = (compiled.control_tick, compiled._fly, compiled._pairs)
     before = [len(k.signatures) for k in kernels_used]
     mission = load_mission(MISSIONS / "static.yaml")

@@ -9,11 +9,11 @@ from companion.live.clock import (
     MAX_EXTRAPOLATION_S,
     RATE_TOL,
     RESYNC_SAMPLES,
-    FakeWall,
     MissionClock,
     Stamp,
 )
 from companion.live.flight import TickPacer
+from live_fakes import FakeWall
 
 
 def _run(speedup, seconds=4.0, boots=(5.0, 50.0), period=0.05):

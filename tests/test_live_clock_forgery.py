@@ -9,38 +9,28 @@ And a simulator sped up without the companion's --clock-rate is refused before f
 from __future__ import annotations
 
 import re
-import selectors
-import socket
-import threading
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from live_procs import Sim, companion, small_mission, summary
+from sim_bridge.relay import UdpRelay
 
 FORGED_S = 100.0
 FORGED_NTH = 3  # the third GLOBAL_POSITION_INT of each vehicle
 
 
-class StampForger:
-    """A relay for one vehicle: the companion sends to ``port``, the relay to the simulator's
-    port; what comes back passes unchanged but for the FORGED_NTH GLOBAL_POSITION_INT,
-    re-encoded with FORGED_S more in time_boot_ms (same system, component and sequence)."""
+class StampForger(UdpRelay):
+    """A relay for one vehicle: what the vehicle sends passes unchanged but for the FORGED_NTH
+    GLOBAL_POSITION_INT, re-encoded with FORGED_S more in time_boot_ms (same system, component
+    and sequence)."""
 
     def __init__(self, sim_port: int) -> None:
-        self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.front.bind(("127.0.0.1", 0))
-        self.port = self.front.getsockname()[1]
-        self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.back.connect(("127.0.0.1", sim_port))
-        self.peer: tuple[str, int] | None = None
         self.positions = 0
         self.forged = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
+        super().__init__(sim_port)
 
-    def _forge(self, data: bytes) -> bytes:
+    def down(self, data: bytes) -> bytes:
         parser = mavlink.MAVLink(None)
         parser.robust_parsing = True
         out = []
@@ -56,26 +46,6 @@ class StampForger:
                     self.forged += 1
             out.append(raw)
         return b"".join(out)
-
-    def _run(self) -> None:
-        sel = selectors.DefaultSelector()
-        sel.register(self.front, selectors.EVENT_READ)
-        sel.register(self.back, selectors.EVENT_READ)
-        while not self._stop.is_set():
-            for key, _ in sel.select(0.1):
-                if key.fileobj is self.front:
-                    data, self.peer = self.front.recvfrom(65536)
-                    self.back.send(data)
-                else:
-                    data = self.back.recv(65536)
-                    if self.peer is not None:
-                        self.front.sendto(self._forge(data), self.peer)
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(2.0)
-        self.front.close()
-        self.back.close()
 
 
 def test_a_stamp_100_s_ahead_over_the_wire_costs_its_sample_and_the_run_flies_on(tmp_path):

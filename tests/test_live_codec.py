@@ -9,9 +9,9 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.live import messages
-from companion.live.clock import FakeWall
 from companion.live.codec import Link, Tlog, parse_connection
 from companion.live.errors import ConnectionStringError, LinkError
+from live_fakes import FakeWall
 
 
 @pytest.mark.parametrize(

@@ -154,23 +154,23 @@ def test_signal_mid_flight_stops_every_vehicle_and_leaves_a_readable_tlog(sig, a
     assert (out / "trajectory.csv").stat().st_size > 1000
 
 
-@pytest.mark.parametrize("window,released", [("25:26.5", False), ("25:31", True)])
+@pytest.mark.parametrize("window,released", [("15:16.5", False), ("15:21", True)])
 def test_telemetry_outage_policy(window, released, tmp_path):
     """A short outage: the vehicle is stopped while stale and rejoins. A long one: it is
     released (BRAKE, repeated once it is heard again) and the others stay safe; the run
     ends (held at the goal, or at duration_s) with exit code 5, the summary naming the
     released vehicle, why, and how it ended.
 
-    The outage is in simulator time, which runs from the simulator's start: at 25 s (5 s of
-    wall time at 5x) the companion, whose start takes 1-3 s of wall time on a loaded machine,
-    is in formation flight on the 120 m leg (asserted: the stale line comes after it)."""
+    The outage is in simulator time from the companion's first setpoint (--faults-from): 15 s
+    into the formation flight on the 120 m leg, however long the companion took to start
+    (asserted: the stale line comes after the formation flight's)."""
     import yaml
 
     path = small_mission(tmp_path / "m.yaml", start="airborne", end="hold", duration_s=80)
     data = yaml.safe_load(path.read_text())
     data["groups"][0]["goal_m"] = [120, 0]
     path.write_text(yaml.safe_dump(data, sort_keys=False))
-    sim = Sim(path, tmp_path / "r.json", "--outage", f"2:{window}")
+    sim = Sim(path, tmp_path / "r.json", "--outage", f"2:{window}", "--faults-from", "first-setpoint")
     try:
         proc = companion(path, tmp_path / "run", *sim.companion_args(), "--no-figures")
     finally:
@@ -240,9 +240,9 @@ def test_bad_connection_string_is_a_one_line_usage_error(tmp_path):
 
 def test_gps_glitch_of_20_m_for_2_s_is_not_believed_and_flies_no_one_into_anyone(tmp_path):
     """The simulator reports follower ``left`` 20 m south (next to ``right``'s slot) for 2 s
-    of sim time while the formation flies a 150 m leg (at speedup 2 the companion is in
-    formation flight by sim time 15 s even on a loaded machine: asserted through the
-    order of events). The glitched samples are rejected as jumps, so ``left`` goes stale
+    of sim time while the formation flies a 150 m leg, 10 s after the companion's first
+    setpoint (--faults-from: however long its start took; asserted through the order of
+    events). The glitched samples are rejected as jumps, so ``left`` goes stale
     (stopped, avoided where it last was) for those 2 s, is heard again before release_s
     (3 s) and rejoins: the believed position never carries the 20 m, nobody collides, and
     the run ends held at the goal (exit 0) with no vehicle released."""
@@ -256,7 +256,7 @@ def test_gps_glitch_of_20_m_for_2_s_is_not_believed_and_flies_no_one_into_anyone
     data = yaml.safe_load(path.read_text())
     data["groups"][0]["goal_m"] = [150, 0]
     path.write_text(yaml.safe_dump(data, sort_keys=False))
-    sim = Sim(path, tmp_path / "r.json", "--gps-glitch", "2:15:17:0,-20", speedup=2)
+    sim = Sim(path, tmp_path / "r.json", "--gps-glitch", "2:10:12:0,-20", "--faults-from", "first-setpoint", speedup=2)
     try:
         proc = companion(path, tmp_path / "run", *sim.companion_args(), "--no-figures")
     finally:

@@ -8,16 +8,11 @@ delays are in summary.json. Unit tests of the delay rules come first."""
 
 from __future__ import annotations
 
-import heapq
-import selectors
-import socket
-import threading
-import time
-
 import pytest
 
 from companion.live.link_delay import PERIOD_S, LinkDelays
 from live_procs import Sim, end_states, events_text, small_mission, summary
+from sim_bridge.relay import HoldBack
 
 
 def test_a_reply_gives_the_round_trip_and_a_forged_one_is_ignored():
@@ -48,61 +43,6 @@ def test_requests_unanswered_for_the_bound_make_a_vehicle_late_before_any_late_r
     first_late = next(t for t, on in late if on)
     assert 1.0 + 2.0 - PERIOD_S <= first_late <= 1.0 + 2.0 + 2 * PERIOD_S  # the last answered at 0.75-1.0 s
     assert not dict(late)[4.3]  # answered again: not late
-
-
-class HoldBack:
-    """A UDP relay for one vehicle (the companion sends to ``port``) that, once ``start()`` is
-    called, delivers every datagram ``delay_s`` late, both ways, in order."""
-
-    def __init__(self, sim_port: int, delay_s: float) -> None:
-        self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.front.bind(("127.0.0.1", 0))
-        self.port = self.front.getsockname()[1]
-        self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.back.connect(("127.0.0.1", sim_port))
-        self.delay_s, self.holding = delay_s, False
-        self.peer: tuple[str, int] | None = None
-        self._queue: list[tuple[float, int, str, bytes]] = []
-        self._n = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    def start(self) -> None:
-        self.holding = True
-
-    def _out(self, way: str, data: bytes) -> None:
-        if way == "up":
-            self.back.send(data)
-        elif self.peer is not None:
-            self.front.sendto(data, self.peer)
-
-    def _run(self) -> None:
-        sel = selectors.DefaultSelector()
-        sel.register(self.front, selectors.EVENT_READ, "up")
-        sel.register(self.back, selectors.EVENT_READ, "down")
-        while not self._stop.is_set():
-            now = time.monotonic()
-            while self._queue and self._queue[0][0] <= now:
-                _, _, way, data = heapq.heappop(self._queue)
-                self._out(way, data)
-            wait = min(0.01, max(self._queue[0][0] - now, 0.0)) if self._queue else 0.01
-            for key, _ in sel.select(wait):
-                if key.data == "up":
-                    data, self.peer = self.front.recvfrom(65536)
-                else:
-                    data = self.back.recv(65536)
-                if self.holding:
-                    self._n += 1
-                    heapq.heappush(self._queue, (time.monotonic() + self.delay_s, self._n, key.data, data))
-                else:
-                    self._out(key.data, data)
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(2.0)
-        self.front.close()
-        self.back.close()
 
 
 def test_a_link_held_back_by_seconds_is_detected_and_its_vehicle_braked_and_released(tmp_path):

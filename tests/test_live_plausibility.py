@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from companion.live import plausibility as pl
-from companion.live.clock import FakeWall, MissionClock
+from companion.live.clock import MissionClock
 from companion.live.vehicle_state import REJECT_LOG_N, VehicleState
 from formation.frames import enu_to_geodetic
 from formation.mission import Origin
 from formation.vehicle_model import VehicleLimits
-from live_fakes import msg
+from live_fakes import FakeWall, msg
 
 ORIGIN = Origin()
 LIMITS = VehicleLimits()  # 8 m/s, 3 m/s^2, climb 2.5, descent 1.5

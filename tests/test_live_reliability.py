@@ -10,7 +10,11 @@ ArduPilot cases run at 10x where the fault allows (its shortest time-out, GUID_T
 companion's own processing delay is K times more vehicle time at K x, and adds to the
 injected 100 +- 50 ms (passed in vehicle time: the script scales the simulator's wall ms).
 PX4 flies the 8 m/s wind (beyond its airframe's authority for part of the time, in a gust
-field correlated over the formation: docs/reliability.md); the 5 m/s wind is in the table only."""
+field correlated over the formation: docs/reliability.md); the 5 m/s wind is in the table only.
+The hostile radio's cases fly too: the leader's signed datagrams replayed on a follower's link
+(dropped as replays, counted), a ground station's PARAM_SETs on the forward port (refused,
+counted, none reaching a vehicle in the simulator's count). The geofence's cases are flown in
+tests/test_live_geofence.py."""
 
 from __future__ import annotations
 
@@ -38,6 +42,8 @@ pytestmark = pytest.mark.integration
         ("wind", "px4", 5),
         ("kill", "ardupilot", 10),
         ("kill_gcs_failsafe", "px4", 5),
+        ("replay", "ardupilot", 10),
+        ("param_set", "px4", 5),
     ],
 )
 def test_fault_flight_collides_with_nothing_and_ends_as_the_case_expects(case, personality, speedup, tmp_path):

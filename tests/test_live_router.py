@@ -4,10 +4,9 @@ trusted, bad handlers contained."""
 
 import pytest
 
-from companion.live.clock import FakeWall
 from companion.live.errors import DuplicateSysidError
 from companion.live.router import Router
-from live_fakes import heartbeat, make_runtime, msg
+from live_fakes import FakeWall, heartbeat, make_runtime, msg
 
 L = "udpin:0.0.0.0:14540"
 A, B = ("127.0.0.1", 5000), ("127.0.0.1", 5001)

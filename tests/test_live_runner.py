@@ -7,7 +7,8 @@ import json
 import pytest
 
 from companion.live import runner
-from companion.live.runner import EXIT_INTERNAL, LiveOptions, LiveRun
+from companion.live.options import LiveOptions
+from companion.live.runner import EXIT_INTERNAL, LiveRun
 from formation.mission import parse_mission
 from live_fakes import FakeLink, ack, heartbeat, msg
 

@@ -15,9 +15,9 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.live import messages
-from companion.live.clock import FakeWall
 from companion.live.codec import Link
 from companion.live.transport import PEER_TIMEOUT_S, RECONNECT_S
+from live_fakes import FakeWall
 from live_procs import free_udp_port
 
 

@@ -11,14 +11,14 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.live import messages
-from companion.live.clock import FakeWall, MissionClock
+from companion.live.clock import MissionClock
 from companion.live.codec import open_links
 from companion.live.events import EventLog
 from companion.live.runtime import LinkWaiter, Runtime
 from companion.live.transport import reserve_descriptors
 from companion.live.vehicle_state import VehicleState
 from formation.mission import Origin
-from live_fakes import FakeLink
+from live_fakes import FakeLink, FakeWall
 
 LINKS = 1100
 

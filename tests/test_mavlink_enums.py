@@ -39,3 +39,7 @@ def test_the_bit_masks_are_pymavlinks():
     assert e.IGNORE_YAW_RATE == mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
     assert e.SENSOR_PREARM_CHECK == mavlink.MAV_SYS_STATUS_PREARM_CHECK
     assert e.EKF_POS_HORIZ_ABS == mavlink.EKF_POS_HORIZ_ABS and e.EKF_CONST_POS_MODE == mavlink.EKF_CONST_POS_MODE
+
+
+def test_the_autopilot_component_id_is_pymavlinks():
+    assert e.AUTOPILOT_COMPID == mavlink.MAV_COMP_ID_AUTOPILOT1

@@ -12,7 +12,7 @@ import pytest
 
 from companion.live import messages
 from companion.live.bundled import merge_reports
-from companion.live.clock import FakeWall, MissionClock
+from companion.live.clock import MissionClock
 from companion.live.codec import Incoming
 from companion.live.commands import CommandTracker
 from companion.live.entry import connections, forward_links, network_links
@@ -24,7 +24,7 @@ from companion.live.runtime import Runtime
 from companion.live.vehicle_state import VehicleState
 from formation.mission import MissionError, Origin, parse_mission
 from formation.networks import MAX_SYSTEMS, assign, block_ends
-from live_fakes import FakeLink, ack, heartbeat, msg
+from live_fakes import FakeLink, FakeWall, ack, heartbeat, msg
 
 
 def _vehicle(name, role="follower", **kw):

@@ -103,6 +103,27 @@ def test_outage_silences_one_vehicle_for_its_window():
         assert [m for m in two.received if m.get_type() == "GLOBAL_POSITION_INT" and 2000 <= m.time_boot_ms < 4000]
 
 
+def test_faults_from_the_first_setpoint_wait_for_it_however_late_it_comes(tmp_path):
+    """--faults-from first-setpoint: an outage at 1-3 s counts from the first accepted setpoint.
+    None while the client is slow to start (4 s of sim time without one); then the link is cut
+    from 1 s after the setpoint to 3 s after it. The setpoint's sim time is known within the
+    stream's 0.1 s period around the last position heard before sending it, plus its trip at 4x
+    (a few ms of wall, tens of sim ms): 0.3 s of slack each side."""
+    path = _mission(tmp_path, HEAD_ON)
+    with _sim("--mission", path, "--outage", "1:1:3", "--faults-from", "first-setpoint", "--speedup", "4") as sim:
+        one = MavClient(sim.ports[1])
+        one.set_interval(33, 10)
+        one.wait("GLOBAL_POSITION_INT", lambda m: m.time_boot_ms > 4000, 10)
+        before = [m.time_boot_ms for m in one.received if m.get_type() == "GLOBAL_POSITION_INT"]
+        assert max(b - a for a, b in zip(before, before[1:])) < 500, before  # no outage without a setpoint
+        t0 = before[-1]
+        one.velocity(0.0, 3.0, 0.0)
+        one.wait("GLOBAL_POSITION_INT", lambda m: m.time_boot_ms > t0 + 5000, 20)
+        after = [m.time_boot_ms - t0 for m in one.received if m.get_type() == "GLOBAL_POSITION_INT"]
+        assert not [t for t in after if 1300 <= t < 2700], after
+        assert [t for t in after if 0 < t < 700] and [t for t in after if t >= 3300], after
+
+
 def _mission(tmp_path, body: str) -> str:
     path = tmp_path / "mission.yaml"
     path.write_text(textwrap.dedent(body))

@@ -10,9 +10,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import pytest
 
+from csv_columns import Columns, read_csv, stack, where
 from formation.mavlink_enums import MsgId
 from formation.mission import load_mission
 from sim_bridge import navigation as nav
@@ -25,12 +25,16 @@ DATA = Path(__file__).resolve().parent / "data"
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
 
 
-def trace(name: str) -> pd.DataFrame:
-    return pd.read_csv(DATA / f"step-response-{name}.csv.gz")
+def trace(name: str) -> Columns:
+    return read_csv(DATA / f"step-response-{name}.csv.gz")
 
 
-def lpn(df: pd.DataFrame) -> pd.DataFrame:
-    return df[df.msg == "LPN"]
+def lpn(df: Columns) -> Columns:
+    return where(df, df["msg"] == "LPN")
+
+
+def hover(df: Columns) -> Columns:
+    return where(df, df["phase"] == "hover")
 
 
 def window_stats(pos: np.ndarray, vel: np.ndarray) -> dict[str, np.ndarray]:
@@ -40,8 +44,8 @@ def window_stats(pos: np.ndarray, vel: np.ndarray) -> dict[str, np.ndarray]:
 
 @pytest.mark.parametrize("name", ["ardupilot", "px4"])
 def test_the_traces_hover_noise_and_drift_are_a_typical_window_of_the_model(name):
-    hover = lpn(trace(name)).query("phase == 'hover'")
-    measured = window_stats(hover[["e_m", "n_m"]].to_numpy(), hover[["vy_m_s", "vx_m_s"]].to_numpy())
+    still = hover(lpn(trace(name)))
+    measured = window_stats(stack(still, "e_m", "n_m"), stack(still, "vy_m_s", "vx_m_s"))
     # 100 vehicles hovering 30 s under v = 0 (PX4: offboard velocity, no position loop), sampled at 20 Hz
     n, dt = 100, 0.025
     fleet = FleetModel(name, np.tile([0.0, 0.0, 10.0], (n, 1)), np.zeros((n, 3)), seed=3, dt_s=dt)
@@ -60,8 +64,8 @@ def test_the_traces_hover_noise_and_drift_are_a_typical_window_of_the_model(name
 
 
 def test_px4_velocity_noise_sample_to_sample_matches_the_trace():
-    hover = lpn(trace("px4")).query("phase == 'hover'")
-    measured = np.sqrt(np.mean(np.diff(hover[["vx_m_s", "vy_m_s"]].to_numpy(), axis=0).std(axis=0) ** 2))
+    still = hover(lpn(trace("px4")))
+    measured = np.sqrt(np.mean(np.diff(stack(still, "vx_m_s", "vy_m_s"), axis=0).std(axis=0) ** 2))
     n, dt = 50, 0.025
     fleet = FleetModel("px4", np.tile([0.0, 0.0, 10.0], (n, 1)), np.zeros((n, 3)), seed=4, dt_s=dt)
     vel = []
@@ -77,7 +81,7 @@ def test_px4_velocity_noise_sample_to_sample_matches_the_trace():
 
 @pytest.mark.parametrize("name", ["ardupilot", "px4"])
 def test_stream_intervals_are_the_traces(name):
-    samples = lpn(trace(name)).time_boot_ms.to_numpy()
+    samples = lpn(trace(name))["time_boot_ms"]
     values, counts = np.unique(np.diff(samples), return_counts=True)
     p = nav.NAV_DEFAULTS[name]
     table = s.StreamTable(name, lambda t: nav.send_time_s(p, t))
@@ -101,7 +105,7 @@ def test_stream_intervals_are_the_traces(name):
 
 def test_px4_clock_runs_slow_like_the_trace():
     df = lpn(trace("px4"))
-    rate = np.polyfit(df.wall_time_s, df.time_boot_ms / 1000.0, 1)[0]
+    rate = np.polyfit(df["wall_time_s"], df["time_boot_ms"] / 1000.0, 1)[0]
     # the trace's slope over 3 minutes; the README gives 0.972-0.987 over shorter spans
     assert nav.NAV_DEFAULTS["px4"].clock_rate == pytest.approx(rate, abs=0.002)
     sim = Simulator(grid_spawn(1), SimConfig(personality="px4", base_port=0, ready_after_s=0.0))
@@ -118,9 +122,10 @@ def test_px4_clock_runs_slow_like_the_trace():
 
 
 def test_ardupilot_sends_lat_lon_zero_before_it_has_a_position():
-    gpi = trace("ardupilot").query("msg == 'GPI' and phase == 'init'")
-    zero = gpi[(gpi.lat_deg == 0) & (gpi.lon_deg == 0)]
-    seconds = (zero.time_boot_ms.max() - gpi.time_boot_ms.min()) / 1000
+    df = trace("ardupilot")
+    gpi = where(df, (df["msg"] == "GPI") & (df["phase"] == "init"))
+    zero = where(gpi, (gpi["lat_deg"] == 0) & (gpi["lon_deg"] == 0))
+    seconds = (zero["time_boot_ms"].max() - gpi["time_boot_ms"].min()) / 1000
     assert nav.NAV_DEFAULTS["ardupilot"].no_position_s == pytest.approx(seconds, abs=0.1)  # one 50 ms sample either way
     sim = Simulator(grid_spawn(1), SimConfig(personality="ardupilot", base_port=0, ready_after_s=10.0))
     try:
@@ -134,8 +139,8 @@ def test_ardupilot_sends_lat_lon_zero_before_it_has_a_position():
 
 def test_px4_relative_alt_jumps_against_the_local_z_while_alt_stays_with_it():
     df = trace("px4")
-    g, loc = df[df.msg == "GPI"], lpn(df)
-    trace_dev = g.rel_alt_m - np.interp(g.time_boot_ms, loc.time_boot_ms, -loc.d_m)
+    g, loc = where(df, df["msg"] == "GPI"), lpn(df)
+    trace_dev = g["rel_alt_m"] - np.interp(g["time_boot_ms"], loc["time_boot_ms"], -loc["d_m"])
     trace_dev = trace_dev - np.median(trace_dev)
     sim = Simulator(mission_spawn(load_mission(MISSIONS / "static.yaml")), SimConfig(personality="px4", base_port=0))
     try:
@@ -158,7 +163,7 @@ def test_px4_relative_alt_jumps_against_the_local_z_while_alt_stays_with_it():
     early = d[t < 110]  # the home altitude moves for 120 s after takeoff (airborne start: from t = 0)
     assert np.abs(early).max() <= np.abs(trace_dev).max() + 0.01 and np.abs(early).max() > 0.5
     # std of a piecewise-constant process sampled 220 times, ~75 changes: sampling error about 0.46 / sqrt(75 / 2)
-    assert early.std() == pytest.approx(trace_dev.std(), abs=0.2)
+    assert early.std() == pytest.approx(trace_dev.std(ddof=1), abs=0.2)  # the trace's sample std
     late = d[t > 125]
     assert np.ptp(late) < 0.002  # "in final0 the difference was constant again"
 

@@ -32,9 +32,9 @@ from functools import cache
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import pytest
 
+from csv_columns import read_csv, stack, where
 from sim_bridge import response as r
 
 FLIGHTS = Path(__file__).resolve().parent / "data" / "sitl-flights"
@@ -58,13 +58,14 @@ WHOLE_FLIGHTS = [
 @cache
 def flight(name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Times (T,), and (T, N, 3) commanded velocity, measured velocity and measured position, ENU."""
-    df = pd.read_csv(FLIGHTS / f"{name}.csv.gz").sort_values(["time_s", "vehicle"], kind="stable")
-    t = np.unique(df.time_s.to_numpy())
-    n = df.vehicle.nunique()
-    assert len(df) == len(t) * n  # every tick lists every vehicle
+    df = read_csv(FLIGHTS / f"{name}.csv.gz")
+    df = where(df, np.lexsort((df["vehicle"], df["time_s"])))  # by time, then vehicle (stable)
+    t = np.unique(df["time_s"])
+    n = len(np.unique(df["vehicle"]))
+    assert len(df["time_s"]) == len(t) * n  # every tick lists every vehicle
 
     def cols(*names: str) -> np.ndarray:
-        return df[list(names)].to_numpy().reshape(len(t), n, 3)
+        return stack(df, *names).reshape(len(t), n, 3)
 
     return (
         t,

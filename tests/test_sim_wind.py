@@ -91,3 +91,20 @@ def test_bad_gust_options_are_refused_in_one_line_naming_the_option(option, valu
     assert main(["--vehicles", "2", "--base-port", "0", "--gust-std-m-s", "1", option, value]) == 2
     err = capsys.readouterr().err
     assert err.startswith(f"sim-bridge: {message}") and err.count("\n") == 1
+
+
+def test_a_held_back_wind_leaves_the_air_still_until_it_is_let_blow():
+    """wind_on False (sim-bridge --faults-from first-setpoint before the first setpoint): a
+    hovering ideal vehicle in a 10 m/s wind stays put; let blow, it is carried off (the ideal
+    model drifts with the air at its velocity loop's rate: metres within 2 s)."""
+    from sim_bridge.fleet_model import FleetModel
+
+    fleet = FleetModel("ideal", np.array([[0.0, 0.0, 10.0]]), np.zeros((1, 3)), wind=wind.WindParams((10.0, 0.0, 0.0)))
+    fleet.wind_on = False
+    for _ in range(100):
+        fleet.step(np.zeros((1, 3)), np.zeros((1, 3)), 0.02)
+    assert np.abs(fleet.state.pos_enu_m[0, :2]).max() < 1e-9
+    fleet.wind_on = True
+    for _ in range(100):
+        fleet.step(np.zeros((1, 3)), np.zeros((1, 3)), 0.02)
+    assert fleet.state.pos_enu_m[0, 0] > 1.0

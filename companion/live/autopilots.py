@@ -23,7 +23,7 @@ from formation.autopilot_modes import (
     PX4_VELOCITY_LAG_S,
     px4_main_sub,
 )
-from formation.mavlink_enums import MavAutopilot
+from formation.mavlink_enums import AUTOPILOT_COMPID, MavAutopilot
 
 
 class Mode(Enum):
@@ -78,7 +78,7 @@ class Autopilot:
     def is_mode(self, custom_mode: int, mode: Mode) -> bool:
         return self.mode_of(custom_mode) == self.modes[mode]
 
-    def set_mode(self, target_system: int, mode: Mode, target_component: int = 1) -> Outgoing:
+    def set_mode(self, target_system: int, mode: Mode, target_component: int = AUTOPILOT_COMPID) -> Outgoing:
         main, sub = self.modes[mode]
         return messages.set_mode(target_system, target_component, main, sub)
 

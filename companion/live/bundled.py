@@ -2,7 +2,8 @@
 
 When no mission vehicle names a connection, the companion starts
 ``python -m sim_bridge --mission PATH --base-port 0 --report REPORT`` (plus the
-options given; sim_bridge.launch), reads its ``vehicle sysid=.. name=.. port=..`` lines up to ``ready``,
+options given; the command line written from one typed sim_bridge.launch.SimLaunch,
+:func:`bundled_launch`), reads its ``vehicle sysid=.. name=.. port=..`` lines up to ``ready``,
 connects to each vehicle with ``udpout:127.0.0.1:PORT``, and at the end stops it with
 SIGINT and folds its report (the simulator is the ground truth for collisions and
 separations) into the summary under ``sim_*`` keys.
@@ -19,6 +20,13 @@ what it sends in a wake-up or tick into datagrams of up to NETWORK_PACK_BYTES
 (``--shared-port 0 --pack-bytes``), as a network's radio or router does (the companion
 packs its setpoints to that port likewise: codec.Link.send_setpoints). "auto", the
 default: "network" for a mission with networks, "vehicle" otherwise.
+
+The simulator's vehicles fly from the moment it starts (an airborne start keeps its
+velocities), so nothing slow may come between its start and the companion's first
+setpoint: :func:`prepare_law` makes the control law ready first (formation.kernels.prepare:
+the kernels loaded from numba's cache or, on a first run, compiled) and imports the live
+loop; run_live calls it before it starts the simulator or connects to any vehicle, and
+:class:`BundledFleet` calls it again (then a no-op) before it starts a simulator.
 
 The child runs in its own session (``start_new_session``): a Ctrl-C at the terminal
 reaches the companion only, which brakes the vehicles before it stops the simulator.
@@ -39,14 +47,52 @@ from typing import Any
 
 from companion.live.errors import LinkError
 from formation.mission import Mission
-from sim_bridge.launch import SimProcess, SimStartError
+from sim_bridge.launch import SimLaunch, SimProcess, SimStartError
 
 PORT_LAYOUTS = ("auto", "vehicle", "network")
 NETWORK_PACK_BYTES = 1400  # a network's datagrams to the companion: under Ethernet's 1,500-byte MTU
 
 
+def prepare_law() -> None:
+    """Make the control law ready before anything flies: the compiled control step loaded
+    or, on a first run, compiled (formation.kernels.prepare, once a process; the offline
+    flight of the ideal model is not needed live), and the live loop imported."""
+    from formation import kernels
+
+    kernels.prepare(flight=False)
+    # the loop and pymavlink imported now, not between the simulator's start and the first setpoint
+    import companion.live.runner  # noqa: F401
+
+
+def bundled_launch(
+    mission_path: Path,
+    report_path: Path,
+    *,
+    speedup: float = 1.0,
+    personality: str = "ardupilot",
+    extra_args: list[str] | None = None,
+    network: str | None = None,
+    shared_port: bool = False,
+) -> SimLaunch:
+    """The bundled simulator's launch: the mission (one ``network`` of it), OS-chosen ports
+    (``shared_port``: one for all vehicles, datagrams packed to NETWORK_PACK_BYTES), and
+    ``extra_args`` (the user's ``--sim-arg`` options, the signing ones) read into it last,
+    so they win; ValueError if sim-bridge's parser rejects them."""
+    ports = {"shared_port": 0, "pack_bytes": NETWORK_PACK_BYTES} if shared_port else {"base_port": 0}
+    launch = SimLaunch(
+        mission=Path(mission_path),
+        network=network,
+        personality=personality,
+        speedup=speedup,
+        report=Path(report_path),
+        **ports,
+    )
+    return launch.with_args(*(extra_args or []))
+
+
 class BundledSim:
-    """A running sim_bridge child (sim_bridge.launch); ``urls`` maps vehicle name to its connection string."""
+    """A running sim_bridge child (sim_bridge.launch; ``launch``: how it was started, :func:`bundled_launch`);
+    ``urls`` maps vehicle name to its connection string."""
 
     def __init__(
         self,
@@ -65,22 +111,21 @@ class BundledSim:
         with ``start_timeout_s`` None, ``wait_ready`` must follow (several simulators start
         together)."""
         self.network = network
-        ports = ["--shared-port", "0", "--pack-bytes", str(NETWORK_PACK_BYTES)] if shared_port else ["--base-port", "0"]
-        args = [
-            "--mission",
-            str(mission_path),
-            *ports,
-            "--personality",
-            personality,
-            "--speedup",
-            f"{speedup:g}",
-            *(["--network", network] if network is not None else []),
-            *(extra_args or []),
-        ]
+        try:
+            self.launch = bundled_launch(
+                mission_path,
+                report_path,
+                speedup=speedup,
+                personality=personality,
+                extra_args=extra_args,
+                network=network,
+                shared_port=shared_port,
+            )
+        except ValueError as exc:
+            raise LinkError(f"bundled simulator: {exc}") from None
         try:
             self.sim = SimProcess(
-                args,
-                report_path=Path(report_path),
+                self.launch,
                 stderr_path=log_path,
                 new_session=True,
                 preexec_fn=_die_with_parent(os.getpid()),
@@ -131,6 +176,7 @@ class BundledFleet:
         """``network_args``: a network's simulator arguments in place of ``extra_args`` (its own key)."""
         if ports not in PORT_LAYOUTS:
             raise ValueError(f"ports: one of {', '.join(PORT_LAYOUTS)}, got {ports!r}")
+        prepare_law()  # the vehicles fly from the simulator's start: the law must not compile after it
         shared = ports == "network" or (ports == "auto" and bool(mission.networks))
         out_dir = Path(out_dir)
         self.report_path = out_dir / "sim_report.json"

@@ -326,16 +326,3 @@ class MissionClock:
             ):
                 self._reference, ref = median, self._tracks[median]  # a clock off the others' hands over
             self.rate = min(ref.rate, self.max_rate) if ref.rate is not None else self.rate
-
-
-class FakeWall:
-    """A wall clock for tests: ``advance(dt)`` moves it."""
-
-    def __init__(self, t: float = 0.0) -> None:
-        self.t = t
-
-    def __call__(self) -> float:
-        return self.t
-
-    def advance(self, dt_s: float) -> None:
-        self.t += dt_s

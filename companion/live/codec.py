@@ -32,6 +32,7 @@ from companion.live.messages import Outgoing, SetpointBatch
 from companion.live.transport import Chunk, open_transport, reserve_descriptors
 from formation import signing
 from formation.mavframe import FrameDecoder, FrameEncoder, Layout, pack_frames
+from formation.mavlink_enums import GCS_SYSID
 
 GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER
 # the most bytes of setpoints written to one peer at once: 7 or 8 frames, under the 576 bytes every
@@ -325,7 +326,7 @@ class Link:
         self,
         url: str,
         tlog: Tlog | None = None,
-        source_system: int = 255,
+        source_system: int = GCS_SYSID,
         source_component: int = GCS_COMPONENT_ID,
         *,
         sign: LinkSigning | None = None,
@@ -577,7 +578,7 @@ class Link:
 def open_links(
     urls: list[str],
     tlog: Tlog | None,
-    source_system: int = 255,
+    source_system: int = GCS_SYSID,
     *,
     sign: LinkSigning | None = None,
     signs: dict[str, LinkSigning] | None = None,

@@ -26,6 +26,8 @@ from companion.live.errors import ConnectionStringError, SigningError
 from companion.live.flight import ACCEL_FF_CHOICES
 from companion.live.link_delay import DEFAULT_BOUND_S
 from companion.live.signing_stamp import load_stamp, save_stamp, stamp_path
+from companion.summary_print import print_summary
+from formation.mavlink_enums import GCS_SYSID
 from formation.mission import Mission
 
 
@@ -101,9 +103,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--gcs-sysid",
         type=int,
-        default=255,
+        default=GCS_SYSID,
         metavar="ID",
-        help="the companion's own MAVLink system id (default 255, ArduPilot's SYSID_MYGCS)",
+        help=f"the companion's own MAVLink system id (default {GCS_SYSID}, ArduPilot's SYSID_MYGCS)",
     )
     g.add_argument(
         "--signing-key",
@@ -264,6 +266,9 @@ def run_live(mission: Mission, mission_path: Path, args: argparse.Namespace, out
         )
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    from companion.live.bundled import prepare_law
+
+    prepare_law()  # the control law compiled (first run) or loaded before a simulator starts or a vehicle is connected
     trap = SignalTrap().install()  # before the simulator starts: a Ctrl-C from here on ends in the safe stop
     sim = None
     try:
@@ -429,7 +434,6 @@ def _fly(
 ) -> int:
     """``keys``: each signing key's (LinkSigning, key file) whose last timestamp is saved after the run;
     ``network_signs``: the networks' own signing (network name -> LinkSigning)."""
-    from companion.cli import print_summary
     from companion.live.runner import LiveOptions, LiveRun
 
     options = LiveOptions(

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from companion.errors import CompanionError
 
-class LiveError(Exception):
+
+class LiveError(CompanionError):
     """Base of every live-mode failure; ``str(exc)`` is a one-line message."""
 
     exit_code = 3

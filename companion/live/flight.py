@@ -44,6 +44,7 @@ from formation import waypoints
 from formation.control import ALTITUDE_GAIN_1_S, ControlState, control_step, initial_state, limited_step
 from formation.frames import enu_to_ned
 from formation.geofence import Geofence, clearance_m, limit_to_fence
+from formation.mavlink_enums import AUTOPILOT_COMPID
 from formation.plan import FormationPlan, with_velocity_lag
 from formation.tracking import TrackingState, initial_tracking, track
 from formation.vehicle_model import dead_reckoned, limit_velocity
@@ -495,5 +496,7 @@ class ControlLoop:
         ff = self._feed_forward[rows]
         # a zero acceleration is velocity alone to ArduPilot (nothing added, nothing integrated)
         acc_ned = enu_to_ned(acc_cmd[rows] * ff[:, None]) if (ff.any() and self.mode == FORMATION) else None
-        batch = messages.velocity_setpoints(self._target_sysids, 1, int(max(t, 0.0) * 1000), vel_ned, acc_ned)
+        batch = messages.velocity_setpoints(
+            self._target_sysids, AUTOPILOT_COMPID, int(max(t, 0.0) * 1000), vel_ned, acc_ned
+        )
         self.rt.send_setpoints(self._targets, batch)

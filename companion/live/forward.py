@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.live.errors import LinkError
+from formation.mavlink_enums import GCS_SYSID
 
 LOGGED = 5  # passed or dropped ground-station messages logged one by one
 
@@ -87,7 +88,7 @@ class Forwarder:
         links: dict,
         commands: ForwardPolicy | None = None,
         log: Callable[[str], None] = lambda s: None,
-        own_sysid: int = 255,
+        own_sysid: int = GCS_SYSID,
         networks: dict[str, str] | None = None,
         network_of: Callable[[str], str] = lambda link: link,
     ) -> None:

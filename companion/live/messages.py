@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from formation.mavlink_enums import (
+    AUTOPILOT_COMPID,
     IGNORE_ACCEL,
     IGNORE_POSITION,
     IGNORE_YAW,
@@ -158,7 +159,7 @@ def command_long(
     return Outgoing("COMMAND_LONG", fields)
 
 
-def arm(target_system: int, target_component: int = 1, armed: bool = True) -> Outgoing:
+def arm(target_system: int, target_component: int = AUTOPILOT_COMPID, armed: bool = True) -> Outgoing:
     """MAV_CMD_COMPONENT_ARM_DISARM, param1 1 to arm, 0 to disarm."""
     return command_long(target_system, target_component, MavCmd.COMPONENT_ARM_DISARM, [1.0 if armed else 0.0])
 
@@ -170,7 +171,7 @@ def takeoff(target_system: int, target_component: int, altitude_m: float) -> Out
     )
 
 
-def land(target_system: int, target_component: int = 1) -> Outgoing:
+def land(target_system: int, target_component: int = AUTOPILOT_COMPID) -> Outgoing:
     """MAV_CMD_NAV_LAND at the current position (lat/lon NaN: here)."""
     return command_long(target_system, target_component, MavCmd.NAV_LAND, [0, 0, 0, math.nan, math.nan, math.nan, 0])
 

@@ -24,7 +24,7 @@ from companion.live.events import LISTED, short_list
 from companion.live.runtime import Runtime, check_unexpected
 from companion.live.vehicle_state import VehicleState
 from formation.geofence import Geofence, clearance_m
-from formation.mavlink_enums import DataStream, LandedState, MavAutopilot, MsgId
+from formation.mavlink_enums import AUTOPILOT_COMPID, DataStream, LandedState, MavAutopilot, MsgId
 
 # message -> interval (s); GLOBAL_POSITION_INT's comes from the control period. Status at 1 Hz,
 # as the heartbeat: readiness and the landed state need no more, and a fleet's links carry positions first
@@ -102,7 +102,7 @@ def request_streams(rt: Runtime, crew: Crew, position_interval_s: float, airborn
             items.append(
                 (
                     v,
-                    messages.set_message_interval(v.sysid, 1, int(msg_id), interval),
+                    messages.set_message_interval(v.sysid, AUTOPILOT_COMPID, int(msg_id), interval),
                     f"SET_MESSAGE_INTERVAL {msg_id.name}",
                 )
             )
@@ -115,7 +115,7 @@ def request_streams(rt: Runtime, crew: Crew, position_interval_s: float, airborn
             rt.events.log(f"{p.error}; falling back to REQUEST_DATA_STREAM")
             rate = max(1, round(1.0 / position_interval_s))
             for stream, hz in ((DataStream.POSITION, rate), (DataStream.EXTENDED_STATUS, 2), (DataStream.EXTRA3, 2)):
-                rt.send_to(p.vehicle, messages.request_data_stream(p.vehicle.sysid, 1, stream, hz))
+                rt.send_to(p.vehicle, messages.request_data_stream(p.vehicle.sysid, AUTOPILOT_COMPID, stream, hz))
         elif position:
             raise p.error
         else:

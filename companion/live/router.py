@@ -27,9 +27,9 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from companion.live.errors import DuplicateSysidError
+from formation.mavlink_enums import AUTOPILOT_COMPID, GCS_SYSID
 
-GCS_SYSIDS_IGNORED = frozenset({255})  # other ground stations on a shared link
-AUTOPILOT_COMPID = 1
+GCS_SYSIDS_IGNORED = frozenset({GCS_SYSID})  # other ground stations on a shared link
 IDENTITY_SETTLE_S = 2.5  # at most this (wall) for two more heartbeats of each vehicle (1 Hz) before flight
 STRICT_SILENCE_S = 3.0  # before take-off only heartbeats (1 Hz) may flow: one lost is no reason to switch
 VehicleKey = tuple[str, int]  # (network, sysid)
@@ -70,7 +70,7 @@ class Router:
         self,
         handlers: dict[VehicleKey, Handler],
         log: Callable[[str], None] = lambda s: None,
-        own_sysid: int = 255,
+        own_sysid: int = GCS_SYSID,
         wall: Callable[[], float] = time.monotonic,
         networks: dict[str, str] | None = None,
     ) -> None:

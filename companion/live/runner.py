@@ -22,30 +22,28 @@ from __future__ import annotations
 import math
 import time
 import traceback
-from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
-from functools import partial
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from companion.live import messages, phases
-from companion.live.autopilots import Mode
+from companion.live import phases, report
 from companion.live.clock import MissionClock
-from companion.live.codec import LinkSigning, Tlog, open_links
+from companion.live.codec import Tlog, open_links
 from companion.live.errors import AbortRequested, LiveError
 from companion.live.events import EventLog, short_list
-from companion.live.flight import CLIMB, FORMATION, HOVER, ControlLoop
-from companion.live.forward import Forwarder, ForwardPolicy
-from companion.live.link_delay import DEFAULT_BOUND_S
+from companion.live.flight import FORMATION, HOVER, ControlLoop
+from companion.live.forward import Forwarder
+from companion.live.options import LiveOptions
 from companion.live.phases import Crew
 from companion.live.router import IDENTITY_SETTLE_S
 from companion.live.runtime import Runtime
 from companion.live.separation import SeparationWatch
 from companion.live.signals import SignalTrap
 from companion.live.status import StatusDisplay, progress_of
+from companion.live.takeoff import join_airborne, take_off
 from companion.live.timing import PhaseTiming
 from companion.live.trajectory_stream import TrajectoryStream
 from companion.live.vehicle_state import VehicleState
@@ -55,13 +53,9 @@ from companion.rundir import (
     EXIT_OK,
     EXIT_RELEASED,
     EXIT_UNSAFE,
-    FLOWN_EXIT_CODES,
-    SUMMARY_JSON,
     TRAJECTORY_CSV,
     fence_error,
     recorder_for,
-    save_run,
-    write_summary,
 )
 from formation import hold
 from formation.mission import Mission
@@ -70,55 +64,7 @@ from formation.signing import key_id
 
 EXIT_INTERNAL = 4
 TLOG, EVENTS = "telemetry.tlog", "events.log"
-
-
-@dataclass(frozen=True)
-class LiveOptions:
-    """Knobs of a live run (times: wall seconds for links, mission seconds otherwise).
-
-    connect_timeout_s: heartbeat wait (wall); position_timeout_s: first position (wall);
-    ready_timeout_s: pre-arm readiness and arming retries (mission); arm_retry_s: between
-    arming attempts; stale_s / release_s: telemetry-loss policy (flight.py);
-    altitude_tolerance_m: take-off done within this of the group altitude;
-    accel_ff: send the acceleration feed-forward (auto: to the autopilots that take it, on, off);
-    velocity_lag_s: the velocity lag the law plans with (flight.py; None: the autopilots');
-    tracking: which vehicles' setpoints go through formation.tracking (flight.py: auto, on, off);
-    max_link_delay_s: the TIMESYNC round trip (mission s) over which a vehicle is treated as stale
-    (link_delay.py);
-    clock_rate: how many times the wall clock the vehicles' clocks run (a SITL's or the bundled
-    simulator's speed-up; mission time never runs more than 10 % faster: clock.py);
-    gcs_sysid: the companion's own system id (ArduPilot's GCS failsafe counts heartbeats from
-    SYSID_MYGCS, 255 by default);
-    status: live status display; signing: MAVLink 2 signing of the vehicle links (None:
-    unsigned); forward: ground-station links the vehicles' telemetry is relayed to (forward_networks:
-    those bound to one mission network, url -> name: only its vehicles, commands routed in it;
-    forward_signing: those links sign with ``signing`` and take only what is signed with it);
-    network_signing: a mission network's own signing (its links use it instead of ``signing``);
-    forward_commands: what those may send to the vehicle it targets (forward.ForwardPolicy;
-    None: read-only)."""
-
-    apf_method: str | None = None
-    connect_timeout_s: float = 15.0
-    position_timeout_s: float = 10.0
-    ready_timeout_s: float = 120.0
-    arm_retry_s: float = 2.0
-    stale_s: float = 1.0
-    release_s: float = 3.0
-    altitude_tolerance_m: float = 1.0
-    accel_ff: str = "auto"
-    velocity_lag_s: float | None = None
-    tracking: str = "auto"
-    clock_rate: float = 1.0
-    max_link_delay_s: float = DEFAULT_BOUND_S
-    gcs_sysid: int = 255
-    status: bool = True
-    figures: bool = True
-    signing: LinkSigning | None = None
-    forward: tuple[str, ...] = ()
-    forward_networks: dict[str, str] = field(default_factory=dict)
-    forward_signing: bool = False
-    network_signing: dict[str, LinkSigning] = field(default_factory=dict)
-    forward_commands: ForwardPolicy | None = None
+_DEFAULT_OPTIONS = LiveOptions()
 
 
 @dataclass
@@ -130,10 +76,6 @@ class FlightRecord:
     last_t: float = 0.0
 
 
-def _rounded(value: float) -> float | None:
-    return round(value, 3) if math.isfinite(value) else None
-
-
 class LiveRun:
     """A live run; ``run()`` returns (exit code, summary)."""
 
@@ -143,7 +85,7 @@ class LiveRun:
         mission_path: Path | None,
         urls: dict[str, str],
         out_dir: Path,
-        options: LiveOptions = LiveOptions(),
+        options: LiveOptions = _DEFAULT_OPTIONS,
         finalize: Callable[[], dict[str, Any]] | None = None,
         signals: SignalTrap | None = None,
         networks: dict[str, str] | None = None,
@@ -363,6 +305,7 @@ class LiveRun:
         self.status.update(rt.vehicles, self.clock.now(), self._progress, modes)
 
     def _fly(self, rt: Runtime, vehicles: list[VehicleState], events: EventLog) -> None:
+        """Connect, take off (or join in the air), fly the formation, then the mission's end once held."""
         m, opt = self.mission, self.opt
         events.phase = "connect"
         events.log(
@@ -370,7 +313,7 @@ class LiveRun:
             + short_list(
                 f"{v.name} (sysid {v.sysid}{rt.router.on_network(v.network)}) on {self.urls[v.name]}" for v in vehicles
             )
-            + self._networks_text()
+            + report.networks_text(self.mission, self.urls, self.networks)
         )
         self.crew = crew = self._crew(vehicles, phases.connect(rt, vehicles, opt.connect_timeout_s))
         rt.jobs.append(self._identity_settle(rt, vehicles))
@@ -396,10 +339,18 @@ class LiveRun:
         )
         self.loop = loop
         if m.start == "ground":
-            self._take_off(rt, crew, loop, events)
+            take_off(rt, crew, loop, self.plan, m, opt, events)
         else:
-            self._clock_guard(rt, crew.vehicles)
-            self._join_airborne(rt, crew, loop, events)
+            join_airborne(rt, crew, loop, events)
+        self._formation(rt, crew, loop, events)
+        if self.record.end_reason == "hold":
+            self._end(rt, crew, loop, events)
+        else:
+            rt.jobs.remove(loop)
+
+    def _formation(self, rt: Runtime, crew: Crew, loop: ControlLoop, events: EventLog) -> None:
+        """Formation flight until the goal is held or ``duration_s`` passed (``record.end_reason``)."""
+        m = self.mission
         events.phase = "formation"
         events.log(f"formation flight: {len(crew.commanded)} commanded vehicle(s) at {1.0 / m.time_step_s:g} Hz")
         loop.set_mode(FORMATION)
@@ -413,9 +364,10 @@ class LiveRun:
             f"formation phase over ({self.record.end_reason}) after {self.record.last_t:.1f} s; "
             f"{loop.stats.ticks} ticks, {loop.pacer.skipped} skipped"
         )
-        if self.record.end_reason != "hold":
-            rt.jobs.remove(loop)
-            return
+
+    def _end(self, rt: Runtime, crew: Crew, loop: ControlLoop, events: EventLog) -> None:
+        """Held at the goal: the mission's end (hold or land) for the commanded vehicles not released."""
+        m = self.mission
         # zero-velocity setpoints go on until the end modes are confirmed: a gap in them longer than
         # PX4's COM_OF_LOSS_T (1 s) would trip its offboard-loss failsafe first
         loop.guard_modes = False
@@ -425,19 +377,10 @@ class LiveRun:
             live = [v for v in crew.commanded if v.name not in loop.released]
             sub = Crew(crew.vehicles, live, crew.autopilot_of)
             events.log(f"mission end: {m.end}")
-            phases.finish(rt, sub, m.end, self._land_timeout_s())
+            land_timeout_s = float(self.plan.altitude_m.max()) / m.limits.max_descent_m_s * 2.0 + 30.0
+            phases.finish(rt, sub, m.end, land_timeout_s)
         finally:
             rt.jobs.remove(loop)
-
-    def _networks_text(self) -> str:
-        """ "; networks net1 (248 vehicles on 248 links), ..." when the vehicles are on mission networks."""
-        if not self.networks:
-            return ""
-        links = Counter(self.networks.values())
-        count = Counter(self.networks.get(self.urls[v.name]) for v in self.mission.vehicles)
-        return "; networks " + ", ".join(
-            f"{net} ({count[net]} vehicles on {n} link{'s' if n > 1 else ''})" for net, n in links.items()
-        )
 
     def _identity_settle(self, rt: Runtime, vehicles: list[VehicleState]) -> Callable[[], None]:
         """A job ending the router's strict phase: a second vehicle with one of the ids
@@ -453,114 +396,6 @@ class LiveRun:
                 rt.jobs.remove(job)
 
         return job
-
-    def _land_timeout_s(self) -> float:
-        return float(self.plan.altitude_m.max()) / self.mission.limits.max_descent_m_s * 2.0 + 30.0
-
-    def _offboard_prestream(self, rt: Runtime, crew: Crew, loop: ControlLoop, vehicles: list[VehicleState]) -> None:
-        """PX4 takes OFFBOARD only once setpoints stream: stream zero velocity first."""
-        wait_s = max((crew.ap(v).setpoints_before_offboard_s for v in vehicles), default=0.0)
-        if wait_s > 0:
-            loop.set_mode(HOVER)
-            if loop not in rt.jobs:
-                rt.jobs.append(loop)
-            rt.wait_until(lambda: False, wait_s)
-        phases.set_modes(rt, vehicles, crew, Mode.OFFBOARD)
-
-    def _join_airborne(self, rt: Runtime, crew: Crew, loop: ControlLoop, events: EventLog) -> None:
-        events.phase = "mode"
-        phases.check_airborne(crew)
-        todo = [v for v in crew.commanded if not crew.ap(v).is_mode(v.custom_mode, Mode.OFFBOARD)]
-        if todo:
-            events.log("switching to " + ", ".join(f"{v.name} {crew.ap(v).wanted_name(Mode.OFFBOARD)}" for v in todo))
-            self._offboard_prestream(rt, crew, loop, todo)
-
-    def _take_off(self, rt: Runtime, crew: Crew, loop: ControlLoop, events: EventLog) -> None:
-        """Ground start: readiness, mode, arm (each vehicle takes off as soon as it is armed), climb."""
-        self._preflight(rt, crew, events)
-        by_command = self._takeoff_modes(rt, crew, loop, events)
-        takeoffs: list = []
-        phases.arm_all(
-            rt,
-            crew.commanded,
-            self.opt.ready_timeout_s,
-            self.opt.arm_retry_s,
-            partial(self._launch, rt, crew, loop, events, takeoffs),
-        )
-        rt.wait_until(lambda: all(p.done for p in takeoffs), 30.0, wall=True)
-        for p in takeoffs:
-            if p.error is not None:
-                raise p.error
-        events.phase = "takeoff"
-        if len(by_command) < len(crew.commanded) and loop.mode != CLIMB:
-            loop.set_mode(CLIMB)
-        self._climb(rt, crew)
-        loop.excluded = set()
-
-    def _clock_guard(self, rt: Runtime, vehicles: list[VehicleState]) -> None:
-        """Airborne: the clocks are judged as soon as they have been heard long enough, without
-        waiting (phases.check_clocks); a fast one then ends the run (exit 3, a safe stop)."""
-
-        def guard() -> None:
-            if phases.check_clocks(rt, vehicles):
-                rt.jobs.remove(guard)
-
-        rt.jobs.append(guard)
-
-    def _preflight(self, rt: Runtime, crew: Crew, events: EventLog) -> None:
-        events.phase = "preflight"
-        phases.check_ground_heights(crew, self.plan.altitude_m, self.mission.origin.alt_m, events.log)
-        if not phases.wait_ready(rt, crew, self.opt.ready_timeout_s, events.log):
-            events.log("readiness not reported in time; trying to arm anyway")
-        rt.wait_until(lambda: not rt.router.strict, IDENTITY_SETTLE_S + 1.0, wall=True)  # ids settled before arming
-        phases.check_clocks(rt, crew.vehicles, self.opt.position_timeout_s)  # before arming: a fast clock is refused
-
-    def _takeoff_modes(self, rt: Runtime, crew: Crew, loop: ControlLoop, events: EventLog) -> list[VehicleState]:
-        """GUIDED / OFFBOARD before arming; returns the vehicles that take off by NAV_TAKEOFF."""
-        events.phase = "mode"
-        by_command = [v for v in crew.commanded if crew.ap(v).takeoff_by_command]
-        by_setpoint = [v for v in crew.commanded if not crew.ap(v).takeoff_by_command]
-        loop.excluded = {v.name for v in by_command}  # a velocity setpoint would cancel NAV_TAKEOFF
-        if by_setpoint:
-            self._offboard_prestream(rt, crew, loop, by_setpoint)
-        if by_command:
-            phases.set_modes(rt, by_command, crew, Mode.OFFBOARD)
-        events.phase = "arm"
-        return by_command
-
-    def _launch(
-        self, rt: Runtime, crew: Crew, loop: ControlLoop, events: EventLog, takeoffs: list, v: VehicleState
-    ) -> None:
-        """Take off at once once armed (ArduPilot disarms an idle armed copter after 10 s)."""
-        ap = crew.ap(v)
-        if ap.takeoff_by_command:
-            alt = phases.takeoff_altitude_m(v, ap, self.plan.altitude_m[v.index], self.mission.origin.alt_m)
-            events.log(f"{v.name}: armed, take-off to {alt:.1f} m")
-            takeoffs.append(rt.commands.submit(v, messages.takeoff(v.sysid, 1, alt), "take-off"))
-        else:
-            events.log(f"{v.name}: armed, climbing")
-            loop.set_mode(CLIMB)
-
-    def _climb(self, rt: Runtime, crew: Crew) -> None:
-        """Wait (mission time) until every commanded vehicle is at its group altitude."""
-        timeout = float(self.plan.altitude_m.max()) / self.mission.limits.max_climb_m_s * 3.0 + 30.0
-        seen_armed: set[str] = set()
-        if not rt.wait_until(partial(self._at_altitude, crew, seen_armed), timeout):
-            low = ", ".join(f"{v.name} at {v.pos_enu_m[2]:.1f} m" for v in crew.commanded)
-            raise phases.NotReadyError(f"take-off not done within {timeout:.0f} s: {low}")
-
-    def _at_altitude(self, crew: Crew, seen_armed: set[str]) -> bool:
-        """Every commanded vehicle within the tolerance of its altitude; a vehicle that
-        disarms during the climb (after it was seen armed) is an error."""
-        for v in crew.commanded:
-            if v.armed:
-                seen_armed.add(v.name)
-            elif v.name in seen_armed:
-                raise phases.NotReadyError(
-                    f"vehicle {v.name} disarmed during take-off" + (f": {v.last_text()}" if v.statustext else "")
-                )
-        tol = self.opt.altitude_tolerance_m
-        return all(abs(v.pos_enu_m[2] - self.plan.altitude_m[v.index]) <= tol for v in crew.commanded)
 
     # ------------------------------------------------------------ per tick
 
@@ -586,27 +421,19 @@ class LiveRun:
 
     # ------------------------------------------------------------ outputs
 
-    def _tracked_names(self) -> list[str]:
-        """The vehicles whose setpoints went through formation.tracking (none before the flight)."""
-        if self.loop is None:
-            return []
-        return [n for n, on in zip(self.plan.names, self.loop.tracked()) if on]
-
     def _save(
         self, code: int, error: str | None, wall_s: float, extra: dict[str, Any], vehicles: list[VehicleState]
     ) -> dict[str, Any]:
         facts = {
             "mode": "live",
             "apf_method": self.opt.apf_method or self.plan.apf.method,
-            "tracking": self._tracked_names(),
-            "end_reason": self.record.end_reason
-            if code in FLOWN_EXIT_CODES
-            else ("aborted" if code >= 128 else "error"),
+            "tracking": report.tracked_names(self.plan, self.loop),
+            "end_reason": report.end_reason(code, self.record.end_reason),
             "exit_code": code,
             "error": error,
             "mission_file": str(self.mission_path) if self.mission_path else None,
             "connections": dict(self.urls),
-            "networks": self._network_report(),
+            "networks": report.network_report(self.mission, self.urls, self.networks),
             "autopilots": {v: ap.name for v, ap in (self.crew.autopilot_of.items() if self.crew else [])},
             "rejected_positions": {v.name: dict(sorted(v.rejected.items())) for v in vehicles},
             "skipped_ticks": self.loop.pacer.skipped if self.loop is not None else 0,
@@ -617,69 +444,15 @@ class LiveRun:
         if self.mission.geofence is not None:
             facts["geofence"] = {"breaches": list(self.loop.fence_breaches) if self.loop is not None else []}
         facts.update(extra)
-        released = self._released_facts(vehicles)
-        if len(self.recorder):
-            for figures in (self.opt.figures, False) if self.opt.figures else (False,):
-                try:
-                    return save_run(
-                        self.out_dir,
-                        plan=self.plan,
-                        trajectory=self.recorder.trajectory(),
-                        scene=self.mission.scene,
-                        mission_path=self.mission_path,
-                        wall_s=wall_s,
-                        extra=facts,
-                        figures=figures,
-                        released=released,
-                        write_csv=False,
-                    )  # streamed while flying
-                except Exception as exc:  # never lose the record over a figure
-                    facts["figures_error"] = f"{type(exc).__name__}: {exc}"
-        summary = {**self._empty_summary(), "wall_s": wall_s, **facts, "released": released}
-        write_summary(self.out_dir / SUMMARY_JSON, summary)
-        return summary
-
-    def _released_facts(self, vehicles: list[VehicleState]) -> dict[str, dict[str, Any]]:
-        """Why, when (mission s into the formation flight) and in what state each released vehicle ended."""
-        if self.loop is None:
-            return {}
-        t0 = self.loop.t_start or 0.0
-        out = {}
-        for v in vehicles:
-            if v.name not in self.loop.released:
-                continue
-            t_s, why = self.loop.release_why[v.name]
-            ap = self.crew.ap(v) if self.crew is not None else None
-            out[v.name] = {
-                "why": why,
-                "released_at_s": round(t_s - t0, 3),
-                "end_mode": ap.mode_name(v.custom_mode) if ap is not None and v.heartbeats else None,
-                "end_armed": v.armed,
-                "end_in_air": v.in_air,
-                "last_heard_s_before_end": _rounded(v.link_age_s()),
-            }
-        return out
-
-    def _network_report(self) -> dict[str, Any]:
-        """Mission network -> its links and its vehicles (empty when every link is its own network)."""
-        out: dict[str, Any] = {}
-        for url, net in self.networks.items():
-            out.setdefault(net, {"connections": [], "vehicles": []})["connections"].append(url)
-        for v in self.mission.vehicles:
-            net = self.networks.get(self.urls[v.name])
-            if net is not None:
-                out[net]["vehicles"].append(v.name)
-        return out
-
-    def _empty_summary(self) -> dict[str, Any]:
-        """The offline summary's keys, all None (no formation flight took place)."""
-        from companion.offline import initial_airborne_state
-        from formation import metrics
-
-        pos, vel = initial_airborne_state(self.mission)
-        keys = metrics.summarise(
-            self.plan, np.array([0.0]), pos[None], vel[None], vel[None], scene=self.mission.scene, wall_s=0.0
+        released = report.released_facts(vehicles, self.loop, self.crew)
+        return report.save_summary(
+            self.out_dir,
+            self.mission,
+            self.mission_path,
+            self.plan,
+            self.recorder,
+            facts,
+            released,
+            wall_s,
+            self.opt.figures,
         )
-        out = {k: None for k in keys}
-        out.update(scene=self.mission.scene, uavs=self.plan.n, collisions=None, collision_events=[])
-        return out

@@ -45,6 +45,7 @@ from companion.live.link_delay import DEFAULT_BOUND_S, LinkDelays
 from companion.live.messages import Outgoing, SetpointBatch
 from companion.live.router import Router
 from companion.live.vehicle_state import VehicleState
+from formation.mavlink_enums import GCS_SYSID
 
 HEARTBEAT_PERIOD_S = 1.0
 SILENCE_TIMEOUT_S = 5.0  # wall seconds without any message from any vehicle: the run stops
@@ -160,7 +161,7 @@ class Runtime:
         clock: MissionClock,
         events: EventLog,
         wait: Callable[[Sequence[LinkLike], float], Iterable[LinkLike] | None] | None = None,
-        own_sysid: int = 255,
+        own_sysid: int = GCS_SYSID,
         networks: dict[str, str] | None = None,
         network_links: dict[str, Sequence[str]] | None = None,
         delay_bound_s: float = DEFAULT_BOUND_S,

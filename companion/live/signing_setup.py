@@ -24,6 +24,7 @@ from pathlib import Path
 from companion.live import messages
 from companion.live.codec import Link, LinkSigning
 from companion.live.errors import LiveError
+from formation.mavlink_enums import AUTOPILOT_COMPID, GCS_SYSID
 from formation.mission import MissionError, load_mission
 from formation.signing import SigningKeyError, key_id, load_key, timestamp_10us
 
@@ -55,7 +56,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--signing-key", required=True, metavar="FILE", help="the new key: 64 hex digits or a passphrase")
     p.add_argument("--old-key", metavar="FILE", help="the key the vehicles sign with now, if any")
     p.add_argument("--timeout", type=float, default=10.0, metavar="S", help="wall seconds per step (default 10)")
-    p.add_argument("--gcs-sysid", type=int, default=255, metavar="ID", help="own system id (default 255)")
+    p.add_argument(
+        "--gcs-sysid", type=int, default=GCS_SYSID, metavar="ID", help=f"own system id (default {GCS_SYSID})"
+    )
     return p
 
 
@@ -110,7 +113,9 @@ def setup(
                     link.send(messages.heartbeat_gcs())
                 for t in targets:
                     if t.sysid is not None and t.state in (HEARD, SENT):
-                        links[t.url].send(messages.setup_signing(t.sysid, 1, key, timestamp_10us(time.time())))
+                        links[t.url].send(
+                            messages.setup_signing(t.sysid, AUTOPILOT_COMPID, key, timestamp_10us(time.time()))
+                        )
                         t.state = SENT
                         if links[t.url].signing is None or links[t.url].signing.key != key:
                             links[t.url].use_signing(LinkSigning(key, require=False))
@@ -125,7 +130,7 @@ def setup(
 
 
 def _heard(targets: list[Target], m, key: bytes) -> None:
-    if m.type != "HEARTBEAT" or m.compid != 1:
+    if m.type != "HEARTBEAT" or m.compid != AUTOPILOT_COMPID:
         return
     for t in targets:
         if t.url != m.link or (t.sysid is not None and t.sysid != m.sysid):

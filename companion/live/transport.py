@@ -362,7 +362,7 @@ class SerialPort:
     fixed_fd = False  # reopened after a failure
 
     def __init__(self, device: str, baud: int, on_error: ErrorSink, wall=time.monotonic) -> None:
-        import serial  # pyserial, a dependency of pymavlink
+        import serial  # pyserial (a dependency), imported only when a serial link is opened
 
         self._serial = serial
         self.device, self.baud = device, baud

@@ -27,8 +27,10 @@ from companion.live import plausibility
 from companion.live.clock import Stamp
 from formation.frames import displacement_enu_m, geodetic_to_enu
 from formation.mavlink_enums import (
+    AUTOPILOT_COMPID,
     EKF_CONST_POS_MODE,
     EKF_POS_HORIZ_ABS,
+    GCS_SYSID,
     SENSOR_PREARM_CHECK,
     LandedState,
     MavModeFlag,
@@ -37,7 +39,6 @@ from formation.mavlink_enums import (
 from formation.mission import Origin
 from formation.vehicle_model import VehicleLimits
 
-AUTOPILOT_COMPID = 1  # MAV_COMP_ID_AUTOPILOT1
 REJECT_LOG_S = 10.0  # mission seconds between two lines of rejection counts of one vehicle...
 REJECT_LOG_N = 200  # ...or this many rejections (mission time waits while no sample is believed)
 # the GLOBAL_POSITION_INT fields read, in its wire order (its first eight: the fast path gives them as they are)
@@ -74,7 +75,7 @@ class VehicleState:
         now: Callable[[], float],
         on_position: Callable[[tuple[str | None, int], float, float | None], Stamp] | None = None,
         log: Callable[[str], None] = lambda s: None,
-        gcs_sysid: int = 255,
+        gcs_sysid: int = GCS_SYSID,
         limits: VehicleLimits = VehicleLimits(),
         network: str | None = None,
     ) -> None:

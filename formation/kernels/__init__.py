@@ -13,28 +13,58 @@ tilt's sine (taken as an angle difference) results differ in the last bits only.
 numpy functions stay the reference; tests/test_kernels.py compares the two.
 
 ``control_step(compiled=...)`` selects the path per call; the default is AVAILABLE
-(numba imports). Compiled code is cached on disk (cache=True). Stale caches are dropped
-first (formation.kernel_cache: numba does not notice a change in another module).
-Importing this package runs every kernel once on two UAVs, so that the cache is loaded
-(about 0.3 s) or, the first time, the kernels compiled (about a minute of CPU) then and
-not in a flight's first control step.
+(numba imports). Importing this package compiles nothing and writes nothing: a kernel
+is compiled when first called, and its code cached on disk then (cache=True).
+
+:func:`prepare` makes the kernels ready before a run needs them: it drops stale caches
+(formation.kernel_cache: numba does not notice a change in another module) and runs the
+kernels once on two UAVs, so that they are loaded from the cache (about 0.3 s) or, the
+first time, compiled (tens of seconds of CPU) then, and not in a flight's first control
+step. The command line calls it before a run starts anything (the bundled simulator, the
+connections). :func:`fresh` runs before any kernel's first call (tick_plan, which every
+compiled path starts from, calls it): it drops a stale cache, so that none is ever loaded,
+and only then enables numba's on-disk cache (enabling it creates the cache directory).
 """
 
 import numpy as np
 
-from formation import kernel_cache
-from formation.kernels.base import AVAILABLE
+from formation.kernels.base import AVAILABLE, dispatchers, fresh
+from formation.kernels.step import IdealFlight, Tick, control_tick, find_pairs, tick_plan
+from formation.mission import Mission
 
-if AVAILABLE:
-    kernel_cache.drop_stale()
+__all__ = [
+    "AVAILABLE", "IdealFlight", "Tick", "control_tick", "dispatchers", "find_pairs", "fresh", "prepare", "tick_plan",
+]  # fmt: skip
 
-from formation.kernels.step import IdealFlight, Tick, control_tick, find_pairs, tick_plan  # noqa: E402
+_prepared: set[str] = set()
+PARTS = ("step", "flight")  # the control step (live and every offline model), the ideal model's offline flight
 
-__all__ = ["AVAILABLE", "IdealFlight", "Tick", "control_tick", "find_pairs", "tick_plan"]
+
+def prepare(flight: bool = True) -> None:
+    """Make the kernels a run calls ready (loaded from the cache or compiled) now: the
+    control step, and with ``flight`` the offline flight of the ideal vehicle model (a
+    live run does not fly it). Once a process; without numba nothing."""
+    if not AVAILABLE:
+        return
+    fresh()
+    wanted = [part for part in PARTS if part == "step" or flight]
+    if all(part in _prepared for part in wanted):
+        return
+    tick, pos, zero, mission = _load_case()
+    if "step" not in _prepared:
+        control_tick(tick, pos, zero, np.ones(2, dtype=bool), np.zeros((2, 2)), zero, np.zeros((0, 0)), False, 0.05)
+        find_pairs(tick, pos[:, :2], np.ones(2, dtype=bool), zero[:, :2])  # compiled with the step; else loaded
+        _prepared.add("step")
+    if flight and "flight" not in _prepared:
+        t = np.array([0.0, 0.05, 0.1])
+        flight_ = IdealFlight(tick, pos, zero, t, np.full(3, 0.1), mission.hold, 1.0, 15.0, 0.05, 3, mission.limits)
+        flight_.fly(3)
+        _prepared.add("flight")
 
 
-def _load() -> None:
-    """Every kernel once, on two UAVs and an obstacle, with the argument types of a flight."""
+def _load_case() -> tuple[Tick, np.ndarray, np.ndarray, Mission]:
+    """Two UAVs and an obstacle, with the argument types of a flight: the plan as the kernels
+    take it, positions, zero velocities, the mission."""
     from formation.mission import parse_mission
     from formation.plan import plan_from_mission
 
@@ -49,15 +79,6 @@ def _load() -> None:
             "obstacles": [{"center_m": [15.0, 3.0], "radius_m": 1.0}],
         }
     )
-    tick = tick_plan(plan_from_mission(mission), 0.8, 1e-3, 0.8, 1.4)
     pos = np.array([[0.0, 0.0, 10.0], [6.0, 0.0, 10.0]])
-    zero = np.zeros((2, 3))
-    t = np.array([0.0, 0.05, 0.1])
-    flight = IdealFlight(tick, pos, zero, t, np.full(3, 0.1), mission.hold, 1.0, 15.0, 0.05, 3, mission.limits)
-    flight.fly(3)
-    control_tick(tick, pos, zero, np.ones(2, dtype=bool), np.zeros((2, 2)), zero, np.zeros((0, 0)), False, 0.05)
-    find_pairs(tick, pos[:, :2], np.ones(2, dtype=bool), zero[:, :2])
-
-
-if AVAILABLE:
-    _load()
+    # formation.control's constants do not matter here, their types do (control.kernel_plan: floats)
+    return tick_plan(plan_from_mission(mission), 0.8, 1e-3, 0.8, 1.4), pos, np.zeros((2, 3)), mission

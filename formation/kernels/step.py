@@ -15,7 +15,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from formation.kernels.base import f64, i64, jit
+from formation.kernels.base import f64, fresh, i64, jit
 from formation.kernels.field import gaussian_repulsion, improved_heading
 from formation.kernels.geometry import grid_pairs, route
 from formation.kernels.pairwise import _max_nan, blend_weight, safe_velocity
@@ -93,7 +93,9 @@ class Tick(NamedTuple):
 def tick_plan(
     plan: FormationPlan, altitude_gain: float, keep_right: float, mate_band_share: float, approach_turn: float
 ) -> Tick:
-    """The plan as the kernels take it, with formation.control's constants."""
+    """The plan as the kernels take it, with formation.control's constants. Every compiled
+    path starts here: the kernels' cache is made fresh first (formation.kernels.base.fresh)."""
+    fresh()
     apf, lim = plan.apf, plan.limits
     order = np.argsort(plan.group_index, kind="stable")
     sorted_groups = plan.group_index[order]
