@@ -154,9 +154,7 @@ class FleetModel:
             self.wander_enu_m_s = nav.gauss_markov_step(
                 self.wander_enu_m_s, self._wander_std, self._wander_tau, dt_s, self._rng_wander
             )
-        air = wnd.air_velocity(self.wind, self.gusts, self.state.pos_enu_m)
-        if not self.wind_on:
-            air = np.zeros_like(air)
+        air = wnd.air_velocity(self.wind, self.gusts, self.state.pos_enu_m) if self.wind_on else None  # None: still
         dist = resp.Disturbance(air, self.wander_enu_m_s if self._wander_std.any() else None)
         self.state = resp.step(self.params, self.state, vel_cmd_enu_m_s, acc_ff_enu_m_s2, dt_s, dist, position_control)
         self.nav_state = nav.nav_step(
