@@ -1,4 +1,4 @@
-"""Benchmark of a first run: wall time from process start to the first setpoint (issue 19).
+"""Benchmark of a first run: wall time from process start to the first setpoint.
 
 Run: python benchmarks/bench_first_setpoint.py [--mission missions/static.yaml] [--profile]
 

@@ -49,8 +49,9 @@ from companion.live.runner import EVENTS, TLOG, LiveOptions, LiveRun  # noqa: E4
 from companion.live.signals import SignalTrap  # noqa: E402
 from companion.offline import initial_airborne_state  # noqa: E402
 from formation.frames import enu_to_geodetic  # noqa: E402
-from formation.mavframe import FrameEncoder  # noqa: E402
-from formation.mavlink_enums import (  # noqa: E402
+from formation.mission import parse_mission  # noqa: E402
+from mavlink_wire.mavframe import FrameEncoder  # noqa: E402
+from mavlink_wire.mavlink_enums import (  # noqa: E402
     EKF_POS_HORIZ_ABS,
     SENSOR_PREARM_CHECK,
     LandedState,
@@ -59,7 +60,6 @@ from formation.mavlink_enums import (  # noqa: E402
     MavState,
     MavType,
 )
-from formation.mission import parse_mission  # noqa: E402
 
 WALL0_S = 1000.0  # the simulated wall clock at the start
 BOOT0_S = 50.0  # the vehicles' time_boot_ms at the start (seconds)

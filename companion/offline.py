@@ -45,17 +45,17 @@ from companion.rundir import (
     recorder_for,
 )
 from formation import geofence, hold, kernels, waypoints
-from formation.autopilot_modes import (
-    ARDUCOPTER_ACCEL_FEED_FORWARD,
-    ARDUCOPTER_VELOCITY_LAG_S,
-    PX4_ACCEL_FEED_FORWARD,
-    PX4_VELOCITY_LAG_S,
-)
 from formation.control import control_step, initial_state, kernel_plan
 from formation.mission import Mission
 from formation.plan import FormationPlan, plan_from_mission, with_velocity_lag
 from formation.tracking import initial_tracking, track
 from formation.vehicle_model import VehicleLimits
+from mavlink_wire.autopilot_modes import (
+    ARDUCOPTER_ACCEL_FEED_FORWARD,
+    ARDUCOPTER_VELOCITY_LAG_S,
+    PX4_ACCEL_FEED_FORWARD,
+    PX4_VELOCITY_LAG_S,
+)
 from sim_bridge.fleet_model import MODELS, FleetModel
 
 PHYSICS_DT_S = 0.02  # 50 Hz, the simulator's default physics rate

@@ -1,7 +1,7 @@
 """The base of formation's own errors.
 
 Each error of the package is a :class:`FormationError`, and so a ValueError (a bad
-mission, plan, key, ...: a value the caller gave): ``except ValueError`` keeps catching them.
+mission, plan, family, ...: a value the caller gave): ``except ValueError`` keeps catching them.
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from formation.mavlink_enums import LandedState, MavAutopilot, MavResult, MavType
+from mavlink_wire.mavlink_enums import LandedState, MavAutopilot, MavResult, MavType
 from sim_bridge import messages as m
 from sim_bridge.personality import Personality
 from sim_bridge.world import LAND, World

@@ -10,8 +10,8 @@ import time
 from pathlib import Path
 
 from formation.mission import MissionError, load_mission
-from formation.signing import load_key
 from formation.version import version
+from mavlink_wire.signing import load_key
 from sim_bridge.faults import (
     FAULT_CLOCKS,
     FaultSpecError,

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
-from formation.mavlink_enums import MavCmd, MavResult, MsgId
+from mavlink_wire.mavlink_enums import MavCmd, MavResult, MsgId
 from sim_bridge import messages as m
 from sim_bridge import streams as s
 from sim_bridge.autopilot import FORCE_MAGIC, Vehicle

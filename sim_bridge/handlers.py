@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from formation.mavlink_enums import MavResult, MsgId
+from mavlink_wire.mavlink_enums import MavResult, MsgId
 from sim_bridge import commands as c
 from sim_bridge import messages as m
 from sim_bridge import streams as s

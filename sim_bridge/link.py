@@ -32,8 +32,8 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from formation.mavframe import pack_frames
-from formation.mavlink_enums import AUTOPILOT_COMPID
+from mavlink_wire.mavframe import pack_frames
+from mavlink_wire.mavlink_enums import AUTOPILOT_COMPID
 from sim_bridge.faults import FaultChannel, LinkFaults, channel_seed
 from sim_bridge.messages import Msg
 from sim_bridge.wire import FrameDecoder, FrameEncoder, Layout
@@ -69,7 +69,7 @@ def encoder(sysid: int, compid: int = AUTOPILOT_COMPID):
 
 def pack_payloads(name: str, columns, count: int) -> list[bytes]:
     """The payloads of ``count`` messages ``name`` packed at once from their wire columns (see
-    formation.mavframe.FrameEncoder.payloads): messages.PackPayloads, for Msg.payload."""
+    mavlink_wire.mavframe.FrameEncoder.payloads): messages.PackPayloads, for Msg.payload."""
     return ENCODERS[name].payloads(columns, count)
 
 

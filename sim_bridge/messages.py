@@ -13,7 +13,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from formation.mavlink_enums import EKF_CONST_POS_MODE, EKF_POS_HORIZ_ABS, SENSOR_PREARM_CHECK, MavState, MavType
+from mavlink_wire.mavlink_enums import EKF_CONST_POS_MODE, EKF_POS_HORIZ_ABS, SENSOR_PREARM_CHECK, MavState, MavType
 from sim_bridge.personality import Personality
 
 # SYS_STATUS sensor bits

@@ -10,7 +10,7 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass, field
 
-from formation.autopilot_modes import (
+from mavlink_wire.autopilot_modes import (
     ARDUCOPTER_GUID_TIMEOUT_S,
     ARDUCOPTER_MODES,
     PX4_COM_OF_LOSS_T_S,
@@ -20,7 +20,7 @@ from formation.autopilot_modes import (
     px4_main_sub,
     px4_mode_name,
 )
-from formation.mavlink_enums import GCS_SYSID, MavAutopilot, MavModeFlag, MavParamType, MavResult
+from mavlink_wire.mavlink_enums import GCS_SYSID, MavAutopilot, MavModeFlag, MavParamType, MavResult
 
 ARDUCOPTER_BEHAVIOUR = {
     "STABILIZE": "hold",

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from formation.frames import geodetic_to_enu
-from formation.mavlink_enums import AUTOPILOT_COMPID, MsgId
+from mavlink_wire.mavlink_enums import AUTOPILOT_COMPID, MsgId
 from sim_bridge import commands as c
 from sim_bridge import failsafes
 from sim_bridge import messages as m

@@ -17,7 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from formation.mavlink_enums import (
+from mavlink_wire.mavlink_enums import (
     FORCE_SET,
     IGNORE_ACCEL,
     IGNORE_POSITION,

@@ -4,14 +4,14 @@ Each vehicle is an autopilot of its own: its key (``--signing-key`` for all at s
 one set later by SETUP_SIGNING), its table of stream timestamps, and whether it drops
 unsigned messages: with ``--require-signing``, and, as ArduPilot and PX4 do, from the
 moment a key is set over MAVLink. Wrongly signed and replayed messages are always dropped
-by a vehicle that has a key. The checks are formation.signing's, shared with the companion.
+by a vehicle that has a key. The checks are mavlink_wire.signing's, shared with the companion.
 """
 
 from __future__ import annotations
 
 import time
 
-from formation.signing import SignatureCheck, key_id, timestamp_10us
+from mavlink_wire.signing import SignatureCheck, key_id, timestamp_10us
 
 
 class VehicleSigning:

@@ -16,7 +16,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from formation.mavlink_enums import DataStream, MsgId
+from mavlink_wire.mavlink_enums import DataStream, MsgId
 
 STREAMABLE = (
     MsgId.HEARTBEAT,

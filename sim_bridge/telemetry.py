@@ -17,8 +17,8 @@ from collections.abc import Callable
 import numpy as np
 
 from formation.frames import enu_to_geodetic
-from formation.mavlink_enums import MsgId
 from formation.mission import Origin
+from mavlink_wire.mavlink_enums import MsgId
 from sim_bridge import messages as m
 from sim_bridge.autopilot import Vehicle
 from sim_bridge.clock import SimClock

@@ -1,4 +1,4 @@
-"""The simulator's whole-frame fast path: formation.mavframe's decoder and encoders, with a
+"""The simulator's whole-frame fast path: mavlink_wire.mavframe's decoder and encoders, with a
 decoded frame read like a pymavlink message.
 
 Every control tick brings one setpoint per vehicle and every position tick sends one
@@ -18,8 +18,8 @@ import operator
 from collections.abc import Iterable
 from typing import Any
 
-from formation import mavframe
-from formation.mavframe import FrameEncoder, Layout
+from mavlink_wire import mavframe
+from mavlink_wire.mavframe import FrameEncoder, Layout
 
 __all__ = ["Frame", "FrameDecoder", "FrameEncoder", "Layout"]
 

@@ -1,10 +1,10 @@
-"""The mode tables the companion and the simulator share (formation/autopilot_modes.py)."""
+"""The mode tables the companion and the simulator share (mavlink_wire/autopilot_modes.py)."""
 
 import pytest
 
 from companion.live import autopilots
 from companion.live.autopilots import Mode
-from formation.autopilot_modes import (
+from mavlink_wire.autopilot_modes import (
     ARDUCOPTER_MODES,
     PX4_MODES,
     arducopter_mode_name,

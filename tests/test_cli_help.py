@@ -65,6 +65,6 @@ def test_vehicle_models_are_the_simulators():
 
 def test_gcs_sysid_default_is_the_shared_constant():
     from companion.cli import run_parser
-    from formation.mavlink_enums import GCS_SYSID
+    from mavlink_wire.mavlink_enums import GCS_SYSID
 
     assert run_parser().parse_args(["--mission", "m.yaml"]).gcs_sysid == GCS_SYSID == 255

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("formation", "companion", "sim_bridge")
+PACKAGES = ("formation", "mavlink_wire", "companion", "sim_bridge")
 
 # every module of the packages (not their __main__, which runs the command line), then what
 # they hold: the modules imported, the numba dispatchers of formation.kernels and their signatures

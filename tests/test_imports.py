@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("formation", "companion", "sim_bridge")
+PACKAGES = ("formation", "mavlink_wire", "companion", "sim_bridge")
 
 
 @dataclass
@@ -246,7 +246,11 @@ def test_sim_bridge_never_imports_companion(graph):
     assert _imports_from(graph, "sim_bridge", ("companion",)) == []
 
 
-def test_formation_imports_neither_companion_nor_sim_bridge_nor_pymavlink(graph):
-    """All of formation, the wire modules (mavframe, mavlink_enums, signing, autopilot_modes)
-    included: they carry the MAVLink numbers and layouts as plain Python."""
-    assert _imports_from(graph, "formation", ("companion", "sim_bridge", "pymavlink")) == []
+def test_formation_imports_neither_companion_nor_sim_bridge_nor_the_wire_nor_pymavlink(graph):
+    """The numeric core knows nothing of MAVLink."""
+    assert _imports_from(graph, "formation", ("companion", "sim_bridge", "mavlink_wire", "pymavlink")) == []
+
+
+def test_the_wire_layer_imports_neither_the_core_nor_its_users_nor_pymavlink(graph):
+    """mavlink_wire carries the MAVLink numbers and layouts as plain Python, for both programs."""
+    assert _imports_from(graph, "mavlink_wire", ("formation", "companion", "sim_bridge", "pymavlink")) == []

@@ -3,7 +3,7 @@ that real ArduCopter SITL showed (shared/traces/ardupilot-sitl-dynamic-2026-12-2
 
 The law of that flight sent ArduCopter its acceleration feed-forward and planned with the mission's
 0.3 s velocity lag. ArduCopter GUIDED counts the feed-forward twice and answers a velocity change
-with an S-curve whose mean delay is 0.9 s (formation/autopilot_modes.py), so while the groups
+with an S-curve whose mean delay is 0.9 s (mavlink_wire/autopilot_modes.py), so while the groups
 crossed the vehicles overshot the commands, the commands swung after them (a period of about 5 s,
 3 m/s), and a follower came to 2.36 m of its leader (0.59 m in another run). The personality
 (sim_bridge/response.py, replayed against that flight in test_sim_replay.py) must fail the same way

@@ -6,8 +6,8 @@ from companion.live import messages, phases
 from companion.live.autopilots import ARDUPILOT, PX4, Mode
 from companion.live.errors import CommandError, HeartbeatTimeout
 from companion.live.phases import Crew
-from formation.autopilot_modes import px4_custom_mode
 from live_fakes import ack, heartbeat, make_runtime, msg
+from mavlink_wire.autopilot_modes import px4_custom_mode
 
 
 def _commands(link, command=None):

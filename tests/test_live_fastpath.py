@@ -11,7 +11,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from companion.live import messages
 from companion.live.codec import FAST_DECODER, SETPOINT_ENCODER, Link, LinkSigning, _layout, _plain
 from companion.live.codec import _packed as packed_setpoints
-from formation.mavframe import FrameDecoder, FrameEncoder
+from mavlink_wire.mavframe import FrameDecoder, FrameEncoder
 
 
 def _gpi(rng: random.Random, zeros: bool = False) -> dict:
@@ -200,7 +200,7 @@ def test_a_signing_link_signs_its_setpoints():
     finally:
         link.close()
         peer.close()
-    from formation.signing import is_signed, signature_ok
+    from mavlink_wire.signing import is_signed, signature_ok
 
     assert is_signed(frame) and signature_ok(key, frame) and _parsed(frame)[0].afx == 0.5
 
@@ -362,7 +362,7 @@ def test_signed_setpoints_to_one_peer_are_packed_each_signed():
         link.close()
         peer.close()
     from companion.live.codec import SETPOINT_WRITE_BYTES
-    from formation.signing import signature_ok
+    from mavlink_wire.signing import signature_ok
 
     parsed = [m for d in datagrams for m in _parsed(d)]
     assert len(datagrams) > 1 and all(len(d) <= SETPOINT_WRITE_BYTES for d in datagrams)
@@ -371,7 +371,7 @@ def test_signed_setpoints_to_one_peer_are_packed_each_signed():
 
 
 def test_pack_frames_keeps_order_and_fills_each_run_to_the_limit():
-    from formation.mavframe import pack_frames
+    from mavlink_wire.mavframe import pack_frames
 
     frames = [bytes([k]) * size for k, size in enumerate([40, 40, 20, 100, 10, 10, 10])]
     assert pack_frames(frames, 100) == [frames[0:3], frames[3:4], frames[4:7]]

@@ -97,7 +97,7 @@ def test_one_fresh_setpoint_per_vehicle_per_tick():
     assert np.all(np.diff(stamps) == 50)  # paced on vehicle time, one per period
     last = _setpoints(link, 1)[-1].fields
     assert last["vy"] > 0 and last["type_mask"] == 0x0DC7  # the leader heads east (NED y) to its goal
-    # ArduPilot: velocity alone (formation.autopilot_modes.ARDUCOPTER_ACCEL_FEED_FORWARD)
+    # ArduPilot: velocity alone (mavlink_wire.autopilot_modes.ARDUCOPTER_ACCEL_FEED_FORWARD)
 
 
 def test_stale_vehicle_is_stopped_then_released_with_brake():

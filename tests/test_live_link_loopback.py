@@ -15,7 +15,6 @@ import pytest
 from pymavlink import mavutil
 
 from companion.live.signing_stamp import stamp_path
-from formation.signing import key_id, load_key, timestamp_10us
 from live_procs import (
     REPO,
     Sim,
@@ -27,6 +26,7 @@ from live_procs import (
     summary,
     wait_for,
 )
+from mavlink_wire.signing import key_id, load_key, timestamp_10us
 
 pytestmark = pytest.mark.integration
 

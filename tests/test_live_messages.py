@@ -8,8 +8,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from companion.live import messages
 from companion.live.autopilots import ARDUPILOT, PX4, Mode, for_heartbeat
 from companion.live.codec import encode
-from formation.autopilot_modes import px4_custom_mode
-from formation.mavlink_enums import DataStream, MsgId
+from mavlink_wire.autopilot_modes import px4_custom_mode
+from mavlink_wire.mavlink_enums import DataStream, MsgId
 
 
 def _roundtrip(out):

@@ -11,8 +11,8 @@ import pytest
 import yaml
 
 from companion.live.signing_stamp import stamp_path
-from formation.signing import key_id, load_key
 from live_procs import companion
+from mavlink_wire.signing import key_id, load_key
 
 pytestmark = pytest.mark.integration
 

@@ -1,9 +1,9 @@
-"""formation/mavlink_enums.py: its copies of the MAVLink numbers are pymavlink's (common.xml, ardupilotmega.xml)."""
+"""mavlink_wire/mavlink_enums.py: its copies of the MAVLink numbers are pymavlink's (common.xml, ardupilotmega.xml)."""
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from formation import mavlink_enums as e
+from mavlink_wire import mavlink_enums as e
 
 
 @pytest.mark.parametrize(

@@ -18,7 +18,8 @@ from companion.live.events import EventLog
 from companion.live.runtime import Runtime
 from companion.live.vehicle_state import VehicleState
 from formation.mission import MissionError, Origin, parse_mission
-from formation.signing import (
+from live_procs import free_udp_port
+from mavlink_wire.signing import (
     NEW_STREAM_WINDOW,
     SignatureCheck,
     SigningKeyError,
@@ -29,7 +30,6 @@ from formation.signing import (
     signature_ok,
     timestamp_10us,
 )
-from live_procs import free_udp_port
 
 KEY = bytes(range(32))
 OTHER = bytes(32 - i for i in range(32))

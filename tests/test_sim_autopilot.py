@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from formation.mavlink_enums import MavResult
 from formation.vehicle_model import VehicleLimits
+from mavlink_wire.mavlink_enums import MavResult
 from sim_bridge import failsafes
 from sim_bridge.autopilot import Vehicle
 from sim_bridge.personality import ARDUPILOT, PX4

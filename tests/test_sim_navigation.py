@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from csv_columns import Columns, read_csv, stack, where
-from formation.mavlink_enums import MsgId
 from formation.mission import load_mission
+from mavlink_wire.mavlink_enums import MsgId
 from sim_bridge import navigation as nav
 from sim_bridge import streams as s
 from sim_bridge.fleet_model import FleetModel

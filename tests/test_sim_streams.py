@@ -7,7 +7,7 @@ import random
 
 import numpy as np
 
-from formation.mavlink_enums import MsgId
+from mavlink_wire.mavlink_enums import MsgId
 from sim_bridge.navigation import NAV_DEFAULTS, send_time_s
 from sim_bridge.streams import StreamTable
 

@@ -6,7 +6,7 @@ import numpy as np
 import pymap3d
 import pytest
 
-from formation.mavlink_enums import MsgId
+from mavlink_wire.mavlink_enums import MsgId
 from sim_bridge import commands as c
 from sim_bridge.server import SimConfig, Simulator
 from sim_bridge.spawn import grid_spawn, spread_homes

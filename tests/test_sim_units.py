@@ -8,9 +8,9 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from formation.mavlink_enums import MavParamType, MsgId
 from formation.mission import Obstacle, Origin
 from formation.vehicle_model import VehicleLimits
+from mavlink_wire.mavlink_enums import MavParamType, MsgId
 from sim_bridge import messages as m
 from sim_bridge import streams as s
 from sim_bridge.faults import (

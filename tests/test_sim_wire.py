@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from formation.mavlink_enums import LandedState
+from mavlink_wire.mavlink_enums import LandedState
 from sim_bridge import messages as m
 from sim_bridge.faults import LinkFaults
 from sim_bridge.link import DECODER, ENCODERS, Link, encode, encoder, pack_payloads

@@ -1,9 +1,9 @@
 """The live mode: fly a mission over MAVLink (real autopilots or the bundled simulator).
 
 Module map: ``codec`` (the only pymavlink importer: links, encode/decode, signing, tlog;
-whole frames in and out with structs by formation.mavframe, from pymavlink's layouts),
+whole frames in and out with structs by mavlink_wire.mavframe, from pymavlink's layouts),
 ``transport`` (the links' own UDP, TCP and serial byte transports),
-``messages`` (outgoing messages as plain data; the MAVLink constants are formation.mavlink_enums),
+``messages`` (outgoing messages as plain data; the MAVLink constants are mavlink_wire.mavlink_enums),
 ``router`` (dispatch by identity, (network, sysid), to the source each vehicle is bound to),
 ``vehicle_state`` (per-vehicle telemetry),
 ``clock`` (mission time from the vehicles' own timestamps), ``autopilots`` (ArduPilot /

@@ -2,7 +2,7 @@
 
 Each strategy maps the companion's abstract modes (:class:`Mode`) to custom modes,
 builds the DO_SET_MODE message for them and reads the mode back from a heartbeat. The
-mode numbers are formation/autopilot_modes.py's, the tables the simulator imitates.
+mode numbers are mavlink_wire/autopilot_modes.py's, the tables the simulator imitates.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from enum import Enum
 
 from companion.live import messages
 from companion.live.messages import Outgoing
-from formation.autopilot_modes import (
+from mavlink_wire.autopilot_modes import (
     ARDUCOPTER_ACCEL_FEED_FORWARD,
     ARDUCOPTER_GUID_TIMEOUT_S,
     ARDUCOPTER_MODES,
@@ -23,7 +23,7 @@ from formation.autopilot_modes import (
     PX4_VELOCITY_LAG_S,
     px4_main_sub,
 )
-from formation.mavlink_enums import AUTOPILOT_COMPID, MavAutopilot
+from mavlink_wire.mavlink_enums import AUTOPILOT_COMPID, MavAutopilot
 
 
 class Mode(Enum):
@@ -46,16 +46,16 @@ class Autopilot:
     setpoints_before_offboard_s: how long setpoints must stream before OFFBOARD is accepted;
     takeoff_alt_amsl: NAV_TAKEOFF param7 is AMSL (PX4) rather than above home (ArduPilot);
     setpoint_timeout_s: how long a vehicle flies on at its last velocity setpoint when they
-    stop coming, by default (formation.autopilot_modes: ArduPilot GUID_TIMEOUT, then it
+    stop coming, by default (mavlink_wire.autopilot_modes: ArduPilot GUID_TIMEOUT, then it
     brakes; PX4 COM_OF_LOSS_T, then Hold);
     boost_velocity_loop: its velocity setpoints go through formation.tracking's outer loop
     (``tracking: auto``): PX4 OFFBOARD's velocity control is a velocity PID alone that lags
     steps and gusts for seconds, where the law assumes a first-order lag; ArduPilot GUIDED
     integrates the setpoints into a position target and holds it, which flies that lag;
     accel_feed_forward: its setpoints carry the law's acceleration feed-forward
-    (formation.autopilot_modes: PX4 yes, ArduPilot no, where it would be counted twice);
+    (mavlink_wire.autopilot_modes: PX4 yes, ArduPilot no, where it would be counted twice);
     velocity_lag_s: the lag of its velocity response that the law's safety filter plans with
-    where it is longer than the mission's (formation.autopilot_modes: ArduPilot 0.9 s)."""
+    where it is longer than the mission's (mavlink_wire.autopilot_modes: ArduPilot 0.9 s)."""
 
     name: str
     modes: dict[Mode, tuple[int, int]]

@@ -4,10 +4,10 @@ A :class:`Link` moves bytes over a thin transport of its own (transport.py: UDP,
 serial) and uses pymavlink only as the codec (the ``MAVLink`` object: pack, parse_buffer,
 signing). It encodes :class:`~companion.live.messages.Outgoing` data with a proper
 sequence number per (own sysid, own compid), signs when asked (MAVLink 2 signing,
-formation.signing checks what comes in), decodes incoming data into :class:`Incoming`
+mavlink_wire.signing checks what comes in), decodes incoming data into :class:`Incoming`
 records and writes every message in and out to a shared :class:`Tlog` (the 8-byte
 big-endian microsecond stamp + raw packet format that mavlogdump and MAVExplorer read).
-The traffic of every tick takes a fast path (formation.mavframe, with pymavlink's own layouts):
+The traffic of every tick takes a fast path (mavlink_wire.mavframe, with pymavlink's own layouts):
 a datagram of whole frames of messages without arrays or text (GLOBAL_POSITION_INT,
 HEARTBEAT, SYS_STATUS, COMMAND_ACK, ...; one, or several as ArduPilot SITL and a network's
 simulator send them) is unpacked with a struct per frame, and a tick's setpoints
@@ -30,9 +30,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from companion.live.errors import ConnectionStringError, LinkError
 from companion.live.messages import Outgoing, SetpointBatch
 from companion.live.transport import Chunk, open_transport, reserve_descriptors
-from formation import signing
-from formation.mavframe import FrameDecoder, FrameEncoder, Layout, pack_frames
-from formation.mavlink_enums import GCS_SYSID
+from mavlink_wire import signing
+from mavlink_wire.mavframe import FrameDecoder, FrameEncoder, Layout, pack_frames
+from mavlink_wire.mavlink_enums import GCS_SYSID
 
 GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER
 # the most bytes of setpoints written to one peer at once: 7 or 8 frames, under the 576 bytes every

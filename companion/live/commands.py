@@ -19,7 +19,7 @@ from companion.live.errors import CommandError
 from companion.live.events import short_list
 from companion.live.messages import Outgoing
 from companion.live.vehicle_state import VehicleState
-from formation.mavlink_enums import MavCmd, MavResult
+from mavlink_wire.mavlink_enums import MavCmd, MavResult
 
 DEFAULT_TIMEOUT_S = 1.0
 DEFAULT_RETRIES = 3

@@ -27,8 +27,8 @@ from companion.live.flight import ACCEL_FF_CHOICES
 from companion.live.link_delay import DEFAULT_BOUND_S
 from companion.live.signing_stamp import load_stamp, save_stamp, stamp_path
 from companion.summary_print import print_summary
-from formation.mavlink_enums import GCS_SYSID
 from formation.mission import Mission
+from mavlink_wire.mavlink_enums import GCS_SYSID
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -153,7 +153,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=ACCEL_FF_CHOICES,
         default="auto",
         help="send the acceleration feed-forward with the velocity setpoints: auto (default) to the autopilots "
-        "that add it once (PX4; not ArduPilot, which counts it twice: formation/autopilot_modes.py), on, off",
+        "that add it once (PX4; not ArduPilot, which counts it twice: mavlink_wire/autopilot_modes.py), on, off",
     )
     g.add_argument(
         "--velocity-lag",
@@ -331,7 +331,7 @@ def signing_of(mission: Mission, mission_path: Path | None, key_file: str | None
     """The links' signing (None: unsigned) from --signing-key or the mission's signing section,
     and the key file it came from (None for a variable): the bundled simulator signs with it too.
     Timestamps sent start above the one saved beside the key file (signing_stamp.py)."""
-    from formation.signing import SigningKeyError, load_key
+    from mavlink_wire.signing import SigningKeyError, load_key
 
     section = mission.signing
     if key_file is None and section is None:
@@ -359,7 +359,7 @@ def network_signing(mission: Mission, mission_path: Path | None, allow_unsigned:
 
 def _section_signing(section, mission_path: Path | None, allow_unsigned: bool):
     """A mission signing section's (LinkSigning, key file or None for a variable)."""
-    from formation.signing import SigningKeyError, key_from_env, load_key
+    from mavlink_wire.signing import SigningKeyError, key_from_env, load_key
 
     key_file = None
     try:

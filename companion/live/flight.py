@@ -44,10 +44,10 @@ from formation import waypoints
 from formation.control import ALTITUDE_GAIN_1_S, ControlState, control_step, initial_state, limited_step
 from formation.frames import enu_to_ned
 from formation.geofence import Geofence, clearance_m, limit_to_fence
-from formation.mavlink_enums import AUTOPILOT_COMPID
 from formation.plan import FormationPlan, with_velocity_lag
 from formation.tracking import TrackingState, initial_tracking, track
 from formation.vehicle_model import dead_reckoned, limit_velocity
+from mavlink_wire.mavlink_enums import AUTOPILOT_COMPID
 
 HOVER, CLIMB, FORMATION = "hover", "climb", "formation"
 MAX_BRAKE_TRIES = 3

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.live.errors import LinkError
-from formation.mavlink_enums import GCS_SYSID
+from mavlink_wire.mavlink_enums import GCS_SYSID
 
 LOGGED = 5  # passed or dropped ground-station messages logged one by one
 

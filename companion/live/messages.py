@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from formation.mavlink_enums import (
+from mavlink_wire.mavlink_enums import (
     AUTOPILOT_COMPID,
     IGNORE_ACCEL,
     IGNORE_POSITION,

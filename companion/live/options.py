@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from companion.live.codec import LinkSigning
 from companion.live.forward import ForwardPolicy
 from companion.live.link_delay import DEFAULT_BOUND_S
-from formation.mavlink_enums import GCS_SYSID
+from mavlink_wire.mavlink_enums import GCS_SYSID
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ from companion.live.events import LISTED, short_list
 from companion.live.runtime import Runtime, check_unexpected
 from companion.live.vehicle_state import VehicleState
 from formation.geofence import Geofence, clearance_m
-from formation.mavlink_enums import AUTOPILOT_COMPID, DataStream, LandedState, MavAutopilot, MsgId
+from mavlink_wire.mavlink_enums import AUTOPILOT_COMPID, DataStream, LandedState, MavAutopilot, MsgId
 
 # message -> interval (s); GLOBAL_POSITION_INT's comes from the control period. Status at 1 Hz,
 # as the heartbeat: readiness and the landed state need no more, and a fleet's links carry positions first

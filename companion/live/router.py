@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from companion.live.errors import DuplicateSysidError
-from formation.mavlink_enums import AUTOPILOT_COMPID, GCS_SYSID
+from mavlink_wire.mavlink_enums import AUTOPILOT_COMPID, GCS_SYSID
 
 GCS_SYSIDS_IGNORED = frozenset({GCS_SYSID})  # other ground stations on a shared link
 IDENTITY_SETTLE_S = 2.5  # at most this (wall) for two more heartbeats of each vehicle (1 Hz) before flight

@@ -60,7 +60,7 @@ from companion.rundir import (
 from formation import hold
 from formation.mission import Mission
 from formation.plan import FormationPlan, plan_from_mission
-from formation.signing import key_id
+from mavlink_wire.signing import key_id
 
 EXIT_INTERNAL = 4
 TLOG, EVENTS = "telemetry.tlog", "events.log"

@@ -45,7 +45,7 @@ from companion.live.link_delay import DEFAULT_BOUND_S, LinkDelays
 from companion.live.messages import Outgoing, SetpointBatch
 from companion.live.router import Router
 from companion.live.vehicle_state import VehicleState
-from formation.mavlink_enums import GCS_SYSID
+from mavlink_wire.mavlink_enums import GCS_SYSID
 
 HEARTBEAT_PERIOD_S = 1.0
 SILENCE_TIMEOUT_S = 5.0  # wall seconds without any message from any vehicle: the run stops

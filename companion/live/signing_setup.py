@@ -24,9 +24,9 @@ from pathlib import Path
 from companion.live import messages
 from companion.live.codec import Link, LinkSigning
 from companion.live.errors import LiveError
-from formation.mavlink_enums import AUTOPILOT_COMPID, GCS_SYSID
 from formation.mission import MissionError, load_mission
-from formation.signing import SigningKeyError, key_id, load_key, timestamp_10us
+from mavlink_wire.mavlink_enums import AUTOPILOT_COMPID, GCS_SYSID
+from mavlink_wire.signing import SigningKeyError, key_id, load_key, timestamp_10us
 
 HEARD, SENT = "heard, key not sent yet", "key sent, no heartbeat signed with it yet"
 RESEND_S = 1.0  # SETUP_SIGNING and the heartbeat are repeated this often until the vehicle signs

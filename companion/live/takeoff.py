@@ -19,9 +19,9 @@ from companion.live.phases import Crew
 from companion.live.router import IDENTITY_SETTLE_S
 from companion.live.runtime import Runtime
 from companion.live.vehicle_state import VehicleState
-from formation.mavlink_enums import AUTOPILOT_COMPID
 from formation.mission import Mission
 from formation.plan import FormationPlan
+from mavlink_wire.mavlink_enums import AUTOPILOT_COMPID
 
 
 def take_off(

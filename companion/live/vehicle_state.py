@@ -26,7 +26,9 @@ import numpy as np
 from companion.live import plausibility
 from companion.live.clock import Stamp
 from formation.frames import displacement_enu_m, geodetic_to_enu
-from formation.mavlink_enums import (
+from formation.mission import Origin
+from formation.vehicle_model import VehicleLimits
+from mavlink_wire.mavlink_enums import (
     AUTOPILOT_COMPID,
     EKF_CONST_POS_MODE,
     EKF_POS_HORIZ_ABS,
@@ -36,8 +38,6 @@ from formation.mavlink_enums import (
     MavModeFlag,
     MavResult,
 )
-from formation.mission import Origin
-from formation.vehicle_model import VehicleLimits
 
 REJECT_LOG_S = 10.0  # mission seconds between two lines of rejection counts of one vehicle...
 REJECT_LOG_N = 200  # ...or this many rejections (mission time waits while no sample is believed)

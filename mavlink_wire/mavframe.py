@@ -9,7 +9,7 @@ struct format, field names, extension defaults) are pymavlink's own, handed over
 each side's codec module (companion/live/codec.py, sim_bridge/link.py: the only pymavlink
 importers) for every message without array or text fields, so the bytes are pymavlink's
 (tests/test_live_fastpath.py, tests/test_sim_wire.py). Shared here because the simulator
-never imports the companion; like formation.signing it needs no pymavlink.
+never imports the companion; like mavlink_wire.signing it needs no pymavlink.
 
 Only the plain case is taken: a MAVLink 2 frame of a known layout, unsigned (or signed,
 where the caller checks signatures itself); ``frames`` splits a datagram of several frames

@@ -18,7 +18,7 @@ import hmac
 import os
 from pathlib import Path
 
-from formation.errors import FormationError
+from mavlink_wire.errors import WireError
 
 EPOCH_2015_UNIX_S = 1420070400  # 2015-01-01T00:00:00Z, the zero of signing timestamps
 SIGNATURE_LEN = 13  # link id + 6-byte timestamp + 6-byte signature
@@ -28,7 +28,7 @@ _V2_MAGIC = 0xFD
 _V2_HEADER_LEN = 10
 
 
-class SigningKeyError(FormationError):
+class SigningKeyError(WireError):
     """A key file or variable is missing, unreadable or empty (one-line message)."""
 
 
