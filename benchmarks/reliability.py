@@ -72,6 +72,8 @@ class Case:
     exit_codes: tuple[int, ...] = (0,)
     end_reasons: tuple[str, ...] = ("hold",)
     unsettled_on: tuple[str, ...] = ()  # personalities that need not settle (exit 1 at duration), collision-free
+    beyond_authority_on: tuple[str, ...] = ()  # personalities the fault overpowers: the safety distance may break
+    # (exit 6, the breach reported), never into a collision
     kill_end_mode: dict[str, str] = field(default_factory=dict)
     fenced: bool = False  # the scene flown inside a geofence box around it (fenced_mission), action land
     ground: bool = False  # the scene started on the ground (a refusal is then before take-off)
@@ -82,9 +84,12 @@ class Case:
 
     def outcomes(self, personality: str) -> tuple[tuple[int, ...], tuple[str, ...]]:
         """The exit codes and end reasons expected of the companion on ``personality``."""
+        codes, reasons = self.exit_codes, self.end_reasons
         if personality in self.unsettled_on:
-            return (*self.exit_codes, 1), (*self.end_reasons, "duration")
-        return self.exit_codes, self.end_reasons
+            codes, reasons = (*codes, 1), (*reasons, "duration")
+        if personality in self.beyond_authority_on:
+            codes = (*codes, 6)
+        return codes, reasons
 
 
 def _ms(vehicle_ms: float, speedup: float) -> str:
@@ -125,13 +130,15 @@ CASES = {
         ),
         # across the scenes' north-east course: mean wind towards the south-east. Beyond the PX4 (SIH)
         # airframe's authority 12 % of the time (drag 1 /s against 45 deg of tilt holds 9.8 m/s of air speed):
-        # its vehicles are blown off for seconds and never settle, so PX4 runs end at duration_s (exit 1); the
+        # its vehicles are blown off for seconds and never settle, so PX4 runs end at duration_s (exit 1), or
+        # inside the safety distance of one another, which the companion reports (exit 6); the
         # gusts are the simulator's field, correlated over 30 m, so neighbours are blown off together
         Case(
             "wind",
             "8 m/s crosswind (towards the south-east), 2 m/s gusts (tau 3 s)",
             ("--wind-m-s", "5.657,-5.657", "--gust-std-m-s", "2"),
             unsettled_on=("px4",),
+            beyond_authority_on=("px4",),
         ),
         # within the PX4 (SIH) airframe's authority: drag 1 /s against 45 deg of tilt holds 9.8 m/s of air
         # speed, 5 m/s + 3 gust sigmas (4.5 m/s) stays below it; the gusts still keep PX4's vehicles from settling

@@ -10,7 +10,8 @@ ArduPilot cases run at 10x where the fault allows (its shortest time-out, GUID_T
 companion's own processing delay is K times more vehicle time at K x, and adds to the
 injected 100 +- 50 ms (passed in vehicle time: the script scales the simulator's wall ms).
 PX4 flies the 8 m/s wind (beyond its airframe's authority for part of the time, in a gust
-field correlated over the formation: docs/reliability.md); the 5 m/s wind is in the table only.
+field correlated over the formation: docs/reliability.md), where a breach of the safety distance,
+reported (exit 6), is an outcome and a collision is not; the 5 m/s wind is in the table only.
 The hostile radio's cases fly too: the leader's signed datagrams replayed on a follower's link
 (dropped as replays, counted), a ground station's PARAM_SETs on the forward port (refused,
 counted, none reaching a vehicle in the simulator's count). The geofence's cases are flown in
