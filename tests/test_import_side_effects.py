@@ -1,4 +1,4 @@
-"""Importing the packages has no side effects (issue 19): no file is written, no numba cache
+"""Importing the packages has no side effects: no file is written, no numba cache
 is dropped or filled, no kernel is compiled. The kernels compile when first called, or when a
 run makes them ready (formation.kernels.prepare) before it starts anything."""
 
