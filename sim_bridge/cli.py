@@ -16,13 +16,14 @@ from sim_bridge.faults import (
     FAULT_CLOCKS,
     FaultSpecError,
     link_faults,
+    parse_deny_mode,
     parse_failure,
     parse_gps_glitch,
     parse_outage,
 )
 from sim_bridge.server import SimConfig, Simulator
 from sim_bridge.spawn import grid_spawn, mission_spawn, spread_homes
-from sim_bridge.wind import GUST_LENGTH_M
+from sim_bridge.wind import GUST_LENGTH_M, parse_wind
 
 MIN_PACK_BYTES = 280  # the longest MAVLink 2 frame: header 10, payload 255, CRC 2, signature 13
 MAX_PACK_BYTES = 65507  # the largest UDP payload over IPv4
@@ -182,10 +183,8 @@ def inject_refusals(sim: Simulator, refuse_arm: list[int], deny_mode: list[str])
     """Test faults: the chosen vehicles refuse arming / entering the given modes (as the autopilot would)."""
     denied: dict[int, set[str]] = {}
     for item in deny_mode:
-        sysid, sep, mode = item.partition(":")
-        if not sep or not sysid.isdigit() or not mode:
-            raise ValueError(f"--deny-mode: expected SYSID:MODE, got {item!r}")
-        denied.setdefault(int(sysid), set()).add(mode)
+        sysid, mode = parse_deny_mode(item)
+        denied.setdefault(sysid, set()).add(mode)
     for v in sim.vehicles:
         v.refuse_arm = v.sysid in refuse_arm
         v.denied_modes = frozenset(denied.get(v.sysid, ()))
@@ -223,13 +222,7 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
             f"{MIN_PACK_BYTES} bytes, a UDP datagram up to {MAX_PACK_BYTES}), got {args.pack_bytes}"
         )
     up, down = link_faults(args.loss, args.latency_ms, args.jitter_ms)
-    wind = None
-    if args.wind_m_s:
-        try:
-            e, n = (float(x) for x in args.wind_m_s.split(","))
-        except ValueError:
-            raise ValueError(f"--wind-m-s: expected E,N, got {args.wind_m_s!r}") from None
-        wind = (e, n)
+    wind = parse_wind(args.wind_m_s)
     key = None
     if args.signing_key:
         key = load_key(args.signing_key)

@@ -171,3 +171,11 @@ def glitch_offsets_m(glitches: list[GpsGlitch], sysids: list[int], t_s: float | 
         hit = (ids == g.sysid) & (g.t0_s <= times) & (times < g.t1_s)
         out[hit, :2] += g.offset_en_m
     return out
+
+
+def parse_deny_mode(item: str) -> tuple[int, str]:
+    """Parse ``SYSID:MODE`` (--deny-mode: the vehicle refuses to enter MODE)."""
+    sysid, sep, mode = item.partition(":")
+    if not sep or not sysid.isdigit() or not mode:
+        raise FaultSpecError(f"--deny-mode: expected SYSID:MODE, got {item!r}")
+    return int(sysid), mode

@@ -43,8 +43,16 @@ from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
 from sim_bridge.errors import SimBridgeError
-from sim_bridge.faults import GpsGlitch, Outage, parse_directional, parse_failure, parse_gps_glitch, parse_outage
-from sim_bridge.wind import GUST_LENGTH_M
+from sim_bridge.faults import (
+    GpsGlitch,
+    Outage,
+    parse_deny_mode,
+    parse_directional,
+    parse_failure,
+    parse_gps_glitch,
+    parse_outage,
+)
+from sim_bridge.wind import GUST_LENGTH_M, parse_wind
 
 if TYPE_CHECKING:
     from sim_bridge.server import SimConfig
@@ -205,23 +213,6 @@ def _read_directional(option: str):
     return read
 
 
-def _read_wind(text: str | None) -> tuple[float, float] | None:
-    if not text:
-        return None
-    try:
-        east, north = (float(x) for x in text.split(","))
-    except ValueError:
-        raise ValueError(f"--wind-m-s: expected E,N, got {text!r}") from None
-    return east, north
-
-
-def _read_deny_mode(item: str) -> tuple[int, str]:
-    sysid, sep, mode = item.partition(":")
-    if not sep or not sysid.isdigit() or not mode:
-        raise ValueError(f"--deny-mode: expected SYSID:MODE, got {item!r}")
-    return int(sysid), mode
-
-
 def _read_assignments(option: str):
     def read(items: list[str]) -> dict[str, float]:
         from sim_bridge.cli import parse_assignments
@@ -304,11 +295,11 @@ _DECODE: dict[str, Callable[[Any], Any]] = {
     "outages": _read_each(parse_outage),
     "failures": _read_each(parse_failure),
     "gps_glitches": _read_each(parse_gps_glitch),
-    "wind_m_s": _read_wind,
+    "wind_m_s": parse_wind,
     "vehicle_params": _read_assignments("--vehicle-param"),
     "nav_params": _read_assignments("--nav-param"),
     "refuse_arm": tuple,
-    "deny_modes": _read_each(_read_deny_mode),
+    "deny_modes": _read_each(parse_deny_mode),
 }
 
 

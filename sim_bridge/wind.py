@@ -110,3 +110,14 @@ def air_velocity(w: WindParams, gusts: Gusts, pos_enu_m: np.ndarray) -> np.ndarr
         return None
     mean = np.zeros(3) if w.mean_enu_m_s is None else np.asarray(w.mean_enu_m_s, dtype=float)
     return mean + gusts.at(pos_enu_m)
+
+
+def parse_wind(text: str | None) -> tuple[float, float] | None:
+    """Parse ``E,N`` (--wind-m-s: the mean wind, m/s east and north); None when not given."""
+    if not text:
+        return None
+    try:
+        east, north = (float(x) for x in text.split(","))
+    except ValueError:
+        raise ValueError(f"--wind-m-s: expected E,N, got {text!r}") from None
+    return east, north
