@@ -31,7 +31,8 @@ def jit(fn: F) -> F:
     if not AVAILABLE:
         return fn
     dispatcher = numba.njit(fn)
-    _DISPATCHERS.append(dispatcher)
+    if hasattr(dispatcher, "enable_caching"):  # NUMBA_DISABLE_JIT=1: njit gives fn back, run as Python
+        _DISPATCHERS.append(dispatcher)
     return cast(F, dispatcher)
 
 
