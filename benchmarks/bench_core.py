@@ -1,11 +1,13 @@
 """Benchmark of the control step: wall time per tick and peak memory against N.
 
-Run: python benchmarks/bench_core.py [--sizes 4,16,64,200,500] [--ticks 200] [--repeats 5] [--path both]
+Run: python benchmarks/bench_core.py [--sizes 4,16,64,200,500] [--ticks 200] [--repeats 5]
 N UAVs in groups of eight fly in a square grid 12 m apart with obstacles among them,
-so the neighbour queries find realistic numbers of pairs. Each path (the numpy reference,
-the compiled kernels of formation.kernels) runs ``repeats`` blocks of ``ticks`` ticks;
-the table gives the median block's wall and CPU time per tick (CPU time leaves out the
-time this process waited for a core that others were using).
+so the neighbour queries find realistic numbers of pairs. formation.control.control_step
+(the compiled law of formation.kernels) runs ``repeats`` blocks of ``ticks`` ticks; the
+table gives the median block's wall and CPU time per tick (CPU time leaves out the time
+this process waited for a core that others were using) and the peak of Python's own
+allocations in one call (tracemalloc; the kernels' arrays are allocated by numba outside
+it). With NUMBA_DISABLE_JIT=1 the same law runs as plain Python.
 """
 
 from __future__ import annotations
@@ -57,7 +59,7 @@ def mission_of(n: int):
     return parse_mission({"scene": f"bench-{n}", "groups": groups, "obstacles": obstacles})
 
 
-def bench(n: int, ticks: int, repeats: int, compiled: bool) -> tuple[float, float, float]:
+def bench(n: int, ticks: int, repeats: int) -> tuple[float, float, float]:
     """(wall s, CPU s) per tick of the median block, and the peak bytes of one call."""
     mission = mission_of(n)
     plan = plan_from_mission(mission)
@@ -65,16 +67,17 @@ def bench(n: int, ticks: int, repeats: int, compiled: bool) -> tuple[float, floa
     pos = np.array([[*v.position_m, 10.0] for v in mission.vehicles]) + rng.normal(0, 1, (n, 3))
     vel = rng.normal(0, 1, (n, 3))
     state = initial_state(vel)
-    control_step(plan, pos, vel, state, 0.05, compiled=compiled)  # warm-up (and the JIT's cache load)
+    kernels.prepare(flight=False)
+    control_step(plan, pos, vel, state, 0.05)  # warm-up
     wall, cpu = [], []
     for _ in range(repeats):
         start, start_cpu = time.perf_counter(), time.process_time()
         for _ in range(ticks):
-            _, state = control_step(plan, pos, vel, state, 0.05, compiled=compiled)
+            _, state = control_step(plan, pos, vel, state, 0.05)
         wall.append((time.perf_counter() - start) / ticks)
         cpu.append((time.process_time() - start_cpu) / ticks)
     tracemalloc.start()
-    control_step(plan, pos, vel, state, 0.05, compiled=compiled)
+    control_step(plan, pos, vel, state, 0.05)
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     return float(np.median(wall)), float(np.median(cpu)), peak
@@ -85,22 +88,16 @@ def main() -> None:
     parser.add_argument("--sizes", default="4,16,64,200,500")
     parser.add_argument("--ticks", type=int, default=200)
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--path", choices=("both", "numpy", "compiled"), default="both")
     args = parser.parse_args()
-    if args.path != "numpy" and not kernels.AVAILABLE:
-        parser.error("--path compiled or both needs numba")
-    paths = {"both": (False, True), "numpy": (False,), "compiled": (True,)}[args.path]
     cpu = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")), "?")
     versions = f"python {platform.python_version()}, numpy {np.__version__}"
     if kernels.AVAILABLE:
         versions += f", numba {importlib.metadata.version('numba')}"
     print(f"machine: {cpu}, {versions}")
-    print(f"{'N':>6} {'path':>9} {'ms/tick':>9} {'CPU ms':>8} {'max Hz':>8} {'peak MiB':>9}")
+    print(f"{'N':>6} {'ms/tick':>9} {'CPU ms':>8} {'max Hz':>8} {'peak MiB':>9}")
     for n in (int(s) for s in args.sizes.split(",")):
-        for compiled in paths:
-            wall, cpu_s, peak = bench(n, args.ticks, args.repeats, compiled)
-            name = "compiled" if compiled else "numpy"
-            print(f"{n:>6} {name:>9} {wall * 1e3:>9.2f} {cpu_s * 1e3:>8.2f} {1 / wall:>8.0f} {peak / 2**20:>9.1f}")
+        wall, cpu_s, peak = bench(n, args.ticks, args.repeats)
+        print(f"{n:>6} {wall * 1e3:>9.2f} {cpu_s * 1e3:>8.2f} {1 / wall:>8.0f} {peak / 2**20:>9.1f}")
 
 
 if __name__ == "__main__":

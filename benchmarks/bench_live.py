@@ -53,7 +53,7 @@ from pathlib import Path
 import yaml
 
 from companion.live.bundled import PORT_LAYOUTS
-from formation.mission import load_mission
+from companion.mission_file import load_mission
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_CASES = "10@20,50@20,100@20,250@20,500@20,1000@20,1000@10"

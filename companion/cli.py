@@ -4,6 +4,7 @@
     companion --mission PATH [live options] [--apf ...] [--out DIR]     # live MAVLink run
     companion report DIR
     companion sweep --out DIR [...]     # seeded random missions flown offline (companion/sweep_cli.py)
+    companion schema    # the JSON Schema of mission files (missions/mission.schema.json)
     companion signing setup --mission PATH --signing-key FILE   # SETUP_SIGNING to the vehicles
 
 The subcommands are :data:`SUBCOMMANDS` (``companion --help`` lists them, each ``--help`` its own).
@@ -24,17 +25,19 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
+import json
 import sys
 from pathlib import Path
 
 import yaml
 
 from companion.errors import CompanionError
+from companion.mission_file import load_mission, mission_data
 from companion.rundir import EXIT_OK, MISSION_COPY, SUMMARY_JSON, TRAJECTORY_CSV, RunDirError, fence_error
 from companion.summary_print import print_summary
 from companion.sweep import SweepError
 from formation import kernel_cache
-from formation.mission import Mission, MissionError, apf_variant, load_mission, mission_data
+from formation.mission import Mission, MissionError, apf_variant
 from formation.version import version
 from sim_bridge.fleet_model import MODELS
 
@@ -45,6 +48,7 @@ EXIT_USAGE = 2
 SUBCOMMANDS = {
     "report": "re-draw the figures of a run directory (DIR) and print its summary",
     "sweep": "fly seeded random missions offline, in parallel (docs/sweep.md)",
+    "schema": "print the JSON Schema of mission files (missions/mission.schema.json)",
     "signing setup": "put a MAVLink 2 signing key on the vehicles (SETUP_SIGNING)",
 }
 
@@ -132,6 +136,21 @@ def signing_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def schema_parser() -> argparse.ArgumentParser:
+    return argparse.ArgumentParser(
+        prog="companion schema",
+        description="print the JSON Schema of mission files (formation/mission_schema.py); the shipped missions "
+        "name its copy, missions/mission.schema.json, for editors with the YAML language server",
+    )
+
+
+def print_schema() -> int:
+    from formation.mission_schema import json_schema
+
+    print(json.dumps(json_schema(), indent=2))
+    return EXIT_OK
+
+
 def default_out_dir(scene: str, now: _dt.datetime | None = None, base: Path = Path("runs")) -> Path:
     """runs/<scene>-<UTC timestamp>, with -2, -3 ... appended if that directory exists."""
     now = now or _dt.datetime.now(_dt.timezone.utc)
@@ -148,6 +167,9 @@ def _run_offline(mission: Mission, mission_path: Path, args: argparse.Namespace,
     from formation.kernels import prepare
     from formation.metrics import ground_truth
 
+    if not kernel_cache.ready():  # compiled up front (a live run does it in the background: companion.compile_law)
+        print("companion: compiling the control step (once after an install or an update, about half a minute)",
+              file=sys.stderr, flush=True)  # fmt: skip
     prepare(flight=args.vehicle_model == "ideal")  # compiled (first run) or loaded now, not within the flight's wall_s
     tracking = None if args.tracking == "auto" else args.tracking == "on"
     result = run_offline(
@@ -201,9 +223,6 @@ def _run(argv: list[str]) -> int:
     out_dir = args.out if args.out is not None else default_out_dir(mission.scene)
     if out_dir.exists() and not out_dir.is_dir():
         raise UsageError(f"--out {out_dir}: exists and is not a directory")
-    if not kernel_cache.ready():  # the run compiles them before it starts: say so before half a minute of silence
-        print("companion: compiling the control step (once after an install or an update, about half a minute)",
-              file=sys.stderr, flush=True)  # fmt: skip
     data, ignored = mission_data(mission_path, args.formation)
     if ignored is not None:  # from a plan: the mission flown is written out (the run's copy), its omissions said
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -251,6 +270,9 @@ def main(argv: list[str] | None = None) -> int:
             from companion.sweep_cli import sweep
 
             return sweep(argv[1:])
+        if argv[:1] == ["schema"]:
+            schema_parser().parse_args(argv[1:])
+            return print_schema()
         if argv[:1] == ["signing"]:
             # anything but "signing setup ...": the signing parser's help, or its error (exit 2)
             rest = argv[2:] if argv[1:2] == ["setup"] else signing_parser().parse_known_args(argv[1:])[1]

@@ -202,7 +202,7 @@ def run_offline(
         if truth is not None:
             truth.append(fleet.pos_enu_m.copy())
         tracker = hold.update(tracker, plan, mission.hold, mission.leader.goal_tolerance_m, t, pos, vel, flown)
-        if tracker.held_for_s(t) >= mission.hold_s - 1e-9:
+        if tracker.held(t, mission.hold_s):
             end_reason = "hold"
             break
         if k == n_ticks:
@@ -233,9 +233,9 @@ def _fly_compiled(
     """The loop of :func:`run_offline` for the ideal model and the core's law, compiled
     (formation.kernels.IdealFlight): a spool buffer's worth of ticks a call. Returns the
     end reason and the wall-clock time."""
-    start = time.perf_counter()
     t = tick_times(mission, n_ticks)
-    alpha = hold.filter_gain(np.r_[0.0, np.maximum(np.diff(t), 0.0)], mission.hold)  # as hold.update takes them
+    alpha = hold.filter_gains(t, mission.hold)  # as hold.update takes them
+    start = time.perf_counter()
     flight = kernels.IdealFlight(
         kernel_plan(plan), pos0, vel0, t, alpha, mission.hold, mission.leader.goal_tolerance_m, mission.hold_s,
         mission.time_step_s, substeps, mission.limits,

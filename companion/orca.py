@@ -129,7 +129,7 @@ def run_orca(
         nonlocal previous
         horiz = orca_velocity(sim, plan, pos[:, :2], vel[:, :2])
         wanted = np.column_stack([horiz, ALTITUDE_GAIN_1_S * (plan.altitude_m - pos[:, 2])])
-        cmd_vel, cmd_acc = limited_step(plan.limits, wanted, previous, dt_s)
+        cmd_vel, cmd_acc = limited_step(plan, wanted, previous, dt_s)
         if not (np.isfinite(cmd_vel).all() and np.isfinite(cmd_acc).all()):
             raise FloatingPointError("ORCA gave a non-finite velocity")
         previous = cmd_vel

@@ -16,14 +16,21 @@ Settled without a break for ``hold_s`` seconds: the mission is held. "Still flow
 the vehicles the run has not released (a lost vehicle does not keep the others from
 holding, and a released leader's goal is not asked for). A vehicle whose state is not
 known (never heard) is not settled.
+
+The rule is written once, in formation.kernels.hold, which the compiled offline flight
+calls too (formation.kernels.step); this module is its face for numpy callers: the live
+run and the offline runs of the other vehicle models.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from formation.kernels import hold as kernel
+from formation.kernels.base import f64, fresh, i64
 from formation.mission import HoldParams
 from formation.plan import FormationPlan
 
@@ -43,46 +50,16 @@ class HoldTracker:
         """Seconds settled without a break at ``t_s`` (0 while not settled)."""
         return 0.0 if self.since_s is None else t_s - self.since_s
 
-
-def _filtered(old: np.ndarray | None, new: np.ndarray, alpha: float) -> np.ndarray:
-    new = np.asarray(new, dtype=float)
-    if old is None:
-        return new.copy()
-    start = ~np.isfinite(old) & np.isfinite(new)  # a vehicle's first sample starts its filter
-    out = old + alpha * (new - old)
-    out[start] = new[start]
-    keep = ~np.isfinite(new)  # an unknown sample leaves the filter where it was
-    out[keep] = old[keep]
-    return out
+    def held(self, t_s: float, hold_s: float) -> bool:
+        """Whether the flight has held at ``t_s``: settled for ``hold_s`` without a break."""
+        return bool(kernel.held(math.nan if self.since_s is None else self.since_s, float(t_s), float(hold_s)))
 
 
-def settled(
-    plan: FormationPlan,
-    hold: HoldParams,
-    goal_tolerance_m: float,
-    pos_m: np.ndarray,
-    vel_m_s: np.ndarray,
-    flown: np.ndarray,
-) -> bool:
-    """The hold condition (module docstring) on (N, 3) positions and velocities."""
-    flown = np.asarray(flown, dtype=bool)
-    steered = plan.is_leader & plan.steer_leader & flown
-    goal_err = np.linalg.norm(pos_m[steered, :2] - plan.goals_m[steered], axis=1)
-    followers = ~plan.is_leader & flown
-    slot = pos_m[plan.leader_index[followers], :2] + plan.offsets_m[followers]
-    slot_err = np.linalg.norm(pos_m[followers, :2] - slot, axis=1)
-    speed = np.linalg.norm(vel_m_s[flown], axis=1)
-    # NaN compares False: an unknown state is not settled
-    return bool(
-        np.all(goal_err <= goal_tolerance_m)
-        and np.all(slot_err <= hold.formation_tolerance_m)
-        and np.all(speed < hold.speed_m_s)
-    )
-
-
-def filter_gain(dt_s: float | np.ndarray, hold: HoldParams) -> float | np.ndarray:
-    """The low-pass filter's gain for a sample ``dt_s`` after the last (sample-time exact)."""
-    return 1.0 - np.exp(-np.asarray(dt_s) / hold.filter_s) if hold.filter_s > 0 else np.ones_like(dt_s, dtype=float)
+def filter_gains(t_s: np.ndarray, hold: HoldParams) -> np.ndarray:
+    """The low-pass filter's gain (T,) for each sample of times ``t_s`` (T,), as
+    :func:`update` takes them one by one (sample-time exact)."""
+    fresh()
+    return kernel.filter_gains(f64(t_s), float(hold.filter_s))
 
 
 def update(
@@ -95,11 +72,20 @@ def update(
     vel_m_s: np.ndarray,
     flown: np.ndarray,
 ) -> HoldTracker:
-    """Take the sample of time ``t_s``; returns the new tracker."""
-    dt = 0.0 if tracker.t_s is None else max(t_s - tracker.t_s, 0.0)
-    alpha = float(filter_gain(dt, hold))
-    pos_f = _filtered(tracker.pos_m, pos_m, alpha)
-    vel_f = _filtered(tracker.vel_m_s, vel_m_s, alpha)
-    ok = settled(plan, hold, goal_tolerance_m, pos_f, vel_f, flown)
-    since = (tracker.since_s if tracker.since_s is not None else t_s) if ok else None
-    return HoldTracker(t_s=t_s, pos_m=pos_f, vel_m_s=vel_f, since_s=since)
+    """Take the sample of time ``t_s`` (positions and velocities (N, 3), the vehicles
+    still ``flown`` (N,)); returns the new tracker."""
+    fresh()
+    pos, vel = f64(pos_m), f64(vel_m_s)
+    if tracker.t_s is None or tracker.pos_m is None or tracker.vel_m_s is None:  # the first sample
+        first, dt, pos_f, vel_f = True, 0.0, pos.copy(), vel.copy()
+    else:
+        first, dt, pos_f, vel_f = False, max(t_s - tracker.t_s, 0.0), tracker.pos_m.copy(), tracker.vel_m_s.copy()
+    since = kernel.settled_since(
+        np.ascontiguousarray(plan.is_leader, dtype=np.bool_), np.ascontiguousarray(plan.steer_leader, dtype=np.bool_),
+        i64(plan.leader_index), f64(plan.goals_m), f64(plan.offsets_m), pos_f, vel_f, pos, vel,
+        np.ascontiguousarray(flown, dtype=np.bool_),
+        (float(goal_tolerance_m), float(hold.formation_tolerance_m), float(hold.speed_m_s)),
+        kernel.filter_gain(float(dt), float(hold.filter_s)), first,
+        math.nan if tracker.since_s is None else float(tracker.since_s), float(t_s),
+    )  # fmt: skip
+    return HoldTracker(t_s=t_s, pos_m=pos_f, vel_m_s=vel_f, since_s=None if math.isnan(since) else since)

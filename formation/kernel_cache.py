@@ -5,10 +5,11 @@ kernel it calls (numba/numba#1833), nor a change of the constants it compiles in
 kernels' caches are dropped whenever a file of the package or one of CONSTANTS_FROM
 changed (:func:`drop_stale`, run by formation.kernels before a kernel's first call).
 :func:`ready` says whether that first call will load the cache or compile (about half a
-minute of CPU: docs/benchmarks.md), so that a command line can say so first. The cache is
-where numba puts it (:func:`cache_dir`: NUMBA_CACHE_DIR when set, else the package's
-__pycache__, else the user's cache directory for a read-only install), asked of numba
-itself, whose import (a fraction of a second) is not the compilation.
+minute of CPU: docs/benchmarks.md), so that a command line can say so first, or a live
+run have them compiled in another process while it flies (companion.compile_law). The
+cache is where numba puts it (:func:`cache_dir`: NUMBA_CACHE_DIR when set, else the
+package's __pycache__, else the user's cache directory for a read-only install), asked of
+numba itself, whose import (a fraction of a second) is not the compilation.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from pathlib import Path
 
 KERNELS = Path(__file__).resolve().parent / "kernels"
 STAMP_NAME = "kernels-sources.sha256"
-CONSTANTS_FROM = ("pairs.py", "routes.py", "safety.py")  # modules whose constants the kernels compile in
+CONSTANTS_FROM = ("pairs.py", "routes.py")  # modules whose constants the kernels compile in
 
 
 def _probe() -> None:
@@ -53,11 +54,12 @@ def _stamped(cache: Path) -> bool:
         return False
 
 
-def ready() -> bool:
+def ready(kernel: str = "*") -> bool:
     """Whether the cache holds compiled kernels of the current sources (True without numba:
-    nothing is compiled then)."""
+    nothing is compiled then): any of step.py's, or its ``kernel`` (a compile cut short
+    leaves the caches of the callees it finished, not the caller's)."""
     cache = cache_dir()
-    return cache is None or (_stamped(cache) and any(cache.glob("step.*.nbi")))
+    return cache is None or (_stamped(cache) and any(cache.glob(f"step.{kernel}-*.nbi")))
 
 
 def drop_stale() -> None:

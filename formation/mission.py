@@ -1,44 +1,57 @@
-"""Mission files: YAML into frozen, validated, typed objects.
+"""Missions: a mission mapping (as read from a mission file) into frozen, validated, typed objects.
 
-Every wrong, missing or out-of-range field raises :class:`MissionError` whose
-message names the field by its path (``groups[0].vehicles[2].position_m``).
-Unknown keys are errors too, so a typo never falls back to a default silently.
-The mission frame is east-north-up metres about ``origin``; heights are above
-the origin's altitude.
+:func:`parse_mission` checks each field against the schema (formation.mission_schema: types,
+ranges, choices, unknown and missing keys), then what relates fields to each other (one leader
+per group, slots and starts apart, the geofence, the graph, system ids), and builds the
+:class:`Mission`. Every error is a :class:`MissionError` whose message names the field by its
+path (``groups[0].vehicles[2].position_m``) and whose ``loc`` is that path, from which the edge
+that read the file (companion.mission_file) gives its line and column. The mission frame is
+east-north-up metres about ``origin``; heights are above the origin's altitude.
 """
 
 from __future__ import annotations
 
-import json
 import math
-import re
-from collections.abc import Collection
-from dataclasses import dataclass, field, fields, replace
-from pathlib import Path
-from typing import TYPE_CHECKING, Any, TypeVar
+from dataclasses import dataclass, field, replace
+from typing import Any, get_args
 
 import numpy as np
 import pymap3d
-import yaml
+from pydantic import BaseModel, ValidationError
 from scipy.spatial import cKDTree
 
+from formation import mission_schema as schema
 from formation import networks as _networks
 from formation.errors import FormationError
-from formation.geofence import ACTIONS as FENCE_ACTIONS
 from formation.geofence import Geofence, clearance_m
 from formation.graph import GraphError, group_laplacian  # the authority on reachability
-from formation.qgc_plan import PlanError, mission_from_plan
+from formation.mission_schema import Loc
 from formation.vehicle_model import VehicleLimits
 
-if TYPE_CHECKING:
-    from _typeshed import DataclassInstance
+
+def field_path(loc: Loc) -> str:
+    """``("groups", 0, "goal_m")`` as ``groups[0].goal_m``; the empty path is the whole ``mission``."""
+    out = ""
+    for part in loc:
+        out += f"[{part}]" if isinstance(part, int) else f".{part}" if out else str(part)
+    return out or "mission"
 
 
 class MissionError(FormationError):
-    """A mission file is malformed; the message names the offending field."""
+    """A mission is malformed; the message names the offending field. ``loc``: the field's path in the
+    mission mapping (() when the error is not about one field, or the mapping came from no file)."""
+
+    def __init__(self, message: str, loc: Loc = ()) -> None:
+        super().__init__(message)
+        self.loc = loc
+
+    @classmethod
+    def at(cls, loc: Loc, problem: str) -> MissionError:
+        """The error ``<path>: <problem>`` of the field at ``loc``."""
+        return cls(f"{field_path(loc)}: {problem}", loc)
 
 
-METHODS: tuple[str, ...] = ("improved", "classic", "paper")
+METHODS: tuple[str, ...] = get_args(schema.METHOD)
 
 
 @dataclass(frozen=True)
@@ -103,7 +116,7 @@ class ApfParams:
     method: "improved" (ours: Gaussian repulsion, sampled headings, smoothing, continuous
     blend, routes, safety filter), "classic" (eq 8 repulsion, gradient direction, hard
     switch) or "paper" (the paper's method as written: eqs 14-16, 17, 18, smoothing, hard
-    switch). safety_filter: the safety filter of formation.safety (default: on for improved
+    switch). safety_filter: the safety filter of formation.kernels.pairwise (default: on for improved
     and classic, off for paper); routes: improved steers along routes around the static
     obstacles (formation.routes).
     headings: n, the number of sampled directions of eq 17; step_m: l, the sampling step.
@@ -299,481 +312,161 @@ class Mission:
         return ids
 
 
-# ---------------------------------------------------------------- parsing helpers
+# ---------------------------------------------------------------- parsing
 
 
-def _number(
-    value: Any,
-    path: str,
-    *,
-    minimum: float | None = None,
-    maximum: float | None = None,
-    strict_min: bool = False,
-    integer: bool = False,
-) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise MissionError(f"{path}: expected a number, got {value!r}")
-    if integer and (not float(value).is_integer()):
-        raise MissionError(f"{path}: expected an integer, got {value!r}")
-    if not math.isfinite(value):
-        raise MissionError(f"{path}: must be finite, got {value!r}")
-    if minimum is not None and (value <= minimum if strict_min else value < minimum):
-        raise MissionError(f"{path}: must be {'>' if strict_min else '>='} {minimum}, got {value!r}")
-    if maximum is not None and value > maximum:
-        raise MissionError(f"{path}: must be <= {maximum}, got {value!r}")
-    return int(value) if integer else float(value)
+def parse_mission(data: Any) -> Mission:
+    """Validate a mission given as the mapping read from its file: each field by the schema, then what
+    relates fields to each other. Raises MissionError naming the first wrong field."""
+    try:
+        raw = schema.Mission.model_validate(data)
+    except ValidationError as exc:
+        raise MissionError.at(*schema.problem(exc)) from None
+    origin = Origin(**_given(raw.origin))
+    kwargs: dict[str, Any] = _given(
+        raw, ("time_step_s", "duration_s", "hold_s", "uav_radius_m", "safety_distance_m", "start", "end", "abort")
+    )
+    kwargs.update(
+        origin=origin,
+        limits=VehicleLimits(**_given(raw.limits)),
+        consensus=ConsensusGains(**_given(raw.consensus)),
+        leader=LeaderParams(**_given(raw.leader)),
+        apf=ApfParams(**_given(raw.apf)),
+        hold=HoldParams(**_given(raw.hold)),
+    )
+    if raw.signing is not None:
+        kwargs["signing"] = _signing(raw.signing, ("signing",))
+    if raw.geofence is not None:
+        kwargs["geofence"] = _geofence(raw.geofence, origin)
+    groups = tuple(_group(g, ("groups", i)) for i, g in enumerate(raw.groups))
+    groups, kwargs["networks"] = _assign_ids(groups, _networks_of(raw.networks or []))
+    obstacles = tuple(Obstacle(o.center_m, o.radius_m) for o in raw.obstacles)
+    mission = Mission(scene=raw.scene, groups=groups, obstacles=obstacles, **kwargs)
+    _check_cross_fields(mission)
+    return mission
 
 
-def _vec2(value: Any, path: str) -> tuple[float, float]:
-    if not isinstance(value, (list, tuple)) or len(value) != 2:
-        raise MissionError(f"{path}: expected [east, north], got {value!r}")
-    return (_number(value[0], f"{path}[0]"), _number(value[1], f"{path}[1]"))
+def _given(raw: BaseModel, names: tuple[str, ...] | None = None) -> dict[str, Any]:
+    """The fields the mapping gave in ``raw`` (of ``names``, or all): the others keep the dataclasses' defaults."""
+    return {k: getattr(raw, k) for k in raw.model_fields_set if names is None or k in names}
 
 
-def _choice(value: Any, path: str, options: tuple[str, ...]) -> str:
-    if value not in options:
-        raise MissionError(f"{path}: expected one of {', '.join(options)}, got {value!r}")
-    return value
+def _vehicle(raw: schema.Vehicle, loc: Loc) -> Vehicle:
+    if raw.network is not None and raw.connection is not None:
+        raise MissionError.at(
+            (*loc, "connection"),
+            f"a vehicle of network {raw.network!r} is reached over the network's connections: give network or "
+            f"connection, not both",
+        )
+    if raw.role == "leader" and raw.offset_m != (0.0, 0.0):
+        raise MissionError.at((*loc, "offset_m"), f"the leader's offset must be [0, 0], got {list(raw.offset_m)}")
+    return Vehicle(**_given(raw))
 
 
-def _mapping(value: Any, path: str) -> dict:
-    if not isinstance(value, dict):
-        raise MissionError(f"{path}: expected a mapping, got {type(value).__name__}")
-    return value
+def _group(raw: schema.Group, loc: Loc) -> Group:
+    vehicles = tuple(_vehicle(v, (*loc, "vehicles", i)) for i, v in enumerate(raw.vehicles))
+    leaders = sum(v.role == "leader" for v in vehicles)
+    if leaders != 1:
+        raise MissionError.at((*loc, "vehicles"), f"a group needs exactly one leader, found {leaders}")
+    names = [v.name for v in vehicles]
+    if raw.topology == "edges":
+        if not raw.edges:
+            raise MissionError.at((*loc, "edges"), "topology 'edges' needs a non-empty list of [name, name] pairs")
+        for k, edge in enumerate(raw.edges):
+            for end in edge:
+                if end not in names:
+                    raise MissionError.at((*loc, "edges", k), f"unknown vehicle {end!r}")
+            if edge[0] == edge[1]:
+                raise MissionError.at((*loc, "edges", k), "an edge needs two different vehicles")
+    elif "edges" in raw.model_fields_set:
+        raise MissionError.at((*loc, "edges"), "only allowed with topology 'edges'")
+    if raw.waypoints_m and raw.leader != "companion":
+        raise MissionError.at(
+            (*loc, "waypoints_m"), "only for a companion-steered leader (the autopilot flies its own)"
+        )
+    return Group(
+        name=raw.name,
+        goal_m=raw.goal_m,
+        altitude_m=raw.altitude_m,
+        vehicles=vehicles,
+        waypoints_m=tuple(raw.waypoints_m),
+        topology=raw.topology,
+        edges=tuple(raw.edges),
+        leader=raw.leader,
+    )
 
 
-def _check_keys(data: dict, path: str, allowed: Collection[str], required: Collection[str] = frozenset()) -> None:
-    for key in data:
-        if key not in allowed:
-            raise MissionError(f"{path}.{key}: unknown field (allowed: {', '.join(sorted(allowed))})")
-    for key in sorted(required):
-        if key not in data:
-            raise MissionError(f"{path}.{key}: missing")
+def _signing(raw: schema.Signing, loc: Loc) -> Signing:
+    if (raw.key_file is None) == (raw.key_env is None):
+        raise MissionError.at(loc, "give exactly one of key_file (a file with the key) or key_env (a variable)")
+    return Signing(**_given(raw))
 
 
-# Range rules of the numeric fields of the simple sections: (min, strict, max, integer).
-_RULES: dict[str, tuple[float | None, bool, float | None, bool]] = {
-    "lat_deg": (-90, False, 90, False),
-    "lon_deg": (-180, False, 180, False),
-    "alt_m": (None, False, None, False),
-    "omega": (0, True, None, False),
-    "phi": (0, True, None, False),
-    "leader_weight": (0, False, 1, False),
-    "cruise_speed_m_s": (0, True, None, False),
-    "gain_1_s": (0, True, None, False),
-    "goal_tolerance_m": (0, True, None, False),
-    "waypoint_radius_m": (0, True, None, False),
-    "formation_tolerance_m": (0, True, None, False),
-    "speed_m_s": (0, True, None, False),
-    "filter_s": (0, False, 60, False),
-    "headings": (4, False, 3600, True),
-    "step_m": (0, True, None, False),
-    "smoothing": (0, True, 1, False),
-    "attraction_gain": (0, True, None, False),
-    "lookahead_m": (0, True, None, False),
-    "repulsion_gain": (0, False, None, False),
-    "sigma_obstacle_m": (0, True, None, False),
-    "sigma_uav_m": (0, True, None, False),
-    "sigma_mate_m": (0, True, None, False),
-    "cutoff_sigmas": (0.5, False, None, False),
-    "classic_gain": (0, False, None, False),
-    "influence_m": (0, True, None, False),
-    "blend_start_m": (0, True, None, False),
-    "blend_full_m": (0, False, None, False),
-    "blend_uav_start_m": (0, True, None, False),
-    "blend_uav_full_m": (0, False, None, False),
-    "goal_approach_m": (0, True, None, False),
-    "max_speed_m_s": (0, True, None, False),
-    "max_accel_m_s2": (0, True, None, False),
-    "max_climb_m_s": (0, True, None, False),
-    "max_descent_m_s": (0, True, None, False),
-    "vel_time_constant_s": (0, True, None, False),
-}
+def _networks_of(raws: list[schema.Network]) -> tuple[Network, ...]:
+    out: list[Network] = []
+    for i, raw in enumerate(raws):
+        names = [n.name for n in out]
+        if raw.name in names:
+            raise MissionError.at(
+                ("networks", i, "name"), f"{raw.name!r} already names networks[{names.index(raw.name)}]"
+            )
+        signing = _signing(raw.signing, ("networks", i, "signing")) if raw.signing is not None else None
+        out.append(Network(raw.name, tuple(raw.connections), signing))
+    return tuple(out)
 
 
-_BOOLEANS = {"safety_filter", "routes"}
-
-
-_Section = TypeVar("_Section", bound="DataclassInstance")
-
-
-def _section(cls: type[_Section], data: Any, path: str, choices: dict[str, tuple[str, ...]] | None = None) -> _Section:
-    """Parse a flat section of numbers (and string choices) into dataclass ``cls``."""
-    data = _mapping(data, path)
-    names = {f.name for f in fields(cls)}
-    _check_keys(data, path, names)
-    kwargs: dict[str, Any] = {}
-    for key, value in data.items():
-        if choices and key in choices:
-            kwargs[key] = _choice(value, f"{path}.{key}", choices[key])
-            continue
-        if key in _BOOLEANS:
-            if not isinstance(value, bool):
-                raise MissionError(f"{path}.{key}: expected true or false, got {value!r}")
-            kwargs[key] = value
-            continue
-        lo, strict, hi, integer = _RULES[key]
-        kwargs[key] = _number(value, f"{path}.{key}", minimum=lo, maximum=hi, strict_min=strict, integer=integer)
-    return cls(**kwargs)
-
-
-_VEHICLE_KEYS = {"name", "role", "position_m", "velocity_m_s", "offset_m", "connection", "sysid", "network"}
-_GROUP_KEYS = {"name", "goal_m", "waypoints_m", "altitude_m", "vehicles", "topology", "edges", "leader"}
-_TOP_KEYS = {
-    "scene",
-    "groups",
-    "obstacles",
-    "origin",
-    "time_step_s",
-    "duration_s",
-    "hold_s",
-    "uav_radius_m",
-    "safety_distance_m",
-    "start",
-    "end",
-    "abort",
-    "limits",
-    "consensus",
-    "leader",
-    "apf",
-    "hold",
-    "signing",
-    "networks",
-    "geofence",
-}
-
-
-def _signing(data: Any, path: str = "signing") -> Signing:
-    data = _mapping(data, path)
-    _check_keys(data, path, {"key_file", "key_env", "require", "link_id"})
-    if ("key_file" in data) == ("key_env" in data):
-        raise MissionError(f"{path}: give exactly one of key_file (a file with the key) or key_env (a variable)")
-    for key in ("key_file", "key_env"):
-        if key in data and (not isinstance(data[key], str) or not data[key]):
-            raise MissionError(f"{path}.{key}: expected a non-empty string, got {data[key]!r}")
-    require = data.get("require", True)
-    if not isinstance(require, bool):
-        raise MissionError(f"{path}.require: expected true or false, got {require!r}")
-    link_id = int(_number(data.get("link_id", 0), f"{path}.link_id", minimum=0, maximum=255, integer=True))
-    return Signing(key_file=data.get("key_file"), key_env=data.get("key_env"), require=require, link_id=link_id)
-
-
-_AREA_KEYS = {"polygon_m", "polygon_latlon", "center_m", "center_latlon", "radius_m"}
-
-
-def _latlon_to_m(lat_deg: Any, lon_deg: Any, path: str, origin: Origin) -> tuple[float, float]:
-    lat = _number(lat_deg, f"{path}[0]", minimum=-90, maximum=90)
-    lon = _number(lon_deg, f"{path}[1]", minimum=-180, maximum=180)
-    e, n, _ = pymap3d.geodetic2enu(lat, lon, origin.alt_m, origin.lat_deg, origin.lon_deg, origin.alt_m)
+def _latlon_to_m(latlon: tuple[float, float], origin: Origin) -> tuple[float, float]:
+    e, n, _ = pymap3d.geodetic2enu(*latlon, origin.alt_m, origin.lat_deg, origin.lon_deg, origin.alt_m)
     return float(e), float(n)
 
 
-def _area(data: Any, path: str, origin: Origin) -> tuple[str, Any]:
+def _area(raw: schema.Area, loc: Loc, origin: Origin) -> tuple[str, Any]:
     """One fence area: ("polygon", vertices) or ("circle", (east, north, radius)), in metres."""
-    data = _mapping(data, path)
-    _check_keys(data, path, _AREA_KEYS)
-    given = [k for k in ("polygon_m", "polygon_latlon", "center_m", "center_latlon") if k in data]
+    given = [k for k in ("polygon_m", "polygon_latlon", "center_m", "center_latlon") if getattr(raw, k) is not None]
     if len(given) != 1:
-        raise MissionError(f"{path}: give exactly one of polygon_m, polygon_latlon, center_m or center_latlon")
+        raise MissionError.at(loc, "give exactly one of polygon_m, polygon_latlon, center_m or center_latlon")
     key = given[0]
+    value = getattr(raw, key)
     if key.startswith("polygon"):
-        if "radius_m" in data:
-            raise MissionError(f"{path}.radius_m: a polygon has no radius")
-        raw = data[key]
-        if not isinstance(raw, list) or len(raw) < 3:
-            raise MissionError(f"{path}.{key}: expected a list of at least 3 vertices")
-        points = []
-        for i, vertex in enumerate(raw):
-            if key == "polygon_m":
-                points.append(_vec2(vertex, f"{path}.{key}[{i}]"))
-            elif not isinstance(vertex, (list, tuple)) or len(vertex) != 2:
-                raise MissionError(f"{path}.{key}[{i}]: expected [lat, lon], got {vertex!r}")
-            else:
-                points.append(_latlon_to_m(vertex[0], vertex[1], f"{path}.{key}[{i}]", origin))
+        if raw.radius_m is not None:
+            raise MissionError.at((*loc, "radius_m"), "a polygon has no radius")
+        points = tuple(value) if key == "polygon_m" else tuple(_latlon_to_m(p, origin) for p in value)
         if len(set(points)) < 3:
-            raise MissionError(f"{path}.{key}: needs 3 distinct vertices")
-        return "polygon", tuple(points)
-    if "radius_m" not in data:
-        raise MissionError(f"{path}.radius_m: missing")
-    radius = _number(data["radius_m"], f"{path}.radius_m", minimum=0, strict_min=True)
-    if key == "center_m":
-        centre = _vec2(data[key], f"{path}.center_m")
-    else:
-        raw = data[key]
-        if not isinstance(raw, (list, tuple)) or len(raw) != 2:
-            raise MissionError(f"{path}.center_latlon: expected [lat, lon], got {raw!r}")
-        centre = _latlon_to_m(raw[0], raw[1], f"{path}.center_latlon", origin)
-    return "circle", (*centre, radius)
+            raise MissionError.at((*loc, key), "needs 3 distinct vertices")
+        return "polygon", points
+    if raw.radius_m is None:
+        raise MissionError.at((*loc, "radius_m"), "missing")
+    centre = value if key == "center_m" else _latlon_to_m(value, origin)
+    return "circle", (*centre, raw.radius_m)
 
 
-def _geofence(data: Any, origin: Origin, path: str = "geofence") -> Geofence:
-    data = _mapping(data, path)
-    _check_keys(
-        data, path, {"inclusion", "exclusion", "min_alt_m", "max_alt_m", "margin_m", "action", "first_fix_margin_m"}
-    )
+def _geofence(raw: schema.Geofence, origin: Origin) -> Geofence:
+    loc: Loc = ("geofence",)
     areas: dict[str, tuple[list, list]] = {"inclusion": ([], []), "exclusion": ([], [])}
     for kind, (polygons, circles) in areas.items():
-        raw = data.get(kind, []) or []
-        if not isinstance(raw, list):
-            raise MissionError(f"{path}.{kind}: expected a list of areas")
-        for i, item in enumerate(raw):
-            shape, value = _area(item, f"{path}.{kind}[{i}]", origin)
+        for i, item in enumerate(getattr(raw, kind)):
+            shape, value = _area(item, (*loc, kind, i), origin)
             (polygons if shape == "polygon" else circles).append(value)
-    kwargs: dict[str, Any] = {}
-    for key in ("min_alt_m", "max_alt_m"):
-        if key in data:
-            kwargs[key] = _number(data[key], f"{path}.{key}")
-    for key in ("margin_m", "first_fix_margin_m"):
-        if key in data:
-            kwargs[key] = _number(data[key], f"{path}.{key}", minimum=0)
-    if "action" in data:
-        kwargs["action"] = _choice(data["action"], f"{path}.action", FENCE_ACTIONS)
     fence = Geofence(
         inclusion=tuple(areas["inclusion"][0]),
         inclusion_circles=tuple(areas["inclusion"][1]),
         exclusion=tuple(areas["exclusion"][0]),
         exclusion_circles=tuple(areas["exclusion"][1]),
-        **kwargs,
+        **_given(raw, ("min_alt_m", "max_alt_m", "margin_m", "action", "first_fix_margin_m")),
     )
     if not (fence.inclusion or fence.inclusion_circles or fence.exclusion or fence.exclusion_circles) and (
         fence.min_alt_m is None and fence.max_alt_m is None
     ):
-        raise MissionError(f"{path}: an empty fence (give inclusion or exclusion areas, or an altitude band)")
+        raise MissionError.at(loc, "an empty fence (give inclusion or exclusion areas, or an altitude band)")
     if (
         fence.min_alt_m is not None
         and fence.max_alt_m is not None
         and fence.max_alt_m - fence.min_alt_m <= 2 * fence.margin_m
     ):
-        raise MissionError(f"{path}.max_alt_m: must exceed min_alt_m ({fence.min_alt_m:g}) by more than twice margin_m")
+        raise MissionError.at(
+            (*loc, "max_alt_m"), f"must exceed min_alt_m ({fence.min_alt_m:g}) by more than twice margin_m"
+        )
     return fence
-
-
-def _check_fence(mission: Mission) -> None:
-    """Refuse a mission whose starts, goals, final slots or leaders' straight legs to their goals
-    leave the geofence, or come within its margin; the message names the field and the point."""
-    fence = mission.geofence
-    if fence is None:
-        return
-    m = fence.margin_m
-    for gi, group in enumerate(mission.groups):
-        alt = group.altitude_m
-        for key, room in (
-            ("min_alt_m", None if fence.min_alt_m is None else alt - fence.min_alt_m),
-            ("max_alt_m", None if fence.max_alt_m is None else fence.max_alt_m - alt),
-        ):
-            if room is not None and room < m:
-                raise MissionError(
-                    f"groups[{gi}].altitude_m: {alt:g} m is not inside geofence.{key} "
-                    f"({getattr(fence, key):g} m) by its margin ({m:g} m)"
-                )
-        checks = [
-            (f"groups[{gi}].vehicles[{vi}].position_m", "start", v.position_m) for vi, v in enumerate(group.vehicles)
-        ]
-        checks.append((f"groups[{gi}].goal_m", "goal", group.goal_m))
-        checks += [
-            (
-                f"groups[{gi}].goal_m",
-                f"final slot of vehicles[{vi}] (goal + offset)",
-                (group.goal_m[0] + v.offset_m[0], group.goal_m[1] + v.offset_m[1]),
-            )
-            for vi, v in enumerate(group.vehicles)
-        ]
-        checks += [(f"groups[{gi}].waypoints_m[{k}]", "waypoint", p) for k, p in enumerate(group.waypoints_m)]
-        if group.leader == "companion":
-            route = [group.leader_vehicle.position_m, *group.waypoints_m, group.goal_m]
-            for k, (a, b) in enumerate(zip(route[:-1], route[1:])):
-                start, end = np.array(a), np.array(b)
-                steps = max(2, int(np.ceil(np.linalg.norm(end - start))) + 1)  # every metre of the straight leg
-                leg = "leader's straight leg to its goal" if len(route) == 2 else f"leader's straight leg {k + 1}"
-                where = f"groups[{gi}].goal_m" if k == len(route) - 2 else f"groups[{gi}].waypoints_m[{k}]"
-                for s in np.linspace(0.0, 1.0, steps):
-                    p = start + s * (end - start)
-                    checks.append((where, leg, (float(p[0]), float(p[1]))))
-        points = np.array([c[2] for c in checks], dtype=float)
-        clear = clearance_m(fence, points)
-        bad = np.flatnonzero(clear < m)
-        if bad.size:
-            field_path, what, p = checks[int(bad[0])]
-            c = float(clear[bad[0]])
-            where = (
-                "outside the geofence" if c < 0 else f"{c:.2f} m from the geofence's edge, within its margin ({m:g} m)"
-            )
-            raise MissionError(f"{field_path}: the {what} at ({p[0]:.1f}, {p[1]:.1f}) is {where}")
-
-
-def _vehicle(data: Any, path: str) -> Vehicle:
-    data = _mapping(data, path)
-    _check_keys(data, path, _VEHICLE_KEYS, {"name", "role", "position_m"})
-    name = data["name"]
-    if not isinstance(name, str) or not name:
-        raise MissionError(f"{path}.name: expected a non-empty string, got {name!r}")
-    role = _choice(data["role"], f"{path}.role", ("leader", "follower"))
-    connection = data.get("connection")
-    if connection is not None and (not isinstance(connection, str) or not connection):
-        raise MissionError(f"{path}.connection: expected a connection string, got {connection!r}")
-    sysid = data.get("sysid")
-    if sysid is not None:
-        sysid = int(_number(sysid, f"{path}.sysid", minimum=1, maximum=_networks.MAX_SYSTEMS, integer=True))
-    network = data.get("network")
-    if network is not None and (not isinstance(network, str) or not network):
-        raise MissionError(f"{path}.network: expected a network name, got {network!r}")
-    if network is not None and connection is not None:
-        raise MissionError(
-            f"{path}.connection: a vehicle of network {network!r} is reached over the network's "
-            f"connections: give network or connection, not both"
-        )
-    offset = _vec2(data.get("offset_m", [0, 0]), f"{path}.offset_m")
-    if role == "leader" and offset != (0.0, 0.0):
-        raise MissionError(f"{path}.offset_m: the leader's offset must be [0, 0], got {list(offset)}")
-    return Vehicle(
-        name=name,
-        role=role,
-        position_m=_vec2(data["position_m"], f"{path}.position_m"),
-        velocity_m_s=_vec2(data.get("velocity_m_s", [0, 0]), f"{path}.velocity_m_s"),
-        offset_m=offset,
-        connection=connection,
-        sysid=sysid,
-        network=network,
-    )
-
-
-def _group(data: Any, path: str) -> Group:
-    data = _mapping(data, path)
-    _check_keys(data, path, _GROUP_KEYS, {"name", "goal_m", "altitude_m", "vehicles"})
-    name = data["name"]
-    if not isinstance(name, str) or not name:
-        raise MissionError(f"{path}.name: expected a non-empty string, got {name!r}")
-    raw = data["vehicles"]
-    if not isinstance(raw, list) or len(raw) < 1:
-        raise MissionError(f"{path}.vehicles: expected a non-empty list")
-    vehicles = tuple(_vehicle(v, f"{path}.vehicles[{i}]") for i, v in enumerate(raw))
-    leaders = [v for v in vehicles if v.role == "leader"]
-    if len(leaders) != 1:
-        raise MissionError(f"{path}.vehicles: a group needs exactly one leader, found {len(leaders)}")
-    topology = _choice(
-        data.get("topology", "complete"), f"{path}.topology", ("complete", "ring", "chain", "star", "edges")
-    )
-    names = [v.name for v in vehicles]
-    edges: tuple[tuple[str, str], ...] = ()
-    if topology == "edges":
-        raw_edges = data.get("edges")
-        if not isinstance(raw_edges, list) or not raw_edges:
-            raise MissionError(f"{path}.edges: topology 'edges' needs a non-empty list of [name, name] pairs")
-        parsed = []
-        for k, edge in enumerate(raw_edges):
-            if not isinstance(edge, (list, tuple)) or len(edge) != 2:
-                raise MissionError(f"{path}.edges[{k}]: expected [name, name], got {edge!r}")
-            for end in edge:
-                if end not in names:
-                    raise MissionError(f"{path}.edges[{k}]: unknown vehicle {end!r}")
-            if edge[0] == edge[1]:
-                raise MissionError(f"{path}.edges[{k}]: an edge needs two different vehicles")
-            parsed.append((edge[0], edge[1]))
-        edges = tuple(parsed)
-    elif "edges" in data:
-        raise MissionError(f"{path}.edges: only allowed with topology 'edges'")
-    raw_wps = data.get("waypoints_m", []) or []
-    if not isinstance(raw_wps, list):
-        raise MissionError(f"{path}.waypoints_m: expected a list of [east, north] points")
-    waypoints = tuple(_vec2(p, f"{path}.waypoints_m[{k}]") for k, p in enumerate(raw_wps))
-    leader = _choice(data.get("leader", "companion"), f"{path}.leader", ("companion", "autopilot"))
-    if waypoints and leader != "companion":
-        raise MissionError(f"{path}.waypoints_m: only for a companion-steered leader (the autopilot flies its own)")
-    return Group(
-        name=name,
-        goal_m=_vec2(data["goal_m"], f"{path}.goal_m"),
-        waypoints_m=waypoints,
-        altitude_m=_number(data["altitude_m"], f"{path}.altitude_m", minimum=0, strict_min=True),
-        vehicles=vehicles,
-        topology=topology,
-        edges=edges,
-        leader=leader,
-    )
-
-
-def parse_mission(data: Any) -> Mission:
-    """Validate a mission given as the mapping read from YAML."""
-    data = _mapping(data, "mission")
-    _check_keys(data, "mission", _TOP_KEYS, {"scene", "groups"})
-    scene = data["scene"]
-    if not isinstance(scene, str) or not scene:
-        raise MissionError(f"scene: expected a non-empty string, got {scene!r}")
-    raw_groups = data["groups"]
-    if not isinstance(raw_groups, list) or not raw_groups:
-        raise MissionError("groups: expected a non-empty list")
-    groups = tuple(_group(g, f"groups[{i}]") for i, g in enumerate(raw_groups))
-    raw_obstacles = data.get("obstacles", []) or []
-    if not isinstance(raw_obstacles, list):
-        raise MissionError("obstacles: expected a list")
-    obstacles = []
-    for i, ob in enumerate(raw_obstacles):
-        ob = _mapping(ob, f"obstacles[{i}]")
-        _check_keys(ob, f"obstacles[{i}]", {"center_m", "radius_m"}, {"center_m", "radius_m"})
-        obstacles.append(
-            Obstacle(
-                _vec2(ob["center_m"], f"obstacles[{i}].center_m"),
-                _number(ob["radius_m"], f"obstacles[{i}].radius_m", minimum=0, strict_min=True),
-            )
-        )
-    kwargs: dict[str, Any] = {}
-    for key, lo, strict, hi in (
-        ("time_step_s", 0.005, False, 1.0),
-        ("duration_s", 0, True, None),
-        ("hold_s", 0, False, None),
-        ("uav_radius_m", 0, True, None),
-        ("safety_distance_m", 0, True, None),
-    ):
-        if key in data:
-            kwargs[key] = _number(data[key], key, minimum=lo, strict_min=strict, maximum=hi)
-    for key, options in (("start", ("ground", "airborne")), ("end", ("land", "hold")), ("abort", ("brake", "land"))):
-        if key in data:
-            kwargs[key] = _choice(data[key], key, options)
-    sections = (
-        ("origin", Origin, None),
-        ("limits", VehicleLimits, None),
-        ("consensus", ConsensusGains, None),
-        ("leader", LeaderParams, None),
-        ("apf", ApfParams, {"method": METHODS}),
-        ("hold", HoldParams, None),
-    )
-    for key, cls, choices in sections:
-        if key in data:
-            kwargs[key] = _section(cls, data[key], key, choices)
-    if "signing" in data:
-        kwargs["signing"] = _signing(data["signing"])
-    if "geofence" in data:
-        kwargs["geofence"] = _geofence(data["geofence"], kwargs.get("origin", Origin()))
-    groups, kwargs["networks"] = _assign_ids(groups, _networks_section(data.get("networks")))
-    mission = Mission(scene=scene, groups=groups, obstacles=tuple(obstacles), **kwargs)
-    _check_cross_fields(mission)
-    return mission
-
-
-_NETWORK_NAME = re.compile(r"^[A-Za-z0-9_.\-]+$")  # never a connection string (those hold ':' or '/')
-
-
-def _networks_section(data: Any) -> tuple[Network, ...]:
-    if data is None:
-        return ()
-    if not isinstance(data, list) or not data:
-        raise MissionError("networks: expected a non-empty list of {name, connections}")
-    out: list[Network] = []
-    for i, item in enumerate(data):
-        path = f"networks[{i}]"
-        item = _mapping(item, path)
-        _check_keys(item, path, {"name", "connections", "signing"}, {"name"})
-        name = item["name"]
-        if not isinstance(name, str) or not _NETWORK_NAME.match(name):
-            raise MissionError(f"{path}.name: expected letters, digits, '_', '.' or '-', got {name!r}")
-        if any(n.name == name for n in out):
-            raise MissionError(f"{path}.name: {name!r} already names networks[{[n.name for n in out].index(name)}]")
-        raw = item.get("connections", [])
-        raw = [raw] if isinstance(raw, str) else raw
-        if not isinstance(raw, list) or not all(isinstance(c, str) and c for c in raw):
-            raise MissionError(f"{path}.connections: expected a connection string or a list of them, got {raw!r}")
-        signing = _signing(item["signing"], f"{path}.signing") if "signing" in item else None
-        out.append(Network(name, tuple(raw), signing))
-    return tuple(out)
 
 
 def _assign_ids(
@@ -808,21 +501,22 @@ def _assign_ids(
     for gi, group in enumerate(groups):
         updated = []
         for vi, vehicle in enumerate(group.vehicles):
-            path = f"groups[{gi}].vehicles[{vi}]"
+            loc: Loc = ("groups", gi, "vehicles", vi)
             if vehicle.network is not None and vehicle.network not in declared:
                 known = ", ".join(sorted(declared)) or "none declared"
-                raise MissionError(f"{path}.network: unknown network {vehicle.network!r} (networks: {known})")
+                raise MissionError.at((*loc, "network"), f"unknown network {vehicle.network!r} (networks: {known})")
             if networks and vehicle.network is None and vehicle.connection is None:
-                raise MissionError(
-                    f"{path}.network: missing (the mission declares networks: give each vehicle one, or a connection)"
+                raise MissionError.at(
+                    (*loc, "network"),
+                    "missing (the mission declares networks: give each vehicle one, or a connection)",
                 )
             index[vehicle.network] = index.get(vehicle.network, 0) + 1
             if vehicle.sysid is None:
                 if index[vehicle.network] > _networks.MAX_SYSTEMS:
-                    raise MissionError(
-                        f"{path}.sysid: its default (index + 1 = {index[vehicle.network]}) is above "
-                        f"{_networks.MAX_SYSTEMS}: give sysids, or put the vehicles on networks "
-                        f"(docs/missions.md)"
+                    raise MissionError.at(
+                        (*loc, "sysid"),
+                        f"its default (index + 1 = {index[vehicle.network]}) is above {_networks.MAX_SYSTEMS}: "
+                        f"give sysids, or put the vehicles on networks (docs/missions.md)",
                     )
                 vehicle = replace(vehicle, sysid=index[vehicle.network])
             updated.append(vehicle)
@@ -830,63 +524,71 @@ def _assign_ids(
     used = {v.network for g in out for v in g.vehicles}
     for i, n in enumerate(networks):
         if n.name not in used:
-            raise MissionError(f"networks[{i}]: no vehicle is on network {n.name!r}")
+            raise MissionError.at(("networks", i), f"no vehicle is on network {n.name!r}")
     return tuple(out), networks
 
 
 def _check_cross_fields(mission: Mission) -> None:
-    seen_names: dict[str, str] = {}
+    seen_names: dict[str, Loc] = {}
     seen_sysids: dict[tuple[str | None, int | None], str] = {}  # (network, sysid): ids repeat across networks
     for gi, group in enumerate(mission.groups):
         for vi, vehicle in enumerate(group.vehicles):
-            path = f"groups[{gi}].vehicles[{vi}]"
+            loc: Loc = ("groups", gi, "vehicles", vi)
             if vehicle.name in seen_names:
-                raise MissionError(f"{path}.name: {vehicle.name!r} already used at {seen_names[vehicle.name]}")
-            seen_names[vehicle.name] = path
+                where = field_path(seen_names[vehicle.name])
+                raise MissionError.at((*loc, "name"), f"{vehicle.name!r} already used at {where}")
+            seen_names[vehicle.name] = loc
             key = (vehicle.network, vehicle.sysid)
             if key in seen_sysids:
-                where = f" on network {vehicle.network!r}" if vehicle.network is not None else ""
-                raise MissionError(
-                    f"{path}.sysid: {vehicle.sysid} already used by {seen_sysids[key]}{where}"
-                    f" (a vehicle without sysid gets its index + 1{' in its network' if where else ''})"
+                on = f" on network {vehicle.network!r}" if vehicle.network is not None else ""
+                raise MissionError.at(
+                    (*loc, "sysid"),
+                    f"{vehicle.sysid} already used by {seen_sysids[key]}{on}"
+                    f" (a vehicle without sysid gets its index + 1{' in its network' if on else ''})",
                 )
             seen_sysids[key] = vehicle.name
     owner: dict[str, str] = {}  # a connection is one network's: ids heard on it are that network's
     for i, net in enumerate(mission.networks):
         for url in net.connections:
             if owner.setdefault(url, net.name) != net.name:
-                raise MissionError(f"networks[{i}].connections: {url!r} is already network {owner[url]!r}'s")
+                raise MissionError.at(("networks", i, "connections"), f"{url!r} is already network {owner[url]!r}'s")
     for gi, group in enumerate(mission.groups):
         for vi, vehicle in enumerate(group.vehicles):
             if vehicle.connection in owner:
                 owned_by = owner[vehicle.connection]
-                raise MissionError(
-                    f"groups[{gi}].vehicles[{vi}].connection: {vehicle.connection!r} is network "
-                    f"{owned_by!r}'s: give network: {owned_by} instead"
+                raise MissionError.at(
+                    ("groups", gi, "vehicles", vi, "connection"),
+                    f"{vehicle.connection!r} is network {owned_by!r}'s: give network: {owned_by} instead",
                 )
     if mission.hold_s >= mission.duration_s:
-        raise MissionError(f"hold_s: must be shorter than duration_s ({mission.duration_s}), got {mission.hold_s}")
-    if len({g.name for g in mission.groups}) != len(mission.groups):
-        raise MissionError("groups: group names must be unique")
+        raise MissionError.at(
+            ("hold_s",), f"must be shorter than duration_s ({mission.duration_s}), got {mission.hold_s}"
+        )
+    group_names = [g.name for g in mission.groups]
+    for gi, name in enumerate(group_names):
+        if group_names.index(name) != gi:
+            raise MissionError.at(("groups", gi, "name"), f"{name!r} already names groups[{group_names.index(name)}]")
     apf = mission.apf
     if apf.blend_full_m >= apf.blend_start_m:
-        raise MissionError(
-            f"apf.blend_full_m: must be < apf.blend_start_m ({apf.blend_start_m}), got {apf.blend_full_m}"
+        raise MissionError.at(
+            ("apf", "blend_full_m"), f"must be < apf.blend_start_m ({apf.blend_start_m}), got {apf.blend_full_m}"
         )
     if apf.blend_uav_full_m >= apf.blend_uav_start_m:
-        raise MissionError(
-            f"apf.blend_uav_full_m: must be < apf.blend_uav_start_m ({apf.blend_uav_start_m}), "
-            f"got {apf.blend_uav_full_m}"
+        raise MissionError.at(
+            ("apf", "blend_uav_full_m"),
+            f"must be < apf.blend_uav_start_m ({apf.blend_uav_start_m}), got {apf.blend_uav_full_m}",
         )
     if mission.safety_distance_m <= 2 * mission.uav_radius_m:
-        raise MissionError("safety_distance_m: must exceed twice uav_radius_m")
+        raise MissionError.at(("safety_distance_m",), "must exceed twice uav_radius_m")
     _check_holdable(mission)
     _check_fence(mission)
     for gi, group in enumerate(mission.groups):
         try:
             group_laplacian(group)
         except GraphError as exc:
-            raise MissionError(f"groups[{gi}].{'edges' if group.topology == 'edges' else 'topology'}: {exc}") from None
+            raise MissionError.at(
+                ("groups", gi, "edges" if group.topology == "edges" else "topology"), str(exc)
+            ) from None
 
 
 def _closest(points: np.ndarray) -> tuple[float, int, int]:
@@ -923,134 +625,102 @@ def _check_holdable(mission: Mission) -> None:
         slots = np.array([v.offset_m for v in group.vehicles], dtype=float)
         d, i, j = _closest(slots)
         if d < s:
-            raise MissionError(
-                f"groups[{gi}].vehicles[{i}].offset_m: its slot is {d:.2f} m from the slot of "
-                f"vehicles[{j}], closer than safety_distance_m ({s:g}): the formation cannot be held"
+            raise MissionError.at(
+                ("groups", gi, "vehicles", i, "offset_m"),
+                f"its slot is {d:.2f} m from the slot of vehicles[{j}], closer than safety_distance_m ({s:g}): "
+                f"the formation cannot be held",
             )
         final = np.asarray(group.goal_m, dtype=float) + slots
         c, i, k = _clearance(final, mission)
         if c < s:
-            raise MissionError(
-                f"groups[{gi}].goal_m: the final slot of vehicles[{i}] (goal + offset) is {c:.2f} m "
-                f"from the surface of obstacles[{k}], closer than safety_distance_m ({s:g})"
+            raise MissionError.at(
+                ("groups", gi, "goal_m"),
+                f"the final slot of vehicles[{i}] (goal + offset) is {c:.2f} m from the surface of obstacles[{k}], "
+                f"closer than safety_distance_m ({s:g})",
             )
         finals.append(final)
     d, i, j = _closest(np.concatenate(finals))
     if d < s:
         (ga, va), (gb, vb) = paths[i], paths[j]
-        raise MissionError(
-            f"groups[{ga}].goal_m: the final slot of vehicles[{va}] is {d:.2f} m from that of "
-            f"groups[{gb}].vehicles[{vb}], closer than safety_distance_m ({s:g})"
+        raise MissionError.at(
+            ("groups", ga, "goal_m"),
+            f"the final slot of vehicles[{va}] is {d:.2f} m from that of groups[{gb}].vehicles[{vb}], closer than "
+            f"safety_distance_m ({s:g})",
         )
     for gi, group in enumerate(mission.groups):
         if group.waypoints_m:
             c, k, o = _clearance(np.array(group.waypoints_m, dtype=float), mission)
             if c < s:
-                raise MissionError(
-                    f"groups[{gi}].waypoints_m[{k}]: {c:.2f} m from the surface of obstacles[{o}], "
-                    f"closer than safety_distance_m ({s:g})"
+                raise MissionError.at(
+                    ("groups", gi, "waypoints_m", k),
+                    f"{c:.2f} m from the surface of obstacles[{o}], closer than safety_distance_m ({s:g})",
                 )
     starts = np.array([v.position_m for v in mission.vehicles], dtype=float)
     d, i, j = _closest(starts)
     if d < s:
         (ga, va), (gb, vb) = paths[i], paths[j]
-        raise MissionError(
-            f"groups[{ga}].vehicles[{va}].position_m: {d:.2f} m from groups[{gb}].vehicles[{vb}], "
-            f"closer than safety_distance_m ({s:g})"
+        raise MissionError.at(
+            ("groups", ga, "vehicles", va, "position_m"),
+            f"{d:.2f} m from groups[{gb}].vehicles[{vb}], closer than safety_distance_m ({s:g})",
         )
     c, i, k = _clearance(starts, mission)
     if c < s:
         ga, va = paths[i]
-        raise MissionError(
-            f"groups[{ga}].vehicles[{va}].position_m: {c:.2f} m from the surface of obstacles[{k}], "
-            f"closer than safety_distance_m ({s:g})"
+        raise MissionError.at(
+            ("groups", ga, "vehicles", va, "position_m"),
+            f"{c:.2f} m from the surface of obstacles[{k}], closer than safety_distance_m ({s:g})",
         )
 
 
-def _read_text(path: Path) -> str:
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise MissionError(f"{path}: cannot read ({exc.strerror or exc})") from None
-    try:
-        return raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise MissionError(f"{path}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start})") from None
-
-
-def _read_yaml(path: Path) -> Any:
-    try:
-        return yaml.safe_load(_read_text(path))
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise MissionError(f"{path}:{where}: invalid YAML: {problem}") from None
-
-
-def _read_plan(path: Path) -> Any:
-    try:
-        return json.loads(_read_text(path))
-    except json.JSONDecodeError as exc:
-        raise MissionError(f"{path}: line {exc.lineno}, column {exc.colno}: invalid JSON: {exc.msg}") from None
-
-
-def mission_data(path: str | Path, formation: str | Path | None = None) -> tuple[Any, tuple[str, ...] | None]:
-    """The mission mapping of a mission file, and what a plan in it had that is not flown (None:
-    no plan).
-
-    A ``.plan`` file (QGroundControl) is flown by ``formation`` (a mission YAML without what the
-    plan supplies; None: formation.qgc_plan.DEFAULT_SHAPE); a mission YAML with a ``plan:`` key
-    (a path relative to it) is the formation of that plan. Errors name the file and the field."""
-    path = Path(path)
-    if formation is not None and path.suffix != ".plan":
-        raise MissionError(f"--formation: only with a QGroundControl plan (--mission FILE.plan), not {path.name}")
-    try:
-        if path.suffix == ".plan":
-            form = _read_yaml(Path(formation)) if formation is not None else None
-            if form is not None and not isinstance(form, dict):
-                raise MissionError(f"{formation}: expected a mapping (a mission without what the plan supplies)")
-            data, ignored = _from_plan(_read_plan(path), form, path.stem)
-            return _keys_from(data, Path(formation).parent if formation is not None else path.parent), ignored
-        data = _read_yaml(path)
-        if isinstance(data, dict) and "plan" in data:
-            plan_path = data.pop("plan")
-            if not isinstance(plan_path, str) or not plan_path:
-                raise MissionError(f"{path}: plan: expected the path of a .plan file, got {plan_path!r}")
-            plan_file = Path(plan_path) if Path(plan_path).is_absolute() else path.parent / plan_path
-            data, ignored = _from_plan(_read_plan(plan_file), data, path.stem)
-            return _keys_from(data, path.parent), ignored
-        return data, None
-    except MissionError as exc:
-        raise MissionError(f"{path}: {exc}" if not str(exc).startswith(str(path)) else str(exc)) from None
-
-
-def _keys_from(data: dict, base: Path) -> dict:
-    """``data`` with its signing key files relative to ``base`` made absolute: the mission flown
-    from a plan is written elsewhere (the run's mission.yaml) and read from there."""
-    sections = [data.get("signing")] + [n.get("signing") for n in data.get("networks") or [] if isinstance(n, dict)]
-    for section in sections:
-        if not isinstance(section, dict):
-            continue
-        key_file = section.get("key_file")
-        if isinstance(key_file, str) and key_file and not Path(key_file).is_absolute():
-            section["key_file"] = str(base / key_file)
-    return data
-
-
-def _from_plan(plan: Any, formation: dict | None, scene: str) -> tuple[dict, tuple[str, ...]]:
-    try:
-        data, ignored = mission_from_plan(plan, formation, scene)
-    except PlanError as exc:
-        raise MissionError(str(exc)) from None
-    return data, tuple(ignored)
-
-
-def load_mission(path: str | Path, formation: str | Path | None = None) -> Mission:
-    """Read and validate a mission file (YAML, or a QGroundControl plan: mission_data); errors
-    name the file and the field."""
-    data, _ = mission_data(path, formation)
-    try:
-        return parse_mission(data)
-    except MissionError as exc:
-        raise MissionError(f"{path}: {exc}") from None
+def _check_fence(mission: Mission) -> None:
+    """Refuse a mission whose starts, goals, final slots or leaders' straight legs to their goals
+    leave the geofence, or come within its margin; the message names the field and the point."""
+    fence = mission.geofence
+    if fence is None:
+        return
+    m = fence.margin_m
+    for gi, group in enumerate(mission.groups):
+        alt = group.altitude_m
+        for key, room in (
+            ("min_alt_m", None if fence.min_alt_m is None else alt - fence.min_alt_m),
+            ("max_alt_m", None if fence.max_alt_m is None else fence.max_alt_m - alt),
+        ):
+            if room is not None and room < m:
+                raise MissionError.at(
+                    ("groups", gi, "altitude_m"),
+                    f"{alt:g} m is not inside geofence.{key} ({getattr(fence, key):g} m) by its margin ({m:g} m)",
+                )
+        goal: Loc = ("groups", gi, "goal_m")
+        checks: list[tuple[Loc, str, tuple[float, float]]] = [
+            (("groups", gi, "vehicles", vi, "position_m"), "start", v.position_m) for vi, v in enumerate(group.vehicles)
+        ]
+        checks.append((goal, "goal", group.goal_m))
+        checks += [
+            (
+                goal,
+                f"final slot of vehicles[{vi}] (goal + offset)",
+                (group.goal_m[0] + v.offset_m[0], group.goal_m[1] + v.offset_m[1]),
+            )
+            for vi, v in enumerate(group.vehicles)
+        ]
+        checks += [(("groups", gi, "waypoints_m", k), "waypoint", p) for k, p in enumerate(group.waypoints_m)]
+        if group.leader == "companion":
+            route = [group.leader_vehicle.position_m, *group.waypoints_m, group.goal_m]
+            for k, (a, b) in enumerate(zip(route[:-1], route[1:])):
+                start, end = np.array(a), np.array(b)
+                steps = max(2, int(np.ceil(np.linalg.norm(end - start))) + 1)  # every metre of the straight leg
+                leg = "leader's straight leg to its goal" if len(route) == 2 else f"leader's straight leg {k + 1}"
+                leg_loc: Loc = goal if k == len(route) - 2 else ("groups", gi, "waypoints_m", k)
+                for s in np.linspace(0.0, 1.0, steps):
+                    p = start + s * (end - start)
+                    checks.append((leg_loc, leg, (float(p[0]), float(p[1]))))
+        points = np.array([c[2] for c in checks], dtype=float)
+        clear = clearance_m(fence, points)
+        bad = np.flatnonzero(clear < m)
+        if bad.size:
+            loc, what, point = checks[int(bad[0])]
+            c = float(clear[bad[0]])
+            where = (
+                "outside the geofence" if c < 0 else f"{c:.2f} m from the geofence's edge, within its margin ({m:g} m)"
+            )
+            raise MissionError.at(loc, f"the {what} at ({point[0]:.1f}, {point[1]:.1f}) is {where}")

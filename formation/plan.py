@@ -126,7 +126,7 @@ def plan_from_mission(mission: Mission, apf_method: str | None = None) -> Format
 
 def with_velocity_lag(plan: FormationPlan, lag_s: float) -> FormationPlan:
     """``plan`` whose vehicles' velocity lag (limits.vel_time_constant_s: the safety filter's reaction time,
-    formation.safety.closing_budget) is at least ``lag_s``: the vehicles' autopilots respond more slowly
+    formation.kernels.pairwise.safe_velocity) is at least ``lag_s``: the vehicles' autopilots respond more slowly
     than the mission says (mavlink_wire.autopilot_modes). The same plan when it is not longer."""
     if not lag_s > plan.limits.vel_time_constant_s:
         return plan

@@ -14,8 +14,8 @@ groups, offsets, limits, ...; its first group flies the plan; with a plan of a f
 its groups give their goals and altitudes); by default a leader and three
 followers in the shape of the shipped static scene, starting on the ground at home in their
 slots. Errors name the JSON path (``plan.mission.items[3].params[4]``). Pure: a mapping in,
-a mission mapping out, for formation.mission.parse_mission (which imports this, not the other
-way round).
+a mission mapping out, for formation.mission.parse_mission (companion.mission_file reads the
+files and joins the two).
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from formation.errors import FormationError
 
 
 class PlanError(FormationError):
-    """A plan file that cannot be flown; the message names the JSON path (formation.mission
+    """A plan file that cannot be flown; the message names the JSON path (companion.mission_file
     reports it as a MissionError)."""
 
 

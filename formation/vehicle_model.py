@@ -7,11 +7,17 @@ first-order response towards the commanded velocity plus an acceleration
 feed-forward, limited in magnitude, and the resulting velocity is limited
 horizontally and vertically. This is the double integrator of the paper
 (eq 3, eq 9 with K = [[0, 1], [0, 0]]) with a realistic inner loop closed around it.
+
+The model and its limits are written once, in formation.kernels.vehicle, which the
+compiled offline flight calls too; :func:`step`, :func:`clip_norm` and
+:func:`limit_velocity` are their face for numpy callers (the simulator, the live run,
+formation.tracking).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 
@@ -43,21 +49,53 @@ def row_norm(vec: np.ndarray) -> np.ndarray:
     return np.sqrt(total)
 
 
+_KERNELS: ModuleType | None = None
+
+
+def _kernels() -> ModuleType:
+    """formation.kernels.vehicle, its cache made fresh before the first call
+    (formation.kernels.base.fresh). Imported on first use, not with this module: the kernels
+    package imports formation.mission, which imports VehicleLimits from here."""
+    global _KERNELS
+    if _KERNELS is None:
+        from formation.kernels import base, vehicle
+
+        base.fresh()
+        _KERNELS = vehicle
+    return _KERNELS
+
+
+def _rows(a: np.ndarray | None, n: int) -> np.ndarray:
+    """``a`` as (n, 3) contiguous float64 rows (a (3,) row repeated; None: no rows)."""
+    if a is None:
+        return np.zeros((0, 3))
+    out = np.asarray(a, dtype=np.float64)
+    if out.shape != (n, 3):
+        out = np.broadcast_to(out, (n, 3))
+    if not (out.flags.c_contiguous and out.flags.writeable):  # the kernel is compiled for these only
+        out = np.array(out, order="C")
+    return out
+
+
 def clip_norm(vec: np.ndarray, limit: float | np.ndarray) -> np.ndarray:
-    """Scale each row of ``vec`` down so that its Euclidean norm is at most ``limit``."""
-    norm = row_norm(vec)[..., None]
-    limit = np.asarray(limit, dtype=float)
-    if limit.ndim == 1:
-        limit = limit[:, None]
-    scale = np.where(norm > limit, limit / np.maximum(norm, 1e-12), 1.0)
-    return vec * scale
+    """Scale each row of ``vec`` down so that its Euclidean norm is at most ``limit`` (a
+    number, or one per row): formation.kernels.vehicle.clip_row of each."""
+    out = np.array(vec, dtype=np.float64, order="C")
+    rows = out.reshape(-1, out.shape[-1])  # a view: the kernel clips ``out`` in place
+    lim = np.asarray(limit, dtype=np.float64)
+    if lim.ndim == 0:
+        lim = np.full(rows.shape[0], float(lim))
+    elif lim.shape != rows.shape[:1]:
+        raise ValueError(f"clip_norm: expected one limit or {rows.shape[0]}, got shape {lim.shape}")
+    _kernels().clip_rows(rows, np.ascontiguousarray(lim))
+    return out
 
 
 def limit_velocity(vel_m_s: np.ndarray, limits: VehicleLimits) -> np.ndarray:
-    """Apply the horizontal speed limit and the climb/descent limits to (N, 3) velocities."""
-    out = np.array(vel_m_s, dtype=float, copy=True)
-    out[:, :2] = clip_norm(out[:, :2], limits.max_speed_m_s)
-    out[:, 2] = np.clip(out[:, 2], -limits.max_descent_m_s, limits.max_climb_m_s)
+    """Apply the horizontal speed limit and the climb/descent limits to (N, 3) velocities
+    (formation.kernels.vehicle.limit_row of each)."""
+    out = np.array(vel_m_s, dtype=np.float64, order="C")
+    _kernels().limit_rows(out, float(limits.max_speed_m_s), float(limits.max_climb_m_s), float(limits.max_descent_m_s))
     return out
 
 
@@ -70,7 +108,8 @@ def step(
     limits: VehicleLimits,
     wind_m_s: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Advance N vehicles by ``dt_s`` and return the new (position, velocity).
+    """Advance N vehicles by ``dt_s`` and return the new (position, velocity)
+    (formation.kernels.vehicle.step, which the compiled offline flight runs too).
 
     vel_cmd_m_s, acc_ff_m_s2: (N, 3) commanded velocity and acceleration feed-forward.
     wind_m_s: optional (3,) or (N, 3) air-mass velocity; it adds a drag-like push
@@ -82,19 +121,15 @@ def step(
     x += T v + T^2/2 a, v += T a), so the model matches the discretised
     consensus of the core.
     """
-    pos = np.asarray(pos_m, dtype=float)
-    vel = np.asarray(vel_m_s, dtype=float)
-    target = limit_velocity(np.asarray(vel_cmd_m_s, dtype=float), limits)
-    tau_s = max(limits.vel_time_constant_s, dt_s)  # an explicit step never overshoots
-    acc = np.asarray(acc_ff_m_s2, dtype=float) + (target - vel) / tau_s
-    if wind_m_s is not None:
-        acc = acc + 0.2 * (np.asarray(wind_m_s, dtype=float) - vel) / tau_s
-    acc = clip_norm(acc, limits.max_accel_m_s2)
-    new_vel = vel + dt_s * acc
-    new_vel = limit_velocity(new_vel, limits)
-    acc = (new_vel - vel) / dt_s
-    new_pos = pos + dt_s * vel + 0.5 * dt_s * dt_s * acc
-    return new_pos, new_vel
+    pos = np.array(pos_m, dtype=np.float64, order="C")
+    vel = np.array(vel_m_s, dtype=np.float64, order="C")
+    n = pos.shape[0]
+    lim = (
+        float(limits.max_speed_m_s), float(limits.max_accel_m_s2), float(limits.max_climb_m_s),
+        float(limits.max_descent_m_s), float(limits.vel_time_constant_s),
+    )  # fmt: skip
+    _kernels().step(lim, pos, vel, _rows(vel_cmd_m_s, n), _rows(acc_ff_m_s2, n), _rows(wind_m_s, n), float(dt_s))
+    return pos, vel
 
 
 def dead_reckoned(

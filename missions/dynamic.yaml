@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=./mission.schema.json
 # Dynamic obstacle scene of the paper (Table 2): two groups of four flying head-on,
 # each to the other's side. Frame: metres east (x) and north (y) of `origin`.
 scene: dynamic

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=./mission.schema.json
 # Static obstacle scene of the paper (Table 1): one group of four, goal (200, 200).
 # Frame: metres east (x) and north (y) of `origin`; heights above the origin.
 # Every field not given here takes the default documented in docs/missions.md.

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=./mission.schema.json
 # Swarm scene: 96 UAVs in twelve groups of eight crossing a 400 m square (written by
 # tools/swarm_mission.py). Four streams of three groups (east, west, north, south); opposite
 # streams pass each other on lanes 35 m apart, the north-south streams cross the east-west

@@ -9,9 +9,10 @@ import sys
 import time
 from pathlib import Path
 
-from formation.mission import MissionError, load_mission
+from formation.mission import MissionError
 from formation.version import version
 from mavlink_wire.signing import load_key
+from sim_bridge import response
 from sim_bridge.faults import (
     FAULT_CLOCKS,
     FaultSpecError,
@@ -21,6 +22,7 @@ from sim_bridge.faults import (
     parse_gps_glitch,
     parse_outage,
 )
+from sim_bridge.mission_file import load_mission
 from sim_bridge.server import SimConfig, Simulator
 from sim_bridge.spawn import grid_spawn, mission_spawn, spread_homes
 from sim_bridge.wind import GUST_LENGTH_M, parse_wind
@@ -280,6 +282,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg = config_from_args(args)
         spawn = spawn_of(args)
         spread_homes(spawn, args.home_spread_m, args.seed)
+        response.prepare()  # the vehicle models' kernels, before the simulator's clock starts
         sim = Simulator(spawn, cfg)
         inject_refusals(sim, args.refuse_arm, args.deny_mode)
     except (ValueError, MissionError, FaultSpecError) as exc:

@@ -499,6 +499,15 @@ def step(
     return _step_px4(params, state, vel_cmd, acc_ff, dt_s, disturbance, position_control)
 
 
+def prepare() -> None:
+    """Load the vehicle models' kernels (formation.vehicle_model: numba, cached on disk; after
+    an install, compiled) now, before the simulator's clock starts: else its first physics
+    tick pauses for them (0.3-0.8 s loaded, seconds compiled)."""
+    one = np.zeros((1, 3))
+    clip_norm(one[:, :2], 1.0)
+    ideal_step(one, one, one, one, 0.01, VehicleLimits(), None)
+
+
 def with_overrides(params: Params, overrides: dict[str, float], option: str = "--vehicle-param") -> Params:
     """``params`` with named fields replaced; ValueError naming the option and field on a bad name or value."""
     known = {f.name for f in fields(params) if f.type in ("float", float)}

@@ -30,7 +30,7 @@ def test_top_help_is_the_flights_and_lists_every_subcommand_on_one_line(top_help
     assert [line.split("  ")[1].strip() for line in listing] == list(SUBCOMMANDS)  # one line each
     for name, line in SUBCOMMANDS.items():
         assert f"  {name}  " in top_help and line in top_help
-    assert set(SUBCOMMANDS) == {"report", "sweep", "signing setup"}
+    assert set(SUBCOMMANDS) == {"report", "sweep", "schema", "signing setup"}
 
 
 @pytest.mark.parametrize("name", sorted(SUBCOMMANDS))

@@ -30,7 +30,8 @@ from companion.live.clock import MissionClock
 from companion.live.codec import Link
 from companion.live.router import Router
 from companion.live.vehicle_state import VehicleState
-from formation.mission import MissionError, Origin, load_mission
+from companion.mission_file import load_mission
+from formation.mission import MissionError, Origin
 from live_fakes import FakeWall
 
 REPO = Path(__file__).resolve().parents[1]

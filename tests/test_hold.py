@@ -1,11 +1,18 @@
-"""The hold at the goal (formation.hold): filtered, tolerant of estimator noise, blind to released vehicles."""
+"""The hold at the goal (formation.hold): filtered, tolerant of estimator noise, blind to released vehicles;
+one rule (formation.kernels.hold) for the live run and the compiled offline flight."""
+
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from companion import offline
+from companion.mission_file import load_mission
 from formation import hold
 from formation.mission import HoldParams, parse_mission
 from formation.plan import plan_from_mission
+
+MISSIONS = Path(__file__).resolve().parents[1] / "missions"
 
 
 def _plan():
@@ -102,3 +109,57 @@ def test_filter_zero_tests_the_raw_samples():
     moved[1, :2] += [0, 5.0]
     held = _run(plan, mission, lambda t: AT_GOAL if t < 1 else moved, lambda t: np.zeros((3, 3)), 2.0)
     assert held[20] == 0.0 and held[19] > 0.9
+
+
+def test_a_vehicle_heard_late_starts_its_filter_and_a_dropout_leaves_it_where_it_was():
+    """Unknown (NaN) until 1 s: not settled; its first sample starts its filter at that sample
+    (at rest at the slot: settled at once); NaN samples from 5 to 6 s leave the filter, and
+    the hold, unbroken."""
+    mission, plan = _plan()
+
+    def pos(t):
+        out = AT_GOAL.copy()
+        if t < 1.0 - 1e-9 or 5.0 <= t < 6.0:
+            out[2] = np.nan
+        return out
+
+    held = _run(plan, mission, pos, lambda t: np.zeros((3, 3)), 10.0)
+    assert held[19] == 0.0 and held[20] == 0.0  # t = 1.0 s: the first sample, settled from here
+    assert held[-1] == pytest.approx(10.0 - 0.05 - 1.0)
+
+
+def test_update_leaves_the_tracker_it_was_given_as_it_was():
+    mission, plan = _plan()
+    flown = np.ones(plan.n, dtype=bool)
+    first = hold.update(hold.HoldTracker(), plan, mission.hold, 1.0, 0.0, AT_GOAL, np.zeros((3, 3)), flown)
+    before = first.pos_m.copy()
+    hold.update(first, plan, mission.hold, 1.0, 0.05, AT_GOAL + 1.0, np.zeros((3, 3)), flown)
+    assert np.array_equal(first.pos_m, before)
+
+
+@pytest.mark.parametrize("scene", ["static", "dynamic"])
+def test_the_live_hold_and_the_compiled_offline_flight_hold_at_the_same_tick(scene, monkeypatch):
+    """The offline run of the ideal model flies compiled (formation.kernels.IdealFlight, with the
+    hold inside the kernel); the live run's rule (hold.update, sample by sample) on the same
+    trajectory declares the hold first at the tick the flight ended on."""
+    flights = []
+
+    class Spy(offline.kernels.IdealFlight):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            flights.append(self)
+
+    monkeypatch.setattr(offline.kernels, "IdealFlight", Spy)
+    mission = load_mission(MISSIONS / f"{scene}.yaml")
+    result = offline.run_offline(mission)
+    assert len(flights) == 1 and result.end_reason == "hold"
+    traj = result.trajectory
+    tracker, flown = hold.HoldTracker(), np.ones(result.plan.n, dtype=bool)
+    for k, t_s in enumerate(traj.t_s.tolist()):
+        tracker = hold.update(
+            tracker, result.plan, mission.hold, mission.leader.goal_tolerance_m, t_s, traj.pos_m[k], traj.vel_m_s[k],
+            flown,
+        )  # fmt: skip
+        if tracker.held(t_s, mission.hold_s):
+            break
+    assert k == len(traj.t_s) - 1 and tracker.held(t_s, mission.hold_s)

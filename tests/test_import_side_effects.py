@@ -100,4 +100,4 @@ def test_prepare_compiles_the_control_step_only_when_asked_and_once():
     before = {d.__name__: list(d.signatures) for d in kernels.dispatchers()}
     kernels.prepare()
     assert {d.__name__: list(d.signatures) for d in kernels.dispatchers()} == before
-    assert all(len(sigs) <= 1 for sigs in before.values()), before
+    assert all(len(sigs) <= 1 for sigs in before.values()), [k for k, v in before.items() if len(v) > 1]

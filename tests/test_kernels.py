@@ -1,17 +1,11 @@
-"""The compiled kernels (formation.kernels) against the numpy reference: the same commands.
+"""The law's kernels (formation.kernels) as a flight calls them: the pairs against a brute
+force over all pairs, the offline flight's compiled loop against the Python loop, what a
+flight compiles, the kernel plan and the kernels' on-disk cache.
 
-Both paths are fed the same inputs (the compiled path's trajectory), so what is compared
-is one step, not two trajectories that drift apart.
-
-Tolerance: the kernels add the same terms, mostly in the same order; where they differ
-(the repulsion's sums, the Laplacian's products, the keep-right tilt's sine taken as an
-angle difference) the sampled potentials differ by a few units in the last place of
-their magnitude (at most ~1e4: a 400 gain times a few overlapping Gaussians), about
-1e-12. The heading's parabola refinement divides potential differences by a curvature
-of order 0.1 or more (eq 7's attraction at a 2 m step alone gives 0.15), so a heading
-moves by about 1e-11 rad and an 8 m/s command by about 1e-10 m/s; the runs here show
-1e-14. TOL_M_S = 1e-9 m/s leaves a factor 10 over that bound and is still a billionth of
-a metre per second: far below anything a vehicle could act on.
+The law is written once, in the kernels; tests/test_kernel_twin.py runs the same functions
+as plain Python against their compiled code, and the paper's equations are checked against
+an independent oracle (tests/paper_oracle.py) in tests/test_potential.py and
+tests/test_consensus.py.
 """
 
 from dataclasses import replace
@@ -20,111 +14,26 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from companion.mission_file import load_mission
 from companion.offline import formation_controller, initial_airborne_state, run_offline
 from formation import kernels
 from formation.control import control_step, initial_state, kernel_plan
-from formation.mission import load_mission, parse_mission
-from formation.pairs import find_pairs
+from formation.kernels.field import eq18_sigma
+from formation.kernels.step import reach
+from formation.mission import parse_mission
+from formation.pairs import MATE, OBSTACLE, OTHER_UAV
 from formation.plan import plan_from_mission
 from formation.vehicle_model import step
-from random_scenes import random_mission
 
 pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="numba is not installed")
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
-TOL_M_S = 1e-9
-SMOOTHED_REL = 1e-12  # each sampled potential: its sums differ by a few ulp of their terms, with margin
-
-
-def _compare(plan, pos, vel, ticks: int, dt_s: float, active=None, every: int = 1, initial=None) -> None:
-    """Fly ``ticks`` ticks on the compiled path (from ``initial``, by default the vehicles'
-    own velocities) and, every ``every``-th tick, check that the numpy reference gives the
-    same command and next state from the same inputs."""
-    state = initial_state(vel) if initial is None else initial
-    for tick in range(ticks):
-        new, new_next = control_step(plan, pos, vel, state, dt_s, active, compiled=True)
-        if tick % every == 0:
-            ref, ref_next = control_step(plan, pos, vel, state, dt_s, active, compiled=False)
-            where = f"tick {tick}"
-            np.testing.assert_array_equal(new.valid, ref.valid, err_msg=where)
-            np.testing.assert_allclose(new.vel_m_s, ref.vel_m_s, rtol=0, atol=TOL_M_S, err_msg=where)
-            np.testing.assert_allclose(new.acc_m_s2, ref.acc_m_s2, rtol=0, atol=TOL_M_S / dt_s, err_msg=where)
-            np.testing.assert_allclose(new_next.ref_vel_m_s, ref_next.ref_vel_m_s, rtol=0, atol=TOL_M_S, err_msg=where)
-            np.testing.assert_allclose(new_next.cmd_vel_m_s, ref_next.cmd_vel_m_s, rtol=0, atol=TOL_M_S, err_msg=where)
-            if ref_next.smoothed is None:
-                assert new_next.smoothed is None, where
-            else:
-                np.testing.assert_allclose(new_next.smoothed, ref_next.smoothed, rtol=SMOOTHED_REL, err_msg=where)
-        state = new_next
-        pos, vel = step(pos, vel, new.vel_m_s, new.acc_m_s2, dt_s, plan.limits)
 
 
 def _start(mission):
     pos = np.array([[*v.position_m, 10.0] for v in mission.vehicles])
     vel = np.array([[*v.velocity_m_s, 0.0] for v in mission.vehicles])
     return pos, vel
-
-
-@pytest.mark.parametrize("name, seconds", [("static", 45), ("dynamic", 45), ("swarm-100", 40)])
-def test_compiled_matches_numpy_on_the_shipped_missions(name, seconds):
-    """Through the obstacles (static), the head-on crossing (dynamic), the groups' first
-    crossings (swarm-100): where the field, the blend and the safety filter act."""
-    mission = load_mission(MISSIONS / f"{name}.yaml")
-    pos, vel = _start(mission)
-    ticks = round(seconds / mission.time_step_s)
-    _compare(plan_from_mission(mission), pos, vel, ticks, mission.time_step_s, every=10)
-
-
-@pytest.mark.parametrize("method", ["improved", "classic", "paper", "paper+filter", "improved-routes"])
-def test_compiled_matches_numpy_for_every_apf_method(method):
-    mission = load_mission(MISSIONS / "dynamic.yaml")
-    pos, vel = _start(mission)
-    _compare(plan_from_mission(mission, method), pos, vel, 40, mission.time_step_s)
-
-
-@pytest.mark.parametrize("seed", range(6))
-def test_compiled_matches_numpy_on_random_scenes(seed):
-    mission = random_mission(seed)
-    pos, vel = _start(mission)
-    _compare(plan_from_mission(mission), pos, vel, 30, mission.time_step_s)
-
-
-def test_compiled_matches_numpy_with_inactive_and_unknown_vehicles():
-    mission = load_mission(MISSIONS / "swarm-100.yaml")
-    pos, vel = _start(mission)
-    rng = np.random.default_rng(3)
-    active = rng.random(len(pos)) > 0.1
-    pos[rng.choice(len(pos), 3, replace=False)] = np.nan  # no position: left out of every pair
-    _compare(plan_from_mission(mission), pos, vel, 20, mission.time_step_s, active)
-
-
-@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # numpy's, on the infinite inputs
-@pytest.mark.parametrize("method", ["improved", "classic", "paper"])
-def test_compiled_matches_numpy_on_non_finite_inputs_and_leaders_flying_their_own_mission(method):
-    """Leaders that fly their own mission (read, not steered), vehicles reported inactive,
-    with a NaN or infinite velocity, and a state with NaN references, infinite commands and
-    a NaN in the smoothed potential: every row the same on both paths (the command of a
-    vehicle left unknown is a valid braking ramp from its last command)."""
-    mission = load_mission(MISSIONS / "dynamic.yaml")
-    own = replace(mission.groups[0], leader="autopilot")
-    mission = replace(mission, groups=(own, *mission.groups[1:]))
-    plan = plan_from_mission(mission, method)
-    pos, vel = _start(mission)
-    rng = np.random.default_rng(5)
-    state = initial_state(vel)
-    for _ in range(30):  # into the flight, so the state is not the initial one
-        cmd, state = control_step(plan, pos, vel, state, mission.time_step_s, compiled=False)
-        pos, vel = step(pos, vel, cmd.vel_m_s, cmd.acc_m_s2, mission.time_step_s, plan.limits)
-    vel[1] = [np.nan, 0.0, 0.0]
-    vel[2] = [np.inf, 0.0, 0.0]
-    ref, last = state.ref_vel_m_s.copy(), state.cmd_vel_m_s.copy()
-    ref[3], last[4] = np.nan, [np.inf, -np.inf, np.nan]
-    smoothed = None if state.smoothed is None else state.smoothed.copy()
-    if smoothed is not None:
-        smoothed[5, 7] = np.nan  # not finite: the next smoothed potential starts afresh
-    state = replace(state, ref_vel_m_s=ref, cmd_vel_m_s=last, smoothed=smoothed)
-    active = rng.random(plan.n) > 0.25
-    _compare(plan, pos, vel, 10, mission.time_step_s, active, initial=state)
 
 
 def _crowd(n: int, seed: int):
@@ -162,33 +71,31 @@ def _crowd(n: int, seed: int):
     return mission, pos, rng.normal(0, 2, (n, 3))
 
 
-@pytest.mark.parametrize("n, seed", [(50, 0), (300, 1), (1000, 2)])
-def test_compiled_matches_numpy_on_random_crowds(n, seed):
-    mission, pos, vel = _crowd(n, seed)
-    _compare(plan_from_mission(mission), pos, vel, 8, mission.time_step_s)
-
-
-def test_compiled_matches_numpy_with_an_odd_number_of_headings():
-    """No half-circle symmetry to use: every pair is evaluated on its own."""
-    mission = load_mission(MISSIONS / "dynamic.yaml")
-    mission = replace(mission, apf=replace(mission.apf, headings=71))
-    pos, vel = _start(mission)
-    _compare(plan_from_mission(mission), pos, vel, 900, mission.time_step_s, every=20)  # through the crossing
-
-
-def _pair_rows(pairs):
-    """The pairs as rows sorted by (uav, other, kind): those, the radius, sigma and short share."""
-    order = np.lexsort((pairs.kind, pairs.other, pairs.uav))
-    ints = np.column_stack([pairs.uav, pairs.other, pairs.kind])[order]
-    return ints, np.column_stack([pairs.radius_m, pairs.sigma_m, pairs.short])[order]
+def _brute_force_pairs(plan, pos2, present):
+    """Every (uav, other, kind) within reach by distances over all pairs, sorted: the
+    obstacles within their reach of a known UAV, and the ordered pairs of known UAVs within
+    the UAVs' reach."""
+    reach_obstacle, reach_uav = reach(plan)
+    known = np.flatnonzero(present)
+    d_ob = np.linalg.norm(pos2[known, None] - plan.obstacle_center_m[None], axis=-1)
+    oi, oj = np.nonzero(d_ob < reach_obstacle[None])
+    d_uav = np.linalg.norm(pos2[known, None] - pos2[None, known], axis=-1)
+    ui, uj = np.nonzero((d_uav < reach_uav) & ~np.eye(len(known), dtype=bool))
+    ui, uj = known[ui], known[uj]
+    kind = np.where(plan.group_index[ui] == plan.group_index[uj], MATE, OTHER_UAV)
+    rows = np.concatenate(
+        [np.column_stack([known[oi], oj, np.full(len(oi), OBSTACLE)]), np.column_stack([ui, uj, kind])]
+    )
+    return rows[np.lexsort((rows[:, 2], rows[:, 1], rows[:, 0]))]
 
 
 @pytest.mark.parametrize("layout", ["crowd", "clusters and outliers"])
-def test_compiled_pairs_are_the_k_d_trees(layout):
-    """The grid finds the k-d tree's pairs, with the same kind, radius, sigma and short-range
-    share, also for UAVs stacked on one point and UAVs kilometres apart (a grid of many empty
-    cells). The values are the same arithmetic on the same inputs; 1e-12 allows a last-bit
-    difference of the square roots and smoothsteps compiled apart from numpy's."""
+def test_the_grids_pairs_are_every_pair_within_reach(layout):
+    """The grid finds exactly the pairs a brute force over all pairs finds, of the right kind,
+    with the body's radius and eq 18's sigma as a clearance scale, also for UAVs stacked on
+    one point and UAVs kilometres apart (a grid of many empty cells). A pair at exactly the
+    reach is measure-zero with random positions; 1e-12 allows a last-bit difference of the
+    square roots compiled apart from numpy's."""
     mission, pos, vel = _crowd(1000, 4)
     pos2 = pos[:, :2].copy()
     if layout != "crowd":
@@ -198,47 +105,87 @@ def test_compiled_pairs_are_the_k_d_trees(layout):
     present = np.ones(len(pos2), dtype=bool)
     present[::97] = False  # unknown positions take no part
     plan = plan_from_mission(mission)
-    vel2 = vel[:, :2] * 0.2  # some slow enough to count as parked
-    ref = find_pairs(plan, pos2, present, vel2)
-    new = kernels.find_pairs(kernel_plan(plan), pos2, present, vel2)
-    assert len(ref.uav) > 10_000
-    (ref_ints, ref_values), (new_ints, new_values) = _pair_rows(ref), _pair_rows(new)
-    np.testing.assert_array_equal(new_ints, ref_ints)
-    np.testing.assert_allclose(new_values, ref_values, rtol=1e-12, atol=0)
-
-
-def test_compiled_without_numba_is_an_error(monkeypatch):
-    mission = load_mission(MISSIONS / "static.yaml")
-    pos, vel = _start(mission)
-    monkeypatch.setattr(kernels, "AVAILABLE", False)
-    with pytest.raises(ValueError, match="compiled=True: numba did not import"):
-        control_step(plan_from_mission(mission), pos, vel, initial_state(vel), 0.05, compiled=True)
+    found = kernels.find_pairs(kernel_plan(plan), pos2, present, np.zeros_like(pos2))  # at rest: none parked
+    order = np.lexsort((found.kind, found.other, found.uav))
+    rows = np.column_stack([found.uav, found.other, found.kind])[order]
+    want = _brute_force_pairs(plan, pos2, present)
+    assert len(want) > 10_000
+    np.testing.assert_array_equal(rows, want)
+    obstacle = found.kind[order] == OBSTACLE
+    radius = np.where(obstacle, plan.obstacle_radius_m[rows[:, 1] * obstacle], plan.uav_radius_m)
+    np.testing.assert_allclose(found.radius_m[order], radius, rtol=1e-12, atol=0)
+    apf = plan.apf
+    short = found.short[order]  # another group's UAV seen towards the mates' range (_pairs' short share)
+    scale = np.choose(rows[:, 2], [apf.sigma_obstacle_m, apf.sigma_uav_m, apf.sigma_mate_m])
+    scale = np.where(rows[:, 2] == OTHER_UAV, apf.sigma_uav_m + short * (apf.sigma_mate_m - apf.sigma_uav_m), scale)
+    assert ((short >= 0) & (short <= 1)).all() and (short[rows[:, 2] != OTHER_UAV] == 0).all()
+    sigma = np.sqrt(scale**2 + 2.0 * radius * scale)  # eq 18's sigma at clearance scale c: sqrt(c^2 + 2 r c)
+    np.testing.assert_allclose(found.sigma_m[order], sigma, rtol=1e-12, atol=0)
+    assert eq18_sigma(apf.sigma_mate_m, plan.uav_radius_m) == pytest.approx(sigma[rows[:, 2] == MATE][0])
 
 
 @pytest.mark.parametrize(
     "family, seed",
     [("beside", 815061437), ("gap", 457365256)],  # a group parked beside another; a head-on gap
 )
-def test_compiled_matches_numpy_where_other_groups_are_seen_at_short_range(family, seed):
-    """The short-range share (formation.pairs.short_range) on both paths: flown from the start
-    of two of the sweep's hard cases through the stretch where it acts (groups parked at their
-    slots, groups meeting among obstacles), every 10th tick compared."""
+def test_other_groups_are_seen_at_short_range_where_they_park_or_meet_among_obstacles(family, seed):
+    """The short-range share (formation.kernels.step._pairs) acts in two of the sweep's hard
+    cases: some pair of UAVs of two groups is seen at more than half the mates' short range
+    on the way (groups parked at their slots, groups meeting among obstacles)."""
     from formation.families import generate
-    from formation.pairs import OTHER_UAV
 
     mission = parse_mission(generate(family, seed))
     plan = plan_from_mission(mission)
+    tick = kernel_plan(plan)
     pos, vel = _start(mission)
-    _compare(plan, pos, vel, int(80 / mission.time_step_s), mission.time_step_s, every=10)
-    # it did act: some pair of UAVs of two groups was seen at short range on the way
     state = initial_state(vel)
     seen = 0.0
     for _ in range(int(80 / mission.time_step_s)):
-        cmd, state = control_step(plan, pos, vel, state, mission.time_step_s, compiled=True)
-        pairs = find_pairs(plan, pos[:, :2], np.ones(plan.n, dtype=bool), vel[:, :2])
+        cmd, state = control_step(plan, pos, vel, state, mission.time_step_s)
+        pairs = kernels.find_pairs(tick, pos[:, :2], np.ones(plan.n, dtype=bool), vel[:, :2])
         seen = max(seen, float(pairs.short[pairs.kind == OTHER_UAV].max(initial=0.0)))
         pos, vel = step(pos, vel, cmd.vel_m_s, cmd.acc_m_s2, mission.time_step_s, plan.limits)
     assert seen > 0.5, seen
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # numpy's, on the infinite inputs
+@pytest.mark.parametrize("method", ["improved", "classic", "paper"])
+def test_non_finite_inputs_give_finite_commands_and_unknown_vehicles_brake(method):
+    """Leaders that fly their own mission (read, not steered), vehicles reported inactive,
+    with a NaN or infinite velocity, and a state with NaN references, infinite commands and
+    a NaN in the smoothed potential: every command is finite and within one tick's
+    acceleration of its last, and a vehicle whose state is unknown is braked."""
+    mission = load_mission(MISSIONS / "dynamic.yaml")
+    own = replace(mission.groups[0], leader="autopilot")
+    mission = replace(mission, groups=(own, *mission.groups[1:]))
+    plan = plan_from_mission(mission, method)
+    pos, vel = _start(mission)
+    dt = mission.time_step_s
+    state = initial_state(vel)
+    for _ in range(30):  # into the flight, so the state is not the initial one
+        cmd, state = control_step(plan, pos, vel, state, dt)
+        pos, vel = step(pos, vel, cmd.vel_m_s, cmd.acc_m_s2, dt, plan.limits)
+    vel[1] = [np.nan, 0.0, 0.0]
+    vel[2] = [np.inf, 0.0, 0.0]
+    ref, last = state.ref_vel_m_s.copy(), state.cmd_vel_m_s.copy()
+    ref[3], last[4] = np.nan, [np.inf, -np.inf, np.nan]
+    smoothed = None if state.smoothed is None else state.smoothed.copy()
+    if smoothed is not None:
+        smoothed[5, 7] = np.nan  # not finite: the next smoothed potential starts afresh
+    state = replace(state, ref_vel_m_s=ref, cmd_vel_m_s=last, smoothed=smoothed)
+    active = np.random.default_rng(5).random(plan.n) > 0.25
+    cmd, nxt = control_step(plan, pos, vel, state, dt, active)
+    assert cmd.valid.all()
+    assert np.isfinite(cmd.vel_m_s).all() and np.isfinite(cmd.acc_m_s2).all()
+    assert np.isfinite(nxt.ref_vel_m_s).all() and np.isfinite(nxt.cmd_vel_m_s).all()
+    assert nxt.smoothed is None or np.isfinite(nxt.smoothed).all()
+    # the step from the last command (NaN and infinities taken as 0, then limited) is one tick's acceleration
+    lim = plan.limits
+    assert (np.linalg.norm(cmd.acc_m_s2, axis=1) <= lim.max_accel_m_s2 * (1 + 1e-9)).all()
+    unknown = ~active | ~np.isfinite(vel).all(axis=1)
+    previous = np.nan_to_num(last[unknown], nan=0.0, posinf=0.0, neginf=0.0)
+    prev_speed = np.linalg.norm(np.clip(previous, -lim.max_speed_m_s, lim.max_speed_m_s), axis=1)
+    assert (np.linalg.norm(cmd.vel_m_s[unknown], axis=1) <= prev_speed + 1e-9).all()  # braking: never faster
 
 
 @pytest.mark.parametrize("name", ["static", "dynamic"])

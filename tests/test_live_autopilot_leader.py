@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
+from companion.mission_file import load_mission
 from companion.rundir import read_trajectory
-from formation.mission import load_mission
 from live_procs import (
     Sim,
     hold_bounds,

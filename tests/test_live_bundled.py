@@ -9,8 +9,8 @@ import signal
 import numpy as np
 import pytest
 
+from companion.mission_file import load_mission
 from companion.rundir import read_trajectory
-from formation.mission import load_mission
 from live_procs import (
     MISSIONS,
     Sim,

@@ -10,7 +10,7 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from formation.mission import load_mission
+from companion.mission_file import load_mission
 from live_procs import (
     MISSIONS,
     Sim,

@@ -9,9 +9,9 @@ import math
 import pytest
 import yaml
 
+from companion.mission_file import load_mission
 from companion.rundir import read_trajectory
 from formation import metrics
-from formation.mission import load_mission
 from formation.plan import plan_from_mission
 from live_procs import companion, summary
 

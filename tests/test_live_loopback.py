@@ -51,10 +51,10 @@ import numpy as np
 import pytest
 
 from companion.live.autopilots import ARDUPILOT
+from companion.mission_file import load_mission
 from companion.offline import run_offline
 from companion.rundir import read_trajectory
 from formation import hold, metrics
-from formation.mission import load_mission
 from formation.plan import plan_from_mission
 from live_procs import (
     MISSIONS,

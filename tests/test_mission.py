@@ -1,4 +1,4 @@
-"""Mission files: every wrong field gives a one-line error naming it."""
+"""Missions: every wrong field gives a one-line error naming it (formation.mission, companion.mission_file)."""
 
 import copy
 from pathlib import Path
@@ -6,7 +6,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from formation.mission import MissionError, load_mission, parse_mission
+from companion.mission_file import load_mission
+from formation.mission import MissionError, parse_mission
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
 
@@ -68,9 +69,9 @@ def test_defaults_are_documented_values():
 @pytest.mark.parametrize(
     "mutate,field",
     [
-        (lambda d: d.pop("groups"), "mission.groups: missing"),
+        (lambda d: d.pop("groups"), "groups: missing"),
         (lambda d: d.update(time_step_s=-1), "time_step_s: must be >= 0.005"),
-        (lambda d: d.update(tim_step_s=0.1), "mission.tim_step_s: unknown field"),
+        (lambda d: d.update(tim_step_s=0.1), "tim_step_s: unknown field (allowed: abort, apf, consensus,"),
         (lambda d: d["groups"][0]["vehicles"][2].update(position_m=[1, 2, 3]), "groups[0].vehicles[2].position_m"),
         (lambda d: d["groups"][0]["vehicles"][1].update(role="boss"), "groups[0].vehicles[1].role"),
         (lambda d: d["groups"][0]["vehicles"][1].update(sysid=300), "groups[0].vehicles[1].sysid: must be <= 254"),
@@ -102,7 +103,7 @@ def test_defaults_are_documented_values():
         (lambda d: d.update(safety_distance_m=0.5), "safety_distance_m: must exceed twice uav_radius_m"),
         (lambda d: d.update(duration_s=float("nan")), "duration_s: must be finite"),
         (lambda d: d.update(hold_s=300), "hold_s: must be shorter than duration_s"),
-        (lambda d: d.update(time_step_s=2.0), "time_step_s: must be <= 1.0"),
+        (lambda d: d.update(time_step_s=2.0), "time_step_s: must be <= 1, got 2.0"),
         (lambda d: d.update(time_step_s=1e-6), "time_step_s: must be >= 0.005"),
         (
             lambda d: (d["groups"][0]["vehicles"][0].pop("sysid"), d["groups"][0]["vehicles"][1].update(sysid=1)),
@@ -119,17 +120,17 @@ def test_each_bad_field_is_named(base, mutate, field):
 def test_file_errors_name_the_file_and_line(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("scene: x\ngroups: [\n")
-    with pytest.raises(MissionError, match=r"bad.yaml: line \d+, column \d+: invalid YAML"):
+    with pytest.raises(MissionError, match=r"bad.yaml:3:1: invalid YAML"):
         load_mission(bad)
     with pytest.raises(MissionError, match="cannot read"):
         load_mission(tmp_path / "missing.yaml")
     wrong = tmp_path / "wrong.yaml"
     wrong.write_text("scene: x\ngroups: 3\n")
-    with pytest.raises(MissionError, match=r"wrong.yaml: groups: expected a non-empty list"):
+    with pytest.raises(MissionError, match=r"wrong.yaml:2:1: groups: expected a list, got 3"):
         load_mission(wrong)
     top = tmp_path / "list.yaml"
     top.write_text("- 1\n")
-    with pytest.raises(MissionError, match="mission: expected a mapping"):
+    with pytest.raises(MissionError, match="list.yaml:1:1: mission: expected a mapping, got list"):
         load_mission(top)
 
 

@@ -18,10 +18,11 @@ import numpy as np
 import pytest
 
 from companion import cli
+from companion.mission_file import load_mission
 from companion.offline import run_offline
 from companion.rundir import CSV_COLUMNS, RunDirError, Trajectory, read_trajectory, save_run, write_trajectory
 from formation import metrics
-from formation.mission import load_mission, parse_mission
+from formation.mission import parse_mission
 from formation.plan import plan_from_mission
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"

@@ -1,4 +1,4 @@
-"""QGroundControl plans as missions (formation/qgc_plan.py, formation.mission.mission_data):
+"""QGroundControl plans as missions (formation/qgc_plan.py, companion.mission_file.mission_data):
 plans QGroundControl wrote (tests/data/qgc/README.md), fence-only and circle-fence plans,
 malformed ones (one line naming the JSON path), fuzzing, and flights offline and over MAVLink."""
 
@@ -15,9 +15,10 @@ import yaml
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
+from companion.mission_file import load_mission, mission_data
 from companion.offline import run_offline
 from formation.geofence import clearance_m
-from formation.mission import MissionError, load_mission, mission_data, parse_mission
+from formation.mission import MissionError, parse_mission
 from formation.qgc_plan import PlanError, mission_from_plan
 from live_procs import REPO
 

@@ -4,11 +4,11 @@ from pathlib import Path
 
 import pytest
 
+from companion.mission_file import load_mission
 from companion.offline import run_offline
 from companion.sweep import plan_jobs, run_jobs
 from formation.families import FAMILIES
 from formation.metrics import summarise
-from formation.mission import load_mission
 from random_scenes import random_mission
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"

@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 
 from csv_columns import Columns, read_csv, stack, where
-from formation.mission import load_mission
 from mavlink_wire.mavlink_enums import MsgId
 from sim_bridge import navigation as nav
 from sim_bridge import streams as s
 from sim_bridge.fleet_model import FleetModel
+from sim_bridge.mission_file import load_mission
 from sim_bridge.server import SimConfig, Simulator
 from sim_bridge.spawn import grid_spawn, mission_spawn
 

@@ -18,11 +18,12 @@ import pytest
 import yaml
 
 from companion import cli, sweep_report
+from companion.mission_file import load_mission
 from companion.sweep import COLUMNS, EXIT_ERROR, EXIT_INVALID, Job, Progress, mission_seed, plan_jobs, run_job, run_jobs
 from formation import families, metrics
 from formation.families import FAMILIES, MARGIN_M, SAFETY_M, approach_distance, generate, lateral_width, shape_offsets
 from formation.feasibility import feasibility_problems
-from formation.mission import load_mission, parse_mission
+from formation.mission import parse_mission
 from formation.plan import plan_from_mission
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "sweep.md"

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from formation.vehicle_model import VehicleLimits, clip_norm, step
+from formation.vehicle_model import VehicleLimits, clip_norm, limit_velocity, step
 
 LIM = VehicleLimits(
     max_speed_m_s=5.0, max_accel_m_s2=2.0, max_climb_m_s=2.0, max_descent_m_s=1.0, vel_time_constant_s=0.3
@@ -54,6 +54,33 @@ def test_wind_pushes_and_the_loop_rejects_most_of_it():
 def test_clip_norm_rows():
     out = clip_norm(np.array([[3.0, 4.0], [0.3, 0.4]]), 1.0)
     np.testing.assert_allclose(np.linalg.norm(out, axis=1), [1.0, 0.5])
+
+
+def test_clip_norm_takes_a_limit_per_row_and_keeps_a_nan():
+    vec = np.array([[3.0, 4.0], [3.0, 4.0], [np.nan, 1.0]])
+    out = clip_norm(vec, np.array([1.0, 10.0, 1.0]))
+    np.testing.assert_allclose(np.linalg.norm(out[:2], axis=1), [1.0, 5.0])
+    assert np.isnan(out[2, 0]) and out[2, 1] == 1.0
+    assert vec[0, 0] == 3.0  # the input is left as it was
+    with pytest.raises(ValueError, match="one limit or 3"):
+        clip_norm(vec, np.ones(2))
+
+
+def test_limit_velocity_caps_the_horizontal_speed_and_the_climb_and_descent():
+    out = limit_velocity(np.array([[6.0, 8.0, 5.0], [0.3, 0.4, -5.0]]), LIM)
+    np.testing.assert_allclose(out, [[3.0, 4.0, 2.0], [0.3, 0.4, -1.0]])
+
+
+def test_the_step_leaves_its_inputs_and_takes_one_wind_or_one_per_vehicle():
+    pos, vel = np.zeros((2, 3)), np.array([[1.0, 0.0, 0.0], [0.0, 2.0, 0.5]])
+    cmd, ff = np.array([[3.0, 0.0, 0.0], [0.0, -1.0, 0.0]]), np.zeros((2, 3))
+    wind = np.array([4.0, -2.0, 0.0])
+    one = step(pos, vel, cmd, ff, 0.02, LIM, wind_m_s=wind)
+    each = step(pos, vel, cmd, ff, 0.02, LIM, wind_m_s=np.tile(wind, (2, 1)))
+    still = step(pos, vel, cmd, ff, 0.02, LIM)
+    assert all(np.array_equal(a, b) for a, b in zip(one, each))
+    assert not np.array_equal(one[1], still[1])  # no wind is still air, not a zero wind's drag
+    assert np.array_equal(pos, np.zeros((2, 3))) and vel[1, 1] == 2.0
 
 
 def test_dead_reckoned_flies_on_for_the_time_out_then_brakes_to_a_stop():

@@ -23,10 +23,10 @@ default: "network" for a mission with networks, "vehicle" otherwise.
 
 The simulator's vehicles fly from the moment it starts (an airborne start keeps its
 velocities), so nothing slow may come between its start and the companion's first
-setpoint: :func:`prepare_law` makes the control law ready first (formation.kernels.prepare:
-the kernels loaded from numba's cache or, on a first run, compiled) and imports the live
-loop; run_live calls it before it starts the simulator or connects to any vehicle, and
-:class:`BundledFleet` calls it again (then a no-op) before it starts a simulator.
+setpoint: :func:`prepare_law` makes the control law ready first (companion.compile_law:
+the kernels loaded from numba's cache or, on a first run, compiled in a child process
+while the law flies interpreted) and imports the live loop; run_live calls it before it
+starts the simulator or connects to any vehicle.
 
 The child runs in its own session (``start_new_session``): a Ctrl-C at the terminal
 reaches the companion only, which brakes the vehicles before it stops the simulator.
@@ -38,30 +38,35 @@ from __future__ import annotations
 
 import json
 import os
-import signal
-import sys
 import time
 from collections import Counter
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+from companion.children import die_with_parent
 from companion.live.errors import LinkError
 from formation.mission import Mission
 from sim_bridge.launch import SimLaunch, SimProcess, SimStartError
+
+if TYPE_CHECKING:
+    from companion.compile_law import LawLoader
 
 PORT_LAYOUTS = ("auto", "vehicle", "network")
 NETWORK_PACK_BYTES = 1400  # a network's datagrams to the companion: under Ethernet's 1,500-byte MTU
 
 
-def prepare_law() -> None:
-    """Make the control law ready before anything flies: the compiled control step loaded
-    or, on a first run, compiled (formation.kernels.prepare, once a process; the offline
-    flight of the ideal model is not needed live), and the live loop imported."""
-    from formation import kernels
+def prepare_law(mission: Mission, clock_rate: float = 1.0) -> LawLoader | None:
+    """Make the control law ready before anything flies, for the mission's vehicles and
+    control period at ``clock_rate`` (companion.compile_law.make_ready: loaded, compiled,
+    or flying interpreted while a child compiles it; the LawLoader returned is to be
+    stopped when the run ends), and import the live loop."""
+    from companion.compile_law import make_ready
 
-    kernels.prepare(flight=False)
+    law = make_ready(len(mission.vehicles), mission.time_step_s / clock_rate)
     # the loop and pymavlink imported now, not between the simulator's start and the first setpoint
     import companion.live.runner  # noqa: F401
+
+    return law
 
 
 def bundled_launch(
@@ -128,7 +133,7 @@ class BundledSim:
                 self.launch,
                 stderr_path=log_path,
                 new_session=True,
-                preexec_fn=_die_with_parent(os.getpid()),
+                preexec_fn=die_with_parent(os.getpid()),
                 ready_timeout_s=None,
             )
         except OSError as exc:
@@ -176,7 +181,6 @@ class BundledFleet:
         """``network_args``: a network's simulator arguments in place of ``extra_args`` (its own key)."""
         if ports not in PORT_LAYOUTS:
             raise ValueError(f"ports: one of {', '.join(PORT_LAYOUTS)}, got {ports!r}")
-        prepare_law()  # the vehicles fly from the simulator's start: the law must not compile after it
         shared = ports == "network" or (ports == "auto" and bool(mission.networks))
         out_dir = Path(out_dir)
         self.report_path = out_dir / "sim_report.json"
@@ -269,25 +273,6 @@ def merge_reports(reports: dict[str | None, dict[str, Any]]) -> dict[str, Any]:
         "missing": sorted(str(net) for net in reports if net not in got),
         "ground_truth": "pairs within each network (each simulator sees its own network's vehicles)",
     }
-
-
-def _die_with_parent(parent_pid: int):
-    """A preexec_fn asking Linux to SIGTERM the child when its parent dies (elsewhere None)."""
-    if not sys.platform.startswith("linux"):
-        return None
-    try:
-        import ctypes
-
-        prctl = ctypes.CDLL(None, use_errno=True).prctl
-    except (OSError, AttributeError):
-        return None
-
-    def preexec() -> None:
-        prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG
-        if os.getppid() != parent_pid:  # the parent died before prctl
-            os.kill(os.getpid(), signal.SIGTERM)
-
-    return preexec
 
 
 def fold_report(report: dict[str, Any]) -> dict[str, Any]:

@@ -268,7 +268,9 @@ def run_live(mission: Mission, mission_path: Path, args: argparse.Namespace, out
     out_dir.mkdir(parents=True, exist_ok=True)
     from companion.live.bundled import prepare_law
 
-    prepare_law()  # the control law compiled (first run) or loaded before a simulator starts or a vehicle is connected
+    rate = args.clock_rate if args.clock_rate is not None else args.sim_speedup if missing else 1.0  # as _fly's
+    # the control law loaded (or compiled, or its compile started) before a simulator starts or a vehicle is connected
+    law = prepare_law(mission, rate)
     trap = SignalTrap().install()  # before the simulator starts: a Ctrl-C from here on ends in the safe stop
     sim = None
     try:
@@ -283,6 +285,8 @@ def run_live(mission: Mission, mission_path: Path, args: argparse.Namespace, out
             {net: ls for net, (ls, _) in nets.items()},
         )  # fmt: skip
     finally:
+        if law is not None:
+            law.stop()
         if sim is not None and sim.running():
             sim.stop()
         trap.restore()

@@ -370,7 +370,7 @@ class ControlLoop:
     def _ramp(self, wanted: np.ndarray) -> np.ndarray:
         """One tick from the previous command towards ``wanted`` at the acceleration limit,
         within the speed limits (the core's own step)."""
-        return limited_step(self.plan.limits, wanted, self._last_cmd, self.dt_s)[0]
+        return limited_step(self.plan, wanted, self._last_cmd, self.dt_s)[0]
 
     def _simple(self, pos: np.ndarray, fresh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """HOVER: ramp to zero velocity; CLIMB: ramp to the vertical speed that takes each

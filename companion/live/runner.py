@@ -410,7 +410,7 @@ class LiveRun:
             rec.tracker, self.plan, self.mission.hold, self.mission.leader.goal_tolerance_m, t_s, pos, vel, flown
         )
         held = rec.tracker.held_for_s(t_s)
-        if held >= self.mission.hold_s - 1e-9:
+        if rec.tracker.held(t_s, self.mission.hold_s):
             rec.end_reason = "hold"
         if rec.end_reason is None and t_s >= self.mission.duration_s:
             rec.end_reason = "duration"

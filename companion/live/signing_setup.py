@@ -24,7 +24,8 @@ from pathlib import Path
 from companion.live import messages
 from companion.live.codec import Link, LinkSigning
 from companion.live.errors import LiveError
-from formation.mission import MissionError, load_mission
+from companion.mission_file import load_mission
+from formation.mission import MissionError
 from mavlink_wire.mavlink_enums import AUTOPILOT_COMPID, GCS_SYSID
 from mavlink_wire.signing import SigningKeyError, key_id, load_key, timestamp_10us
 

@@ -1,5 +1,10 @@
-"""The potential field compiled: eq 18's repulsion summed over pairs and the improved
-APF's heading choice (eq 7, the keep-right tilt, the smoothing, best_heading)."""
+"""The improved artificial potential field: eq 18's Gaussian repulsion summed over pairs,
+sampled at the candidate points of eq 17, with eq 7's attraction, the keep-right tilt and
+the smoothing of section 3.3, and the heading of the lowest smoothed potential.
+
+Repulsion is evaluated over *pairs* (UAV i, body j) found by the neighbour search
+(formation.kernels.geometry), never over all pairs, so cost grows with neighbours.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +15,22 @@ import numpy as np
 from formation.kernels.base import jit
 
 EXP_CHUNK_PAIRS = 1024  # pairs per block of exponentials: a (1024, 72) block stays in cache
+
+
+def headings(n: int) -> np.ndarray:
+    """The n sampled direction angles eta_k = 2 pi k / n of eq 17 (radians, ENU, from east)."""
+    return 2.0 * np.pi * np.arange(n) / n
+
+
+@jit
+def eq18_sigma(clearance_scale_m: float, radius_m: float) -> float:
+    """sigma of eq 18 for a body of radius r whose repulsion falls to 1/e at clearance c.
+
+    Eq 18's exponent is (|P_u - P_ob|^2 - r_u^2 - r_ob^2) / sigma^2, about (2 r c + c^2) / sigma^2
+    at surface clearance c: with one sigma for all, a large obstacle repels over a far
+    shorter clearance than a small one. sigma^2 = c^2 + 2 r c makes the exponent 1 at
+    clearance c for every radius (docs/method.md)."""
+    return math.sqrt(clearance_scale_m * clearance_scale_m + 2.0 * radius_m * clearance_scale_m)
 
 
 @jit
@@ -122,8 +143,9 @@ def gaussian_repulsion(
     uav_radius_m: float,
     gain: float,
 ) -> np.ndarray:
-    """formation.potential.gaussian_repulsion at the points pos2 + offset (N, K), offset the
-    steps of eq 17 along evenly spaced headings, a chunk of pairs at a time. pair_j: the
+    """Eq 18, U_r = zeta_r sum_j exp(-(|P - P_j|^2 - r_u^2 - r_j^2) / sigma_j^2), at the points
+    pos2 + offset (N, K), offset the steps of eq 17 along evenly spaced headings, summed per
+    UAV over its pairs (pair_i, centre, radius, sigma), a chunk of pairs at a time. pair_j: the
     other UAV of a UAV pair, -1 for an obstacle; a UAV pair listed both ways with the same
     radius and sigma is evaluated once (one seen from a group that makes way has its own)."""
     k_count = offset.shape[0]
@@ -169,9 +191,16 @@ def improved_heading(
     heading: np.ndarray,
 ) -> None:
     """Heading (N,) and smoothed potential (N, K) of the improved APF into ``heading`` and
-    ``smoothed``, from the summed repulsion (N, K): eq 7 at the candidate points pos2 +
-    offset, the keep-right tilt, the smoothing with ``previous`` and
-    formation.potential.best_heading, fused."""
+    ``smoothed``, from the summed repulsion (N, K), fused in one pass per UAV:
+
+    - eq 7, U_a = zeta_a |P_target - P|^2, at the candidate points pos2 + offset (eq 17);
+    - keep right: a tilt of ``keep_right`` times the sampled spread towards headings right
+      of the nominal one decides exact ties (two UAVs head-on on one line) the same way
+      for both;
+    - section 3.3's smoothing U_s(t) = b U(t) + (1 - b) U_s(t - 1) with ``previous`` (the
+      first step takes U as it is);
+    - the heading of the lowest sampled potential, refined by a parabola through the
+      minimum and its two neighbours so the choice is not quantised to 2 pi / K."""
     n, k_count = repulsion.shape
     cos_eta, sin_eta = np.cos(eta), np.sin(eta)
     off_x, off_y = offset[:, 0].copy(), offset[:, 1].copy()

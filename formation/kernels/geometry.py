@@ -1,4 +1,7 @@
-"""Geometry compiled: the pairs of formation.pairs and the routes of formation.routes."""
+"""Geometry per tick: which bodies are near each UAV (the pairs of formation.pairs.Pairs,
+from a uniform grid, so the cost grows with the close pairs, not with N^2) and the first
+leg of each UAV's shortest route around the static obstacles (the graph of
+formation.routes.build)."""
 
 from __future__ import annotations
 
@@ -7,6 +10,7 @@ import math
 import numpy as np
 
 from formation.kernels.base import jit
+from formation.kernels.field import eq18_sigma
 
 PAIRS_PER_UAV = 16  # room first made for the pairs (one search; a denser crowd searches twice)
 
@@ -103,7 +107,7 @@ def _assemble_pairs(
             kind[p], radius[p], sig = (kinds[2] if mate else kinds[1]), r_u, (sigma_mate if mate else sigma_uav)
             centre[p, 0], centre[p, 1] = pos2[j, 0], pos2[j, 1]
         uav[p], other[p] = i, j
-        sigma[p] = math.sqrt(sig**2 + 2.0 * radius[p] * sig) if scale_sigma else sig  # formation.pairs.eq18_sigma
+        sigma[p] = eq18_sigma(sig, radius[p]) if scale_sigma else sig  # the paper's eq 18 takes sigma as it is
     return uav, kind, other, centre, radius, sigma
 
 
@@ -121,9 +125,11 @@ def grid_pairs(
     scale_sigma: bool,
     kinds: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The arrays of formation.pairs.Pairs (uav, kind, other, centre, radius, sigma): the
-    same pairs as its k-d tree, the obstacles' first, then the UAV pairs (a, b) then (b, a);
-    within those the order may differ. ``sigmas``: obstacle, other UAV, mate; ``kinds``: the
+    """The arrays of formation.pairs.Pairs (uav, kind, other, centre, radius, sigma) of the
+    ``known`` UAVs: each static obstacle within its ``reach_obstacle`` of a UAV and each
+    pair of UAVs within ``reach_uav`` (formation.pairs.reach), found through a uniform grid
+    of cells one reach wide; the obstacles' pairs first, then the UAV pairs (a, b) then
+    (b, a). ``sigmas``: obstacle, other UAV, mate; ``kinds``: the
     codes of OBSTACLE, OTHER_UAV, MATE. Each search runs again with room for all where the
     first guess of PAIRS_PER_UAV a UAV fell short."""
     capacity = PAIRS_PER_UAV * known.shape[0]
@@ -147,7 +153,7 @@ def grid_pairs(
 def _segment_blocked(
     ax: float, ay: float, bx: float, by: float, centre: np.ndarray, radius: np.ndarray, eps: float
 ) -> bool:
-    """formation.routes._blocked for one segment a-b."""
+    """Does segment a-b cross a circle (centre, radius), by more than ``eps``?"""
     dx, dy = bx - ax, by - ay
     length2 = max(dx * dx + dy * dy, eps)
     for m in range(centre.shape[0]):
@@ -172,8 +178,11 @@ def route(
     direction: np.ndarray,
     length: np.ndarray,
 ) -> None:
-    """formation.routes.route into ``direction`` (K, 2) and ``length`` (K,): the first leg of
-    the shortest route from each pos to its target around the grown obstacles."""
+    """The first leg's direction (K, 2) and the route's length (K,), into ``direction`` and
+    ``length``, of the shortest route from each pos to its target around the grown
+    obstacles (formation.routes): a clear straight line is its own route; else the UAV and
+    its target are joined to the graph's corners they see. An obstacle is shrunk to leave
+    the UAV and the target outside it (one inside a grown obstacle still has a route)."""
     n_obs, n_corner = centre.shape[0], corner.shape[0]
     radius = np.empty(n_obs)
     exit_len = np.empty(n_corner)
@@ -186,7 +195,7 @@ def route(
         direction[k, 0], direction[k, 1] = dx / scale, dy / scale
         if n_obs == 0:
             continue
-        for m in range(n_obs):  # formation.routes._local_radius
+        for m in range(n_obs):  # shrunk to leave pos and target outside
             ex, ey = px - centre[m, 0], py - centre[m, 1]
             fx, fy = qx - centre[m, 0], qy - centre[m, 1]
             r = min(grown[m], math.sqrt(ex * ex + ey * ey) - 1e-3)

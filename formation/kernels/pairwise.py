@@ -1,5 +1,24 @@
-"""What each (UAV, body) pair asks for, compiled: the blend weight of formation.control
-and the half-planes of formation.safety's filter, built and projected."""
+"""What each (UAV, body) pair asks for: the blend weight (step 3 of formation.control)
+and the safety filter (step 4; not in the paper).
+
+With n the unit vector from a body to the UAV and h the clearance beyond the safety
+distance, the closing speed may not exceed min(k h, v_stop(h)): k h brings the UAV to
+the safety distance without overshoot through its velocity loop's lag, v_stop is the
+speed from which it still stops within h, reacting after that lag and braking at half
+its acceleration limit (the other half is left for steering). The companion
+commands both UAVs of a pair, so that constraint is on their relative velocity and the
+correction is shared half and half; a UAV it does not command (stale, released, or a
+leader that flies its own mission) is taken to keep its measured velocity, and a static
+obstacle cannot yield: there the UAV takes the whole correction.
+
+Each constraint is a half-plane in velocity; so are the limits of one tick, as discs:
+the change from the previous command is at most a_max dt, the speed at most v_max. The
+command is the wanted velocity moved into their intersection by alternating
+projections (the half-planes of UAV pairs averaged per vehicle, each UAV's static
+obstacles one at a time, then the two discs), which converge when the intersection is
+not empty and stay bounded when it is. The discs come last: a limit is physics, so when
+no command within them keeps every clearance, the one kept is the closest to it.
+"""
 
 from __future__ import annotations
 
@@ -8,6 +27,10 @@ import math
 import numpy as np
 
 from formation.kernels.base import jit
+
+ITERATIONS = 16  # alternating projections per tick
+RIGHT_HAND = 0.5  # share of a UAV pair's correction turned to the right of the normal
+TOL_M_S = 1e-6
 
 
 @jit
@@ -26,7 +49,8 @@ def _max_nan(a: float, b: float) -> float:
 
 @jit
 def _clearance(pos2: np.ndarray, i: int, centre: np.ndarray, radius: float, is_uav: bool) -> tuple[float, float, float]:
-    """formation.pairs.clearance of one pair: the unit normal from the body to the UAV and the gap."""
+    """The unit normal from a body to UAV i and the clearance: to an obstacle's surface, or
+    the centre distance to another UAV (the safety distance is centre to centre)."""
     dx, dy = pos2[i, 0] - centre[0], pos2[i, 1] - centre[1]
     dist = math.sqrt(dx * dx + dy * dy)
     scale = max(dist, 1e-9)
@@ -52,10 +76,17 @@ def blend_weight(
     mate_kind: int,
     obstacle_kind: int,
 ) -> np.ndarray:
-    """formation.control._blend_weight: the APF weight (n,) of each UAV, the largest over its
-    pairs. ``starts`` and ``fulls`` by kind (a mate's start comes from its slot gap; another
-    group's UAV moves towards 2 safety_m and safety_m by the pair's short share); method 0
-    improved (a smoothstep), 1 classic, 2 paper (a switch, the paper's not for mates)."""
+    """Step 3's APF weight (n,) in [0, 1] of each UAV: the largest over its pairs of a
+    smoothstep from the blend start (weight 0) to the full blend (weight 1) of that pair's
+    kind. Group mates blend from min(2 s, s + mate_band_share (|F_i - F_j| - s)) to s (s the
+    safety distance), so two mates whose slots are closer than twice the safety distance
+    are outside the band when they hold their slots (validation keeps slots at least s
+    apart); a UAV of another group moves from the other groups' band towards the mates'
+    default, 2 s to s, by the pair's short-range share (formation.kernels.step._pairs).
+    ``starts`` and ``fulls`` by kind (the mates' from their slots); method 0 improved (the
+    smoothstep), 1 classic and 2 paper: a switch, as the paper switches to the field on
+    meeting an obstacle (the paper's obstacles are static ones and the other group: not
+    for mates)."""
     w = np.zeros(n)
     for p in range(uav.shape[0]):
         i, kd = uav[p], kind[p]
@@ -81,7 +112,7 @@ def blend_weight(
 
 @jit
 def _clip_norm2(x: float, y: float, limit: float) -> tuple[float, float]:
-    """formation.vehicle_model.clip_norm of one 2-vector."""
+    """(x, y) scaled down to norm ``limit`` where longer."""
     norm = math.sqrt(x * x + y * y)
     scale = limit / max(norm, 1e-12) if norm > limit else 1.0
     return x * scale, y * scale
@@ -196,8 +227,10 @@ def safe_velocity(
     right_hand: float,
     tol: float,
 ) -> np.ndarray:
-    """formation.safety.safe_velocity: the constraints of the pairs built and projected in
-    one pass (``lag_s``: the velocity loop's time constant plus the tick)."""
+    """The wanted horizontal commands (N, 2) made safe (module docstring): the constraints
+    of the pairs built and projected in one pass. ``who``/``other``/``centre``/``radius``:
+    the pairs; ``commanded`` (N,): the UAVs the companion commands (the others keep their
+    ``measured_vel2``); ``lag_s``: the velocity loop's time constant plus the tick."""
     n_pairs = who.shape[0]
     s_who, s_partner = np.empty(n_pairs, dtype=np.int64), np.empty(n_pairs, dtype=np.int64)
     s_joint, s_share = np.empty(n_pairs, dtype=np.bool_), np.empty(n_pairs)
@@ -215,7 +248,7 @@ def safe_velocity(
         if not (joint or moving or (not uav and mine)):
             continue
         n0, n1, gap = _clearance(pos2, w, centre[p], radius[p], uav)
-        h = gap - safety_m  # formation.safety.closing_budget: inside the distance, k h < 0
+        h = gap - safety_m  # the closing budget min(k h, v_stop(h)); inside the distance k h < 0
         if h < 0.0:
             budget = h / (4.0 * lag_s)
         else:

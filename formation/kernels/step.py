@@ -1,11 +1,10 @@
-"""The whole control step compiled: formation.control.control_step (steps 1-5 of its
-docstring) in one call, and the offline flight of the ideal vehicle model, many ticks a
-call, with formation.hold's hold condition.
+"""The control law, one tick for every vehicle (steps 1-5 of formation.control's
+docstring) in one call: :func:`control_tick`; and the offline flight of the ideal vehicle
+model, many ticks a call, with formation.hold's hold condition.
 
 The plan goes in as a :class:`Tick`, its arrays and parameters as the kernels take them
-(:func:`tick_plan`). Every part follows its numpy reference line by line (named in each
-helper's docstring); the references stay in formation.control, .consensus, .pairs,
-.potential, .safety, .vehicle_model and .hold, and tests/test_kernels.py compares the two.
+(:func:`tick_plan`). numba compiles these functions; with NUMBA_DISABLE_JIT=1 they run as
+plain Python, the same code.
 """
 
 from __future__ import annotations
@@ -16,15 +15,16 @@ from typing import NamedTuple
 import numpy as np
 
 from formation.kernels.base import f64, fresh, i64, jit
-from formation.kernels.field import gaussian_repulsion, improved_heading
+from formation.kernels.field import eq18_sigma, gaussian_repulsion, headings, improved_heading
 from formation.kernels.geometry import grid_pairs, route
-from formation.kernels.pairwise import _max_nan, blend_weight, safe_velocity
+from formation.kernels.hold import held, settled_since
+from formation.kernels.pairwise import ITERATIONS, RIGHT_HAND, TOL_M_S, _max_nan, blend_weight, safe_velocity
+from formation.kernels.vehicle import clip_row, limit_row
+from formation.kernels.vehicle import step as vehicle_step
 from formation.mission import HoldParams
-from formation.pairs import MATE, OBSTACLE, OTHER_UAV, PARKED_SPEED_M_S, Pairs, reach
+from formation.pairs import MATE, OBSTACLE, OTHER_UAV, PARKED_SPEED_M_S, Pairs
 from formation.plan import FormationPlan
-from formation.potential import headings
-from formation.routes import _EPS as ROUTE_EPS
-from formation.safety import _TOL_M_S, ITERATIONS, RIGHT_HAND
+from formation.routes import EPS as ROUTE_EPS
 from formation.vehicle_model import VehicleLimits
 
 METHODS = ("improved", "classic", "paper")
@@ -90,6 +90,23 @@ class Tick(NamedTuple):
     approach_turn: float
 
 
+def reach(plan: FormationPlan) -> tuple[np.ndarray, float]:
+    """How far (M,) from each static obstacle's centre and from another UAV a pair is
+    found: beyond, eq 18's exponent exceeds cutoff_sigmas^2 (e^-9 by default) and the
+    body is outside the blend's and the classic field's bands."""
+    apf = plan.apf
+    r_u = plan.uav_radius_m
+    expo = apf.cutoff_sigmas * apf.cutoff_sigmas
+    r_ob = plan.obstacle_radius_m
+    sig_ob = np.array([eq18_sigma(float(apf.sigma_obstacle_m), float(r)) for r in r_ob])
+    reach_obs = np.maximum(np.sqrt(r_ob**2 + r_u**2 + expo * sig_ob**2), r_ob + max(apf.influence_m, apf.blend_start_m))
+    sig_uav = eq18_sigma(float(max(apf.sigma_uav_m, apf.sigma_mate_m)), float(r_u))
+    reach_uav = max(
+        np.sqrt(expo * sig_uav**2 + 2 * r_u**2), apf.blend_uav_start_m, 2.0 * plan.safety_distance_m, apf.influence_m
+    )
+    return reach_obs.reshape(-1), float(reach_uav)
+
+
 def tick_plan(
     plan: FormationPlan, altitude_gain: float, keep_right: float, mate_band_share: float, approach_turn: float
 ) -> Tick:
@@ -126,30 +143,9 @@ def tick_plan(
 
 @jit
 def _smoothstep(x: float) -> float:
-    """formation.pairs.smoothstep of one value (a NaN stays NaN)."""
+    """3 x^2 - 2 x^3 of x clipped to [0, 1]: 0 at 0, 1 at 1, flat at both ends (a NaN stays NaN)."""
     x = 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
     return x * x * (3.0 - 2.0 * x)
-
-
-@jit
-def _clip_norm(v: np.ndarray, limit: float) -> None:
-    """formation.vehicle_model.clip_norm of one row, in place."""
-    s = 0.0
-    for c in range(v.shape[0]):
-        s += v[c] * v[c]
-    norm = math.sqrt(s)
-    if norm > limit:
-        scale = limit / max(norm, 1e-12)
-        for c in range(v.shape[0]):
-            v[c] *= scale
-
-
-@jit
-def _limit_velocity(v: np.ndarray, max_speed: float, max_climb: float, max_descent: float) -> None:
-    """formation.vehicle_model.limit_velocity of one (3,) row, in place."""
-    _clip_norm(v[:2], max_speed)
-    z = v[2]
-    v[2] = -max_descent if z < -max_descent else (max_climb if z > max_climb else z)
 
 
 @jit
@@ -162,7 +158,9 @@ def _finite(v: np.ndarray) -> bool:
 
 @jit
 def _pinning(p: Tick, active: np.ndarray) -> np.ndarray:
-    """formation.consensus.without_inactive's pinning; its Laplacian is :func:`_lap_entry`'s."""
+    """The pinning gains (N,) of the graph without the inactive vehicles (its Laplacian is
+    :func:`_lap_entry`'s): a follower of an inactive leader, or one cut off from its leader
+    through active edges, is pinned to it directly (gain 1); an inactive one has none."""
     n = active.shape[0]
     pin = p.pinning.copy()
     if active.all():
@@ -190,7 +188,7 @@ def _pinning(p: Tick, active: np.ndarray) -> np.ndarray:
 
 @jit
 def _lap_entry(lap: np.ndarray, active: np.ndarray, i: int, j: int) -> float:
-    """L_ij of formation.consensus.without_inactive's Laplacian: edges to inactive vehicles dropped."""
+    """L_ij of the Laplacian without the inactive vehicles: their edges dropped, the degrees recomputed."""
     if not active[i]:
         return 0.0
     if i != j:
@@ -204,8 +202,11 @@ def _lap_entry(lap: np.ndarray, active: np.ndarray, i: int, j: int) -> float:
 
 @jit
 def _consensus_accel(p: Tick, pos2: np.ndarray, vel2: np.ndarray, active: np.ndarray) -> np.ndarray:
-    """formation.consensus.consensus_accel on without_inactive's graph, the product with L
-    taken within each group only (the graph has no edge between groups)."""
+    """The consensus acceleration (N, 2) of eqs 10-12 (corrected: docs/method.md) on the
+    graph without the inactive vehicles: a_i = -sum_j L_ij y_j - g_i (omega (x_i - F_i -
+    x_leader) + phi (v_i - v_leader)), y_j = omega (x_j - F_j) + phi v_j, with the pinning g
+    of :func:`_pinning`; the product with L taken within each group only (the graph has no
+    edge between groups)."""
     n = pos2.shape[0]
     pin = _pinning(p, active)
     every = active.all()
@@ -232,7 +233,8 @@ def _consensus_accel(p: Tick, pos2: np.ndarray, vel2: np.ndarray, active: np.nda
 
 @jit
 def _routes(p: Tick, pos2: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """formation.routes.route: the first leg's direction (K, 2) and the route's length (K,)."""
+    """The first leg's direction (K, 2) and the route's length (K,) from each pos2 to its
+    target around the static obstacles (formation.kernels.geometry.route)."""
     direction, length = np.empty((pos2.shape[0], 2)), np.empty(pos2.shape[0])
     route(p.route_centre, p.route_radius, p.route_corner, p.route_corner_dist, pos2, target, ROUTE_EPS, direction,
           length)  # fmt: skip
@@ -240,10 +242,68 @@ def _routes(p: Tick, pos2: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, 
 
 
 @jit
+def leader_velocity(p: Tick, pos2: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """Goal seeking of steered leaders (K, 2) at pos2 (K, 2): along the shortest route around
+    the static obstacles to each goal (K, 2), at cruise speed far away, then the lower of a
+    proportional law and the braking profile sqrt(a d) in the route's remaining length d,
+    reaching zero at the goal (so it settles, unlike the paper's leader)."""
+    direction, dist = _routes(p, pos2, goal)
+    out = np.empty((pos2.shape[0], 2))
+    for k in range(pos2.shape[0]):
+        speed = min(p.cruise, p.leader_gain * dist[k], math.sqrt(p.max_accel * dist[k]))
+        out[k, 0], out[k, 1] = direction[k, 0] * speed, direction[k, 1] * speed
+    return out
+
+
+@jit
+def _limited_row(p: Tick, wanted: np.ndarray, previous: np.ndarray, dt: float) -> None:
+    """Step 5 for one vehicle, in place: ``wanted`` (3,) becomes the velocity within every
+    limit stepping from ``previous`` (3,), which is first brought inside them (a vehicle
+    measured faster than allowed at the start): the speed limit comes first. The
+    acceleration limit holds for the 3-D change of the command; stepping from one
+    admissible velocity towards another keeps the speed limits too (the set is convex)."""
+    limit_row(previous, p.max_speed, p.max_climb, p.max_descent)
+    limit_row(wanted, p.max_speed, p.max_climb, p.max_descent)
+    for c in range(3):
+        wanted[c] -= previous[c]
+    clip_row(wanted, p.max_accel * dt)
+    for c in range(3):
+        wanted[c] += previous[c]
+
+
+@jit
+def limited_step(p: Tick, wanted: np.ndarray, previous: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Step 5 for (N, 3) velocities (:func:`_limited_row`): the velocity and the acceleration
+    setpoints within every limit, stepping from the ``previous`` command."""
+    vel, prev = wanted.copy(), previous.copy()
+    for i in range(vel.shape[0]):
+        _limited_row(p, vel[i], prev[i], dt)
+    return vel, (vel - prev) / dt
+
+
+@jit
 def _nominal_velocity(
     p: Tick, pos2: np.ndarray, vel2: np.ndarray, ref_in: np.ndarray, active: np.ndarray, dt: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """formation.control._nominal_velocity: the nominal velocity and the consensus's next state."""
+    """Step 1, (N, 2) twice: the nominal velocity (eq 16 with the consensus acceleration for
+    followers, turned onto their routes; goal seeking for steered leaders; the measured
+    velocity for leaders that are only read) and the consensus's next velocity state.
+
+    The velocity state of eq 16 is the controller's own reference ``ref_in``, the previous
+    tick's nominal velocity; positions are measured. Feeding measured velocities back
+    through the acceleration feed-forward would close a positive loop around the
+    autopilot's lag; feeding back the command that the field and the safety filter bent
+    would make the blend a rate rather than a share (a lasting weight w turns the
+    reference all the way to the field's heading, and a follower boxed in by its mates
+    stalls). An inactive leader is taken as hovering where it was last seen, so that its
+    followers hold their slots instead of flying on with a stale velocity.
+
+    The state is the velocity before the turn onto the route: fed back, the turn would
+    compound tick after tick (a turn of 90 degrees beside a wall, against the consensus's
+    restoring share of about phi b T per tick, leaves a few per cent of the speed), and a
+    follower on the far side of a wall crept along it at 0.3 m/s (the gap family). The turn
+    is the angle between the straight line to the slot and the route's first leg:
+    nothing where the line is clear."""
     n = pos2.shape[0]
     reads_only = np.empty(n, dtype=np.bool_)
     vel_ref = np.empty((n, 2))
@@ -254,19 +314,16 @@ def _nominal_velocity(
     acc = _consensus_accel(p, pos2, vel_ref, active)
     nominal = vel_ref + dt * acc  # eq 16's velocity row
     steer = np.flatnonzero(p.is_leader & p.steer_leader)
-    direction, dist = _routes(p, pos2[steer], p.goals[steer])
-    for k in range(steer.shape[0]):  # formation.control.leader_velocity
-        speed = min(p.cruise, p.leader_gain * dist[k], math.sqrt(p.max_accel * dist[k]))
-        nominal[steer[k], 0], nominal[steer[k], 1] = direction[k, 0] * speed, direction[k, 1] * speed
+    nominal[steer] = leader_velocity(p, pos2[steer], p.goals[steer])
     for i in range(n):
         if reads_only[i] and p.is_leader[i]:
             nominal[i, 0], nominal[i, 1] = vel2[i, 0], vel2[i, 1]
-        _clip_norm(nominal[i], p.max_speed)
+        clip_row(nominal[i], p.max_speed)
     reference = nominal.copy()
     around = np.flatnonzero(~p.is_leader & active)
     slot = pos2[p.leader_index[around]] + p.offsets[around]
     direction, _ = _routes(p, pos2[around], slot)
-    for k in range(around.shape[0]):  # formation.control._around_obstacles
+    for k in range(around.shape[0]):  # turned by the route's first leg
         i = around[k]
         straight = math.atan2(slot[k, 1] - pos2[i, 1], slot[k, 0] - pos2[i, 0])
         turn = math.atan2(direction[k, 1], direction[k, 0]) - straight
@@ -280,8 +337,26 @@ def _nominal_velocity(
 def _pairs(
     p: Tick, pos2: np.ndarray, present: np.ndarray, vel2: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """formation.pairs.find_pairs with the measured velocities: (uav, kind, other, centre,
-    radius, sigma, short)."""
+    """The (UAV, body) pairs within reach (formation.pairs.Pairs: uav, kind, other, centre,
+    radius, sigma, short) of the UAVs ``present`` (known position), with eq 18's sigma as a
+    clearance scale (eq18_sigma; the paper's method takes it as it is).
+
+    For the improved method, a UAV i sees a UAV j of another group with a clearance scale
+    moved from ``sigma_uav_m`` to the mates' ``sigma_mate_m`` by the pair's ``short`` share:
+    the larger of
+
+    - how far j is parked at its final slot (goal + offset): 1 within the safety distance
+      s of it and slower than PARKED_SPEED_M_S[0], 0 beyond 2 s or faster than
+      PARKED_SPEED_M_S[1], a smoothstep in each between (0 where the leader flies its own
+      mission). A group holding at its slots with the long range walls off the slots of a
+      neighbouring group still arriving (the beside family);
+    - where i's group comes first (lower index), how far either UAV is among static
+      obstacles (the obstacles' blend weight of the nearer one): in a passage one UAV wide,
+      two groups that see each other far off stand off in front of it for good (the gap
+      family); the group that comes first goes on, the other, which still sees it far off,
+      makes way. The same rule on both sides, so it is never a stand-off.
+
+    The safety filter keeps the distance whatever the share."""
     n = pos2.shape[0]
     kinds = np.array([OBSTACLE, OTHER_UAV, MATE], dtype=np.int64)
     sigmas = (p.sigma_obstacle, p.sigma_uav, p.sigma_mate)
@@ -292,7 +367,7 @@ def _pairs(
     short = np.zeros(uav.shape[0])
     if p.method != IMPROVED:
         return uav, kind, other, centre, radius, sigma, short
-    among = np.zeros(n)  # formation.pairs.short_range
+    among = np.zeros(n)  # how far each UAV is among static obstacles
     for q in range(uav.shape[0]):
         if kind[q] == OBSTACLE:
             i, j = uav[q], other[q]
@@ -300,7 +375,7 @@ def _pairs(
             gap = math.sqrt(dx * dx + dy * dy) - p.obstacle_radius[j]
             x = (p.blend_start - gap) / max(p.blend_start - p.blend_full, 1e-9)
             among[i] = _max_nan(among[i], _smoothstep(x))
-    parked = np.zeros(n)  # formation.pairs.parked_share
+    parked = np.zeros(n)  # how far each UAV is parked at its final slot
     slow_lo, slow_hi = PARKED_SPEED_M_S
     for i in range(n):
         if p.steer_leader[p.leader_index[i]]:
@@ -315,13 +390,13 @@ def _pairs(
             way = _max_nan(among[i], among[j]) if p.group_index[i] < p.group_index[j] else 0.0
             short[q] = _max_nan(parked[j], way)
             scale = p.sigma_uav + short[q] * (p.sigma_mate - p.sigma_uav)
-            sigma[q] = math.sqrt(scale**2 + 2.0 * p.uav_radius * scale)  # formation.pairs.eq18_sigma
+            sigma[q] = eq18_sigma(scale, p.uav_radius)
     return uav, kind, other, centre, radius, sigma, short
 
 
 def find_pairs(p: Tick, pos2: np.ndarray, present: np.ndarray, vel2: np.ndarray) -> Pairs:
-    """formation.pairs.find_pairs with the measured velocities, compiled (the control step
-    finds its own; this is for comparing the two): the same pairs, in another order."""
+    """The pairs :func:`control_tick` finds (:func:`_pairs`) as a formation.pairs.Pairs, for
+    callers that look at them (the control step finds its own)."""
     found = _pairs(p, f64(pos2), np.ascontiguousarray(present, dtype=np.bool_), f64(vel2))
     return Pairs(*found)
 
@@ -341,11 +416,15 @@ def _apf_heading(
     radius: np.ndarray,
     sigma: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """formation.control._apf_heading: the field's heading (N,) and the smoothed potential
-    (N, K) (empty for the classic field)."""
+    """Step 2: the heading (N,) chosen by the potential field and the new smoothed potential
+    (N, K; empty for the classic field, which samples no headings). The improved field
+    attracts to ``target`` and samples K headings of eq 7 + eq 18 (formation.kernels.field);
+    the paper's field leaves the mates out; the classic baseline follows the negative
+    gradient of eq 7 + eq 8, U_r = 1/2 zeta (1/lambda - 1/lambda_0)^2 within the influence
+    distance lambda_0 of a body's surface."""
     n = pos2.shape[0]
     heading = np.empty(n)
-    if p.method == CLASSIC:  # formation.potential.classic_repulsion's gradient
+    if p.method == CLASSIC:  # the gradients of eq 7 and eq 8
         force = np.empty((n, 2))
         for i in range(n):
             for c in range(2):
@@ -388,8 +467,8 @@ def control_tick(
     has_smoothed: bool,
     dt: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """formation.control.control_step's arithmetic on (N, 3) positions and velocities, the
-    activity (N,) and the state (reference (N, 2), last command (N, 3), smoothed potential
+    """formation.control.control_step's law (steps 1-5 of its docstring) on (N, 3) positions
+    and velocities, the activity (N,) and the state (reference (N, 2), last command (N, 3), smoothed potential
     (N, K) when ``has_smoothed``). Returns the velocity and acceleration setpoints (N, 3),
     valid (N,), and the next state: command (N, 3), reference (N, 2), smoothed potential
     (N, K; (0, 0) where there is none or it was not finite)."""
@@ -406,7 +485,7 @@ def control_tick(
     nominal, consensus_vel = _nominal_velocity(p, pos2, vel2, ref_in, active, dt)
     uav, kind, other, centre, radius, sigma, short = _pairs(p, pos2, present, vel2)
 
-    # steps 2-3: formation.control._avoiding_velocity
+    # steps 2-3: the field's heading blended into the nominal one
     nominal_heading = np.empty(n)
     speed = np.empty(n)
     target = np.empty((n, 2))
@@ -428,7 +507,11 @@ def control_tick(
     for i in range(n):
         d = heading[i] - nominal_heading[i]
         turn = w[i] * math.atan2(math.sin(d), math.cos(d))
-        if p.method == IMPROVED:  # formation.control.turn_limit_rad
+        # near its final target the turn is limited to approach_turn d / goal_approach at distance d,
+        # so the UAV keeps closing on it and the repulsion's effect vanishes there (a goal beside an
+        # obstacle is otherwise an equilibrium short of it); farther away, or where the leader flies
+        # its own mission, the turn is free (pi)
+        if p.method == IMPROVED:
             dx = p.goals[i, 0] + p.offsets[i, 0] - pos2[i, 0]
             dy = p.goals[i, 1] + p.offsets[i, 1] - pos2[i, 1]
             far = math.sqrt(dx * dx + dy * dy) if p.steer_leader[p.leader_index[i]] else np.inf
@@ -438,33 +521,30 @@ def control_tick(
         v = p.cruise if p.method == PAPER and w[i] > 0 else speed[i]
         horiz[i, 0], horiz[i, 1] = v * math.cos(blended), v * math.sin(blended)
 
-    # steps 4-5: the safety filter, formation.control.limited_step
+    # steps 4-5: the safety filter (formation.kernels.pairwise), the limits
     previous = np.empty((n, 3))
     for i in range(n):
         for c in range(3):
             x = cmd_in[i, c]
             previous[i, c] = 0.0 if x != x else min(max(x, -_FMAX), _FMAX)  # np.nan_to_num
-        _limit_velocity(previous[i], p.max_speed, p.max_climb, p.max_descent)
+        limit_row(previous[i], p.max_speed, p.max_climb, p.max_descent)
     if p.filtered:
         commanded = active & ~(p.is_leader & ~p.steer_leader)
         horiz = safe_velocity(horiz, previous[:, :2].copy(), pos2, uav, kind != OBSTACLE, other, centre, radius,
                               commanded, vel2, p.safety, p.tau + dt, p.max_accel, dt, p.max_speed, ITERATIONS,
-                              RIGHT_HAND, _TOL_M_S)  # fmt: skip
+                              RIGHT_HAND, TOL_M_S)  # fmt: skip
     vel_cmd, acc_cmd = np.empty((n, 3)), np.empty((n, 3))
     valid = np.empty(n, dtype=np.bool_)
     next_cmd, next_ref = np.empty((n, 3)), np.empty((n, 2))
-    wanted, step = np.empty(3), np.empty(3)
+    wanted = np.empty(3)
     for i in range(n):
         if active[i]:
             wanted[0], wanted[1] = horiz[i, 0], horiz[i, 1]
             wanted[2] = p.altitude_gain * (p.altitude[i] - pos[i, 2])
         else:  # an inactive vehicle is braked to a stop
             wanted[:] = 0.0
-        _limit_velocity(previous[i], p.max_speed, p.max_climb, p.max_descent)
-        _limit_velocity(wanted, p.max_speed, p.max_climb, p.max_descent)
-        step[:] = wanted - previous[i]
-        _clip_norm(step, p.max_accel * dt)
-        vel_cmd[i] = previous[i] + step
+        _limited_row(p, wanted, previous[i], dt)
+        vel_cmd[i] = wanted
         acc_cmd[i] = (vel_cmd[i] - previous[i]) / dt
         valid[i] = _finite(vel_cmd[i]) and _finite(acc_cmd[i])
         if not valid[i]:
@@ -478,67 +558,6 @@ def control_tick(
             smoothed = np.zeros((0, 0))
             break
     return vel_cmd, acc_cmd, valid, next_cmd, next_ref, smoothed
-
-
-@jit
-def _ideal_step(
-    limits: tuple[float, float, float, float, float],
-    pos: np.ndarray,
-    vel: np.ndarray,
-    vel_cmd: np.ndarray,
-    acc_ff: np.ndarray,
-    dt: float,
-) -> None:
-    """formation.vehicle_model.step in still air, in place; ``limits``: the vehicles' max
-    speed, acceleration, climb and descent and their velocity time constant."""
-    max_speed, max_accel, max_climb, max_descent, time_constant = limits
-    tau = max(time_constant, dt)
-    target, acc, new_vel = np.empty(3), np.empty(3), np.empty(3)
-    for i in range(pos.shape[0]):
-        target[:] = vel_cmd[i]
-        _limit_velocity(target, max_speed, max_climb, max_descent)
-        for c in range(3):
-            acc[c] = acc_ff[i, c] + (target[c] - vel[i, c]) / tau
-        _clip_norm(acc, max_accel)
-        for c in range(3):
-            new_vel[c] = vel[i, c] + dt * acc[c]
-        _limit_velocity(new_vel, max_speed, max_climb, max_descent)
-        for c in range(3):
-            a = (new_vel[c] - vel[i, c]) / dt
-            pos[i, c] = pos[i, c] + dt * vel[i, c] + 0.5 * dt * dt * a
-            vel[i, c] = new_vel[c]
-
-
-@jit
-def _filtered(old: np.ndarray, new: np.ndarray, alpha: float, first: bool) -> None:
-    """formation.hold._filtered, in place."""
-    for i in range(old.shape[0]):
-        for c in range(3):
-            x, o = new[i, c], old[i, c]
-            if first or (not math.isfinite(o) and math.isfinite(x)):
-                old[i, c] = x
-            elif math.isfinite(x):
-                old[i, c] = o + alpha * (x - o)
-
-
-@jit
-def _settled(p: Tick, pos: np.ndarray, vel: np.ndarray, goal_tol: float, formation_tol: float, speed: float) -> bool:
-    """formation.hold.settled with every vehicle flown (NaN compares False)."""
-    for i in range(pos.shape[0]):
-        if p.is_leader[i] and p.steer_leader[i]:
-            dx, dy = pos[i, 0] - p.goals[i, 0], pos[i, 1] - p.goals[i, 1]
-            if not math.sqrt(dx * dx + dy * dy) <= goal_tol:
-                return False
-        elif not p.is_leader[i]:
-            lead = p.leader_index[i]
-            dx = pos[i, 0] - (pos[lead, 0] + p.offsets[i, 0])
-            dy = pos[i, 1] - (pos[lead, 1] + p.offsets[i, 1])
-            if not math.sqrt(dx * dx + dy * dy) <= formation_tol:
-                return False
-        v = vel[i]
-        if not math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) < speed:
-            return False
-    return True
 
 
 @jit
@@ -566,10 +585,13 @@ def _fly(
 ) -> tuple[int, bool, np.ndarray]:
     """Up to ``ticks`` ticks of companion.offline.run_offline's loop from tick ``first_tick``:
     the report (the ideal model's is the truth) recorded, the control tick, the hold
-    (formation.hold.update), then ``substeps`` steps of the model. The state arrays are
-    advanced in place. Returns the ticks flown, whether it held, the smoothed potential."""
+    (formation.kernels.hold, every vehicle flown), then ``substeps`` steps of the model in
+    still air (formation.kernels.vehicle.step, eq 16). The state arrays are advanced in
+    place. Returns the ticks flown, whether it held, the smoothed potential."""
     active = np.ones(pos.shape[0], dtype=np.bool_)
+    still_air = np.zeros((0, 3))
     goal_tol, formation_tol, speed, hold_s = hold
+    tolerances = (goal_tol, formation_tol, speed)
     sub_dt = dt / substeps
     for r in range(ticks):
         k = first_tick + r
@@ -579,19 +601,16 @@ def _fly(
         )
         cmd[:], ref[:] = next_cmd, next_ref
         out_cmd[r] = vel_cmd
-        # formation.hold.update; since[0]: since when settled (NaN: not settled)
-        _filtered(hold_pos, pos, alpha[k], k == 0)
-        _filtered(hold_vel, vel, alpha[k], k == 0)
-        if not _settled(p, hold_pos, hold_vel, goal_tol, formation_tol, speed):
-            since[0] = np.nan
-        elif since[0] != since[0]:
-            since[0] = t[k]
-        if since[0] == since[0] and t[k] - since[0] >= hold_s - 1e-9:
+        since[0] = settled_since(
+            p.is_leader, p.steer_leader, p.leader_index, p.goals, p.offsets, hold_pos, hold_vel, pos, vel, active,
+            tolerances, alpha[k], k == 0, since[0], t[k],
+        )  # fmt: skip
+        if held(since[0], t[k], hold_s):
             return r + 1, True, smoothed
         if k == t.shape[0] - 1:
             return r + 1, False, smoothed
         for _ in range(substeps):
-            _ideal_step(limits, pos, vel, vel_cmd, acc_cmd, sub_dt)
+            vehicle_step(limits, pos, vel, vel_cmd, acc_cmd, still_air, sub_dt)
     return ticks, False, smoothed
 
 
@@ -599,8 +618,8 @@ class IdealFlight:
     """The offline flight of the ideal vehicle model under the compiled control step, from
     (N, 3) positions and velocities at the tick times ``t_s`` (T,), a control period of
     ``dt_s`` in ``substeps`` physics steps of vehicles with ``limits`` (the mission's: the
-    plan's may differ); the hold of formation.hold with ``hold`` and the filter gains
-    ``alpha`` (T,) of each sample (formation.hold.filter_gain). :meth:`fly` advances by up
+    plan's may differ); the hold (formation.kernels.hold) with ``hold`` and the filter gains
+    ``alpha`` (T,) of each sample (formation.hold.filter_gains). :meth:`fly` advances by up
     to a number of ticks."""
 
     def __init__(
@@ -636,9 +655,9 @@ class IdealFlight:
         positions, velocities and commanded velocities (T', N, 3) and whether it held."""
         n = self.pos.shape[0]
         out = [np.empty((ticks, n, 3)) for _ in range(3)]
-        flown, held, self.smoothed = _fly(
+        flown, done, self.smoothed = _fly(
             self.tick, self.pos, self.vel, self.ref, self.cmd, self.smoothed, self.hold_pos, self.hold_vel,
             self.since, self.t, self.alpha, self.hold, self.limits, self.next_tick, ticks, self.substeps, self.dt, *out,
         )  # fmt: skip
         self.next_tick += flown
-        return out[0][:flown], out[1][:flown], out[2][:flown], held
+        return out[0][:flown], out[1][:flown], out[2][:flown], done
