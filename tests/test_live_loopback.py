@@ -138,7 +138,7 @@ def hold_end_s(mission, plan, traj, widen_m: float = 0.0, widen_m_s: float = 0.0
     tracker, flown = hold.HoldTracker(), np.ones(plan.n, dtype=bool)
     for k, t_s in enumerate(traj.t_s):
         tracker = hold.update(tracker, plan, h, goal_m, float(t_s), traj.pos_m[k], traj.vel_m_s[k], flown)
-        if tracker.held_for_s(float(t_s)) >= mission.hold_s - 1e-9:
+        if tracker.held(float(t_s), mission.hold_s):
             return float(t_s)
     return float("inf")
 
@@ -308,7 +308,14 @@ def test_live_flight_is_the_offline_law_from_its_first_sample(scene, sim_args, t
         dv = float(dev_t_m_s[recent].max(initial=0.0)) + np.exp(-5.0) * dev_m_s + 0.01
         early, late = hold_end_s(mission, plan, off_traj, d, dv), hold_end_s(mission, plan, off_traj, -d, -dv)
         figures["end_window_s"], figures["end_dev_m_m_s"] = (early, late), (round(d, 3), round(dv, 3))
-        assert np.isfinite(late), figures  # the bound is a bound: the tightened rule is met too
+        # Tightened by deviations below the thresholds, the rule is met too: the window is closed. Beside busy
+        # cores a tick comes late (tau ~0.1 s), and in the braking at up to a_max = 3 m/s^2 that is ~0.3 m/s of
+        # speed deviation, as much as hold.speed_m_s: no tightened threshold is left and the window stays open
+        # above (the lower end still binds).
+        h = mission.hold
+        tight = (h.speed_m_s - dv, h.formation_tolerance_m - 2.0 * d, mission.leader.goal_tolerance_m - d)
+        if min(tight) > 0.0:  # hold_end_s's thresholds tightened: all still positive
+            assert np.isfinite(late), figures
         assert early - tick_s <= s["sim_duration_s"] <= late + tick_s, figures
     else:  # through the crossing: safety-level checks only (module docstring)
         assert ts[-1] >= 20.0, figures  # the compared stretch is a real part of the flight

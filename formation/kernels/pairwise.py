@@ -27,6 +27,7 @@ import math
 import numpy as np
 
 from formation.kernels.base import jit
+from formation.kernels.vehicle import shrink
 
 ITERATIONS = 16  # alternating projections per tick
 RIGHT_HAND = 0.5  # share of a UAV pair's correction turned to the right of the normal
@@ -112,9 +113,8 @@ def blend_weight(
 
 @jit
 def _clip_norm2(x: float, y: float, limit: float) -> tuple[float, float]:
-    """(x, y) scaled down to norm ``limit`` where longer."""
-    norm = math.sqrt(x * x + y * y)
-    scale = limit / max(norm, 1e-12) if norm > limit else 1.0
+    """(x, y) scaled down to norm ``limit`` where longer (formation.kernels.vehicle.shrink)."""
+    scale = shrink(math.sqrt(x * x + y * y), limit)
     return x * scale, y * scale
 
 

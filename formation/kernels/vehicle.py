@@ -18,15 +18,21 @@ from formation.kernels.base import jit
 
 
 @jit
+def shrink(norm: float, limit: float) -> float:
+    """The factor that scales a vector of ``norm`` down to ``limit`` where it is longer, else 1
+    (a NaN norm: 1, the vector left as it is)."""
+    return limit / max(norm, 1e-12) if norm > limit else 1.0
+
+
+@jit
 def clip_row(v: np.ndarray, limit: float) -> None:
     """Scale the vector ``v`` down in place so that its Euclidean norm is at most ``limit``
-    (its squares summed in order; a non-finite norm leaves it as it is)."""
+    (its squares summed in order; :func:`shrink`)."""
     s = 0.0
     for c in range(v.shape[0]):
         s += v[c] * v[c]
-    norm = math.sqrt(s)
-    if norm > limit:
-        scale = limit / max(norm, 1e-12)
+    scale = shrink(math.sqrt(s), limit)
+    if scale != 1.0:
         for c in range(v.shape[0]):
             v[c] *= scale
 
