@@ -81,7 +81,7 @@ def initial_state(vel_m_s: np.ndarray) -> ControlState:
 def leader_velocity(pos_m: np.ndarray, goal_m: np.ndarray, plan: FormationPlan) -> np.ndarray:
     """Goal seeking (K, 2) of steered leaders at (K, 2) positions towards their goals
     (formation.kernels.step.leader_velocity: the nominal velocity of step 1)."""
-    return law.leader_velocity(kernel_plan(plan), np.require(pos_m, float, "C"), np.require(goal_m, float, "C"))
+    return law.leader_velocity(kernel_plan(plan), _as_compiled(pos_m), _as_compiled(goal_m))
 
 
 def limited_step(
@@ -89,8 +89,7 @@ def limited_step(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Step 5 for (N, 3) velocities: (velocity, acceleration) within every limit, stepping
     from the previous command (formation.kernels.step.limited_step)."""
-    c = np.require
-    return law.limited_step(kernel_plan(plan), c(wanted, float, "C"), c(previous, float, "C"), float(dt_s))
+    return law.limited_step(kernel_plan(plan), _as_compiled(wanted), _as_compiled(previous), float(dt_s))
 
 
 def control_step(
@@ -125,10 +124,7 @@ def control_step(
     if smoothed is not None and smoothed.shape != (n, plan.apf.headings):
         raise ValueError(f"state.smoothed: expected ({n}, {plan.apf.headings}), got {smoothed.shape}")
 
-    def c(a: np.ndarray, dtype: type = float) -> np.ndarray:
-        """The types the kernel was compiled for (C-contiguous, writable): another would compile anew."""
-        return np.require(a, dtype=dtype, requirements=("C", "W"))
-
+    c = _as_compiled
     vel, acc, valid, cmd, ref, smoothed_next = kernels.control_tick(
         kernel_plan(plan), c(pos_m), c(vel_m_s), c(given, bool), c(state.ref_vel_m_s), c(state.cmd_vel_m_s),
         np.zeros((0, 0)) if smoothed is None else c(smoothed), smoothed is not None, float(dt_s),
@@ -136,6 +132,13 @@ def control_step(
     return Command(vel_m_s=vel, acc_m_s2=acc, valid=valid), ControlState(
         smoothed=smoothed_next if smoothed_next.size else None, cmd_vel_m_s=cmd, ref_vel_m_s=ref
     )
+
+
+def _as_compiled(a: np.ndarray, dtype: type = float) -> np.ndarray:
+    """``a`` in the types the kernels are compiled for (formation.kernels.prepare: C-contiguous,
+    writable): another type (a read-only view, a Fortran slice) would compile anew, seconds
+    within a flight's tick."""
+    return np.require(a, dtype=dtype, requirements=("C", "W"))
 
 
 _KERNEL_PLANS: weakref.WeakKeyDictionary[FormationPlan, kernels.Tick] = weakref.WeakKeyDictionary()

@@ -242,6 +242,19 @@ def test_a_flight_compiles_nothing_after_the_import():
     kernels.find_pairs(kernel_plan(plan), pos[:, :2], np.ones(plan.n, dtype=bool), vel[:, :2])
     run_offline(replace(mission, duration_s=1.0))
     assert [len(k.signatures) for k in kernels_used] == before
+    # what the live loop calls besides the step, also on read-only and Fortran-ordered inputs (a second
+    # signature would compile within a flight's tick: seconds in which the autopilots lose their setpoints)
+    from formation import hold
+    from formation.control import limited_step
+    from formation.vehicle_model import clip_norm, limit_velocity
+
+    every = {d.__name__: len(d.signatures) for d in kernels.dispatchers()}
+    limited_step(plan, frozen, np.asfortranarray(vel), mission.time_step_s)
+    tracker = hold.update(hold.HoldTracker(), plan, mission.hold, 1.0, 0.0, frozen, vel, np.ones(plan.n, dtype=bool))
+    hold.update(tracker, plan, mission.hold, 1.0, 0.05, frozen, np.asfortranarray(vel), np.ones(plan.n, dtype=bool))
+    clip_norm(frozen[:, :2], 3.0)
+    limit_velocity(frozen, plan.limits)
+    assert {d.__name__: len(d.signatures) for d in kernels.dispatchers()} == every
 
 
 def test_the_kernel_plan_is_built_once_per_plan_and_the_step_leaves_it_unchanged():

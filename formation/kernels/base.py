@@ -162,8 +162,11 @@ def set_up_numba() -> None:
 
 
 def f64(a: np.ndarray) -> np.ndarray:
-    return np.ascontiguousarray(a, dtype=np.float64)
+    """``a`` as the kernels take float arrays: C-contiguous and writable (a read-only view is
+    another numba type: it would compile anew, within a flight)."""
+    return np.require(a, dtype=np.float64, requirements=("C", "W"))
 
 
 def i64(a: np.ndarray) -> np.ndarray:
-    return np.ascontiguousarray(a, dtype=np.int64)
+    """``a`` as the kernels take integer arrays (:func:`f64`)."""
+    return np.require(a, dtype=np.int64, requirements=("C", "W"))
