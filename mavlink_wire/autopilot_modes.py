@@ -44,8 +44,8 @@ PX4_COM_OF_LOSS_T_S = 1.0
 # ArduCopter GUIDED adds a setpoint's acceleration to its own S-curve's saturated correction (AC_PosControl
 # input_vel_accel_xy with limit_output false) and integrates the velocity target with it between setpoints:
 # the law's feed-forward, the change of its own command, is then counted twice, and the vehicle overshoots
-# a changing command by about half its swing (shared/traces/ardupilot-sitl-dynamic-2026-12-24; docs/method.md,
-# interpretation 19). Velocity alone is the response the step traces measure. PX4 OFFBOARD adds the
+# a changing command by about half its swing (tests/data/sitl-flights/ardupilot-sitl-dynamic-2026-12-24.csv.gz;
+# docs/method.md, interpretation 19). Velocity alone is the response the step traces measure. PX4 OFFBOARD adds the
 # feed-forward once, to its velocity PID's output.
 ARDUCOPTER_ACCEL_FEED_FORWARD = False
 PX4_ACCEL_FEED_FORWARD = True
@@ -53,7 +53,7 @@ PX4_ACCEL_FEED_FORWARD = True
 # The velocity lag the law's safety filter plans with (formation.plan.with_velocity_lag), where it is longer
 # than the mission's vel_time_constant_s. ArduCopter GUIDED shapes a velocity change into a jerk-limited
 # S-curve (10 % of a 3 m/s step after 0.44 s, 58 % after 1 s): a first-order lag of the same mean delay
-# (the area above the step-response curve of shared/traces/step-response, 3 m/s: 0.93 s) is 0.9 s. With
+# (the area above the step-response curve of tests/data/step-response-ardupilot.csv.gz, 3 m/s: 0.93 s) is 0.9 s. With
 # the mission's 0.3 s, the filter let pairs close three times as fast as ArduCopter can stop them
 # (docs/method.md, interpretation 19). PX4's velocity setpoints go through formation.tracking, which makes
 # the vehicle follow the mission's lag: none of its own (0).

@@ -20,7 +20,7 @@ import numpy as np
 
 def double_integrator() -> tuple[np.ndarray, np.ndarray]:
     """K and Z of eq 9, s' = K s + Z a for s = (x, v): the printed K = [[0, 1], [0, 1]] is a
-    typo for the double integrator the text describes (method notes 4)."""
+    typo for the double integrator the text describes (docs/method.md, interpretation 2)."""
     return np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[0.0], [1.0]])
 
 
@@ -47,7 +47,7 @@ def step(x: np.ndarray, v: np.ndarray, a: np.ndarray, period_s: float) -> tuple[
 
 
 def compact_matrix(lap: np.ndarray, omega: float, phi: float, dims: int) -> np.ndarray:
-    """Eq 6 corrected (method notes 3): m' = ([[0, I], [-omega L, -phi L]] (x) I_d) m for
+    """Eq 6 corrected (docs/method.md, interpretation 1): m' = ([[0, I], [-omega L, -phi L]] (x) I_d) m for
     m = (x, v), each vehicle's d coordinates adjacent."""
     n = lap.shape[0]
     block = np.block([[np.zeros((n, n)), np.eye(n)], [-omega * lap, -phi * lap]])
@@ -64,7 +64,7 @@ def consensus_accel(
     omega: float,
     phi: float,
 ) -> np.ndarray:
-    """Eqs 10-12 with the leader term (method notes 2, docs/method.md interpretation 3), for
+    """Eqs 10-12 with the leader term (docs/method.md, interpretation 3), for
     follower i with follower neighbours N_i (from the undirected ``edges``) and pinning b_i:
 
         a_i = -sum_{j in N_i} [omega ((x_i - F_i) - (x_j - F_j)) + phi (v_i - v_j)]

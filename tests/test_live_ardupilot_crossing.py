@@ -1,5 +1,5 @@
 """The paper's dynamic scene from the ground on the ArduPilot personality, over MAVLink: the failure
-that real ArduCopter SITL showed (shared/traces/ardupilot-sitl-dynamic-2026-12-24), and its fix.
+that real ArduCopter SITL showed (tests/data/sitl-flights/ardupilot-sitl-dynamic-2026-12-24.csv.gz), and its fix.
 
 The law of that flight sent ArduCopter its acceleration feed-forward and planned with the mission's
 0.3 s velocity lag. ArduCopter GUIDED counts the feed-forward twice and answers a velocity change

@@ -1,7 +1,7 @@
 """The personalities replayed with real autopilot SITL flights' own setpoints: a guard that keeps the
 simulator as harsh as the real stacks.
 
-tests/data/sitl-flights/ holds the trajectories of shared/traces/ (ArduCopter 4.7 SITL and PX4 v1.17
+tests/data/sitl-flights/ holds flights of this project on real autopilots (ArduCopter 4.7 SITL and PX4 v1.17
 SIH, the paper's two scenes from the ground; columns trimmed, values rounded to 1 mm, 1 mm/s and
 0.1 mm/s, below GLOBAL_POSITION_INT's resolution): per 20 Hz tick each vehicle's measured position
 and velocity beside the velocity it was commanded. The companion sent each command with its
