@@ -39,6 +39,7 @@ import numpy as np
 
 from formation import kernels
 from formation.kernels import step as law
+from formation.kernels.base import b1, f64
 from formation.plan import FormationPlan
 
 ALTITUDE_GAIN_1_S = 0.8
@@ -81,7 +82,7 @@ def initial_state(vel_m_s: np.ndarray) -> ControlState:
 def leader_velocity(pos_m: np.ndarray, goal_m: np.ndarray, plan: FormationPlan) -> np.ndarray:
     """Goal seeking (K, 2) of steered leaders at (K, 2) positions towards their goals
     (formation.kernels.step.leader_velocity: the nominal velocity of step 1)."""
-    return law.leader_velocity(kernel_plan(plan), _as_compiled(pos_m), _as_compiled(goal_m))
+    return law.leader_velocity(kernel_plan(plan), f64(pos_m), f64(goal_m))
 
 
 def limited_step(
@@ -89,7 +90,7 @@ def limited_step(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Step 5 for (N, 3) velocities: (velocity, acceleration) within every limit, stepping
     from the previous command (formation.kernels.step.limited_step)."""
-    return law.limited_step(kernel_plan(plan), _as_compiled(wanted), _as_compiled(previous), float(dt_s))
+    return law.limited_step(kernel_plan(plan), f64(wanted), f64(previous), float(dt_s))
 
 
 def control_step(
@@ -124,21 +125,13 @@ def control_step(
     if smoothed is not None and smoothed.shape != (n, plan.apf.headings):
         raise ValueError(f"state.smoothed: expected ({n}, {plan.apf.headings}), got {smoothed.shape}")
 
-    c = _as_compiled
     vel, acc, valid, cmd, ref, smoothed_next = kernels.control_tick(
-        kernel_plan(plan), c(pos_m), c(vel_m_s), c(given, bool), c(state.ref_vel_m_s), c(state.cmd_vel_m_s),
-        np.zeros((0, 0)) if smoothed is None else c(smoothed), smoothed is not None, float(dt_s),
+        kernel_plan(plan), f64(pos_m), f64(vel_m_s), b1(given), f64(state.ref_vel_m_s), f64(state.cmd_vel_m_s),
+        np.zeros((0, 0)) if smoothed is None else f64(smoothed), smoothed is not None, float(dt_s),
     )  # fmt: skip
     return Command(vel_m_s=vel, acc_m_s2=acc, valid=valid), ControlState(
         smoothed=smoothed_next if smoothed_next.size else None, cmd_vel_m_s=cmd, ref_vel_m_s=ref
     )
-
-
-def _as_compiled(a: np.ndarray, dtype: type = float) -> np.ndarray:
-    """``a`` in the types the kernels are compiled for (formation.kernels.prepare: C-contiguous,
-    writable): another type (a read-only view, a Fortran slice) would compile anew, seconds
-    within a flight's tick."""
-    return np.require(a, dtype=dtype, requirements=("C", "W"))
 
 
 _KERNEL_PLANS: weakref.WeakKeyDictionary[FormationPlan, kernels.Tick] = weakref.WeakKeyDictionary()

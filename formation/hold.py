@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from formation.kernels import hold as kernel
-from formation.kernels.base import f64, fresh, i64
+from formation.kernels.base import b1, f64, fresh, i64
 from formation.mission import HoldParams
 from formation.plan import FormationPlan
 
@@ -81,9 +81,8 @@ def update(
     else:
         first, dt, pos_f, vel_f = False, max(t_s - tracker.t_s, 0.0), tracker.pos_m.copy(), tracker.vel_m_s.copy()
     since = kernel.settled_since(
-        np.ascontiguousarray(plan.is_leader, dtype=np.bool_), np.ascontiguousarray(plan.steer_leader, dtype=np.bool_),
-        i64(plan.leader_index), f64(plan.goals_m), f64(plan.offsets_m), pos_f, vel_f, pos, vel,
-        np.ascontiguousarray(flown, dtype=np.bool_),
+        b1(plan.is_leader), b1(plan.steer_leader), i64(plan.leader_index), f64(plan.goals_m), f64(plan.offsets_m),
+        pos_f, vel_f, pos, vel, b1(flown),
         (float(goal_tolerance_m), float(hold.formation_tolerance_m), float(hold.speed_m_s)),
         kernel.filter_gain(float(dt), float(hold.filter_s)), first,
         math.nan if tracker.since_s is None else float(tracker.since_s), float(t_s),

@@ -87,7 +87,7 @@ def clip_norm(vec: np.ndarray, limit: float | np.ndarray) -> np.ndarray:
         lim = np.full(rows.shape[0], float(lim))
     elif lim.shape != rows.shape[:1]:
         raise ValueError(f"clip_norm: expected one limit or {rows.shape[0]}, got shape {lim.shape}")
-    _kernels().clip_rows(rows, np.ascontiguousarray(lim))
+    _kernels().clip_rows(rows, np.require(lim, requirements=("C", "W")))
     return out
 
 

@@ -170,3 +170,8 @@ def f64(a: np.ndarray) -> np.ndarray:
 def i64(a: np.ndarray) -> np.ndarray:
     """``a`` as the kernels take integer arrays (:func:`f64`)."""
     return np.require(a, dtype=np.int64, requirements=("C", "W"))
+
+
+def b1(a: np.ndarray) -> np.ndarray:
+    """``a`` as the kernels take boolean arrays (:func:`f64`)."""
+    return np.require(a, dtype=np.bool_, requirements=("C", "W"))

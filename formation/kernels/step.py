@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from formation.kernels.base import f64, fresh, i64, jit
+from formation.kernels.base import b1, f64, fresh, i64, jit
 from formation.kernels.field import eq18_sigma, gaussian_repulsion, headings, improved_heading
 from formation.kernels.geometry import grid_pairs, route
 from formation.kernels.hold import held, settled_since
@@ -121,7 +121,7 @@ def tick_plan(
     eta = headings(apf.headings)
     return Tick(
         i64(plan.group_index), i64(order), i64(starts), i64(plan.leader_index),
-        np.ascontiguousarray(plan.is_leader, dtype=np.bool_), np.ascontiguousarray(plan.steer_leader, dtype=np.bool_),
+        b1(plan.is_leader), b1(plan.steer_leader),
         f64(plan.offsets_m), f64(plan.goals_m), f64(plan.altitude_m), f64(plan.laplacian), f64(plan.pinning),
         f64(plan.obstacle_center_m).reshape(-1, 2), f64(plan.obstacle_radius_m), f64(reach_obstacle), float(reach_uav),
         f64(plan.routes.centre_m).reshape(-1, 2), f64(plan.routes.radius_m), f64(plan.routes.corner_m).reshape(-1, 2),
@@ -397,7 +397,7 @@ def _pairs(
 def find_pairs(p: Tick, pos2: np.ndarray, present: np.ndarray, vel2: np.ndarray) -> Pairs:
     """The pairs :func:`control_tick` finds (:func:`_pairs`) as a formation.pairs.Pairs, for
     callers that look at them (the control step finds its own)."""
-    found = _pairs(p, f64(pos2), np.ascontiguousarray(present, dtype=np.bool_), f64(vel2))
+    found = _pairs(p, f64(pos2), b1(present), f64(vel2))
     return Pairs(*found)
 
 
