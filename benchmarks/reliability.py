@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import gc
 import json
 import os
 import signal
@@ -381,6 +382,11 @@ def fly(case: Case, scene: str, personality: str, out: Path, speedup: float = 5.
     relays: list[UdpRelay] = []
     gcs: ParamSetter | None = None
     attack: dict = {}
+    # the relays and the ground station are threads of this process (pytest's, in the tests): its heap frozen
+    # out of the collector, so that they never wait behind a full collection (up to 0.3 s measured beside
+    # two busy cores: ArduPilot's GUID_TIMEOUT at 10x)
+    gc.collect()
+    gc.freeze()
     try:
         if case.params.get(personality):
             set_params(sim.ports, case.params[personality], personality)
@@ -442,6 +448,7 @@ def fly(case: Case, scene: str, personality: str, out: Path, speedup: float = 5.
             attack["replayed"] = relays[1].replayed
         report = sim.stop()
         (out / "sim.stderr").write_text(sim.stderr_text())
+        gc.unfreeze()
     summary_path = run / "summary.json"
     s = json.loads(summary_path.read_text()) if summary_path.exists() else {}
     (out / "sim_report.json").write_text(json.dumps(report, indent=2) + "\n")

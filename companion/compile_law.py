@@ -8,7 +8,11 @@ kernels compiled into numba's cache by a child (``python -m companion.compile_la
 running them: from then on they run compiled. The process only loads (a few ms a kernel,
 most of it in LLVM, which releases the GIL): a compile beside the control loop would stall
 it (the garbage collections a compile's allocations set off hold the GIL: ticks 57-90 ms
-late, measured). How the control step itself is made ready (:func:`how`):
+late, measured). The loaded code leaves about 145,000 long-lived objects, which every full
+collection would walk (90 ms on an idle core, 150-220 ms measured beside two busy ones:
+PX4's COM_OF_LOSS_T at 5x is 200 ms), so the loader freezes them out of the collector
+(gc.freeze) after each load, as the live run does before it flies (companion.live.bundled).
+How the control step itself is made ready (:func:`how`):
 
 - LOAD: numba's cache holds it (formation.kernel_cache.ready): loaded before anything
   flies, about 0.3 s, as every warm run did;
@@ -32,6 +36,7 @@ stays cached, so a next run compiles only the rest.
 
 from __future__ import annotations
 
+import gc
 import importlib
 import os
 import pickle
@@ -132,6 +137,7 @@ class LawLoader:
                     raise RuntimeError(_last_line(err, code))
                 for kernel, sig in batch:
                     kernels.ready(kernel, *sig)  # loaded from the cache the child wrote
+                gc.freeze()  # no gc.collect() beside the flight: that is the pause freezing avoids
             except Exception as exc:  # noqa: BLE001 - their twins fly on
                 failed.update(id(kernel) for kernel, _ in batch)
                 listed = ", ".join(k.__name__ for k, _ in batch)
@@ -150,6 +156,7 @@ class LawLoader:
             return False
         try:
             kernels.prepare(flight=False)  # loaded from the cache the child wrote
+            gc.freeze()
         except Exception as exc:  # noqa: BLE001 - the twin flies on, whatever the load did
             self.say(f"companion: loading the compiled control step failed ({exc}): flying it interpreted to the end")
             return False

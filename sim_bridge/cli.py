@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import signal
 import sys
@@ -298,6 +299,8 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
+    gc.collect()
+    gc.freeze()  # numba's loaded code out of the collector: a full collection walking it pauses the clock 0.1-0.2 s
     for line in sim.endpoint_lines():
         print(line)
     print("ready", flush=True)
@@ -305,7 +308,12 @@ def main(argv: list[str] | None = None) -> int:
         sim.run(lambda: stop["now"])
     finally:
         if args.report:
-            report = {**sim.report(), "network": args.network, "cpu_s": round(time.process_time(), 3)}
+            report = {
+                **sim.report(),
+                "network": args.network,
+                "cpu_s": round(time.process_time(), 3),
+                "gc_tracked_objects": len(gc.get_objects()),
+            }
             Path(args.report).write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
         sim.link.close()
     return 0

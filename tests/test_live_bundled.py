@@ -41,6 +41,21 @@ def test_bundled_simulator_flies_a_mission_without_connections(tmp_path):
     assert '"sim_collisions": 0' in proc.stdout  # the summary is printed
 
 
+def test_both_processes_freeze_their_loaded_code_out_of_the_garbage_collector(tmp_path):
+    """numba's loaded kernels are about 145,000 objects, which every full collection would walk:
+    90 ms on an idle core, 150-220 ms measured beside two busy ones, as long as PX4's offboard
+    time-out at 5x (COM_OF_LOSS_T 1 s = 0.2 s wall), and CI flights lost OFFBOARD so. Frozen,
+    what a collection walks at the end is what each process made since and kept: its links,
+    vehicles and logs, a few thousand objects for four vehicles; 20,000 leaves room for them
+    while any unfrozen load of the kernels (over 100,000) fails it."""
+    path = small_mission(tmp_path / "m.yaml")
+    proc = companion(path, tmp_path / "run", "--sim-speedup", "5", "--no-figures")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    s = summary(tmp_path / "run")
+    assert 0 < s["timing"]["gc"]["tracked_objects"] < 20_000, s["timing"]["gc"]
+    assert 0 < s["sim_report"]["gc_tracked_objects"] < 20_000, s["sim_report"]
+
+
 def test_newcomers_command_flies_the_shipped_static_mission(tmp_path):
     """`companion --mission missions/static.yaml`, the shipped file, no connections: the
     bundled simulator (here 5x faster than real time)."""

@@ -1,5 +1,6 @@
 """summary.json's timing: the kernel's share of the companion's CPU is counted apart."""
 
+import gc
 import os
 
 from companion.live.timing import PhaseTiming
@@ -21,3 +22,14 @@ def test_the_kernel_cpu_of_a_phase_is_counted_and_is_part_of_its_cpu():
     # counts in clock ticks (10 ms), so the kernel's share exceeds the whole by at most one tick
     assert report["formation_kernel_cpu_s"] >= 0.05
     assert report["formation_kernel_cpu_s"] <= report["formation_cpu_s"] + 0.01
+
+
+def test_a_full_collection_within_the_phase_is_counted_with_its_pause():
+    timing = PhaseTiming()
+    timing.start([], 0)
+    gc.collect()  # a full collection (generation 2), as the collector runs one by itself
+    timing.stop([], 0)
+    gc.collect()  # after the phase: not counted
+    figures = timing.report(1)["gc"]
+    assert figures["full_collections"] == 1 and figures["pause_max_ms"] > 0
+    assert figures["tracked_objects"] == timing.gc_tracked > 0

@@ -36,6 +36,7 @@ killed companion leaves no simulator behind.
 
 from __future__ import annotations
 
+import gc
 import json
 import os
 import time
@@ -59,13 +60,16 @@ def prepare_law(mission: Mission, clock_rate: float = 1.0) -> LawLoader | None:
     """Make the control law ready before anything flies, for the mission's vehicles and
     control period at ``clock_rate`` (companion.compile_law.make_ready: loaded, compiled,
     or flying interpreted while a child compiles it; the LawLoader returned is to be
-    stopped when the run ends), and import the live loop."""
+    stopped when the run ends), and import the live loop; then freeze what is loaded out of
+    the garbage collector (companion.compile_law says why)."""
     from companion.compile_law import make_ready
 
     law = make_ready(len(mission.vehicles), mission.time_step_s / clock_rate)
     # the loop and pymavlink imported now, not between the simulator's start and the first setpoint
     import companion.live.runner  # noqa: F401
 
+    gc.collect()
+    gc.freeze()
     return law
 
 
@@ -227,7 +231,8 @@ class BundledFleet:
 def merge_reports(reports: dict[str | None, dict[str, Any]]) -> dict[str, Any]:
     """One report from the simulators of several networks: collisions summed (events tagged
     with their network), minimum separations and clearances the smallest, per-vehicle
-    states and counters together, sim time the least, lag the worst, CPU summed; and
+    states and counters together, sim time the least, lag and the objects left to the garbage
+    collector the worst, CPU summed; and
     ``networks`` with each one's own figures (``missing`` lists networks without a report)."""
     got = {net: r for net, r in reports.items() if r}
     if not got:
@@ -254,6 +259,7 @@ def merge_reports(reports: dict[str | None, dict[str, Any]]) -> dict[str, Any]:
         "personality": first.get("personality"),
         "max_lag_s": max(r.get("max_lag_s", 0.0) for r in got.values()),
         "cpu_s": round(sum(r.get("cpu_s", 0.0) for r in got.values()), 3),
+        "gc_tracked_objects": max(r.get("gc_tracked_objects", 0) for r in got.values()),
         "signing": {name: v for r in got.values() for name, v in r.get("signing", {}).items()},
         "networks": {
             net: {
@@ -265,6 +271,7 @@ def merge_reports(reports: dict[str | None, dict[str, Any]]) -> dict[str, Any]:
                     "sim_time_s",
                     "max_lag_s",
                     "cpu_s",
+                    "gc_tracked_objects",
                 )
             }
             | {"vehicles": len(r.get("per_vehicle", {}))}

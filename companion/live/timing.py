@@ -6,12 +6,15 @@ its socket, and the control step's wall and CPU time (and the latency without th
 Over the phase: the companion process's CPU time (and the part of it spent in the
 kernel: system calls, the UDP stack, which any MAVLink program pays per datagram) and
 wall time, the messages in and out, the peak resident memory (VmHWM, so far in the run)
-and the resident memory at its end. Times come from time.perf_counter, time.process_time
-and os.times: they measure, they never decide.
+and the resident memory at its end; the garbage collector's: the objects it tracks at the
+phase's end (those frozen before the flight, companion.compile_law, not counted), its full
+collections and its longest pause, during which no thread of the companion runs. Times come
+from time.perf_counter, time.process_time and os.times: they measure, they never decide.
 """
 
 from __future__ import annotations
 
+import gc
 import os
 import time
 from array import array
@@ -44,6 +47,17 @@ class PhaseTiming:
         self._start: tuple[float, float, float, int, int, int] | None = None
         self._stop: tuple[float, float, float, int, int, int] | None = None
         self.rss_end_mb: float | None = None
+        self.gc_tracked: int | None = None
+        self.gc_full = 0
+        self.gc_pause_max_s = 0.0
+        self._gc_began_s = 0.0
+
+    def _on_gc(self, phase: str, info: dict[str, int]) -> None:
+        if phase == "start":
+            self._gc_began_s = time.perf_counter()
+            return
+        self.gc_pause_max_s = max(self.gc_pause_max_s, time.perf_counter() - self._gc_began_s)
+        self.gc_full += info["generation"] == 2
 
     @staticmethod
     def _now(links: Iterable[Any], skipped: int) -> tuple[float, float, float, int, int, int]:
@@ -60,11 +74,15 @@ class PhaseTiming:
     def start(self, links: Iterable[Any], skipped: int) -> None:
         """The phase begins (``skipped``: the pacer's count of skipped ticks so far)."""
         self._start = self._now(links, skipped)
+        gc.callbacks.append(self._on_gc)
 
     def stop(self, links: Iterable[Any], skipped: int) -> None:
         if self._start is not None and self._stop is None:
             self._stop = self._now(links, skipped)
             self.rss_end_mb = _status_mb("VmRSS")
+            self.gc_tracked = len(gc.get_objects())
+            if self._on_gc in gc.callbacks:
+                gc.callbacks.remove(self._on_gc)
 
     def step(self, wall_s: float, cpu_s: float) -> None:
         self.step_wall_s.append(wall_s)
@@ -114,6 +132,11 @@ class PhaseTiming:
                 messages_in=in1 - in0,
                 messages_out=out1 - out0,
             )
+        out["gc"] = {
+            "tracked_objects": self.gc_tracked,
+            "full_collections": self.gc_full,
+            "pause_max_ms": round(self.gc_pause_max_s * 1e3, 3),
+        }
         peak = _status_mb("VmHWM")
         out["rss_peak_mb"] = None if peak is None else round(peak, 1)
         out["rss_end_mb"] = None if self.rss_end_mb is None else round(self.rss_end_mb, 1)
