@@ -254,3 +254,11 @@ def test_formation_imports_neither_companion_nor_sim_bridge_nor_the_wire_nor_pym
 def test_the_wire_layer_imports_neither_the_core_nor_its_users_nor_pymavlink(graph):
     """mavlink_wire carries the MAVLink numbers and layouts as plain Python, for both programs."""
     assert _imports_from(graph, "mavlink_wire", ("formation", "companion", "sim_bridge", "pymavlink")) == []
+
+
+def test_the_companion_names_its_mavlink_dialect_in_one_module(graph):
+    """companion.live.dialect is the companion's only import of pymavlink: the codec and the
+    forwarder decode with the same dialect (a second import of another one had them disagree
+    on which PX4 messages are known)."""
+    found = _imports_from(graph, "companion", ("pymavlink",))
+    assert [line.split(" imports ")[0] for line in found] == ["companion.live.dialect"], found

@@ -196,8 +196,8 @@ def test_tcp_link_to_a_listening_autopilot():
 
 
 def _frame_of_unknown_id(msgid: int, sysid: int = 3) -> bytes:
-    """A MAVLink 2 frame of a message id the dialect lacks (as PX4 v1.17 sends: 8, 380, 436,
-    441), its CRC computed as the sender would (over a made-up CRC_EXTRA: nobody here knows it)."""
+    """A MAVLink 2 frame of a message id the dialect lacks (as PX4 v1.17 sends: 8, 380), its CRC
+    computed as the sender would (over a made-up CRC_EXTRA: nobody here knows it)."""
     payload = bytes(range(1, 13))
     header = bytes([0xFD, len(payload), 0, 0, 7, sysid, 1, msgid & 0xFF, (msgid >> 8) & 0xFF, msgid >> 16])
     crc = mavutil.x25crc(header[1:] + payload)
@@ -222,16 +222,28 @@ def _through_udpin(data: bytes):
         vehicle.close()
 
 
-def test_message_ids_the_dialect_lacks_are_counted_apart_from_bad_frames():
-    """PX4's ids 8, 380, 436 and 441 (436 and 441 are in pymavlink's development dialect, not in
-    ardupilotmega): a healthy link counts no bad frame, each unknown id is counted by id and
-    logged once, and the heartbeat beside them in the same datagram is read."""
-    unknown = b"".join(_frame_of_unknown_id(i) for i in (8, 380, 436, 441, 380))
-    link, lines, (hb,) = _through_udpin(unknown + _vehicle_packet())
-    assert hb.type == "HEARTBEAT"
-    assert link.counters["bad"] == 0 and link.counters["unknown_id"] == 5
-    assert dict(link.unknown_ids) == {"8": 1, "380": 2, "436": 1, "441": 1}
-    assert sum("is not in the dialect" in line for line in lines) == 4
+def _px4_development_frames(sysid: int = 3) -> bytes:
+    """CURRENT_MODE (436) and GNSS_INTEGRITY (441), as PX4 v1.17 sends them: messages of the
+    development dialect, which ardupilotmega lacks."""
+    from pymavlink.dialects.v20 import all as dialect
+
+    mav = dialect.MAVLink(None, srcSystem=sysid, srcComponent=1)
+    mode = dialect.MAVLink_current_mode_message(0, 0x04030000, 0x04030000)
+    integrity = dialect.MAVLink_gnss_integrity_message(0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+    return mode.pack(mav) + integrity.pack(mav)
+
+
+def test_px4s_messages_are_decoded_and_the_ids_no_dialect_holds_are_counted_apart_from_bad_frames():
+    """PX4 v1.17's CURRENT_MODE and GNSS_INTEGRITY are decoded (companion.live.dialect);
+    LINK_NODE_STATUS (8) and TIME_ESTIMATE_TO_TARGET (380), in no pymavlink dialect, are
+    counted by id and logged once each: a healthy link counts no bad frame, and the
+    heartbeat beside them in the same datagram is read."""
+    unknown = b"".join(_frame_of_unknown_id(i) for i in (8, 380, 380))
+    link, lines, got = _through_udpin(_px4_development_frames() + unknown + _vehicle_packet())
+    assert [m.type for m in got] == ["CURRENT_MODE", "GNSS_INTEGRITY", "HEARTBEAT"]
+    assert link.counters["bad"] == 0 and link.counters["unknown_id"] == 3
+    assert dict(link.unknown_ids) == {"8": 1, "380": 2}
+    assert sum("is not in the dialect" in line for line in lines) == 2
 
 
 def test_a_flood_of_unknown_ids_keeps_the_table_and_the_log_bounded():

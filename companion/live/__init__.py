@@ -1,6 +1,6 @@
 """The live mode: fly a mission over MAVLink (real autopilots or the bundled simulator).
 
-Module map: ``codec`` (the only pymavlink importer: links, encode/decode, signing, tlog;
+Module map: ``dialect`` (the only pymavlink import: the dialect), ``codec`` (links, encode/decode, signing, tlog;
 whole frames in and out with structs by mavlink_wire.mavframe, from pymavlink's layouts),
 ``transport`` (the links' own UDP, TCP and serial byte transports),
 ``messages`` (outgoing messages as plain data; the MAVLink constants are mavlink_wire.mavlink_enums),

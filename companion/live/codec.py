@@ -1,4 +1,4 @@
-"""MAVLink links: the only module of ``companion`` that imports pymavlink.
+"""MAVLink links: pymavlink's codec (its dialect: companion.live.dialect) over transports of our own.
 
 A :class:`Link` moves bytes over a thin transport of its own (transport.py: UDP, TCP,
 serial) and uses pymavlink only as the codec (the ``MAVLink`` object: pack, parse_buffer,
@@ -25,8 +25,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any, BinaryIO
 
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
-
+from companion.live.dialect import mavlink
 from companion.live.errors import ConnectionStringError, LinkError
 from companion.live.messages import Outgoing, SetpointBatch
 from companion.live.transport import Chunk, open_transport, reserve_descriptors
@@ -380,8 +379,8 @@ class Link:
             self._log(f"link {self.url}: {text}" + (f" ({n} {kind.replace('_', ' ')} so far)" if n > 1 else ""))
 
     def _unknown(self, msgid: str, peer: Any) -> None:
-        """Count a frame of a message id the dialect does not hold (PX4 sends several: 8, 380, 436,
-        441 from v1.17) apart from bad frames, in ``unknown_ids`` by id; log each id once. Its CRC
+        """Count a frame of a message id the dialect does not hold (PX4 v1.17 sends two: 8 and 380,
+        companion.live.dialect) apart from bad frames, in ``unknown_ids`` by id; log each id once. Its CRC
         cannot be checked (the id's CRC_EXTRA is unknown), so it is dropped, never trusted; past
         UNKNOWN_IDS_KEPT distinct ids (noise can forge any), the rest count as "other"."""
         self.counters["unknown_id"] += 1

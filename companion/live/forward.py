@@ -21,8 +21,7 @@ from collections import Counter
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
-
+from companion.live.dialect import mavlink
 from companion.live.errors import LinkError
 from mavlink_wire.mavlink_enums import GCS_SYSID
 
