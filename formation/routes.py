@@ -7,7 +7,8 @@ obstacles only). So the nominal velocity is steered along the shortest route ins
 the obstacles are grown by the safety distance (a UAV on the route keeps it), each grown
 circle is circumscribed by a polygon of :data:`SIDES` corners a little farther out, and
 the corners that see each other form a visibility graph whose shortest paths are
-computed once per mission (:func:`build`, O(V^2 M) for V corners and M obstacles). Each
+computed once per mission (:func:`build`, O(V^2 M) for V corners and M obstacles, the
+visibility test the tick's: formation.kernels.geometry.corner_graph). Each
 tick's query (formation.kernels.geometry.route) joins the UAV and its target to the
 corners they see; a clear straight line is its own route: O(M) per UAV, plus O(V M) for
 the UAVs whose straight line is blocked.
@@ -20,9 +21,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.sparse.csgraph import shortest_path
 
+from formation.kernels.base import f64
+from formation.kernels.geometry import ROUTE_EPS, corner_graph
+
 SIDES = 16
 CORNER_MARGIN_M = 0.5  # corners sit this much beyond the grown circle (before circumscribing)
-EPS = 1e-6  # of the visibility tests (m^2) and of a leg's length (m), here and in formation.kernels.geometry.route
 
 
 @dataclass(frozen=True)
@@ -40,18 +43,6 @@ class RouteGraph:
         return len(self.radius_m) == 0
 
 
-def _blocked(a: np.ndarray, b: np.ndarray, centre: np.ndarray, radius: np.ndarray) -> np.ndarray:
-    """Does segment a-b cross a grown circle? a, b (..., 2); centre (M, 2), radius (..., M)
-    (broadcast against a's leading shape) -> (...) bool."""
-    d = b - a
-    length2 = np.einsum("...d,...d->...", d, d)[..., None]
-    rel = centre - a[..., None, :]
-    t = np.clip(np.einsum("...md,...d->...m", rel, d) / np.maximum(length2, EPS), 0.0, 1.0)
-    closest = a[..., None, :] + t[..., None] * d[..., None, :]
-    gap2 = np.einsum("...md,...md->...m", closest - centre, closest - centre)
-    return np.any(gap2 < radius * radius - EPS, axis=-1)
-
-
 def build(centre_m: np.ndarray, radius_m: np.ndarray, clearance_m: float) -> RouteGraph:
     """The route graph of cylinders (centre, radius) grown by ``clearance_m``."""
     centre = np.asarray(centre_m, dtype=float).reshape(-1, 2)
@@ -66,15 +57,6 @@ def build(centre_m: np.ndarray, radius_m: np.ndarray, clearance_m: float) -> Rou
     v = len(corners)
     dist = np.full((v, v), np.inf)
     if v:
-        i, j = np.triu_indices(v, 1)
-        clear = np.zeros(len(i), dtype=bool)
-        for start in range(0, len(i), 4096):  # chunks keep the (pairs, M) temporaries small
-            sl = slice(start, start + 4096)
-            clear[sl] = ~_blocked(
-                corners[i[sl]], corners[j[sl]], centre, np.broadcast_to(grown, (len(i[sl]), len(grown)))
-            )
-        length = np.linalg.norm(corners[i] - corners[j], axis=1)
-        graph = np.zeros((v, v))
-        graph[i[clear], j[clear]] = length[clear]
+        graph = corner_graph(f64(corners), f64(centre), f64(grown), ROUTE_EPS)
         dist = shortest_path(graph, method="D", directed=False)
     return RouteGraph(centre, grown, corners, dist)

@@ -77,11 +77,11 @@ from formation.kernels import step
 from formation.plan import plan_from_mission
 
 mission = load_mission(sys.argv[1])
-plan = plan_from_mission(mission)
+kernels.interpret(True)
+plan = plan_from_mission(mission)  # its routes' graph too (formation.kernels.geometry.corner_graph)
 pos = np.array([[*v.position_m, 10.0] for v in mission.vehicles])
 vel = np.array([[*v.velocity_m_s, 0.0] for v in mission.vehicles])
 state = initial_state(vel)
-kernels.interpret(True)
 for _ in range(5):
     command, state = control_step(plan, pos, vel, state, mission.time_step_s)
 twins = [kernels.twin(step.control_tick), kernels.twin(step.find_pairs)]
@@ -96,9 +96,9 @@ print(json.dumps({"compiled": [d.__name__ for d in every if d.signatures], "disp
 
 @needs_numba
 def test_flying_the_twin_compiles_nothing(tmp_path):
-    """In a fresh process on an empty cache: the control step (formation.control, the live
-    loop's call) flown with interpretation on compiles no kernel and caches none; no kernel
-    is left in the twins' globals."""
+    """In a fresh process on an empty cache: the plan built and the control step
+    (formation.control, the live loop's call) flown with interpretation on compile no kernel
+    and cache none; no kernel is left in the twins' globals."""
     cache = tmp_path / "numba-cache"
     env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
     env.pop("NUMBA_DISABLE_JIT", None)
@@ -112,7 +112,7 @@ def test_flying_the_twin_compiles_nothing(tmp_path):
     )
     got = json.loads(done.stdout.strip().splitlines()[-1])
     assert got["dispatchers"] > 10 and got["compiled"] == [] and got["kernels_left"] == [] and got["finite"]
-    assert "control_tick" in got["pending"]  # recorded, for the loader to make ready
+    assert {"control_tick", "corner_graph"} <= set(got["pending"])  # recorded, for the loader to make ready
     assert not list(cache.rglob("*.nb[ic]")), "numba's cache was written"  # (its stamp is: tick_plan makes it fresh)
 
 

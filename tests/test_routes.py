@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from formation import kernels, routes
+from formation.kernels.geometry import ROUTE_EPS as EPS
 from formation.kernels.geometry import route as kernel_route
-from formation.routes import EPS
 
 pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="numba is not installed")
 

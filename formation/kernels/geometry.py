@@ -1,7 +1,8 @@
 """Geometry per tick: which bodies are near each UAV (the pairs of formation.pairs.Pairs,
 from a uniform grid, so the cost grows with the close pairs, not with N^2) and the first
 leg of each UAV's shortest route around the static obstacles (the graph of
-formation.routes.build)."""
+formation.routes.build, whose visibility test is :func:`corner_graph`'s, the same as the
+tick's)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from formation.kernels.base import jit
 from formation.kernels.field import eq18_sigma
 
 PAIRS_PER_UAV = 16  # room first made for the pairs (one search; a denser crowd searches twice)
+ROUTE_EPS = 1e-6  # of the routes' visibility tests (m^2) and of a leg's length (m)
 
 
 @jit
@@ -164,6 +166,20 @@ def _segment_blocked(
         if gx * gx + gy * gy < radius[m] * radius[m] - eps:
             return True
     return False
+
+
+@jit
+def corner_graph(corner: np.ndarray, centre: np.ndarray, grown: np.ndarray, eps: float) -> np.ndarray:
+    """The visibility graph of the corners (V, 2) around the grown circles (centre, grown):
+    (V, V), the length of each pair a < b whose segment crosses no circle, else 0."""
+    v = corner.shape[0]
+    graph = np.zeros((v, v))
+    for a in range(v):
+        for b in range(a + 1, v):
+            ax, ay, bx, by = corner[a, 0], corner[a, 1], corner[b, 0], corner[b, 1]
+            if not _segment_blocked(ax, ay, bx, by, centre, grown, eps):
+                graph[a, b] = math.sqrt((bx - ax) * (bx - ax) + (by - ay) * (by - ay))
+    return graph
 
 
 @jit

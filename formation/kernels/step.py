@@ -10,22 +10,23 @@ plain Python, the same code.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
 from formation.kernels.base import b1, f64, fresh, i64, jit
 from formation.kernels.field import eq18_sigma, gaussian_repulsion, headings, improved_heading
-from formation.kernels.geometry import grid_pairs, route
+from formation.kernels.geometry import ROUTE_EPS, grid_pairs, route
 from formation.kernels.hold import held, settled_since
 from formation.kernels.pairwise import ITERATIONS, RIGHT_HAND, TOL_M_S, _max_nan, blend_weight, safe_velocity
 from formation.kernels.vehicle import clip_row, limit_row
 from formation.kernels.vehicle import step as vehicle_step
 from formation.mission import HoldParams
 from formation.pairs import MATE, OBSTACLE, OTHER_UAV, PARKED_SPEED_M_S, Pairs
-from formation.plan import FormationPlan
-from formation.routes import EPS as ROUTE_EPS
 from formation.vehicle_model import VehicleLimits
+
+if TYPE_CHECKING:  # the plan is read, never imported: formation.plan builds its routes with these kernels
+    from formation.plan import FormationPlan
 
 METHODS = ("improved", "classic", "paper")
 _FMAX = float(np.finfo(np.float64).max)
