@@ -122,6 +122,17 @@ def _by_cell(rows: Sequence[dict]) -> dict[tuple[str, str], list[dict]]:
     return cells
 
 
+def _truth_line(model: str) -> str:
+    """Which figures are true and which reported, for the vehicle model flown."""
+    if model == "ideal":
+        return "Vehicle model ideal: the vehicles report their true positions, so every figure is true."
+    return (
+        f"Vehicle model {model}: collisions, breaches, separations and clearances are of the TRUE positions "
+        "(the model's ground truth); the formation and time figures are of the positions the vehicles "
+        "reported, which the controller saw."
+    )
+
+
 def summary_markdown(rows: Sequence[dict[str, Any]], meta: dict[str, Any]) -> str:
     """summary.md: the options, the table per family x method and the failures."""
     runner = f"Ray at {meta['ray']}" if meta.get("ray") else f"{meta['workers']} worker process(es)"
@@ -138,6 +149,8 @@ def summary_markdown(rows: Sequence[dict[str, Any]], meta: dict[str, Any]) -> st
         "hold: share of missions that reached the hold; collisions and breaches: events (missions with one);"
         " worst breach: how far inside the safety distance the closest approach came; arrived: missions whose"
         " leaders all reached their goals, over which the times to goal are taken.",
+        "",
+        _truth_line(meta.get("vehicle_model") or "ideal"),
         "",
         "| " + " | ".join(HEADER) + " |",
         "|" + "---|" * len(HEADER),

@@ -519,3 +519,11 @@ def test_time_to_goal_is_the_last_leaders_first_arrival():
     pos[:, 1, :2] = [[0, 20], [0, 20], [49.8, 20], [50, 20]]
     assert metrics.time_to_goal(plan, t, pos) == 1.0
     assert metrics.time_to_goal(plan, t[:2], pos[:2]) is None
+
+
+def test_the_summary_says_which_figures_are_true_and_which_reported():
+    meta = {"families": ["gap"], "count": 1, "seed": 0, "methods": ["improved"], "workers": 1, "jobs": 0, "wall_s": 1.0}
+    ideal = sweep_report.summary_markdown([], {**meta, "vehicle_model": "ideal"})
+    px4 = sweep_report.summary_markdown([], {**meta, "vehicle_model": "px4"})
+    assert "every figure is true" in ideal
+    assert "separations and clearances are of the TRUE positions" in px4 and "reported" in px4
