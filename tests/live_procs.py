@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import random
 import socket
 import subprocess
 import sys
@@ -21,11 +22,33 @@ MISSIONS = REPO / "missions"
 SPEEDUP = 5  # 1 s of vehicle time = 0.2 s wall: PX4 offboard loss (1 s) survives a loaded 2-core machine
 
 
+def _ephemeral_start() -> int:
+    """The first port of the kernel's ephemeral range, from which bind(port 0) draws."""
+    try:
+        return int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 32768  # Linux's default; IANA's dynamic range starts at 49152, above it
+
+
+_PICK = random.Random()  # seeded from the OS: a clean clone's runs pick different ports
+
+
 def free_udp_port() -> int:
-    """A free UDP port on 127.0.0.1."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    """A port on 127.0.0.1 free for UDP and TCP, below the kernel's ephemeral range: a
+    process that binds port 0 meanwhile (a simulator, a peer, the companion's own links) is
+    never given it between this pick and its use (a pick by bind(0) was: "Address already
+    in use" in a CI run, a simulator of the same test holding it)."""
+    top = _ephemeral_start()
+    for _ in range(500):
+        port = _PICK.randrange(max(1024, top - 12000), top)
+        try:
+            for kind in (socket.SOCK_DGRAM, socket.SOCK_STREAM):
+                with socket.socket(socket.AF_INET, kind) as s:
+                    s.bind(("127.0.0.1", port))
+        except OSError:
+            continue
+        return port
+    raise RuntimeError(f"no free port below {top} on 127.0.0.1")
 
 
 def wait_for(predicate, timeout_s: float = 30.0, what: str = "the condition", proc=None):

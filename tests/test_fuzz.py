@@ -33,6 +33,7 @@ from companion.live.vehicle_state import VehicleState
 from companion.mission_file import load_mission
 from formation.mission import MissionError, Origin
 from live_fakes import FakeWall
+from live_procs import free_udp_port
 
 REPO = Path(__file__).resolve().parents[1]
 MISSIONS = REPO / "missions"
@@ -80,10 +81,7 @@ class Receiver:
     """A companion link (udpin on 127.0.0.1) with the router and two vehicle states behind it."""
 
     def __init__(self) -> None:
-        probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        probe.bind(("127.0.0.1", 0))
-        port = probe.getsockname()[1]
-        probe.close()
+        port = free_udp_port()
         self.wall = FakeWall(0.0)
         self.link = Link(f"udpin:127.0.0.1:{port}", wall=self.wall)  # receive times on the clock's wall
         self.addr = ("127.0.0.1", port)
