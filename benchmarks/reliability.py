@@ -439,6 +439,7 @@ def fly(case: Case, scene: str, personality: str, out: Path, speedup: float = 5.
                     proc.kill()
                     proc.wait()
     finally:
+        gc.unfreeze()
         if gcs is not None:
             gcs.stop()
             attack["param_sets_sent"] = gcs.sent
@@ -448,7 +449,6 @@ def fly(case: Case, scene: str, personality: str, out: Path, speedup: float = 5.
             attack["replayed"] = relays[1].replayed
         report = sim.stop()
         (out / "sim.stderr").write_text(sim.stderr_text())
-        gc.unfreeze()
     summary_path = run / "summary.json"
     s = json.loads(summary_path.read_text()) if summary_path.exists() else {}
     (out / "sim_report.json").write_text(json.dumps(report, indent=2) + "\n")
