@@ -28,30 +28,35 @@ from live_procs import (
 pytestmark = pytest.mark.integration
 
 
-def test_bundled_simulator_flies_a_mission_without_connections(tmp_path):
-    path = small_mission(tmp_path / "m.yaml")
-    proc = companion(path, tmp_path / "run", "--sim-speedup", "5", "--no-figures")
+@pytest.fixture(scope="module")
+def small_flight(tmp_path_factory):
+    """A small mission flown on the bundled simulator, no connections given (5x): the
+    process, its run directory and summary, for the tests that read it."""
+    tmp = tmp_path_factory.mktemp("small")
+    path = small_mission(tmp / "m.yaml")
+    proc = companion(path, tmp / "run", "--sim-speedup", "5", "--no-figures")
     assert proc.returncode == 0, proc.stderr[-2000:]
-    s = summary(tmp_path / "run")
+    return proc, tmp / "run", summary(tmp / "run")
+
+
+def test_bundled_simulator_flies_a_mission_without_connections(small_flight):
+    proc, run, s = small_flight
     assert s["end_reason"] == "hold" and s["sim_collisions"] == 0 and s["sim_min_separation_m"] >= 5
     assert all(url.startswith("udpout:127.0.0.1:") for url in s["connections"].values())
     report = s["sim_report"]
     assert all(not v["armed"] and not v["flying"] for v in report["per_vehicle"].values())  # landed
-    assert (tmp_path / "run" / "sim_report.json").exists()
+    assert (run / "sim_report.json").exists()
     assert '"sim_collisions": 0' in proc.stdout  # the summary is printed
 
 
-def test_both_processes_freeze_their_loaded_code_out_of_the_garbage_collector(tmp_path):
+def test_both_processes_freeze_their_loaded_code_out_of_the_garbage_collector(small_flight):
     """numba's loaded kernels are about 145,000 objects, which every full collection would walk:
     90 ms on an idle core, 150-220 ms measured beside two busy ones, as long as PX4's offboard
     time-out at 5x (COM_OF_LOSS_T 1 s = 0.2 s wall), and CI flights lost OFFBOARD so. Frozen,
     what a collection walks at the end is what each process made since and kept: its links,
     vehicles and logs, a few thousand objects for four vehicles; 20,000 leaves room for them
     while any unfrozen load of the kernels (over 100,000) fails it."""
-    path = small_mission(tmp_path / "m.yaml")
-    proc = companion(path, tmp_path / "run", "--sim-speedup", "5", "--no-figures")
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    s = summary(tmp_path / "run")
+    _, _, s = small_flight
     assert 0 < s["timing"]["gc"]["tracked_objects"] < 20_000, s["timing"]["gc"]
     assert 0 < s["sim_report"]["gc_tracked_objects"] < 20_000, s["sim_report"]
 
