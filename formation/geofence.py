@@ -7,17 +7,22 @@ origin; the mission file may give lat/lon, converted when it is read). Each area
 constraint with a signed clearance c(p): the distance to its edge, positive on the allowed
 side. ``margin_m`` is kept from every edge.
 
-The setpoint limit (``limit_to_fence``): a vehicle at clearance c may approach an edge at
-most at the speed from which it still stops ``margin_m`` short of it, braking at the
-acceleration limit a after its velocity lag tau:
-u <= a (-tau + sqrt(tau^2 + 2 (c - margin) / a)), u being the velocity component towards the
-edge (0 within the margin). A first-order lag tau with the acceleration capped at a stops
-from u within u tau + u^2 / (2 a) (at most u^2 / (2 a) + a tau^2 / 2 once the cap binds), so
-the bound holds for the law's own vehicle model. Each polygon edge and each circle is a
-constraint; the excess is removed along each one's normal (a corner's two cuts summed, twice
-over), so the setpoint slides along the fence instead of through it, and a cut vehicle's
-acceleration feed-forward is dropped (it would carry it past the cut). A vehicle found
-outside the fence (c < 0) is the shell's to handle (the mission's ``geofence.action``).
+The setpoint limit (``limit_to_fence``): from every setpoint it lets through, the vehicle
+still stops ``margin_m`` short of every edge when it is told to stop. Told to stop, the law's
+vehicle model (a first-order lag tau, the acceleration vector capped at a) brakes straight
+back along its velocity of speed s, within s tau + s^2 / (2 a) (at most s^2 / (2 a) + a tau^2 / 2
+once the cap binds); towards an edge, whose normal takes u of the s, that is u (tau + s / (2 a)).
+So a setpoint at clearance c may approach an edge at most at u = (c - margin) / (tau + s / (2 a))
+(0 within the margin), s its 3-D speed. Beside one edge a vehicle could brake along the normal
+alone, with all of a, but a stop command after a slide does not (a slide at 45 degrees then a
+stop ran 0.17 m outside under that bound), and at a corner the braking is shared between the
+two normals. Each polygon edge and each circle is a constraint; the excess is removed along
+each one's normal (a corner's two cuts summed, twice over), so the setpoint slides along the
+fence instead of through it; what the passes leave (each cut re-adds half of the other's at a
+60 degree corner) is removed by scaling the setpoint down; the altitude band is a constraint
+along the vertical. A cut vehicle's acceleration feed-forward is dropped (it would carry it
+past the cut). A vehicle found outside the fence (c < 0) is the shell's to handle (the
+mission's ``geofence.action``).
 
 Pure functions of arrays: no I/O, no clock.
 """
@@ -107,11 +112,16 @@ def clearance_m(fence: Geofence, pos_m: np.ndarray) -> np.ndarray:
     return c
 
 
-def stopping_speed_m_s(room_m: np.ndarray, accel_m_s2: float, lag_s: float) -> np.ndarray:
-    """The speed from which a vehicle stops within ``room_m``: it flies on for ``lag_s``, then
-    brakes at ``accel_m_s2`` (0 where there is no room)."""
-    room = np.maximum(room_m, 0.0)
-    return accel_m_s2 * (np.sqrt(lag_s * lag_s + 2.0 * room / accel_m_s2) - lag_s)
+def approach_limit_m_s(room_m: np.ndarray, speed_m_s: np.ndarray, accel_m_s2: float, lag_s: float) -> np.ndarray:
+    """The most a setpoint of speed ``speed_m_s`` may approach an edge ``room_m`` beyond the
+    margin: braking straight after ``lag_s`` at ``accel_m_s2``, it stops within the room (0
+    where there is none; module docstring)."""
+    return np.maximum(room_m, 0.0) / (lag_s + speed_m_s / (2.0 * accel_m_s2))
+
+
+def _speed(v: np.ndarray, vz: np.ndarray) -> np.ndarray:
+    """The 3-D speed (N,) of horizontal (N, 2) and vertical (N,) setpoints."""
+    return np.sqrt(np.einsum("nj,nj->n", v, v) + vz * vz)
 
 
 def limit_to_fence(
@@ -123,7 +133,7 @@ def limit_to_fence(
     active: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Velocity and acceleration setpoints (N, 3) with the approach to every fence edge (and to
-    the altitude band) cut to the stopping speed of the room left before ``margin_m``, and the
+    the altitude band) cut so that braking straight stops short of ``margin_m``, and the
     acceleration of a cut vehicle dropped (module docstring); rows not ``active`` and positions
     that are not finite are left as they are."""
     pos = np.asarray(pos_m, dtype=float)
@@ -133,22 +143,28 @@ def limit_to_fence(
         return vel, acc
     a, lag, m = limits.max_accel_m_s2, limits.vel_time_constant_s, fence.margin_m
     idx = np.flatnonzero(ok)
-    xy, v, z = pos[idx, :2], vel[idx, :2], pos[idx, 2]
+    xy, v, z, vz = pos[idx, :2], vel[idx, :2], pos[idx, 2], vel[idx, 2]
     cut = np.zeros(len(idx), dtype=bool)
     constraints = clearances(fence, xy)
-    for _ in range(2):  # at a corner each edge's cut is summed; the second pass takes what the first re-added
+    for _ in range(2):  # at a corner each edge's cut is summed; the second pass takes most of what the first re-added
         for c, grad in constraints:
             approach = -np.einsum("nj,nkj->nk", v, grad)  # speed towards each edge
-            excess = np.maximum(approach - stopping_speed_m_s(c - m, a, lag), 0.0)
+            excess = np.maximum(approach - approach_limit_m_s(c - m, _speed(v, vz)[:, None], a, lag), 0.0)
             v = v + np.einsum("nk,nkj->nj", excess, grad)
             cut |= (excess > 0.0).any(axis=1)
-    vz = vel[idx, 2]
+    scale = np.ones(len(idx))  # what the passes left: slower is within every bound (it loosens each)
+    for c, grad in constraints:
+        approach, allowed = -np.einsum("nj,nkj->nk", v, grad), approach_limit_m_s(c - m, _speed(v, vz)[:, None], a, lag)
+        over = approach > allowed  # allowed >= 0, so approach > 0 here
+        scale = np.minimum(scale, np.where(over, allowed / np.where(over, approach, 1.0), 1.0).min(axis=1))
+    cut |= scale < 1.0
+    v = v * scale[:, None]
     if fence.max_alt_m is not None:
-        top = stopping_speed_m_s(fence.max_alt_m - m - z, a, lag)
+        top = approach_limit_m_s(fence.max_alt_m - m - z, _speed(v, vz), a, lag)
         cut |= vz > top
         vz = np.minimum(vz, top)
     if fence.min_alt_m is not None:
-        bottom = -stopping_speed_m_s(z - fence.min_alt_m - m, a, lag)
+        bottom = -approach_limit_m_s(z - fence.min_alt_m - m, _speed(v, vz), a, lag)
         cut |= vz < bottom
         vz = np.maximum(vz, bottom)
     vel[idx, :2], vel[idx, 2] = v, vz

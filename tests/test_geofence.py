@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from formation import vehicle_model
 from formation.frames import enu_to_geodetic
-from formation.geofence import Geofence, clearance_m, limit_to_fence, stopping_speed_m_s
+from formation.geofence import Geofence, approach_limit_m_s, clearance_m, limit_to_fence
 from formation.mission import MissionError, parse_mission
 from formation.vehicle_model import VehicleLimits
 from live_procs import MISSIONS
@@ -39,11 +39,52 @@ def test_a_vehicle_at_full_speed_towards_an_edge_is_cut_to_its_stopping_speed_an
     vel = np.array([[3.0, -8.0, 0.0], [0.0, -8.0, 0.0], [-6.0, -6.0, 0.0]])
     acc = np.ones((3, 3))
     out_v, out_a = limit_to_fence(fence, pos, vel, acc, lim)
-    u = stopping_speed_m_s(np.array([8.0]), lim.max_accel_m_s2, lim.vel_time_constant_s)[0]
+    # 8 m of room beyond the margin, braking straight from the setpoint's 8.54 m/s
+    u = approach_limit_m_s(np.array([8.0]), np.hypot(3.0, 8.0), lim.max_accel_m_s2, lim.vel_time_constant_s)[0]
     assert out_v[0] == pytest.approx([3.0, -u, 0.0])  # the edge's normal only: it slides east
     assert out_v[1] == pytest.approx(vel[1])  # 48 m of room: untouched
     assert out_v[2, :2] == pytest.approx([0.0, 0.0], abs=1e-9)  # a corner within the margin: both ways cut
     assert (out_a[0] == 0).all() and (out_a[1] == 1).all()  # a cut vehicle's feed-forward is dropped
+
+
+def test_a_vehicle_flown_at_full_speed_into_a_sharp_corner_stops_inside_it():
+    """A 60 degree vertex straight ahead at full speed: braking into it, the acceleration is
+    shared between the two edges' normals (each gets a sin 30 deg = a / 2), so a bound that gives
+    each edge all of a ran 0.11 m outside. Margin 2 m; the vehicle must stay at least inside."""
+    lim = VehicleLimits()
+    angles = np.linspace(0.0, 2 * math.pi, 3, endpoint=False)
+    fence = Geofence(inclusion=(tuple((20.0 * math.cos(t), 20.0 * math.sin(t)) for t in angles),), margin_m=2.0)
+    pos, vel = np.zeros((1, 3)), np.zeros((1, 3))
+    wanted = np.array([[lim.max_speed_m_s, 0.0, 0.0]])
+    lowest = math.inf
+    for _ in range(120):  # 6 s of ticks at 20 Hz
+        cmd, ff = limit_to_fence(fence, pos, wanted, np.zeros((1, 3)), lim)
+        for _ in range(5):
+            pos, vel = vehicle_model.step(pos, vel, cmd, ff, 0.01, lim)
+        lowest = min(lowest, float(clearance_m(fence, pos)[0]))
+    assert lowest >= 0.0
+    assert np.abs(vel).max() < 0.1  # and it stopped there rather than sliding out along an edge
+
+
+def test_a_vehicle_that_slides_along_an_edge_and_is_told_to_stop_stops_inside_the_margin():
+    """Towards a long straight edge at 45 degrees, at full speed, then a stop command at every
+    moment of the approach: the vehicle brakes straight back along its velocity, so its normal
+    takes only part of the acceleration. A bound that gave the normal all of a ran 0.17 m
+    outside. The model is the law's own, so nothing but the bound can eat the margin: it
+    must be kept whole, to 1 cm (a 10 ms physics step at 8 m/s is 8 cm of travel, of which the
+    clearance sees at most the last sub-step's overshoot of the stopping point)."""
+    lim = VehicleLimits()
+    fence = Geofence(inclusion=(((-500.0, -100.0), (500.0, -100.0), (500.0, 100.0), (-500.0, 100.0)),), margin_m=2.0)
+    lowest = math.inf
+    for stop_tick in range(200, 400, 10):
+        pos, vel = np.zeros((1, 3)), np.zeros((1, 3))
+        wanted = np.array([[1.0, 1.0, 0.0]]) * lim.max_speed_m_s / math.sqrt(2.0)
+        for k in range(500):  # 25 s at 20 Hz
+            cmd, ff = limit_to_fence(fence, pos, wanted if k < stop_tick else np.zeros((1, 3)), np.zeros((1, 3)), lim)
+            for _ in range(5):
+                pos, vel = vehicle_model.step(pos, vel, cmd, ff, 0.01, lim)
+            lowest = min(lowest, float(clearance_m(fence, pos)[0]))
+    assert lowest >= fence.margin_m - 0.01
 
 
 @settings(max_examples=60, deadline=None)

@@ -319,16 +319,17 @@ def test_a_silent_vehicle_is_avoided_where_its_last_setpoint_has_taken_it():
 
 def test_a_stale_vehicles_braking_ramp_does_not_lead_out_of_the_fence_either():
     """The fence's east edge 3 m east of the leader, which heads east for its goal: every setpoint
-    it gets is cut to the stopping speed of the 1 m left before the margin, while it is heard and
+    it gets is cut to within the stopping speed of the 1 m left before the margin, while it is heard and
     after it falls silent (its braking ramp started from the law's command, which the cut is
     written back into: before, the ramp started from the law's uncut 3 m/s)."""
-    from formation.geofence import Geofence, stopping_speed_m_s
+    from formation.geofence import Geofence
 
     fence = Geofence(inclusion=(((-50.0, -50.0), (3.0, -50.0), (3.0, 50.0), (-50.0, 50.0)),), margin_m=2.0)
     rt, link, loop, logs = _setup(silent=(1,), fence=fence)
     _run(rt, 4.0)
     lim = loop.law_plan.limits
-    cap = stopping_speed_m_s(np.array([1.0]), lim.max_accel_m_s2, lim.vel_time_constant_s)[0]
+    a, tau = lim.max_accel_m_s2, lim.vel_time_constant_s
+    cap = a * (np.sqrt(tau * tau + 2.0 * 1.0 / a) - tau)  # u tau + u^2 / 2a = 1 m: the most any speed allows
     east = [m.fields["vy"] for m in _setpoints(link, 1)]  # NED y: east
     assert east and max(east) <= cap + 1e-6, (max(east), cap)
     assert any(m.fields["time_boot_ms"] > 3100 for m in _setpoints(link, 1))  # it got setpoints while stale
