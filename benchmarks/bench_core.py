@@ -20,7 +20,7 @@ import tracemalloc
 
 import numpy as np
 
-from formation import kernels
+from formation import kernels, warmup
 from formation.control import control_step, initial_state
 from formation.mission import parse_mission
 from formation.plan import plan_from_mission
@@ -67,7 +67,7 @@ def bench(n: int, ticks: int, repeats: int) -> tuple[float, float, float]:
     pos = np.array([[*v.position_m, 10.0] for v in mission.vehicles]) + rng.normal(0, 1, (n, 3))
     vel = rng.normal(0, 1, (n, 3))
     state = initial_state(vel)
-    kernels.prepare(flight=False)
+    warmup.prepare(flight=False)
     control_step(plan, pos, vel, state, 0.05)  # warm-up
     wall, cpu = [], []
     for _ in range(repeats):

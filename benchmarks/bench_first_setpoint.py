@@ -23,7 +23,7 @@ between samples within SWITCH_WINDOW_S of the switch.
 
 ``--profile`` also compiles the kernels in a fresh process on an empty cache and prints the
 time of each top-level kernel (numba's own timers, callees included) and of the two parts of
-formation.kernels.prepare.
+formation.warmup.prepare.
 """
 
 from __future__ import annotations
@@ -48,12 +48,12 @@ UP_FRONT = "before anything flies"  # a fleet too large to fly interpreted: comp
 
 _PROFILE = """
 import json, time
-from formation import kernels
+from formation import kernels, warmup
 t = time.perf_counter()
-kernels.prepare(flight=False)
+warmup.prepare(flight=False)
 step = time.perf_counter() - t
 t = time.perf_counter()
-kernels.prepare(flight=True)
+warmup.prepare(flight=True)
 flight = time.perf_counter() - t
 timers = {}
 for d in kernels.dispatchers():

@@ -164,8 +164,8 @@ def default_out_dir(scene: str, now: _dt.datetime | None = None, base: Path = Pa
 def _run_offline(mission: Mission, mission_path: Path, args: argparse.Namespace, out_dir: Path) -> int:
     from companion.offline import run_offline, tracks
     from companion.rundir import save_run
-    from formation.kernels import prepare
     from formation.metrics import ground_truth
+    from formation.warmup import prepare
 
     if not kernel_cache.ready():  # compiled up front (a live run does it in the background: companion.compile_law)
         print("companion: compiling the control step (once after an install or an update, about half a minute)",

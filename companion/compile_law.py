@@ -18,7 +18,7 @@ How the control step itself is made ready (:func:`how`):
   flies, about 0.3 s, as every warm run did;
 - BACKGROUND: a first run (an empty or stale cache) would wait about half a minute for
   numba; instead a child (``python -m companion.compile_law``) compiles it into the cache
-  (formation.kernels.prepare) while this process flies the twin (numba's own set-up done
+  (formation.warmup.prepare) while this process flies the twin (numba's own set-up done
   before the flight); once the child is done the loader loads it and the run flies it
   compiled. If the child fails, the run flies interpreted to its end and says so once on
   stderr;
@@ -48,7 +48,7 @@ import time
 from collections.abc import Callable
 
 from companion.children import die_with_parent
-from formation import kernel_cache, kernels
+from formation import kernel_cache, kernels, warmup
 
 LOAD, BACKGROUND, COMPILE = "load", "background", "compile"
 TWIN_S_PER_VEHICLE = 0.006  # the twin's dearest control step per vehicle, as measured live beside the compile
@@ -84,7 +84,7 @@ def make_ready(n_vehicles: int, period_s: float) -> LawLoader | None:
         return LawLoader(COMMAND)
     if way == COMPILE:
         _say(f"{NOTICE}, before anything flies: {n_vehicles} vehicles are too many to fly it interpreted meanwhile")
-    kernels.prepare(flight=False)
+    warmup.prepare(flight=False)
     return LawLoader(None)
 
 
@@ -155,7 +155,7 @@ class LawLoader:
             self.say(f"companion: compiling the control step failed ({why}): flying it interpreted to the end")
             return False
         try:
-            kernels.prepare(flight=False)  # loaded from the cache the child wrote
+            warmup.prepare(flight=False)  # loaded from the cache the child wrote
             gc.freeze()
         except Exception as exc:  # noqa: BLE001 - the twin flies on, whatever the load did
             self.say(f"companion: loading the compiled control step failed ({exc}): flying it interpreted to the end")
@@ -202,7 +202,7 @@ def main() -> int:
     except (AttributeError, OSError):  # no nice (Windows) or not allowed: compile at the same priority
         pass
     if "--pending" not in sys.argv[1:]:
-        kernels.prepare(flight=False)
+        warmup.prepare(flight=False)
         return 0
     kernels.fresh()
     for module, name, sig in pickle.load(sys.stdin.buffer):

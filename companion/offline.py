@@ -16,7 +16,7 @@ trajectory holds the reported state, as a live run's does; with a model other th
 separations).
 
 With the ``ideal`` model and the core's own law (no controller given, no tracking, the
-feed-forward sent) the loop runs compiled (formation.kernels.IdealFlight: the same control tick, model and hold,
+feed-forward sent) the loop runs compiled (formation.kernels.step.IdealFlight: the same control tick, model and hold,
 many ticks a call), the same trajectory as the Python loop, which flies the others.
 
 The run ends once the hold condition of :mod:`formation.hold` has held for
@@ -46,6 +46,7 @@ from companion.rundir import (
 )
 from formation import geofence, hold, kernels, waypoints
 from formation.control import control_step, initial_state, kernel_plan
+from formation.kernels import step as law
 from formation.mission import Mission
 from formation.plan import FormationPlan, plan_from_mission, with_velocity_lag
 from formation.tracking import initial_tracking, track
@@ -231,12 +232,12 @@ def _fly_compiled(
     substeps: int,
 ) -> tuple[str, float]:
     """The loop of :func:`run_offline` for the ideal model and the core's law, compiled
-    (formation.kernels.IdealFlight): a spool buffer's worth of ticks a call. Returns the
+    (formation.kernels.step.IdealFlight): a spool buffer's worth of ticks a call. Returns the
     end reason and the wall-clock time."""
     t = tick_times(mission, n_ticks)
     alpha = hold.filter_gains(t, mission.hold)  # as hold.update takes them
     start = time.perf_counter()
-    flight = kernels.IdealFlight(
+    flight = law.IdealFlight(
         kernel_plan(plan), pos0, vel0, t, alpha, mission.hold, mission.leader.goal_tolerance_m, mission.hold_s,
         mission.time_step_s, substeps, mission.limits,
     )  # fmt: skip

@@ -22,7 +22,7 @@ from typing import Any, TextIO
 import numpy as np
 
 from companion.errors import CompanionError
-from formation import kernels, metrics
+from formation import metrics, warmup
 from formation.families import FamilyError, generate
 from formation.mission import Mission, MissionError, parse_mission
 
@@ -243,7 +243,7 @@ def run_jobs(
     ``workers`` processes, or as Ray tasks (``ray_address``; "local" starts an instance)."""
     if ray_address is not None:
         return _run_ray(jobs, workers, on_row, ray_address)
-    kernels.prepare()  # compiled into the cache once here, so no run's wall_s holds a compile
+    warmup.prepare()  # compiled into the cache once here, so no run's wall_s holds a compile
     rows: list[dict[str, Any] | None] = [None] * len(jobs)
     if workers == 1:
         for k, job in enumerate(jobs):

@@ -3,7 +3,7 @@ and the safety filter act on, and the kinds of body.
 
 A body is a static obstacle (a vertical cylinder), a UAV of another group or a group
 mate. The control tick finds the pairs (formation.kernels.step._pairs) within each kind's
-reach (formation.kernels.step.reach), so the cost grows with the number of close pairs,
+reach (formation.control.reach), so the cost grows with the number of close pairs,
 not with N^2.
 """
 

@@ -16,6 +16,6 @@ def compiled_law():
     """The control law's kernels compiled into numba's cache once, before any test starts a
     companion process: each then loads them (a few seconds) instead of compiling its own copy
     (half a minute, more on a busy machine) within its time-outs for connecting."""
-    from formation import kernels
+    from formation import warmup
 
-    kernels.prepare()
+    warmup.prepare()

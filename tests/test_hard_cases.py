@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from companion.sweep import Job, run_job
-from formation import kernels
 from formation.control import kernel_plan
+from formation.kernels import step as law
 from formation.mission import parse_mission
 from formation.pairs import OTHER_UAV
 from formation.plan import plan_from_mission
@@ -30,7 +30,7 @@ def _two_groups(goal_b, obstacles=()):
 def _short(plan, pos2, vel2):
     """The short-range share of (u0 sees u1, u1 sees u0) and their sigmas of eq 18, as the
     control tick finds them."""
-    pairs = kernels.find_pairs(kernel_plan(plan), pos2, np.ones(plan.n, dtype=bool), vel2)
+    pairs = law.find_pairs(kernel_plan(plan), pos2, np.ones(plan.n, dtype=bool), vel2)
     uav = pairs.kind == OTHER_UAV
     order = np.argsort(pairs.uav[uav])
     return pairs.short[uav][order], pairs.sigma_m[uav][order]

@@ -139,17 +139,17 @@ def test_update_leaves_the_tracker_it_was_given_as_it_was():
 
 @pytest.mark.parametrize("scene", ["static", "dynamic"])
 def test_the_live_hold_and_the_compiled_offline_flight_hold_at_the_same_tick(scene, monkeypatch):
-    """The offline run of the ideal model flies compiled (formation.kernels.IdealFlight, with the
+    """The offline run of the ideal model flies compiled (formation.kernels.step.IdealFlight, with the
     hold inside the kernel); the live run's rule (hold.update, sample by sample) on the same
     trajectory declares the hold first at the tick the flight ended on."""
     flights = []
 
-    class Spy(offline.kernels.IdealFlight):
+    class Spy(offline.law.IdealFlight):
         def __init__(self, *args, **kwargs):
             super().__init__(*args, **kwargs)
             flights.append(self)
 
-    monkeypatch.setattr(offline.kernels, "IdealFlight", Spy)
+    monkeypatch.setattr(offline.law, "IdealFlight", Spy)
     mission = load_mission(MISSIONS / f"{scene}.yaml")
     result = offline.run_offline(mission)
     assert len(flights) == 1 and result.end_reason == "hold"

@@ -1,6 +1,6 @@
 """Importing the packages has no side effects: no file is written, no numba cache
 is dropped or filled, no kernel is compiled. The kernels compile when first called, or when a
-run makes them ready (formation.kernels.prepare) before it starts anything."""
+run makes them ready (formation.warmup.prepare) before it starts anything."""
 
 from __future__ import annotations
 
@@ -85,19 +85,19 @@ def test_a_run_parses_its_command_line_without_compiling(tmp_path):
 
 @pytest.mark.skipif(sys.platform == "win32", reason="numba cache layout")
 def test_prepare_compiles_the_control_step_only_when_asked_and_once():
-    """formation.kernels.prepare: the live run's kernels (no offline flight) or all of them;
+    """formation.warmup.prepare: the live run's kernels (no offline flight) or all of them;
     a second call does nothing (every kernel keeps one signature)."""
-    from formation import kernels
+    from formation import kernels, warmup
 
     if not kernels.AVAILABLE:
         pytest.skip("numba is not installed")
     from formation.kernels import step
 
-    kernels.prepare(flight=False)
+    warmup.prepare(flight=False)
     assert step.control_tick.signatures and step._pairs.signatures
-    kernels.prepare()
+    warmup.prepare()
     assert step._fly.signatures
     before = {d.__name__: list(d.signatures) for d in kernels.dispatchers()}
-    kernels.prepare()
+    warmup.prepare()
     assert {d.__name__: list(d.signatures) for d in kernels.dispatchers()} == before
     assert all(len(sigs) <= 1 for sigs in before.values()), [k for k, v in before.items() if len(v) > 1]

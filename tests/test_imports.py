@@ -5,7 +5,9 @@ it counts: top-level ones, deferred ones inside functions, and ``if TYPE_CHECKIN
 A deferred import can hide a cycle from Python (it runs after both modules loaded) but
 not from a reader: the two modules still depend on each other. Relative imports are
 resolved; ``from pkg import name`` is an import of the submodule ``pkg.name`` when
-there is one, else of ``pkg``.
+there is one, else of ``pkg``. Importing ``pkg.sub.mod`` runs ``pkg/sub/__init__.py`` first,
+so it is an import of the package ``pkg.sub`` as well, from any module outside that package
+(inside it, the package is already being imported: its own submodules do not count it).
 
 Layering: formation (the numeric core and the MAVLink wire constants) imports none of
 companion, sim_bridge or pymavlink; sim_bridge (the simulator) never imports companion.
@@ -100,7 +102,20 @@ def build_graph(root: Path = ROOT, packages: tuple[str, ...] = PACKAGES) -> Impo
                 external.setdefault(name, []).append(where)
             elif owner != module:
                 edges.setdefault(owner, []).append(where)
+                for package in _packages_run(owner, module, graph.modules):
+                    edges.setdefault(package, []).append(where)
     return graph
+
+
+def _packages_run(imported: str, importer: str, modules: dict[str, Path]) -> list[str]:
+    """The packages whose ``__init__`` importing ``imported`` runs, but for ``importer``'s own."""
+    parts = imported.split(".")
+    own = importer.split(".")
+    return [
+        package
+        for k in range(1, len(parts))
+        if (package := ".".join(parts[:k])) in modules and parts[:k] != own[:k] and package != importer
+    ]
 
 
 def components(edges: dict[str, dict[str, list[str]]]) -> list[list[str]]:
@@ -224,9 +239,10 @@ def test_the_walk_on_a_made_up_package(tmp_path):
         (pkg / name).write_text(text)
     g = build_graph(tmp_path, ("pkg",))
     assert set(g.edges["pkg.a"]) == {"pkg.b"}
-    assert set(g.edges["pkg.b"]) == {"pkg.sub.c"}
+    assert set(g.edges["pkg.b"]) == {"pkg.sub.c", "pkg.sub"}  # importing pkg.sub.c runs pkg/sub/__init__.py
     assert set(g.edges["pkg.sub.c"]) == {"pkg.a"}
     assert set(g.edges["pkg.sub"]) == {"pkg.d"}
+    assert g.edges["pkg.b"]["pkg.sub"] == ["pkg/b.py:3"]
     assert set(g.external["pkg.sub.c"]) == {"os"}
     assert cycles(g.edges) == [["pkg.a", "pkg.b", "pkg.sub.c", "pkg.a"]]
     assert "pkg/b.py:3" in describe(cycles(g.edges)[0], g.edges)

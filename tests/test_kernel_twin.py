@@ -17,7 +17,7 @@ import pytest
 from companion import compile_law
 from companion.compile_law import BACKGROUND, COMPILE, LOAD, LawLoader, how
 from companion.mission_file import load_mission
-from formation import kernels
+from formation import kernels, warmup
 from formation.control import control_step, initial_state, kernel_plan
 from formation.kernels import step
 from formation.kernels.base import jit
@@ -152,7 +152,7 @@ def _child(code: str) -> tuple[str, ...]:
 
 @needs_numba
 def test_a_compile_that_succeeds_hands_over_to_the_compiled_control_step(said):
-    kernels.prepare(flight=False)  # what the child leaves: the control step in the cache
+    warmup.prepare(flight=False)  # what the child leaves: the control step in the cache
     law = LawLoader(_child("pass"), said.append)
     law.proc.wait()
     law.stop()  # after the thread is done
@@ -194,7 +194,7 @@ def test_a_child_compiles_the_kernels_it_is_sent_into_the_cache(tmp_path):
 @needs_numba
 def test_a_warm_cache_is_loaded_before_anything_flies(monkeypatch, said):
     monkeypatch.setattr(compile_law, "_say", said.append)
-    kernels.prepare(flight=False)
+    warmup.prepare(flight=False)
     law = compile_law.make_ready(4, 0.05)
     assert law is not None and law.proc is None and said == []
     assert step.control_tick.signatures  # loaded: it runs compiled

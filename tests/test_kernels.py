@@ -16,10 +16,10 @@ import pytest
 
 from companion.mission_file import load_mission
 from companion.offline import formation_controller, initial_airborne_state, run_offline
-from formation import kernels
-from formation.control import control_step, initial_state, kernel_plan
+from formation import kernels, warmup
+from formation.control import control_step, initial_state, kernel_plan, reach
+from formation.kernels import step as law
 from formation.kernels.field import eq18_sigma
-from formation.kernels.step import reach
 from formation.mission import parse_mission
 from formation.pairs import MATE, OBSTACLE, OTHER_UAV
 from formation.plan import plan_from_mission
@@ -105,7 +105,7 @@ def test_the_grids_pairs_are_every_pair_within_reach(layout):
     present = np.ones(len(pos2), dtype=bool)
     present[::97] = False  # unknown positions take no part
     plan = plan_from_mission(mission)
-    found = kernels.find_pairs(kernel_plan(plan), pos2, present, np.zeros_like(pos2))  # at rest: none parked
+    found = law.find_pairs(kernel_plan(plan), pos2, present, np.zeros_like(pos2))  # at rest: none parked
     order = np.lexsort((found.kind, found.other, found.uav))
     rows = np.column_stack([found.uav, found.other, found.kind])[order]
     want = _brute_force_pairs(plan, pos2, present)
@@ -142,7 +142,7 @@ def test_other_groups_are_seen_at_short_range_where_they_park_or_meet_among_obst
     seen = 0.0
     for _ in range(int(80 / mission.time_step_s)):
         cmd, state = control_step(plan, pos, vel, state, mission.time_step_s)
-        pairs = kernels.find_pairs(tick, pos[:, :2], np.ones(plan.n, dtype=bool), vel[:, :2])
+        pairs = law.find_pairs(tick, pos[:, :2], np.ones(plan.n, dtype=bool), vel[:, :2])
         seen = max(seen, float(pairs.short[pairs.kind == OTHER_UAV].max(initial=0.0)))
         pos, vel = step(pos, vel, cmd.vel_m_s, cmd.acc_m_s2, mission.time_step_s, plan.limits)
     assert seen > 0.5, seen
@@ -190,7 +190,7 @@ def test_non_finite_inputs_give_finite_commands_and_unknown_vehicles_brake(metho
 
 @pytest.mark.parametrize("name", ["static", "dynamic"])
 def test_compiled_offline_flight_is_the_python_loops(name):
-    """The ideal model's compiled flight (formation.kernels.IdealFlight, run_offline's default)
+    """The ideal model's compiled flight (formation.kernels.step.IdealFlight, run_offline's default)
     against the Python loop (a controller given: the same compiled control step a tick, the
     model of sim_bridge, formation.hold): the same end, at the same tick, on the same
     trajectory. Both do the same arithmetic on the same inputs in the same order, so the
@@ -223,12 +223,12 @@ def test_compiled_offline_flight_ends_at_the_duration_in_chunks(monkeypatch):
 
 
 def test_a_flight_compiles_nothing_after_the_import():
-    """formation.kernels.prepare (a run calls it before it flies; importing compiles nothing)
+    """formation.warmup.prepare (a run calls it before it flies; importing compiles nothing)
     compiled (or loaded) every kernel with the argument types of a flight: neither the control
     step of a live tick nor an offline flight adds one."""
     from formation.kernels import step as compiled
 
-    kernels.prepare()
+    warmup.prepare()
     kernels_used = (compiled.control_tick, compiled._fly, compiled._pairs)
     before = [len(k.signatures) for k in kernels_used]
     mission = load_mission(MISSIONS / "static.yaml")
@@ -239,7 +239,7 @@ def test_a_flight_compiles_nothing_after_the_import():
     frozen = pos.copy()
     frozen.flags.writeable = False  # a read-only view (a mapped trajectory) is another numba type
     control_step(plan, frozen, np.asfortranarray(vel), state, mission.time_step_s)
-    kernels.find_pairs(kernel_plan(plan), pos[:, :2], np.ones(plan.n, dtype=bool), vel[:, :2])
+    law.find_pairs(kernel_plan(plan), pos[:, :2], np.ones(plan.n, dtype=bool), vel[:, :2])
     run_offline(replace(mission, duration_s=1.0))
     assert [len(k.signatures) for k in kernels_used] == before
     # what the live loop calls besides the step, also on read-only and Fortran-ordered inputs (a second

@@ -324,9 +324,9 @@ def test_report_of_a_directory_without_a_trajectory_fails_cleanly(tmp_path):
 
 @pytest.mark.parametrize("ready", [True, False])
 def test_a_run_says_it_compiles_the_kernels_only_when_their_cache_is_not_ready(ready, monkeypatch, tmp_path):
-    from formation import kernel_cache, kernels
+    from formation import kernel_cache, warmup
 
-    kernels.prepare()  # what a run does before it flies (importing compiles nothing)
+    warmup.prepare()  # what a run does before it flies (importing compiles nothing)
     assert kernel_cache.ready()  # the kernels are compiled or loaded: their cache is written
     monkeypatch.setattr(kernel_cache, "ready", lambda: ready)
     argv = ["--mission", str(MISSIONS / "static.yaml"), "--offline", "--no-figures", "--out", str(tmp_path / "run")]

@@ -17,6 +17,7 @@ import pytest
 import paper_oracle as oracle
 from formation import kernels
 from formation.control import kernel_plan
+from formation.kernels import step as law
 from formation.kernels.field import gaussian_repulsion, improved_heading
 from formation.kernels.step import _apf_heading
 from formation.mission import parse_mission
@@ -122,7 +123,7 @@ def test_eq18_sigma_gives_one_over_e_at_the_clearance_scale_for_any_radius():
     c = 2.0
     for method in ("improved", "paper"):
         plan = _plan(method, obstacles, sigma_obstacle_m=c)
-        pairs = kernels.find_pairs(kernel_plan(plan), np.zeros((1, 2)), np.ones(1, dtype=bool), np.zeros((1, 2)))
+        pairs = law.find_pairs(kernel_plan(plan), np.zeros((1, 2)), np.ones(1, dtype=bool), np.zeros((1, 2)))
         assert sorted(pairs.other.tolist()) == [0, 1, 2] and np.all(pairs.kind == OBSTACLE)
         for radius, sigma in zip(pairs.radius_m, pairs.sigma_m):
             if method == "paper":

@@ -24,6 +24,7 @@ import pytest
 
 from formation import kernels
 from formation.control import kernel_plan
+from formation.kernels import step as law
 from formation.kernels.pairwise import ITERATIONS, RIGHT_HAND, TOL_M_S, safe_velocity
 from formation.mission import parse_mission
 from formation.pairs import OBSTACLE
@@ -61,7 +62,7 @@ def _filter(plan, pos2, wanted, previous=None, commanded=None, measured=None):
     previous = wanted if previous is None else f(previous, dtype=float)
     commanded = np.ones(plan.n, dtype=bool) if commanded is None else f(commanded, dtype=bool)
     measured = previous if measured is None else f(measured, dtype=float)
-    pairs = kernels.find_pairs(tick, pos2, np.ones(plan.n, dtype=bool), measured)
+    pairs = law.find_pairs(tick, pos2, np.ones(plan.n, dtype=bool), measured)
     return safe_velocity(
         wanted, previous.copy(), pos2, pairs.uav, pairs.kind != OBSTACLE, pairs.other, pairs.centre_m, pairs.radius_m,
         commanded, measured, tick.safety, tick.tau + DT, tick.max_accel, DT, tick.max_speed, ITERATIONS, RIGHT_HAND,

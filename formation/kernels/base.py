@@ -134,7 +134,7 @@ def ready(kernel: Any, *args: Any) -> None:
 
 
 def fresh() -> None:
-    """Before any kernel's first call (formation.kernels.step.tick_plan, which every compiled
+    """Before any kernel's first call (formation.control.tick_plan, which every compiled
     path starts from, calls it), once a process: drop the kernels' on-disk cache if their
     sources changed (formation.kernel_cache), then enable it for every kernel (numba's
     cache=True: what is compiled is written, what was is loaded). Without numba nothing."""

@@ -3,19 +3,19 @@ docstring) in one call: :func:`control_tick`; and the offline flight of the idea
 model, many ticks a call, with formation.hold's hold condition.
 
 The plan goes in as a :class:`Tick`, its arrays and parameters as the kernels take them
-(:func:`tick_plan`). numba compiles these functions; with NUMBA_DISABLE_JIT=1 they run as
+(formation.control.tick_plan). numba compiles these functions; with NUMBA_DISABLE_JIT=1 they run as
 plain Python, the same code.
 """
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
-from formation.kernels.base import b1, f64, fresh, i64, jit
-from formation.kernels.field import eq18_sigma, gaussian_repulsion, headings, improved_heading
+from formation.kernels.base import b1, f64, jit
+from formation.kernels.field import eq18_sigma, gaussian_repulsion, improved_heading
 from formation.kernels.geometry import ROUTE_EPS, grid_pairs, route
 from formation.kernels.hold import held, settled_since
 from formation.kernels.pairwise import ITERATIONS, RIGHT_HAND, TOL_M_S, _max_nan, blend_weight, safe_velocity
@@ -24,9 +24,6 @@ from formation.kernels.vehicle import step as vehicle_step
 from formation.mission import HoldParams
 from formation.pairs import MATE, OBSTACLE, OTHER_UAV, PARKED_SPEED_M_S, Pairs
 from formation.vehicle_model import VehicleLimits
-
-if TYPE_CHECKING:  # the plan is read, never imported: formation.plan builds its routes with these kernels
-    from formation.plan import FormationPlan
 
 METHODS = ("improved", "classic", "paper")
 _FMAX = float(np.finfo(np.float64).max)
@@ -89,57 +86,6 @@ class Tick(NamedTuple):
     keep_right: float
     mate_band_share: float
     approach_turn: float
-
-
-def reach(plan: FormationPlan) -> tuple[np.ndarray, float]:
-    """How far (M,) from each static obstacle's centre and from another UAV a pair is
-    found: beyond, eq 18's exponent exceeds cutoff_sigmas^2 (e^-9 by default) and the
-    body is outside the blend's and the classic field's bands."""
-    apf = plan.apf
-    r_u = plan.uav_radius_m
-    expo = apf.cutoff_sigmas * apf.cutoff_sigmas
-    r_ob = plan.obstacle_radius_m
-    sig_ob = np.array([eq18_sigma(float(apf.sigma_obstacle_m), float(r)) for r in r_ob])
-    reach_obs = np.maximum(np.sqrt(r_ob**2 + r_u**2 + expo * sig_ob**2), r_ob + max(apf.influence_m, apf.blend_start_m))
-    sig_uav = eq18_sigma(float(max(apf.sigma_uav_m, apf.sigma_mate_m)), float(r_u))
-    reach_uav = max(
-        np.sqrt(expo * sig_uav**2 + 2 * r_u**2), apf.blend_uav_start_m, 2.0 * plan.safety_distance_m, apf.influence_m
-    )
-    return reach_obs.reshape(-1), float(reach_uav)
-
-
-def tick_plan(
-    plan: FormationPlan, altitude_gain: float, keep_right: float, mate_band_share: float, approach_turn: float
-) -> Tick:
-    """The plan as the kernels take it, with formation.control's constants. Every compiled
-    path starts here: the kernels' cache is made fresh first (formation.kernels.base.fresh)."""
-    fresh()
-    apf, lim = plan.apf, plan.limits
-    order = np.argsort(plan.group_index, kind="stable")
-    sorted_groups = plan.group_index[order]
-    starts = np.flatnonzero(np.r_[True, sorted_groups[1:] != sorted_groups[:-1], True])
-    reach_obstacle, reach_uav = reach(plan)
-    eta = headings(apf.headings)
-    return Tick(
-        i64(plan.group_index), i64(order), i64(starts), i64(plan.leader_index),
-        b1(plan.is_leader), b1(plan.steer_leader),
-        f64(plan.offsets_m), f64(plan.goals_m), f64(plan.altitude_m), f64(plan.laplacian), f64(plan.pinning),
-        f64(plan.obstacle_center_m).reshape(-1, 2), f64(plan.obstacle_radius_m), f64(reach_obstacle), float(reach_uav),
-        f64(plan.routes.centre_m).reshape(-1, 2), f64(plan.routes.radius_m), f64(plan.routes.corner_m).reshape(-1, 2),
-        f64(plan.routes.corner_dist_m).reshape(len(plan.routes.corner_m), len(plan.routes.corner_m)),
-        float(plan.uav_radius_m), float(plan.safety_distance_m), float(lim.max_speed_m_s), float(lim.max_accel_m_s2),
-        float(lim.max_climb_m_s), float(lim.max_descent_m_s), float(lim.vel_time_constant_s),
-        float(plan.consensus.omega), float(plan.consensus.phi), float(plan.leader.cruise_speed_m_s),
-        float(plan.leader.gain_1_s), METHODS.index(apf.method), bool(apf.filtered), eta,
-        apf.step_m * np.stack([np.cos(eta), np.sin(eta)], axis=-1), float(apf.lookahead_m),
-        float(apf.attraction_gain), float(apf.repulsion_gain), float(apf.smoothing), float(apf.sigma_obstacle_m),
-        float(apf.sigma_uav_m), float(apf.sigma_mate_m),
-        np.array([apf.blend_start_m, apf.blend_uav_start_m, 0.0]),
-        np.array([apf.blend_full_m, apf.blend_uav_full_m, plan.safety_distance_m]),
-        float(apf.blend_start_m), float(apf.blend_full_m), float(apf.classic_gain), float(apf.influence_m),
-        float(apf.goal_approach_m), float(altitude_gain), float(keep_right), float(mate_band_share),
-        float(approach_turn),
-    )  # fmt: skip
 
 
 @jit
