@@ -101,3 +101,17 @@ def test_prepare_compiles_the_control_step_only_when_asked_and_once():
     warmup.prepare()
     assert {d.__name__: list(d.signatures) for d in kernels.dispatchers()} == before
     assert all(len(sigs) <= 1 for sigs in before.values()), [k for k, v in before.items() if len(v) > 1]
+
+
+def test_with_numbas_jit_off_the_kernels_are_plain_python_and_prepare_has_nothing_to_do(tmp_path):
+    """NUMBA_DISABLE_JIT=1 (the README's way to read the law as Python): numba's decorators give
+    plain functions, which have nothing to compile; a run prepares, flies on them, writes no cache."""
+    code = (
+        "import json, os\n"
+        "os.environ['NUMBA_DISABLE_JIT'] = '1'\n"
+        "from formation import warmup\n"
+        "from formation.kernels import base, step\n"
+        "warmup.prepare()\n"
+        "print(json.dumps({'compiled': base.AVAILABLE, 'python': not hasattr(step.control_tick, 'signatures')}))\n"
+    )
+    assert _run(code, tmp_path) == {"compiled": False, "python": True}

@@ -36,7 +36,8 @@ try:
     import numba
     from numba.core.registry import CPUDispatcher
 
-    AVAILABLE = True
+    # NUMBA_DISABLE_JIT=1: numba's decorators give plain functions, nothing to compile
+    AVAILABLE = not numba.config.DISABLE_JIT  # type: ignore[attr-defined]
 except ImportError:  # the kernels run as plain Python
     AVAILABLE = False
 
