@@ -45,7 +45,7 @@ from companion.rundir import (
     recorder_for,
 )
 from formation import geofence, hold, kernels, waypoints
-from formation.control import control_step, initial_state, kernel_plan
+from formation.control import axis_sigma_m, control_step, initial_state, kernel_plan
 from formation.kernels import step as law
 from formation.mission import Mission
 from formation.plan import FormationPlan, plan_from_mission, with_velocity_lag
@@ -64,8 +64,9 @@ EXIT_CODES = {"hold": EXIT_OK, "duration": EXIT_DURATION}
 FEED_FORWARD = {"ardupilot": ARDUCOPTER_ACCEL_FEED_FORWARD, "px4": PX4_ACCEL_FEED_FORWARD}
 VELOCITY_LAG_S = {"ardupilot": ARDUCOPTER_VELOCITY_LAG_S, "px4": PX4_VELOCITY_LAG_S}
 
-# (plan, reported pos (N, 3), reported vel (N, 3), dt_s) -> (velocity, acceleration) setpoints (N, 3)
-Controller = Callable[[FormationPlan, np.ndarray, np.ndarray, float], tuple[np.ndarray, np.ndarray]]
+# (plan, reported pos (N, 3), reported vel (N, 3), dt_s, reported position sigma (N,); control_step's pos_sigma_m)
+# -> (velocity, acceleration) setpoints (N, 3)
+Controller = Callable[[FormationPlan, np.ndarray, np.ndarray, float, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
 @dataclass(frozen=True)
@@ -107,9 +108,9 @@ def formation_controller(
     state = initial_state(vel_m_s)
     tracker = initial_tracking(vel_m_s)
 
-    def control(plan: FormationPlan, pos_m: np.ndarray, vel_m_s: np.ndarray, dt_s: float):
+    def control(plan: FormationPlan, pos_m: np.ndarray, vel_m_s: np.ndarray, dt_s: float, pos_sigma_m: np.ndarray):
         nonlocal state, tracker
-        command, state = control_step(plan, pos_m, vel_m_s, state, dt_s)
+        command, state = control_step(plan, pos_m, vel_m_s, state, dt_s, pos_sigma_m=pos_sigma_m)
         sent, acc = command.vel_m_s, command.acc_m_s2
         if tracking:
             limits = plan.limits if track_limits is None else track_limits
@@ -173,6 +174,7 @@ def run_offline(
         end_reason, wall_s = _fly_compiled(mission, plan, recorder, pos0, vel0, n_ticks, substeps)
         return OfflineResult(recorder.trajectory(), plan, end_reason, wall_s)
     fleet = FleetModel(vehicle_model, pos0, vel0, mission.limits, seed=seed, dt_s=sub_dt)
+    sigma = np.full(plan.n, float(axis_sigma_m(fleet.horizontal_accuracy_m())))  # what the model's vehicles report
     control = controller if controller is not None else formation_controller(vel0, tracked, given.limits, fence)
     truth = [] if vehicle_model != "ideal" else None
     tracker = hold.HoldTracker()
@@ -189,7 +191,7 @@ def run_offline(
             index = waypoints.advance(routes, route_index, pos[route_leaders, :2], plan.leader.waypoint_radius_m)
             if (index != route_index).any():
                 route_index, steered = index, waypoints.steered_plan(plan, routes, index)
-        vel_cmd, acc_cmd = control(steered, pos, vel, dt)
+        vel_cmd, acc_cmd = control(steered, pos, vel, dt, sigma)
         if fence is not None:  # as the live loop: no setpoint leads out; one found outside brakes and holds
             out = flown & (geofence.clearance_m(fence, pos) < 0.0)
             for i in np.flatnonzero(out):

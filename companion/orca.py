@@ -125,8 +125,8 @@ def run_orca(
     sim = _simulator(plan, pos0[:, :2], mission.time_step_s)
     previous = vel0.copy()
 
-    def control(plan: FormationPlan, pos: np.ndarray, vel: np.ndarray, dt_s: float):
-        nonlocal previous
+    def control(plan: FormationPlan, pos: np.ndarray, vel: np.ndarray, dt_s: float, pos_sigma_m: np.ndarray):
+        nonlocal previous  # ORCA keeps the reported positions apart: it takes no margin for their errors
         horiz = orca_velocity(sim, plan, pos[:, :2], vel[:, :2])
         wanted = np.column_stack([horiz, ALTITUDE_GAIN_1_S * (plan.altitude_m - pos[:, 2])])
         cmd_vel, cmd_acc = limited_step(plan, wanted, previous, dt_s)

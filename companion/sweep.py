@@ -78,7 +78,8 @@ class SweepError(CompanionError, ValueError):
 
 @dataclass(frozen=True)
 class Job:
-    """One mission flown with one method; ``max_duration_s`` caps the mission's duration_s."""
+    """One mission flown with one method; ``max_duration_s`` caps the mission's duration_s, and
+    ``uncertainty_sigmas`` replaces the mission's (None: its own)."""
 
     family: str
     index: int
@@ -86,6 +87,7 @@ class Job:
     method: str
     max_duration_s: float | None = None
     vehicle_model: str = "ideal"
+    uncertainty_sigmas: float | None = None
 
 
 def mission_seed(sweep_seed: int, family: str, index: int) -> int:
@@ -101,20 +103,25 @@ def plan_jobs(
     methods: Sequence[str],
     max_duration_s: float | None = None,
     vehicle_model: str = "ideal",
+    uncertainty_sigmas: float | None = None,
 ) -> list[Job]:
     """Jobs in row order: family, then index, then method."""
     return [
-        Job(f, k, mission_seed(sweep_seed, f, k), m, max_duration_s, vehicle_model)
+        Job(f, k, mission_seed(sweep_seed, f, k), m, max_duration_s, vehicle_model, uncertainty_sigmas)
         for f in families
         for k in range(count)
         for m in methods
     ]
 
 
-def mission_data(family: str, seed: int, max_duration_s: float | None = None) -> dict[str, Any]:
+def mission_data(
+    family: str, seed: int, max_duration_s: float | None = None, uncertainty_sigmas: float | None = None
+) -> dict[str, Any]:
     """The mission mapping of (family, seed), with duration_s capped at ``max_duration_s``
-    (and hold_s then at most half of it)."""
+    (and hold_s then at most half of it) and ``uncertainty_sigmas`` where given."""
     data = generate(family, seed)
+    if uncertainty_sigmas is not None:
+        data["uncertainty_sigmas"] = float(uncertainty_sigmas)
     if max_duration_s is not None and data["duration_s"] > max_duration_s:
         data["duration_s"] = float(max_duration_s)
         data["hold_s"] = min(float(data.get("hold_s", 10.0)), max_duration_s / 2)
@@ -155,7 +162,7 @@ def run_job(job: Job) -> dict[str, Any]:
     row: dict[str, Any] = dict.fromkeys(COLUMNS)
     row.update(family=job.family, index=job.index, seed=job.seed, method=job.method)
     try:
-        mission = parse_mission(mission_data(job.family, job.seed, job.max_duration_s))
+        mission = parse_mission(mission_data(job.family, job.seed, job.max_duration_s, job.uncertainty_sigmas))
     except (FamilyError, MissionError) as exc:
         row.update(end_reason="error", exit_code=EXIT_INVALID, error=f"invalid mission: {exc}")
     else:

@@ -77,6 +77,14 @@ def sweep_parser() -> argparse.ArgumentParser:
         help="cap every mission's duration_s at S (a quick look; longer missions end 'duration')",
     )
     parser.add_argument(
+        "--uncertainty-sigmas",
+        type=float,
+        default=None,
+        metavar="K",
+        help="every mission's uncertainty_sigmas (default: the mission's, 3): how many reported position "
+        "standard deviations widen the safety distance; 0 flies blind to the estimators' errors",
+    )
+    parser.add_argument(
         "--vehicle-model",
         choices=MODELS,
         default="ideal",
@@ -125,10 +133,14 @@ def sweep(argv: Sequence[str]) -> int:
             raise SweepError(f"{option}: must be >= 1, got {value}")
     if args.max_duration_s is not None and not args.max_duration_s > 0:
         raise SweepError(f"--max-duration-s: must be > 0, got {args.max_duration_s}")
+    if args.uncertainty_sigmas is not None and not args.uncertainty_sigmas >= 0:
+        raise SweepError(f"--uncertainty-sigmas: must be >= 0, got {args.uncertainty_sigmas}")
     if args.out.exists() and not args.out.is_dir():
         raise SweepError(f"--out {args.out}: exists and is not a directory")
     methods = _methods(args.apf)
-    jobs = plan_jobs(families, args.count, args.seed, methods, args.max_duration_s, args.vehicle_model)
+    jobs = plan_jobs(
+        families, args.count, args.seed, methods, args.max_duration_s, args.vehicle_model, args.uncertainty_sigmas
+    )
     progress = Progress(len(jobs))
     started = time.perf_counter()
     rows = run_jobs(jobs, args.workers, progress.update, args.ray)
@@ -140,6 +152,7 @@ def sweep(argv: Sequence[str]) -> int:
         "workers": args.workers,
         "ray": args.ray,
         "max_duration_s": args.max_duration_s,
+        "uncertainty_sigmas": args.uncertainty_sigmas,
         "vehicle_model": args.vehicle_model,
         "jobs": len(jobs),
         "wall_s": round(time.perf_counter() - started, 3),

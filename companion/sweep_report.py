@@ -143,6 +143,7 @@ def summary_markdown(rows: Sequence[dict[str, Any]], meta: dict[str, Any]) -> st
         f"Families {', '.join(meta['families'])}; {meta['count']} missions each; seed {meta['seed']}; methods "
         f"{', '.join(meta['methods'])}; {runner}"
         + (f"; durations capped at {meta['max_duration_s']} s" if meta.get("max_duration_s") else "")
+        + (f"; uncertainty_sigmas {meta['uncertainty_sigmas']:g}" if meta.get("uncertainty_sigmas") is not None else "")
         + ".",
         f"{meta['jobs']} runs in {meta['wall_s']:.1f} s wall time ({rate:.2f} runs/s).",
         "",
@@ -192,13 +193,15 @@ def draw_histograms(out: Path, rows: Sequence[dict[str, Any]]) -> list[Path]:
     return paths
 
 
-def write_missions(folder: Path, rows: Sequence[dict[str, Any]], max_duration_s: float | None) -> list[Path]:
+def write_missions(
+    folder: Path, rows: Sequence[dict[str, Any]], max_duration_s: float | None, uncertainty_sigmas: float | None = None
+) -> list[Path]:
     """Each distinct (family, seed) of the rows as YAML that ``companion --mission`` flies."""
     folder.mkdir(parents=True, exist_ok=True)
     paths = []
     for family, seed in dict.fromkeys((r["family"], r["seed"]) for r in rows):
         try:
-            data = mission_data(family, seed, max_duration_s)
+            data = mission_data(family, seed, max_duration_s, uncertainty_sigmas)
         except FamilyError:
             continue  # its rows carry the error
         path = folder / f"{family}-{seed}.yaml"
@@ -220,4 +223,4 @@ def write_all(
     if figures:
         draw_histograms(out, rows)
     if keep_missions:
-        write_missions(out / "missions", rows, meta.get("max_duration_s"))
+        write_missions(out / "missions", rows, meta.get("max_duration_s"), meta.get("uncertainty_sigmas"))

@@ -100,6 +100,7 @@ def control_step(
     state: ControlState,
     dt_s: float,
     active: np.ndarray | None = None,
+    pos_sigma_m: np.ndarray | None = None,
 ) -> tuple[Command, ControlState]:
     """Setpoints for all N vehicles from their (N, 3) ENU positions and velocities: steps 1-5
     of this module's docstring, formation.kernels.step.control_tick.
@@ -110,6 +111,11 @@ def control_step(
     graph: followers cut off from their leader by them are pinned to it directly, and
     followers of an inactive leader hold their slots around its last known position.
     A vehicle with a non-finite position or velocity is inactive and left out of every pair.
+
+    pos_sigma_m (N,): each vehicle's reported horizontal position standard deviation along an
+    axis, m (0: none reported, or the truth). The safety filter keeps the safety distance
+    plus ``plan.uncertainty_sigmas`` of them (formation.kernels.pairwise), so the true
+    distance holds too while each error is within that many deviations.
     """
     pos_m = np.asarray(pos_m, dtype=float)
     vel_m_s = np.asarray(vel_m_s, dtype=float)
@@ -121,17 +127,31 @@ def control_step(
     given = np.ones(n, dtype=bool) if active is None else np.asarray(active, dtype=bool)
     if given.shape != (n,):
         raise ValueError(f"active: expected ({n},), got {given.shape}")
+    sigma = np.zeros(n) if pos_sigma_m is None else np.asarray(pos_sigma_m, dtype=float)
+    if sigma.shape != (n,):
+        raise ValueError(f"pos_sigma_m: expected ({n},), got {sigma.shape}")
+    if not (np.isfinite(sigma) & (sigma >= 0)).all():
+        i = int(np.flatnonzero(~(np.isfinite(sigma) & (sigma >= 0)))[0])
+        raise ValueError(f"pos_sigma_m[{i}]: expected a finite value >= 0, got {sigma[i]}")
     smoothed = state.smoothed
     if smoothed is not None and smoothed.shape != (n, plan.apf.headings):
         raise ValueError(f"state.smoothed: expected ({n}, {plan.apf.headings}), got {smoothed.shape}")
 
     vel, acc, valid, cmd, ref, smoothed_next = law.control_tick(
-        kernel_plan(plan), f64(pos_m), f64(vel_m_s), b1(given), f64(state.ref_vel_m_s), f64(state.cmd_vel_m_s),
+        kernel_plan(plan), f64(pos_m), f64(vel_m_s), b1(given), f64(sigma), f64(state.ref_vel_m_s),
+        f64(state.cmd_vel_m_s),
         np.zeros((0, 0)) if smoothed is None else f64(smoothed), smoothed is not None, float(dt_s),
     )  # fmt: skip
     return Command(vel_m_s=vel, acc_m_s2=acc, valid=valid), ControlState(
         smoothed=smoothed_next if smoothed_next.size else None, cmd_vel_m_s=cmd, ref_vel_m_s=ref
     )
+
+
+def axis_sigma_m(horizontal_accuracy_m: np.ndarray) -> np.ndarray:
+    """control_step's ``pos_sigma_m`` from reported horizontal accuracies (GPS_RAW_INT h_acc,
+    PX4's ESTIMATOR_STATUS pos_horiz_accuracy): the RMS of a 2-D error is sqrt 2 times its
+    standard deviation along one axis, the line between two vehicles."""
+    return np.asarray(horizontal_accuracy_m, dtype=float) / np.sqrt(2.0)
 
 
 _KERNEL_PLANS: weakref.WeakKeyDictionary[FormationPlan, law.Tick] = weakref.WeakKeyDictionary()
@@ -195,5 +215,5 @@ def tick_plan(
         np.array([apf.blend_full_m, apf.blend_uav_full_m, plan.safety_distance_m]),
         float(apf.blend_start_m), float(apf.blend_full_m), float(apf.classic_gain), float(apf.influence_m),
         float(apf.goal_approach_m), float(altitude_gain), float(keep_right), float(mate_band_share),
-        float(approach_turn),
+        float(approach_turn), float(plan.uncertainty_sigmas),
     )  # fmt: skip

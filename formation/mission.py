@@ -285,6 +285,7 @@ class Mission:
     hold_s: float = 10.0
     uav_radius_m: float = 0.5
     safety_distance_m: float = 5.0
+    uncertainty_sigmas: float = 3.0
     start: str = "ground"
     end: str = "land"
     abort: str = "brake"
@@ -324,7 +325,18 @@ def parse_mission(data: Any) -> Mission:
         raise MissionError.at(*schema.problem(exc)) from None
     origin = Origin(**_given(raw.origin))
     kwargs: dict[str, Any] = _given(
-        raw, ("time_step_s", "duration_s", "hold_s", "uav_radius_m", "safety_distance_m", "start", "end", "abort")
+        raw,
+        (
+            "time_step_s",
+            "duration_s",
+            "hold_s",
+            "uav_radius_m",
+            "safety_distance_m",
+            "uncertainty_sigmas",
+            "start",
+            "end",
+            "abort",
+        ),  # fmt: skip
     )
     kwargs.update(
         origin=origin,

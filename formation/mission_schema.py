@@ -395,6 +395,12 @@ class Mission(_Section):
         gt=0,
         description="minimum centre distance between UAVs and clearance to obstacle surfaces the controller keeps, m",
     )
+    uncertainty_sigmas: Number = Field(
+        default=3.0,
+        ge=0,
+        description="the safety distance is widened by this many of each vehicle's reported position standard "
+        "deviations (GPS_RAW_INT h_acc, PX4's ESTIMATOR_STATUS), so that it holds in the true positions",
+    )
     start: Literal["ground", "airborne"] = Field(
         default="ground", description="ground: take off first; airborne: vehicles start in flight"
     )

@@ -45,6 +45,7 @@ class FormationPlan:
     obstacle_radius_m: np.ndarray
     uav_radius_m: float
     safety_distance_m: float
+    uncertainty_sigmas: float
     limits: VehicleLimits
     consensus: ConsensusGains
     leader: LeaderParams
@@ -108,6 +109,7 @@ def plan_from_mission(mission: Mission, apf_method: str | None = None) -> Format
         obstacle_radius_m=obstacle_radius,
         uav_radius_m=mission.uav_radius_m,
         safety_distance_m=mission.safety_distance_m,
+        uncertainty_sigmas=mission.uncertainty_sigmas,
         limits=mission.limits,
         consensus=mission.consensus,
         leader=mission.leader,

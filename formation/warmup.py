@@ -37,7 +37,9 @@ def prepare(flight: bool = True) -> None:
     tick, pos, zero, mission = _load_case()
     if "step" not in _prepared:
         every = np.ones(2, dtype=bool)
-        ready(law.control_tick, tick, pos, zero, every, np.zeros((2, 2)), zero, np.zeros((0, 0)), False, 0.05)
+        ready(
+            law.control_tick, tick, pos, zero, every, np.zeros(2), np.zeros((2, 2)), zero, np.zeros((0, 0)), False, 0.05
+        )
         ready(law._pairs, tick, pos[:, :2].copy(), every, zero[:, :2].copy())  # find_pairs's (compiled with the step)
         _ready_live(tick, pos, zero, every)
         _prepared.add("step")

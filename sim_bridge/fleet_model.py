@@ -116,6 +116,10 @@ class FleetModel:
         """(position, velocity) (N, 3) ENU as the estimator reports them now (its latency included)."""
         return nav.reported(self.nav_state, self.state.pos_enu_m, self.state.vel_enu_m_s)
 
+    def horizontal_accuracy_m(self, extra_noise_std_m: float = 0.0) -> float:
+        """The horizontal accuracy every vehicle reports (navigation.horizontal_accuracy_m)."""
+        return nav.horizontal_accuracy_m(self.nav, extra_noise_std_m)
+
     @property
     def reported_pos_enu_m(self) -> np.ndarray:
         return self.reported()[0]

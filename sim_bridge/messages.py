@@ -108,7 +108,9 @@ def gps_raw_int(
     alt_amsl_m: float,
     ground_speed_m_s: float,
     course_deg: float,
+    h_acc_m: float = 0.0,
 ) -> Msg:
+    """``h_acc_m``: the horizontal accuracy (navigation.horizontal_accuracy_m; 0: not reported)."""
     return Msg(
         "GPS_RAW_INT",
         {
@@ -122,6 +124,7 @@ def gps_raw_int(
             "vel": _u16(ground_speed_m_s * 100),
             "cog": _u16((course_deg % 360.0) * 100) % 36000,
             "satellites_visible": 14 if ready else 3,
+            "h_acc": min(round(h_acc_m * 1000.0), 0xFFFFFFFE) if ready else 0,  # mm
         },
     )
 

@@ -161,6 +161,13 @@ def nav_step(
     return NavState(err, pos_noise, vel_noise, home, delay)
 
 
+def horizontal_accuracy_m(p: NavParams, extra_noise_std_m: float = 0.0) -> float:
+    """The horizontal position accuracy a vehicle with these errors reports (GPS_RAW_INT h_acc):
+    the RMS of its 2-D position error, sqrt 2 times the per-axis standard deviation of the drift
+    and the white noise (and of ``extra_noise_std_m``, a white noise added on top)."""
+    return math.sqrt(2.0 * (p.pos_err_std_xy_m**2 + p.pos_noise_std_m**2 + extra_noise_std_m**2))
+
+
 def reported(s: NavState, true_pos_enu_m: np.ndarray, true_vel_enu_m_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(position, velocity) (N, 3) as the estimator reports them now."""
     if s.truth_delay.shape[1]:

@@ -166,6 +166,7 @@ class Telemetry:
         lla = enu_to_geodetic(pos, self.origin)
         if msg_id == MsgId.GLOBAL_POSITION_INT:
             return self._global_position_ints(idx, times, boot, lla, vel, pack)
+        h_acc = w.fleet.horizontal_accuracy_m(self.gps_noise_m)
         for k, i in enumerate(idx.tolist()):
             v = vs[i]
             t_s = float(times[k])
@@ -184,6 +185,7 @@ class Telemetry:
                             alt,
                             math.hypot(ve, vn),
                             math.degrees(math.atan2(ve, vn)),
+                            h_acc,
                         ),
                     )
                 )

@@ -198,10 +198,10 @@ def estimator_sigma_m(report: dict) -> float:
 def separation_margin_m(report: dict) -> float:
     """How much lower a pair's true distance can be than the one the companion saw: 3 sigma of
     the pair's relative estimator error along the line between them (two independent errors:
-    sqrt(2) sigma per axis). The law keeps the safety distance between reported positions
-    (its only inputs), so the simulator's true minimum is asserted >= s - this margin
-    (ArduPilot, 5 mm estimator: 0.02 m; PX4, 0.5 m drift: 2.1 m). Obstacles do not move: there
-    one vehicle's error counts, ``clearance_margin_m``."""
+    sqrt(2) sigma per axis): ArduPilot, 5 mm estimator: 0.02 m; PX4, 0.5 m drift: 2.1 m. The law
+    widens the safety distance by as much, from the accuracy each vehicle reports; a test that
+    asserts the truth >= s - this margin allows for a law blind to the error. Obstacles do not
+    move: there one vehicle's error counts, ``clearance_margin_m``."""
     return 3.0 * math.sqrt(2.0) * estimator_sigma_m(report)
 
 

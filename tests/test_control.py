@@ -143,6 +143,44 @@ def test_head_on_pair_keeps_the_safety_distance():
     np.testing.assert_allclose(pos[:, :2], [[100, 0], [0, 0]], atol=0.5)  # and both got through
 
 
+def _head_on(bias_m: float, pos_sigma_m: float) -> float:
+    """Two vehicles flying at each other to goals 5.5 m apart, each reported ``bias_m`` behind
+    itself along the line (so the pair looks that much farther apart, twice), each saying its
+    position has standard deviation ``pos_sigma_m`` per axis: the true closest distance."""
+    groups = [
+        {"name": name, "goal_m": goal, "altitude_m": 10, "vehicles": [{"name": v, "role": "leader", "position_m": at}]}
+        for name, goal, v, at in (("g1", [50, 0], "a", [0, 0]), ("g2", [55.5, 0], "b", [105.5, 0]))
+    ]
+    mission = parse_mission({"scene": "head-on", "groups": groups})
+    plan = plan_from_mission(mission)
+    pos, vel = np.array([[0, 0, 10], [105.5, 0, 10]], dtype=float), np.zeros((2, 3))
+    bias = np.array([[-bias_m, 0, 0], [bias_m, 0, 0]])  # a is reported west of itself, b east
+    state, closest = initial_state(vel), np.inf
+    for _ in range(int(120 / 0.05)):
+        cmd, state = control_step(plan, pos + bias, vel, state, 0.05, pos_sigma_m=np.full(2, pos_sigma_m))
+        pos, vel = step(pos, vel, cmd.vel_m_s, cmd.acc_m_s2, 0.05, mission.limits)
+        closest = min(closest, np.linalg.norm(pos[0, :2] - pos[1, :2]))
+    return closest
+
+
+def test_a_pair_whose_reports_err_keeps_the_safety_distance_in_the_truth_with_its_reported_sigma():
+    """Each report 1 m off (2 sigma of 0.5 m), both making the pair look farther apart: kept
+    apart by the reports alone, the truth settles 2 m inside the 5 m (at the goals, 5.5 m
+    apart as reported); widened by 3 sigma per vehicle (hypot(1.5, 1.5) = 2.12 m), the truth
+    keeps the 5 m, and the goals are given up for it."""
+    assert _head_on(1.0, 0.0) < 5.0 - 1.0  # the case is hard: blind to the error, the truth comes 1.5 m inside
+    assert _head_on(1.0, 0.5) >= 5.0
+
+
+def test_a_position_sigma_that_is_negative_or_not_finite_is_refused():
+    plan = plan_from_mission(_mission())
+    for bad in ([0.1, -0.1, 0.0], [0.1, np.nan, 0.0], [0.1, 0.1]):
+        with pytest.raises(ValueError, match="pos_sigma_m"):
+            control_step(
+                plan, np.zeros((3, 3)), np.zeros((3, 3)), initial_state(np.zeros((3, 3))), 0.05, None, np.array(bad)
+            )
+
+
 def test_shape_mismatch_is_a_clear_error():
     plan = plan_from_mission(_mission())
     with pytest.raises(ValueError, match=r"\(N, 3\)"):

@@ -38,6 +38,7 @@ def _tick_args(plan, pos, vel, state, dt_s):
     smoothed = state.smoothed
     return (
         kernel_plan(plan), np.ascontiguousarray(pos), np.ascontiguousarray(vel), np.ones(plan.n, dtype=bool),
+        np.full(plan.n, 0.4),  # a position sigma: the margins' arithmetic is compared too
         np.ascontiguousarray(state.ref_vel_m_s), np.ascontiguousarray(state.cmd_vel_m_s),
         np.zeros((0, 0)) if smoothed is None else smoothed, smoothed is not None, float(dt_s),
     )  # fmt: skip

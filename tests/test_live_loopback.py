@@ -3,12 +3,13 @@
 Two kinds of flight, each judged by the simulator's own report (the true state):
 
 1. The shipped scenes on the realistic simulator (sim-bridge's default: each personality's
-   velocity loop and estimator). The law keeps the safety distance s between the positions
-   it is told (its only inputs), so the TRUE distances are asserted against s less what the
-   estimator can hide (``separation_margin_m``, ``clearance_margin_m`` in live_procs: 3 sigma
-   of the reported error; 2 cm on ArduPilot, 2.1 m between two PX4 vehicles, 1.5 m from an
-   obstacle); the companion's own summary must agree with the simulator within the same
-   margins (frames, units), and its end state is bounded by the hold rule (``hold_bounds``).
+   velocity loop and estimator). The law keeps the safety distance s widened by 3 sigma of
+   the accuracy each vehicle reports (GPS_RAW_INT h_acc, which the simulator gives as its own
+   errors' RMS), so the TRUE distances are asserted against s itself; the companion's own
+   summary must agree with the simulator within what the estimator can hide
+   (``separation_margin_m``, ``clearance_margin_m`` in live_procs: 3 sigma of the reported
+   error; 2 cm on ArduPilot, 2.1 m between two PX4 vehicles, 1.5 m from an obstacle), and its
+   end state is bounded by the hold rule (``hold_bounds``).
 
 2. The plumbing: the same law over MAVLink and offline, on the ideal vehicle model (the
    controller's own, exact reports), the offline run started from the live run's first
@@ -66,6 +67,7 @@ from live_procs import (
     small_mission,
     summary,
 )
+from sim_bridge.navigation import NAV_DEFAULTS, horizontal_accuracy_m
 
 # The shipped scenes (4 and 8 vehicles, 100-110 s) at 3x, not the loopback tests' 5x: at 5x
 # with the other core busy, the dynamic scene's simulator fell 22 s behind its clock (4.2x)
@@ -158,14 +160,16 @@ def _homes_m(tlog_path, mission) -> list:
 
 
 def check_safety(s: dict, report: dict, mission) -> None:
-    """Ground truth: no collision, the true distances within the estimator's margin of s, and
-    the companion's own figures agreeing with the simulator's within the same margin."""
+    """Ground truth: no collision; the true distances >= s, since the law widens s by 3 sigma
+    of the accuracy each vehicle reports (the simulator reports its own errors' RMS: the pair
+    margin is the same separation_margin_m); and the companion's own figures agreeing with the
+    simulator's within that margin, the most a pair's reports can be off."""
     sd = mission.safety_distance_m
     # the law's promise presumes its tick every dt: a companion starved of CPU skips ticks (counted)
     health = {"skipped_ticks": s.get("skipped_ticks"), "sim_max_lag_s": report.get("max_lag_s")}
     assert report["collisions"] == 0 and s["collisions"] == 0, (report["collision_events"], health)
     sep_margin = separation_margin_m(report)
-    assert report["min_separation_m"] >= sd - sep_margin, (report["min_separation_m"], sep_margin, health)
+    assert report["min_separation_m"] >= sd, (report["min_separation_m"], sep_margin, health)
     assert abs(s["min_separation_m"] - report["min_separation_m"]) <= sep_margin + SAMPLING_M, (
         s["min_separation_m"],
         report["min_separation_m"],
@@ -173,7 +177,7 @@ def check_safety(s: dict, report: dict, mission) -> None:
     if mission.obstacles:
         margin = clearance_margin_m(report)
         true_m, seen_m = report["min_obstacle_clearance_m"], s["min_obstacle_clearance_m"]
-        assert true_m >= sd - margin, (true_m, margin)
+        assert true_m >= sd, (true_m, margin)
         assert abs(seen_m - true_m) <= margin + SAMPLING_M, (seen_m, true_m)
 
 
@@ -212,6 +216,9 @@ def test_shipped_scene_holds_on_the_realistic_autopilot_model_within_the_safety_
     check_held(s, report, mission)
     check_safety(s, report, mission)
     assert set(s["autopilots"].values()) == {"ArduPilot" if personality == "ardupilot" else "PX4"}
+    # the accuracy the law widened its margins by: the personality's error RMS, in GPS_RAW_INT's whole mm
+    accuracy_m = round(horizontal_accuracy_m(NAV_DEFAULTS[personality]) * 1000) / 1000
+    assert set(s["horizontal_accuracy_m"].values()) == {accuracy_m}, s["horizontal_accuracy_m"]
     assert all(v["armed"] and v["flying"] for v in report["per_vehicle"].values())  # end: hold, in the air
     if "--home-spread-m" in sim_args:  # different homes and EKF origins fly the mission as well as a common one
         homes = _homes_m(tmp_path / "run" / "telemetry.tlog", mission)

@@ -65,8 +65,8 @@ def _filter(plan, pos2, wanted, previous=None, commanded=None, measured=None):
     pairs = law.find_pairs(tick, pos2, np.ones(plan.n, dtype=bool), measured)
     return safe_velocity(
         wanted, previous.copy(), pos2, pairs.uav, pairs.kind != OBSTACLE, pairs.other, pairs.centre_m, pairs.radius_m,
-        commanded, measured, tick.safety, tick.tau + DT, tick.max_accel, DT, tick.max_speed, ITERATIONS, RIGHT_HAND,
-        TOL_M_S,
+        commanded, measured, tick.safety, np.zeros(plan.n), tick.tau + DT, tick.max_accel, DT, tick.max_speed,
+        ITERATIONS, RIGHT_HAND, TOL_M_S,
     )  # fmt: skip
 
 

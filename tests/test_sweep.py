@@ -19,7 +19,18 @@ import yaml
 
 from companion import cli, sweep_report
 from companion.mission_file import load_mission
-from companion.sweep import COLUMNS, EXIT_ERROR, EXIT_INVALID, Job, Progress, mission_seed, plan_jobs, run_job, run_jobs
+from companion.sweep import (
+    COLUMNS,
+    EXIT_ERROR,
+    EXIT_INVALID,
+    Job,
+    Progress,
+    mission_data,
+    mission_seed,
+    plan_jobs,
+    run_job,
+    run_jobs,
+)
 from formation import families, metrics
 from formation.families import FAMILIES, MARGIN_M, SAFETY_M, approach_distance, generate, lateral_width, shape_offsets
 from formation.feasibility import feasibility_problems
@@ -349,6 +360,7 @@ def test_ray_runs_give_the_rows_of_the_local_run(swept):
         (["--count", "0"], "--count: must be >= 1, got 0"),
         (["--workers", "0"], "--workers: must be >= 1, got 0"),
         (["--families", "gap,gap"], "--families: 'gap,gap' names one twice"),
+        (["--uncertainty-sigmas", "-1"], "--uncertainty-sigmas: must be >= 0, got -1.0"),
     ],
 )
 def test_bad_sweep_options_are_one_line_and_exit_2(argv, needle, tmp_path):
@@ -357,6 +369,14 @@ def test_bad_sweep_options_are_one_line_and_exit_2(argv, needle, tmp_path):
     assert code == 2 and stdout == ""
     assert len(lines) == 1 and lines[0].startswith("companion: error: ") and needle in lines[0]
     assert not (tmp_path / "o").exists()
+
+
+def test_a_sweeps_uncertainty_sigmas_replaces_every_missions_own():
+    data = mission_data("beside", 7, uncertainty_sigmas=0.0)
+    assert data["uncertainty_sigmas"] == 0.0 and parse_mission(data).uncertainty_sigmas == 0.0
+    assert "uncertainty_sigmas" not in mission_data("beside", 7)  # the mission's own default (3)
+    job = plan_jobs(["beside"], 1, 5, ["improved"], 5.0, "px4", 4.0)[0]
+    assert job.uncertainty_sigmas == 4.0 and job.vehicle_model == "px4"
 
 
 def test_progress_is_a_plain_line_per_tenth_off_a_terminal_and_one_line_on_it():

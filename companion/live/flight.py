@@ -41,7 +41,7 @@ from companion.live.runtime import Runtime
 from companion.live.timing import PhaseTiming
 from companion.live.vehicle_state import VehicleState, positions_enu, velocities_enu
 from formation import waypoints
-from formation.control import ALTITUDE_GAIN_1_S, ControlState, control_step, initial_state, limited_step
+from formation.control import ALTITUDE_GAIN_1_S, ControlState, axis_sigma_m, control_step, initial_state, limited_step
 from formation.frames import enu_to_ned
 from formation.geofence import Geofence, clearance_m, limit_to_fence
 from formation.plan import FormationPlan, with_velocity_lag
@@ -418,7 +418,8 @@ class ControlLoop:
             self._next_waypoints(pos)
         wall0, cpu0 = time.perf_counter(), time.process_time()
         pos_now, vel_now = self._reckoned(pos, vel, fresh)
-        command, self.state = control_step(self.law_plan, pos_now, vel_now, self.state, self.dt_s, active)
+        sigma = axis_sigma_m([v.horizontal_accuracy_m for v in self.crew.vehicles])
+        command, self.state = control_step(self.law_plan, pos_now, vel_now, self.state, self.dt_s, active, sigma)
         sent, self.tracker = track(
             self.plan.limits, self.tracker, command.vel_m_s, vel, self.dt_s, active & self._tracked
         )

@@ -436,6 +436,8 @@ class LiveRun:
             "networks": report.network_report(self.mission, self.urls, self.networks),
             "autopilots": {v: ap.name for v, ap in (self.crew.autopilot_of.items() if self.crew else [])},
             "rejected_positions": {v.name: dict(sorted(v.rejected.items())) for v in vehicles},
+            # the last reported horizontal accuracy (m) of each vehicle: the law widened its margins by it
+            "horizontal_accuracy_m": {v.name: round(v.horizontal_accuracy_m, 3) for v in vehicles},
             "skipped_ticks": self.loop.pacer.skipped if self.loop is not None else 0,
             "timing": self.timing.report(self.plan.n),
             "clock_rate": round(self.clock.rate, 3),

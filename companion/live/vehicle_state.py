@@ -42,6 +42,7 @@ from mavlink_wire.mavlink_enums import (
 REJECT_LOG_S = 10.0  # mission seconds between two lines of rejection counts of one vehicle...
 REJECT_LOG_N = 200  # ...or this many rejections (mission time waits while no sample is believed)
 # the GLOBAL_POSITION_INT fields read, in its wire order (its first eight: the fast path gives them as they are)
+MAX_H_ACC_M = 10.0  # a reported horizontal accuracy is taken as at most this (VehicleState._accuracy)
 POSITION_FIELDS = ("time_boot_ms", "lat", "lon", "alt", "relative_alt", "vx", "vy", "vz")
 
 
@@ -108,6 +109,8 @@ class VehicleState:
         self._t_reject_log_s: float | None = None
         # health
         self.gps_fix = 0
+        self.gps_h_acc_m: float | None = None  # GPS_RAW_INT h_acc (None: never reported)
+        self.estimator_h_acc_m: float | None = None  # PX4's ESTIMATOR_STATUS pos_horiz_accuracy
         self.prearm_ok: bool | None = None
         self.ekf_ok: bool | None = None
         self.landed_state = int(LandedState.UNDEFINED)
@@ -262,6 +265,33 @@ class VehicleState:
 
     def handle_message_gps_raw_int(self, msg) -> None:
         self.gps_fix = msg.fix_type
+        h_acc_mm = getattr(msg, "h_acc", 0)  # a MAVLink 2 extension: 0 when not sent
+        if 0 < h_acc_mm < 0xFFFFFFFF:
+            self.gps_h_acc_m = self._accuracy(h_acc_mm * 1e-3, "GPS_RAW_INT h_acc", self.gps_h_acc_m)
+
+    def handle_message_estimator_status(self, msg) -> None:
+        accuracy = float(msg.pos_horiz_accuracy)
+        if math.isfinite(accuracy) and accuracy > 0.0:
+            self.estimator_h_acc_m = self._accuracy(accuracy, "ESTIMATOR_STATUS", self.estimator_h_acc_m)
+
+    def _accuracy(self, accuracy_m: float, source: str, before: float | None) -> float:
+        """A reported horizontal accuracy, at most MAX_H_ACC_M (a larger one, or a forged one, would
+        widen the margins past any formation); its first value and any cap are logged."""
+        if accuracy_m > MAX_H_ACC_M:
+            if before is None or before < MAX_H_ACC_M:
+                self._log(f"{self.name}: {source} says {accuracy_m:.1f} m, taken as {MAX_H_ACC_M:g} m")
+            return MAX_H_ACC_M
+        if before is None:
+            self._log(f"{self.name}: horizontal accuracy {accuracy_m:.2f} m ({source})")
+        return accuracy_m
+
+    @property
+    def horizontal_accuracy_m(self) -> float:
+        """The reported horizontal accuracy: the estimator's where it says it, else the GPS's,
+        else 0 (none reported: the margin is the safety distance alone)."""
+        if self.estimator_h_acc_m is not None:
+            return self.estimator_h_acc_m
+        return 0.0 if self.gps_h_acc_m is None else self.gps_h_acc_m
 
     def handle_message_sys_status(self, msg) -> None:
         if msg.onboard_control_sensors_present & SENSOR_PREARM_CHECK:

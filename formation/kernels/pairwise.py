@@ -11,6 +11,12 @@ correction is shared half and half; a UAV it does not command (stale, released, 
 leader that flies its own mission) is taken to keep its measured velocity, and a static
 obstacle cannot yield: there the UAV takes the whole correction.
 
+The distance kept is the safety distance widened by each UAV's position margin m_i (how far
+its true position may be from the one it reports: formation.control.control_step's
+``pos_sigma_m`` times the mission's ``uncertainty_sigmas``): m_i from an obstacle,
+hypot(m_i, m_j) between two UAVs, whose errors are independent. The true clearance is then
+at least the safety distance while each error is within its margin.
+
 Each constraint is a half-plane in velocity; so are the limits of one tick, as discs:
 the change from the previous command is at most a_max dt, the speed at most v_max. The
 command is the wanted velocity moved into their intersection by alternating
@@ -219,6 +225,7 @@ def safe_velocity(
     commanded: np.ndarray,
     measured_vel2: np.ndarray,
     safety_m: float,
+    margin_m: np.ndarray,
     lag_s: float,
     max_accel_m_s2: float,
     dt_s: float,
@@ -230,7 +237,8 @@ def safe_velocity(
     """The wanted horizontal commands (N, 2) made safe (module docstring): the constraints
     of the pairs built and projected in one pass. ``who``/``other``/``centre``/``radius``:
     the pairs; ``commanded`` (N,): the UAVs the companion commands (the others keep their
-    ``measured_vel2``); ``lag_s``: the velocity loop's time constant plus the tick."""
+    ``measured_vel2``); ``margin_m`` (N,): each UAV's position margin (module docstring);
+    ``lag_s``: the velocity loop's time constant plus the tick."""
     n_pairs = who.shape[0]
     s_who, s_partner = np.empty(n_pairs, dtype=np.int64), np.empty(n_pairs, dtype=np.int64)
     s_joint, s_share = np.empty(n_pairs, dtype=np.bool_), np.empty(n_pairs)
@@ -248,7 +256,8 @@ def safe_velocity(
         if not (joint or moving or (not uav and mine)):
             continue
         n0, n1, gap = _clearance(pos2, w, centre[p], radius[p], uav)
-        h = gap - safety_m  # the closing budget min(k h, v_stop(h)); inside the distance k h < 0
+        widen = math.sqrt(margin_m[w] * margin_m[w] + margin_m[o] * margin_m[o]) if uav else margin_m[w]
+        h = gap - safety_m - widen  # the closing budget min(k h, v_stop(h)); inside the distance k h < 0
         if h < 0.0:
             budget = h / (4.0 * lag_s)
         else:

@@ -86,6 +86,7 @@ class Tick(NamedTuple):
     keep_right: float
     mate_band_share: float
     approach_turn: float
+    uncertainty_sigmas: float  # a UAV's position margin is this many of its reported standard deviations
 
 
 @jit
@@ -408,6 +409,7 @@ def control_tick(
     pos_in: np.ndarray,
     vel_in: np.ndarray,
     active_in: np.ndarray,
+    pos_sigma_in: np.ndarray,
     ref_in: np.ndarray,
     cmd_in: np.ndarray,
     previous_smoothed: np.ndarray,
@@ -415,7 +417,8 @@ def control_tick(
     dt: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """formation.control.control_step's law (steps 1-5 of its docstring) on (N, 3) positions
-    and velocities, the activity (N,) and the state (reference (N, 2), last command (N, 3), smoothed potential
+    and velocities, the activity (N,), the reported position standard deviations (N,; a
+    non-finite one counts as 0) and the state (reference (N, 2), last command (N, 3), smoothed potential
     (N, K) when ``has_smoothed``). Returns the velocity and acceleration setpoints (N, 3),
     valid (N,), and the next state: command (N, 3), reference (N, 2), smoothed potential
     (N, K; (0, 0) where there is none or it was not finite)."""
@@ -428,6 +431,10 @@ def control_tick(
         if present[i]:
             pos[i], vel[i] = pos_in[i], vel_in[i]
     pos2, vel2 = pos[:, :2].copy(), vel[:, :2].copy()
+    margin = np.zeros(n)
+    for i in range(n):
+        sigma_i = pos_sigma_in[i]
+        margin[i] = p.uncertainty_sigmas * sigma_i if sigma_i > 0.0 and sigma_i < np.inf else 0.0
 
     nominal, consensus_vel = _nominal_velocity(p, pos2, vel2, ref_in, active, dt)
     uav, kind, other, centre, radius, sigma, short = _pairs(p, pos2, present, vel2)
@@ -478,7 +485,7 @@ def control_tick(
     if p.filtered:
         commanded = active & ~(p.is_leader & ~p.steer_leader)
         horiz = safe_velocity(horiz, previous[:, :2].copy(), pos2, uav, kind != OBSTACLE, other, centre, radius,
-                              commanded, vel2, p.safety, p.tau + dt, p.max_accel, dt, p.max_speed, ITERATIONS,
+                              commanded, vel2, p.safety, margin, p.tau + dt, p.max_accel, dt, p.max_speed, ITERATIONS,
                               RIGHT_HAND, TOL_M_S)  # fmt: skip
     vel_cmd, acc_cmd = np.empty((n, 3)), np.empty((n, 3))
     valid = np.empty(n, dtype=np.bool_)
@@ -536,6 +543,7 @@ def _fly(
     still air (formation.kernels.vehicle.step, eq 16). The state arrays are advanced in
     place. Returns the ticks flown, whether it held, the smoothed potential."""
     active = np.ones(pos.shape[0], dtype=np.bool_)
+    exact = np.zeros(pos.shape[0])  # the ideal model reports the truth
     still_air = np.zeros((0, 3))
     goal_tol, formation_tol, speed, hold_s = hold
     tolerances = (goal_tol, formation_tol, speed)
@@ -544,7 +552,7 @@ def _fly(
         k = first_tick + r
         out_pos[r], out_vel[r] = pos, vel
         vel_cmd, acc_cmd, _, next_cmd, next_ref, smoothed = control_tick(
-            p, pos, vel, active, ref, cmd, smoothed, smoothed.shape[0] > 0, dt
+            p, pos, vel, active, exact, ref, cmd, smoothed, smoothed.shape[0] > 0, dt
         )
         cmd[:], ref[:] = next_cmd, next_ref
         out_cmd[r] = vel_cmd
