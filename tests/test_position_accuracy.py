@@ -38,8 +38,8 @@ class _Vehicle:
         self.logs: list[str] = []
         self.v = VehicleState("v1", 1, 0, Origin(), clock.now, clock.observe, self.logs.append)
 
-    def gps(self, h_acc_mm: int) -> None:
-        self.v.handle(msg("GPS_RAW_INT", 1, fix_type=3, h_acc=h_acc_mm))
+    def gps(self, h_acc_mm: int, fix_type: int = 3) -> None:
+        self.v.handle(msg("GPS_RAW_INT", 1, fix_type=fix_type, h_acc=h_acc_mm))
 
     def estimator(self, accuracy_m: float) -> None:
         self.v.handle(msg("ESTIMATOR_STATUS", 1, pos_horiz_accuracy=accuracy_m))
@@ -49,6 +49,7 @@ def test_the_estimators_accuracy_is_taken_over_the_gps_and_none_reported_is_zero
     car = _Vehicle()
     assert car.v.horizontal_accuracy_m == 0.0  # nothing reported: the safety distance alone
     car.gps(0)  # h_acc is a MAVLink 2 extension: 0 when the sender leaves it out
+    car.gps(99_999_000, fix_type=1)  # what a receiver without a fix says is of no position flown on
     assert car.v.horizontal_accuracy_m == 0.0
     car.gps(707)
     assert car.v.horizontal_accuracy_m == pytest.approx(0.707)

@@ -42,6 +42,7 @@ from mavlink_wire.mavlink_enums import (
 REJECT_LOG_S = 10.0  # mission seconds between two lines of rejection counts of one vehicle...
 REJECT_LOG_N = 200  # ...or this many rejections (mission time waits while no sample is believed)
 # the GLOBAL_POSITION_INT fields read, in its wire order (its first eight: the fast path gives them as they are)
+GPS_FIX_3D = 3  # GPS_FIX_TYPE_3D_FIX: ready to fly, and what GPS_RAW_INT h_acc is taken from
 MAX_H_ACC_M = 10.0  # a reported horizontal accuracy is taken as at most this (VehicleState._accuracy)
 POSITION_FIELDS = ("time_boot_ms", "lat", "lon", "alt", "relative_alt", "vx", "vy", "vz")
 
@@ -168,12 +169,13 @@ class VehicleState:
 
     def ready_to_arm(self) -> bool:
         """GPS 3-D fix, a position, and (where reported) pre-arm checks and EKF good."""
-        return self.gps_fix >= 3 and self.lla is not None and self.prearm_ok is not False and self.ekf_ok is not False
+        fixed = self.gps_fix >= GPS_FIX_3D and self.lla is not None
+        return fixed and self.prearm_ok is not False and self.ekf_ok is not False
 
     def not_ready_reason(self) -> str:
         if self.pos_enu_m is None:
             return "no position yet"
-        if self.gps_fix < 3:
+        if self.gps_fix < GPS_FIX_3D:
             return f"GPS fix type {self.gps_fix} (need 3-D)"
         reason = "pre-arm checks failing" if self.prearm_ok is False else "EKF not ready"
         return f"{reason}: {self.last_text()}" if self.statustext else reason
@@ -266,7 +268,7 @@ class VehicleState:
     def handle_message_gps_raw_int(self, msg) -> None:
         self.gps_fix = msg.fix_type
         h_acc_mm = getattr(msg, "h_acc", 0)  # a MAVLink 2 extension: 0 when not sent
-        if 0 < h_acc_mm < 0xFFFFFFFF:
+        if msg.fix_type >= GPS_FIX_3D and 0 < h_acc_mm < 0xFFFFFFFF:  # without a fix it is no position's
             self.gps_h_acc_m = self._accuracy(h_acc_mm * 1e-3, "GPS_RAW_INT h_acc", self.gps_h_acc_m)
 
     def handle_message_estimator_status(self, msg) -> None:
